@@ -1,0 +1,62 @@
+"""Keep-out disk (ball) barrier ``radius - ||y - center|| <= 0``."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..exceptions import ConfigurationError
+from .barrier import Barrier, clip_to_box
+
+
+class KeepOutDisk(Barrier):
+    r"""Outside of a disk (ball in ``k`` dimensions): :math:`h(y) = \rho - \|y - y_c\|`.
+
+    ``h`` is the signed distance to the circle, positive inside (unsafe). With
+    :math:`u = (y - y_c)/\|y - y_c\|`: gradient :math:`-u`, Hessian
+    :math:`-(I - u u^T)/\|y - y_c\|` (smooth everywhere except the centre, which lies
+    deep in the unsafe region). Unions of keep-out disks make the safe set non-convex.
+
+    Args:
+        center: Centre ``y_c``, shape ``(k,)``.
+        radius: ``rho > 0`` [units of ``y``].
+        name: Label.
+    """
+
+    def __init__(self, center: ArrayLike, radius: float, name: str = "keep_out") -> None:
+        c = np.atleast_1d(np.asarray(center, dtype=float))
+        if c.ndim != 1 or not np.all(np.isfinite(c)):
+            raise ConfigurationError(f"KeepOutDisk center must be a finite vector, got {center!r}")
+        if not (np.isfinite(radius) and radius > 0):
+            raise ConfigurationError(f"KeepOutDisk radius must be positive and finite, got {radius!r}")
+        self.center = c
+        self.radius = float(radius)
+        self.name = name
+        self.dim = int(c.size)
+        self._eye = np.eye(self.dim)
+
+    def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        return self.radius - np.linalg.norm(np.asarray(y) - self.center, axis=-1)
+
+    def gradient(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        d = np.asarray(y) - self.center
+        return -d / np.linalg.norm(d)
+
+    def hessian(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        d = np.asarray(y) - self.center
+        r = float(np.linalg.norm(d))
+        u = d / r
+        return -(self._eye - np.outer(u, u)) / r
+
+    def evaluate(self, y: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+        d = y - self.center
+        r = float(np.sqrt(d @ d))
+        u = d / r
+        return self.radius - r, -u, (np.outer(u, u) - self._eye) / r
+
+    def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
+        if self.dim != 2:
+            return []
+        a = np.linspace(0.0, 2.0 * np.pi, n)
+        pts = self.center + self.radius * np.column_stack([np.cos(a), np.sin(a)])
+        return clip_to_box(pts, np.asarray(lower), np.asarray(upper))

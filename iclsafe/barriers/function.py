@@ -1,0 +1,80 @@
+"""A barrier from user-supplied callables."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..exceptions import ConfigurationError
+from .barrier import Barrier
+
+ArrayFn = Callable[[NDArray[np.float64]], NDArray[np.float64]]
+
+
+class FunctionBarrier(Barrier):
+    """Any smooth ``h(y)`` given as Python callables.
+
+    Args:
+        value: ``h``; called with shape ``(k,)`` (and, for drawing, ``(..., k)`` if it
+            broadcasts).
+        gradient: ``dh/dy``, returns shape ``(k,)``.
+        dim: ``k``.
+        hessian: ``d^2h/dy^2``, returns shape ``(k, k)``. When omitted it is taken by
+            central differences of ``gradient`` with step ``fd_step`` (second-order
+            accurate; supply it when you can).
+        name: Label.
+        fd_step: Finite-difference step [units of ``y``] for the Hessian.
+    """
+
+    def __init__(
+        self,
+        value: Callable[[NDArray[np.float64]], float | NDArray[np.float64]],
+        gradient: ArrayFn,
+        dim: int,
+        hessian: ArrayFn | None = None,
+        name: str = "function",
+        fd_step: float = 1e-5,
+    ) -> None:
+        if not callable(value) or not callable(gradient) or (hessian is not None and not callable(hessian)):
+            raise ConfigurationError("FunctionBarrier value, gradient (and hessian, if given) must be callables")
+        if int(dim) < 1:
+            raise ConfigurationError(f"FunctionBarrier dim must be >= 1, got {dim!r}")
+        if not (np.isfinite(fd_step) and fd_step > 0):
+            raise ConfigurationError(f"FunctionBarrier fd_step must be positive, got {fd_step!r}")
+        self._value = value
+        self._gradient = gradient
+        self._hessian = hessian
+        self.dim = int(dim)
+        self.name = name
+        self.fd_step = float(fd_step)
+
+    def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        y = np.asarray(y, dtype=float)
+        if y.ndim == 1:
+            return np.asarray(self._value(y), dtype=float)
+        flat = y.reshape(-1, self.dim)
+        return np.array([float(self._value(p)) for p in flat]).reshape(y.shape[:-1])
+
+    def gradient(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        g = np.asarray(self._gradient(np.asarray(y, dtype=float)), dtype=float)
+        if g.shape != (self.dim,):
+            raise ConfigurationError(f"FunctionBarrier {self.name!r}: gradient returned shape {g.shape}, expected ({self.dim},)")
+        return g
+
+    def hessian(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        y = np.asarray(y, dtype=float)
+        if self._hessian is not None:
+            H = np.asarray(self._hessian(y), dtype=float)
+            if H.shape != (self.dim, self.dim):
+                raise ConfigurationError(
+                    f"FunctionBarrier {self.name!r}: hessian returned shape {H.shape}, expected ({self.dim}, {self.dim})"
+                )
+            return H
+        H = np.empty((self.dim, self.dim))
+        for j in range(self.dim):
+            e = np.zeros(self.dim)
+            e[j] = self.fd_step
+            H[:, j] = (self.gradient(y + e) - self.gradient(y - e)) / (2 * self.fd_step)
+        return 0.5 * (H + H.T)

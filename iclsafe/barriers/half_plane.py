@@ -1,0 +1,66 @@
+"""Half-plane (half-space) barrier ``n^T y - offset <= 0``."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..exceptions import ConfigurationError
+from .barrier import Barrier, clip_to_box
+
+
+class HalfPlane(Barrier):
+    r"""Safe side of a hyperplane: :math:`h(y) = n^T y - b`, with ``n`` normalised.
+
+    With a unit normal, ``h`` is the signed distance to the plane [units of ``y``];
+    ``n`` points out of the safe set. Gradient ``n``, Hessian zero.
+
+    Args:
+        normal: Outward normal ``n``, shape ``(k,)``, non-zero (normalised here).
+        offset: ``b`` such that the plane is ``n^T y = b`` *after* normalising ``n``
+            (i.e. the signed distance of the plane from the origin along ``n``).
+        name: Label.
+    """
+
+    def __init__(self, normal: ArrayLike, offset: float, name: str = "half_plane") -> None:
+        n = np.atleast_1d(np.asarray(normal, dtype=float))
+        norm = float(np.linalg.norm(n))
+        if n.ndim != 1 or not np.isfinite(norm) or norm == 0.0:
+            raise ConfigurationError(f"HalfPlane normal must be a non-zero finite vector, got {normal!r}")
+        if not np.isfinite(offset):
+            raise ConfigurationError(f"HalfPlane offset must be finite, got {offset!r}")
+        self.normal = n / norm
+        self.offset = float(offset)
+        self.name = name
+        self.dim = int(n.size)
+        self._zero_hessian = np.zeros((self.dim, self.dim))
+
+    @classmethod
+    def from_coefficients(cls, coefficients: ArrayLike, constant: float, name: str = "half_plane") -> "HalfPlane":
+        """The half-plane ``a^T y + constant <= 0`` for unnormalised ``a`` (e.g. eq. 26's ``x1 + x2 - c``).
+
+        Values are rescaled by ``1/||a||`` (same zero set, same sign).
+        """
+        a = np.asarray(coefficients, dtype=float)
+        return cls(a, -float(constant) / float(np.linalg.norm(a)), name=name)
+
+    def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.asarray(y) @ self.normal - self.offset
+
+    def gradient(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        return self.normal.copy()
+
+    def hessian(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        return self._zero_hessian.copy()
+
+    def evaluate(self, y: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+        return float(y @ self.normal) - self.offset, self.normal, self._zero_hessian
+
+    def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
+        if self.dim != 2:
+            return []
+        tangent = np.array([-self.normal[1], self.normal[0]])
+        base = self.normal * self.offset
+        span = float(np.linalg.norm(np.asarray(upper) - np.asarray(lower))) + float(np.linalg.norm(base))
+        s = np.linspace(-span, span, 4 * n)
+        return clip_to_box(base + s[:, None] * tangent, np.asarray(lower), np.asarray(upper))

@@ -1,0 +1,39 @@
+"""Computed-torque tracking of a configuration-space reference."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..dynamics import Dynamics
+from ..exceptions import ConfigurationError
+from .controller import NominalController
+from .reference import Reference
+
+
+class ComputedTorque(NominalController):
+    r"""``u = B^+ [s (Mbar qddot_cmd + cbar) + D qdot]`` with
+    :math:`\ddot q_{cmd} = \ddot q_d + K_d(\dot q_d - \dot q) + K_p(q_d - q)`.
+
+    With the true parameters the tracking error obeys
+    :math:`\ddot e + K_d\dot e + K_p e = 0`; with an estimate it is only approximately so,
+    which is why the safety filter must not rely on it.
+
+    Args:
+        reference: Desired configuration ``q_d(t)`` (shape ``(nq,)``).
+        kp: Position gain [1/s^2] (scalar or per coordinate).
+        kd: Velocity gain [1/s].
+    """
+
+    def __init__(self, reference: Reference, kp: float | NDArray[np.float64], kd: float | NDArray[np.float64]) -> None:
+        kp_a, kd_a = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
+        if np.any(kp_a <= 0) or np.any(kd_a <= 0) or not (np.all(np.isfinite(kp_a)) and np.all(np.isfinite(kd_a))):
+            raise ConfigurationError(f"kp and kd must be positive and finite, got kp={kp!r} kd={kd!r}")
+        self.reference = reference
+        self.kp = kp_a
+        self.kd = kd_a
+
+    def compute(self, dynamics: Dynamics, t: float, q, v, theta):  # type: ignore[no-untyped-def]
+        r = self.reference(t)
+        command = r.acceleration + self.kd * (r.velocity - v) + self.kp * (r.position - q)
+        return dynamics.inverse_dynamics(command, theta), r.position

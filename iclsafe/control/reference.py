@@ -1,0 +1,88 @@
+"""Desired trajectories for the nominal tracking controllers."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..exceptions import ConfigurationError
+
+
+class ReferenceSample(NamedTuple):
+    """Desired position, velocity and acceleration at one time, each shape ``(k,)``."""
+
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    acceleration: NDArray[np.float64]
+
+
+class Reference(ABC):
+    """A twice-differentiable desired trajectory ``r(t)`` in ``R^k``."""
+
+    dim: int
+
+    @abstractmethod
+    def __call__(self, t: float) -> ReferenceSample:
+        """Sample at time ``t`` [s]."""
+
+    def path(self, duration: float, n: int = 2000) -> NDArray[np.float64]:
+        """Positions at ``n`` times over ``[0, duration]``, shape ``(n, k)`` (for drawing)."""
+        return np.array([self(t).position for t in np.linspace(0.0, duration, n)])
+
+
+class EllipticSpiral(Reference):
+    r"""An ellipse whose size grows linearly, optionally up to a cap:
+
+    .. math::  r(t) = c + \rho(t)\,[a\cos(\omega t + \varphi),\ b\sin(\omega t + \varphi)],
+               \qquad \rho(t) = \min(g\,t,\ \rho_{max}).
+
+    The paper's Section VI reference is ``radii=(2, 1), omega=1, growth=0.27``
+    (no cap). With a cap it becomes a steady ellipse after ``rho_max / g`` seconds.
+
+    Args:
+        radii: ``(a, b)`` [m per unit of rho].
+        omega: Angular rate [rad/s].
+        growth: ``g`` [1/s], ``> 0``.
+        max_scale: ``rho_max`` (``inf`` for a pure spiral).
+        center: ``c``, shape ``(2,)``.
+        phase: ``varphi`` [rad].
+    """
+
+    dim = 2
+
+    def __init__(
+        self,
+        radii: ArrayLike = (1.0, 1.0),
+        omega: float = 1.0,
+        growth: float = 0.1,
+        max_scale: float = np.inf,
+        center: ArrayLike = (0.0, 0.0),
+        phase: float = 0.0,
+    ) -> None:
+        self.radii = np.asarray(radii, dtype=float)
+        self.center = np.asarray(center, dtype=float)
+        if self.radii.shape != (2,) or self.center.shape != (2,):
+            raise ConfigurationError(f"radii and center must have shape (2,), got {self.radii.shape} and {self.center.shape}")
+        if not (np.isfinite(omega) and np.isfinite(growth) and growth > 0 and max_scale > 0):
+            raise ConfigurationError(
+                f"need finite omega, growth > 0 and max_scale > 0, got omega={omega!r} growth={growth!r} max_scale={max_scale!r}"
+            )
+        self.omega = float(omega)
+        self.growth = float(growth)
+        self.max_scale = float(max_scale)
+        self.phase = float(phase)
+
+    def __call__(self, t: float) -> ReferenceSample:
+        w = self.omega
+        a = w * t + self.phase
+        e = self.radii * np.array([np.cos(a), np.sin(a)])
+        de = w * self.radii * np.array([-np.sin(a), np.cos(a)])
+        dde = -(w * w) * e
+        if self.growth * t < self.max_scale:
+            rho, drho = self.growth * t, self.growth
+        else:
+            rho, drho = self.max_scale, 0.0
+        return ReferenceSample(self.center + rho * e, drho * e + rho * de, 2.0 * drho * de + rho * dde)

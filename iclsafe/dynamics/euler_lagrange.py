@@ -1,0 +1,174 @@
+r"""Euler-Lagrange form of a MuJoCo model, with an unknown mass scale and joint dampings.
+
+.. math::  s\,(\bar M(q)\ddot q + \bar c(q,\dot q)) + D(d)\,\dot q = B u,
+           \qquad \theta = [s, d_1, \dots, d_k].
+
+The *nominal* model is the MJCF with every body mass and inertia divided by the total
+mass (so ``s`` is the total mass in kg) and zero damping; ``Mbar``, ``cbar`` (Coriolis,
+centrifugal and gravity) come from MuJoCo on that copy, ``B`` from the actuators.
+
+**ICL data, exact in discrete time.** MuJoCo's Euler integrator treats joint damping
+implicitly, so one step satisfies, to round-off,
+
+.. math::  s(\bar M(q_k) a_k + \bar c(q_k, v_k)) + D v_{k+1} = B u_k, \quad a_k = (v_{k+1}-v_k)/h,
+
+which, multiplied by ``h``, is the increment ``z_k = Y_k theta`` with
+``Y_k = [Mbar (v_{k+1} - v_k) + h cbar,  h v_{k+1,j} e_j (damped joints)]`` and ``z_k = h B u_k``.
+
+**Barrier rows (relative degree 2).** Each ``h_i(y(q))`` is lifted to
+``psi_i = hdot_i + lambda h_i``; enforcing ``psidot_i <= -gamma(psi_i)`` keeps ``h_i <= 0``
+(comparison lemma, given ``h_i, psi_i <= 0`` at the start). With ``dh = J^T dh/dy``,
+``w = Mbar^{-1} dh`` and ``kappa = dh/dy^T Jdot qdot + (J qdot)^T d2h/dy2 (J qdot)``,
+multiplying the condition by ``s > 0`` gives the row
+
+.. math::
+    a^T u + \phi^T\theta \le 0,\quad a = B^T w,\quad
+    \phi_s = \kappa + \lambda\dot h + \gamma(\psi) - w^T\bar c,\quad
+    \phi_{d_j} = -w_j \dot q_j .
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import mjcf
+from ..barriers import BarrierSet
+from ..exceptions import ConfigurationError
+from .dynamics import Dynamics
+from .rows import ConstraintRows
+
+
+class EulerLagrangeDynamics(Dynamics):
+    """The controller's model of an MJCF: nominal inertia, actuation, declared unknowns.
+
+    Args:
+        model: The MJCF as compiled (the truth). Only its structure is kept: the
+            nominal copy has total mass 1 and zero damping, and nothing here reads the
+            true mass or damping afterwards.
+        uncertain_joints: Joints whose viscous damping is unknown (a parameter each).
+
+    Raises:
+        ModelError: The model has a feature outside the declared form (see
+            :func:`iclsafe.mjcf.check_supported`), or an uncertain joint does not exist.
+    """
+
+    def __init__(self, model: mujoco.MjModel, uncertain_joints: Sequence[str]) -> None:
+        if isinstance(uncertain_joints, str):
+            uncertain_joints = [uncertain_joints]
+        mjcf.check_supported(model, uncertain_joints)
+        nominal = copy.deepcopy(model)
+        mujoco.mj_setTotalmass(nominal, 1.0)
+        nominal.dof_damping[:] = 0.0
+        data = mujoco.MjData(nominal)
+        mujoco.mj_setConst(nominal, data)  # refresh cached inertia (dof_M0, subtree masses)
+        self.model = nominal
+        self.data = data
+        self.uncertain_joints = tuple(uncertain_joints)
+        self._dofs = mjcf.uncertain_dofs(nominal, uncertain_joints)
+        self.theta_names = ("mass", *(f"damping_{j}" for j in self.uncertain_joints))
+        self.dt = float(nominal.opt.timestep)
+        self.n_inputs = int(nominal.nu)
+        self.n_equations = int(nominal.nv)
+        self.input_names = tuple(mjcf.names(nominal, mujoco.mjtObj.mjOBJ_ACTUATOR, nominal.nu))
+        self.B = mjcf.actuation_matrix(nominal)
+        self._B_pinv = np.linalg.pinv(self.B)
+        limited = nominal.actuator_ctrllimited.astype(bool)
+        self.u_lower = np.where(limited, nominal.actuator_ctrlrange[:, 0], -np.inf)
+        self.u_upper = np.where(limited, nominal.actuator_ctrlrange[:, 1], np.inf)
+        self._implicit_damping = not (int(nominal.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP))
+        nv, p = nominal.nv, len(self.theta_names)
+        self._v = np.zeros(nv)
+        self._Y = np.zeros((nv, p))
+        self._Mdv = np.zeros(nv)
+        self._tau = np.zeros(nv)
+        self._damp_rows = self._dofs
+        self._damp_cols = np.arange(1, p)
+
+    # ----------------------------------------------------------------- state
+    def update(self, q: NDArray[np.float64], v: NDArray[np.float64], t: float) -> None:
+        d = self.data
+        d.qpos[:] = q
+        d.qvel[:] = v
+        self._v[:] = v
+        mujoco.mj_fwdPosition(self.model, d)
+        mujoco.mj_fwdVelocity(self.model, d)
+
+    def configuration_names(self) -> tuple[str, ...]:
+        return tuple(mjcf.joint_names(self.model))
+
+    def mass_matrix(self) -> NDArray[np.float64]:
+        """Dense ``Mbar(q)`` at the last update, shape ``(nv, nv)``."""
+        M = np.zeros((self.model.nv, self.model.nv))
+        mujoco.mj_fullM(self.model, self.data, M)
+        return M
+
+    def bias(self) -> NDArray[np.float64]:
+        """``cbar(q, qdot)`` (Coriolis, centrifugal, gravity) at the last update, shape ``(nv,)``."""
+        return self.data.qfrc_bias.copy()
+
+    # ------------------------------------------------------------- controller
+    def inverse_dynamics(self, command: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``u = B^+ (s (Mbar qddot + cbar) + D qdot)`` for commanded ``qddot``."""
+        mujoco.mj_mulM(self.model, self.data, self._tau, np.ascontiguousarray(command, dtype=float))
+        tau = theta[0] * (self._tau + self.data.qfrc_bias)
+        tau[self._dofs] += theta[1:] * self._v[self._dofs]
+        return self._B_pinv @ tau
+
+    # ------------------------------------------------------------------ rows
+    def bind(self, barrier_sets: Sequence[BarrierSet]) -> None:
+        """Check and bind the barrier sets' coordinates to this model (once, before a run)."""
+        for bset in barrier_sets:
+            if bset.coordinates is None:
+                raise ConfigurationError(
+                    f"barrier set {list(bset.names)} has no coordinates; a MuJoCo model needs e.g. "
+                    "SitePosition('site', 'xy') or JointPositions([...])"
+                )
+            bset.coordinates.bind(self.model)
+
+    def constraint_rows(self, barrier_sets: Sequence[BarrierSet]) -> ConstraintRows:
+        m, d, v = self.model, self.data, self._v
+        n_rows = sum(len(s) for s in barrier_sets)
+        dh = np.empty((n_rows, m.nv))
+        h = np.empty(n_rows)
+        psi = np.empty(n_rows)
+        drift = np.empty(n_rows)  # kappa + lambda hdot + gamma(psi)
+        points = []
+        i = 0
+        for bset in barrier_sets:
+            y, J, Jdot_v = bset.coordinates.evaluate(m, d)  # type: ignore[union-attr]
+            points.append(y)
+            Jv = J @ v
+            lam = bset.lift_gain
+            start = i
+            for barrier in bset.barriers:
+                hv, g, H = barrier.evaluate(y)
+                dh[i] = g @ J
+                hdot = float(g @ Jv)
+                h[i] = hv
+                psi[i] = hdot + lam * hv
+                drift[i] = float(g @ Jdot_v) + float(Jv @ H @ Jv) + lam * hdot
+                i += 1
+            drift[start:i] += bset.gamma(psi[start:i])
+        w = np.empty_like(dh)
+        mujoco.mj_solveM(m, d, w, dh)
+        phi = np.empty((n_rows, len(self.theta_names)))
+        phi[:, 0] = drift - w @ d.qfrc_bias
+        phi[:, 1:] = -w[:, self._dofs] * v[self._dofs]
+        return ConstraintRows(a=w @ self.B, phi=phi, c=np.zeros(n_rows), h=h, psi=psi, y=np.concatenate(points))
+
+    # ------------------------------------------------------------------- ICL
+    def icl_increment(
+        self, u: NDArray[np.float64], q_next: NDArray[np.float64], v_next: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        hstep = self.dt
+        Y = self._Y
+        mujoco.mj_mulM(self.model, self.data, self._Mdv, v_next - self._v)
+        Y[:, 0] = self._Mdv + hstep * self.data.qfrc_bias
+        v_damp = v_next if self._implicit_damping else self._v
+        Y[self._damp_rows, self._damp_cols] = hstep * v_damp[self._dofs]
+        return Y, hstep * (self.B @ u)

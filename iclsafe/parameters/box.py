@@ -1,0 +1,73 @@
+"""Axis-aligned box ``lo <= theta <= hi``."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..exceptions import ConfigurationError
+from .parameter_set import ParameterSet
+
+
+class Box(ParameterSet):
+    r"""The box :math:`\Theta = \{\theta : lo \le \theta \le hi\}`.
+
+    Support function: :math:`\sigma(\phi) = \sum_j \max(\phi_j lo_j, \phi_j hi_j)
+    = \phi^T m + |\phi|^T r` with centre ``m`` and half-widths ``r``. This is the
+    default for MuJoCo models: the mass scale enters the rows with a sign that the
+    box keeps (a ball around the origin would admit negative masses and make the
+    robust rows infeasible).
+
+    Args:
+        lower: Lower bounds, shape ``(p,)``.
+        upper: Upper bounds, shape ``(p,)``, each ``>= lower``.
+    """
+
+    def __init__(self, lower: ArrayLike, upper: ArrayLike) -> None:
+        lo = np.atleast_1d(np.asarray(lower, dtype=float))
+        hi = np.atleast_1d(np.asarray(upper, dtype=float))
+        if lo.ndim != 1 or lo.shape != hi.shape:
+            raise ConfigurationError(
+                f"Box bounds must be two vectors of equal length, got shapes {lo.shape} and {hi.shape}"
+            )
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ConfigurationError(f"Box bounds must be finite, got lower={lo.tolist()} upper={hi.tolist()}")
+        bad = np.flatnonzero(hi < lo)
+        if bad.size:
+            j = int(bad[0])
+            raise ConfigurationError(
+                f"Box bound {j}: upper={hi[j]} is below lower={lo[j]}; need lower <= upper"
+            )
+        self.lower = lo
+        self.upper = hi
+        self._mid = 0.5 * (lo + hi)
+        self._half = 0.5 * (hi - lo)
+
+    @property
+    def dim(self) -> int:
+        return int(self.lower.size)
+
+    @property
+    def norm_bound(self) -> float:
+        return float(np.linalg.norm(np.maximum(np.abs(self.lower), np.abs(self.upper))))
+
+    @property
+    def diameter(self) -> float:
+        return float(np.linalg.norm(self.upper - self.lower))
+
+    @property
+    def center(self) -> NDArray[np.float64]:
+        return self._mid.copy()
+
+    def support(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
+        return phi @ self._mid + np.abs(phi) @ self._half
+
+    def contains(self, theta: ArrayLike, tol: float = 1e-12) -> bool:
+        t = np.asarray(theta, dtype=float)
+        return bool(t.shape == self.lower.shape and np.all(t >= self.lower - tol) and np.all(t <= self.upper + tol))
+
+    def describe(self) -> str:
+        return f"Box(lower={self.lower.tolist()}, upper={self.upper.tolist()})"
+
+    def __repr__(self) -> str:
+        return self.describe()

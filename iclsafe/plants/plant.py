@@ -1,0 +1,43 @@
+"""The simulated truth a controller acts on: the extension point for simulators."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+class Plant(ABC):
+    """A system with a true (hidden) parameter vector, stepped at a fixed rate.
+
+    The closed loop only measures the state and applies inputs; the true parameters
+    are exposed by :meth:`true_theta` for evaluation (summaries, the ``oracle`` mode,
+    checking the certificate) and nothing in the controller reads them.
+
+    Attributes:
+        dt: Physics step [s].
+    """
+
+    dt: float
+
+    @property
+    @abstractmethod
+    def time(self) -> float:
+        """Simulation time [s]."""
+
+    @abstractmethod
+    def reset(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> None:
+        """Set the state and time 0."""
+
+    @abstractmethod
+    def state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Measured ``(q, v)`` (copies). The paper form has ``v`` of length 0."""
+
+    @abstractmethod
+    def step(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Apply ``u`` for one step; return the input actually applied (after actuator limits)."""
+
+    @abstractmethod
+    def true_theta(self) -> NDArray[np.float64]:
+        """The true parameters (evaluation only)."""

@@ -1,0 +1,147 @@
+"""The planar point-mass scenario: unknown mass and dampings, the paper's safe set plus a keep-out disk."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import mjcf
+from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, Parabola, SitePosition
+from ..control import ComputedTorque, EllipticSpiral
+from ..dynamics import EulerLagrangeDynamics
+from ..estimator import ICLEstimator
+from ..exceptions import ConfigurationError
+from ..filter import Mode, SafetyFilter
+from ..parameters import Box
+from ..plants import MujocoPlant
+from ..simulation import ClosedLoop
+from .scenario import MODELS_DIR, Drawing, Scenario
+
+DEFAULT_MODEL = MODELS_DIR / "point_mass.xml"
+
+
+@dataclass(frozen=True)
+class PointMassConfig:
+    """Gains and settings of the point-mass scenario (units: m, s, kg, N).
+
+    The safe set is eq. 26 with ``c = shape_c`` (two half-planes meeting at ``(0, c)``
+    above, the parabola through ``(0, -c)`` below, corners at ``(+-c, 0)``) minus a
+    keep-out disk at the centre. The reference starts inside the disk, grows over
+    ``1/growth`` seconds into an ellipse that leaves the safe set every lap.
+
+    ``Theta`` is a box: mass in [1, 3] kg, each damping in [0, 1.5] N s/m; the initial
+    estimate is its centre. With opposing barriers (the disk and a wall) a much wider
+    mass range makes the *robust* rows infeasible in the gap between them (the robust
+    filter must brake as the heaviest mass and may only push as the lightest).
+    """
+
+    site: str = "center"
+    uncertain_joints: tuple[str, ...] = ("x", "y")
+    shape_c: float = 1.0
+    disk_center: tuple[float, float] = (0.0, 0.0)
+    disk_radius: float = 0.2
+    theta_lower: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    theta_upper: tuple[float, float, float] = (3.0, 1.5, 1.5)
+    gamma_gain: float = 2.0
+    lift_gain: float = 2.0
+    window: float = 0.1
+    sample_period: float = 0.01
+    icl_gain: float = 2.0
+    kp: float = 16.0
+    kd: float = 8.0
+    reference_radii: tuple[float, float] = (1.25, 1.05)
+    reference_omega: float = 0.8
+    reference_growth: float = 0.1
+    initial_q: tuple[float, float] = (0.0, 0.45)
+    theta_hat_0: tuple[float, float, float] | None = None  # default: centre of the box
+
+
+def point_mass(
+    model_path: str | Path = DEFAULT_MODEL,
+    mode: str | Mode = Mode.ICL,
+    config: PointMassConfig = PointMassConfig(),
+    *,
+    solver: str = "piqp",
+    nominal_knows_truth: bool = False,
+) -> Scenario:
+    """Build the point-mass scenario from an MJCF of the point-mass structure.
+
+    Args:
+        model_path: MJCF with slide joints ``x``, ``y``, a site ``center`` and two motors;
+            its mass and dampings are the truth (any values inside ``Theta``).
+        mode: ``icl``, ``robust`` or ``oracle``.
+        config: Gains and settings.
+        solver: QP solver (``piqp`` persistent fast path, or a qpsolvers name).
+        nominal_knows_truth: The paper's variant: the nominal controller uses the true
+            parameters (the filter still never does).
+    """
+    mode = Mode.parse(mode)
+    model = mjcf.load_model(model_path)
+    plant = MujocoPlant(model, config.uncertain_joints)
+    dynamics = EulerLagrangeDynamics(model, config.uncertain_joints)
+    theta_true = plant.true_theta()
+    theta_set = Box(config.theta_lower, config.theta_upper)
+    if not theta_set.contains(theta_true):
+        raise ConfigurationError(
+            f"the model's true parameters {dict(zip(dynamics.theta_names, theta_true.tolist()))} lie outside "
+            f"Theta={theta_set.describe()}; the guarantees need them inside (widen theta_lower/theta_upper)"
+        )
+    c = config.shape_c
+    barriers = BarrierSet(
+        barriers=[
+            HalfPlane.from_coefficients([1.0, 1.0], -c, name="upper_right"),
+            HalfPlane.from_coefficients([-1.0, 1.0], -c, name="upper_left"),
+            Parabola(c, name="parabola"),
+            KeepOutDisk(config.disk_center, config.disk_radius, name="keep_out"),
+        ],
+        coordinates=SitePosition(config.site, "xy"),
+        gamma=Linear(config.gamma_gain),
+        lift_gain=config.lift_gain,
+    )
+    reference = EllipticSpiral(
+        radii=config.reference_radii,
+        omega=config.reference_omega,
+        growth=config.reference_growth,
+        max_scale=1.0,
+    )
+    controller = ComputedTorque(reference, kp=config.kp, kd=config.kd)
+    theta_hat_0 = theta_set.center if config.theta_hat_0 is None else np.asarray(config.theta_hat_0, dtype=float)
+    estimator = ICLEstimator(
+        n_equations=dynamics.n_equations,
+        dt=dynamics.dt,
+        window=config.window,
+        sample_period=config.sample_period,
+        gain=config.icl_gain,
+        theta_hat_0=theta_hat_0,
+        parameter_set=theta_set,
+        theta_names=dynamics.theta_names,
+    )
+    safety_filter = SafetyFilter(
+        theta_set,
+        dynamics.u_lower,
+        dynamics.u_upper,
+        mode=mode,
+        theta_true=theta_true if mode is Mode.ORACLE else None,
+        solver=solver,
+    )
+    plant.reset(np.asarray(config.initial_q, dtype=float), np.zeros(2))
+    loop = ClosedLoop(
+        plant, dynamics, [barriers], controller, estimator, safety_filter,
+        nominal_theta=theta_true if nominal_knows_truth else None,
+    )
+    margin = 0.25 * c
+    drawing = Drawing(
+        lower=np.array([-c - margin, -c - margin]),
+        upper=np.array([c + margin, c + margin]),
+        reference_path=reference.path(2 * np.pi / config.reference_omega + 1.0 / config.reference_growth),
+    )
+    return Scenario(
+        name="point_mass",
+        mode=mode,
+        loop=loop,
+        theta_true=theta_true,
+        drawing=drawing,
+        parameters={**asdict(config), "model": str(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
+    )

@@ -1,0 +1,177 @@
+"""The closed loop at the physics rate: measure, nominal, filter, apply, step, learn, record."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..barriers import BarrierSet
+from ..control import NominalController
+from ..dynamics import Dynamics
+from ..estimator import ICLEstimator, steps_in
+from ..exceptions import ConfigurationError, UnsafeInitialStateError
+from ..filter import SafetyFilter
+from ..plants import Plant
+from .trace import Trace
+
+
+class TraceSink(Protocol):
+    """Receives the rows of a trace in chunks while the loop runs (e.g. a Rerun recorder)."""
+
+    def write(self, trace: Trace, start: int, stop: int) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class ClosedLoop:
+    """One plant under a nominal controller, a safety filter and an ICL estimator.
+
+    Every physics step ``k`` (time ``t_k = k dt``):
+
+    1. measure ``(q_k, v_k)``; evaluate the nominal model there;
+    2. ``u_nom`` from the nominal controller with ``theta_hat_k`` (or fixed ``nominal_theta``);
+    3. barrier rows at ``x_k``; ``u_k`` from the safety QP with ``theta_hat_k, theta_UB_k``;
+    4. apply ``u_k`` and step the plant;
+    5. feed the step's data increment to the estimator (gives ``theta_hat_{k+1}``);
+    6. write row ``k`` of the trace; every ``chunk_steps`` hand the new rows to the sink.
+
+    Args:
+        plant: The simulated truth.
+        dynamics: The controller's model of it.
+        barrier_sets: The safe set, one row per barrier.
+        controller: Nominal controller.
+        estimator: ICL estimator.
+        safety_filter: The QP filter.
+        nominal_theta: Parameters for the nominal controller; ``None`` uses the
+            current estimate (the default). The filter never sees this.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        dynamics: Dynamics,
+        barrier_sets: Sequence[BarrierSet],
+        controller: NominalController,
+        estimator: ICLEstimator,
+        safety_filter: SafetyFilter,
+        nominal_theta: ArrayLike | None = None,
+    ) -> None:
+        if abs(plant.dt - dynamics.dt) > 1e-15 or abs(estimator.dt - dynamics.dt) > 1e-15:
+            raise ConfigurationError(
+                f"plant, dynamics and estimator must share one step: got {plant.dt}, {dynamics.dt}, {estimator.dt} s"
+            )
+        if estimator.parameter_set.dim != dynamics.n_theta:
+            raise ConfigurationError(
+                f"the estimator has {estimator.parameter_set.dim} parameters, the dynamics {dynamics.n_theta} {list(dynamics.theta_names)}"
+            )
+        self.plant = plant
+        self.dynamics = dynamics
+        self.barrier_sets = tuple(barrier_sets)
+        self.controller = controller
+        self.estimator = estimator
+        self.safety_filter = safety_filter
+        self.nominal_theta = None if nominal_theta is None else np.asarray(nominal_theta, dtype=float)
+        dynamics.bind(self.barrier_sets)
+        self.barrier_names = tuple(n for s in self.barrier_sets for n in s.names)
+
+    def check_initial_state(self) -> None:
+        """Raise :class:`UnsafeInitialStateError` unless every ``h_i <= 0`` and ``psi_i <= 0`` now."""
+        q, v = self.plant.state()
+        self.dynamics.update(q, v, self.plant.time)
+        rows = self.dynamics.constraint_rows(self.barrier_sets)
+        for name, h, psi in zip(self.barrier_names, rows.h, rows.psi):
+            if h > 0.0:
+                raise UnsafeInitialStateError(
+                    f"the initial state q={q.tolist()} is outside the safe set: barrier {name!r} has h={h:.6g} > 0 "
+                    "(start where every h_i <= 0)"
+                )
+            if psi > 0.0:
+                raise UnsafeInitialStateError(
+                    f"the initial state q={q.tolist()}, v={v.tolist()} moves out of the safe set too fast: "
+                    f"barrier {name!r} has psi=hdot+lambda*h={psi:.6g} > 0 (start with psi_i <= 0, e.g. at rest)"
+                )
+
+    def run(self, duration: float, *, sink: TraceSink | None = None, chunk_steps: int = 5000) -> tuple[Trace, float]:
+        """Run for ``duration`` seconds.
+
+        Returns:
+            The trace and the loop's wall time [s]. If the run stops early with an
+            exception, the rows written so far are still handed to ``sink`` (and the
+            sink closed) before the exception propagates.
+        """
+        n = steps_in(duration, self.dynamics.dt, "duration")
+        self.check_initial_state()
+        plant, dyn, est, filt, ctrl = self.plant, self.dynamics, self.estimator, self.safety_filter, self.controller
+        sets = self.barrier_sets
+        q, v = plant.state()
+        dyn.update(q, v, plant.time)
+        rows0 = dyn.constraint_rows(sets)
+        ref0 = ctrl.compute(dyn, plant.time, q, v, est.theta_hat)[1]
+        trace = Trace.allocate(
+            n, nq=q.size, nv=v.size, n_points=rows0.y.size, n_reference=ref0.size, m=dyn.n_inputs,
+            d=rows0.h.size, p=dyn.n_theta,
+            names={
+                "barriers": self.barrier_names,
+                "theta": tuple(dyn.theta_names),
+                "inputs": tuple(dyn.input_names),
+                "q": tuple(dyn.configuration_names()),
+            },
+        )
+        dt = dyn.dt
+        fixed_theta = self.nominal_theta
+        flushed = 0
+        start = time.perf_counter()
+        try:
+            for k in range(n):
+                t = k * dt
+                dyn.update(q, v, t)
+                theta_hat = est.theta_hat
+                theta_ub = est.theta_ub
+                lambda_min = est.lambda_min
+                u_nom, ref = ctrl.compute(dyn, t, q, v, theta_hat if fixed_theta is None else fixed_theta)
+                rows = dyn.constraint_rows(sets)
+                result = filt(rows, u_nom, theta_hat, theta_ub)
+                u = plant.step(result.u)
+                q_next, v_next = plant.state()
+                Y, z = dyn.icl_increment(u, q_next, v_next)
+                est.update(Y, z)
+
+                trace.time[k] = t
+                trace.q[k] = q
+                trace.v[k] = v
+                trace.points[k] = rows.y
+                trace.reference[k] = ref
+                trace.u_nom[k] = u_nom
+                trace.u[k] = u
+                trace.h[k] = rows.h
+                trace.psi[k] = rows.psi
+                trace.theta_con[k] = result.theta_con
+                trace.slack[k] = result.slack
+                trace.theta_hat[k] = theta_hat
+                trace.theta_ub[k] = theta_ub
+                trace.lambda_min[k] = lambda_min
+                trace.active[k] = result.active
+                trace.infeasible[k] = result.infeasible
+                trace.solve_time[k] = result.solve_time
+                trace.steps = k + 1
+                q, v = q_next, v_next
+                if sink is not None and trace.steps - flushed >= chunk_steps:
+                    sink.write(trace, flushed, trace.steps)
+                    flushed = trace.steps
+        finally:
+            wall = time.perf_counter() - start
+            if sink is not None:
+                try:
+                    if trace.steps > flushed:
+                        sink.write(trace, flushed, trace.steps)
+                finally:
+                    sink.close()
+        return trace, wall
+
+    @property
+    def theta_hat_final(self) -> NDArray[np.float64]:
+        return self.estimator.theta_hat
