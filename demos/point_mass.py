@@ -14,12 +14,15 @@ from __future__ import annotations
 import argparse
 import sys
 
-from iclsafe.cli import run_demo
-from iclsafe.scenarios import POINT_MASS_MODEL, Scenario, point_mass
+from dataclasses import replace
+
+from iclsafe.cli import config_overrides, run_demo
+from iclsafe.scenarios import POINT_MASS_MODEL, PointMassConfig, Scenario, point_mass
 
 
 def build(args: argparse.Namespace, mode: str) -> Scenario:
-    return point_mass(args.model, mode=mode, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
+    config = replace(PointMassConfig(), **config_overrides(args))
+    return point_mass(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

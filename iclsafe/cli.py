@@ -34,7 +34,24 @@ def build_parser(prog: str, description: str, default_duration: float, default_m
     parser.add_argument("--summary", metavar="PATH", help="write the JSON run summary here")
     parser.add_argument("--compare", action="store_true", help="run robust, icl and oracle on the same scenario, side by side")
     parser.add_argument("--solver", default="piqp", help="QP solver: piqp (persistent, default) or any qpsolvers name")
+    tuning = parser.add_argument_group("estimator and initial state (defaults: the scenario's)")
+    tuning.add_argument("--icl-gain", type=float, metavar="K", help="adaptation gain k_CL > 0")
+    tuning.add_argument("--window", type=float, metavar="S", help="ICL integration window Delta t [s], a multiple of the physics step")
+    tuning.add_argument("--sample-period", type=float, metavar="S", help="ICL sampling period T_s [s], a multiple of the physics step")
+    tuning.add_argument("--theta-hat-0", type=float, nargs="+", metavar="V", help="initial estimate (must lie in Theta)")
+    tuning.add_argument("--initial-q", type=float, nargs="+", metavar="Q", help="initial configuration, at rest (must be in the safe set)")
     return parser
+
+
+def config_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The scenario-config fields set on the command line (``--icl-gain`` -> ``icl_gain`` ...)."""
+    fields = ("icl_gain", "window", "sample_period", "theta_hat_0", "initial_q")
+    out: dict[str, Any] = {}
+    for name in fields:
+        value = getattr(args, name, None)
+        if value is not None:
+            out[name] = tuple(value) if isinstance(value, list) else value
+    return out
 
 
 def _fmt(x: float) -> str:
@@ -124,10 +141,11 @@ def run_demo(
         add_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        if args.summary:
-            directory = Path(args.summary).parent
-            if not directory.is_dir():
-                raise ConfigurationError(f"cannot write the summary {args.summary!r}: directory {str(directory)!r} does not exist")
+        for target in (args.summary, args.rrd):
+            if target:
+                if Path(target).is_dir():
+                    raise ConfigurationError(f"{target!r} is a directory; give a file name")
+                Path(target).parent.mkdir(parents=True, exist_ok=True)
         modes = COMPARE_ORDER if args.compare else [args.mode]
         results: dict[str, RunResult] = {}
         for mode in modes:

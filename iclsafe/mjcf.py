@@ -98,7 +98,8 @@ def _possible_contacts(model: mujoco.MjModel) -> tuple[str, str] | None:
             wi, wj = int(model.body_weldid[bi]), int(model.body_weldid[bj])
             if wi == wj:
                 continue
-            if filter_parent and (
+            # MuJoCo filters parent-child pairs, except with the world body.
+            if filter_parent and wi != 0 and wj != 0 and (
                 int(model.body_weldid[model.body_parentid[wi]]) == wj or int(model.body_weldid[model.body_parentid[wj]]) == wi
             ):
                 continue

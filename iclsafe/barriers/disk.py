@@ -38,21 +38,23 @@ class KeepOutDisk(Barrier):
     def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
         return self.radius - np.linalg.norm(np.asarray(y) - self.center, axis=-1)
 
+    def _direction(self, y: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+        d = np.asarray(y, dtype=float) - self.center
+        r = float(np.sqrt(d @ d))
+        if r <= 1e-12 * self.radius:  # the centre: any direction (it is deep in the unsafe set)
+            return self._eye[0], 1e-12 * self.radius
+        return d / r, r
+
     def gradient(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        d = np.asarray(y) - self.center
-        return -d / np.linalg.norm(d)
+        return -self._direction(y)[0]
 
     def hessian(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        d = np.asarray(y) - self.center
-        r = float(np.linalg.norm(d))
-        u = d / r
-        return -(self._eye - np.outer(u, u)) / r
+        u, r = self._direction(y)
+        return (np.outer(u, u) - self._eye) / r
 
     def evaluate(self, y: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
-        d = y - self.center
-        r = float(np.sqrt(d @ d))
-        u = d / r
-        return self.radius - r, -u, (np.outer(u, u) - self._eye) / r
+        u, r = self._direction(y)
+        return self.radius - float(np.linalg.norm(np.asarray(y) - self.center)), -u, (np.outer(u, u) - self._eye) / r
 
     def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
         if self.dim != 2:

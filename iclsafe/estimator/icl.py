@@ -93,7 +93,8 @@ class ICLEstimator:
             starts here. Defaults to the diameter of ``parameter_set``.
         data_tolerance: Relative accuracy ``eps`` of each data increment:
             ``||z_k - Y_k theta|| <= eps (||z_k|| + theta_bar ||Y_k||_F)``. Round-off of the
-            simulator is ~1e-16; 0 reproduces eq. 10 exactly.
+            simulator is ~1e-16; 0 leaves only the rounding terms, so ``theta_UB``
+            then equals eq. 10 to within a few ulps until it nears the round-off floor.
         theta_names: Names of the parameters, for messages and recordings.
     """
 

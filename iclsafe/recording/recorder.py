@@ -27,6 +27,7 @@ Entities (``d`` barriers, ``m`` inputs, ``p`` parameters):
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -94,11 +95,14 @@ class RerunRecorder:
         if not path.parent.exists():
             raise ConfigurationError(f"cannot write the recording {str(path)!r}: directory {str(path.parent)!r} does not exist")
         self.path = path
+        # Write next to the target and move it into place on close, so an existing
+        # recording is only replaced by a finished (or, after an error, flushed) one.
+        self._partial = path.with_name(f".{path.name}.partial")
         self.names = names
         self.theta_true = np.asarray(theta_true, dtype=float)
         self.points_slice = points_slice
         self._stream = rr.RecordingStream(application_id="iclsafe", recording_id=None)
-        self._stream.save(str(path), default_blueprint=default_blueprint(title))
+        self._stream.save(str(self._partial), default_blueprint=default_blueprint(title))
         self._stream.send_recording_name(title)
         self._closed = False
         self._static(outline or {}, reference_path, static)
@@ -211,8 +215,9 @@ class RerunRecorder:
             scalars("/state/v", trace.v[sl])
 
     def close(self) -> None:
-        """Flush and close the file (idempotent)."""
+        """Flush and close the file, then move it to its path (idempotent)."""
         if not self._closed:
             self._stream.flush()
             self._stream.disconnect()
             self._closed = True
+            os.replace(self._partial, self.path)

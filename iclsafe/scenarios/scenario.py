@@ -64,7 +64,14 @@ class Scenario:
     extra_static: Callable[[Any], None] | None = None
 
     def run(self, duration: float, *, rrd: str | Path | None = None) -> RunResult:
-        """Run for ``duration`` seconds, recording every step to ``rrd`` if given."""
+        """Run for ``duration`` seconds, recording every step to ``rrd`` if given.
+
+        Bad settings and an unsafe initial state are reported before any file is opened.
+        """
+        from ..estimator import steps_in
+
+        steps_in(duration, self.loop.dynamics.dt, "duration")
+        self.loop.check_initial_state()
         sink = None
         if rrd is not None:
             from ..recording import RerunRecorder

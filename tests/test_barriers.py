@@ -1,0 +1,104 @@
+"""Barrier candidates: gradients and Hessians against finite differences; class-K functions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from iclsafe import ConfigurationError
+from iclsafe.barriers import Cubic, FunctionBarrier, HalfPlane, KeepOutDisk, Linear, Parabola
+
+
+def _ellipse_value(y):  # type: ignore[no-untyped-def]
+    y = np.asarray(y)
+    return (y[..., 0] / 0.8) ** 2 + (y[..., 1] / 0.5) ** 2 + 0.3 * np.sin(y[..., 0]) * y[..., 1] - 1.0
+
+
+def _ellipse_gradient(y):  # type: ignore[no-untyped-def]
+    return np.array([2 * y[0] / 0.64 + 0.3 * np.cos(y[0]) * y[1], 2 * y[1] / 0.25 + 0.3 * np.sin(y[0])])
+
+
+def _ellipse_hessian(y):  # type: ignore[no-untyped-def]
+    return np.array([[2 / 0.64 - 0.3 * np.sin(y[0]) * y[1], 0.3 * np.cos(y[0])], [0.3 * np.cos(y[0]), 2 / 0.25]])
+
+
+BARRIERS = {
+    "half_plane": HalfPlane([1.0, 2.0], 0.3),
+    "half_plane_3d": HalfPlane([0.0, 0.0, -1.0], 0.1),
+    "parabola": Parabola(5.0),
+    "disk": KeepOutDisk([0.2, -0.1], 0.4),
+    "ball_3d": KeepOutDisk([0.2, -0.1, 0.5], 0.4),
+    "function": FunctionBarrier(_ellipse_value, _ellipse_gradient, dim=2, hessian=_ellipse_hessian),
+    "function_fd_hessian": FunctionBarrier(_ellipse_value, _ellipse_gradient, dim=2),
+}
+
+
+@pytest.mark.parametrize("name", list(BARRIERS))
+def test_gradient_and_hessian_match_finite_differences(name: str) -> None:
+    barrier = BARRIERS[name]
+    rng = np.random.default_rng(7)
+    eps = 1e-6
+    for _ in range(20):
+        y = rng.uniform(-2, 2, barrier.dim)
+        g, H = barrier.gradient(y), barrier.hessian(y)
+        I = np.eye(barrier.dim)
+        g_fd = np.array([(barrier.value(y + eps * e) - barrier.value(y - eps * e)) / (2 * eps) for e in I])
+        H_fd = np.array([(barrier.gradient(y + eps * e) - barrier.gradient(y - eps * e)) / (2 * eps) for e in I]).T
+        np.testing.assert_allclose(g, g_fd, rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(H, H_fd, rtol=1e-5, atol=1e-5)
+        value, g2, H2 = barrier.evaluate(y)
+        assert value == pytest.approx(float(barrier.value(y)), abs=1e-14)
+        np.testing.assert_allclose(g2, g, atol=1e-14)
+        np.testing.assert_allclose(H2, H, atol=1e-6)
+
+
+def test_value_broadcasts_over_points() -> None:
+    pts = np.random.default_rng(0).uniform(-1, 1, (5, 7, 2))
+    for name in ("half_plane", "parabola", "disk", "function"):
+        b = BARRIERS[name]
+        values = b.value(pts)
+        assert values.shape == (5, 7)
+        assert values[2, 3] == pytest.approx(float(b.value(pts[2, 3])))
+
+
+def test_paper_half_plane_coefficients_keep_the_zero_set() -> None:
+    """eq. 26 row 1, x1 + x2 - c <= 0, as a unit-normal half-plane: same sign everywhere, distance scaling."""
+    c = 5.0
+    b = HalfPlane.from_coefficients([1.0, 1.0], -c)
+    for y in np.random.default_rng(1).uniform(-10, 10, (50, 2)):
+        raw = y[0] + y[1] - c
+        assert float(b.value(y)) == pytest.approx(raw / np.sqrt(2.0))
+
+
+def test_keep_out_disk_is_signed_distance() -> None:
+    disk = KeepOutDisk([1.0, 1.0], 0.5)
+    assert float(disk.value(np.array([1.0, 1.0]))) == pytest.approx(0.5)
+    assert float(disk.value(np.array([2.5, 1.0]))) == pytest.approx(-1.0)
+
+
+def test_class_k_functions() -> None:
+    s = np.linspace(-2, 2, 41)
+    for gamma in (Linear(3.0), Cubic(0.5)):
+        values = gamma(s)
+        assert gamma(np.array([0.0]))[0] == 0.0
+        assert np.all(np.diff(values) >= 0) and np.all(np.diff(values)[np.abs(s[1:]) > 0.2] > 0)
+        assert np.all(values[s > 0] > 0) and np.all(values[s < 0] < 0)
+    assert Cubic(0.5)(np.array([2.0]))[0] == pytest.approx(4.0)
+    with pytest.raises(ConfigurationError, match="Linear gain must be positive"):
+        Linear(0.0)
+    with pytest.raises(ConfigurationError, match="Cubic gain must be positive"):
+        Cubic(-1.0)
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: HalfPlane([0.0, 0.0], 1.0), "non-zero"),
+        (lambda: Parabola(0.0), "positive"),
+        (lambda: KeepOutDisk([0.0, 0.0], -1.0), "radius must be positive"),
+        (lambda: FunctionBarrier(1.0, _ellipse_gradient, dim=2), "must be callables"),  # type: ignore[arg-type]
+    ],
+)
+def test_bad_barrier_parameters(make, message: str) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ConfigurationError, match=message):
+        make()

@@ -1,0 +1,161 @@
+"""The ICL estimator: exact discretisation, the certificate of Lemma 1, convergence, validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from iclsafe import ConfigurationError
+from iclsafe.estimator import ICLEstimator
+from iclsafe.parameters import Ball, Box
+from iclsafe.scenarios import point_mass
+
+
+def make_estimator(**kw):  # type: ignore[no-untyped-def]
+    args = dict(
+        n_equations=2, dt=1e-3, window=0.02, sample_period=0.005, gain=5.0,
+        theta_hat_0=[2.0, 1.0, 1.0], parameter_set=Box([0.5, 0.0, 0.0], [4.0, 2.0, 2.0]),
+    )
+    args.update(kw)
+    return ICLEstimator(**args)
+
+
+def synthetic_increments(rng: np.random.Generator, n: int, theta: np.ndarray, n_eq: int = 2):  # type: ignore[no-untyped-def]
+    """Exact data z_k = Y_k theta from smooth random regressors."""
+    t = np.arange(n) * 1e-3
+    freqs = rng.uniform(0.5, 3.0, size=(n_eq, theta.size))
+    phases = rng.uniform(0, 2 * np.pi, size=(n_eq, theta.size))
+    Y = 1e-2 * np.sin(freqs[None] * t[:, None, None] * 2 * np.pi + phases[None])
+    z = np.einsum("kij,j->ki", Y, theta)
+    return Y, z
+
+
+def test_certificate_holds_at_every_step_and_lambda_min_is_monotone() -> None:
+    rng = np.random.default_rng(3)
+    theta = np.array([1.7, 0.4, 1.3])
+    est = make_estimator()
+    Y, z = synthetic_increments(rng, 8000, theta)
+    lam_prev, errors, bounds = 0.0, [], []
+    for k in range(len(Y)):
+        errors.append(np.linalg.norm(theta - est.theta_hat))
+        bounds.append(est.theta_ub)
+        est.update(Y[k], z[k])
+        assert est.lambda_min >= lam_prev
+        lam_prev = est.lambda_min
+    errors, bounds = np.array(errors), np.array(bounds)
+    assert np.all(errors <= bounds), f"certificate fails at {np.flatnonzero(errors > bounds)[:5]}"
+    assert bounds[0] == pytest.approx(Box([0.5, 0.0, 0.0], [4.0, 2.0, 2.0]).diameter)
+    assert est.lambda_min > 0
+    assert errors[-1] <= 1e-9 * errors[0]  # converged
+    assert np.linalg.norm(theta - est.theta_hat) <= est.theta_ub
+
+
+def test_theta_ub_is_eq10_until_the_round_off_floor() -> None:
+    """With data_tolerance=0 the certificate is vartheta_bar * exp(-k_CL * sum lambda_min dt) (eq. 10)."""
+    rng = np.random.default_rng(4)
+    theta = np.array([1.0, 0.5, 0.7])
+    est = make_estimator(data_tolerance=0.0, gain=0.5)
+    Y, z = synthetic_increments(rng, 3000, theta)
+    integral = 0.0
+    for k in range(len(Y)):
+        expected = est.vartheta_bar * np.exp(-est.gain * integral)
+        # Only rounding terms (~1e-13 per step) separate the two.
+        assert expected <= est.theta_ub <= expected + 1e-9
+        integral += est.lambda_min * est.dt
+        est.update(Y[k], z[k])
+    assert est.theta_ub < 0.5 * est.vartheta_bar  # it did decay
+
+
+def test_update_is_the_exact_solution_of_eq7() -> None:
+    """One step equals a fine RK4 integration of theta_hat' = k (r - S theta_hat) (a second implementation)."""
+    rng = np.random.default_rng(5)
+    theta = np.array([1.2, 0.3, 1.8])
+    est = make_estimator(gain=40.0)
+    Y, z = synthetic_increments(rng, 400, theta)
+    for k in range(len(Y)):
+        est.update(Y[k], z[k])
+    S, r, k_cl = est.gram, est.moment, est.gain
+    x = est.theta_hat
+    f = lambda th: k_cl * (r - S @ th)  # noqa: E731
+    h = est.dt / 2000
+    y = x.copy()
+    for _ in range(2000):
+        a = f(y); b = f(y + h / 2 * a); c = f(y + h / 2 * b); d = f(y + h * c)  # noqa: E702
+        y = y + h / 6 * (a + 2 * b + 2 * c + d)
+    est.update(np.zeros((2, 3)), np.zeros(2))  # no new sample this step: pure propagation
+    np.testing.assert_allclose(est.theta_hat, y, rtol=1e-10, atol=1e-12)
+
+
+def test_stiff_gain_is_stable() -> None:
+    """k_CL lambda_max dt far above 2 (explicit Euler would diverge) still converges monotonically."""
+    rng = np.random.default_rng(6)
+    theta = np.array([2.5, 1.5, 0.2])
+    est = make_estimator(gain=1e9)
+    Y, z = synthetic_increments(rng, 3000, theta)
+    previous = np.inf
+    for k in range(len(Y)):
+        est.update(Y[k], z[k])
+        err = np.linalg.norm(theta - est.theta_hat)
+        assert err <= previous * (1 + 1e-12) + 1e-13
+        previous = err
+    assert previous < 1e-9
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    gain=st.floats(0.1, 1e4),
+    theta=st.tuples(st.floats(0.6, 3.9), st.floats(0.0, 2.0), st.floats(0.0, 2.0)),
+)
+def test_certificate_property(seed: int, gain: float, theta: tuple[float, float, float]) -> None:
+    rng = np.random.default_rng(seed)
+    th = np.array(theta)
+    est = make_estimator(gain=gain)
+    Y, z = synthetic_increments(rng, 1500, th)
+    for k in range(len(Y)):
+        assert np.linalg.norm(th - est.theta_hat) <= est.theta_ub
+        est.update(Y[k], z[k])
+    assert np.linalg.norm(th - est.theta_hat) <= est.theta_ub
+
+
+def test_closed_loop_certificate_and_convergence() -> None:
+    """On the MuJoCo point mass: ||theta_tilde_k|| <= theta_UB_k at every step, lambda_min monotone, theta_hat -> theta."""
+    scenario = point_mass()
+    result = scenario.run(20.0)
+    trace = result.trace
+    error = trace.theta_error(scenario.theta_true)
+    assert np.all(error <= trace.theta_ub[: trace.steps])
+    assert np.all(np.diff(trace.lambda_min[: trace.steps]) >= 0)
+    assert result.summary.theta_error_final <= 1e-6 * result.summary.theta_error_initial
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (dict(gain=0.0), "gain (k_CL) must be positive"),
+        (dict(gain=-1.0), "gain (k_CL) must be positive"),
+        (dict(window=0.0), "window (Delta t) must be positive"),
+        (dict(window=-0.5), "window (Delta t) must be positive"),
+        (dict(window=0.0105), "not a whole number of physics steps"),
+        (dict(sample_period=0.0), "sample_period (T_s) must be positive"),
+        (dict(dt=0.0), "dt must be positive"),
+        (dict(theta_hat_0=[9.0, 1.0, 1.0]), "theta_hat_0=[9.0, 1.0, 1.0] lies outside Theta"),
+        (dict(theta_hat_0=[1.0, 1.0]), "theta_hat_0 must have shape (3,)"),
+        (dict(vartheta_bar=0.0), "vartheta_bar must be positive"),
+        (dict(data_tolerance=-1.0), "data_tolerance must be >= 0"),
+    ],
+)
+def test_bad_settings_are_named(change: dict, message: str) -> None:
+    with pytest.raises(ConfigurationError) as err:
+        make_estimator(**change)
+    assert message in str(err.value)
+
+
+def test_ball_parameter_set() -> None:
+    ball = Ball(radius=11.0, center=[5.0, 10.0, 15.0, 20.0])
+    assert ball.diameter == 22.0
+    assert ball.contains([5.0, 10.0, 15.0, 31.0]) and not ball.contains([5.0, 10.0, 15.0, 31.1])
+    phi = np.array([[1.0, -2.0, 0.5, 0.0]])
+    assert ball.support(phi)[0] == pytest.approx(phi[0] @ ball.center + 11.0 * np.linalg.norm(phi))

@@ -1,0 +1,161 @@
+"""The safety filter: soundness of theta_con, the QP against closed forms, infeasibility handling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from iclsafe import ConfigurationError, NoSolutionFound
+from iclsafe.dynamics import ConstraintRows
+from iclsafe.filter import SafetyFilter, icl_bound, oracle_bound, robust_bound
+from iclsafe.parameters import Ball, Box
+from iclsafe.scenarios import point_mass
+
+BOX = Box([1.0, 0.0, 0.0], [3.0, 1.5, 1.5])
+
+
+def rows(a, phi=None, c=None):  # type: ignore[no-untyped-def]
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    d = a.shape[0]
+    phi = np.zeros((d, 3)) if phi is None else np.atleast_2d(phi)
+    c = np.zeros(d) if c is None else np.asarray(c, dtype=float)
+    return ConstraintRows(a=a, phi=phi, c=c, h=np.zeros(d), psi=np.zeros(d), y=np.zeros(2))
+
+
+def unit_direction(rng: np.random.Generator, p: int) -> np.ndarray:
+    v = rng.normal(size=p)
+    return v / np.linalg.norm(v)
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), ub=st.floats(0.0, 5.0), d=st.integers(1, 6))
+def test_theta_con_is_sound_for_every_theta_it_cannot_exclude(seed: int, ub: float, d: int) -> None:
+    """theta_con_i >= phi_i^T theta for theta_true and any theta in Theta within theta_UB of theta_hat."""
+    rng = np.random.default_rng(seed)
+    phi = rng.normal(scale=rng.uniform(0.1, 10.0), size=(d, 3))
+    theta_true = rng.uniform(BOX.lower, BOX.upper)
+    theta_hat = theta_true + ub * rng.uniform(0, 1) * unit_direction(rng, 3)  # consistent: ||theta_true - theta_hat|| <= ub
+    bound = icl_bound(phi, BOX, theta_hat, ub)
+    candidates = [theta_true] + [
+        theta_hat + ub * rng.uniform(0, 1) ** (1 / 3) * unit_direction(rng, 3) for _ in range(200)
+    ]
+    candidates = [t for t in candidates if BOX.contains(t)]
+    assert candidates, "theta_true is always a candidate"
+    for theta in candidates:
+        assert np.all(phi @ theta <= bound + 1e-9 * (1 + np.abs(phi @ theta)))
+    # and the bound is never worse than the robust one, and equals phi theta at ub = 0
+    assert np.all(bound <= robust_bound(phi, BOX) + 1e-12)
+    np.testing.assert_allclose(icl_bound(phi, BOX, theta_true, 0.0), np.minimum(phi @ theta_true, robust_bound(phi, BOX)))
+
+
+def test_robust_bound_is_the_support_function() -> None:
+    rng = np.random.default_rng(2)
+    phi = rng.normal(size=(5, 3))
+    corners = np.array([[a, b, c] for a in BOX.lower[:1].tolist() + BOX.upper[:1].tolist()
+                        for b in (BOX.lower[1], BOX.upper[1]) for c in (BOX.lower[2], BOX.upper[2])])
+    np.testing.assert_allclose(robust_bound(phi, BOX), (phi @ corners.T).max(axis=1))
+    ball = Ball(43.0, dim=3)
+    np.testing.assert_allclose(ball.support(phi), 43.0 * np.linalg.norm(phi, axis=1))
+    np.testing.assert_allclose(oracle_bound(phi, np.array([1.0, 2.0, 3.0])), phi @ [1.0, 2.0, 3.0])
+
+
+@pytest.mark.parametrize("solver", ["piqp", "qpsolvers:piqp"])
+def test_one_row_qp_is_the_closed_form_projection(solver: str) -> None:
+    """min ||u - u_nom||^2 s.t. a^T u <= b is u_nom - max(0, a^T u_nom - b) a / ||a||^2."""
+    rng = np.random.default_rng(3)
+    filt = SafetyFilter(BOX, [-np.inf] * 3, [np.inf] * 3, mode="oracle", theta_true=[2.0, 1.0, 1.0], solver=solver)
+    for _ in range(100):
+        a = rng.normal(size=3)
+        u_nom = rng.normal(scale=3.0, size=3)
+        c = rng.normal()
+        b = -c  # phi = 0, so theta_con = 0 and the row is a u + c <= 0
+        result = filt(rows(a, c=[c]), u_nom, np.zeros(3), 0.0)
+        expected = u_nom - max(0.0, a @ u_nom - b) / (a @ a) * a
+        np.testing.assert_allclose(result.u, expected, atol=1e-6)
+        assert result.active == (a @ u_nom > b + 1e-6)
+        assert not result.infeasible
+
+
+def test_box_only_qp_clips_the_nominal() -> None:
+    filt = SafetyFilter(BOX, [-1.0, -1.0], [1.0, 1.0], mode="robust")
+    result = filt(rows([[0.0, 0.0]]), np.array([3.0, -0.5]), BOX.center, 1.0)
+    np.testing.assert_allclose(result.u, [1.0, -0.5], atol=1e-7)
+    assert not result.active  # clipping to the actuator limits is not a filter intervention
+
+
+def test_persistent_piqp_and_qpsolvers_agree_on_random_qps() -> None:
+    rng = np.random.default_rng(4)
+    fast = SafetyFilter(BOX, [-5.0] * 2, [5.0] * 2, mode="icl", solver="piqp")
+    slow = SafetyFilter(BOX, [-5.0] * 2, [5.0] * 2, mode="icl", solver="qpsolvers:piqp")
+    for _ in range(100):
+        r = rows(rng.normal(size=(4, 2)), phi=rng.normal(size=(4, 3)))
+        u_nom = rng.normal(scale=4.0, size=2)
+        theta_hat, ub = rng.uniform(BOX.lower, BOX.upper), rng.uniform(0, 1)
+        a, b = fast(r, u_nom, theta_hat, ub), slow(r, u_nom, theta_hat, ub)
+        assert a.infeasible == b.infeasible
+        np.testing.assert_allclose(a.u, b.u, atol=1e-5)
+        if not a.infeasible:
+            problem = fast.build(r, u_nom, theta_hat, ub)
+            assert problem.violation(a.u) <= 1e-7
+
+
+def test_rows_with_no_common_solution_are_relaxed_and_reported() -> None:
+    """u1 <= -1 and -u1 <= -1 cannot both hold: the relaxed QP is applied, both rows get slack."""
+    filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust")
+    r = rows([[1.0, 0.0], [-1.0, 0.0]], c=[1.0, 1.0])
+    result = filt(r, np.array([0.3, 2.0]), BOX.center, 1.0)
+    assert result.infeasible
+    assert np.all(result.slack > 0.5)  # each row needs ~1 of slack (total violation 2 split evenly)
+    assert result.slack.sum() == pytest.approx(2.0, abs=1e-4)
+    assert result.u[0] == pytest.approx(0.0, abs=1e-4)  # the least-violating compromise
+    assert result.u[1] == pytest.approx(2.0, abs=1e-4)  # untouched direction keeps the nominal
+    assert np.all(np.abs(result.u) <= 10.0)
+
+
+def test_infeasible_can_raise_with_the_problem() -> None:
+    filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", on_infeasible="raise")
+    r = rows([[1.0, 0.0], [-1.0, 0.0]], c=[1.0, 1.0])
+    with pytest.raises(NoSolutionFound) as err:
+        filt(r, np.array([0.3, 2.0]), BOX.center, 1.0)
+    assert err.value.problem.G.shape == (2, 2)
+    assert "no solution" in str(err.value)
+
+
+def test_actuator_limits_make_a_row_infeasible() -> None:
+    """a^T u <= -30 with |u| <= 10: infeasible only because of the limits; relaxed u sits on the limit."""
+    filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust")
+    result = filt(rows([[1.0, 1.0]], c=[30.0]), np.zeros(2), BOX.center, 1.0)
+    assert result.infeasible
+    np.testing.assert_allclose(result.u, [-10.0, -10.0], atol=1e-5)
+    assert result.slack[0] == pytest.approx(10.0, abs=1e-4)
+
+
+def test_filter_settings_are_validated() -> None:
+    with pytest.raises(ConfigurationError, match="mode 'fast' is not one of"):
+        SafetyFilter(BOX, [-1.0], [1.0], mode="fast")
+    with pytest.raises(ConfigurationError, match="needs theta_true"):
+        SafetyFilter(BOX, [-1.0], [1.0], mode="oracle")
+    with pytest.raises(ConfigurationError, match="not installed"):
+        SafetyFilter(BOX, [-1.0], [1.0], solver="no_such_solver")
+    with pytest.raises(ConfigurationError, match="on_infeasible"):
+        SafetyFilter(BOX, [-1.0], [1.0], on_infeasible="ignore")
+
+
+def test_closed_loop_bounds_are_sound_and_the_applied_input_satisfies_the_true_rows() -> None:
+    """Replaying a real run: theta_con_k >= phi_k^T theta_true, and a_k^T u_k + phi_k^T theta_true <= 0."""
+    scenario = point_mass(mode="icl")
+    trace = scenario.run(12.0).trace
+    loop = scenario.loop
+    theta = scenario.theta_true
+    checked = 0
+    for k in range(0, trace.steps, 7):
+        loop.dynamics.update(trace.q[k], trace.v[k], trace.time[k])
+        r = loop.dynamics.constraint_rows(loop.barrier_sets)
+        np.testing.assert_allclose(r.h, trace.h[k])
+        true_term = r.phi @ theta
+        assert np.all(trace.theta_con[k] >= true_term - 1e-9 * (1 + np.abs(true_term)))
+        assert np.all(r.a @ trace.u[k] + true_term <= 1e-6 * (1 + np.abs(true_term)))
+        checked += 1
+    assert checked > 1000 and not np.any(trace.infeasible[: trace.steps])

@@ -1,0 +1,73 @@
+"""The ICL data equation holds to round-off in discrete time (design section 2)."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+from models import POINT_MASS_3D, TWO_LINK
+
+from conftest import MODELS
+from iclsafe import mjcf
+from iclsafe.dynamics import EulerLagrangeDynamics
+from iclsafe.plants import MujocoPlant
+
+CASES = [
+    ("point_mass", (MODELS / "point_mass.xml").read_text(), ["x", "y"]),
+    ("point_mass_3d_gravity", POINT_MASS_3D, ["x", "y", "z"]),
+    ("two_link_gravity", TWO_LINK, ["shoulder", "elbow"]),
+]
+
+
+@pytest.mark.parametrize(("name", "xml", "joints"), CASES, ids=[c[0] for c in CASES])
+def test_one_step_identity_residual(name: str, xml: str, joints: list[str]) -> None:
+    """z_k - Y_k theta_true <= 1e-9 for random states and inputs, on models with and without gravity."""
+    model = mjcf.load_model(xml, is_xml=True)
+    plant = MujocoPlant(model, joints)
+    dynamics = EulerLagrangeDynamics(model, joints)
+    theta = plant.true_theta()
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(300):
+        q = rng.uniform(-1.5, 1.5, model.nq)
+        v = rng.uniform(-3.0, 3.0, model.nv)
+        u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
+        plant.reset(q, v)
+        dynamics.update(q, v, 0.0)
+        applied = plant.step(u)
+        Y, z = dynamics.icl_increment(applied, *plant.state())
+        worst = max(worst, float(np.max(np.abs(Y @ theta - z))))
+    assert worst <= 1e-9, f"{name}: residual {worst:.3e}"
+    assert worst > 0.0 or name == "point_mass"  # the comparison is real, not vacuous
+
+
+@pytest.mark.parametrize(("name", "xml", "joints"), CASES, ids=[c[0] for c in CASES])
+def test_identity_matches_mujoco_discrete_inverse(name: str, xml: str, joints: list[str]) -> None:
+    """Y_k theta / h equals MuJoCo's own discrete inverse dynamics (mj_inverse + invdiscrete) on the truth.
+
+    Two implementations of the same identity: ours from the nominal model and theta,
+    MuJoCo's from the true model.
+    """
+    model = mjcf.load_model(xml, is_xml=True)
+    plant = MujocoPlant(model, joints)
+    dynamics = EulerLagrangeDynamics(model, joints)
+    theta = plant.true_theta()
+    inverse_model = mjcf.load_model(xml, is_xml=True)
+    inverse_model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_INVDISCRETE)
+    inverse_data = mujoco.MjData(inverse_model)
+    rng = np.random.default_rng(1)
+    h = model.opt.timestep
+    for _ in range(50):
+        q = rng.uniform(-1.5, 1.5, model.nq)
+        v = rng.uniform(-3.0, 3.0, model.nv)
+        u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
+        plant.reset(q, v)
+        dynamics.update(q, v, 0.0)
+        applied = plant.step(u)
+        q1, v1 = plant.state()
+        Y, _ = dynamics.icl_increment(applied, q1, v1)
+        inverse_data.qpos[:] = q
+        inverse_data.qvel[:] = v
+        inverse_data.qacc[:] = (v1 - v) / h
+        mujoco.mj_inverse(inverse_model, inverse_data)
+        np.testing.assert_allclose(Y @ theta / h, inverse_data.qfrc_inverse, rtol=1e-8, atol=1e-8)

@@ -1,0 +1,70 @@
+"""Recordings: every physics step present, values equal to the run's, valid .rrd files."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from iclsafe import UnsafeInitialStateError
+from iclsafe.recording import read_columns
+from iclsafe.scenarios import PointMassConfig, point_mass
+
+
+def rerun_cli() -> str:
+    candidate = Path(sys.executable).parent / "rerun"
+    return str(candidate) if candidate.exists() else (shutil.which("rerun") or "rerun")
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    path = tmp_path_factory.mktemp("rec") / "pm.rrd"
+    scenario = point_mass(mode="icl")
+    result = scenario.run(3.0, rrd=path)
+    return path, scenario, result
+
+
+def test_every_step_is_recorded_with_the_in_memory_values(recorded) -> None:  # type: ignore[no-untyped-def]
+    path, scenario, result = recorded
+    trace = result.trace
+    n = trace.steps
+    entities = ["/barriers/h", "/barriers/psi", "/estimate/bound", "/control/u", "/control/u_nom", "/estimate/lambda_min"]
+    cols = read_columns(path, entities)
+    np.testing.assert_array_equal(cols["index"], np.arange(n))
+    np.testing.assert_array_equal(cols["/barriers/h"], trace.h[:n])
+    np.testing.assert_array_equal(cols["/barriers/psi"], trace.psi[:n])
+    np.testing.assert_array_equal(cols["/control/u"], trace.u[:n])
+    np.testing.assert_array_equal(cols["/control/u_nom"], trace.u_nom[:n])
+    bound = np.column_stack([trace.theta_error(scenario.theta_true), trace.theta_ub[:n]])
+    np.testing.assert_array_equal(cols["/estimate/bound"], bound)
+    np.testing.assert_array_equal(cols["/estimate/lambda_min"][:, 0], trace.lambda_min[:n])
+    assert result.summary.recording == str(path)
+
+
+def test_sim_time_timeline_matches(recorded) -> None:  # type: ignore[no-untyped-def]
+    path, _, result = recorded
+    cols = read_columns(path, ["/barriers/max_h"], index="sim_time")
+    seconds = cols["index"].astype("timedelta64[ns]").astype(np.int64) * 1e-9
+    np.testing.assert_allclose(seconds, result.trace.time[: result.trace.steps], atol=1e-9)
+    np.testing.assert_array_equal(cols["/barriers/max_h"][:, 0], result.trace.max_barrier())
+
+
+def test_rrd_verify_passes(recorded) -> None:  # type: ignore[no-untyped-def]
+    path, _, _ = recorded
+    out = subprocess.run([rerun_cli(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "verified without error" in (out.stdout + out.stderr)
+
+
+def test_a_failing_start_leaves_an_existing_recording_untouched(tmp_path: Path) -> None:
+    path = tmp_path / "keep.rrd"
+    path.write_bytes(b"previous recording")
+    scenario = point_mass(config=replace(PointMassConfig(), initial_q=(0.0, 0.05)))
+    with pytest.raises(UnsafeInitialStateError, match="keep_out"):
+        scenario.run(1.0, rrd=path)
+    assert path.read_bytes() == b"previous recording"
