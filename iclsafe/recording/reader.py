@@ -18,7 +18,8 @@ def read_columns(path: str | Path, entities: list[str], index: str = "step") -> 
     with rr.server.Server(datasets={"ds": [str(path)]}) as server:
         client = server.client()  # keep client and dataset alive while reading
         dataset = client.get_dataset("ds")
-        frame = dataset.reader(index=index).to_pandas()
+        selection = dataset.filter_contents(list(entities))  # static geometry would repeat on every row
+        frame = selection.reader(index=index).to_pandas()
     frame = frame.sort_values(index)
     out: dict[str, NDArray[np.float64]] = {"index": frame[index].to_numpy()}
     for entity in entities:
