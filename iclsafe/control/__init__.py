@@ -2,6 +2,7 @@
 
 from .computed_torque import ComputedTorque
 from .controller import NominalController
+from .first_order_tracking import FirstOrderTracking
 from .reference import EllipticSpiral, Reference, ReferenceSample
 
-__all__ = ["ComputedTorque", "EllipticSpiral", "NominalController", "Reference", "ReferenceSample"]
+__all__ = ["ComputedTorque", "EllipticSpiral", "FirstOrderTracking", "NominalController", "Reference", "ReferenceSample"]

@@ -2,6 +2,7 @@
 
 from .dynamics import Dynamics
 from .euler_lagrange import EulerLagrangeDynamics
+from .regressor_form import RegressorDynamics, RegressorModel
 from .rows import ConstraintRows
 
-__all__ = ["ConstraintRows", "Dynamics", "EulerLagrangeDynamics"]
+__all__ = ["ConstraintRows", "Dynamics", "EulerLagrangeDynamics", "RegressorDynamics", "RegressorModel"]

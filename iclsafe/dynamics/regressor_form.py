@@ -1,0 +1,144 @@
+r"""The paper's form, ``xdot = Y(x, t) theta + g(x) u`` (eq. 1), stepped by explicit Euler.
+
+**ICL data.** With ``x_{k+1} = x_k + h (Y(x_k, t_k) theta + g(x_k) u_k)`` the increment
+``z_k = x_{k+1} - x_k - h g(x_k) u_k`` equals ``Y_k theta`` with ``Y_k = h Y(x_k, t_k)``
+exactly (to round-off): the windowed sums are the Riemann sums of eq. 5 and 6 taken the way
+the plant is stepped.
+
+**Barrier rows (relative degree 1, eq. 16).** For each ``B_i(x)``:
+``a_i = g^T dB_i``, ``phi_i = Y^T dB_i``, ``c_i = gamma(B_i)``, so that
+``a_i^T u + phi_i^T theta + c_i = dB_i^T xdot + gamma(B_i) <= 0`` is eq. 12.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..barriers import BarrierSet
+from ..exceptions import ConfigurationError
+from .dynamics import Dynamics
+from .rows import ConstraintRows
+
+Regressor = Callable[[NDArray[np.float64], float], NDArray[np.float64]]
+InputMatrix = Callable[[NDArray[np.float64]], NDArray[np.float64]]
+
+
+@dataclass(frozen=True)
+class RegressorModel:
+    """The known structure of ``xdot = Y(x, t) theta + g(x) u``.
+
+    Attributes:
+        regressor: ``Y(x, t)``, returns shape ``(n, p)``.
+        input_matrix: ``g(x)``, returns shape ``(n, m)``.
+        n_states, n_inputs, n_theta: ``n``, ``m``, ``p``.
+        theta_names: Names of the parameters (default ``theta_1..theta_p``).
+        state_names: Names of the states (default ``x_1..x_n``).
+    """
+
+    regressor: Regressor
+    input_matrix: InputMatrix
+    n_states: int
+    n_inputs: int
+    n_theta: int
+    theta_names: tuple[str, ...] = ()
+    state_names: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.theta_names:
+            object.__setattr__(self, "theta_names", tuple(f"theta_{j + 1}" for j in range(self.n_theta)))
+        if not self.state_names:
+            object.__setattr__(self, "state_names", tuple(f"x_{j + 1}" for j in range(self.n_states)))
+        if len(self.theta_names) != self.n_theta or len(self.state_names) != self.n_states:
+            raise ConfigurationError("theta_names / state_names do not match n_theta / n_states")
+
+    def evaluate(self, x: NDArray[np.float64], t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(Y(x, t), g(x))``, checked for shape."""
+        Y = np.asarray(self.regressor(x, t), dtype=float)
+        g = np.asarray(self.input_matrix(x), dtype=float)
+        if Y.shape != (self.n_states, self.n_theta) or g.shape != (self.n_states, self.n_inputs):
+            raise ConfigurationError(
+                f"Y(x, t) has shape {Y.shape} and g(x) {g.shape}; expected ({self.n_states}, {self.n_theta}) "
+                f"and ({self.n_states}, {self.n_inputs})"
+            )
+        return Y, g
+
+
+class RegressorDynamics(Dynamics):
+    """The controller's model of a paper-form plant: ``Y``, ``g`` known, ``theta`` not.
+
+    Args:
+        model: The known structure.
+        dt: Physics step [s] (the plant's Euler step).
+        u_lower, u_upper: Input limits, shape ``(m,)`` (default unlimited, as in the paper).
+    """
+
+    def __init__(
+        self,
+        model: RegressorModel,
+        dt: float,
+        u_lower: Sequence[float] | None = None,
+        u_upper: Sequence[float] | None = None,
+    ) -> None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ConfigurationError(f"dt must be positive and finite, got {dt!r}")
+        self.structure = model
+        self.dt = float(dt)
+        self.theta_names = model.theta_names
+        self.n_inputs = model.n_inputs
+        self.n_equations = model.n_states
+        self.input_names = tuple(f"u_{j + 1}" for j in range(model.n_inputs))
+        self.u_lower = np.full(model.n_inputs, -np.inf) if u_lower is None else np.asarray(u_lower, dtype=float)
+        self.u_upper = np.full(model.n_inputs, np.inf) if u_upper is None else np.asarray(u_upper, dtype=float)
+        self._x = np.zeros(model.n_states)
+        self._Y = np.zeros((model.n_states, model.n_theta))
+        self._g = np.zeros((model.n_states, model.n_inputs))
+
+    def update(self, q: NDArray[np.float64], v: NDArray[np.float64], t: float) -> None:
+        self._x = np.asarray(q, dtype=float)
+        self._Y, self._g = self.structure.evaluate(self._x, t)
+        self._g_pinv = np.linalg.pinv(self._g)
+
+    def configuration_names(self) -> tuple[str, ...]:
+        return self.structure.state_names
+
+    def inverse_dynamics(self, command: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``u = g^+ (xdot_cmd - Y theta)``."""
+        return self._g_pinv @ (command - self._Y @ theta)
+
+    def bind(self, barrier_sets: Sequence[BarrierSet]) -> None:
+        for bset in barrier_sets:
+            if bset.coordinates is not None:
+                raise ConfigurationError(
+                    f"barrier set {list(bset.names)}: the paper form writes barriers in the state itself; "
+                    "leave coordinates=None"
+                )
+            if bset.barriers[0].dim != self.structure.n_states:
+                raise ConfigurationError(
+                    f"barrier set {list(bset.names)} has dimension {bset.barriers[0].dim}, the state {self.structure.n_states}"
+                )
+
+    def constraint_rows(self, barrier_sets: Sequence[BarrierSet]) -> ConstraintRows:
+        x = self._x
+        n_rows = sum(len(s) for s in barrier_sets)
+        grad = np.empty((n_rows, x.size))
+        B = np.empty(n_rows)
+        c = np.empty(n_rows)
+        i = 0
+        for bset in barrier_sets:
+            start = i
+            for barrier in bset.barriers:
+                B[i] = float(barrier.value(x))
+                grad[i] = barrier.gradient(x)
+                i += 1
+            c[start:i] = bset.gamma(B[start:i])
+        return ConstraintRows(a=grad @ self._g, phi=grad @ self._Y, c=c, h=B, psi=B.copy(), y=x.copy())
+
+    def icl_increment(
+        self, u: NDArray[np.float64], q_next: NDArray[np.float64], v_next: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        h = self.dt
+        return h * self._Y, q_next - self._x - h * (self._g @ u)

@@ -1,0 +1,123 @@
+"""The seed paper's Section VI example (eq. 24-26), through the same estimator and filter."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..barriers import BarrierSet, Cubic, HalfPlane, Parabola
+from ..control import EllipticSpiral, FirstOrderTracking
+from ..dynamics import RegressorDynamics, RegressorModel
+from ..estimator import ICLEstimator
+from ..exceptions import ConfigurationError
+from ..filter import Mode, SafetyFilter
+from ..parameters import Ball
+from ..plants import EulerPlant
+from ..simulation import ClosedLoop
+from .scenario import Drawing, Scenario
+
+
+def paper_regressor(x: NDArray[np.float64], t: float) -> NDArray[np.float64]:
+    """``Y(x, t)`` of eq. 24, shape ``(2, 4)``."""
+    x1, x2 = float(x[0]), float(x[1])
+    return np.array([[x1 * x1, np.sin(x2), 0.0, 0.0], [0.0, x2 * np.sin(t), x1, x1 * x2]])
+
+
+_EYE2 = np.eye(2)
+
+
+def identity_input(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``g(x) = I`` (eq. 24)."""
+    return _EYE2
+
+
+PAPER_MODEL = RegressorModel(paper_regressor, identity_input, n_states=2, n_inputs=2, n_theta=4)
+
+
+@dataclass(frozen=True)
+class PaperExampleConfig:
+    """Settings of the Section VI example.
+
+    Given by the paper: ``theta = [5, 10, 15, 20]``, ``c = 5``, ``gamma_i = K_b B_i^3``,
+    ``theta_bar = 43``, ``vartheta_bar = 22``, ``x_d = 0.27 t [2 cos t, sin t]``, the
+    nominal eq. 25 knowing ``theta``. Not given, chosen here: ``K``, ``K_b``, ``k_CL``,
+    ``Delta t``, ``T_s``, ``theta_hat_0`` and ``x(0)``.
+    """
+
+    theta_true: tuple[float, float, float, float] = (5.0, 10.0, 15.0, 20.0)
+    c: float = 5.0
+    theta_bar: float = 43.0
+    vartheta_bar: float = 22.0
+    tracking_gain: float = 5.0
+    barrier_gain: float = 200.0
+    icl_gain: float = 0.05
+    window: float = 0.25
+    sample_period: float = 0.05
+    theta_hat_0: tuple[float, float, float, float] = (10.0, 10.0, 10.0, 10.0)
+    initial_q: tuple[float, float] = (0.0, 0.0)
+    dt: float = 0.001
+
+
+def paper_example(
+    mode: str | Mode = Mode.ICL,
+    config: PaperExampleConfig = PaperExampleConfig(),
+    *,
+    solver: str = "piqp",
+    nominal_knows_truth: bool = True,
+) -> Scenario:
+    """Build the paper's example. The nominal controller knows theta (as in the paper) unless told otherwise."""
+    mode = Mode.parse(mode)
+    theta_true = np.asarray(config.theta_true, dtype=float)
+    theta_set = Ball(config.theta_bar, dim=4)
+    theta_hat_0 = np.asarray(config.theta_hat_0, dtype=float)
+    if not theta_set.contains(theta_true):
+        raise ConfigurationError(f"theta_true={theta_true.tolist()} has norm above theta_bar={config.theta_bar}")
+    if theta_hat_0.shape == (4,) and np.linalg.norm(theta_hat_0 - theta_true) > config.vartheta_bar:
+        raise ConfigurationError(
+            f"theta_hat_0={theta_hat_0.tolist()} is {np.linalg.norm(theta_hat_0 - theta_true):.4g} from the true "
+            f"parameters, more than vartheta_bar={config.vartheta_bar}: Assumption 1 needs theta_hat_0 in Theta "
+            "(within vartheta_bar of every member)"
+        )
+    plant = EulerPlant(PAPER_MODEL, theta_true, config.dt)
+    dynamics = RegressorDynamics(PAPER_MODEL, config.dt)
+    c = config.c
+    barriers = BarrierSet(
+        barriers=[
+            HalfPlane.from_coefficients([1.0, 1.0], -c, name="B1", normalize=False),
+            HalfPlane.from_coefficients([-1.0, 1.0], -c, name="B2", normalize=False),
+            Parabola(c, name="B3"),
+        ],
+        gamma=Cubic(config.barrier_gain),
+    )
+    reference = EllipticSpiral(radii=(2.0, 1.0), omega=1.0, growth=0.27)
+    controller = FirstOrderTracking(reference, config.tracking_gain)
+    estimator = ICLEstimator(
+        n_equations=2,
+        dt=config.dt,
+        window=config.window,
+        sample_period=config.sample_period,
+        gain=config.icl_gain,
+        theta_hat_0=theta_hat_0,
+        parameter_set=theta_set,
+        vartheta_bar=config.vartheta_bar,
+        theta_names=PAPER_MODEL.theta_names,
+    )
+    safety_filter = SafetyFilter(
+        theta_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
+        theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver,
+    )
+    plant.reset(np.asarray(config.initial_q, dtype=float))
+    loop = ClosedLoop(
+        plant, dynamics, [barriers], controller, estimator, safety_filter,
+        nominal_theta=theta_true if nominal_knows_truth else None,
+    )
+    drawing = Drawing(
+        lower=np.array([-1.4 * c, -1.4 * c]), upper=np.array([1.4 * c, 1.4 * c]),
+        reference_path=reference.path(30.0, 3000), axis_names=("x_1", "x_2"),
+    )
+    return Scenario(
+        name="paper_example", mode=mode, loop=loop, theta_true=theta_true, drawing=drawing,
+        parameters={**asdict(config), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
+    )
