@@ -7,6 +7,7 @@ from .coordinates import Coordinates, JointPositions, SitePosition
 from .disk import KeepOutDisk
 from .function import FunctionBarrier
 from .half_plane import HalfPlane
+from .joint_limits import joint_limit_barriers
 from .parabola import Parabola
 
 __all__ = [
@@ -22,4 +23,5 @@ __all__ = [
     "Linear",
     "Parabola",
     "SitePosition",
+    "joint_limit_barriers",
 ]

@@ -27,12 +27,20 @@ class BarrierSet:
         gamma: Extended class-K function of the row condition.
         lift_gain: ``lambda > 0`` of the relative-degree-2 lifting
             ``psi = hdot + lambda h`` [1/s]; unused for the paper form.
+        margin: ``delta >= 0`` [units of ``h``]: the rows keep ``h_i + delta <= 0``, while
+            summaries and recordings report ``h_i`` itself. The rows are the
+            continuous-time conditions sampled at the physics rate; between samples the
+            state moves along nonlinear kinematics, which lets ``h`` creep by
+            ``O(dt * |qdot^T d2h qdot| / lambda)`` while the state slides along a boundary
+            (about 1.5e-5 m on the two-link arm at 1 ms). A margin a few times that keeps
+            ``h_i <= 0`` at every physics step; 0 for linear coordinates (the point mass).
     """
 
     barriers: Sequence[Barrier]
     coordinates: Coordinates | None = None
     gamma: ClassK = field(default_factory=lambda: Linear(1.0))
     lift_gain: float = 1.0
+    margin: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "barriers", tuple(self.barriers))
@@ -47,6 +55,8 @@ class BarrierSet:
             )
         if not (isinstance(self.lift_gain, (int, float)) and np.isfinite(self.lift_gain) and self.lift_gain > 0):
             raise ConfigurationError(f"lift_gain must be positive and finite, got {self.lift_gain!r}")
+        if not (isinstance(self.margin, (int, float)) and np.isfinite(self.margin) and self.margin >= 0):
+            raise ConfigurationError(f"margin must be >= 0 and finite, got {self.margin!r}")
 
     @property
     def names(self) -> tuple[str, ...]:

@@ -4,5 +4,6 @@ from .computed_torque import ComputedTorque
 from .controller import NominalController
 from .first_order_tracking import FirstOrderTracking
 from .reference import EllipticSpiral, Reference, ReferenceSample
+from .task_space import TaskSpaceComputedTorque
 
-__all__ = ["ComputedTorque", "EllipticSpiral", "FirstOrderTracking", "NominalController", "Reference", "ReferenceSample"]
+__all__ = ["ComputedTorque", "EllipticSpiral", "FirstOrderTracking", "NominalController", "Reference", "ReferenceSample", "TaskSpaceComputedTorque"]

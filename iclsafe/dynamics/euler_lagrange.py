@@ -144,13 +144,14 @@ class EulerLagrangeDynamics(Dynamics):
             points.append(y)
             Jv = J @ v
             lam = bset.lift_gain
+            margin = bset.margin
             start = i
             for barrier in bset.barriers:
                 hv, g, H = barrier.evaluate(y)
                 dh[i] = g @ J
                 hdot = float(g @ Jv)
                 h[i] = hv
-                psi[i] = hdot + lam * hv
+                psi[i] = hdot + lam * (hv + margin)
                 drift[i] = float(g @ Jdot_v) + float(Jv @ H @ Jv) + lam * hdot
                 i += 1
             drift[start:i] += bset.gamma(psi[start:i])

@@ -6,7 +6,7 @@ exactly (to round-off): the windowed sums are the Riemann sums of eq. 5 and 6 ta
 the plant is stepped.
 
 **Barrier rows (relative degree 1, eq. 16).** For each ``B_i(x)``:
-``a_i = g^T dB_i``, ``phi_i = Y^T dB_i``, ``c_i = gamma(B_i)``, so that
+``a_i = g^T dB_i``, ``phi_i = Y^T dB_i``, ``c_i = gamma(B_i + margin)``, so that
 ``a_i^T u + phi_i^T theta + c_i = dB_i^T xdot + gamma(B_i) <= 0`` is eq. 12.
 """
 
@@ -134,8 +134,9 @@ class RegressorDynamics(Dynamics):
                 B[i] = float(barrier.value(x))
                 grad[i] = barrier.gradient(x)
                 i += 1
-            c[start:i] = bset.gamma(B[start:i])
-        return ConstraintRows(a=grad @ self._g, phi=grad @ self._Y, c=c, h=B, psi=B.copy(), y=x.copy())
+            c[start:i] = bset.gamma(B[start:i] + bset.margin)
+        psi = B + np.concatenate([np.full(len(s), s.margin) for s in barrier_sets])
+        return ConstraintRows(a=grad @ self._g, phi=grad @ self._Y, c=c, h=B, psi=psi, y=x.copy())
 
     def icl_increment(
         self, u: NDArray[np.float64], q_next: NDArray[np.float64], v_next: NDArray[np.float64]

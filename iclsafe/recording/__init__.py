@@ -2,6 +2,7 @@
 
 from .blueprint import default_blueprint
 from .reader import read_columns
-from .recorder import RerunRecorder, safe_set_outline
+from .mujoco_geometry import MujocoGeometry
+from .recorder import RerunRecorder, barrier_surfaces, safe_set_outline
 
-__all__ = ["RerunRecorder", "default_blueprint", "read_columns", "safe_set_outline"]
+__all__ = ["MujocoGeometry", "RerunRecorder", "barrier_surfaces", "default_blueprint", "read_columns", "safe_set_outline"]

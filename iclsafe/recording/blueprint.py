@@ -2,18 +2,38 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+import numpy as np
 import rerun.blueprint as rrb
 
+if TYPE_CHECKING:
+    from ..scenarios import Drawing
 
-def default_blueprint(title: str) -> rrb.Blueprint:
-    """Phase portrait with the safe-set boundary | barriers, certificate, estimates, inputs, filter."""
+
+def default_blueprint(title: str, drawing: "Drawing") -> rrb.Blueprint:
+    """World view (model, trail, safe set) | barriers, certificate, estimates, inputs, filter.
+
+    The world camera looks straight at the drawing plane (from above for ``xy``,
+    from ``-y`` for ``xz``), so the trail reads as the paper's phase portrait.
+    """
     trail = rrb.VisibleTimeRange(
         "sim_time", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
     )
+    center2 = 0.5 * (drawing.lower + drawing.upper)
+    span = float(np.max(drawing.upper - drawing.lower))
+    target = drawing.embed(center2[None])[0]
+    a0, a1 = ("xyz".index(a) for a in drawing.plane)
+    out = np.zeros(3)
+    out[3 - a0 - a1] = 1.0
+    if drawing.plane == "xz":
+        out = -out  # look from -y, with z up
+    up = np.zeros(3)
+    up[a1] = 1.0
     world = rrb.Spatial3DView(
         origin="/world",
         name=f"{title}: trajectory and safe set",
-        eye_controls=rrb.EyeControls3D(position=(0.0, -0.01, 6.0), look_target=(0.0, 0.0, 0.0), eye_up=(0.0, 1.0, 0.0)),
+        eye_controls=rrb.EyeControls3D(position=tuple(target + 2.2 * span * out), look_target=tuple(target), eye_up=tuple(up)),
         time_ranges=[trail],
     )
     return rrb.Blueprint(

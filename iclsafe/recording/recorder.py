@@ -9,8 +9,10 @@ Entities (``d`` barriers, ``m`` inputs, ``p`` parameters):
 
 =============================  =============================================
 ``/world/safe_set/<barrier>``  zero level of each barrier, masked by the others (static)
+``/world/barrier_surfaces/..`` half-planes and disks extruded out of the drawing plane (static)
+``/world/model/<body>/<geom>`` the MJCF's geoms; ``/world/model/<body>`` their pose per step
 ``/world/reference_path``      the reference over the run (static)
-``/world/position``            planar position at each step (``z = 0``)
+``/world/position``            the barrier coordinates at each step (the trail)
 ``/world/reference``           position reference at each step
 ``/barriers/h``                ``h_i``, ``(d,)`` per step; ``/barriers/max_h`` their max
 ``/barriers/psi``              ``psi_i`` (the function each row keeps <= 0)
@@ -28,7 +30,6 @@ Entities (``d`` barriers, ``m`` inputs, ``p`` parameters):
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -36,10 +37,11 @@ import numpy as np
 import rerun as rr
 from numpy.typing import NDArray
 
-from ..barriers import BarrierSet
+from ..barriers import BarrierSet, HalfPlane, KeepOutDisk
 from ..exceptions import ConfigurationError
 from ..simulation.trace import Trace
 from .blueprint import default_blueprint
+from .mujoco_geometry import MujocoGeometry
 
 if TYPE_CHECKING:
     from ..scenarios import Drawing, Scenario
@@ -47,6 +49,7 @@ if TYPE_CHECKING:
 _BOUNDARY_COLOR = (255, 140, 0)
 _PATH_COLOR = (60, 170, 60)
 _POSITION_COLOR = (40, 90, 220)
+_SURFACE_COLOR = (255, 140, 0, 70)
 
 
 def safe_set_outline(bset: BarrierSet, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> dict[str, list[NDArray[np.float64]]]:
@@ -63,6 +66,50 @@ def safe_set_outline(bset: BarrierSet, lower: NDArray[np.float64], upper: NDArra
     return out
 
 
+def _rotation_quaternion(columns: NDArray[np.float64]) -> rr.Quaternion:
+    """Rerun quaternion of the rotation whose matrix has these columns."""
+    import mujoco
+
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(columns).reshape(9))
+    return rr.Quaternion(xyzw=[quat[1], quat[2], quat[3], quat[0]])
+
+
+def barrier_surfaces(bset: BarrierSet, drawing: "Drawing", depth: float) -> dict[str, Any]:
+    """Half-planes as thin boxes and keep-out disks as cylinders, extruded ``+-depth`` out of the drawing plane."""
+    out: dict[str, Any] = {}
+    a0, a1 = ("xyz".index(a) for a in drawing.plane)
+    normal_axis = np.zeros(3)
+    normal_axis[3 - a0 - a1] = 1.0
+    for barrier in bset.barriers:
+        if isinstance(barrier, HalfPlane) and barrier.dim == 2:
+            for run in barrier.boundary(drawing.lower, drawing.upper):
+                ends = drawing.embed(run[[0, -1]])
+                tangent = ends[1] - ends[0]
+                length = float(np.linalg.norm(tangent))
+                if length == 0.0:
+                    continue
+                t = tangent / length
+                n = np.cross(normal_axis, t)
+                frame = np.column_stack([t, n, normal_axis])
+                if np.linalg.det(frame) < 0:
+                    frame[:, 1] *= -1
+                out[barrier.name] = rr.Boxes3D(
+                    half_sizes=[[length / 2, 1e-3, depth]], centers=[ends.mean(axis=0)],
+                    quaternions=[_rotation_quaternion(frame)], colors=[_SURFACE_COLOR], fill_mode=rr.components.FillMode.Solid,
+                )
+        elif isinstance(barrier, KeepOutDisk) and barrier.dim == 2:
+            center = drawing.embed(barrier.center[None])[0]
+            z = normal_axis
+            x = drawing.embed(np.array([[1.0, 0.0]]))[0]
+            frame = np.column_stack([x, np.cross(z, x), z])
+            out[barrier.name] = rr.Cylinders3D(
+                lengths=[2 * depth], radii=[barrier.radius], centers=[center],
+                quaternions=[_rotation_quaternion(frame)], colors=[_SURFACE_COLOR], fill_mode=rr.components.FillMode.Solid,
+            )
+    return out
+
+
 class RerunRecorder:
     """Writes trace rows to an ``.rrd`` file as they are produced.
 
@@ -71,10 +118,9 @@ class RerunRecorder:
         names: ``Trace.names`` (barriers, theta, inputs, q).
         theta_true: True parameters, to plot the estimate against (evaluation only).
         title: Shown in the viewer.
-        outline: Static polylines of the safe-set boundary, name -> list of ``(n, 2)``.
-        reference_path: Static polyline of the reference, ``(n, 2)``.
-        points_slice: Entries of ``Trace.points`` that are the planar position.
-        static: Extra callables ``f(recording_stream)`` that log static content.
+        drawing: How the barrier coordinates map into the 3-D world view (``None``: x-y plane).
+        planar_set: The barrier set drawn in the world view (outline and surfaces).
+        geometry: The MJCF model to draw and move, if any.
     """
 
     def __init__(
@@ -84,11 +130,12 @@ class RerunRecorder:
         names: dict[str, tuple[str, ...]],
         theta_true: NDArray[np.float64],
         title: str = "iclsafe",
-        outline: dict[str, list[NDArray[np.float64]]] | None = None,
-        reference_path: NDArray[np.float64] | None = None,
-        points_slice: slice = slice(0, 2),
-        static: Sequence[Callable[[rr.RecordingStream], None]] = (),
+        drawing: "Drawing | None" = None,
+        planar_set: BarrierSet | None = None,
+        geometry: MujocoGeometry | None = None,
     ) -> None:
+        from ..scenarios.scenario import Drawing
+
         path = Path(path)
         if path.is_dir():
             raise ConfigurationError(f"recording path {str(path)!r} is a directory; give a file name such as run.rrd")
@@ -100,24 +147,27 @@ class RerunRecorder:
         self._partial = path.with_name(f".{path.name}.partial")
         self.names = names
         self.theta_true = np.asarray(theta_true, dtype=float)
-        self.points_slice = points_slice
+        self.drawing = drawing or Drawing(lower=np.array([-1.0, -1.0]), upper=np.array([1.0, 1.0]))
+        self.geometry = geometry
         self._stream = rr.RecordingStream(application_id="iclsafe", recording_id=None)
-        self._stream.save(str(self._partial), default_blueprint=default_blueprint(title))
+        self._stream.save(str(self._partial), default_blueprint=default_blueprint(title, self.drawing))
         self._stream.send_recording_name(title)
         self._closed = False
-        self._static(outline or {}, reference_path, static)
+        self._static(planar_set)
 
     @classmethod
     def for_scenario(cls, scenario: "Scenario", path: str | Path) -> "RerunRecorder":
-        """A recorder laid out for ``scenario`` (its safe set outline and reference)."""
+        """A recorder laid out for ``scenario``: its safe set, reference and (MuJoCo) model."""
+        from ..plants import MujocoPlant
+
         drawing: Drawing = scenario.drawing
         loop = scenario.loop
-        outline: dict[str, list[NDArray[np.float64]]] = {}
+        planar_set = None
         offset = 0
         for bset in loop.barrier_sets:
             k = bset.barriers[0].dim
             if k == 2 and offset == drawing.points_slice.start:
-                outline.update(safe_set_outline(bset, drawing.lower, drawing.upper))
+                planar_set = bset
             offset += k
         names = {
             "barriers": loop.barrier_names,
@@ -125,33 +175,37 @@ class RerunRecorder:
             "inputs": tuple(loop.dynamics.input_names),
             "q": tuple(loop.dynamics.configuration_names()),
         }
+        plant = loop.plant
         return cls(
             path,
             names=names,
             theta_true=scenario.theta_true,
             title=f"{scenario.name} ({scenario.mode.value})",
-            outline=outline,
-            reference_path=drawing.reference_path,
-            points_slice=drawing.points_slice,
-            static=[scenario.extra_static] if scenario.extra_static is not None else [],
+            drawing=drawing,
+            planar_set=planar_set,
+            geometry=MujocoGeometry(plant.model) if isinstance(plant, MujocoPlant) else None,
         )
 
     # ---------------------------------------------------------------- static
-    def _static(
-        self,
-        outline: dict[str, list[NDArray[np.float64]]],
-        reference_path: NDArray[np.float64] | None,
-        static: Sequence[Callable[[rr.RecordingStream], None]],
-    ) -> None:
-        s = self._stream
+    def _static(self, planar_set: BarrierSet | None) -> None:
+        s, drawing = self._stream, self.drawing
         s.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        for name, runs in outline.items():
-            if runs:
-                strips = [np.column_stack([r, np.zeros(len(r))]) for r in runs]
-                s.log(f"/world/safe_set/{name}", rr.LineStrips3D(strips, colors=_BOUNDARY_COLOR, radii=0.006), static=True)
-        if reference_path is not None:
-            path3 = np.column_stack([reference_path[:, :2], np.zeros(len(reference_path))])
-            s.log("/world/reference_path", rr.LineStrips3D([path3], colors=_PATH_COLOR, radii=0.002), static=True)
+        if planar_set is not None:
+            for name, runs in safe_set_outline(planar_set, drawing.lower, drawing.upper).items():
+                if runs:
+                    strips = [drawing.embed(r) for r in runs]
+                    s.log(f"/world/safe_set/{name}", rr.LineStrips3D(strips, colors=_BOUNDARY_COLOR, radii=0.004), static=True)
+            if drawing.surface_depth > 0:
+                for name, archetype in barrier_surfaces(planar_set, drawing, drawing.surface_depth).items():
+                    s.log(f"/world/barrier_surfaces/{name}", archetype, static=True)
+        if drawing.reference_path is not None:
+            s.log(
+                "/world/reference_path",
+                rr.LineStrips3D([drawing.embed(drawing.reference_path)], colors=_PATH_COLOR, radii=0.002),
+                static=True,
+            )
+        if self.geometry is not None:
+            self.geometry.log_static(s)
         b, th, u = self.names["barriers"], self.names["theta"], self.names["inputs"]
         s.log("/barriers/h", rr.SeriesLines(names=[f"h[{n}]" for n in b]), static=True)
         s.log("/barriers/psi", rr.SeriesLines(names=[f"psi[{n}]" for n in b]), static=True)
@@ -164,8 +218,6 @@ class RerunRecorder:
             s.log(entity, rr.SeriesLines(names=["||theta_tilde||", "theta_UB"]), static=True)
         s.log("/filter/slack", rr.SeriesLines(names=[f"slack[{n}]" for n in b]), static=True)
         s.log("/filter/theta_con", rr.SeriesLines(names=[f"theta_con[{n}]" for n in b]), static=True)
-        for fn in static:
-            fn(s)
 
     # ----------------------------------------------------------------- rows
     def write(self, trace: Trace, start: int, stop: int) -> None:
@@ -183,14 +235,12 @@ class RerunRecorder:
         def scalars(entity: str, values: Any) -> None:
             s.send_columns(entity, indexes=idx, columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
 
-        planar = trace.points[sl, self.points_slice]
-        zeros = np.zeros((n, 1))
-        s.send_columns("/world/position", indexes=idx, columns=rr.Points3D.columns(positions=np.hstack([planar, zeros])))
-        if trace.reference.shape[1] >= 2:
-            s.send_columns(
-                "/world/reference", indexes=idx,
-                columns=rr.Points3D.columns(positions=np.hstack([trace.reference[sl, :2], zeros])),
-            )
+        embed = self.drawing.embed
+        s.send_columns("/world/position", indexes=idx, columns=rr.Points3D.columns(positions=embed(trace.points[sl, self.drawing.points_slice])))
+        if trace.reference.shape[1] == 2:
+            s.send_columns("/world/reference", indexes=idx, columns=rr.Points3D.columns(positions=embed(trace.reference[sl])))
+        if self.geometry is not None:
+            self.geometry.send_poses(s, trace.q[sl], idx)
         scalars("/barriers/h", trace.h[sl])
         scalars("/barriers/max_h", trace.h[sl].max(axis=1))
         scalars("/barriers/psi", trace.psi[sl])
@@ -202,8 +252,7 @@ class RerunRecorder:
         error = np.linalg.norm(theta_hat - self.theta_true, axis=1)
         bound = np.column_stack([error, trace.theta_ub[sl]])
         scalars("/estimate/bound", bound)
-        with np.errstate(divide="ignore"):
-            scalars("/estimate/log10_bound", np.log10(np.maximum(bound, 1e-300)))
+        scalars("/estimate/log10_bound", np.log10(np.maximum(bound, 1e-300)))
         scalars("/estimate/lambda_min", trace.lambda_min[sl])
         scalars("/filter/active", trace.active[sl].astype(float))
         scalars("/filter/infeasible", trace.infeasible[sl].astype(float))

@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .. import mjcf
 from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, Parabola, SitePosition
 from ..control import ComputedTorque, EllipticSpiral
-from ..dynamics import EulerLagrangeDynamics
-from ..estimator import ICLEstimator
-from ..exceptions import ConfigurationError
-from ..filter import Mode, SafetyFilter
+from ..filter import Mode
 from ..parameters import Box
-from ..plants import MujocoPlant
-from ..simulation import ClosedLoop
+from .mujoco_scenario import EstimatorSettings, mujoco_scenario
 from .scenario import MODELS_DIR, Drawing, Scenario
 
 DEFAULT_MODEL = MODELS_DIR / "point_mass.xml"
@@ -77,17 +72,6 @@ def point_mass(
         nominal_knows_truth: The paper's variant: the nominal controller uses the true
             parameters (the filter still never does).
     """
-    mode = Mode.parse(mode)
-    model = mjcf.load_model(model_path)
-    plant = MujocoPlant(model, config.uncertain_joints)
-    dynamics = EulerLagrangeDynamics(model, config.uncertain_joints)
-    theta_true = plant.true_theta()
-    theta_set = Box(config.theta_lower, config.theta_upper)
-    if not theta_set.contains(theta_true):
-        raise ConfigurationError(
-            f"the model's true parameters {dict(zip(dynamics.theta_names, theta_true.tolist()))} lie outside "
-            f"Theta={theta_set.describe()}; the guarantees need them inside (widen theta_lower/theta_upper)"
-        )
     c = config.shape_c
     barriers = BarrierSet(
         barriers=[
@@ -106,42 +90,26 @@ def point_mass(
         growth=config.reference_growth,
         max_scale=1.0,
     )
-    controller = ComputedTorque(reference, kp=config.kp, kd=config.kd)
-    theta_hat_0 = theta_set.center if config.theta_hat_0 is None else np.asarray(config.theta_hat_0, dtype=float)
-    estimator = ICLEstimator(
-        n_equations=dynamics.n_equations,
-        dt=dynamics.dt,
-        window=config.window,
-        sample_period=config.sample_period,
-        gain=config.icl_gain,
-        theta_hat_0=theta_hat_0,
-        parameter_set=theta_set,
-        theta_names=dynamics.theta_names,
-    )
-    safety_filter = SafetyFilter(
-        theta_set,
-        dynamics.u_lower,
-        dynamics.u_upper,
-        mode=mode,
-        theta_true=theta_true if mode is Mode.ORACLE else None,
-        solver=solver,
-    )
-    plant.reset(np.asarray(config.initial_q, dtype=float), np.zeros(2))
-    loop = ClosedLoop(
-        plant, dynamics, [barriers], controller, estimator, safety_filter,
-        nominal_theta=theta_true if nominal_knows_truth else None,
-    )
     margin = 0.25 * c
     drawing = Drawing(
         lower=np.array([-c - margin, -c - margin]),
         upper=np.array([c + margin, c + margin]),
         reference_path=reference.path(2 * np.pi / config.reference_omega + 1.0 / config.reference_growth),
     )
-    return Scenario(
-        name="point_mass",
+    return mujoco_scenario(
+        "point_mass",
+        model_path,
+        config.uncertain_joints,
+        [barriers],
+        ComputedTorque(reference, kp=config.kp, kd=config.kd),
+        Box(config.theta_lower, config.theta_upper),
         mode=mode,
-        loop=loop,
-        theta_true=theta_true,
+        initial_q=config.initial_q,
+        estimator=EstimatorSettings(
+            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, theta_hat_0=config.theta_hat_0
+        ),
+        solver=solver,
+        nominal_knows_truth=nominal_knows_truth,
         drawing=drawing,
         parameters={**asdict(config), "model": str(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )

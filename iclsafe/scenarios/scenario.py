@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +24,8 @@ class Drawing:
         points_slice: Which entries of ``Trace.points`` are the planar position.
         reference_path: Positions of the reference over the run, shape ``(n, 2)``.
         axis_names: Labels of the two planar axes.
+        plane: The world axes the planar coordinates lie in (``"xy"`` or ``"xz"``), for the 3-D view.
+        surface_depth: Half-depth [m] of the barrier surfaces drawn out of the plane (0: outlines only).
     """
 
     lower: NDArray[np.float64]
@@ -31,6 +33,14 @@ class Drawing:
     points_slice: slice = field(default_factory=lambda: slice(0, 2))
     reference_path: NDArray[np.float64] | None = None
     axis_names: tuple[str, str] = ("x", "y")
+    plane: str = "xy"
+    surface_depth: float = 0.0
+
+    def embed(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Planar points ``(n, 2)`` as world points ``(n, 3)`` in :attr:`plane`."""
+        out = np.zeros((len(points), 3))
+        out[:, ["xyz".index(a) for a in self.plane]] = points[:, :2]
+        return out
 
 
 @dataclass
@@ -52,7 +62,6 @@ class Scenario:
         theta_true: True parameters (evaluation only).
         drawing: 2-D drawing information for the recording.
         parameters: The gains and settings used, for reports.
-        make_sink: Optional factory of extra recording content (e.g. a 3-D view).
     """
 
     name: str
@@ -61,7 +70,6 @@ class Scenario:
     theta_true: NDArray[np.float64]
     drawing: Drawing
     parameters: dict[str, Any] = field(default_factory=dict)
-    extra_static: Callable[[Any], None] | None = None
 
     def run(self, duration: float, *, rrd: str | Path | None = None) -> RunResult:
         """Run for ``duration`` seconds, recording every step to ``rrd`` if given.

@@ -13,7 +13,7 @@ from ..barriers import BarrierSet
 from ..control import NominalController
 from ..dynamics import Dynamics
 from ..estimator import ICLEstimator, steps_in
-from ..exceptions import ConfigurationError, UnsafeInitialStateError
+from ..exceptions import ConfigurationError, ModelError, UnsafeInitialStateError
 from ..filter import SafetyFilter
 from ..plants import Plant
 from .trace import Trace
@@ -79,12 +79,23 @@ class ClosedLoop:
         self.barrier_names = tuple(n for s in self.barrier_sets for n in s.names)
 
     def check_initial_state(self) -> None:
-        """Raise :class:`UnsafeInitialStateError` unless every ``h_i <= 0`` and ``psi_i <= 0`` now."""
+        """Check the start: every ``h_i + margin <= 0`` and ``psi_i <= 0``, and every row reachable by the inputs.
+
+        Raises:
+            UnsafeInitialStateError: The state is outside the safe set (names the barrier and value).
+            ModelError: A barrier's row has no input coefficient (an under-actuated direction).
+        """
         q, v = self.plant.state()
         self.dynamics.update(q, v, self.plant.time)
         rows = self.dynamics.constraint_rows(self.barrier_sets)
-        for name, h, psi in zip(self.barrier_names, rows.h, rows.psi):
-            if h > 0.0:
+        margins = [s.margin for s in self.barrier_sets for _ in s.barriers]
+        for name, h, psi, margin in zip(self.barrier_names, rows.h, rows.psi, margins):
+            if h + margin > 0.0:
+                if h <= 0.0:
+                    raise UnsafeInitialStateError(
+                        f"the initial state q={q.tolist()} is within the margin {margin:g} of barrier {name!r} "
+                        f"(h={h:.6g}; the rows keep h <= -{margin:g})"
+                    )
                 raise UnsafeInitialStateError(
                     f"the initial state q={q.tolist()} is outside the safe set: barrier {name!r} has h={h:.6g} > 0 "
                     "(start where every h_i <= 0)"
@@ -93,6 +104,15 @@ class ClosedLoop:
                 raise UnsafeInitialStateError(
                     f"the initial state q={q.tolist()}, v={v.tolist()} moves out of the safe set too fast: "
                     f"barrier {name!r} has psi=hdot+lambda*h={psi:.6g} > 0 (start with psi_i <= 0, e.g. at rest)"
+                )
+        input_size = np.linalg.norm(rows.a, axis=1)
+        for name, size in zip(self.barrier_names, input_size):
+            if size <= 1e-12 + 1e-9 * float(input_size.max()):
+                raise ModelError(
+                    f"barrier {name!r} cannot be influenced by the inputs at the initial state "
+                    f"(its input row a = B^T Mbar^-1 dh is {rows.a[self.barrier_names.index(name)].tolist()}): "
+                    "the filter could not keep it; actuate the joints it depends on, or start where its gradient "
+                    "reaches an actuated direction"
                 )
 
     def run(self, duration: float, *, sink: TraceSink | None = None, chunk_steps: int = 5000) -> tuple[Trace, float]:

@@ -1,0 +1,52 @@
+"""Computed-torque tracking of a task-space (site) reference on a MuJoCo model."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..barriers import SitePosition
+from ..dynamics import Dynamics, EulerLagrangeDynamics
+from ..exceptions import ConfigurationError
+from .controller import NominalController
+from .reference import Reference
+
+
+class TaskSpaceComputedTorque(NominalController):
+    r"""Track a site reference ``p_d(t)`` in some world axes:
+
+    .. math::
+        a = \ddot p_d + K_d(\dot p_d - J\dot q) + K_p(p_d - p),\qquad
+        \ddot q_{cmd} = J^T (J J^T + \mu^2 I)^{-1} (a - \dot J\dot q),
+
+    then ``u = B^+ [s (Mbar qddot_cmd + cbar) + D qdot]`` with the given ``theta``
+    (damped least squares keeps the command bounded near singular configurations).
+
+    Args:
+        reference: ``p_d(t)`` in the chosen axes.
+        site: Site name.
+        axes: World axes of the task, e.g. ``"xz"``.
+        kp, kd: Gains [1/s^2], [1/s].
+        damping: ``mu`` of the damped least squares [m].
+    """
+
+    def __init__(self, reference: Reference, site: str, axes: str, kp: float, kd: float, damping: float = 1e-3) -> None:
+        if not (kp > 0 and kd > 0 and damping >= 0):
+            raise ConfigurationError(f"need kp > 0, kd > 0, damping >= 0; got {kp!r}, {kd!r}, {damping!r}")
+        self.reference = reference
+        self.coordinates = SitePosition(site, axes)
+        self.kp, self.kd, self.damping = float(kp), float(kd), float(damping)
+        self._bound_to: object | None = None
+
+    def compute(self, dynamics: Dynamics, t: float, q, v, theta):  # type: ignore[no-untyped-def]
+        if not isinstance(dynamics, EulerLagrangeDynamics):
+            raise ConfigurationError("TaskSpaceComputedTorque needs a MuJoCo model (EulerLagrangeDynamics)")
+        if self._bound_to is not dynamics.model:
+            self.coordinates.bind(dynamics.model)
+            self._bound_to = dynamics.model
+        p, J, Jdot_v = self.coordinates.evaluate(dynamics.model, dynamics.data)
+        r = self.reference(t)
+        a = r.acceleration + self.kd * (r.velocity - J @ v) + self.kp * (r.position - p)
+        JJt = J @ J.T + (self.damping**2) * np.eye(J.shape[0])
+        qddot = J.T @ np.linalg.solve(JJt, a - Jdot_v)
+        return dynamics.inverse_dynamics(qddot, theta), r.position

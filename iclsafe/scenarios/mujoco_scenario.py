@@ -1,0 +1,128 @@
+"""Build a scenario from any supported MJCF: the one place that wires plant, model, estimator and filter."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .. import mjcf
+from ..barriers import BarrierSet
+from ..control import NominalController
+from ..dynamics import EulerLagrangeDynamics
+from ..estimator import ICLEstimator
+from ..exceptions import ConfigurationError
+from ..filter import Mode, SafetyFilter
+from ..parameters import ParameterSet
+from ..plants import MujocoPlant
+from ..simulation import ClosedLoop
+from .scenario import Drawing, Scenario
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """ICL settings (see :class:`~iclsafe.estimator.ICLEstimator`).
+
+    Attributes:
+        window: ``Delta t`` [s].
+        sample_period: ``T_s`` [s].
+        gain: ``k_CL``.
+        theta_hat_0: Initial estimate; ``None`` for the centre of ``Theta``.
+        data_tolerance: Relative accuracy of each data increment.
+    """
+
+    window: float = 0.1
+    sample_period: float = 0.01
+    gain: float = 1.0
+    theta_hat_0: Sequence[float] | None = None
+    data_tolerance: float = 1e-10
+
+
+def mujoco_scenario(
+    name: str,
+    model: mujoco.MjModel | str | Path,
+    uncertain_joints: Sequence[str],
+    barrier_sets: Callable[[mujoco.MjModel], Sequence[BarrierSet]] | Sequence[BarrierSet],
+    controller: NominalController,
+    parameter_set: ParameterSet,
+    *,
+    mode: str | Mode = Mode.ICL,
+    initial_q: ArrayLike,
+    initial_v: ArrayLike | None = None,
+    estimator: EstimatorSettings = EstimatorSettings(),
+    solver: str = "piqp",
+    nominal_knows_truth: bool = False,
+    drawing: Drawing | None = None,
+    parameters: dict[str, Any] | None = None,
+) -> Scenario:
+    """A :class:`Scenario` for an MJCF model under the ICL safety filter.
+
+    Args:
+        name: Scenario name (goes into the summary).
+        model: Compiled model or MJCF path; it is the truth the plant simulates.
+        uncertain_joints: Joints whose damping is a parameter.
+        barrier_sets: The safe set, or a function of the compiled model that builds it
+            (e.g. to read joint ranges with :func:`~iclsafe.barriers.joint_limit_barriers`).
+        controller: Nominal controller.
+        parameter_set: ``Theta`` (must contain the model's true parameters).
+        mode: ``icl``, ``robust`` or ``oracle``.
+        initial_q, initial_v: Start state (at rest when ``initial_v`` is omitted).
+        estimator: ICL settings.
+        solver: QP solver.
+        nominal_knows_truth: The nominal controller uses the true parameters.
+        drawing: How to draw the recording's planar view (default: none).
+        parameters: Settings to report.
+
+    Raises:
+        ModelError: The model cannot be served (see :func:`iclsafe.mjcf.check_supported`).
+        ConfigurationError: A setting is invalid or the true parameters lie outside ``Theta``.
+    """
+    mode = Mode.parse(mode)
+    if not isinstance(model, mujoco.MjModel):
+        model = mjcf.load_model(model)
+    plant = MujocoPlant(model, uncertain_joints)
+    dynamics = EulerLagrangeDynamics(model, uncertain_joints)
+    theta_true = plant.true_theta()
+    if parameter_set.dim != dynamics.n_theta:
+        raise ConfigurationError(
+            f"Theta has {parameter_set.dim} dimensions but the model has {dynamics.n_theta} parameters {list(dynamics.theta_names)}"
+        )
+    if not parameter_set.contains(theta_true):
+        raise ConfigurationError(
+            f"the model's true parameters {dict(zip(dynamics.theta_names, theta_true.tolist()))} lie outside "
+            f"Theta={parameter_set.describe()}; the guarantees need them inside (widen Theta)"
+        )
+    sets = list(barrier_sets(model) if callable(barrier_sets) else barrier_sets)
+    theta_hat_0 = parameter_set.center if estimator.theta_hat_0 is None else np.asarray(estimator.theta_hat_0, dtype=float)
+    icl = ICLEstimator(
+        n_equations=dynamics.n_equations,
+        dt=dynamics.dt,
+        window=estimator.window,
+        sample_period=estimator.sample_period,
+        gain=estimator.gain,
+        theta_hat_0=theta_hat_0,
+        parameter_set=parameter_set,
+        data_tolerance=estimator.data_tolerance,
+        theta_names=dynamics.theta_names,
+    )
+    safety_filter = SafetyFilter(
+        parameter_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
+        theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver,
+    )
+    q0 = np.asarray(initial_q, dtype=float)
+    v0 = np.zeros(model.nv) if initial_v is None else np.asarray(initial_v, dtype=float)
+    plant.reset(q0, v0)
+    loop = ClosedLoop(
+        plant, dynamics, sets, controller, icl, safety_filter,
+        nominal_theta=theta_true if nominal_knows_truth else None,
+    )
+    return Scenario(
+        name=name, mode=mode, loop=loop, theta_true=theta_true,
+        drawing=drawing or Drawing(lower=np.array([-1.0, -1.0]), upper=np.array([1.0, 1.0])),
+        parameters=dict(parameters or {}),
+    )

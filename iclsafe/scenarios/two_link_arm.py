@@ -1,0 +1,135 @@
+"""The planar two-link arm: task-space barriers on the end effector plus joint-limit barriers."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers
+from ..control import EllipticSpiral, TaskSpaceComputedTorque
+from ..exceptions import ConfigurationError
+from ..filter import Mode
+from ..parameters import Box
+from .mujoco_scenario import EstimatorSettings, mujoco_scenario
+from .scenario import MODELS_DIR, Drawing, Scenario
+
+DEFAULT_MODEL = MODELS_DIR / "two_link_arm.xml"
+
+
+@dataclass(frozen=True)
+class TwoLinkArmConfig:
+    """Gains and settings of the arm scenario (units: m, rad, s, kg, N m).
+
+    The end effector (site ``end_effector``, world x-z plane) must stay above a table
+    (``z >= table_z``), left of a wall (``x <= wall_x``) and out of a keep-out disk;
+    both joints stay ``joint_margin`` inside their MJCF ranges. The reference is an
+    ellipse in the x-z plane that grows for ``1/growth`` seconds and then crosses the
+    table, the wall and the disk, and asks the elbow to fold past its limit.
+    """
+
+    site: str = "end_effector"
+    uncertain_joints: tuple[str, ...] = ("shoulder", "elbow")
+    table_z: float = -0.5
+    wall_x: float = 0.65
+    disk_center: tuple[float, float] = (0.25, -0.1)
+    disk_radius: float = 0.07
+    joint_margin: float = 0.1
+    sampling_margin: float = 1e-4
+    theta_lower: tuple[float, float, float] = (1.5, 0.0, 0.0)
+    theta_upper: tuple[float, float, float] = (3.0, 1.0, 1.0)
+    task_gamma: float = 6.0
+    task_lift: float = 6.0
+    joint_gamma: float = 6.0
+    joint_lift: float = 6.0
+    window: float = 0.1
+    sample_period: float = 0.01
+    icl_gain: float = 20.0
+    kp: float = 60.0
+    kd: float = 16.0
+    reference_center: tuple[float, float] = (0.45, -0.3)
+    reference_radii: tuple[float, float] = (0.28, 0.28)
+    reference_omega: float = 1.2
+    reference_growth: float = 0.2
+    initial_q: tuple[float, float] | None = None  # default: the end effector at the reference centre, at rest
+    theta_hat_0: tuple[float, float, float] | None = None
+
+
+def inverse_kinematics(model: mujoco.MjModel, site: str, target: NDArray[np.float64], q0: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Joint positions that put ``site`` at ``target`` (x, z), by damped Newton steps on the kinematics."""
+    data = mujoco.MjData(model)
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+    q = np.array(q0, dtype=float)
+    jac = np.zeros((3, model.nv))
+    for _ in range(100):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        err = target - data.site_xpos[sid][[0, 2]]
+        if np.linalg.norm(err) < 1e-12:
+            return q
+        mujoco.mj_jacSite(model, data, jac, None, sid)
+        J = jac[[0, 2]]
+        q = q + J.T @ np.linalg.solve(J @ J.T + 1e-9 * np.eye(2), err)
+    raise ConfigurationError(f"cannot place {site!r} at {target.tolist()}: out of reach")
+
+
+def two_link_arm(
+    model_path: str | Path = DEFAULT_MODEL,
+    mode: str | Mode = Mode.ICL,
+    config: TwoLinkArmConfig = TwoLinkArmConfig(),
+    *,
+    solver: str = "piqp",
+    nominal_knows_truth: bool = False,
+) -> Scenario:
+    """Build the arm scenario from an MJCF of the two-link structure (hinges ``shoulder``, ``elbow``)."""
+    from .. import mjcf
+
+    model = mjcf.load_model(model_path)
+    center = np.asarray(config.reference_center, dtype=float)
+    if config.initial_q is None:
+        initial_q = inverse_kinematics(model, config.site, center, np.array([0.3, 1.5]))
+    else:
+        initial_q = np.asarray(config.initial_q, dtype=float)
+
+    def barrier_sets(m: mujoco.MjModel) -> list[BarrierSet]:
+        task = BarrierSet(
+            [
+                HalfPlane([0.0, -1.0], -config.table_z, name="table"),
+                HalfPlane([1.0, 0.0], config.wall_x, name="wall"),
+                KeepOutDisk(config.disk_center, config.disk_radius, name="keep_out"),
+            ],
+            SitePosition(config.site, "xz"),
+            gamma=Linear(config.task_gamma),
+            lift_gain=config.task_lift,
+            margin=config.sampling_margin,
+        )
+        joints = joint_limit_barriers(
+            m, config.uncertain_joints, margin=config.joint_margin,
+            gamma=Linear(config.joint_gamma), lift_gain=config.joint_lift,
+        )
+        return [task, replace(joints, margin=config.sampling_margin)]
+
+    reference = EllipticSpiral(
+        radii=config.reference_radii, omega=config.reference_omega, growth=config.reference_growth,
+        max_scale=1.0, center=center,
+    )
+    controller = TaskSpaceComputedTorque(reference, config.site, "xz", kp=config.kp, kd=config.kd)
+    drawing = Drawing(
+        lower=np.array([-0.2, -0.9]), upper=np.array([1.0, 0.4]),
+        reference_path=reference.path(2 * np.pi / config.reference_omega + 1.0 / config.reference_growth),
+        axis_names=("x", "z"), plane="xz", surface_depth=0.2,
+    )
+    return mujoco_scenario(
+        "two_link_arm", model, config.uncertain_joints, barrier_sets, controller,
+        Box(config.theta_lower, config.theta_upper),
+        mode=mode, initial_q=initial_q,
+        estimator=EstimatorSettings(
+            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, theta_hat_0=config.theta_hat_0
+        ),
+        solver=solver, nominal_knows_truth=nominal_knows_truth, drawing=drawing,
+        parameters={**asdict(config), "model": str(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
+    )
