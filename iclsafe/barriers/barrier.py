@@ -22,10 +22,13 @@ class Barrier(ABC):
     Attributes:
         name: Label used in recordings and summaries.
         dim: ``k``, the dimension of ``y``.
+        linear: ``h`` is affine in ``y`` (constant gradient, zero Hessian); the rows then
+            evaluate all linear barriers of a set in one product.
     """
 
     name: str
     dim: int
+    linear: bool = False
 
     @abstractmethod
     def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -42,6 +45,16 @@ class Barrier(ABC):
     def evaluate(self, y: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
         """``(h, dh, d2h)`` at one point; override to share work between the three."""
         return float(self.value(y)), self.gradient(y), self.hessian(y)
+
+    def evaluate_into(self, y: NDArray[np.float64], gradient: NDArray[np.float64], hessian: NDArray[np.float64]) -> float:
+        """``h(y)``, writing ``dh/dy`` into ``gradient`` (``(k,)``) and ``d2h/dy2`` into ``hessian`` (``(k, k)``).
+
+        The per-step form used by the constraint rows (no allocation); override it for speed.
+        """
+        value, g, H = self.evaluate(y)
+        gradient[:] = g
+        hessian[:] = H
+        return value
 
     def boundary(
         self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400

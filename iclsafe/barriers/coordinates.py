@@ -39,7 +39,10 @@ class Coordinates(ABC):
     def evaluate(
         self, model: mujoco.MjModel, data: mujoco.MjData
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """``(y, J, Jdot_qdot)`` with shapes ``(k,)``, ``(k, nv)``, ``(k,)``."""
+        """``(y, J, Jdot_qdot)`` with shapes ``(k,)``, ``(k, nv)``, ``(k,)``.
+
+        The arrays may be buffers owned by this object, valid until the next call.
+        """
 
     @abstractmethod
     def describe(self) -> str:
@@ -65,7 +68,12 @@ class SitePosition(Coordinates):
         self.site = site
         self.axes = axes
         self.dim = len(axes)
-        self._rows = np.array([_AXES[a] for a in axes])
+        rows = [_AXES[a] for a in axes]
+        step = rows[1] - rows[0] if len(rows) > 1 else 1
+        if step > 0 and rows == list(range(rows[0], rows[-1] + 1, step)):
+            self._rows: slice | NDArray[np.int_] = slice(rows[0], rows[-1] + 1, step)  # a view, no copy
+        else:
+            self._rows = np.array(rows)
         self._site_id = -1
         self._body_id = -1
 
@@ -79,14 +87,17 @@ class SitePosition(Coordinates):
         self._body_id = int(model.site_bodyid[sid])
         self._jacp = np.zeros((3, model.nv))
         self._jacp_dot = np.zeros((3, model.nv))
+        self._y = np.zeros(self.dim)
 
     def evaluate(
         self, model: mujoco.MjModel, data: mujoco.MjData
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         mujoco.mj_jacSite(model, data, self._jacp, None, self._site_id)
-        mujoco.mj_jacDot(model, data, self._jacp_dot, None, data.site_xpos[self._site_id], self._body_id)
+        position = data.site_xpos[self._site_id]
+        mujoco.mj_jacDot(model, data, self._jacp_dot, None, position, self._body_id)
         rows = self._rows
-        return data.site_xpos[self._site_id][rows].copy(), self._jacp[rows], self._jacp_dot[rows] @ data.qvel
+        self._y[:] = position[rows]
+        return self._y, self._jacp[rows], self._jacp_dot[rows] @ data.qvel
 
     def describe(self) -> str:
         return f"site {self.site!r} ({self.axes})"
@@ -121,11 +132,13 @@ class JointPositions(Coordinates):
         self._J = np.zeros((self.dim, model.nv))
         self._J[np.arange(self.dim), dadr] = 1.0
         self._zero = np.zeros(self.dim)
+        self._y = np.zeros(self.dim)
 
     def evaluate(
         self, model: mujoco.MjModel, data: mujoco.MjData
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        return data.qpos[self._qadr].copy(), self._J, self._zero
+        self._y[:] = data.qpos[self._qadr]
+        return self._y, self._J, self._zero
 
     def describe(self) -> str:
         return f"joints {list(self.joints)}"

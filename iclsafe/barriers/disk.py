@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -55,6 +57,20 @@ class KeepOutDisk(Barrier):
     def evaluate(self, y: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
         u, r = self._direction(y)
         return self.radius - float(np.linalg.norm(np.asarray(y) - self.center)), -u, (np.outer(u, u) - self._eye) / r
+
+    def evaluate_into(self, y: NDArray[np.float64], gradient: NDArray[np.float64], hessian: NDArray[np.float64]) -> float:
+        if self.dim != 2:
+            return super().evaluate_into(y, gradient, hessian)
+        dx, dy = float(y[0]) - float(self.center[0]), float(y[1]) - float(self.center[1])
+        r = math.sqrt(dx * dx + dy * dy)
+        if r <= 1e-12 * self.radius:  # the centre: any direction (it is deep in the unsafe set)
+            dx, dy, r = self.radius * 1e-12, 0.0, self.radius * 1e-12
+        ux, uy = dx / r, dy / r
+        gradient[0], gradient[1] = -ux, -uy
+        hessian[0, 0] = (ux * ux - 1.0) / r
+        hessian[1, 1] = (uy * uy - 1.0) / r
+        hessian[0, 1] = hessian[1, 0] = ux * uy / r
+        return self.radius - math.sqrt((float(y[0]) - float(self.center[0])) ** 2 + (float(y[1]) - float(self.center[1])) ** 2)
 
     def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
         if self.dim != 2:

@@ -36,6 +36,7 @@ class HalfPlane(Barrier):
         self.offset = float(offset)
         self.name = name
         self.dim = int(n.size)
+        self.linear = True
         self._zero_hessian = np.zeros((self.dim, self.dim))
 
     @classmethod
@@ -62,6 +63,11 @@ class HalfPlane(Barrier):
 
     def evaluate(self, y: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
         return float(y @ self.normal) - self.offset, self.normal, self._zero_hessian
+
+    def evaluate_into(self, y: NDArray[np.float64], gradient: NDArray[np.float64], hessian: NDArray[np.float64]) -> float:
+        gradient[:] = self.normal
+        hessian[:] = 0.0
+        return float(y @ self.normal) - self.offset
 
     def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
         if self.dim != 2:

@@ -43,6 +43,14 @@ class Parabola(Barrier):
         y0 = float(y[0])
         return y0 * y0 / self.c - float(y[1]) - self.c, np.array([2.0 * y0 / self.c, -1.0]), self._hess
 
+    def evaluate_into(self, y: NDArray[np.float64], gradient: NDArray[np.float64], hessian: NDArray[np.float64]) -> float:
+        y0, c = float(y[0]), self.c
+        gradient[0] = 2.0 * y0 / c
+        gradient[1] = -1.0
+        hessian[0, 0] = 2.0 / c
+        hessian[0, 1] = hessian[1, 0] = hessian[1, 1] = 0.0
+        return y0 * y0 / c - float(y[1]) - c
+
     def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
         y1 = np.linspace(lower[0], upper[0], n)
         pts = np.column_stack([y1, y1**2 / self.c - self.c])

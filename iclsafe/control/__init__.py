@@ -1,9 +1,9 @@
 """Nominal controllers and their references."""
 
 from .computed_torque import ComputedTorque
-from .controller import NominalController
+from .controller import NominalController, ReferenceTracking
 from .first_order_tracking import FirstOrderTracking
 from .reference import EllipticSpiral, Reference, ReferenceSample
 from .task_space import TaskSpaceComputedTorque
 
-__all__ = ["ComputedTorque", "EllipticSpiral", "FirstOrderTracking", "NominalController", "Reference", "ReferenceSample", "TaskSpaceComputedTorque"]
+__all__ = ["ComputedTorque", "EllipticSpiral", "FirstOrderTracking", "NominalController", "ReferenceTracking", "Reference", "ReferenceSample", "TaskSpaceComputedTorque"]

@@ -7,11 +7,11 @@ from numpy.typing import NDArray
 
 from ..dynamics import Dynamics
 from ..exceptions import ConfigurationError
-from .controller import NominalController
+from .controller import ReferenceTracking
 from .reference import Reference
 
 
-class ComputedTorque(NominalController):
+class ComputedTorque(ReferenceTracking):
     r"""``u = B^+ [s (Mbar qddot_cmd + cbar) + D qdot]`` with
     :math:`\ddot q_{cmd} = \ddot q_d + K_d(\dot q_d - \dot q) + K_p(q_d - q)`.
 
@@ -29,11 +29,11 @@ class ComputedTorque(NominalController):
         kp_a, kd_a = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
         if np.any(kp_a <= 0) or np.any(kd_a <= 0) or not (np.all(np.isfinite(kp_a)) and np.all(np.isfinite(kd_a))):
             raise ConfigurationError(f"kp and kd must be positive and finite, got kp={kp!r} kd={kd!r}")
-        self.reference = reference
+        super().__init__(reference)
         self.kp = kp_a
         self.kd = kd_a
 
-    def compute(self, dynamics: Dynamics, t: float, q, v, theta):  # type: ignore[no-untyped-def]
-        r = self.reference(t)
+    def compute(self, dynamics: Dynamics, t: float, q, v, theta, k=None):  # type: ignore[no-untyped-def]
+        r = self.sample(t, k)
         command = r.acceleration + self.kd * (r.velocity - v) + self.kp * (r.position - q)
         return dynamics.inverse_dynamics(command, theta), r.position

@@ -7,11 +7,11 @@ from numpy.typing import NDArray
 
 from ..dynamics import Dynamics
 from ..exceptions import ConfigurationError
-from .controller import NominalController
+from .controller import ReferenceTracking
 from .reference import Reference
 
 
-class FirstOrderTracking(NominalController):
+class FirstOrderTracking(ReferenceTracking):
     r"""``u = g^+(xdot_d - K e - Y theta)``, ``e = x - x_d``; with ``g = I`` this is eq. 25.
 
     Args:
@@ -23,10 +23,10 @@ class FirstOrderTracking(NominalController):
         k = np.asarray(gain, dtype=float)
         if np.any(k <= 0) or not np.all(np.isfinite(k)):
             raise ConfigurationError(f"tracking gain K must be positive and finite, got {gain!r}")
-        self.reference = reference
+        super().__init__(reference)
         self.gain = k
 
-    def compute(self, dynamics: Dynamics, t: float, q, v, theta):  # type: ignore[no-untyped-def]
-        r = self.reference(t)
+    def compute(self, dynamics: Dynamics, t: float, q, v, theta, k=None):  # type: ignore[no-untyped-def]
+        r = self.sample(t, k)
         command = r.velocity - self.gain * (q - r.position)
         return dynamics.inverse_dynamics(command, theta), r.position

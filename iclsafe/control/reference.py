@@ -28,9 +28,18 @@ class Reference(ABC):
     def __call__(self, t: float) -> ReferenceSample:
         """Sample at time ``t`` [s]."""
 
+    def sample_many(self, times: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Positions, velocities, accelerations at every time, each shape ``(n, k)``.
+
+        Controllers tabulate their reference once per run with this, so the per-step
+        loop only reads a row. Override with a vectorised version when it matters.
+        """
+        samples = [self(float(t)) for t in times]
+        return tuple(np.array([s[i] for s in samples]).reshape(len(times), -1) for i in range(3))  # type: ignore[return-value]
+
     def path(self, duration: float, n: int = 2000) -> NDArray[np.float64]:
         """Positions at ``n`` times over ``[0, duration]``, shape ``(n, k)`` (for drawing)."""
-        return np.array([self(t).position for t in np.linspace(0.0, duration, n)])
+        return self.sample_many(np.linspace(0.0, duration, n))[0]
 
 
 class EllipticSpiral(Reference):
@@ -86,3 +95,15 @@ class EllipticSpiral(Reference):
         else:
             rho, drho = self.max_scale, 0.0
         return ReferenceSample(self.center + rho * e, drho * e + rho * de, 2.0 * drho * de + rho * dde)
+
+    def sample_many(self, times: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        t = np.asarray(times, dtype=float)[:, None]
+        w = self.omega
+        a = w * t + self.phase
+        e = self.radii * np.hstack([np.cos(a), np.sin(a)])
+        de = w * self.radii * np.hstack([-np.sin(a), np.cos(a)])
+        dde = -(w * w) * e
+        growing = self.growth * t < self.max_scale
+        rho = np.where(growing, self.growth * t, self.max_scale)
+        drho = np.where(growing, self.growth, 0.0)
+        return self.center + rho * e, drho * e + rho * de, 2.0 * drho * de + rho * dde

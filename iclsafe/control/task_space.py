@@ -8,11 +8,11 @@ from numpy.typing import NDArray
 from ..barriers import SitePosition
 from ..dynamics import Dynamics, EulerLagrangeDynamics
 from ..exceptions import ConfigurationError
-from .controller import NominalController
+from .controller import ReferenceTracking
 from .reference import Reference
 
 
-class TaskSpaceComputedTorque(NominalController):
+class TaskSpaceComputedTorque(ReferenceTracking):
     r"""Track a site reference ``p_d(t)`` in some world axes:
 
     .. math::
@@ -33,19 +33,19 @@ class TaskSpaceComputedTorque(NominalController):
     def __init__(self, reference: Reference, site: str, axes: str, kp: float, kd: float, damping: float = 1e-3) -> None:
         if not (kp > 0 and kd > 0 and damping >= 0):
             raise ConfigurationError(f"need kp > 0, kd > 0, damping >= 0; got {kp!r}, {kd!r}, {damping!r}")
-        self.reference = reference
+        super().__init__(reference)
         self.coordinates = SitePosition(site, axes)
         self.kp, self.kd, self.damping = float(kp), float(kd), float(damping)
         self._bound_to: object | None = None
 
-    def compute(self, dynamics: Dynamics, t: float, q, v, theta):  # type: ignore[no-untyped-def]
+    def compute(self, dynamics: Dynamics, t: float, q, v, theta, k=None):  # type: ignore[no-untyped-def]
         if not isinstance(dynamics, EulerLagrangeDynamics):
             raise ConfigurationError("TaskSpaceComputedTorque needs a MuJoCo model (EulerLagrangeDynamics)")
         if self._bound_to is not dynamics.model:
             self.coordinates.bind(dynamics.model)
             self._bound_to = dynamics.model
         p, J, Jdot_v = self.coordinates.evaluate(dynamics.model, dynamics.data)
-        r = self.reference(t)
+        r = self.sample(t, k)
         a = r.acceleration + self.kd * (r.velocity - J @ v) + self.kp * (r.position - p)
         JJt = J @ J.T + (self.damping**2) * np.eye(J.shape[0])
         qddot = J.T @ np.linalg.solve(JJt, a - Jdot_v)

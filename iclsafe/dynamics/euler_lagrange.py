@@ -77,6 +77,7 @@ class EulerLagrangeDynamics(Dynamics):
         self.input_names = tuple(mjcf.names(nominal, mujoco.mjtObj.mjOBJ_ACTUATOR, nominal.nu))
         self.B = mjcf.actuation_matrix(nominal)
         self._B_pinv = np.linalg.pinv(self.B)
+        self._hB = self.dt * self.B
         limited = nominal.actuator_ctrllimited.astype(bool)
         self.u_lower = np.where(limited, nominal.actuator_ctrlrange[:, 0], -np.inf)
         self.u_upper = np.where(limited, nominal.actuator_ctrlrange[:, 1], np.inf)
@@ -86,17 +87,19 @@ class EulerLagrangeDynamics(Dynamics):
         self._Y = np.zeros((nv, p))
         self._Mdv = np.zeros(nv)
         self._tau = np.zeros(nv)
-        self._damp_rows = self._dofs
-        self._damp_cols = np.arange(1, p)
+        # E selects the damped dofs: D(d) qdot = (E d) * qdot.
+        self._E = np.zeros((nv, p - 1))
+        self._E[self._dofs, np.arange(p - 1)] = 1.0
+        # MjData views, fetched once (each attribute access builds a new array object).
+        self._qpos, self._qvel, self._bias = data.qpos, data.qvel, data.qfrc_bias
 
     # ----------------------------------------------------------------- state
     def update(self, q: NDArray[np.float64], v: NDArray[np.float64], t: float) -> None:
-        d = self.data
-        d.qpos[:] = q
-        d.qvel[:] = v
+        self._qpos[:] = q
+        self._qvel[:] = v
         self._v[:] = v
-        mujoco.mj_fwdPosition(self.model, d)
-        mujoco.mj_fwdVelocity(self.model, d)
+        mujoco.mj_fwdPosition(self.model, self.data)
+        mujoco.mj_fwdVelocity(self.model, self.data)
 
     def configuration_names(self) -> tuple[str, ...]:
         return tuple(mjcf.joint_names(self.model))
@@ -114,14 +117,18 @@ class EulerLagrangeDynamics(Dynamics):
     # ------------------------------------------------------------- controller
     def inverse_dynamics(self, command: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
         """``u = B^+ (s (Mbar qddot + cbar) + D qdot)`` for commanded ``qddot``."""
-        mujoco.mj_mulM(self.model, self.data, self._tau, np.ascontiguousarray(command, dtype=float))
-        tau = theta[0] * (self._tau + self.data.qfrc_bias)
-        tau[self._dofs] += theta[1:] * self._v[self._dofs]
+        tau = self._tau
+        mujoco.mj_mulM(self.model, self.data, tau, np.ascontiguousarray(command, dtype=float))
+        tau += self._bias
+        tau *= float(theta[0])
+        tau += (self._E @ theta[1:]) * self._v
         return self._B_pinv @ tau
 
     # ------------------------------------------------------------------ rows
     def bind(self, barrier_sets: Sequence[BarrierSet]) -> None:
         """Check and bind the barrier sets' coordinates to this model (once, before a run)."""
+        plans = []
+        start = 0
         for bset in barrier_sets:
             if bset.coordinates is None:
                 raise ConfigurationError(
@@ -129,47 +136,86 @@ class EulerLagrangeDynamics(Dynamics):
                     "SitePosition('site', 'xy') or JointPositions([...])"
                 )
             bset.coordinates.bind(self.model)
+            plans.append(_RowPlan(bset, start))
+            start += len(bset)
+        self._plans = plans
+        self._bound = barrier_sets
+        self._n_rows = start
 
     def constraint_rows(self, barrier_sets: Sequence[BarrierSet]) -> ConstraintRows:
+        if barrier_sets is not getattr(self, "_bound", None):
+            self.bind(barrier_sets)
         m, d, v = self.model, self.data, self._v
-        n_rows = sum(len(s) for s in barrier_sets)
-        dh = np.empty((n_rows, m.nv))
-        h = np.empty(n_rows)
-        psi = np.empty(n_rows)
-        drift = np.empty(n_rows)  # kappa + lambda hdot + gamma(psi)
+        n = self._n_rows
+        dh = np.empty((n, m.nv))
+        h = np.empty(n)
+        psi = np.empty(n)
+        drift = np.empty(n)  # kappa + lambda hdot + gamma(psi)
         points = []
-        i = 0
-        for bset in barrier_sets:
+        for plan in self._plans:
+            bset = plan.barrier_set
             y, J, Jdot_v = bset.coordinates.evaluate(m, d)  # type: ignore[union-attr]
-            points.append(y)
+            points.append(y.copy())
+            hv = plan.h
+            for i, barrier, g_row, H_row in plan.nonlinear:
+                hv[i] = barrier.evaluate_into(y, g_row, H_row)
+            if plan.linear_rows is not None:
+                hv[plan.linear_rows] = plan.N @ y + plan.n0
+            G = plan.G
             Jv = J @ v
+            rows = plan.rows
+            np.matmul(G, J, out=dh[rows])
+            hdot = G @ Jv
+            kappa = G @ Jdot_v
+            if plan.nonlinear:
+                kappa += (plan.H @ Jv) @ Jv
             lam = bset.lift_gain
-            margin = bset.margin
-            start = i
-            for barrier in bset.barriers:
-                hv, g, H = barrier.evaluate(y)
-                dh[i] = g @ J
-                hdot = float(g @ Jv)
-                h[i] = hv
-                psi[i] = hdot + lam * (hv + margin)
-                drift[i] = float(g @ Jdot_v) + float(Jv @ H @ Jv) + lam * hdot
-                i += 1
-            drift[start:i] += bset.gamma(psi[start:i])
+            psi_set = hdot + lam * (hv + bset.margin if bset.margin else hv)
+            psi[rows] = psi_set
+            h[rows] = hv
+            kappa += lam * hdot
+            kappa += bset.gamma(psi_set)
+            drift[rows] = kappa
         w = np.empty_like(dh)
         mujoco.mj_solveM(m, d, w, dh)
-        phi = np.empty((n_rows, len(self.theta_names)))
-        phi[:, 0] = drift - w @ d.qfrc_bias
-        phi[:, 1:] = -w[:, self._dofs] * v[self._dofs]
-        return ConstraintRows(a=w @ self.B, phi=phi, c=np.zeros(n_rows), h=h, psi=psi, y=np.concatenate(points))
+        phi = np.empty((n, len(self.theta_names)))
+        phi[:, 0] = drift - w @ self._bias
+        phi[:, 1:] = (w * -v) @ self._E
+        y_all = points[0] if len(points) == 1 else np.concatenate(points)
+        return ConstraintRows(a=w @ self.B, phi=phi, c=np.zeros(n), h=h, psi=psi, y=y_all)
 
     # ------------------------------------------------------------------- ICL
     def icl_increment(
         self, u: NDArray[np.float64], q_next: NDArray[np.float64], v_next: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        hstep = self.dt
         Y = self._Y
         mujoco.mj_mulM(self.model, self.data, self._Mdv, v_next - self._v)
-        Y[:, 0] = self._Mdv + hstep * self.data.qfrc_bias
-        v_damp = v_next if self._implicit_damping else self._v
-        Y[self._damp_rows, self._damp_cols] = hstep * v_damp[self._dofs]
-        return Y, hstep * (self.B @ u)
+        np.add(self._Mdv, self.dt * self._bias, out=Y[:, 0])
+        np.multiply(self._E, (v_next if self._implicit_damping else self._v)[:, None], out=Y[:, 1:])
+        Y[:, 1:] *= self.dt
+        return Y, self._hB @ u
+
+
+class _RowPlan:
+    """Buffers of one barrier set, and its barriers split into linear and curved ones.
+
+    Linear barriers (``h = n^T y + n0``) are evaluated together as ``N y + n0`` with their
+    constant gradients written once; curved ones fill their rows of ``G`` and ``H``.
+    """
+
+    def __init__(self, barrier_set: BarrierSet, start: int) -> None:
+        d, k = len(barrier_set), barrier_set.barriers[0].dim
+        self.barrier_set = barrier_set
+        self.rows = slice(start, start + d)
+        self.G = np.zeros((d, k))
+        self.H = np.zeros((d, k, k))
+        self.h = np.zeros(d)
+        self.nonlinear = [(i, b, self.G[i], self.H[i]) for i, b in enumerate(barrier_set.barriers) if not b.linear]
+        linear = [i for i, b in enumerate(barrier_set.barriers) if b.linear]
+        self.linear_rows: NDArray[np.int_] | None = None
+        if linear:
+            origin = np.zeros(k)
+            n0 = [barrier_set.barriers[i].evaluate_into(origin, self.G[i], self.H[i]) for i in linear]
+            self.linear_rows = np.array(linear)
+            self.N = self.G[linear].copy()
+            self.n0 = np.array(n0)

@@ -33,14 +33,15 @@ class RegressorModel:
 
     Attributes:
         regressor: ``Y(x, t)``, returns shape ``(n, p)``.
-        input_matrix: ``g(x)``, returns shape ``(n, m)``.
+        input_matrix: ``g(x)``, returns shape ``(n, m)``; or the matrix itself when ``g``
+            is constant (then its pseudo-inverse is computed once).
         n_states, n_inputs, n_theta: ``n``, ``m``, ``p``.
         theta_names: Names of the parameters (default ``theta_1..theta_p``).
         state_names: Names of the states (default ``x_1..x_n``).
     """
 
     regressor: Regressor
-    input_matrix: InputMatrix
+    input_matrix: InputMatrix | NDArray[np.float64]
     n_states: int
     n_inputs: int
     n_theta: int
@@ -54,11 +55,21 @@ class RegressorModel:
             object.__setattr__(self, "state_names", tuple(f"x_{j + 1}" for j in range(self.n_states)))
         if len(self.theta_names) != self.n_theta or len(self.state_names) != self.n_states:
             raise ConfigurationError("theta_names / state_names do not match n_theta / n_states")
+        if not callable(self.input_matrix):
+            g = np.asarray(self.input_matrix, dtype=float)
+            if g.shape != (self.n_states, self.n_inputs):
+                raise ConfigurationError(f"input matrix has shape {g.shape}, expected ({self.n_states}, {self.n_inputs})")
+            object.__setattr__(self, "input_matrix", g)
+
+    @property
+    def constant_input(self) -> bool:
+        """``g`` does not depend on the state."""
+        return not callable(self.input_matrix)
 
     def evaluate(self, x: NDArray[np.float64], t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(Y(x, t), g(x))``, checked for shape."""
         Y = np.asarray(self.regressor(x, t), dtype=float)
-        g = np.asarray(self.input_matrix(x), dtype=float)
+        g = self.input_matrix if not callable(self.input_matrix) else np.asarray(self.input_matrix(x), dtype=float)
         if Y.shape != (self.n_states, self.n_theta) or g.shape != (self.n_states, self.n_inputs):
             raise ConfigurationError(
                 f"Y(x, t) has shape {Y.shape} and g(x) {g.shape}; expected ({self.n_states}, {self.n_theta}) "
@@ -96,11 +107,14 @@ class RegressorDynamics(Dynamics):
         self._x = np.zeros(model.n_states)
         self._Y = np.zeros((model.n_states, model.n_theta))
         self._g = np.zeros((model.n_states, model.n_inputs))
+        self._g_pinv = np.linalg.pinv(model.input_matrix) if model.constant_input else None
 
     def update(self, q: NDArray[np.float64], v: NDArray[np.float64], t: float) -> None:
         self._x = np.asarray(q, dtype=float)
-        self._Y, self._g = self.structure.evaluate(self._x, t)
-        self._g_pinv = np.linalg.pinv(self._g)
+        self._Y, g = self.structure.evaluate(self._x, t)
+        if not self.structure.constant_input:
+            self._g_pinv = np.linalg.pinv(g)
+        self._g = g
 
     def configuration_names(self) -> tuple[str, ...]:
         return self.structure.state_names

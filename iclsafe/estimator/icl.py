@@ -42,6 +42,7 @@ it, ``theta_UB`` settles at that floor (about ``data_tolerance * theta_bar * con
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -70,10 +71,12 @@ def steps_in(duration: float, dt: float, name: str) -> int:
 
 def phi1(x: NDArray[np.float64]) -> NDArray[np.float64]:
     """``(1 - exp(-x)) / x`` for ``x >= 0``, equal to 1 at ``x = 0``; stable for small ``x``."""
-    out = np.ones_like(x)
-    nz = x > 1e-300
-    out[nz] = -np.expm1(-x[nz]) / x[nz]
-    return out
+    return np.divide(-np.expm1(-x), x, out=np.ones_like(x), where=x > 1e-300)
+
+
+def _phi1(x: float) -> float:
+    """Scalar :func:`phi1`."""
+    return -math.expm1(-x) / x if x > 1e-300 else 1.0
 
 
 class ICLEstimator:
@@ -238,7 +241,7 @@ class ICLEstimator:
         self._n_samples += 1
         size_z = float(np.sqrt(np.einsum("ij,ij->i", self._z_ring, self._z_ring)).sum())
         size_Y = float(np.sqrt(np.einsum("ijk,ijk->i", self._Y_ring, self._Y_ring)).sum())
-        self._residual_weight += float(np.linalg.norm(Ycal)) * (size_z + self._theta_bar * size_Y)
+        self._residual_weight += math.sqrt(float(np.vdot(Ycal, Ycal))) * (size_z + self._theta_bar * size_Y)
         self._refresh_transition()
 
     def _refresh_transition(self) -> None:
@@ -254,10 +257,10 @@ class ICLEstimator:
         weights = kh * phi1(kh * lp)
         self._A = (V * np.exp(-kh * lp)) @ V.T
         self._c = (V * weights) @ (V.T @ self._r)
-        self._contraction = float(np.exp(-kh * lam))
+        self._contraction = math.exp(-kh * lam)
         # Floating-point terms of the certificate (see module docstring).
         rel = self.data_tolerance + 4 * (self.window_steps + p + self._n_samples) * _EPS
         residual = rel * self._residual_weight + 8 * p * _EPS * l_max * self._theta_bar
-        w_max = kh * float(phi1(np.array([kh * lam]))[0])
-        arithmetic = 8 * p * _EPS * (self._theta_bar + self.vartheta_bar + float(np.linalg.norm(self._c)))
+        w_max = kh * _phi1(kh * lam)
+        arithmetic = 8 * p * _EPS * (self._theta_bar + self.vartheta_bar + math.sqrt(float(self._c @ self._c)))
         self._floor_increment = w_max * residual + arithmetic

@@ -116,35 +116,51 @@ class SafetyFilter:
 
     # ----------------------------------------------------------------- solve
     def solve(self, problem: SafetyProblem) -> FilterResult:
-        """Solve ``problem``; fall back to the relaxed QP (or raise) when it has no solution."""
+        """Solve ``problem``; fall back to the relaxed QP (or raise) when it has no solution.
+
+        The limit-clipped nominal input minimises ``||u - u_nom||^2`` over the actuator box;
+        when it also satisfies every row it is the QP's solution, and no solver is called.
+        """
+        return self._solve(problem.q, problem.G, problem.h, problem.u_nom, problem.theta_con, problem)
+
+    def __call__(
+        self, rows: ConstraintRows, u_nom: NDArray[np.float64], theta_hat: NDArray[np.float64], theta_ub: float
+    ) -> FilterResult:
+        """``solve(build(rows, u_nom, theta_hat, theta_ub))``, without building the problem object unless needed."""
+        theta_con = self.bound(rows.phi, theta_hat, theta_ub)
+        return self._solve(-u_nom, rows.a, -(theta_con + rows.c), u_nom, theta_con, None)
+
+    def _solve(
+        self,
+        q: NDArray[np.float64],
+        G: NDArray[np.float64],
+        h: NDArray[np.float64],
+        u_nom: NDArray[np.float64],
+        theta_con: NDArray[np.float64],
+        problem: SafetyProblem | None,
+    ) -> FilterResult:
         start = time.perf_counter()
-        x, status = self._backend.solve(problem.P, problem.q, problem.G, problem.h, problem.lb, problem.ub)
-        d = problem.h.size
-        infeasible = x is None
-        if infeasible:
+        lb, ub = self.u_lower, self.u_upper
+        clipped = np.minimum(np.maximum(u_nom, lb), ub)
+        if (G @ clipped <= h).all():
+            return FilterResult(clipped, theta_con, False, False, np.zeros(h.size), "nominal", time.perf_counter() - start)
+        x, status = self._backend.solve(self._P, q, G, h, lb, ub)
+        if x is None:
+            if problem is None:
+                problem = SafetyProblem(self._P, q, G, h, lb, ub, u_nom, theta_con)
             if self.on_infeasible == "raise":
                 raise NoSolutionFound(
                     problem,
                     status,
                     f"the safety QP has no solution (solver {self._backend.name}: {status}); "
-                    f"rows G u <= h with G={problem.G.tolist()}, h={problem.h.tolist()} and bounds "
-                    f"[{problem.lb.tolist()}, {problem.ub.tolist()}]",
+                    f"rows G u <= h with G={G.tolist()}, h={h.tolist()} and bounds [{lb.tolist()}, {ub.tolist()}]",
                 )
             u, slack = self._solve_relaxed(problem)
         else:
-            u, slack = x, np.zeros(d)
-        u = np.minimum(np.maximum(u, problem.lb), problem.ub)
-        elapsed = time.perf_counter() - start
-        clipped_nominal = np.minimum(np.maximum(problem.u_nom, problem.lb), problem.ub)
-        scale = 1.0 + float(np.max(np.abs(problem.u_nom), initial=0.0))
-        active = bool(np.max(np.abs(u - clipped_nominal), initial=0.0) > self.active_tolerance * scale)
-        return FilterResult(u, problem.theta_con, active, infeasible, slack, status, elapsed)
-
-    def __call__(
-        self, rows: ConstraintRows, u_nom: NDArray[np.float64], theta_hat: NDArray[np.float64], theta_ub: float
-    ) -> FilterResult:
-        """``solve(build(rows, u_nom, theta_hat, theta_ub))``."""
-        return self.solve(self.build(rows, u_nom, theta_hat, theta_ub))
+            u, slack = x, np.zeros(h.size)
+        u = np.minimum(np.maximum(u, lb), ub)
+        active = float(np.abs(u - clipped).max()) > self.active_tolerance * (1.0 + float(np.abs(u_nom).max()))
+        return FilterResult(u, theta_con, active, x is None, slack, status, time.perf_counter() - start)
 
     def _solve_relaxed(self, problem: SafetyProblem) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         m, d = problem.q.size, problem.h.size

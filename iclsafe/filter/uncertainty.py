@@ -48,7 +48,7 @@ def icl_bound(
     phi: NDArray[np.float64], parameter_set: ParameterSet, theta_hat: NDArray[np.float64], theta_ub: float
 ) -> NDArray[np.float64]:
     """``min(sigma_Theta(phi_i), phi_i^T theta_hat + ||phi_i|| theta_ub)`` per row (eq. 17)."""
-    adaptive = phi @ theta_hat + np.sqrt(np.einsum("ij,ij->i", phi, phi)) * theta_ub
+    adaptive = phi @ theta_hat + np.sqrt((phi * phi).sum(axis=1)) * theta_ub
     return np.minimum(parameter_set.support(phi), adaptive)
 
 

@@ -108,10 +108,13 @@ class MujocoGeometry:
     Args:
         model: The model to draw (kinematics only are used).
         root: Entity path under which the model is drawn.
+        stride: Record body poses every ``stride`` physics steps (10: 100 Hz at 1 kHz);
+            the data entities keep every step, the 3-D model is animated at this rate.
     """
 
-    def __init__(self, model: mujoco.MjModel, root: str = "/world/model") -> None:
+    def __init__(self, model: mujoco.MjModel, root: str = "/world/model", stride: int = 10) -> None:
         self.model = model
+        self.stride = max(int(stride), 1)
         self.data = mujoco.MjData(model)
         self.root = root
         geom_bodies = {int(b) for b in model.geom_bodyid}
@@ -147,11 +150,18 @@ class MujocoGeometry:
             quat[k] = d.xquat[bodies]
         return pos, quat
 
-    def send_poses(self, stream: rr.RecordingStream, q: NDArray[np.float64], indexes: list[rr.TimeColumn]) -> None:
-        """Each moving body's pose at every row of ``q`` (shape ``(n, nq)``)."""
+    def send_poses(
+        self, stream: rr.RecordingStream, q: NDArray[np.float64], start: int, stop: int, time: NDArray[np.float64]
+    ) -> None:
+        """Each moving body's pose at the steps of ``[start, stop)`` on the stride grid (``q``: all rows, ``(N, nq)``)."""
         if not self.moving_bodies:
             return
-        pos, quat = self.body_poses(q)
+        first = -(-start // self.stride) * self.stride
+        steps = np.arange(first, stop, self.stride)
+        if steps.size == 0:
+            return
+        indexes = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=time[steps])]
+        pos, quat = self.body_poses(q[steps])
         xyzw = quat[:, :, [1, 2, 3, 0]]
         for j, body in enumerate(self.moving_bodies):
             stream.send_columns(

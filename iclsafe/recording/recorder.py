@@ -221,7 +221,11 @@ class RerunRecorder:
 
     # ----------------------------------------------------------------- rows
     def write(self, trace: Trace, start: int, stop: int) -> None:
-        """Send rows ``[start, stop)`` of ``trace``."""
+        """Send rows ``[start, stop)`` of ``trace``, one column per entity.
+
+        (Sending from a worker thread was measured slower: the GIL contention with the
+        control loop costs more than the conversions it would overlap.)
+        """
         if stop <= start:
             return
         s = self._stream
@@ -240,7 +244,7 @@ class RerunRecorder:
         if trace.reference.shape[1] == 2:
             s.send_columns("/world/reference", indexes=idx, columns=rr.Points3D.columns(positions=embed(trace.reference[sl])))
         if self.geometry is not None:
-            self.geometry.send_poses(s, trace.q[sl], idx)
+            self.geometry.send_poses(s, trace.q, start, stop, trace.time)
         scalars("/barriers/h", trace.h[sl])
         scalars("/barriers/max_h", trace.h[sl].max(axis=1))
         scalars("/barriers/psi", trace.psi[sl])

@@ -25,15 +25,7 @@ def paper_regressor(x: NDArray[np.float64], t: float) -> NDArray[np.float64]:
     return np.array([[x1 * x1, np.sin(x2), 0.0, 0.0], [0.0, x2 * np.sin(t), x1, x1 * x2]])
 
 
-_EYE2 = np.eye(2)
-
-
-def identity_input(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``g(x) = I`` (eq. 24)."""
-    return _EYE2
-
-
-PAPER_MODEL = RegressorModel(paper_regressor, identity_input, n_states=2, n_inputs=2, n_theta=4)
+PAPER_MODEL = RegressorModel(paper_regressor, np.eye(2), n_states=2, n_inputs=2, n_theta=4)  # g = I (eq. 24)
 
 
 @dataclass(frozen=True)

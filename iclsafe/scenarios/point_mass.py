@@ -42,8 +42,8 @@ class PointMassConfig:
     gamma_gain: float = 2.0
     lift_gain: float = 2.0
     window: float = 0.1
-    sample_period: float = 0.01
-    icl_gain: float = 2.0
+    sample_period: float = 0.05
+    icl_gain: float = 10.0
     kp: float = 16.0
     kd: float = 8.0
     reference_radii: tuple[float, float] = (1.25, 1.05)

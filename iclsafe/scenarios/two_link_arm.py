@@ -46,8 +46,8 @@ class TwoLinkArmConfig:
     joint_gamma: float = 6.0
     joint_lift: float = 6.0
     window: float = 0.1
-    sample_period: float = 0.01
-    icl_gain: float = 20.0
+    sample_period: float = 0.05
+    icl_gain: float = 100.0
     kp: float = 60.0
     kd: float = 16.0
     reference_center: tuple[float, float] = (0.45, -0.3)

@@ -119,18 +119,21 @@ class ClosedLoop:
         """Run for ``duration`` seconds.
 
         Returns:
-            The trace and the loop's wall time [s]. If the run stops early with an
-            exception, the rows written so far are still handed to ``sink`` (and the
-            sink closed) before the exception propagates.
+            The trace and the loop's wall time [s] (``Trace.stage_seconds`` splits it by
+            stage). If the run stops early with an exception, the rows written so far
+            are still handed to ``sink`` (and the sink closed) before it propagates.
         """
-        n = steps_in(duration, self.dynamics.dt, "duration")
+        dyn, plant = self.dynamics, self.plant
+        n = steps_in(duration, dyn.dt, "duration")
         self.check_initial_state()
-        plant, dyn, est, filt, ctrl = self.plant, self.dynamics, self.estimator, self.safety_filter, self.controller
-        sets = self.barrier_sets
+        est, filt, ctrl, sets = self.estimator, self.safety_filter, self.controller, self.barrier_sets
+        dt = dyn.dt
+        times = np.arange(n) * dt
+        ctrl.prepare(times)
         q, v = plant.state()
-        dyn.update(q, v, plant.time)
+        dyn.update(q, v, 0.0)
         rows0 = dyn.constraint_rows(sets)
-        ref0 = ctrl.compute(dyn, plant.time, q, v, est.theta_hat)[1]
+        ref0 = ctrl.compute(dyn, 0.0, q, v, est.theta_hat, 0)[1]
         trace = Trace.allocate(
             n, nq=q.size, nv=v.size, n_points=rows0.y.size, n_reference=ref0.size, m=dyn.n_inputs,
             d=rows0.h.size, p=dyn.n_theta,
@@ -141,55 +144,73 @@ class ClosedLoop:
                 "q": tuple(dyn.configuration_names()),
             },
         )
-        dt = dyn.dt
+        trace.time[:] = times
         fixed_theta = self.nominal_theta
+        T = trace
+        clock = time.perf_counter_ns
+        stages = dict.fromkeys(("nominal", "barrier_rows", "qp", "plant", "icl", "trace", "recording"), 0)
         flushed = 0
         start = time.perf_counter()
         try:
-            for k in range(n):
-                t = k * dt
+            for k, t in enumerate(times.tolist()):
+                c0 = clock()
                 dyn.update(q, v, t)
                 theta_hat = est.theta_hat
                 theta_ub = est.theta_ub
                 lambda_min = est.lambda_min
-                u_nom, ref = ctrl.compute(dyn, t, q, v, theta_hat if fixed_theta is None else fixed_theta)
+                u_nom, ref = ctrl.compute(dyn, t, q, v, theta_hat if fixed_theta is None else fixed_theta, k)
+                c1 = clock()
                 rows = dyn.constraint_rows(sets)
+                c2 = clock()
                 result = filt(rows, u_nom, theta_hat, theta_ub)
+                c3 = clock()
                 u = plant.step(result.u)
                 q_next, v_next = plant.state()
+                c4 = clock()
                 Y, z = dyn.icl_increment(u, q_next, v_next)
                 est.update(Y, z)
-
-                trace.time[k] = t
-                trace.q[k] = q
-                trace.v[k] = v
-                trace.points[k] = rows.y
-                trace.reference[k] = ref
-                trace.u_nom[k] = u_nom
-                trace.u[k] = u
-                trace.h[k] = rows.h
-                trace.psi[k] = rows.psi
-                trace.theta_con[k] = result.theta_con
-                trace.slack[k] = result.slack
-                trace.theta_hat[k] = theta_hat
-                trace.theta_ub[k] = theta_ub
-                trace.lambda_min[k] = lambda_min
-                trace.active[k] = result.active
-                trace.infeasible[k] = result.infeasible
-                trace.solve_time[k] = result.solve_time
-                trace.steps = k + 1
+                c5 = clock()
+                T.q[k] = q
+                T.v[k] = v
+                T.points[k] = rows.y
+                T.reference[k] = ref
+                T.u_nom[k] = u_nom
+                T.u[k] = u
+                T.h[k] = rows.h
+                T.psi[k] = rows.psi
+                T.theta_con[k] = result.theta_con
+                T.slack[k] = result.slack
+                T.theta_hat[k] = theta_hat
+                T.theta_ub[k] = theta_ub
+                T.lambda_min[k] = lambda_min
+                T.active[k] = result.active
+                T.infeasible[k] = result.infeasible
+                T.solve_time[k] = result.solve_time
+                T.steps = k + 1
                 q, v = q_next, v_next
-                if sink is not None and trace.steps - flushed >= chunk_steps:
-                    sink.write(trace, flushed, trace.steps)
-                    flushed = trace.steps
+                c6 = clock()
+                stages["nominal"] += c1 - c0
+                stages["barrier_rows"] += c2 - c1
+                stages["qp"] += c3 - c2
+                stages["plant"] += c4 - c3
+                stages["icl"] += c5 - c4
+                stages["trace"] += c6 - c5
+                if sink is not None and k + 1 - flushed >= chunk_steps:
+                    sink.write(T, flushed, k + 1)
+                    flushed = k + 1
+                    stages["recording"] += clock() - c6
         finally:
             wall = time.perf_counter() - start
             if sink is not None:
                 try:
+                    c7 = clock()
                     if trace.steps > flushed:
                         sink.write(trace, flushed, trace.steps)
-                finally:
                     sink.close()
+                    stages["recording"] += clock() - c7
+                finally:
+                    wall = time.perf_counter() - start
+            trace.stage_seconds = {name: ns * 1e-9 for name, ns in stages.items()}
         return trace, wall
 
     @property

@@ -31,6 +31,9 @@ class Trace:
         lambda_min: ``(N,)`` ``lambda_min(S)`` at the step.
         active, infeasible: ``(N,)`` booleans.
         solve_time: ``(N,)`` QP wall time [s].
+        stage_seconds: Wall time of the loop by stage [s]: ``nominal`` (nominal model and
+            controller), ``barrier_rows``, ``qp``, ``plant``, ``icl`` (regressor and update),
+            ``trace``, ``recording``.
     """
 
     time: NDArray[np.float64]
@@ -52,6 +55,7 @@ class Trace:
     solve_time: NDArray[np.float64]
     steps: int = 0
     names: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    stage_seconds: dict[str, float] = field(default_factory=dict)
 
     @classmethod
     def allocate(

@@ -1,0 +1,255 @@
+#!/usr/bin/env python3
+"""The closed loop at the physics rate, against the cost of its irreducible library calls.
+
+For each scenario (point mass, paper example, two-link arm), in one process:
+
+- ``bare``: per step, only the library calls no implementation can avoid: ``mj_step`` on
+  the plant (the Euler step for the paper form), one forward pass of the nominal model
+  (``mj_forward``; ``Y(x, t)`` for the paper form), and one update + solve of a persistent
+  PIQP solver on a QP of the same size (replaying QPs recorded from a real run);
+- ``full``: iclsafe's closed loop in icl mode, recording off;
+- ``full_rec``: the same, every step recorded to an ``.rrd``;
+- ``stages``: ``full`` split into nominal (model + controller), barrier rows, QP, plant,
+  ICL (regressor + update), trace and recording, from ``Trace.stage_seconds``.
+
+Each number is the median over ``--repeats`` runs of microseconds per physics step; the
+ratios are taken within this one run. Then the QP routes side by side on QPs recorded
+from a real run: ``qpsolvers.solve_problem(..., solver="piqp")``, the persistent PIQP
+solver, and every other qpsolvers backend installed (daqp, quadprog, proxqp, clarabel, ...):
+microseconds per solve and the worst constraint violation.
+
+    python benchmarks/bench_loop.py --json out/bench.json
+    python benchmarks/bench_loop.py --quick          # a smoke run (seconds)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import warnings
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import piqp
+import qpsolvers
+
+from iclsafe.dynamics import EulerLagrangeDynamics
+from iclsafe.filter import SafetyProblem
+from iclsafe.plants import MujocoPlant
+from iclsafe.scenarios import Scenario, paper_example, point_mass, two_link_arm
+
+SCENARIOS: dict[str, Callable[[], Scenario]] = {
+    "point_mass": lambda: point_mass(mode="icl"),
+    "paper_example": lambda: paper_example("icl"),
+    "two_link_arm": lambda: two_link_arm(mode="icl"),
+}
+
+
+def recorded_problems(scenario: Scenario, duration: float, every: int) -> list[SafetyProblem]:
+    """QPs of a real run, rebuilt from its trace every ``every`` steps (all solved by the filter then)."""
+    trace = scenario.run(duration).trace
+    loop = scenario.loop
+    problems = []
+    for k in range(0, trace.steps, every):
+        loop.dynamics.update(trace.q[k], trace.v[k], trace.time[k])
+        rows = loop.dynamics.constraint_rows(loop.barrier_sets)
+        problems.append(loop.safety_filter.build(rows, trace.u_nom[k], trace.theta_hat[k], float(trace.theta_ub[k])))
+    return problems
+
+
+def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> float:
+    """Microseconds per step of mj_step + nominal forward + persistent PIQP update and solve."""
+    loop = scenario.loop
+    plant, dyn = loop.plant, loop.dynamics
+    first = problems[0]
+    solver = piqp.DenseSolver()
+    solver.settings.verbose = False
+    G = np.asfortranarray(first.G).copy()
+    solver.setup(np.asfortranarray(first.P), first.q, None, None, G, None, first.h, first.lb, first.ub)
+    u = np.zeros(dyn.n_inputs)
+    n_problems = len(problems)
+    if isinstance(plant, MujocoPlant):
+        assert isinstance(dyn, EulerLagrangeDynamics)
+        pm, pd, nm, nd = plant.model, plant.data, dyn.model, dyn.data
+        q0, v0 = plant.state()
+
+        def one(k: int) -> None:
+            p = problems[k % n_problems]
+            mujoco.mj_step(pm, pd)
+            mujoco.mj_forward(nm, nd)
+            G[:] = p.G
+            solver.update(c=p.q, G=G, h_u=p.h)
+            solver.solve()
+
+        reset = lambda: plant.reset(q0, v0)  # noqa: E731
+    else:
+        structure = dyn.structure  # type: ignore[attr-defined]
+        x0 = plant.state()[0]
+
+        def one(k: int) -> None:
+            p = problems[k % n_problems]
+            plant.step(u)  # the Euler step (evaluates Y(x, t) once)
+            structure.evaluate(plant.state()[0], k * dyn.dt)  # the nominal model's forward pass: Y(x, t)
+            G[:] = p.G
+            solver.update(c=p.q, G=G, h_u=p.h)
+            solver.solve()
+
+        reset = lambda: plant.reset(x0)  # noqa: E731
+    reset()
+    start = time.perf_counter()
+    for k in range(steps):
+        one(k)
+    elapsed = time.perf_counter() - start
+    reset()
+    return elapsed / steps * 1e6
+
+
+def loop_us(make: Callable[[], Scenario], duration: float, record_dir: Path | None) -> tuple[float, dict[str, float]]:
+    scenario = make()
+    rrd = None if record_dir is None else record_dir / "bench.rrd"
+    result = scenario.run(duration, rrd=rrd)
+    n = result.trace.steps
+    stages = {name: seconds / n * 1e6 for name, seconds in result.trace.stage_seconds.items()}
+    total = result.summary.wall_time_s
+    return total / n * 1e6, stages
+
+
+def qp_routes(problems: list[SafetyProblem], repeats: int) -> dict[str, dict[str, float]]:
+    """Each QP route on the same recorded problems: median us per solve, worst violation, max |x - x_piqp|."""
+    out: dict[str, dict[str, float]] = {}
+    reference: list[np.ndarray] = []
+
+    def persistent() -> list[np.ndarray]:
+        p0 = problems[0]
+        solver = piqp.DenseSolver()
+        solver.settings.verbose = False
+        G = np.asfortranarray(p0.G).copy()
+        solver.setup(np.asfortranarray(p0.P), p0.q, None, None, G, None, p0.h, p0.lb, p0.ub)
+        xs = []
+        for p in problems:
+            G[:] = p.G
+            solver.update(c=p.q, G=G, h_u=p.h)
+            solver.solve()
+            xs.append(solver.result.x.copy())
+        return xs
+
+    def via_qpsolvers(name: str) -> Callable[[], list[np.ndarray]]:
+        def run() -> list[np.ndarray]:
+            xs = []
+            for p in problems:
+                sol = qpsolvers.solve_problem(qpsolvers.Problem(p.P, p.q, p.G, p.h, lb=p.lb, ub=p.ub), solver=name)
+                xs.append(np.asarray(sol.x, dtype=float) if sol.found else np.full(p.q.size, np.nan))
+            return xs
+
+        return run
+
+    routes: dict[str, Callable[[], list[np.ndarray]]] = {"piqp_persistent": persistent}
+    for name in sorted(qpsolvers.available_solvers):
+        routes[f"qpsolvers:{name}"] = via_qpsolvers(name)
+    for label, run in routes.items():
+        times, xs = [], []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            xs = run()
+            times.append((time.perf_counter() - start) / len(problems) * 1e6)
+        if label == "piqp_persistent":
+            reference = xs
+        violation = max(p.violation(x) if np.all(np.isfinite(x)) else np.inf for p, x in zip(problems, xs))
+        diff = max(float(np.max(np.abs(x - r))) for x, r in zip(xs, reference))
+        out[label] = {"us_per_solve": statistics.median(times), "worst_violation": float(violation), "max_diff_vs_piqp": diff}
+    return out
+
+
+def demo_wall_time(duration: float, record_dir: Path) -> float:
+    """Wall time of the point-mass demo's run for ``duration`` s at 1 kHz with recording (build included)."""
+    start = time.perf_counter()
+    point_mass(mode="icl").run(duration, rrd=record_dir / "demo.rrd")
+    return time.perf_counter() - start
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", metavar="PATH", help="write the results here")
+    parser.add_argument("--duration", type=float, default=5.0, help="simulated seconds per full / full_rec run (default 5)")
+    parser.add_argument("--repeats", type=int, default=5, help="runs per measurement; the median is reported (default 5)")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 0.3 s runs, one repeat, no 60 s demo")
+    parser.add_argument("--scenarios", nargs="+", choices=list(SCENARIOS), default=list(SCENARIOS))
+    args = parser.parse_args(argv)
+    warnings.filterwarnings("ignore")  # qpsolvers' conversion notices and solvers' iteration warnings
+    duration, repeats = (0.3, 1) if args.quick else (args.duration, max(args.repeats, 1))
+    steps = int(round(duration / 1e-3))
+    results: dict[str, object] = {}
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmpdir = Path(tmp)
+        for name in args.scenarios:
+            make = SCENARIOS[name]
+            problems = recorded_problems(make(), duration, every=max(steps // 500, 1))
+            bares, full_runs, rec_runs = [], [], []
+            for _ in range(repeats):  # interleaved, so that drifts of the machine hit all three alike
+                bares.append(bare_us(make(), problems, steps))
+                full_runs.append(loop_us(make, duration, None))
+                rec_runs.append(loop_us(make, duration, tmpdir))
+            bare = statistics.median(bares)
+            full = statistics.median(r[0] for r in full_runs)
+            full_rec = statistics.median(r[0] for r in rec_runs)
+            stages = {k: statistics.median(r[1][k] for r in full_runs) for k in full_runs[0][1]}
+            stages["recording"] = statistics.median(r[1]["recording"] for r in rec_runs)
+            results[name] = {
+                "bare_us": bare,
+                "full_us": full,
+                "full_rec_us": full_rec,
+                "ratio_full_bare": full / bare,
+                "ratio_rec_full": full_rec / full,
+                "stages": stages,
+                "qp_routes": qp_routes(problems, repeats),
+            }
+        if not args.quick:
+            results["point_mass_demo_60s_rec_wall_s"] = demo_wall_time(60.0, tmpdir)
+    results["machine"] = {
+        "python": platform.python_version(),
+        "processor": platform.processor() or platform.machine(),
+        "cpus": __import__("os").cpu_count(),
+        "mujoco": mujoco.__version__,
+        "piqp": getattr(piqp, "__version__", "?"),
+        "numpy": np.__version__,
+    }
+    results["benchmark_wall_s"] = time.perf_counter() - started
+    print_table(results)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+        print(f"results written to {args.json}")
+    return 0
+
+
+def print_table(results: dict[str, object]) -> None:
+    names = [k for k, v in results.items() if isinstance(v, dict) and "bare_us" in v]
+    print(f"{'scenario':15s} {'bare us':>9s} {'full us':>9s} {'rec us':>9s} {'full/bare':>10s} {'rec/full':>9s}")
+    for name in names:
+        r = results[name]  # type: ignore[index]
+        print(f"{name:15s} {r['bare_us']:9.1f} {r['full_us']:9.1f} {r['full_rec_us']:9.1f} {r['ratio_full_bare']:10.2f} {r['ratio_rec_full']:9.3f}")
+    print("\nstages of full (us per step):")
+    stage_names = list(results[names[0]]["stages"]) if names else []  # type: ignore[index]
+    print(f"{'scenario':15s} " + " ".join(f"{s:>12s}" for s in stage_names))
+    for name in names:
+        st = results[name]["stages"]  # type: ignore[index]
+        print(f"{name:15s} " + " ".join(f"{st[s]:12.1f}" for s in stage_names))
+    print("\nQP routes on recorded QPs (us per solve | worst violation | max |x - x_piqp|):")
+    for name in names:
+        for route, r in results[name]["qp_routes"].items():  # type: ignore[index]
+            print(f"  {name:15s} {route:22s} {r['us_per_solve']:9.1f}  {r['worst_violation']:9.2e}  {r['max_diff_vs_piqp']:9.2e}")
+    if "point_mass_demo_60s_rec_wall_s" in results:
+        print(f"\npoint-mass demo, 60 s at 1 kHz with recording: {results['point_mass_demo_60s_rec_wall_s']:.2f} s wall")
+    print(f"benchmark wall time: {results['benchmark_wall_s']:.1f} s")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,31 @@
+"""A short smoke run of the benchmark: it runs and writes valid JSON (no timing is asserted)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+from conftest import REPO
+
+
+def test_benchmark_quick_run_writes_json(tmp_path: Path) -> None:
+    out_json = tmp_path / "bench.json"
+    out = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "bench_loop.py"), "--quick", "--json", str(out_json)],
+        capture_output=True, text=True, timeout=600, cwd=REPO,
+    )
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out_json.read_text())
+    for scenario in ("point_mass", "paper_example", "two_link_arm"):
+        r = data[scenario]
+        for key in ("bare_us", "full_us", "full_rec_us", "ratio_full_bare", "ratio_rec_full"):
+            assert isinstance(r[key], float) and math.isfinite(r[key]) and r[key] > 0, (scenario, key)
+        assert set(r["stages"]) == {"nominal", "barrier_rows", "qp", "plant", "icl", "trace", "recording"}
+        routes = r["qp_routes"]
+        assert "piqp_persistent" in routes and "qpsolvers:piqp" in routes
+        assert routes["piqp_persistent"]["worst_violation"] <= 1e-7  # the fast path solves the recorded QPs
+        assert routes["qpsolvers:piqp"]["max_diff_vs_piqp"] <= 1e-5  # and agrees with the qpsolvers route
+    assert "point_mass" in out.stdout and "full/bare" in out.stdout
