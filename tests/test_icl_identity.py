@@ -19,6 +19,19 @@ CASES = [
 ]
 
 
+def random_step(plant: MujocoPlant, dynamics: EulerLagrangeDynamics, rng: np.random.Generator):  # type: ignore[no-untyped-def]
+    """One plant step from a random state with a random input: ``(q, v, q1, v1, Y, z)``."""
+    q = rng.uniform(-1.5, 1.5, plant.model.nq)
+    v = rng.uniform(-3.0, 3.0, plant.model.nv)
+    u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
+    plant.reset(q, v)
+    dynamics.update(q, v, 0.0)
+    applied = plant.step(u)
+    q1, v1 = plant.state()
+    Y, z = dynamics.icl_increment(applied, q1, v1)
+    return q, v, q1, v1, Y, z
+
+
 @pytest.mark.parametrize(("name", "xml", "joints"), CASES, ids=[c[0] for c in CASES])
 def test_one_step_identity_residual(name: str, xml: str, joints: list[str]) -> None:
     """z_k - Y_k theta_true <= 1e-9 for random states and inputs, on models with and without gravity."""
@@ -29,13 +42,7 @@ def test_one_step_identity_residual(name: str, xml: str, joints: list[str]) -> N
     rng = np.random.default_rng(0)
     worst = 0.0
     for _ in range(300):
-        q = rng.uniform(-1.5, 1.5, model.nq)
-        v = rng.uniform(-3.0, 3.0, model.nv)
-        u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
-        plant.reset(q, v)
-        dynamics.update(q, v, 0.0)
-        applied = plant.step(u)
-        Y, z = dynamics.icl_increment(applied, *plant.state())
+        *_, Y, z = random_step(plant, dynamics, rng)
         worst = max(worst, float(np.max(np.abs(Y @ theta - z))))
     assert worst <= 1e-9, f"{name}: residual {worst:.3e}"
     assert worst > 0.0 or name == "point_mass"  # the comparison is real, not vacuous
@@ -58,14 +65,7 @@ def test_identity_matches_mujoco_discrete_inverse(name: str, xml: str, joints: l
     rng = np.random.default_rng(1)
     h = model.opt.timestep
     for _ in range(50):
-        q = rng.uniform(-1.5, 1.5, model.nq)
-        v = rng.uniform(-3.0, 3.0, model.nv)
-        u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
-        plant.reset(q, v)
-        dynamics.update(q, v, 0.0)
-        applied = plant.step(u)
-        q1, v1 = plant.state()
-        Y, _ = dynamics.icl_increment(applied, q1, v1)
+        q, v, _, v1, Y, _ = random_step(plant, dynamics, rng)
         inverse_data.qpos[:] = q
         inverse_data.qvel[:] = v
         inverse_data.qacc[:] = (v1 - v) / h

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..barriers import SitePosition
 from ..dynamics import Dynamics, EulerLagrangeDynamics

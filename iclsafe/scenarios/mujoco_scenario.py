@@ -1,9 +1,8 @@
-"""Build a scenario from any supported MJCF: the one place that wires plant, model, estimator and filter."""
+"""Build a scenario from any supported MJCF model."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -15,32 +14,12 @@ from .. import mjcf
 from ..barriers import BarrierSet
 from ..control import NominalController
 from ..dynamics import EulerLagrangeDynamics
-from ..estimator import ICLEstimator
 from ..exceptions import ConfigurationError
-from ..filter import Mode, SafetyFilter
+from ..filter import Mode
 from ..parameters import ParameterSet
 from ..plants import MujocoPlant
-from ..simulation import ClosedLoop
+from .assembly import EstimatorSettings, closed_loop
 from .scenario import Drawing, Scenario
-
-
-@dataclass(frozen=True)
-class EstimatorSettings:
-    """ICL settings (see :class:`~iclsafe.estimator.ICLEstimator`).
-
-    Attributes:
-        window: ``Delta t`` [s].
-        sample_period: ``T_s`` [s].
-        gain: ``k_CL``.
-        theta_hat_0: Initial estimate; ``None`` for the centre of ``Theta``.
-        data_tolerance: Relative accuracy of each data increment.
-    """
-
-    window: float = 0.1
-    sample_period: float = 0.01
-    gain: float = 1.0
-    theta_hat_0: Sequence[float] | None = None
-    data_tolerance: float = 1e-10
 
 
 def mujoco_scenario(
@@ -98,28 +77,12 @@ def mujoco_scenario(
             f"Theta={parameter_set.describe()}; the guarantees need them inside (widen Theta)"
         )
     sets = list(barrier_sets(model) if callable(barrier_sets) else barrier_sets)
-    theta_hat_0 = parameter_set.center if estimator.theta_hat_0 is None else np.asarray(estimator.theta_hat_0, dtype=float)
-    icl = ICLEstimator(
-        n_equations=dynamics.n_equations,
-        dt=dynamics.dt,
-        window=estimator.window,
-        sample_period=estimator.sample_period,
-        gain=estimator.gain,
-        theta_hat_0=theta_hat_0,
-        parameter_set=parameter_set,
-        data_tolerance=estimator.data_tolerance,
-        theta_names=dynamics.theta_names,
-    )
-    safety_filter = SafetyFilter(
-        parameter_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
-        theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver,
-    )
     q0 = np.asarray(initial_q, dtype=float)
     v0 = np.zeros(model.nv) if initial_v is None else np.asarray(initial_v, dtype=float)
     plant.reset(q0, v0)
-    loop = ClosedLoop(
-        plant, dynamics, sets, controller, icl, safety_filter,
-        nominal_theta=theta_true if nominal_knows_truth else None,
+    loop = closed_loop(
+        plant, dynamics, sets, controller, parameter_set, theta_true,
+        mode=mode, estimator=estimator, solver=solver, nominal_knows_truth=nominal_knows_truth,
     )
     return Scenario(
         name=name, mode=mode, loop=loop, theta_true=theta_true,

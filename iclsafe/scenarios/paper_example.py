@@ -10,12 +10,11 @@ from numpy.typing import NDArray
 from ..barriers import BarrierSet, Cubic, HalfPlane, Parabola
 from ..control import EllipticSpiral, FirstOrderTracking
 from ..dynamics import RegressorDynamics, RegressorModel
-from ..estimator import ICLEstimator
 from ..exceptions import ConfigurationError
-from ..filter import Mode, SafetyFilter
+from ..filter import Mode
 from ..parameters import Ball
 from ..plants import EulerPlant
-from ..simulation import ClosedLoop
+from .assembly import EstimatorSettings, closed_loop
 from .scenario import Drawing, Scenario
 
 
@@ -85,25 +84,14 @@ def paper_example(
     )
     reference = EllipticSpiral(radii=(2.0, 1.0), omega=1.0, growth=0.27)
     controller = FirstOrderTracking(reference, config.tracking_gain)
-    estimator = ICLEstimator(
-        n_equations=2,
-        dt=config.dt,
-        window=config.window,
-        sample_period=config.sample_period,
-        gain=config.icl_gain,
-        theta_hat_0=theta_hat_0,
-        parameter_set=theta_set,
-        vartheta_bar=config.vartheta_bar,
-        theta_names=PAPER_MODEL.theta_names,
-    )
-    safety_filter = SafetyFilter(
-        theta_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
-        theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver,
-    )
     plant.reset(np.asarray(config.initial_q, dtype=float))
-    loop = ClosedLoop(
-        plant, dynamics, [barriers], controller, estimator, safety_filter,
-        nominal_theta=theta_true if nominal_knows_truth else None,
+    settings = EstimatorSettings(
+        window=config.window, sample_period=config.sample_period, gain=config.icl_gain,
+        theta_hat_0=theta_hat_0, vartheta_bar=config.vartheta_bar,
+    )
+    loop = closed_loop(
+        plant, dynamics, [barriers], controller, theta_set, theta_true,
+        mode=mode, estimator=settings, solver=solver, nominal_knows_truth=nominal_knows_truth,
     )
     drawing = Drawing(
         lower=np.array([-1.4 * c, -1.4 * c]), upper=np.array([1.4 * c, 1.4 * c]),

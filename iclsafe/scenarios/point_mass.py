@@ -11,7 +11,8 @@ from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, Parabola, Sit
 from ..control import ComputedTorque, EllipticSpiral
 from ..filter import Mode
 from ..parameters import Box
-from .mujoco_scenario import EstimatorSettings, mujoco_scenario
+from .assembly import EstimatorSettings
+from .mujoco_scenario import mujoco_scenario
 from .scenario import MODELS_DIR, Drawing, Scenario
 
 DEFAULT_MODEL = MODELS_DIR / "point_mass.xml"

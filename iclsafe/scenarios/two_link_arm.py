@@ -14,7 +14,8 @@ from ..control import EllipticSpiral, TaskSpaceComputedTorque
 from ..exceptions import ConfigurationError
 from ..filter import Mode
 from ..parameters import Box
-from .mujoco_scenario import EstimatorSettings, mujoco_scenario
+from .assembly import EstimatorSettings
+from .mujoco_scenario import mujoco_scenario
 from .scenario import MODELS_DIR, Drawing, Scenario
 
 DEFAULT_MODEL = MODELS_DIR / "two_link_arm.xml"

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from ..barriers import BarrierSet
 from ..control import NominalController
@@ -212,7 +212,3 @@ class ClosedLoop:
                     wall = time.perf_counter() - start
             trace.stage_seconds = {name: ns * 1e-9 for name, ns in stages.items()}
         return trace, wall
-
-    @property
-    def theta_hat_final(self) -> NDArray[np.float64]:
-        return self.estimator.theta_hat

@@ -1,0 +1,80 @@
+"""Wiring a plant and its model into a closed loop: estimator, filter, loop, in one place."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..barriers import BarrierSet
+from ..control import NominalController
+from ..dynamics import Dynamics
+from ..estimator import ICLEstimator
+from ..filter import Mode, SafetyFilter
+from ..parameters import ParameterSet
+from ..plants import Plant
+from ..simulation import ClosedLoop
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """ICL settings (see :class:`~iclsafe.estimator.ICLEstimator`).
+
+    Attributes:
+        window: ``Delta t`` [s].
+        sample_period: ``T_s`` [s].
+        gain: ``k_CL``.
+        theta_hat_0: Initial estimate; ``None`` for the centre of ``Theta``.
+        vartheta_bar: Initial certificate; ``None`` for the diameter of ``Theta``.
+        data_tolerance: Relative accuracy of each data increment.
+    """
+
+    window: float = 0.1
+    sample_period: float = 0.05
+    gain: float = 1.0
+    theta_hat_0: Sequence[float] | None = None
+    vartheta_bar: float | None = None
+    data_tolerance: float = 1e-10
+
+
+def closed_loop(
+    plant: Plant,
+    dynamics: Dynamics,
+    barrier_sets: Sequence[BarrierSet],
+    controller: NominalController,
+    parameter_set: ParameterSet,
+    theta_true: NDArray[np.float64],
+    *,
+    mode: Mode,
+    estimator: EstimatorSettings,
+    solver: str = "piqp",
+    nominal_knows_truth: bool = False,
+) -> ClosedLoop:
+    """The ICL estimator, the safety filter in ``mode`` and the loop around ``plant``.
+
+    ``theta_true`` is used only by the ``oracle`` filter and by a nominal controller
+    that is told the truth (``nominal_knows_truth``).
+    """
+    theta_hat_0 = parameter_set.center if estimator.theta_hat_0 is None else np.asarray(estimator.theta_hat_0, dtype=float)
+    icl = ICLEstimator(
+        n_equations=dynamics.n_equations,
+        dt=dynamics.dt,
+        window=estimator.window,
+        sample_period=estimator.sample_period,
+        gain=estimator.gain,
+        theta_hat_0=theta_hat_0,
+        parameter_set=parameter_set,
+        vartheta_bar=estimator.vartheta_bar,
+        data_tolerance=estimator.data_tolerance,
+        theta_names=dynamics.theta_names,
+    )
+    safety_filter = SafetyFilter(
+        parameter_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
+        theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver,
+    )
+    return ClosedLoop(
+        plant, dynamics, barrier_sets, controller, icl, safety_filter,
+        nominal_theta=theta_true if nominal_knows_truth else None,
+    )
