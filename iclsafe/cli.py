@@ -103,7 +103,7 @@ def compare_table(summaries: dict[str, RunSummary]) -> str:
         out.append("")
         out.append(
             "paper's effect: L_robust / L_icl = {robust_over_icl:.3g} (icl runs closer to the boundary), "
-            "L_icl / L_oracle = {icl_over_oracle:.7g} (icl approaches the filter that knows theta)".format(**ratios)
+            "L_icl / L_oracle = {icl_over_oracle:.8f} (icl approaches the filter that knows theta)".format(**ratios)
         )
     return "\n".join(out)
 
