@@ -107,7 +107,7 @@ class SafetyFilter:
             P=self._P,
             q=-u_nom,
             G=rows.a,
-            h=-theta_con - rows.c,
+            h=-(theta_con + rows.c),  # the same vector __call__ passes to the solver
             lb=self.u_lower,
             ub=self.u_upper,
             u_nom=u_nom,
