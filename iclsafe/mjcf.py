@@ -1,19 +1,34 @@
-"""Loading MJCF models and checking that the method can serve them.
+"""Loading MJCF models, checking that the method can serve them, and reading their known terms.
 
-The method needs the Euler-Lagrange form of ``iclsafe.dynamics.EulerLagrangeDynamics``:
+The method needs the Euler-Lagrange form of :class:`~iclsafe.dynamics.EulerLagrangeDynamics`,
 
-    s (Mbar(q) qddot + cbar(q, qdot)) + D(d) qdot = B u
+    (s Mbar(q) + A) qddot + s cbar(q, qdot) + D(d) qdot = B u + f(q, qdot),
 
-Everything in an MJCF that would add a term outside this form (contacts, equality
-constraints, springs, armature, friction loss, actuator dynamics or bias, known
-damping on joints not declared uncertain, ...) is refused here with a
-:class:`~iclsafe.exceptions.ModelError` that says what and why, instead of silently
-breaking the data equation the estimator relies on.
+with the unknowns ``theta = [s, d_1, ..., d_k]`` (total mass, damping of each declared
+uncertain joint) and these **known** terms, read from the MJCF:
+
+- ``A``: joint armature and the armature of fixed tendons (a constant inertia that does not
+  scale with the mass);
+- ``f``: the passive forces the MJCF declares on joints that are *not* uncertain and on
+  fixed tendons: viscous damping (known coefficients) and linear springs (``stiffness``,
+  ``springref``);
+- ``B``: constant moment arms, from actuators on hinge or slide joints (``gear``) and on
+  fixed tendons (``coef`` times ``gear``), with a fixed gain and no bias (``<motor>``-like);
+- MuJoCo's Euler step treats all joint damping implicitly (``eulerdamp``, the default) or
+  explicitly (``<flag eulerdamp="disable"/>``); both are modelled exactly.
+
+Everything else that would add a term outside this form (contacts, equality constraints,
+friction loss, gravity compensation, fluid forces, activation dynamics, force limits,
+actuator damping or armature, spatial tendons, nonlinear springs or dampers, sleeping,
+plugins, another integrator) is refused by :func:`check_supported` with one
+:class:`~iclsafe.exceptions.ModelError` that lists every such feature of the model.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -23,26 +38,33 @@ from numpy.typing import NDArray
 from .exceptions import ModelError
 
 _SCALAR_JOINTS = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+_DSBL = mujoco.mjtDisableBit
+
+
+def _one_line(err: Exception) -> str:
+    """MuJoCo's multi-line compiler message as one line."""
+    return " ".join(str(err).split())
 
 
 def load_model(source: str | Path, *, is_xml: bool = False) -> mujoco.MjModel:
     """Compile an MJCF model from a file path (or from an XML string with ``is_xml``).
 
     Raises:
-        ModelError: The file does not exist or MuJoCo cannot compile it.
+        ModelError: The file does not exist or MuJoCo cannot compile it (MuJoCo's message,
+            folded into one line).
     """
     if is_xml:
         try:
             return mujoco.MjModel.from_xml_string(str(source))
         except ValueError as err:
-            raise ModelError(f"MuJoCo cannot compile the MJCF string: {err}") from None
+            raise ModelError(f"MuJoCo cannot compile the MJCF string: {_one_line(err)}") from None
     path = Path(source)
     if not path.is_file():
         raise ModelError(f"MJCF file not found: {str(path)!r} (give the path of an existing .xml file)")
     try:
         return mujoco.MjModel.from_xml_path(str(path))
     except ValueError as err:
-        raise ModelError(f"MuJoCo cannot compile {str(path)!r}: {err}") from None
+        raise ModelError(f"MuJoCo cannot compile {str(path)!r}: {_one_line(err)}") from None
 
 
 def names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
@@ -63,7 +85,7 @@ def uncertain_dofs(model: mujoco.MjModel, uncertain_joints: Sequence[str]) -> ND
     """
     if isinstance(uncertain_joints, str):
         uncertain_joints = [uncertain_joints]
-    dofs = []
+    dofs: list[int] = []
     for name in uncertain_joints:
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
         if jid < 0:
@@ -79,19 +101,59 @@ def uncertain_dofs(model: mujoco.MjModel, uncertain_joints: Sequence[str]) -> ND
     return np.array(dofs, dtype=int)
 
 
+def _fixed_tendon(model: mujoco.MjModel, tendon: int) -> bool:
+    start, count = int(model.tendon_adr[tendon]), int(model.tendon_num[tendon])
+    return all(int(model.wrap_type[w]) == int(mujoco.mjtWrap.mjWRAP_JOINT) for w in range(start, start + count))
+
+
 def actuation_matrix(model: mujoco.MjModel) -> NDArray[np.float64]:
-    """``B`` with ``qfrc_actuator = B u``, shape ``(nv, nu)`` (joint transmissions, fixed gains)."""
+    """``B`` with ``qfrc_actuator = B u``, shape ``(nv, nu)``.
+
+    Read from MuJoCo itself (one unit control per actuator, control clamping off), so joint
+    gears, fixed-tendon coefficients and gains are all included. Constant for the
+    transmissions :func:`check_supported` accepts.
+    """
+    probe = copy.deepcopy(model)
+    probe.opt.disableflags |= int(_DSBL.mjDSBL_CLAMPCTRL)
+    data = mujoco.MjData(probe)
+    mujoco.mj_forward(probe, data)
     B = np.zeros((model.nv, model.nu))
     for a in range(model.nu):
-        jid = int(model.actuator_trnid[a, 0])
-        B[int(model.jnt_dofadr[jid]), a] = float(model.actuator_gear[a, 0]) * float(model.actuator_gainprm[a, 0])
+        data.ctrl[:] = 0.0
+        data.ctrl[a] = 1.0
+        mujoco.mj_fwdActuation(probe, data)
+        B[:, a] = data.qfrc_actuator
     return B
 
 
+def armature_matrix(model: mujoco.MjModel) -> NDArray[np.float64]:
+    """The known inertia that does not scale with the mass, shape ``(nv, nv)``.
+
+    Joint armature (diagonal) plus the armature of fixed tendons (``a J^T J``, constant):
+    the difference of MuJoCo's mass matrix with and without them.
+    """
+    plain = copy.deepcopy(model)
+    plain.dof_armature[:] = 0.0
+    if model.ntendon:
+        plain.tendon_armature[:] = 0.0
+    M = np.zeros((2, model.nv, model.nv))
+    for i, m in enumerate((model, plain)):
+        data = mujoco.MjData(m)
+        mujoco.mj_forward(m, data)
+        mujoco.mj_fullM(m, data, M[i])
+    A = M[0] - M[1]
+    return 0.5 * (A + A.T)
+
+
+def implicit_damping(model: mujoco.MjModel) -> bool:
+    """Whether MuJoCo's Euler step integrates joint damping implicitly (``eulerdamp``, the default)."""
+    return not (int(model.opt.disableflags) & int(_DSBL.mjDSBL_EULERDAMP))
+
+
 def _possible_contacts(model: mujoco.MjModel) -> tuple[str, str] | None:
-    if int(model.opt.disableflags) & (int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)):
+    if int(model.opt.disableflags) & (int(_DSBL.mjDSBL_CONTACT) | int(_DSBL.mjDSBL_CONSTRAINT)):
         return None
-    filter_parent = not (int(model.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT))
+    filter_parent = not (int(model.opt.disableflags) & int(_DSBL.mjDSBL_FILTERPARENT))
     for i in range(model.ngeom):
         for j in range(i + 1, model.ngeom):
             bi, bj = int(model.geom_bodyid[i]), int(model.geom_bodyid[j])
@@ -109,76 +171,156 @@ def _possible_contacts(model: mujoco.MjModel) -> tuple[str, str] | None:
     return None
 
 
+def _nonzero(values: NDArray[np.float64]) -> bool:
+    return bool(np.any(np.asarray(values) != 0.0))
+
+
+def unsupported_features(model: mujoco.MjModel, uncertain_joints: Sequence[str]) -> list[str]:
+    """Every feature of ``model`` outside the declared form, each with why (empty if none).
+
+    Raises:
+        ModelError: The declared uncertain joints are themselves invalid (see :func:`uncertain_dofs`).
+    """
+    dofs = uncertain_dofs(model, uncertain_joints)
+    problems: list[str] = []
+    jnames = joint_names(model)
+    flags = int(model.opt.disableflags)
+    if int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_EULER):
+        kind = mujoco.mjtIntegrator(model.opt.integrator).name.removeprefix("mjINT_")
+        problems.append(
+            f"integrator {kind} is not supported: the ICL data equation and the discrete-step rows are exact for "
+            'MuJoCo\'s Euler integrator; set <option integrator="Euler"/>'
+        )
+    if int(model.opt.enableflags) & int(mujoco.mjtEnableBit.mjENBL_SLEEP):
+        problems.append("sleeping bodies (enable flag 'sleep') freeze parts of the state; disable it")
+    if model.nplugin:
+        problems.append(f"the model uses {model.nplugin} engine plugin(s), whose forces are unknown to the method")
+    if flags & int(_DSBL.mjDSBL_ACTUATION):
+        problems.append("actuation is disabled (flag actuation='disable'): the filter's inputs would do nothing")
+    if flags & int(_DSBL.mjDSBL_DAMPER) and _nonzero(model.dof_damping[dofs]):
+        problems.append("damping is disabled (flag damper='disable') although uncertain joints declare damping")
+    for j in range(model.njnt):
+        name = jnames[j]
+        if int(model.jnt_type[j]) not in _SCALAR_JOINTS:
+            problems.append(f"joint {name!r} is a free or ball joint; only hinge and slide joints are supported")
+            continue
+        if _nonzero(model.jnt_stiffnesspoly[j]):
+            problems.append(f"joint {name!r} has a nonlinear spring (stiffnesspoly): only linear springs are a known term")
+        if model.jnt_springyield[j] != 0.0 or int(model.jnt_plasticadr[j]) >= 0:
+            problems.append(f"joint {name!r} has a yielding or plastic spring, a history-dependent force")
+    for v in range(model.nv):
+        name = jnames[int(model.dof_jntid[v])]
+        if model.dof_frictionloss[v] != 0.0:
+            problems.append(f"joint {name!r} has frictionloss {model.dof_frictionloss[v]:g}: dry friction is a constraint force outside the declared form")
+        if _nonzero(model.dof_dampingpoly[v]):
+            problems.append(f"joint {name!r} has nonlinear damping (dampingpoly): only viscous damping is modelled")
+    if model.neq > 0 and not (flags & int(_DSBL.mjDSBL_EQUALITY)):
+        problems.append(f"the model has {model.neq} equality constraint(s): constraint forces are outside the declared form")
+    pair = _possible_contacts(model)
+    if pair is not None:
+        problems.append(
+            f"geoms {pair[0]!r} and {pair[1]!r} can collide: contact forces are outside the declared form; "
+            'disable contacts (<option><flag contact="disable"/></option>) or set contype="0" conaffinity="0"'
+        )
+    if _nonzero(model.body_gravcomp):
+        problems.append("gravity compensation (gravcomp) is not supported: it would be a force the estimator cannot see")
+    if model.opt.density != 0.0 or model.opt.viscosity != 0.0:
+        problems.append("fluid forces (option density/viscosity) are outside the declared form; set both to 0")
+    tnames = names(model, mujoco.mjtObj.mjOBJ_TENDON, model.ntendon)
+    for t in range(model.ntendon):
+        fixed = _fixed_tendon(model, t)
+        passive = model.tendon_stiffness[t] != 0.0 or model.tendon_damping[t] != 0.0 or model.tendon_armature[t] != 0.0
+        if passive and not fixed:
+            problems.append(f"tendon {tnames[t]!r} is spatial and has stiffness, damping or armature: only fixed tendons have constant moment arms")
+        if model.tendon_frictionloss[t] != 0.0:
+            problems.append(f"tendon {tnames[t]!r} has frictionloss: dry friction is outside the declared form")
+        if _nonzero(model.tendon_dampingpoly[t]) or _nonzero(model.tendon_stiffnesspoly[t]):
+            problems.append(f"tendon {tnames[t]!r} has a nonlinear spring or damper (stiffnesspoly/dampingpoly)")
+        if model.tendon_springyield[t] != 0.0 or int(model.tendon_plasticadr[t]) >= 0:
+            problems.append(f"tendon {tnames[t]!r} has a yielding or plastic spring, a history-dependent force")
+    if model.nu == 0:
+        problems.append("the model has no actuators; the safety filter needs inputs")
+    anames = names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu)
+    for a in range(model.nu):
+        name, trn = anames[a], int(model.actuator_trntype[a])
+        target = int(model.actuator_trnid[a, 0])
+        if trn in (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT)):
+            if int(model.jnt_type[target]) not in _SCALAR_JOINTS:
+                problems.append(f"actuator {name!r} drives a free or ball joint")
+        elif trn == int(mujoco.mjtTrn.mjTRN_TENDON):
+            if not _fixed_tendon(model, target):
+                problems.append(f"actuator {name!r} drives a spatial tendon, whose moment arm changes with q; only fixed tendons are supported")
+        else:
+            kind = mujoco.mjtTrn(trn).name.removeprefix("mjTRN_").lower()
+            problems.append(f"actuator {name!r} has a {kind} transmission; only joints and fixed tendons (constant moment arms) are supported")
+        if int(model.actuator_dyntype[a]) != int(mujoco.mjtDyn.mjDYN_NONE):
+            problems.append(f"actuator {name!r} has activation dynamics; the filter needs u to act directly (use <motor>)")
+        if int(model.actuator_gaintype[a]) != int(mujoco.mjtGain.mjGAIN_FIXED) or int(model.actuator_biastype[a]) != int(mujoco.mjtBias.mjBIAS_NONE):
+            problems.append(f"actuator {name!r} has a non-fixed gain or a bias; use <motor> (force = gear * ctrl)")
+        if model.actuator_forcelimited[a]:
+            problems.append(f"actuator {name!r} is forcelimited; express the limit as ctrlrange instead")
+        if model.actuator_armature[a] != 0.0 or model.actuator_damping[a] != 0.0 or _nonzero(model.actuator_dampingpoly[a]):
+            problems.append(f"actuator {name!r} has armature or damping of its own; put them on the joint instead")
+        if model.actuator_delay[a] != 0.0 or _nonzero(model.actuator_history[a]):
+            problems.append(f"actuator {name!r} has a delay: u must act in the step it is applied")
+        lo, hi = model.actuator_ctrlrange[a]
+        if model.actuator_ctrllimited[a] and not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+            problems.append(f"actuator {name!r} has ctrlrange [{lo:g}, {hi:g}]; need finite lo < hi")
+    if not problems:
+        B = actuation_matrix(model)
+        for name, dof in zip(uncertain_joints, dofs):
+            if not np.any(B[dof] != 0.0):
+                problems.append(
+                    f"uncertain joint {name!r} has no actuator acting on it: the method needs every damped "
+                    "joint to be actuated so its damping enters the input constraints through B"
+                )
+    return problems
+
+
 def check_supported(model: mujoco.MjModel, uncertain_joints: Sequence[str]) -> None:
     """Refuse models whose dynamics are not of the declared Euler-Lagrange form.
 
     Raises:
-        ModelError: naming the first unsupported feature and why it is unsupported.
+        ModelError: listing every unsupported feature of the model and why, in one message.
     """
+    problems = unsupported_features(model, uncertain_joints)
+    if len(problems) == 1:
+        raise ModelError(f"the model has a feature outside the declared form: {problems[0]}")
+    if problems:
+        listed = "; ".join(f"({i}) {p}" for i, p in enumerate(problems, 1))
+        raise ModelError(f"the model has {len(problems)} features outside the declared form: {listed}")
+
+
+@dataclass(frozen=True)
+class KnownTerms:
+    """What the controller knows of an MJCF beyond its geometry (see the module docstring).
+
+    Attributes:
+        armature: ``A``, the constant inertia that does not scale with the mass, ``(nv, nv)``.
+        damping: Known viscous damping of each dof (0 for the uncertain ones), ``(nv,)`` [N s/m or N m s/rad].
+        implicit_damping: MuJoCo's Euler step treats joint damping implicitly.
+        uncertain_dofs: DoF of each declared uncertain joint, ``(k,)``.
+    """
+
+    armature: NDArray[np.float64]
+    damping: NDArray[np.float64]
+    implicit_damping: bool
+    uncertain_dofs: NDArray[np.int_]
+
+
+def known_terms(model: mujoco.MjModel, uncertain_joints: Sequence[str]) -> KnownTerms:
+    """The known terms of a supported model."""
     dofs = uncertain_dofs(model, uncertain_joints)
-    jnames = joint_names(model)
-    if int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_EULER):
-        kind = mujoco.mjtIntegrator(model.opt.integrator).name.removeprefix("mjINT_")
-        raise ModelError(
-            f"integrator {kind} is not supported: the ICL data equation is exact for MuJoCo's Euler "
-            'integrator; set <option integrator="Euler"/>'
-        )
-    for j in range(model.njnt):
-        if int(model.jnt_type[j]) not in _SCALAR_JOINTS:
-            raise ModelError(f"joint {jnames[j]!r} is a free or ball joint; only hinge and slide joints are supported")
-        if model.jnt_stiffness[j] != 0.0:
-            raise ModelError(f"joint {jnames[j]!r} has stiffness {model.jnt_stiffness[j]}: springs are outside the declared form; remove it")
-    for v in range(model.nv):
-        jn = jnames[int(model.dof_jntid[v])]
-        if model.dof_armature[v] != 0.0:
-            raise ModelError(
-                f"joint {jn!r} has armature {model.dof_armature[v]}: armature does not scale with the mass, "
-                "so it is outside the declared form; remove it"
-            )
-        if model.dof_frictionloss[v] != 0.0:
-            raise ModelError(f"joint {jn!r} has frictionloss {model.dof_frictionloss[v]}: dry friction is outside the declared form")
-        if model.dof_damping[v] != 0.0 and v not in dofs:
-            raise ModelError(
-                f"joint {jn!r} has damping {model.dof_damping[v]} but is not declared uncertain; "
-                "declare it (its damping becomes a parameter) or set its damping to 0"
-            )
-    if model.neq > 0 and not (int(model.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_EQUALITY)):
-        raise ModelError(
-            f"the model has {model.neq} equality constraint(s): constraint forces are outside the declared form"
-        )
-    pair = _possible_contacts(model)
-    if pair is not None:
-        raise ModelError(
-            f"geoms {pair[0]!r} and {pair[1]!r} can collide: contact forces are outside the declared form; "
-            'disable contacts (<option><flag contact="disable"/></option>) or set contype="0" conaffinity="0"'
-        )
-    if np.any(model.body_gravcomp != 0.0):
-        raise ModelError("gravity compensation (gravcomp) is not supported: it would be a force the estimator cannot see")
-    if model.opt.density != 0.0 or model.opt.viscosity != 0.0:
-        raise ModelError("fluid forces (option density/viscosity) are outside the declared form; set both to 0")
-    if model.ntendon and (np.any(model.tendon_stiffness != 0) or np.any(model.tendon_damping != 0)):
-        raise ModelError("tendon stiffness or damping is outside the declared form")
-    if model.nu == 0:
-        raise ModelError("the model has no actuators; the safety filter needs inputs")
-    anames = names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu)
-    for a in range(model.nu):
-        if int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT):
-            raise ModelError(f"actuator {anames[a]!r}: only joint transmissions are supported")
-        if int(model.actuator_dyntype[a]) != int(mujoco.mjtDyn.mjDYN_NONE):
-            raise ModelError(f"actuator {anames[a]!r} has activation dynamics; the filter needs u to act directly (use <motor>)")
-        if int(model.actuator_gaintype[a]) != int(mujoco.mjtGain.mjGAIN_FIXED) or int(model.actuator_biastype[a]) != int(mujoco.mjtBias.mjBIAS_NONE):
-            raise ModelError(f"actuator {anames[a]!r} has a non-fixed gain or a bias; use <motor> (force = gear * ctrl)")
-        if model.actuator_forcelimited[a]:
-            raise ModelError(f"actuator {anames[a]!r} is forcelimited; express the limit as ctrlrange instead")
-        if hasattr(model, "actuator_armature") and model.actuator_armature[a] != 0.0:
-            raise ModelError(f"actuator {anames[a]!r} has armature; armature is outside the declared form")
-    B = actuation_matrix(model)
-    for name, dof in zip(uncertain_joints, dofs):
-        if not np.any(B[dof] != 0.0):
-            raise ModelError(
-                f"uncertain joint {name!r} has no actuator acting on it: the method needs every damped "
-                "joint to be actuated so its damping enters the input constraints through B"
-            )
+    damping = model.dof_damping.astype(float).copy()
+    damping[dofs] = 0.0
+    if int(model.opt.disableflags) & int(_DSBL.mjDSBL_DAMPER):
+        damping[:] = 0.0
+    return KnownTerms(
+        armature=armature_matrix(model),
+        damping=damping,
+        implicit_damping=implicit_damping(model),
+        uncertain_dofs=dofs,
+    )
 
 
 def true_parameters(model: mujoco.MjModel, uncertain_joints: Sequence[str]) -> NDArray[np.float64]:
