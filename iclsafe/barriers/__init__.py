@@ -3,15 +3,19 @@
 from .barrier import Barrier
 from .barrier_set import BarrierSet
 from .class_k import ClassK, Cubic, Linear
-from .coordinates import Coordinates, JointPositions, SitePosition
+from .body_position import BodyPosition
+from .coordinates import Coordinates, PointOnChain
 from .disk import KeepOutDisk
 from .function import FunctionBarrier
 from .half_plane import HalfPlane
 from .joint_limits import joint_limit_barriers
+from .joint_positions import JointPositions
 from .parabola import Parabola
+from .site_position import SitePosition
 
 __all__ = [
     "Barrier",
+    "BodyPosition",
     "BarrierSet",
     "ClassK",
     "Coordinates",
@@ -22,6 +26,7 @@ __all__ = [
     "KeepOutDisk",
     "Linear",
     "Parabola",
+    "PointOnChain",
     "SitePosition",
     "joint_limit_barriers",
 ]

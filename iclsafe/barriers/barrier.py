@@ -17,7 +17,9 @@ class Barrier(ABC):
     barrier is :math:`\{y : h(y) \le 0\}`.
 
     Subclasses implement :meth:`value`, :meth:`gradient` and :meth:`hessian`; the
-    constraint rows of :mod:`iclsafe.dynamics` are built from these alone.
+    constraint rows of :mod:`iclsafe.dynamics` are built from these, plus
+    :meth:`derivative_bounds` for curved barriers: the discrete-step rows bound what the
+    barrier does over one physics step with bounds on its derivatives near ``y``.
 
     Attributes:
         name: Label used in recordings and summaries.
@@ -55,6 +57,36 @@ class Barrier(ABC):
         gradient[:] = g
         hessian[:] = H
         return value
+
+    certified: bool = True
+    """The :meth:`derivative_bounds` are true bounds (``False``: only an estimate, see there)."""
+
+    def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
+        r"""Bounds ``(G1, G2, G3)`` over the ball ``||y' - y|| <= radius``:
+
+        :math:`\|\nabla h(y')\| \le G_1`, :math:`\|\nabla^2 h(y')\|_2 \le G_2` and
+        :math:`|\nabla^3 h(y')[e, e, e]| \le G_3` for unit ``e`` (the third derivative as a
+        symmetric trilinear form). ``inf`` where no bound exists (e.g. a singularity inside
+        the ball).
+
+        The discrete-step rows use them to bound the second- and third-order remainder of
+        ``h`` along one physics step (:mod:`iclsafe.dynamics.euler_lagrange_rows`). Built-in
+        barriers give exact bounds. This default, for barriers that do not override it, is
+        an *estimate* (``certified = False``): twice the largest Hessian norm at ``y`` and
+        at the ``2k`` points ``y +- radius e_j``, and the largest change of the Hessian
+        between them divided by the distance, doubled. Override it with a derived bound
+        for a guarantee.
+        """
+        y = np.asarray(y, dtype=float)
+        k = y.size
+        points = [y] + [y + s * radius * e for e in np.eye(k) for s in (1.0, -1.0)] if radius > 0 else [y]
+        hessians = [np.asarray(self.hessian(p), dtype=float) for p in points]
+        gradients = [float(np.linalg.norm(self.gradient(p))) for p in points]
+        g2 = max(float(np.linalg.norm(H, 2)) for H in hessians)
+        g3 = 0.0
+        if radius > 0:
+            g3 = max(float(np.linalg.norm(H - hessians[0], 2)) / radius for H in hessians[1:])
+        return 2.0 * max(gradients) + 2.0 * g2 * radius, 2.0 * g2, 2.0 * g3
 
     def boundary(
         self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400

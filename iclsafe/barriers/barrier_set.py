@@ -27,13 +27,10 @@ class BarrierSet:
         gamma: Extended class-K function of the row condition.
         lift_gain: ``lambda > 0`` of the relative-degree-2 lifting
             ``psi = hdot + lambda h`` [1/s]; unused for the paper form.
-        margin: ``delta >= 0`` [units of ``h``]: the rows keep ``h_i + delta <= 0``, while
-            summaries and recordings report ``h_i`` itself. The rows are the
-            continuous-time conditions sampled at the physics rate; between samples the
-            state moves along nonlinear kinematics, which lets ``h`` creep by
-            ``O(dt * |qdot^T d2h qdot| / lambda)`` while the state slides along a boundary
-            (about 1.5e-5 m on the two-link arm at 1 ms). A margin a few times that keeps
-            ``h_i <= 0`` at every physics step; 0 for linear coordinates (the point mass).
+        margin: ``delta >= 0`` [units of ``h``], default 0: the rows keep ``h_i + delta <= 0``,
+            while summaries and recordings report ``h_i`` itself. Not needed for safety (the
+            rows are sound for the discrete step as simulated, see :mod:`iclsafe.dynamics`);
+            an option for keeping a clearance of your own.
     """
 
     barriers: Sequence[Barrier]

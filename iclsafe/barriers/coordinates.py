@@ -1,24 +1,45 @@
 """Coordinate maps ``y = y(q)`` that MuJoCo-model barriers are written in.
 
-A barrier ``h(y)`` on a MuJoCo model needs, at every step, the point ``y``, its
-Jacobian ``J = dy/dq`` and the drift ``Jdot qdot``, so that
+A barrier ``h(y)`` on a MuJoCo model needs, at every step, the point ``y``, its Jacobian
+``J = dy/dq`` and its time derivative ``Jdot`` along the current velocity, so that
 ``hdot = dh^T J qdot`` and ``hddot = dh^T (J qddot + Jdot qdot) + (J qdot)^T d2h (J qdot)``.
-They are evaluated on the controller's *nominal* model (kinematics do not depend on
-the unknown mass or damping).
+They are evaluated on the controller's *nominal* model (kinematics do not depend on the
+unknown mass or damping).
+
+The discrete-step rows also need bounds on how ``y`` moves over one physics step, when
+the joints move by ``delta`` along the straight line ``q(tau) = q_k + tau delta``,
+``tau in [0, 1]`` (MuJoCo's semi-implicit Euler step for hinge and slide joints):
+:meth:`Coordinates.kinematic_bounds` gives ``d_n >= ||d^n y / d tau^n||``, n = 1, 2, 3.
+
+**Affine coordinates** (joint positions, or a point moved only by slide joints):
+``y = y_0 + J q`` with constant ``J``, so ``d_1 = ||J delta||`` and ``d_2 = d_3 = 0``.
+
+**A point on a kinematic chain with hinges.** With the product of exponentials at ``q_k``,
+``x(tau) = exp(tau delta_1 Xi_1) ... exp(tau delta_n Xi_n) x_k`` (``Xi_j`` the joint twists at
+``q_k``, root to tip). Measure points from ``x_k`` with the norm ``||(x, w)|| = ||x|| + rho |w|``
+on homogeneous coordinates, ``rho >= R``, ``R`` the largest distance from ``x_k`` to a hinge
+axis of the chain. Then a hinge twist has operator norm ``nu_j <= 1`` and a slide twist
+``nu_j = 1/rho``, each exponential at most ``exp(tau |delta_j| nu_j)``, and the multinomial
+expansion of the derivatives of the product gives, with ``Lambda = sum_j |delta_j| nu_j``,
+
+.. math::  \\|x^{(n)}(\\tau)\\| \\le \\rho\\,\\Lambda^n e^{\\tau\\Lambda}, \\qquad n \\ge 1,
+
+(``||x_k||`` in this norm is ``rho``). ``d_n`` takes the smallest of this bound over a few
+``rho >= R``. Only joints on the path from the world to the point's body move it.
 """
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from ..exceptions import ConfigurationError, ModelError
-
 _AXES = {"x": 0, "y": 1, "z": 2}
+_HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
+_SLIDE = int(mujoco.mjtJoint.mjJNT_SLIDE)
 
 
 class Coordinates(ABC):
@@ -27,9 +48,14 @@ class Coordinates(ABC):
     Call :meth:`bind` once with the model, then :meth:`evaluate` every step with
     data whose position- and velocity-dependent quantities are up to date
     (``mj_fwdPosition`` and ``mj_fwdVelocity`` or ``mj_forward``).
+
+    Attributes:
+        dim: ``k``.
+        affine: ``y`` is affine in ``q`` (constant ``J``; set by :meth:`bind`).
     """
 
     dim: int
+    affine: bool = False
 
     @abstractmethod
     def bind(self, model: mujoco.MjModel) -> None:
@@ -39,9 +65,20 @@ class Coordinates(ABC):
     def evaluate(
         self, model: mujoco.MjModel, data: mujoco.MjData
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """``(y, J, Jdot_qdot)`` with shapes ``(k,)``, ``(k, nv)``, ``(k,)``.
+        """``(y, J, Jdot)`` with shapes ``(k,)``, ``(k, nv)``, ``(k, nv)`` (``Jdot`` along ``data.qvel``).
 
         The arrays may be buffers owned by this object, valid until the next call.
+        """
+
+    @abstractmethod
+    def kinematic_bounds(
+        self, model: mujoco.MjModel, data: mujoco.MjData, delta: NDArray[np.float64], *, over_step: bool = True
+    ) -> tuple[float, float, float]:
+        """``(d_1, d_2, d_3)`` bounding ``||d^n y/dtau^n||`` on ``q_k + tau delta'``, ``|delta'| <= delta``.
+
+        Args:
+            delta: Bound on each joint's displacement over the step, shape ``(nv,)`` (``>= 0``).
+            over_step: The bounds hold for every ``tau in [0, 1]``; ``False``: at ``tau = 0`` only.
         """
 
     @abstractmethod
@@ -49,23 +86,25 @@ class Coordinates(ABC):
         """Short label for messages and recordings."""
 
 
-def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
-    return [mujoco.mj_id2name(model, obj, i) or f"<unnamed {i}>" for i in range(count)]
+def _affine_bound(J: NDArray[np.float64], delta: NDArray[np.float64]) -> tuple[float, float, float]:
+    """``(||J delta||max, 0, 0)`` over ``|delta'| <= delta`` (dofs that do not move ``y`` count 0, even at ``inf``)."""
+    weights = np.linalg.norm(J, axis=0)
+    used = weights > 0.0
+    return float(weights[used] @ delta[used]), 0.0, 0.0
 
 
-class SitePosition(Coordinates):
-    """World position of a site, restricted to some axes (task-space barriers).
+class PointOnChain(Coordinates):
+    """Shared machinery of a world point carried by a body (a site, a body origin), some world axes kept.
 
-    Args:
-        site: Site name in the MJCF.
-        axes: World axes to keep, e.g. ``"xy"`` for a planar point mass or ``"xz"``
-            for an arm in the vertical x-z plane.
+    Subclasses resolve the point in :meth:`bind` (setting ``_body_id``) and return its
+    world position from :meth:`_position`.
     """
 
-    def __init__(self, site: str, axes: str = "xy") -> None:
+    def __init__(self, axes: str) -> None:
+        from ..exceptions import ConfigurationError
+
         if not axes or any(a not in _AXES for a in axes) or len(set(axes)) != len(axes):
             raise ConfigurationError(f"axes must be distinct letters from 'xyz', got {axes!r}")
-        self.site = site
         self.axes = axes
         self.dim = len(axes)
         rows = [_AXES[a] for a in axes]
@@ -74,17 +113,27 @@ class SitePosition(Coordinates):
             self._rows: slice | NDArray[np.int_] = slice(rows[0], rows[-1] + 1, step)  # a view, no copy
         else:
             self._rows = np.array(rows)
-        self._site_id = -1
         self._body_id = -1
 
-    def bind(self, model: mujoco.MjModel) -> None:
-        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, self.site)
-        if sid < 0:
-            raise ModelError(
-                f"site {self.site!r} does not exist in the model; sites: {_names(model, mujoco.mjtObj.mjOBJ_SITE, model.nsite)}"
-            )
-        self._site_id = sid
-        self._body_id = int(model.site_bodyid[sid])
+    @abstractmethod
+    def _position(self, data: mujoco.MjData) -> NDArray[np.float64]:
+        """World position of the point, shape ``(3,)`` (a view of ``data``)."""
+
+    @abstractmethod
+    def _jacobian(self, model: mujoco.MjModel, data: mujoco.MjData, jacp: NDArray[np.float64]) -> None:
+        """Write the point's translational Jacobian into ``jacp`` ``(3, nv)``."""
+
+    def _bind_chain(self, model: mujoco.MjModel) -> None:
+        joints: list[int] = []
+        body = self._body_id
+        while body > 0:
+            start, count = int(model.body_jntadr[body]), int(model.body_jntnum[body])
+            joints.extend(range(start, start + count))
+            body = int(model.body_parentid[body])
+        self._hinges = np.array([j for j in joints if int(model.jnt_type[j]) == _HINGE], dtype=int)
+        self._hinge_dofs = np.array([int(model.jnt_dofadr[j]) for j in self._hinges], dtype=int)
+        self._slide_dofs = np.array([int(model.jnt_dofadr[j]) for j in joints if int(model.jnt_type[j]) == _SLIDE], dtype=int)
+        self.affine = self._hinges.size == 0
         self._jacp = np.zeros((3, model.nv))
         self._jacp_dot = np.zeros((3, model.nv))
         self._y = np.zeros(self.dim)
@@ -92,53 +141,40 @@ class SitePosition(Coordinates):
     def evaluate(
         self, model: mujoco.MjModel, data: mujoco.MjData
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        mujoco.mj_jacSite(model, data, self._jacp, None, self._site_id)
-        position = data.site_xpos[self._site_id]
-        mujoco.mj_jacDot(model, data, self._jacp_dot, None, position, self._body_id)
+        self._jacobian(model, data, self._jacp)
+        position = self._position(data)
         rows = self._rows
+        if not self.affine:
+            mujoco.mj_jacDot(model, data, self._jacp_dot, None, position, self._body_id)
         self._y[:] = position[rows]
-        return self._y, self._jacp[rows], self._jacp_dot[rows] @ data.qvel
+        return self._y, self._jacp[rows], self._jacp_dot[rows]
 
-    def describe(self) -> str:
-        return f"site {self.site!r} ({self.axes})"
+    def reach(self, data: mujoco.MjData) -> float:
+        """``R``: the largest distance from the point to a hinge axis of its chain [m] (0 without hinges)."""
+        if self._hinges.size == 0:
+            return 0.0
+        rel = self._position(data)[None, :] - data.xanchor[self._hinges]
+        axis = data.xaxis[self._hinges]
+        perp = rel - (rel * axis).sum(axis=1)[:, None] * axis
+        return float(np.sqrt((perp * perp).sum(axis=1)).max())
 
-
-class JointPositions(Coordinates):
-    """Positions of some hinge or slide joints (joint-space barriers, e.g. joint limits).
-
-    Args:
-        joints: Joint names, in the order of ``y``.
-    """
-
-    def __init__(self, joints: Sequence[str]) -> None:
-        if isinstance(joints, str) or len(joints) == 0:
-            raise ConfigurationError(f"joints must be a non-empty sequence of names, got {joints!r}")
-        self.joints = tuple(joints)
-        self.dim = len(self.joints)
-
-    def bind(self, model: mujoco.MjModel) -> None:
-        qadr, dadr = [], []
-        for name in self.joints:
-            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
-            if jid < 0:
-                raise ModelError(
-                    f"joint {name!r} does not exist in the model; joints: {_names(model, mujoco.mjtObj.mjOBJ_JOINT, model.njnt)}"
-                )
-            if int(model.jnt_type[jid]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-                raise ModelError(f"joint {name!r} is not a hinge or slide joint; joint barriers need scalar joints")
-            qadr.append(int(model.jnt_qposadr[jid]))
-            dadr.append(int(model.jnt_dofadr[jid]))
-        self._qadr = np.array(qadr)
-        self._J = np.zeros((self.dim, model.nv))
-        self._J[np.arange(self.dim), dadr] = 1.0
-        self._zero = np.zeros(self.dim)
-        self._y = np.zeros(self.dim)
-
-    def evaluate(
-        self, model: mujoco.MjModel, data: mujoco.MjData
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        self._y[:] = data.qpos[self._qadr]
-        return self._y, self._J, self._zero
-
-    def describe(self) -> str:
-        return f"joints {list(self.joints)}"
+    def kinematic_bounds(
+        self, model: mujoco.MjModel, data: mujoco.MjData, delta: NDArray[np.float64], *, over_step: bool = True
+    ) -> tuple[float, float, float]:
+        if self.affine:
+            self._jacobian(model, data, self._jacp)
+            return _affine_bound(self._jacp[self._rows], delta)
+        R = self.reach(data)
+        omega = float(delta[self._hinge_dofs].sum())
+        slide = float(delta[self._slide_dofs].sum()) if self._slide_dofs.size else 0.0
+        best = [math.inf, math.inf, math.inf]
+        for rho in {R, R + slide, 10.0 * (R + slide)}:
+            if rho <= 0.0:
+                if slide > 0.0:
+                    continue
+                return 0.0, 0.0, 0.0  # the point lies on every hinge axis and no slide moves it
+            lam = omega + slide / rho
+            grow = math.exp(lam) if over_step else 1.0
+            for n in range(3):
+                best[n] = min(best[n], rho * lam ** (n + 1) * grow)
+        return best[0], best[1], best[2]

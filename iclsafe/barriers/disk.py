@@ -72,6 +72,16 @@ class KeepOutDisk(Barrier):
         hessian[0, 1] = hessian[1, 0] = ux * uy / r
         return self.radius - math.sqrt((float(y[0]) - float(self.center[0])) ** 2 + (float(y[1]) - float(self.center[1])) ** 2)
 
+    def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
+        r"""With ``r = ||y' - y_c|| >= ||y - y_c|| - radius =: r_min``: unit gradient,
+        :math:`\|\nabla^2 h\| = 1/r` and :math:`|\nabla^3 h[e,e,e]| = 3 |e^Tu| (1 - (e^Tu)^2)/r^2 \le 3/r^2`;
+        ``inf`` if the ball reaches the centre.
+        """
+        r_min = float(np.linalg.norm(np.asarray(y, dtype=float) - self.center)) - radius
+        if r_min <= 0.0:
+            return 1.0, math.inf, math.inf
+        return 1.0, 1.0 / r_min, 3.0 / (r_min * r_min)
+
     def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
         if self.dim != 2:
             return []

@@ -26,6 +26,12 @@ class FunctionBarrier(Barrier):
             accurate; supply it when you can).
         name: Label.
         fd_step: Finite-difference step [units of ``y``] for the Hessian.
+        derivative_bounds: ``(y, radius) -> (G1, G2, G3)``, bounds on the norms of the
+            gradient, Hessian and third derivative of ``h`` over the ball of ``radius``
+            around ``y`` (see :meth:`Barrier.derivative_bounds`). Give it for a curved ``h``:
+            the discrete-step rows are then certified. Without it they use an estimate
+            and the barrier reports ``certified = False`` (listed in run summaries).
+        linear: ``h`` is affine in ``y`` (no bounds needed; the rows are then exact).
     """
 
     def __init__(
@@ -36,6 +42,8 @@ class FunctionBarrier(Barrier):
         hessian: ArrayFn | None = None,
         name: str = "function",
         fd_step: float = 1e-5,
+        derivative_bounds: Callable[[NDArray[np.float64], float], tuple[float, float, float]] | None = None,
+        linear: bool = False,
     ) -> None:
         if not callable(value) or not callable(gradient) or (hessian is not None and not callable(hessian)):
             raise ConfigurationError("FunctionBarrier value, gradient (and hessian, if given) must be callables")
@@ -43,12 +51,25 @@ class FunctionBarrier(Barrier):
             raise ConfigurationError(f"FunctionBarrier dim must be >= 1, got {dim!r}")
         if not (np.isfinite(fd_step) and fd_step > 0):
             raise ConfigurationError(f"FunctionBarrier fd_step must be positive, got {fd_step!r}")
+        if derivative_bounds is not None and not callable(derivative_bounds):
+            raise ConfigurationError("FunctionBarrier derivative_bounds must be a callable (y, radius) -> (G1, G2, G3)")
+        self._bounds = derivative_bounds
+        self.linear = bool(linear)
+        self.certified = derivative_bounds is not None or self.linear
         self._value = value
         self._gradient = gradient
         self._hessian = hessian
         self.dim = int(dim)
         self.name = name
         self.fd_step = float(fd_step)
+
+    def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
+        if self._bounds is None:
+            return super().derivative_bounds(y, radius)
+        g1, g2, g3 = (float(b) for b in self._bounds(np.asarray(y, dtype=float), float(radius)))
+        if not all(b >= 0 for b in (g1, g2, g3)):
+            raise ConfigurationError(f"FunctionBarrier {self.name!r}: derivative_bounds returned {(g1, g2, g3)}; need three numbers >= 0")
+        return g1, g2, g3
 
     def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
         y = np.asarray(y, dtype=float)

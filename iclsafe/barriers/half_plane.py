@@ -69,6 +69,10 @@ class HalfPlane(Barrier):
         hessian[:] = 0.0
         return float(y @ self.normal) - self.offset
 
+    def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
+        """``(||n||, 0, 0)``: constant gradient, no curvature."""
+        return float(np.linalg.norm(self.normal)), 0.0, 0.0
+
     def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
         if self.dim != 2:
             return []

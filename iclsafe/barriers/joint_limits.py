@@ -10,7 +10,7 @@ import numpy as np
 from ..exceptions import ConfigurationError, ModelError
 from .barrier_set import BarrierSet
 from .class_k import ClassK, Linear
-from .coordinates import JointPositions
+from .joint_positions import JointPositions
 from .half_plane import HalfPlane
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -50,6 +52,11 @@ class Parabola(Barrier):
         hessian[0, 0] = 2.0 / c
         hessian[0, 1] = hessian[1, 0] = hessian[1, 1] = 0.0
         return y0 * y0 / c - float(y[1]) - c
+
+    def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
+        """``||grad|| = sqrt(1 + (2 y1 / c)^2)`` at most at ``|y1| + radius``; constant Hessian ``diag(2/c, 0)``; no third derivative."""
+        reach = abs(float(y[0])) + radius
+        return math.sqrt(1.0 + (2.0 * reach / self.c) ** 2), 2.0 / self.c, 0.0
 
     def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
         y1 = np.linspace(lower[0], upper[0], n)

@@ -53,6 +53,15 @@ class Ball(ParameterSet):
     def center(self) -> NDArray[np.float64]:
         return self._center.copy()
 
+    def bounding_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self._center - self.radius, self._center + self.radius
+
+    def project(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        t = np.asarray(theta, dtype=float)
+        offset = t - self._center
+        distance = float(np.linalg.norm(offset))
+        return t.copy() if distance <= self.radius else self._center + offset * (self.radius / distance)
+
     def support(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
         return phi @ self._center + self.radius * np.linalg.norm(phi, axis=-1)
 

@@ -59,6 +59,12 @@ class Box(ParameterSet):
     def center(self) -> NDArray[np.float64]:
         return self._mid.copy()
 
+    def bounding_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self.lower.copy(), self.upper.copy()
+
+    def project(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.minimum(np.maximum(np.asarray(theta, dtype=float), self.lower), self.upper)
+
     def support(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
         return phi @ self._mid + np.abs(phi) @ self._half
 

@@ -54,6 +54,15 @@ class ParameterSet(ABC):
         """
 
     @abstractmethod
+    def bounding_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lower, upper)``, each shape ``(p,)``: the smallest box containing the set."""
+
+    @abstractmethod
+    def project(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The member nearest ``theta`` (Euclidean), shape ``(p,)``. Non-expansive: for any member
+        ``t``, ``||t - project(x)|| <= ||t - x||``, so a certificate around ``x`` holds around its projection."""
+
+    @abstractmethod
     def contains(self, theta: ArrayLike, tol: float = 1e-12) -> bool:
         """Whether ``theta`` (shape ``(p,)``) lies in the set, up to ``tol``."""
 

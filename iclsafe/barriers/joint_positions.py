@@ -1,0 +1,62 @@
+"""Positions of some hinge or slide joints (joint-space barriers, e.g. joint limits)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from .coordinates import Coordinates, _affine_bound
+
+
+class JointPositions(Coordinates):
+    """``y = (q_j1, ..., q_jk)``: affine in ``q`` (a selection), so barriers linear in ``y`` get exact rows.
+
+    Args:
+        joints: Joint names, in the order of ``y``.
+    """
+
+    affine = True
+
+    def __init__(self, joints: Sequence[str]) -> None:
+        from ..exceptions import ConfigurationError
+
+        if isinstance(joints, str) or len(joints) == 0:
+            raise ConfigurationError(f"joints must be a non-empty sequence of names, got {joints!r}")
+        self.joints = tuple(joints)
+        self.dim = len(self.joints)
+
+    def bind(self, model: mujoco.MjModel) -> None:
+        from ..exceptions import ModelError
+        from ..mjcf import joint_names
+
+        qadr, dadr = [], []
+        for name in self.joints:
+            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if jid < 0:
+                raise ModelError(f"joint {name!r} does not exist in the model; joints: {joint_names(model)}")
+            if int(model.jnt_type[jid]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+                raise ModelError(f"joint {name!r} is not a hinge or slide joint; joint barriers need scalar joints")
+            qadr.append(int(model.jnt_qposadr[jid]))
+            dadr.append(int(model.jnt_dofadr[jid]))
+        self._qadr = np.array(qadr)
+        self._J = np.zeros((self.dim, model.nv))
+        self._J[np.arange(self.dim), dadr] = 1.0
+        self._Jdot = np.zeros((self.dim, model.nv))
+        self._y = np.zeros(self.dim)
+
+    def evaluate(
+        self, model: mujoco.MjModel, data: mujoco.MjData
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        self._y[:] = data.qpos[self._qadr]
+        return self._y, self._J, self._Jdot
+
+    def kinematic_bounds(
+        self, model: mujoco.MjModel, data: mujoco.MjData, delta: NDArray[np.float64], *, over_step: bool = True
+    ) -> tuple[float, float, float]:
+        return _affine_bound(self._J, delta)
+
+    def describe(self) -> str:
+        return f"joints {list(self.joints)}"
