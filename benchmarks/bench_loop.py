@@ -53,15 +53,23 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
 
 
 def recorded_problems(scenario: Scenario, duration: float, every: int) -> list[SafetyProblem]:
-    """QPs of a real run, rebuilt from its trace every ``every`` steps (all solved by the filter then)."""
-    trace = scenario.run(duration).trace
-    loop = scenario.loop
-    problems = []
-    for k in range(0, trace.steps, every):
-        loop.dynamics.update(trace.q[k], trace.v[k], trace.time[k])
-        rows = loop.dynamics.constraint_rows(loop.barrier_sets)
-        problems.append(loop.safety_filter.build(rows, trace.u_nom[k], trace.theta_hat[k], float(trace.theta_ub[k])))
-    return problems
+    """Feasible QPs of a real run (every one the filter built and did not find infeasible), every ``every``-th one."""
+    filt = scenario.loop.safety_filter
+    seen: list[SafetyProblem] = []
+    solve = filt.solve
+
+    def spy(problem: SafetyProblem, **kwargs):  # type: ignore[no-untyped-def]
+        result = solve(problem, **kwargs)
+        if not result.infeasible:
+            seen.append(problem)
+        return result
+
+    filt.solve = spy  # type: ignore[method-assign]
+    try:
+        scenario.run(duration)
+    finally:
+        del filt.solve
+    return seen[::every]
 
 
 def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> float:
@@ -85,7 +93,7 @@ def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> fl
             mujoco.mj_step(pm, pd)
             mujoco.mj_forward(nm, nd)
             G[:] = p.G
-            solver.update(c=p.q, G=G, h_u=p.h)
+            solver.update(c=p.q, G=G, h_u=p.h, x_l=p.lb, x_u=p.ub)
             solver.solve()
 
         reset = lambda: plant.reset(q0, v0)  # noqa: E731
@@ -98,7 +106,7 @@ def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> fl
             plant.step(u)  # the Euler step (evaluates Y(x, t) once)
             structure.evaluate(plant.state()[0], k * dyn.dt)  # the nominal model's forward pass: Y(x, t)
             G[:] = p.G
-            solver.update(c=p.q, G=G, h_u=p.h)
+            solver.update(c=p.q, G=G, h_u=p.h, x_l=p.lb, x_u=p.ub)
             solver.solve()
 
         reset = lambda: plant.reset(x0)  # noqa: E731
@@ -135,7 +143,7 @@ def qp_routes(problems: list[SafetyProblem], repeats: int) -> dict[str, dict[str
         xs = []
         for p in problems:
             G[:] = p.G
-            solver.update(c=p.q, G=G, h_u=p.h)
+            solver.update(c=p.q, G=G, h_u=p.h, x_l=p.lb, x_u=p.ub)
             solver.solve()
             xs.append(solver.result.x.copy())
         return xs

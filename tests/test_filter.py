@@ -21,7 +21,7 @@ def rows(a, phi=None, c=None):  # type: ignore[no-untyped-def]
     d = a.shape[0]
     phi = np.zeros((d, 3)) if phi is None else np.atleast_2d(phi)
     c = np.zeros(d) if c is None else np.asarray(c, dtype=float)
-    return ConstraintRows(a=a, phi=phi, c=c, h=np.zeros(d), psi=np.zeros(d), y=np.zeros(2))
+    return ConstraintRows(a=a, phi=phi, c=c, h=np.zeros(d), psi=np.zeros(d), y=np.zeros(2), target=np.zeros(d), remainder=np.zeros(d))
 
 
 def unit_direction(rng: np.random.Generator, p: int) -> np.ndarray:
@@ -144,18 +144,90 @@ def test_filter_settings_are_validated() -> None:
 
 
 def test_closed_loop_bounds_are_sound_and_the_applied_input_satisfies_the_true_rows() -> None:
-    """Replaying a real run: theta_con_k >= phi_k^T theta_true, and a_k^T u_k + phi_k^T theta_true <= 0."""
+    """On every step of a real run: theta_con_k >= phi_k^T theta_true, and a_k^T u_k + phi_k^T theta_true + c_k <= 0."""
     scenario = point_mass(mode="icl")
-    trace = scenario.run(12.0).trace
-    loop = scenario.loop
+    filt = scenario.loop.safety_filter
     theta = scenario.theta_true
-    checked = 0
-    for k in range(0, trace.steps, 7):
-        loop.dynamics.update(trace.q[k], trace.v[k], trace.time[k])
-        r = loop.dynamics.constraint_rows(loop.barrier_sets)
-        np.testing.assert_allclose(r.h, trace.h[k])
-        true_term = r.phi @ theta
-        assert np.all(trace.theta_con[k] >= true_term - 1e-9 * (1 + np.abs(true_term)))
-        assert np.all(r.a @ trace.u[k] + true_term <= 1e-6 * (1 + np.abs(true_term)))
-        checked += 1
-    assert checked > 1000 and not np.any(trace.infeasible[: trace.steps])
+    seen: list[tuple[ConstraintRows, np.ndarray, np.ndarray, bool]] = []
+    solve = filt.__call__
+
+    def spy(rows, u_nom, theta_hat, theta_ub):  # type: ignore[no-untyped-def]
+        result = solve(rows, u_nom, theta_hat, theta_ub)
+        seen.append((result.rows, result.theta_con, result.u, result.infeasible))
+        return result
+
+    scenario.loop.safety_filter = _Calls(filt, spy)  # type: ignore[assignment]
+    scenario.run(12.0)
+    assert len(seen) == 12000
+    for rows_k, theta_con, u, infeasible in seen:
+        true_term = rows_k.phi @ theta
+        assert np.all(theta_con >= true_term - 1e-9 * (1 + np.abs(true_term)))
+        assert not infeasible
+        assert np.all(rows_k.a @ u + true_term + rows_k.c <= 1e-6 * (1 + np.abs(true_term)))
+
+
+class _Calls:
+    """The filter with its call replaced (for spying on every step)."""
+
+    def __init__(self, filt: SafetyFilter, call) -> None:  # type: ignore[no-untyped-def]
+        self._filt, self._call = filt, call
+
+    def __call__(self, *args):  # type: ignore[no-untyped-def]
+        return self._call(*args)
+
+    def __getattr__(self, name: str):  # type: ignore[no-untyped-def]
+        return getattr(self._filt, name)
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), log_scale=st.floats(-5.0, 7.0))
+def test_badly_scaled_infeasible_rows_never_make_the_filter_fail(seed: int, log_scale: float) -> None:
+    """Rows with ||a_i|| ~ 1e-5 .. 1e7 and no common solution: the step completes, counted infeasible.
+
+    (Before the rows were scaled, about half of such cases made the relaxed QP fail in PIQP.)
+    """
+    rng = np.random.default_rng(seed)
+    d = 4
+    scale = 10 ** (log_scale + rng.uniform(-1.0, 1.0, size=(d, 1)))
+    a = rng.normal(size=(d, 2)) * scale
+    c = rng.normal(size=d) * scale[:, 0] * 20
+    filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust")
+    result = filt(rows(a, c=c), rng.normal(size=2), BOX.center, 1.0)
+    assert np.all(np.abs(result.u) <= 10.0)
+    problem = filt.build(rows(a, c=c), rng.normal(size=2), BOX.center, 1.0)
+    violation = a @ result.u + c
+    if result.infeasible:
+        np.testing.assert_allclose(result.slack, np.maximum(violation, 0.0), rtol=1e-9, atol=1e-12 * float(scale.max()))
+        assert result.status in ("relaxed", "fallback")
+    else:
+        assert np.all(violation <= 1e-6 * scale[:, 0] * (1 + np.abs(c) / scale[:, 0]))
+    assert problem.G.shape == (d, 2) and np.allclose(np.linalg.norm(problem.G, axis=1), 1.0)
+
+
+def test_fallback_input_minimises_the_worst_violation_without_a_solver() -> None:
+    """Two opposite rows u1 >= 3 and u1 <= -1 in |u| <= 10: the least worst violation is at u1 = 1 (2 each)."""
+    from iclsafe.filter import least_violation_input
+
+    G = np.array([[-1.0, 0.0], [1.0, 0.0]])
+    h = np.array([-3.0, -1.0])
+    u = least_violation_input(G, h, np.array([-10.0, -10.0]), np.array([10.0, 10.0]), np.array([8.0, 4.0]))
+    assert float(np.max(G @ u - h)) == pytest.approx(2.0, abs=0.05)
+    assert np.all(np.abs(u) <= 10.0)
+
+
+def test_a_failing_solver_falls_back_and_counts_the_step_infeasible() -> None:
+    """If the solver fails on the relaxed QP too, the least-violation input is applied, not an exception."""
+    from iclsafe.filter import QPBackend
+
+    class Broken(QPBackend):
+        name = "broken"
+
+        def solve(self, P, q, G, h, lb, ub):  # type: ignore[no-untyped-def]
+            return None, "broken"
+
+    filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust")
+    filt._backend = filt._relaxed_backend = Broken()
+    result = filt(rows([[1.0, 0.0], [-1.0, 0.0]], c=[1.0, 1.0]), np.array([0.3, 2.0]), BOX.center, 1.0)
+    assert result.infeasible and result.status == "fallback"
+    assert result.u[0] == pytest.approx(0.0, abs=0.05)
+    np.testing.assert_allclose(result.slack, [1.0 + result.u[0], 1.0 - result.u[0]], atol=1e-12)

@@ -11,6 +11,7 @@ import pytest
 from conftest import run_demo
 from iclsafe import ConfigurationError
 from iclsafe.barriers import BarrierSet, Cubic, HalfPlane, Parabola
+from iclsafe.parameters import Ball
 from iclsafe.dynamics import RegressorDynamics
 from iclsafe.plants import EulerPlant
 from iclsafe.scenarios import PAPER_MODEL, PaperExampleConfig, paper_example
@@ -38,24 +39,37 @@ def test_paper_form_identity_residual() -> None:
     assert 0.0 < worst <= 1e-9
 
 
-def test_paper_rows_are_eq12() -> None:
-    """a^T u + phi^T theta + c = dB/dt + gamma(B) along the true dynamics (finite difference, tiny step)."""
+@pytest.mark.parametrize("dt", [1e-3, 5e-3, 2e-2])
+def test_paper_rows_bound_the_euler_step(dt: float) -> None:
+    """B' - T <= h R on the true Euler step, R the row at the true theta; equality for the half-plane (eq. 12 made exact).
+
+    Random states, inputs, and what the filter allows (estimate within theta_UB of the truth, a trust
+    region around a reference input); R = a^T u + phi^T theta + c.
+    """
+    from iclsafe.filter import SafetyFilter
+
     theta = np.array([5.0, 10.0, 15.0, 20.0])
     sets = [BarrierSet([HalfPlane.from_coefficients([1.0, 1.0], -5.0, normalize=False), Parabola(5.0)], gamma=Cubic(2.0))]
-    dynamics = RegressorDynamics(PAPER_MODEL, 1e-3)
-    dynamics.bind(sets)
+    dynamics = RegressorDynamics(PAPER_MODEL, dt)
+    builder = dynamics.bind(sets)
+    filt = SafetyFilter(Ball(43.0, dim=4), [-np.inf, -np.inf], [np.inf, np.inf], mode="icl")
     rng = np.random.default_rng(1)
-    delta = 1e-8
-    plant = EulerPlant(PAPER_MODEL, theta, delta)
-    for _ in range(50):
-        x, u = rng.uniform(-4, 4, 2), rng.uniform(-50, 50, 2)
+    plant = EulerPlant(PAPER_MODEL, theta, dt)
+    for _ in range(200):
+        x, u_ref = rng.uniform(-4, 4, 2), rng.uniform(-50, 50, 2)
+        rho = 10 ** rng.uniform(-3, 1)
+        u = u_ref + rng.uniform(-rho, rho, 2)
+        ub = rng.uniform(0.0, 10.0)
+        theta_hat = theta + ub * rng.uniform() * rng.normal(size=4) / 2.0
+        theta_hat = theta + (theta_hat - theta) * min(1.0, ub / max(np.linalg.norm(theta_hat - theta), 1e-300))
         dynamics.update(x, np.zeros(0), 0.0)
-        rows = dynamics.constraint_rows(sets)
+        rows = builder.rows(filt.context(theta_hat, ub, u_ref - rho, u_ref + rho, u_ref))
         plant.reset(x)
         plant.step(u)
         B1 = np.array([float(b.value(plant.state()[0])) for b in sets[0].barriers])
-        B_dot = (B1 - rows.h) / delta
-        np.testing.assert_allclose(rows.a @ u + rows.phi @ theta + rows.c, B_dot + 2.0 * rows.h**3, rtol=1e-5, atol=1e-4)
+        R = rows.a @ u + rows.phi @ theta + rows.c
+        assert np.all(B1 - rows.target <= dt * R + 1e-9 * (1 + np.abs(B1))), (B1 - rows.target, dt * R)
+        assert B1[0] - rows.target[0] == pytest.approx(dt * R[0], abs=1e-9 * (1 + abs(B1[0])))
     assert float(rows.h[0]) == pytest.approx(x[0] + x[1] - 5.0)  # the paper's B_1 value, not rescaled
 
 

@@ -2,7 +2,20 @@
 
 from .dynamics import Dynamics
 from .euler_lagrange import EulerLagrangeDynamics
+from .euler_lagrange_rows import EulerLagrangeRowBuilder, discrete_target
 from .regressor_form import RegressorDynamics, RegressorModel
-from .rows import ConstraintRows
+from .regressor_rows import RegressorRowBuilder
+from .rows import BoundContext, ConstraintRows, RowBuilder
 
-__all__ = ["ConstraintRows", "Dynamics", "EulerLagrangeDynamics", "RegressorDynamics", "RegressorModel"]
+__all__ = [
+    "BoundContext",
+    "ConstraintRows",
+    "Dynamics",
+    "EulerLagrangeDynamics",
+    "EulerLagrangeRowBuilder",
+    "RegressorDynamics",
+    "RegressorModel",
+    "RegressorRowBuilder",
+    "RowBuilder",
+    "discrete_target",
+]

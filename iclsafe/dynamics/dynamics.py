@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..barriers import BarrierSet
-from .rows import ConstraintRows
+from .rows import RowBuilder
 
 
 class Dynamics(ABC):
@@ -19,8 +19,8 @@ class Dynamics(ABC):
     quantity, never the true ``theta``. Per physics step the closed loop calls
 
     1. :meth:`update` with the measured state ``(q, v)`` at time ``t``;
-    2. :meth:`inverse_dynamics` (nominal controller) and :meth:`constraint_rows`
-       (safety filter) at that state;
+    2. :meth:`inverse_dynamics` (nominal controller) and the rows of the
+       :class:`~iclsafe.dynamics.RowBuilder` that :meth:`bind` returned (safety filter) at that state;
     3. :meth:`icl_increment` after the plant stepped, giving ``(Y_k, z_k)`` with
        ``z_k = Y_k theta`` exact to round-off for the way the plant is stepped.
 
@@ -58,12 +58,12 @@ class Dynamics(ABC):
         nominal that knows it). Returns shape ``(m,)``.
         """
 
-    def bind(self, barrier_sets: Sequence[BarrierSet]) -> None:
-        """Check the barrier sets against this model once, before a run (default: nothing to do)."""
-
     @abstractmethod
-    def constraint_rows(self, barrier_sets: Sequence[BarrierSet]) -> ConstraintRows:
-        """The rows of every barrier of every set, stacked in order, at the last :meth:`update`."""
+    def bind(self, barrier_sets: Sequence[BarrierSet]) -> RowBuilder:
+        """Check the barrier sets against this model and return the builder of their rows (once, before a run).
+
+        The builder's rows stack every barrier of every set, in order, at the last :meth:`update`.
+        """
 
     @abstractmethod
     def icl_increment(

@@ -5,9 +5,8 @@ r"""The paper's form, ``xdot = Y(x, t) theta + g(x) u`` (eq. 1), stepped by expl
 exactly (to round-off): the windowed sums are the Riemann sums of eq. 5 and 6 taken the way
 the plant is stepped.
 
-**Barrier rows (relative degree 1, eq. 16).** For each ``B_i(x)``:
-``a_i = g^T dB_i``, ``phi_i = Y^T dB_i``, ``c_i = gamma(B_i + margin)``, so that
-``a_i^T u + phi_i^T theta + c_i = dB_i^T xdot + gamma(B_i) <= 0`` is eq. 12.
+**Barrier rows** (relative degree 1, eq. 12 and 16 made sound for the Euler step):
+:class:`~iclsafe.dynamics.regressor_rows.RegressorRowBuilder`.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ from numpy.typing import NDArray
 from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
 from .dynamics import Dynamics
-from .rows import ConstraintRows
+from .rows import RowBuilder
 
 Regressor = Callable[[NDArray[np.float64], float], NDArray[np.float64]]
 InputMatrix = Callable[[NDArray[np.float64]], NDArray[np.float64]]
@@ -123,34 +122,26 @@ class RegressorDynamics(Dynamics):
         """``u = g^+ (xdot_cmd - Y theta)``."""
         return self._g_pinv @ (command - self._Y @ theta)
 
-    def bind(self, barrier_sets: Sequence[BarrierSet]) -> None:
-        for bset in barrier_sets:
-            if bset.coordinates is not None:
-                raise ConfigurationError(
-                    f"barrier set {list(bset.names)}: the paper form writes barriers in the state itself; "
-                    "leave coordinates=None"
-                )
-            if bset.barriers[0].dim != self.structure.n_states:
-                raise ConfigurationError(
-                    f"barrier set {list(bset.names)} has dimension {bset.barriers[0].dim}, the state {self.structure.n_states}"
-                )
+    def bind(self, barrier_sets: Sequence[BarrierSet]) -> RowBuilder:
+        """Check the barrier sets against this model and return their row builder (once, before a run)."""
+        from .regressor_rows import RegressorRowBuilder
 
-    def constraint_rows(self, barrier_sets: Sequence[BarrierSet]) -> ConstraintRows:
-        x = self._x
-        n_rows = sum(len(s) for s in barrier_sets)
-        grad = np.empty((n_rows, x.size))
-        B = np.empty(n_rows)
-        c = np.empty(n_rows)
-        i = 0
-        for bset in barrier_sets:
-            start = i
-            for barrier in bset.barriers:
-                B[i] = float(barrier.value(x))
-                grad[i] = barrier.gradient(x)
-                i += 1
-            c[start:i] = bset.gamma(B[start:i] + bset.margin)
-        psi = B + np.concatenate([np.full(len(s), s.margin) for s in barrier_sets])
-        return ConstraintRows(a=grad @ self._g, phi=grad @ self._Y, c=c, h=B, psi=psi, y=x.copy())
+        return RegressorRowBuilder(self, barrier_sets)
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        """``x_k`` of the last :meth:`update`, shape ``(n,)``."""
+        return self._x
+
+    @property
+    def regressor(self) -> NDArray[np.float64]:
+        """``Y(x_k, t_k)`` of the last :meth:`update`, shape ``(n, p)``."""
+        return self._Y
+
+    @property
+    def input_matrix(self) -> NDArray[np.float64]:
+        """``g(x_k)`` of the last :meth:`update`, shape ``(n, m)``."""
+        return self._g
 
     def icl_increment(
         self, u: NDArray[np.float64], q_next: NDArray[np.float64], v_next: NDArray[np.float64]

@@ -89,7 +89,13 @@ class ICLEstimator:
         window: Integration window ``Delta t`` [s], a whole number of steps.
         sample_period: ``T_s`` [s] between samples of the windowed integrals, a whole
             number of steps.
-        gain: Adaptation gain ``k_CL > 0`` [1/(unit of S * s)].
+        gain: Adaptation gain ``k_CL > 0`` [1/(unit of S * s)]. Give ``gain`` or ``rate``.
+        rate: A scale-free way to set the gain [1/s]: at every sample
+            ``k_CL = rate * N / lambda_max(S)``, i.e. the gain normalised by the mean excitation
+            of one sample (``lambda_max(S) / N``). The best-excited direction then converges
+            at ``rate * N`` [1/s] whatever the units and size of the data, so a 0.06 kg arm and a
+            2 kg arm learn with the same setting. The gain is constant between samples, so the
+            exact update and Lemma 1 hold as for a fixed gain.
         theta_hat_0: Initial estimate, shape ``(p,)``; must lie in ``parameter_set``.
         parameter_set: ``Theta`` of Assumption 1.
         vartheta_bar: Bound on ``||theta_1 - theta_2||`` over ``Theta``; the certificate
@@ -108,12 +114,13 @@ class ICLEstimator:
         dt: float,
         window: float,
         sample_period: float,
-        gain: float,
+        gain: float | None = None,
         theta_hat_0: ArrayLike,
         parameter_set: ParameterSet,
         vartheta_bar: float | None = None,
         data_tolerance: float = 1e-10,
         theta_names: Sequence[str] | None = None,
+        rate: float | None = None,
     ) -> None:
         require(
             isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0,
@@ -123,10 +130,16 @@ class ICLEstimator:
         self.window_steps = steps_in(window, self.dt, "window (Delta t)")
         self.sample_steps = steps_in(sample_period, self.dt, "sample_period (T_s)")
         require(
-            isinstance(gain, (int, float)) and np.isfinite(gain) and gain > 0,
-            f"gain (k_CL) must be positive and finite, got {gain!r}",
+            (gain is None) != (rate is None),
+            f"give exactly one of gain (k_CL) and rate (1/s), got gain={gain!r} rate={rate!r}",
         )
-        self.gain = float(gain)
+        for name, value in (("gain (k_CL)", gain), ("rate", rate)):
+            require(
+                value is None or (isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value) and value > 0),
+                f"{name} must be positive and finite, got {value!r}",
+            )
+        self.rate = None if rate is None else float(rate)
+        self.gain = 0.0 if gain is None else float(gain)
         p = parameter_set.dim
         theta0 = np.asarray(theta_hat_0, dtype=float)
         require(theta0.shape == (p,), f"theta_hat_0 must have shape ({p},), got {theta0.shape}")
@@ -252,6 +265,8 @@ class ICLEstimator:
         # lambda_min never decreases and the previous bound stays valid.
         lam = max(float(l[0]) - 8 * p * _EPS * l_max, self._lambda_min, 0.0)
         self._lambda_min = lam
+        if self.rate is not None:
+            self.gain = self.rate * self._n_samples / l_max if l_max > 0.0 else 0.0
         kh = self.gain * self.dt
         lp = np.maximum(l, 0.0)
         weights = kh * phi1(kh * lp)

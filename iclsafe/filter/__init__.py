@@ -1,9 +1,9 @@
-"""The safety filter: the QP of eq. 20, its bounds (eq. 13, 17), solvers and infeasibility handling."""
+"""The safety filter: the QP of eq. 20, its bounds (eq. 13, 17), solvers, trust region and infeasibility handling."""
 
 from .backends import PersistentPiqp, QPBackend, QpsolversBackend, make_backend
 from .problem import FilterResult, SafetyProblem
-from .safety_filter import SafetyFilter
-from .uncertainty import Mode, icl_bound, oracle_bound, robust_bound
+from .safety_filter import SafetyFilter, least_violation_input
+from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
 
 __all__ = [
     "FilterResult",
@@ -14,7 +14,9 @@ __all__ = [
     "SafetyFilter",
     "SafetyProblem",
     "icl_bound",
+    "least_violation_input",
     "make_backend",
     "oracle_bound",
+    "parameter_context",
     "robust_bound",
 ]

@@ -31,8 +31,8 @@ class QPBackend(ABC):
 class PersistentPiqp(QPBackend):
     """One ``piqp.DenseSolver`` set up once and updated in place at every call.
 
-    ``P`` and the bounds are taken from the first call; later calls update ``q``,
-    ``G`` and ``h`` only (the safety QP keeps ``P = I`` and the actuator limits).
+    ``P`` is taken from the first call (the safety QP keeps ``P = I``); later calls update
+    ``q``, ``G``, ``h`` and the bounds (the trust region moves them every step).
     """
 
     name = "piqp"
@@ -58,7 +58,7 @@ class PersistentPiqp(QPBackend):
             self._setup(P, q, G, h, lb, ub)
         else:
             self._G[:] = G
-            self._solver.update(c=q, G=self._G, h_u=h)
+            self._solver.update(c=q, G=self._G, h_u=h, x_l=lb, x_u=ub)
         status = self._solver.solve()
         if status == self._piqp.PIQP_SOLVED:
             return self._solver.result.x.copy(), "solved"

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
+
+from ..dynamics import ConstraintRows
 
 
 @dataclass
@@ -17,17 +18,25 @@ class SafetyProblem:
         \min_u \tfrac12 u^T P u + q^T u \quad\text{s.t.}\quad G u \le h,\ lb \le u \le ub,
 
     with ``P = I``, ``q = -u_nom`` (so the cost is :math:`\tfrac12\|u - u_{nom}\|^2` up to a
-    constant), one row of ``G u <= h`` per barrier: ``G_i = a_i``,
-    ``h_i = -theta_con_i - c_i`` (eq. 16/20), and the actuator limits as bounds.
+    constant) and one row of ``G u <= h`` per barrier, **scaled** by the norm of its input
+    coefficients: ``G_i = a_i / ||a_i||``, ``h_i = -(theta_con_i + c_i) / ||a_i||`` (eq. 16/20). The
+    solver then sees rows of unit gradient whatever the model's units, and ``G u - h`` is the
+    distance of ``u`` beyond each row. A row with no input coefficient (``||a_i|| = 0``) is kept
+    as ``0 u <= max(h_i, 0)``; if its ``h_i < 0`` it is violated whatever ``u`` (:attr:`unreachable`).
+    ``lb, ub``: the actuator limits, intersected with the filter's trust region when the rows
+    were built for one.
 
     Attributes:
         P: Shape ``(m, m)``.
         q: Shape ``(m,)``.
-        G: Shape ``(d, m)``.
-        h: Shape ``(d,)``.
-        lb, ub: Shape ``(m,)``, ``+-inf`` where unlimited.
+        G: Shape ``(d, m)``, scaled rows.
+        h: Shape ``(d,)``, scaled.
+        lb, ub: Shape ``(m,)``.
         u_nom: The nominal input, shape ``(m,)``.
         theta_con: The bounds used on the uncertain terms, shape ``(d,)``.
+        scale: ``||a_i||`` of each row (1 for rows without input coefficients), shape ``(d,)``.
+        unreachable: Rows violated whatever the input, shape ``(d,)`` bool.
+        rows: The rows the problem was built from.
     """
 
     P: NDArray[np.float64]
@@ -38,31 +47,40 @@ class SafetyProblem:
     ub: NDArray[np.float64]
     u_nom: NDArray[np.float64]
     theta_con: NDArray[np.float64]
+    scale: NDArray[np.float64]
+    unreachable: NDArray[np.bool_]
+    rows: ConstraintRows
+
+    def row_violation(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """How far ``u`` is beyond each row, in the rows' own units: ``max(a_i^T u + theta_con_i + c_i, 0)``, shape ``(d,)``."""
+        return np.maximum(self.G @ u - self.h, 0.0) * self.scale + np.where(self.unreachable, -self.h * self.scale, 0.0)
 
     def violation(self, u: NDArray[np.float64]) -> float:
-        """Largest violation of a row or a bound at ``u`` (0 when ``u`` is feasible)."""
+        """Largest violation of a scaled row or a bound at ``u`` (0 when ``u`` is feasible)."""
         rows = float(np.max(self.G @ u - self.h, initial=0.0))
         bounds = float(max(np.max(self.lb - u, initial=0.0), np.max(u - self.ub, initial=0.0)))
         return max(rows, bounds, 0.0)
 
-    def to_qpsolvers(self):  # type: ignore[no-untyped-def]
-        """The same problem as a ``qpsolvers.Problem``."""
-        import qpsolvers
 
-        return qpsolvers.Problem(self.P, self.q, self.G, self.h, lb=self.lb, ub=self.ub)
-
-
-class FilterResult(NamedTuple):
+@dataclass(frozen=True)
+class FilterResult:
     """What one call of the safety filter gives.
 
     Attributes:
         u: Safe input, shape ``(m,)``, within the actuator limits.
         theta_con: Bounds used on the uncertain terms, shape ``(d,)``.
         active: The filter changed the (limit-clipped) nominal input.
-        infeasible: The QP had no solution; ``u`` solves the relaxed QP.
-        slack: Slack each barrier row needed, shape ``(d,)`` (zeros when feasible).
-        status: The solver's status name.
-        solve_time: Wall time of the solve [s].
+        infeasible: The QP had no solution; ``u`` is the relaxed QP's (or the fallback's) input.
+        slack: How far the applied ``u`` is beyond each row, in the row's units, shape ``(d,)``
+            (zeros when feasible).
+        status: ``"nominal"`` (the clipped nominal satisfies every row, no solver call),
+            ``"solved"``, ``"relaxed"`` (slack-relaxed QP) or ``"fallback"`` (the solver failed
+            on the relaxed QP too: least-violation input, computed without it).
+        solve_time: Wall time of the filter [s].
+        rows: The rows the input was chosen for (barrier values, ``psi``, coordinates).
+        trust_radius: Half-width of the trust region per input (``inf`` without one), shape ``(m,)``.
+        fault: ``None``, or why this step could not use the filter's normal path (a
+            non-finite estimate, certificate or row).
     """
 
     u: NDArray[np.float64]
@@ -72,3 +90,6 @@ class FilterResult(NamedTuple):
     slack: NDArray[np.float64]
     status: str
     solve_time: float
+    rows: ConstraintRows
+    trust_radius: NDArray[np.float64]
+    fault: str | None = None

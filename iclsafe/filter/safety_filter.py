@@ -2,34 +2,60 @@ r"""The safety filter: the QP of eq. 20 with one row per barrier.
 
 .. math::
     u^* = \arg\min_u \|u - u_{nom}\|^2 \quad\text{s.t.}\quad
-    a_i^T u \le -\theta_{con,i} - c_i\ \ \forall i, \qquad u_{lo} \le u \le u_{hi},
+    a_i^T u \le -\theta_{con,i} - c_i\ \ \forall i, \qquad u \in U_k,
 
-where ``theta_con_i`` bounds :math:`\phi_i^T\theta` per the filter's :class:`Mode`.
+where ``theta_con_i`` bounds :math:`\phi_i^T\theta` per the filter's :class:`Mode` and ``U_k`` is
+the actuator box intersected with a **trust region** around the previous input.
 
-**No solution** (design section 4): the filter never applies ``u_nom`` silently and
-never crashes mid-run. It solves the relaxed QP
+**Trust region.** The discrete-step rows (:mod:`iclsafe.dynamics`) bound what one step can
+do over the inputs they are told about; the tighter that set, the tighter the rows. Each step
+the filter takes ``U_k = [u_prev - rho, u_prev + rho]`` within the actuator limits, with
+``rho = max(rho_floor, 2 |u_prev - u_prev2|)`` (the input moves smoothly from step to step).
+When the solution lies on a face of the trust region that is not an actuator limit, the
+region was too small: ``rho`` grows by ``trust_growth`` and the rows are rebuilt and solved
+again (at most ``trust_expansions`` times). Every row is sound for every input in ``U_k``, and
+the applied input is in ``U_k``. Rows given directly (not through a row builder) get no trust
+region: ``U_k`` is the actuator box.
+
+**Scaling.** Each row is divided by ``||a_i||`` before the solver sees it (see
+:class:`SafetyProblem`), so badly scaled models (``||a|| ~ 1e5`` or ``1e-5``) reach the solver as
+rows of unit gradient.
+
+**No solution** (design section 4): the filter never applies ``u_nom`` silently and never
+crashes mid-run. It solves the relaxed QP
 
 .. math::
-    \min_{u,\sigma\ge0} \tfrac12\|u - u_{nom}\|^2 + \rho(\tfrac12\|\sigma\|^2 + 1^T\sigma)
-    \quad\text{s.t.}\quad a_i^T u - \sigma_i \le -\theta_{con,i} - c_i,\ u_{lo}\le u\le u_{hi},
+    \min_{u,\sigma\ge0} \tfrac12\|u - u_{nom}\|^2 + \rho_s(\tfrac12\|\sigma\|^2 + 1^T\sigma)
+    \quad\text{s.t.}\quad \hat a_i^T u - \sigma_i \le \hat b_i,\ u \in U_k,
 
-applies that input, and reports the step as infeasible with the slack each row needed.
-With ``on_infeasible="raise"`` it raises :class:`~iclsafe.exceptions.NoSolutionFound`.
+(scaled rows) and applies its input. If the solver fails on that too, the **fallback** is the
+input of ``U_k`` that minimises the largest scaled violation ``max_i (a_i^T u - b_i)/||a_i||``,
+computed without the solver (:func:`least_violation_input`). Either way the step is reported
+infeasible, with how far the applied input is beyond each row. With ``on_infeasible="raise"``
+it raises :class:`~iclsafe.exceptions.NoSolutionFound` instead.
+
+**Faults.** A non-finite estimate or certificate makes the filter use the robust bound for
+the step; non-finite rows are left out and the input is the least-violation input of the
+finite ones (or, if none is finite, the previous input); the step's ``fault`` says which.
 """
 
 from __future__ import annotations
 
 import time
+from itertools import product
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..dynamics import ConstraintRows
+from ..dynamics import BoundContext, ConstraintRows, RowBuilder
 from ..exceptions import ConfigurationError, NoSolutionFound
 from ..parameters import ParameterSet
 from .backends import QPBackend, make_backend
 from .problem import FilterResult, SafetyProblem
-from .uncertainty import Mode, icl_bound, oracle_bound, robust_bound
+from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
+
+_REACH = 1e-12  # rows with ||a_i|| below this times the largest are treated as unreachable by the input
+_FEASIBLE = 1e-7  # scaled violation a "solved" answer may have
 
 
 class SafetyFilter:
@@ -42,9 +68,13 @@ class SafetyFilter:
         theta_true: Required for ``oracle`` only (a reference, never deployable).
         solver: ``"piqp"`` (persistent solver updated in place) or any qpsolvers name.
         on_infeasible: ``"relax"`` (default, see module doc) or ``"raise"``.
-        slack_penalty: ``rho`` of the relaxed QP.
+        slack_penalty: ``rho_s`` of the relaxed QP (on scaled rows).
         active_tolerance: ``u`` counts as changed when it differs from the clipped
             nominal by more than this times ``1 + ||u_nom||_inf`` (in any entry).
+        trust_floor: Smallest trust radius, as a fraction of each input's range
+            (of ``1 + |u_nom_i|`` for an unlimited input).
+        trust_growth: Factor by which a binding trust region grows.
+        trust_expansions: How many times a step may grow it.
     """
 
     def __init__(
@@ -59,6 +89,9 @@ class SafetyFilter:
         on_infeasible: str = "relax",
         slack_penalty: float = 1e6,
         active_tolerance: float = 1e-6,
+        trust_floor: float = 1e-3,
+        trust_growth: float = 4.0,
+        trust_expansions: int = 6,
     ) -> None:
         self.mode = Mode.parse(mode)
         self.parameter_set = parameter_set
@@ -66,12 +99,14 @@ class SafetyFilter:
         self.u_upper = np.asarray(u_upper, dtype=float).copy()
         if self.u_lower.shape != self.u_upper.shape or self.u_lower.ndim != 1:
             raise ConfigurationError(f"u_lower and u_upper must be vectors of one length, got {self.u_lower.shape} and {self.u_upper.shape}")
-        if np.any(self.u_lower > self.u_upper):
-            raise ConfigurationError(f"u_lower {self.u_lower.tolist()} exceeds u_upper {self.u_upper.tolist()}")
+        if np.any(np.isnan(self.u_lower)) or np.any(np.isnan(self.u_upper)) or np.any(self.u_lower > self.u_upper):
+            raise ConfigurationError(
+                f"actuator limits must satisfy u_lower <= u_upper (no NaN), got {self.u_lower.tolist()} and {self.u_upper.tolist()}"
+            )
         if self.mode is Mode.ORACLE:
             if theta_true is None:
                 raise ConfigurationError("mode 'oracle' needs theta_true (it is a reference that knows the parameters)")
-            self.theta_true = np.asarray(theta_true, dtype=float)
+            self.theta_true: NDArray[np.float64] | None = np.asarray(theta_true, dtype=float)
             if self.theta_true.shape != (parameter_set.dim,):
                 raise ConfigurationError(f"theta_true must have shape ({parameter_set.dim},), got {self.theta_true.shape}")
         else:
@@ -80,16 +115,32 @@ class SafetyFilter:
             raise ConfigurationError(f"on_infeasible must be 'relax' or 'raise', got {on_infeasible!r}")
         if not (np.isfinite(slack_penalty) and slack_penalty > 0):
             raise ConfigurationError(f"slack_penalty must be positive, got {slack_penalty!r}")
+        if not (np.isfinite(trust_floor) and 0 < trust_floor <= 1):
+            raise ConfigurationError(f"trust_floor must be in (0, 1], got {trust_floor!r}")
+        if not (np.isfinite(trust_growth) and trust_growth > 1):
+            raise ConfigurationError(f"trust_growth must be > 1, got {trust_growth!r}")
+        if int(trust_expansions) != trust_expansions or trust_expansions < 0:
+            raise ConfigurationError(f"trust_expansions must be a whole number >= 0, got {trust_expansions!r}")
         self.on_infeasible = on_infeasible
         self.slack_penalty = float(slack_penalty)
         self.active_tolerance = float(active_tolerance)
+        self.trust_floor = float(trust_floor)
+        self.trust_growth = float(trust_growth)
+        self.trust_expansions = int(trust_expansions)
         self.solver = solver
         self._backend: QPBackend = make_backend(solver)
         self._relaxed_backend: QPBackend | None = None
         m = self.u_lower.size
         self._P = np.eye(m)
+        self._range = self.u_upper - self.u_lower
+        self.reset()
 
-    # ----------------------------------------------------------------- build
+    def reset(self) -> None:
+        """Forget the trust region (the previous inputs); call before a new run."""
+        self._u_prev: NDArray[np.float64] | None = None
+        self._rho: NDArray[np.float64] | None = None
+
+    # ----------------------------------------------------------------- bounds
     def bound(self, phi: NDArray[np.float64], theta_hat: NDArray[np.float64], theta_ub: float) -> NDArray[np.float64]:
         """``theta_con`` for each row, per the filter's mode; shape ``(d,)``."""
         if self.mode is Mode.ICL:
@@ -98,71 +149,110 @@ class SafetyFilter:
             return robust_bound(phi, self.parameter_set)
         return oracle_bound(phi, self.theta_true)  # type: ignore[arg-type]
 
+    def context(
+        self,
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+        u_lower: NDArray[np.float64] | None = None,
+        u_upper: NDArray[np.float64] | None = None,
+        u_ref: NDArray[np.float64] | None = None,
+    ) -> BoundContext:
+        """What the rows may assume this step: the parameters the mode allows, the inputs ``[u_lower, u_upper]``."""
+        mode = self.mode
+        if mode is Mode.ICL and not (np.all(np.isfinite(theta_hat)) and np.isfinite(theta_ub) and theta_ub >= 0):
+            mode = Mode.ROBUST
+        ref, deviation, deviation_norm, lower = parameter_context(mode, self.parameter_set, theta_hat, theta_ub, self.theta_true)
+        lo = self.u_lower if u_lower is None else u_lower
+        hi = self.u_upper if u_upper is None else u_upper
+        if u_ref is None:
+            u_ref = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), np.clip(0.0, lo, hi))
+        return BoundContext(ref, deviation, deviation_norm, lower, lo, hi, np.asarray(u_ref, dtype=float))
+
+    # ----------------------------------------------------------------- build
     def build(
-        self, rows: ConstraintRows, u_nom: NDArray[np.float64], theta_hat: NDArray[np.float64], theta_ub: float
+        self,
+        rows: ConstraintRows,
+        u_nom: NDArray[np.float64],
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+        *,
+        u_lower: NDArray[np.float64] | None = None,
+        u_upper: NDArray[np.float64] | None = None,
     ) -> SafetyProblem:
-        """The QP of eq. 20 for these rows and this nominal input."""
+        """The scaled QP of eq. 20 for these rows and this nominal input (inputs in ``[u_lower, u_upper]``, default the actuator box)."""
         theta_con = self.bound(rows.phi, theta_hat, theta_ub)
+        if not np.all(np.isfinite(theta_con)):
+            theta_con = np.where(np.isfinite(theta_con), theta_con, robust_bound(rows.phi, self.parameter_set))
+        scale = np.sqrt((rows.a * rows.a).sum(axis=1))
+        reach = scale > _REACH * max(float(scale.max(initial=0.0)), 1e-300)
+        safe_scale = np.where(reach, scale, 1.0)
+        G = np.where(reach[:, None], rows.a / safe_scale[:, None], 0.0)
+        h = -(theta_con + rows.c) / safe_scale
+        unreachable = ~reach & (h < 0.0)
+        h = np.where(reach, h, np.maximum(h, 0.0))
         return SafetyProblem(
-            P=self._P,
-            q=-u_nom,
-            G=rows.a,
-            h=-(theta_con + rows.c),  # the same vector __call__ passes to the solver
-            lb=self.u_lower,
-            ub=self.u_upper,
-            u_nom=u_nom,
-            theta_con=theta_con,
+            P=self._P, q=-np.asarray(u_nom, dtype=float), G=G, h=h,
+            lb=self.u_lower if u_lower is None else u_lower, ub=self.u_upper if u_upper is None else u_upper,
+            u_nom=np.asarray(u_nom, dtype=float), theta_con=theta_con, scale=safe_scale,
+            unreachable=unreachable, rows=rows,
         )
 
     # ----------------------------------------------------------------- solve
-    def solve(self, problem: SafetyProblem) -> FilterResult:
-        """Solve ``problem``; fall back to the relaxed QP (or raise) when it has no solution.
+    def solve(self, problem: SafetyProblem, *, trust_radius: NDArray[np.float64] | None = None) -> FilterResult:
+        """Solve ``problem``; fall back to the relaxed QP, then to the least-violation input (or raise).
 
-        The limit-clipped nominal input minimises ``||u - u_nom||^2`` over the actuator box;
-        when it also satisfies every row it is the QP's solution, and no solver is called.
+        The input box's projection of ``u_nom`` minimises ``||u - u_nom||^2`` over the box; when it
+        also satisfies every row it is the QP's solution, and no solver is called.
         """
-        return self._solve(problem.q, problem.G, problem.h, problem.u_nom, problem.theta_con, problem)
-
-    def __call__(
-        self, rows: ConstraintRows, u_nom: NDArray[np.float64], theta_hat: NDArray[np.float64], theta_ub: float
-    ) -> FilterResult:
-        """``solve(build(rows, u_nom, theta_hat, theta_ub))``, without building the problem object unless needed."""
-        theta_con = self.bound(rows.phi, theta_hat, theta_ub)
-        return self._solve(-u_nom, rows.a, -(theta_con + rows.c), u_nom, theta_con, None)
-
-    def _solve(
-        self,
-        q: NDArray[np.float64],
-        G: NDArray[np.float64],
-        h: NDArray[np.float64],
-        u_nom: NDArray[np.float64],
-        theta_con: NDArray[np.float64],
-        problem: SafetyProblem | None,
-    ) -> FilterResult:
         start = time.perf_counter()
-        lb, ub = self.u_lower, self.u_upper
-        clipped = np.minimum(np.maximum(u_nom, lb), ub)
-        if (G @ clipped <= h).all():
-            return FilterResult(clipped, theta_con, False, False, np.zeros(h.size), "nominal", time.perf_counter() - start)
-        x, status = self._backend.solve(self._P, q, G, h, lb, ub)
+        P, q, G, h, lb, ub = problem.P, problem.q, problem.G, problem.h, problem.lb, problem.ub
+        u_nom = problem.u_nom
+        fault = None
+        finite = np.isfinite(G).all(axis=1) & np.isfinite(h)
+        if not finite.all():
+            fault = f"non-finite rows {np.flatnonzero(~finite).tolist()}"
+        candidate = np.minimum(np.maximum(u_nom, lb), ub)
+        if fault is None and not problem.unreachable.any() and (G @ candidate <= h).all():
+            x: NDArray[np.float64] | None = candidate
+            status = "nominal"
+        elif fault is None:
+            x, status = self._backend.solve(P, q, G, h, lb, ub)
+            if x is not None and (not np.all(np.isfinite(x)) or float(np.max(G @ x - h, initial=0.0)) > _FEASIBLE):
+                x, status = None, "inaccurate"
+            if x is not None and problem.unreachable.any():
+                status = "relaxed"  # the reachable rows hold; the others cannot, whatever u
+        else:
+            x, status = None, "fault"
+        infeasible = x is None or status == "relaxed"
         if x is None:
-            if problem is None:
-                problem = SafetyProblem(self._P, q, G, h, lb, ub, u_nom, theta_con)
-            if self.on_infeasible == "raise":
+            if self.on_infeasible == "raise" and fault is None:
                 raise NoSolutionFound(
                     problem,
                     status,
                     f"the safety QP has no solution (solver {self._backend.name}: {status}); "
-                    f"rows G u <= h with G={G.tolist()}, h={h.tolist()} and bounds [{lb.tolist()}, {ub.tolist()}]",
+                    f"scaled rows G u <= h with G={G.tolist()}, h={h.tolist()} and bounds [{lb.tolist()}, {ub.tolist()}]",
                 )
-            u, slack = self._solve_relaxed(problem)
-        else:
-            u, slack = x, np.zeros(h.size)
-        u = np.minimum(np.maximum(u, lb), ub)
-        active = float(np.abs(u - clipped).max()) > self.active_tolerance * (1.0 + float(np.abs(u_nom).max()))
-        return FilterResult(u, theta_con, active, x is None, slack, status, time.perf_counter() - start)
+            if fault is None:
+                x, status = self._solve_relaxed(problem)
+            else:
+                x = least_violation_input(G[finite], h[finite], lb, ub, candidate) if finite.any() else self._hold(candidate, lb, ub)
+                status = "fallback"
+        u = np.minimum(np.maximum(x, lb), ub)
+        clipped = np.minimum(np.maximum(u_nom, self.u_lower), self.u_upper)
+        active = float(np.abs(u - clipped).max(initial=0.0)) > self.active_tolerance * (1.0 + float(np.abs(u_nom).max(initial=0.0)))
+        slack = problem.row_violation(u) if infeasible else np.zeros(h.size)
+        return FilterResult(
+            u=u, theta_con=problem.theta_con, active=active, infeasible=infeasible, slack=np.nan_to_num(slack, nan=np.inf),
+            status=status, solve_time=time.perf_counter() - start, rows=problem.rows,
+            trust_radius=np.full(u.size, np.inf) if trust_radius is None else trust_radius, fault=fault,
+        )
 
-    def _solve_relaxed(self, problem: SafetyProblem) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _hold(self, candidate: NDArray[np.float64], lb: NDArray[np.float64], ub: NDArray[np.float64]) -> NDArray[np.float64]:
+        """No finite row to go by: keep the previous input (clipped), else the clipped nominal."""
+        base = candidate if self._u_prev is None else self._u_prev
+        return np.minimum(np.maximum(base, lb), ub)
+
+    def _solve_relaxed(self, problem: SafetyProblem) -> tuple[NDArray[np.float64], str]:
         m, d = problem.q.size, problem.h.size
         rho = self.slack_penalty
         P = np.diag(np.concatenate([np.ones(m), np.full(d, rho)]))
@@ -172,9 +262,96 @@ class SafetyFilter:
         ub = np.concatenate([problem.ub, np.full(d, np.inf)])
         if self._relaxed_backend is None:
             self._relaxed_backend = make_backend(self.solver)
-        x, status = self._relaxed_backend.solve(P, q, G, problem.h, lb, ub)
-        if x is None:
-            # The relaxed QP is always feasible (take any u in the box and enough slack);
-            # reaching here is a solver failure, reported as such.
-            raise NoSolutionFound(problem, status, f"the relaxed safety QP failed in the solver ({status})")
-        return x[:m], np.maximum(x[m:], 0.0)
+        x, _ = self._relaxed_backend.solve(P, q, G, problem.h, lb, ub)
+        if x is not None and np.all(np.isfinite(x)):
+            return x[:m], "relaxed"
+        # The relaxed QP is always feasible (any u in the box with enough slack): the solver failed.
+        start = np.minimum(np.maximum(problem.u_nom, problem.lb), problem.ub)
+        return least_violation_input(problem.G, problem.h, problem.lb, problem.ub, start), "fallback"
+
+    # ------------------------------------------------------------ one step
+    def __call__(
+        self,
+        rows: ConstraintRows | RowBuilder,
+        u_nom: NDArray[np.float64],
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+    ) -> FilterResult:
+        """The safe input for this step.
+
+        With a :class:`~iclsafe.dynamics.RowBuilder`: the rows are built for the trust region
+        (module doc), grown while it binds, and the previous inputs are remembered. With
+        :class:`~iclsafe.dynamics.ConstraintRows`: ``solve(build(rows, ...))`` on the actuator box.
+        """
+        u_nom = np.asarray(u_nom, dtype=float)
+        if isinstance(rows, ConstraintRows):
+            return self.solve(self.build(rows, u_nom, theta_hat, theta_ub))
+        builder = rows
+        lo, hi = self.u_lower, self.u_upper
+        center = np.minimum(np.maximum(u_nom, lo), hi) if self._u_prev is None else self._u_prev
+        floor = self.trust_floor * np.where(np.isfinite(self._range), self._range, 1.0 + np.abs(u_nom))
+        rho = floor if self._rho is None else np.maximum(self._rho, floor)
+        best: FilterResult | None = None
+        best_violation = np.inf
+        for attempt in range(self.trust_expansions + 1):
+            lb, ub = np.maximum(lo, center - rho), np.minimum(hi, center + rho)
+            context = self.context(theta_hat, theta_ub, lb, ub, center)
+            problem = self.build(builder.rows(context), u_nom, theta_hat, theta_ub, u_lower=lb, u_upper=ub)
+            result = self.solve(problem, trust_radius=rho)
+            # A feasible answer replaces the previous one (a wider region: less rate-limited);
+            # among infeasible ones keep the least violating. Once feasible, an infeasible
+            # widening (its rows are more conservative) ends the search.
+            violation = problem.violation(result.u) if result.infeasible else 0.0
+            if not result.infeasible or best is None or (best.infeasible and violation < best_violation):
+                best, best_violation = result, violation
+            elif not best.infeasible:
+                break
+            tol = 1e-9 * (1.0 + np.abs(center) + rho)
+            binding = ((result.u >= ub - tol) & (ub < hi)) | ((result.u <= lb + tol) & (lb > lo))
+            if not binding.any() or attempt == self.trust_expansions:
+                break
+            rho = rho * self.trust_growth
+        assert best is not None
+        self._rho = np.maximum(floor, 2.0 * np.abs(best.u - center))
+        self._u_prev = best.u.copy()
+        return best
+
+
+def least_violation_input(
+    G: NDArray[np.float64],
+    h: NDArray[np.float64],
+    lb: NDArray[np.float64],
+    ub: NDArray[np.float64],
+    start: NDArray[np.float64],
+    iterations: int = 300,
+) -> NDArray[np.float64]:
+    """An input of the box ``[lb, ub]`` with the smallest largest violation ``max_i (G_i u - h_i)``, without a QP solver.
+
+    The fallback when the solver fails even on the relaxed QP. Candidates: ``start``, the box
+    centre, and (for up to 10 bounded inputs) every corner of the box; the best is refined by
+    projected subgradient descent on ``max_i (G_i u - h_i)`` with diminishing steps. With scaled
+    rows (unit ``||G_i||``) the value is the distance beyond the worst row.
+    """
+    if G.shape[0] == 0:
+        return np.minimum(np.maximum(start, lb), ub)
+
+    def worst(u: NDArray[np.float64]) -> float:
+        return float(np.max(G @ u - h))
+
+    box = np.isfinite(lb) & np.isfinite(ub)
+    candidates = [np.minimum(np.maximum(start, lb), ub)]
+    if box.all():
+        candidates.append(0.5 * (lb + ub))
+        if lb.size <= 10:
+            candidates.extend(np.array(c) for c in product(*zip(lb, ub)))
+    u = min(candidates, key=worst)
+    best, best_value = u.copy(), worst(u)
+    span = float(np.max(np.where(box, ub - lb, 1.0 + np.abs(u)), initial=1.0))
+    for k in range(iterations):
+        i = int(np.argmax(G @ u - h))
+        step = span / (k + 2.0)
+        u = np.minimum(np.maximum(u - step * G[i], lb), ub)
+        value = worst(u)
+        if value < best_value:
+            best, best_value = u.copy(), value
+    return best

@@ -1,4 +1,4 @@
-r"""Upper bounds ``theta_con_i >= phi_i^T theta`` on the uncertain term of each row.
+r"""Upper bounds ``theta_con_i >= phi_i^T theta`` on the uncertain term of each row, and what the rows may assume.
 
 Modes, for side-by-side comparison on one scenario:
 
@@ -9,6 +9,10 @@ Modes, for side-by-side comparison on one scenario:
   Sound because :math:`\|\theta - \hat\theta\| \le \tilde\theta_{UB}` (Lemma 1) and
   Cauchy-Schwarz; tends to :math:`\phi_i^T\theta` as the certificate decays.
 - ``oracle``: :math:`\phi_i^T\theta_{true}`. A reference only, never deployable.
+
+:func:`parameter_context` gives, per mode, the set of parameters the rows must hold for,
+as the :class:`~iclsafe.dynamics.BoundContext` fields ``theta_ref``, ``deviation``,
+``deviation_norm`` and ``theta_lower``.
 """
 
 from __future__ import annotations
@@ -55,3 +59,32 @@ def icl_bound(
 def oracle_bound(phi: NDArray[np.float64], theta_true: NDArray[np.float64]) -> NDArray[np.float64]:
     """``phi_i^T theta_true`` per row: the filter that knows the parameters."""
     return phi @ theta_true
+
+
+def parameter_context(
+    mode: Mode,
+    parameter_set: ParameterSet,
+    theta_hat: NDArray[np.float64],
+    theta_ub: float,
+    theta_true: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float, NDArray[np.float64]]:
+    """``(theta_ref, deviation, deviation_norm, theta_lower)`` for the rows of one step.
+
+    - robust: the centre of ``Theta``, the largest distance of a member from it per coordinate and
+      in norm (half the diameter), its lower corner;
+    - icl: ``theta_hat`` projected into ``Theta`` (non-expansive, so every member within
+      ``theta_UB`` of ``theta_hat`` is within ``theta_UB`` of it), deviation
+      ``min(theta_UB, extent of Theta)`` per coordinate, ``theta_UB``, the lower corner of that set;
+    - oracle: the truth, no deviation.
+    """
+    lower, upper = parameter_set.bounding_box()
+    if mode is Mode.ORACLE:
+        assert theta_true is not None
+        return theta_true, np.zeros_like(theta_true), 0.0, theta_true
+    if mode is Mode.ROBUST:
+        ref = parameter_set.center
+        deviation = np.maximum(upper - ref, ref - lower)
+        return ref, deviation, 0.5 * parameter_set.diameter, lower
+    ref = parameter_set.project(theta_hat)
+    deviation = np.minimum(theta_ub, np.maximum(upper - ref, ref - lower))
+    return ref, deviation, float(theta_ub), np.maximum(lower, ref - theta_ub)

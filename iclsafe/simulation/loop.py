@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike
 
 from ..barriers import BarrierSet
 from ..control import NominalController
-from ..dynamics import Dynamics
+from ..dynamics import ConstraintRows, Dynamics
 from ..estimator import ICLEstimator, steps_in
 from ..exceptions import ConfigurationError, ModelError, UnsafeInitialStateError
 from ..filter import SafetyFilter
@@ -75,8 +75,8 @@ class ClosedLoop:
         self.estimator = estimator
         self.safety_filter = safety_filter
         self.nominal_theta = None if nominal_theta is None else np.asarray(nominal_theta, dtype=float)
-        dynamics.bind(self.barrier_sets)
-        self.barrier_names = tuple(n for s in self.barrier_sets for n in s.names)
+        self.row_builder = dynamics.bind(self.barrier_sets)
+        self.barrier_names = self.row_builder.names
 
     def check_initial_state(self) -> None:
         """Check the start: every ``h_i + margin <= 0`` and ``psi_i <= 0``, and every row reachable by the inputs.
@@ -87,7 +87,7 @@ class ClosedLoop:
         """
         q, v = self.plant.state()
         self.dynamics.update(q, v, self.plant.time)
-        rows = self.dynamics.constraint_rows(self.barrier_sets)
+        rows = self.initial_rows()
         margins = [s.margin for s in self.barrier_sets for _ in s.barriers]
         for name, h, psi, margin in zip(self.barrier_names, rows.h, rows.psi, margins):
             if h + margin > 0.0:
@@ -115,6 +115,13 @@ class ClosedLoop:
                     "reaches an actuated direction"
                 )
 
+    def initial_rows(self) -> ConstraintRows:
+        """The rows at the current state for the input held at the clipped zero (barrier values, ``psi``, input coefficients)."""
+        filt = self.safety_filter
+        hold = np.clip(np.zeros(filt.u_lower.size), filt.u_lower, filt.u_upper)
+        est = self.estimator
+        return self.row_builder.rows(filt.context(est.theta_hat, est.theta_ub, hold, hold, hold))
+
     def run(self, duration: float, *, sink: TraceSink | None = None, chunk_steps: int = 5000) -> tuple[Trace, float]:
         """Run for ``duration`` seconds.
 
@@ -126,13 +133,14 @@ class ClosedLoop:
         dyn, plant = self.dynamics, self.plant
         n = steps_in(duration, dyn.dt, "duration")
         self.check_initial_state()
-        est, filt, ctrl, sets = self.estimator, self.safety_filter, self.controller, self.barrier_sets
+        est, filt, ctrl, builder = self.estimator, self.safety_filter, self.controller, self.row_builder
         dt = dyn.dt
         times = np.arange(n) * dt
         ctrl.prepare(times)
         q, v = plant.state()
         dyn.update(q, v, 0.0)
-        rows0 = dyn.constraint_rows(sets)
+        rows0 = self.initial_rows()
+        filt.reset()
         ref0 = ctrl.compute(dyn, 0.0, q, v, est.theta_hat, 0)[1]
         trace = Trace.allocate(
             n, nq=q.size, nv=v.size, n_points=rows0.y.size, n_reference=ref0.size, m=dyn.n_inputs,
@@ -160,9 +168,9 @@ class ClosedLoop:
                 lambda_min = est.lambda_min
                 u_nom, ref = ctrl.compute(dyn, t, q, v, theta_hat if fixed_theta is None else fixed_theta, k)
                 c1 = clock()
-                rows = dyn.constraint_rows(sets)
                 c2 = clock()
-                result = filt(rows, u_nom, theta_hat, theta_ub)
+                result = filt(builder, u_nom, theta_hat, theta_ub)
+                rows = result.rows
                 c3 = clock()
                 u = plant.step(result.u)
                 q_next, v_next = plant.state()
