@@ -107,3 +107,66 @@ class EllipticSpiral(Reference):
         rho = np.where(growing, self.growth * t, self.max_scale)
         drho = np.where(growing, self.growth, 0.0)
         return self.center + rho * e, drho * e + rho * de, 2.0 * drho * de + rho * dde
+
+
+class JointSinusoids(Reference):
+    r"""One sinusoid per coordinate: :math:`r_j(t) = c_j + A_j \sin(\omega_j t + \varphi_j)`.
+
+    A generic joint-space reference for any model (``ComputedTorque`` tracks it): choose
+    amplitudes that reach past the joint limits and barriers to see the filter act. The
+    amplitude ramps up over ``ramp`` seconds with the quintic ``g(x) = 10x^3 - 15x^4 + 6x^5``,
+    ``x = min(t / ramp, 1)`` (position, velocity and acceleration continuous), so the start is
+    at rest at the centre.
+
+    Args:
+        center: ``c``, shape ``(k,)`` [rad or m].
+        amplitude: ``A``, shape ``(k,)`` (or a scalar for all).
+        omega: ``omega`` [rad/s], shape ``(k,)`` or scalar, ``> 0``.
+        phase: ``varphi`` [rad], shape ``(k,)`` or scalar.
+        ramp: Seconds over which the amplitude grows from 0 (``> 0``).
+    """
+
+    def __init__(
+        self,
+        center: ArrayLike,
+        amplitude: ArrayLike,
+        omega: ArrayLike = 1.0,
+        phase: ArrayLike = 0.0,
+        ramp: float = 2.0,
+    ) -> None:
+        c = np.atleast_1d(np.asarray(center, dtype=float))
+        k = c.size
+        shapes = {}
+        for name, value in (("amplitude", amplitude), ("omega", omega), ("phase", phase)):
+            arr = np.broadcast_to(np.asarray(value, dtype=float), (k,)) if np.ndim(value) == 0 else np.asarray(value, dtype=float)
+            if arr.shape != (k,) or not np.all(np.isfinite(arr)):
+                raise ConfigurationError(f"JointSinusoids {name} must be finite with shape ({k},) or a scalar, got {value!r}")
+            shapes[name] = arr.astype(float)
+        if c.ndim != 1 or not np.all(np.isfinite(c)):
+            raise ConfigurationError(f"JointSinusoids center must be a finite vector, got {center!r}")
+        if np.any(shapes["omega"] <= 0):
+            raise ConfigurationError(f"JointSinusoids omega must be > 0, got {omega!r}")
+        if not (np.isfinite(ramp) and ramp > 0):
+            raise ConfigurationError(f"JointSinusoids ramp must be positive and finite, got {ramp!r}")
+        self.dim = k
+        self.center = c
+        self.amplitude, self.omega, self.phase = shapes["amplitude"], shapes["omega"], shapes["phase"]
+        self.ramp = float(ramp)
+
+    def __call__(self, t: float) -> ReferenceSample:
+        p, v, a = self.sample_many(np.array([t], dtype=float))
+        return ReferenceSample(p[0], v[0], a[0])
+
+    def sample_many(self, times: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        t = np.asarray(times, dtype=float)[:, None]
+        w, A = self.omega, self.amplitude
+        ang = w * t + self.phase
+        x = np.minimum(t / self.ramp, 1.0)
+        g = x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+        dg = 30.0 * x * x * (1.0 - x) ** 2 / self.ramp
+        ddg = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / self.ramp**2
+        s, c = np.sin(ang), np.cos(ang)
+        pos = self.center + A * g * s
+        vel = A * (dg * s + g * w * c)
+        acc = A * (ddg * s + 2.0 * dg * w * c - g * w * w * s)
+        return pos, vel, acc

@@ -2,6 +2,8 @@
 
 from .assembly import EstimatorSettings, closed_loop
 from .mujoco_scenario import mujoco_scenario
+from .light_arm import DEFAULT_MODEL as LIGHT_ARM_MODEL
+from .light_arm import LightArmConfig, light_arm
 from .paper_example import PAPER_MODEL, PaperExampleConfig, paper_example, paper_regressor
 from .point_mass import DEFAULT_MODEL as POINT_MASS_MODEL
 from .point_mass import PointMassConfig, point_mass
@@ -12,6 +14,8 @@ from .two_link_arm import TwoLinkArmConfig, two_link_arm
 __all__ = [
     "Drawing",
     "EstimatorSettings",
+    "LIGHT_ARM_MODEL",
+    "LightArmConfig",
     "PAPER_MODEL",
     "POINT_MASS_MODEL",
     "PaperExampleConfig",
@@ -21,6 +25,7 @@ __all__ = [
     "TWO_LINK_ARM_MODEL",
     "TwoLinkArmConfig",
     "closed_loop",
+    "light_arm",
     "mujoco_scenario",
     "paper_example",
     "paper_regressor",

@@ -25,7 +25,8 @@ class EstimatorSettings:
     Attributes:
         window: ``Delta t`` [s].
         sample_period: ``T_s`` [s].
-        gain: ``k_CL``.
+        gain: ``k_CL`` (ignored when ``rate`` is given).
+        rate: Scale-free gain [1/s], ``k_CL = rate N / lambda_max(S)`` (see :class:`~iclsafe.estimator.ICLEstimator`).
         theta_hat_0: Initial estimate; ``None`` for the centre of ``Theta``.
         vartheta_bar: Initial certificate; ``None`` for the diameter of ``Theta``.
         data_tolerance: Relative accuracy of each data increment.
@@ -34,6 +35,7 @@ class EstimatorSettings:
     window: float = 0.1
     sample_period: float = 0.05
     gain: float = 1.0
+    rate: float | None = None
     theta_hat_0: Sequence[float] | None = None
     vartheta_bar: float | None = None
     data_tolerance: float = 1e-10
@@ -63,7 +65,8 @@ def closed_loop(
         dt=dynamics.dt,
         window=estimator.window,
         sample_period=estimator.sample_period,
-        gain=estimator.gain,
+        gain=None if estimator.rate is not None else estimator.gain,
+        rate=estimator.rate,
         theta_hat_0=theta_hat_0,
         parameter_set=parameter_set,
         vartheta_bar=estimator.vartheta_bar,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import mujoco
@@ -39,7 +39,6 @@ class TwoLinkArmConfig:
     disk_center: tuple[float, float] = (0.25, -0.1)
     disk_radius: float = 0.07
     joint_margin: float = 0.1
-    sampling_margin: float = 1e-4
     theta_lower: tuple[float, float, float] = (1.5, 0.0, 0.0)
     theta_upper: tuple[float, float, float] = (3.0, 1.0, 1.0)
     task_gamma: float = 6.0
@@ -106,13 +105,12 @@ def two_link_arm(
             SitePosition(config.site, "xz"),
             gamma=Linear(config.task_gamma),
             lift_gain=config.task_lift,
-            margin=config.sampling_margin,
         )
         joints = joint_limit_barriers(
             m, config.uncertain_joints, margin=config.joint_margin,
             gamma=Linear(config.joint_gamma), lift_gain=config.joint_lift,
         )
-        return [task, replace(joints, margin=config.sampling_margin)]
+        return [task, joints]
 
     reference = EllipticSpiral(
         radii=config.reference_radii, omega=config.reference_omega, growth=config.reference_growth,

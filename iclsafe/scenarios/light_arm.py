@@ -1,0 +1,95 @@
+"""A light, heavily damped three-link arm at a 20 ms step: armature, tendon-driven motors, a spring (issue 8's test model)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ..barriers import BarrierSet, HalfPlane, Linear, SitePosition, joint_limit_barriers
+from ..control import ComputedTorque, JointSinusoids
+from ..filter import Mode
+from ..parameters import Box
+from .assembly import EstimatorSettings
+from .mujoco_scenario import mujoco_scenario
+from .scenario import MODELS_DIR, Drawing, Scenario
+
+DEFAULT_MODEL = MODELS_DIR / "light_arm.xml"
+
+
+@dataclass(frozen=True)
+class LightArmConfig:
+    """Gains and settings of the light-arm scenario (units: m, rad, s, kg, N m).
+
+    ``models/light_arm.xml``: 0.29 kg in all, links under 0.2 kg, joint armature (the wrist's
+    is 25 times its link's inertia), dampings 0.12 / 0.06 N m s/rad on the shoulder and elbow
+    (uncertain) and 0.02 on the wrist (known, with a 0.05 N m/rad spring), shoulder and elbow
+    driven through fixed tendons, 20 ms Euler steps with implicit damping. The tip must stay
+    above a table (``z >= table_z``) and every joint ``joint_margin`` inside its range; a
+    joint-space sinusoid asks for more than both allow.
+    """
+
+    uncertain_joints: tuple[str, ...] = ("shoulder", "elbow")
+    table_z: float = -0.3
+    joint_margin: float = 0.1
+    theta_lower: tuple[float, float, float] = (0.25, 0.0, 0.0)
+    theta_upper: tuple[float, float, float] = (0.35, 0.2, 0.15)
+    gamma_gain: float = 6.0
+    lift_gain: float = 6.0
+    window: float = 0.2
+    sample_period: float = 0.1
+    icl_rate: float = 20.0
+    kp: float = 30.0
+    kd: float = 10.0
+    reference_center: tuple[float, float, float] = (-0.5, 0.9, 0.0)
+    reference_amplitude: tuple[float, float, float] = (1.3, 1.8, 1.4)
+    reference_omega: tuple[float, float, float] = (0.7, 1.0, 1.3)
+    reference_ramp: float = 8.0
+    initial_q: tuple[float, float, float] = (-0.5, 0.9, 0.0)
+    theta_hat_0: tuple[float, float, float] | None = None
+    timestep: float | None = None  # physics step [s]; None: the MJCF's (20 ms)
+
+
+def light_arm(
+    model_path: str | Path = DEFAULT_MODEL,
+    mode: str | Mode = Mode.ICL,
+    config: LightArmConfig = LightArmConfig(),
+    *,
+    solver: str = "piqp",
+    nominal_knows_truth: bool = False,
+) -> Scenario:
+    """Build the light-arm scenario from an MJCF of its structure (hinges ``shoulder``, ``elbow``, ``wrist``, site ``tip``)."""
+    from .. import mjcf
+    from ..exceptions import ConfigurationError
+
+    model = mjcf.load_model(model_path)
+    if config.timestep is not None:
+        if not (isinstance(config.timestep, (int, float)) and np.isfinite(config.timestep) and config.timestep > 0):
+            raise ConfigurationError(f"timestep must be positive and finite, got {config.timestep!r}")
+        model.opt.timestep = float(config.timestep)
+
+    def barrier_sets(m: mujoco.MjModel) -> list[BarrierSet]:
+        table = BarrierSet(
+            [HalfPlane([0.0, -1.0], -config.table_z, name="table")], SitePosition("tip", "xz"),
+            gamma=Linear(config.gamma_gain), lift_gain=config.lift_gain,
+        )
+        joints = joint_limit_barriers(
+            m, ["shoulder", "elbow", "wrist"], margin=config.joint_margin,
+            gamma=Linear(config.gamma_gain), lift_gain=config.lift_gain,
+        )
+        return [table, joints]
+
+    reference = JointSinusoids(config.reference_center, config.reference_amplitude, config.reference_omega, ramp=config.reference_ramp)
+    drawing = Drawing(lower=np.array([-0.5, -0.5]), upper=np.array([0.5, 0.5]), axis_names=("x", "z"), plane="xz", surface_depth=0.1)
+    return mujoco_scenario(
+        "light_arm", model, config.uncertain_joints, barrier_sets,
+        ComputedTorque(reference, kp=config.kp, kd=config.kd),
+        Box(config.theta_lower, config.theta_upper), mode=mode, initial_q=config.initial_q,
+        estimator=EstimatorSettings(
+            window=config.window, sample_period=config.sample_period, rate=config.icl_rate, theta_hat_0=config.theta_hat_0
+        ),
+        solver=solver, nominal_knows_truth=nominal_knows_truth, drawing=drawing,
+        parameters={**asdict(config), "model": str(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
+    )
