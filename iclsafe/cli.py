@@ -36,6 +36,10 @@ def build_parser(prog: str, description: str, default_duration: float, default_m
     parser.add_argument("--solver", default="piqp", help="QP solver: piqp (persistent, default) or any qpsolvers name")
     tuning = parser.add_argument_group("estimator and initial state (defaults: the scenario's)")
     tuning.add_argument("--icl-gain", type=float, metavar="K", help="adaptation gain k_CL > 0")
+    tuning.add_argument(
+        "--icl-rate", type=float, metavar="R",
+        help="scale-free gain instead [1/s]: k_CL = R N / lambda_max(S), the same setting for a light or a heavy model",
+    )
     tuning.add_argument("--window", type=float, metavar="S", help="ICL integration window Delta t [s], a multiple of the physics step")
     tuning.add_argument("--sample-period", type=float, metavar="S", help="ICL sampling period T_s [s], a multiple of the physics step")
     tuning.add_argument("--theta-hat-0", type=float, nargs="+", metavar="V", help="initial estimate (must lie in Theta)")
@@ -45,7 +49,7 @@ def build_parser(prog: str, description: str, default_duration: float, default_m
 
 def config_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The scenario-config fields set on the command line (``--icl-gain`` -> ``icl_gain`` ...)."""
-    fields = ("icl_gain", "window", "sample_period", "theta_hat_0", "initial_q")
+    fields = ("icl_gain", "icl_rate", "window", "sample_period", "theta_hat_0", "initial_q")
     out: dict[str, Any] = {}
     for name in fields:
         value = getattr(args, name, None)

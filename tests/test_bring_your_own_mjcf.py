@@ -63,7 +63,6 @@ def build(mode: str, xml: str = XML):  # type: ignore[no-untyped-def]
         SitePosition("tip", "xyz"),
         gamma=Linear(6.0),  # with gravity between a floor and a ceiling, the robust rows need
         lift_gain=6.0,  # gamma * lambda * gap > (s_hi - s_lo) g to stay feasible at rest
-        margin=1e-4,
     )
 
     return mujoco_scenario(

@@ -158,6 +158,30 @@ def test_linear_rows_with_known_parameters_are_exact() -> None:
             np.testing.assert_allclose(after.psi - rows.target, dt * (1 + 3.0 * dt) * R / theta[0], atol=1e-10)
 
 
+def test_the_issue_case_light_damped_two_link_arm_at_20ms_stays_safe(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The two-link arm at 1/20 of its mass, dampings 0.2 / 0.1 N m s/rad (heavy for its inertia), 20 ms.
+
+    With the continuous-time rows the oracle filter left the safe set with every QP feasible
+    (measured before this change: max h = +0.011 on 204 of 1500 steps, 0 infeasible).
+    """
+    from dataclasses import replace
+
+    from iclsafe.scenarios import TwoLinkArmConfig, two_link_arm
+
+    text = (MODELS / "two_link_arm.xml").read_text().replace('timestep="0.001"', 'timestep="0.02"')
+    for before, after in (('mass="1.2"', 'mass="0.06"'), ('mass="0.6"', 'mass="0.03"'), ('mass="0.2"', 'mass="0.01"'),
+                          ('ctrlrange="-40 40"', 'ctrlrange="-2 2"'), ('ctrlrange="-25 25"', 'ctrlrange="-1.25 1.25"'),
+                          ('damping="0.2"', 'damping="0.1"'), ('damping="0.4"', 'damping="0.2"')):
+        text = text.replace(before, after)
+    path = tmp_path / "light_two_link.xml"
+    path.write_text(text)
+    config = replace(TwoLinkArmConfig(), theta_lower=(0.075, 0.0, 0.0), theta_upper=(0.15, 0.5, 0.5), window=0.2, sample_period=0.1)
+    summary = two_link_arm(path, mode=Mode.ORACLE, config=config).run(30.0).summary
+    assert summary.steps == 1500
+    assert summary.barrier_violation_steps == 0 and summary.infeasible_steps == 0
+    assert summary.max_barrier <= 0.0
+
+
 def test_oracle_filter_on_the_light_arm_keeps_every_step_safe_at_20ms() -> None:
     """The failing case of the issue, on our light arm: implicit damping, 20 ms, curved and linear rows."""
     from iclsafe.scenarios import light_arm
@@ -166,3 +190,37 @@ def test_oracle_filter_on_the_light_arm_keeps_every_step_safe_at_20ms() -> None:
     summary = scenario.run(6.0).summary
     assert summary.barrier_violation_steps == 0
     assert summary.max_barrier <= 0.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(case=st.sampled_from(["two_link", "light_arm"]), seed=st.integers(0, 2**31 - 1), size=st.floats(1e-3, 1.0))
+def test_kinematic_bounds_hold_along_the_step(case: str, seed: int, size: float) -> None:
+    """||d^n y / d tau^n|| <= d_n on q + tau delta, tau in [0, 1], by finite differences of MuJoCo's site position."""
+    xml, joints, _, _ = CASES[case]()
+    model = mjcf.load_model(xml, is_xml=True)
+    rng = np.random.default_rng(seed)
+    coords = SitePosition("tip", "xz")
+    coords.bind(model)
+    data = mujoco.MjData(model)
+    q0 = rng.uniform(-1.0, 1.0, model.nq)
+    delta = rng.uniform(-1.0, 1.0, model.nv) * size
+    data.qpos[:] = q0
+    mujoco.mj_forward(model, data)
+    d1, d2, d3 = coords.kinematic_bounds(model, data, np.abs(delta))
+    s1, s2, _ = coords.kinematic_bounds(model, data, np.abs(delta), over_step=False)
+    taus = np.linspace(0.0, 1.0, 401)
+    ys = []
+    for tau in taus:
+        data.qpos[:] = q0 + tau * delta
+        mujoco.mj_kinematics(model, data)
+        ys.append(data.site_xpos[coords._site_id][[0, 2]].copy())
+    y = np.array(ys)
+    dtau = taus[1] - taus[0]
+    y1 = np.gradient(y, dtau, axis=0)
+    y2 = np.gradient(y1, dtau, axis=0)
+    y3 = np.gradient(y2, dtau, axis=0)
+    norms = [np.linalg.norm(v[3:-3], axis=1) for v in (y1, y2, y3)]
+    noise = [1e-14 / dtau**n for n in (1, 2, 3)]  # round-off of the finite differences
+    for norm, bound, tol in zip(norms, (d1, d2, d3), noise):
+        assert norm.max() <= bound * (1 + 1e-3) + tol, (norm.max(), bound)
+    assert norms[0][0] <= s1 * (1 + 1e-2) + noise[0] and norms[1][0] <= s2 * (1 + 1e-2) + noise[1]  # tau = 3 dtau: nearly the start

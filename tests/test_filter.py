@@ -231,3 +231,34 @@ def test_a_failing_solver_falls_back_and_counts_the_step_infeasible() -> None:
     assert result.infeasible and result.status == "fallback"
     assert result.u[0] == pytest.approx(0.0, abs=0.05)
     np.testing.assert_allclose(result.slack, [1.0 + result.u[0], 1.0 - result.u[0]], atol=1e-12)
+
+
+def test_a_run_with_badly_scaled_infeasible_rows_completes_and_counts_them() -> None:
+    """||a|| ~ 1e5 (unnormalised half-planes) and too little authority (+-2 N): before the rows were scaled,
+    PIQP failed on the relaxed QP and the run stopped with NoSolutionFound; now it completes, and every
+    infeasible step is counted, with the slack of its rows recorded."""
+    from iclsafe import mjcf
+    from iclsafe.barriers import BarrierSet, HalfPlane, Linear, SitePosition
+    from iclsafe.control import ComputedTorque, EllipticSpiral
+    from iclsafe.scenarios import POINT_MASS_MODEL, EstimatorSettings, mujoco_scenario
+
+    model = mjcf.load_model(POINT_MASS_MODEL.read_text().replace('ctrlrange="-20 20"', 'ctrlrange="-2 2"'), is_xml=True)
+    scale = 1e5
+    walls = BarrierSet(
+        [HalfPlane([scale, 0.0], 0.5 * scale, name="right", normalize=False),
+         HalfPlane([-scale, 0.0], 0.5 * scale, name="left", normalize=False)],
+        SitePosition("center", "xy"), gamma=Linear(20.0), lift_gain=20.0,
+    )
+    reference = EllipticSpiral(radii=(2.0, 0.2), omega=2.0, growth=1.0, max_scale=1.0)
+    scenario = mujoco_scenario(
+        "badly_scaled", model, ["x", "y"], [walls], ComputedTorque(reference, kp=100.0, kd=20.0), BOX,
+        mode="robust", initial_q=[0.0, 0.0], estimator=EstimatorSettings(gain=10.0),
+    )
+    result = scenario.run(3.0)
+    trace, summary = result.trace, result.summary
+    assert summary.steps == 3000
+    assert summary.infeasible_steps > 100
+    assert summary.infeasible_steps == int(trace.infeasible[: trace.steps].sum())
+    infeasible = trace.infeasible[: trace.steps]
+    assert np.all(trace.slack[: trace.steps][infeasible].max(axis=1) > 0.0)
+    assert np.all(np.abs(trace.u[: trace.steps]) <= 2.0)

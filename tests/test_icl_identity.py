@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import mujoco
 import numpy as np
 import pytest
@@ -12,10 +14,17 @@ from iclsafe import mjcf
 from iclsafe.dynamics import EulerLagrangeDynamics
 from iclsafe.plants import MujocoPlant
 
+# The light arm without its joint ranges (random states would hit them).
+LIGHT_ARM = re.sub(r' range="[^"]*"', "", (MODELS / "light_arm.xml").read_text())
+
 CASES = [
     ("point_mass", (MODELS / "point_mass.xml").read_text(), ["x", "y"]),
     ("point_mass_3d_gravity", POINT_MASS_3D, ["x", "y", "z"]),
     ("two_link_gravity", TWO_LINK, ["shoulder", "elbow"]),
+    # armature, fixed-tendon motors, a spring and known damping, 20 ms; and the same with explicit damping
+    ("light_arm_20ms", LIGHT_ARM, ["shoulder", "elbow"]),
+    ("light_arm_20ms_explicit", LIGHT_ARM.replace('<flag contact="disable"/>', '<flag contact="disable" eulerdamp="disable"/>'),
+     ["shoulder", "elbow"]),
 ]
 
 
@@ -70,4 +79,7 @@ def test_identity_matches_mujoco_discrete_inverse(name: str, xml: str, joints: l
         inverse_data.qvel[:] = v
         inverse_data.qacc[:] = (v1 - v) / h
         mujoco.mj_inverse(inverse_model, inverse_data)
-        np.testing.assert_allclose(Y @ theta / h, inverse_data.qfrc_inverse, rtol=1e-8, atol=1e-8)
+        # MuJoCo's inverse holds the known terms too: Y theta / h + (A + I h D_known) a - f = qfrc_inverse.
+        dynamics.update(q, v, 0.0)
+        known = dynamics.fixed_inertia @ ((v1 - v) / h) - dynamics.f_known
+        np.testing.assert_allclose(Y @ theta / h + known, inverse_data.qfrc_inverse, rtol=1e-8, atol=1e-8)

@@ -134,6 +134,7 @@ class EulerLagrangeRowBuilder(RowBuilder):
         self.names = tuple(n for s in barrier_sets for n in s.names)
         self.uncertified = tuple(b.name for s in barrier_sets for b in s.barriers if not b.linear and not b.certified)
         self._B_norms = np.linalg.norm(dynamics.B, axis=0)
+        self._diag = np.diag_indices(dynamics.model.nv)
         self._chains = any(not s.coordinates.affine for s in barrier_sets)  # type: ignore[union-attr]
         self._dofs = dynamics.known.uncertain_dofs
 
@@ -158,17 +159,17 @@ class EulerLagrangeRowBuilder(RowBuilder):
         d_ref = dyn.damping(theta_ref)
         # Reference inertia Mt = M_e(theta_ref) / s_ref and the reference acceleration.
         N_ref = dyn.fixed_inertia.copy()
-        N_ref[np.diag_indices_from(N_ref)] += I * h * d_ref
-        Mt = Mbar + N_ref / s_ref
+        N_ref[self._diag] += I * h * d_ref
+        Mt_inv = np.linalg.inv(Mbar + N_ref / s_ref)
         r_ref = dyn.B @ context.u_ref + f - s_ref * cbar - d_ref * v
-        a_ref = np.linalg.solve(Mt, r_ref) / s_ref
+        a_ref = Mt_inv @ r_ref / s_ref
         # How far the realised acceleration can be from a_ref (section 4), per dof. With
         # M_r = M_e(theta_ref) and X = M_r^{-1} (M_e(theta) - M_r): (I + X) eta = y,
         # y = M_r^{-1} [B (u - u_ref) - (s - s_ref)(cbar + Mbar a_ref) - D(d - d_ref)(v + I h a_ref)],
         # linear in the deviations, so |y| <= y_abs exactly; then |eta| <= y_abs + |X| |eta|.
         ds, dd = float(context.deviation[0]), context.deviation[1:]
         v_star = v + I * h * a_ref
-        Mr_inv = np.linalg.inv(s_ref * Mt)
+        Mr_inv = Mt_inv / s_ref
         y_abs = (
             _abs_product(Mr_inv @ dyn.B, context.u_spread)
             + ds * np.abs(Mr_inv @ (cbar + Mbar @ a_ref))
@@ -178,17 +179,20 @@ class EulerLagrangeRowBuilder(RowBuilder):
         X_abs[:, dofs] += I * h * np.abs(Mr_inv[:, dofs]) * dd
         spread_x = X_abs.sum(axis=1)
         x_norm = float(spread_x.max(initial=0.0))
-        # Also, for any deviation: ||eta|| <= ||rhs|| / lambda_min(M_lo), M_lo <= M_e(theta) for every allowed theta.
-        theta_lo = np.maximum(context.theta_lower, 0.0)
-        M_lo = s_lo * Mbar + dyn.fixed_inertia
-        M_lo[np.diag_indices_from(M_lo)] += I * h * dyn.damping(theta_lo)
-        rhs = (
-            float(self._B_norms @ context.u_spread)
-            + ds * float(np.linalg.norm(cbar + Mbar @ a_ref)) + float(np.linalg.norm(dd * v_star[dofs]))
-        )
-        eta_abs = np.full(v.size, rhs / float(np.linalg.eigvalsh(M_lo)[0]))
-        if x_norm < 1.0:
-            eta_abs = np.minimum(eta_abs, y_abs + spread_x * (float(y_abs.max(initial=0.0)) / (1.0 - x_norm)))  # |eta_j| <= eta_abs_j
+        if x_norm < 0.5:
+            eta_abs = y_abs + spread_x * (float(y_abs.max(initial=0.0)) / (1.0 - x_norm))  # |eta_j| <= eta_abs_j
+        else:
+            # Large deviations: ||eta|| <= ||rhs|| / lambda_min(M_lo), M_lo <= M_e(theta) for every allowed theta.
+            theta_lo = np.maximum(context.theta_lower, 0.0)
+            M_lo = s_lo * Mbar + dyn.fixed_inertia
+            M_lo[self._diag] += I * h * dyn.damping(theta_lo)
+            rhs = (
+                float(self._B_norms @ context.u_spread)
+                + ds * float(np.linalg.norm(cbar + Mbar @ a_ref)) + float(np.linalg.norm(dd * v_star[dofs]))
+            )
+            eta_abs = np.full(v.size, rhs / float(np.linalg.eigvalsh(M_lo)[0]))
+            if x_norm < 1.0:
+                eta_abs = np.minimum(eta_abs, y_abs + spread_x * (float(y_abs.max(initial=0.0)) / (1.0 - x_norm)))
         a_abs = np.abs(a_ref) + eta_abs
         delta = h * (np.abs(v) + h * a_abs)
 
@@ -266,7 +270,7 @@ class EulerLagrangeRowBuilder(RowBuilder):
             psi_all[rows] = psi
             target_all[rows] = target
         # Section 4: from n^T a <= b to a row in (u, theta).
-        W = np.linalg.solve(Mt, n.T).T  # w_i = Mt^{-1} n_i
+        W = n @ Mt_inv  # w_i = Mt^{-1} n_i (Mt symmetric)
         NW = W @ N_ref  # (N_ref w_i)^T, N_ref symmetric
         c_N = NW @ a_ref
         p = 1 + dofs.size
@@ -293,7 +297,5 @@ def _abs_product(K: NDArray[np.float64], spread: NDArray[np.float64]) -> NDArray
 
 def _mul(bound: NDArray[np.float64], size: NDArray[np.float64] | float) -> NDArray[np.float64]:
     """``bound * size`` element-wise, 0 where ``bound`` is 0 (a derivative that vanishes bounds nothing, even times ``inf``)."""
-    bound = np.asarray(bound, dtype=float)
-    with np.errstate(invalid="ignore"):
-        out = bound * size
-    return np.where(bound == 0.0, 0.0, out)
+    out = bound * size if np.all(np.isfinite(size)) else np.where(bound == 0.0, 0.0, bound * np.where(bound == 0.0, 1.0, size))
+    return out

@@ -40,7 +40,8 @@ class LightArmConfig:
     lift_gain: float = 6.0
     window: float = 0.2
     sample_period: float = 0.1
-    icl_rate: float = 20.0
+    icl_rate: float | None = 20.0  # [1/s] scale-free gain (k_CL = rate N / lambda_max(S)); None: icl_gain
+    icl_gain: float = 1.0
     kp: float = 30.0
     kd: float = 10.0
     reference_center: tuple[float, float, float] = (-0.5, 0.9, 0.0)
@@ -88,7 +89,7 @@ def light_arm(
         ComputedTorque(reference, kp=config.kp, kd=config.kd),
         Box(config.theta_lower, config.theta_upper), mode=mode, initial_q=config.initial_q,
         estimator=EstimatorSettings(
-            window=config.window, sample_period=config.sample_period, rate=config.icl_rate, theta_hat_0=config.theta_hat_0
+            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0
         ),
         solver=solver, nominal_knows_truth=nominal_knows_truth, drawing=drawing,
         parameters={**asdict(config), "model": str(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},

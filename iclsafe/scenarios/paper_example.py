@@ -44,6 +44,7 @@ class PaperExampleConfig:
     tracking_gain: float = 5.0
     barrier_gain: float = 200.0
     icl_gain: float = 0.05
+    icl_rate: float | None = None  # [1/s] scale-free gain instead of icl_gain (see EstimatorSettings)
     window: float = 0.25
     sample_period: float = 0.05
     theta_hat_0: tuple[float, float, float, float] = (10.0, 10.0, 10.0, 10.0)
@@ -86,7 +87,7 @@ def paper_example(
     controller = FirstOrderTracking(reference, config.tracking_gain)
     plant.reset(np.asarray(config.initial_q, dtype=float))
     settings = EstimatorSettings(
-        window=config.window, sample_period=config.sample_period, gain=config.icl_gain,
+        window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate,
         theta_hat_0=theta_hat_0, vartheta_bar=config.vartheta_bar,
     )
     loop = closed_loop(

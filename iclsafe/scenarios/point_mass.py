@@ -45,6 +45,7 @@ class PointMassConfig:
     window: float = 0.1
     sample_period: float = 0.05
     icl_gain: float = 10.0
+    icl_rate: float | None = None  # [1/s] scale-free gain instead of icl_gain (see EstimatorSettings)
     kp: float = 16.0
     kd: float = 8.0
     reference_radii: tuple[float, float] = (1.25, 1.05)
@@ -107,7 +108,7 @@ def point_mass(
         mode=mode,
         initial_q=config.initial_q,
         estimator=EstimatorSettings(
-            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, theta_hat_0=config.theta_hat_0
+            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0
         ),
         solver=solver,
         nominal_knows_truth=nominal_knows_truth,

@@ -48,6 +48,7 @@ class TwoLinkArmConfig:
     window: float = 0.1
     sample_period: float = 0.05
     icl_gain: float = 100.0
+    icl_rate: float | None = None  # [1/s] scale-free gain instead of icl_gain (see EstimatorSettings)
     kp: float = 60.0
     kd: float = 16.0
     reference_center: tuple[float, float] = (0.45, -0.3)
@@ -127,7 +128,7 @@ def two_link_arm(
         Box(config.theta_lower, config.theta_upper),
         mode=mode, initial_q=initial_q,
         estimator=EstimatorSettings(
-            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, theta_hat_0=config.theta_hat_0
+            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0
         ),
         solver=solver, nominal_knows_truth=nominal_knows_truth, drawing=drawing,
         parameters={**asdict(config), "model": str(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ..barriers import BarrierSet
 from ..control import NominalController
@@ -115,6 +115,23 @@ class ClosedLoop:
                     "reaches an actuated direction"
                 )
 
+    def _infeasible_before(self, trace: Trace, k: int, infeasible_now: bool, slack_now: NDArray[np.float64]) -> str:
+        """What the QP did before a stop at step ``k``: a prefix for the stop message ("" if it was always feasible)."""
+        flags = np.append(trace.infeasible[:k], infeasible_now)
+        if not flags.any():
+            return ""
+        last = int(np.flatnonzero(flags)[-1])
+        first = last
+        while first > 0 and flags[first - 1]:
+            first -= 1
+        slack = np.vstack([trace.slack[first:k], slack_now[None, :]]) if last == k else trace.slack[first : last + 1]
+        rows = [name for name, s in zip(self.barrier_names, slack.max(axis=0)) if s > 0.0]
+        dt = self.dynamics.dt
+        return (
+            f"the safety QP was infeasible on {int(flags.sum())} step(s), the last run of them from t={first * dt:.4f} s "
+            f"(step {first}) to t={last * dt:.4f} s, rows needing slack: {', '.join(rows) or 'none'}; then: "
+        )
+
     def initial_rows(self) -> ConstraintRows:
         """The rows at the current state for the input held at the clipped zero (barrier values, ``psi``, input coefficients)."""
         filt = self.safety_filter
@@ -172,7 +189,10 @@ class ClosedLoop:
                 result = filt(builder, u_nom, theta_hat, theta_ub)
                 rows = result.rows
                 c3 = clock()
-                u = plant.step(result.u)
+                try:
+                    u = plant.step(result.u)
+                except ModelError as err:
+                    raise ModelError(self._infeasible_before(T, k, result.infeasible, result.slack) + str(err)) from None
                 q_next, v_next = plant.state()
                 c4 = clock()
                 Y, z = dyn.icl_increment(u, q_next, v_next)
