@@ -159,3 +159,45 @@ def test_ball_parameter_set() -> None:
     assert ball.contains([5.0, 10.0, 15.0, 31.0]) and not ball.contains([5.0, 10.0, 15.0, 31.1])
     phi = np.array([[1.0, -2.0, 0.5, 0.0]])
     assert ball.support(phi)[0] == pytest.approx(phi[0] @ ball.center + 11.0 * np.linalg.norm(phi))
+
+
+@pytest.mark.parametrize("scale", [1e-4, 1e3])
+def test_rate_gain_is_scale_free(scale: float) -> None:
+    """With rate=R (k_CL = R N / lambda_max(S)), data scaled by any factor gives the same estimates and certificate.
+
+    A fixed k_CL does not: its rate k_CL lambda(S) scales with the square of the data, so the
+    gain that learns in 0.1 s on the unscaled data learns nothing in 3 s on data 1e4 times smaller.
+    """
+    rng = np.random.default_rng(7)
+    theta = np.array([1.7, 0.4, 1.3])
+    Y, z = synthetic_increments(rng, 3000, theta)
+    plain = make_estimator(gain=None, rate=40.0, data_tolerance=0.0)
+    scaled = make_estimator(gain=None, rate=40.0, data_tolerance=0.0)
+    for k in range(Y.shape[0]):
+        plain.update(Y[k], z[k])
+        scaled.update(scale * Y[k], scale * z[k])
+        if k % 250 == 0:
+            np.testing.assert_allclose(scaled.theta_hat, plain.theta_hat, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(scaled.theta_hat, plain.theta_hat, rtol=1e-9, atol=1e-12)
+    assert scaled.theta_ub == pytest.approx(plain.theta_ub, rel=1e-6)
+    assert np.linalg.norm(plain.theta_hat - theta) < 1e-6  # it learns
+
+
+def test_a_fixed_gain_is_not_scale_free() -> None:
+    rng = np.random.default_rng(7)
+    theta = np.array([1.7, 0.4, 1.3])
+    Y, z = synthetic_increments(rng, 3000, theta)
+    errors = []
+    for scale in (1.0, 1e-4):
+        est = make_estimator(gain=5.0e4, data_tolerance=0.0)
+        for k in range(Y.shape[0]):
+            est.update(scale * Y[k], scale * z[k])
+        errors.append(float(np.linalg.norm(est.theta_hat - theta)))
+    assert errors[0] < 1e-9 and errors[1] > 0.1
+
+
+def test_gain_and_rate_are_exclusive() -> None:
+    with pytest.raises(ConfigurationError, match="exactly one of gain"):
+        make_estimator(gain=1.0, rate=2.0)
+    with pytest.raises(ConfigurationError, match="rate must be positive"):
+        make_estimator(gain=None, rate=-1.0)
