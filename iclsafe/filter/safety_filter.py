@@ -48,12 +48,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..dynamics import BoundContext, ConstraintRows, RowBuilder
+from ..estimator.transported import TransportedSet, transported_bound
 from ..exceptions import ConfigurationError, NoSolutionFound
 from ..parameters import ParameterSet
 from .backends import QPBackend, make_backend
 from .problem import FilterResult, SafetyProblem
 from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
 
+ICL_BOUNDS = ("transported", "paper")
 _REACH = 1e-12  # rows with ||a_i|| below this times the largest are treated as unreachable by the input
 _FEASIBLE = 1e-7  # scaled violation a "solved" answer may have
 
@@ -71,6 +73,9 @@ class SafetyFilter:
         slack_penalty: ``rho_s`` of the relaxed QP (on scaled rows).
         active_tolerance: ``u`` counts as changed when it differs from the clipped
             nominal by more than this times ``1 + ||u_nom||_inf`` (in any entry).
+        icl_bound: How ``icl`` bounds a row's uncertain term: ``"transported"`` (default; the
+            transported-set bound of :mod:`iclsafe.estimator.transported`, never looser than
+            eq. 17, when the estimator provides one) or ``"paper"`` (eq. 17 exactly).
         trust_floor: Smallest trust radius, as a fraction of each input's range
             (of ``1 + |u_nom_i|`` for an unlimited input).
         trust_growth: Factor by which a binding trust region grows.
@@ -89,6 +94,7 @@ class SafetyFilter:
         on_infeasible: str = "relax",
         slack_penalty: float = 1e6,
         active_tolerance: float = 1e-6,
+        icl_bound: str = "transported",
         trust_floor: float = 1e-3,
         trust_growth: float = 4.0,
         trust_expansions: int = 6,
@@ -111,6 +117,9 @@ class SafetyFilter:
                 raise ConfigurationError(f"theta_true must have shape ({parameter_set.dim},), got {self.theta_true.shape}")
         else:
             self.theta_true = None
+        if icl_bound not in ICL_BOUNDS:
+            raise ConfigurationError(f"icl_bound must be one of {list(ICL_BOUNDS)}, got {icl_bound!r}")
+        self.icl_bound = icl_bound
         if on_infeasible not in ("relax", "raise"):
             raise ConfigurationError(f"on_infeasible must be 'relax' or 'raise', got {on_infeasible!r}")
         if not (np.isfinite(slack_penalty) and slack_penalty > 0):
@@ -141,9 +150,17 @@ class SafetyFilter:
         self._rho: NDArray[np.float64] | None = None
 
     # ----------------------------------------------------------------- bounds
-    def bound(self, phi: NDArray[np.float64], theta_hat: NDArray[np.float64], theta_ub: float) -> NDArray[np.float64]:
-        """``theta_con`` for each row, per the filter's mode; shape ``(d,)``."""
+    def bound(
+        self,
+        phi: NDArray[np.float64],
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+        transported: TransportedSet | None = None,
+    ) -> NDArray[np.float64]:
+        """``theta_con`` for each row, per the filter's mode (and ``icl_bound``); shape ``(d,)``."""
         if self.mode is Mode.ICL:
+            if transported is not None and self.icl_bound == "transported":
+                return transported_bound(phi, self.parameter_set, theta_hat, theta_ub, transported)
             return icl_bound(phi, self.parameter_set, theta_hat, theta_ub)
         if self.mode is Mode.ROBUST:
             return robust_bound(phi, self.parameter_set)
@@ -156,12 +173,20 @@ class SafetyFilter:
         u_lower: NDArray[np.float64] | None = None,
         u_upper: NDArray[np.float64] | None = None,
         u_ref: NDArray[np.float64] | None = None,
+        transported: TransportedSet | None = None,
     ) -> BoundContext:
         """What the rows may assume this step: the parameters the mode allows, the inputs ``[u_lower, u_upper]``."""
         mode = self.mode
         if mode is Mode.ICL and not (np.all(np.isfinite(theta_hat)) and np.isfinite(theta_ub) and theta_ub >= 0):
-            mode = Mode.ROBUST
+            mode, transported = Mode.ROBUST, None
         ref, deviation, deviation_norm, lower = parameter_context(mode, self.parameter_set, theta_hat, theta_ub, self.theta_true)
+        if mode is Mode.ICL and transported is not None and self.icl_bound == "transported":
+            # |theta_j - ref_j| <= |theta_j - theta_hat_j| + |theta_hat_j - ref_j|, the first from the transported set
+            moved = transported.deviation(self.parameter_set) + np.abs(theta_hat - ref)
+            if np.all(np.isfinite(moved)):
+                deviation = np.minimum(deviation, moved)
+                box_lower, _ = self.parameter_set.bounding_box()
+                lower = np.maximum(lower, np.maximum(box_lower, ref - deviation))
         lo = self.u_lower if u_lower is None else u_lower
         hi = self.u_upper if u_upper is None else u_upper
         if u_ref is None:
@@ -178,9 +203,10 @@ class SafetyFilter:
         *,
         u_lower: NDArray[np.float64] | None = None,
         u_upper: NDArray[np.float64] | None = None,
+        transported: TransportedSet | None = None,
     ) -> SafetyProblem:
         """The scaled QP of eq. 20 for these rows and this nominal input (inputs in ``[u_lower, u_upper]``, default the actuator box)."""
-        theta_con = self.bound(rows.phi, theta_hat, theta_ub)
+        theta_con = self.bound(rows.phi, theta_hat, theta_ub, transported)
         if not np.all(np.isfinite(theta_con)):
             theta_con = np.where(np.isfinite(theta_con), theta_con, robust_bound(rows.phi, self.parameter_set))
         scale = np.sqrt((rows.a * rows.a).sum(axis=1))
@@ -276,6 +302,7 @@ class SafetyFilter:
         u_nom: NDArray[np.float64],
         theta_hat: NDArray[np.float64],
         theta_ub: float,
+        transported: TransportedSet | None = None,
     ) -> FilterResult:
         """The safe input for this step.
 
@@ -285,7 +312,7 @@ class SafetyFilter:
         """
         u_nom = np.asarray(u_nom, dtype=float)
         if isinstance(rows, ConstraintRows):
-            return self.solve(self.build(rows, u_nom, theta_hat, theta_ub))
+            return self.solve(self.build(rows, u_nom, theta_hat, theta_ub, transported=transported))
         builder = rows
         lo, hi = self.u_lower, self.u_upper
         center = np.minimum(np.maximum(u_nom, lo), hi) if self._u_prev is None else self._u_prev
@@ -295,8 +322,8 @@ class SafetyFilter:
         best_violation = np.inf
         for attempt in range(self.trust_expansions + 1):
             lb, ub = np.maximum(lo, center - rho), np.minimum(hi, center + rho)
-            context = self.context(theta_hat, theta_ub, lb, ub, center)
-            problem = self.build(builder.rows(context), u_nom, theta_hat, theta_ub, u_lower=lb, u_upper=ub)
+            context = self.context(theta_hat, theta_ub, lb, ub, center, transported)
+            problem = self.build(builder.rows(context), u_nom, theta_hat, theta_ub, u_lower=lb, u_upper=ub, transported=transported)
             result = self.solve(problem, trust_radius=rho)
             # A feasible answer replaces the previous one (a wider region: less rate-limited);
             # among infeasible ones keep the least violating. Once feasible, an infeasible

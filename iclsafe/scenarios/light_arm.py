@@ -14,7 +14,7 @@ from ..filter import Mode
 from ..parameters import Box
 from .assembly import EstimatorSettings
 from .mujoco_scenario import mujoco_scenario
-from .scenario import MODELS_DIR, Drawing, Scenario
+from .scenario import MODELS_DIR, Drawing, Scenario, model_label
 
 DEFAULT_MODEL = MODELS_DIR / "light_arm.xml"
 
@@ -54,7 +54,7 @@ class LightArmConfig:
 
 
 def light_arm(
-    model_path: str | Path = DEFAULT_MODEL,
+    model_path: str | Path | mujoco.MjModel = DEFAULT_MODEL,
     mode: str | Mode = Mode.ICL,
     config: LightArmConfig = LightArmConfig(),
     *,
@@ -65,7 +65,7 @@ def light_arm(
     from .. import mjcf
     from ..exceptions import ConfigurationError
 
-    model = mjcf.load_model(model_path)
+    model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
     if config.timestep is not None:
         if not (isinstance(config.timestep, (int, float)) and np.isfinite(config.timestep) and config.timestep > 0):
             raise ConfigurationError(f"timestep must be positive and finite, got {config.timestep!r}")
@@ -92,5 +92,5 @@ def light_arm(
             window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0
         ),
         solver=solver, nominal_knows_truth=nominal_knows_truth, drawing=drawing,
-        parameters={**asdict(config), "model": str(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
+        parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )

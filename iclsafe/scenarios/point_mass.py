@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, Parabola, SitePosition
@@ -13,7 +14,7 @@ from ..filter import Mode
 from ..parameters import Box
 from .assembly import EstimatorSettings
 from .mujoco_scenario import mujoco_scenario
-from .scenario import MODELS_DIR, Drawing, Scenario
+from .scenario import MODELS_DIR, Drawing, Scenario, model_label
 
 DEFAULT_MODEL = MODELS_DIR / "point_mass.xml"
 
@@ -56,7 +57,7 @@ class PointMassConfig:
 
 
 def point_mass(
-    model_path: str | Path = DEFAULT_MODEL,
+    model_path: str | Path | mujoco.MjModel = DEFAULT_MODEL,
     mode: str | Mode = Mode.ICL,
     config: PointMassConfig = PointMassConfig(),
     *,
@@ -66,7 +67,7 @@ def point_mass(
     """Build the point-mass scenario from an MJCF of the point-mass structure.
 
     Args:
-        model_path: MJCF with slide joints ``x``, ``y``, a site ``center`` and two motors;
+        model_path: MJCF (a path, or a compiled model) with slide joints ``x``, ``y``, a site ``center`` and two motors;
             its mass and dampings are the truth (any values inside ``Theta``).
         mode: ``icl``, ``robust`` or ``oracle``.
         config: Gains and settings.
@@ -113,5 +114,5 @@ def point_mass(
         solver=solver,
         nominal_knows_truth=nominal_knows_truth,
         drawing=drawing,
-        parameters={**asdict(config), "model": str(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
+        parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )

@@ -15,6 +15,13 @@ from ..simulation import ClosedLoop, RunSummary, Trace
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 
 
+def model_label(model: object) -> str:
+    """How a scenario reports its model: the path, or the compiled model's name."""
+    import mujoco
+
+    return "<compiled MjModel>" if isinstance(model, mujoco.MjModel) else str(model)
+
+
 @dataclass
 class Drawing:
     """How to draw a scenario in the recording's 2-D view.

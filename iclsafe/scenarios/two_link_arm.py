@@ -16,7 +16,7 @@ from ..filter import Mode
 from ..parameters import Box
 from .assembly import EstimatorSettings
 from .mujoco_scenario import mujoco_scenario
-from .scenario import MODELS_DIR, Drawing, Scenario
+from .scenario import MODELS_DIR, Drawing, Scenario, model_label
 
 DEFAULT_MODEL = MODELS_DIR / "two_link_arm.xml"
 
@@ -79,7 +79,7 @@ def inverse_kinematics(model: mujoco.MjModel, site: str, target: NDArray[np.floa
 
 
 def two_link_arm(
-    model_path: str | Path = DEFAULT_MODEL,
+    model_path: str | Path | mujoco.MjModel = DEFAULT_MODEL,
     mode: str | Mode = Mode.ICL,
     config: TwoLinkArmConfig = TwoLinkArmConfig(),
     *,
@@ -89,7 +89,7 @@ def two_link_arm(
     """Build the arm scenario from an MJCF of the two-link structure (hinges ``shoulder``, ``elbow``)."""
     from .. import mjcf
 
-    model = mjcf.load_model(model_path)
+    model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
     center = np.asarray(config.reference_center, dtype=float)
     if config.initial_q is None:
         initial_q = inverse_kinematics(model, config.site, center, np.array([0.3, 1.5]))
@@ -131,5 +131,5 @@ def two_link_arm(
             window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0
         ),
         solver=solver, nominal_knows_truth=nominal_knows_truth, drawing=drawing,
-        parameters={**asdict(config), "model": str(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
+        parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
