@@ -296,6 +296,10 @@ def _abs_product(K: NDArray[np.float64], spread: NDArray[np.float64]) -> NDArray
 
 
 def _mul(bound: NDArray[np.float64], size: NDArray[np.float64] | float) -> NDArray[np.float64]:
-    """``bound * size`` element-wise, 0 where ``bound`` is 0 (a derivative that vanishes bounds nothing, even times ``inf``)."""
-    out = bound * size if np.all(np.isfinite(size)) else np.where(bound == 0.0, 0.0, bound * np.where(bound == 0.0, 1.0, size))
+    """``bound * size`` element-wise, with ``0 * inf = 0`` either way (a derivative that vanishes, or a
+    displacement that does, bounds nothing: the remainder is 0)."""
+    out = bound * size if np.isfinite(bound).all() and np.all(np.isfinite(size)) else None
+    if out is None:
+        with np.errstate(invalid="ignore"):
+            out = np.where((bound == 0.0) | (np.asarray(size) == 0.0), 0.0, bound * size)
     return out
