@@ -10,6 +10,7 @@ constraint rows for two plant forms (:mod:`iclsafe.dynamics`), a QP safety filte
 
 from .exceptions import (
     ConfigurationError,
+    FaultError,
     IclSafeError,
     ModelError,
     NoSolutionFound,
@@ -20,6 +21,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ConfigurationError",
+    "FaultError",
     "IclSafeError",
     "ModelError",
     "NoSolutionFound",

@@ -9,7 +9,12 @@ and exit non-zero without a traceback.
     ├── ConfigurationError   (also a ValueError)  a parameter value is out of range
     ├── ModelError                                 an MJCF model cannot be used
     ├── UnsafeInitialStateError                    the run would start outside the safe set
-    └── NoSolutionFound                            the safety QP has no solution
+    ├── NoSolutionFound                            the safety QP has no solution
+    └── FaultError                                 a non-finite value the loop cannot continue from
+
+An error that stops a run after it started (``Scenario.run``) carries what the run
+produced up to then in its ``result`` attribute (a ``RunResult`` whose summary has
+``status == "stopped"``); the recording is finalised before the error propagates.
 """
 
 from __future__ import annotations
@@ -18,7 +23,14 @@ from typing import Any
 
 
 class IclSafeError(Exception):
-    """Base class of every error iclsafe raises deliberately."""
+    """Base class of every error iclsafe raises deliberately.
+
+    Attributes:
+        result: For an error that stopped a run part-way, the ``RunResult`` up to the
+            last completed step (summary ``status == "stopped"``); ``None`` otherwise.
+    """
+
+    result: Any = None
 
 
 class ConfigurationError(IclSafeError, ValueError):
@@ -55,6 +67,15 @@ class NoSolutionFound(IclSafeError):
         self.problem = problem
         self.result = result
         super().__init__(message or f"the safety QP has no solution (solver status: {result})")
+
+
+class FaultError(IclSafeError):
+    """A non-finite number where the loop cannot go on, e.g. the measured state or the input to apply.
+
+    Raised mid-run, it stops the run with status ``"stopped"``; the message names the
+    value, the step and the time. (Faults the loop can absorb, such as a non-finite data
+    increment the estimator skips, are counted instead: ``RunSummary.fault_steps``.)
+    """
 
 
 def require(condition: bool, message: str) -> None:

@@ -52,6 +52,8 @@ class EulerPlant(Plant):
         x = np.asarray(q, dtype=float)
         if x.shape != (self.structure.n_states,):
             raise ConfigurationError(f"initial state must have shape ({self.structure.n_states},), got {x.shape}")
+        if not np.isfinite(x).all():
+            raise ConfigurationError(f"initial state must be finite, got {x.tolist()}")
         self._x = x.copy()
         self._k = 0
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import mujoco
@@ -9,12 +10,26 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import mjcf
-from ..exceptions import ConfigurationError, ModelError
+from ..exceptions import ConfigurationError, FaultError, ModelError
 from .plant import Plant
+
+# MuJoCo warnings after which it has silently reset the simulation or zeroed the input.
+_BAD_VALUE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
 
 
 class MujocoPlant(Plant):
     """Steps the MJCF as written, true mass and damping included.
+
+    MuJoCo answers a non-finite (or huge) position, velocity or acceleration by resetting
+    the simulation to the model's reference pose, and a non-finite control by zeroing it,
+    each time with only a warning counter: the loop would carry on from a teleported state.
+    :meth:`step` refuses a non-finite input before stepping and detects such a reset after
+    it (the time no longer advances by ``dt``), raising :class:`~iclsafe.exceptions.FaultError`.
 
     Args:
         model: The compiled MJCF (this object keeps it; the controller works on its
@@ -44,6 +59,8 @@ class MujocoPlant(Plant):
                 f"initial state must have q of shape ({self.model.nq},) and v of shape ({self.model.nv},), "
                 f"got {q.shape} and {v.shape}"
             )
+        if not (np.isfinite(q).all() and np.isfinite(v).all()):
+            raise ConfigurationError(f"initial state must be finite, got q={q.tolist()} and v={v.tolist()}")
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = q
         self.data.qvel[:] = v
@@ -53,9 +70,26 @@ class MujocoPlant(Plant):
         return self.data.qpos.copy(), self.data.qvel.copy()
 
     def step(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Apply ``u`` (clipped to ``ctrlrange``), shape ``(nu,)``, for one step.
+
+        Raises:
+            FaultError: ``u`` is not finite, or MuJoCo reset the simulation for a bad value.
+            ModelError: A constraint force became active.
+        """
         applied = np.minimum(np.maximum(u, self._lo), self._hi)
+        if not math.isfinite(applied @ applied):
+            raise FaultError(f"non-finite input u={np.asarray(u).tolist()} at t={self.data.time:.4f} s: the plant cannot apply it")
         self.data.ctrl[:] = applied
+        start = self.data.time
+        expected = start + self.dt
         mujoco.mj_step(self.model, self.data)
+        # A reset shows as time not advancing by dt (from t = 0 it would advance: look at the warnings then).
+        if abs(self.data.time - expected) > 0.5 * self.dt or (start == 0.0 and self._bad_value_warnings()):
+            bad = self._bad_value_warnings()
+            raise FaultError(
+                f"MuJoCo reset the simulation at t={expected - self.dt:.4f} s after a non-finite or huge state "
+                f"({', '.join(bad) or 'bad value'}): the measured state would be the model's reference pose"
+            )
         if self.data.nefc:
             kinds = sorted({mujoco.mjtConstraint(int(t)).name.removeprefix("mjCNSTR_") for t in self.data.efc_type})
             raise ModelError(
@@ -64,6 +98,9 @@ class MujocoPlant(Plant):
                 "keep the state away from joint limits with barriers, or remove the limits"
             )
         return applied
+
+    def _bad_value_warnings(self) -> list[str]:
+        return [w.name.removeprefix("mjWARN_") for w in _BAD_VALUE_WARNINGS if self.data.warning[w].number]
 
     def true_theta(self) -> NDArray[np.float64]:
         return mjcf.true_parameters(self.model, self.uncertain_joints)
