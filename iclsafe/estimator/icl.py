@@ -53,17 +53,48 @@ from ..parameters import ParameterSet
 
 _EPS = float(np.finfo(float).eps)
 
+MAX_GAIN_STEP = 1.0 / math.sqrt(_EPS)
+"""Largest accepted ``k_CL * dt`` (about 6.7e7).
+
+The exact update applies the weight ``k_CL dt phi1(k_CL dt l)`` to ``r`` along each
+eigenvector of ``S``; along a direction the data have not excited yet (``l`` at the
+rounding level of ``S``) that weight is ``k_CL dt`` itself, and what it multiplies is
+rounding (``~eps ||S|| theta_bar`` per step). Up to ``k_CL dt = 1/sqrt(eps)`` that stays
+below ``sqrt(eps) ||S|| theta_bar`` per step, which the certificate's floating-point term
+absorbs with the bound staying near its start; beyond it the amplified rounding makes the
+certificate climb above ``vartheta_bar`` and can carry ``theta_hat`` out of ``Theta``
+(measured on the point mass: ``k_CL = 1e12`` at 1 ms lifts ``theta_UB`` 10 % above its
+start, 1e25 moves ``theta_hat`` to 7e4). Nothing is gained there either: once
+``k_CL dt lambda_min >= 40`` every excited direction already converges in one step.
+"""
+
+
+def is_real_scalar(value: object) -> bool:
+    """``value`` is a real number: Python ``int``/``float`` or a NumPy integer/floating scalar, not a ``bool``."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
 
 def steps_in(duration: float, dt: float, name: str) -> int:
-    """Number of physics steps in ``duration``; it must be a positive whole multiple of ``dt``."""
+    """Number of physics steps in ``duration`` [s]; it must be a positive whole multiple of ``dt`` [s].
+
+    Python and NumPy real scalars are accepted (``np.float32(0.5)``, ``np.int64(2)``);
+    ``bool`` is refused (``run(True)`` is not one second). The whole-multiple test allows
+    the rounding of the value's own type (float32 durations carry ~1e-7 relative error).
+
+    Raises:
+        ConfigurationError: Not a real number, not positive and finite, or not a whole
+            number of steps (the message gives the nearest valid value).
+    """
     require(
-        isinstance(duration, (int, float)) and np.isfinite(duration) and duration > 0,
+        is_real_scalar(duration) and bool(np.isfinite(duration)) and duration > 0,
         f"{name} must be positive and finite, got {duration!r}",
     )
-    n = int(round(duration / dt))
+    resolution = float(np.finfo(duration.dtype).eps) if isinstance(duration, np.floating) else 0.0
+    value = float(duration)
+    n = int(round(value / dt))
     require(
-        n >= 1 and abs(n * dt - duration) <= 1e-9 * max(duration, dt),
-        f"{name}={duration!r} s is not a whole number of physics steps of dt={dt!r} s "
+        n >= 1 and abs(n * dt - value) <= max(1e-9, 4 * resolution) * max(value, dt),
+        f"{name}={value!r} s is not a whole number of physics steps of dt={dt!r} s "
         f"(nearest valid value: {max(n, 1) * dt!r} s)",
     )
     return n
@@ -116,15 +147,21 @@ class ICLEstimator:
         theta_names: Sequence[str] | None = None,
     ) -> None:
         require(
-            isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0,
+            is_real_scalar(dt) and bool(np.isfinite(dt)) and dt > 0,
             f"dt must be positive and finite, got {dt!r}",
         )
         self.dt = float(dt)
         self.window_steps = steps_in(window, self.dt, "window (Delta t)")
         self.sample_steps = steps_in(sample_period, self.dt, "sample_period (T_s)")
         require(
-            isinstance(gain, (int, float)) and np.isfinite(gain) and gain > 0,
+            is_real_scalar(gain) and bool(np.isfinite(gain)) and gain > 0,
             f"gain (k_CL) must be positive and finite, got {gain!r}",
+        )
+        require(
+            float(gain) * self.dt <= MAX_GAIN_STEP,
+            f"gain (k_CL)={float(gain):g} is too large for dt={self.dt:g} s: k_CL*dt={float(gain) * self.dt:.3g} exceeds "
+            f"1/sqrt(eps)={MAX_GAIN_STEP:.3g}, where the exact update amplifies rounding in directions the data have not "
+            f"excited yet enough to lift theta_UB above its start; use k_CL <= {MAX_GAIN_STEP / self.dt:.3g}",
         )
         self.gain = float(gain)
         p = parameter_set.dim
@@ -139,14 +176,17 @@ class ICLEstimator:
         if vartheta_bar is None:
             vartheta_bar = parameter_set.diameter
         require(
-            isinstance(vartheta_bar, (int, float)) and np.isfinite(vartheta_bar) and vartheta_bar > 0,
+            is_real_scalar(vartheta_bar) and bool(np.isfinite(vartheta_bar)) and vartheta_bar > 0,
             f"vartheta_bar must be positive and finite, got {vartheta_bar!r}",
         )
         require(
-            isinstance(data_tolerance, (int, float)) and np.isfinite(data_tolerance) and data_tolerance >= 0,
+            is_real_scalar(data_tolerance) and bool(np.isfinite(data_tolerance)) and data_tolerance >= 0,
             f"data_tolerance must be >= 0 and finite, got {data_tolerance!r}",
         )
-        require(int(n_equations) >= 1, f"n_equations must be >= 1, got {n_equations!r}")
+        require(
+            isinstance(n_equations, (int, np.integer)) and not isinstance(n_equations, (bool, np.bool_)) and n_equations >= 1,
+            f"n_equations must be an integer >= 1, got {n_equations!r}",
+        )
         names = tuple(theta_names) if theta_names is not None else tuple(f"theta_{j}" for j in range(p))
         require(len(names) == p, f"theta_names has {len(names)} names for {p} parameters")
 
@@ -160,6 +200,8 @@ class ICLEstimator:
         n, W = self.n_equations, self.window_steps
         self._Y_ring = np.zeros((W, n, p))
         self._z_ring = np.zeros((W, n))
+        self._Y_shape = (n, p)
+        self._z_shape = (n,)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -180,6 +222,9 @@ class ICLEstimator:
         self._floor_increment = 0.0
         self._Y_ring[:] = 0.0
         self._z_ring[:] = 0.0
+        self._rejected_increments = 0
+        self._first_rejected_step: int | None = None
+        self._rejected_samples = 0
 
     @property
     def theta_hat(self) -> NDArray[np.float64]:
@@ -202,6 +247,21 @@ class ICLEstimator:
         return self._n_samples
 
     @property
+    def rejected_increments(self) -> int:
+        """Data increments refused by :meth:`update` because ``Y`` or ``z`` was not finite (skipped, never used)."""
+        return self._rejected_increments
+
+    @property
+    def first_rejected_step(self) -> int | None:
+        """Index (0-based, counting :meth:`update` calls since :meth:`reset`) of the first refused increment, or ``None``."""
+        return self._first_rejected_step
+
+    @property
+    def rejected_samples(self) -> int:
+        """Samples dropped because adding them would have made ``S``, ``r`` or the certificate overflow."""
+        return self._rejected_samples
+
+    @property
     def gram(self) -> NDArray[np.float64]:
         """``S = sum_j Ycal_j^T Ycal_j``, shape ``(p, p)`` (a copy)."""
         return self._S.copy()
@@ -212,55 +272,96 @@ class ICLEstimator:
         return self._r.copy()
 
     # ----------------------------------------------------------------- update
-    def update(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> None:
+    def update(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> bool:
         """Advance one physics step.
 
         Propagates ``theta_hat`` and ``theta_UB`` over ``dt`` with the data known at the
         start of the step, then stores the increment and, when a window closes on the
         sampling grid, takes a sample (which acts from the next step on).
 
+        A non-finite increment (any NaN or inf in ``Y`` or ``z``, or entries so large their
+        squares overflow, which would make ``S`` infinite) is a fault: it is skipped (the
+        window holds zeros for this step, and ``0 = 0 theta`` keeps the data equation of
+        the window exact), counted in :attr:`rejected_increments`, and the step still
+        advances ``theta_hat`` and ``theta_UB``. The estimate and the certificate therefore
+        stay finite, and the certificate non-negative, whatever the data.
+
         Args:
             Y: Data increment ``Y_k``, shape ``(n, p)``.
             z: Data increment ``z_k``, shape ``(n,)``.
+
+        Returns:
+            ``True`` if the increment was used, ``False`` if it was refused.
+
+        Raises:
+            ConfigurationError: ``Y`` or ``z`` has the wrong shape (names both shapes).
         """
+        if getattr(Y, "shape", None) != self._Y_shape or getattr(z, "shape", None) != self._z_shape:
+            raise ConfigurationError(
+                f"ICL data increment must have Y of shape {self._Y_shape} and z of shape {self._z_shape}, "
+                f"got {getattr(Y, 'shape', type(Y).__name__)} and {getattr(z, 'shape', type(z).__name__)}"
+            )
         self._theta = self._A @ self._theta + self._c
         self._theta_ub = self._contraction * self._theta_ub + self._floor_increment
         slot = self._n_updates % self.window_steps
-        self._Y_ring[slot] = Y
-        self._z_ring[slot] = z
+        accepted = math.isfinite(np.vdot(Y, Y) + np.vdot(z, z))
+        if accepted:
+            self._Y_ring[slot] = Y
+            self._z_ring[slot] = z
+        else:
+            self._Y_ring[slot] = 0.0
+            self._z_ring[slot] = 0.0
+            if self._first_rejected_step is None:
+                self._first_rejected_step = self._n_updates
+            self._rejected_increments += 1
         self._n_updates += 1
         k = self._n_updates - self.window_steps
         if k >= 0 and k % self.sample_steps == 0:
             self._sample()
+        return accepted
 
     def _sample(self) -> None:
         Ycal = self._Y_ring.sum(axis=0)
         zcal = self._z_ring.sum(axis=0)
-        self._S += Ycal.T @ Ycal
-        self._r += Ycal.T @ zcal
-        self._n_samples += 1
+        S = self._S + Ycal.T @ Ycal
+        r = self._r + Ycal.T @ zcal
         size_z = float(np.sqrt(np.einsum("ij,ij->i", self._z_ring, self._z_ring)).sum())
         size_Y = float(np.sqrt(np.einsum("ijk,ijk->i", self._Y_ring, self._Y_ring)).sum())
-        self._residual_weight += math.sqrt(float(np.vdot(Ycal, Ycal))) * (size_z + self._theta_bar * size_Y)
-        self._refresh_transition()
+        weight = self._residual_weight + math.sqrt(float(np.vdot(Ycal, Ycal))) * (size_z + self._theta_bar * size_Y)
+        transition = self._transition(S, r, weight, self._n_samples + 1) if math.isfinite(weight) else None
+        if transition is None:
+            # Finite increments whose sums overflow: keep the stack as it was (the
+            # certificate stays valid for the data it was built on) and count the loss.
+            self._rejected_samples += 1
+            return
+        self._S, self._r, self._residual_weight = S, r, weight
+        self._n_samples += 1
+        self._lambda_min, self._A, self._c, self._contraction, self._floor_increment = transition
 
-    def _refresh_transition(self) -> None:
+    def _transition(
+        self, S: NDArray[np.float64], r: NDArray[np.float64], residual_weight: float, n_samples: int
+    ) -> tuple[float, NDArray[np.float64], NDArray[np.float64], float, float] | None:
+        """``(lambda_min, A, c, contraction, floor_increment)`` for the stack ``S, r``, or ``None`` if not finite."""
+        if not (np.isfinite(S).all() and np.isfinite(r).all()):
+            return None
         p = self.parameter_set.dim
-        l, V = np.linalg.eigh(self._S)
+        l, V = np.linalg.eigh(S)
         l_max = max(float(l[-1]), 0.0)
         # Rounding-safe lower bound on lambda_min(S); S only accumulates, so the true
         # lambda_min never decreases and the previous bound stays valid.
         lam = max(float(l[0]) - 8 * p * _EPS * l_max, self._lambda_min, 0.0)
-        self._lambda_min = lam
         kh = self.gain * self.dt
         lp = np.maximum(l, 0.0)
         weights = kh * phi1(kh * lp)
-        self._A = (V * np.exp(-kh * lp)) @ V.T
-        self._c = (V * weights) @ (V.T @ self._r)
-        self._contraction = math.exp(-kh * lam)
+        A = (V * np.exp(-kh * lp)) @ V.T
+        c = (V * weights) @ (V.T @ r)
+        contraction = math.exp(-kh * lam)
         # Floating-point terms of the certificate (see module docstring).
-        rel = self.data_tolerance + 4 * (self.window_steps + p + self._n_samples) * _EPS
-        residual = rel * self._residual_weight + 8 * p * _EPS * l_max * self._theta_bar
+        rel = self.data_tolerance + 4 * (self.window_steps + p + n_samples) * _EPS
+        residual = rel * residual_weight + 8 * p * _EPS * l_max * self._theta_bar
         w_max = kh * _phi1(kh * lam)
-        arithmetic = 8 * p * _EPS * (self._theta_bar + self.vartheta_bar + math.sqrt(float(self._c @ self._c)))
-        self._floor_increment = w_max * residual + arithmetic
+        arithmetic = 8 * p * _EPS * (self._theta_bar + self.vartheta_bar + math.sqrt(float(c @ c)))
+        floor_increment = w_max * residual + arithmetic
+        if not (math.isfinite(floor_increment) and np.isfinite(A).all() and np.isfinite(c).all()):
+            return None
+        return lam, A, c, contraction, floor_increment
