@@ -16,11 +16,15 @@ SUMMARY_KEYS = {
     "max_barrier": float, "max_barrier_series": dict, "barrier_violation_steps": int,
     "bound_violation_steps": int, "infeasible_steps": int, "filter_active_fraction": float,
     "wall_time_s": float, "us_per_step": float, "recording": (str, type(None)),
+    "status": str, "stop_reason": type(None), "stopped_at": type(None), "requested_duration": float,
+    "lambda_min_final": float, "fault_steps": int, "first_fault": type(None), "rejected_increments": int,
+    "null_reasons": dict,
 }
 
 
 def check_summary_shape(summary: dict) -> None:
     assert set(summary) == set(SUMMARY_KEYS)
+    assert summary["status"] == "completed" and summary["null_reasons"] == {}
     for key, kind in SUMMARY_KEYS.items():
         assert isinstance(summary[key], kind), (key, summary[key])
     assert summary["max_barrier_series"]["dt"] == 0.1

@@ -23,8 +23,14 @@ Entities (``d`` barriers, ``m`` inputs, ``p`` parameters):
 ``/filter/active``, ``/filter/infeasible``  0/1 per step
 ``/filter/slack``, ``/filter/theta_con``    per barrier row
 ``/filter/solve_time_us``      QP wall time [us]
+``/loop/fault``                0/1 per step: a fault was detected (filter fault or refused ICL data)
 ``/state/q``, ``/state/v``     configuration and velocity
 =============================  =============================================
+
+The file is written as ``.<name>.partial`` next to the target and moved into place by
+:meth:`RerunRecorder.close`, so an existing recording is only replaced by a finished one;
+:meth:`RerunRecorder.abort` (a run that failed before its first step) deletes the partial
+file and leaves the target untouched.
 """
 
 from __future__ import annotations
@@ -38,7 +44,7 @@ import rerun as rr
 from numpy.typing import NDArray
 
 from ..barriers import BarrierSet, HalfPlane, KeepOutDisk
-from ..exceptions import ConfigurationError
+from ..simulation.summary import check_output_path
 from ..simulation.trace import Trace
 from .blueprint import default_blueprint
 from .mujoco_geometry import MujocoGeometry
@@ -136,11 +142,7 @@ class RerunRecorder:
     ) -> None:
         from ..scenarios.scenario import Drawing
 
-        path = Path(path)
-        if path.is_dir():
-            raise ConfigurationError(f"recording path {str(path)!r} is a directory; give a file name such as run.rrd")
-        if not path.parent.exists():
-            raise ConfigurationError(f"cannot write the recording {str(path)!r}: directory {str(path.parent)!r} does not exist")
+        path = check_output_path(path, "recording")
         self.path = path
         # Write next to the target and move it into place on close, so an existing
         # recording is only replaced by a finished (or, after an error, flushed) one.
@@ -154,6 +156,17 @@ class RerunRecorder:
         self._stream.send_recording_name(title)
         self._closed = False
         self._static(planar_set)
+
+    @staticmethod
+    def bytes_per_step(*, d: int, m: int, p: int, nq: int, nv: int, n_reference: int, moving_bodies: int = 0, stride: int = 10) -> int:
+        """Estimated file size per recorded step [bytes] (an upper estimate; 600-700 measured on the point mass).
+
+        Every entity costs its two index columns (``step``, ``sim_time``: 16 bytes) and 8 bytes
+        per scalar per row; poses of moving bodies (7 numbers) every ``stride`` steps.
+        """
+        entities = 19 + p + (1 if n_reference == 2 else 0) + (1 if nv else 0)
+        scalars = 3 + 3 * (n_reference == 2) + 4 * d + 1 + 2 * m + 2 * p + 4 + 4 + 1 + nq + nv
+        return 16 * entities + 8 * scalars + (moving_bodies * (16 + 8 * 7)) // max(stride, 1)
 
     @classmethod
     def for_scenario(cls, scenario: "Scenario", path: str | Path) -> "RerunRecorder":
@@ -231,8 +244,9 @@ class RerunRecorder:
         s = self._stream
         sl = slice(start, stop)
         n = stop - start
+        first = trace.first_step
         idx = [
-            rr.TimeColumn("step", sequence=np.arange(start, stop)),
+            rr.TimeColumn("step", sequence=np.arange(first + start, first + stop)),
             rr.TimeColumn("sim_time", duration=trace.time[sl]),
         ]
 
@@ -244,7 +258,7 @@ class RerunRecorder:
         if trace.reference.shape[1] == 2:
             s.send_columns("/world/reference", indexes=idx, columns=rr.Points3D.columns(positions=embed(trace.reference[sl])))
         if self.geometry is not None:
-            self.geometry.send_poses(s, trace.q, start, stop, trace.time)
+            self._send_poses(trace, start, stop)
         scalars("/barriers/h", trace.h[sl])
         scalars("/barriers/max_h", trace.h[sl].max(axis=1))
         scalars("/barriers/psi", trace.psi[sl])
@@ -263,9 +277,31 @@ class RerunRecorder:
         scalars("/filter/slack", trace.slack[sl])
         scalars("/filter/theta_con", trace.theta_con[sl])
         scalars("/filter/solve_time_us", trace.solve_time[sl] * 1e6)
+        scalars("/loop/fault", trace.fault[sl].astype(float))
         scalars("/state/q", trace.q[sl])
         if trace.v.shape[1]:
             scalars("/state/v", trace.v[sl])
+
+    def _send_poses(self, trace: Trace, start: int, stop: int) -> None:
+        """The moving bodies' poses at the global steps of rows ``[start, stop)`` that lie on the stride grid."""
+        g = self.geometry
+        assert g is not None
+        if not g.moving_bodies:
+            return
+        first = trace.first_step
+        lo = -(-(first + start) // g.stride) * g.stride
+        steps = np.arange(lo, first + stop, g.stride)
+        if steps.size == 0:
+            return
+        rows = steps - first
+        indexes = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=trace.time[rows])]
+        pos, quat = g.body_poses(trace.q[rows])
+        xyzw = quat[:, :, [1, 2, 3, 0]]
+        for j, body in enumerate(g.moving_bodies):
+            self._stream.send_columns(
+                g.body_paths[body], indexes=indexes,
+                columns=rr.Transform3D.columns(translation=pos[:, j], quaternion=xyzw[:, j]),
+            )
 
     def close(self) -> None:
         """Flush and close the file, then move it to its path (idempotent)."""
@@ -274,3 +310,13 @@ class RerunRecorder:
             self._stream.disconnect()
             self._closed = True
             os.replace(self._partial, self.path)
+
+    def abort(self) -> None:
+        """Close and delete the partial file without touching the target path (idempotent)."""
+        if not self._closed:
+            try:
+                self._stream.flush()
+                self._stream.disconnect()
+            finally:
+                self._closed = True
+                Path(self._partial).unlink(missing_ok=True)

@@ -12,6 +12,7 @@ from ..barriers import BarrierSet
 from ..control import NominalController
 from ..dynamics import Dynamics
 from ..estimator import ICLEstimator
+from ..exceptions import ConfigurationError
 from ..filter import Mode, SafetyFilter
 from ..parameters import ParameterSet
 from ..plants import Plant
@@ -39,6 +40,35 @@ class EstimatorSettings:
     data_tolerance: float = 1e-10
 
 
+def valid_solvers() -> list[str]:
+    """The solver names the filter accepts here: ``piqp`` (persistent), then every installed qpsolvers backend."""
+    try:
+        import qpsolvers
+
+        installed = sorted(qpsolvers.available_solvers)
+    except ImportError:  # pragma: no cover - qpsolvers is a dependency
+        installed = []
+    return ["piqp", *(f"qpsolvers:{s}" if s == "piqp" else s for s in installed)]
+
+
+def check_solver(solver: object) -> str:
+    """``solver`` if it is a non-empty string naming a QP solver (the back end checks the name itself).
+
+    Raises:
+        ConfigurationError: Not a string, or empty; lists the valid names.
+    """
+    if not isinstance(solver, str) or not solver.strip():
+        raise ConfigurationError(f"solver must be the name of a QP solver, got {solver!r}; valid: {valid_solvers()}")
+    return solver
+
+
+def check_estimator_settings(settings: object) -> "EstimatorSettings":
+    """``settings`` if it is an :class:`EstimatorSettings` (its values are checked by the estimator)."""
+    if not isinstance(settings, EstimatorSettings):
+        raise ConfigurationError(f"estimator must be an EstimatorSettings, got {type(settings).__name__} {settings!r}")
+    return settings
+
+
 def closed_loop(
     plant: Plant,
     dynamics: Dynamics,
@@ -56,7 +86,12 @@ def closed_loop(
 
     ``theta_true`` is used only by the ``oracle`` filter and by a nominal controller
     that is told the truth (``nominal_knows_truth``).
+
+    Raises:
+        ConfigurationError: A setting is invalid (e.g. ``solver`` not a string: the message lists the valid ones).
     """
+    check_solver(solver)
+    check_estimator_settings(estimator)
     theta_hat_0 = parameter_set.center if estimator.theta_hat_0 is None else np.asarray(estimator.theta_hat_0, dtype=float)
     icl = ICLEstimator(
         n_equations=dynamics.n_equations,

@@ -18,8 +18,21 @@ from ..exceptions import ConfigurationError
 from ..filter import Mode
 from ..parameters import ParameterSet
 from ..plants import MujocoPlant
-from .assembly import EstimatorSettings, closed_loop
+from .assembly import EstimatorSettings, check_estimator_settings, check_solver, closed_loop
 from .scenario import Drawing, Scenario
+
+
+def _finite_vector(values: ArrayLike, name: str) -> np.ndarray:
+    """``values`` as a finite float vector, or a one-line ConfigurationError naming them."""
+    try:
+        out = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigurationError(f"{name} must be a sequence of numbers, got {values!r}") from None
+    if out.ndim != 1 or out.size == 0:
+        raise ConfigurationError(f"{name} must be a non-empty vector, got {values!r}")
+    if not np.isfinite(out).all():
+        raise ConfigurationError(f"{name} must be finite, got {out.tolist()}")
+    return out
 
 
 def mujoco_scenario(
@@ -59,9 +72,14 @@ def mujoco_scenario(
 
     Raises:
         ModelError: The model cannot be served (see :func:`iclsafe.mjcf.check_supported`).
-        ConfigurationError: A setting is invalid or the true parameters lie outside ``Theta``.
+        ConfigurationError: A setting is invalid (the solver, a non-finite or wrongly shaped
+            initial state, ...) or the true parameters lie outside ``Theta``.
     """
     mode = Mode.parse(mode)
+    check_solver(solver)
+    check_estimator_settings(estimator)
+    q0 = _finite_vector(initial_q, "initial_q")
+    v0 = None if initial_v is None else _finite_vector(initial_v, "initial_v")
     if not isinstance(model, mujoco.MjModel):
         model = mjcf.load_model(model)
     plant = MujocoPlant(model, uncertain_joints)
@@ -77,8 +95,15 @@ def mujoco_scenario(
             f"Theta={parameter_set.describe()}; the guarantees need them inside (widen Theta)"
         )
     sets = list(barrier_sets(model) if callable(barrier_sets) else barrier_sets)
-    q0 = np.asarray(initial_q, dtype=float)
-    v0 = np.zeros(model.nv) if initial_v is None else np.asarray(initial_v, dtype=float)
+    if q0.shape != (model.nq,):
+        raise ConfigurationError(
+            f"initial_q has {q0.size} values {q0.tolist()} but the model has nq={model.nq} "
+            f"(joints {[model.joint(j).name for j in range(model.njnt)]})"
+        )
+    if v0 is None:
+        v0 = np.zeros(model.nv)
+    elif v0.shape != (model.nv,):
+        raise ConfigurationError(f"initial_v has {v0.size} values {v0.tolist()} but the model has nv={model.nv}")
     plant.reset(q0, v0)
     loop = closed_loop(
         plant, dynamics, sets, controller, parameter_set, theta_true,

@@ -1,7 +1,9 @@
-"""A runnable scenario: one closed loop plus what is needed to report and draw it."""
+"""A runnable scenario: one closed loop plus what is needed to report and draw it, and its result."""
 
 from __future__ import annotations
 
+import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -9,8 +11,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..estimator import steps_in
+from ..exceptions import ConfigurationError
 from ..filter import Mode
-from ..simulation import ClosedLoop, RunSummary, Trace
+from ..simulation import ClosedLoop, LoopOutcome, RunAggregates, RunSummary, StopRequest, Trace, check_output_path
+from ..simulation.loop import DEFAULT_CHUNK_STEPS
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 
@@ -43,12 +48,73 @@ class Drawing:
         return out
 
 
-@dataclass
-class RunResult:
-    """A finished run: its summary and its full trace."""
+KEEP_TRACE_AUTO_BYTES = 128 * 2**20
+"""``keep_trace=None`` keeps the whole trace when it needs at most this many bytes (128 MiB,
+about 5 minutes of the point mass at 1 kHz); longer runs are streamed."""
 
-    summary: RunSummary
-    trace: Trace
+MEMORY_FRACTION = 0.75
+"""A run is refused up front when its estimated memory exceeds this fraction of the
+memory available now (``MemAvailable``), or its recording the free disk space."""
+
+
+class RunResult:
+    """A run that started: its summary and, if it was kept, its full trace.
+
+    Attributes:
+        summary: The run summary (``summary.status`` says how the run ended).
+        stage_seconds: Wall time of the loop by stage [s] (see :class:`~iclsafe.simulation.Trace`).
+    """
+
+    def __init__(self, summary: RunSummary, trace: Trace | None, stage_seconds: dict[str, float] | None = None) -> None:
+        self.summary = summary
+        self._trace = trace
+        self.stage_seconds = dict(stage_seconds or (trace.stage_seconds if trace is not None else {}))
+
+    @property
+    def has_trace(self) -> bool:
+        """Whether every row of the run was kept in memory."""
+        return self._trace is not None
+
+    @property
+    def trace(self) -> Trace:
+        """Every row of the run (``trace.steps`` of them).
+
+        Raises:
+            ConfigurationError: The trace was not kept (``keep_trace=False``, or a run longer
+                than ``KEEP_TRACE_AUTO_BYTES`` with the default ``keep_trace=None``).
+        """
+        if self._trace is None:
+            raise ConfigurationError(
+                "this run's trace was not kept (it was streamed to the summary and the recording); "
+                "run with keep_trace=True to keep it, or read the recording with iclsafe.recording.read_columns"
+            )
+        return self._trace
+
+    def __repr__(self) -> str:
+        return f"RunResult(status={self.summary.status!r}, steps={self.summary.steps}, trace={'kept' if self.has_trace else 'not kept'})"
+
+
+def available_memory() -> int | None:
+    """Memory available to a new allocation now [bytes] (``MemAvailable`` on Linux), or ``None`` if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if abs(n) < 1000 or unit == "PB":
+            return f"{n:.3g} {unit}"
+        n /= 1000
+    return f"{n:.3g} PB"  # pragma: no cover
 
 
 @dataclass
@@ -71,32 +137,142 @@ class Scenario:
     drawing: Drawing
     parameters: dict[str, Any] = field(default_factory=dict)
 
-    def run(self, duration: float, *, rrd: str | Path | None = None) -> RunResult:
-        """Run for ``duration`` seconds, recording every step to ``rrd`` if given.
+    def run(
+        self,
+        duration: float,
+        *,
+        rrd: str | Path | None = None,
+        keep_trace: bool | None = None,
+        stop: StopRequest | None = None,
+        chunk_steps: int = DEFAULT_CHUNK_STEPS,
+    ) -> RunResult:
+        """Run for ``duration`` seconds from a fresh start, recording every step to ``rrd`` if given.
 
-        Bad settings and an unsafe initial state are reported before any file is opened.
+        Every call is a new run: the plant goes back to the initial state, the estimator
+        and the filter are reset, time starts at 0 (see :class:`~iclsafe.simulation.ClosedLoop`);
+        two calls give the same summary (apart from the wall time).
+
+        Before anything is opened: the duration, the start (safe set, finite values, a
+        controller that fits the model), the output path and the resources (the memory
+        the run needs, the disk the recording needs) are checked; a run that fails there
+        leaves an existing recording untouched.
+
+        Args:
+            duration: Simulated time [s]: a positive whole number of steps (Python or NumPy
+                real; ``bool`` is refused).
+            rrd: Record every step to this Rerun file.
+            keep_trace: ``True``: keep every row in memory (``RunResult.trace``); ``False``:
+                stream the rows to the summary and the recording only (memory independent of
+                the duration); ``None`` (default): keep it when it needs at most
+                ``KEEP_TRACE_AUTO_BYTES``.
+            stop: Ends the run at the next step once it has a reason (status "interrupted");
+                :func:`~iclsafe.simulation.handle_signals` sets it on SIGINT/SIGTERM.
+            chunk_steps: Rows per chunk handed to the recording and the aggregates.
+
+        Returns:
+            The result; ``result.summary.status`` is "completed", or "interrupted" after a stop request.
+
+        Raises:
+            ConfigurationError, UnsafeInitialStateError, ModelError: Before the run (nothing written).
+            IclSafeError: An error that stopped the run part-way (e.g. ``ModelError`` for a
+                constraint, ``FaultError`` for a non-finite state), after the recording is
+                finalised; ``error.result`` holds the result so far (status "stopped").
+            KeyboardInterrupt: Ctrl-C without :func:`~iclsafe.simulation.handle_signals`; the
+                recording is finalised first and ``error.result`` holds the result (status "interrupted").
         """
-        from ..estimator import steps_in
-
-        steps_in(duration, self.loop.dynamics.dt, "duration")
-        self.loop.check_initial_state()
-        sink = None
-        if rrd is not None:
+        loop = self.loop
+        dt = loop.dynamics.dt
+        n = steps_in(duration, dt, "duration")
+        loop.reset()
+        loop.check_initial_state()
+        keep = self._resolve_keep_trace(n, keep_trace, chunk_steps)
+        target = None if rrd is None else check_output_path(rrd, "recording")
+        self._check_resources(n, keep, chunk_steps, target)
+        sinks: list[Any] = []
+        aggregates = RunAggregates(dt, self.theta_true)
+        sinks.append(aggregates)
+        if target is not None:
             from ..recording import RerunRecorder
 
-            sink = RerunRecorder.for_scenario(self, rrd)
-        trace, wall = self.loop.run(duration, sink=sink)
-        est = self.loop.estimator
-        summary = RunSummary.from_trace(
-            trace,
+            sinks.append(RerunRecorder.for_scenario(self, target))
+        theta_hat_0 = loop.estimator.theta_hat
+        outcome = loop.run(duration, sinks=sinks, keep_trace=keep, chunk_steps=chunk_steps, stop=stop)
+        result = self._result(outcome, aggregates, float(duration), theta_hat_0, target)
+        if outcome.error is not None:
+            outcome.error.result = result  # type: ignore[attr-defined]
+            raise outcome.error
+        return result
+
+    def _resolve_keep_trace(self, steps: int, keep_trace: bool | None, chunk_steps: int) -> bool:
+        if keep_trace is None:
+            return self.loop.memory_estimate(steps, keep_trace=True, chunk_steps=chunk_steps) <= KEEP_TRACE_AUTO_BYTES
+        if not isinstance(keep_trace, (bool, np.bool_)):
+            raise ConfigurationError(f"keep_trace must be True, False or None, got {keep_trace!r}")
+        return bool(keep_trace)
+
+    def _check_resources(self, steps: int, keep_trace: bool, chunk_steps: int, rrd: Path | None) -> None:
+        """Refuse a run whose memory or recording cannot fit, naming the estimate."""
+        loop = self.loop
+        duration = steps * loop.dynamics.dt
+        need = loop.memory_estimate(steps, keep_trace=keep_trace, chunk_steps=chunk_steps)
+        have = available_memory()
+        if have is not None and need > MEMORY_FRACTION * have:
+            hint = " (keep_trace=False streams the trace instead)" if keep_trace else ""
+            raise ConfigurationError(
+                f"duration {duration:g} s ({steps} steps) needs about {_size(need)} of memory, more than "
+                f"{MEMORY_FRACTION:.0%} of the {_size(have)} available{hint}; choose a shorter duration"
+            )
+        if rrd is not None:
+            per_step = self._recording_bytes_per_step()
+            free = shutil.disk_usage(rrd.parent if str(rrd.parent) else ".").free
+            if steps * per_step > free:
+                raise ConfigurationError(
+                    f"the recording of {duration:g} s ({steps} steps) needs about {_size(steps * per_step)} "
+                    f"(~{per_step} B per step), more than the {_size(free)} free in {str(rrd.parent)!r}; "
+                    "record a shorter run or write elsewhere"
+                )
+
+    def _recording_bytes_per_step(self) -> int:
+        from ..plants import MujocoPlant
+        from ..recording import MujocoGeometry, RerunRecorder
+
+        sizes = self.loop._require_sizes()
+        plant = self.loop.plant
+        moving = len(MujocoGeometry(plant.model).moving_bodies) if isinstance(plant, MujocoPlant) else 0
+        return RerunRecorder.bytes_per_step(
+            d=sizes["d"], m=sizes["m"], p=sizes["p"], nq=sizes["nq"], nv=sizes["nv"],
+            n_reference=sizes["n_reference"], moving_bodies=moving,
+        )
+
+    def _result(
+        self, outcome: LoopOutcome, aggregates: RunAggregates, duration: float, theta_hat_0: NDArray[np.float64],
+        rrd: Path | None,
+    ) -> RunResult:
+        loop, est = self.loop, self.loop.estimator
+        reasons: dict[str, str] = {}
+        recording = None if rrd is None else str(rrd)
+        if rrd is not None and outcome.steps == 0:
+            recording = None
+            reasons["recording"] = "no step ran; nothing was recorded and an existing file was left untouched"
+        elif rrd is not None and "RerunRecorder" in outcome.sink_errors:
+            recording = None
+            reasons["recording"] = f"the recording failed: {outcome.sink_errors['RerunRecorder']}"
+        summary = RunSummary.from_aggregates(
+            aggregates,
             scenario=self.name,
             mode=self.mode.value,
-            dt=self.loop.dynamics.dt,
-            theta_names=tuple(self.loop.dynamics.theta_names),
-            theta_true=self.theta_true,
+            theta_names=tuple(loop.dynamics.theta_names),
+            theta_hat_initial=theta_hat_0,
             theta_hat_final=est.theta_hat,
             theta_ub_final=est.theta_ub,
-            wall_time_s=wall,
-            recording=None if rrd is None else str(rrd),
+            lambda_min_final=est.lambda_min,
+            wall_time_s=outcome.wall_time_s,
+            recording=recording,
+            requested_duration=duration,
+            status=outcome.status,
+            stop_reason=outcome.stop_reason,
+            first_fault=outcome.first_fault,
+            rejected_increments=est.rejected_increments,
+            null_reasons=reasons,
         )
-        return RunResult(summary, trace)
+        return RunResult(summary, outcome.trace, outcome.stage_seconds)

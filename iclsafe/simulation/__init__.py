@@ -1,7 +1,18 @@
-"""The closed loop, its per-step trace and the run summary."""
+"""The closed loop, its per-step trace, the running aggregates and the run summary."""
 
-from .loop import ClosedLoop, TraceSink
-from .summary import RunSummary, write_json
+from .loop import ClosedLoop, LoopOutcome, StopRequest, TraceSink, handle_signals
+from .summary import RunAggregates, RunSummary, check_output_path, write_json
 from .trace import Trace
 
-__all__ = ["ClosedLoop", "RunSummary", "Trace", "TraceSink", "write_json"]
+__all__ = [
+    "ClosedLoop",
+    "LoopOutcome",
+    "RunAggregates",
+    "RunSummary",
+    "StopRequest",
+    "Trace",
+    "TraceSink",
+    "check_output_path",
+    "handle_signals",
+    "write_json",
+]

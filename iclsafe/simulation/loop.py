@@ -1,30 +1,153 @@
-"""The closed loop at the physics rate: measure, nominal, filter, apply, step, learn, record."""
+"""The closed loop at the physics rate: measure, nominal, filter, apply, step, learn, record.
+
+Lifecycle of :meth:`ClosedLoop.run`:
+
+- **restartable**: every run starts fresh. It puts the plant back to the loop's initial
+  state (the plant's state when the loop was built, or :meth:`ClosedLoop.set_initial_state`),
+  resets the estimator (``theta_hat_0``, ``vartheta_bar``, no data) and, if it has a
+  ``reset`` method, the safety filter; the clock starts at 0 and the controller is
+  prepared again. Two runs of one loop give the same trajectory.
+- **streamed**: rows go into a chunk buffer that is handed to the sinks (running
+  aggregates, the recording) every ``chunk_steps`` and reused, so memory does not grow
+  with the duration; ``keep_trace=True`` keeps every row instead.
+- **every stop is an outcome**: a stop request (see :class:`StopRequest` and
+  :func:`handle_signals`), a ``KeyboardInterrupt`` or an error ends the run at a step
+  boundary; the rows so far are handed to the sinks, which are closed (a recording is
+  then complete and verifiable), and :class:`LoopOutcome` says how it ended.
+- **faults**: a fault reported by the filter (``FilterResult.fault``, when the filter
+  has it) or a data increment the estimator refused marks the step in ``Trace.fault``
+  and the run goes on; a non-finite measured state stops it (``FaultError``).
+"""
 
 from __future__ import annotations
 
+import math
+import signal
+import threading
 import time
-from collections.abc import Sequence
-from typing import Protocol
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ..barriers import BarrierSet
 from ..control import NominalController
 from ..dynamics import Dynamics
 from ..estimator import ICLEstimator, steps_in
-from ..exceptions import ConfigurationError, ModelError, UnsafeInitialStateError
+from ..exceptions import ConfigurationError, FaultError, IclSafeError, ModelError, UnsafeInitialStateError
 from ..filter import SafetyFilter
 from ..plants import Plant
+from .summary import SERIES_DT
 from .trace import Trace
+
+DEFAULT_CHUNK_STEPS = 5000
+_STAGES = ("nominal", "barrier_rows", "qp", "plant", "icl", "trace", "recording")
 
 
 class TraceSink(Protocol):
-    """Receives the rows of a trace in chunks while the loop runs (e.g. a Rerun recorder)."""
+    """Receives the rows of a trace in chunks while the loop runs (e.g. a Rerun recorder, the running aggregates).
+
+    ``write(trace, start, stop)`` gets rows ``[start, stop)`` of ``trace``; row ``i`` is
+    global step ``trace.first_step + i``, and successive calls cover successive steps.
+    ``close()`` is called once at the end of a run that ran at least one step; a sink may
+    also have ``abort()``, called instead when no step ran (a recorder then leaves an
+    existing file untouched).
+    """
 
     def write(self, trace: Trace, start: int, stop: int) -> None: ...
 
     def close(self) -> None: ...
+
+
+class StopRequest:
+    """A request to end a run at the next step boundary, e.g. from a signal handler.
+
+    Attributes:
+        reason: Why (``"SIGTERM"``, ...), or ``None`` while no stop is requested.
+        signal: The signal number that asked, if any.
+        finalising: Set by the loop while it flushes and closes its sinks (signals are
+            then only noted, so a second Ctrl-C cannot cut the recording short).
+    """
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+        self.signal: int | None = None
+        self.finalising = False
+
+    def request(self, reason: str, signum: int | None = None) -> None:
+        """Ask the run to stop (the first request wins)."""
+        if self.reason is None:
+            self.reason = reason
+            self.signal = signum
+
+    def clear(self) -> None:
+        self.reason = None
+        self.signal = None
+        self.finalising = False
+
+
+@contextmanager
+def handle_signals(stop: StopRequest, signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[StopRequest]:
+    """While active, SIGINT and SIGTERM ask ``stop`` to end the run at the next step instead of killing it.
+
+    A second signal while the run is still going raises ``KeyboardInterrupt`` (the loop
+    still finalises its sinks); while the loop finalises, signals are only noted. The
+    previous handlers are restored on exit. Outside the main thread this does nothing
+    (Python delivers signals to the main thread only).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def on_signal(signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        if stop.reason is not None and not stop.finalising:
+            raise KeyboardInterrupt(f"second stop request ({name})")
+        stop.request(name, signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in signums}
+    try:
+        yield stop
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+@dataclass
+class LoopOutcome:
+    """How one run of the loop went.
+
+    Attributes:
+        trace: Every row of the run if it was kept (``keep_trace=True``), else ``None``.
+        steps: Steps that ran (rows handed to the sinks).
+        requested_steps: Steps asked for.
+        wall_time_s: Wall time of the loop, sinks included [s].
+        status: ``"completed"``, ``"interrupted"`` (stop request or ``KeyboardInterrupt``)
+            or ``"stopped"`` (an exception; ``error`` holds it).
+        stop_reason: Why it ended early, or ``None``.
+        first_fault: ``{"time": s, "step": k, "cause": str}`` of the first fault, or ``None``.
+        error: The exception that ended the run (the caller re-raises it), or ``None``.
+        sink_errors: Sinks that failed, by type name, with their error message.
+        stage_seconds: Wall time by stage (see :class:`Trace`).
+    """
+
+    trace: Trace | None
+    steps: int
+    requested_steps: int
+    wall_time_s: float
+    status: str
+    stop_reason: str | None
+    first_fault: dict[str, Any] | None
+    error: BaseException | None = None
+    sink_errors: dict[str, str] = field(default_factory=dict)
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+
+
+class _StopRequested(Exception):
+    """Raised inside the loop when a :class:`StopRequest` is seen."""
 
 
 class ClosedLoop:
@@ -37,7 +160,7 @@ class ClosedLoop:
     3. barrier rows at ``x_k``; ``u_k`` from the safety QP with ``theta_hat_k, theta_UB_k``;
     4. apply ``u_k`` and step the plant;
     5. feed the step's data increment to the estimator (gives ``theta_hat_{k+1}``);
-    6. write row ``k`` of the trace; every ``chunk_steps`` hand the new rows to the sink.
+    6. write row ``k`` of the trace; every ``chunk_steps`` hand the new rows to the sinks.
 
     Args:
         plant: The simulated truth.
@@ -48,6 +171,8 @@ class ClosedLoop:
         safety_filter: The QP filter.
         nominal_theta: Parameters for the nominal controller; ``None`` uses the
             current estimate (the default). The filter never sees this.
+        initial_state: ``(q0, v0)`` every run starts from; ``None`` takes the plant's
+            state now.
     """
 
     def __init__(
@@ -59,6 +184,7 @@ class ClosedLoop:
         estimator: ICLEstimator,
         safety_filter: SafetyFilter,
         nominal_theta: ArrayLike | None = None,
+        initial_state: tuple[ArrayLike, ArrayLike] | None = None,
     ) -> None:
         if abs(plant.dt - dynamics.dt) > 1e-15 or abs(estimator.dt - dynamics.dt) > 1e-15:
             raise ConfigurationError(
@@ -75,19 +201,71 @@ class ClosedLoop:
         self.estimator = estimator
         self.safety_filter = safety_filter
         self.nominal_theta = None if nominal_theta is None else np.asarray(nominal_theta, dtype=float)
+        if self.nominal_theta is not None and (
+            self.nominal_theta.shape != (dynamics.n_theta,) or not np.isfinite(self.nominal_theta).all()
+        ):
+            raise ConfigurationError(
+                f"nominal_theta must be finite with shape ({dynamics.n_theta},), got {self.nominal_theta.tolist()}"
+            )
         dynamics.bind(self.barrier_sets)
         self.barrier_names = tuple(n for s in self.barrier_sets for n in s.names)
+        if initial_state is None:
+            self._initial = plant.state()
+        else:
+            self.set_initial_state(*initial_state)
+        self._sizes: dict[str, int] | None = None
 
-    def check_initial_state(self) -> None:
-        """Check the start: every ``h_i + margin <= 0`` and ``psi_i <= 0``, and every row reachable by the inputs.
+    # ------------------------------------------------------------- lifecycle
+    @property
+    def initial_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(q0, v0)`` every run starts from (copies)."""
+        return self._initial[0].copy(), self._initial[1].copy()
+
+    def set_initial_state(self, q: ArrayLike, v: ArrayLike | None = None) -> None:
+        """Start every later run from ``(q, v)`` (``v`` omitted: the current ``v0``'s shape, at rest).
 
         Raises:
+            ConfigurationError: Wrong shape or not finite (from the plant's ``reset``).
+        """
+        q_arr = np.asarray(q, dtype=float)
+        v_arr = np.zeros_like(self.plant.state()[1]) if v is None else np.asarray(v, dtype=float)
+        self.plant.reset(q_arr, v_arr)  # validates shape and finiteness
+        self._initial = (q_arr.copy(), v_arr.copy())
+
+    def reset(self) -> None:
+        """Back to the start: plant at the initial state (time 0), estimator and filter reset."""
+        q0, v0 = self._initial
+        self.plant.reset(q0.copy(), v0.copy())
+        self.estimator.reset()
+        reset_filter = getattr(self.safety_filter, "reset", None)
+        if callable(reset_filter):
+            reset_filter()
+
+    def check_initial_state(self) -> None:
+        """Check the start: finite, every ``h_i + margin <= 0`` and ``psi_i <= 0``, every row
+        reachable by the inputs, and a nominal controller that fits the model.
+
+        The plant must be at the initial state (:meth:`reset` puts it there; :meth:`run` does).
+
+        Raises:
+            ConfigurationError: The state, a barrier row or the nominal input there is not finite.
             UnsafeInitialStateError: The state is outside the safe set (names the barrier and value).
-            ModelError: A barrier's row has no input coefficient (an under-actuated direction).
+            ModelError: A barrier's row has no input coefficient (an under-actuated direction),
+                or the nominal controller does not fit the model (its shapes).
         """
         q, v = self.plant.state()
+        if not (np.isfinite(q).all() and np.isfinite(v).all()):
+            raise ConfigurationError(f"the initial state must be finite, got q={q.tolist()}, v={v.tolist()}")
         self.dynamics.update(q, v, self.plant.time)
         rows = self.dynamics.constraint_rows(self.barrier_sets)
+        for label, values in (("h", rows.h), ("psi", rows.psi), ("a", rows.a), ("phi", rows.phi), ("c", rows.c)):
+            bad = ~np.isfinite(np.asarray(values, dtype=float).reshape(len(self.barrier_names), -1)).all(axis=1)
+            if bad.any():
+                name = self.barrier_names[int(np.flatnonzero(bad)[0])]
+                raise ConfigurationError(
+                    f"barrier {name!r} is not finite at the initial state q={q.tolist()} ({label} = "
+                    f"{np.asarray(values)[int(np.flatnonzero(bad)[0])].tolist()}); check its definition"
+                )
         margins = [s.margin for s in self.barrier_sets for _ in s.barriers]
         for name, h, psi, margin in zip(self.barrier_names, rows.h, rows.psi, margins):
             if h + margin > 0.0:
@@ -114,29 +292,99 @@ class ClosedLoop:
                     "the filter could not keep it; actuate the joints it depends on, or start where its gradient "
                     "reaches an actuated direction"
                 )
+        reference_size = self._check_controller(q, v)
+        self._sizes = {
+            "nq": q.size, "nv": v.size, "n_points": rows.y.size, "n_reference": reference_size,
+            "m": self.dynamics.n_inputs, "d": rows.h.size, "p": self.dynamics.n_theta,
+        }
 
-    def run(self, duration: float, *, sink: TraceSink | None = None, chunk_steps: int = 5000) -> tuple[Trace, float]:
-        """Run for ``duration`` seconds.
+    def _check_controller(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> int:
+        """One nominal step at the initial state; returns the reference's size."""
+        ctrl, dyn, m = self.controller, self.dynamics, self.dynamics.n_inputs
+        theta = self.estimator.theta_hat if self.nominal_theta is None else self.nominal_theta
+        where = f"the model (nq={q.size}, nv={v.size}, {m} inputs {list(dyn.input_names)})"
+        try:
+            ctrl.prepare(np.zeros(1))
+            u_nom, ref = ctrl.compute(dyn, 0.0, q, v, theta, 0)
+        except (ValueError, IndexError) as err:
+            raise ModelError(
+                f"the nominal controller {type(ctrl).__name__} does not fit {where}: {' '.join(str(err).split())}"
+            ) from None
+        u_nom, ref = np.asarray(u_nom), np.asarray(ref)
+        if u_nom.shape != (m,):
+            raise ModelError(f"the nominal controller {type(ctrl).__name__} gives an input of shape {u_nom.shape} for {where}")
+        if ref.ndim != 1:
+            raise ModelError(f"the nominal controller {type(ctrl).__name__} gives a reference of shape {ref.shape}; expected a vector")
+        if not (np.isfinite(u_nom).all() and np.isfinite(ref).all()):
+            raise ConfigurationError(
+                f"the nominal controller gives a non-finite input {u_nom.tolist()} (reference {ref.tolist()}) at the initial state"
+            )
+        return int(ref.size)
+
+    # ------------------------------------------------------------ estimates
+    def memory_estimate(self, steps: int, *, keep_trace: bool, chunk_steps: int = DEFAULT_CHUNK_STEPS) -> int:
+        """Bytes the run's per-step data will need: the trace (whole, or one chunk), the
+        reference table of a chunk, and the 0.1 s series (array, list and JSON text).
+
+        Needs :meth:`check_initial_state` first (it measures the row sizes).
+        """
+        sizes = self._require_sizes()
+        held = steps if keep_trace else min(steps, chunk_steps)
+        table = min(steps, chunk_steps) * 8 * (1 + 3 * max(sizes["n_reference"], sizes["nq"]))
+        per_bin = max(int(round(SERIES_DT / self.dynamics.dt)), 1)
+        bins = -(-steps // per_bin)
+        return held * Trace.row_bytes(**sizes) + table + bins * 64
+
+    def _require_sizes(self) -> dict[str, int]:
+        if self._sizes is None:
+            self.reset()
+            self.check_initial_state()
+        assert self._sizes is not None
+        return self._sizes
+
+    # ------------------------------------------------------------------ run
+    def run(
+        self,
+        duration: float,
+        *,
+        sinks: Sequence[TraceSink] = (),
+        keep_trace: bool = False,
+        chunk_steps: int = DEFAULT_CHUNK_STEPS,
+        stop: StopRequest | None = None,
+        sink: TraceSink | None = None,
+    ) -> LoopOutcome:
+        """Run for ``duration`` seconds from a fresh start (see the module docstring).
+
+        Args:
+            duration: Simulated time [s], a whole number of steps (Python or NumPy real, not bool).
+            sinks: Receive the rows chunk by chunk, in this order (put the aggregates first).
+            keep_trace: Keep every row (``LoopOutcome.trace``); otherwise only one chunk is held.
+            chunk_steps: Rows per chunk.
+            stop: Checked before every step; once it has a reason the run ends as "interrupted".
+            sink: One more sink (kept for callers of the earlier signature).
 
         Returns:
-            The trace and the loop's wall time [s] (``Trace.stage_seconds`` splits it by
-            stage). If the run stops early with an exception, the rows written so far
-            are still handed to ``sink`` (and the sink closed) before it propagates.
+            How the run went. It does not raise for what happens after the first step: an
+            exception there ends the run, is in ``LoopOutcome.error`` and is the caller's
+            to re-raise; the sinks have been handed every row and closed before.
+
+        Raises:
+            ConfigurationError, UnsafeInitialStateError, ModelError: Before the first step
+                (bad duration, bad start, a controller that does not fit); no sink is touched.
         """
         dyn, plant = self.dynamics, self.plant
         n = steps_in(duration, dyn.dt, "duration")
+        if not (isinstance(chunk_steps, (int, np.integer)) and not isinstance(chunk_steps, bool) and chunk_steps >= 1):
+            raise ConfigurationError(f"chunk_steps must be an integer >= 1, got {chunk_steps!r}")
+        chunk_steps = int(chunk_steps)
+        all_sinks = [*sinks, *([sink] if sink is not None else [])]
+        self.reset()
         self.check_initial_state()
+        sizes = self._require_sizes()
         est, filt, ctrl, sets = self.estimator, self.safety_filter, self.controller, self.barrier_sets
         dt = dyn.dt
-        times = np.arange(n) * dt
-        ctrl.prepare(times)
-        q, v = plant.state()
-        dyn.update(q, v, 0.0)
-        rows0 = dyn.constraint_rows(sets)
-        ref0 = ctrl.compute(dyn, 0.0, q, v, est.theta_hat, 0)[1]
         trace = Trace.allocate(
-            n, nq=q.size, nv=v.size, n_points=rows0.y.size, n_reference=ref0.size, m=dyn.n_inputs,
-            d=rows0.h.size, p=dyn.n_theta,
+            n if keep_trace else min(n, chunk_steps), **sizes,
             names={
                 "barriers": self.barrier_names,
                 "theta": tuple(dyn.theta_names),
@@ -144,71 +392,149 @@ class ClosedLoop:
                 "q": tuple(dyn.configuration_names()),
             },
         )
-        trace.time[:] = times
         fixed_theta = self.nominal_theta
         T = trace
         clock = time.perf_counter_ns
-        stages = dict.fromkeys(("nominal", "barrier_rows", "qp", "plant", "icl", "trace", "recording"), 0)
-        flushed = 0
+        stages = dict.fromkeys(_STAGES, 0)
+        q, v = plant.state()
+        steps = 0  # global: steps whose row is written
+        done = [0] * len(all_sinks)  # global: steps handed to each sink
+        broken: dict[int, str] = {}
+        status, reason, error = "completed", None, None
+        first_fault: dict[str, Any] | None = None
+        last_rejected = est.rejected_increments
+        stop_request = stop if stop is not None else StopRequest()
+
+        def deliver(upto: int, *, finish: bool = False) -> BaseException | None:
+            """Hand each working sink its rows up to global step ``upto`` (and close it if ``finish``).
+
+            A sink that fails is marked broken and gets nothing more; the first failure is returned.
+            """
+            failure: BaseException | None = None
+            for i, s in enumerate(all_sinks):
+                if i in broken:
+                    continue
+                try:
+                    if upto > done[i]:
+                        s.write(T, done[i] - T.first_step, upto - T.first_step)
+                        done[i] = upto
+                    if finish:
+                        abort = getattr(s, "abort", None) if upto == 0 else None
+                        (abort if callable(abort) else s.close)()
+                except Exception as err:  # noqa: BLE001 - reported in the outcome
+                    broken[i] = f"{type(err).__name__}: {' '.join(str(err).split())}"
+                    failure = failure or err
+            return failure
+
         start = time.perf_counter()
         try:
-            for k, t in enumerate(times.tolist()):
-                c0 = clock()
-                dyn.update(q, v, t)
-                theta_hat = est.theta_hat
-                theta_ub = est.theta_ub
-                lambda_min = est.lambda_min
-                u_nom, ref = ctrl.compute(dyn, t, q, v, theta_hat if fixed_theta is None else fixed_theta, k)
-                c1 = clock()
-                rows = dyn.constraint_rows(sets)
-                c2 = clock()
-                result = filt(rows, u_nom, theta_hat, theta_ub)
-                c3 = clock()
-                u = plant.step(result.u)
-                q_next, v_next = plant.state()
-                c4 = clock()
-                Y, z = dyn.icl_increment(u, q_next, v_next)
-                est.update(Y, z)
-                c5 = clock()
-                T.q[k] = q
-                T.v[k] = v
-                T.points[k] = rows.y
-                T.reference[k] = ref
-                T.u_nom[k] = u_nom
-                T.u[k] = u
-                T.h[k] = rows.h
-                T.psi[k] = rows.psi
-                T.theta_con[k] = result.theta_con
-                T.slack[k] = result.slack
-                T.theta_hat[k] = theta_hat
-                T.theta_ub[k] = theta_ub
-                T.lambda_min[k] = lambda_min
-                T.active[k] = result.active
-                T.infeasible[k] = result.infeasible
-                T.solve_time[k] = result.solve_time
-                T.steps = k + 1
-                q, v = q_next, v_next
-                c6 = clock()
-                stages["nominal"] += c1 - c0
-                stages["barrier_rows"] += c2 - c1
-                stages["qp"] += c3 - c2
-                stages["plant"] += c4 - c3
-                stages["icl"] += c5 - c4
-                stages["trace"] += c6 - c5
-                if sink is not None and k + 1 - flushed >= chunk_steps:
-                    sink.write(T, flushed, k + 1)
-                    flushed = k + 1
-                    stages["recording"] += clock() - c6
+            for c0 in range(0, n, chunk_steps):
+                c1 = min(n, c0 + chunk_steps)
+                base = c0 if keep_trace else 0
+                if not keep_trace:
+                    T.first_step, T.steps = c0, 0
+                times = np.arange(c0, c1) * dt
+                T.time[base : base + c1 - c0] = times
+                T.fault[base : base + c1 - c0] = False
+                ctrl.prepare(times)
+                row = base
+                for i, t in enumerate(times.tolist()):
+                    if stop_request.reason is not None:
+                        raise _StopRequested
+                    c0_ns = clock()
+                    dyn.update(q, v, t)
+                    theta_hat = est.theta_hat
+                    theta_ub = est.theta_ub
+                    lambda_min = est.lambda_min
+                    u_nom, ref = ctrl.compute(dyn, t, q, v, theta_hat if fixed_theta is None else fixed_theta, i)
+                    c1_ns = clock()
+                    rows = dyn.constraint_rows(sets)
+                    c2_ns = clock()
+                    result = filt(rows, u_nom, theta_hat, theta_ub)
+                    fault = getattr(result, "fault", None)
+                    c3_ns = clock()
+                    u = plant.step(result.u)
+                    q_next, v_next = plant.state()
+                    c4_ns = clock()
+                    Y, z = dyn.icl_increment(u, q_next, v_next)
+                    est.update(Y, z)
+                    c5_ns = clock()
+                    T.q[row] = q
+                    T.v[row] = v
+                    T.points[row] = rows.y
+                    T.reference[row] = ref
+                    T.u_nom[row] = u_nom
+                    T.u[row] = u
+                    T.h[row] = rows.h
+                    T.psi[row] = rows.psi
+                    T.theta_con[row] = result.theta_con
+                    T.slack[row] = result.slack
+                    T.theta_hat[row] = theta_hat
+                    T.theta_ub[row] = theta_ub
+                    T.lambda_min[row] = lambda_min
+                    T.active[row] = result.active
+                    T.infeasible[row] = result.infeasible
+                    T.solve_time[row] = result.solve_time
+                    rejected = est.rejected_increments
+                    if fault is not None or rejected != last_rejected:
+                        T.fault[row] = True
+                        if first_fault is None:
+                            cause = str(fault) if fault is not None else "non-finite ICL data increment (Y, z): skipped by the estimator"
+                            first_fault = {"time": t, "step": c0 + i, "cause": cause}
+                        last_rejected = rejected
+                    row += 1
+                    T.steps = row
+                    steps = c0 + i + 1
+                    if not math.isfinite(q_next @ q_next + v_next @ v_next):
+                        raise FaultError(
+                            f"non-finite measured state q={q_next.tolist()}, v={v_next.tolist()} at t={steps * dt:.4f} s "
+                            f"(step {steps}): the run cannot go on from it"
+                        )
+                    q, v = q_next, v_next
+                    c6_ns = clock()
+                    stages["nominal"] += c1_ns - c0_ns
+                    stages["barrier_rows"] += c2_ns - c1_ns
+                    stages["qp"] += c3_ns - c2_ns
+                    stages["plant"] += c4_ns - c3_ns
+                    stages["icl"] += c5_ns - c4_ns
+                    stages["trace"] += c6_ns - c5_ns
+                c7_ns = clock()
+                failure = deliver(steps)
+                stages["recording"] += clock() - c7_ns
+                if failure is not None:
+                    raise failure
+        except _StopRequested:
+            status, reason = "interrupted", stop_request.reason
+        except KeyboardInterrupt as err:
+            status, reason, error = "interrupted", f"KeyboardInterrupt{f' ({err})' if str(err) else ''}", err
+        except IclSafeError as err:
+            status, reason, error = "stopped", " ".join(str(err).split()), err
+            if isinstance(err, FaultError) and first_fault is None:
+                first_fault = {"time": steps * dt, "step": steps, "cause": reason}
+        except Exception as err:  # a bug or an unexpected numerical error: keep what ran, then re-raise
+            status, reason, error = "stopped", f"{type(err).__name__}: {' '.join(str(err).split())}", err
         finally:
-            wall = time.perf_counter() - start
-            if sink is not None:
-                try:
-                    c7 = clock()
-                    if trace.steps > flushed:
-                        sink.write(trace, flushed, trace.steps)
-                    sink.close()
-                    stages["recording"] += clock() - c7
-                finally:
-                    wall = time.perf_counter() - start
-            trace.stage_seconds = {name: ns * 1e-9 for name, ns in stages.items()}
-        return trace, wall
+            stop_request.finalising = True
+            try:
+                c7_ns = clock()
+                failure = deliver(steps, finish=True)
+                if failure is not None and error is None:
+                    status, reason, error = "stopped", f"{type(failure).__name__}: {' '.join(str(failure).split())}", failure
+                stages["recording"] += clock() - c7_ns
+            finally:
+                stop_request.finalising = False
+        wall = time.perf_counter() - start
+        stage_seconds = {name: ns * 1e-9 for name, ns in stages.items()}
+        trace.stage_seconds = stage_seconds
+        return LoopOutcome(
+            trace=trace if keep_trace else None,
+            steps=steps,
+            requested_steps=n,
+            wall_time_s=wall,
+            status=status,
+            stop_reason=reason,
+            first_fault=first_fault,
+            error=error,
+            sink_errors={type(all_sinks[i]).__name__: msg for i, msg in broken.items()},
+            stage_seconds=stage_seconds,
+        )

@@ -1,32 +1,161 @@
-"""The run summary every demo prints and writes as JSON."""
+"""The run summary every demo prints and writes as JSON, and the running aggregates it is built from.
+
+The summary is reduced while the run goes: :class:`RunAggregates` is a trace sink that
+takes each chunk of rows as the loop hands it over (NumPy over the chunk, nothing per
+step), so it needs no whole-run trace and its memory grows only with the 0.1 s series.
+"""
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
-from dataclasses import asdict, dataclass
+from array import array
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from ..exceptions import ConfigurationError
 from .trace import Trace
 
 SERIES_DT = 0.1  # [s] bin width of max_barrier_series
+STATUSES = ("completed", "interrupted", "stopped")
+NO_STEPS = "no step ran"
+
+
+class RunAggregates:
+    """Running reductions of a trace, fed chunk by chunk (a :class:`~iclsafe.simulation.TraceSink`).
+
+    Equal, value for value, to reducing the whole trace at once (tested): maxima,
+    counts and the 0.1 s bins are exact whatever the chunk boundaries.
+
+    Args:
+        dt: Physics step [s].
+        theta_true: True parameters, shape ``(p,)`` (for the estimation error only).
+
+    Attributes:
+        steps: Rows seen.
+        max_barrier: Max over the rows and barriers of ``h_i`` (``-inf`` before any row;
+            non-finite ``h`` are ignored, they are faults counted by the loop).
+        barrier_violation_steps, bound_violation_steps, infeasible_steps, active_steps,
+        fault_steps: Rows with any ``h_i > 0``, with ``||theta_tilde|| > theta_UB``, with an
+            infeasible QP, with the filter active, with a fault.
+        theta_hat_initial: ``theta_hat`` of row 0 (``None`` before any row).
+        theta_error_initial: ``||theta_true - theta_hat||`` at row 0.
+    """
+
+    def __init__(self, dt: float, theta_true: ArrayLike) -> None:
+        self.dt = float(dt)
+        self.theta_true = np.asarray(theta_true, dtype=float)
+        self.per_bin = max(int(round(SERIES_DT / self.dt)), 1)
+        self.steps = 0
+        self.max_barrier = -math.inf
+        self.barrier_violation_steps = 0
+        self.bound_violation_steps = 0
+        self.infeasible_steps = 0
+        self.active_steps = 0
+        self.fault_steps = 0
+        self.theta_hat_initial: NDArray[np.float64] | None = None
+        self.theta_error_initial: float | None = None
+        self._bins = array("d")  # 8 bytes per 0.1 s
+        self._open_bin = math.nan  # max of the bin the last chunk ended in (NaN: none open)
+
+    def write(self, trace: Trace, start: int, stop: int) -> None:
+        """Reduce rows ``[start, stop)`` of ``trace``; they must follow the rows seen so far."""
+        if stop <= start:
+            return
+        first = trace.first_step + start
+        if first != self.steps:
+            raise ConfigurationError(f"aggregates got rows from step {first}, expected step {self.steps} (chunks must be contiguous)")
+        sl = slice(start, stop)
+        h = trace.h[sl]
+        hmax = np.fmax.reduce(h, axis=1) if h.shape[1] else np.full(stop - start, -math.inf)
+        error = np.linalg.norm(trace.theta_hat[sl] - self.theta_true, axis=1)
+        if self.steps == 0:
+            self.theta_hat_initial = trace.theta_hat[start].copy()
+            self.theta_error_initial = float(error[0])
+        self.max_barrier = float(np.fmax(self.max_barrier, np.fmax.reduce(hmax)))
+        self.barrier_violation_steps += int(np.count_nonzero(hmax > 0.0))
+        self.bound_violation_steps += int(np.count_nonzero(error > trace.theta_ub[sl]))
+        self.infeasible_steps += int(np.count_nonzero(trace.infeasible[sl]))
+        self.active_steps += int(np.count_nonzero(trace.active[sl]))
+        if trace.fault.shape[0]:
+            self.fault_steps += int(np.count_nonzero(trace.fault[sl]))
+        self._add_to_series(first, hmax)
+        self.steps += stop - start
+
+    def close(self) -> None:
+        """Nothing to release (part of the sink protocol)."""
+
+    def _add_to_series(self, first: int, hmax: NDArray[np.float64]) -> None:
+        per_bin, i = self.per_bin, 0
+        offset = first % per_bin
+        if offset:  # finish the bin the previous chunk left open
+            i = min(per_bin - offset, hmax.size)
+            self._open_bin = float(np.fmax(self._open_bin, np.fmax.reduce(hmax[:i])))
+            if offset + i < per_bin:
+                return
+            self._bins.append(self._open_bin)
+            self._open_bin = math.nan
+        whole = (hmax.size - i) // per_bin
+        if whole:
+            self._bins.frombytes(np.fmax.reduce(hmax[i : i + whole * per_bin].reshape(whole, per_bin), axis=1).tobytes())
+        rest = hmax[i + whole * per_bin :]
+        if rest.size:
+            self._open_bin = float(np.fmax.reduce(rest))
+
+    def series(self) -> list[float]:
+        """``max_i h_i`` over each 0.1 s bin so far (the last one partial if the rows end inside it)."""
+        values = self._bins.tolist()
+        if not math.isnan(self._open_bin):
+            values.append(self._open_bin)
+        return values
+
+    @property
+    def active_fraction(self) -> float | None:
+        """Fraction of rows with the filter active (``None`` before any row)."""
+        return self.active_steps / self.steps if self.steps else None
+
+    @classmethod
+    def of_trace(cls, trace: Trace, dt: float, theta_true: ArrayLike) -> "RunAggregates":
+        """The aggregates of a whole trace, in one chunk."""
+        out = cls(dt, theta_true)
+        first_step = trace.first_step
+        trace.first_step = 0  # a kept trace's rows are the run's steps
+        try:
+            out.write(trace, 0, trace.steps)
+        finally:
+            trace.first_step = first_step
+        return out
 
 
 @dataclass
 class RunSummary:
     """One run, reduced to the numbers that say whether it was safe and how well it learned.
 
+    A summary is written for every run that started, however it ended: ``status`` says
+    how, and the counts cover the steps that ran. A value that is undefined (e.g. every
+    ``*_initial`` when no step ran) is ``None`` (JSON ``null``) with the reason in
+    ``null_reasons``; a summary never holds NaN or infinity.
+
     Attributes:
         scenario, mode: What ran.
-        physics_dt: Step [s]; duration [s]; steps.
+        status: ``"completed"`` (all requested steps ran), ``"interrupted"`` (SIGINT,
+            SIGTERM or a stop request; ``stop_reason`` names it) or ``"stopped"`` (an
+            error stopped the run: ``stop_reason`` is its message).
+        stop_reason: Why the run ended early, or ``None``.
+        stopped_at: ``{"time": s, "step": k}``: the first step that did not complete
+            (``k == steps``), or ``None`` for a completed run.
+        physics_dt: Step [s]; duration: simulated time that ran [s] (``steps * dt``);
+            requested_duration: what was asked [s]; steps: steps that ran (= rows recorded).
         theta_names, theta_true, theta_hat_initial, theta_hat_final: Parameters.
         theta_error_initial, theta_error_final: ``||theta_true - theta_hat||`` at the start and end.
         theta_bound_final: ``theta_UB`` at the end.
+        lambda_min_final: ``lambda_min(S)`` at the end (0 until every direction is excited).
         max_barrier: Max over all steps and barriers of ``h_i(x)`` (position level, the
             paper's ``B``); ``<= 0`` means the run stayed in the safe set.
         max_barrier_series: ``{"dt": 0.1, "values": [...]}``, the max of ``h`` over each bin.
@@ -34,31 +163,116 @@ class RunSummary:
         bound_violation_steps: Steps with ``||theta_tilde|| > theta_UB`` (the certificate failed).
         infeasible_steps: Steps where the QP had no solution (the relaxed QP was used).
         filter_active_fraction: Fraction of steps where the filter changed the nominal input.
+        fault_steps: Steps with a fault (the filter reported one, or the estimator refused
+            the step's data increment).
+        first_fault: ``{"time": s, "step": k, "cause": str}`` of the first fault (including
+            one that stopped the run), or ``None``.
+        rejected_increments: Data increments the estimator refused (non-finite).
         wall_time_s, us_per_step: Wall time of the loop.
         recording: Path of the ``.rrd`` file, or ``None``.
+        null_reasons: For each field that is ``None`` although it normally has a value, why.
     """
 
     scenario: str
     mode: str
+    status: str
+    stop_reason: str | None
+    stopped_at: dict[str, Any] | None
     physics_dt: float
     duration: float
+    requested_duration: float
     steps: int
     theta_names: list[str]
     theta_true: list[float]
-    theta_hat_initial: list[float]
-    theta_hat_final: list[float]
-    theta_error_initial: float
-    theta_error_final: float
-    theta_bound_final: float
-    max_barrier: float
+    theta_hat_initial: list[float | None]
+    theta_hat_final: list[float | None]
+    theta_error_initial: float | None
+    theta_error_final: float | None
+    theta_bound_final: float | None
+    lambda_min_final: float | None
+    max_barrier: float | None
     max_barrier_series: dict[str, Any]
     barrier_violation_steps: int
     bound_violation_steps: int
     infeasible_steps: int
-    filter_active_fraction: float
+    filter_active_fraction: float | None
+    fault_steps: int
+    first_fault: dict[str, Any] | None
+    rejected_increments: int
     wall_time_s: float
-    us_per_step: float
+    us_per_step: float | None
     recording: str | None
+    null_reasons: dict[str, str] = field(default_factory=dict)
+
+    @classmethod
+    def from_aggregates(
+        cls,
+        agg: RunAggregates,
+        *,
+        scenario: str,
+        mode: str,
+        theta_names: tuple[str, ...],
+        theta_hat_initial: ArrayLike,
+        theta_hat_final: ArrayLike,
+        theta_ub_final: float,
+        lambda_min_final: float,
+        wall_time_s: float,
+        recording: str | None,
+        requested_duration: float | None = None,
+        status: str = "completed",
+        stop_reason: str | None = None,
+        first_fault: dict[str, Any] | None = None,
+        rejected_increments: int = 0,
+        null_reasons: dict[str, str] | None = None,
+    ) -> "RunSummary":
+        """The summary of a run whose rows went through ``agg``.
+
+        ``theta_hat_initial`` is used when no row ran (otherwise row 0's estimate is).
+        """
+        if status not in STATUSES:
+            raise ConfigurationError(f"status must be one of {list(STATUSES)}, got {status!r}")
+        n, dt = agg.steps, agg.dt
+        reasons = dict(null_reasons or {})
+        theta_true = agg.theta_true
+        theta_final = np.asarray(theta_hat_final, dtype=float)
+        initial = agg.theta_hat_initial if agg.theta_hat_initial is not None else np.asarray(theta_hat_initial, dtype=float)
+        if not n:
+            for name in ("theta_error_initial", "max_barrier", "filter_active_fraction", "us_per_step"):
+                reasons.setdefault(name, NO_STEPS)
+        summary = cls(
+            scenario=scenario,
+            mode=mode,
+            status=status,
+            stop_reason=stop_reason,
+            stopped_at=None if status == "completed" else {"time": n * dt, "step": n},
+            physics_dt=dt,
+            duration=n * dt,
+            requested_duration=float(n * dt if requested_duration is None else requested_duration),
+            steps=int(n),
+            theta_names=list(theta_names),
+            theta_true=theta_true.tolist(),
+            theta_hat_initial=initial.tolist(),
+            theta_hat_final=theta_final.tolist(),
+            theta_error_initial=agg.theta_error_initial,
+            theta_error_final=float(np.linalg.norm(theta_true - theta_final)),
+            theta_bound_final=float(theta_ub_final),
+            lambda_min_final=float(lambda_min_final),
+            max_barrier=agg.max_barrier if n else None,
+            max_barrier_series={"dt": SERIES_DT, "values": agg.series()},
+            barrier_violation_steps=agg.barrier_violation_steps,
+            bound_violation_steps=agg.bound_violation_steps,
+            infeasible_steps=agg.infeasible_steps,
+            filter_active_fraction=agg.active_fraction,
+            fault_steps=agg.fault_steps,
+            first_fault=first_fault,
+            rejected_increments=int(rejected_increments),
+            wall_time_s=float(wall_time_s),
+            us_per_step=float(wall_time_s / n * 1e6) if n else None,
+            recording=recording,
+            null_reasons=reasons,
+        )
+        summary._clear_non_finite()
+        return summary
 
     @classmethod
     def from_trace(
@@ -74,63 +288,115 @@ class RunSummary:
         theta_ub_final: float,
         wall_time_s: float,
         recording: str | None,
+        lambda_min_final: float | None = None,
     ) -> "RunSummary":
+        """The summary of a completed run from its whole (kept) trace."""
+        agg = RunAggregates.of_trace(trace, dt, theta_true)
         n = trace.steps
-        hmax = trace.max_barrier()
-        error = trace.theta_error(theta_true)
-        per_bin = max(int(round(SERIES_DT / dt)), 1)
-        bins = [float(hmax[i : i + per_bin].max()) for i in range(0, n, per_bin)]
-        theta_true = np.asarray(theta_true, dtype=float)
-        return cls(
-            scenario=scenario,
-            mode=mode,
-            physics_dt=float(dt),
-            duration=float(n * dt),
-            steps=int(n),
-            theta_names=list(theta_names),
-            theta_true=theta_true.tolist(),
-            theta_hat_initial=trace.theta_hat[0].tolist() if n else [],
-            theta_hat_final=np.asarray(theta_hat_final).tolist(),
-            theta_error_initial=float(error[0]) if n else float("nan"),
-            theta_error_final=float(np.linalg.norm(theta_true - theta_hat_final)),
-            theta_bound_final=float(theta_ub_final),
-            max_barrier=float(hmax.max()) if n else float("nan"),
-            max_barrier_series={"dt": SERIES_DT, "values": bins},
-            barrier_violation_steps=int(np.count_nonzero(hmax > 0.0)),
-            bound_violation_steps=int(np.count_nonzero(error > trace.theta_ub[:n])),
-            infeasible_steps=int(np.count_nonzero(trace.infeasible[:n])),
-            filter_active_fraction=float(np.mean(trace.active[:n])) if n else 0.0,
-            wall_time_s=float(wall_time_s),
-            us_per_step=float(wall_time_s / n * 1e6) if n else float("nan"),
-            recording=recording,
+        lam = lambda_min_final if lambda_min_final is not None else (float(trace.lambda_min[n - 1]) if n else 0.0)
+        return cls.from_aggregates(
+            agg, scenario=scenario, mode=mode, theta_names=theta_names,
+            theta_hat_initial=theta_hat_final if not n else trace.theta_hat[0], theta_hat_final=theta_hat_final,
+            theta_ub_final=theta_ub_final, lambda_min_final=lam, wall_time_s=wall_time_s, recording=recording,
         )
+
+    def _clear_non_finite(self) -> None:
+        """Replace every NaN or infinite number by ``None``, noting why in ``null_reasons``."""
+        for name, value in list(vars(self).items()):
+            if isinstance(value, float) and not math.isfinite(value):
+                setattr(self, name, None)
+                self.null_reasons.setdefault(name, f"not finite ({value!r})")
+            elif isinstance(value, list) and any(isinstance(x, float) and not math.isfinite(x) for x in value):
+                setattr(self, name, [x if not isinstance(x, float) or math.isfinite(x) else None for x in value])
+                self.null_reasons.setdefault(name, "some entries not finite")
+        values = self.max_barrier_series["values"]
+        if any(not math.isfinite(v) for v in values):
+            self.max_barrier_series["values"] = [v if math.isfinite(v) else None for v in values]
+            self.null_reasons.setdefault("max_barrier_series", "bins whose every h was non-finite are null")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
-    def late_peak(self, fraction: float = 1.0 / 3.0) -> float:
-        """``L``: max of ``max_barrier_series`` over the last ``fraction`` of the run."""
+    def late_peak(self, fraction: float = 1.0 / 3.0) -> float | None:
+        """``L``: max of ``max_barrier_series`` over the last ``fraction`` of the run (``None`` if empty)."""
         values = self.max_barrier_series["values"]
         start = int(len(values) * (1.0 - fraction))
-        return float(max(values[start:]))
+        picked = [v for v in values[start:] if v is not None]
+        return float(max(picked)) if picked else None
 
-    def peak_between(self, t0: float, t1: float = float("inf")) -> float:
-        """Max of ``max_barrier_series`` over the bins that start in ``[t0, t1)``."""
+    def peak_between(self, t0: float, t1: float = float("inf")) -> float | None:
+        """Max of ``max_barrier_series`` over the bins that start in ``[t0, t1)`` (``None`` if there are none)."""
         dt = self.max_barrier_series["dt"]
         values = self.max_barrier_series["values"]
-        picked = [v for i, v in enumerate(values) if t0 <= i * dt + 1e-12 and i * dt < t1 - 1e-12]
-        return float(max(picked))
+        picked = [v for i, v in enumerate(values) if t0 <= i * dt + 1e-12 and i * dt < t1 - 1e-12 and v is not None]
+        return float(max(picked)) if picked else None
+
+
+def finite_or_none(data: Any) -> Any:
+    """``data`` with every NaN or infinite float (also inside dicts, lists, tuples) replaced by ``None``."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: finite_or_none(v) for k, v in data.items()}
+    if isinstance(data, (list, tuple)):
+        return [finite_or_none(v) for v in data]
+    return data
+
+
+def check_output_path(path: str | Path, what: str) -> Path:
+    """Check that ``path`` can receive an output file, before anything runs.
+
+    The path must not be a directory or an existing non-regular file (a device, a fifo:
+    the atomic replace would swap it out), its directory must exist or be creatable
+    (it is created) and a file must be creatable there (tried with a temporary file).
+
+    Args:
+        path: The output file.
+        what: What it is, for the message (``"recording"``, ``"summary"``).
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        ConfigurationError: One line naming the path and what is wrong.
+    """
+    p = Path(path)
+    if not str(path):
+        raise ConfigurationError(f"the {what} path is empty; give a file name")
+    if p.is_dir():
+        raise ConfigurationError(f"the {what} path {str(p)!r} is a directory; give a file name inside it")
+    if p.exists() and not p.is_file():
+        raise ConfigurationError(f"the {what} path {str(p)!r} exists and is not a regular file; give a file name")
+    parent = p.parent if str(p.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigurationError(
+            f"cannot write the {what} {str(p)!r}: its directory {str(parent)!r} cannot be created ({err.strerror or err})"
+        ) from None
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=parent)
+    except OSError as err:
+        raise ConfigurationError(
+            f"cannot write the {what} {str(p)!r}: no file can be created in {str(parent)!r} ({err.strerror or err})"
+        ) from None
+    os.close(fd)
+    os.unlink(probe)
+    return p
 
 
 def write_json(data: Any, path: str | Path) -> None:
-    """Write ``data`` as JSON atomically: an existing file is replaced only by a complete new one."""
+    """Write ``data`` as JSON atomically: an existing file is replaced only by a complete new one.
+
+    NaN and infinities are written as ``null`` (JSON has no such numbers).
+    """
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
+    text = json.dumps(finite_or_none(data), indent=2, allow_nan=False) + "\n"
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=directory)
     try:
         with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
+            f.write(text)
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)

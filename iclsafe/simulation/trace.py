@@ -1,4 +1,10 @@
-"""Per-step arrays of one closed-loop run (preallocated; the loop writes one row per step)."""
+"""Per-step arrays of a closed-loop run, whole or one chunk at a time.
+
+The loop writes one row per physics step into a preallocated :class:`Trace`. For a run
+whose trace is kept (``keep_trace``) the arrays hold every step; otherwise they hold one
+chunk of ``chunk_steps`` rows that is handed to the sinks (recording, running
+aggregates) and then reused, so memory does not grow with the run's length.
+"""
 
 from __future__ import annotations
 
@@ -7,15 +13,21 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+# float64 columns of one row besides the sized ones: time, theta_ub, lambda_min, solve_time.
+_SCALAR_COLUMNS = 4
+# bool columns: active, infeasible, fault.
+_FLAG_COLUMNS = 3
+
 
 @dataclass
 class Trace:
-    """Everything recorded at each physics step ``k = 0..steps-1``.
+    """Everything recorded at each physics step, for the rows ``0..steps-1``.
 
-    Row ``k`` holds the state measured at ``time[k]`` and what the controller did with
-    it: the estimate and certificate it used, the barrier values at that state, the
-    nominal and the applied input. Arrays are allocated for the whole run; ``steps``
-    says how many rows are written (fewer if the run stopped early).
+    Row ``i`` is global step ``first_step + i``: the state measured at ``time[i]`` and
+    what the controller did with it: the estimate and certificate it used, the barrier
+    values at that state, the nominal and the applied input. ``steps`` says how many
+    rows are written (fewer than the arrays hold if the run stopped early). A kept trace
+    has ``first_step = 0`` and one row per step of the run.
 
     Attributes:
         time: ``(N,)`` [s].
@@ -30,10 +42,13 @@ class Trace:
         theta_ub: ``(N,)`` certificate at the step.
         lambda_min: ``(N,)`` ``lambda_min(S)`` at the step.
         active, infeasible: ``(N,)`` booleans.
+        fault: ``(N,)`` boolean: a fault was detected at the step (the filter reported
+            one, or the estimator refused the step's data increment).
         solve_time: ``(N,)`` QP wall time [s].
+        first_step: Global step index of row 0.
         stage_seconds: Wall time of the loop by stage [s]: ``nominal`` (nominal model and
             controller), ``barrier_rows``, ``qp``, ``plant``, ``icl`` (regressor and update),
-            ``trace``, ``recording``.
+            ``trace``, ``recording`` (all sinks: recording and running aggregates).
     """
 
     time: NDArray[np.float64]
@@ -53,27 +68,41 @@ class Trace:
     active: NDArray[np.bool_]
     infeasible: NDArray[np.bool_]
     solve_time: NDArray[np.float64]
+    fault: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))
     steps: int = 0
+    first_step: int = 0
     names: dict[str, tuple[str, ...]] = field(default_factory=dict)
     stage_seconds: dict[str, float] = field(default_factory=dict)
+
+    @staticmethod
+    def row_bytes(*, nq: int, nv: int, n_points: int, n_reference: int, m: int, d: int, p: int) -> int:
+        """Memory of one row [bytes]."""
+        floats = _SCALAR_COLUMNS + nq + nv + n_points + n_reference + 2 * m + 4 * d + p
+        return 8 * floats + _FLAG_COLUMNS
 
     @classmethod
     def allocate(
         cls, n: int, *, nq: int, nv: int, n_points: int, n_reference: int, m: int, d: int, p: int,
         names: dict[str, tuple[str, ...]] | None = None,
     ) -> "Trace":
+        """Arrays for ``n`` rows (zeros), ``steps = 0``."""
         z = np.zeros
         return cls(
             time=z(n), q=z((n, nq)), v=z((n, nv)), points=z((n, n_points)), reference=z((n, n_reference)),
             u_nom=z((n, m)), u=z((n, m)), h=z((n, d)), psi=z((n, d)), theta_con=z((n, d)), slack=z((n, d)),
             theta_hat=z((n, p)), theta_ub=z(n), lambda_min=z(n), active=z(n, dtype=bool),
-            infeasible=z(n, dtype=bool), solve_time=z(n), names=dict(names or {}),
+            infeasible=z(n, dtype=bool), solve_time=z(n), fault=z(n, dtype=bool), names=dict(names or {}),
         )
 
+    @property
+    def capacity(self) -> int:
+        """Rows the arrays hold."""
+        return int(self.time.shape[0])
+
     def theta_error(self, theta_true: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``||theta_true - theta_hat_k||`` for the written steps, shape ``(steps,)``."""
+        """``||theta_true - theta_hat_k||`` for the written rows, shape ``(steps,)``."""
         return np.linalg.norm(self.theta_hat[: self.steps] - theta_true, axis=1)
 
     def max_barrier(self) -> NDArray[np.float64]:
-        """``max_i h_i`` at each written step, shape ``(steps,)``."""
+        """``max_i h_i`` at each written row, shape ``(steps,)``."""
         return self.h[: self.steps].max(axis=1)
