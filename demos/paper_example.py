@@ -40,20 +40,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def headline(result: RunResult) -> tuple[float, float]:
-    """max B over t < 7.3 s and over t >= 10.4 s (the paper's B_1 and B_2 of Section VI)."""
-    trace = result.trace
-    t, hmax = trace.time[: trace.steps], trace.max_barrier()
-    early = hmax[t < 7.3]
-    late = hmax[t >= 10.4]
-    return float(early.max()) if early.size else float("nan"), float(late.max()) if late.size else float("nan")
+def headline(result: RunResult) -> tuple[float | None, float | None]:
+    """max B over t < 7.3 s and over t >= 10.4 s (the paper's B_1 and B_2 of Section VI).
+
+    From the summary's 0.1 s series: 7.3 s and 10.4 s are bin edges, so this is the max over
+    exactly those steps, and it needs no trace in memory.
+    """
+    return result.summary.peak_between(0.0, 7.3), result.summary.peak_between(10.4)
 
 
 def after_run(args: argparse.Namespace, results: dict[str, RunResult]) -> None:
     print()
     print(f"paper's headline   max B, t < 7.3 s      max B, t >= 10.4 s   (paper: {PAPER_EARLY}, {PAPER_LATE})")
     for mode, result in results.items():
-        early, late = headline(result)
+        early, late = (float("nan") if x is None else x for x in headline(result))
         print(f"  {mode:8s}         {early:12.5g}          {late:12.5g}")
     if args.figures:
         from iclsafe.figures import compare_modes, phase_portrait, time_series
@@ -78,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         default_duration=30.0,
         add_arguments=add_arguments,
         after_run=after_run,
+        keep_trace=lambda args: bool(args.figures),  # the figures need every step; the rest streams
     )
 
 

@@ -3,20 +3,39 @@
 Every demo takes the same flags, prints a short human summary and writes the JSON
 run summary. Errors from iclsafe are printed as one line and the process exits
 with status 2, without a traceback; files already written are kept.
+
+Every run that started leaves its summary (``--summary``), however it ended:
+
+- completed: exit 0;
+- SIGINT or SIGTERM: the run stops at the next physics step, the recording is finalised
+  (complete and verifiable, up to that step), the summary says ``status: "interrupted"``;
+  exit 130 (SIGINT) or 143 (SIGTERM). A second signal during the run forces the stop;
+- an error during the run (e.g. a constraint becoming active): ``status: "stopped"``
+  with the message as ``stop_reason``, the one-line error, exit 2;
+- with ``--compare`` the JSON is rewritten after each mode, so the finished modes (and
+  the one that was stopped, with its status) are kept.
+
+Outputs are checked before anything runs (writable, not a directory, ``--rrd`` and
+``--summary`` distinct); an existing recording is only replaced by a run that got past
+its first step.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import signal
 import sys
-from collections.abc import Callable, Sequence
+import warnings
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from .exceptions import ConfigurationError, IclSafeError
 from .filter import Mode
 from .scenarios import RunResult, Scenario
-from .simulation import RunSummary, write_json
+from .simulation import RunSummary, StopRequest, check_output_path, handle_signals, write_json
 
 MODES = [m.value for m in Mode]
 COMPARE_ORDER = ["robust", "icl", "oracle"]
@@ -34,6 +53,7 @@ def build_parser(prog: str, description: str, default_duration: float, default_m
     parser.add_argument("--summary", metavar="PATH", help="write the JSON run summary here")
     parser.add_argument("--compare", action="store_true", help="run robust, icl and oracle on the same scenario, side by side")
     parser.add_argument("--solver", default="piqp", help="QP solver: piqp (persistent, default) or any qpsolvers name")
+    parser.add_argument("--solver-warnings", action="store_true", help="show the QP solvers' Python warnings (hidden by default)")
     tuning = parser.add_argument_group("estimator and initial state (defaults: the scenario's)")
     tuning.add_argument("--icl-gain", type=float, metavar="K", help="adaptation gain k_CL > 0")
     tuning.add_argument("--window", type=float, metavar="S", help="ICL integration window Delta t [s], a multiple of the physics step")
@@ -54,8 +74,14 @@ def config_overrides(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
-def _fmt(x: float) -> str:
+def _fmt(x: float | None) -> str:
+    if x is None:
+        return "n/a"
     return f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
+
+
+def _g5(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.5g}"
 
 
 def describe(summary: RunSummary) -> str:
@@ -65,16 +91,24 @@ def describe(summary: RunSummary) -> str:
         f"{n} {_fmt(a)} -> {_fmt(b)} (true {_fmt(t)})"
         for n, a, b, t in zip(s.theta_names, s.theta_hat_initial, s.theta_hat_final, s.theta_true)
     )
+    status = "" if s.status == "completed" else f"  ** {s.status.upper()}: {s.stop_reason} **"
+    us = "n/a" if s.us_per_step is None else f"{s.us_per_step:.0f}"
+    active = "n/a" if s.filter_active_fraction is None else f"{100 * s.filter_active_fraction:.0f}%"
     lines = [
         f"{s.scenario} [{s.mode}]  {s.duration:g} s, {s.steps} steps of {s.physics_dt * 1e3:g} ms, "
-        f"{s.us_per_step:.0f} us/step ({s.wall_time_s:.1f} s wall)",
-        f"  safety    max h = {s.max_barrier:.5g} ({s.barrier_violation_steps} steps with h > 0), "
-        f"infeasible steps {s.infeasible_steps}, filter active {100 * s.filter_active_fraction:.0f}% of steps",
+        f"{us} us/step ({s.wall_time_s:.1f} s wall){status}",
+        f"  safety    max h = {_g5(s.max_barrier)} ({s.barrier_violation_steps} steps with h > 0), "
+        f"infeasible steps {s.infeasible_steps}, filter active {active} of steps",
         f"  learning  ||theta_tilde|| {_fmt(s.theta_error_initial)} -> {_fmt(s.theta_error_final)}, "
         f"theta_UB final {_fmt(s.theta_bound_final)}, certificate violated on {s.bound_violation_steps} steps",
         f"  theta     {theta}",
-        f"  late peak L = max h over the last third = {s.late_peak():.5g}",
+        f"  late peak L = max h over the last third = {_g5(s.late_peak())}",
     ]
+    if s.fault_steps or s.first_fault:
+        first = s.first_fault or {}
+        lines.append(
+            f"  faults    {s.fault_steps} steps; first at t={first.get('time', float('nan')):.4g} s: {first.get('cause')}"
+        )
     if s.recording:
         lines.append(f"  recording {s.recording}  (open with: rerun {s.recording})")
     return "\n".join(lines)
@@ -84,15 +118,17 @@ def compare_table(summaries: dict[str, RunSummary]) -> str:
     """The modes side by side, and the two ratios of the paper's effect."""
     modes = [m for m in COMPARE_ORDER if m in summaries]
     rows: list[tuple[str, Callable[[RunSummary], Any]]] = [
-        ("max h", lambda s: f"{s.max_barrier:.5g}"),
-        ("L (max h, last third)", lambda s: f"{s.late_peak():.5g}"),
+        ("status", lambda s: s.status),
+        ("max h", lambda s: _g5(s.max_barrier)),
+        ("L (max h, last third)", lambda s: _g5(s.late_peak())),
         ("steps with h > 0", lambda s: s.barrier_violation_steps),
         ("infeasible steps", lambda s: s.infeasible_steps),
         ("certificate violations", lambda s: s.bound_violation_steps),
         ("||theta_tilde|| final", lambda s: _fmt(s.theta_error_final)),
         ("theta_UB final", lambda s: _fmt(s.theta_bound_final)),
-        ("filter active", lambda s: f"{100 * s.filter_active_fraction:.0f}%"),
-        ("us / step", lambda s: f"{s.us_per_step:.0f}"),
+        ("filter active", lambda s: "n/a" if s.filter_active_fraction is None else f"{100 * s.filter_active_fraction:.0f}%"),
+        ("fault steps", lambda s: s.fault_steps),
+        ("us / step", lambda s: "n/a" if s.us_per_step is None else f"{s.us_per_step:.0f}"),
     ]
     width = max(len(r[0]) for r in rows) + 2
     out = ["".ljust(width) + "".join(m.rjust(14) for m in modes)]
@@ -109,10 +145,13 @@ def compare_table(summaries: dict[str, RunSummary]) -> str:
 
 
 def compare_ratios(summaries: dict[str, RunSummary]) -> dict[str, float]:
-    if not all(m in summaries for m in COMPARE_ORDER):
+    """``L_robust / L_icl`` and ``L_icl / L_oracle``; empty unless all three modes completed with a nonzero ``L``."""
+    if not all(m in summaries and summaries[m].status == "completed" for m in COMPARE_ORDER):
         return {}
     L = {m: summaries[m].late_peak() for m in COMPARE_ORDER}
-    return {"robust_over_icl": L["robust"] / L["icl"], "icl_over_oracle": L["icl"] / L["oracle"]}
+    if any(value is None for value in L.values()) or L["icl"] == 0 or L["oracle"] == 0:
+        return {}
+    return {"robust_over_icl": L["robust"] / L["icl"], "icl_over_oracle": L["icl"] / L["oracle"]}  # type: ignore[operator]
 
 
 def _rrd_for(base: str | None, mode: str, compare: bool) -> str | None:
@@ -122,6 +161,48 @@ def _rrd_for(base: str | None, mode: str, compare: bool) -> str | None:
         return base
     p = Path(base)
     return str(p.with_name(f"{p.stem}_{mode}{p.suffix or '.rrd'}"))
+
+
+def check_outputs(summary: str | None, recordings: Sequence[str]) -> None:
+    """Check every output before anything runs: each writable, none a directory, all distinct.
+
+    Raises:
+        ConfigurationError: One line naming the path.
+    """
+    seen: dict[str, str] = {}
+    for what, path in [("summary", summary), *(("recording", r) for r in recordings)]:
+        if path is None:
+            continue
+        check_output_path(path, what)
+        key = os.path.realpath(path)
+        if key in seen:
+            raise ConfigurationError(
+                f"the {what} and the {seen[key]} would both be written to {path!r}; give --rrd and --summary different paths"
+            )
+        seen[key] = what
+
+
+@contextlib.contextmanager
+def solver_warnings(show: bool) -> Iterator[None]:
+    """Hide the QP solvers' Python warnings unless ``show`` (C-level solver output is not affected)."""
+    with warnings.catch_warnings():
+        if not show:
+            try:
+                from qpsolvers.warnings import QPWarning
+
+                warnings.simplefilter("ignore", QPWarning)
+            except ImportError:  # pragma: no cover - older qpsolvers
+                pass
+            warnings.filterwarnings(
+                "ignore", module=r"(qpsolvers|piqp|proxsuite|clarabel|daqp|quadprog|osqp|scs|ecos|cvxopt|highspy)(\..*)?$"
+            )
+            warnings.filterwarnings("ignore", module=r"iclsafe\.filter(\..*)?$")
+        yield
+
+
+def _exit_status(stop: StopRequest) -> int:
+    """130 for SIGINT (or a KeyboardInterrupt), 143 for SIGTERM: 128 + the signal number."""
+    return 128 + (stop.signal if stop.signal is not None else int(signal.SIGINT))
 
 
 def run_demo(
@@ -134,45 +215,86 @@ def run_demo(
     default_model: str | None = None,
     add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
     after_run: Callable[[argparse.Namespace, dict[str, RunResult]], None] | None = None,
+    keep_trace: Callable[[argparse.Namespace], bool] | bool = False,
 ) -> int:
-    """Parse flags, run the scenario (or all modes with ``--compare``), report. Returns the exit status."""
+    """Parse flags, run the scenario (or all modes with ``--compare``), report. Returns the exit status.
+
+    Args:
+        keep_trace: Whether the runs keep their whole trace in memory (``after_run`` needs
+            it, e.g. for figures), or a function of the parsed flags that says so. The
+            default streams it: memory does not grow with ``--duration``.
+    """
     parser = build_parser(prog, description, default_duration, default_model)
     if add_arguments is not None:
         add_arguments(parser)
     args = parser.parse_args(argv)
-    try:
-        for target in (args.summary, args.rrd):
-            if target:
-                if Path(target).is_dir():
-                    raise ConfigurationError(f"{target!r} is a directory; give a file name")
-                Path(target).parent.mkdir(parents=True, exist_ok=True)
-        modes = COMPARE_ORDER if args.compare else [args.mode]
-        results: dict[str, RunResult] = {}
-        for mode in modes:
-            scenario = build(args, mode)
-            result = scenario.run(args.duration, rrd=_rrd_for(args.rrd, mode, args.compare))
-            results[mode] = result
-            print(describe(result.summary), flush=True)
-        summaries = {m: r.summary for m, r in results.items()}
-        if args.compare:
-            print()
-            print(compare_table(summaries))
+    stop = StopRequest()
+    with handle_signals(stop), solver_warnings(args.solver_warnings):
+        return _run(args, prog, build, after_run, keep_trace(args) if callable(keep_trace) else bool(keep_trace), stop)
+
+
+def _run(
+    args: argparse.Namespace,
+    prog: str,
+    build: Builder,
+    after_run: Callable[[argparse.Namespace, dict[str, RunResult]], None] | None,
+    keep_trace: bool,
+    stop: StopRequest,
+) -> int:
+    modes = COMPARE_ORDER if args.compare else [args.mode]
+    recordings = {m: _rrd_for(args.rrd, m, args.compare) for m in modes}
+    results: dict[str, RunResult] = {}
+    summaries: dict[str, RunSummary] = {}
+
+    def keep(summary: RunSummary) -> None:
+        """Print one mode's summary and write the JSON so far (only finished modes with --compare)."""
+        summaries[summary.mode] = summary
+        print(describe(summary), flush=True)
         if args.summary:
-            payload: Any = summaries[args.mode].to_dict() if not args.compare else {
+            payload: Any = summary.to_dict() if not args.compare else {
                 **{m: s.to_dict() for m, s in summaries.items()},
                 "ratios": compare_ratios(summaries),
             }
             write_json(payload, args.summary)
+
+    try:
+        check_outputs(args.summary, [r for r in recordings.values() if r is not None])
+        for mode in modes:
+            if stop.reason is not None:
+                break
+            scenario = build(args, mode)
+            try:
+                result = scenario.run(args.duration, rrd=recordings[mode], keep_trace=keep_trace, stop=stop)
+            except (IclSafeError, KeyboardInterrupt) as err:
+                partial = getattr(err, "result", None)
+                if partial is not None:
+                    keep(partial.summary)
+                raise
+            results[mode] = result
+            keep(result.summary)
+            if result.summary.status != "completed":
+                break
+        if stop.reason is not None:
+            where = summaries[max(summaries, key=lambda m: COMPARE_ORDER.index(m))] if summaries else None
+            at = f" at t={where.duration:g} s (step {where.steps})" if where is not None and where.status != "completed" else ""
+            kept = f"; summary written to {args.summary}" if args.summary and summaries else ""
+            print(f"{prog}: interrupted by {stop.reason}{at}{kept}; recordings written so far are kept", file=sys.stderr)
+            return _exit_status(stop)
+        if args.compare:
+            print()
+            print(compare_table(summaries))
+        if args.summary:
             print(f"summary written to {args.summary}")
         if after_run is not None:
             after_run(args, results)
     except IclSafeError as err:
-        print(f"{prog}: error: {err}", file=sys.stderr)
+        kept = f" (summary of the run so far written to {args.summary})" if args.summary and getattr(err, "result", None) else ""
+        print(f"{prog}: error: {' '.join(str(err).split())}{kept}", file=sys.stderr)
         return 2
     except OSError as err:
         print(f"{prog}: error: {err.strerror or err}: {err.filename or ''}".rstrip(": "), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted (recordings written so far are kept)", file=sys.stderr)
+        print(f"{prog}: interrupted (the summary and recordings written so far are kept)", file=sys.stderr)
         return 130
     return 0
