@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..dynamics.regressor_form import RegressorModel
-from ..exceptions import ConfigurationError
+from ..exceptions import ConfigurationError, FaultError
 from .plant import Plant
 
 
@@ -63,7 +65,13 @@ class EulerPlant(Plant):
     def step(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         applied = np.minimum(np.maximum(u, self._lo), self._hi)
         Y, g = self.structure.evaluate(self._x, self.time)
-        self._x = self._x + self.dt * (Y @ self._theta + g @ applied)
+        x = self._x + self.dt * (Y @ self._theta + g @ applied)
+        if not math.isfinite(x @ x):
+            raise FaultError(
+                f"non-finite state x={x.tolist()} after the step at t={self.time:.4f} s "
+                f"(from x={self._x.tolist()} with u={np.asarray(u).tolist()})"
+            )
+        self._x = x
         self._k += 1
         return applied
 

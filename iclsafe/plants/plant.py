@@ -28,7 +28,11 @@ class Plant(ABC):
 
     @abstractmethod
     def reset(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> None:
-        """Set the state and time 0."""
+        """Set the state and time 0.
+
+        Raises:
+            ConfigurationError: Wrong shape, or not finite.
+        """
 
     @abstractmethod
     def state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -36,7 +40,11 @@ class Plant(ABC):
 
     @abstractmethod
     def step(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Apply ``u`` for one step; return the input actually applied (after actuator limits)."""
+        """Apply ``u`` for one step; return the input actually applied (after actuator limits).
+
+        Raises:
+            FaultError: ``u`` or the new state is not finite (the loop cannot go on from it).
+        """
 
     @abstractmethod
     def true_theta(self) -> NDArray[np.float64]:

@@ -196,7 +196,7 @@ class Scenario:
 
             sinks.append(RerunRecorder.for_scenario(self, target))
         theta_hat_0 = loop.estimator.theta_hat
-        outcome = loop.run(duration, sinks=sinks, keep_trace=keep, chunk_steps=chunk_steps, stop=stop)
+        outcome = loop.run(duration, sinks=sinks, keep_trace=keep, chunk_steps=chunk_steps, stop=stop, reset=False)
         result = self._result(outcome, aggregates, float(duration), theta_hat_0, target)
         if outcome.error is not None:
             outcome.error.result = result  # type: ignore[attr-defined]

@@ -16,7 +16,8 @@ Lifecycle of :meth:`ClosedLoop.run`:
   then complete and verifiable), and :class:`LoopOutcome` says how it ended.
 - **faults**: a fault reported by the filter (``FilterResult.fault``, when the filter
   has it) or a data increment the estimator refused marks the step in ``Trace.fault``
-  and the run goes on; a non-finite measured state stops it (``FaultError``).
+  and the run goes on; a non-finite measured state stops it (``FaultError``, raised by
+  the plant's ``step``, or by the loop when the state's data increment was refused).
 """
 
 from __future__ import annotations
@@ -352,6 +353,7 @@ class ClosedLoop:
         chunk_steps: int = DEFAULT_CHUNK_STEPS,
         stop: StopRequest | None = None,
         sink: TraceSink | None = None,
+        reset: bool = True,
     ) -> LoopOutcome:
         """Run for ``duration`` seconds from a fresh start (see the module docstring).
 
@@ -362,6 +364,8 @@ class ClosedLoop:
             chunk_steps: Rows per chunk.
             stop: Checked before every step; once it has a reason the run ends as "interrupted".
             sink: One more sink (kept for callers of the earlier signature).
+            reset: Reset and check the start first (the default). ``False`` is for a caller
+                that has just called :meth:`reset` and :meth:`check_initial_state` itself.
 
         Returns:
             How the run went. It does not raise for what happens after the first step: an
@@ -378,8 +382,9 @@ class ClosedLoop:
             raise ConfigurationError(f"chunk_steps must be an integer >= 1, got {chunk_steps!r}")
         chunk_steps = int(chunk_steps)
         all_sinks = [*sinks, *([sink] if sink is not None else [])]
-        self.reset()
-        self.check_initial_state()
+        if reset or self._sizes is None:
+            self.reset()
+            self.check_initial_state()
         sizes = self._require_sizes()
         est, filt, ctrl, sets = self.estimator, self.safety_filter, self.controller, self.barrier_sets
         dt = dyn.dt
@@ -477,19 +482,29 @@ class ClosedLoop:
                     T.solve_time[row] = result.solve_time
                     rejected = est.rejected_increments
                     if fault is not None or rejected != last_rejected:
+                        # Rare path. A non-finite state shows here too: its data increment is
+                        # refused (plants also raise FaultError for a non-finite state themselves).
+                        state_ok = math.isfinite(q_next @ q_next + v_next @ v_next)
                         T.fault[row] = True
                         if first_fault is None:
-                            cause = str(fault) if fault is not None else "non-finite ICL data increment (Y, z): skipped by the estimator"
+                            if not state_ok:
+                                cause = f"non-finite measured state q={q_next.tolist()}, v={v_next.tolist()} after the step"
+                            elif fault is not None:
+                                cause = str(fault)
+                            else:
+                                cause = "non-finite ICL data increment (Y, z): skipped by the estimator"
                             first_fault = {"time": t, "step": c0 + i, "cause": cause}
                         last_rejected = rejected
+                        if not state_ok:
+                            T.steps = row + 1
+                            steps = c0 + i + 1
+                            raise FaultError(
+                                f"non-finite measured state q={q_next.tolist()}, v={v_next.tolist()} after step {steps - 1} "
+                                f"(t={t:.4f} s): the run cannot go on from it"
+                            )
                     row += 1
                     T.steps = row
                     steps = c0 + i + 1
-                    if not math.isfinite(q_next @ q_next + v_next @ v_next):
-                        raise FaultError(
-                            f"non-finite measured state q={q_next.tolist()}, v={v_next.tolist()} at t={steps * dt:.4f} s "
-                            f"(step {steps}): the run cannot go on from it"
-                        )
                     q, v = q_next, v_next
                     c6_ns = clock()
                     stages["nominal"] += c1_ns - c0_ns
