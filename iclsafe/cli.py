@@ -265,7 +265,7 @@ def _run(
             scenario = build(args, mode)
             try:
                 result = scenario.run(args.duration, rrd=recordings[mode], keep_trace=keep_trace, stop=stop)
-            except (IclSafeError, KeyboardInterrupt) as err:
+            except BaseException as err:  # keep the run so far, whatever stopped it (a bug still shows its traceback)
                 partial = getattr(err, "result", None)
                 if partial is not None:
                     keep(partial.summary)

@@ -325,3 +325,26 @@ def test_euler_plant_refuses_a_step_into_a_non_finite_state() -> None:
         plant.step(np.array([math.nan, 0.0]))
     np.testing.assert_array_equal(plant.state()[0], x0)  # not applied
     assert plant.time == 0.0
+
+
+def test_an_unexpected_error_mid_run_still_keeps_the_run_so_far(tmp_path: Path) -> None:
+    scenario = paper_example()
+    dyn = scenario.loop.dynamics
+    real = dyn.constraint_rows
+    calls = {"n": 0}
+
+    def rows(sets):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] == 102:  # 1 call checks the start, then one per step: step 100
+            raise RuntimeError("boom\n  second line")
+        return real(sets)
+
+    dyn.constraint_rows = rows  # type: ignore[method-assign]
+    rrd = tmp_path / "bug.rrd"
+    with pytest.raises(RuntimeError, match="boom") as err:
+        scenario.run(1.0, rrd=rrd)
+    s = err.value.result.summary  # type: ignore[attr-defined]
+    assert (s.status, s.stop_reason, s.steps) == ("stopped", "RuntimeError: boom second line", 100)
+    from iclsafe.recording import read_columns
+
+    assert read_columns(rrd, ["/barriers/max_h"])["index"].tolist() == list(range(100))
