@@ -35,6 +35,8 @@ file and leaves the target untouched.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -51,6 +53,21 @@ from .mujoco_geometry import MujocoGeometry
 
 if TYPE_CHECKING:
     from ..scenarios import Drawing, Scenario
+
+
+def _heap_trimmer():  # type: ignore[no-untyped-def]
+    """glibc's ``malloc_trim``, or ``None`` elsewhere."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        trim = libc.malloc_trim
+    except (OSError, AttributeError):
+        return None
+    trim.argtypes = [ctypes.c_size_t]
+    trim.restype = ctypes.c_int
+    return trim
+
+
+_MALLOC_TRIM = _heap_trimmer()
 
 _BOUNDARY_COLOR = (255, 140, 0)
 _PATH_COLOR = (60, 170, 60)
@@ -281,6 +298,11 @@ class RerunRecorder:
         scalars("/state/q", trace.q[sl])
         if trace.v.shape[1]:
             scalars("/state/v", trace.v[sl])
+        if _MALLOC_TRIM is not None:
+            # The columns are encoded and written by Rerun's threads; the heap they leave
+            # behind fragments, and the peak RSS of a long recorded run kept creeping up
+            # without this (one call per chunk, about a millisecond).
+            _MALLOC_TRIM(0)
 
     def _send_poses(self, trace: Trace, start: int, stop: int) -> None:
         """The moving bodies' poses at the global steps of rows ``[start, stop)`` that lie on the stride grid."""

@@ -44,7 +44,11 @@ from ..plants import Plant
 from .summary import SERIES_DT
 from .trace import Trace
 
-DEFAULT_CHUNK_STEPS = 5000
+DEFAULT_CHUNK_STEPS = 20_000
+"""Rows per chunk handed to the sinks. Each chunk becomes one Rerun chunk per entity, and
+the ``.rrd`` footer's manifest keeps ~1.4 kB per Rerun chunk in memory until the file is
+closed: 5000-step chunks made an hour-long recording grow the process by ~25 MB, 20000
+by ~6 MB. The buffer costs ~400 B per row (8 MB for the point mass)."""
 _STAGES = ("nominal", "barrier_rows", "qp", "plant", "icl", "trace", "recording")
 
 

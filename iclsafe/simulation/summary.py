@@ -12,7 +12,7 @@ import math
 import os
 import tempfile
 from array import array
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -315,7 +315,12 @@ class RunSummary:
             self.null_reasons.setdefault("max_barrier_series", "bins whose every h was non-finite are null")
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The fields as a dict for JSON; nested dicts are copies, the (long) lists are shared, not copied."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = dict(value) if isinstance(value, dict) else value
+        return out
 
     def late_peak(self, fraction: float = 1.0 / 3.0) -> float | None:
         """``L``: max of ``max_barrier_series`` over the last ``fraction`` of the run (``None`` if empty)."""
@@ -333,12 +338,19 @@ class RunSummary:
 
 
 def finite_or_none(data: Any) -> Any:
-    """``data`` with every NaN or infinite float (also inside dicts, lists, tuples) replaced by ``None``."""
+    """``data`` with every NaN or infinite float (also inside dicts, lists, tuples) replaced by ``None``.
+
+    Containers with nothing to replace are returned as they are (no copy: the 0.1 s series of
+    a long run is not duplicated).
+    """
     if isinstance(data, float):
         return data if math.isfinite(data) else None
     if isinstance(data, dict):
-        return {k: finite_or_none(v) for k, v in data.items()}
+        cleaned = {k: finite_or_none(v) for k, v in data.items()}
+        return data if all(cleaned[k] is v for k, v in data.items()) else cleaned
     if isinstance(data, (list, tuple)):
+        if all(type(v) is float and math.isfinite(v) for v in data) or not data:
+            return data
         return [finite_or_none(v) for v in data]
     return data
 
@@ -392,11 +404,12 @@ def write_json(data: Any, path: str | Path) -> None:
     """
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
-    text = json.dumps(finite_or_none(data), indent=2, allow_nan=False) + "\n"
+    data = finite_or_none(data)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=directory)
     try:
         with os.fdopen(fd, "w") as f:
-            f.write(text)
+            json.dump(data, f, indent=2, allow_nan=False)  # streamed: no copy of the text in memory
+            f.write("\n")
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
