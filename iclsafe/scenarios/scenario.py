@@ -49,8 +49,8 @@ class Drawing:
 
 
 KEEP_TRACE_AUTO_BYTES = 128 * 2**20
-"""``keep_trace=None`` keeps the whole trace when it needs at most this many bytes (128 MiB,
-about 5 minutes of the point mass at 1 kHz); longer runs are streamed."""
+"""``keep_trace=None`` keeps the whole trace when it needs at most this many bytes (128 MiB:
+about 7 minutes of the point mass at 1 kHz, 5 of the two-link arm); longer runs are streamed."""
 
 MEMORY_FRACTION = 0.75
 """A run is refused up front when its estimated memory exceeds this fraction of the
