@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..dynamics.regressor_form import RegressorModel
-from ..exceptions import ConfigurationError
+from ..exceptions import ConfigurationError, FaultError
 from .plant import Plant
 
 
@@ -52,6 +54,8 @@ class EulerPlant(Plant):
         x = np.asarray(q, dtype=float)
         if x.shape != (self.structure.n_states,):
             raise ConfigurationError(f"initial state must have shape ({self.structure.n_states},), got {x.shape}")
+        if not np.isfinite(x).all():
+            raise ConfigurationError(f"initial state must be finite, got {x.tolist()}")
         self._x = x.copy()
         self._k = 0
 
@@ -61,7 +65,13 @@ class EulerPlant(Plant):
     def step(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         applied = np.minimum(np.maximum(u, self._lo), self._hi)
         Y, g = self.structure.evaluate(self._x, self.time)
-        self._x = self._x + self.dt * (Y @ self._theta + g @ applied)
+        x = self._x + self.dt * (Y @ self._theta + g @ applied)
+        if not math.isfinite(x @ x):
+            raise FaultError(
+                f"non-finite state x={x.tolist()} after the step at t={self.time:.4f} s "
+                f"(from x={self._x.tolist()} with u={np.asarray(u).tolist()})"
+            )
+        self._x = x
         self._k += 1
         return applied
 

@@ -1,10 +1,35 @@
-"""The closed loop at the physics rate: measure, nominal, filter, apply, step, learn, record."""
+"""The closed loop at the physics rate: measure, nominal, filter, apply, step, learn, record.
+
+Lifecycle of :meth:`ClosedLoop.run`:
+
+- **restartable**: every run starts fresh. It puts the plant back to the loop's initial
+  state (the plant's state when the loop was built, or :meth:`ClosedLoop.set_initial_state`),
+  resets the estimator (``theta_hat_0``, ``vartheta_bar``, no data) and, if it has a
+  ``reset`` method, the safety filter; the clock starts at 0 and the controller is
+  prepared again. Two runs of one loop give the same trajectory.
+- **streamed**: rows go into a chunk buffer that is handed to the sinks (running
+  aggregates, the recording) every ``chunk_steps`` and reused, so memory does not grow
+  with the duration; ``keep_trace=True`` keeps every row instead.
+- **every stop is an outcome**: a stop request (see :class:`StopRequest` and
+  :func:`handle_signals`), a ``KeyboardInterrupt`` or an error ends the run at a step
+  boundary; the rows so far are handed to the sinks, which are closed (a recording is
+  then complete and verifiable), and :class:`LoopOutcome` says how it ended.
+- **faults**: a fault reported by the filter (``FilterResult.fault``, when the filter
+  has it) or a data increment the estimator refused marks the step in ``Trace.fault``
+  and the run goes on; a non-finite measured state stops it (``FaultError``, raised by
+  the plant's ``step``, or by the loop when the state's data increment was refused).
+"""
 
 from __future__ import annotations
 
+import math
+import signal
+import threading
 import time
-from collections.abc import Sequence
-from typing import Protocol
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -13,18 +38,157 @@ from ..barriers import BarrierSet
 from ..control import NominalController
 from ..dynamics import ConstraintRows, Dynamics
 from ..estimator import ICLEstimator, steps_in
-from ..exceptions import ConfigurationError, ModelError, UnsafeInitialStateError
+from ..exceptions import ConfigurationError, FaultError, IclSafeError, ModelError, UnsafeInitialStateError
 from ..filter import SafetyFilter
 from ..plants import Plant
+from .summary import SERIES_DT
 from .trace import Trace
+
+DEFAULT_CHUNK_STEPS = 20_000
+"""Rows per chunk handed to the sinks. Each chunk becomes one Rerun chunk per entity, and
+the ``.rrd`` footer's manifest keeps ~1.4 kB per Rerun chunk in memory until the file is
+closed: 5000-step chunks made an hour-long recording grow the process by ~25 MB, 20000
+by ~6 MB. The buffer costs ~400 B per row (8 MB for the point mass)."""
+_STAGES = ("nominal", "barrier_rows", "qp", "plant", "icl", "trace", "recording")
 
 
 class TraceSink(Protocol):
-    """Receives the rows of a trace in chunks while the loop runs (e.g. a Rerun recorder)."""
+    """Receives the rows of a trace in chunks while the loop runs (e.g. a Rerun recorder, the running aggregates).
+
+    ``write(trace, start, stop)`` gets rows ``[start, stop)`` of ``trace``; row ``i`` is
+    global step ``trace.first_step + i``, and successive calls cover successive steps.
+    ``close()`` is called once at the end of a run that ran at least one step; a sink may
+    also have ``abort()``, called instead when no step ran (a recorder then leaves an
+    existing file untouched).
+    """
 
     def write(self, trace: Trace, start: int, stop: int) -> None: ...
 
     def close(self) -> None: ...
+
+
+class InfeasibleHistory:
+    """The infeasible steps of a run, for a stop message that says the QP was infeasible first.
+
+    Args:
+        names: Barrier names, in row order.
+        dt: Physics step [s].
+    """
+
+    def __init__(self, names: Sequence[str], dt: float) -> None:
+        self.names = tuple(names)
+        self.dt = dt
+        self.count = 0
+        self.run_first = -1
+        self.run_last = -2
+        self.run_slack = np.zeros(len(self.names))
+
+    def note(self, step: int, slack: NDArray[np.float64]) -> None:
+        """Step ``step`` was infeasible, with this slack per row."""
+        self.count += 1
+        if step != self.run_last + 1:
+            self.run_first = step
+            self.run_slack[:] = 0.0
+        self.run_last = step
+        np.maximum(self.run_slack, slack, out=self.run_slack)
+
+    def prefix(self) -> str:
+        """"" if the QP was always feasible; else how many steps, the last run of them and its rows."""
+        if not self.count:
+            return ""
+        rows = [name for name, s in zip(self.names, self.run_slack) if s > 0.0]
+        return (
+            f"the safety QP was infeasible on {self.count} step(s), the last run of them from t={self.run_first * self.dt:.4f} s "
+            f"(step {self.run_first}) to t={self.run_last * self.dt:.4f} s, rows needing slack: {', '.join(rows) or 'none'}; then: "
+        )
+
+
+class StopRequest:
+    """A request to end a run at the next step boundary, e.g. from a signal handler.
+
+    Attributes:
+        reason: Why (``"SIGTERM"``, ...), or ``None`` while no stop is requested.
+        signal: The signal number that asked, if any.
+        finalising: Set by the loop while it flushes and closes its sinks (signals are
+            then only noted, so a second Ctrl-C cannot cut the recording short).
+    """
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+        self.signal: int | None = None
+        self.finalising = False
+
+    def request(self, reason: str, signum: int | None = None) -> None:
+        """Ask the run to stop (the first request wins)."""
+        if self.reason is None:
+            self.reason = reason
+            self.signal = signum
+
+    def clear(self) -> None:
+        self.reason = None
+        self.signal = None
+        self.finalising = False
+
+
+@contextmanager
+def handle_signals(stop: StopRequest, signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[StopRequest]:
+    """While active, SIGINT and SIGTERM ask ``stop`` to end the run at the next step instead of killing it.
+
+    A second signal while the run is still going raises ``KeyboardInterrupt`` (the loop
+    still finalises its sinks); while the loop finalises, signals are only noted. The
+    previous handlers are restored on exit. Outside the main thread this does nothing
+    (Python delivers signals to the main thread only).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def on_signal(signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        if stop.reason is not None and not stop.finalising:
+            raise KeyboardInterrupt(f"second stop request ({name})")
+        stop.request(name, signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in signums}
+    try:
+        yield stop
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+@dataclass
+class LoopOutcome:
+    """How one run of the loop went.
+
+    Attributes:
+        trace: Every row of the run if it was kept (``keep_trace=True``), else ``None``.
+        steps: Steps that ran (rows handed to the sinks).
+        requested_steps: Steps asked for.
+        wall_time_s: Wall time of the loop, sinks included [s].
+        status: ``"completed"``, ``"interrupted"`` (stop request or ``KeyboardInterrupt``)
+            or ``"stopped"`` (an exception; ``error`` holds it).
+        stop_reason: Why it ended early, or ``None``.
+        first_fault: ``{"time": s, "step": k, "cause": str}`` of the first fault, or ``None``.
+        error: The exception that ended the run (the caller re-raises it), or ``None``.
+        sink_errors: Sinks that failed, by type name, with their error message.
+        stage_seconds: Wall time by stage (see :class:`Trace`).
+    """
+
+    trace: Trace | None
+    steps: int
+    requested_steps: int
+    wall_time_s: float
+    status: str
+    stop_reason: str | None
+    first_fault: dict[str, Any] | None
+    error: BaseException | None = None
+    sink_errors: dict[str, str] = field(default_factory=dict)
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+
+
+class _StopRequested(Exception):
+    """Raised inside the loop when a :class:`StopRequest` is seen."""
 
 
 class ClosedLoop:
@@ -37,7 +201,7 @@ class ClosedLoop:
     3. barrier rows at ``x_k``; ``u_k`` from the safety QP with ``theta_hat_k, theta_UB_k``;
     4. apply ``u_k`` and step the plant;
     5. feed the step's data increment to the estimator (gives ``theta_hat_{k+1}``);
-    6. write row ``k`` of the trace; every ``chunk_steps`` hand the new rows to the sink.
+    6. write row ``k`` of the trace; every ``chunk_steps`` hand the new rows to the sinks.
 
     Args:
         plant: The simulated truth.
@@ -48,6 +212,8 @@ class ClosedLoop:
         safety_filter: The QP filter.
         nominal_theta: Parameters for the nominal controller; ``None`` uses the
             current estimate (the default). The filter never sees this.
+        initial_state: ``(q0, v0)`` every run starts from; ``None`` takes the plant's
+            state now.
     """
 
     def __init__(
@@ -59,6 +225,7 @@ class ClosedLoop:
         estimator: ICLEstimator,
         safety_filter: SafetyFilter,
         nominal_theta: ArrayLike | None = None,
+        initial_state: tuple[ArrayLike, ArrayLike] | None = None,
     ) -> None:
         if abs(plant.dt - dynamics.dt) > 1e-15 or abs(estimator.dt - dynamics.dt) > 1e-15:
             raise ConfigurationError(
@@ -75,19 +242,65 @@ class ClosedLoop:
         self.estimator = estimator
         self.safety_filter = safety_filter
         self.nominal_theta = None if nominal_theta is None else np.asarray(nominal_theta, dtype=float)
+        if self.nominal_theta is not None and (
+            self.nominal_theta.shape != (dynamics.n_theta,) or not np.isfinite(self.nominal_theta).all()
+        ):
+            raise ConfigurationError(
+                f"nominal_theta must be finite with shape ({dynamics.n_theta},), got {self.nominal_theta.tolist()}"
+            )
         self.row_builder = dynamics.bind(self.barrier_sets)
         self.barrier_names = self.row_builder.names
+        if initial_state is None:
+            self._initial = plant.state()
+        else:
+            self.set_initial_state(*initial_state)
+        self._sizes: dict[str, int] | None = None
 
-    def check_initial_state(self) -> None:
-        """Check the start: every ``h_i + margin <= 0`` and ``psi_i <= 0``, and every row reachable by the inputs.
+    # ------------------------------------------------------------- lifecycle
+    @property
+    def initial_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(q0, v0)`` every run starts from (copies)."""
+        return self._initial[0].copy(), self._initial[1].copy()
+
+    def set_initial_state(self, q: ArrayLike, v: ArrayLike | None = None) -> None:
+        """Start every later run from ``(q, v)`` (``v`` omitted: the current ``v0``'s shape, at rest).
 
         Raises:
+            ConfigurationError: Wrong shape or not finite (from the plant's ``reset``).
+        """
+        q_arr = np.asarray(q, dtype=float)
+        v_arr = np.zeros_like(self.plant.state()[1]) if v is None else np.asarray(v, dtype=float)
+        self.plant.reset(q_arr, v_arr)  # validates shape and finiteness
+        self._initial = (q_arr.copy(), v_arr.copy())
+
+    def reset(self) -> None:
+        """Back to the start: plant at the initial state (time 0), estimator and filter reset."""
+        q0, v0 = self._initial
+        self.plant.reset(q0.copy(), v0.copy())
+        self.estimator.reset()
+        reset_filter = getattr(self.safety_filter, "reset", None)
+        if callable(reset_filter):
+            reset_filter()
+
+    def check_initial_state(self) -> None:
+        """Check the start: finite, every ``h_i + margin <= 0`` and ``psi_i <= 0``, every row
+        reachable by the inputs, and a nominal controller that fits the model.
+
+        The plant must be at the initial state (:meth:`reset` puts it there; :meth:`run` does).
+
+        Raises:
+            ConfigurationError: The state, a barrier row or the nominal input there is not finite.
             UnsafeInitialStateError: The state is outside the safe set (names the barrier and value).
-            ModelError: A barrier's row has no input coefficient (an under-actuated direction).
+            ModelError: A barrier's row has no input coefficient (an under-actuated direction),
+                or the nominal controller does not fit the model (its shapes).
         """
         q, v = self.plant.state()
+        if not (np.isfinite(q).all() and np.isfinite(v).all()):
+            raise ConfigurationError(f"the initial state must be finite, got q={q.tolist()}, v={v.tolist()}")
         self.dynamics.update(q, v, self.plant.time)
         rows = self.initial_rows()
+        for label, values in (("h", rows.h), ("psi", rows.psi)):
+            self._require_finite_rows(label, values, q)
         margins = [s.margin for s in self.barrier_sets for _ in s.barriers]
         for name, h, psi, margin in zip(self.barrier_names, rows.h, rows.psi, margins):
             if h + margin > 0.0:
@@ -105,6 +318,8 @@ class ClosedLoop:
                     f"the initial state q={q.tolist()}, v={v.tolist()} moves out of the safe set too fast: "
                     f"barrier {name!r} has psi=hdot+lambda*h={psi:.6g} > 0 (start with psi_i <= 0, e.g. at rest)"
                 )
+        for label, values in (("a", rows.a), ("phi", rows.phi), ("c", rows.c)):
+            self._require_finite_rows(label, values, q)
         input_size = np.linalg.norm(rows.a, axis=1)
         for name, size in zip(self.barrier_names, input_size):
             if size <= 1e-12 + 1e-9 * float(input_size.max()):
@@ -114,23 +329,20 @@ class ClosedLoop:
                     "the filter could not keep it; actuate the joints it depends on, or start where its gradient "
                     "reaches an actuated direction"
                 )
+        reference_size = self._check_controller(q, v)
+        self._sizes = {
+            "nq": q.size, "nv": v.size, "n_points": rows.y.size, "n_reference": reference_size,
+            "m": self.dynamics.n_inputs, "d": rows.h.size, "p": self.dynamics.n_theta,
+        }
 
-    def _infeasible_before(self, trace: Trace, k: int, infeasible_now: bool, slack_now: NDArray[np.float64]) -> str:
-        """What the QP did before a stop at step ``k``: a prefix for the stop message ("" if it was always feasible)."""
-        flags = np.append(trace.infeasible[:k], infeasible_now)
-        if not flags.any():
-            return ""
-        last = int(np.flatnonzero(flags)[-1])
-        first = last
-        while first > 0 and flags[first - 1]:
-            first -= 1
-        slack = np.vstack([trace.slack[first:k], slack_now[None, :]]) if last == k else trace.slack[first : last + 1]
-        rows = [name for name, s in zip(self.barrier_names, slack.max(axis=0)) if s > 0.0]
-        dt = self.dynamics.dt
-        return (
-            f"the safety QP was infeasible on {int(flags.sum())} step(s), the last run of them from t={first * dt:.4f} s "
-            f"(step {first}) to t={last * dt:.4f} s, rows needing slack: {', '.join(rows) or 'none'}; then: "
-        )
+    def _require_finite_rows(self, label: str, values: NDArray[np.float64], q: NDArray[np.float64]) -> None:
+        bad = ~np.isfinite(np.asarray(values, dtype=float).reshape(len(self.barrier_names), -1)).all(axis=1)
+        if bad.any():
+            name = self.barrier_names[int(np.flatnonzero(bad)[0])]
+            raise ConfigurationError(
+                f"barrier {name!r} is not finite at the initial state q={q.tolist()} ({label} = "
+                f"{np.asarray(values)[int(np.flatnonzero(bad)[0])].tolist()}); check its definition"
+            )
 
     def initial_rows(self) -> ConstraintRows:
         """The rows at the current state for the input held at the clipped zero (barrier values, ``psi``, input coefficients)."""
@@ -139,29 +351,98 @@ class ClosedLoop:
         est = self.estimator
         return self.row_builder.rows(filt.context(est.theta_hat, est.theta_ub, hold, hold, hold))
 
-    def run(self, duration: float, *, sink: TraceSink | None = None, chunk_steps: int = 5000) -> tuple[Trace, float]:
-        """Run for ``duration`` seconds.
+    def _check_controller(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> int:
+        """One nominal step at the initial state; returns the reference's size."""
+        ctrl, dyn, m = self.controller, self.dynamics, self.dynamics.n_inputs
+        theta = self.estimator.theta_hat if self.nominal_theta is None else self.nominal_theta
+        where = f"the model (nq={q.size}, nv={v.size}, {m} inputs {list(dyn.input_names)})"
+        try:
+            ctrl.prepare(np.zeros(1))
+            u_nom, ref = ctrl.compute(dyn, 0.0, q, v, theta, 0)
+        except (ValueError, IndexError) as err:
+            raise ModelError(
+                f"the nominal controller {type(ctrl).__name__} does not fit {where}: {' '.join(str(err).split())}"
+            ) from None
+        u_nom, ref = np.asarray(u_nom), np.asarray(ref)
+        if u_nom.shape != (m,):
+            raise ModelError(f"the nominal controller {type(ctrl).__name__} gives an input of shape {u_nom.shape} for {where}")
+        if ref.ndim != 1:
+            raise ModelError(f"the nominal controller {type(ctrl).__name__} gives a reference of shape {ref.shape}; expected a vector")
+        if not (np.isfinite(u_nom).all() and np.isfinite(ref).all()):
+            raise ConfigurationError(
+                f"the nominal controller gives a non-finite input {u_nom.tolist()} (reference {ref.tolist()}) at the initial state"
+            )
+        return int(ref.size)
+
+    # ------------------------------------------------------------ estimates
+    def memory_estimate(self, steps: int, *, keep_trace: bool, chunk_steps: int = DEFAULT_CHUNK_STEPS) -> int:
+        """Bytes the run's per-step data will need: the trace (whole, or one chunk), the
+        reference table of a chunk, and the 0.1 s series (array, list and JSON text).
+
+        Needs :meth:`check_initial_state` first (it measures the row sizes).
+        """
+        sizes = self._require_sizes()
+        held = steps if keep_trace else min(steps, chunk_steps)
+        table = min(steps, chunk_steps) * 8 * (1 + 3 * max(sizes["n_reference"], sizes["nq"]))
+        per_bin = max(int(round(SERIES_DT / self.dynamics.dt)), 1)
+        bins = -(-steps // per_bin)
+        return held * Trace.row_bytes(**sizes) + table + bins * 64
+
+    def _require_sizes(self) -> dict[str, int]:
+        if self._sizes is None:
+            self.reset()
+            self.check_initial_state()
+        assert self._sizes is not None
+        return self._sizes
+
+    # ------------------------------------------------------------------ run
+    def run(
+        self,
+        duration: float,
+        *,
+        sinks: Sequence[TraceSink] = (),
+        keep_trace: bool = False,
+        chunk_steps: int = DEFAULT_CHUNK_STEPS,
+        stop: StopRequest | None = None,
+        sink: TraceSink | None = None,
+        reset: bool = True,
+    ) -> LoopOutcome:
+        """Run for ``duration`` seconds from a fresh start (see the module docstring).
+
+        Args:
+            duration: Simulated time [s], a whole number of steps (Python or NumPy real, not bool).
+            sinks: Receive the rows chunk by chunk, in this order (put the aggregates first).
+            keep_trace: Keep every row (``LoopOutcome.trace``); otherwise only one chunk is held.
+            chunk_steps: Rows per chunk.
+            stop: Checked before every step; once it has a reason the run ends as "interrupted".
+            sink: One more sink (kept for callers of the earlier signature).
+            reset: Reset and check the start first (the default). ``False`` is for a caller
+                that has just called :meth:`reset` and :meth:`check_initial_state` itself.
 
         Returns:
-            The trace and the loop's wall time [s] (``Trace.stage_seconds`` splits it by
-            stage). If the run stops early with an exception, the rows written so far
-            are still handed to ``sink`` (and the sink closed) before it propagates.
+            How the run went. It does not raise for what happens after the first step: an
+            exception there ends the run, is in ``LoopOutcome.error`` and is the caller's
+            to re-raise; the sinks have been handed every row and closed before.
+
+        Raises:
+            ConfigurationError, UnsafeInitialStateError, ModelError: Before the first step
+                (bad duration, bad start, a controller that does not fit); no sink is touched.
         """
         dyn, plant = self.dynamics, self.plant
         n = steps_in(duration, dyn.dt, "duration")
-        self.check_initial_state()
+        if not (isinstance(chunk_steps, (int, np.integer)) and not isinstance(chunk_steps, bool) and chunk_steps >= 1):
+            raise ConfigurationError(f"chunk_steps must be an integer >= 1, got {chunk_steps!r}")
+        chunk_steps = int(chunk_steps)
+        all_sinks = [*sinks, *([sink] if sink is not None else [])]
+        if reset or self._sizes is None:
+            self.reset()
+            self.check_initial_state()
+        sizes = self._require_sizes()
         est, filt, ctrl, builder = self.estimator, self.safety_filter, self.controller, self.row_builder
         dt = dyn.dt
-        times = np.arange(n) * dt
-        ctrl.prepare(times)
-        q, v = plant.state()
-        dyn.update(q, v, 0.0)
-        rows0 = self.initial_rows()
-        filt.reset()
-        ref0 = ctrl.compute(dyn, 0.0, q, v, est.theta_hat, 0)[1]
+        history = InfeasibleHistory(self.barrier_names, dt)
         trace = Trace.allocate(
-            n, nq=q.size, nv=v.size, n_points=rows0.y.size, n_reference=ref0.size, m=dyn.n_inputs,
-            d=rows0.h.size, p=dyn.n_theta,
+            n if keep_trace else min(n, chunk_steps), **sizes,
             names={
                 "barriers": self.barrier_names,
                 "theta": tuple(dyn.theta_names),
@@ -169,74 +450,164 @@ class ClosedLoop:
                 "q": tuple(dyn.configuration_names()),
             },
         )
-        trace.time[:] = times
         fixed_theta = self.nominal_theta
         T = trace
         clock = time.perf_counter_ns
-        stages = dict.fromkeys(("nominal", "barrier_rows", "qp", "plant", "icl", "trace", "recording"), 0)
-        flushed = 0
+        stages = dict.fromkeys(_STAGES, 0)
+        q, v = plant.state()
+        steps = 0  # global: steps whose row is written
+        done = [0] * len(all_sinks)  # global: steps handed to each sink
+        broken: dict[int, str] = {}
+        status, reason, error = "completed", None, None
+        first_fault: dict[str, Any] | None = None
+        last_rejected = est.rejected_increments
+        stop_request = stop if stop is not None else StopRequest()
+
+        def deliver(upto: int, *, finish: bool = False) -> BaseException | None:
+            """Hand each working sink its rows up to global step ``upto`` (and close it if ``finish``).
+
+            A sink that fails is marked broken and gets nothing more; the first failure is returned.
+            """
+            failure: BaseException | None = None
+            for i, s in enumerate(all_sinks):
+                if i in broken:
+                    continue
+                try:
+                    if upto > done[i]:
+                        s.write(T, done[i] - T.first_step, upto - T.first_step)
+                        done[i] = upto
+                    if finish:
+                        abort = getattr(s, "abort", None) if upto == 0 else None
+                        (abort if callable(abort) else s.close)()
+                except Exception as err:  # noqa: BLE001 - reported in the outcome
+                    broken[i] = f"{type(err).__name__}: {' '.join(str(err).split())}"
+                    failure = failure or err
+            return failure
+
         start = time.perf_counter()
         try:
-            for k, t in enumerate(times.tolist()):
-                c0 = clock()
-                dyn.update(q, v, t)
-                theta_hat = est.theta_hat
-                theta_ub = est.theta_ub
-                lambda_min = est.lambda_min
-                u_nom, ref = ctrl.compute(dyn, t, q, v, theta_hat if fixed_theta is None else fixed_theta, k)
-                c1 = clock()
-                c2 = clock()
-                result = filt(builder, u_nom, theta_hat, theta_ub)
-                rows = result.rows
-                c3 = clock()
-                try:
-                    u = plant.step(result.u)
-                except ModelError as err:
-                    raise ModelError(self._infeasible_before(T, k, result.infeasible, result.slack) + str(err)) from None
-                q_next, v_next = plant.state()
-                c4 = clock()
-                Y, z = dyn.icl_increment(u, q_next, v_next)
-                est.update(Y, z)
-                c5 = clock()
-                T.q[k] = q
-                T.v[k] = v
-                T.points[k] = rows.y
-                T.reference[k] = ref
-                T.u_nom[k] = u_nom
-                T.u[k] = u
-                T.h[k] = rows.h
-                T.psi[k] = rows.psi
-                T.theta_con[k] = result.theta_con
-                T.slack[k] = result.slack
-                T.theta_hat[k] = theta_hat
-                T.theta_ub[k] = theta_ub
-                T.lambda_min[k] = lambda_min
-                T.active[k] = result.active
-                T.infeasible[k] = result.infeasible
-                T.solve_time[k] = result.solve_time
-                T.steps = k + 1
-                q, v = q_next, v_next
-                c6 = clock()
-                stages["nominal"] += c1 - c0
-                stages["barrier_rows"] += c2 - c1
-                stages["qp"] += c3 - c2
-                stages["plant"] += c4 - c3
-                stages["icl"] += c5 - c4
-                stages["trace"] += c6 - c5
-                if sink is not None and k + 1 - flushed >= chunk_steps:
-                    sink.write(T, flushed, k + 1)
-                    flushed = k + 1
-                    stages["recording"] += clock() - c6
+            for c0 in range(0, n, chunk_steps):
+                c1 = min(n, c0 + chunk_steps)
+                base = c0 if keep_trace else 0
+                if not keep_trace:
+                    T.first_step, T.steps = c0, 0
+                times = np.arange(c0, c1) * dt
+                T.time[base : base + c1 - c0] = times
+                T.fault[base : base + c1 - c0] = False
+                ctrl.prepare(times)
+                row = base
+                for i, t in enumerate(times.tolist()):
+                    if stop_request.reason is not None:
+                        raise _StopRequested
+                    c0_ns = clock()
+                    dyn.update(q, v, t)
+                    theta_hat = est.theta_hat
+                    theta_ub = est.theta_ub
+                    lambda_min = est.lambda_min
+                    u_nom, ref = ctrl.compute(dyn, t, q, v, theta_hat if fixed_theta is None else fixed_theta, i)
+                    c1_ns = clock()
+                    c2_ns = clock()
+                    result = filt(builder, u_nom, theta_hat, theta_ub)
+                    rows = result.rows
+                    fault = result.fault
+                    c3_ns = clock()
+                    if result.infeasible:
+                        history.note(c0 + i, result.slack)
+                    try:
+                        u = plant.step(result.u)
+                    except ModelError as err:
+                        raise ModelError(history.prefix() + str(err)) from None
+                    q_next, v_next = plant.state()
+                    c4_ns = clock()
+                    Y, z = dyn.icl_increment(u, q_next, v_next)
+                    est.update(Y, z)
+                    c5_ns = clock()
+                    T.q[row] = q
+                    T.v[row] = v
+                    T.points[row] = rows.y
+                    T.reference[row] = ref
+                    T.u_nom[row] = u_nom
+                    T.u[row] = u
+                    T.h[row] = rows.h
+                    T.psi[row] = rows.psi
+                    T.theta_con[row] = result.theta_con
+                    T.slack[row] = result.slack
+                    T.theta_hat[row] = theta_hat
+                    T.theta_ub[row] = theta_ub
+                    T.lambda_min[row] = lambda_min
+                    T.active[row] = result.active
+                    T.infeasible[row] = result.infeasible
+                    T.solve_time[row] = result.solve_time
+                    rejected = est.rejected_increments
+                    if fault is not None or rejected != last_rejected:
+                        # Rare path. A non-finite state shows here too: its data increment is
+                        # refused (plants also raise FaultError for a non-finite state themselves).
+                        state_ok = math.isfinite(q_next @ q_next + v_next @ v_next)
+                        T.fault[row] = True
+                        if first_fault is None:
+                            if not state_ok:
+                                cause = f"non-finite measured state q={q_next.tolist()}, v={v_next.tolist()} after the step"
+                            elif fault is not None:
+                                cause = str(fault)
+                            else:
+                                cause = "non-finite ICL data increment (Y, z): skipped by the estimator"
+                            first_fault = {"time": t, "step": c0 + i, "cause": cause}
+                        last_rejected = rejected
+                        if not state_ok:
+                            T.steps = row + 1
+                            steps = c0 + i + 1
+                            raise FaultError(
+                                f"non-finite measured state q={q_next.tolist()}, v={v_next.tolist()} after step {steps - 1} "
+                                f"(t={t:.4f} s): the run cannot go on from it"
+                            )
+                    row += 1
+                    T.steps = row
+                    steps = c0 + i + 1
+                    q, v = q_next, v_next
+                    c6_ns = clock()
+                    stages["nominal"] += c1_ns - c0_ns
+                    stages["barrier_rows"] += c2_ns - c1_ns
+                    stages["qp"] += c3_ns - c2_ns
+                    stages["plant"] += c4_ns - c3_ns
+                    stages["icl"] += c5_ns - c4_ns
+                    stages["trace"] += c6_ns - c5_ns
+                c7_ns = clock()
+                failure = deliver(steps)
+                stages["recording"] += clock() - c7_ns
+                if failure is not None:
+                    raise failure
+        except _StopRequested:
+            status, reason = "interrupted", stop_request.reason
+        except KeyboardInterrupt as err:
+            status, reason, error = "interrupted", f"KeyboardInterrupt{f' ({err})' if str(err) else ''}", err
+        except IclSafeError as err:
+            status, reason, error = "stopped", " ".join(str(err).split()), err
+            if isinstance(err, FaultError) and first_fault is None:
+                first_fault = {"time": steps * dt, "step": steps, "cause": reason}
+        except Exception as err:  # a bug or an unexpected numerical error: keep what ran, then re-raise
+            status, reason, error = "stopped", f"{type(err).__name__}: {' '.join(str(err).split())}", err
         finally:
-            wall = time.perf_counter() - start
-            if sink is not None:
-                try:
-                    c7 = clock()
-                    if trace.steps > flushed:
-                        sink.write(trace, flushed, trace.steps)
-                    sink.close()
-                    stages["recording"] += clock() - c7
-                finally:
-                    wall = time.perf_counter() - start
-            trace.stage_seconds = {name: ns * 1e-9 for name, ns in stages.items()}
-        return trace, wall
+            stop_request.finalising = True
+            try:
+                c7_ns = clock()
+                failure = deliver(steps, finish=True)
+                if failure is not None and error is None:
+                    status, reason, error = "stopped", f"{type(failure).__name__}: {' '.join(str(failure).split())}", failure
+                stages["recording"] += clock() - c7_ns
+            finally:
+                stop_request.finalising = False
+        wall = time.perf_counter() - start
+        stage_seconds = {name: ns * 1e-9 for name, ns in stages.items()}
+        trace.stage_seconds = stage_seconds
+        return LoopOutcome(
+            trace=trace if keep_trace else None,
+            steps=steps,
+            requested_steps=n,
+            wall_time_s=wall,
+            status=status,
+            stop_reason=reason,
+            first_fault=first_fault,
+            error=error,
+            sink_errors={type(all_sinks[i]).__name__: msg for i, msg in broken.items()},
+            stage_seconds=stage_seconds,
+        )
