@@ -17,7 +17,7 @@ SUMMARY_KEYS = {
     "bound_violation_steps": int, "infeasible_steps": int, "filter_active_fraction": float,
     "wall_time_s": float, "us_per_step": float, "recording": (str, type(None)),
     "status": str, "stop_reason": type(None), "stopped_at": type(None), "requested_duration": float,
-    "lambda_min_final": float, "fault_steps": int, "first_fault": type(None), "rejected_increments": int,
+    "lambda_min_final": float, "lambda_min_series": dict, "fault_steps": int, "first_fault": type(None), "rejected_increments": int,
     "null_reasons": dict,
 }
 
@@ -31,6 +31,9 @@ def check_summary_shape(summary: dict) -> None:
     n_bins = round(summary["duration"] / 0.1)
     assert len(summary["max_barrier_series"]["values"]) == n_bins
     assert max(summary["max_barrier_series"]["values"]) == summary["max_barrier"]
+    lam = summary["lambda_min_series"]
+    assert lam["dt"] == 0.1 and len(lam["values"]) == n_bins
+    assert lam["values"] == sorted(lam["values"]) and 0.0 < lam["values"][-1] <= summary["lambda_min_final"]  # (the final is one update later)
 
 
 def test_demo_end_to_end(tmp_path: Path) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -77,10 +78,16 @@ class QpsolversBackend(QPBackend):
             )
         self._qpsolvers = qpsolvers
         self.name = solver
+        self.show_warnings = False
 
     def solve(self, P, q, G, h, lb, ub):  # type: ignore[no-untyped-def]
         problem = self._qpsolvers.Problem(P, q, G, h, lb=lb, ub=ub)
-        solution = self._qpsolvers.solve_problem(problem, solver=self.name)
+        with warnings.catch_warnings():
+            # Solver chatter (accuracy notes, deprecations) is not the filter's output: the
+            # result is checked against the rows instead. Set warnings to "error" to see it.
+            if not self.show_warnings:
+                warnings.simplefilter("ignore")
+            solution = self._qpsolvers.solve_problem(problem, solver=self.name, verbose=False)
         if solution.found and solution.x is not None:
             return np.asarray(solution.x, dtype=float), "solved"
         return None, "not_found"

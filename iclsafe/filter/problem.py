@@ -37,6 +37,7 @@ class SafetyProblem:
         scale: ``||a_i||`` of each row (1 for rows without input coefficients), shape ``(d,)``.
         unreachable: Rows violated whatever the input, shape ``(d,)`` bool.
         rows: The rows the problem was built from.
+        names: The rows' barrier names (for messages; may be empty).
     """
 
     P: NDArray[np.float64]
@@ -50,6 +51,7 @@ class SafetyProblem:
     scale: NDArray[np.float64]
     unreachable: NDArray[np.bool_]
     rows: ConstraintRows
+    names: tuple[str, ...] = ()
 
     def row_violation(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         """How far ``u`` is beyond each row, in the rows' own units: ``max(a_i^T u + theta_con_i + c_i, 0)``, shape ``(d,)``."""

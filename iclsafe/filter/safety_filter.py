@@ -42,6 +42,7 @@ finite ones (or, if none is finite, the previous input); the step's ``fault`` sa
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from itertools import product
 
 import numpy as np
@@ -150,6 +151,20 @@ class SafetyFilter:
         self._rho: NDArray[np.float64] | None = None
 
     # ----------------------------------------------------------------- bounds
+    def estimate_fault(self, theta_hat: NDArray[np.float64], theta_ub: float) -> str | None:
+        """Why ``(theta_hat, theta_UB)`` cannot be used this step (non-finite, wrong shape, negative certificate), or ``None``.
+
+        Only ``icl`` uses them; on a fault it falls back to the robust bound for the step.
+        """
+        if self.mode is not Mode.ICL:
+            return None
+        theta_hat = np.asarray(theta_hat, dtype=float)
+        if theta_hat.shape != (self.parameter_set.dim,) or not np.all(np.isfinite(theta_hat)):
+            return f"non-finite or mis-shaped estimate theta_hat={np.asarray(theta_hat).tolist()}: robust bound used"
+        if not (np.isfinite(theta_ub) and theta_ub >= 0.0):
+            return f"invalid certificate theta_UB={theta_ub!r} (need finite and >= 0): robust bound used"
+        return None
+
     def bound(
         self,
         phi: NDArray[np.float64],
@@ -157,14 +172,17 @@ class SafetyFilter:
         theta_ub: float,
         transported: TransportedSet | None = None,
     ) -> NDArray[np.float64]:
-        """``theta_con`` for each row, per the filter's mode (and ``icl_bound``); shape ``(d,)``."""
-        if self.mode is Mode.ICL:
+        """``theta_con`` for each row, per the filter's mode (and ``icl_bound``); shape ``(d,)``.
+
+        With an unusable estimate or certificate (:meth:`estimate_fault`) ``icl`` gives the robust bound.
+        """
+        if self.mode is Mode.ORACLE:
+            return oracle_bound(phi, self.theta_true)  # type: ignore[arg-type]
+        if self.mode is Mode.ICL and self.estimate_fault(theta_hat, theta_ub) is None:
             if transported is not None and self.icl_bound == "transported":
                 return transported_bound(phi, self.parameter_set, theta_hat, theta_ub, transported)
             return icl_bound(phi, self.parameter_set, theta_hat, theta_ub)
-        if self.mode is Mode.ROBUST:
-            return robust_bound(phi, self.parameter_set)
-        return oracle_bound(phi, self.theta_true)  # type: ignore[arg-type]
+        return robust_bound(phi, self.parameter_set)
 
     def context(
         self,
@@ -177,7 +195,7 @@ class SafetyFilter:
     ) -> BoundContext:
         """What the rows may assume this step: the parameters the mode allows, the inputs ``[u_lower, u_upper]``."""
         mode = self.mode
-        if mode is Mode.ICL and not (np.all(np.isfinite(theta_hat)) and np.isfinite(theta_ub) and theta_ub >= 0):
+        if self.estimate_fault(theta_hat, theta_ub) is not None:
             mode, transported = Mode.ROBUST, None
         ref, deviation, deviation_norm, lower = parameter_context(mode, self.parameter_set, theta_hat, theta_ub, self.theta_true)
         if mode is Mode.ICL and transported is not None and self.icl_bound == "transported":
@@ -204,8 +222,22 @@ class SafetyFilter:
         u_lower: NDArray[np.float64] | None = None,
         u_upper: NDArray[np.float64] | None = None,
         transported: TransportedSet | None = None,
+        names: tuple[str, ...] = (),
     ) -> SafetyProblem:
-        """The scaled QP of eq. 20 for these rows and this nominal input (inputs in ``[u_lower, u_upper]``, default the actuator box)."""
+        """The scaled QP of eq. 20 for these rows and this nominal input (inputs in ``[u_lower, u_upper]``, default the actuator box).
+
+        ``names``: the rows' barrier names, for messages.
+
+        Raises:
+            ConfigurationError: The rows' shapes do not fit the filter (``a`` ``(d, m)``, ``phi`` ``(d, p)``, ``c`` ``(d,)``).
+        """
+        m, p = self.u_lower.size, self.parameter_set.dim
+        d = np.shape(rows.c)[0] if np.ndim(rows.c) == 1 else -1
+        if np.shape(rows.a) != (d, m) or np.shape(rows.phi) != (d, p):
+            raise ConfigurationError(
+                f"rows must have a of shape (d, {m}), phi of shape (d, {p}) and c of shape (d,), got "
+                f"{np.shape(rows.a)}, {np.shape(rows.phi)} and {np.shape(rows.c)}"
+            )
         theta_con = self.bound(rows.phi, theta_hat, theta_ub, transported)
         if not np.all(np.isfinite(theta_con)):
             theta_con = np.where(np.isfinite(theta_con), theta_con, robust_bound(rows.phi, self.parameter_set))
@@ -220,7 +252,7 @@ class SafetyFilter:
             P=self._P, q=-np.asarray(u_nom, dtype=float), G=G, h=h,
             lb=self.u_lower if u_lower is None else u_lower, ub=self.u_upper if u_upper is None else u_upper,
             u_nom=np.asarray(u_nom, dtype=float), theta_con=theta_con, scale=safe_scale,
-            unreachable=unreachable, rows=rows,
+            unreachable=unreachable, rows=rows, names=tuple(names),
         )
 
     # ----------------------------------------------------------------- solve
@@ -234,14 +266,22 @@ class SafetyFilter:
         P, q, G, h, lb, ub = problem.P, problem.q, problem.G, problem.h, problem.lb, problem.ub
         u_nom = problem.u_nom
         fault = None
+        if not np.all(np.isfinite(u_nom)):
+            # A non-finite nominal input is a fault: aim for the previous input (or the box centre) instead.
+            fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
+            u_nom = self._hold(np.where(np.isfinite(lb) & np.isfinite(ub), 0.5 * (lb + ub), np.clip(0.0, lb, ub)), lb, ub)
+            q = -u_nom
         finite = np.isfinite(G).all(axis=1) & np.isfinite(h)
-        if not finite.all():
-            fault = f"non-finite rows {np.flatnonzero(~finite).tolist()}"
+        rows_ok = bool(finite.all())
+        if not rows_ok:
+            bad = np.flatnonzero(~finite).tolist()
+            labels = [problem.names[i] for i in bad] if len(problem.names) == h.size else bad
+            fault = f"non-finite rows {labels}: least-violation input of the finite ones"
         candidate = np.minimum(np.maximum(u_nom, lb), ub)
-        if fault is None and not problem.unreachable.any() and (G @ candidate <= h).all():
-            x: NDArray[np.float64] | None = candidate
-            status = "nominal"
-        elif fault is None:
+        x: NDArray[np.float64] | None
+        if rows_ok and not problem.unreachable.any() and (G @ candidate <= h).all():
+            x, status = candidate, "nominal"
+        elif rows_ok:
             x, status = self._backend.solve(P, q, G, h, lb, ub)
             if x is not None and (not np.all(np.isfinite(x)) or float(np.max(G @ x - h, initial=0.0)) > _FEASIBLE):
                 x, status = None, "inaccurate"
@@ -249,17 +289,17 @@ class SafetyFilter:
                 status = "relaxed"  # the reachable rows hold; the others cannot, whatever u
         else:
             x, status = None, "fault"
-        infeasible = x is None or status == "relaxed"
+        infeasible = x is None or status == "relaxed" or not rows_ok
         if x is None:
-            if self.on_infeasible == "raise" and fault is None:
+            if self.on_infeasible == "raise" and rows_ok:
                 raise NoSolutionFound(
                     problem,
                     status,
                     f"the safety QP has no solution (solver {self._backend.name}: {status}); "
                     f"scaled rows G u <= h with G={G.tolist()}, h={h.tolist()} and bounds [{lb.tolist()}, {ub.tolist()}]",
                 )
-            if fault is None:
-                x, status = self._solve_relaxed(problem)
+            if rows_ok:
+                x, status = self._solve_relaxed(problem, q)
             else:
                 x = least_violation_input(G[finite], h[finite], lb, ub, candidate) if finite.any() else self._hold(candidate, lb, ub)
                 status = "fallback"
@@ -278,11 +318,11 @@ class SafetyFilter:
         base = candidate if self._u_prev is None else self._u_prev
         return np.minimum(np.maximum(base, lb), ub)
 
-    def _solve_relaxed(self, problem: SafetyProblem) -> tuple[NDArray[np.float64], str]:
+    def _solve_relaxed(self, problem: SafetyProblem, q_nominal: NDArray[np.float64]) -> tuple[NDArray[np.float64], str]:
         m, d = problem.q.size, problem.h.size
         rho = self.slack_penalty
         P = np.diag(np.concatenate([np.ones(m), np.full(d, rho)]))
-        q = np.concatenate([problem.q, np.full(d, rho)])
+        q = np.concatenate([q_nominal, np.full(d, rho)])
         G = np.hstack([problem.G, -np.eye(d)])
         lb = np.concatenate([problem.lb, np.zeros(d)])
         ub = np.concatenate([problem.ub, np.full(d, np.inf)])
@@ -292,7 +332,7 @@ class SafetyFilter:
         if x is not None and np.all(np.isfinite(x)):
             return x[:m], "relaxed"
         # The relaxed QP is always feasible (any u in the box with enough slack): the solver failed.
-        start = np.minimum(np.maximum(problem.u_nom, problem.lb), problem.ub)
+        start = np.minimum(np.maximum(-q_nominal, problem.lb), problem.ub)
         return least_violation_input(problem.G, problem.h, problem.lb, problem.ub, start), "fallback"
 
     # ------------------------------------------------------------ one step
@@ -311,8 +351,14 @@ class SafetyFilter:
         :class:`~iclsafe.dynamics.ConstraintRows`: ``solve(build(rows, ...))`` on the actuator box.
         """
         u_nom = np.asarray(u_nom, dtype=float)
+        if u_nom.shape != self.u_lower.shape:
+            raise ConfigurationError(f"u_nom must have shape {self.u_lower.shape}, got {u_nom.shape}")
+        estimate_fault = self.estimate_fault(theta_hat, theta_ub)
+        if estimate_fault is not None:
+            transported = None
         if isinstance(rows, ConstraintRows):
-            return self.solve(self.build(rows, u_nom, theta_hat, theta_ub, transported=transported))
+            result = self.solve(self.build(rows, u_nom, theta_hat, theta_ub, transported=transported))
+            return result if estimate_fault is None or result.fault else replace(result, fault=estimate_fault)
         builder = rows
         lo, hi = self.u_lower, self.u_upper
         center = np.minimum(np.maximum(u_nom, lo), hi) if self._u_prev is None else self._u_prev
@@ -323,7 +369,9 @@ class SafetyFilter:
         for attempt in range(self.trust_expansions + 1):
             lb, ub = np.maximum(lo, center - rho), np.minimum(hi, center + rho)
             context = self.context(theta_hat, theta_ub, lb, ub, center, transported)
-            problem = self.build(builder.rows(context), u_nom, theta_hat, theta_ub, u_lower=lb, u_upper=ub, transported=transported)
+            problem = self.build(
+                builder.rows(context), u_nom, theta_hat, theta_ub, u_lower=lb, u_upper=ub, transported=transported, names=builder.names
+            )
             result = self.solve(problem, trust_radius=rho)
             # A feasible answer replaces the previous one (a wider region: less rate-limited);
             # among infeasible ones keep the least violating. Once feasible, an infeasible
@@ -341,7 +389,7 @@ class SafetyFilter:
         assert best is not None
         self._rho = np.maximum(floor, 2.0 * np.abs(best.u - center))
         self._u_prev = best.u.copy()
-        return best
+        return best if estimate_fault is None or best.fault else replace(best, fault=estimate_fault)
 
 
 def least_violation_input(

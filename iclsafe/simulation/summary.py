@@ -27,6 +27,44 @@ STATUSES = ("completed", "interrupted", "stopped")
 NO_STEPS = "no step ran"
 
 
+class BinnedMax:
+    """The max of a per-step series over bins of ``per_bin`` steps, fed chunk by chunk (8 bytes per bin).
+
+    Args:
+        per_bin: Steps per bin.
+    """
+
+    def __init__(self, per_bin: int) -> None:
+        self.per_bin = per_bin
+        self._bins = array("d")
+        self._open = math.nan  # max of the bin the last chunk ended in (NaN: none open)
+
+    def add(self, first: int, values: NDArray[np.float64]) -> None:
+        """Values of steps ``first, first + 1, ...``; they must follow the steps seen so far."""
+        per_bin, i = self.per_bin, 0
+        offset = first % per_bin
+        if offset:  # finish the bin the previous chunk left open
+            i = min(per_bin - offset, values.size)
+            self._open = float(np.fmax(self._open, np.fmax.reduce(values[:i])))
+            if offset + i < per_bin:
+                return
+            self._bins.append(self._open)
+            self._open = math.nan
+        whole = (values.size - i) // per_bin
+        if whole:
+            self._bins.frombytes(np.fmax.reduce(values[i : i + whole * per_bin].reshape(whole, per_bin), axis=1).tobytes())
+        rest = values[i + whole * per_bin :]
+        if rest.size:
+            self._open = float(np.fmax.reduce(rest))
+
+    def values(self) -> list[float]:
+        """The bins so far (the last one partial if the steps end inside it)."""
+        out = self._bins.tolist()
+        if not math.isnan(self._open):
+            out.append(self._open)
+        return out
+
+
 class RunAggregates:
     """Running reductions of a trace, fed chunk by chunk (a :class:`~iclsafe.simulation.TraceSink`).
 
@@ -61,8 +99,8 @@ class RunAggregates:
         self.fault_steps = 0
         self.theta_hat_initial: NDArray[np.float64] | None = None
         self.theta_error_initial: float | None = None
-        self._bins = array("d")  # 8 bytes per 0.1 s
-        self._open_bin = math.nan  # max of the bin the last chunk ended in (NaN: none open)
+        self._barrier_bins = BinnedMax(self.per_bin)
+        self._lambda_bins = BinnedMax(self.per_bin)
 
     def write(self, trace: Trace, start: int, stop: int) -> None:
         """Reduce rows ``[start, stop)`` of ``trace``; they must follow the rows seen so far."""
@@ -86,34 +124,22 @@ class RunAggregates:
         if trace.fault.shape[0]:
             self.fault_steps += int(np.count_nonzero(trace.fault[sl]))
         self._add_to_series(first, hmax)
+        self._lambda_bins.add(first, trace.lambda_min[sl])
         self.steps += stop - start
 
     def close(self) -> None:
         """Nothing to release (part of the sink protocol)."""
 
     def _add_to_series(self, first: int, hmax: NDArray[np.float64]) -> None:
-        per_bin, i = self.per_bin, 0
-        offset = first % per_bin
-        if offset:  # finish the bin the previous chunk left open
-            i = min(per_bin - offset, hmax.size)
-            self._open_bin = float(np.fmax(self._open_bin, np.fmax.reduce(hmax[:i])))
-            if offset + i < per_bin:
-                return
-            self._bins.append(self._open_bin)
-            self._open_bin = math.nan
-        whole = (hmax.size - i) // per_bin
-        if whole:
-            self._bins.frombytes(np.fmax.reduce(hmax[i : i + whole * per_bin].reshape(whole, per_bin), axis=1).tobytes())
-        rest = hmax[i + whole * per_bin :]
-        if rest.size:
-            self._open_bin = float(np.fmax.reduce(rest))
+        self._barrier_bins.add(first, hmax)
 
     def series(self) -> list[float]:
         """``max_i h_i`` over each 0.1 s bin so far (the last one partial if the rows end inside it)."""
-        values = self._bins.tolist()
-        if not math.isnan(self._open_bin):
-            values.append(self._open_bin)
-        return values
+        return self._barrier_bins.values()
+
+    def lambda_series(self) -> list[float]:
+        """``lambda_min(S)`` at the end of each 0.1 s bin so far (it never decreases, so this is the bin's max)."""
+        return self._lambda_bins.values()
 
     @property
     def active_fraction(self) -> float | None:
@@ -156,6 +182,8 @@ class RunSummary:
         theta_error_initial, theta_error_final: ``||theta_true - theta_hat||`` at the start and end.
         theta_bound_final: ``theta_UB`` at the end.
         lambda_min_final: ``lambda_min(S)`` at the end (0 until every direction is excited).
+        lambda_min_series: ``{"dt": 0.1, "values": [...]}``, ``lambda_min(S)`` at the end of each
+            bin (it never decreases): how the excitation grew over the run.
         max_barrier: Max over all steps and barriers of ``h_i(x)`` (position level, the
             paper's ``B``); ``<= 0`` means the run stayed in the safe set.
         max_barrier_series: ``{"dt": 0.1, "values": [...]}``, the max of ``h`` over each bin.
@@ -190,6 +218,7 @@ class RunSummary:
     theta_error_final: float | None
     theta_bound_final: float | None
     lambda_min_final: float | None
+    lambda_min_series: dict[str, Any]
     max_barrier: float | None
     max_barrier_series: dict[str, Any]
     barrier_violation_steps: int
@@ -257,6 +286,7 @@ class RunSummary:
             theta_error_final=float(np.linalg.norm(theta_true - theta_final)),
             theta_bound_final=float(theta_ub_final),
             lambda_min_final=float(lambda_min_final),
+            lambda_min_series={"dt": SERIES_DT, "values": agg.lambda_series()},
             max_barrier=agg.max_barrier if n else None,
             max_barrier_series={"dt": SERIES_DT, "values": agg.series()},
             barrier_violation_steps=agg.barrier_violation_steps,
