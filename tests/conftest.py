@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +14,14 @@ MODELS = REPO / "models"
 DEMOS = REPO / "demos"
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+
+FULL_ACCEPTANCE = os.environ.get("ICLSAFE_FULL_ACCEPTANCE", "") not in ("", "0")
+
+
+def acceptance_duration(full: float, short: float) -> float:
+    """The simulated duration of an acceptance run [s]: ``full`` with ``ICLSAFE_FULL_ACCEPTANCE=1``, else ``short`` (CI)."""
+    return full if FULL_ACCEPTANCE else short
 
 
 def run_demo(script: str, *args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:

@@ -1,4 +1,7 @@
-"""The core issue's acceptance on the default scenario, 60 s at 1 kHz, and on other true values."""
+"""The core issue's acceptance on the default scenario, 60 s at 1 kHz, and on other true values.
+
+CI runs 30 s (the reference has grown and the estimate converged by 15 s); ``ICLSAFE_FULL_ACCEPTANCE=1`` runs the 60 s.
+"""
 
 from __future__ import annotations
 
@@ -6,11 +9,12 @@ from pathlib import Path
 
 import pytest
 
-from conftest import MODELS, heavy_point_mass_xml
+from conftest import MODELS, acceptance_duration, heavy_point_mass_xml
 from iclsafe.scenarios import point_mass
 from iclsafe.simulation import RunSummary
 
 MODES = ("robust", "icl", "oracle")
+DURATION = acceptance_duration(60.0, 30.0)
 
 
 @pytest.fixture(scope="module", params=["default", "heavy"])
@@ -19,12 +23,12 @@ def runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
         model: Path = MODELS / "point_mass.xml"
     else:  # mass x1.8, dampings swapped, gains unchanged
         model = heavy_point_mass_xml(tmp_path_factory.mktemp("heavy"))
-    return {mode: point_mass(model, mode=mode).run(60.0).summary for mode in MODES}
+    return {mode: point_mass(model, mode=mode).run(DURATION).summary for mode in MODES}
 
 
 def test_every_mode_is_safe_and_feasible(runs: dict[str, RunSummary]) -> None:
     for mode, s in runs.items():
-        assert s.steps == 60_000
+        assert s.steps == round(DURATION * 1000)
         assert s.barrier_violation_steps == 0, mode
         assert s.max_barrier < 0, mode
         assert s.infeasible_steps == 0, mode

@@ -76,6 +76,7 @@ def test_compare_interrupted_in_its_second_mode_keeps_the_first(tmp_path: Path) 
     js = tmp_path / "cmp.json"
     process = start_demo("--compare", "--duration", "20", "--rrd", str(tmp_path / "c.rrd"), "--summary", str(js))
     wait_for(tmp_path / ".c_icl.rrd.partial", process)  # robust finished, icl started
+    time.sleep(1.5)  # let icl run some steps (a run stopped before its first step leaves no recording, by design)
     process.send_signal(signal.SIGTERM)
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 143, stderr

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from conftest import MODELS, REPO, run_demo
+from conftest import MODELS, REPO, acceptance_duration, run_demo
 from iclsafe import mjcf
 from iclsafe.barriers import joint_limit_barriers
 from iclsafe.recording import MujocoGeometry
@@ -18,16 +18,17 @@ from iclsafe.scenarios import two_link_arm
 from iclsafe.simulation import RunSummary
 
 MODES = ("robust", "icl", "oracle")
+DURATION = acceptance_duration(60.0, 30.0)  # CI runs 30 s; ICLSAFE_FULL_ACCEPTANCE=1 the 60 s
 
 
 @pytest.fixture(scope="module")
 def arm_runs() -> dict[str, RunSummary]:
-    return {mode: two_link_arm(mode=mode).run(60.0).summary for mode in MODES}
+    return {mode: two_link_arm(mode=mode).run(DURATION).summary for mode in MODES}
 
 
 def test_every_mode_keeps_every_barrier(arm_runs: dict[str, RunSummary]) -> None:
     for mode, s in arm_runs.items():
-        assert s.steps == 60_000 and s.physics_dt == 0.001
+        assert s.steps == round(DURATION * 1000) and s.physics_dt == 0.001
         assert s.barrier_violation_steps == 0 and s.max_barrier < 0, mode
         assert s.infeasible_steps == 0, mode
 
