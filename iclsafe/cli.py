@@ -35,7 +35,7 @@ from typing import Any
 from .exceptions import ConfigurationError, IclSafeError
 from .filter import Mode
 from .scenarios import RunResult, Scenario
-from .simulation import RunSummary, StopRequest, check_output_path, handle_signals, write_json
+from .simulation import RunSummary, StopRequest, TruthChange, check_output_path, handle_signals, write_json
 
 MODES = [m.value for m in Mode]
 COMPARE_ORDER = ["robust", "icl", "oracle"]
@@ -64,12 +64,32 @@ def build_parser(prog: str, description: str, default_duration: float, default_m
     tuning.add_argument("--sample-period", type=float, metavar="S", help="ICL sampling period T_s [s], a multiple of the physics step")
     tuning.add_argument("--theta-hat-0", type=float, nargs="+", metavar="V", help="initial estimate (must lie in Theta)")
     tuning.add_argument("--initial-q", type=float, nargs="+", metavar="Q", help="initial configuration, at rest (must be in the safe set)")
+    tuning.add_argument(
+        "--bound", choices=["transported", "paper"], dest="icl_bound",
+        help="how icl bounds a row's unknown term: transported set (default) or the paper's eq. 17",
+    )
+    tuning.add_argument(
+        "--no-self-check", action="store_false", dest="self_check", default=None,
+        help="do not check the data against the certificate (demonstration only: a change of the truth then goes unnoticed)",
+    )
+    truth = parser.add_argument_group("changes of the truth during the run")
+    truth.add_argument(
+        "--change", action="append", default=[], metavar="T:NAME=VALUE", type=_truth_change,
+        help="set true parameter NAME (a theta name, e.g. mass, damping_x) to VALUE at T seconds; repeatable",
+    )
     return parser
+
+
+def _truth_change(text: str) -> TruthChange:
+    try:
+        return TruthChange.parse(text)
+    except IclSafeError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def config_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The scenario-config fields set on the command line (``--icl-gain`` -> ``icl_gain`` ...)."""
-    fields = ("icl_gain", "icl_rate", "window", "sample_period", "theta_hat_0", "initial_q")
+    fields = ("icl_gain", "icl_rate", "window", "sample_period", "theta_hat_0", "initial_q", "icl_bound", "self_check")
     out: dict[str, Any] = {}
     for name in fields:
         value = getattr(args, name, None)
@@ -93,7 +113,7 @@ def describe(summary: RunSummary) -> str:
     s = summary
     theta = ", ".join(
         f"{n} {_fmt(a)} -> {_fmt(b)} (true {_fmt(t)})"
-        for n, a, b, t in zip(s.theta_names, s.theta_hat_initial, s.theta_hat_final, s.theta_true)
+        for n, a, b, t in zip(s.theta_names, s.theta_hat_initial, s.theta_hat_final, s.theta_true_final)
     )
     status = "" if s.status == "completed" else f"  ** {s.status.upper()}: {s.stop_reason} **"
     us = "n/a" if s.us_per_step is None else f"{s.us_per_step:.0f}"
@@ -113,6 +133,13 @@ def describe(summary: RunSummary) -> str:
         lines.append(
             f"  faults    {s.fault_steps} steps; first at t={first.get('time', float('nan')):.4g} s: {first.get('cause')}"
         )
+    for change in s.truth_changes:
+        lines.append(f"  truth     t={change['time']:.4g} s: {change['name']} -> {change['value']:g}")
+    for event in s.certificate_resets:
+        lines.append(
+            f"  self-check t={event['time']:.4g} s: certificate found false (residual {event['residual']:.3g} > "
+            f"{event['threshold']:.3g}); estimator restarted, robust bound from the next step"
+        )
     if s.recording:
         lines.append(f"  recording {s.recording}  (open with: rerun {s.recording})")
     return "\n".join(lines)
@@ -128,6 +155,7 @@ def compare_table(summaries: dict[str, RunSummary]) -> str:
         ("steps with h > 0", lambda s: s.barrier_violation_steps),
         ("infeasible steps", lambda s: s.infeasible_steps),
         ("certificate violations", lambda s: s.bound_violation_steps),
+        ("certificate resets", lambda s: len(s.certificate_resets)),
         ("||theta_tilde|| final", lambda s: _fmt(s.theta_error_final)),
         ("theta_UB final", lambda s: _fmt(s.theta_bound_final)),
         ("filter active", lambda s: "n/a" if s.filter_active_fraction is None else f"{100 * s.filter_active_fraction:.0f}%"),
@@ -268,7 +296,7 @@ def _run(
                 break
             scenario = build(args, mode)
             try:
-                result = scenario.run(args.duration, rrd=recordings[mode], keep_trace=keep_trace, stop=stop)
+                result = scenario.run(args.duration, rrd=recordings[mode], keep_trace=keep_trace, stop=stop, changes=args.change)
             except BaseException as err:  # keep the run so far, whatever stopped it (a bug still shows its traceback)
                 partial = getattr(err, "result", None)
                 if partial is not None:

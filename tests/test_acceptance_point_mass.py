@@ -32,6 +32,7 @@ def test_every_mode_is_safe_and_feasible(runs: dict[str, RunSummary]) -> None:
         assert s.barrier_violation_steps == 0, mode
         assert s.max_barrier < 0, mode
         assert s.infeasible_steps == 0, mode
+        assert s.certificate_resets == [], mode  # the self-check raises no false alarm
 
 
 def test_icl_certificate_and_convergence(runs: dict[str, RunSummary]) -> None:

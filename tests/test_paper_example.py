@@ -95,6 +95,7 @@ def test_headline_numbers_over_30_seconds(full_runs: dict[str, RunResult]) -> No
     s = full_runs["icl"].summary
     assert s.steps == 30_000
     assert s.barrier_violation_steps == 0 and s.bound_violation_steps == 0 and s.infeasible_steps == 0
+    assert s.certificate_resets == [] and full_runs["robust"].summary.certificate_resets == []  # no false alarm
     early, late = _peaks(full_runs["icl"])
     assert -1.8 <= early <= -0.75, early  # paper: -1.18
     assert -0.03 <= late <= -0.007, late  # paper: -0.014

@@ -31,6 +31,7 @@ def test_every_mode_keeps_every_barrier(arm_runs: dict[str, RunSummary]) -> None
         assert s.steps == round(DURATION * 1000) and s.physics_dt == 0.001
         assert s.barrier_violation_steps == 0 and s.max_barrier < 0, mode
         assert s.infeasible_steps == 0, mode
+        assert s.certificate_resets == [], mode  # the self-check raises no false alarm
 
 
 def test_icl_learns_and_certifies(arm_runs: dict[str, RunSummary]) -> None:

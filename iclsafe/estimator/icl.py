@@ -38,6 +38,19 @@ rounding of the window sums, of ``S`` and of its eigendecomposition, and of the 
 itself. Without ``b``, ``theta_UB`` would decay below the round-off floor of
 ``||theta_tilde||`` on a long run and the certificate would silently become false; with
 it, ``theta_UB`` settles at that floor (about ``data_tolerance * theta_bar * cond(S)``).
+
+**Transported set** (design section 8): the estimator also keeps
+``Phi_k = A_{k-1} ... A_0`` on the eigenbasis of the last sample, and
+:meth:`ICLEstimator.transported_set` gives ``theta - theta_hat_k in Phi_k (Theta - theta_hat_0)``
+plus a rounding ball (:mod:`iclsafe.estimator.transported`).
+
+**Self-check.** While the assumptions hold, each increment satisfies ``z_k = Y_k theta`` up to
+round-off, so ``||z_k - Y_k theta_hat_k|| <= ||Y_k||_F theta_UB,k + tol_k`` with
+``tol_k = data_tolerance (||z_k|| + theta_bar ||Y_k||_F)`` plus the rounding of the residual
+itself. A failure proves the certificate false (the truth changed, or the model is wrong):
+the estimator then forgets its data and restarts from its current estimate projected into
+``Theta`` with ``theta_UB = vartheta_bar`` (so the filter's bounds are the robust ones from the
+next step), and records the event in :attr:`ICLEstimator.resets`.
 """
 
 from __future__ import annotations
@@ -50,6 +63,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ConfigurationError, require
 from ..parameters import ParameterSet
+from .transported import TransportedSet
 
 _EPS = float(np.finfo(float).eps)
 
@@ -137,6 +151,8 @@ class ICLEstimator:
             simulator is ~1e-16; 0 leaves only the rounding terms, so ``theta_UB``
             then equals eq. 10 to within a few ulps until it nears the round-off floor.
         theta_names: Names of the parameters, for messages and recordings.
+        self_check: Check every increment against the certificate and restart on a failure
+            (module docstring). ``False`` only to demonstrate what an unchecked certificate does.
     """
 
     def __init__(
@@ -153,6 +169,7 @@ class ICLEstimator:
         data_tolerance: float = 1e-10,
         theta_names: Sequence[str] | None = None,
         rate: float | None = None,
+        self_check: bool = True,
     ) -> None:
         require(
             is_real_scalar(dt) and bool(np.isfinite(dt)) and dt > 0,
@@ -205,6 +222,8 @@ class ICLEstimator:
         names = tuple(theta_names) if theta_names is not None else tuple(f"theta_{j}" for j in range(p))
         require(len(names) == p, f"theta_names has {len(names)} names for {p} parameters")
 
+        require(isinstance(self_check, (bool, np.bool_)), f"self_check must be True or False, got {self_check!r}")
+        self.self_check = bool(self_check)
         self.parameter_set = parameter_set
         self.theta_names = names
         self.n_equations = int(n_equations)
@@ -221,9 +240,25 @@ class ICLEstimator:
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
-        """Forget all data: back to ``theta_hat_0`` and ``theta_UB = vartheta_bar``."""
+        """Forget all data and every event: back to ``theta_hat_0`` and ``theta_UB = vartheta_bar``."""
+        self.resets: list[dict[str, float | int]] = []
+        self._steps_total = 0
+        self._rejected_increments = 0
+        self._first_rejected_step: int | None = None
+        self._rejected_samples = 0
+        self._restart(self.theta_hat_0)
+
+    def _restart(self, theta_start: NDArray[np.float64]) -> None:
+        """Forget the data (not the events): estimate ``theta_start``, ``theta_UB = vartheta_bar``, no transport."""
         p = self.parameter_set.dim
-        self._theta = self.theta_hat_0.copy()
+        self._theta = np.asarray(theta_start, dtype=float).copy()
+        self._transport_start = self._theta.copy()
+        self._basis = np.eye(p)
+        self._decay = np.ones(p)
+        self._anchor = np.eye(p)
+        self._steps_since_sample = 0
+        self._floor = 0.0  # the floating-point part of theta_UB (its recursion from 0)
+        self._phi_norm = 1.0  # prod of contractions >= ||Phi||
         self._theta_ub = self.vartheta_bar
         self._lambda_min = 0.0
         self._S = np.zeros((p, p))
@@ -237,9 +272,17 @@ class ICLEstimator:
         self._floor_increment = 0.0
         self._Y_ring[:] = 0.0
         self._z_ring[:] = 0.0
-        self._rejected_increments = 0
-        self._first_rejected_step: int | None = None
-        self._rejected_samples = 0
+
+    def transported_set(self) -> TransportedSet:
+        """Where ``theta - theta_hat`` can be: ``Phi_k (Theta - theta_hat_0)`` plus the rounding allowance.
+
+        The allowance is the floating-point part of ``theta_UB`` (same recursion) plus the rounding
+        of ``Phi`` itself, ``8 p eps`` per step relative to ``||Phi|| <= prod of contractions``,
+        times ``vartheta_bar``.
+        """
+        p = self.parameter_set.dim
+        allowance = self._floor + 8 * p * _EPS * (self._steps_total + 1) * self._phi_norm * self.vartheta_bar
+        return TransportedSet(self._basis, self._decay, self._steps_since_sample, self._anchor, self._transport_start, allowance)
 
     @property
     def theta_hat(self) -> NDArray[np.float64]:
@@ -316,10 +359,15 @@ class ICLEstimator:
                 f"ICL data increment must have Y of shape {self._Y_shape} and z of shape {self._z_shape}, "
                 f"got {getattr(Y, 'shape', type(Y).__name__)} and {getattr(z, 'shape', type(z).__name__)}"
             )
+        accepted = math.isfinite(np.vdot(Y, Y) + np.vdot(z, z))
+        if accepted and self.self_check:
+            self._check(Y, z)
         self._theta = self._A @ self._theta + self._c
         self._theta_ub = self._contraction * self._theta_ub + self._floor_increment
+        self._floor = self._contraction * self._floor + self._floor_increment
+        self._phi_norm *= self._contraction
+        self._steps_since_sample += 1
         slot = self._n_updates % self.window_steps
-        accepted = math.isfinite(np.vdot(Y, Y) + np.vdot(z, z))
         if accepted:
             self._Y_ring[slot] = Y
             self._z_ring[slot] = z
@@ -327,13 +375,25 @@ class ICLEstimator:
             self._Y_ring[slot] = 0.0
             self._z_ring[slot] = 0.0
             if self._first_rejected_step is None:
-                self._first_rejected_step = self._n_updates
+                self._first_rejected_step = self._steps_total
             self._rejected_increments += 1
         self._n_updates += 1
+        self._steps_total += 1
         k = self._n_updates - self.window_steps
         if k >= 0 and k % self.sample_steps == 0:
             self._sample()
         return accepted
+
+    def _check(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> None:
+        """The self-check of the module docstring on a finite increment; on a failure, restart and record it."""
+        residual = float(np.linalg.norm(z - Y @ self._theta))
+        size_Y, size_z = math.sqrt(float(np.vdot(Y, Y))), float(np.linalg.norm(z))
+        n, p = self._Y_shape
+        rounding = 4 * (n + p) * _EPS * (size_z + size_Y * float(np.linalg.norm(self._theta)))
+        threshold = size_Y * self._theta_ub + self.data_tolerance * (size_z + self._theta_bar * size_Y) + rounding
+        if residual > threshold:
+            self.resets.append({"step": self._steps_total, "residual": residual, "threshold": threshold})
+            self._restart(self.parameter_set.project(self._theta))
 
     def _sample(self) -> None:
         Ycal = self._Y_ring.sum(axis=0)
@@ -351,12 +411,19 @@ class ICLEstimator:
             return
         self._S, self._r, self._residual_weight = S, r, weight
         self._n_samples += 1
-        self._lambda_min, self._A, self._c, self._contraction, self._floor_increment, self.gain = transition
+        self._lambda_min, self._A, self._c, self._contraction, self._floor_increment, self.gain, V, decay = transition
+        # Transport: Phi at this sample, then on the new eigenbasis (A = V diag(decay) V^T from now on).
+        phi_s = (self._basis * self._decay**self._steps_since_sample) @ self._anchor
+        self._basis, self._decay, self._anchor = V, decay, V.T @ phi_s
+        self._steps_since_sample = 0
 
     def _transition(
         self, S: NDArray[np.float64], r: NDArray[np.float64], residual_weight: float, n_samples: int
-    ) -> tuple[float, NDArray[np.float64], NDArray[np.float64], float, float, float] | None:
-        """``(lambda_min, A, c, contraction, floor_increment, gain)`` for the stack ``S, r``, or ``None`` if not finite."""
+    ) -> tuple[float, NDArray[np.float64], NDArray[np.float64], float, float, float, NDArray[np.float64], NDArray[np.float64]] | None:
+        """``(lambda_min, A, c, contraction, floor_increment, gain, V, decay)`` for the stack ``S, r``, or ``None`` if not finite.
+
+        ``A = V diag(decay) V^T``.
+        """
         if not (np.isfinite(S).all() and np.isfinite(r).all()):
             return None
         p = self.parameter_set.dim
@@ -371,7 +438,8 @@ class ICLEstimator:
         kh = gain * self.dt
         lp = np.maximum(l, 0.0)
         weights = kh * phi1(kh * lp)
-        A = (V * np.exp(-kh * lp)) @ V.T
+        decay = np.exp(-kh * lp)
+        A = (V * decay) @ V.T
         c = (V * weights) @ (V.T @ r)
         contraction = math.exp(-kh * lam)
         # Floating-point terms of the certificate (see module docstring).
@@ -382,4 +450,4 @@ class ICLEstimator:
         floor_increment = w_max * residual + arithmetic
         if not (math.isfinite(floor_increment) and np.isfinite(A).all() and np.isfinite(c).all()):
             return None
-        return lam, A, c, contraction, floor_increment, gain
+        return lam, A, c, contraction, floor_increment, gain, V, decay

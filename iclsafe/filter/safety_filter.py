@@ -145,6 +145,11 @@ class SafetyFilter:
         self._range = self.u_upper - self.u_lower
         self.reset()
 
+    @property
+    def needs_transport(self) -> bool:
+        """The filter uses the estimator's transported set (``icl`` with ``icl_bound="transported"``)."""
+        return self.mode is Mode.ICL and self.icl_bound == "transported"
+
     def reset(self) -> None:
         """Forget the trust region (the previous inputs); call before a new run."""
         self._u_prev: NDArray[np.float64] | None = None

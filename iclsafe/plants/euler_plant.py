@@ -35,6 +35,7 @@ class EulerPlant(Plant):
     ) -> None:
         self.structure = model
         self._theta = np.asarray(theta, dtype=float)
+        self._theta_initial = self._theta.copy()
         if self._theta.shape != (model.n_theta,):
             raise ConfigurationError(f"theta must have shape ({model.n_theta},), got {self._theta.shape}")
         if not (np.isfinite(dt) and dt > 0):
@@ -58,6 +59,7 @@ class EulerPlant(Plant):
             raise ConfigurationError(f"initial state must be finite, got {x.tolist()}")
         self._x = x.copy()
         self._k = 0
+        self._theta = self._theta_initial.copy()  # undo truth changes of an earlier run
 
     def state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return self._x.copy(), self._empty
@@ -77,3 +79,8 @@ class EulerPlant(Plant):
 
     def true_theta(self) -> NDArray[np.float64]:
         return self._theta.copy()
+
+    def set_true_parameter(self, index: int, value: float) -> None:
+        """``theta[index] = value`` for the following steps."""
+        self._theta = self._theta.copy()
+        self._theta[int(index)] = float(value)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import copy
 from collections.abc import Sequence
 
 import mujoco
@@ -46,6 +47,7 @@ class MujocoPlant(Plant):
         self._lo = np.where(limited, model.actuator_ctrlrange[:, 0], -np.inf)
         self._hi = np.where(limited, model.actuator_ctrlrange[:, 1], np.inf)
         mujoco.mj_forward(model, self.data)
+        self._pristine: mujoco.MjModel | None = None  # the model as given, once a truth change made a copy
 
     @property
     def time(self) -> float:
@@ -61,6 +63,11 @@ class MujocoPlant(Plant):
             )
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
             raise ConfigurationError(f"initial state must be finite, got q={q.tolist()} and v={v.tolist()}")
+        if self._pristine is not None:  # undo truth changes of an earlier run: back to the model as given
+            self.model.body_mass[:] = self._pristine.body_mass
+            self.model.body_inertia[:] = self._pristine.body_inertia
+            self.model.dof_damping[:] = self._pristine.dof_damping
+            mujoco.mj_setConst(self.model, self.data)
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = q
         self.data.qvel[:] = v
@@ -101,6 +108,27 @@ class MujocoPlant(Plant):
 
     def _bad_value_warnings(self) -> list[str]:
         return [w.name.removeprefix("mjWARN_") for w in _BAD_VALUE_WARNINGS if self.data.warning[w].number]
+
+    def set_true_parameter(self, index: int, value: float) -> None:
+        """Index 0: the total mass (every body scaled, ``mj_setTotalmass``); ``j >= 1``: the damping of
+        uncertain joint ``j - 1``. MuJoCo's cached derived quantities are refreshed with ``mj_setConst``.
+
+        The model is this plant's own copy: the caller's model is never changed.
+        """
+        qpos, qvel, t = self.data.qpos.copy(), self.data.qvel.copy(), self.data.time
+        if self._pristine is None:
+            self._pristine = self.model
+            self.model = copy.deepcopy(self.model)
+            self.data = mujoco.MjData(self.model)
+        if int(index) == 0:
+            mujoco.mj_setTotalmass(self.model, float(value))
+        else:
+            dof = mjcf.uncertain_dofs(self.model, self.uncertain_joints)[int(index) - 1]
+            self.model.dof_damping[dof] = float(value)
+        mujoco.mj_setConst(self.model, self.data)  # (it leaves the data at qpos0: put the state back)
+        self.data.qpos[:], self.data.qvel[:] = qpos, qvel
+        self.data.time = t
+        mujoco.mj_forward(self.model, self.data)
 
     def true_theta(self) -> NDArray[np.float64]:
         return mjcf.true_parameters(self.model, self.uncertain_joints)

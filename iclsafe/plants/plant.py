@@ -49,3 +49,12 @@ class Plant(ABC):
     @abstractmethod
     def true_theta(self) -> NDArray[np.float64]:
         """The true parameters (evaluation only)."""
+
+    def set_true_parameter(self, index: int, value: float) -> None:
+        """Change true parameter ``index`` to ``value`` between steps (a load picked up, a damping that changes).
+
+        Plants that cannot do so raise :class:`~iclsafe.exceptions.ConfigurationError` (the default).
+        """
+        from ..exceptions import ConfigurationError
+
+        raise ConfigurationError(f"{type(self).__name__} cannot change its true parameters during a run")

@@ -24,6 +24,9 @@ Entities (``d`` barriers, ``m`` inputs, ``p`` parameters):
 ``/filter/slack``, ``/filter/theta_con``    per barrier row
 ``/filter/solve_time_us``      QP wall time [us]
 ``/loop/fault``                0/1 per step: a fault was detected (filter fault or refused ICL data)
+``/estimate/certificate_reset`` 0/1 per step: the self-check found the certificate false and restarted it
+``/estimate/log10_bound/reset`` a marker on the bound plot at each reset (only those steps)
+``/events/certificate_reset``  a text event at each reset
 ``/state/q``, ``/state/v``     configuration and velocity
 =============================  =============================================
 
@@ -246,6 +249,11 @@ class RerunRecorder:
             s.log(f"/estimate/theta/{name}", rr.SeriesLines(names=[f"{name} estimate", f"{name} true"]), static=True)
         for entity in ("/estimate/bound", "/estimate/log10_bound"):
             s.log(entity, rr.SeriesLines(names=["||theta_tilde||", "theta_UB"]), static=True)
+        s.log(
+            "/estimate/log10_bound/reset",
+            rr.SeriesPoints(names=["certificate reset"], markers=["cross"], marker_sizes=[8.0], colors=[[220, 40, 40]]),
+            static=True,
+        )
         s.log("/filter/slack", rr.SeriesLines(names=[f"slack[{n}]" for n in b]), static=True)
         s.log("/filter/theta_con", rr.SeriesLines(names=[f"theta_con[{n}]" for n in b]), static=True)
 
@@ -282,12 +290,29 @@ class RerunRecorder:
         scalars("/control/u_nom", trace.u_nom[sl])
         scalars("/control/u", trace.u[sl])
         theta_hat = trace.theta_hat[sl]
+        truth = trace.theta_true[sl] if trace.theta_true.shape[0] else np.full_like(theta_hat, np.nan)
+        truth = np.where(np.isnan(truth), self.theta_true, truth)  # the truth of each step (it may change)
         for j, name in enumerate(self.names["theta"]):
-            scalars(f"/estimate/theta/{name}", np.column_stack([theta_hat[:, j], np.full(n, self.theta_true[j])]))
-        error = np.linalg.norm(theta_hat - self.theta_true, axis=1)
+            scalars(f"/estimate/theta/{name}", np.column_stack([theta_hat[:, j], truth[:, j]]))
+        error = np.linalg.norm(theta_hat - truth, axis=1)
         bound = np.column_stack([error, trace.theta_ub[sl]])
         scalars("/estimate/bound", bound)
-        scalars("/estimate/log10_bound", np.log10(np.maximum(bound, 1e-300)))
+        log_bound = np.log10(np.maximum(bound, 1e-300))
+        scalars("/estimate/log10_bound", log_bound)
+        resets = np.flatnonzero(trace.reset[sl]) if trace.reset.shape[0] else np.zeros(0, dtype=int)
+        scalars("/estimate/certificate_reset", trace.reset[sl].astype(float) if trace.reset.shape[0] else np.zeros(n))
+        if resets.size:  # sparse: a marker on the bound plot and an event, only on those steps
+            at = [
+                rr.TimeColumn("step", sequence=first + start + resets),
+                rr.TimeColumn("sim_time", duration=trace.time[sl][resets]),
+            ]
+            s.send_columns("/estimate/log10_bound/reset", indexes=at, columns=rr.Scalars.columns(scalars=log_bound[resets, 1]))
+            texts = [
+                f"self-check: certificate found false at t={trace.time[sl][i]:.4f} s; estimator restarted, "
+                "robust bound from the next step"
+                for i in resets
+            ]
+            s.send_columns("/events/certificate_reset", indexes=at, columns=rr.TextLog.columns(text=texts))
         scalars("/estimate/lambda_min", trace.lambda_min[sl])
         scalars("/filter/active", trace.active[sl].astype(float))
         scalars("/filter/infeasible", trace.infeasible[sl].astype(float))

@@ -31,6 +31,7 @@ class EstimatorSettings:
         theta_hat_0: Initial estimate; ``None`` for the centre of ``Theta``.
         vartheta_bar: Initial certificate; ``None`` for the diameter of ``Theta``.
         data_tolerance: Relative accuracy of each data increment.
+        self_check: Check every increment against the certificate; restart it when found false.
     """
 
     window: float = 0.1
@@ -40,6 +41,7 @@ class EstimatorSettings:
     theta_hat_0: Sequence[float] | None = None
     vartheta_bar: float | None = None
     data_tolerance: float = 1e-10
+    self_check: bool = True
 
 
 def valid_solvers() -> list[str]:
@@ -83,6 +85,7 @@ def closed_loop(
     estimator: EstimatorSettings,
     solver: str = "piqp",
     nominal_knows_truth: bool = False,
+    icl_bound: str = "transported",
 ) -> ClosedLoop:
     """The ICL estimator, the safety filter in ``mode`` and the loop around ``plant``.
 
@@ -107,10 +110,11 @@ def closed_loop(
         vartheta_bar=estimator.vartheta_bar,
         data_tolerance=estimator.data_tolerance,
         theta_names=dynamics.theta_names,
+        self_check=estimator.self_check,
     )
     safety_filter = SafetyFilter(
         parameter_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
-        theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver,
+        theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver, icl_bound=icl_bound,
     )
     return ClosedLoop(
         plant, dynamics, barrier_sets, controller, icl, safety_filter,

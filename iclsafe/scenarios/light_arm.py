@@ -50,6 +50,8 @@ class LightArmConfig:
     reference_ramp: float = 8.0
     initial_q: tuple[float, float, float] = (-0.5, 0.9, 0.0)
     theta_hat_0: tuple[float, float, float] | None = None
+    self_check: bool = True  # the estimator's self-check (False: demonstration only)
+    icl_bound: str = "transported"  # "transported" or "paper" (eq. 17)
     timestep: float | None = None  # physics step [s]; None: the MJCF's (20 ms)
 
 
@@ -89,8 +91,8 @@ def light_arm(
         ComputedTorque(reference, kp=config.kp, kd=config.kd),
         Box(config.theta_lower, config.theta_upper), mode=mode, initial_q=config.initial_q,
         estimator=EstimatorSettings(
-            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0
+            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0, self_check=config.self_check,
         ),
-        solver=solver, nominal_knows_truth=nominal_knows_truth, drawing=drawing,
+        solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=drawing,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )

@@ -49,6 +49,7 @@ def mujoco_scenario(
     estimator: EstimatorSettings = EstimatorSettings(),
     solver: str = "piqp",
     nominal_knows_truth: bool = False,
+    icl_bound: str = "transported",
     drawing: Drawing | None = None,
     parameters: dict[str, Any] | None = None,
 ) -> Scenario:
@@ -67,6 +68,7 @@ def mujoco_scenario(
         estimator: ICL settings.
         solver: QP solver.
         nominal_knows_truth: The nominal controller uses the true parameters.
+        icl_bound: ``"transported"`` (default) or ``"paper"`` (eq. 17), see :class:`~iclsafe.filter.SafetyFilter`.
         drawing: How to draw the recording's planar view (default: none).
         parameters: Settings to report.
 
@@ -107,7 +109,7 @@ def mujoco_scenario(
     plant.reset(q0, v0)
     loop = closed_loop(
         plant, dynamics, sets, controller, parameter_set, theta_true,
-        mode=mode, estimator=estimator, solver=solver, nominal_knows_truth=nominal_knows_truth,
+        mode=mode, estimator=estimator, solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=icl_bound,
     )
     return Scenario(
         name=name, mode=mode, loop=loop, theta_true=theta_true,

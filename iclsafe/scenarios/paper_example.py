@@ -48,6 +48,8 @@ class PaperExampleConfig:
     window: float = 0.25
     sample_period: float = 0.05
     theta_hat_0: tuple[float, float, float, float] = (10.0, 10.0, 10.0, 10.0)
+    self_check: bool = True  # the estimator's self-check (False: demonstration only)
+    icl_bound: str = "transported"  # "transported" or "paper" (eq. 17)
     initial_q: tuple[float, float] = (0.0, 0.0)
     dt: float = 0.001
 
@@ -88,11 +90,11 @@ def paper_example(
     plant.reset(np.asarray(config.initial_q, dtype=float))
     settings = EstimatorSettings(
         window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate,
-        theta_hat_0=theta_hat_0, vartheta_bar=config.vartheta_bar,
+        theta_hat_0=theta_hat_0, vartheta_bar=config.vartheta_bar, self_check=config.self_check,
     )
     loop = closed_loop(
         plant, dynamics, [barriers], controller, theta_set, theta_true,
-        mode=mode, estimator=settings, solver=solver, nominal_knows_truth=nominal_knows_truth,
+        mode=mode, estimator=settings, solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound,
     )
     drawing = Drawing(
         lower=np.array([-1.4 * c, -1.4 * c]), upper=np.array([1.4 * c, 1.4 * c]),

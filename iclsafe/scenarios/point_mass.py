@@ -54,6 +54,8 @@ class PointMassConfig:
     reference_growth: float = 0.1
     initial_q: tuple[float, float] = (0.0, 0.45)
     theta_hat_0: tuple[float, float, float] | None = None  # default: centre of the box
+    self_check: bool = True  # the estimator's self-check (False: demonstration only)
+    icl_bound: str = "transported"  # "transported" or "paper" (eq. 17)
 
 
 def point_mass(
@@ -109,10 +111,11 @@ def point_mass(
         mode=mode,
         initial_q=config.initial_q,
         estimator=EstimatorSettings(
-            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0
+            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0, self_check=config.self_check,
         ),
         solver=solver,
         nominal_knows_truth=nominal_knows_truth,
+        icl_bound=config.icl_bound,
         drawing=drawing,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )

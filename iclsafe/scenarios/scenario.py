@@ -6,6 +6,7 @@ import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,7 @@ from ..estimator import steps_in
 from ..exceptions import ConfigurationError
 from ..filter import Mode
 from ..simulation import ClosedLoop, LoopOutcome, RunAggregates, RunSummary, StopRequest, Trace, check_output_path
+from ..simulation.changes import TruthChange, schedule
 from ..simulation.loop import DEFAULT_CHUNK_STEPS
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
@@ -152,6 +154,7 @@ class Scenario:
         keep_trace: bool | None = None,
         stop: StopRequest | None = None,
         chunk_steps: int = DEFAULT_CHUNK_STEPS,
+        changes: Sequence[TruthChange] = (),
     ) -> RunResult:
         """Run for ``duration`` seconds from a fresh start, recording every step to ``rrd`` if given.
 
@@ -175,6 +178,9 @@ class Scenario:
             stop: Ends the run at the next step once it has a reason (status "interrupted");
                 :func:`~iclsafe.simulation.handle_signals` sets it on SIGINT/SIGTERM.
             chunk_steps: Rows per chunk handed to the recording and the aggregates.
+            changes: Changes of the true parameters during the run (e.g. ``TruthChange(20.0,
+                "mass", 2.6)``), applied to the plant between steps; checked before anything is
+                opened (names, times inside the run, the truth staying in ``Theta``).
 
         Returns:
             The result; ``result.summary.status`` is "completed", or "interrupted" after a stop request.
@@ -193,6 +199,10 @@ class Scenario:
         loop.reset()
         loop.check_initial_state()
         keep = self._resolve_keep_trace(n, keep_trace, chunk_steps)
+        schedule(
+            changes, theta_names=loop.dynamics.theta_names, theta_true=loop.plant.true_theta(),
+            parameter_set=loop.estimator.parameter_set, dt=dt, steps=n,
+        )
         target = None if rrd is None else check_output_path(rrd, "recording")
         self._check_resources(n, keep, chunk_steps, target)
         sinks: list[Any] = []
@@ -203,7 +213,7 @@ class Scenario:
 
             sinks.append(RerunRecorder.for_scenario(self, target))
         theta_hat_0 = loop.estimator.theta_hat
-        outcome = loop.run(duration, sinks=sinks, keep_trace=keep, chunk_steps=chunk_steps, stop=stop, reset=False)
+        outcome = loop.run(duration, sinks=sinks, keep_trace=keep, chunk_steps=chunk_steps, stop=stop, reset=False, changes=changes)
         result = self._result(outcome, aggregates, float(duration), theta_hat_0, target)
         if outcome.error is not None:
             outcome.error.result = result  # type: ignore[attr-defined]
@@ -281,5 +291,8 @@ class Scenario:
             first_fault=outcome.first_fault,
             rejected_increments=est.rejected_increments,
             null_reasons=reasons,
+            certificate_resets=outcome.certificate_resets,
+            truth_changes=outcome.truth_changes,
+            theta_true_final=outcome.theta_true_final,
         )
         return RunResult(summary, outcome.trace, outcome.stage_seconds)

@@ -57,6 +57,8 @@ class TwoLinkArmConfig:
     reference_growth: float = 0.2
     initial_q: tuple[float, float] | None = None  # default: the end effector at the reference centre, at rest
     theta_hat_0: tuple[float, float, float] | None = None
+    self_check: bool = True  # the estimator's self-check (False: demonstration only)
+    icl_bound: str = "transported"  # "transported" or "paper" (eq. 17)
 
 
 def inverse_kinematics(model: mujoco.MjModel, site: str, target: NDArray[np.float64], q0: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -128,8 +130,8 @@ def two_link_arm(
         Box(config.theta_lower, config.theta_upper),
         mode=mode, initial_q=initial_q,
         estimator=EstimatorSettings(
-            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0
+            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0, self_check=config.self_check,
         ),
-        solver=solver, nominal_knows_truth=nominal_knows_truth, drawing=drawing,
+        solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=drawing,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )

@@ -1,5 +1,6 @@
 """The closed loop, its per-step trace, the running aggregates and the run summary."""
 
+from .changes import TruthChange
 from .loop import ClosedLoop, LoopOutcome, StopRequest, TraceSink, handle_signals
 from .summary import RunAggregates, RunSummary, check_output_path, write_json
 from .trace import Trace
@@ -12,6 +13,7 @@ __all__ = [
     "StopRequest",
     "Trace",
     "TraceSink",
+    "TruthChange",
     "check_output_path",
     "handle_signals",
     "write_json",

@@ -41,6 +41,7 @@ from ..estimator import ICLEstimator, steps_in
 from ..exceptions import ConfigurationError, FaultError, IclSafeError, ModelError, UnsafeInitialStateError
 from ..filter import SafetyFilter
 from ..plants import Plant
+from .changes import TruthChange, schedule
 from .summary import SERIES_DT
 from .trace import Trace
 
@@ -173,6 +174,11 @@ class LoopOutcome:
         error: The exception that ended the run (the caller re-raises it), or ``None``.
         sink_errors: Sinks that failed, by type name, with their error message.
         stage_seconds: Wall time by stage (see :class:`Trace`).
+        certificate_resets: The estimator's self-check failures: ``{"time", "step", "residual",
+            "threshold"}`` each (the certificate was false on that step's data; restarted).
+        truth_changes: The changes of the true parameters that were applied:
+            ``{"time", "step", "name", "value"}`` each.
+        theta_true_final: The true parameters at the end, shape ``(p,)``.
     """
 
     trace: Trace | None
@@ -185,6 +191,9 @@ class LoopOutcome:
     error: BaseException | None = None
     sink_errors: dict[str, str] = field(default_factory=dict)
     stage_seconds: dict[str, float] = field(default_factory=dict)
+    certificate_resets: list[dict[str, Any]] = field(default_factory=list)
+    truth_changes: list[dict[str, Any]] = field(default_factory=list)
+    theta_true_final: NDArray[np.float64] | None = None
 
 
 class _StopRequested(Exception):
@@ -250,6 +259,8 @@ class ClosedLoop:
             )
         self.row_builder = dynamics.bind(self.barrier_sets)
         self.barrier_names = self.row_builder.names
+        truth0 = getattr(safety_filter, "theta_true", None)
+        self._oracle_truth0 = None if truth0 is None else np.array(truth0, dtype=float)
         if initial_state is None:
             self._initial = plant.state()
         else:
@@ -277,6 +288,8 @@ class ClosedLoop:
         """Back to the start: plant at the initial state (time 0), estimator and filter reset."""
         q0, v0 = self._initial
         self.plant.reset(q0.copy(), v0.copy())
+        if self._oracle_truth0 is not None:  # an oracle filter that followed a truth change goes back too
+            self.safety_filter.theta_true = self._oracle_truth0.copy()
         self.estimator.reset()
         reset_filter = getattr(self.safety_filter, "reset", None)
         if callable(reset_filter):
@@ -406,6 +419,7 @@ class ClosedLoop:
         stop: StopRequest | None = None,
         sink: TraceSink | None = None,
         reset: bool = True,
+        changes: Sequence[TruthChange] = (),
     ) -> LoopOutcome:
         """Run for ``duration`` seconds from a fresh start (see the module docstring).
 
@@ -418,6 +432,8 @@ class ClosedLoop:
             sink: One more sink (kept for callers of the earlier signature).
             reset: Reset and check the start first (the default). ``False`` is for a caller
                 that has just called :meth:`reset` and :meth:`check_initial_state` itself.
+            changes: Changes of the true parameters, applied to the plant between steps
+                (:class:`~iclsafe.simulation.TruthChange`; checked before the first step).
 
         Returns:
             How the run went. It does not raise for what happens after the first step: an
@@ -441,6 +457,14 @@ class ClosedLoop:
         est, filt, ctrl, builder = self.estimator, self.safety_filter, self.controller, self.row_builder
         dt = dyn.dt
         history = InfeasibleHistory(self.barrier_names, dt)
+        truth = plant.true_theta()
+        pending = schedule(
+            changes, theta_names=dyn.theta_names, theta_true=truth, parameter_set=est.parameter_set, dt=dt, steps=n
+        )
+        applied: list[dict[str, Any]] = []
+        resets: list[dict[str, Any]] = []
+        resets_seen = len(est.resets)
+        transport = filt.needs_transport
         trace = Trace.allocate(
             n if keep_trace else min(n, chunk_steps), **sizes,
             names={
@@ -451,6 +475,10 @@ class ClosedLoop:
             },
         )
         fixed_theta = self.nominal_theta
+        # A nominal told the truth, and the oracle filter, follow the truth when it changes.
+        nominal_follows_truth = fixed_theta is not None and np.array_equal(fixed_theta, truth)
+        oracle_truth = getattr(filt, "theta_true", None)
+        filter_follows_truth = oracle_truth is not None and np.array_equal(oracle_truth, truth)
         T = trace
         clock = time.perf_counter_ns
         stages = dict.fromkeys(_STAGES, 0)
@@ -494,11 +522,22 @@ class ClosedLoop:
                 times = np.arange(c0, c1) * dt
                 T.time[base : base + c1 - c0] = times
                 T.fault[base : base + c1 - c0] = False
+                T.reset[base : base + c1 - c0] = False
                 ctrl.prepare(times)
                 row = base
                 for i, t in enumerate(times.tolist()):
                     if stop_request.reason is not None:
                         raise _StopRequested
+                    if pending and pending[0][0] == c0 + i:
+                        while pending and pending[0][0] == c0 + i:
+                            step_at, index, value = pending.pop(0)
+                            plant.set_true_parameter(index, value)
+                            applied.append({"time": t, "step": step_at, "name": dyn.theta_names[index], "value": value})
+                        truth = plant.true_theta()
+                        if nominal_follows_truth:
+                            fixed_theta = truth.copy()
+                        if filter_follows_truth:
+                            filt.theta_true = truth.copy()
                     c0_ns = clock()
                     dyn.update(q, v, t)
                     theta_hat = est.theta_hat
@@ -507,7 +546,7 @@ class ClosedLoop:
                     u_nom, ref = ctrl.compute(dyn, t, q, v, theta_hat if fixed_theta is None else fixed_theta, i)
                     c1_ns = clock()
                     c2_ns = clock()
-                    result = filt(builder, u_nom, theta_hat, theta_ub)
+                    result = filt(builder, u_nom, theta_hat, theta_ub, est.transported_set() if transport else None)
                     rows = result.rows
                     fault = result.fault
                     c3_ns = clock()
@@ -522,6 +561,12 @@ class ClosedLoop:
                     Y, z = dyn.icl_increment(u, q_next, v_next)
                     est.update(Y, z)
                     c5_ns = clock()
+                    T.theta_true[row] = truth
+                    if len(est.resets) != resets_seen:
+                        T.reset[row] = True
+                        for event in est.resets[resets_seen:]:
+                            resets.append({"time": t, "step": c0 + i, "residual": event["residual"], "threshold": event["threshold"]})
+                        resets_seen = len(est.resets)
                     T.q[row] = q
                     T.v[row] = v
                     T.points[row] = rows.y
@@ -608,6 +653,9 @@ class ClosedLoop:
             stop_reason=reason,
             first_fault=first_fault,
             error=error,
+            certificate_resets=resets,
+            truth_changes=applied,
+            theta_true_final=truth.copy(),
             sink_errors={type(all_sinks[i]).__name__: msg for i, msg in broken.items()},
             stage_seconds=stage_seconds,
         )

@@ -112,7 +112,9 @@ class RunAggregates:
         sl = slice(start, stop)
         h = trace.h[sl]
         hmax = np.fmax.reduce(h, axis=1) if h.shape[1] else np.full(stop - start, -math.inf)
-        error = np.linalg.norm(trace.theta_hat[sl] - self.theta_true, axis=1)
+        truth = trace.theta_true[sl] if trace.theta_true.shape[0] else np.full_like(trace.theta_hat[sl], np.nan)
+        truth = np.where(np.isnan(truth), self.theta_true, truth)  # rows without a recorded truth: the run's
+        error = np.linalg.norm(trace.theta_hat[sl] - truth, axis=1)
         if self.steps == 0:
             self.theta_hat_initial = trace.theta_hat[start].copy()
             self.theta_error_initial = float(error[0])
@@ -196,6 +198,12 @@ class RunSummary:
         first_fault: ``{"time": s, "step": k, "cause": str}`` of the first fault (including
             one that stopped the run), or ``None``.
         rejected_increments: Data increments the estimator refused (non-finite).
+        certificate_resets: Every self-check failure: ``{"time", "step", "residual", "threshold"}``
+            (the certificate was found false on that step's data; the estimator restarted and
+            the filter was robust from the next step).
+        truth_changes: The scheduled changes of the true parameters that were applied:
+            ``{"time", "step", "name", "value"}``.
+        theta_true_final: The true parameters at the end (``theta_error_final`` is against them).
         wall_time_s, us_per_step: Wall time of the loop.
         recording: Path of the ``.rrd`` file, or ``None``.
         null_reasons: For each field that is ``None`` although it normally has a value, why.
@@ -228,6 +236,9 @@ class RunSummary:
     fault_steps: int
     first_fault: dict[str, Any] | None
     rejected_increments: int
+    certificate_resets: list[dict[str, Any]]
+    truth_changes: list[dict[str, Any]]
+    theta_true_final: list[float]
     wall_time_s: float
     us_per_step: float | None
     recording: str | None
@@ -253,6 +264,9 @@ class RunSummary:
         first_fault: dict[str, Any] | None = None,
         rejected_increments: int = 0,
         null_reasons: dict[str, str] | None = None,
+        certificate_resets: list[dict[str, Any]] | None = None,
+        truth_changes: list[dict[str, Any]] | None = None,
+        theta_true_final: ArrayLike | None = None,
     ) -> "RunSummary":
         """The summary of a run whose rows went through ``agg``.
 
@@ -263,6 +277,7 @@ class RunSummary:
         n, dt = agg.steps, agg.dt
         reasons = dict(null_reasons or {})
         theta_true = agg.theta_true
+        truth_final = theta_true if theta_true_final is None else np.asarray(theta_true_final, dtype=float)
         theta_final = np.asarray(theta_hat_final, dtype=float)
         initial = agg.theta_hat_initial if agg.theta_hat_initial is not None else np.asarray(theta_hat_initial, dtype=float)
         if not n:
@@ -283,7 +298,7 @@ class RunSummary:
             theta_hat_initial=initial.tolist(),
             theta_hat_final=theta_final.tolist(),
             theta_error_initial=agg.theta_error_initial,
-            theta_error_final=float(np.linalg.norm(theta_true - theta_final)),
+            theta_error_final=float(np.linalg.norm(truth_final - theta_final)),
             theta_bound_final=float(theta_ub_final),
             lambda_min_final=float(lambda_min_final),
             lambda_min_series={"dt": SERIES_DT, "values": agg.lambda_series()},
@@ -296,6 +311,9 @@ class RunSummary:
             fault_steps=agg.fault_steps,
             first_fault=first_fault,
             rejected_increments=int(rejected_increments),
+            certificate_resets=list(certificate_resets or []),
+            truth_changes=list(truth_changes or []),
+            theta_true_final=truth_final.tolist(),
             wall_time_s=float(wall_time_s),
             us_per_step=float(wall_time_s / n * 1e6) if n else None,
             recording=recording,

@@ -15,8 +15,8 @@ from numpy.typing import NDArray
 
 # float64 columns of one row besides the sized ones: time, theta_ub, lambda_min, solve_time.
 _SCALAR_COLUMNS = 4
-# bool columns: active, infeasible, fault.
-_FLAG_COLUMNS = 3
+# bool columns: active, infeasible, fault, reset.
+_FLAG_COLUMNS = 4
 
 
 @dataclass
@@ -40,10 +40,15 @@ class Trace:
         slack: ``(N, d)`` slack each row needed (non-zero only on infeasible steps).
         theta_hat: ``(N, p)`` estimate used at the step.
         theta_ub: ``(N,)`` certificate at the step.
+        theta_true: ``(N, p)`` the true parameters during the step (they change only with a
+            scheduled :class:`~iclsafe.simulation.TruthChange`; evaluation only). NaN where not
+            written (then readers use the run's fixed truth).
         lambda_min: ``(N,)`` ``lambda_min(S)`` at the step.
         active, infeasible: ``(N,)`` booleans.
         fault: ``(N,)`` boolean: a fault was detected at the step (the filter reported
             one, or the estimator refused the step's data increment).
+        reset: ``(N,)`` boolean: the estimator's self-check found the certificate false on
+            this step's data and restarted it (the filter is robust from the next step).
         solve_time: ``(N,)`` QP wall time [s].
         first_step: Global step index of row 0.
         stage_seconds: Wall time of the loop by stage [s]: ``nominal`` (nominal model and
@@ -69,6 +74,8 @@ class Trace:
     infeasible: NDArray[np.bool_]
     solve_time: NDArray[np.float64]
     fault: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    theta_true: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
+    reset: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))
     steps: int = 0
     first_step: int = 0
     names: dict[str, tuple[str, ...]] = field(default_factory=dict)
@@ -77,7 +84,7 @@ class Trace:
     @staticmethod
     def row_bytes(*, nq: int, nv: int, n_points: int, n_reference: int, m: int, d: int, p: int) -> int:
         """Memory of one row [bytes]."""
-        floats = _SCALAR_COLUMNS + nq + nv + n_points + n_reference + 2 * m + 4 * d + p
+        floats = _SCALAR_COLUMNS + nq + nv + n_points + n_reference + 2 * m + 4 * d + 2 * p
         return 8 * floats + _FLAG_COLUMNS
 
     @classmethod
@@ -91,7 +98,8 @@ class Trace:
             time=z(n), q=z((n, nq)), v=z((n, nv)), points=z((n, n_points)), reference=z((n, n_reference)),
             u_nom=z((n, m)), u=z((n, m)), h=z((n, d)), psi=z((n, d)), theta_con=z((n, d)), slack=z((n, d)),
             theta_hat=z((n, p)), theta_ub=z(n), lambda_min=z(n), active=z(n, dtype=bool),
-            infeasible=z(n, dtype=bool), solve_time=z(n), fault=z(n, dtype=bool), names=dict(names or {}),
+            infeasible=z(n, dtype=bool), solve_time=z(n), fault=z(n, dtype=bool), theta_true=np.full((n, p), np.nan),
+            reset=z(n, dtype=bool), names=dict(names or {}),
         )
 
     @property
@@ -99,9 +107,10 @@ class Trace:
         """Rows the arrays hold."""
         return int(self.time.shape[0])
 
-    def theta_error(self, theta_true: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``||theta_true - theta_hat_k||`` for the written rows, shape ``(steps,)``."""
-        return np.linalg.norm(self.theta_hat[: self.steps] - theta_true, axis=1)
+    def theta_error(self, theta_true: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """``||theta_true - theta_hat_k||`` for the written rows, shape ``(steps,)`` (default: the truth of each row)."""
+        truth = self.theta_true[: self.steps] if theta_true is None else theta_true
+        return np.linalg.norm(self.theta_hat[: self.steps] - truth, axis=1)
 
     def max_barrier(self) -> NDArray[np.float64]:
         """``max_i h_i`` at each written row, shape ``(steps,)``."""
