@@ -102,17 +102,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"paper example, {bound:11s} bound: max B t < 7.3 s = {_g(heads[bound]['early_max_B'])}, "
               f"t >= 10.4 s = {_g(heads[bound]['late_max_B'])}")
     out["paper_headline"] = heads
-    # A weakly exciting reference: the point mass whose ellipse barely moves in y (radius 0.15),
-    # so the y-damping is excited far less than the mass and the x-damping.
-    weak = replace(PointMassConfig(), reference_radii=(1.25, 0.15), icl_gain=2.0)
+    # A weakly exciting reference: the point mass whose ellipse barely moves in y (radius 0.15 m
+    # instead of 1.05), with a slow gain (k_CL 0.2 instead of 10): the y-damping is excited far
+    # less than the mass and the x-damping, so theta_UB (set by the least-excited direction) is
+    # still 0.1 at the end while the rows' terms along the well-excited ones are known.
+    weak = replace(PointMassConfig(), reference_radii=(1.25, 0.15), icl_gain=0.2)
     Ls = {}
-    for mode, bound in (("icl", "paper"), ("icl", "transported"), ("oracle", "transported")):
+    for mode, bound in (("icl", "paper"), ("icl", "transported"), ("oracle", "transported"), ("robust", "transported")):
         s = point_mass(mode=mode, config=replace(weak, icl_bound=bound)).run(60.0 * d).summary
         Ls[f"{mode}_{bound}"] = s.late_peak()
     out["weak_excitation"] = Ls
     print(
-        f"weak excitation (point mass, y-radius 0.15 m, k_CL 2): L icl/eq.17 = {_g(Ls['icl_paper'])}, "
-        f"icl/transported = {_g(Ls['icl_transported'])}, oracle = {_g(Ls['oracle_transported'])}"
+        f"weak excitation (point mass, y-radius 0.15 m, k_CL 0.2): L icl/eq.17 = {_g(Ls['icl_paper'])}, "
+        f"icl/transported = {_g(Ls['icl_transported'])}, oracle = {_g(Ls['oracle_transported'])}, robust = {_g(Ls['robust_transported'])}"
     )
     if args.json:
         with open(args.json, "w") as f:
