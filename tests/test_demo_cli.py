@@ -18,7 +18,7 @@ SUMMARY_KEYS = {
     "wall_time_s": float, "us_per_step": float, "recording": (str, type(None)),
     "status": str, "stop_reason": type(None), "stopped_at": type(None), "requested_duration": float,
     "lambda_min_final": float, "lambda_min_series": dict, "fault_steps": int, "first_fault": type(None), "rejected_increments": int,
-    "null_reasons": dict,
+    "null_reasons": dict, "certificate_resets": list, "truth_changes": list, "theta_true_final": list,
 }
 
 
@@ -33,6 +33,8 @@ def check_summary_shape(summary: dict) -> None:
     assert max(summary["max_barrier_series"]["values"]) == summary["max_barrier"]
     lam = summary["lambda_min_series"]
     assert lam["dt"] == 0.1 and len(lam["values"]) == n_bins
+    assert summary["certificate_resets"] == [] and summary["truth_changes"] == []
+    assert summary["theta_true_final"] == summary["theta_true"]
     assert lam["values"] == sorted(lam["values"]) and 0.0 < lam["values"][-1] <= summary["lambda_min_final"]  # (the final is one update later)
 
 

@@ -116,6 +116,7 @@ def test_injected_faults_on_the_point_mass_keep_it_safe() -> None:
     trace, summary = result.trace, result.summary
     assert summary.fault_steps == len(hit) and summary.barrier_violation_steps == 0
     assert summary.first_fault is not None and summary.first_fault["step"] == min(hit)
+    assert np.flatnonzero(trace.fault[: trace.steps]).tolist() == sorted(hit)  # recorded on exactly those steps
 
 
 def _rows(a, c) -> ConstraintRows:  # type: ignore[no-untyped-def]

@@ -151,8 +151,8 @@ def test_closed_loop_bounds_are_sound_and_the_applied_input_satisfies_the_true_r
     seen: list[tuple[ConstraintRows, np.ndarray, np.ndarray, bool]] = []
     solve = filt.__call__
 
-    def spy(rows, u_nom, theta_hat, theta_ub):  # type: ignore[no-untyped-def]
-        result = solve(rows, u_nom, theta_hat, theta_ub)
+    def spy(rows, u_nom, theta_hat, theta_ub, transported=None):  # type: ignore[no-untyped-def]
+        result = solve(rows, u_nom, theta_hat, theta_ub, transported)
         seen.append((result.rows, result.theta_con, result.u, result.infeasible))
         return result
 

@@ -59,6 +59,8 @@ is exact; with linear barriers the curvature part vanishes: those rows are exact
 
 from __future__ import annotations
 
+from typing import Any
+
 from collections.abc import Sequence
 
 import mujoco
@@ -110,13 +112,15 @@ class EulerLagrangeRowBuilder(RowBuilder):
     Args:
         dynamics: The model (its :meth:`~EulerLagrangeDynamics.update` is called by the loop).
         barrier_sets: The safe set; every set needs coordinates.
+        compiled: Use the compiled kernels when every barrier, class-K function and coordinate
+            of the sets is built in (``False``: always the NumPy reference).
 
     Raises:
         ConfigurationError: A set has no coordinates.
         ModelError: A coordinate names a site, body or joint the model does not have.
     """
 
-    def __init__(self, dynamics: EulerLagrangeDynamics, barrier_sets: Sequence[BarrierSet]) -> None:
+    def __init__(self, dynamics: EulerLagrangeDynamics, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
         plans = []
         start = 0
         for bset in barrier_sets:
@@ -137,8 +141,37 @@ class EulerLagrangeRowBuilder(RowBuilder):
         self._diag = np.diag_indices(dynamics.model.nv)
         self._chains = any(not s.coordinates.affine for s in barrier_sets)  # type: ignore[union-attr]
         self._dofs = dynamics.known.uncertain_dofs
+        from ._rows_compiled import CompiledRows
+
+        self._kernel: CompiledRows | None = CompiledRows.for_builder(self) if compiled else None
+
+    @property
+    def compiled(self) -> bool:
+        """The rows go through the compiled kernels (every barrier, class-K function and coordinate built in)."""
+        return self._kernel is not None
 
     def rows(self, context: BoundContext) -> ConstraintRows:
+        """The rows at the last ``update`` for ``context``: compiled for built-in barriers, else :meth:`rows_reference`."""
+        if self._kernel is None:
+            return self.rows_reference(context)
+        self._check(context)
+        return self._kernel.rows(self, context)
+
+    def _check(self, context: BoundContext) -> None:
+        if not np.all(np.isfinite(context.u_spread)):
+            raise ConfigurationError(
+                f"the rows need a bounded set of inputs, got [{context.u_lower.tolist()}, {context.u_upper.tolist()}] "
+                "(the safety filter's trust region gives one)"
+            )
+        s_lo = float(context.theta_lower[0])
+        if not s_lo > 0.0:
+            raise ConfigurationError(
+                f"the mass must stay positive over the parameters the filter allows; got a lower bound {s_lo!r} (use a Box Theta with mass > 0)"
+            )
+
+    def rows_reference(self, context: BoundContext) -> ConstraintRows:
+        """The rows in plain NumPy: the reference the compiled path is tested against, and the path for
+        barriers, class-K functions or coordinates of your own."""
         dyn = self.dynamics
         h, I = dyn.dt, dyn.implicit
         model, data = dyn.model, dyn.data
@@ -147,15 +180,7 @@ class EulerLagrangeRowBuilder(RowBuilder):
         theta_ref = context.theta_ref
         s_ref = float(theta_ref[0])
         s_lo = float(context.theta_lower[0])
-        if not np.all(np.isfinite(context.u_spread)):
-            raise ConfigurationError(
-                f"the rows need a bounded set of inputs, got [{context.u_lower.tolist()}, {context.u_upper.tolist()}] "
-                "(the safety filter's trust region gives one)"
-            )
-        if not s_lo > 0.0:
-            raise ConfigurationError(
-                f"the mass must stay positive over the parameters the filter allows; got a lower bound {s_lo!r} (use a Box Theta with mass > 0)"
-            )
+        self._check(context)
         d_ref = dyn.damping(theta_ref)
         # Reference inertia Mt = M_e(theta_ref) / s_ref and the reference acceleration.
         N_ref = dyn.fixed_inertia.copy()
@@ -206,7 +231,7 @@ class EulerLagrangeRowBuilder(RowBuilder):
         points = []
         # Kinematics of every set at v, then the Jacobian derivatives along a_ref (MuJoCo's
         # Jdot is linear in the velocity it is computed for: one extra velocity pass).
-        kinematics = []
+        kinematics: list[list[Any]] = []  # [y, J, Jdot, Jdot a_ref or None] per barrier set
         for plan in self._plans:
             y, J, Jdot = plan.barrier_set.coordinates.evaluate(model, data)  # type: ignore[union-attr]
             kinematics.append([y.copy(), J.copy(), Jdot.copy(), None])

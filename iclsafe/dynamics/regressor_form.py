@@ -106,13 +106,15 @@ class RegressorDynamics(Dynamics):
         self._x = np.zeros(model.n_states)
         self._Y = np.zeros((model.n_states, model.n_theta))
         self._g = np.zeros((model.n_states, model.n_inputs))
-        self._g_pinv = np.linalg.pinv(model.input_matrix) if model.constant_input else None
+        self._g_pinv: NDArray[np.float64] | None = (
+            np.linalg.pinv(np.asarray(model.input_matrix, dtype=float)) if model.constant_input else None
+        )
 
     def update(self, q: NDArray[np.float64], v: NDArray[np.float64], t: float) -> None:
         self._x = np.asarray(q, dtype=float)
         self._Y, g = self.structure.evaluate(self._x, t)
         if not self.structure.constant_input:
-            self._g_pinv = np.linalg.pinv(g)
+            self._g_pinv = np.asarray(np.linalg.pinv(g), dtype=float)
         self._g = g
 
     def configuration_names(self) -> tuple[str, ...]:
@@ -120,6 +122,7 @@ class RegressorDynamics(Dynamics):
 
     def inverse_dynamics(self, command: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
         """``u = g^+ (xdot_cmd - Y theta)``."""
+        assert self._g_pinv is not None  # set by __init__ (constant g) or update
         return self._g_pinv @ (command - self._Y @ theta)
 
     def bind(self, barrier_sets: Sequence[BarrierSet]) -> RowBuilder:

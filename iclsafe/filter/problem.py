@@ -38,6 +38,8 @@ class SafetyProblem:
         unreachable: Rows violated whatever the input, shape ``(d,)`` bool.
         rows: The rows the problem was built from.
         names: The rows' barrier names (for messages; may be empty).
+        nominal_ok: Whether the box-clipped nominal input satisfies every row (the skip test),
+            when the builder already knows it; ``None``: :meth:`SafetyFilter.solve` checks.
     """
 
     P: NDArray[np.float64]
@@ -52,6 +54,7 @@ class SafetyProblem:
     unreachable: NDArray[np.bool_]
     rows: ConstraintRows
     names: tuple[str, ...] = ()
+    nominal_ok: bool | None = None
 
     def row_violation(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         """How far ``u`` is beyond each row, in the rows' own units: ``max(a_i^T u + theta_con_i + c_i, 0)``, shape ``(d,)``."""

@@ -54,6 +54,7 @@ from ..exceptions import ConfigurationError, NoSolutionFound
 from ..parameters import ParameterSet
 from .backends import QPBackend, make_backend
 from .problem import FilterResult, SafetyProblem
+from . import _kernels as _K
 from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
 
 ICL_BOUNDS = ("transported", "paper")
@@ -81,6 +82,8 @@ class SafetyFilter:
             (of ``1 + |u_nom_i|`` for an unlimited input).
         trust_growth: Factor by which a binding trust region grows.
         trust_expansions: How many times a step may grow it.
+        compiled: Use the compiled kernels for the per-step bookkeeping when ``Theta`` is a
+            ``Box`` or a ``Ball`` (``False``: always the NumPy reference).
     """
 
     def __init__(
@@ -99,6 +102,7 @@ class SafetyFilter:
         trust_floor: float = 1e-3,
         trust_growth: float = 4.0,
         trust_expansions: int = 6,
+        compiled: bool = True,
     ) -> None:
         self.mode = Mode.parse(mode)
         self.parameter_set = parameter_set
@@ -143,7 +147,41 @@ class SafetyFilter:
         m = self.u_lower.size
         self._P = np.eye(m)
         self._range = self.u_upper - self.u_lower
+        self._set_kernel_parameters(compiled)
         self.reset()
+
+    def _set_kernel_parameters(self, compiled: bool) -> None:
+        """The compiled path's description of ``Theta`` (a ``Box`` or a ``Ball``; anything else uses NumPy)."""
+        from ..parameters import Ball, Box
+
+        theta = self.parameter_set
+        self._kernel: tuple[int, NDArray[np.float64], NDArray[np.float64]] | None = None
+        if compiled and type(theta) is Box:
+            self._kernel = (_K.BOX, theta.lower.copy(), theta.upper.copy())
+        elif compiled and type(theta) is Ball:
+            self._kernel = (_K.BALL, theta.center, np.array([theta.radius]))
+        self._box = theta.bounding_box()
+        self._diameter = float(theta.diameter)
+        self._mode_code = {Mode.ROBUST: _K.ROBUST, Mode.ICL: _K.ICL, Mode.ORACLE: _K.ORACLE}[self.mode]
+        self._no_truth = np.zeros(theta.dim)
+        self._no_transport = (np.eye(theta.dim), np.ones(theta.dim), np.eye(theta.dim), np.zeros(theta.dim), 0.0)
+
+    @property
+    def compiled(self) -> bool:
+        """The per-step bookkeeping goes through the compiled kernels (``Theta`` a ``Box`` or a ``Ball``)."""
+        return self._kernel is not None
+
+    def _kernel_inputs(
+        self, theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None
+    ) -> tuple[int, bool, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]]:
+        """``(mode code, use transport, transport arrays)`` for the kernels (robust on an unusable estimate)."""
+        mode = self._mode_code
+        if mode == _K.ICL and self.estimate_fault(theta_hat, theta_ub) is not None:
+            return _K.ROBUST, False, self._no_transport
+        if mode == _K.ICL and transported is not None and self.icl_bound == "transported":
+            t = transported
+            return mode, True, (t.basis, t.decay**t.steps, t.anchor, t.theta_hat_0, float(t.allowance))
+        return mode, False, self._no_transport
 
     @property
     def needs_transport(self) -> bool:
@@ -181,6 +219,23 @@ class SafetyFilter:
 
         With an unusable estimate or certificate (:meth:`estimate_fault`) ``icl`` gives the robust bound.
         """
+        if self._kernel is not None:
+            mode, use, (basis, decay_n, anchor, theta0, allowance) = self._kernel_inputs(theta_hat, theta_ub, transported)
+            kind, p1, p2 = self._kernel
+            truth = self.theta_true if self.theta_true is not None else self._no_truth
+            hat = np.asarray(theta_hat, dtype=float) if mode == _K.ICL else self._no_truth
+            return _K.bound(mode, kind, p1, p2, np.ascontiguousarray(phi, dtype=float), hat, float(theta_ub) if mode == _K.ICL else 0.0,
+                            use, basis, decay_n, anchor, theta0, allowance, truth)
+        return self.bound_reference(phi, theta_hat, theta_ub, transported)
+
+    def bound_reference(
+        self,
+        phi: NDArray[np.float64],
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+        transported: TransportedSet | None = None,
+    ) -> NDArray[np.float64]:
+        """:meth:`bound` in plain NumPy (the reference the compiled path is tested against)."""
         if self.mode is Mode.ORACLE:
             return oracle_bound(phi, self.theta_true)  # type: ignore[arg-type]
         if self.mode is Mode.ICL and self.estimate_fault(theta_hat, theta_ub) is None:
@@ -199,6 +254,32 @@ class SafetyFilter:
         transported: TransportedSet | None = None,
     ) -> BoundContext:
         """What the rows may assume this step: the parameters the mode allows, the inputs ``[u_lower, u_upper]``."""
+        lo = self.u_lower if u_lower is None else u_lower
+        hi = self.u_upper if u_upper is None else u_upper
+        if u_ref is None:
+            u_ref = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), np.clip(0.0, lo, hi))
+        if self._kernel is not None:
+            mode, use, (basis, decay_n, anchor, theta0, allowance) = self._kernel_inputs(theta_hat, theta_ub, transported)
+            kind, p1, p2 = self._kernel
+            truth = self.theta_true if self.theta_true is not None else self._no_truth
+            hat = np.asarray(theta_hat, dtype=float) if mode == _K.ICL else self._no_truth
+            ref, deviation, norm, lower = _K.context(
+                mode, kind, p1, p2, self._box[0], self._box[1], hat, float(theta_ub) if mode == _K.ICL else 0.0,
+                use, basis, decay_n, anchor, theta0, allowance, truth, self._diameter,
+            )
+            return BoundContext(ref, deviation, float(norm), lower, lo, hi, np.asarray(u_ref, dtype=float))
+        return self.context_reference(theta_hat, theta_ub, lo, hi, u_ref, transported)
+
+    def context_reference(
+        self,
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+        u_lower: NDArray[np.float64] | None = None,
+        u_upper: NDArray[np.float64] | None = None,
+        u_ref: NDArray[np.float64] | None = None,
+        transported: TransportedSet | None = None,
+    ) -> BoundContext:
+        """:meth:`context` in plain NumPy (the reference the compiled path is tested against)."""
         mode = self.mode
         if self.estimate_fault(theta_hat, theta_ub) is not None:
             mode, transported = Mode.ROBUST, None
@@ -243,6 +324,18 @@ class SafetyFilter:
                 f"rows must have a of shape (d, {m}), phi of shape (d, {p}) and c of shape (d,), got "
                 f"{np.shape(rows.a)}, {np.shape(rows.phi)} and {np.shape(rows.c)}"
             )
+        lb = self.u_lower if u_lower is None else u_lower
+        ub = self.u_upper if u_upper is None else u_upper
+        u_nom = np.asarray(u_nom, dtype=float)
+        if self._kernel is not None:
+            theta_con = self.bound(rows.phi, theta_hat, theta_ub, transported)
+            G, h, scale, unreachable, candidate, nominal_ok, _ = _K.assemble(
+                np.ascontiguousarray(rows.a, dtype=float), np.asarray(rows.c, dtype=float), theta_con, u_nom, lb, ub
+            )
+            return SafetyProblem(
+                P=self._P, q=-u_nom, G=G, h=h, lb=lb, ub=ub, u_nom=u_nom, theta_con=theta_con, scale=scale,
+                unreachable=unreachable, rows=rows, names=tuple(names), nominal_ok=bool(nominal_ok) and bool(np.isfinite(u_nom).all()),
+            )
         theta_con = self.bound(rows.phi, theta_hat, theta_ub, transported)
         if not np.all(np.isfinite(theta_con)):
             theta_con = np.where(np.isfinite(theta_con), theta_con, robust_bound(rows.phi, self.parameter_set))
@@ -284,7 +377,10 @@ class SafetyFilter:
             fault = f"non-finite rows {labels}: least-violation input of the finite ones"
         candidate = np.minimum(np.maximum(u_nom, lb), ub)
         x: NDArray[np.float64] | None
-        if rows_ok and not problem.unreachable.any() and (G @ candidate <= h).all():
+        nominal_ok = problem.nominal_ok if problem.nominal_ok is not None and fault is None else None
+        if nominal_ok is None:
+            nominal_ok = rows_ok and not problem.unreachable.any() and bool((G @ candidate <= h).all())
+        if nominal_ok:
             x, status = candidate, "nominal"
         elif rows_ok:
             x, status = self._backend.solve(P, q, G, h, lb, ub)

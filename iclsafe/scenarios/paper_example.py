@@ -90,7 +90,7 @@ def paper_example(
     plant.reset(np.asarray(config.initial_q, dtype=float))
     settings = EstimatorSettings(
         window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate,
-        theta_hat_0=theta_hat_0, vartheta_bar=config.vartheta_bar, self_check=config.self_check,
+        theta_hat_0=tuple(float(v) for v in theta_hat_0), vartheta_bar=config.vartheta_bar, self_check=config.self_check,
     )
     loop = closed_loop(
         plant, dynamics, [barriers], controller, theta_set, theta_true,

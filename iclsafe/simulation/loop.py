@@ -486,7 +486,9 @@ class ClosedLoop:
         steps = 0  # global: steps whose row is written
         done = [0] * len(all_sinks)  # global: steps handed to each sink
         broken: dict[int, str] = {}
-        status, reason, error = "completed", None, None
+        status: str = "completed"
+        reason: str | None = None
+        error: BaseException | None = None
         first_fault: dict[str, Any] | None = None
         last_rejected = est.rejected_increments
         stop_request = stop if stop is not None else StopRequest()
@@ -519,7 +521,7 @@ class ClosedLoop:
                 base = c0 if keep_trace else 0
                 if not keep_trace:
                     T.first_step, T.steps = c0, 0
-                times = np.arange(c0, c1) * dt
+                times: NDArray[np.float64] = np.arange(c0, c1, dtype=np.float64) * dt
                 T.time[base : base + c1 - c0] = times
                 T.fault[base : base + c1 - c0] = False
                 T.reset[base : base + c1 - c0] = False

@@ -1,0 +1,185 @@
+"""Compiled kernels of the safety filter's per-step bookkeeping (:mod:`iclsafe.filter.safety_filter`).
+
+The same maths as the NumPy path (:meth:`SafetyFilter.context`, :meth:`SafetyFilter.bound`,
+:meth:`SafetyFilter.build` and the skip test of :meth:`SafetyFilter.solve`) for the built-in
+parameter sets: ``Box`` (kind 0: ``p1 = lower``, ``p2 = upper``) and ``Ball`` (kind 1: ``p1 =
+centre``, ``p2[0] = radius``). Modes: 0 robust, 1 icl, 2 oracle. Tests compare both paths.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+BOX, BALL = 0, 1
+ROBUST, ICL, ORACLE = 0, 1, 2
+REACH = 1e-12
+
+
+@njit(cache=True)
+def support(kind, p1, p2, phi):  # type: ignore[no-untyped-def]
+    """``sigma_Theta(phi_i)`` per row of ``phi`` ``(d, p)``."""
+    d, p = phi.shape
+    out = np.zeros(d)
+    for i in range(d):
+        if kind == BOX:
+            for j in range(p):
+                mid = 0.5 * (p1[j] + p2[j])
+                half = 0.5 * (p2[j] - p1[j])
+                out[i] += phi[i, j] * mid + abs(phi[i, j]) * half
+        else:
+            norm = 0.0
+            for j in range(p):
+                out[i] += phi[i, j] * p1[j]
+                norm += phi[i, j] * phi[i, j]
+            out[i] += p2[0] * math.sqrt(norm)
+    return out
+
+
+@njit(cache=True)
+def project(kind, p1, p2, theta):  # type: ignore[no-untyped-def]
+    """The member of ``Theta`` nearest ``theta``."""
+    out = theta.copy()
+    if kind == BOX:
+        for j in range(theta.size):
+            out[j] = min(max(theta[j], p1[j]), p2[j])
+        return out
+    dist = 0.0
+    for j in range(theta.size):
+        dist += (theta[j] - p1[j]) ** 2
+    dist = math.sqrt(dist)
+    if dist <= p2[0]:
+        return out
+    for j in range(theta.size):
+        out[j] = p1[j] + (theta[j] - p1[j]) * (p2[0] / dist)
+    return out
+
+
+@njit(cache=True)
+def transport(basis, decay_n, anchor, phi):  # type: ignore[no-untyped-def]
+    """``Phi^T phi_i`` per row."""
+    return ((phi @ basis) * decay_n) @ anchor
+
+
+@njit(cache=True)
+def excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi):  # type: ignore[no-untyped-def]
+    """``max phi_i^T (theta - theta_hat)`` over the transported set, per row."""
+    moved = transport(basis, decay_n, anchor, phi)
+    out = support(kind, p1, p2, moved) - moved @ theta0
+    for i in range(phi.shape[0]):
+        norm = 0.0
+        for j in range(phi.shape[1]):
+            norm += phi[i, j] * phi[i, j]
+        out[i] += math.sqrt(norm) * allowance
+    return out
+
+
+@njit(cache=True)
+def bound(mode, kind, p1, p2, phi, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true):  # type: ignore[no-untyped-def]
+    """``theta_con`` per row (``mode`` already robust when the estimate is unusable)."""
+    if mode == ORACLE:
+        return phi @ theta_true
+    robust = support(kind, p1, p2, phi)
+    if mode == ROBUST:
+        return robust
+    d = phi.shape[0]
+    out = np.empty(d)
+    base = phi @ theta_hat
+    moved = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi) if use_transport else base
+    for i in range(d):
+        norm = 0.0
+        for j in range(phi.shape[1]):
+            norm += phi[i, j] * phi[i, j]
+        paper = base[i] + math.sqrt(norm) * theta_ub
+        value = min(robust[i], paper)
+        if use_transport:
+            value = min(value, base[i] + moved[i])
+        out[i] = value if math.isfinite(value) else robust[i]  # a non-finite bound: the robust one
+    return out
+
+
+@njit(cache=True)
+def context(mode, kind, p1, p2, box_lower, box_upper, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true, diameter):  # type: ignore[no-untyped-def]
+    """``(theta_ref, deviation, deviation_norm, theta_lower)`` of :func:`~iclsafe.filter.uncertainty.parameter_context`
+    (and the transported set's per-coordinate deviation for icl)."""
+    p = theta_hat.size
+    if mode == ORACLE:
+        return theta_true.copy(), np.zeros(p), 0.0, theta_true.copy()
+    if mode == ROBUST:
+        if kind == BOX:
+            ref = 0.5 * (p1 + p2)
+        else:
+            ref = p1.copy()
+        deviation = np.maximum(box_upper - ref, ref - box_lower)
+        return ref, deviation, 0.5 * diameter, box_lower.copy()
+    ref = project(kind, p1, p2, theta_hat)
+    deviation = np.minimum(np.full(p, theta_ub), np.maximum(box_upper - ref, ref - box_lower))
+    lower = np.maximum(box_lower, ref - theta_ub)
+    if use_transport:
+        eye = np.eye(p)
+        up = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, eye)
+        down = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, -eye)
+        finite = True
+        moved = np.empty(p)
+        for j in range(p):
+            moved[j] = max(up[j], down[j]) + abs(theta_hat[j] - ref[j])
+            if not math.isfinite(moved[j]):
+                finite = False
+        if finite:
+            for j in range(p):
+                deviation[j] = min(deviation[j], moved[j])
+                lower[j] = max(lower[j], max(box_lower[j], ref[j] - deviation[j]))
+    return ref, deviation, theta_ub, lower
+
+
+@njit(cache=True)
+def assemble(a, c, theta_con, u_nom, lb, ub):  # type: ignore[no-untyped-def]
+    """The scaled rows and the skip test: ``(G, h, scale, unreachable, candidate, nominal_ok, rows_finite)``."""
+    d, m = a.shape
+    scale = np.empty(d)
+    largest = 0.0
+    for i in range(d):
+        s = 0.0
+        for j in range(m):
+            s += a[i, j] * a[i, j]
+        scale[i] = math.sqrt(s)
+        largest = max(largest, scale[i])
+    reach_floor = REACH * max(largest, 1e-300)
+    G = np.zeros((d, m))
+    h = np.empty(d)
+    unreachable = np.zeros(d, dtype=np.bool_)
+    rows_finite = np.ones(d, dtype=np.bool_)
+    for i in range(d):
+        reach = scale[i] > reach_floor
+        safe = scale[i] if reach else 1.0
+        hi = -(theta_con[i] + c[i]) / safe
+        if reach:
+            for j in range(m):
+                G[i, j] = a[i, j] / safe
+            h[i] = hi
+        else:
+            unreachable[i] = hi < 0.0
+            h[i] = max(hi, 0.0) if not math.isnan(hi) else hi
+        scale[i] = safe
+        if not math.isfinite(h[i]):
+            rows_finite[i] = False
+        for j in range(m):
+            if not math.isfinite(G[i, j]):
+                rows_finite[i] = False
+    candidate = np.empty(m)
+    for j in range(m):
+        candidate[j] = min(max(u_nom[j], lb[j]), ub[j])
+    ok = True
+    for i in range(d):
+        if unreachable[i] or not rows_finite[i]:
+            ok = False
+            break
+        value = 0.0
+        for j in range(m):
+            value += G[i, j] * candidate[j]
+        if not value <= h[i]:
+            ok = False
+            break
+    return G, h, scale, unreachable, candidate, ok, rows_finite
