@@ -1,0 +1,161 @@
+"""The compiled hot path against the plain NumPy reference, step by step over whole runs.
+
+The two paths run in lockstep: at every step of a real closed-loop run the rows, the filter's
+context, bounds and QP (scaled rows, skip test) are computed by the compiled kernels and by the
+NumPy reference *on the same inputs*, and the worst relative difference over the run is
+asserted <= 1e-12. (Two separate closed-loop runs would not do: the QP solver's tolerance
+amplifies a 1e-16 difference in its data to ~1e-9 in its answer, and the trajectories part.)
+
+A mixed barrier set (built-in barriers plus a Python ``FunctionBarrier``) goes through the
+Python path; its rows are checked against the compiled rows of the same set built in.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from conftest import acceptance_duration
+from iclsafe.barriers import BarrierSet, FunctionBarrier, KeepOutDisk
+from iclsafe.dynamics import ConstraintRows
+from iclsafe.filter import SafetyFilter
+from iclsafe.scenarios import light_arm, paper_example, point_mass, two_link_arm
+
+TOLERANCE = 1e-12
+ROW_FIELDS = ("a", "phi", "c", "h", "psi", "y", "target", "remainder")
+
+
+def relative_difference(x: Any, y: Any, floor: float = 0.0) -> float:
+    """``max |x - y| / max(|x|, |y|, floor)`` over the array (0 for two zero arrays; inf if the finite entries differ in place).
+
+    ``floor``: the size of the terms the array is added to, for arrays that are sums of
+    cancelling terms (``c`` next to ``phi^T theta``): their round-off is relative to those terms.
+    """
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    assert x.shape == y.shape, (x.shape, y.shape)
+    finite = np.isfinite(x)
+    if not np.array_equal(finite, np.isfinite(y)) or not np.array_equal(x[~finite], y[~finite]):
+        return float("inf")
+    if not finite.any():
+        return 0.0
+    scale = max(float(np.abs(x[finite]).max()), float(np.abs(y[finite]).max()), floor)
+    return 0.0 if scale == 0.0 else float(np.abs(x[finite] - y[finite]).max()) / scale
+
+
+class Lockstep:
+    """Wraps a run's row builder and filter so each compiled evaluation is repeated in NumPy and compared."""
+
+    def __init__(self, scenario: Any, extra_builders: tuple[Any, ...] = ()) -> None:
+        self.worst: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+        loop = scenario.loop
+        self.builder, self.filter = loop.row_builder, loop.safety_filter
+        self.extra_builders = extra_builders
+        loop.row_builder = self
+        filt = self.filter
+        self._build, self._context = filt.build, filt.context
+        filt.build = self.build  # instance attributes: __call__ goes through them
+        filt.context = self.context
+
+    def note(self, key: str, value: float) -> None:
+        self.worst[key] = max(self.worst.get(key, 0.0), value)
+        self.calls[key] = self.calls.get(key, 0) + 1
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.builder, name)
+
+    def rows(self, context: Any) -> ConstraintRows:
+        rows = self.builder.rows(context)
+        if hasattr(self.builder, "rows_reference"):  # the paper form's rows have one (NumPy) path
+            reference = self.builder.rows_reference(context)
+            # c and the remainder are added to phi^T theta: round-off relative to that term's size
+            floor = float(np.abs(reference.phi).max(initial=0.0) * np.abs(context.theta_ref).max(initial=0.0))
+            for key in ROW_FIELDS:
+                f = floor if key in ("c", "remainder") else 0.0
+                self.note(f"rows.{key}", relative_difference(getattr(rows, key), getattr(reference, key), f))
+        for other in self.extra_builders:
+            mixed = other.rows(context)
+            floor = float(np.abs(mixed.phi).max(initial=0.0) * np.abs(context.theta_ref).max(initial=0.0))
+            for key in ROW_FIELDS:
+                f = floor if key in ("c", "remainder") else 0.0
+                self.note(f"mixed.{key}", relative_difference(getattr(rows, key), getattr(mixed, key), f))
+        return rows
+
+    def context(self, *args: Any, **kwargs: Any) -> Any:
+        compiled = self._context(*args, **kwargs)
+        reference = SafetyFilter.context_reference(self.filter, *args, **kwargs)
+        for key in ("theta_ref", "deviation", "deviation_norm", "theta_lower"):
+            self.note(f"context.{key}", relative_difference(getattr(compiled, key), getattr(reference, key)))
+        return compiled
+
+    def build(self, rows: ConstraintRows, u_nom: Any, theta_hat: Any, theta_ub: float, **kwargs: Any) -> Any:
+        problem = self._build(rows, u_nom, theta_hat, theta_ub, **kwargs)
+        filt = self.filter
+        kernel, filt._kernel = filt._kernel, None
+        try:
+            reference = SafetyFilter.build(filt, rows, u_nom, theta_hat, theta_ub, **kwargs)
+        finally:
+            filt._kernel = kernel
+        for key in ("G", "h", "theta_con", "scale"):
+            self.note(f"qp.{key}", relative_difference(getattr(problem, key), getattr(reference, key)))
+        self.note("qp.unreachable", float(not np.array_equal(problem.unreachable, reference.unreachable)))
+        candidate = np.clip(reference.u_nom, reference.lb, reference.ub)
+        skip = bool(np.isfinite(reference.G).all() and not reference.unreachable.any() and (reference.G @ candidate <= reference.h).all())
+        if problem.nominal_ok is not None:
+            self.note("qp.nominal_ok", float(problem.nominal_ok != skip))
+        return problem
+
+
+CASES = {
+    "point_mass": (point_mass, acceptance_duration(60.0, 6.0)),
+    "two_link_arm": (two_link_arm, acceptance_duration(60.0, 6.0)),
+    "paper_example": (paper_example, acceptance_duration(30.0, 6.0)),
+    "light_arm": (light_arm, acceptance_duration(30.0, 6.0)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("mode", ["icl", "robust", "oracle"])
+def test_compiled_equals_reference_on_every_step_of_a_run(name: str, mode: str) -> None:
+    build, duration = CASES[name]
+    if mode != "icl" and name != "point_mass":
+        duration = min(duration, 2.0)  # the other modes share every kernel but the bound's branch
+    scenario = build(mode=mode)
+    assert scenario.loop.safety_filter.compiled
+    check = Lockstep(scenario)
+    summary = scenario.run(duration).summary
+    assert summary.status == "completed" and summary.barrier_violation_steps == 0
+    compiled_rows = getattr(check.builder, "compiled", False)
+    if name != "paper_example":  # the paper form's rows are NumPy only (RegressorRowBuilder)
+        assert compiled_rows and check.calls["rows.a"] >= summary.steps
+    assert check.calls["context.theta_ref"] >= summary.steps and check.calls["qp.G"] >= summary.steps
+    bad = {key: value for key, value in check.worst.items() if value > TOLERANCE}
+    assert not bad, bad
+
+
+def _python_disk(disk: KeepOutDisk) -> FunctionBarrier:
+    """The same keep-out disk, as a user-defined barrier (the Python path)."""
+    return FunctionBarrier(
+        disk.value, disk.gradient, dim=disk.dim, hessian=disk.hessian, name="python_" + disk.name,
+        derivative_bounds=disk.derivative_bounds,
+    )
+
+
+def test_a_mixed_set_takes_the_python_path_and_gives_the_compiled_rows() -> None:
+    scenario = point_mass(mode="icl")
+    loop = scenario.loop
+    (bset,) = loop.barrier_sets
+    mixed = BarrierSet(
+        barriers=[_python_disk(b) if isinstance(b, KeepOutDisk) else b for b in bset.barriers],
+        coordinates=bset.coordinates, gamma=bset.gamma, lift_gain=bset.lift_gain, margin=bset.margin,
+    )
+    assert sum(isinstance(b, FunctionBarrier) for b in mixed.barriers) == 1 and len(mixed.barriers) == 4
+    mixed_builder = loop.dynamics.bind([mixed])
+    assert loop.row_builder.compiled and not mixed_builder.compiled
+    check = Lockstep(scenario, extra_builders=(mixed_builder,))
+    summary = scenario.run(acceptance_duration(60.0, 5.0)).summary
+    assert summary.status == "completed" and check.calls["mixed.a"] >= summary.steps
+    bad = {key: value for key, value in check.worst.items() if value > TOLERANCE}
+    assert not bad, bad
