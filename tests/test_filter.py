@@ -137,7 +137,7 @@ def test_filter_settings_are_validated() -> None:
         SafetyFilter(BOX, [-1.0], [1.0], mode="fast")
     with pytest.raises(ConfigurationError, match="needs theta_true"):
         SafetyFilter(BOX, [-1.0], [1.0], mode="oracle")
-    with pytest.raises(ConfigurationError, match="not installed"):
+    with pytest.raises(ConfigurationError, match=r"'no_such_solver' is neither registered nor an installed qpsolvers solver; valid: \[.*'piqp'"):
         SafetyFilter(BOX, [-1.0], [1.0], solver="no_such_solver")
     with pytest.raises(ConfigurationError, match="on_infeasible"):
         SafetyFilter(BOX, [-1.0], [1.0], on_infeasible="ignore")
@@ -215,6 +215,37 @@ def test_fallback_input_minimises_the_worst_violation_without_a_solver() -> None
     assert np.all(np.abs(u) <= 10.0)
 
 
+def test_a_registered_back_end_is_used_by_name_and_sees_the_fixed_cost_once() -> None:
+    """register_backend: the filter builds it by name, calls setup(P) once with P = I, then solve(q, G, h, lb, ub) per QP."""
+    from iclsafe.filter import PersistentPiqp, available_backends, make_backend, register_backend
+
+    calls: dict[str, int] = {"setup": 0, "solve": 0}
+
+    class Counting(PersistentPiqp):
+        name = "counting"
+
+        def setup(self, P):  # type: ignore[no-untyped-def]
+            calls["setup"] += 1
+            np.testing.assert_array_equal(P, np.eye(2))
+            super().setup(P)
+
+        def solve(self, q, G, h, lb, ub):  # type: ignore[no-untyped-def]
+            calls["solve"] += 1
+            return super().solve(q, G, h, lb, ub)
+
+    register_backend("counting", Counting)
+    assert "counting" in available_backends() and isinstance(make_backend("counting"), Counting)
+    filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", solver="counting")
+    reference = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust")
+    for k in range(3):
+        r = rows([[1.0, 0.5], [-0.2, 1.0]], c=[1.0 + k, -0.5])
+        u_nom = np.array([4.0, 3.0])
+        np.testing.assert_allclose(filt(r, u_nom, BOX.center, 1.0).u, reference(r, u_nom, BOX.center, 1.0).u, atol=1e-12)
+    assert calls == {"setup": 1, "solve": 3}
+    with pytest.raises(ConfigurationError, match="non-empty string without ':'"):
+        register_backend("a:b", Counting)
+
+
 def test_a_failing_solver_falls_back_and_counts_the_step_infeasible() -> None:
     """If the solver fails on the relaxed QP too, the least-violation input is applied, not an exception."""
     from iclsafe.filter import QPBackend
@@ -222,11 +253,11 @@ def test_a_failing_solver_falls_back_and_counts_the_step_infeasible() -> None:
     class Broken(QPBackend):
         name = "broken"
 
-        def solve(self, P, q, G, h, lb, ub):  # type: ignore[no-untyped-def]
+        def solve(self, q, G, h, lb, ub):  # type: ignore[no-untyped-def]
             return None, "broken"
 
-    filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust")
-    filt._backend = filt._relaxed_backend = Broken()
+    filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", solver=Broken())
+    assert filt.solver == "broken"
     result = filt(rows([[1.0, 0.0], [-1.0, 0.0]], c=[1.0, 1.0]), np.array([0.3, 2.0]), BOX.center, 1.0)
     assert result.infeasible and result.status == "fallback"
     assert result.u[0] == pytest.approx(0.0, abs=0.05)

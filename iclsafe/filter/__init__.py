@@ -1,6 +1,6 @@
 """The safety filter: the QP of eq. 20, its bounds (eq. 13, 17), solvers, trust region and infeasibility handling."""
 
-from .backends import PersistentPiqp, QPBackend, QpsolversBackend, make_backend
+from .backends import PersistentPiqp, QPBackend, QpsolversBackend, available_backends, make_backend, register_backend
 from .problem import FilterResult, SafetyProblem
 from .safety_filter import SafetyFilter, least_violation_input
 from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
@@ -13,10 +13,12 @@ __all__ = [
     "QpsolversBackend",
     "SafetyFilter",
     "SafetyProblem",
+    "available_backends",
     "icl_bound",
     "least_violation_input",
     "make_backend",
     "oracle_bound",
     "parameter_context",
+    "register_backend",
     "robust_bound",
 ]

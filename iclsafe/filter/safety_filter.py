@@ -70,7 +70,9 @@ class SafetyFilter:
         u_lower, u_upper: Actuator limits, shape ``(m,)`` (``+-inf`` where unlimited).
         mode: ``"icl"`` (eq. 17), ``"robust"`` (eq. 13) or ``"oracle"``.
         theta_true: Required for ``oracle`` only (a reference, never deployable).
-        solver: ``"piqp"`` (persistent solver updated in place) or any qpsolvers name.
+        solver: A :class:`~iclsafe.filter.QPBackend` instance, or a name: ``"piqp"`` (persistent
+            solver updated in place), a name given to :func:`~iclsafe.filter.register_backend`,
+            or any qpsolvers solver (:func:`~iclsafe.filter.available_backends` lists them).
         on_infeasible: ``"relax"`` (default, see module doc) or ``"raise"``.
         slack_penalty: ``rho_s`` of the relaxed QP (on scaled rows).
         active_tolerance: ``u`` counts as changed when it differs from the clipped
@@ -94,7 +96,7 @@ class SafetyFilter:
         *,
         mode: str | Mode = Mode.ICL,
         theta_true: ArrayLike | None = None,
-        solver: str = "piqp",
+        solver: str | QPBackend = "piqp",
         on_infeasible: str = "relax",
         slack_penalty: float = 1e6,
         active_tolerance: float = 1e-6,
@@ -141,11 +143,12 @@ class SafetyFilter:
         self.trust_floor = float(trust_floor)
         self.trust_growth = float(trust_growth)
         self.trust_expansions = int(trust_expansions)
-        self.solver = solver
         self._backend: QPBackend = make_backend(solver)
+        self.solver = self._backend.name
         self._relaxed_backend: QPBackend | None = None
         m = self.u_lower.size
         self._P = np.eye(m)
+        self._backend.setup(self._P)
         self._range = self.u_upper - self.u_lower
         self._set_kernel_parameters(compiled)
         self.reset()
@@ -361,7 +364,7 @@ class SafetyFilter:
         also satisfies every row it is the QP's solution, and no solver is called.
         """
         start = time.perf_counter()
-        P, q, G, h, lb, ub = problem.P, problem.q, problem.G, problem.h, problem.lb, problem.ub
+        q, G, h, lb, ub = problem.q, problem.G, problem.h, problem.lb, problem.ub
         u_nom = problem.u_nom
         fault = None
         if not np.all(np.isfinite(u_nom)):
@@ -383,7 +386,7 @@ class SafetyFilter:
         if nominal_ok:
             x, status = candidate, "nominal"
         elif rows_ok:
-            x, status = self._backend.solve(P, q, G, h, lb, ub)
+            x, status = self._backend.solve(q, G, h, lb, ub)
             if x is not None and (not np.all(np.isfinite(x)) or float(np.max(G @ x - h, initial=0.0)) > _FEASIBLE):
                 x, status = None, "inaccurate"
             if x is not None and problem.unreachable.any():
@@ -428,8 +431,10 @@ class SafetyFilter:
         lb = np.concatenate([problem.lb, np.zeros(d)])
         ub = np.concatenate([problem.ub, np.full(d, np.inf)])
         if self._relaxed_backend is None:
-            self._relaxed_backend = make_backend(self.solver)
-        x, _ = self._relaxed_backend.solve(P, q, G, problem.h, lb, ub)
+            self._relaxed_backend = self._backend.spawn()
+        if self._relaxed_backend.P is None or not np.array_equal(self._relaxed_backend.P, P):
+            self._relaxed_backend.setup(P)  # fixed for a run: P = diag(I_m, rho I_d)
+        x, _ = self._relaxed_backend.solve(q, G, problem.h, lb, ub)
         if x is not None and np.all(np.isfinite(x)):
             return x[:m], "relaxed"
         # The relaxed QP is always feasible (any u in the box with enough slack): the solver failed.

@@ -1,0 +1,55 @@
+"""Back ends by name, as qpsolvers' ``solve_function``: ``piqp`` and every qpsolvers solver, plus yours."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from ...exceptions import ConfigurationError
+from .persistent_piqp import PersistentPiqp
+from .qp_backend import QPBackend
+from .qpsolvers_backend import QpsolversBackend
+
+_REGISTRY: dict[str, Callable[[], QPBackend]] = {"piqp": PersistentPiqp}
+
+
+def register_backend(name: str, factory: Callable[[], QPBackend]) -> None:
+    """Make ``SafetyFilter(..., solver=name)`` use ``factory()`` (a :class:`QPBackend` class or a function)."""
+    if not isinstance(name, str) or not name or ":" in name:
+        raise ConfigurationError(f"a back end's name must be a non-empty string without ':', got {name!r}")
+    if not callable(factory):
+        raise ConfigurationError(f"register_backend({name!r}, ...) needs a callable that returns a QPBackend, got {factory!r}")
+    _REGISTRY[name] = factory
+
+
+def available_backends() -> list[str]:
+    """Every name :func:`make_backend` accepts: the registered ones and the installed qpsolvers solvers."""
+    import qpsolvers
+
+    return sorted(set(_REGISTRY) | set(qpsolvers.available_solvers) | {f"qpsolvers:{s}" for s in qpsolvers.available_solvers})
+
+
+def make_backend(solver: str | QPBackend) -> QPBackend:
+    """A back end from a name (or the instance itself).
+
+    ``"piqp"`` is the persistent fast path; a name registered with :func:`register_backend`
+    gives that; any other name goes through qpsolvers (``"qpsolvers:piqp"`` forces the
+    qpsolvers route for PIQP, to compare the two).
+
+    Raises:
+        ConfigurationError: Unknown name (the message lists the valid ones) or not a back end.
+    """
+    if isinstance(solver, QPBackend):
+        return solver
+    if not isinstance(solver, str):
+        raise ConfigurationError(f"solver must be a name or a QPBackend, got {solver!r}; names: {available_backends()}")
+    if solver in _REGISTRY:
+        backend = _REGISTRY[solver]()
+        if not isinstance(backend, QPBackend):
+            raise ConfigurationError(f"the back end registered as {solver!r} returned {backend!r}, not a QPBackend")
+        return backend
+    import qpsolvers
+
+    name = solver.removeprefix("qpsolvers:")
+    if name not in qpsolvers.available_solvers:
+        raise ConfigurationError(f"QP solver {solver!r} is neither registered nor an installed qpsolvers solver; valid: {available_backends()}")
+    return QpsolversBackend(name)
