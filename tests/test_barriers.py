@@ -102,3 +102,29 @@ def test_class_k_functions() -> None:
 def test_bad_barrier_parameters(make, message: str) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ConfigurationError, match=message):
         make()
+
+
+def test_planar_barriers_draw_themselves_as_segments_and_circles() -> None:
+    """surfaces(): a wall's segment lies on h = 0 inside the box, a disk gives its circle, others draw none;
+    the recorder extrudes exactly those (a box per wall, a cylinder per disk)."""
+    import rerun as rr
+
+    from iclsafe.barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, Parabola, SitePosition
+    from iclsafe.barriers.surface import Circle, Segment
+    from iclsafe.recording import Drawing, barrier_surfaces
+
+    lower, upper = np.array([-2.0, -2.0]), np.array([2.0, 2.0])
+    wall = HalfPlane.from_coefficients([1.0, 1.0], -1.0, name="wall")
+    (segment,) = wall.surfaces(lower, upper)
+    assert isinstance(segment, Segment)
+    for end in (segment.start, segment.end):
+        assert abs(float(wall.value(end))) < 1e-9 and np.all(end >= lower - 1e-12) and np.all(end <= upper + 1e-12)
+    assert np.linalg.norm(segment.end - segment.start) > 1.0
+    disk = KeepOutDisk([0.5, -0.25], 0.3, name="disk")
+    (circle,) = disk.surfaces(lower, upper)
+    assert isinstance(circle, Circle) and np.array_equal(circle.center, [0.5, -0.25]) and circle.radius == 0.3
+    assert Parabola(1.0, name="p").surfaces(lower, upper) == []
+    bset = BarrierSet([wall, disk, Parabola(1.0, name="p")], SitePosition("s", "xy"), gamma=Linear(1.0), lift_gain=1.0)
+    drawn = barrier_surfaces(bset, Drawing(lower=lower, upper=upper), depth=0.1)
+    assert set(drawn) == {"wall", "disk"}
+    assert isinstance(drawn["wall"], rr.Boxes3D) and isinstance(drawn["disk"], rr.Cylinders3D)

@@ -7,6 +7,8 @@ from abc import ABC, abstractmethod
 import numpy as np
 from numpy.typing import NDArray
 
+from .surface import Surface
+
 
 class Barrier(ABC):
     r"""A scalar, twice continuously differentiable barrier candidate on ``R^k``.
@@ -97,6 +99,14 @@ class Barrier(ABC):
 
         Returns:
             A list of arrays of shape ``(n_i, k)``.
+        """
+        return []
+
+    def surfaces(self, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> list[Surface]:
+        """The zero level inside the box ``[lower, upper]`` as drawing primitives (planar barriers only).
+
+        The recorder extrudes them out of the drawing plane; the default draws none
+        (the outline from :meth:`boundary` is drawn for every barrier).
         """
         return []
 

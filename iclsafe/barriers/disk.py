@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ConfigurationError
+from .surface import Circle, Surface
 from .barrier import Barrier, clip_to_box
 
 
@@ -36,6 +37,10 @@ class KeepOutDisk(Barrier):
         self.name = name
         self.dim = int(c.size)
         self._eye = np.eye(self.dim)
+
+    def surfaces(self, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> list[Surface]:
+        """The planar disk's circle."""
+        return [Circle(self.center.copy(), self.radius)] if self.dim == 2 else []
 
     def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
         return self.radius - np.linalg.norm(np.asarray(y) - self.center, axis=-1)

@@ -6,6 +6,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ConfigurationError
+from .surface import Segment, Surface
 from .barrier import Barrier, clip_to_box
 
 
@@ -72,6 +73,10 @@ class HalfPlane(Barrier):
     def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
         """``(||n||, 0, 0)``: constant gradient, no curvature."""
         return float(np.linalg.norm(self.normal)), 0.0, 0.0
+
+    def surfaces(self, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> list[Surface]:
+        """The wall's pieces inside the box, as straight segments."""
+        return [Segment(run[0], run[-1]) for run in self.boundary(lower, upper) if np.any(run[0] != run[-1])]
 
     def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
         if self.dim != 2:

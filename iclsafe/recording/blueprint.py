@@ -8,7 +8,7 @@ import numpy as np
 import rerun.blueprint as rrb
 
 if TYPE_CHECKING:
-    from ..scenarios import Drawing
+    from .drawing import Drawing
 
 
 def default_blueprint(title: str, drawing: "Drawing") -> rrb.Blueprint:

@@ -42,20 +42,19 @@ import ctypes
 import ctypes.util
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import rerun as rr
 from numpy.typing import NDArray
 
-from ..barriers import BarrierSet, HalfPlane, KeepOutDisk
+from ..barriers import BarrierSet
+from ..barriers.surface import Circle, Segment
 from ..simulation.summary import check_output_path
 from ..simulation.trace import Trace
 from .blueprint import default_blueprint
+from .drawing import Drawing
 from .mujoco_geometry import MujocoGeometry
-
-if TYPE_CHECKING:
-    from ..scenarios import Drawing, Scenario
 
 
 def _heap_trimmer():  # type: ignore[no-untyped-def]
@@ -101,20 +100,19 @@ def _rotation_quaternion(columns: NDArray[np.float64]) -> rr.Quaternion:
     return rr.Quaternion(xyzw=[quat[1], quat[2], quat[3], quat[0]])
 
 
-def barrier_surfaces(bset: BarrierSet, drawing: "Drawing", depth: float) -> dict[str, Any]:
-    """Half-planes as thin boxes and keep-out disks as cylinders, extruded ``+-depth`` out of the drawing plane."""
+def barrier_surfaces(bset: BarrierSet, drawing: Drawing, depth: float) -> dict[str, Any]:
+    """Each barrier's :meth:`~iclsafe.barriers.Barrier.surfaces` extruded ``+-depth`` out of the drawing plane:
+    segments as thin boxes, circles as cylinders."""
     out: dict[str, Any] = {}
     a0, a1 = ("xyz".index(a) for a in drawing.plane)
     normal_axis = np.zeros(3)
     normal_axis[3 - a0 - a1] = 1.0
     for barrier in bset.barriers:
-        if isinstance(barrier, HalfPlane) and barrier.dim == 2:
-            for run in barrier.boundary(drawing.lower, drawing.upper):
-                ends = drawing.embed(run[[0, -1]])
+        for surface in barrier.surfaces(drawing.lower, drawing.upper):
+            if isinstance(surface, Segment):
+                ends = drawing.embed(np.array([surface.start, surface.end]))
                 tangent = ends[1] - ends[0]
                 length = float(np.linalg.norm(tangent))
-                if length == 0.0:
-                    continue
                 t = tangent / length
                 n = np.cross(normal_axis, t)
                 frame = np.column_stack([t, n, normal_axis])
@@ -124,15 +122,15 @@ def barrier_surfaces(bset: BarrierSet, drawing: "Drawing", depth: float) -> dict
                     half_sizes=[[length / 2, 1e-3, depth]], centers=[ends.mean(axis=0)],
                     quaternions=[_rotation_quaternion(frame)], colors=[_SURFACE_COLOR], fill_mode=rr.components.FillMode.Solid,
                 )
-        elif isinstance(barrier, KeepOutDisk) and barrier.dim == 2:
-            center = drawing.embed(barrier.center[None])[0]
-            z = normal_axis
-            x = drawing.embed(np.array([[1.0, 0.0]]))[0]
-            frame = np.column_stack([x, np.cross(z, x), z])
-            out[barrier.name] = rr.Cylinders3D(
-                lengths=[2 * depth], radii=[barrier.radius], centers=[center],
-                quaternions=[_rotation_quaternion(frame)], colors=[_SURFACE_COLOR], fill_mode=rr.components.FillMode.Solid,
-            )
+            elif isinstance(surface, Circle):
+                center = drawing.embed(np.asarray(surface.center)[None])[0]
+                z = normal_axis
+                x = drawing.embed(np.array([[1.0, 0.0]]))[0]
+                frame = np.column_stack([x, np.cross(z, x), z])
+                out[barrier.name] = rr.Cylinders3D(
+                    lengths=[2 * depth], radii=[surface.radius], centers=[center],
+                    quaternions=[_rotation_quaternion(frame)], colors=[_SURFACE_COLOR], fill_mode=rr.components.FillMode.Solid,
+                )
     return out
 
 
@@ -156,12 +154,10 @@ class RerunRecorder:
         names: dict[str, tuple[str, ...]],
         theta_true: NDArray[np.float64],
         title: str = "iclsafe",
-        drawing: "Drawing | None" = None,
+        drawing: Drawing | None = None,
         planar_set: BarrierSet | None = None,
         geometry: MujocoGeometry | None = None,
     ) -> None:
-        from ..scenarios.scenario import Drawing
-
         path = check_output_path(path, "recording")
         self.path = path
         # Write next to the target and move it into place on close, so an existing
@@ -187,37 +183,6 @@ class RerunRecorder:
         entities = 19 + p + (1 if n_reference == 2 else 0) + (1 if nv else 0)
         scalars = 3 + 3 * (n_reference == 2) + 4 * d + 1 + 2 * m + 2 * p + 4 + 4 + 1 + nq + nv
         return 16 * entities + 8 * scalars + (moving_bodies * (16 + 8 * 7)) // max(stride, 1)
-
-    @classmethod
-    def for_scenario(cls, scenario: "Scenario", path: str | Path) -> "RerunRecorder":
-        """A recorder laid out for ``scenario``: its safe set, reference and (MuJoCo) model."""
-        from ..plants import MujocoPlant
-
-        drawing: Drawing = scenario.drawing
-        loop = scenario.loop
-        planar_set = None
-        offset = 0
-        for bset in loop.barrier_sets:
-            k = bset.barriers[0].dim
-            if k == 2 and offset == drawing.points_slice.start:
-                planar_set = bset
-            offset += k
-        names = {
-            "barriers": loop.barrier_names,
-            "theta": tuple(loop.dynamics.theta_names),
-            "inputs": tuple(loop.dynamics.input_names),
-            "q": tuple(loop.dynamics.configuration_names()),
-        }
-        plant = loop.plant
-        return cls(
-            path,
-            names=names,
-            theta_true=scenario.theta_true,
-            title=f"{scenario.name} ({scenario.mode.value})",
-            drawing=drawing,
-            planar_set=planar_set,
-            geometry=MujocoGeometry(plant.model) if isinstance(plant, MujocoPlant) else None,
-        )
 
     # ---------------------------------------------------------------- static
     def _static(self, planar_set: BarrierSet | None) -> None:

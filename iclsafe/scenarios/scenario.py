@@ -18,6 +18,8 @@ from ..filter import Mode
 from ..simulation import ClosedLoop, LoopOutcome, RunAggregates, RunSummary, StopRequest, Trace, check_output_path
 from ..simulation.changes import TruthChange, schedule
 from ..simulation.loop import DEFAULT_CHUNK_STEPS
+from ..recording import RerunRecorder
+from ..recording.drawing import Drawing
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 
@@ -27,34 +29,6 @@ def model_label(model: object) -> str:
     import mujoco
 
     return "<compiled MjModel>" if isinstance(model, mujoco.MjModel) else str(model)
-
-
-@dataclass
-class Drawing:
-    """How to draw a scenario in the recording's 2-D view.
-
-    Attributes:
-        lower, upper: Corners of the arena in the planar coordinates, shape ``(2,)``.
-        points_slice: Which entries of ``Trace.points`` are the planar position.
-        reference_path: Positions of the reference over the run, shape ``(n, 2)``.
-        axis_names: Labels of the two planar axes.
-        plane: The world axes the planar coordinates lie in (``"xy"`` or ``"xz"``), for the 3-D view.
-        surface_depth: Half-depth [m] of the barrier surfaces drawn out of the plane (0: outlines only).
-    """
-
-    lower: NDArray[np.float64]
-    upper: NDArray[np.float64]
-    points_slice: slice = field(default_factory=lambda: slice(0, 2))
-    reference_path: NDArray[np.float64] | None = None
-    axis_names: tuple[str, str] = ("x", "y")
-    plane: str = "xy"
-    surface_depth: float = 0.0
-
-    def embed(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Planar points ``(n, 2)`` as world points ``(n, 3)`` in :attr:`plane`."""
-        out = np.zeros((len(points), 3))
-        out[:, ["xyz".index(a) for a in self.plane]] = points[:, :2]
-        return out
 
 
 KEEP_TRACE_AUTO_BYTES = 128 * 2**20
@@ -209,9 +183,7 @@ class Scenario:
         aggregates = RunAggregates(dt, self.theta_true)
         sinks.append(aggregates)
         if target is not None:
-            from ..recording import RerunRecorder
-
-            sinks.append(RerunRecorder.for_scenario(self, target))
+            sinks.append(self.recorder(target))
         theta_hat_0 = loop.estimator.theta_hat
         outcome = loop.run(duration, sinks=sinks, keep_trace=keep, chunk_steps=chunk_steps, stop=stop, reset=False, changes=changes)
         result = self._result(outcome, aggregates, float(duration), theta_hat_0, target)
@@ -226,6 +198,31 @@ class Scenario:
         if not isinstance(keep_trace, (bool, np.bool_)):
             raise ConfigurationError(f"keep_trace must be True, False or None, got {keep_trace!r}")
         return bool(keep_trace)
+
+    def recorder(self, path: str | Path) -> RerunRecorder:
+        """A :class:`~iclsafe.recording.RerunRecorder` laid out for this scenario: its names, its
+        drawing, the planar barrier set drawn in the world view, and the MuJoCo model if any."""
+        from ..plants import MujocoPlant
+        from ..recording import MujocoGeometry
+
+        loop, drawing = self.loop, self.drawing
+        planar_set, offset = None, 0
+        for bset in loop.barrier_sets:
+            k = bset.barriers[0].dim
+            if k == 2 and offset == drawing.points_slice.start:
+                planar_set = bset
+            offset += k
+        names = {
+            "barriers": loop.barrier_names,
+            "theta": tuple(loop.dynamics.theta_names),
+            "inputs": tuple(loop.dynamics.input_names),
+            "q": tuple(loop.dynamics.configuration_names()),
+        }
+        plant = loop.plant
+        return RerunRecorder(
+            path, names=names, theta_true=self.theta_true, title=f"{self.name} ({self.mode.value})", drawing=drawing,
+            planar_set=planar_set, geometry=MujocoGeometry(plant.model) if isinstance(plant, MujocoPlant) else None,
+        )
 
     def _check_resources(self, steps: int, keep_trace: bool, chunk_steps: int, rrd: Path | None) -> None:
         """Refuse a run whose memory or recording cannot fit, naming the estimate."""
