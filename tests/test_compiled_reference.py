@@ -12,6 +12,7 @@ Python path; its rows are checked against the compiled rows of the same set buil
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -58,6 +59,50 @@ class Lockstep:
         self._build, self._context = filt.build, filt.context
         filt.build = self.build  # instance attributes: __call__ goes through them
         filt.context = self.context
+        self.estimator = loop.estimator
+        self._update, self._twin = self.estimator.update, None
+        self.estimator.update = self.update
+        self.dynamics = loop.dynamics
+        if hasattr(self.dynamics, "inverse_dynamics_reference"):
+            self._inverse, self._increment = self.dynamics.inverse_dynamics, self.dynamics.icl_increment
+            self.dynamics.inverse_dynamics = self.inverse_dynamics
+            self.dynamics.icl_increment = self.icl_increment
+
+    def update(self, Y: Any, z: Any) -> bool:
+        """The estimator's step, and a NumPy twin (a copy taken at the run's first step) fed the same data."""
+        if self._twin is None:
+            twin = copy.copy(self.estimator)  # its state is arrays, lists and numbers: copy those
+            for key, value in vars(self.estimator).items():
+                if isinstance(value, (np.ndarray, list)):
+                    setattr(twin, key, value.copy())
+            vars(twin).pop("update")  # (the copy took this wrapper along)
+            twin.compiled = False
+            self._twin = twin
+        Y, z = Y.copy(), z.copy()  # the twin gets the same increment even if the dynamics reuses its buffer
+        accepted = self._update(Y, z)
+        twin = self._twin
+        self.note("estimator.accepted", float(accepted != twin.update(Y, z)))
+        est = self.estimator
+        self.note("estimator.theta_hat", relative_difference(est.theta_hat, twin.theta_hat))
+        self.note("estimator.theta_ub", relative_difference(est.theta_ub, twin.theta_ub))
+        self.note("estimator.resets", float(len(est.resets) != len(twin.resets)))
+        t, r = est.transported_set(), twin.transported_set()
+        self.note("estimator.transport", max(relative_difference(t.basis, r.basis), relative_difference(t.anchor, r.anchor)))
+        return accepted
+
+    def inverse_dynamics(self, command: Any, theta: Any) -> Any:
+        u = self._inverse(command, theta)
+        self.note("dynamics.inverse_dynamics", relative_difference(u, self.dynamics.inverse_dynamics_reference(command, theta)))
+        return u
+
+    def icl_increment(self, u: Any, q_next: Any, v_next: Any) -> Any:
+        Y, z = self._increment(u, q_next, v_next)
+        Y, z = Y.copy(), z.copy()
+        Y_ref, z_ref = self.dynamics.icl_increment_reference(u, q_next, v_next)  # (writes the same buffer)
+        self.note("dynamics.icl_Y", relative_difference(Y, Y_ref))
+        self.note("dynamics.icl_z", relative_difference(z, z_ref))
+        Y_ref[:] = Y
+        return Y_ref, z
 
     def note(self, key: str, value: float) -> None:
         self.worst[key] = max(self.worst.get(key, 0.0), value)
@@ -131,6 +176,9 @@ def test_compiled_equals_reference_on_every_step_of_a_run(name: str, mode: str) 
     if name != "paper_example":  # the paper form's rows are NumPy only (RegressorRowBuilder)
         assert compiled_rows and check.calls["rows.a"] >= summary.steps
     assert check.calls["context.theta_ref"] >= summary.steps and check.calls["qp.G"] >= summary.steps
+    assert check.calls["estimator.theta_hat"] == summary.steps
+    if name != "paper_example":
+        assert check.calls["dynamics.inverse_dynamics"] >= summary.steps and check.calls["dynamics.icl_z"] == summary.steps
     bad = {key: value for key, value in check.worst.items() if value > TOLERANCE}
     assert not bad, bad
 
@@ -157,5 +205,17 @@ def test_a_mixed_set_takes_the_python_path_and_gives_the_compiled_rows() -> None
     check = Lockstep(scenario, extra_builders=(mixed_builder,))
     summary = scenario.run(acceptance_duration(60.0, 5.0)).summary
     assert summary.status == "completed" and check.calls["mixed.a"] >= summary.steps
+    bad = {key: value for key, value in check.worst.items() if value > TOLERANCE}
+    assert not bad, bad
+
+
+def test_compiled_equals_reference_through_a_change_of_the_truth_and_its_self_check_reset() -> None:
+    """The restart path: the point mass picks up a load at 8 s (certificate tight by then), the self-check fails, both restart alike."""
+    from iclsafe.simulation import TruthChange
+
+    scenario = point_mass(mode="icl")
+    check = Lockstep(scenario)
+    summary = scenario.run(9.0, changes=[TruthChange(8.0, "mass", 2.6)]).summary
+    assert len(summary.certificate_resets) >= 1 and check.calls["estimator.resets"] == summary.steps
     bad = {key: value for key, value in check.worst.items() if value > TOLERANCE}
     assert not bad, bad

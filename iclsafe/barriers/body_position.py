@@ -42,3 +42,6 @@ class BodyPosition(PointOnChain):
 
     def describe(self) -> str:
         return f"body {self.body!r} ({self.axes})"
+
+    def share_key(self) -> object:
+        return ("body", self.body, self.axes)

@@ -85,6 +85,12 @@ class Coordinates(ABC):
     def describe(self) -> str:
         """Short label for messages and recordings."""
 
+    def share_key(self) -> object:
+        """Coordinates with equal keys evaluate to the same ``(y, J, Jdot)`` on one model, so one
+        evaluation per state is shared between them (the controller and the barrier rows of a
+        site, say). Default: this object only."""
+        return id(self)
+
 
 def _affine_bound(J: NDArray[np.float64], delta: NDArray[np.float64]) -> tuple[float, float, float]:
     """``(||J delta||max, 0, 0)`` over ``|delta'| <= delta`` (dofs that do not move ``y`` count 0, even at ``inf``)."""

@@ -44,3 +44,6 @@ class SitePosition(PointOnChain):
 
     def describe(self) -> str:
         return f"site {self.site!r} ({self.axes})"
+
+    def share_key(self) -> object:
+        return ("site", self.site, self.axes)

@@ -43,7 +43,7 @@ class TaskSpaceComputedTorque(ReferenceTracking):
         if self._bound_to is not dynamics.model:
             self.coordinates.bind(dynamics.model)
             self._bound_to = dynamics.model
-        p, J, Jdot = self.coordinates.evaluate(dynamics.model, dynamics.data)
+        p, J, Jdot = dynamics.kinematics(self.coordinates)  # shared with the barrier rows of the same site
         Jdot_v = Jdot @ v
         r = self.sample(t, k)
         a = r.acceleration + self.kd * (r.velocity - J @ v) + self.kp * (r.position - p)

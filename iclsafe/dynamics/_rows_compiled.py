@@ -37,6 +37,7 @@ class CompiledRows:
         nv = dyn.model.nv
         sets = builder.barrier_sets
         self.sets = sets
+        self._state = -1  # the dynamics update whose kinematics ys/Js/Jdots hold
         self.set_table = np.zeros((len(sets), 9))
         n_rows = builder.n_rows
         self.row_kind = np.zeros(n_rows, dtype=np.int64)
@@ -79,12 +80,14 @@ class CompiledRows:
         dyn = builder.dynamics
         model, data = dyn.model, dyn.data
         v = dyn.velocity
-        for s, bset in enumerate(self.sets):
-            y, J, Jdot = bset.coordinates.evaluate(model, data)  # type: ignore[union-attr]
-            sl = self._slices[s]
-            self.ys[sl] = y
-            self.Js[sl] = J
-            self.Jdots[sl] = Jdot
+        if self._state != dyn._updates:  # the kinematics of this state (once per update, not per trust-region attempt)
+            self._state = dyn._updates
+            for s, bset in enumerate(self.sets):
+                y, J, Jdot = dyn.kinematics(bset.coordinates)  # type: ignore[arg-type]
+                sl = self._slices[s]
+                self.ys[sl] = y
+                self.Js[sl] = J
+                self.Jdots[sl] = Jdot
         Mt_inv, N_ref, a_ref, v_star, eta_abs, a_abs, delta, d_ref = K.prepare(
             dyn.Mbar, dyn.cbar, dyn.f_known, v, dyn.B, dyn.fixed_inertia, builder._dofs, dyn.implicit, dyn.dt,
             context.theta_ref, context.deviation, context.theta_lower, context.u_spread, context.u_ref, builder._B_norms,

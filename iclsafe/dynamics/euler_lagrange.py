@@ -41,7 +41,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import mjcf
-from ..barriers import BarrierSet
+from ..barriers import BarrierSet, Coordinates
+from . import _dynamics_kernels as _DK
 from .dynamics import Dynamics
 from .rows import RowBuilder
 
@@ -101,6 +102,10 @@ class EulerLagrangeDynamics(Dynamics):
         # MjData views, fetched once (each attribute access builds a new array object).
         self._qpos, self._qvel = data.qpos, data.qvel
         self._bias, self._passive = data.qfrc_bias, data.qfrc_passive
+        self._dofs_int = np.asarray(self._dofs, dtype=np.int64)
+        self.compiled = True  # the per-step maths through the kernels of _dynamics_kernels (False: NumPy)
+        self._updates = 0
+        self._kinematics: dict[object, tuple[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]] = {}
 
     # ----------------------------------------------------------------- state
     def update(self, q: NDArray[np.float64], v: NDArray[np.float64], t: float) -> None:
@@ -112,6 +117,25 @@ class EulerLagrangeDynamics(Dynamics):
         mujoco.mj_fullM(self.model, self.data, self.Mbar)
         self.cbar[:] = self._bias
         self.f_known[:] = self._passive
+        self._updates += 1
+
+    def kinematics(self, coordinates: Coordinates) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(y, J, Jdot)`` of ``coordinates`` at the last :meth:`update` (``Jdot`` along ``v``), shapes ``(k,)``, ``(k, nv)``, ``(k, nv)``.
+
+        Evaluated once per update and shared by every caller with the same
+        :meth:`~iclsafe.barriers.Coordinates.share_key` (the controller and the barrier rows of
+        one site): read-only arrays, valid until the next update.
+        """
+        key = coordinates.share_key()
+        hit = self._kinematics.get(key)
+        if hit is not None and hit[0] == self._updates:
+            return hit[1]
+        y, J, Jdot = coordinates.evaluate(self.model, self.data)
+        out = (y.copy(), J.copy(), Jdot.copy())
+        for a in out:
+            a.flags.writeable = False
+        self._kinematics[key] = (self._updates, out)
+        return out
 
     @property
     def velocity(self) -> NDArray[np.float64]:
@@ -134,12 +158,24 @@ class EulerLagrangeDynamics(Dynamics):
     def effective_inertia(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
         """``M_e(theta) = s Mbar + A + I h (D(d) + D_known)``, the matrix MuJoCo's Euler step inverts, ``(nv, nv)``."""
         M = float(theta[0]) * self.Mbar + self.fixed_inertia
-        M[np.diag_indices_from(M)] += self.implicit * self.dt * self.damping(theta)
+        M.flat[:: M.shape[0] + 1] += self.implicit * self.dt * self.damping(theta)
         return M
 
     # ------------------------------------------------------------- controller
     def inverse_dynamics(self, command: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``u = B^+ (M_e(theta) qddot + s cbar + D(d) qdot - f)``: the input whose Euler step realises ``qddot``."""
+        """``u = B^+ (M_e(theta) qddot + s cbar + D(d) qdot - f)``: the input whose Euler step realises ``qddot``.
+
+        Compiled (:mod:`._dynamics_kernels`); :meth:`inverse_dynamics_reference` is the NumPy form.
+        """
+        if self.compiled:
+            return _DK.inverse_dynamics(
+                np.asarray(theta, dtype=float), self.Mbar, self.fixed_inertia, self.implicit * self.dt, self._dofs_int,
+                self.cbar, self._v, self.f_known, self._B_pinv, np.asarray(command, dtype=float),
+            )
+        return self.inverse_dynamics_reference(command, theta)
+
+    def inverse_dynamics_reference(self, command: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`inverse_dynamics` in NumPy (the reference the kernel is tested against)."""
         command = np.asarray(command, dtype=float)
         tau = self.effective_inertia(theta) @ command
         tau += float(theta[0]) * self.cbar
@@ -158,6 +194,18 @@ class EulerLagrangeDynamics(Dynamics):
     def icl_increment(
         self, u: NDArray[np.float64], q_next: NDArray[np.float64], v_next: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        if self.compiled:
+            z = _DK.icl_increment(
+                self._Y, self.Mbar, self.cbar, self.dt, self._v, np.asarray(v_next, dtype=float), bool(self.implicit),
+                self._dofs_int, self._hB, np.asarray(u, dtype=float), self.f_known, self.fixed_inertia,
+            )
+            return self._Y, z
+        return self.icl_increment_reference(u, q_next, v_next)
+
+    def icl_increment_reference(
+        self, u: NDArray[np.float64], q_next: NDArray[np.float64], v_next: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`icl_increment` in NumPy (the reference the kernel is tested against)."""
         Y = self._Y
         dv = v_next - self._v
         np.add(self.Mbar @ dv, self.dt * self.cbar, out=Y[:, 0])

@@ -63,6 +63,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ConfigurationError, require
 from ..parameters import ParameterSet
+from . import _kernels as _KE
 from .transported import TransportedSet
 
 _EPS = float(np.finfo(float).eps)
@@ -236,6 +237,7 @@ class ICLEstimator:
         self._z_ring = np.zeros((W, n))
         self._Y_shape = (n, p)
         self._z_shape = (n,)
+        self.compiled = True  # update through the kernels of _kernels (False: the NumPy reference)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -359,14 +361,23 @@ class ICLEstimator:
                 f"ICL data increment must have Y of shape {self._Y_shape} and z of shape {self._z_shape}, "
                 f"got {getattr(Y, 'shape', type(Y).__name__)} and {getattr(z, 'shape', type(z).__name__)}"
             )
+        if not self.compiled:
+            return self._update_reference(Y, z)
+        accepted, residual, threshold = _KE.check(
+            Y, z, self._theta, float(self._theta_ub), self.self_check, self.data_tolerance, self._theta_bar, _EPS
+        )
+        if accepted and residual > threshold:
+            self._fail_check(residual, threshold)
+        slot = self._n_updates % self.window_steps
+        self._theta = _KE.advance(self._A, self._theta, self._c, Y, z, accepted, self._Y_ring, self._z_ring, slot)
+        return self._advance(accepted)
+
+    def _update_reference(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> bool:
+        """:meth:`update` in NumPy (the reference the kernels are tested against)."""
         accepted = math.isfinite(np.vdot(Y, Y) + np.vdot(z, z))
         if accepted and self.self_check:
             self._check(Y, z)
         self._theta = self._A @ self._theta + self._c
-        self._theta_ub = self._contraction * self._theta_ub + self._floor_increment
-        self._floor = self._contraction * self._floor + self._floor_increment
-        self._phi_norm *= self._contraction
-        self._steps_since_sample += 1
         slot = self._n_updates % self.window_steps
         if accepted:
             self._Y_ring[slot] = Y
@@ -374,6 +385,15 @@ class ICLEstimator:
         else:
             self._Y_ring[slot] = 0.0
             self._z_ring[slot] = 0.0
+        return self._advance(accepted)
+
+    def _advance(self, accepted: bool) -> bool:
+        """The scalar part of a step (certificate, counters) and, when a window closes on the grid, a sample."""
+        self._theta_ub = self._contraction * self._theta_ub + self._floor_increment
+        self._floor = self._contraction * self._floor + self._floor_increment
+        self._phi_norm *= self._contraction
+        self._steps_since_sample += 1
+        if not accepted:
             if self._first_rejected_step is None:
                 self._first_rejected_step = self._steps_total
             self._rejected_increments += 1
@@ -392,8 +412,12 @@ class ICLEstimator:
         rounding = 4 * (n + p) * _EPS * (size_z + size_Y * float(np.linalg.norm(self._theta)))
         threshold = size_Y * self._theta_ub + self.data_tolerance * (size_z + self._theta_bar * size_Y) + rounding
         if residual > threshold:
-            self.resets.append({"step": self._steps_total, "residual": residual, "threshold": threshold})
-            self._restart(self.parameter_set.project(self._theta))
+            self._fail_check(residual, threshold)
+
+    def _fail_check(self, residual: float, threshold: float) -> None:
+        """The certificate is known false: record the event, restart from the projected estimate."""
+        self.resets.append({"step": self._steps_total, "residual": residual, "threshold": threshold})
+        self._restart(self.parameter_set.project(self._theta))
 
     def _sample(self) -> None:
         Ycal = self._Y_ring.sum(axis=0)

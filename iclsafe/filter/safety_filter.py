@@ -41,6 +41,7 @@ finite ones (or, if none is finite, the previous input); the step's ``fault`` sa
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 from itertools import product
@@ -148,8 +149,12 @@ class SafetyFilter:
         self._relaxed_backend: QPBackend | None = None
         m = self.u_lower.size
         self._P = np.eye(m)
+        self._theta_shape = (parameter_set.dim,)
+        self._zeros_m = np.zeros(m)
         self._backend.setup(self._P)
         self._range = self.u_upper - self.u_lower
+        # the trust region's floor when every input is bounded (else it scales with |u_nom|, per step)
+        self._floor = self.trust_floor * self._range if np.all(np.isfinite(self._range)) else None
         self._set_kernel_parameters(compiled)
         self.reset()
 
@@ -204,6 +209,10 @@ class SafetyFilter:
         """
         if self.mode is not Mode.ICL:
             return None
+        if type(theta_hat) is np.ndarray and theta_hat.shape == self._theta_shape and math.isfinite(float(theta_hat @ theta_hat)):
+            # (a finite sum of squares means every entry is finite: the per-step fast path)
+            if isinstance(theta_ub, float) and math.isfinite(theta_ub) and theta_ub >= 0.0:
+                return None
         theta_hat = np.asarray(theta_hat, dtype=float)
         if theta_hat.shape != (self.parameter_set.dim,) or not np.all(np.isfinite(theta_hat)):
             return f"non-finite or mis-shaped estimate theta_hat={np.asarray(theta_hat).tolist()}: robust bound used"
@@ -367,14 +376,14 @@ class SafetyFilter:
         q, G, h, lb, ub = problem.q, problem.G, problem.h, problem.lb, problem.ub
         u_nom = problem.u_nom
         fault = None
-        if not np.all(np.isfinite(u_nom)):
+        if not math.isfinite(float(u_nom @ u_nom)) and not np.all(np.isfinite(u_nom)):
             # A non-finite nominal input is a fault: aim for the previous input (or the box centre) instead.
             fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
             u_nom = self._hold(np.where(np.isfinite(lb) & np.isfinite(ub), 0.5 * (lb + ub), np.clip(0.0, lb, ub)), lb, ub)
             q = -u_nom
-        finite = np.isfinite(G).all(axis=1) & np.isfinite(h)
-        rows_ok = bool(finite.all())
-        if not rows_ok:
+        rows_ok = math.isfinite(float(np.vdot(G, G)) + float(h @ h)) or bool(np.isfinite(G).all() and np.isfinite(h).all())
+        finite = np.isfinite(G).all(axis=1) & np.isfinite(h) if not rows_ok else None
+        if finite is not None:
             bad = np.flatnonzero(~finite).tolist()
             labels = [problem.names[i] for i in bad] if len(problem.names) == h.size else bad
             fault = f"non-finite rows {labels}: least-violation input of the finite ones"
@@ -405,14 +414,15 @@ class SafetyFilter:
             if rows_ok:
                 x, status = self._solve_relaxed(problem, q)
             else:
+                assert finite is not None
                 x = least_violation_input(G[finite], h[finite], lb, ub, candidate) if finite.any() else self._hold(candidate, lb, ub)
                 status = "fallback"
         u = np.minimum(np.maximum(x, lb), ub)
         clipped = np.minimum(np.maximum(u_nom, self.u_lower), self.u_upper)
         active = float(np.abs(u - clipped).max(initial=0.0)) > self.active_tolerance * (1.0 + float(np.abs(u_nom).max(initial=0.0)))
-        slack = problem.row_violation(u) if infeasible else np.zeros(h.size)
+        slack = np.nan_to_num(problem.row_violation(u), nan=np.inf) if infeasible else np.zeros(h.size)
         return FilterResult(
-            u=u, theta_con=problem.theta_con, active=active, infeasible=infeasible, slack=np.nan_to_num(slack, nan=np.inf),
+            u=u, theta_con=problem.theta_con, active=active, infeasible=infeasible, slack=slack,
             status=status, solve_time=time.perf_counter() - start, rows=problem.rows,
             trust_radius=np.full(u.size, np.inf) if trust_radius is None else trust_radius, fault=fault,
         )
@@ -468,7 +478,7 @@ class SafetyFilter:
         builder = rows
         lo, hi = self.u_lower, self.u_upper
         center = np.minimum(np.maximum(u_nom, lo), hi) if self._u_prev is None else self._u_prev
-        floor = self.trust_floor * np.where(np.isfinite(self._range), self._range, 1.0 + np.abs(u_nom))
+        floor = self._floor if self._floor is not None else self.trust_floor * np.where(np.isfinite(self._range), self._range, 1.0 + np.abs(u_nom))
         rho = floor if self._rho is None else np.maximum(self._rho, floor)
         best: FilterResult | None = None
         best_violation = np.inf

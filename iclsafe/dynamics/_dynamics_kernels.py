@@ -1,0 +1,67 @@
+"""Compiled per-step kernels of :class:`~iclsafe.dynamics.EulerLagrangeDynamics` (same maths as its docstrings).
+
+``inverse_dynamics``: ``u = B^+ (M_e(theta) qddot + s cbar + D(d) v - f)`` with
+``M_e = s Mbar + fixed + I h diag(D(d))``; ``icl_increment``: the data ``(Y_k, z_k)`` of one
+Euler step. The NumPy forms stay as ``*_reference`` methods, the tests' oracle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def inverse_dynamics(theta, Mbar, fixed, implicit_dt, dofs, cbar, v, f_known, B_pinv, command):  # type: ignore[no-untyped-def]
+    n = Mbar.shape[0]
+    s = theta[0]
+    d = np.zeros(n)
+    for k in range(dofs.size):
+        d[dofs[k]] = theta[1 + k]
+    tau = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            Mij = s * Mbar[i, j] + fixed[i, j]
+            if i == j:
+                Mij += implicit_dt * d[i]
+            acc += Mij * command[j]
+        acc += s * cbar[i]
+        acc += d[i] * v[i]
+        tau[i] = acc - f_known[i]
+    m = B_pinv.shape[0]
+    u = np.empty(m)
+    for r in range(m):
+        acc = 0.0
+        for i in range(n):
+            acc += B_pinv[r, i] * tau[i]
+        u[r] = acc
+    return u
+
+
+@njit(cache=True)
+def icl_increment(Y, Mbar, cbar, dt, v, v_next, implicit, dofs, hB, u, f_known, fixed):  # type: ignore[no-untyped-def]
+    """Fills ``Y`` (n, p) in place and returns ``z`` (n,)."""
+    n = Mbar.shape[0]
+    dv = np.empty(n)
+    for i in range(n):
+        dv[i] = v_next[i] - v[i]
+    p = Y.shape[1]
+    z = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        fix = 0.0
+        for j in range(n):
+            acc += Mbar[i, j] * dv[j]
+            fix += fixed[i, j] * dv[j]
+        Y[i, 0] = acc + dt * cbar[i]
+        for j in range(1, p):
+            Y[i, j] = 0.0
+        hu = 0.0
+        for r in range(hB.shape[1]):
+            hu += hB[i, r] * u[r]
+        z[i] = hu + dt * f_known[i] - fix
+    for k in range(dofs.size):
+        i = dofs[k]
+        Y[i, 1 + k] = dt * (v_next[i] if implicit else v[i])
+    return z

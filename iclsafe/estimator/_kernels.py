@@ -1,0 +1,59 @@
+"""Compiled per-step kernels of :class:`~iclsafe.estimator.ICLEstimator.update` (same maths as its docstring).
+
+``check``: is the increment finite, and the self-check's residual ``||z - Y theta_hat||`` and
+threshold ``||Y|| theta_UB + tol (||z|| + theta_bar ||Y||) + rounding``; ``advance``:
+``theta_hat <- A theta_hat + c`` and the increment stored in the window's ring (zeros if refused).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def check(Y, z, theta, theta_ub, self_check, data_tolerance, theta_bar, eps):  # type: ignore[no-untyped-def]
+    """``(accepted, residual, threshold)``; the self-check failed when ``accepted and residual > threshold``."""
+    n, p = Y.shape
+    yy = 0.0
+    zz = 0.0
+    for i in range(n):
+        zz += z[i] * z[i]
+        for j in range(p):
+            yy += Y[i, j] * Y[i, j]
+    accepted = math.isfinite(yy + zz)
+    if not (accepted and self_check):
+        return accepted, 0.0, math.inf
+    rr = 0.0
+    tt = 0.0
+    for j in range(p):
+        tt += theta[j] * theta[j]
+    for i in range(n):
+        e = z[i]
+        for j in range(p):
+            e -= Y[i, j] * theta[j]
+        rr += e * e
+    size_Y, size_z = math.sqrt(yy), math.sqrt(zz)
+    rounding = 4 * (n + p) * eps * (size_z + size_Y * math.sqrt(tt))
+    threshold = size_Y * theta_ub + data_tolerance * (size_z + theta_bar * size_Y) + rounding
+    return accepted, math.sqrt(rr), threshold
+
+
+@njit(cache=True)
+def advance(A, theta, c, Y, z, accepted, Y_ring, z_ring, slot):  # type: ignore[no-untyped-def]
+    """The new ``theta_hat`` ``(p,)``; the increment (or zeros) written to ring slot ``slot``."""
+    p = theta.size
+    out = np.empty(p)
+    for i in range(p):
+        acc = 0.0
+        for j in range(p):
+            acc += A[i, j] * theta[j]
+        out[i] = acc + c[i]
+    n = z.size
+    for i in range(n):
+        z_ring[slot, i] = z[i] if accepted else 0.0
+        for j in range(Y.shape[1]):
+            Y_ring[slot, i, j] = Y[i, j] if accepted else 0.0
+    return out
