@@ -113,13 +113,12 @@ class Lockstep:
 
     def rows(self, context: Any) -> ConstraintRows:
         rows = self.builder.rows(context)
-        if hasattr(self.builder, "rows_reference"):  # the paper form's rows have one (NumPy) path
-            reference = self.builder.rows_reference(context)
-            # c and the remainder are added to phi^T theta: round-off relative to that term's size
-            floor = float(np.abs(reference.phi).max(initial=0.0) * np.abs(context.theta_ref).max(initial=0.0))
-            for key in ROW_FIELDS:
-                f = floor if key in ("c", "remainder") else 0.0
-                self.note(f"rows.{key}", relative_difference(getattr(rows, key), getattr(reference, key), f))
+        reference = self.builder.rows_reference(context)
+        # c and the remainder are added to phi^T theta: round-off relative to that term's size
+        floor = float(np.abs(reference.phi).max(initial=0.0) * np.abs(context.theta_ref).max(initial=0.0))
+        for key in ROW_FIELDS:
+            f = floor if key in ("c", "remainder") else 0.0
+            self.note(f"rows.{key}", relative_difference(getattr(rows, key), getattr(reference, key), f))
         for other in self.extra_builders:
             mixed = other.rows(context)
             floor = float(np.abs(mixed.phi).max(initial=0.0) * np.abs(context.theta_ref).max(initial=0.0))
@@ -172,9 +171,7 @@ def test_compiled_equals_reference_on_every_step_of_a_run(name: str, mode: str) 
     check = Lockstep(scenario)
     summary = scenario.run(duration).summary
     assert summary.status == "completed" and summary.barrier_violation_steps == 0
-    compiled_rows = getattr(check.builder, "compiled", False)
-    if name != "paper_example":  # the paper form's rows are NumPy only (RegressorRowBuilder)
-        assert compiled_rows and check.calls["rows.a"] >= summary.steps
+    assert check.builder.compiled and check.calls["rows.a"] >= summary.steps
     assert check.calls["context.theta_ref"] >= summary.steps and check.calls["qp.G"] >= summary.steps
     assert check.calls["estimator.theta_hat"] == summary.steps
     if name != "paper_example":

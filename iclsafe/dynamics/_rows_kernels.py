@@ -313,3 +313,66 @@ def finish(  # type: ignore[no-untyped-def]
         c[i] += rem
         remainder[i] = rem + s_ref * curvature[i]
     return W @ B, phi, c, h_all, psi_all, target_all, remainder
+
+
+@njit(cache=True)
+def regressor_rows(x, Y, g, theta_ref, u_ref, deviation, deviation_norm, spread, h, set_table, row_kind, row_params, row_linear):  # type: ignore[no-untyped-def]
+    """The paper form's rows (:meth:`RegressorRowBuilder.rows_reference`, line for line):
+    ``(a, phi, c, h, psi, target, remainder)``. Set table per set: first row, last row + 1,
+    margin, class-K kind, gain."""
+    n, p = Y.shape
+    m = g.shape[1]
+    xdot_ref = Y @ theta_ref + g @ u_ref
+    by_coordinate = 0.0
+    frob = 0.0
+    for j in range(p):
+        col = 0.0
+        for i in range(n):
+            col += Y[i, j] * Y[i, j]
+        frob += col
+        by_coordinate += math.sqrt(col) * deviation[j]
+    by_norm = math.sqrt(frob) * deviation_norm if math.isfinite(deviation_norm) else math.inf
+    through_inputs = 0.0
+    for j in range(m):
+        norm = 0.0
+        for i in range(n):
+            norm += g[i, j] * g[i, j]
+        if norm > 0.0:
+            through_inputs += math.sqrt(norm) * spread[j]
+    eta_max = min(by_coordinate, by_norm) + through_inputs
+    speed = math.sqrt(xdot_ref @ xdot_ref) + eta_max
+    n_rows = row_kind.size
+    ntil = np.empty((n_rows, n))
+    c = np.empty(n_rows)
+    value = np.empty(n_rows)
+    psi = np.empty(n_rows)
+    target_all = np.empty(n_rows)
+    remainder = np.zeros(n_rows)
+    grad = np.zeros(n)
+    hess = np.zeros((n, n))
+    for s in range(set_table.shape[0]):
+        r0, r1 = int(set_table[s, 0]), int(set_table[s, 1])
+        margin, gamma_kind, gain = set_table[s, 2], int(set_table[s, 3]), set_table[s, 4]
+        for i in range(r0, r1):
+            value[i] = _barrier(row_kind[i], row_params[i], x, n, grad, hess)
+            for a in range(n):
+                ntil[i, a] = grad[a]
+            if not row_linear[i]:
+                g2 = _derivative_bounds(row_kind[i], row_params[i], x, n, 0.0)[1]
+                g3 = _derivative_bounds(row_kind[i], row_params[i], x, n, h * speed)[2]
+                Hx = hess @ xdot_ref
+                for a in range(n):
+                    ntil[i, a] += h * Hx[a]
+                remainder[i] = 0.5 * h * g2 * eta_max**2 + (h * h / 6.0) * g3 * speed**3
+                c[i] = -0.5 * h * (xdot_ref @ Hx)
+            else:
+                c[i] = 0.0
+            Bm = value[i] + margin
+            psi[i] = Bm
+            gamma = gain * Bm if gamma_kind == LINEAR else gain * Bm * Bm * Bm
+            target = Bm - h * gamma
+            if Bm <= 0.0:
+                target = min(target, 0.0)
+            target_all[i] = target
+            c[i] += (Bm - target) / h + remainder[i]
+    return ntil @ g, ntil @ Y, c, value, psi, target_all, remainder

@@ -124,7 +124,7 @@ class EulerLagrangeDynamics(Dynamics):
 
         Evaluated once per update and shared by every caller with the same
         :meth:`~iclsafe.barriers.Coordinates.share_key` (the controller and the barrier rows of
-        one site): read-only arrays, valid until the next update.
+        one site): callers must not write to them; valid until the next update.
         """
         key = coordinates.share_key()
         hit = self._kinematics.get(key)
@@ -132,8 +132,6 @@ class EulerLagrangeDynamics(Dynamics):
             return hit[1]
         y, J, Jdot = coordinates.evaluate(self.model, self.data)
         out = (y.copy(), J.copy(), Jdot.copy())
-        for a in out:
-            a.flags.writeable = False
         self._kinematics[key] = (self._updates, out)
         return out
 

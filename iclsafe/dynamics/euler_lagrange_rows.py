@@ -59,6 +59,8 @@ is exact; with linear barriers the curvature part vanishes: those rows are exact
 
 from __future__ import annotations
 
+import math
+
 from typing import Any
 
 from collections.abc import Sequence
@@ -158,7 +160,8 @@ class EulerLagrangeRowBuilder(RowBuilder):
         return self._kernel.rows(self, context)
 
     def _check(self, context: BoundContext) -> None:
-        if not np.all(np.isfinite(context.u_spread)):
+        spread = context.u_spread
+        if not math.isfinite(float(spread @ spread)):  # (finite sum of squares: every entry finite)
             raise ConfigurationError(
                 f"the rows need a bounded set of inputs, got [{context.u_lower.tolist()}, {context.u_upper.tolist()}] "
                 "(the safety filter's trust region gives one)"

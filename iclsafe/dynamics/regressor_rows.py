@@ -31,8 +31,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from numpy.typing import NDArray
+
 from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
+from . import _rows_kernels as K
 from .euler_lagrange_rows import discrete_target
 from .regressor_form import RegressorDynamics
 from .rows import BoundContext, ConstraintRows, RowBuilder
@@ -46,7 +49,7 @@ class RegressorRowBuilder(RowBuilder):
             or the wrong dimension.
     """
 
-    def __init__(self, dynamics: RegressorDynamics, barrier_sets: Sequence[BarrierSet]) -> None:
+    def __init__(self, dynamics: RegressorDynamics, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
         n_states = dynamics.structure.n_states
         for bset in barrier_sets:
             if bset.coordinates is not None:
@@ -64,8 +67,63 @@ class RegressorRowBuilder(RowBuilder):
         self.uncertified = tuple(b.name for s in barrier_sets for b in s.barriers if not b.linear and not b.certified)
         self._grad = np.zeros(n_states)
         self._hess = np.zeros((n_states, n_states))
+        self._tables = self._compile_tables() if compiled else None
+
+    def _compile_tables(self) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.bool_]] | None:
+        """The kernel's tables if every barrier and class-K function is built in (exact types), else ``None``."""
+        from ._rows_compiled import _BARRIERS, _CLASS_K
+
+        if any(type(s.gamma) not in _CLASS_K or any(type(b) not in _BARRIERS for b in s.barriers) for s in self.barrier_sets):
+            return None
+        n = self.dynamics.structure.n_states
+        set_table = np.zeros((len(self.barrier_sets), 5))
+        kinds = np.zeros(self.n_rows, dtype=np.int64)
+        params = np.zeros((self.n_rows, n + 1))
+        linear = np.zeros(self.n_rows, dtype=np.bool_)
+        row = 0
+        for k, bset in enumerate(self.barrier_sets):
+            set_table[k] = (row, row + len(bset), bset.margin, _CLASS_K[type(bset.gamma)], bset.gamma.gain)  # type: ignore[attr-defined]
+            for barrier in bset.barriers:
+                kinds[row] = _BARRIERS[type(barrier)]
+                linear[row] = barrier.linear
+                if kinds[row] == K.HALF_PLANE:
+                    params[row, :n], params[row, n] = barrier.normal, barrier.offset  # type: ignore[attr-defined]
+                elif kinds[row] == K.PARABOLA:
+                    params[row, 0] = barrier.c  # type: ignore[attr-defined]
+                else:
+                    params[row, :n], params[row, n] = barrier.center, barrier.radius  # type: ignore[attr-defined]
+                row += 1
+        return set_table, kinds, params, linear
+
+    @property
+    def compiled(self) -> bool:
+        """The rows go through the compiled kernel (every barrier and class-K function built in)."""
+        return self._tables is not None
 
     def rows(self, context: BoundContext) -> ConstraintRows:
+        """The rows for ``context``: compiled for built-in barriers, else :meth:`rows_reference`."""
+        if self._tables is None:
+            return self.rows_reference(context)
+        dyn = self.dynamics
+        g = dyn.input_matrix
+        spread = context.u_spread
+        used = (g * g).sum(axis=0) > 0.0
+        if not np.all(np.isfinite(spread[used])):
+            raise ConfigurationError(
+                f"the rows need a bounded set of inputs, got [{context.u_lower.tolist()}, {context.u_upper.tolist()}] "
+                "(the safety filter's trust region gives one)"
+            )
+        x = dyn.state
+        set_table, kinds, params, linear = self._tables
+        a, phi, c, value, psi, target, remainder = K.regressor_rows(
+            x, dyn.regressor, g, context.theta_ref, context.u_ref, context.deviation, float(context.deviation_norm),
+            spread, dyn.dt, set_table, kinds, params, linear,
+        )
+        return ConstraintRows(a=a, phi=phi, c=c, h=value, psi=psi, y=x.copy(), target=target, remainder=remainder)
+
+    def rows_reference(self, context: BoundContext) -> ConstraintRows:
+        """The rows in plain NumPy: the reference the kernel is tested against, and the path for
+        barriers or class-K functions of your own."""
         dyn = self.dynamics
         h = dyn.dt
         x, Y, g = dyn.state, dyn.regressor, dyn.input_matrix

@@ -396,7 +396,7 @@ class SafetyFilter:
             x, status = candidate, "nominal"
         elif rows_ok:
             x, status = self._backend.solve(q, G, h, lb, ub)
-            if x is not None and (not np.all(np.isfinite(x)) or float(np.max(G @ x - h, initial=0.0)) > _FEASIBLE):
+            if x is not None and (not math.isfinite(float(x @ x)) or (h.size and float((G @ x - h).max()) > _FEASIBLE)):
                 x, status = None, "inaccurate"
             if x is not None and problem.unreachable.any():
                 status = "relaxed"  # the reachable rows hold; the others cannot, whatever u
