@@ -417,9 +417,7 @@ class SafetyFilter:
                 assert finite is not None
                 x = least_violation_input(G[finite], h[finite], lb, ub, candidate) if finite.any() else self._hold(candidate, lb, ub)
                 status = "fallback"
-        u = np.minimum(np.maximum(x, lb), ub)
-        clipped = np.minimum(np.maximum(u_nom, self.u_lower), self.u_upper)
-        active = float(np.abs(u - clipped).max(initial=0.0)) > self.active_tolerance * (1.0 + float(np.abs(u_nom).max(initial=0.0)))
+        u, active = _K.applied(x, lb, ub, u_nom, self.u_lower, self.u_upper, self.active_tolerance)
         slack = np.nan_to_num(problem.row_violation(u), nan=np.inf) if infeasible else np.zeros(h.size)
         return FilterResult(
             u=u, theta_con=problem.theta_con, active=active, infeasible=infeasible, slack=slack,
@@ -483,7 +481,7 @@ class SafetyFilter:
         best: FilterResult | None = None
         best_violation = np.inf
         for attempt in range(self.trust_expansions + 1):
-            lb, ub = np.maximum(lo, center - rho), np.minimum(hi, center + rho)
+            lb, ub = _K.region(lo, hi, center, rho)
             context = self.context(theta_hat, theta_ub, lb, ub, center, transported)
             problem = self.build(
                 builder.rows(context), u_nom, theta_hat, theta_ub, u_lower=lb, u_upper=ub, transported=transported, names=builder.names
@@ -497,9 +495,7 @@ class SafetyFilter:
                 best, best_violation = result, violation
             elif not best.infeasible:
                 break
-            tol = 1e-9 * (1.0 + np.abs(center) + rho)
-            binding = ((result.u >= ub - tol) & (ub < hi)) | ((result.u <= lb + tol) & (lb > lo))
-            if not binding.any() or attempt == self.trust_expansions:
+            if attempt == self.trust_expansions or not _K.binding(result.u, lb, ub, lo, hi, center, rho):
                 break
             rho = rho * self.trust_growth
         assert best is not None
