@@ -11,37 +11,13 @@ Headless: prints a summary, writes --summary JSON and --rrd recording if asked.
 
 from __future__ import annotations
 
-import argparse
 import sys
 
-from dataclasses import replace
-
-from iclsafe.cli import config_overrides, run_demo
-from iclsafe.scenarios import POINT_MASS_MODEL, PointMassConfig, Scenario, point_mass
-
-
-def build(args: argparse.Namespace, mode: str) -> Scenario:
-    config = replace(PointMassConfig(), **config_overrides(args))
-    return point_mass(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--nominal-knows-truth", action="store_true",
-        help="the paper's variant: the nominal controller uses the true parameters (the filter never does)",
-    )
+from iclsafe.ready_made import run_ready_made
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_demo(
-        argv,
-        prog="point_mass.py",
-        description=__doc__.splitlines()[0],
-        build=build,
-        default_duration=60.0,
-        default_model=str(POINT_MASS_MODEL),
-        add_arguments=add_arguments,
-    )
+    return run_ready_made("point_mass", argv, prog="point_mass.py")
 
 
 if __name__ == "__main__":

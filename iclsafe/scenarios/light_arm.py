@@ -48,6 +48,7 @@ class LightArmConfig:
     reference_amplitude: tuple[float, float, float] = (1.3, 1.8, 1.4)
     reference_omega: tuple[float, float, float] = (0.7, 1.0, 1.3)
     reference_ramp: float = 8.0
+    reference_phase: float = 0.0  # [rad] added to every joint's sinusoid (campaigns randomize it)
     initial_q: tuple[float, float, float] = (-0.5, 0.9, 0.0)
     theta_hat_0: tuple[float, float, float] | None = None
     self_check: bool = True  # the estimator's self-check (False: demonstration only)
@@ -84,7 +85,7 @@ def light_arm(
         )
         return [table, joints]
 
-    reference = JointSinusoids(config.reference_center, config.reference_amplitude, config.reference_omega, ramp=config.reference_ramp)
+    reference = JointSinusoids(config.reference_center, config.reference_amplitude, config.reference_omega, phase=config.reference_phase, ramp=config.reference_ramp)
     drawing = Drawing(lower=np.array([-0.5, -0.5]), upper=np.array([0.5, 0.5]), axis_names=("x", "z"), plane="xz", surface_depth=0.1)
     return mujoco_scenario(
         "light_arm", model, config.uncertain_joints, barrier_sets,

@@ -51,6 +51,8 @@ class PaperExampleConfig:
     self_check: bool = True  # the estimator's self-check (False: demonstration only)
     icl_bound: str = "transported"  # "transported" or "paper" (eq. 17)
     initial_q: tuple[float, float] = (0.0, 0.0)
+    reference_radii: tuple[float, float] = (2.0, 1.0)  # x_d = 0.27 t [a cos(t + phase), b sin(t + phase)]
+    reference_phase: float = 0.0  # [rad] (campaigns randomize it and the radii' scale)
     dt: float = 0.001
 
 
@@ -85,7 +87,7 @@ def paper_example(
         ],
         gamma=Cubic(config.barrier_gain),
     )
-    reference = EllipticSpiral(radii=(2.0, 1.0), omega=1.0, growth=0.27)
+    reference = EllipticSpiral(radii=config.reference_radii, omega=1.0, growth=0.27, phase=config.reference_phase)
     controller = FirstOrderTracking(reference, config.tracking_gain)
     plant.reset(np.asarray(config.initial_q, dtype=float))
     settings = EstimatorSettings(

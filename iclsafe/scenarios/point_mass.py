@@ -52,6 +52,7 @@ class PointMassConfig:
     reference_radii: tuple[float, float] = (1.25, 1.05)
     reference_omega: float = 0.8
     reference_growth: float = 0.1
+    reference_phase: float = 0.0  # [rad] where on the ellipse the reference starts (campaigns randomize it)
     initial_q: tuple[float, float] = (0.0, 0.45)
     theta_hat_0: tuple[float, float, float] | None = None  # default: centre of the box
     self_check: bool = True  # the estimator's self-check (False: demonstration only)
@@ -94,6 +95,7 @@ def point_mass(
         omega=config.reference_omega,
         growth=config.reference_growth,
         max_scale=1.0,
+        phase=config.reference_phase,
     )
     margin = 0.25 * c
     drawing = Drawing(

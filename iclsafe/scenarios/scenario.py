@@ -19,7 +19,15 @@ from ..simulation import ClosedLoop, LoopOutcome, RunAggregates, RunSummary, Sto
 from ..simulation.changes import TruthChange, schedule
 from ..simulation.loop import DEFAULT_CHUNK_STEPS
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+def _models_dir() -> Path:
+    """Where the default MJCF models are: ``iclsafe/models`` in an installed wheel (copied there from the
+    top-level ``models/`` at build, see ``setup.py``), else the source checkout's ``models/`` (editable install)."""
+    package = Path(__file__).resolve().parents[1]
+    packaged = package / "models"
+    return packaged if packaged.is_dir() else package.parent / "models"
+
+
+MODELS_DIR = _models_dir()
 
 
 def model_label(model: object) -> str:

@@ -55,6 +55,7 @@ class TwoLinkArmConfig:
     reference_radii: tuple[float, float] = (0.28, 0.28)
     reference_omega: float = 1.2
     reference_growth: float = 0.2
+    reference_phase: float = 0.0  # [rad] where on the ellipse the reference starts (campaigns randomize it)
     initial_q: tuple[float, float] | None = None  # default: the end effector at the reference centre, at rest
     theta_hat_0: tuple[float, float, float] | None = None
     self_check: bool = True  # the estimator's self-check (False: demonstration only)
@@ -117,7 +118,7 @@ def two_link_arm(
 
     reference = EllipticSpiral(
         radii=config.reference_radii, omega=config.reference_omega, growth=config.reference_growth,
-        max_scale=1.0, center=center,
+        max_scale=1.0, center=center, phase=config.reference_phase,
     )
     controller = TaskSpaceComputedTorque(reference, config.site, "xz", kp=config.kp, kd=config.kd)
     drawing = Drawing(
