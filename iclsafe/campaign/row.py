@@ -1,0 +1,163 @@
+"""One results row: an (episode, mode) run reduced to its numbers, and its Arrow schema."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import pyarrow as pa
+
+from ..simulation import RunSummary
+from .episode import EpisodeSpec
+
+STATUSES = ("completed", "stopped", "error")
+"""``completed``: the run went the whole duration. ``stopped``: an iclsafe error stopped it part-way
+(the numbers cover the steps that ran; ``error`` is the message). ``error``: the episode raised before
+a run could start, or the worker failed (no numbers; ``error`` says why)."""
+
+_F, _I, _S = pa.float64(), pa.int64(), pa.string()
+ARROW_TYPES: dict[str, pa.DataType] = {
+    "episode": _I, "mode": _S, "seed_entropy": _I, "seed_spawn_key": pa.list_(_I),
+    "theta_true": pa.list_(_F), "theta_hat_0": pa.list_(_F), "q0": pa.list_(_F),
+    "reference_phase": _F, "reference_scale": _F, "icl_gain_factor": _F,
+    "status": _S, "error": _S, "steps": _I, "max_barrier": _F, "L": _F,
+    "barrier_violation_steps": _I, "infeasible_steps": _I, "bound_violation_steps": _I, "fault_steps": _I,
+    "certificate_resets": _I, "theta_error_initial": _F, "theta_error_final": _F, "theta_bound_final": _F,
+    "wall_time_s": _F,
+}
+
+NOT_REPRODUCED = ("wall_time_s",)
+"""Columns a replay does not reproduce (everything else must be equal)."""
+
+
+@dataclass(frozen=True)
+class EpisodeRow:
+    """One (episode, mode) of a campaign. Units: s, and the scenario's units for ``theta``, ``q`` and ``h``.
+
+    Attributes:
+        episode, mode: Which run.
+        seed_entropy, seed_spawn_key: The episode's seed (``SeedSequence(entropy, spawn_key=...)``).
+        theta_true, theta_hat_0, q0: The draws (empty when the episode failed before they were made).
+        reference_phase [rad], reference_scale [-], icl_gain_factor [-]: The other draws (``None`` likewise).
+        status: ``completed``, ``stopped`` or ``error`` (see :data:`STATUSES`); error: the message, or ``None``.
+        steps: Physics steps that ran.
+        max_barrier: Max of every ``h_i`` over the run (``<= 0``: safe).
+        L: Max of ``h`` over the last third of the run (:meth:`RunSummary.late_peak`).
+        barrier_violation_steps: Steps with some ``h_i > 0``; infeasible_steps: steps where the QP had no
+            solution; bound_violation_steps: steps with ``||theta_tilde|| > theta_UB`` (certificate violations);
+            fault_steps: steps with a fault; certificate_resets: self-check restarts.
+        theta_error_initial, theta_error_final: ``||theta_true - theta_hat||`` at the start and the end.
+        theta_bound_final: ``theta_UB`` at the end.
+        wall_time_s: Wall time of the whole unit (drawing, building, running) [s]; not reproduced by a replay.
+    """
+
+    episode: int
+    mode: str
+    seed_entropy: int
+    seed_spawn_key: tuple[int, ...]
+    theta_true: tuple[float, ...]
+    theta_hat_0: tuple[float, ...]
+    q0: tuple[float, ...]
+    reference_phase: float | None
+    reference_scale: float | None
+    icl_gain_factor: float | None
+    status: str
+    error: str | None
+    steps: int | None
+    max_barrier: float | None
+    L: float | None
+    barrier_violation_steps: int | None
+    infeasible_steps: int | None
+    bound_violation_steps: int | None
+    fault_steps: int | None
+    certificate_resets: int | None
+    theta_error_initial: float | None
+    theta_error_final: float | None
+    theta_bound_final: float | None
+    wall_time_s: float
+
+    @property
+    def key(self) -> tuple[int, str]:
+        return (self.episode, self.mode)
+
+    @classmethod
+    def from_summary(
+        cls, spec: EpisodeSpec, mode: str, summary: RunSummary, *, status: str, error: str | None, wall_time_s: float,
+    ) -> "EpisodeRow":
+        """The row of a run that started (``status`` ``completed`` or ``stopped``)."""
+        return cls(
+            **_draws(spec, mode), status=status, error=error, steps=int(summary.steps),
+            max_barrier=summary.max_barrier, L=summary.late_peak(),
+            barrier_violation_steps=int(summary.barrier_violation_steps), infeasible_steps=int(summary.infeasible_steps),
+            bound_violation_steps=int(summary.bound_violation_steps), fault_steps=int(summary.fault_steps),
+            certificate_resets=len(summary.certificate_resets), theta_error_initial=summary.theta_error_initial,
+            theta_error_final=summary.theta_error_final, theta_bound_final=summary.theta_bound_final,
+            wall_time_s=float(wall_time_s),
+        )
+
+    @classmethod
+    def failed(
+        cls, episode: int, mode: str, seed_entropy: int, seed_spawn_key: tuple[int, ...], error: str,
+        *, spec: EpisodeSpec | None = None, wall_time_s: float = 0.0,
+    ) -> "EpisodeRow":
+        """An error row: no numbers, the message and the seed (and the draws when they were made)."""
+        draws: dict[str, Any] = _draws(spec, mode) if spec is not None else {
+            "episode": int(episode), "mode": mode, "seed_entropy": int(seed_entropy),
+            "seed_spawn_key": tuple(int(k) for k in seed_spawn_key), "theta_true": (), "theta_hat_0": (), "q0": (),
+            "reference_phase": None, "reference_scale": None, "icl_gain_factor": None,
+        }
+        empty = dict.fromkeys(
+            ["steps", "max_barrier", "L", "barrier_violation_steps", "infeasible_steps", "bound_violation_steps",
+             "fault_steps", "certificate_resets", "theta_error_initial", "theta_error_final", "theta_bound_final"],
+        )
+        return cls(**draws, **empty, status="error", error=" ".join(str(error).split()), wall_time_s=float(wall_time_s))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The row as plain Python values (tuples as lists, non-finite floats as ``None``)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, tuple):
+                value = list(value)
+            elif isinstance(value, float) and not math.isfinite(value):
+                value = None
+            out[f.name] = value
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "EpisodeRow":
+        """Inverse of :meth:`to_dict` (e.g. a row read back from Parquet)."""
+        values = {}
+        for f in fields(cls):
+            value = data.get(f.name)
+            values[f.name] = tuple(value) if isinstance(value, list) else value
+        return cls(**values)
+
+    def mismatches(self, other: "EpisodeRow") -> list[str]:
+        """The columns (except :data:`NOT_REPRODUCED`) where ``other`` differs: exact equality, ``None`` equal to ``None``."""
+        a, b = self.to_dict(), other.to_dict()
+        return [name for name in ARROW_TYPES if name not in NOT_REPRODUCED and a[name] != b[name]]
+
+
+def _draws(spec: EpisodeSpec, mode: str) -> dict[str, Any]:
+    return {
+        "episode": int(spec.episode), "mode": mode, "seed_entropy": int(spec.seed_entropy),
+        "seed_spawn_key": tuple(int(k) for k in spec.seed_spawn_key),
+        "theta_true": tuple(float(x) for x in spec.theta_true), "theta_hat_0": tuple(float(x) for x in spec.theta_hat_0),
+        "q0": tuple(float(x) for x in (spec.q0 or ())), "reference_phase": float(spec.reference_phase),
+        "reference_scale": float(spec.reference_scale), "icl_gain_factor": float(spec.icl_gain_factor),
+    }
+
+
+def arrow_schema(metadata: dict[bytes, bytes] | None = None) -> pa.Schema:
+    """The results file's schema, with the campaign metadata."""
+    assert list(ARROW_TYPES) == [f.name for f in fields(EpisodeRow)], "ARROW_TYPES must list EpisodeRow's fields in order"
+    return pa.schema([(name, kind) for name, kind in ARROW_TYPES.items()], metadata=metadata)
+
+
+def rows_to_table(rows: list[EpisodeRow], metadata: dict[bytes, bytes]) -> pa.Table:
+    """``rows`` as an Arrow table with the campaign metadata."""
+    schema = arrow_schema(metadata)
+    dicts = [r.to_dict() for r in rows]
+    return pa.Table.from_pydict({name: [d[name] for d in dicts] for name in ARROW_TYPES}, schema=schema)

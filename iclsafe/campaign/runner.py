@@ -1,0 +1,88 @@
+"""Running a campaign: the units not yet finished, through an engine, into the results file."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+
+from ..simulation import StopRequest
+from .engine import Engine
+from .settings import CampaignSettings
+from .store import ResultStore
+
+FLUSH_SECONDS = 1.0
+"""Finished rows are written as a part file at least this often [s] (and at the end)."""
+
+
+@dataclass(frozen=True)
+class CampaignOutcome:
+    """How a campaign call went.
+
+    Attributes:
+        skipped: Units already in the results file (``--resume``).
+        ran: Units finished in this call.
+        total: ``episodes * len(modes)``.
+        rows: Rows in the results file at the end.
+        interrupted: The signal's name if SIGINT/SIGTERM stopped it, else ``None``.
+        wall_time_s: Wall time of this call [s].
+    """
+
+    skipped: int
+    ran: int
+    total: int
+    rows: int
+    interrupted: str | None
+    wall_time_s: float
+
+
+def run_campaign(
+    settings: CampaignSettings,
+    store: ResultStore,
+    engine: Engine,
+    *,
+    done: set[tuple[int, str]],
+    stop: StopRequest,
+    progress: bool | None = None,
+    flush_seconds: float = FLUSH_SECONDS,
+) -> CampaignOutcome:
+    """Run every (episode, mode) not in ``done`` (from :meth:`ResultStore.check`) and write the rows as they finish.
+
+    A stop request (SIGINT/SIGTERM through :func:`~iclsafe.simulation.handle_signals`) ends the engine's
+    workers; every row finished so far is written and the file consolidated before this returns.
+
+    Args:
+        progress: Show a progress bar (``None``: only on a terminal).
+    """
+    from tqdm import tqdm
+
+    start = time.perf_counter()
+    units = [(e, m) for e in range(settings.episodes) for m in settings.modes if (e, m) not in done]
+    total = settings.episodes * len(settings.modes)
+    pending: list = []
+    ran = 0
+    last_flush = time.monotonic()
+    bar = tqdm(total=total, initial=total - len(units), unit="run", desc=settings.scenario, disable=(not progress) if progress is not None else None, file=sys.stderr)
+    rows = 0
+    try:
+        rows_iter = engine.run(settings, units, lambda: stop.reason is not None)
+        try:
+            for row in rows_iter:
+                pending.append(row)
+                ran += 1
+                bar.update(1)
+                if time.monotonic() - last_flush >= flush_seconds:
+                    store.append(pending)
+                    pending = []
+                    last_flush = time.monotonic()
+        finally:
+            rows_iter.close()  # type: ignore[attr-defined]
+    finally:
+        stop.finalising = True  # a second signal now only waits for the rows to be written
+        bar.close()
+        store.append(pending)
+        rows = store.consolidate()
+    return CampaignOutcome(
+        skipped=total - len(units), ran=ran, total=total, rows=rows, interrupted=stop.reason,
+        wall_time_s=time.perf_counter() - start,
+    )
