@@ -17,6 +17,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 FULL_ACCEPTANCE = os.environ.get("ICLSAFE_FULL_ACCEPTANCE", "") not in ("", "0")
+FULL_CAMPAIGNS = os.environ.get("ICLSAFE_FULL_CAMPAIGNS", "") not in ("", "0")
+"""``ICLSAFE_FULL_CAMPAIGNS=1`` runs the issue's acceptance campaigns (hours on 2 cores); otherwise they are skipped."""
 
 
 def acceptance_duration(full: float, short: float) -> float:

@@ -17,12 +17,16 @@ from .randomizer import ScenarioRandomizer
 
 
 class LightArmRandomizer(ScenarioRandomizer):
-    """The light arm: truth (mass, shoulder and elbow dampings) and estimate in the config's box, a start in the
-    joint ranges 0.01 inside every barrier, the sinusoids' common phase and amplitude (x0.8 .. x1.2), optionally
+    """The light arm: truth (mass, shoulder and elbow dampings) and estimate in the config's box, a start within
+    :attr:`start_width` of the designed start in every joint and 0.01 inside every barrier, the sinusoids' common phase and amplitude (x0.8 .. x1.2), optionally
     the gain (the scale-free ``icl_rate`` when the config uses it, else ``k_CL``)."""
 
     name = "light_arm"
     margin = 0.01  # [m] and [rad]
+    start_width = 0.25
+    """[rad] Starts are drawn within this of ``config.initial_q`` in each joint, not in the whole ranges: at this
+    inertia and step the motors cannot meet the robust rows (which icl uses until it has learned) from most of
+    the joint space, so from far away both stop infeasible at once (measured: every one of a few such starts)."""
 
     def __init__(self, config: LightArmConfig = LightArmConfig(), model: str | Path = LIGHT_ARM_MODEL) -> None:
         self.config = config
@@ -33,7 +37,8 @@ class LightArmRandomizer(ScenarioRandomizer):
         return Box(self.config.theta_lower, self.config.theta_upper)
 
     def configuration_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return self._box[0].copy(), self._box[1].copy()
+        q = np.asarray(self.config.initial_q, dtype=float)
+        return np.maximum(q - self.start_width, self._box[0]), np.minimum(q + self.start_width, self._box[1])
 
     def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
         cfg = self.config
