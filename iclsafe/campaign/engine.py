@@ -16,8 +16,11 @@ class Engine(ABC):
     name: str = "engine"
 
     @abstractmethod
-    def run(self, settings: CampaignSettings, units: Sequence[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow]:
-        """Yield one row per unit as it finishes.
+    def run(
+        self, settings: CampaignSettings, units: Sequence[Unit], should_stop: Callable[[], bool],
+    ) -> Iterator[EpisodeRow | None]:
+        """Yield one row per unit as it finishes, and ``None`` whenever a poll found nothing new (at least every
+        fraction of a second, so the caller can write what it holds on time).
 
         When ``should_stop()`` becomes true the engine stops promptly: units not finished are
         abandoned (no row), its workers are ended, and the iterator returns. Closing the iterator

@@ -17,6 +17,10 @@ from .worker import Unit, run_unit
 
 POLL_SECONDS = 0.2
 
+SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+"""Set for the workers (unless already set): each runs one episode of tiny matrices, and BLAS threads of
+several workers would only compete for the same cores."""
+
 
 def _init_worker() -> None:
     """Workers leave SIGINT to the parent (a Ctrl-C reaches the whole process group), which ends them itself."""
@@ -43,7 +47,20 @@ class LocalEngine(Engine):
     def workers(self) -> int:
         return self._workers
 
-    def run(self, settings: CampaignSettings, units: Sequence[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow]:
+    def run(self, settings: CampaignSettings, units: Sequence[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
+        saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
+        for key, value in SINGLE_THREAD_ENV.items():
+            os.environ.setdefault(key, value)  # inherited by the spawned workers
+        try:
+            yield from self._run(settings, units, should_stop)
+        finally:
+            for key, value in saved.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+
+    def _run(self, settings: CampaignSettings, units: Sequence[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
         attempts: dict[Unit, int] = {}
         todo = list(units)
         while todo:
@@ -59,6 +76,8 @@ class LocalEngine(Engine):
                     if should_stop():
                         return
                     done, _ = wait(futures, timeout=POLL_SECONDS, return_when=FIRST_COMPLETED)
+                    if not done:
+                        yield None
                     for future in done:
                         unit = futures.pop(future)
                         try:

@@ -53,7 +53,7 @@ class RayEngine(Engine):
     def workers(self) -> int:
         return self._cpus
 
-    def run(self, settings: CampaignSettings, units: Sequence[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow]:
+    def run(self, settings: CampaignSettings, units: Sequence[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
         import ray
 
         started = not ray.is_initialized()
@@ -73,6 +73,8 @@ class RayEngine(Engine):
                     if should_stop():
                         return
                     ready, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_SECONDS)
+                    if not ready:
+                        yield None
                     for ref in ready:
                         batch = pending.pop(ref)
                         try:

@@ -12,7 +12,8 @@ from .settings import CampaignSettings
 from .store import ResultStore
 
 FLUSH_SECONDS = 1.0
-"""Finished rows are written as a part file at least this often [s] (and at the end)."""
+"""A finished row is written (as part of a part file) within about this long [s]; rows finishing closer
+together share a part file."""
 
 
 @dataclass(frozen=True)
@@ -68,10 +69,11 @@ def run_campaign(
         rows_iter = engine.run(settings, units, lambda: stop.reason is not None)
         try:
             for row in rows_iter:
-                pending.append(row)
-                ran += 1
-                bar.update(1)
-                if time.monotonic() - last_flush >= flush_seconds:
+                if row is not None:
+                    pending.append(row)
+                    ran += 1
+                    bar.update(1)
+                if pending and time.monotonic() - last_flush >= flush_seconds:
                     store.append(pending)
                     pending = []
                     last_flush = time.monotonic()
