@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(prog=PROG, description="Adaptive safety with ICL: ready-made runs, safety campaigns, replays.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    run = sub.add_parser("run", help="run a ready-made scenario (the demos' flags: iclsafe run NAME --help)", add_help=False)
+    run = sub.add_parser("run", help="run a ready-made scenario (the demos' flags: iclsafe run NAME --help)")
     run.add_argument("scenario", choices=sorted(READY_MADE))
 
     camp = sub.add_parser("campaign", help="run many randomized episodes and write one row per (episode, mode) to Parquet")
