@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -42,17 +43,17 @@ class LightArmRandomizer(ScenarioRandomizer):
 
     def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
         cfg = self.config
-        gains = (
+        gains: dict[str, Any] = (
             {"icl_rate": cfg.icl_rate * episode.icl_gain_factor} if cfg.icl_rate is not None
             else {"icl_gain": cfg.icl_gain * episode.icl_gain_factor}
         )
-        config = replace(
-            cfg,
+        overrides: dict[str, Any] = dict(
             theta_hat_0=tuple(episode.theta_hat_0),
             reference_amplitude=tuple(episode.reference_scale * np.asarray(cfg.reference_amplitude)),
             reference_phase=episode.reference_phase,
             initial_q=cfg.initial_q if episode.q0 is None else tuple(episode.q0),
             **gains,
         )
+        config = replace(cfg, **overrides)
         model = model_with_truth(self.model, cfg.uncertain_joints, episode.theta_true)
         return light_arm(model, mode=mode, config=config, solver=solver)

@@ -54,11 +54,11 @@ class LocalEngine(Engine):
         try:
             yield from self._run(settings, units, should_stop)
         finally:
-            for key, value in saved.items():
-                if value is None:
+            for key, old in saved.items():
+                if old is None:
                     os.environ.pop(key, None)
                 else:
-                    os.environ[key] = value
+                    os.environ[key] = old
 
     def _run(self, settings: CampaignSettings, units: Sequence[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
         attempts: dict[Unit, int] = {}

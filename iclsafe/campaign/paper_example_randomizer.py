@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,8 +48,7 @@ class PaperExampleRandomizer(ScenarioRandomizer):
 
     def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
         cfg = self.config
-        config = replace(
-            cfg,
+        overrides: dict[str, Any] = dict(
             theta_true=tuple(episode.theta_true),
             theta_hat_0=tuple(episode.theta_hat_0),
             reference_radii=tuple(episode.reference_scale * np.asarray(cfg.reference_radii)),
@@ -56,4 +56,5 @@ class PaperExampleRandomizer(ScenarioRandomizer):
             icl_gain=cfg.icl_gain * episode.icl_gain_factor,
             initial_q=cfg.initial_q if episode.q0 is None else tuple(episode.q0),
         )
+        config = replace(cfg, **overrides)
         return paper_example(mode, config, solver=solver)

@@ -107,7 +107,7 @@ class EpisodeRow:
             "seed_spawn_key": tuple(int(k) for k in seed_spawn_key), "theta_true": (), "theta_hat_0": (), "q0": (),
             "reference_phase": None, "reference_scale": None, "icl_gain_factor": None,
         }
-        empty = dict.fromkeys(
+        empty: dict[str, Any] = dict.fromkeys(
             ["steps", "max_barrier", "L", "barrier_violation_steps", "infeasible_steps", "bound_violation_steps",
              "fault_steps", "certificate_resets", "theta_error_initial", "theta_error_final", "theta_bound_final"],
         )
@@ -128,7 +128,7 @@ class EpisodeRow:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "EpisodeRow":
         """Inverse of :meth:`to_dict` (e.g. a row read back from Parquet)."""
-        values = {}
+        values: dict[str, Any] = {}
         for f in fields(cls):
             value = data.get(f.name)
             values[f.name] = tuple(value) if isinstance(value, list) else value

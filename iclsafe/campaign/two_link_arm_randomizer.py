@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -37,13 +38,13 @@ class TwoLinkArmRandomizer(ScenarioRandomizer):
 
     def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
         cfg = self.config
-        config = replace(
-            cfg,
+        overrides: dict[str, Any] = dict(
             theta_hat_0=tuple(episode.theta_hat_0),
             reference_radii=tuple(episode.reference_scale * np.asarray(cfg.reference_radii)),
             reference_phase=episode.reference_phase,
             icl_gain=cfg.icl_gain * episode.icl_gain_factor,
             initial_q=cfg.initial_q if episode.q0 is None else tuple(episode.q0),
         )
+        config = replace(cfg, **overrides)
         model = model_with_truth(self.model, cfg.uncertain_joints, episode.theta_true)
         return two_link_arm(model, mode=mode, config=config, solver=solver)
