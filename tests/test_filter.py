@@ -293,3 +293,21 @@ def test_a_run_with_badly_scaled_infeasible_rows_completes_and_counts_them() -> 
     infeasible = trace.infeasible[: trace.steps]
     assert np.all(trace.slack[: trace.steps][infeasible].max(axis=1) > 0.0)
     assert np.all(np.abs(trace.u[: trace.steps]) <= 2.0)
+
+
+def test_the_trust_region_widens_only_where_it_binds() -> None:
+    """Found by the first paper-example campaign (seed 0 of 200): with unbounded inputs the region of
+    an input that does not bind had grown with the one that did, the rows' curvature allowance grew
+    faster than the region helped, and the QP stayed infeasible (episode 4: 1 step in icl and oracle;
+    episode 0: robust infeasible from 10.149 s, then a diverging input and a non-finite state at 10.162 s).
+    Widening only the binding inputs' radii: both episodes run without an infeasible step."""
+    from iclsafe.campaign.registry import resolve
+    from iclsafe.campaign.settings import CampaignSettings
+    from iclsafe.campaign.worker import draw_episode
+
+    settings = CampaignSettings("paper_example", 200, 0, duration=30.0)
+    for episode, mode, duration in ((4, "icl", 28.5), (0, "robust", 10.5)):
+        scenario = resolve("paper_example").build(draw_episode(settings, episode), mode)
+        summary = scenario.run(duration).summary
+        assert summary.status == "completed", (episode, mode, summary.stop_reason)
+        assert summary.infeasible_steps == 0 and summary.barrier_violation_steps == 0, (episode, mode)

@@ -199,12 +199,12 @@ def region(lo, hi, center, rho):  # type: ignore[no-untyped-def]
 
 @njit(cache=True)
 def binding(u, lb, ub, lo, hi, center, rho):  # type: ignore[no-untyped-def]
-    """Whether ``u`` sits on a trust-region face that is inside the actuator box (tolerance ``1e-9 (1 + |center| + rho)``)."""
+    """Per input: ``u`` sits on a trust-region face that is inside the actuator box (tolerance ``1e-9 (1 + |center| + rho)``)."""
+    out = np.zeros(u.size, dtype=np.bool_)
     for j in range(u.size):
         tol = 1e-9 * (1.0 + abs(center[j]) + rho[j])
-        if (u[j] >= ub[j] - tol and ub[j] < hi[j]) or (u[j] <= lb[j] + tol and lb[j] > lo[j]):
-            return True
-    return False
+        out[j] = (u[j] >= ub[j] - tol and ub[j] < hi[j]) or (u[j] <= lb[j] + tol and lb[j] > lo[j])
+    return out
 
 
 @njit(cache=True)

@@ -12,8 +12,10 @@ do over the inputs they are told about; the tighter that set, the tighter the ro
 the filter takes ``U_k = [u_prev - rho, u_prev + rho]`` within the actuator limits, with
 ``rho = max(rho_floor, 2 |u_prev - u_prev2|)`` (the input moves smoothly from step to step).
 When the solution lies on a face of the trust region that is not an actuator limit, the
-region was too small: ``rho`` grows by ``trust_growth`` and the rows are rebuilt and solved
-again (at most ``trust_expansions`` times). Every row is sound for every input in ``U_k``, and
+region was too small there: the radii of the inputs on such a face grow by ``trust_growth``
+(the others stay: a wider spread of an input that does not bind only loosens the rows'
+curvature allowance) and the rows are rebuilt and solved again (at most ``trust_expansions``
+times). Every row is sound for every input in ``U_k``, and
 the applied input is in ``U_k``. Rows given directly (not through a row builder) get no trust
 region: ``U_k`` is the actuator box.
 
@@ -495,9 +497,10 @@ class SafetyFilter:
                 best, best_violation = result, violation
             elif not best.infeasible:
                 break
-            if attempt == self.trust_expansions or not _K.binding(result.u, lb, ub, lo, hi, center, rho):
+            bound = _K.binding(result.u, lb, ub, lo, hi, center, rho)
+            if attempt == self.trust_expansions or not bound.any():
                 break
-            rho = rho * self.trust_growth
+            rho = np.where(bound, rho * self.trust_growth, rho)  # widen only where the region binds
         assert best is not None
         self._rho = np.maximum(floor, 2.0 * np.abs(best.u - center))
         self._u_prev = best.u.copy()
