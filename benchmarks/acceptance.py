@@ -88,7 +88,7 @@ def relative_difference(a: Any, b: Any) -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", type=Path, help="write the numbers here")
-    parser.add_argument("--against", type=Path, help="an earlier --json to compare with")
+    parser.add_argument("--against", type=Path, nargs="+", help="earlier --json files to compare with (later files win)")
     parser.add_argument("--quick", action="store_true", help="a tenth of each duration")
     parser.add_argument("--only", nargs="+", choices=sorted(CASES), help="run only these cases")
     args = parser.parse_args()
@@ -110,15 +110,23 @@ def main() -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=1))
     if args.against:
-        before = json.loads(args.against.read_text())
-        worst: tuple[float, str] = (0.0, "")
+        before: dict[str, Any] = {}
+        for path in args.against:
+            for name, modes in json.loads(path.read_text()).items():
+                before.setdefault(name, {}).update(modes)
+        print(f"\nagainst {', '.join(map(str, args.against))}: numbers that differ by more than 1e-9 relative")
+        changed = 0
         for name, modes in results.items():
             for mode, r in modes.items():
+                if mode == "ratios":
+                    continue
                 for key, value in r.items():
-                    d = relative_difference(value, before.get(name, {}).get(mode, {}).get(key))
-                    if d > worst[0]:
-                        worst = (d, f"{name}/{mode}/{key}: {before.get(name, {}).get(mode, {}).get(key)} -> {value}")
-        print(f"largest relative difference to {args.against}: {worst[0]:.3g} {worst[1]}")
+                    old = before.get(name, {}).get(mode, {}).get(key)
+                    d = relative_difference(value, old)
+                    if d > 1e-9:
+                        changed += 1
+                        print(f"  {name}/{mode}/{key}: {old} -> {value} (relative {d:.2g})")
+        print(f"  {changed} changed")
     return 0
 
 

@@ -119,8 +119,11 @@ def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> fl
     return elapsed / steps * 1e6
 
 
-def loop_us(make: Callable[[], Scenario], duration: float, record_dir: Path | None) -> tuple[float, dict[str, float]]:
+def loop_us(make: Callable[[], Scenario], duration: float, record_dir: Path | None, compiled: bool = True) -> tuple[float, dict[str, float]]:
+    """Microseconds per step of a real run and its stages; ``compiled=False``: every kernel off (the NumPy path)."""
     scenario = make()
+    if not compiled:
+        scenario.loop.use_compiled(False)
     rrd = None if record_dir is None else record_dir / "bench.rrd"
     result = scenario.run(duration, rrd=rrd)
     n = result.trace.steps
@@ -182,6 +185,29 @@ def demo_wall_time(duration: float, record_dir: Path) -> float:
     return time.perf_counter() - start
 
 
+_FIRST_RUNS = (
+    "import time; t = time.perf_counter()\n"
+    "from iclsafe.scenarios import paper_example, point_mass, two_link_arm\n"
+    "for make in (point_mass, two_link_arm, paper_example): make(mode='icl').run(0.05)\n"
+    "print(time.perf_counter() - t)\n"
+)
+
+
+def start_up_seconds(cache: Path) -> dict[str, float]:
+    """Seconds from a fresh process to the first steps of the three scenarios: ``cold`` with an
+    empty Numba cache (every kernel compiled, as on a fresh install), ``warm`` with it filled."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    out = {}
+    for label in ("cold", "warm"):
+        done = subprocess.run([sys.executable, "-c", _FIRST_RUNS], env=env, capture_output=True, text=True, check=True)
+        out[label] = float(done.stdout.split()[-1])
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", metavar="PATH", help="write the results here")
@@ -200,27 +226,36 @@ def main(argv: list[str] | None = None) -> int:
         for name in args.scenarios:
             make = SCENARIOS[name]
             problems = recorded_problems(make(), duration, every=max(steps // 500, 1))
-            bares, full_runs, rec_runs = [], [], []
-            for _ in range(repeats):  # interleaved, so that drifts of the machine hit all three alike
+            bares, full_runs, rec_runs, numpy_runs = [], [], [], []
+            for _ in range(repeats):  # interleaved, so that drifts of the machine hit all alike
                 bares.append(bare_us(make(), problems, steps))
                 full_runs.append(loop_us(make, duration, None))
                 rec_runs.append(loop_us(make, duration, tmpdir))
+                numpy_runs.append(loop_us(make, duration, None, compiled=False))
             bare = statistics.median(bares)
             full = statistics.median(r[0] for r in full_runs)
             full_rec = statistics.median(r[0] for r in rec_runs)
             stages = {k: statistics.median(r[1][k] for r in full_runs) for k in full_runs[0][1]}
             stages["recording"] = statistics.median(r[1]["recording"] for r in rec_runs)
+            full_numpy = statistics.median(r[0] for r in numpy_runs)
+            numpy_stages = {k: statistics.median(r[1][k] for r in numpy_runs) for k in numpy_runs[0][1]}
             results[name] = {
                 "bare_us": bare,
                 "full_us": full,
                 "full_rec_us": full_rec,
                 "ratio_full_bare": full / bare,
                 "ratio_rec_full": full_rec / full,
+                "full_numpy_us": full_numpy,
+                "ratio_numpy_full": full_numpy / full,
                 "stages": stages,
+                "stages_numpy": numpy_stages,
                 "qp_routes": qp_routes(problems, repeats),
             }
         if not args.quick:
             results["point_mass_demo_60s_rec_wall_s"] = demo_wall_time(60.0, tmpdir)
+            cache = tmpdir / "numba_cache"
+            cache.mkdir()
+            results["start_up_s"] = start_up_seconds(cache)
     results["machine"] = {
         "python": platform.python_version(),
         "processor": platform.processor() or platform.machine(),
@@ -240,22 +275,32 @@ def main(argv: list[str] | None = None) -> int:
 
 def print_table(results: dict[str, object]) -> None:
     names = [k for k, v in results.items() if isinstance(v, dict) and "bare_us" in v]
-    print(f"{'scenario':15s} {'bare us':>9s} {'full us':>9s} {'rec us':>9s} {'full/bare':>10s} {'rec/full':>9s}")
+    print(f"{'scenario':15s} {'bare us':>9s} {'full us':>9s} {'rec us':>9s} {'full/bare':>10s} {'rec/full':>9s} {'numpy us':>9s} {'numpy/full':>10s}")
     for name in names:
         r = results[name]  # type: ignore[index]
-        print(f"{name:15s} {r['bare_us']:9.1f} {r['full_us']:9.1f} {r['full_rec_us']:9.1f} {r['ratio_full_bare']:10.2f} {r['ratio_rec_full']:9.3f}")
+        print(
+            f"{name:15s} {r['bare_us']:9.1f} {r['full_us']:9.1f} {r['full_rec_us']:9.1f} {r['ratio_full_bare']:10.2f} {r['ratio_rec_full']:9.3f}"
+            f" {r['full_numpy_us']:9.1f} {r['ratio_numpy_full']:10.2f}"
+        )
     print("\nstages of full (us per step):")
     stage_names = list(results[names[0]]["stages"]) if names else []  # type: ignore[index]
     print(f"{'scenario':15s} " + " ".join(f"{s:>12s}" for s in stage_names))
     for name in names:
         st = results[name]["stages"]  # type: ignore[index]
         print(f"{name:15s} " + " ".join(f"{st[s]:12.1f}" for s in stage_names))
+    print("stages of full with every kernel off (the NumPy reference path):")
+    for name in names:
+        st = results[name]["stages_numpy"]  # type: ignore[index]
+        print(f"{name:15s} " + " ".join(f"{st.get(s, float('nan')):12.1f}" for s in stage_names))
     print("\nQP routes on recorded QPs (us per solve | worst violation | max |x - x_piqp|):")
     for name in names:
         for route, r in results[name]["qp_routes"].items():  # type: ignore[index]
             print(f"  {name:15s} {route:22s} {r['us_per_solve']:9.1f}  {r['worst_violation']:9.2e}  {r['max_diff_vs_piqp']:9.2e}")
     if "point_mass_demo_60s_rec_wall_s" in results:
         print(f"\npoint-mass demo, 60 s at 1 kHz with recording: {results['point_mass_demo_60s_rec_wall_s']:.2f} s wall")
+    if "start_up_s" in results:
+        su = results["start_up_s"]
+        print(f"start-up to the first steps of all three scenarios: {su['cold']:.1f} s cold (kernels compiled), {su['warm']:.1f} s warm (cached)")  # type: ignore[index]
     print(f"benchmark wall time: {results['benchmark_wall_s']:.1f} s")
 
 

@@ -21,9 +21,10 @@ def test_benchmark_quick_run_writes_json(tmp_path: Path) -> None:
     data = json.loads(out_json.read_text())
     for scenario in ("point_mass", "paper_example", "two_link_arm"):
         r = data[scenario]
-        for key in ("bare_us", "full_us", "full_rec_us", "ratio_full_bare", "ratio_rec_full"):
+        for key in ("bare_us", "full_us", "full_rec_us", "ratio_full_bare", "ratio_rec_full", "full_numpy_us", "ratio_numpy_full"):
             assert isinstance(r[key], float) and math.isfinite(r[key]) and r[key] > 0, (scenario, key)
         assert set(r["stages"]) == {"nominal", "barrier_rows", "qp", "plant", "icl", "trace", "recording"}
+        assert r["stages"]["barrier_rows"] > 0 and r["stages_numpy"]["barrier_rows"] > 0  # the rows, timed inside the filter
         routes = r["qp_routes"]
         assert "piqp_persistent" in routes and "qpsolvers:piqp" in routes
         assert routes["piqp_persistent"]["worst_violation"] <= 1e-7  # the fast path solves the recorded QPs

@@ -59,10 +59,11 @@ class Dynamics(ABC):
         """
 
     @abstractmethod
-    def bind(self, barrier_sets: Sequence[BarrierSet]) -> RowBuilder:
+    def bind(self, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> RowBuilder:
         """Check the barrier sets against this model and return the builder of their rows (once, before a run).
 
         The builder's rows stack every barrier of every set, in order, at the last :meth:`update`.
+        ``compiled=False`` asks for the plain NumPy path (the reference the kernels are tested against).
         """
 
     @abstractmethod

@@ -182,11 +182,11 @@ class EulerLagrangeDynamics(Dynamics):
         return self._B_pinv @ tau
 
     # ------------------------------------------------------------------ rows
-    def bind(self, barrier_sets: Sequence[BarrierSet]) -> RowBuilder:
+    def bind(self, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> RowBuilder:
         """Check the barrier sets against this model and return their row builder (once, before a run)."""
         from .euler_lagrange_rows import EulerLagrangeRowBuilder
 
-        return EulerLagrangeRowBuilder(self, barrier_sets)
+        return EulerLagrangeRowBuilder(self, barrier_sets, compiled=compiled)
 
     # ------------------------------------------------------------------- ICL
     def icl_increment(

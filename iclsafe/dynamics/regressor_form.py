@@ -125,11 +125,11 @@ class RegressorDynamics(Dynamics):
         assert self._g_pinv is not None  # set by __init__ (constant g) or update
         return self._g_pinv @ (command - self._Y @ theta)
 
-    def bind(self, barrier_sets: Sequence[BarrierSet]) -> RowBuilder:
+    def bind(self, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> RowBuilder:
         """Check the barrier sets against this model and return their row builder (once, before a run)."""
         from .regressor_rows import RegressorRowBuilder
 
-        return RegressorRowBuilder(self, barrier_sets)
+        return RegressorRowBuilder(self, barrier_sets, compiled=compiled)
 
     @property
     def state(self) -> NDArray[np.float64]:

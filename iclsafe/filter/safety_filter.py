@@ -202,6 +202,7 @@ class SafetyFilter:
         """Forget the trust region (the previous inputs); call before a new run."""
         self._u_prev: NDArray[np.float64] | None = None
         self._rho: NDArray[np.float64] | None = None
+        self.rows_ns = 0  # time spent building rows inside calls [ns] (the loop reports it as its own stage)
 
     # ----------------------------------------------------------------- bounds
     def estimate_fault(self, theta_hat: NDArray[np.float64], theta_ub: float) -> str | None:
@@ -485,9 +486,10 @@ class SafetyFilter:
         for attempt in range(self.trust_expansions + 1):
             lb, ub = _K.region(lo, hi, center, rho)
             context = self.context(theta_hat, theta_ub, lb, ub, center, transported)
-            problem = self.build(
-                builder.rows(context), u_nom, theta_hat, theta_ub, u_lower=lb, u_upper=ub, transported=transported, names=builder.names
-            )
+            started = time.perf_counter_ns()
+            rows = builder.rows(context)
+            self.rows_ns += time.perf_counter_ns() - started
+            problem = self.build(rows, u_nom, theta_hat, theta_ub, u_lower=lb, u_upper=ub, transported=transported, names=builder.names)
             result = self.solve(problem, trust_radius=rho)
             # A feasible answer replaces the previous one (a wider region: less rate-limited);
             # among infeasible ones keep the least violating. Once feasible, an infeasible

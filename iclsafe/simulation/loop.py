@@ -267,6 +267,16 @@ class ClosedLoop:
             self.set_initial_state(*initial_state)
         self._sizes: dict[str, int] | None = None
 
+    def use_compiled(self, compiled: bool) -> None:
+        """Switch every per-step kernel on (default) or off: the rows, the filter's bookkeeping, the
+        dynamics' inverse dynamics and ICL data, the estimator's update. Off is the plain NumPy
+        reference path (same maths; the tests compare the two, the benchmark times both)."""
+        self.row_builder = self.dynamics.bind(self.barrier_sets, compiled=compiled)
+        self.safety_filter._set_kernel_parameters(compiled)
+        for part in (self.dynamics, self.estimator):
+            if hasattr(part, "compiled"):
+                part.compiled = compiled
+
     # ------------------------------------------------------------- lifecycle
     @property
     def initial_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -548,7 +558,9 @@ class ClosedLoop:
                     u_nom, ref = ctrl.compute(dyn, t, q, v, theta_hat if fixed_theta is None else fixed_theta, i)
                     c1_ns = clock()
                     c2_ns = clock()
+                    rows_before = getattr(filt, "rows_ns", 0)
                     result = filt(builder, u_nom, theta_hat, theta_ub, est.transported_set() if transport else None)
+                    rows_ns = getattr(filt, "rows_ns", 0) - rows_before
                     rows = result.rows
                     fault = result.fault
                     c3_ns = clock()
@@ -613,8 +625,8 @@ class ClosedLoop:
                     q, v = q_next, v_next
                     c6_ns = clock()
                     stages["nominal"] += c1_ns - c0_ns
-                    stages["barrier_rows"] += c2_ns - c1_ns
-                    stages["qp"] += c3_ns - c2_ns
+                    stages["barrier_rows"] += rows_ns
+                    stages["qp"] += c3_ns - c2_ns - rows_ns
                     stages["plant"] += c4_ns - c3_ns
                     stages["icl"] += c5_ns - c4_ns
                     stages["trace"] += c6_ns - c5_ns
