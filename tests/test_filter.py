@@ -305,9 +305,14 @@ def test_the_trust_region_widens_only_where_it_binds() -> None:
     from iclsafe.campaign.settings import CampaignSettings
     from iclsafe.campaign.worker import draw_episode
 
-    settings = CampaignSettings("paper_example", 200, 0, duration=30.0)
-    for episode, mode, duration in ((4, "icl", 28.5), (0, "robust", 10.5)):
-        scenario = resolve("paper_example").build(draw_episode(settings, episode), mode)
+    cases = [("paper_example", 4, "icl", 28.5), ("paper_example", 0, "robust", 10.5),
+             # the first step (no previous input): 6 expansions were one too few (paper episode 20), and
+             # on the arm the growth stepped over the sizes that work (episode 5): now a second search
+             # around the least-violating input
+             ("paper_example", 20, "icl", 0.1), ("two_link_arm", 5, "icl", 0.1)]
+    for scenario_name, episode, mode, duration in cases:
+        settings = CampaignSettings(scenario_name, 200, 0, duration=30.0)
+        scenario = resolve(scenario_name).build(draw_episode(settings, episode), mode)
         summary = scenario.run(duration).summary
-        assert summary.status == "completed", (episode, mode, summary.stop_reason)
-        assert summary.infeasible_steps == 0 and summary.barrier_violation_steps == 0, (episode, mode)
+        assert summary.status == "completed", (scenario_name, episode, mode, summary.stop_reason)
+        assert summary.infeasible_steps == 0 and summary.barrier_violation_steps == 0, (scenario_name, episode, mode)

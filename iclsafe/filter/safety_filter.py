@@ -16,7 +16,9 @@ region was too small there: the radii of the inputs on such a face grow by ``tru
 (the others stay: a wider spread of an input that does not bind only loosens the rows'
 curvature allowance) and the rows are rebuilt and solved again (at most ``trust_expansions``
 times). Every row is sound for every input in ``U_k``, and
-the applied input is in ``U_k``. Rows given directly (not through a row builder) get no trust
+the applied input is in ``U_k``. If the step is still infeasible, the search runs once more on a
+region around the least-violating input (the growth may have stepped over the sizes that
+work). Rows given directly (not through a row builder) get no trust
 region: ``U_k`` is the actuator box.
 
 **Scaling.** Each row is divided by ``||a_i||`` before the solver sees it (see
@@ -86,7 +88,7 @@ class SafetyFilter:
         trust_floor: Smallest trust radius, as a fraction of each input's range
             (of ``1 + |u_nom_i|`` for an unlimited input).
         trust_growth: Factor by which a binding trust region grows.
-        trust_expansions: How many times a step may grow it.
+        trust_expansions: How many times a step may grow it (10: a radius can reach 4^10 ~ 1e6 times its floor, which a first step with unbounded inputs may need).
         compiled: Use the compiled kernels for the per-step bookkeeping when ``Theta`` is a
             ``Box`` or a ``Ball`` (``False``: always the NumPy reference).
     """
@@ -106,7 +108,7 @@ class SafetyFilter:
         icl_bound: str = "transported",
         trust_floor: float = 1e-3,
         trust_growth: float = 4.0,
-        trust_expansions: int = 6,
+        trust_expansions: int = 10,
         compiled: bool = True,
     ) -> None:
         self.mode = Mode.parse(mode)
@@ -481,6 +483,29 @@ class SafetyFilter:
         center = np.minimum(np.maximum(u_nom, lo), hi) if self._u_prev is None else self._u_prev
         floor = self._floor if self._floor is not None else self.trust_floor * np.where(np.isfinite(self._range), self._range, 1.0 + np.abs(u_nom))
         rho = floor if self._rho is None else np.maximum(self._rho, floor)
+        best, best_violation = self._search(builder, u_nom, theta_hat, theta_ub, transported, center, rho)
+        if best.infeasible:
+            # The growth may have stepped over the feasible sizes (a wider region loosens the rows'
+            # curvature allowance): search once more around the least-violating input.
+            again, violation = self._search(builder, u_nom, theta_hat, theta_ub, transported, best.u, floor)
+            if not again.infeasible or violation < best_violation:
+                best = again
+        self._rho = np.maximum(floor, 2.0 * np.abs(best.u - center))
+        self._u_prev = best.u.copy()
+        return best if estimate_fault is None or best.fault else replace(best, fault=estimate_fault)
+
+    def _search(
+        self,
+        builder: RowBuilder,
+        u_nom: NDArray[np.float64],
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+        transported: TransportedSet | None,
+        center: NDArray[np.float64],
+        rho: NDArray[np.float64],
+    ) -> tuple[FilterResult, float]:
+        """Rows and QP on the region ``center +- rho``, widened where it binds; the best result and its violation."""
+        lo, hi = self.u_lower, self.u_upper
         best: FilterResult | None = None
         best_violation = np.inf
         for attempt in range(self.trust_expansions + 1):
@@ -504,9 +529,7 @@ class SafetyFilter:
                 break
             rho = np.where(bound, rho * self.trust_growth, rho)  # widen only where the region binds
         assert best is not None
-        self._rho = np.maximum(floor, 2.0 * np.abs(best.u - center))
-        self._u_prev = best.u.copy()
-        return best if estimate_fault is None or best.fault else replace(best, fault=estimate_fault)
+        return best, best_violation
 
 
 def least_violation_input(
