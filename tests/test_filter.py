@@ -306,10 +306,11 @@ def test_the_trust_region_widens_only_where_it_binds() -> None:
     from iclsafe.campaign.worker import draw_episode
 
     cases = [("paper_example", 4, "icl", 28.5), ("paper_example", 0, "robust", 10.5),
-             # the first step (no previous input): 6 expansions were one too few (paper episode 20), and
-             # on the arm the growth stepped over the sizes that work (episode 5): now a second search
-             # around the least-violating input
-             ("paper_example", 20, "icl", 0.1), ("two_link_arm", 5, "icl", 0.1)]
+             # the first step (no previous input): 6 expansions were one too few (paper episode 20: it
+             # gets 4 more; 10 on every step let robust inputs diverge there instead), and on the arm
+             # the growth stepped over the sizes that work (episode 5): a second search around the
+             # least-violating input
+             ("paper_example", 20, "icl", 0.1), ("paper_example", 20, "robust", 30.0), ("two_link_arm", 5, "icl", 0.1)]
     for scenario_name, episode, mode, duration in cases:
         settings = CampaignSettings(scenario_name, 200, 0, duration=30.0)
         scenario = resolve(scenario_name).build(draw_episode(settings, episode), mode)

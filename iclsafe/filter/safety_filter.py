@@ -15,7 +15,8 @@ When the solution lies on a face of the trust region that is not an actuator lim
 region was too small there: the radii of the inputs on such a face grow by ``trust_growth``
 (the others stay: a wider spread of an input that does not bind only loosens the rows'
 curvature allowance) and the rows are rebuilt and solved again (at most ``trust_expansions``
-times). Every row is sound for every input in ``U_k``, and
+times; 4 more on a run's first step, which has no previous input to centre on). Every row is
+sound for every input in ``U_k``, and
 the applied input is in ``U_k``. If the step is still infeasible, the search runs once more on a
 region around the least-violating input (the growth may have stepped over the sizes that
 work). Rows given directly (not through a row builder) get no trust
@@ -88,7 +89,9 @@ class SafetyFilter:
         trust_floor: Smallest trust radius, as a fraction of each input's range
             (of ``1 + |u_nom_i|`` for an unlimited input).
         trust_growth: Factor by which a binding trust region grows.
-        trust_expansions: How many times a step may grow it (10: a radius can reach 4^10 ~ 1e6 times its floor, which a first step with unbounded inputs may need).
+        trust_expansions: How many times a step may grow it (6: a radius can reach 4^6 ~ 4000 times its floor).
+            The first step of a run (no previous input) may grow it 4 more times (``first_step_expansions``):
+            its centre, the clipped nominal input, can be far from any feasible input.
         compiled: Use the compiled kernels for the per-step bookkeeping when ``Theta`` is a
             ``Box`` or a ``Ball`` (``False``: always the NumPy reference).
     """
@@ -108,7 +111,7 @@ class SafetyFilter:
         icl_bound: str = "transported",
         trust_floor: float = 1e-3,
         trust_growth: float = 4.0,
-        trust_expansions: int = 10,
+        trust_expansions: int = 6,
         compiled: bool = True,
     ) -> None:
         self.mode = Mode.parse(mode)
@@ -148,6 +151,7 @@ class SafetyFilter:
         self.trust_floor = float(trust_floor)
         self.trust_growth = float(trust_growth)
         self.trust_expansions = int(trust_expansions)
+        self.first_step_expansions = 4
         self._backend: QPBackend = make_backend(solver)
         self.solver = self._backend.name
         self._relaxed_backend: QPBackend | None = None
@@ -483,11 +487,13 @@ class SafetyFilter:
         center = np.minimum(np.maximum(u_nom, lo), hi) if self._u_prev is None else self._u_prev
         floor = self._floor if self._floor is not None else self.trust_floor * np.where(np.isfinite(self._range), self._range, 1.0 + np.abs(u_nom))
         rho = floor if self._rho is None else np.maximum(self._rho, floor)
-        best, best_violation = self._search(builder, u_nom, theta_hat, theta_ub, transported, center, rho)
+        # The first step has no previous input to centre on: its region may need to grow further.
+        expansions = self.trust_expansions + (self.first_step_expansions if self._u_prev is None else 0)
+        best, best_violation = self._search(builder, u_nom, theta_hat, theta_ub, transported, center, rho, expansions)
         if best.infeasible:
             # The growth may have stepped over the feasible sizes (a wider region loosens the rows'
             # curvature allowance): search once more around the least-violating input.
-            again, violation = self._search(builder, u_nom, theta_hat, theta_ub, transported, best.u, floor)
+            again, violation = self._search(builder, u_nom, theta_hat, theta_ub, transported, best.u, floor, self.trust_expansions)
             if not again.infeasible or violation < best_violation:
                 best = again
         self._rho = np.maximum(floor, 2.0 * np.abs(best.u - center))
@@ -503,12 +509,13 @@ class SafetyFilter:
         transported: TransportedSet | None,
         center: NDArray[np.float64],
         rho: NDArray[np.float64],
+        expansions: int,
     ) -> tuple[FilterResult, float]:
         """Rows and QP on the region ``center +- rho``, widened where it binds; the best result and its violation."""
         lo, hi = self.u_lower, self.u_upper
         best: FilterResult | None = None
         best_violation = np.inf
-        for attempt in range(self.trust_expansions + 1):
+        for attempt in range(expansions + 1):
             lb, ub = _K.region(lo, hi, center, rho)
             context = self.context(theta_hat, theta_ub, lb, ub, center, transported)
             started = time.perf_counter_ns()
@@ -525,7 +532,7 @@ class SafetyFilter:
             elif not best.infeasible:
                 break
             bound = _K.binding(result.u, lb, ub, lo, hi, center, rho)
-            if attempt == self.trust_expansions or not bound.any():
+            if attempt == expansions or not bound.any():
                 break
             rho = np.where(bound, rho * self.trust_growth, rho)  # widen only where the region binds
         assert best is not None
