@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -12,7 +11,7 @@ from ..exceptions import ConfigurationError
 from ..parameters import Ball, ParameterSet
 from ..scenarios import PaperExampleConfig, Scenario, paper_example
 from .episode import EpisodeSpec
-from .randomizer import ScenarioRandomizer
+from .randomizer import ScenarioRandomizer, episode_overrides
 
 
 class PaperExampleRandomizer(ScenarioRandomizer):
@@ -48,13 +47,5 @@ class PaperExampleRandomizer(ScenarioRandomizer):
 
     def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
         cfg = self.config
-        overrides: dict[str, Any] = dict(
-            theta_true=tuple(episode.theta_true),
-            theta_hat_0=tuple(episode.theta_hat_0),
-            reference_radii=tuple(episode.reference_scale * np.asarray(cfg.reference_radii)),
-            reference_phase=episode.reference_phase,
-            icl_gain=cfg.icl_gain * episode.icl_gain_factor,
-            initial_q=cfg.initial_q if episode.q0 is None else tuple(episode.q0),
-        )
-        config = replace(cfg, **overrides)
+        config = replace(cfg, **{**episode_overrides(cfg, episode), "theta_true": tuple(episode.theta_true)})
         return paper_example(mode, config, solver=solver)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,7 @@ from ..parameters import Box, ParameterSet
 from ..scenarios import POINT_MASS_MODEL, PointMassConfig, Scenario, point_mass
 from .episode import EpisodeSpec
 from .mujoco_truth import model_with_truth
-from .randomizer import ScenarioRandomizer
+from .randomizer import ScenarioRandomizer, episode_overrides
 
 
 class PointMassRandomizer(ScenarioRandomizer):
@@ -36,13 +35,6 @@ class PointMassRandomizer(ScenarioRandomizer):
 
     def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
         cfg = self.config
-        overrides: dict[str, Any] = dict(
-            theta_hat_0=tuple(episode.theta_hat_0),
-            reference_radii=tuple(episode.reference_scale * np.asarray(cfg.reference_radii)),
-            reference_phase=episode.reference_phase,
-            icl_gain=cfg.icl_gain * episode.icl_gain_factor,
-            initial_q=cfg.initial_q if episode.q0 is None else tuple(episode.q0),
-        )
-        config = replace(cfg, **overrides)
+        config = replace(cfg, **episode_overrides(cfg, episode))
         model = model_with_truth(self.model, cfg.uncertain_joints, episode.theta_true)
         return point_mass(model, mode=mode, config=config, solver=solver)

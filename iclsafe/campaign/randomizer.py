@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 from abc import ABC, abstractmethod
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -119,6 +120,18 @@ class ScenarioRandomizer(ABC):
             f"{self.name}: no start with every h_i < -{self.margin:g} found in {self.max_tries} draws from the box "
             f"{lo.tolist()} .. {hi.tolist()}"
         )
+
+
+def episode_overrides(config: Any, episode: EpisodeSpec) -> dict[str, Any]:
+    """The config fields an episode sets on the ready-made scenarios that tune ``icl_gain`` and draw an
+    elliptic reference: the estimate, the reference's size and phase, the gain factor, the start."""
+    return dict(
+        theta_hat_0=tuple(episode.theta_hat_0),
+        reference_radii=tuple(episode.reference_scale * np.asarray(config.reference_radii)),
+        reference_phase=episode.reference_phase,
+        icl_gain=config.icl_gain * episode.icl_gain_factor,
+        initial_q=config.initial_q if episode.q0 is None else tuple(episode.q0),
+    )
 
 
 def barrier_values(scenario: Scenario, q: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

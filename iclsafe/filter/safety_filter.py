@@ -275,10 +275,7 @@ class SafetyFilter:
         transported: TransportedSet | None = None,
     ) -> BoundContext:
         """What the rows may assume this step: the parameters the mode allows, the inputs ``[u_lower, u_upper]``."""
-        lo = self.u_lower if u_lower is None else u_lower
-        hi = self.u_upper if u_upper is None else u_upper
-        if u_ref is None:
-            u_ref = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), np.clip(0.0, lo, hi))
+        lo, hi, u_ref = self._input_set(u_lower, u_upper, u_ref)
         if self._kernel is not None:
             mode, use, (basis, decay_n, anchor, theta0, allowance) = self._kernel_inputs(theta_hat, theta_ub, transported)
             kind, p1, p2 = self._kernel
@@ -288,7 +285,7 @@ class SafetyFilter:
                 mode, kind, p1, p2, self._box[0], self._box[1], hat, float(theta_ub) if mode == _K.ICL else 0.0,
                 use, basis, decay_n, anchor, theta0, allowance, truth, self._diameter,
             )
-            return BoundContext(ref, deviation, float(norm), lower, lo, hi, np.asarray(u_ref, dtype=float))
+            return BoundContext(ref, deviation, float(norm), lower, lo, hi, u_ref)
         return self.context_reference(theta_hat, theta_ub, lo, hi, u_ref, transported)
 
     def context_reference(
@@ -312,11 +309,18 @@ class SafetyFilter:
                 deviation = np.minimum(deviation, moved)
                 box_lower, _ = self.parameter_set.bounding_box()
                 lower = np.maximum(lower, np.maximum(box_lower, ref - deviation))
+        lo, hi, u_ref = self._input_set(u_lower, u_upper, u_ref)
+        return BoundContext(ref, deviation, deviation_norm, lower, lo, hi, u_ref)
+
+    def _input_set(
+        self, u_lower: NDArray[np.float64] | None, u_upper: NDArray[np.float64] | None, u_ref: NDArray[np.float64] | None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``[u_lower, u_upper]`` (default the actuator box) and ``u_ref`` (default its centre, or the point nearest 0 where unbounded)."""
         lo = self.u_lower if u_lower is None else u_lower
         hi = self.u_upper if u_upper is None else u_upper
         if u_ref is None:
             u_ref = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), np.clip(0.0, lo, hi))
-        return BoundContext(ref, deviation, deviation_norm, lower, lo, hi, np.asarray(u_ref, dtype=float))
+        return lo, hi, np.asarray(u_ref, dtype=float)
 
     # ----------------------------------------------------------------- build
     def build(
