@@ -56,20 +56,27 @@ def recorded_problems(scenario: Scenario, duration: float, every: int) -> list[S
     """Feasible QPs of a real run (every one the filter built and did not find infeasible), every ``every``-th one."""
     filt = scenario.loop.safety_filter
     seen: list[SafetyProblem] = []
-    solve = filt.solve
+    built: list[SafetyProblem] = []
+    solve, build = filt._solve, filt.build
 
-    def spy(problem: SafetyProblem, **kwargs):  # type: ignore[no-untyped-def]
-        result = solve(problem, **kwargs)
-        if not result.infeasible:
+    def spy(problem: SafetyProblem):  # type: ignore[no-untyped-def]
+        x, status, infeasible, fault = solve(problem)
+        if not infeasible:
             seen.append(problem)
-        return result
+        return x, status, infeasible, fault
 
-    filt.solve = spy  # type: ignore[method-assign]
+    def spy_build(*args, **kwargs):  # type: ignore[no-untyped-def]
+        problem = build(*args, **kwargs)
+        built.append(problem)
+        return problem
+
+    filt._solve = spy  # type: ignore[method-assign]
+    filt.build = spy_build  # type: ignore[method-assign]
     try:
         scenario.run(duration)
     finally:
-        del filt.solve
-    return seen[::every]
+        del filt._solve, filt.build
+    return (seen or built)[::every]  # (a short run may never need the solver: then the QPs it built)
 
 
 def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> float:

@@ -1,13 +1,17 @@
-"""The compiled hot path against the plain NumPy reference, step by step over whole runs.
+"""The compiled hot path against its references, step by step over whole runs.
 
-The two paths run in lockstep: at every step of a real closed-loop run the rows, the filter's
-context, bounds and QP (scaled rows, skip test) are computed by the compiled kernels and by the
-NumPy reference *on the same inputs*, and the worst relative difference over the run is
-asserted <= 1e-12. (Two separate closed-loop runs would not do: the QP solver's tolerance
-amplifies a 1e-16 difference in its data to ~1e-9 in its answer, and the trajectories part.)
+The paths run in lockstep: at every step of a real closed-loop run the rows (at every input the
+filter builds them for), the filter's context, bounds and QP (scaled rows, skip test) are
+computed by the compiled kernels and by the reference *on the same inputs*, and the worst
+relative difference over the run is asserted <= 1e-12. (Two separate closed-loop runs would not
+do: the QP solver's tolerance amplifies a 1e-16 difference in its data to ~1e-9 in its answer,
+and the trajectories part.) The rows' reference evaluates every barrier through its own Python
+methods (the path of a user's barrier) instead of the compiled formulas; the context, bounds,
+QP, inverse dynamics and estimator have NumPy references.
 
 A mixed barrier set (built-in barriers plus a Python ``FunctionBarrier``) goes through the
-Python path; its rows are checked against the compiled rows of the same set built in.
+Python path; its rows are checked against the compiled rows of the same set built in. The row
+kernels themselves are checked against the same code run as plain Python (``NUMBA_DISABLE_JIT=1``).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from iclsafe.filter import SafetyFilter
 from iclsafe.scenarios import light_arm, paper_example, point_mass, two_link_arm
 
 TOLERANCE = 1e-12
-ROW_FIELDS = ("a", "phi", "c", "h", "psi", "y", "target", "remainder")
+ROW_FIELDS = ("a", "phi", "c", "h", "psi", "y", "target", "remainder", "psi_next")
 
 
 def relative_difference(x: Any, y: Any, floor: float = 0.0) -> float:
@@ -53,6 +57,8 @@ class Lockstep:
         self.calls: dict[str, int] = {}
         loop = scenario.loop
         self.builder, self.filter = loop.row_builder, loop.safety_filter
+        self.reference = loop.dynamics.bind(loop.barrier_sets, compiled=False)
+        assert self.builder.compiled and not self.reference.compiled
         self.extra_builders = extra_builders
         loop.row_builder = self
         filt = self.filter
@@ -111,21 +117,21 @@ class Lockstep:
     def __getattr__(self, name: str) -> Any:
         return getattr(self.builder, name)
 
-    def rows(self, context: Any) -> ConstraintRows:
-        rows = self.builder.rows(context)
-        reference = self.builder.rows_reference(context)
-        # c and the remainder are added to phi^T theta: round-off relative to that term's size
-        floor = float(np.abs(reference.phi).max(initial=0.0) * np.abs(context.theta_ref).max(initial=0.0))
+    def prepare(self, context: Any) -> Any:
+        return _LockstepStep(self, context)
+
+    def compare(self, label: str, rows: ConstraintRows, other: ConstraintRows, theta_ref: Any) -> None:
+        self.note_rows(label, rows, other, theta_ref, self.dynamics.dt, self.note)
+
+    @staticmethod
+    def note_rows(label: str, rows: ConstraintRows, other: ConstraintRows, theta_ref: Any, dt: float, note: Any) -> None:
+        # Round-off relative to the terms that cancel: c and the remainder are added to phi^T theta,
+        # and psi, the target, psi_next and phi hold differences of barrier values divided by dt.
+        floor_c = float(np.abs(other.phi).max(initial=0.0) * np.abs(theta_ref).max(initial=0.0))
+        floor_h = float(np.abs(other.h).max(initial=0.0)) / dt
         for key in ROW_FIELDS:
-            f = floor if key in ("c", "remainder") else 0.0
-            self.note(f"rows.{key}", relative_difference(getattr(rows, key), getattr(reference, key), f))
-        for other in self.extra_builders:
-            mixed = other.rows(context)
-            floor = float(np.abs(mixed.phi).max(initial=0.0) * np.abs(context.theta_ref).max(initial=0.0))
-            for key in ROW_FIELDS:
-                f = floor if key in ("c", "remainder") else 0.0
-                self.note(f"mixed.{key}", relative_difference(getattr(rows, key), getattr(mixed, key), f))
-        return rows
+            f = floor_c if key in ("c", "remainder") else floor_h if key in ("phi", "psi", "target", "psi_next") else 0.0
+            note(f"{label}.{key}", relative_difference(getattr(rows, key), getattr(other, key), f))
 
     def context(self, *args: Any, **kwargs: Any) -> Any:
         compiled = self._context(*args, **kwargs)
@@ -150,6 +156,25 @@ class Lockstep:
         if problem.nominal_ok is not None:
             self.note("qp.nominal_ok", float(problem.nominal_ok != skip))
         return problem
+
+
+class _LockstepStep:
+    """One step's rows from the compiled builder, each evaluation repeated by the reference builders."""
+
+    def __init__(self, check: Lockstep, context: Any) -> None:
+        self.check, self.context = check, context
+        self.step = check.builder.prepare(context)
+        self.reference = check.reference.prepare(context)
+        self.others = [b.prepare(context) for b in check.extra_builders]
+        self.h, self.psi, self.target = self.step.h, self.step.psi, self.step.target
+
+    def at(self, u: Any) -> ConstraintRows:
+        rows = self.step.at(u)
+        theta_ref = self.context.theta_ref
+        self.check.compare("rows", rows, self.reference.at(u), theta_ref)
+        for other in self.others:
+            self.check.compare("mixed", rows, other.at(u), theta_ref)
+        return rows
 
 
 CASES = {
@@ -215,4 +240,57 @@ def test_compiled_equals_reference_through_a_change_of_the_truth_and_its_self_ch
     summary = scenario.run(9.0, changes=[TruthChange(8.0, "mass", 2.6)]).summary
     assert len(summary.certificate_resets) >= 1 and check.calls["estimator.resets"] == summary.steps
     bad = {key: value for key, value in check.worst.items() if value > TOLERANCE}
+    assert not bad, bad
+
+
+_TRANSCRIPTION = """
+import json, sys
+import numpy as np
+from iclsafe.scenarios import light_arm, paper_example, point_mass, two_link_arm
+out = {}
+for name, build in (("point_mass", point_mass), ("two_link_arm", two_link_arm), ("paper_example", paper_example), ("light_arm", light_arm)):
+    for mode in ("robust", "icl", "oracle"):
+        loop = build(mode=mode).loop
+        dyn, filt, builder = loop.dynamics, loop.safety_filter, loop.row_builder
+        q0, v0 = loop.initial_state
+        rng = np.random.default_rng(3)
+        rows = []
+        for _ in range(5):
+            q = q0 + rng.uniform(-0.2, 0.2, q0.size)
+            v = rng.uniform(-1.0, 1.0, v0.size)
+            dyn.update(q, v, 0.0)
+            theta = loop.estimator.theta_hat
+            step = builder.prepare(filt.context(theta, 0.3 * filt.parameter_set.diameter * rng.uniform()))
+            u = np.clip(rng.uniform(-20.0, 20.0, dyn.n_inputs), dyn.u_lower, dyn.u_upper)
+            r = step.at(u)
+            rows.append({k: np.asarray(getattr(r, k)).tolist() for k in r._fields})
+        out[f"{name}/{mode}"] = rows
+json.dump(out, sys.stdout)
+"""
+
+
+def test_the_row_kernels_equal_the_same_code_run_as_plain_python() -> None:
+    """The transcription check: the compiled row kernels against the same source with NUMBA_DISABLE_JIT=1,
+    on random states, inputs and certificates of every scenario and mode (<= 1e-12 relative)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    results = {}
+    for jit in ("0", "1"):
+        env = {**os.environ, "NUMBA_DISABLE_JIT": jit}
+        done = subprocess.run([sys.executable, "-c", _TRANSCRIPTION], capture_output=True, text=True, env=env, timeout=600, check=True)
+        results[jit] = json.loads(done.stdout)
+    assert results["0"].keys() == results["1"].keys() and len(results["0"]) == 12
+    worst: dict[str, float] = {}
+
+    def note(key: str, value: float) -> None:
+        worst[key] = max(worst.get(key, 0.0), value)
+
+    for key, compiled in results["0"].items():
+        for a, b in zip(compiled, results["1"][key]):
+            rows_a, rows_b = (ConstraintRows(**{k: np.asarray(r[k]) for k in ConstraintRows._fields}) for r in (a, b))
+            Lockstep.note_rows(key, rows_a, rows_b, np.full(rows_b.phi.shape[1], 50.0), 1e-3, note)
+    bad = {key: value for key, value in worst.items() if value > TOLERANCE}
     assert not bad, bad

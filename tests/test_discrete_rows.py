@@ -1,11 +1,12 @@
 """The discrete-step rows against the true one-step change of each barrier, on random states.
 
-For random states, parameters, inputs and contexts (the parameters and inputs the rows are
-told to hold for), the true MuJoCo model is stepped once and, for every barrier row ``i``:
+For random states, parameters, inputs and contexts (the parameters the rows are told to hold
+for), the rows are built at an input, the true MuJoCo model is stepped once with it and, for
+every barrier row ``i``:
 
-1. ``psi_i' - target_i <= h (1 + lambda_i h) R_i / s`` with ``R_i = a_i^T u + phi_i^T theta + c_i``
-   the row's value at the true parameters: a row that holds (``R_i <= 0``) keeps ``psi_i`` under
-   its target, and the bound is what the row claims about the step;
+1. ``s (psi_i' - target_i) <= R_i`` with ``R_i = a_i^T u + phi_i^T theta + c_i`` the row's value
+   at the true parameters (``s`` the true mass): a row that holds keeps ``psi_i`` under its
+   target; for known parameters ``R_i`` *is* ``s (psi_i' - target_i)``, to round-off;
 2. whenever ``h_i <= 0``, ``psi_i <= 0`` and ``psi_i' <= target_i``: ``h_i' <= 0`` (the barrier
    stays safe over the step, the induction of the row builders' docstrings).
 
@@ -78,14 +79,19 @@ def _with_truth(model: mujoco.MjModel, joints: list[str], theta: np.ndarray) -> 
     return truth
 
 
-def _context(filt: SafetyFilter, rng: np.random.Generator, theta: np.ndarray, box: Box, lo: np.ndarray, hi: np.ndarray) -> BoundContext:
-    """A context of the filter's mode that allows the true theta, with a random trust region."""
-    ub = float(rng.uniform(0.0, 1.0) * box.diameter)
+def _context(filt: SafetyFilter, rng: np.random.Generator, theta: np.ndarray) -> BoundContext:
+    """A context of the filter's mode that allows the true theta (an estimate within a random certificate of it)."""
+    ub = float(rng.uniform(0.0, 1.0) * filt.parameter_set.diameter)
     direction = rng.normal(size=theta.size)
     theta_hat = theta + ub * rng.uniform(0.0, 1.0) * direction / np.linalg.norm(direction)
-    u_ref = rng.uniform(lo, hi)
-    rho = (hi - lo) * 10 ** rng.uniform(-3.0, 0.0)
-    return filt.context(theta_hat, ub, np.maximum(lo, u_ref - rho), np.minimum(hi, u_ref + rho), u_ref)
+    return filt.context(theta_hat, ub)
+
+
+def _step_psi(builder, dynamics, context: BoundContext, q1: np.ndarray, v1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+    """``(h, psi)`` at the state after the step (psi is the discrete lifting, see the row builders)."""
+    dynamics.update(q1, v1, 0.0)
+    after = builder.prepare(context)
+    return after.h, after.psi
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -97,13 +103,15 @@ def _context(filt: SafetyFilter, rng: np.random.Generator, theta: np.ndarray, bo
     seed=st.integers(0, 2**31 - 1),
 )
 def test_rows_bound_the_true_one_step_change(case: str, dt: float, implicit: bool, mode: str, seed: int) -> None:
+    """At the input they are built for, the rows bound MuJoCo's true step for every theta they allow:
+    ``s (psi' - target) <= R`` with ``R = a^T u + phi^T theta + c`` at the true theta, and ``psi' <= target``
+    keeps ``h' <= 0``; for known parameters the bound is the step itself (equality to round-off)."""
     xml, joints, box, make_sets = CASES[case]()
     rng = np.random.default_rng(seed)
     model = _model(xml, dt, implicit)
     dynamics = EulerLagrangeDynamics(model, joints)
     sets = make_sets(model)  # type: ignore[operator]
     builder = dynamics.bind(sets)
-    lams = np.array([s.lift_gain for s in sets for _ in s.barriers])
     theta = rng.uniform(box.lower, box.upper)
     filt = SafetyFilter(box, dynamics.u_lower, dynamics.u_upper, mode=mode, theta_true=theta)
     plant = MujocoPlant(_with_truth(model, joints, theta), joints)
@@ -111,51 +119,49 @@ def test_rows_bound_the_true_one_step_change(case: str, dt: float, implicit: boo
     for _ in range(20):
         q = rng.uniform(-1.0, 1.0, model.nq)
         v = rng.uniform(-2.0, 2.0, model.nv) * rng.uniform(0.0, 1.0)
-        context = _context(filt, rng, theta, box, lo, hi)
-        u = rng.uniform(context.u_lower, context.u_upper)
+        context = _context(filt, rng, theta)
+        u = rng.uniform(lo, hi)
         dynamics.update(q, v, 0.0)
-        rows = builder.rows(context)
+        rows = builder.rows(context, u)
         plant.reset(q, v)
         plant.step(u)
-        q1, v1 = plant.state()
-        dynamics.update(q1, v1, 0.0)
-        after = builder.rows(context)
+        h1, psi1 = _step_psi(builder, dynamics, context, *plant.state())
         R = rows.a @ u + rows.phi @ theta + rows.c
-        # 1. psi' - target <= h (1 + lambda h) R / s  (what the row claims about the step)
-        claim = dt * (1.0 + lams * dt) * R / theta[0]
-        scale = 1e-9 * (1.0 + np.abs(after.psi) + np.abs(rows.target) + np.abs(claim))
-        assert np.all(after.psi - rows.target <= claim + scale), (after.psi - rows.target, claim)
-        # 2. the induction: psi' <= target keeps h' <= 0
-        held = (rows.h <= 0.0) & (rows.psi <= 0.0) & (after.psi <= rows.target)
-        assert np.all(after.h[held] <= 1e-12), after.h[held]
+        gap = theta[0] * (psi1 - rows.target)
+        tol = 1e-9 * (1.0 + np.abs(theta[0] * psi1) + np.abs(theta[0] * rows.target) + np.abs(R))
+        assert np.all(gap <= R + tol), (gap, R)
+        if mode == "oracle":
+            np.testing.assert_allclose(gap, R, rtol=0, atol=1e-9 * float(np.max(tol / 1e-9)))
+            np.testing.assert_allclose(rows.psi_next, psi1, rtol=1e-9, atol=1e-9)
+            np.testing.assert_array_equal(rows.remainder, 0.0)
+        # the induction: psi' <= target keeps h' <= 0
+        held = (rows.h <= 0.0) & (rows.psi <= 0.0) & (psi1 <= rows.target)
+        assert np.all(h1[held] <= 1e-12), h1[held]
     assert np.all(np.isfinite(rows.c))
 
 
-def test_linear_rows_with_known_parameters_are_exact() -> None:
-    """Joint limits, explicit damping, no armature, oracle: psi' - target = h (1 + lambda h) R / s exactly."""
-    xml = TWO_LINK
-    for dt in (0.001, 0.02):
-        model = _model(xml, dt, implicit=False)
-        dynamics = EulerLagrangeDynamics(model, ["shoulder", "elbow"])
-        sets = [BarrierSet([HalfPlane([1.0, 0.0], 1.0), HalfPlane([0.0, -1.0], 2.0)], JointPositions(["shoulder", "elbow"]),
-                           gamma=Linear(2.0), lift_gain=3.0)]
-        builder = dynamics.bind(sets)
-        theta = mjcf.true_parameters(model, ["shoulder", "elbow"])
-        filt = SafetyFilter(Box([1.0, 0.0, 0.0], [3.0, 1.0, 1.0]), dynamics.u_lower, dynamics.u_upper, mode="oracle", theta_true=theta)
-        plant = MujocoPlant(model, ["shoulder", "elbow"])
-        rng = np.random.default_rng(1)
-        for _ in range(20):
-            q, v = rng.uniform(-1, 1, 2), rng.uniform(-2, 2, 2)
-            u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
-            dynamics.update(q, v, 0.0)
-            rows = builder.rows(filt.context(theta, 0.0, u, u, u))
-            np.testing.assert_array_equal(rows.remainder, 0.0)
-            plant.reset(q, v)
-            plant.step(u)
-            dynamics.update(*plant.state(), 0.0)
-            after = builder.rows(filt.context(theta, 0.0, u, u, u))
-            R = rows.a @ u + rows.phi @ theta + rows.c
-            np.testing.assert_allclose(after.psi - rows.target, dt * (1 + 3.0 * dt) * R / theta[0], atol=1e-10)
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=st.sampled_from(sorted(CASES)), implicit=st.booleans(), seed=st.integers(0, 2**31 - 1))
+def test_the_remainder_vanishes_quadratically_with_the_certificate(case: str, implicit: bool, seed: int) -> None:
+    """icl's rows at an estimate within ``eps`` of the truth: the remainder (what the linearisation in
+    theta leaves out) is O(eps^2), so icl tends to the oracle as the certificate shrinks."""
+    xml, joints, box, make_sets = CASES[case]()
+    rng = np.random.default_rng(seed)
+    model = _model(xml, 0.005, implicit)
+    dynamics = EulerLagrangeDynamics(model, joints)
+    builder = dynamics.bind(make_sets(model))  # type: ignore[operator]
+    theta = 0.5 * (box.lower + box.upper) + 0.2 * (box.upper - box.lower) * rng.uniform(-1, 1, box.dim)
+    filt = SafetyFilter(box, dynamics.u_lower, dynamics.u_upper, mode="icl")
+    q = rng.uniform(-1.0, 1.0, model.nq)
+    v = rng.uniform(-2.0, 2.0, model.nv)
+    u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
+    dynamics.update(q, v, 0.0)
+    remainders = [builder.rows(filt.context(theta, eps), u).remainder for eps in (1e-2, 5e-3)]
+    big = remainders[0] > 1e-14
+    if big.any():
+        ratio = remainders[1][big] / remainders[0][big]
+        assert np.all(ratio <= 0.25 * 1.05 + 1e-6), ratio
+    np.testing.assert_array_equal(builder.rows(filt.context(theta, 0.0), u).remainder, 0.0)
 
 
 def test_the_issue_case_light_damped_two_link_arm_at_20ms_stays_safe(tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -224,3 +230,21 @@ def test_kinematic_bounds_hold_along_the_step(case: str, seed: int, size: float)
     for norm, bound, tol in zip(norms, (d1, d2, d3), noise):
         assert norm.max() <= bound * (1 + 1e-3) + tol, (norm.max(), bound)
     assert norms[0][0] <= s1 * (1 + 1e-2) + noise[0] and norms[1][0] <= s2 * (1 + 1e-2) + noise[1]  # tau = 3 dtau: nearly the start
+
+
+@settings(max_examples=20, deadline=None)
+@given(case=st.sampled_from(["two_link", "light_arm"]), seed=st.integers(0, 2**31 - 1))
+def test_the_global_reach_bounds_the_reach_at_every_configuration(case: str, seed: int) -> None:
+    """A chain of hinges: the distance from the point to every hinge axis, at random configurations,
+    never exceeds the bound computed once from the model (the compiled rows use it)."""
+    xml, _, _, _ = CASES[case]()
+    model = mjcf.load_model(xml, is_xml=True)
+    coords = SitePosition("tip", "xz")
+    coords.bind(model)
+    assert coords.reach_bound is not None and coords.reach_bound > 0.0
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        data.qpos[:] = rng.uniform(-np.pi, np.pi, model.nq)
+        mujoco.mj_kinematics(model, data)
+        assert coords.reach(data) <= coords.reach_bound * (1 + 1e-12)

@@ -65,7 +65,7 @@ def _inject(scenario, rng: np.random.Generator, steps: int, kinds: list[str]) ->
     estimate_kinds = {k: v for k, v in hit.items() if v in ("theta_hat", "theta_ub", "negative")}
     loop.estimator = _Estimator(loop.estimator, clock, estimate_kinds)
     dyn, builder = loop.dynamics, loop.row_builder
-    real_increment, real_rows = dyn.icl_increment, builder.rows
+    real_increment, real_prepare = dyn.icl_increment, builder.prepare
 
     def increment(u, q, v):  # type: ignore[no-untyped-def]
         Y, z = real_increment(u, q, v)
@@ -74,16 +74,28 @@ def _inject(scenario, rng: np.random.Generator, steps: int, kinds: list[str]) ->
             Y[0, 0] = rng.choice([math.nan, math.inf])
         return Y, z
 
-    def rows(context):  # type: ignore[no-untyped-def]
-        r = real_rows(context)
-        if hit.get(clock.step) == "rows":
-            c = r.c.copy()
-            c[int(rng.integers(c.size))] = rng.choice([math.nan, -math.inf])
-            r = r._replace(c=c)
-        return r
+    class Injected:
+        """The step's rows, with a NaN or -inf put into one row's c at every input on a hit step."""
+
+        def __init__(self, step):  # type: ignore[no-untyped-def]
+            self.step = step
+            self.h, self.psi, self.target = step.h, step.psi, step.target
+            self.index = int(rng.integers(step.h.size))
+            self.value = rng.choice([math.nan, -math.inf])
+
+        def at(self, u):  # type: ignore[no-untyped-def]
+            r = self.step.at(u)
+            if hit.get(clock.step) == "rows":
+                c = r.c.copy()
+                c[self.index] = self.value
+                r = r._replace(c=c)
+            return r
+
+    def prepare(context):  # type: ignore[no-untyped-def]
+        return Injected(real_prepare(context))
 
     dyn.icl_increment = increment  # type: ignore[method-assign]
-    builder.rows = rows  # type: ignore[method-assign]
+    builder.prepare = prepare  # type: ignore[method-assign]
     return set(hit)
 
 

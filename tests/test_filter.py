@@ -295,21 +295,17 @@ def test_a_run_with_badly_scaled_infeasible_rows_completes_and_counts_them() -> 
     assert np.all(np.abs(trace.u[: trace.steps]) <= 2.0)
 
 
-def test_the_trust_region_widens_only_where_it_binds() -> None:
-    """Found by the first paper-example campaign (seed 0 of 200): with unbounded inputs the region of
-    an input that does not bind had grown with the one that did, the rows' curvature allowance grew
-    faster than the region helped, and the QP stayed infeasible (episode 4: 1 step in icl and oracle;
-    episode 0: robust infeasible from 10.149 s, then a diverging input and a non-finite state at 10.162 s).
-    Widening only the binding inputs' radii: both episodes run without an infeasible step."""
+def test_the_campaign_episodes_that_needed_trust_region_special_cases_run_clean() -> None:
+    """Found by the first campaigns (seed 0 of 200), when the rows held over a trust region of inputs:
+    with unbounded inputs the region's curvature allowance outran the room it gave (paper episodes 4
+    and 0), a first step needed more expansions (paper episode 20) and the growth stepped over the
+    sizes that work (arm episode 5). The rows built at each answer and checked there need none of it:
+    every one of these episodes runs without an infeasible step."""
     from iclsafe.campaign.registry import resolve
     from iclsafe.campaign.settings import CampaignSettings
     from iclsafe.campaign.worker import draw_episode
 
     cases = [("paper_example", 4, "icl", 28.5), ("paper_example", 0, "robust", 10.5),
-             # the first step (no previous input): 6 expansions were one too few (paper episode 20: it
-             # gets 4 more; 10 on every step let robust inputs diverge there instead), and on the arm
-             # the growth stepped over the sizes that work (episode 5): a second search around the
-             # least-violating input
              ("paper_example", 20, "icl", 0.1), ("paper_example", 20, "robust", 30.0), ("two_link_arm", 5, "icl", 0.1)]
     for scenario_name, episode, mode, duration in cases:
         settings = CampaignSettings(scenario_name, 200, 0, duration=30.0)

@@ -41,10 +41,10 @@ def test_paper_form_identity_residual() -> None:
 
 @pytest.mark.parametrize("dt", [1e-3, 5e-3, 2e-2])
 def test_paper_rows_bound_the_euler_step(dt: float) -> None:
-    """B' - T <= h R on the true Euler step, R the row at the true theta; equality for the half-plane (eq. 12 made exact).
+    """B' - T <= dt R on the true Euler step, R the row at the true theta and at the input it was built for;
+    equality for the half-plane (eq. 12 made exact), and for every barrier when theta is known.
 
-    Random states, inputs, and what the filter allows (estimate within theta_UB of the truth, a trust
-    region around a reference input); R = a^T u + phi^T theta + c.
+    Random states, inputs, and what the filter allows (estimate within theta_UB of the truth).
     """
     from iclsafe.filter import SafetyFilter
 
@@ -55,21 +55,21 @@ def test_paper_rows_bound_the_euler_step(dt: float) -> None:
     filt = SafetyFilter(Ball(43.0, dim=4), [-np.inf, -np.inf], [np.inf, np.inf], mode="icl")
     rng = np.random.default_rng(1)
     plant = EulerPlant(PAPER_MODEL, theta, dt)
-    for _ in range(200):
-        x, u_ref = rng.uniform(-4, 4, 2), rng.uniform(-50, 50, 2)
-        rho = 10 ** rng.uniform(-3, 1)
-        u = u_ref + rng.uniform(-rho, rho, 2)
-        ub = rng.uniform(0.0, 10.0)
+    for k in range(200):
+        x, u = rng.uniform(-4, 4, 2), rng.uniform(-50, 50, 2)
+        ub = rng.uniform(0.0, 10.0) if k % 4 else 0.0
         theta_hat = theta + ub * rng.uniform() * rng.normal(size=4) / 2.0
         theta_hat = theta + (theta_hat - theta) * min(1.0, ub / max(np.linalg.norm(theta_hat - theta), 1e-300))
         dynamics.update(x, np.zeros(0), 0.0)
-        rows = builder.rows(filt.context(theta_hat, ub, u_ref - rho, u_ref + rho, u_ref))
+        rows = builder.rows(filt.context(theta_hat, ub), u)
         plant.reset(x)
         plant.step(u)
         B1 = np.array([float(b.value(plant.state()[0])) for b in sets[0].barriers])
         R = rows.a @ u + rows.phi @ theta + rows.c
         assert np.all(B1 - rows.target <= dt * R + 1e-9 * (1 + np.abs(B1))), (B1 - rows.target, dt * R)
         assert B1[0] - rows.target[0] == pytest.approx(dt * R[0], abs=1e-9 * (1 + abs(B1[0])))
+        if ub == 0.0:
+            np.testing.assert_allclose(B1 - rows.target, dt * R, atol=1e-9 * (1 + np.abs(B1).max()))
     assert float(rows.h[0]) == pytest.approx(x[0] + x[1] - 5.0)  # the paper's B_1 value, not rescaled
 
 

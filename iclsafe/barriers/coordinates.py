@@ -70,6 +70,16 @@ class Coordinates(ABC):
         The arrays may be buffers owned by this object, valid until the next call.
         """
 
+    def position(self, model: mujoco.MjModel, data: mujoco.MjData) -> NDArray[np.float64]:
+        """``y`` alone, shape ``(k,)``, for data whose positions are up to date (``mj_kinematics``)."""
+        return self.evaluate(model, data)[0]
+
+    def position_jacobian(self, model: mujoco.MjModel, data: mujoco.MjData) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(y, J)``, shapes ``(k,)`` and ``(k, nv)``, for data after ``mj_kinematics`` and ``mj_comPos``
+        (no velocity-dependent quantity is needed or used)."""
+        y, J, _ = self.evaluate(model, data)
+        return y, J
+
     @abstractmethod
     def kinematic_bounds(
         self, model: mujoco.MjModel, data: mujoco.MjData, delta: NDArray[np.float64], *, over_step: bool = True
@@ -140,9 +150,19 @@ class PointOnChain(Coordinates):
         self._hinge_dofs = np.array([int(model.jnt_dofadr[j]) for j in self._hinges], dtype=int)
         self._slide_dofs = np.array([int(model.jnt_dofadr[j]) for j in joints if int(model.jnt_type[j]) == _SLIDE], dtype=int)
         self.affine = self._hinges.size == 0
+        self.reach_bound = self._global_reach(model) if self._slide_dofs.size == 0 else None
         self._jacp = np.zeros((3, model.nv))
         self._jacp_dot = np.zeros((3, model.nv))
         self._y = np.zeros(self.dim)
+
+    def position(self, model: mujoco.MjModel, data: mujoco.MjData) -> NDArray[np.float64]:
+        self._y[:] = self._position(data)[self._rows]
+        return self._y
+
+    def position_jacobian(self, model: mujoco.MjModel, data: mujoco.MjData) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        self._jacobian(model, data, self._jacp)
+        self._y[:] = self._position(data)[self._rows]
+        return self._y, self._jacp[self._rows]
 
     def evaluate(
         self, model: mujoco.MjModel, data: mujoco.MjData
@@ -154,6 +174,23 @@ class PointOnChain(Coordinates):
             mujoco.mj_jacDot(model, data, self._jacp_dot, None, position, self._body_id)
         self._y[:] = position[rows]
         return self._y, self._jacp[rows], self._jacp_dot[rows]
+
+    def _global_reach(self, model: mujoco.MjModel) -> float:
+        """A bound on :meth:`reach` at every configuration, for a chain of hinges only [m].
+
+        Each hinge's anchor is fixed in its parent's frame, so the distance from one hinge's
+        anchor to the next one's, and from the last hinge's anchor to the point, is the same at
+        every configuration; the distance from the point to any hinge axis is at most the sum of
+        these segments from that hinge on (triangle inequality).
+        """
+        if self._hinges.size == 0:
+            return 0.0
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        anchors = data.xanchor[self._hinges][::-1]  # root to point
+        points = np.vstack([anchors, self._position(data)[None, :]])
+        segments = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        return float(segments.sum())
 
     def reach(self, data: mujoco.MjData) -> float:
         """``R``: the largest distance from the point to a hinge axis of its chain [m] (0 without hinges)."""

@@ -53,6 +53,14 @@ class JointPositions(Coordinates):
         self._y[:] = data.qpos[self._qadr]
         return self._y, self._J, self._Jdot
 
+    def position(self, model: mujoco.MjModel, data: mujoco.MjData) -> NDArray[np.float64]:
+        self._y[:] = data.qpos[self._qadr]
+        return self._y
+
+    def position_jacobian(self, model: mujoco.MjModel, data: mujoco.MjData) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        self._y[:] = data.qpos[self._qadr]
+        return self._y, self._J
+
     def kinematic_bounds(
         self, model: mujoco.MjModel, data: mujoco.MjData, delta: NDArray[np.float64], *, over_step: bool = True
     ) -> tuple[float, float, float]:

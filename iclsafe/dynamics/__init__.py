@@ -5,7 +5,7 @@ from .euler_lagrange import EulerLagrangeDynamics
 from .euler_lagrange_rows import EulerLagrangeRowBuilder, discrete_target
 from .regressor_form import RegressorDynamics, RegressorModel
 from .regressor_rows import RegressorRowBuilder
-from .rows import BoundContext, ConstraintRows, RowBuilder
+from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
 
 __all__ = [
     "BoundContext",
@@ -17,5 +17,6 @@ __all__ = [
     "RegressorModel",
     "RegressorRowBuilder",
     "RowBuilder",
+    "StepRows",
     "discrete_target",
 ]

@@ -1,16 +1,16 @@
-"""Compiled kernels of the discrete-step rows (:mod:`iclsafe.dynamics.euler_lagrange_rows`).
+"""Compiled kernels of the discrete-step rows (:mod:`iclsafe.dynamics.euler_lagrange_rows`,
+:mod:`iclsafe.dynamics.regressor_rows`).
 
-The same maths as :meth:`EulerLagrangeRowBuilder.rows_reference`, line for line, for the
-built-in barriers (half-plane, parabola, disk), class-K functions (linear, cubic) and
-coordinates (site or body position, joint positions); tests compare the two to 1e-12.
-Barrier sets with anything else use the NumPy path. Compiled with ``numba.njit(cache=True)``
-on first use (cached on disk, so a second process starts warm).
+The maths is written once, here, and derived in those modules' docstrings; the builders call
+these kernels for every barrier set, and evaluate the barriers of a set either with the
+built-in formulas below (half-plane, parabola, disk) or through the barrier's own Python
+methods (any other :class:`~iclsafe.barriers.Barrier`). Compiled with ``numba.njit(cache=True)``
+on first use (cached on disk, so a second process starts warm); with ``NUMBA_DISABLE_JIT=1``
+the same code runs as plain Python (a test compares the two).
 
 Barrier table: per row ``kind`` (0 half-plane ``n^T y - b``, 1 parabola ``y1^2/c - y2 - c``,
 2 keep-out disk ``r - ||y - c||``) and ``params`` (half-plane: ``n`` then ``b``; parabola:
-``c``; disk: centre then radius). Set table per set: first row, last row + 1, first
-coordinate, dimension ``k``, ``lambda``, margin, class-K kind (0 linear, 1 cubic), gain,
-affine (1.0/0.0).
+``c``; disk: centre then radius).
 """
 
 from __future__ import annotations
@@ -25,175 +25,57 @@ LINEAR, CUBIC = 0, 1
 
 
 @njit(cache=True)
-def _abs_matvec(K, x):  # type: ignore[no-untyped-def]
-    """``|K| x`` with ``0 * inf = 0`` for the entries of ``x``."""
-    out = np.zeros(K.shape[0])
-    for j in range(K.shape[1]):
-        if x[j] > 0.0:
-            for i in range(K.shape[0]):
-                out[i] += abs(K[i, j]) * x[j]
-    return out
-
-
-@njit(cache=True)
 def _mul(bound, size):  # type: ignore[no-untyped-def]
-    """``bound * size`` with ``0 * inf = 0`` either way."""
+    """``bound * size`` with ``0 * inf = 0`` either way (a zero bound or a zero size bounds nothing)."""
     if bound == 0.0 or size == 0.0:
         return 0.0
     return bound * size
 
 
+# ------------------------------------------------------------------ barriers
 @njit(cache=True)
-def prepare(Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, h, theta_ref, deviation, theta_lower, u_spread, u_ref, B_norms):  # type: ignore[no-untyped-def]
-    """Section 4 before the barriers: ``(Mt_inv, N_ref, a_ref, v_star, eta_abs, a_abs, delta)``."""
-    nv = v.size
-    s_ref = theta_ref[0]
-    s_lo = theta_lower[0]
-    d_ref = np.zeros(nv)
-    for j in range(dofs.size):
-        d_ref[dofs[j]] = theta_ref[1 + j]
-    N_ref = fixed_inertia.copy()
-    for i in range(nv):
-        N_ref[i, i] += implicit * h * d_ref[i]
-    Mt = Mbar + N_ref / s_ref
-    Mt_inv = np.linalg.inv(Mt)
-    r_ref = B @ u_ref + f - s_ref * cbar - d_ref * v
-    a_ref = Mt_inv @ r_ref / s_ref
-    ds = deviation[0]
-    v_star = v + implicit * h * a_ref
-    Mr_inv = Mt_inv / s_ref
-    y_abs = _abs_matvec(Mr_inv @ B, u_spread)
-    g = Mr_inv @ (cbar + Mbar @ a_ref)
-    for i in range(nv):
-        y_abs[i] += ds * abs(g[i])
-        for j in range(dofs.size):
-            y_abs[i] += abs(Mr_inv[i, dofs[j]] * v_star[dofs[j]]) * deviation[1 + j]
-    X = Mr_inv @ Mbar
-    spread_x = np.zeros(nv)
-    for i in range(nv):
-        for l in range(nv):
-            spread_x[i] += ds * abs(X[i, l])
-        for j in range(dofs.size):
-            spread_x[i] += implicit * h * abs(Mr_inv[i, dofs[j]]) * deviation[1 + j]
-    x_norm = 0.0
-    y_max = 0.0
-    for i in range(nv):
-        x_norm = max(x_norm, spread_x[i])
-        y_max = max(y_max, y_abs[i])
-    eta_abs = np.empty(nv)
-    if x_norm < 0.5:
-        for i in range(nv):
-            eta_abs[i] = y_abs[i] + spread_x[i] * (y_max / (1.0 - x_norm))
-    else:
-        M_lo = s_lo * Mbar + fixed_inertia
-        for j in range(dofs.size):
-            M_lo[dofs[j], dofs[j]] += implicit * h * max(theta_lower[1 + j], 0.0)
-        rhs = 0.0
-        for j in range(u_spread.size):
-            if B_norms[j] > 0.0:
-                rhs += B_norms[j] * u_spread[j]
-        rhs += ds * np.linalg.norm(cbar + Mbar @ a_ref)
-        damp = 0.0
-        for j in range(dofs.size):
-            damp += (deviation[1 + j] * v_star[dofs[j]]) ** 2
-        rhs += math.sqrt(damp)
-        bound = rhs / np.linalg.eigvalsh(M_lo)[0]
-        for i in range(nv):
-            eta_abs[i] = bound
-            if x_norm < 1.0:
-                eta_abs[i] = min(bound, y_abs[i] + spread_x[i] * (y_max / (1.0 - x_norm)))
-    a_abs = np.abs(a_ref) + eta_abs
-    delta = h * (np.abs(v) + h * a_abs)
-    return Mt_inv, N_ref, a_ref, v_star, eta_abs, a_abs, delta, d_ref
-
-
-@njit(cache=True)
-def chain_bounds(reach, hinge, slide, delta, over_step):  # type: ignore[no-untyped-def]
-    """``(d1, d2, d3)`` of :meth:`PointOnChain.kinematic_bounds` (``reach`` = R, masks of the chain's dofs)."""
-    omega = 0.0
-    side = 0.0
-    for j in range(delta.size):
-        if hinge[j]:
-            omega += delta[j]
-        if slide[j]:
-            side += delta[j]
-    best1, best2, best3 = np.inf, np.inf, np.inf
-    rhos = (reach, reach + side, 10.0 * (reach + side))
-    for rho in rhos:
-        if rho <= 0.0:
-            if side > 0.0:
-                continue
-            return 0.0, 0.0, 0.0
-        lam = omega + side / rho
-        grow = math.exp(lam) if over_step else 1.0
-        best1 = min(best1, rho * lam * grow)
-        best2 = min(best2, rho * lam * lam * grow)
-        best3 = min(best3, rho * lam * lam * lam * grow)
-    return best1, best2, best3
-
-
-@njit(cache=True)
-def affine_bound(J, delta):  # type: ignore[no-untyped-def]
-    """``sum_j ||J[:, j]|| delta_j`` with ``0 * inf = 0``."""
-    out = 0.0
-    for j in range(J.shape[1]):
-        norm = 0.0
-        for i in range(J.shape[0]):
-            norm += J[i, j] * J[i, j]
-        if norm > 0.0:
-            out += math.sqrt(norm) * delta[j]
-    return out
-
-
-@njit(cache=True)
-def _barrier(kind, params, y, k, g, H):  # type: ignore[no-untyped-def]
-    """Value of a built-in barrier at ``y``; writes its gradient ``g`` (k) and Hessian ``H`` (k, k)."""
-    for a in range(k):
-        g[a] = 0.0
-        for b in range(k):
-            H[a, b] = 0.0
+def barrier_value(kind, params, y, k):  # type: ignore[no-untyped-def]
+    """Value of a built-in barrier at ``y`` (shape ``(k,)``)."""
     if kind == HALF_PLANE:
         value = -params[k]
         for a in range(k):
-            g[a] = params[a]
             value += params[a] * y[a]
         return value
     if kind == PARABOLA:
         c = params[0]
-        g[0] = 2.0 * y[0] / c
-        g[1] = -1.0
-        H[0, 0] = 2.0 / c
         return y[0] * y[0] / c - y[1] - c
-    # disk: r - ||y - c||
-    radius = params[k]
     dist = 0.0
     for a in range(k):
         dist += (y[a] - params[a]) ** 2
-    dist = math.sqrt(dist)
-    r = dist
-    if r <= 1e-12 * radius:
-        r = 1e-12 * radius
-        for a in range(k):
-            g[a] = 0.0
-        g[0] = -1.0
-        u0 = 1.0
-        for a in range(k):
-            for b in range(k):
-                ua = u0 if a == 0 else 0.0
-                ub = u0 if b == 0 else 0.0
-                H[a, b] = (ua * ub - (1.0 if a == b else 0.0)) / r
-        return radius - dist
-    for a in range(k):
-        g[a] = -(y[a] - params[a]) / r
-    for a in range(k):
-        for b in range(k):
-            H[a, b] = (g[a] * g[b] - (1.0 if a == b else 0.0)) / r
-    return radius - dist
+    return params[k] - math.sqrt(dist)
 
 
 @njit(cache=True)
-def _derivative_bounds(kind, params, y, k, radius):  # type: ignore[no-untyped-def]
-    """``(G1, G2, G3)`` of the built-in barriers' ``derivative_bounds``."""
+def barrier_gradient(kind, params, y, k, g):  # type: ignore[no-untyped-def]
+    """Write the gradient of a built-in barrier at ``y`` into ``g`` (shape ``(k,)``)."""
+    for a in range(k):
+        g[a] = 0.0
+    if kind == HALF_PLANE:
+        for a in range(k):
+            g[a] = params[a]
+    elif kind == PARABOLA:
+        g[0] = 2.0 * y[0] / params[0]
+        g[1] = -1.0
+    else:
+        dist = 0.0
+        for a in range(k):
+            dist += (y[a] - params[a]) ** 2
+        dist = math.sqrt(dist)
+        if dist <= 1e-12 * params[k]:  # the centre (deep in the unsafe set): any unit direction
+            g[0] = -1.0
+        else:
+            for a in range(k):
+                g[a] = -(y[a] - params[a]) / dist
+
+
+@njit(cache=True)
+def derivative_bounds(kind, params, y, k, radius):  # type: ignore[no-untyped-def]
+    """``(G1, G2, G3)`` of the built-in barriers' ``derivative_bounds`` over the ball of ``radius`` around ``y``."""
     if kind == HALF_PLANE:
         norm = 0.0
         for a in range(k):
@@ -213,166 +95,311 @@ def _derivative_bounds(kind, params, y, k, radius):  # type: ignore[no-untyped-d
 
 
 @njit(cache=True)
-def finish(  # type: ignore[no-untyped-def]
-    Mt_inv, N_ref, a_ref, v_star, eta_abs, a_abs, delta, d_ref,
-    cbar, f, v, B, dofs, implicit, h, s_ref, ds, deviation,
-    set_table, row_kind, row_params, hinge_masks, slide_masks, reach,
-    ys, Js, Jdots, Jdots_a,
-):
-    """The rows after :func:`prepare`: ``(a, phi, c, h, psi, target, remainder)``."""
-    n_sets = set_table.shape[0]
-    n_rows = row_kind.size
-    nv = v.size
-    n = np.zeros((n_rows, nv))
-    b = np.zeros(n_rows)
-    h_all = np.zeros(n_rows)
-    psi_all = np.zeros(n_rows)
-    target_all = np.zeros(n_rows)
-    curvature = np.zeros(n_rows)
-    g_y = np.zeros(3)
-    H_y = np.zeros((3, 3))
-    for s in range(n_sets):
-        r0, r1 = int(set_table[s, 0]), int(set_table[s, 1])
-        y0, k = int(set_table[s, 2]), int(set_table[s, 3])
-        lam, margin = set_table[s, 4], set_table[s, 5]
-        gamma_kind, gamma_gain = int(set_table[s, 6]), set_table[s, 7]
-        affine = set_table[s, 8] > 0.5
-        y = ys[y0 : y0 + k]
-        J = Js[y0 : y0 + k]
-        Jd = Jdots[y0 : y0 + k]
-        Jda = Jdots_a[y0 : y0 + k]
-        Jv = J @ v
-        Jdv = Jd @ v
-        Ja = J @ a_ref
-        if affine:
-            d1, d2, d3 = affine_bound(J, delta), 0.0, 0.0
-            e1, e2 = affine_bound(J, eta_abs), 0.0
-        else:
-            d1, d2, d3 = chain_bounds(reach[s], hinge_masks[s], slide_masks[s], delta, True)
-            e1, e2, _ = chain_bounds(reach[s], hinge_masks[s], slide_masks[s], eta_abs, False)
-        w1 = 1.0 + lam * h
-        w2 = h * (1.0 + 0.5 * lam * h)
-        for i in range(r0, r1):
-            Hv = _barrier(row_kind[i], row_params[i], y, k, g_y, H_y)
-            Gy = g_y[:k]
-            Hy = np.ascontiguousarray(H_y[:k, :k])
-            Hm = Hv + margin
-            g = Gy @ J
-            psi = g @ v + lam * Hm
-            HJv = Hy @ Jv
-            Qv = HJv @ J + Gy @ Jd
-            Qa = (Hy @ Ja) @ J
-            if not affine:
-                Qa = Qa + Gy @ Jda
-            kappa = HJv @ Jv + Gy @ Jdv
-            kappa = kappa - h * h * (Qa @ a_ref)
-            Qv = Qv + h * Qa
-            G1, G2, G3 = _derivative_bounds(row_kind[i], row_params[i], y, k, d1)
-            G1_0, G2_0, _ = _derivative_bounds(row_kind[i], row_params[i], y, k, 0.0)
-            F3 = _mul(G3, d1 * d1 * d1) + 3.0 * _mul(G2, d1 * d2) + _mul(G1, d3)
-            E2 = h * h * (_mul(G2_0, e1 * e1) + _mul(G1_0, e2))
-            kappa_lo = kappa - 2.0 * h * (np.abs(Qv) @ a_abs) - E2 - F3 / (h * h)
-            gamma = gamma_gain * psi if gamma_kind == LINEAR else gamma_gain * psi * psi * psi
-            target = psi - h * gamma
-            if psi <= 0.0:
-                target = min(target, 0.0)
-            limit = -Hm / h + 0.5 * h * min(kappa_lo, 0.0)
-            target = limit if (math.isnan(limit) or limit < target) else target  # np.minimum: NaN propagates
-            extra = w2 * E2 + (0.5 + lam * h / 6.0) * F3 / h
-            for j in range(nv):
-                n[i, j] = g[j] + (2.0 * w2 / w1) * Qv[j]
-            b[i] = (target - w1 * (g @ v) - lam * Hm - w2 * kappa - extra) / (h * w1)
-            curvature[i] = extra / (h * w1)
-            h_all[i] = Hv
-            psi_all[i] = psi
-            target_all[i] = target
-    W = n @ Mt_inv
-    NW = W @ N_ref
-    c_N = NW @ a_ref
-    p = 1 + dofs.size
-    phi = np.empty((n_rows, p))
-    c = W @ f - c_N
-    remainder = np.zeros(n_rows)
-    Wc = W @ cbar
-    for i in range(n_rows):
-        phi[i, 0] = -Wc[i] - b[i] + c_N[i] / s_ref
-        rem = 0.0
-        for l in range(nv):
-            rem += _mul((ds / s_ref) * abs(NW[i, l]), eta_abs[l]) if ds != 0.0 else 0.0
-        for j in range(dofs.size):
-            dof = dofs[j]
-            phi[i, 1 + j] = -W[i, dof] * v_star[dof]
-            c[i] += implicit * h * W[i, dof] * d_ref[dof] * a_ref[dof]
-        for j in range(dofs.size):
-            dof = dofs[j]
-            extra_w = implicit * h * abs(W[i, dof]) * deviation[1 + j]
-            if extra_w != 0.0:
-                # the dof's entry of |Delta w| gets I h dd |w_dof| on top of (ds/s_ref)|N_ref w|
-                base = (ds / s_ref) * abs(NW[i, dof])
-                rem += _mul(base + extra_w, eta_abs[dof]) - _mul(base, eta_abs[dof])
-        c[i] += rem
-        remainder[i] = rem + s_ref * curvature[i]
-    return W @ B, phi, c, h_all, psi_all, target_all, remainder
+def set_values(kind, params, y, margin, out):  # type: ignore[no-untyped-def]
+    """``h_i(y) + margin`` for every barrier of one set, into ``out`` (shape ``(d,)``)."""
+    k = y.size
+    for i in range(kind.size):
+        out[i] = barrier_value(kind[i], params[i], y, k) + margin
 
 
 @njit(cache=True)
-def regressor_rows(x, Y, g, theta_ref, u_ref, deviation, deviation_norm, spread, h, set_table, row_kind, row_params, row_linear):  # type: ignore[no-untyped-def]
-    """The paper form's rows (:meth:`RegressorRowBuilder.rows_reference`, line for line):
-    ``(a, phi, c, h, psi, target, remainder)``. Set table per set: first row, last row + 1,
-    margin, class-K kind, gain."""
-    n, p = Y.shape
-    m = g.shape[1]
-    xdot_ref = Y @ theta_ref + g @ u_ref
-    by_coordinate = 0.0
-    frob = 0.0
-    for j in range(p):
-        col = 0.0
-        for i in range(n):
-            col += Y[i, j] * Y[i, j]
-        frob += col
-        by_coordinate += math.sqrt(col) * deviation[j]
-    by_norm = math.sqrt(frob) * deviation_norm if math.isfinite(deviation_norm) else math.inf
-    through_inputs = 0.0
-    for j in range(m):
+def set_linearisation(kind, params, y, J, margin, value, grad_q):  # type: ignore[no-untyped-def]
+    """Value ``h_i(y) + margin`` (into ``value``) and configuration gradient ``J^T dh_i/dy``
+    (into ``grad_q``, shape ``(d, nv)``) of every barrier of one set at the point ``y`` with Jacobian ``J``."""
+    k = y.size
+    g = np.zeros(k)
+    for i in range(kind.size):
+        value[i] = barrier_value(kind[i], params[i], y, k) + margin
+        barrier_gradient(kind[i], params[i], y, k, g)
+        for j in range(J.shape[1]):
+            acc = 0.0
+            for a in range(k):
+                acc += g[a] * J[a, j]
+            grad_q[i, j] = acc
+
+
+@njit(cache=True)
+def set_curvature(kind, params, y, d1, d2, out):  # type: ignore[no-untyped-def]
+    """A bound on the second-order remainder ``|h(y(1)) - h(y) - dh(y)^T y'(0)|`` of every barrier of one
+    set along a path ``y(tau)``, ``tau in [0, 1]``, from ``y`` with ``||y'|| <= d1`` and ``||y''|| <= d2``, into
+    ``out``: ``min((G2 d1^2 + G1 d2)/2, 2 G1 d1)`` (Taylor, or twice the first order where the Hessian
+    has no bound over the ball of radius ``d1``)."""
+    k = y.size
+    for i in range(kind.size):
+        g1, g2, _ = derivative_bounds(kind[i], params[i], y, k, d1)
+        out[i] = min(0.5 * (_mul(g2, d1 * d1) + _mul(g1, d2)), 2.0 * _mul(g1, d1))
+
+
+# ------------------------------------------------------------- coordinates
+@njit(cache=True)
+def chain_bounds(reach, hinge, slide, delta):  # type: ignore[no-untyped-def]
+    """``(d1, d2)`` of :meth:`PointOnChain.kinematic_bounds` over the whole step (``reach`` = R,
+    masks of the chain's dofs, ``delta`` the joints' displacement bound)."""
+    omega = 0.0
+    side = 0.0
+    for j in range(delta.size):
+        if hinge[j]:
+            omega += delta[j]
+        if slide[j]:
+            side += delta[j]
+    best1, best2 = np.inf, np.inf
+    for rho in (reach, reach + side, 10.0 * (reach + side)):
+        if rho <= 0.0:
+            if side > 0.0:
+                continue
+            return 0.0, 0.0
+        lam = omega + side / rho
+        grow = math.exp(lam)
+        best1 = min(best1, rho * lam * grow)
+        best2 = min(best2, rho * lam * lam * grow)
+    return best1, best2
+
+
+@njit(cache=True)
+def affine_bound(J, delta):  # type: ignore[no-untyped-def]
+    """``sum_j ||J[:, j]|| delta_j`` with ``0 * inf = 0``: how far an affine point moves."""
+    out = 0.0
+    for j in range(J.shape[1]):
         norm = 0.0
-        for i in range(n):
-            norm += g[i, j] * g[i, j]
+        for i in range(J.shape[0]):
+            norm += J[i, j] * J[i, j]
         if norm > 0.0:
-            through_inputs += math.sqrt(norm) * spread[j]
-    eta_max = min(by_coordinate, by_norm) + through_inputs
-    speed = math.sqrt(xdot_ref @ xdot_ref) + eta_max
-    n_rows = row_kind.size
-    ntil = np.empty((n_rows, n))
+            out += _mul(math.sqrt(norm), delta[j])
+    return out
+
+
+# ------------------------------------------------------- targets (both forms)
+@njit(cache=True)
+def discrete_targets(psi, h, gamma_kind, gamma_gain, dt, capped, out):  # type: ignore[no-untyped-def]
+    """The most ``psi`` may be after the step, per row: ``psi - dt gamma(psi)``, capped at 0 where
+    ``psi <= 0``; with ``capped`` also at ``-h/dt`` (relative degree 2: keeps ``h <= 0`` after the step)."""
+    for i in range(psi.size):
+        p = psi[i]
+        gamma = gamma_gain[i] * p if gamma_kind[i] == LINEAR else gamma_gain[i] * p * p * p
+        target = p - dt * gamma
+        if p <= 0.0 and target > 0.0:
+            target = 0.0
+        if capped:
+            limit = -h[i] / dt
+            if limit < target or math.isnan(limit):
+                target = limit
+        out[i] = target
+
+
+# ------------------------------------------------------------ Euler-Lagrange
+@njit(cache=True)
+def el_prepare(Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
+    """Section 2 of :mod:`~iclsafe.dynamics.euler_lagrange_rows` for one step and one parameter set:
+    ``(Mr_inv, K, a_b, N_ref, mu, dual_e)``: ``M_r^{-1}``, ``K = M_r^{-1} B``, ``a_b`` (so that
+    ``a_0 = K u + a_b``), ``N_ref``, ``mu`` (``M_e(theta) >= mu M_r``) and ``||e_j||_* = sqrt((M_r^{-1})_jj``)."""
+    nv = v.size
+    s_ref = theta_ref[0]
+    N_ref = fixed_inertia.copy()
+    for j in range(dofs.size):
+        N_ref[dofs[j], dofs[j]] += implicit * dt * theta_ref[1 + j]
+    M_r = s_ref * Mbar + N_ref
+    Mr_inv = np.linalg.inv(M_r)
+    Mr_inv = 0.5 * (Mr_inv + Mr_inv.T)
+    rhs = f - s_ref * cbar
+    for j in range(dofs.size):
+        rhs[dofs[j]] -= theta_ref[1 + j] * v[dofs[j]]
+    K = Mr_inv @ B
+    a_b = Mr_inv @ rhs
+    dual_e = np.empty(nv)
+    for j in range(nv):
+        dual_e[j] = math.sqrt(max(Mr_inv[j, j], 0.0))
+    mu = 1.0
+    if np.any(deviation > 0.0):
+        s_lo = theta_lower[0]
+        mu = s_lo / s_ref
+        for j in range(dofs.size):
+            mu -= implicit * dt * max(theta_ref[1 + j] - max(theta_lower[1 + j], 0.0), 0.0) * Mr_inv[dofs[j], dofs[j]]
+        if mu < 0.5:  # the exact value: the smallest eigenvalue of M_r^{-1/2} M_lo M_r^{-1/2}
+            M_lo = s_lo * Mbar + fixed_inertia
+            for j in range(dofs.size):
+                M_lo[dofs[j], dofs[j]] += implicit * dt * max(theta_lower[1 + j], 0.0)
+            C = np.linalg.cholesky(M_r)
+            C_inv = np.linalg.inv(C)
+            S = C_inv @ M_lo @ C_inv.T
+            mu = max(mu, np.linalg.eigvalsh(0.5 * (S + S.T))[0])
+    return Mr_inv, K, a_b, N_ref, mu, dual_e
+
+
+@njit(cache=True)
+def el_step(u, K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, mu, dual_e, s_ref):  # type: ignore[no-untyped-def]
+    """The step at the reference parameters under ``u`` and how far the truth can be from it (section 4):
+    ``(a_0, q_1, X, eta_M, eps_M, delta)``: acceleration, next configuration, ``X = M_r^{-1} Phi``
+    (``(nv, p)``: the gap is ``eta = -X (theta - theta_ref)`` to first order), the bound ``eta_M`` on
+    ``||eta||_M``, ``eps_M >= ||M_r^{-1/2} Delta_M M_r^{-1/2}||`` and the per-joint bound ``delta`` on
+    ``dt^2 |eta_j|`` (how far the true next configuration is from ``q_1``)."""
+    nv = v.size
+    p = 1 + dofs.size
+    a0 = K @ u + a_b
+    q1 = np.empty(nv)
+    for j in range(nv):
+        q1[j] = q[j] + dt * (v[j] + dt * a0[j])
+    X = np.zeros((nv, p))
+    eta_M = 0.0
+    eps_M = 0.0
+    delta = np.zeros(nv)
+    if np.any(deviation > 0.0):
+        phi_s = cbar + Mbar @ a0
+        X[:, 0] = Mr_inv @ phi_s
+        y_dual = deviation[0] * math.sqrt(max(phi_s @ (Mr_inv @ phi_s), 0.0))
+        eps_M = deviation[0] / s_ref
+        for j in range(dofs.size):
+            dof = dofs[j]
+            speed = v[dof] + implicit * dt * a0[dof]
+            for i in range(nv):
+                X[i, 1 + j] = Mr_inv[i, dof] * speed
+            y_dual += deviation[1 + j] * abs(speed) * dual_e[dof]
+            eps_M += implicit * dt * deviation[1 + j] * Mr_inv[dof, dof]
+        eta_M = y_dual / mu
+        for i in range(nv):
+            first = 0.0
+            for k in range(p):
+                first += abs(X[i, k]) * deviation[k]
+            delta[i] = dt * dt * (first + dual_e[i] * eps_M * eta_M)
+    return a0, q1, X, eta_M, eps_M, delta
+
+
+@njit(cache=True)
+def quadratic_max(A, radius):  # type: ignore[no-untyped-def]
+    """An upper bound on ``x^T A x`` over the box ``|x_j| <= radius_j`` (``A`` square).
+
+    With the diagonal clipped at 0 (``A_jj x_j^2 <= max(A_jj, 0) x_j^2``) the form is convex along every
+    coordinate, so its maximum over the box is at a vertex: all ``2^p`` vertices up to ``p = 8``,
+    else the entry-wise bound ``sum_jk |A_jk| r_j r_k``.
+    """
+    p = radius.size
+    if p > 8:
+        out = 0.0
+        for j in range(p):
+            for k in range(p):
+                out += abs(A[j, k]) * radius[j] * radius[k]
+        return out
+    best = 0.0
+    x = np.empty(p)
+    for mask in range(1 << p):
+        for j in range(p):
+            x[j] = radius[j] if (mask >> j) & 1 else -radius[j]
+        value = 0.0
+        for j in range(p):
+            value += max(A[j, j], 0.0) * x[j] * x[j]
+            for k in range(p):
+                if k != j:
+                    value += A[j, k] * x[j] * x[k]
+        best = max(best, value)
+    return best
+
+
+@njit(cache=True)
+def inertia_remainder(w, N_ref, Mr_inv, Mbar_X, X, dofs, implicit, dt, s_ref, deviation, eta_M, eps_M, dual_e):  # type: ignore[no-untyped-def]
+    """An upper bound on ``-w^T Delta_N eta`` over the allowed parameters (section 4 of
+    :mod:`~iclsafe.dynamics.euler_lagrange_rows`): the quadratic form, maximised over the box of
+    deviations; the cubic one, entry by entry; the rest, ``||Delta_N w||_* eps_M^2 eta_M``."""
+    nv = w.size
+    p = X.shape[1]
+    # n_j = N_j w: N_s = -N_ref / s_ref, N_d_j = I dt e_j e_j^T
+    n = np.zeros((p, nv))
+    n[0] = -(N_ref @ w) / s_ref
+    for j in range(dofs.size):
+        n[1 + j, dofs[j]] = implicit * dt * w[dofs[j]]
+    A = n @ X  # -w^T Delta_N eta_1 = sum_jk A_jk x_j x_k (x = theta - theta_ref, eta_1 = -X x)
+    A = 0.5 * (A + A.T)
+    quad = quadratic_max(A, deviation)
+    # cubic: -w^T Delta_N z_1, z_1 = M_r^{-1} Delta_M X x: -sum_jlk x_j x_l x_k (M_r^{-1} n_j)^T M_l X_k
+    V = n @ Mr_inv
+    cubic = 0.0
+    for j in range(p):
+        if deviation[j] == 0.0:
+            continue
+        for k in range(p):
+            if deviation[k] == 0.0:
+                continue
+            cubic += abs(V[j] @ Mbar_X[:, k]) * deviation[j] * deviation[0] * deviation[k]
+            for l in range(dofs.size):
+                dof = dofs[l]
+                cubic += implicit * dt * abs(V[j, dof] * X[dof, k]) * deviation[j] * deviation[1 + l] * deviation[k]
+    # the rest: ||Delta_N w||_* eps_M^2 ||eta||_M
+    Nw = N_ref @ w
+    dual = (deviation[0] / s_ref) * math.sqrt(max(Nw @ (Mr_inv @ Nw), 0.0))
+    for j in range(dofs.size):
+        dof = dofs[j]
+        dual += implicit * dt * deviation[1 + j] * abs(w[dof]) * dual_e[dof]
+    return quad + cubic + _mul(dual * eps_M * eps_M, eta_M)
+
+
+@njit(cache=True)
+def el_assemble(  # type: ignore[no-untyped-def]
+    u, a0, h, target, h1, grad1, curvature, lift,
+    B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv, dofs, implicit, dt,
+    theta_ref, deviation, X, eta_M, eps_M, dual_e,
+):
+    """The rows at the input ``u`` (section 3 of :mod:`~iclsafe.dynamics.euler_lagrange_rows`):
+    ``(a, phi, c, remainder, psi_next, phi_u)``. Per row: ``h`` and ``target`` now, ``h1`` and its
+    configuration gradient ``grad1`` (``(d, nv)``) at the reference step's next configuration,
+    the kinematic curvature bound ``curvature`` (see :func:`set_curvature`), the lifting gain."""
+    n_rows = h.size
+    nv = v.size
+    m = u.size
+    p = 1 + dofs.size
+    s_ref = theta_ref[0]
+    s_hi = s_ref + deviation[0]
+    known = not np.any(deviation > 0.0)
+    a = np.empty((n_rows, m))
+    phi = np.empty((n_rows, p))
     c = np.empty(n_rows)
-    value = np.empty(n_rows)
-    psi = np.empty(n_rows)
-    target_all = np.empty(n_rows)
     remainder = np.zeros(n_rows)
-    grad = np.zeros(n)
-    hess = np.zeros((n, n))
-    for s in range(set_table.shape[0]):
-        r0, r1 = int(set_table[s, 0]), int(set_table[s, 1])
-        margin, gamma_kind, gain = set_table[s, 2], int(set_table[s, 3]), set_table[s, 4]
-        for i in range(r0, r1):
-            value[i] = _barrier(row_kind[i], row_params[i], x, n, grad, hess)
-            for a in range(n):
-                ntil[i, a] = grad[a]
-            if not row_linear[i]:
-                g2 = _derivative_bounds(row_kind[i], row_params[i], x, n, 0.0)[1]
-                g3 = _derivative_bounds(row_kind[i], row_params[i], x, n, h * speed)[2]
-                Hx = hess @ xdot_ref
-                for a in range(n):
-                    ntil[i, a] += h * Hx[a]
-                remainder[i] = 0.5 * h * g2 * eta_max**2 + (h * h / 6.0) * g3 * speed**3
-                c[i] = -0.5 * h * (xdot_ref @ Hx)
-            else:
-                c[i] = 0.0
-            Bm = value[i] + margin
-            psi[i] = Bm
-            gamma = gain * Bm if gamma_kind == LINEAR else gain * Bm * Bm * Bm
-            target = Bm - h * gamma
-            if Bm <= 0.0:
-                target = min(target, 0.0)
-            target_all[i] = target
-            c[i] += (Bm - target) / h + remainder[i]
-    return ntil @ g, ntil @ Y, c, value, psi, target_all, remainder
+    psi_next = np.empty(n_rows)
+    phi_u = np.zeros((n_rows, p, m))
+    base = f - fixed_inertia @ a0
+    Na0 = N_ref @ a0
+    NK = N_ref @ K
+    Mbar_X = Mbar @ X
+    for i in range(n_rows):
+        lam = lift[i]
+        w1 = 1.0 + lam * dt
+        g = grad1[i]
+        w_t = s_ref * (Mr_inv @ g)  # M_t^{-1} grad, M_t = M_r / s_ref
+        F0 = (w1 * h1[i] - h[i]) / dt
+        psi_next[i] = F0
+        scale = w1 * dt
+        for col in range(m):
+            acc = 0.0
+            for j in range(nv):
+                acc += B[j, col] * w_t[j]
+            a[i, col] = scale * acc
+        phi[i, 0] = F0 - target[i] - scale * (g @ a0) - scale * (w_t @ cbar) + scale * (w_t @ Na0) / s_ref
+        for col in range(m):  # (F0 - scale g^T a0 does not move with u to first order)
+            acc = 0.0
+            for j in range(nv):
+                acc += NK[j, col] * w_t[j]
+            phi_u[i, 0, col] = scale * acc / s_ref
+        for j in range(dofs.size):
+            dof = dofs[j]
+            phi[i, 1 + j] = -scale * w_t[dof] * (v[dof] + implicit * dt * a0[dof])
+            for col in range(m):
+                phi_u[i, 1 + j, col] = -scale * w_t[dof] * implicit * dt * K[dof, col]
+        rem = 0.0
+        if not known:
+            rem = scale * inertia_remainder(w_t, N_ref, Mr_inv, Mbar_X, X, dofs, implicit, dt, s_ref, deviation, eta_M, eps_M, dual_e)
+            rem += _mul(s_hi * w1 / dt, curvature[i])
+        remainder[i] = rem
+        c[i] = scale * (w_t @ base) + rem
+    return a, phi, c, remainder, psi_next, phi_u
+
+
+# ------------------------------------------------------------- paper form
+@njit(cache=True)
+def regressor_assemble(u, h, target, h1, grad1, curvature, Y, g, theta_ref, dt):  # type: ignore[no-untyped-def]
+    """The paper form's rows at the input ``u`` (:mod:`~iclsafe.dynamics.regressor_rows`):
+    ``(a, phi, c, psi_next)``; ``curvature`` is the bound on the second-order remainder of each
+    barrier over the parameters allowed (see :func:`set_curvature`)."""
+    n_rows = h.size
+    a = grad1 @ g
+    phi = grad1 @ Y
+    c = np.empty(n_rows)
+    for i in range(n_rows):
+        c[i] = (h1[i] - target[i] + curvature[i]) / dt - a[i] @ u - phi[i] @ theta_ref
+    return a, phi, c, h1.copy()

@@ -44,6 +44,7 @@ from .. import mjcf
 from ..barriers import BarrierSet, Coordinates
 from . import _dynamics_kernels as _DK
 from .dynamics import Dynamics
+from .euler_lagrange_rows import EulerLagrangeRowBuilder
 from .rows import RowBuilder
 
 
@@ -136,6 +137,16 @@ class EulerLagrangeDynamics(Dynamics):
         return out
 
     @property
+    def configuration(self) -> NDArray[np.float64]:
+        """``q_k`` of the last :meth:`update`, shape ``(nq,)`` (a view)."""
+        return self._qpos
+
+    @property
+    def uncertain_dofs(self) -> NDArray[np.int64]:
+        """The dof of each uncertain joint, in the order of ``theta[1:]``, shape ``(k,)``."""
+        return self._dofs_int
+
+    @property
     def velocity(self) -> NDArray[np.float64]:
         """``v_k`` of the last :meth:`update`, shape ``(nv,)`` (a view)."""
         return self._v
@@ -184,8 +195,6 @@ class EulerLagrangeDynamics(Dynamics):
     # ------------------------------------------------------------------ rows
     def bind(self, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> RowBuilder:
         """Check the barrier sets against this model and return their row builder (once, before a run)."""
-        from .euler_lagrange_rows import EulerLagrangeRowBuilder
-
         return EulerLagrangeRowBuilder(self, barrier_sets, compiled=compiled)
 
     # ------------------------------------------------------------------- ICL

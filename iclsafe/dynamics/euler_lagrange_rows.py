@@ -1,78 +1,110 @@
-r"""Barrier rows that are sound for the discrete step MuJoCo simulates (design section 7).
+r"""Barrier rows that are exact for the discrete step MuJoCo simulates, at the input they are built for.
 
-Notation for one physics step ``k`` (step ``h``): ``q, v`` the measured state, ``a`` the
-acceleration the step realises (:mod:`iclsafe.dynamics.euler_lagrange`),
-``v' = v + h a``, ``q' = q + h v'``, and for one barrier ``H(q) = h(y(q))`` (plus a user margin,
-default 0) with configuration gradient ``g = J^T dh`` and lifting gain ``lambda``:
-``psi = g^T v + lambda H`` (the continuous lifted function, measured at every step).
+Notation for one physics step (step ``dt``): ``q, v`` the measured state, ``theta = [s, d]``
+(total mass, damping of the uncertain joints), and MuJoCo's Euler step
+(:mod:`iclsafe.dynamics.euler_lagrange`)
 
-**1. Along the step.** ``q(tau) = q + tau h v'``, ``phi(tau) = H(q(tau))``, ``kappa(tau) = phi''(tau)/h^2``
-(``= v'^T Q(q(tau)) v'``, ``Q`` the configuration Hessian of ``H``). Taylor with integral
-remainder gives exactly
+.. math::  M_e(\theta)\,a = r(\theta, u) := B u + f - s\,\bar c - D(d)\,v,\qquad
+           v' = v + dt\,a,\qquad q' = q + dt\,v',
 
-.. math::
-    \psi' &= (1+\lambda h)\,g^T v' + \lambda H + h\int_0^1 [1 + \lambda h(1-\tau)]\,\kappa(\tau)\,d\tau,\\
-    (1+\lambda h)\,H' &= H + h\,\psi' - h^2 \int_0^1 \tau\,\kappa(\tau)\,d\tau .
+with ``M_e(theta) = s Mbar + N(theta)``, ``N(theta) = N_f + I dt D(d)`` (``N_f``: armature and the
+implicit part of the known damping; ``I = 1`` with implicit damping, else 0). For one barrier
+``H(q) = h(y(q)) + margin`` with lifting gain ``lambda``:
 
-**2. Invariance by induction.** With ``H <= 0`` and ``psi <= 0`` now, enforce
-``psi' <= T := min(psi - h gamma(psi), 0, -H/h + h kappa_lo / 2)`` where ``kappa_lo <= kappa(tau)``
-on the step: then ``psi' <= 0`` and, by the second identity, ``H' <= 0``. (For ``psi > 0``, after an
-infeasible step, the cap at 0 is dropped so the row asks for a recovery rate instead.)
-For barriers linear in ``q`` (half-planes on joint positions, on a point moved by slide
-joints) ``kappa = 0`` and this is the exact discrete row of design section 7.
+**1. The discrete lifting.** ``psi = (H(q) - H(q - dt v))/dt + lambda H(q)`` (``q - dt v`` is
+the previous configuration of a semi-implicit Euler step). After the step
+``psi' = (H(q') - H(q))/dt + lambda H(q')``, so ``(1 + lambda dt) H(q') = H(q) + dt psi'``:
+``H(q) <= 0`` and ``psi' <= T <= -H(q)/dt`` give ``H(q') <= 0``, for any barrier, curved or not,
+with no curvature bound. The row asks ``psi' <= T := min(psi - dt gamma(psi), 0, -H/dt)`` (the 0 cap
+where ``psi <= 0``; :func:`discrete_target`), which keeps ``psi <= 0`` and ``H <= 0`` by induction.
 
-**3. Bounding the curvature.** ``kappa(0) = v^T Q v + 2h (Q v)^T a + h^2 a^T Q a``, with
-``Q v = J^T d2h J v + Jdot^T dh`` and ``v^T Q v = (Jv)^T d2h (Jv) + dh^T Jdot v`` from MuJoCo. The
-first two terms enter the row exactly (affine in ``a``). The rest is bounded:
-``|h^2 a^T Q a| <= h^2 (G2 e1^2 + G1 e2) = E2`` with ``e_n`` the kinematic bounds of
-:mod:`iclsafe.barriers.coordinates` for the rates ``|a|`` and ``G_n`` the barrier's
-derivative bounds (:meth:`~iclsafe.barriers.Barrier.derivative_bounds`); for affine
-coordinates ``Q = J^T d2h J`` is known, so the part at the reference acceleration
-``a_ref`` is exact too and only ``a - a_ref`` is bounded. The change of ``kappa`` along the
-step: ``|kappa(tau) - kappa(0)| <= tau F3 / h^2`` with
-``F3 = G3 d1^3 + 3 G2 d1 d2 + G1 d3 >= |phi'''|`` (``d_n`` the kinematic bounds for the joint
-displacements ``h (|v| + h |a|)``, ``G_n`` over the ball the point can reach). So
+**2. The reference step.** Let ``theta_ref`` be where the rows are linearised
+(:class:`~iclsafe.dynamics.BoundContext`), ``M_r = M_e(theta_ref)``, ``M_t = M_r / s_ref``,
+``N_ref = N(theta_ref)``. For the input ``u_0`` the rows are built at, ``a_0 = M_r^{-1} r(theta_ref, u_0)``,
+``q_0' = q + dt (v + dt a_0)`` and ``g = dH/dq (q_0')``; ``F_0 = ((1 + lambda dt) H(q_0') - H(q))/dt`` is
+``psi'`` under ``u_0`` and ``theta_ref`` (:attr:`~iclsafe.dynamics.ConstraintRows.psi_next`).
+
+**3. The row, multiplied by the mass.** With ``eta = a(theta, u_0) - a_0`` the true next configuration
+is ``q_0' + dt^2 eta``. From ``s M_t a = r(theta, u) - Delta_N(theta) a`` (exact: ``M_e(theta) = s M_t + Delta_N(theta)``),
+``Delta_N(theta) = N(theta) - (s/s_ref) N_ref = I dt D(d - d_ref) - ((s - s_ref)/s_ref) N_ref``
+(it vanishes at ``theta_ref`` and is affine in ``theta``), and ``w = M_t^{-1} g``:
 
 .. math::
-    \psi' \le (1+\lambda h)\,g^T(v + h a) + \lambda H + h(1+\tfrac{\lambda h}{2})\,[v^TQv + 2h(Qv)^Ta + E_2]
-             + (\tfrac12 + \tfrac{\lambda h}{6})\,F_3/h,
+    s\,(\psi' - T) = s\Big(F_0 - T - (1+\lambda dt)\,dt\,g^Ta_0\Big) + (1+\lambda dt)\,dt\,
+        w^T\big(B u + f - s\bar c - D(d) v - \Delta_N(\theta) a_0\big) + E,
 
-and ``psi' <= T`` becomes ``n^T a <= b`` with ``n = g + 2h (1 + lambda h/2) Q v / (1 + lambda h)``.
+exactly at ``u = u_0``, where ``E = -(1+lambda dt) dt w^T Delta_N(theta) eta + s (1 + lambda dt) R_2 / dt``
+and ``R_2 = H(q_0' + dt^2 eta) - H(q_0') - dt^2 g^T eta`` (the curvature of ``H`` along the gap). Every
+term but ``E`` is affine in ``theta`` and in ``u``: that is the row
+``a^T u + phi^T theta + c <= 0`` with ``a = (1+lambda dt) dt B^T w``,
+``phi_s = F_0 - T - (1+lambda dt) dt (g^T a_0 + w^T cbar - w^T N_ref a_0 / s_ref)``,
+``phi_d_j = -(1+lambda dt) dt w_j (v_j + I dt a_0_j)`` and
+``c = (1+lambda dt) dt w^T (f - N_f a_0) + remainder``, ``remainder >= |E|``. (``phi`` moves with ``u``
+through ``a_0``: ``d phi_s / du = (1+lambda dt) dt (N_ref K)^T w / s_ref``, ``d phi_d_j / du =
+-(1+lambda dt) I dt^2 w_j K_j``, ``K = M_r^{-1} B``; the filter's model of the row's bound uses it.) Since ``s > 0`` the row
+holding at ``u_0`` (with the filter's bound on ``phi^T theta``) gives ``psi' <= T`` for every allowed
+``theta``. At ``theta = theta_ref`` it reads ``s_ref (F_0 - T) <= 0``: for known parameters (``oracle``)
+the row *is* MuJoCo's step at ``u_0``, with no remainder. Away from ``u_0`` it is the first-order model
+in ``u`` (the safety filter solves with it, then builds the rows at its answer to check that exactly).
 
-**4. Inertia that does not scale with the mass** (armature, implicit damping, known
-damping): ``M_e(theta) = s Mbar + N(theta)``. Let ``Mt = M_e(theta_ref) / s_ref`` (known),
-``w = Mt^{-1} n``. Exactly, ``s n^T a = w^T r(theta, u) - w^T Delta(theta) a`` with
-``r = B u + f - s cbar - D(d) v`` and ``Delta(theta) = M_e(theta) - s Mt
-= -(s - s_ref)/s_ref N(theta_ref) + I h D(d - d_ref)``, linear in ``theta - theta_ref``. Write
-``a = a_ref + eta`` with ``a_ref`` the acceleration at ``(theta_ref, u_ref)``: the ``a_ref`` part is
-linear in ``theta`` and enters ``phi`` exactly; the ``eta`` part is bounded by
-``|Delta w|^T |eta|``. With ``M_r = M_e(theta_ref)`` and ``X = M_r^{-1} (M_e(theta) - M_r)``,
-``(I + X) eta = y``, ``y = M_r^{-1} [B (u - u_ref) - (s - s_ref)(cbar + Mbar a_ref) - D(d - d_ref)(v + I h a_ref)]``
-is linear in the deviations, so ``|y| <= y_abs`` per dof exactly, and
-``|eta_j| <= y_abs_j + (|X| 1)_j max(y_abs) / (1 - ||X||_inf)`` (``||X||_inf < 1`` when the mass
-deviation is below ``s_ref``). With known parameters ``X = 0`` and ``eta = y``.
-Multiplying ``n^T a <= b`` by ``s > 0`` then gives the row ``a_i^T u + phi_i^T theta + c_i <= 0``,
-linear in ``theta`` and sound for every ``theta`` and ``u`` the :class:`~iclsafe.dynamics.BoundContext`
-allows. With known parameters (``oracle``), no armature and explicit damping the inertia part
-is exact; with linear barriers the curvature part vanishes: those rows are exact.
+**4. The remainder** (second order in ``theta - theta_ref``, zero for known parameters). The gap
+obeys ``M_e(theta) eta = -Phi (theta - theta_ref)`` with the columns ``Phi_s = cbar + Mbar a_0`` and
+``Phi_d_j = (v_j + I dt a_0_j) e_j``, so ``eta = eta_1 - M_r^{-1} Delta_M eta`` with
+``eta_1 = -X (theta - theta_ref)``, ``X = M_r^{-1} Phi`` and ``Delta_M = M_e(theta) - M_r``. Then
+
+.. math::  w^T\Delta_N\eta = \underbrace{-\textstyle\sum_{j,k} (\theta-\theta_{ref})_j\,(\theta-\theta_{ref})_k\,(N_j w)^T X_k}_{\text{quadratic}}
+           \;-\; (\Delta_N w)^T M_r^{-1}\Delta_M\,\eta,
+
+``Delta_N = sum_j (theta - theta_ref)_j N_j`` (``N_s = -N_ref / s_ref``, ``N_d_j = I dt e_j e_j^T``). The
+quadratic form is maximised over the box of allowed deviations ``delta`` (at its vertices, with its
+diagonal clipped at 0: :func:`~iclsafe.dynamics._rows_kernels.quadratic_max`); each entry pairs one
+joint's inertia with the same joint's motion, so a joint that barely moves contributes nothing. The
+rest is expanded once more, ``M_r^{-1} Delta_M eta = -z_1 + M_r^{-1} Delta_M (eta - eta_1)`` with
+``z_1 = M_r^{-1} Delta_M X (theta - theta_ref)``: the cubic form ``(Delta_N w)^T z_1`` is bounded entry by
+entry, and the quartic rest in the norm ``||x||_M = sqrt(x^T M_r x)`` and its dual
+``||x||_* = sqrt(x^T M_r^{-1} x)``: ``<= ||Delta_N w||_* eps_M^2 ||eta||_M`` with
+``||M_r^{-1/2} Delta_M M_r^{-1/2}|| <= eps_M := delta_s/s_ref + I dt sum_j delta_d_j (M_r^{-1})_jj``
+(``Mbar <= M_r / s_ref``, ``e_j e_j^T <= (M_r^{-1})_jj M_r``), and, with ``M_e(theta) >= mu M_r`` for every
+allowed ``theta`` (``mu = lambda_min(M_r^{-1/2} M_lo M_r^{-1/2})``, ``M_lo`` the effective inertia at the
+lower corner of the allowed parameters, or the cheaper ``s_lo/s_ref - I dt sum_j (d_ref_j - d_lo_j)(M_r^{-1})_jj``
+when that is at least 1/2),
+
+.. math::  \mu\|\eta\|_M^2 \le \eta^T M_e \eta = -\eta^T\Phi\Delta\theta \le \|\eta\|_M\,\|\Phi\Delta\theta\|_*,
+           \qquad \|\eta\|_M \le \eta_M := \frac{1}{\mu}\Big(\delta_s\|\Phi_s\|_* + \sum_j \delta_{d_j} |\Phi_{d_j,j}|\,\|e_j\|_*\Big),
+
+``||Delta_N w||_* <= (delta_s/s_ref) ||N_ref w||_* + I dt sum_j delta_d_j |w_j| ||e_j||_*``.
+``|R_2| <= min((G_2 d_1^2 + G_1 d_2)/2, 2 G_1 d_1)`` with ``d_n`` the kinematic bounds of the barrier's coordinates
+(:meth:`~iclsafe.barriers.Coordinates.kinematic_bounds`) for the joint displacements
+``dt^2 |eta_j| <= dt^2 (sum_k |X_jk| delta_k + ||e_j||_* eps_M eta_M)`` and ``G_n`` the barrier's derivative
+bounds over the ball of radius ``d_1`` around ``y(q_0')``. As the certificate shrinks these vanish
+quadratically, so ``icl`` tends to ``oracle``.
+
+The maths of sections 2-4 lives once, in :mod:`iclsafe.dynamics._rows_kernels`
+(:func:`~iclsafe.dynamics._rows_kernels.el_prepare`, ``el_step``, ``el_assemble``); this module gathers
+the kinematics (MuJoCo, on a scratch ``MjData`` of the nominal model) and the barrier values.
 """
 
 from __future__ import annotations
 
-import math
-
-from typing import Any
-
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from ..barriers import BarrierSet
-from ..exceptions import ConfigurationError
-from .euler_lagrange import EulerLagrangeDynamics
-from .rows import BoundContext, ConstraintRows, RowBuilder
+from ..barriers import BarrierSet, BodyPosition, Coordinates, Cubic, HalfPlane, JointPositions, KeepOutDisk, Linear, Parabola, SitePosition
+from ..barriers.coordinates import PointOnChain
+from ..exceptions import ConfigurationError, ModelError
+from . import _rows_kernels as K
+from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
+
+if TYPE_CHECKING:
+    from .euler_lagrange import EulerLagrangeDynamics
+
+_BARRIERS = {HalfPlane: K.HALF_PLANE, Parabola: K.PARABOLA, KeepOutDisk: K.DISK}
+_CLASS_K = {Linear: K.LINEAR, Cubic: K.CUBIC}
+_COORDINATES = (SitePosition, BodyPosition, JointPositions)
 
 
 def discrete_target(psi: NDArray[np.float64], gamma_psi: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
@@ -86,26 +118,84 @@ def discrete_target(psi: NDArray[np.float64], gamma_psi: NDArray[np.float64], dt
     return np.where(psi <= 0.0, np.minimum(target, 0.0), target)
 
 
-class _SetPlan:
-    """One barrier set's rows: buffers, and its barriers split into linear and curved ones."""
+class BarrierTable:
+    """One barrier set's barriers, evaluated by the compiled formulas when every one is built in.
 
-    def __init__(self, barrier_set: BarrierSet, start: int) -> None:
-        d, k = len(barrier_set), barrier_set.barriers[0].dim
-        self.barrier_set = barrier_set
-        self.rows = slice(start, start + d)
-        self.Gy = np.zeros((d, k))  # dh/dy per barrier
-        self.Hy = np.zeros((d, k, k))  # d2h/dy2 per barrier
-        self.h = np.zeros(d)
-        self.curved = [(i, b, self.Gy[i], self.Hy[i]) for i, b in enumerate(barrier_set.barriers) if not b.linear]
-        self.linear_rows: NDArray[np.int_] | None = None
-        linear = [i for i, b in enumerate(barrier_set.barriers) if b.linear]
-        if linear:
-            origin = np.zeros(k)
-            n0 = [barrier_set.barriers[i].evaluate_into(origin, self.Gy[i], self.Hy[i]) for i in linear]
-            self.linear_rows = np.array(linear)
-            self.N = self.Gy[linear].copy()
-            self.n0 = np.array(n0)
-            self.linear_g1 = np.linalg.norm(self.N, axis=1)
+    Attributes:
+        barriers: The set's barriers.
+        margin: The set's margin (added to every value).
+        kind, params: The compiled table (``None`` when a barrier is not built in: the
+            barriers' own methods are called instead).
+    """
+
+    def __init__(self, barrier_set: BarrierSet, *, compiled: bool = True) -> None:
+        self.barriers = tuple(barrier_set.barriers)
+        self.margin = float(barrier_set.margin)
+        k = self.barriers[0].dim
+        self.kind: NDArray[np.int64] | None = None
+        self.params: NDArray[np.float64] | None = None
+        if compiled and all(type(b) in _BARRIERS for b in self.barriers):
+            kind = np.array([_BARRIERS[type(b)] for b in self.barriers], dtype=np.int64)
+            params = np.zeros((len(self.barriers), k + 1))
+            for i, b in enumerate(self.barriers):
+                if kind[i] == K.HALF_PLANE:
+                    params[i, :k], params[i, k] = b.normal, b.offset  # type: ignore[attr-defined]
+                elif kind[i] == K.PARABOLA:
+                    params[i, 0] = b.c  # type: ignore[attr-defined]
+                else:
+                    params[i, :k], params[i, k] = b.center, b.radius  # type: ignore[attr-defined]
+            self.kind, self.params = kind, params
+
+    @property
+    def compiled(self) -> bool:
+        return self.kind is not None
+
+    def values(self, y: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+        """``h_i(y) + margin`` into ``out``."""
+        if self.kind is not None:
+            K.set_values(self.kind, self.params, np.ascontiguousarray(y), self.margin, out)
+            return
+        for i, b in enumerate(self.barriers):
+            out[i] = float(b.value(y)) + self.margin
+
+    def linearisation(self, y: NDArray[np.float64], J: NDArray[np.float64], value: NDArray[np.float64], grad_q: NDArray[np.float64]) -> None:
+        """``h_i(y) + margin`` into ``value`` and ``J^T dh_i/dy`` into the rows of ``grad_q``."""
+        if self.kind is not None:
+            K.set_linearisation(self.kind, self.params, np.ascontiguousarray(y), np.ascontiguousarray(J), self.margin, value, grad_q)
+            return
+        for i, b in enumerate(self.barriers):
+            value[i] = float(b.value(y)) + self.margin
+            grad_q[i] = np.asarray(b.gradient(y), dtype=float) @ J
+
+    def curvature(self, y: NDArray[np.float64], d1: float, d2: float, out: NDArray[np.float64]) -> None:
+        """``min((G2 d1^2 + G1 d2)/2, 2 G1 d1)`` per barrier into ``out`` (see :func:`~iclsafe.dynamics._rows_kernels.set_curvature`)."""
+        if self.kind is not None:
+            K.set_curvature(self.kind, self.params, np.ascontiguousarray(y), float(d1), float(d2), out)
+            return
+        for i, b in enumerate(self.barriers):
+            g1, g2, _ = b.derivative_bounds(y, d1)
+            out[i] = min(0.5 * (float(K._mul(g2, d1 * d1)) + float(K._mul(g1, d2))), 2.0 * float(K._mul(g1, d1)))
+
+
+class _SetPlan:
+    """One barrier set: its coordinates, barrier table, rows and class-K description."""
+
+    def __init__(self, barrier_set: BarrierSet, start: int, nv: int, *, compiled: bool) -> None:
+        coords = barrier_set.coordinates
+        assert coords is not None
+        self.coordinates: Coordinates = coords
+        self.table = BarrierTable(barrier_set, compiled=compiled)
+        self.rows = slice(start, start + len(barrier_set))
+        self.chain = not coords.affine
+        self.lift = float(barrier_set.lift_gain)
+        self.gamma = barrier_set.gamma
+        # the compiled kinematic bound: a chain of hinges has a reach bound valid at every configuration
+        self.reach = getattr(coords, "reach_bound", None) if isinstance(coords, PointOnChain) else None
+        self.hinge_mask = np.zeros(nv, dtype=np.bool_)
+        self.slide_mask = np.zeros(nv, dtype=np.bool_)
+        if isinstance(coords, PointOnChain):
+            self.hinge_mask[coords._hinge_dofs] = True
+            self.slide_mask[coords._slide_dofs] = True
 
 
 class EulerLagrangeRowBuilder(RowBuilder):
@@ -114,15 +204,18 @@ class EulerLagrangeRowBuilder(RowBuilder):
     Args:
         dynamics: The model (its :meth:`~EulerLagrangeDynamics.update` is called by the loop).
         barrier_sets: The safe set; every set needs coordinates.
-        compiled: Use the compiled kernels when every barrier, class-K function and coordinate
-            of the sets is built in (``False``: always the NumPy reference).
+        compiled: Evaluate built-in barriers with the compiled formulas (``False``: through the
+            barriers' Python methods, the check of those formulas).
 
     Raises:
         ConfigurationError: A set has no coordinates.
         ModelError: A coordinate names a site, body or joint the model does not have.
     """
 
-    def __init__(self, dynamics: EulerLagrangeDynamics, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
+    def __init__(self, dynamics: "EulerLagrangeDynamics", barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
+        model = dynamics.model
+        if not np.array_equal(model.jnt_qposadr, model.jnt_dofadr):
+            raise ModelError("the rows need hinge and slide joints only (one position per velocity)")
         plans = []
         start = 0
         for bset in barrier_sets:
@@ -131,203 +224,138 @@ class EulerLagrangeRowBuilder(RowBuilder):
                     f"barrier set {list(bset.names)} has no coordinates; a MuJoCo model needs e.g. "
                     "SitePosition('site', 'xy') or JointPositions([...])"
                 )
-            bset.coordinates.bind(dynamics.model)
-            plans.append(_SetPlan(bset, start))
+            bset.coordinates.bind(model)
+            plans.append(_SetPlan(bset, start, model.nv, compiled=compiled))
             start += len(bset)
         self.dynamics = dynamics
         self.barrier_sets = tuple(barrier_sets)
         self._plans = plans
         self.names = tuple(n for s in barrier_sets for n in s.names)
         self.uncertified = tuple(b.name for s in barrier_sets for b in s.barriers if not b.linear and not b.certified)
-        self._B_norms = np.linalg.norm(dynamics.B, axis=0)
-        self._diag = np.diag_indices(dynamics.model.nv)
-        self._chains = any(not s.coordinates.affine for s in barrier_sets)  # type: ignore[union-attr]
-        self._dofs = dynamics.known.uncertain_dofs
-        from ._rows_compiled import CompiledRows
-
-        self._kernel: CompiledRows | None = CompiledRows.for_builder(self) if compiled else None
+        self.scratch = mujoco.MjData(model)  # kinematics at the configurations the rows look at
+        self._chains = any(p.chain for p in plans)
+        n = self.n_rows
+        self._lift = np.array([p.lift for p in plans for _ in range(len(p.table.barriers))])
+        self._gamma_kind = np.zeros(n, dtype=np.int64)
+        self._gamma_gain = np.zeros(n)
+        self._gamma_python = False
+        for p in plans:
+            if type(p.gamma) in _CLASS_K:
+                self._gamma_kind[p.rows] = _CLASS_K[type(p.gamma)]
+                self._gamma_gain[p.rows] = p.gamma.gain  # type: ignore[attr-defined]
+            else:
+                self._gamma_python = True
 
     @property
     def compiled(self) -> bool:
-        """The rows go through the compiled kernels (every barrier, class-K function and coordinate built in)."""
-        return self._kernel is not None
+        """Every barrier is evaluated by the compiled formulas (the row assembly always is)."""
+        return all(p.table.compiled for p in self._plans)
 
-    def rows(self, context: BoundContext) -> ConstraintRows:
-        """The rows at the last ``update`` for ``context``: compiled for built-in barriers, else :meth:`rows_reference`."""
-        if self._kernel is None:
-            return self.rows_reference(context)
-        self._check(context)
-        return self._kernel.rows(self, context)
-
-    def _check(self, context: BoundContext) -> None:
-        spread = context.u_spread
-        if not math.isfinite(float(spread @ spread)):  # (finite sum of squares: every entry finite)
-            raise ConfigurationError(
-                f"the rows need a bounded set of inputs, got [{context.u_lower.tolist()}, {context.u_upper.tolist()}] "
-                "(the safety filter's trust region gives one)"
-            )
+    def prepare(self, context: BoundContext) -> "EulerLagrangeStepRows":
+        """The rows of the state at the last ``update`` for ``context`` (module docstring, sections 1-2)."""
         s_lo = float(context.theta_lower[0])
         if not s_lo > 0.0:
             raise ConfigurationError(
                 f"the mass must stay positive over the parameters the filter allows; got a lower bound {s_lo!r} (use a Box Theta with mass > 0)"
             )
+        return EulerLagrangeStepRows(self, context)
 
-    def rows_reference(self, context: BoundContext) -> ConstraintRows:
-        """The rows in plain NumPy: the reference the compiled path is tested against, and the path for
-        barriers, class-K functions or coordinates of your own."""
-        dyn = self.dynamics
-        h, I = dyn.dt, dyn.implicit
-        model, data = dyn.model, dyn.data
-        Mbar, cbar, f, v = dyn.Mbar, dyn.cbar, dyn.f_known, dyn.velocity
-        dofs = self._dofs
-        theta_ref = context.theta_ref
-        s_ref = float(theta_ref[0])
-        s_lo = float(context.theta_lower[0])
-        self._check(context)
-        d_ref = dyn.damping(theta_ref)
-        # Reference inertia Mt = M_e(theta_ref) / s_ref and the reference acceleration.
-        N_ref = dyn.fixed_inertia.copy()
-        N_ref[self._diag] += I * h * d_ref
-        Mt_inv = np.linalg.inv(Mbar + N_ref / s_ref)
-        r_ref = dyn.B @ context.u_ref + f - s_ref * cbar - d_ref * v
-        a_ref = Mt_inv @ r_ref / s_ref
-        # How far the realised acceleration can be from a_ref (section 4), per dof. With
-        # M_r = M_e(theta_ref) and X = M_r^{-1} (M_e(theta) - M_r): (I + X) eta = y,
-        # y = M_r^{-1} [B (u - u_ref) - (s - s_ref)(cbar + Mbar a_ref) - D(d - d_ref)(v + I h a_ref)],
-        # linear in the deviations, so |y| <= y_abs exactly; then |eta| <= y_abs + |X| |eta|.
-        ds, dd = float(context.deviation[0]), context.deviation[1:]
-        v_star = v + I * h * a_ref
-        Mr_inv = Mt_inv / s_ref
-        y_abs = (
-            _abs_product(Mr_inv @ dyn.B, context.u_spread)
-            + ds * np.abs(Mr_inv @ (cbar + Mbar @ a_ref))
-            + np.abs(Mr_inv[:, dofs] * v_star[dofs]) @ dd
-        )
-        X_abs = ds * np.abs(Mr_inv @ Mbar)
-        X_abs[:, dofs] += I * h * np.abs(Mr_inv[:, dofs]) * dd
-        spread_x = X_abs.sum(axis=1)
-        x_norm = float(spread_x.max(initial=0.0))
-        if x_norm < 0.5:
-            eta_abs = y_abs + spread_x * (float(y_abs.max(initial=0.0)) / (1.0 - x_norm))  # |eta_j| <= eta_abs_j
-        else:
-            # Large deviations: ||eta|| <= ||rhs|| / lambda_min(M_lo), M_lo <= M_e(theta) for every allowed theta.
-            theta_lo = np.maximum(context.theta_lower, 0.0)
-            M_lo = s_lo * Mbar + dyn.fixed_inertia
-            M_lo[self._diag] += I * h * dyn.damping(theta_lo)
-            rhs = (
-                float(self._B_norms @ context.u_spread)
-                + ds * float(np.linalg.norm(cbar + Mbar @ a_ref)) + float(np.linalg.norm(dd * v_star[dofs]))
-            )
-            eta_abs = np.full(v.size, rhs / float(np.linalg.eigvalsh(M_lo)[0]))
-            if x_norm < 1.0:
-                eta_abs = np.minimum(eta_abs, y_abs + spread_x * (float(y_abs.max(initial=0.0)) / (1.0 - x_norm)))
-        a_abs = np.abs(a_ref) + eta_abs
-        delta = h * (np.abs(v) + h * a_abs)
+    def targets(self, psi: NDArray[np.float64], h: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The target of every row for ``psi`` and ``h`` now (module docstring, section 1)."""
+        dt = self.dynamics.dt
+        out = np.empty(psi.size)
+        if self._gamma_python:
+            for p in self._plans:
+                t = discrete_target(psi[p.rows], np.asarray(p.gamma(psi[p.rows]), dtype=float), dt)
+                with np.errstate(invalid="ignore"):
+                    out[p.rows] = np.minimum(t, -h[p.rows] / dt)
+            return out
+        K.discrete_targets(psi, h, self._gamma_kind, self._gamma_gain, dt, True, out)
+        return out
 
-        n_rows = self.n_rows
-        n = np.empty((n_rows, v.size))
-        b = np.empty(n_rows)
-        h_all = np.empty(n_rows)
-        psi_all = np.empty(n_rows)
-        target_all = np.empty(n_rows)
-        curvature = np.zeros(n_rows)
+
+class EulerLagrangeStepRows(StepRows):
+    """The rows of one step of an :class:`EulerLagrangeRowBuilder`, as functions of the input."""
+
+    def __init__(self, builder: EulerLagrangeRowBuilder, context: BoundContext) -> None:
+        dyn = builder.dynamics
+        self.builder = builder
+        self.context = context
+        self.known = context.known
+        dt = dyn.dt
+        model, scratch = dyn.model, builder.scratch
+        self.q = dyn.configuration.copy()
+        self.v = dyn.velocity.copy()
+        self.dofs = dyn.uncertain_dofs
+        n = builder.n_rows
+        h = np.empty(n)
+        h_prev = np.empty(n)
         points = []
-        # Kinematics of every set at v, then the Jacobian derivatives along a_ref (MuJoCo's
-        # Jdot is linear in the velocity it is computed for: one extra velocity pass).
-        kinematics: list[list[Any]] = []  # [y, J, Jdot, Jdot a_ref or None] per barrier set
-        for plan in self._plans:
-            y, J, Jdot = plan.barrier_set.coordinates.evaluate(model, data)  # type: ignore[union-attr]
-            kinematics.append([y.copy(), J.copy(), Jdot.copy(), None])
-        if self._chains:
-            qvel = data.qvel
-            qvel[:] = a_ref
-            mujoco.mj_comVel(model, data)
-            for plan, kin in zip(self._plans, kinematics):
-                if not plan.barrier_set.coordinates.affine:  # type: ignore[union-attr]
-                    kin[3] = plan.barrier_set.coordinates.evaluate(model, data)[2].copy()  # type: ignore[union-attr]
-            qvel[:] = v
-            mujoco.mj_comVel(model, data)
-        for plan, (y, J, Jdot, Jdot_a) in zip(self._plans, kinematics):
-            bset = plan.barrier_set
-            coords = bset.coordinates
+        self._Js: list[NDArray[np.float64]] = []
+        for plan in builder._plans:
+            y, J, _ = dyn.kinematics(plan.coordinates)
             points.append(y)
-            Hv = plan.h
-            for i, barrier, g_row, H_row in plan.curved:
-                Hv[i] = barrier.evaluate_into(y, g_row, H_row)
-            if plan.linear_rows is not None:
-                Hv[plan.linear_rows] = plan.N @ y + plan.n0
-            Gy, Hy = plan.Gy, plan.Hy
-            Hm = Hv + bset.margin if bset.margin else Hv
-            lam = bset.lift_gain
-            Jv, Jdv, Ja = J @ v, Jdot @ v, J @ a_ref
-            g = Gy @ J
-            psi = g @ v + lam * Hm
-            # Q x = J^T d2h J x + Jdot(x)^T dh: along v, and along a_ref (exact parts of kappa(0)).
-            Qv = (Hy @ Jv) @ J + Gy @ Jdot
-            Qa = (Hy @ Ja) @ J + (Gy @ Jdot_a if Jdot_a is not None else 0.0)
-            kappa = (Hy @ Jv) @ Jv + Gy @ Jdv
-            # kappa(0) = v'Qv + 2h (Qv)'a + h^2 a'Qa with a = a_ref + eta:
-            #          = [v'Qv - h^2 a_ref'Q a_ref] + 2h (Qv + h Q a_ref)'a + h^2 eta'Q eta.
-            kappa = kappa - h * h * (Qa @ a_ref)
-            Qv = Qv + h * Qa
-            d1, d2, d3 = coords.kinematic_bounds(model, data, delta)  # type: ignore[union-attr]
-            e1, e2, _ = coords.kinematic_bounds(model, data, eta_abs, over_step=False)  # type: ignore[union-attr]
-            d = len(bset)
-            G = np.zeros((d, 3))  # G1, G2, G3 over the reachable ball
-            G0 = np.zeros((d, 2))  # G1, G2 at y
-            if plan.linear_rows is not None:
-                G[plan.linear_rows, 0] = plan.linear_g1
-                G0[plan.linear_rows, 0] = plan.linear_g1
-            for i, barrier, _, _ in plan.curved:
-                G[i] = barrier.derivative_bounds(y, d1)
-                G0[i] = barrier.derivative_bounds(y, 0.0)[:2]
-            F3 = _mul(G[:, 2], d1**3) + 3.0 * _mul(G[:, 1], d1 * d2) + _mul(G[:, 0], d3)
-            E2 = h * h * (_mul(G0[:, 1], e1 * e1) + _mul(G0[:, 0], e2))
-            kappa_lo = kappa - 2.0 * h * (np.abs(Qv) @ a_abs) - E2 - F3 / (h * h)
-            target = discrete_target(psi, bset.gamma(psi), h)
-            with np.errstate(invalid="ignore"):
-                target = np.minimum(target, -Hm / h + 0.5 * h * np.minimum(kappa_lo, 0.0))
-            w1 = 1.0 + lam * h
-            w2 = h * (1.0 + 0.5 * lam * h)
-            extra = w2 * E2 + (0.5 + lam * h / 6.0) * F3 / h
-            rows = plan.rows
-            n[rows] = g + (2.0 * w2 / w1) * Qv
-            b[rows] = (target - w1 * (g @ v) - lam * Hm - w2 * kappa - extra) / (h * w1)
-            curvature[rows] = extra / (h * w1)
-            h_all[rows] = Hv
-            psi_all[rows] = psi
-            target_all[rows] = target
-        # Section 4: from n^T a <= b to a row in (u, theta).
-        W = n @ Mt_inv  # w_i = Mt^{-1} n_i (Mt symmetric)
-        NW = W @ N_ref  # (N_ref w_i)^T, N_ref symmetric
-        c_N = NW @ a_ref
-        p = 1 + dofs.size
-        phi = np.empty((n_rows, p))
-        phi[:, 0] = -(W @ cbar) - b + c_N / s_ref
-        phi[:, 1:] = -W[:, dofs] * v_star[dofs]
-        # |w^T Delta eta| <= |Delta w|^T |eta|, |Delta w| <= (ds / s_ref) |N_ref w| + I h dd |w_dofs|.
-        delta_w = (ds / s_ref) * np.abs(NW)
-        delta_w[:, dofs] += I * h * np.abs(W[:, dofs]) * dd
-        remainder_inertia = _mul(delta_w, eta_abs).sum(axis=1)
-        c = W @ f - c_N + I * h * (W[:, dofs] @ (d_ref[dofs] * a_ref[dofs])) + remainder_inertia
-        y_all = points[0] if len(points) == 1 else np.concatenate(points)
-        return ConstraintRows(
-            a=W @ dyn.B, phi=phi, c=c, h=h_all, psi=psi_all, y=y_all, target=target_all,
-            remainder=remainder_inertia + s_ref * curvature,
+            self._Js.append(J)
+            plan.table.values(y, h[plan.rows])
+            if not plan.chain:  # affine: y(q - dt v) = y - dt J v exactly
+                plan.table.values(y - dt * (J @ self.v), h_prev[plan.rows])
+        if builder._chains:
+            scratch.qpos[:] = self.q - dt * self.v  # the previous configuration of the Euler step
+            mujoco.mj_kinematics(model, scratch)
+            for plan in builder._plans:
+                if plan.chain:
+                    plan.table.values(plan.coordinates.position(model, scratch), h_prev[plan.rows])
+        self.h = h
+        self.psi = (h - h_prev) / dt + builder._lift * h
+        self.target = builder.targets(self.psi, h)
+        self._ys = [y.copy() for y in points]
+        self.y = np.concatenate(self._ys)
+        self._prep = K.el_prepare(
+            dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.B, dyn.fixed_inertia, self.dofs, dyn.implicit, dt,
+            context.theta_ref, context.deviation, context.theta_lower,
         )
+        self._h1 = np.empty(n)
+        self._grad1 = np.empty((n, model.nv))
+        self._curvature = np.zeros(n)
 
-
-def _abs_product(K: NDArray[np.float64], spread: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``|K| spread`` (the largest ``|K x|_j`` over ``|x| <= spread``), with ``0 * inf = 0`` (an input that reaches no dof does not count)."""
-    used = spread > 0.0
-    return np.abs(K[:, used]) @ spread[used]
-
-
-def _mul(bound: NDArray[np.float64], size: NDArray[np.float64] | float) -> NDArray[np.float64]:
-    """``bound * size`` element-wise, with ``0 * inf = 0`` either way (a derivative that vanishes, or a
-    displacement that does, bounds nothing: the remainder is 0)."""
-    out = bound * size if np.isfinite(bound).all() and np.all(np.isfinite(size)) else None
-    if out is None:
-        with np.errstate(invalid="ignore"):
-            out = np.where((bound == 0.0) | (np.asarray(size) == 0.0), 0.0, bound * size)
-    return out
+    def at(self, u: NDArray[np.float64]) -> ConstraintRows:
+        """The rows linearised at ``u`` (module docstring, sections 2-4)."""
+        builder, dyn, ctx = self.builder, self.builder.dynamics, self.context
+        model, scratch = dyn.model, builder.scratch
+        dt = dyn.dt
+        Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
+        u = np.ascontiguousarray(u, dtype=float)
+        a0, q1, X, eta_M, eps_M, delta = K.el_step(
+            u, K_u, a_b, self.q, self.v, dt, dyn.Mbar, dyn.cbar, Mr_inv, self.dofs, dyn.implicit, ctx.deviation, mu, dual_e,
+            float(ctx.theta_ref[0]),
+        )
+        h1, grad1, curvature = self._h1, self._grad1, self._curvature
+        if builder._chains:
+            scratch.qpos[:] = q1
+            mujoco.mj_kinematics(model, scratch)
+            mujoco.mj_comPos(model, scratch)
+        for plan, y0, J0 in zip(builder._plans, self._ys, self._Js):
+            rows = plan.rows
+            if plan.chain:
+                y1, J1 = plan.coordinates.position_jacobian(model, scratch)
+            else:  # affine: exact
+                y1, J1 = y0 + J0 @ (q1 - self.q), J0
+            plan.table.linearisation(y1, J1, h1[rows], grad1[rows])
+            if not self.known:
+                if plan.chain:
+                    if plan.reach is not None:
+                        d1, d2 = K.chain_bounds(float(plan.reach), plan.hinge_mask, plan.slide_mask, delta)
+                    else:
+                        d1, d2, _ = plan.coordinates.kinematic_bounds(model, scratch, delta)
+                else:
+                    d1, d2 = K.affine_bound(np.ascontiguousarray(J1), delta), 0.0
+                plan.table.curvature(y1, d1, d2, curvature[rows])
+        a, phi, c, remainder, psi_next, phi_u = K.el_assemble(
+            u, a0, self.h, self.target, h1, grad1, curvature, builder._lift,
+            dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.fixed_inertia, N_ref, Mr_inv, self.dofs, dyn.implicit, dt,
+            ctx.theta_ref, ctx.deviation, X, eta_M, eps_M, dual_e,
+        )
+        return ConstraintRows(
+            a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
+            phi_u=phi_u, u_lin=u,
+        )

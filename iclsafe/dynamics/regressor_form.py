@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
 from .dynamics import Dynamics
+from .regressor_rows import RegressorRowBuilder
 from .rows import RowBuilder
 
 Regressor = Callable[[NDArray[np.float64], float], NDArray[np.float64]]
@@ -127,8 +128,6 @@ class RegressorDynamics(Dynamics):
 
     def bind(self, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> RowBuilder:
         """Check the barrier sets against this model and return their row builder (once, before a run)."""
-        from .regressor_rows import RegressorRowBuilder
-
         return RegressorRowBuilder(self, barrier_sets, compiled=compiled)
 
     @property

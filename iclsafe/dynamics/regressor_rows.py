@@ -1,44 +1,44 @@
-r"""Barrier rows for the paper form, sound for its explicit Euler step (relative degree 1).
+r"""Barrier rows for the paper form, exact for its explicit Euler step at the input they are built for.
 
-The plant steps ``x' = x + h xdot`` with ``xdot = Y(x, t) theta + g(x) u`` constant over the step,
-so ``x`` moves on the segment ``x(tau) = x + tau h xdot``. For one barrier ``B`` (plus a user
-margin, default 0), Taylor with integral remainder gives exactly
+The plant steps ``x' = x + dt (Y(x, t) theta + g(x) u)`` (relative degree 1). For one barrier
+``B(x) = h(x) + margin``:
 
-.. math::  B' = B + h\,\nabla B^T\dot x + h^2 \int_0^1 (1-\tau)\,\dot x^T \nabla^2 B(x(\tau))\,\dot x\,d\tau .
+**Invariance.** Enforce ``B(x') <= T := min(B - dt gamma(B), 0)`` (the cap keeps ``B <= 0`` by
+induction whatever ``dt gamma`` is; for ``B > 0`` after an infeasible step, only the decay is
+asked). In the continuous limit this is eq. 12, ``dB^T xdot <= -gamma(B)``.
 
-**Invariance.** Enforce ``B' <= T := min(B - h gamma(B), 0)`` (the cap keeps ``B <= 0`` by induction
-whatever ``h gamma`` is; for ``B > 0`` after an infeasible step, only the decay is asked).
-In the continuous limit this is eq. 12, ``dB^T xdot <= -gamma(B)``.
+**The row at an input** ``u_0``. With ``x_0' = x + dt (Y theta_ref + g u_0)`` (the step at the
+reference parameters of the :class:`~iclsafe.dynamics.BoundContext`) and ``b = dB/dx (x_0')``, the
+true next state is ``x_0' + dt Y (theta - theta_ref)``, so, exactly at ``u = u_0``,
 
-**Curvature.** With the reference ``xdot_ref = Y theta_ref + g u_ref`` and ``eta = xdot - xdot_ref``,
-``xdot^T Hs xdot = 2 (Hs xdot_ref)^T xdot - xdot_ref^T Hs xdot_ref + eta^T Hs eta + xdot^T (Hs(tau) - Hs) xdot``
-(``Hs`` the Hessian at ``x``). The first two terms are linear in ``(theta, u)`` and enter the row;
-``|eta^T Hs eta| <= G2 eta_max^2`` and ``|xdot^T (Hs(tau) - Hs) xdot| <= G3 tau h X^3`` with
-``||eta|| <= eta_max`` (from the :class:`~iclsafe.dynamics.BoundContext`: the parameter deviation
-and the input set) and ``||xdot|| <= X = ||xdot_ref|| + eta_max``. Divided by ``h``:
+.. math::  B(x') = B(x_0') + dt\,b^T Y(\theta - \theta_{ref}) + R_2,\qquad
+           |R_2| \le \tfrac12 G_2\,dt^2 E^2,
 
-.. math::
-    (\nabla B + h \nabla^2 B\,\dot x_{ref})^T (Y\theta + g u) + \frac{B - T}{h}
-    - \frac h2 \dot x_{ref}^T\nabla^2 B\,\dot x_{ref} + \frac h2 G_2\eta_{max}^2 + \frac{h^2}{6} G_3 X^3 \le 0,
-
-a row ``a^T u + phi^T theta + c <= 0`` that keeps ``B' <= T`` for every allowed ``theta`` and ``u``.
-Half-planes (zero Hessian) give the exact discrete row.
+``E >= ||Y (theta - theta_ref)||`` over the allowed parameters (``min(sum_j ||Y_j|| delta_j, ||Y||_F delta)``)
+and ``G_2`` the barrier's Hessian bound over the ball of radius ``dt E`` around ``x_0'``. Divided by
+``dt``, ``B(x') <= T`` is the row ``a^T u + phi^T theta + c <= 0`` with ``a = g^T b``, ``phi = Y^T b``
+(eq. 16's ``dB^T g`` and ``Y^T dB``, taken at ``x_0'``) and
+``c = (B(x_0') - T + G_2 dt^2 E^2 / 2)/dt - a^T u_0 - phi^T theta_ref``: exact at ``u_0`` for known
+parameters, the first-order model in ``u`` elsewhere (the filter checks its answer by building the
+rows there). The assembly is :func:`iclsafe.dynamics._rows_kernels.regressor_assemble`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-
 from numpy.typing import NDArray
 
 from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
 from . import _rows_kernels as K
-from .euler_lagrange_rows import discrete_target
-from .regressor_form import RegressorDynamics
-from .rows import BoundContext, ConstraintRows, RowBuilder
+from .euler_lagrange_rows import _CLASS_K, BarrierTable, discrete_target
+from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
+
+if TYPE_CHECKING:
+    from .regressor_form import RegressorDynamics
 
 
 class RegressorRowBuilder(RowBuilder):
@@ -49,7 +49,7 @@ class RegressorRowBuilder(RowBuilder):
             or the wrong dimension.
     """
 
-    def __init__(self, dynamics: RegressorDynamics, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
+    def __init__(self, dynamics: "RegressorDynamics", barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
         n_states = dynamics.structure.n_states
         for bset in barrier_sets:
             if bset.coordinates is not None:
@@ -65,109 +65,78 @@ class RegressorRowBuilder(RowBuilder):
         self.barrier_sets = tuple(barrier_sets)
         self.names = tuple(n for s in barrier_sets for n in s.names)
         self.uncertified = tuple(b.name for s in barrier_sets for b in s.barriers if not b.linear and not b.certified)
-        self._grad = np.zeros(n_states)
-        self._hess = np.zeros((n_states, n_states))
-        self._tables = self._compile_tables() if compiled else None
-
-    def _compile_tables(self) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.bool_]] | None:
-        """The kernel's tables if every barrier and class-K function is built in (exact types), else ``None``."""
-        from ._rows_compiled import _BARRIERS, _CLASS_K
-
-        if any(type(s.gamma) not in _CLASS_K or any(type(b) not in _BARRIERS for b in s.barriers) for s in self.barrier_sets):
-            return None
-        n = self.dynamics.structure.n_states
-        set_table = np.zeros((len(self.barrier_sets), 5))
-        kinds = np.zeros(self.n_rows, dtype=np.int64)
-        params = np.zeros((self.n_rows, n + 1))
-        linear = np.zeros(self.n_rows, dtype=np.bool_)
-        row = 0
-        for k, bset in enumerate(self.barrier_sets):
-            set_table[k] = (row, row + len(bset), bset.margin, _CLASS_K[type(bset.gamma)], bset.gamma.gain)  # type: ignore[attr-defined]
-            for barrier in bset.barriers:
-                kinds[row] = _BARRIERS[type(barrier)]
-                linear[row] = barrier.linear
-                if kinds[row] == K.HALF_PLANE:
-                    params[row, :n], params[row, n] = barrier.normal, barrier.offset  # type: ignore[attr-defined]
-                elif kinds[row] == K.PARABOLA:
-                    params[row, 0] = barrier.c  # type: ignore[attr-defined]
-                else:
-                    params[row, :n], params[row, n] = barrier.center, barrier.radius  # type: ignore[attr-defined]
-                row += 1
-        return set_table, kinds, params, linear
+        self._tables = [BarrierTable(s, compiled=compiled) for s in barrier_sets]
+        bounds = np.cumsum([0] + [len(s) for s in barrier_sets])
+        self._slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        n = self.n_rows
+        self._gamma_kind = np.zeros(n, dtype=np.int64)
+        self._gamma_gain = np.zeros(n)
+        self._gamma_python = any(type(s.gamma) not in _CLASS_K for s in barrier_sets)
+        for s, rows in zip(barrier_sets, self._slices):
+            if type(s.gamma) in _CLASS_K:
+                self._gamma_kind[rows] = _CLASS_K[type(s.gamma)]
+                self._gamma_gain[rows] = s.gamma.gain  # type: ignore[attr-defined]
 
     @property
     def compiled(self) -> bool:
-        """The rows go through the compiled kernel (every barrier and class-K function built in)."""
-        return self._tables is not None
+        """Every barrier is evaluated by the compiled formulas (the row assembly always is)."""
+        return all(t.compiled for t in self._tables)
 
-    def rows(self, context: BoundContext) -> ConstraintRows:
-        """The rows for ``context``: compiled for built-in barriers, else :meth:`rows_reference`."""
-        if self._tables is None:
-            return self.rows_reference(context)
-        dyn = self.dynamics
-        g = dyn.input_matrix
-        spread = context.u_spread
-        used = (g * g).sum(axis=0) > 0.0
-        if not np.all(np.isfinite(spread[used])):
-            raise ConfigurationError(
-                f"the rows need a bounded set of inputs, got [{context.u_lower.tolist()}, {context.u_upper.tolist()}] "
-                "(the safety filter's trust region gives one)"
-            )
-        x = dyn.state
-        set_table, kinds, params, linear = self._tables
-        a, phi, c, value, psi, target, remainder = K.regressor_rows(
-            x, dyn.regressor, g, context.theta_ref, context.u_ref, context.deviation, float(context.deviation_norm),
-            spread, dyn.dt, set_table, kinds, params, linear,
+    def prepare(self, context: BoundContext) -> "RegressorStepRows":
+        return RegressorStepRows(self, context)
+
+    def targets(self, psi: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``min(B - dt gamma(B), 0)`` (no cap where ``B > 0``) per row."""
+        dt = self.dynamics.dt
+        out = np.empty(psi.size)
+        if self._gamma_python:
+            for s, rows in zip(self.barrier_sets, self._slices):
+                out[rows] = discrete_target(psi[rows], np.asarray(s.gamma(psi[rows]), dtype=float), dt)
+            return out
+        K.discrete_targets(psi, psi, self._gamma_kind, self._gamma_gain, dt, False, out)
+        return out
+
+
+class RegressorStepRows(StepRows):
+    """The rows of one step of a :class:`RegressorRowBuilder`, as functions of the input."""
+
+    def __init__(self, builder: RegressorRowBuilder, context: BoundContext) -> None:
+        dyn = builder.dynamics
+        self.builder = builder
+        self.context = context
+        self.x = dyn.state.copy()
+        self.Y = np.ascontiguousarray(dyn.regressor, dtype=float)
+        self.g = np.ascontiguousarray(dyn.input_matrix, dtype=float)
+        n = builder.n_rows
+        h = np.empty(n)
+        for table, rows in zip(builder._tables, builder._slices):
+            table.values(self.x, h[rows])
+        self.h = h
+        self.psi = h
+        self.target = builder.targets(h)
+        # E >= ||Y (theta - theta_ref)|| for every allowed theta
+        self.spread = 0.0
+        if not context.known:
+            by_coordinate = float(np.linalg.norm(self.Y, axis=0) @ context.deviation)
+            by_norm = float(np.linalg.norm(self.Y)) * context.deviation_norm if np.isfinite(context.deviation_norm) else np.inf
+            self.spread = min(by_coordinate, by_norm)
+        self._h1 = np.empty(n)
+        self._grad1 = np.empty((n, self.x.size))
+        self._curvature = np.zeros(n)
+        self._eye = np.eye(self.x.size)
+
+    def at(self, u: NDArray[np.float64]) -> ConstraintRows:
+        dt = self.builder.dynamics.dt
+        ctx = self.context
+        u = np.ascontiguousarray(u, dtype=float)
+        x1 = self.x + dt * (self.Y @ ctx.theta_ref + self.g @ u)
+        h1, grad1, curvature = self._h1, self._grad1, self._curvature
+        for table, rows in zip(self.builder._tables, self.builder._slices):
+            table.linearisation(x1, self._eye, h1[rows], grad1[rows])
+            if self.spread > 0.0:
+                table.curvature(x1, dt * self.spread, 0.0, curvature[rows])
+        a, phi, c, psi_next = K.regressor_assemble(u, self.h, self.target, h1, grad1, curvature, self.Y, self.g, ctx.theta_ref, dt)
+        remainder = curvature / dt
+        return ConstraintRows(
+            a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.x, target=self.target, remainder=remainder, psi_next=psi_next, u_lin=u,
         )
-        return ConstraintRows(a=a, phi=phi, c=c, h=value, psi=psi, y=x.copy(), target=target, remainder=remainder)
-
-    def rows_reference(self, context: BoundContext) -> ConstraintRows:
-        """The rows in plain NumPy: the reference the kernel is tested against, and the path for
-        barriers or class-K functions of your own."""
-        dyn = self.dynamics
-        h = dyn.dt
-        x, Y, g = dyn.state, dyn.regressor, dyn.input_matrix
-        spread = context.u_spread
-        g_norms = np.linalg.norm(g, axis=0)
-        used = g_norms > 0.0
-        if not np.all(np.isfinite(spread[used])):
-            raise ConfigurationError(
-                f"the rows need a bounded set of inputs, got [{context.u_lower.tolist()}, {context.u_upper.tolist()}] "
-                "(the safety filter's trust region gives one)"
-            )
-        xdot_ref = Y @ context.theta_ref + g @ context.u_ref
-        by_coordinate = float(np.linalg.norm(Y, axis=0) @ context.deviation)
-        by_norm = float(np.linalg.norm(Y)) * context.deviation_norm if np.isfinite(context.deviation_norm) else np.inf
-        eta_max = min(by_coordinate, by_norm) + float(g_norms[used] @ spread[used])
-        speed = float(np.linalg.norm(xdot_ref)) + eta_max
-        n_rows = self.n_rows
-        ntil = np.empty((n_rows, x.size))
-        c = np.empty(n_rows)
-        value = np.empty(n_rows)
-        psi = np.empty(n_rows)
-        target_all = np.empty(n_rows)
-        remainder = np.zeros(n_rows)
-        grad, hess = self._grad, self._hess
-        i = 0
-        for bset in self.barrier_sets:
-            start = i
-            for barrier in bset.barriers:
-                value[i] = barrier.evaluate_into(x, grad, hess)
-                ntil[i] = grad
-                if not barrier.linear:
-                    _, g2, _ = barrier.derivative_bounds(x, 0.0)
-                    _, _, g3 = barrier.derivative_bounds(x, h * speed)
-                    Hx = hess @ xdot_ref
-                    ntil[i] += h * Hx
-                    remainder[i] = 0.5 * h * g2 * eta_max**2 + (h * h / 6.0) * g3 * speed**3
-                    c[i] = -0.5 * h * float(xdot_ref @ Hx)
-                else:
-                    c[i] = 0.0
-                i += 1
-            rows = slice(start, i)
-            Bm = value[rows] + bset.margin
-            psi[rows] = Bm
-            target = discrete_target(Bm, bset.gamma(Bm), h)
-            target_all[rows] = target
-            c[rows] += (Bm - target) / h + remainder[rows]
-        return ConstraintRows(a=ntil @ g, phi=ntil @ Y, c=c, h=value, psi=psi, y=x.copy(), target=target_all, remainder=remainder)

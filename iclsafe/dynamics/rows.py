@@ -11,30 +11,42 @@ from numpy.typing import NDArray
 
 
 class ConstraintRows(NamedTuple):
-    r"""The barrier rows at one state, one row per barrier:
+    r"""The barrier rows of one step, linearised at one input ``u_0``, one row per barrier:
 
     .. math::  a_i^T u + \phi_i^T \theta + c_i \le 0, \qquad i = 1..d.
 
     ``theta`` is unknown; the safety filter replaces :math:`\phi_i^T\theta` by an upper
-    bound ``theta_con_i`` (eq. 17) that holds for every ``theta`` it cannot exclude. A row
-    that holds for the true ``theta`` and the applied ``u`` keeps barrier ``i`` safe over the
-    next physics step of the plant as it is simulated (see the row builders).
+    bound ``theta_con_i`` (eq. 17) that holds for every ``theta`` it cannot exclude.
+
+    **Exact at the input they were built for.** At ``u = u_0`` the row, with that bound, is an
+    upper bound on what the plant's next step does to barrier ``i``: if it holds there,
+    ``psi_i`` after the step is at most ``target_i`` and ``h_i`` stays nonpositive, for every
+    ``theta`` the bound covers (see the row builders). Away from ``u_0`` the row is the first-order
+    model of that bound in ``u`` (the filter uses it to find an input, then builds the rows at
+    that input to check it).
 
     Attributes:
         a: Input coefficients, shape ``(d, m)``.
         phi: Coefficients of the unknown parameters, shape ``(d, p)``.
         c: Known part, shape ``(d,)``, including :attr:`remainder`.
-        h: Position-level barrier values ``h_i`` (the paper's ``B_i``), shape ``(d,)``.
-        psi: The function each row keeps nonpositive: ``psi_i = hdot_i + lambda h_i``
-            for relative degree 2, ``h_i`` itself for relative degree 1. Shape ``(d,)``.
-        y: The coordinates of every barrier set at this state, concatenated in
-            order (for recording the point the barriers see), shape ``(sum k_s,)``.
-        target: The most ``psi_i`` may be after the step (``T_i`` of the row builders): every
-            row that holds keeps ``psi_i <= target_i`` and ``h_i <= 0`` after the step. Shape ``(d,)``.
-        remainder: The part of ``c`` that bounds what the row's linear model leaves out
-            over one step (curvature along the step, the inertia that does not scale with
-            the mass), shape ``(d,)``, ``>= 0``. Zero for barriers linear in ``q`` when the
-            parameters are known.
+        h: Position-level barrier values ``h_i`` now (the paper's ``B_i``), shape ``(d,)``.
+        psi: The function each row keeps nonpositive, now: the discrete lifting
+            ``psi_i = (h_i - h_i^-)/dt + lambda h_i`` for relative degree 2 (``h_i^-`` the
+            value one step back), ``h_i`` itself for relative degree 1. Shape ``(d,)``.
+        y: The coordinates of every barrier set now, concatenated in order (for recording
+            the point the barriers see), shape ``(sum k_s,)``.
+        target: The most ``psi_i`` may be after the step: every row that holds keeps
+            ``psi_i <= target_i`` and ``h_i <= 0`` after the step. Shape ``(d,)``.
+        remainder: The part of ``c`` that bounds what the row's linear dependence on ``theta``
+            leaves out (second order in ``theta - theta_ref``), shape ``(d,)``, ``>= 0``; zero
+            when the parameters are known.
+        psi_next: ``psi_i`` after the step under ``u_0`` and the reference parameters
+            ``theta_ref`` (the model's prediction; the true value for known parameters), shape ``(d,)``;
+            ``None`` for rows made by hand.
+        phi_u: ``d phi_i / d u`` at the input the rows were built for, shape ``(d, p, m)``: how the
+            uncertain term's coefficients move with the input (the filter's first-order model of the
+            bound ``theta_con_i(phi_i(u))`` uses it); ``None``: they do not move.
+        u_lin: The input the rows were built for, shape ``(m,)`` (``None`` for rows made by hand).
     """
 
     a: NDArray[np.float64]
@@ -45,15 +57,18 @@ class ConstraintRows(NamedTuple):
     y: NDArray[np.float64]
     target: NDArray[np.float64]
     remainder: NDArray[np.float64]
+    psi_next: NDArray[np.float64] | None = None
+    phi_u: NDArray[np.float64] | None = None
+    u_lin: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)
 class BoundContext:
-    """What the rows of one step may assume about the unknown parameters and the input.
+    """What the rows of one step may assume about the unknown parameters.
 
     The safety filter makes it from its mode (robust, icl, oracle), the estimate and the
-    certificate; the row builder linearises at :attr:`theta_ref` and bounds its
-    remainders over every ``theta`` and ``u`` allowed here.
+    certificate; the rows are linearised in ``theta`` at :attr:`theta_ref` and bound what that
+    leaves out over every ``theta`` allowed here.
 
     Attributes:
         theta_ref: Where the rows are linearised, inside ``Theta``, shape ``(p,)``
@@ -64,43 +79,56 @@ class BoundContext:
         deviation_norm: ``||theta - theta_ref|| <= deviation_norm`` for the same ``theta``.
         theta_lower: A lower bound on each parameter over the same set, shape ``(p,)``
             (the mass must stay positive).
-        u_lower, u_upper: The inputs the rows must hold for, shape ``(m,)``: the actuator
-            limits intersected with the filter's trust region.
-        u_ref: A reference input inside ``[u_lower, u_upper]`` (the trust region's centre).
     """
 
     theta_ref: NDArray[np.float64]
     deviation: NDArray[np.float64]
     deviation_norm: float
     theta_lower: NDArray[np.float64]
-    u_lower: NDArray[np.float64]
-    u_upper: NDArray[np.float64]
-    u_ref: NDArray[np.float64]
 
     @property
-    def u_spread(self) -> NDArray[np.float64]:
-        """``max |u_i - u_ref_i|`` over ``[u_lower, u_upper]``, shape ``(m,)`` (``inf`` if unbounded)."""
-        return np.maximum(self.u_upper - self.u_ref, self.u_ref - self.u_lower)
+    def known(self) -> bool:
+        """The set is one point: the parameters are known (``oracle``)."""
+        return not bool(np.any(self.deviation > 0.0))
+
+
+class StepRows(ABC):
+    """The rows of one step as a function of the input (made by :meth:`RowBuilder.prepare`).
+
+    Attributes:
+        h, psi, target: As in :class:`ConstraintRows` (they do not depend on the input).
+    """
+
+    h: NDArray[np.float64]
+    psi: NDArray[np.float64]
+    target: NDArray[np.float64]
+
+    @abstractmethod
+    def at(self, u: NDArray[np.float64]) -> ConstraintRows:
+        """The rows linearised at the input ``u`` (shape ``(m,)``), exact there."""
 
 
 class RowBuilder(ABC):
     """Builds the constraint rows of a fixed list of barrier sets, at the last ``Dynamics.update``.
 
-    Made by :meth:`iclsafe.dynamics.Dynamics.bind`; the closed loop holds it and the safety
-    filter calls :meth:`rows` (again, with a wider input set, when its trust region was too small).
+    Made by :meth:`iclsafe.dynamics.Dynamics.bind`; the closed loop holds it. Each step the
+    safety filter calls :meth:`prepare` once, then :meth:`StepRows.at` for every input it
+    tries (the input it applies among them).
 
     Attributes:
         names: Name of each row's barrier, in order.
-        uncertified: Names of curved barriers whose derivative bounds are estimates only.
     """
 
     names: tuple[str, ...]
-    uncertified: tuple[str, ...] = ()
 
     @property
     def n_rows(self) -> int:
         return len(self.names)
 
     @abstractmethod
-    def rows(self, context: BoundContext) -> ConstraintRows:
-        """The rows at the current state, sound for every ``theta`` and ``u`` that ``context`` allows."""
+    def prepare(self, context: BoundContext) -> StepRows:
+        """The rows of the current state for every ``theta`` that ``context`` allows, as functions of the input."""
+
+    def rows(self, context: BoundContext, u: NDArray[np.float64]) -> ConstraintRows:
+        """``prepare(context).at(u)``: the rows at the current state, linearised at ``u``."""
+        return self.prepare(context).at(np.asarray(u, dtype=float))

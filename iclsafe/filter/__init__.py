@@ -1,4 +1,4 @@
-"""The safety filter: the QP of eq. 20, its bounds (eq. 13, 17), solvers, trust region and infeasibility handling."""
+"""The safety filter: the QP of eq. 20, its bounds (eq. 13, 17), solvers, the check of each answer, and infeasibility handling."""
 
 from .backends import PersistentPiqp, QPBackend, QpsolversBackend, available_backends, make_backend, register_backend
 from .problem import FilterResult, SafetyProblem

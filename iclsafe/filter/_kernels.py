@@ -186,28 +186,6 @@ def assemble(a, c, theta_con, u_nom, lb, ub):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def region(lo, hi, center, rho):  # type: ignore[no-untyped-def]
-    """The trust region's input box ``[max(lo, center - rho), min(hi, center + rho)]``."""
-    m = lo.size
-    lb = np.empty(m)
-    ub = np.empty(m)
-    for j in range(m):
-        lb[j] = max(lo[j], center[j] - rho[j])
-        ub[j] = min(hi[j], center[j] + rho[j])
-    return lb, ub
-
-
-@njit(cache=True)
-def binding(u, lb, ub, lo, hi, center, rho):  # type: ignore[no-untyped-def]
-    """Per input: ``u`` sits on a trust-region face that is inside the actuator box (tolerance ``1e-9 (1 + |center| + rho)``)."""
-    out = np.zeros(u.size, dtype=np.bool_)
-    for j in range(u.size):
-        tol = 1e-9 * (1.0 + abs(center[j]) + rho[j])
-        out[j] = (u[j] >= ub[j] - tol and ub[j] < hi[j]) or (u[j] <= lb[j] + tol and lb[j] > lo[j])
-    return out
-
-
-@njit(cache=True)
 def applied(x, lb, ub, u_nom, u_lower, u_upper, active_tolerance):  # type: ignore[no-untyped-def]
     """``(u, active)``: ``x`` clipped to ``[lb, ub]``, and whether it differs from the actuator-clipped nominal by more than
     ``active_tolerance (1 + max |u_nom|)``."""

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,8 +23,7 @@ class SafetyProblem:
     solver then sees rows of unit gradient whatever the model's units, and ``G u - h`` is the
     distance of ``u`` beyond each row. A row with no input coefficient (``||a_i|| = 0``) is kept
     as ``0 u <= max(h_i, 0)``; if its ``h_i < 0`` it is violated whatever ``u`` (:attr:`unreachable`).
-    ``lb, ub``: the actuator limits, intersected with the filter's trust region when the rows
-    were built for one.
+    ``lb, ub``: the actuator limits.
 
     Attributes:
         P: Shape ``(m, m)``.
@@ -40,6 +39,10 @@ class SafetyProblem:
         names: The rows' barrier names (for messages; may be empty).
         nominal_ok: Whether the box-clipped nominal input satisfies every row (the skip test),
             when the builder already knows it; ``None``: :meth:`SafetyFilter.solve` checks.
+        a, c: The rows' first-order model in ``u`` that ``G`` and ``h`` scale, shape ``(d, m)`` and
+            ``(d,)``: the rows' own ``a`` and ``c`` plus, where ``phi`` moves with ``u``
+            (:attr:`~iclsafe.dynamics.ConstraintRows.phi_u`), the bound's slope along it; ``None``:
+            the rows' own.
     """
 
     P: NDArray[np.float64]
@@ -55,6 +58,20 @@ class SafetyProblem:
     rows: ConstraintRows
     names: tuple[str, ...] = ()
     nominal_ok: bool | None = None
+    a: NDArray[np.float64] | None = None
+    c: NDArray[np.float64] | None = None
+
+    def excess(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``a_i^T u + theta_con_i + c_i`` per row, in the rows' own units: how far ``u`` is beyond each
+        row (negative inside), shape ``(d,)``. Exact at the input the rows were built for (see
+        :class:`~iclsafe.dynamics.ConstraintRows`), their first-order model elsewhere."""
+        a = self.rows.a if self.a is None else self.a
+        c = self.rows.c if self.c is None else self.c
+        return a @ u + self.theta_con + c
+
+    def tightened(self, backoff: NDArray[np.float64]) -> "SafetyProblem":
+        """The same problem with every reachable scaled row asking ``backoff_i`` more (``G_i u <= h_i - backoff_i``)."""
+        return replace(self, h=self.h - np.where(self.unreachable, 0.0, backoff), nominal_ok=None)
 
     def row_violation(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         """How far ``u`` is beyond each row, in the rows' own units: ``max(a_i^T u + theta_con_i + c_i, 0)``, shape ``(d,)``."""
@@ -79,13 +96,15 @@ class FilterResult:
         slack: How far the applied ``u`` is beyond each row, in the row's units, shape ``(d,)``
             (zeros when feasible).
         status: ``"nominal"`` (the clipped nominal satisfies every row, no solver call),
-            ``"solved"``, ``"relaxed"`` (slack-relaxed QP) or ``"fallback"`` (the solver failed
-            on the relaxed QP too: least-violation input, computed without it).
+            ``"solved"``, ``"relaxed"`` (slack-relaxed QP), ``"fallback"`` (the solver failed
+            on the relaxed QP too: least-violation input, computed without it) or ``"unverified"``
+            (every QP was solved, but no answer passed the check of the rows built at it).
         solve_time: Wall time of the filter [s].
-        rows: The rows the input was chosen for (barrier values, ``psi``, coordinates).
-        trust_radius: Half-width of the trust region per input (``inf`` without one), shape ``(m,)``.
+        rows: The rows built at the applied input (barrier values, ``psi``, coordinates).
         fault: ``None``, or why this step could not use the filter's normal path (a
             non-finite estimate, certificate or row).
+        linearisations: How many times the rows were built this step (0 for rows given directly).
+        solves: How many QPs were solved this step.
     """
 
     u: NDArray[np.float64]
@@ -96,5 +115,6 @@ class FilterResult:
     status: str
     solve_time: float
     rows: ConstraintRows
-    trust_radius: NDArray[np.float64]
     fault: str | None = None
+    linearisations: int = 0
+    solves: int = 0

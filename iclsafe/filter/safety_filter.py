@@ -1,26 +1,31 @@
-r"""The safety filter: the QP of eq. 20 with one row per barrier.
+r"""The safety filter: the QP of eq. 20 with one row per barrier, checked against the plant's own step.
 
 .. math::
     u^* = \arg\min_u \|u - u_{nom}\|^2 \quad\text{s.t.}\quad
-    a_i^T u \le -\theta_{con,i} - c_i\ \ \forall i, \qquad u \in U_k,
+    a_i^T u \le -\theta_{con,i} - c_i\ \ \forall i, \qquad u \in U,
 
-where ``theta_con_i`` bounds :math:`\phi_i^T\theta` per the filter's :class:`Mode` and ``U_k`` is
-the actuator box intersected with a **trust region** around the previous input.
+where ``theta_con_i`` bounds :math:`\phi_i^T\theta` per the filter's :class:`Mode` and ``U`` is
+the actuator box.
 
-**Trust region.** The discrete-step rows (:mod:`iclsafe.dynamics`) bound what one step can
-do over the inputs they are told about; the tighter that set, the tighter the rows. Each step
-the filter takes ``U_k = [u_prev - rho, u_prev + rho]`` within the actuator limits, with
-``rho = max(rho_floor, 2 |u_prev - u_prev2|)`` (the input moves smoothly from step to step).
-When the solution lies on a face of the trust region that is not an actuator limit, the
-region was too small there: the radii of the inputs on such a face grow by ``trust_growth``
-(the others stay: a wider spread of an input that does not bind only loosens the rows'
-curvature allowance) and the rows are rebuilt and solved again (at most ``trust_expansions``
-times; 4 more on a run's first step, which has no previous input to centre on). Every row is
-sound for every input in ``U_k``, and
-the applied input is in ``U_k``. If the step is still infeasible, the search runs once more on a
-region around the least-violating input (the growth may have stepped over the sizes that
-work). Rows given directly (not through a row builder) get no trust
-region: ``U_k`` is the actuator box.
+**Linearise, solve, check.** With a :class:`~iclsafe.dynamics.RowBuilder` the rows of a step
+are exact at the input they are built for and a first-order model elsewhere
+(:class:`~iclsafe.dynamics.ConstraintRows`). Each step the filter
+
+1. builds the rows at the box-clipped nominal input ``u_0``; if every row holds there, ``u_0``
+   is applied (no solver call: it is then the QP's solution exactly);
+2. otherwise solves the QP on those rows, builds the rows again at the answer ``u_1`` and
+   checks them there exactly; a row that misses (the barrier's curvature in ``u`` between
+   ``u_0`` and ``u_1``) is tightened for the next solve by how much its model under-predicted
+   the miss, and the QP is solved on the rows at ``u_1``, and so on, up to ``linearisations``
+   builds in all;
+3. applies the first input that every row, built at that input, accepts. If none does, the
+   step is infeasible: the input with the smallest largest (scaled) miss is applied, and the
+   step reports how far it misses each row.
+
+Every applied input is thus checked by the rows built at it, which for known parameters are
+the plant's discrete step itself: no trust region, no curvature bound in ``u``. Rows given
+directly (:class:`~iclsafe.dynamics.ConstraintRows`, not through a builder) are solved once on
+the actuator box.
 
 **Scaling.** Each row is divided by ``||a_i||`` before the solver sees it (see
 :class:`SafetyProblem`), so badly scaled models (``||a|| ~ 1e5`` or ``1e-5``) reach the solver as
@@ -31,13 +36,14 @@ crashes mid-run. It solves the relaxed QP
 
 .. math::
     \min_{u,\sigma\ge0} \tfrac12\|u - u_{nom}\|^2 + \rho_s(\tfrac12\|\sigma\|^2 + 1^T\sigma)
-    \quad\text{s.t.}\quad \hat a_i^T u - \sigma_i \le \hat b_i,\ u \in U_k,
+    \quad\text{s.t.}\quad \hat a_i^T u - \sigma_i \le \hat b_i,\ u \in U_r,
 
-(scaled rows) and applies its input. If the solver fails on that too, the **fallback** is the
-input of ``U_k`` that minimises the largest scaled violation ``max_i (a_i^T u - b_i)/||a_i||``,
-computed without the solver (:func:`least_violation_input`). Either way the step is reported
-infeasible, with how far the applied input is beyond each row. With ``on_infeasible="raise"``
-it raises :class:`~iclsafe.exceptions.NoSolutionFound` instead.
+(scaled rows) and applies its input (after it has been checked as in 3). ``U_r`` is the actuator
+box, and for an input without actuator limits additionally ``|u_j - u_{nom,j}| <= relax_radius
+(1 + ||u_nom||_inf)``: rows that cannot all hold never send an unlimited input off to infinity.
+If the solver fails on that too, the **fallback** is the input of ``U_r`` that minimises the
+largest scaled violation ``max_i (a_i^T u - b_i)/||a_i||`` (:func:`least_violation_input`).
+With ``on_infeasible="raise"`` it raises :class:`~iclsafe.exceptions.NoSolutionFound` instead.
 
 **Faults.** A non-finite estimate or certificate makes the filter use the robust bound for
 the step; non-finite rows are left out and the input is the least-violation input of the
@@ -66,6 +72,7 @@ from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robus
 ICL_BOUNDS = ("transported", "paper")
 _REACH = 1e-12  # rows with ||a_i|| below this times the largest are treated as unreachable by the input
 _FEASIBLE = 1e-7  # scaled violation a "solved" answer may have
+_BACKOFF = 2 * _FEASIBLE  # every solve asks this much more of each scaled row, so its answer passes the exact check
 
 
 class SafetyFilter:
@@ -86,12 +93,10 @@ class SafetyFilter:
         icl_bound: How ``icl`` bounds a row's uncertain term: ``"transported"`` (default; the
             transported-set bound of :mod:`iclsafe.estimator.transported`, never looser than
             eq. 17, when the estimator provides one) or ``"paper"`` (eq. 17 exactly).
-        trust_floor: Smallest trust radius, as a fraction of each input's range
-            (of ``1 + |u_nom_i|`` for an unlimited input).
-        trust_growth: Factor by which a binding trust region grows.
-        trust_expansions: How many times a step may grow it (6: a radius can reach 4^6 ~ 4000 times its floor).
-            The first step of a run (no previous input) may grow it 4 more times (``first_step_expansions``):
-            its centre, the clipped nominal input, can be far from any feasible input.
+        linearisations: How many times a step may build its rows (at the nominal input, then at
+            each answer; see the module doc), ``>= 1``.
+        relax_radius: How far an infeasible step's input may go from the nominal in an input
+            without actuator limits, in units of ``1 + ||u_nom||_inf``.
         compiled: Use the compiled kernels for the per-step bookkeeping when ``Theta`` is a
             ``Box`` or a ``Ball`` (``False``: always the NumPy reference).
     """
@@ -109,9 +114,8 @@ class SafetyFilter:
         slack_penalty: float = 1e6,
         active_tolerance: float = 1e-6,
         icl_bound: str = "transported",
-        trust_floor: float = 1e-3,
-        trust_growth: float = 4.0,
-        trust_expansions: int = 6,
+        linearisations: int = 5,
+        relax_radius: float = 10.0,
         compiled: bool = True,
     ) -> None:
         self.mode = Mode.parse(mode)
@@ -139,30 +143,23 @@ class SafetyFilter:
             raise ConfigurationError(f"on_infeasible must be 'relax' or 'raise', got {on_infeasible!r}")
         if not (np.isfinite(slack_penalty) and slack_penalty > 0):
             raise ConfigurationError(f"slack_penalty must be positive, got {slack_penalty!r}")
-        if not (np.isfinite(trust_floor) and 0 < trust_floor <= 1):
-            raise ConfigurationError(f"trust_floor must be in (0, 1], got {trust_floor!r}")
-        if not (np.isfinite(trust_growth) and trust_growth > 1):
-            raise ConfigurationError(f"trust_growth must be > 1, got {trust_growth!r}")
-        if int(trust_expansions) != trust_expansions or trust_expansions < 0:
-            raise ConfigurationError(f"trust_expansions must be a whole number >= 0, got {trust_expansions!r}")
+        if isinstance(linearisations, bool) or int(linearisations) != linearisations or linearisations < 1:
+            raise ConfigurationError(f"linearisations must be a whole number >= 1, got {linearisations!r}")
+        if not (isinstance(relax_radius, (int, float)) and np.isfinite(relax_radius) and relax_radius > 0):
+            raise ConfigurationError(f"relax_radius must be positive and finite, got {relax_radius!r}")
         self.on_infeasible = on_infeasible
         self.slack_penalty = float(slack_penalty)
         self.active_tolerance = float(active_tolerance)
-        self.trust_floor = float(trust_floor)
-        self.trust_growth = float(trust_growth)
-        self.trust_expansions = int(trust_expansions)
-        self.first_step_expansions = 4
+        self.linearisations = int(linearisations)
+        self.relax_radius = float(relax_radius)
         self._backend: QPBackend = make_backend(solver)
         self.solver = self._backend.name
         self._relaxed_backend: QPBackend | None = None
         m = self.u_lower.size
         self._P = np.eye(m)
         self._theta_shape = (parameter_set.dim,)
-        self._zeros_m = np.zeros(m)
+        self._bounded = np.isfinite(self.u_lower) & np.isfinite(self.u_upper)
         self._backend.setup(self._P)
-        self._range = self.u_upper - self.u_lower
-        # the trust region's floor when every input is bounded (else it scales with |u_nom|, per step)
-        self._floor = self.trust_floor * self._range if np.all(np.isfinite(self._range)) else None
         self._set_kernel_parameters(compiled)
         self.reset()
 
@@ -205,9 +202,8 @@ class SafetyFilter:
         return self.mode is Mode.ICL and self.icl_bound == "transported"
 
     def reset(self) -> None:
-        """Forget the trust region (the previous inputs); call before a new run."""
+        """Forget the previous input (the fallback of a step with no finite row); call before a new run."""
         self._u_prev: NDArray[np.float64] | None = None
-        self._rho: NDArray[np.float64] | None = None
         self.rows_ns = 0  # time spent building rows inside calls [ns] (the loop reports it as its own stage)
 
     # ----------------------------------------------------------------- bounds
@@ -269,13 +265,9 @@ class SafetyFilter:
         self,
         theta_hat: NDArray[np.float64],
         theta_ub: float,
-        u_lower: NDArray[np.float64] | None = None,
-        u_upper: NDArray[np.float64] | None = None,
-        u_ref: NDArray[np.float64] | None = None,
         transported: TransportedSet | None = None,
     ) -> BoundContext:
-        """What the rows may assume this step: the parameters the mode allows, the inputs ``[u_lower, u_upper]``."""
-        lo, hi, u_ref = self._input_set(u_lower, u_upper, u_ref)
+        """What the rows may assume this step: the parameters the mode allows."""
         if self._kernel is not None:
             mode, use, (basis, decay_n, anchor, theta0, allowance) = self._kernel_inputs(theta_hat, theta_ub, transported)
             kind, p1, p2 = self._kernel
@@ -285,16 +277,13 @@ class SafetyFilter:
                 mode, kind, p1, p2, self._box[0], self._box[1], hat, float(theta_ub) if mode == _K.ICL else 0.0,
                 use, basis, decay_n, anchor, theta0, allowance, truth, self._diameter,
             )
-            return BoundContext(ref, deviation, float(norm), lower, lo, hi, u_ref)
-        return self.context_reference(theta_hat, theta_ub, lo, hi, u_ref, transported)
+            return BoundContext(ref, deviation, float(norm), lower)
+        return self.context_reference(theta_hat, theta_ub, transported)
 
     def context_reference(
         self,
         theta_hat: NDArray[np.float64],
         theta_ub: float,
-        u_lower: NDArray[np.float64] | None = None,
-        u_upper: NDArray[np.float64] | None = None,
-        u_ref: NDArray[np.float64] | None = None,
         transported: TransportedSet | None = None,
     ) -> BoundContext:
         """:meth:`context` in plain NumPy (the reference the compiled path is tested against)."""
@@ -309,18 +298,7 @@ class SafetyFilter:
                 deviation = np.minimum(deviation, moved)
                 box_lower, _ = self.parameter_set.bounding_box()
                 lower = np.maximum(lower, np.maximum(box_lower, ref - deviation))
-        lo, hi, u_ref = self._input_set(u_lower, u_upper, u_ref)
-        return BoundContext(ref, deviation, deviation_norm, lower, lo, hi, u_ref)
-
-    def _input_set(
-        self, u_lower: NDArray[np.float64] | None, u_upper: NDArray[np.float64] | None, u_ref: NDArray[np.float64] | None
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """``[u_lower, u_upper]`` (default the actuator box) and ``u_ref`` (default its centre, or the point nearest 0 where unbounded)."""
-        lo = self.u_lower if u_lower is None else u_lower
-        hi = self.u_upper if u_upper is None else u_upper
-        if u_ref is None:
-            u_ref = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), np.clip(0.0, lo, hi))
-        return lo, hi, np.asarray(u_ref, dtype=float)
+        return BoundContext(ref, deviation, deviation_norm, lower)
 
     # ----------------------------------------------------------------- build
     def build(
@@ -334,10 +312,12 @@ class SafetyFilter:
         u_upper: NDArray[np.float64] | None = None,
         transported: TransportedSet | None = None,
         names: tuple[str, ...] = (),
+        backoff: NDArray[np.float64] | None = None,
     ) -> SafetyProblem:
         """The scaled QP of eq. 20 for these rows and this nominal input (inputs in ``[u_lower, u_upper]``, default the actuator box).
 
-        ``names``: the rows' barrier names, for messages.
+        ``names``: the rows' barrier names, for messages. ``backoff``: how much more each scaled row
+        asks than the rows say (``>= 0``, shape ``(d,)``; :attr:`SafetyProblem.excess` ignores it).
 
         Raises:
             ConfigurationError: The rows' shapes do not fit the filter (``a`` ``(d, m)``, ``phi`` ``(d, p)``, ``c`` ``(d,)``).
@@ -352,40 +332,83 @@ class SafetyFilter:
         lb = self.u_lower if u_lower is None else u_lower
         ub = self.u_upper if u_upper is None else u_upper
         u_nom = np.asarray(u_nom, dtype=float)
-        if self._kernel is not None:
-            theta_con = self.bound(rows.phi, theta_hat, theta_ub, transported)
-            G, h, scale, unreachable, candidate, nominal_ok, _ = _K.assemble(
-                np.ascontiguousarray(rows.a, dtype=float), np.asarray(rows.c, dtype=float), theta_con, u_nom, lb, ub
-            )
-            return SafetyProblem(
-                P=self._P, q=-u_nom, G=G, h=h, lb=lb, ub=ub, u_nom=u_nom, theta_con=theta_con, scale=scale,
-                unreachable=unreachable, rows=rows, names=tuple(names), nominal_ok=bool(nominal_ok) and bool(np.isfinite(u_nom).all()),
-            )
         theta_con = self.bound(rows.phi, theta_hat, theta_ub, transported)
-        if not np.all(np.isfinite(theta_con)):
-            theta_con = np.where(np.isfinite(theta_con), theta_con, robust_bound(rows.phi, self.parameter_set))
-        scale = np.sqrt((rows.a * rows.a).sum(axis=1))
-        reach = scale > _REACH * max(float(scale.max(initial=0.0)), 1e-300)
-        safe_scale = np.where(reach, scale, 1.0)
-        G = np.where(reach[:, None], rows.a / safe_scale[:, None], 0.0)
-        h = -(theta_con + rows.c) / safe_scale
-        unreachable = ~reach & (h < 0.0)
-        h = np.where(reach, h, np.maximum(h, 0.0))
+        a, c = np.asarray(rows.a, dtype=float), np.asarray(rows.c, dtype=float)
+        model = None
+        if rows.phi_u is not None and rows.u_lin is not None and np.all(np.isfinite(theta_con)):
+            slope = self.bound_slope(rows.phi, rows.phi_u, theta_con, theta_hat, theta_ub, transported)
+            a, c = a + slope, c - slope @ rows.u_lin
+            model = (a, c)
+        if self._kernel is not None:
+            G, h, scale, unreachable, _, nominal_ok, _ = _K.assemble(np.ascontiguousarray(a), c, theta_con, u_nom, lb, ub)
+        else:
+            if not np.all(np.isfinite(theta_con)):
+                theta_con = np.where(np.isfinite(theta_con), theta_con, robust_bound(rows.phi, self.parameter_set))
+            scale = np.sqrt((a * a).sum(axis=1))
+            reach = scale > _REACH * max(float(scale.max(initial=0.0)), 1e-300)
+            scale = np.where(reach, scale, 1.0)
+            G = np.where(reach[:, None], a / scale[:, None], 0.0)
+            h = -(theta_con + c) / scale
+            unreachable = ~reach & (h < 0.0)
+            h = np.where(reach, h, np.maximum(h, 0.0))
+            nominal_ok = None
+        if backoff is not None:
+            h = h - np.where(unreachable, 0.0, backoff)
+            nominal_ok = None
         return SafetyProblem(
-            P=self._P, q=-np.asarray(u_nom, dtype=float), G=G, h=h,
-            lb=self.u_lower if u_lower is None else u_lower, ub=self.u_upper if u_upper is None else u_upper,
-            u_nom=np.asarray(u_nom, dtype=float), theta_con=theta_con, scale=safe_scale,
+            P=self._P, q=-u_nom, G=G, h=h, lb=lb, ub=ub, u_nom=u_nom, theta_con=theta_con, scale=scale,
             unreachable=unreachable, rows=rows, names=tuple(names),
+            nominal_ok=None if nominal_ok is None else bool(nominal_ok) and bool(np.isfinite(u_nom).all()),
+            a=None if model is None else model[0], c=None if model is None else model[1],
         )
 
+    def bound_slope(
+        self,
+        phi: NDArray[np.float64],
+        phi_u: NDArray[np.float64],
+        theta_con: NDArray[np.float64],
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+        transported: TransportedSet | None = None,
+    ) -> NDArray[np.float64]:
+        """``d theta_con_i(phi_i(u)) / du`` per row, shape ``(d, m)``, from ``phi_u = d phi / du`` ``(d, p, m)``.
+
+        By one-sided differences of :meth:`bound` along each ``phi_u[i, :, j]`` (the bound is piecewise
+        linear or smooth in ``phi``, so the difference is its slope unless a kink lies within the step);
+        a model for the solver only: every answer is checked by rows built at it.
+        """
+        d, p, m = phi_u.shape
+        directions = np.transpose(phi_u, (0, 2, 1))  # (d, m, p)
+        sizes = np.sqrt((directions * directions).sum(axis=2))
+        moving = sizes > 0.0
+        if not moving.any():
+            return np.zeros((d, m))
+        norms = np.sqrt((phi * phi).sum(axis=1))
+        step = 1e-7 * np.where(moving, (norms[:, None] + 1e-300) / np.where(moving, sizes, 1.0), 0.0)
+        probes = (phi[:, None, :] + step[:, :, None] * directions).reshape(d * m, p)
+        moved = self.bound(probes, theta_hat, theta_ub, transported).reshape(d, m)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            slope = np.where(moving, (moved - theta_con[:, None]) / np.where(moving, step, 1.0), 0.0)
+        return np.where(np.isfinite(slope), slope, 0.0)
+
     # ----------------------------------------------------------------- solve
-    def solve(self, problem: SafetyProblem, *, trust_radius: NDArray[np.float64] | None = None) -> FilterResult:
-        """Solve ``problem``; fall back to the relaxed QP, then to the least-violation input (or raise).
+    def solve(self, problem: SafetyProblem) -> FilterResult:
+        """Solve ``problem`` on its box; fall back to the relaxed QP, then to the least-violation input (or raise).
 
         The input box's projection of ``u_nom`` minimises ``||u - u_nom||^2`` over the box; when it
         also satisfies every row it is the QP's solution, and no solver is called.
         """
         start = time.perf_counter()
+        x, status, infeasible, fault = self._solve(problem)
+        u, active = _K.applied(x, problem.lb, problem.ub, problem.u_nom if fault is None else x, self.u_lower, self.u_upper, self.active_tolerance)
+        slack = np.nan_to_num(problem.row_violation(u), nan=np.inf) if infeasible else np.zeros(problem.h.size)
+        return FilterResult(
+            u=u, theta_con=problem.theta_con, active=active, infeasible=infeasible, slack=slack,
+            status=status, solve_time=time.perf_counter() - start, rows=problem.rows, fault=fault, linearisations=0, solves=int(status != "nominal"),
+        )
+
+    def _solve(self, problem: SafetyProblem) -> tuple[NDArray[np.float64], str, bool, str | None]:
+        """``(x, status, infeasible, fault)`` for ``problem`` (see :meth:`solve`)."""
         q, G, h, lb, ub = problem.q, problem.G, problem.h, problem.lb, problem.ub
         u_nom = problem.u_nom
         fault = None
@@ -430,37 +453,42 @@ class SafetyFilter:
                 assert finite is not None
                 x = least_violation_input(G[finite], h[finite], lb, ub, candidate) if finite.any() else self._hold(candidate, lb, ub)
                 status = "fallback"
-        u, active = _K.applied(x, lb, ub, u_nom, self.u_lower, self.u_upper, self.active_tolerance)
-        slack = np.nan_to_num(problem.row_violation(u), nan=np.inf) if infeasible else np.zeros(h.size)
-        return FilterResult(
-            u=u, theta_con=problem.theta_con, active=active, infeasible=infeasible, slack=slack,
-            status=status, solve_time=time.perf_counter() - start, rows=problem.rows,
-            trust_radius=np.full(u.size, np.inf) if trust_radius is None else trust_radius, fault=fault,
-        )
+        return x, status, infeasible, fault
 
     def _hold(self, candidate: NDArray[np.float64], lb: NDArray[np.float64], ub: NDArray[np.float64]) -> NDArray[np.float64]:
         """No finite row to go by: keep the previous input (clipped), else the clipped nominal."""
         base = candidate if self._u_prev is None else self._u_prev
         return np.minimum(np.maximum(base, lb), ub)
 
+    def relaxed_box(self, u_nom: NDArray[np.float64], lb: NDArray[np.float64], ub: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``U_r``: the box ``[lb, ub]``, and within ``relax_radius (1 + ||u_nom||_inf)`` of ``u_nom`` in an input without limits."""
+        if self._bounded.all():
+            return lb, ub
+        radius = self.relax_radius * (1.0 + float(np.max(np.abs(u_nom), initial=0.0)))
+        free = ~self._bounded
+        lo = np.where(free, np.maximum(lb, u_nom - radius), lb)
+        hi = np.where(free, np.minimum(ub, u_nom + radius), ub)
+        return lo, hi
+
     def _solve_relaxed(self, problem: SafetyProblem, q_nominal: NDArray[np.float64]) -> tuple[NDArray[np.float64], str]:
         m, d = problem.q.size, problem.h.size
         rho = self.slack_penalty
+        box_lo, box_hi = self.relaxed_box(-q_nominal, problem.lb, problem.ub)
         P = np.diag(np.concatenate([np.ones(m), np.full(d, rho)]))
         q = np.concatenate([q_nominal, np.full(d, rho)])
         G = np.hstack([problem.G, -np.eye(d)])
-        lb = np.concatenate([problem.lb, np.zeros(d)])
-        ub = np.concatenate([problem.ub, np.full(d, np.inf)])
+        lb = np.concatenate([box_lo, np.zeros(d)])
+        ub = np.concatenate([box_hi, np.full(d, np.inf)])
         if self._relaxed_backend is None:
             self._relaxed_backend = self._backend.spawn()
         if self._relaxed_backend.P is None or not np.array_equal(self._relaxed_backend.P, P):
             self._relaxed_backend.setup(P)  # fixed for a run: P = diag(I_m, rho I_d)
         x, _ = self._relaxed_backend.solve(q, G, problem.h, lb, ub)
         if x is not None and np.all(np.isfinite(x)):
-            return x[:m], "relaxed"
+            return np.minimum(np.maximum(x[:m], box_lo), box_hi), "relaxed"
         # The relaxed QP is always feasible (any u in the box with enough slack): the solver failed.
-        start = np.minimum(np.maximum(-q_nominal, problem.lb), problem.ub)
-        return least_violation_input(problem.G, problem.h, problem.lb, problem.ub, start), "fallback"
+        start = np.minimum(np.maximum(-q_nominal, box_lo), box_hi)
+        return least_violation_input(problem.G, problem.h, box_lo, box_hi, start), "fallback"
 
     # ------------------------------------------------------------ one step
     def __call__(
@@ -473,9 +501,8 @@ class SafetyFilter:
     ) -> FilterResult:
         """The safe input for this step.
 
-        With a :class:`~iclsafe.dynamics.RowBuilder`: the rows are built for the trust region
-        (module doc), grown while it binds, and the previous inputs are remembered. With
-        :class:`~iclsafe.dynamics.ConstraintRows`: ``solve(build(rows, ...))`` on the actuator box.
+        With a :class:`~iclsafe.dynamics.RowBuilder`: linearise, solve and check (module doc).
+        With :class:`~iclsafe.dynamics.ConstraintRows`: ``solve(build(rows, ...))`` on the actuator box.
         """
         u_nom = np.asarray(u_nom, dtype=float)
         if u_nom.shape != self.u_lower.shape:
@@ -485,62 +512,101 @@ class SafetyFilter:
             transported = None
         if isinstance(rows, ConstraintRows):
             result = self.solve(self.build(rows, u_nom, theta_hat, theta_ub, transported=transported))
-            return result if estimate_fault is None or result.fault else replace(result, fault=estimate_fault)
-        builder = rows
-        lo, hi = self.u_lower, self.u_upper
-        center = np.minimum(np.maximum(u_nom, lo), hi) if self._u_prev is None else self._u_prev
-        floor = self._floor if self._floor is not None else self.trust_floor * np.where(np.isfinite(self._range), self._range, 1.0 + np.abs(u_nom))
-        rho = floor if self._rho is None else np.maximum(self._rho, floor)
-        # The first step has no previous input to centre on: its region may need to grow further.
-        expansions = self.trust_expansions + (self.first_step_expansions if self._u_prev is None else 0)
-        best, best_violation = self._search(builder, u_nom, theta_hat, theta_ub, transported, center, rho, expansions)
-        if best.infeasible:
-            # The growth may have stepped over the feasible sizes (a wider region loosens the rows'
-            # curvature allowance): search once more around the least-violating input.
-            again, violation = self._search(builder, u_nom, theta_hat, theta_ub, transported, best.u, floor, self.trust_expansions)
-            if not again.infeasible or violation < best_violation:
-                best = again
-        self._rho = np.maximum(floor, 2.0 * np.abs(best.u - center))
-        self._u_prev = best.u.copy()
-        return best if estimate_fault is None or best.fault else replace(best, fault=estimate_fault)
+        else:
+            result = self._step(rows, u_nom, theta_hat, theta_ub, transported)
+            self._u_prev = result.u.copy()
+        return result if estimate_fault is None or result.fault else replace(result, fault=estimate_fault)
 
-    def _search(
+    def _step(
         self,
         builder: RowBuilder,
         u_nom: NDArray[np.float64],
         theta_hat: NDArray[np.float64],
         theta_ub: float,
         transported: TransportedSet | None,
-        center: NDArray[np.float64],
-        rho: NDArray[np.float64],
-        expansions: int,
-    ) -> tuple[FilterResult, float]:
-        """Rows and QP on the region ``center +- rho``, widened where it binds; the best result and its violation."""
+    ) -> FilterResult:
+        """Linearise, solve and check (module doc, steps 1-3)."""
+        start = time.perf_counter()
+        clock = time.perf_counter_ns
         lo, hi = self.u_lower, self.u_upper
-        best: FilterResult | None = None
-        best_violation = np.inf
-        for attempt in range(expansions + 1):
-            lb, ub = _K.region(lo, hi, center, rho)
-            context = self.context(theta_hat, theta_ub, lb, ub, center, transported)
-            started = time.perf_counter_ns()
-            rows = builder.rows(context)
-            self.rows_ns += time.perf_counter_ns() - started
-            problem = self.build(rows, u_nom, theta_hat, theta_ub, u_lower=lb, u_upper=ub, transported=transported, names=builder.names)
-            result = self.solve(problem, trust_radius=rho)
-            # A feasible answer replaces the previous one (a wider region: less rate-limited);
-            # among infeasible ones keep the least violating. Once feasible, an infeasible
-            # widening (its rows are more conservative) ends the search.
-            violation = problem.violation(result.u) if result.infeasible else 0.0
-            if not result.infeasible or best is None or (best.infeasible and violation < best_violation):
-                best, best_violation = result, violation
-            elif not best.infeasible:
+        names = builder.names
+        started = clock()
+        step = builder.prepare(self.context(theta_hat, theta_ub, transported))
+        rows_ns = clock() - started
+        fault = None
+        target = u_nom
+        if not math.isfinite(float(u_nom @ u_nom)):
+            fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
+            target = self._hold(np.where(self._bounded, 0.5 * (lo + hi), np.clip(0.0, lo, hi)), lo, hi)
+        u = np.minimum(np.maximum(target, lo), hi)
+        backoff = np.full(builder.n_rows, _BACKOFF)
+        best: tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]] | None = None
+        previous: SafetyProblem | None = None
+        u_last = u
+        status, solves, built, relaxed = "nominal", 0, 0, 0
+        verified = False
+        for attempt in range(self.linearisations):
+            started = clock()
+            rows = step.at(u)
+            rows_ns += clock() - started
+            built += 1
+            problem = self.build(rows, target, theta_hat, theta_ub, transported=transported, names=names)
+            excess = problem.excess(u)
+            if not np.all(np.isfinite(excess)):
+                # non-finite rows: the least-violation input of the finite ones (a fault, infeasible)
+                x, status, _, fault = self._solve(problem)
+                u = np.minimum(np.maximum(x, lo), hi)
+                best = (np.inf, u, problem, np.nan_to_num(problem.excess(u), nan=np.inf))
                 break
-            bound = _K.binding(result.u, lb, ub, lo, hi, center, rho)
-            if attempt == expansions or not bound.any():
+            scaled = excess / problem.scale
+            worst = float(scaled.max(initial=-np.inf))
+            if best is None or worst < best[0]:
+                best = (worst, u, problem, excess)
+            if worst <= 0.0:
+                verified = True
                 break
-            rho = np.where(bound, rho * self.trust_growth, rho)  # widen only where the region binds
+            if previous is not None:
+                # The previous rows' model under-predicted these misses by ``missed``, over a move of
+                # ``step``: the curvature in u. The next move is about as long as the misses, so the next
+                # answer should miss by about missed (3 miss / step)^2 (3: a safety factor on the move): ask that much more.
+                missed = np.maximum(scaled - previous.excess(u) / previous.scale, 0.0)
+                step_size = float(np.linalg.norm(u - u_last))
+                growth = min(1.0, (3.0 * float(np.max(np.where(scaled > 0.0, scaled, 0.0))) / max(step_size, 1e-300)) ** 2)
+                backoff = np.maximum(backoff, np.where(scaled > 0.0, missed * growth, 0.0))
+            if attempt == self.linearisations - 1 or relaxed >= 2:
+                break  # (two relaxed solves: no input satisfies these rows, whatever the linearisation)
+            x, qp_status, infeasible, _ = self._solve(problem.tightened(backoff))
+            solves += 1
+            relaxed += int(infeasible)
+            status = "solved" if qp_status == "nominal" else qp_status
+            u_next = np.minimum(np.maximum(x, lo), hi)
+            if np.array_equal(u_next, u):
+                break  # the answer did not move: no other point to check
+            previous, u_last, u = problem, u, u_next
         assert best is not None
-        return best, best_violation
+        _, u, problem, excess = best
+        self.rows_ns += rows_ns
+        infeasible = not verified
+        if infeasible and self.on_infeasible == "raise" and fault is None:
+            raise NoSolutionFound(
+                problem, status,
+                f"the safety QP has no solution that the rows accept after {built} linearisation(s) "
+                f"(largest scaled miss {float((excess / problem.scale).max()):.3g} on {names[int(np.argmax(excess / problem.scale))] if names else 'a row'})",
+            )
+        if verified and built > 1:
+            status = "solved"  # (a relaxed answer that every row, built at it, accepts is a solution)
+        if verified and status == "nominal":
+            active = False
+        else:
+            _, active = _K.applied(u, lo, hi, target, lo, hi, self.active_tolerance)
+            if infeasible and status in ("nominal", "solved"):
+                status = "unverified"  # every QP was solved, but no answer passed the exact check
+        slack = np.maximum(excess, 0.0) if infeasible else np.zeros(excess.size)
+        return FilterResult(
+            u=u.copy(), theta_con=problem.theta_con, active=bool(active), infeasible=infeasible, slack=slack,
+            status=status, solve_time=time.perf_counter() - start, rows=problem.rows, fault=fault,
+            linearisations=built, solves=solves,
+        )
 
 
 def least_violation_input(

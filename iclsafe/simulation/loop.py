@@ -339,7 +339,7 @@ class ClosedLoop:
             if psi > 0.0:
                 raise UnsafeInitialStateError(
                     f"the initial state q={q.tolist()}, v={v.tolist()} moves out of the safe set too fast: "
-                    f"barrier {name!r} has psi=hdot+lambda*h={psi:.6g} > 0 (start with psi_i <= 0, e.g. at rest)"
+                    f"barrier {name!r} has psi={psi:.6g} > 0 (psi = (h - h one step back)/dt + lambda h; start with psi_i <= 0, e.g. at rest)"
                 )
         for label, values in (("a", rows.a), ("phi", rows.phi), ("c", rows.c)):
             self._require_finite_rows(label, values, q)
@@ -372,7 +372,7 @@ class ClosedLoop:
         filt = self.safety_filter
         hold = np.clip(np.zeros(filt.u_lower.size), filt.u_lower, filt.u_upper)
         est = self.estimator
-        return self.row_builder.rows(filt.context(est.theta_hat, est.theta_ub, hold, hold, hold))
+        return self.row_builder.rows(filt.context(est.theta_hat, est.theta_ub), hold)
 
     def _check_controller(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> int:
         """One nominal step at the initial state; returns the reference's size."""

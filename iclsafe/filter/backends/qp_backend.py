@@ -14,7 +14,7 @@ class QPBackend(ABC):
     The safety QP keeps ``P`` fixed for a whole run (``I`` for eq. 20, ``diag(I, rho I)`` for
     the relaxed QP), and that is part of the type: :meth:`setup` takes ``P`` once, and every
     :meth:`solve` brings only what changes between steps: ``q``, the scaled rows ``G, h`` and
-    the input box ``lb, ub`` (the filter's trust region moves it every step). A back end may
+    the input box ``lb, ub`` (the relaxed QP narrows it for inputs without limits). A back end may
     keep a factorisation or a warm start between calls.
 
     Implementations register a name with :func:`~iclsafe.filter.register_backend`; the
