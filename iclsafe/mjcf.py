@@ -17,11 +17,21 @@ uncertain joint) and these **known** terms, read from the MJCF:
 - MuJoCo's Euler step treats all joint damping implicitly (``eulerdamp``, the default) or
   explicitly (``<flag eulerdamp="disable"/>``); both are modelled exactly.
 
+**Force limits become input limits** (:func:`input_limits`), where that is exact: MuJoCo clips an
+actuator's force to its ``forcerange`` and the total actuator force on a joint or tendon to its
+``actuatorfrcrange``. For a fixed-gain actuator (force ``= gain * ctrl``) the first is the control
+range ``forcerange / gain``; for a joint or tendon that exactly one actuator drives, the second is
+that actuator's control range ``actuatorfrcrange / moment`` (its generalized force on the joint is
+``moment * ctrl``, its force on the tendon ``gain * ctrl``). Inside these ranges MuJoCo never clips,
+so the filter's input box is the set of inputs the plant applies as given. A joint or tendon with
+``actuatorfrcrange`` that several actuators drive is refused (their sum is clipped, which no input
+box expresses).
+
 Everything else that would add a term outside this form (contacts, equality constraints,
-friction loss, gravity compensation, fluid forces, activation dynamics, force limits,
-actuator damping or armature, spatial tendons, nonlinear springs or dampers, sleeping,
-plugins, another integrator) is refused by :func:`check_supported` with one
-:class:`~iclsafe.exceptions.ModelError` that lists every such feature of the model.
+friction loss, gravity compensation, fluid forces, activation dynamics, actuator damping or
+armature, spatial tendons, nonlinear springs or dampers, sleeping, plugins, another integrator)
+is refused by :func:`check_supported` with one :class:`~iclsafe.exceptions.ModelError` that lists
+every such feature of the model.
 """
 
 from __future__ import annotations
@@ -74,6 +84,16 @@ def names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
 
 def joint_names(model: mujoco.MjModel) -> list[str]:
     return names(model, mujoco.mjtObj.mjOBJ_JOINT, model.njnt)
+
+
+def geom_label(model: mujoco.MjModel, geom: int) -> str:
+    """``'name'``, or for an unnamed geom ``geom 3 of body 'link2'`` (what a user can find in the MJCF)."""
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, geom)
+    if name:
+        return repr(name)
+    body = int(model.geom_bodyid[geom])
+    body_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body) or ("world" if body == 0 else f"<unnamed body {body}>")
+    return f"geom {geom} of body {body_name!r}"
 
 
 def uncertain_dofs(model: mujoco.MjModel, uncertain_joints: Sequence[str]) -> NDArray[np.int_]:
@@ -166,8 +186,7 @@ def _possible_contacts(model: mujoco.MjModel) -> tuple[str, str] | None:
             ):
                 continue
             if (model.geom_contype[i] & model.geom_conaffinity[j]) or (model.geom_contype[j] & model.geom_conaffinity[i]):
-                gname = names(model, mujoco.mjtObj.mjOBJ_GEOM, model.ngeom)
-                return gname[i], gname[j]
+                return geom_label(model, i), geom_label(model, j)
     return None
 
 
@@ -219,7 +238,7 @@ def unsupported_features(model: mujoco.MjModel, uncertain_joints: Sequence[str])
     pair = _possible_contacts(model)
     if pair is not None:
         problems.append(
-            f"geoms {pair[0]!r} and {pair[1]!r} can collide: contact forces are outside the declared form; "
+            f"geoms {pair[0]} and {pair[1]} can collide: contact forces are outside the declared form; "
             'disable contacts (<option><flag contact="disable"/></option>) or set contype="0" conaffinity="0"'
         )
     if _nonzero(model.body_gravcomp):
@@ -257,8 +276,6 @@ def unsupported_features(model: mujoco.MjModel, uncertain_joints: Sequence[str])
             problems.append(f"actuator {name!r} has activation dynamics; the filter needs u to act directly (use <motor>)")
         if int(model.actuator_gaintype[a]) != int(mujoco.mjtGain.mjGAIN_FIXED) or int(model.actuator_biastype[a]) != int(mujoco.mjtBias.mjBIAS_NONE):
             problems.append(f"actuator {name!r} has a non-fixed gain or a bias; use <motor> (force = gear * ctrl)")
-        if model.actuator_forcelimited[a]:
-            problems.append(f"actuator {name!r} is forcelimited; express the limit as ctrlrange instead")
         if model.actuator_armature[a] != 0.0 or model.actuator_damping[a] != 0.0 or _nonzero(model.actuator_dampingpoly[a]):
             problems.append(f"actuator {name!r} has armature or damping of its own; put them on the joint instead")
         if model.actuator_delay[a] != 0.0 or _nonzero(model.actuator_history[a]):
@@ -266,6 +283,7 @@ def unsupported_features(model: mujoco.MjModel, uncertain_joints: Sequence[str])
         lo, hi = model.actuator_ctrlrange[a]
         if model.actuator_ctrllimited[a] and not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
             problems.append(f"actuator {name!r} has ctrlrange [{lo:g}, {hi:g}]; need finite lo < hi")
+    problems.extend(_force_limit_problems(model))
     if not problems:
         B = actuation_matrix(model)
         for name, dof in zip(uncertain_joints, dofs):
@@ -275,6 +293,98 @@ def unsupported_features(model: mujoco.MjModel, uncertain_joints: Sequence[str])
                     "joint to be actuated so its damping enters the input constraints through B"
                 )
     return problems
+
+
+def _drivers(model: mujoco.MjModel) -> tuple[dict[int, list[int]], dict[int, list[int]]]:
+    """The actuators driving each joint (by ``qfrc_actuator``, any transmission) and each tendon (tendon transmissions)."""
+    joints: dict[int, list[int]] = {}
+    tendons: dict[int, list[int]] = {}
+    if model.nu == 0:
+        return joints, tendons
+    B = actuation_matrix(model)
+    for j in range(model.njnt):
+        if int(model.jnt_type[j]) in _SCALAR_JOINTS:
+            joints[j] = [a for a in range(model.nu) if B[int(model.jnt_dofadr[j]), a] != 0.0]
+    for a in range(model.nu):
+        if int(model.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_TENDON):
+            tendons.setdefault(int(model.actuator_trnid[a, 0]), []).append(a)
+    return joints, tendons
+
+
+def _force_limit_problems(model: mujoco.MjModel) -> list[str]:
+    """The force limits :func:`input_limits` cannot fold into the input box (module docstring)."""
+    problems: list[str] = []
+    anames = names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu)
+    for a in range(model.nu):
+        if model.actuator_forcelimited[a] and int(model.actuator_gaintype[a]) == int(mujoco.mjtGain.mjGAIN_FIXED):
+            if model.actuator_gainprm[a, 0] == 0.0:
+                problems.append(f"actuator {anames[a]!r} has gain 0 and a forcerange")
+    joints, tendons = _drivers(model)
+    jnames = joint_names(model)
+    for j, drivers in joints.items():
+        if model.jnt_actfrclimited[j] and len(drivers) > 1:
+            lo, hi = model.jnt_actfrcrange[j]
+            problems.append(
+                f"joint {jnames[j]!r} has actuatorfrcrange [{lo:g}, {hi:g}] and is driven by {len(drivers)} actuators "
+                f"{[anames[a] for a in drivers]}: MuJoCo clips their sum, which no input box can express; "
+                "drive it with one actuator, or move the limit to each actuator's ctrlrange or forcerange"
+            )
+    tnames = names(model, mujoco.mjtObj.mjOBJ_TENDON, model.ntendon)
+    for t, drivers in tendons.items():
+        if model.tendon_actfrclimited[t] and len(drivers) > 1:
+            lo, hi = model.tendon_actfrcrange[t]
+            problems.append(
+                f"tendon {tnames[t]!r} has actuatorfrcrange [{lo:g}, {hi:g}] and is driven by {len(drivers)} actuators "
+                f"{[anames[a] for a in drivers]}: MuJoCo scales their forces by their sum, which no input box can express"
+            )
+    return problems
+
+
+def _intersect(lo: NDArray[np.float64], hi: NDArray[np.float64], a: int, bound: tuple[float, float], factor: float) -> None:
+    """Narrow ``[lo_a, hi_a]`` to the controls whose ``factor * ctrl`` lies in ``bound``."""
+    if factor == 0.0:
+        return
+    first, second = bound[0] / factor, bound[1] / factor
+    lo[a] = max(lo[a], min(first, second))
+    hi[a] = min(hi[a], max(first, second))
+
+
+def input_limits(model: mujoco.MjModel) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The controls the plant applies as given, shape ``(nu,)`` each (``+-inf`` where unlimited).
+
+    ``ctrlrange`` (where ``ctrllimited``), narrowed by every force limit that folds into it exactly
+    (module docstring): the actuator's ``forcerange`` over its gain, and the ``actuatorfrcrange`` of
+    a joint or tendon that only this actuator drives, over its moment arm (joints) or gain (tendons).
+
+    Raises:
+        ModelError: A force limit leaves an actuator no control (an empty range).
+    """
+    limited = model.actuator_ctrllimited.astype(bool)
+    lo = np.where(limited, model.actuator_ctrlrange[:, 0], -np.inf).astype(float)
+    hi = np.where(limited, model.actuator_ctrlrange[:, 1], np.inf).astype(float)
+    fixed = model.actuator_gaintype == int(mujoco.mjtGain.mjGAIN_FIXED)
+    for a in range(model.nu):
+        if model.actuator_forcelimited[a] and fixed[a]:
+            _intersect(lo, hi, a, tuple(model.actuator_forcerange[a]), float(model.actuator_gainprm[a, 0]))
+    joints, tendons = _drivers(model)
+    if any(model.jnt_actfrclimited[j] for j in joints) or any(model.tendon_actfrclimited[t] for t in tendons):
+        B = actuation_matrix(model)
+        for j, drivers in joints.items():
+            if model.jnt_actfrclimited[j] and len(drivers) == 1:
+                a = drivers[0]
+                _intersect(lo, hi, a, tuple(model.jnt_actfrcrange[j]), float(B[int(model.jnt_dofadr[j]), a]))
+        for t, drivers in tendons.items():
+            if model.tendon_actfrclimited[t] and len(drivers) == 1:
+                a = drivers[0]
+                _intersect(lo, hi, a, tuple(model.tendon_actfrcrange[t]), float(model.actuator_gainprm[a, 0]) if fixed[a] else 0.0)
+    empty = np.flatnonzero(lo > hi)
+    if empty.size:
+        anames = names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu)
+        raise ModelError(
+            f"the force limits leave actuator {anames[int(empty[0])]!r} no control: its ctrlrange, forcerange and the "
+            "actuatorfrcrange of what it drives do not overlap"
+        )
+    return lo, hi
 
 
 def check_supported(model: mujoco.MjModel, uncertain_joints: Sequence[str]) -> None:

@@ -30,8 +30,11 @@ def dynamics_from(text: str, joints: tuple[str, ...] = ("x", "y")) -> EulerLagra
         (lambda t: t, ("x", "x", "y"), "uncertain joint 'x' is declared twice"),
         (lambda t: t.replace('<motor name="fy" joint="y" gear="1" ctrlrange="-20 20"/>', ""), ("x", "y"),
          "uncertain joint 'y' has no actuator acting on it"),
-        (lambda t: t.replace('ctrlrange="-20 20"/>', 'ctrlrange="-20 20" forcerange="-5 5"/>', 1), ("x", "y"),
-         "actuator 'fx' is forcelimited"),
+        (lambda t: t.replace('damping="0.8"', 'damping="0.8" actuatorfrcrange="-5 5"').replace(
+            "</actuator>", '<motor name="fx2" joint="x" gear="2" ctrlrange="-1 1"/></actuator>'), ("x", "y"),
+         "joint 'x' has actuatorfrcrange [-5, 5] and is driven by 2 actuators ['fx', 'fx2']: MuJoCo clips their sum"),
+        (lambda t: t.replace('<geom name="mass"', '<geom').replace('<flag contact="disable"/>', ""), ("x", "y"),
+         "geoms 'floor' and geom 1 of body 'mass' can collide"),
         (lambda t: t.replace("</worldbody>", '</worldbody><equality><joint joint1="x" joint2="y"/></equality>'), ("x", "y"),
          "equality constraint"),
         (lambda t: t.replace('<motor name="fx" joint="x" gear="1"', '<position name="fx" joint="x" kp="10"'), ("x", "y"),
@@ -68,12 +71,12 @@ def test_the_plant_refuses_constraint_forces_at_run_time() -> None:
 def test_every_unsupported_feature_is_reported_in_one_error() -> None:
     """Three features outside the form: one ModelError lists all three, numbered, on one line."""
     text = BASE.replace('integrator="Euler"', 'integrator="RK4"').replace('damping="0.3"', 'damping="0.3" frictionloss="0.1"')
-    text = text.replace('ctrlrange="-20 20"/>', 'ctrlrange="-20 20" forcerange="-5 5"/>', 1)
+    text = text.replace('<flag contact="disable"/>', "")
     with pytest.raises(ModelError) as err:
         dynamics_from(text)
     message = str(err.value)
     assert message.startswith("the model has 3 features outside the declared form: (1) integrator RK4")
-    assert "(2) joint 'y' has frictionloss 0.1" in message and "(3) actuator 'fx' is forcelimited" in message
+    assert "(2) joint 'y' has frictionloss 0.1" in message and "(3) geoms 'floor' and 'mass' can collide" in message
     assert "\n" not in message
 
 
@@ -93,3 +96,73 @@ def test_mujoco_compile_errors_are_one_line() -> None:
     with pytest.raises(ModelError) as err:
         mjcf.load_model("<mujoco><worldbody><body><geom type='box'/></body></worldbody></mujoco>", is_xml=True)
     assert "\n" not in str(err.value) and "MuJoCo cannot compile" in str(err.value)
+
+
+def test_force_limits_that_one_actuator_meets_become_input_limits() -> None:
+    """MuJoCo clips an actuator's force to its forcerange and the total actuator force on a joint (tendon)
+    to its actuatorfrcrange; with one fixed-gain actuator each is exactly a narrower control range."""
+    import numpy as np
+
+    text = BASE.replace('damping="0.8"', 'damping="0.8" actuatorfrcrange="-7 5"')
+    text = text.replace('<motor name="fx" joint="x" gear="1" ctrlrange="-20 20"/>', '<motor name="fx" joint="x" gear="2" ctrlrange="-20 20"/>')
+    text = text.replace('<motor name="fy" joint="y" gear="1" ctrlrange="-20 20"/>', '<motor name="fy" joint="y" gear="1" ctrlrange="-20 20" forcerange="-3 4"/>')
+    dynamics = dynamics_from(text)
+    np.testing.assert_allclose(dynamics.u_lower, [-3.5, -3.0])
+    np.testing.assert_allclose(dynamics.u_upper, [2.5, 4.0])
+    # a fixed tendon with one motor: actuatorfrcrange over the motor's gain
+    light = (MODELS / "light_arm.xml").read_text()
+    tendon = light.split("<fixed name=\"", 1)[1].split("\"", 1)[0]
+    light = light.replace(f'<fixed name="{tendon}"', f'<fixed name="{tendon}" actuatorfrcrange="-0.2 0.1"', 1)
+    model = mjcf.load_model(light, is_xml=True)
+    lo, hi = mjcf.input_limits(model)
+    driver = [a for a in range(model.nu) if int(model.actuator_trnid[a, 0]) == 0 and int(model.actuator_trntype[a]) == 3]
+    assert len(driver) == 1
+    gain = float(model.actuator_gainprm[driver[0], 0])
+    assert lo[driver[0]] == max(-0.2 / gain, model.actuator_ctrlrange[driver[0], 0]) and hi[driver[0]] == min(0.1 / gain, model.actuator_ctrlrange[driver[0], 1])
+
+
+def test_a_folded_joint_force_limit_keeps_the_rows_promise() -> None:
+    """A joint actuatorfrcrange narrower than its motor (+-20 N motor, 5 N on the joint), oracle filter,
+    a point mass driven at a wall: on every step the filter called feasible, psi after the step is within
+    its row's target, and h stays <= 0. (Without the fold the filter counted on braking forces MuJoCo then
+    clipped: measured psi' - target up to +1.4e-4 after steps it called feasible, and 0 steps called infeasible.)"""
+    import numpy as np
+
+    from iclsafe.barriers import BarrierSet, HalfPlane, Linear, SitePosition
+    from iclsafe.control import ComputedTorque, EllipticSpiral
+    from iclsafe.parameters import Box
+    from iclsafe.scenarios import EstimatorSettings, mujoco_scenario
+
+    model = mjcf.load_model(BASE.replace('damping="0.8"', 'damping="0.8" actuatorfrcrange="-5 5"'), is_xml=True)
+    wall = BarrierSet([HalfPlane([1.0, 0.0], 0.4, name="wall")], SitePosition("center", "xy"), gamma=Linear(8.0), lift_gain=8.0)
+    reference = EllipticSpiral(radii=(0.9, 0.1), omega=1.5, growth=2.0, max_scale=1.0)
+    scenario = mujoco_scenario(
+        "folded", model, ["x", "y"], [wall], ComputedTorque(reference, kp=200.0, kd=30.0), Box([1.0, 0.0, 0.0], [3.0, 1.5, 1.5]),
+        mode="oracle", initial_q=[0.0, 0.0], estimator=EstimatorSettings(gain=10.0),
+    )
+    assert scenario.loop.safety_filter.u_upper[0] == 5.0
+    filt = scenario.loop.safety_filter
+    seen = []
+    call = filt._step
+
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        result = call(*args, **kwargs)
+        seen.append((result.infeasible, result.rows.target.copy(), result.rows.psi.copy(), result.u.copy()))
+        return result
+
+    filt._step = spy  # type: ignore[method-assign]
+    summary = scenario.run(4.0).summary
+    assert summary.status == "completed" and summary.barrier_violation_steps == 0 and summary.max_barrier <= 0.0
+    assert max(abs(u[0]) for *_, u in seen) == 5.0  # the filter used the whole (folded) range
+    promised = [(target, after) for (infeasible, target, _, _), (_, _, after, _) in zip(seen, seen[1:]) if not infeasible]
+    assert len(promised) >= 0.9 * len(seen)
+    assert max(float((after - target).max()) for target, after in promised) <= 1e-9
+
+
+def test_joint_limit_barriers_keep_the_joints_mujoco_margin() -> None:
+    """MuJoCo activates a joint limit within the joint's MJCF margin: the barriers keep that much (plus their own) away."""
+    from iclsafe.barriers import joint_limit_barriers
+
+    model = mjcf.load_model(BASE.replace('damping="0.8"', 'damping="0.8" range="-0.5 0.5" margin="0.05"'), is_xml=True)
+    bset = joint_limit_barriers(model, ["x"], margin=0.1)
+    assert [round(b.offset, 12) for b in bset.barriers] == [0.35, 0.35]

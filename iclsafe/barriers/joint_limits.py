@@ -22,19 +22,22 @@ def joint_limit_barriers(
     gamma: ClassK | None = None,
     lift_gain: float = 1.0,
 ) -> BarrierSet:
-    """Two barriers per joint, ``q_j - (hi_j - margin) <= 0`` and ``(lo_j + margin) - q_j <= 0``.
+    """Two barriers per joint, ``q_j - (hi_j - m_j - margin) <= 0`` and ``(lo_j + m_j + margin) - q_j <= 0``.
 
-    The barriers keep each joint strictly inside its MJCF ``range``, so MuJoCo's own
-    limit constraint (which would add a force outside the declared form) never acts.
+    The barriers keep each joint inside its MJCF ``range``, so MuJoCo's own limit constraint
+    (which would add a force outside the declared form) never acts. MuJoCo activates that
+    constraint already when a joint comes within the joint's MJCF ``margin`` ``m_j`` of a limit,
+    so the barriers keep that much farther away, plus ``margin``.
 
     Args:
-        model: The MJCF (only joint ranges are read).
+        model: The MJCF (joint ranges and margins are read).
         joints: Hinge or slide joints with a ``range``.
-        margin: Distance kept from each limit [rad or m], ``>= 0``.
+        margin: Distance kept from each limit beyond the MJCF's own margin [rad or m], ``>= 0``.
         gamma, lift_gain: As in :class:`BarrierSet`.
 
     Raises:
         ModelError: A joint does not exist or has no range.
+        ConfigurationError: The margins leave no room inside a range.
     """
     if not (np.isfinite(margin) and margin >= 0):
         raise ConfigurationError(f"margin must be >= 0, got {margin!r}")
@@ -46,12 +49,16 @@ def joint_limit_barriers(
         lo, hi = (float(x) for x in model.jnt_range[jid])
         if not model.jnt_limited[jid] or hi <= lo:
             raise ModelError(f"joint {name!r} has no range in the MJCF; add range=\"lo hi\" to use joint-limit barriers")
-        if hi - lo <= 2 * margin:
-            raise ConfigurationError(f"margin {margin} leaves no room inside the range [{lo}, {hi}] of joint {name!r}")
+        keep = margin + max(float(model.jnt_margin[jid]), 0.0)
+        if hi - lo <= 2 * keep:
+            raise ConfigurationError(
+                f"margin {margin} (plus the joint's MJCF margin {float(model.jnt_margin[jid]):g}) leaves no room inside "
+                f"the range [{lo}, {hi}] of joint {name!r}"
+            )
         k = len(joints)
         j = list(joints).index(name)
         e = np.zeros(k)
         e[j] = 1.0
-        barriers.append(HalfPlane(e, hi - margin, name=f"{name}_max"))
-        barriers.append(HalfPlane(-e, -(lo + margin), name=f"{name}_min"))
+        barriers.append(HalfPlane(e, hi - keep, name=f"{name}_max"))
+        barriers.append(HalfPlane(-e, -(lo + keep), name=f"{name}_min"))
     return BarrierSet(barriers, JointPositions(list(joints)), gamma=gamma or Linear(1.0), lift_gain=lift_gain)

@@ -88,9 +88,7 @@ class EulerLagrangeDynamics(Dynamics):
         self.B = mjcf.actuation_matrix(nominal)
         self._B_pinv = np.linalg.pinv(self.B)
         self._hB = self.dt * self.B
-        limited = nominal.actuator_ctrllimited.astype(bool)
-        self.u_lower = np.where(limited, nominal.actuator_ctrlrange[:, 0], -np.inf)
-        self.u_upper = np.where(limited, nominal.actuator_ctrlrange[:, 1], np.inf)
+        self.u_lower, self.u_upper = mjcf.input_limits(nominal)  # ctrlrange and the force limits folded in
         self.implicit = 1.0 if known.implicit_damping else 0.0
         nv, p = nominal.nv, len(self.theta_names)
         self._v = np.zeros(nv)

@@ -43,9 +43,7 @@ class MujocoPlant(Plant):
         self.data = mujoco.MjData(model)
         self.dt = float(model.opt.timestep)
         self.uncertain_joints = tuple([uncertain_joints] if isinstance(uncertain_joints, str) else uncertain_joints)
-        limited = model.actuator_ctrllimited.astype(bool)
-        self._lo = np.where(limited, model.actuator_ctrlrange[:, 0], -np.inf)
-        self._hi = np.where(limited, model.actuator_ctrlrange[:, 1], np.inf)
+        self._lo, self._hi = mjcf.input_limits(model)  # MuJoCo applies these as given (no force clipping inside)
         mujoco.mj_forward(model, self.data)
         self._pristine: mujoco.MjModel | None = None  # the model as given, once a truth change made a copy
 
@@ -77,7 +75,7 @@ class MujocoPlant(Plant):
         return self.data.qpos.copy(), self.data.qvel.copy()
 
     def step(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Apply ``u`` (clipped to ``ctrlrange``), shape ``(nu,)``, for one step.
+        """Apply ``u`` (clipped to :func:`iclsafe.mjcf.input_limits`: ``ctrlrange`` and the force limits), shape ``(nu,)``, for one step.
 
         Raises:
             FaultError: ``u`` is not finite, or MuJoCo reset the simulation for a bad value.
