@@ -18,7 +18,8 @@ SOURCE = Path(__file__).resolve().parent / "models"
 
 
 class BuildPyWithModels(build_py):
-    """``build_py`` that also copies ``models/*.xml`` to ``<build>/iclsafe/models/`` (not for editable installs)."""
+    """``build_py`` that also copies ``models/*.xml`` and their licences (``models/LICENSE.*``) to
+    ``<build>/iclsafe/models/`` (not for editable installs)."""
 
     def run(self) -> None:
         super().run()
@@ -26,8 +27,8 @@ class BuildPyWithModels(build_py):
             return  # an editable install reads the checkout's models/ directly
         target = Path(self.build_lib) / "iclsafe" / "models"
         target.mkdir(parents=True, exist_ok=True)
-        for xml in sorted(SOURCE.glob("*.xml")):
-            shutil.copy2(xml, target / xml.name)
+        for path in sorted([*SOURCE.glob("*.xml"), *SOURCE.glob("LICENSE.*")]):
+            shutil.copy2(path, target / path.name)
 
 
 setup(cmdclass={"build_py": BuildPyWithModels})

@@ -15,15 +15,18 @@ from pathlib import Path
 from .cli import config_overrides, run_demo
 from .scenarios import (
     LIGHT_ARM_MODEL,
+    PANDA_MODEL,
     POINT_MASS_MODEL,
     TWO_LINK_ARM_MODEL,
     LightArmConfig,
+    PandaConfig,
     PaperExampleConfig,
     PointMassConfig,
     RunResult,
     Scenario,
     TwoLinkArmConfig,
     light_arm,
+    panda,
     paper_example,
     point_mass,
     two_link_arm,
@@ -81,6 +84,14 @@ def _build_light_arm(args: argparse.Namespace, mode: str) -> Scenario:
 def _light_arm_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timestep", type=float, metavar="S", help="physics step [s] instead of the MJCF's 0.02")
     _nominal_knows_truth_flag("the nominal controller uses the true parameters (the filter never does)")(parser)
+
+
+def _build_panda(args: argparse.Namespace, mode: str) -> Scenario:
+    overrides = config_overrides(args)
+    if args.icl_gain is not None and args.icl_rate is None:
+        overrides["icl_rate"] = None  # an explicit k_CL replaces the scenario's scale-free rate
+    config = replace(PandaConfig(), **overrides)
+    return panda(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
 
 
 PAPER_TIMES_OF_INTEREST = (7.3, 10.4, 14.0)
@@ -151,6 +162,12 @@ READY_MADE: dict[str, ReadyMade] = {
     "light_arm": ReadyMade(
         "A light, heavily damped three-link arm at a 20 ms step (armature, tendon-driven motors, a spring) under the ICL safety filter.",
         _build_light_arm, 30.0, str(LIGHT_ARM_MODEL), _light_arm_arguments,
+    ),
+    "panda": ReadyMade(
+        "A 7-joint arm (Franka Emika Panda, 2 ms, armature and damping as shipped) with unknown mass and three dampings: "
+        "a table, a keep-out sphere and every joint limit, under the ICL safety filter.",
+        _build_panda, 30.0, str(PANDA_MODEL),
+        _nominal_knows_truth_flag("the nominal controller uses the true parameters (the filter never does)"),
     ),
 }
 

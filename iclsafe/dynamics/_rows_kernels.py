@@ -294,7 +294,7 @@ def quadratic_max(A, radius):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def inertia_remainder(w, N_ref, Mr_inv, Mbar_X, X, dofs, implicit, dt, s_ref, deviation, eta_M, eps_M, dual_e):  # type: ignore[no-untyped-def]
+def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, implicit, dt, s_ref, deviation, eta_M, eps_M, dual_e):  # type: ignore[no-untyped-def]
     """An upper bound on ``-w^T Delta_N eta`` over the allowed parameters (section 4 of
     :mod:`~iclsafe.dynamics.euler_lagrange_rows`): the quadratic form, maximised over the box of
     deviations; the cubic one, entry by entry; the rest, ``||Delta_N w||_* eps_M^2 eta_M``."""
@@ -317,7 +317,7 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X, X, dofs, implicit, dt, s_ref, de
         for k in range(p):
             if deviation[k] == 0.0:
                 continue
-            cubic += abs(V[j] @ Mbar_X[:, k]) * deviation[j] * deviation[0] * deviation[k]
+            cubic += abs(V[j] @ Mbar_X_T[k]) * deviation[j] * deviation[0] * deviation[k]
             for l in range(dofs.size):
                 dof = dofs[l]
                 cubic += implicit * dt * abs(V[j, dof] * X[dof, k]) * deviation[j] * deviation[1 + l] * deviation[k]
@@ -337,7 +337,7 @@ def el_assemble(  # type: ignore[no-untyped-def]
     theta_ref, deviation, X, eta_M, eps_M, dual_e,
 ):
     """The rows at the input ``u`` (section 3 of :mod:`~iclsafe.dynamics.euler_lagrange_rows`):
-    ``(a, phi, c, remainder, psi_next, phi_u)``. Per row: ``h`` and ``target`` now, ``h1`` and its
+    ``(a, phi, c, remainder, psi_next, phi_u, c_u)``. Per row: ``h`` and ``target`` now, ``h1`` and its
     configuration gradient ``grad1`` (``(d, nv)``) at the reference step's next configuration,
     the kinematic curvature bound ``curvature`` (see :func:`set_curvature`), the lifting gain."""
     n_rows = h.size
@@ -353,10 +353,12 @@ def el_assemble(  # type: ignore[no-untyped-def]
     remainder = np.zeros(n_rows)
     psi_next = np.empty(n_rows)
     phi_u = np.zeros((n_rows, p, m))
+    c_u = np.zeros((n_rows, m))
     base = f - fixed_inertia @ a0
     Na0 = N_ref @ a0
     NK = N_ref @ K
-    Mbar_X = Mbar @ X
+    NfK = fixed_inertia @ K
+    Mbar_X_T = np.ascontiguousarray((Mbar @ X).T)
     for i in range(n_rows):
         lam = lift[i]
         w1 = 1.0 + lam * dt
@@ -373,9 +375,12 @@ def el_assemble(  # type: ignore[no-untyped-def]
         phi[i, 0] = F0 - target[i] - scale * (g @ a0) - scale * (w_t @ cbar) + scale * (w_t @ Na0) / s_ref
         for col in range(m):  # (F0 - scale g^T a0 does not move with u to first order)
             acc = 0.0
+            acc_f = 0.0
             for j in range(nv):
                 acc += NK[j, col] * w_t[j]
+                acc_f += NfK[j, col] * w_t[j]
             phi_u[i, 0, col] = scale * acc / s_ref
+            c_u[i, col] = -scale * acc_f
         for j in range(dofs.size):
             dof = dofs[j]
             phi[i, 1 + j] = -scale * w_t[dof] * (v[dof] + implicit * dt * a0[dof])
@@ -383,11 +388,11 @@ def el_assemble(  # type: ignore[no-untyped-def]
                 phi_u[i, 1 + j, col] = -scale * w_t[dof] * implicit * dt * K[dof, col]
         rem = 0.0
         if not known:
-            rem = scale * inertia_remainder(w_t, N_ref, Mr_inv, Mbar_X, X, dofs, implicit, dt, s_ref, deviation, eta_M, eps_M, dual_e)
+            rem = scale * inertia_remainder(w_t, N_ref, Mr_inv, Mbar_X_T, X, dofs, implicit, dt, s_ref, deviation, eta_M, eps_M, dual_e)
             rem += _mul(s_hi * w1 / dt, curvature[i])
         remainder[i] = rem
         c[i] = scale * (w_t @ base) + rem
-    return a, phi, c, remainder, psi_next, phi_u
+    return a, phi, c, remainder, psi_next, phi_u, c_u
 
 
 # ------------------------------------------------------------- paper form

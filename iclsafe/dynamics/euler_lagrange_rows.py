@@ -39,9 +39,11 @@ term but ``E`` is affine in ``theta`` and in ``u``: that is the row
 ``a^T u + phi^T theta + c <= 0`` with ``a = (1+lambda dt) dt B^T w``,
 ``phi_s = F_0 - T - (1+lambda dt) dt (g^T a_0 + w^T cbar - w^T N_ref a_0 / s_ref)``,
 ``phi_d_j = -(1+lambda dt) dt w_j (v_j + I dt a_0_j)`` and
-``c = (1+lambda dt) dt w^T (f - N_f a_0) + remainder``, ``remainder >= |E|``. (``phi`` moves with ``u``
-through ``a_0``: ``d phi_s / du = (1+lambda dt) dt (N_ref K)^T w / s_ref``, ``d phi_d_j / du =
--(1+lambda dt) I dt^2 w_j K_j``, ``K = M_r^{-1} B``; the filter's model of the row's bound uses it.) Since ``s > 0`` the row
+``c = (1+lambda dt) dt w^T (f - N_f a_0) + remainder``, ``remainder >= |E|``. (``phi`` and ``c`` move with
+``u`` through ``a_0``: ``d phi_s / du = (1+lambda dt) dt (N_ref K)^T w / s_ref``, ``d phi_d_j / du =
+-(1+lambda dt) I dt^2 w_j K_j`` and ``dc/du = -(1+lambda dt) dt (N_f K)^T w = -(d phi / du)^T theta_ref``,
+``K = M_r^{-1} B``: at ``theta_ref`` the row's slope in ``u`` is ``a`` alone; the filter's model of the
+row's bound uses both.) Since ``s > 0`` the row
 holding at ``u_0`` (with the filter's bound on ``phi^T theta``) gives ``psi' <= T`` for every allowed
 ``theta``. At ``theta = theta_ref`` it reads ``s_ref (F_0 - T) <= 0``: for known parameters (``oracle``)
 the row *is* MuJoCo's step at ``u_0``, with no remainder. Away from ``u_0`` it is the first-order model
@@ -350,12 +352,12 @@ class EulerLagrangeStepRows(StepRows):
                 else:
                     d1, d2 = K.affine_bound(np.ascontiguousarray(J1), delta), 0.0
                 plan.table.curvature(y1, d1, d2, curvature[rows])
-        a, phi, c, remainder, psi_next, phi_u = K.el_assemble(
+        a, phi, c, remainder, psi_next, phi_u, c_u = K.el_assemble(
             u, a0, self.h, self.target, h1, grad1, curvature, builder._lift,
             dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.fixed_inertia, N_ref, Mr_inv, self.dofs, dyn.implicit, dt,
             ctx.theta_ref, ctx.deviation, X, eta_M, eps_M, dual_e,
         )
         return ConstraintRows(
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
-            phi_u=phi_u, u_lin=u,
+            phi_u=phi_u, c_u=c_u, u_lin=u,
         )

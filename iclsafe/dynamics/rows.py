@@ -46,6 +46,7 @@ class ConstraintRows(NamedTuple):
         phi_u: ``d phi_i / d u`` at the input the rows were built for, shape ``(d, p, m)``: how the
             uncertain term's coefficients move with the input (the filter's first-order model of the
             bound ``theta_con_i(phi_i(u))`` uses it); ``None``: they do not move.
+        c_u: ``d c_i / d u`` at the same input, shape ``(d, m)``; ``None``: ``c`` does not move.
         u_lin: The input the rows were built for, shape ``(m,)`` (``None`` for rows made by hand).
     """
 
@@ -59,6 +60,7 @@ class ConstraintRows(NamedTuple):
     remainder: NDArray[np.float64]
     psi_next: NDArray[np.float64] | None = None
     phi_u: NDArray[np.float64] | None = None
+    c_u: NDArray[np.float64] | None = None
     u_lin: NDArray[np.float64] | None = None
 
 

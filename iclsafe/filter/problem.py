@@ -40,9 +40,9 @@ class SafetyProblem:
         nominal_ok: Whether the box-clipped nominal input satisfies every row (the skip test),
             when the builder already knows it; ``None``: :meth:`SafetyFilter.solve` checks.
         a, c: The rows' first-order model in ``u`` that ``G`` and ``h`` scale, shape ``(d, m)`` and
-            ``(d,)``: the rows' own ``a`` and ``c`` plus, where ``phi`` moves with ``u``
-            (:attr:`~iclsafe.dynamics.ConstraintRows.phi_u`), the bound's slope along it; ``None``:
-            the rows' own.
+            ``(d,)``: the rows' own ``a`` and ``c`` plus, where ``phi`` and ``c`` move with ``u``
+            (:attr:`~iclsafe.dynamics.ConstraintRows.phi_u`, ``c_u``), the bound's slope along
+            ``phi_u`` and ``c_u``; ``None``: the rows' own.
     """
 
     P: NDArray[np.float64]

@@ -335,8 +335,11 @@ class SafetyFilter:
         theta_con = self.bound(rows.phi, theta_hat, theta_ub, transported)
         a, c = np.asarray(rows.a, dtype=float), np.asarray(rows.c, dtype=float)
         model = None
-        if rows.phi_u is not None and rows.u_lin is not None and np.all(np.isfinite(theta_con)):
-            slope = self.bound_slope(rows.phi, rows.phi_u, theta_con, theta_hat, theta_ub, transported)
+        if rows.u_lin is not None and (rows.phi_u is not None or rows.c_u is not None) and np.all(np.isfinite(theta_con)):
+            # the rows' first-order model in u: a + d theta_con / du + dc/du
+            slope = np.zeros_like(a) if rows.phi_u is None else self.bound_slope(rows.phi, rows.phi_u, theta_con, theta_hat, theta_ub, transported)
+            if rows.c_u is not None:
+                slope = slope + rows.c_u
             a, c = a + slope, c - slope @ rows.u_lin
             model = (a, c)
         if self._kernel is not None:

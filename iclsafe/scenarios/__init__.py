@@ -4,6 +4,8 @@ from .assembly import EstimatorSettings, closed_loop
 from .mujoco_scenario import mujoco_scenario
 from .light_arm import DEFAULT_MODEL as LIGHT_ARM_MODEL
 from .light_arm import LightArmConfig, light_arm
+from .panda import DEFAULT_MODEL as PANDA_MODEL
+from .panda import PandaConfig, panda
 from .paper_example import PAPER_MODEL, PaperExampleConfig, paper_example, paper_regressor
 from .point_mass import DEFAULT_MODEL as POINT_MASS_MODEL
 from .point_mass import PointMassConfig, point_mass
@@ -16,7 +18,9 @@ __all__ = [
     "EstimatorSettings",
     "LIGHT_ARM_MODEL",
     "LightArmConfig",
+    "PANDA_MODEL",
     "PAPER_MODEL",
+    "PandaConfig",
     "POINT_MASS_MODEL",
     "PaperExampleConfig",
     "PointMassConfig",
@@ -27,6 +31,7 @@ __all__ = [
     "closed_loop",
     "light_arm",
     "mujoco_scenario",
+    "panda",
     "paper_example",
     "paper_regressor",
     "point_mass",

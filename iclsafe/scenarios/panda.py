@@ -1,0 +1,105 @@
+"""A 7-joint arm (the Franka Emika Panda of MuJoCo Menagerie, adapted): a table, a keep-out sphere and every joint limit."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers
+from ..control import ComputedTorque, JointSinusoids
+from ..filter import Mode
+from ..parameters import Box
+from .assembly import EstimatorSettings
+from .mujoco_scenario import mujoco_scenario
+from .scenario import MODELS_DIR, Drawing, Scenario, model_label
+
+DEFAULT_MODEL = MODELS_DIR / "panda.xml"
+JOINTS = tuple(f"joint{i}" for i in range(1, 8))
+HOME = (0.0, 0.0, 0.0, -1.57079, 0.0, 1.57079, -0.7853)
+
+
+@dataclass(frozen=True)
+class PandaConfig:
+    """Gains and settings of the 7-joint arm scenario (units: m, rad, s, kg, N m).
+
+    ``models/panda.xml``: 16.7 kg in all, joint armature 0.1 kg m^2 and damping 1 N m s/rad on every
+    joint, torque motors of +-87 N m (joints 1-4) and +-12 N m (5-7), 2 ms Euler steps with implicit
+    damping, gravity. Unknown: the total mass and the dampings of ``uncertain_joints``. The hand (site
+    ``hand``) must stay above a table (``z >= table_z``) and out of a keep-out sphere, and every joint
+    ``joint_margin`` inside its range. The reference: one sinusoid per joint about the home pose, with
+    amplitudes that reach past every joint's limits within about 2 s (the ramp), at joint speeds of up
+    to about 2.5 rad/s.
+    """
+
+    uncertain_joints: tuple[str, ...] = ("joint1", "joint2", "joint4")
+    table_z: float = 0.2
+    sphere_center: tuple[float, float, float] = (0.45, 0.35, 0.45)
+    sphere_radius: float = 0.12
+    joint_margin: float = 0.05
+    theta_lower: tuple[float, ...] = (12.0, 0.0, 0.0, 0.0)
+    theta_upper: tuple[float, ...] = (22.0, 2.0, 2.0, 2.0)
+    task_gamma: float = 10.0
+    task_lift: float = 10.0
+    joint_gamma: float = 10.0
+    joint_lift: float = 10.0
+    window: float = 0.1
+    sample_period: float = 0.05
+    icl_rate: float | None = 20.0  # [1/s] scale-free gain (k_CL = rate N / lambda_max(S)); None: icl_gain
+    icl_gain: float = 1.0
+    kp: float = 100.0
+    kd: float = 20.0
+    reference_center: tuple[float, ...] = HOME
+    reference_amplitude: tuple[float, ...] = (3.1, 1.9, 3.1, 1.7, 3.1, 2.3, 3.0)
+    reference_omega: tuple[float, ...] = (0.5, 0.7, 0.45, 0.8, 0.6, 0.7, 0.6)
+    reference_ramp: float = 2.0
+    reference_phase: float = 0.0  # [rad] added to every joint's sinusoid (campaigns randomize it)
+    initial_q: tuple[float, ...] = HOME
+    theta_hat_0: tuple[float, ...] | None = None
+    self_check: bool = True  # the estimator's self-check (False: demonstration only)
+    icl_bound: str = "transported"  # "transported" or "paper" (eq. 17)
+
+
+def panda(
+    model_path: str | Path | mujoco.MjModel = DEFAULT_MODEL,
+    mode: str | Mode = Mode.ICL,
+    config: PandaConfig = PandaConfig(),
+    *,
+    solver: str = "piqp",
+    nominal_knows_truth: bool = False,
+) -> Scenario:
+    """Build the 7-joint arm scenario from an MJCF of its structure (hinges ``joint1..joint7``, site ``hand``)."""
+    from .. import mjcf
+
+    model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
+
+    def barrier_sets(m: mujoco.MjModel) -> list[BarrierSet]:
+        task = BarrierSet(
+            [
+                HalfPlane([0.0, 0.0, -1.0], -config.table_z, name="table"),
+                KeepOutDisk(config.sphere_center, config.sphere_radius, name="sphere"),
+            ],
+            SitePosition("hand", "xyz"), gamma=Linear(config.task_gamma), lift_gain=config.task_lift,
+        )
+        joints = joint_limit_barriers(
+            m, JOINTS, margin=config.joint_margin, gamma=Linear(config.joint_gamma), lift_gain=config.joint_lift,
+        )
+        return [task, joints]
+
+    reference = JointSinusoids(
+        config.reference_center, config.reference_amplitude, config.reference_omega,
+        phase=config.reference_phase, ramp=config.reference_ramp,
+    )
+    drawing = Drawing(lower=np.array([-0.9, -0.1]), upper=np.array([0.9, 1.3]), axis_names=("x", "z"), plane="xz", surface_depth=0.8)
+    return mujoco_scenario(
+        "panda", model, config.uncertain_joints, barrier_sets, ComputedTorque(reference, kp=config.kp, kd=config.kd),
+        Box(config.theta_lower, config.theta_upper), mode=mode, initial_q=config.initial_q,
+        estimator=EstimatorSettings(
+            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate,
+            theta_hat_0=config.theta_hat_0, self_check=config.self_check,
+        ),
+        solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=drawing,
+        parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
+    )
