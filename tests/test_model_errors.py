@@ -126,7 +126,6 @@ def test_a_folded_joint_force_limit_keeps_the_rows_promise() -> None:
     a point mass driven at a wall: on every step the filter called feasible, psi after the step is within
     its row's target, and h stays <= 0. (Without the fold the filter counted on braking forces MuJoCo then
     clipped: measured psi' - target up to +1.4e-4 after steps it called feasible, and 0 steps called infeasible.)"""
-    import numpy as np
 
     from iclsafe.barriers import BarrierSet, HalfPlane, Linear, SitePosition
     from iclsafe.control import ComputedTorque, EllipticSpiral
