@@ -1,6 +1,7 @@
-"""The ``iclsafe`` command: ``campaign``, ``replay`` and ``run``.
+"""The ``iclsafe`` command: ``campaign``, ``replay``, ``run`` and ``check``.
 
     iclsafe run point_mass --compare                  # a ready-made scenario, as demos/point_mass.py
+    iclsafe check panda                               # can the robust filter keep its first second?
     iclsafe campaign point_mass --episodes 500 --seed 1 --duration 30 --results out/pm.parquet
     iclsafe campaign point_mass --episodes 500 --seed 1 --duration 30 --results out/pm.parquet --resume
     iclsafe replay out/pm.parquet --episode 17 --mode icl --rrd out/pm_17.rrd
@@ -40,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="run a ready-made scenario (the demos' flags: iclsafe run NAME --help)")
     run.add_argument("scenario", choices=sorted(READY_MADE))
+    check = sub.add_parser("check", help="whether the robust filter keeps a ready-made scenario's first second, and what would fix it")
+    check.add_argument("scenario", choices=sorted(READY_MADE))
 
     camp = sub.add_parser("campaign", help="run many randomized episodes and write one row per (episode, mode) to Parquet")
     camp.add_argument("scenario", help="point_mass, two_link_arm, paper_example, light_arm, or module:factory")
@@ -74,6 +77,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         if args_list[1] in READY_MADE:
             return run_ready_made(args_list[1], args_list[2:])
+    if args_list[:1] == ["check"] and len(args_list) >= 2 and not args_list[1].startswith("-"):
+        from .ready_made import READY_MADE, check_ready_made
+
+        if args_list[1] in READY_MADE:
+            return check_ready_made(args_list[1], args_list[2:])
     parser = build_parser()
     args = parser.parse_args(args_list)
     try:

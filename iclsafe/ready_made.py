@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from .cli import config_overrides, run_demo
+from .cli import build_parser, config_overrides, run_demo
 from .scenarios import (
     LIGHT_ARM_MODEL,
     PANDA_MODEL,
@@ -186,3 +186,26 @@ def run_ready_made(name: str, argv: Sequence[str] | None, *, prog: str | None = 
         after_run=spec.after_run,
         keep_trace=spec.keep_trace,
     )
+
+
+def check_ready_made(name: str, argv: Sequence[str] | None, *, prog: str | None = None) -> int:
+    """``iclsafe check NAME [flags]``: the robust start check of ready-made scenario ``name`` (the demo's flags;
+    ``--duration`` is the check's, default 1 s). Exit 0 when feasible, 1 when not, 2 on bad input."""
+    import sys
+
+    from .exceptions import IclSafeError
+    from .scenarios.check import CHECK_DURATION
+
+    spec = READY_MADE[name]
+    prog = prog or f"iclsafe check {name}"
+    parser = build_parser(prog, f"Robust start check: {spec.description}", CHECK_DURATION, spec.default_model)
+    if spec.add_arguments is not None:
+        spec.add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        report = spec.build(args, "robust").check(args.duration)
+    except IclSafeError as err:
+        print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
+        return 2
+    print(report.describe())
+    return 0 if report.feasible else 1

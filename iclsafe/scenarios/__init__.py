@@ -1,6 +1,7 @@
 """Ready-made scenarios (each builds a ClosedLoop from a model and a config)."""
 
 from .assembly import EstimatorSettings, closed_loop
+from .check import CheckReport, RowShortfall, check_scenario
 from .mujoco_scenario import mujoco_scenario
 from .light_arm import DEFAULT_MODEL as LIGHT_ARM_MODEL
 from .light_arm import LightArmConfig, light_arm
@@ -14,6 +15,7 @@ from .two_link_arm import DEFAULT_MODEL as TWO_LINK_ARM_MODEL
 from .two_link_arm import TwoLinkArmConfig, two_link_arm
 
 __all__ = [
+    "CheckReport",
     "Drawing",
     "EstimatorSettings",
     "LIGHT_ARM_MODEL",
@@ -24,10 +26,12 @@ __all__ = [
     "POINT_MASS_MODEL",
     "PaperExampleConfig",
     "PointMassConfig",
+    "RowShortfall",
     "RunResult",
     "Scenario",
     "TWO_LINK_ARM_MODEL",
     "TwoLinkArmConfig",
+    "check_scenario",
     "closed_loop",
     "light_arm",
     "mujoco_scenario",

@@ -20,6 +20,7 @@ from ..simulation.changes import TruthChange, schedule
 from ..simulation.loop import DEFAULT_CHUNK_STEPS
 from ..recording import RerunRecorder
 from ..recording.drawing import Drawing
+from .check import CHECK_DURATION, CheckReport, check_scenario
 
 def _models_dir() -> Path:
     """Where the default MJCF models are: ``iclsafe/models`` in an installed wheel (copied there from the
@@ -199,6 +200,12 @@ class Scenario:
             outcome.error.result = result  # type: ignore[attr-defined]
             raise outcome.error
         return result
+
+    def check(self, duration: float = CHECK_DURATION, *, fixes: bool = True) -> CheckReport:
+        """Whether the robust filter over ``Theta`` keeps the first ``duration`` seconds from the start
+        (``icl`` is the robust filter until its first data), which rows fail and what would fix them
+        (:func:`~iclsafe.scenarios.check.check_scenario`). The scenario is left as it was."""
+        return check_scenario(self, duration, fixes=fixes)
 
     def _resolve_keep_trace(self, steps: int, keep_trace: bool | None, chunk_steps: int) -> bool:
         if keep_trace is None:

@@ -1,0 +1,70 @@
+"""The robust start check: ``Scenario.check()`` and ``iclsafe check``."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import MODELS
+from iclsafe.scenarios import TwoLinkArmConfig, panda, point_mass, two_link_arm
+
+
+@pytest.mark.parametrize("build", [point_mass, panda])
+def test_shipped_scenarios_pass_the_robust_start_check(build) -> None:  # type: ignore[no-untyped-def]
+    report = build(mode="icl").check()
+    assert report.feasible and report.infeasible_steps == 0 and report.rows == ()
+    assert report.steps == round(1.0 / build(mode="icl").loop.dynamics.dt)
+    assert "feasible on every step" in report.describe()
+
+
+def test_a_too_wide_theta_fails_names_its_rows_and_what_fixes_it() -> None:
+    """The arm with a mass range [1, 6] kg: the robust rows cannot hold it at rest for every mass; with
+    Theta at half its width (about its centre), or faster class-K gains, they can."""
+    config = replace(TwoLinkArmConfig(), theta_lower=(1.0, 0.0, 0.0), theta_upper=(6.0, 1.0, 1.0))
+    scenario = two_link_arm(mode="icl", config=config)
+    before = scenario.run(0.3).summary
+    report = scenario.check()
+    assert not report.feasible and report.infeasible_steps > 100
+    assert report.rows and all(r.worst_slack > 0 and r.steps > 0 for r in report.rows)
+    assert [r.worst_slack for r in report.rows] == sorted((r.worst_slack for r in report.rows), reverse=True)
+    assert set(r.name for r in report.rows) <= set(scenario.loop.barrier_names)
+    fixes = dict(report.fixes)
+    assert fixes["every barrier set's class-K gain x4"] is True
+    assert any(text.startswith("Theta narrowed to 0.5") and ok for text, ok in report.fixes)
+    text = report.describe()
+    assert "infeasible on" in text and "feasible with: Theta narrowed to 0.5" in text
+    # the scenario is left as it was: its next run is the run before the check
+    after = scenario.run(0.3).summary
+    assert scenario.loop.safety_filter.mode.value == "icl"
+    assert (after.max_barrier, after.infeasible_steps, after.theta_hat_final) == (before.max_barrier, before.infeasible_steps, before.theta_hat_final)
+
+
+def _iclsafe(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "iclsafe.command", *args], capture_output=True, text=True, timeout=600)
+
+
+def test_the_check_command_exit_status_and_report(tmp_path: Path) -> None:
+    done = _iclsafe("check", "point_mass")
+    assert done.returncode == 0, done.stderr
+    assert "point_mass: robust rows over Theta for the first 1 s from the start: feasible on every step (1000 steps)" in done.stdout
+    weak = (MODELS / "two_link_arm.xml").read_text().replace('ctrlrange="-40 40"', 'ctrlrange="-3 3"').replace('ctrlrange="-25 25"', 'ctrlrange="-2 2"')
+    path = tmp_path / "weak_arm.xml"
+    path.write_text(weak)
+    done = _iclsafe("check", "two_link_arm", "--model", str(path))
+    assert done.returncode == 1, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[0].startswith("two_link_arm: robust rows over Theta for the first 1 s from the start: infeasible on")
+    assert any(line.strip().startswith("row ") and "worst slack" in line for line in lines)
+    assert "the actuators cannot meet these rows" in done.stdout
+    done = _iclsafe("check", "two_link_arm", "--initial-q", "9", "9")
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert done.stderr.strip().splitlines() == [
+        "iclsafe check two_link_arm: error: the initial state q=[9.0, 9.0] is outside the safe set: barrier 'shoulder_max' "
+        "has h=7.5 > 0 (start where every h_i <= 0)"
+    ]
+    np.testing.assert_equal(done.stdout, "")
