@@ -103,9 +103,13 @@ def _narrowed(theta: ParameterSet, fraction: float) -> ParameterSet:
 def _faster(sets: Sequence[BarrierSet], factor: float) -> list[BarrierSet] | None:
     out = []
     for bset in sets:
-        if type(bset.gamma) not in (Linear, Cubic):
+        gamma = bset.gamma
+        if isinstance(gamma, Linear) and type(gamma) is Linear:
+            out.append(replace(bset, gamma=Linear(gamma.gain * factor)))
+        elif isinstance(gamma, Cubic) and type(gamma) is Cubic:
+            out.append(replace(bset, gamma=Cubic(gamma.gain * factor)))
+        else:
             return None
-        out.append(replace(bset, gamma=type(bset.gamma)(bset.gamma.gain * factor)))  # type: ignore[attr-defined]
     return out
 
 
