@@ -12,6 +12,7 @@ from .engine import Engine
 from .episode import EpisodeSpec
 from .light_arm_randomizer import LightArmRandomizer
 from .local_engine import LocalEngine
+from .panda_randomizer import PandaRandomizer
 from .paper_example_randomizer import PaperExampleRandomizer
 from .point_mass_randomizer import PointMassRandomizer
 from .randomizer import ScenarioRandomizer, barrier_values
@@ -36,6 +37,7 @@ __all__ = [
     "LightArmRandomizer",
     "LocalEngine",
     "ModeStats",
+    "PandaRandomizer",
     "PaperExampleRandomizer",
     "PointMassRandomizer",
     "RayEngine",

@@ -19,7 +19,11 @@ class EpisodeSpec:
         reference_phase: Phase of the reference [rad].
         reference_scale: Factor on the reference's size [-].
         icl_gain_factor: Factor on the scenario's ICL gain (``1`` unless the gain is randomized) [-].
-        start_tries: How many candidate starts were drawn before one was strictly inside the safe set.
+        start_tries: How many candidate starts were drawn before one was strictly inside the safe set
+            and passed the robust start check.
+        check_rejected: How many of them were strictly inside the safe set but failed the robust start
+            check (:meth:`~iclsafe.scenarios.Scenario.check`: the robust filter, which icl is until its
+            first data, could not keep them for the first second).
     """
 
     episode: int
@@ -32,3 +36,4 @@ class EpisodeSpec:
     reference_scale: float
     icl_gain_factor: float
     start_tries: int = 0
+    check_rejected: int = 0

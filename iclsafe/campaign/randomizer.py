@@ -31,7 +31,11 @@ class ScenarioRandomizer(ABC):
     4. the ICL gain factor, log-uniform in :attr:`gain_range` (drawn always, used only with
        ``randomize_gain``);
     5. the start at rest: configurations uniform in :meth:`configuration_box` until one has every
-       ``h_i < -margin`` and ``psi_i <= 0`` (rejection; at most :attr:`max_tries`).
+       ``h_i < -margin`` and ``psi_i <= 0`` and passes the robust start check over
+       :attr:`check_duration` seconds (:meth:`~iclsafe.scenarios.Scenario.check`: icl is the robust
+       filter until its first data, so a start the robust rows cannot keep would end icl's episode
+       too); rejection, at most :attr:`max_tries` candidates, of which the checks rejected are counted
+       (``EpisodeSpec.check_rejected``).
 
     Attributes:
         name: The scenario's name.
@@ -39,6 +43,8 @@ class ScenarioRandomizer(ABC):
         scale_range: Range of the reference's size factor [-].
         gain_range: Range of the ICL gain factor [-] (log-uniform).
         max_tries: Candidate starts before the draw gives up (``ConfigurationError``).
+        check_duration: Seconds of the robust start check (0: no check).
+        max_check_rejections: Starts the check may reject before the draw gives up (``ConfigurationError``).
     """
 
     name: str = "scenario"
@@ -46,6 +52,8 @@ class ScenarioRandomizer(ABC):
     scale_range: tuple[float, float] = (0.8, 1.2)
     gain_range: tuple[float, float] = (0.5, 2.0)
     max_tries: int = 10_000
+    check_duration: float = 1.0
+    max_check_rejections: int = 50
 
     @abstractmethod
     def parameter_set(self) -> ParameterSet:
@@ -104,18 +112,32 @@ class ScenarioRandomizer(ABC):
             theta_true=tuple(float(x) for x in theta_true), theta_hat_0=tuple(float(x) for x in theta_hat_0), q0=None,
             reference_phase=phase, reference_scale=scale, icl_gain_factor=gain if randomize_gain else 1.0,
         )
-        q0, tries = self.sample_start(rng, spec)
-        return EpisodeSpec(**{**spec.__dict__, "q0": tuple(float(x) for x in q0), "start_tries": tries})
+        q0, tries, rejected = self.sample_start(rng, spec)
+        return EpisodeSpec(**{**spec.__dict__, "q0": tuple(float(x) for x in q0), "start_tries": tries, "check_rejected": rejected})
 
-    def sample_start(self, rng: np.random.Generator, spec: EpisodeSpec) -> tuple[NDArray[np.float64], int]:
-        """A configuration at rest strictly inside the safe set (every ``h_i < -margin``, every ``psi_i <= 0``), and the tries it took."""
+    def sample_start(self, rng: np.random.Generator, spec: EpisodeSpec) -> tuple[NDArray[np.float64], int, int]:
+        """A configuration at rest strictly inside the safe set (every ``h_i < -margin``, every ``psi_i <= 0``)
+        that passes the robust start check; the candidates it took, and how many of them the check rejected."""
         probe = self.build(spec, "robust")
         lo, hi = self.configuration_box()
+        rejected = 0
         for tries in range(1, self.max_tries + 1):
             q = rng.uniform(lo, hi)
             h, psi = barrier_values(probe, q)
-            if np.all(h < -self.margin) and np.all(psi <= 0.0):
-                return q, tries
+            if not (np.all(h < -self.margin) and np.all(psi <= 0.0)):
+                continue
+            if self.check_duration > 0.0:
+                candidate = self.build(EpisodeSpec(**{**spec.__dict__, "q0": tuple(float(x) for x in q)}), "robust")
+                if not candidate.check(self.check_duration, fixes=False).feasible:
+                    rejected += 1
+                    if rejected > self.max_check_rejections:
+                        raise ConfigurationError(
+                            f"{self.name}: the robust start check rejected {rejected} starts of episode {spec.episode} "
+                            f"(the robust filter over Theta cannot keep them for {self.check_duration:g} s; "
+                            "`iclsafe check` says which rows fail): narrow Theta or the start box"
+                        )
+                    continue
+            return q, tries, rejected
         raise ConfigurationError(
             f"{self.name}: no start with every h_i < -{self.margin:g} found in {self.max_tries} draws from the box "
             f"{lo.tolist()} .. {hi.tolist()}"

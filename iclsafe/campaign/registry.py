@@ -8,6 +8,7 @@ from functools import lru_cache
 
 from ..exceptions import ConfigurationError
 from .light_arm_randomizer import LightArmRandomizer
+from .panda_randomizer import PandaRandomizer
 from .paper_example_randomizer import PaperExampleRandomizer
 from .point_mass_randomizer import PointMassRandomizer
 from .randomizer import ScenarioRandomizer
@@ -18,6 +19,7 @@ BUILT_IN: dict[str, Callable[[], ScenarioRandomizer]] = {
     "two_link_arm": TwoLinkArmRandomizer,
     "paper_example": PaperExampleRandomizer,
     "light_arm": LightArmRandomizer,
+    "panda": PandaRandomizer,
 }
 
 

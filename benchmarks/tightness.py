@@ -1,0 +1,193 @@
+#!/usr/bin/env python3
+"""How tight the rows are against MuJoCo's true step, per barrier type and model, and how often the
+filter calls a step infeasible that is not.
+
+For every row of every step of a run (the rows the filter built at the input it applied), with
+``V = s (psi' - target)`` the true value of the row's condition after MuJoCo's step (``psi'`` read at
+the next state, ``s`` the true mass) and ``R_lin = a^T u + phi^T theta_true + c - remainder`` the row's
+value at the true parameters without its remainder:
+
+- the **true one-step remainder** is ``|V - R_lin|``: what the row's linear part leaves out of the
+  true step (second order in the input and the parameters);
+- the **ratio** is ``remainder / |V - R_lin|`` (>= 1 for a sound row; 1 is as tight as can be),
+  over the rows whose true remainder is at least ``1e-9`` of the row's scale; rows with both
+  below it are counted as **exact**;
+- the **conservatism** is ``(a^T u + theta_con + c - V) / s``: how far above the true step the
+  bound the filter used lies, in the units of ``psi`` (the parameter bound included).
+
+**False infeasibility**: on every step the filter calls infeasible, :mod:`iclsafe.feasibility`
+searches the actuator box with MuJoCo's own step for an input meeting every target under the
+true parameters; a step where it finds one (margin >= 0) is falsely infeasible.
+
+The same script measures an older checkout (``PYTHONPATH=that/checkout``): its rows followed the
+continuous lifting ``psi = hdot + lambda h`` and were scaled ``s (psi' - target) / (dt (1 + lambda dt))``;
+the script reads which one it runs on.
+
+    python benchmarks/tightness.py --json out/tightness.json
+    python benchmarks/tightness.py --quick
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import iclsafe
+from iclsafe.barriers import HalfPlane, JointPositions, KeepOutDisk, Parabola
+from iclsafe.dynamics import ConstraintRows
+from iclsafe.scenarios import Scenario, light_arm, point_mass, two_link_arm
+
+try:
+    from iclsafe.scenarios import panda
+except ImportError:  # an older checkout without the 7-joint arm
+    panda = None  # type: ignore[assignment]
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from feasibility_oracle import oracle_for  # noqa: E402  (the oracle, or a copy for an older checkout)
+
+NEW_ROWS = "psi_next" in ConstraintRows._fields
+MODELS: dict[str, Callable[[str], Scenario]] = {
+    "point_mass": lambda mode: point_mass(mode=mode),
+    "two_link_arm": lambda mode: two_link_arm(mode=mode),
+    "light_arm_20ms": lambda mode: light_arm(mode=mode),
+}
+if panda is not None:
+    MODELS["panda"] = lambda mode: panda(mode=mode)
+
+
+def barrier_kinds(scenario: Scenario) -> list[str]:
+    """The type of each row: half-plane (task space), joint limit, disk/sphere, parabola, other."""
+    kinds = []
+    for bset in scenario.loop.barrier_sets:
+        for b in bset.barriers:
+            if isinstance(bset.coordinates, JointPositions) and isinstance(b, HalfPlane):
+                kinds.append("joint limit")
+            elif isinstance(b, HalfPlane):
+                kinds.append("half-plane")
+            elif isinstance(b, KeepOutDisk):
+                kinds.append("disk/sphere")
+            elif isinstance(b, Parabola):
+                kinds.append("parabola")
+            else:
+                kinds.append("other")
+    return kinds
+
+
+def measure(name: str, mode: str, duration: float, check_infeasible: int) -> dict[str, Any]:
+    """One run: per-row remainders, conservatism and the false-infeasible count."""
+    scenario = MODELS[name](mode)
+    loop = scenario.loop
+    filt = loop.safety_filter
+    lifts = np.array([s.lift_gain for s in loop.barrier_sets for _ in s.barriers])
+    dt = loop.dynamics.dt
+    steps: list[tuple[Any, ...]] = []
+    call = filt.__call__
+
+    def spy(rows, u_nom, theta_hat, theta_ub, transported=None):  # type: ignore[no-untyped-def]
+        q, v = loop.plant.state()
+        result = call(rows, u_nom, theta_hat, theta_ub, transported)
+        steps.append((result.rows, result.u.copy(), result.theta_con.copy(), bool(result.infeasible), q, v, loop.plant.true_theta()))
+        return result
+
+    loop.safety_filter = _Calls(filt, spy)  # type: ignore[assignment]
+    started = time.perf_counter()
+    summary = scenario.run(duration).summary
+    wall = time.perf_counter() - started
+    kinds = barrier_kinds(scenario)
+    ratios: dict[str, list[float]] = {k: [] for k in set(kinds)}
+    conservatism: dict[str, list[float]] = {k: [] for k in set(kinds)}
+    exact = {k: 0 for k in set(kinds)}
+    counted = {k: 0 for k in set(kinds)}
+    for (rows, u, theta_con, _, _, _, theta), (after, *_) in zip(steps, steps[1:]):
+        s = float(theta[0])
+        scale = 1.0 if NEW_ROWS else dt * (1.0 + lifts * dt)
+        V = s * (after.psi - rows.target) / scale
+        R = rows.a @ u + rows.phi @ theta + rows.c
+        R_lin = R - rows.remainder
+        true = np.abs(V - R_lin)
+        size = 1e-9 * (1.0 + np.abs(V) + np.abs(R))
+        used = R + (theta_con - rows.phi @ theta)
+        for i, kind in enumerate(kinds):
+            counted[kind] += 1
+            conservatism[kind].append(float((used[i] - V[i]) * scale if np.isscalar(scale) else (used[i] - V[i]) * scale[i]) / s)
+            if true[i] <= size[i] and rows.remainder[i] <= size[i]:
+                exact[kind] += 1
+            elif true[i] > size[i]:
+                ratios[kind].append(float(rows.remainder[i] / true[i]))
+    infeasible = [k for k, step in enumerate(steps) if step[3]]
+    false = 0
+    checked = 0
+    if infeasible and check_infeasible:
+        oracle = oracle_for(loop)
+        for k in infeasible[:check_infeasible]:
+            _, u, _, _, q, v, _ = steps[k]
+            checked += 1
+            false += int(oracle.check(q, v, u).feasible)
+    out: dict[str, Any] = {
+        "model": name, "mode": mode, "steps": summary.steps, "status": summary.status,
+        "infeasible_steps": summary.infeasible_steps, "barrier_violation_steps": summary.barrier_violation_steps,
+        "false_infeasible": false, "infeasible_checked": checked, "wall_s": wall, "per_type": {},
+    }
+    for kind in sorted(set(kinds)):
+        r = np.array(ratios[kind]) if ratios[kind] else np.array([np.nan])
+        c = np.array(conservatism[kind])
+        out["per_type"][kind] = {
+            "rows": counted[kind], "exact": exact[kind],
+            "ratio_median": float(np.nanmedian(r)), "ratio_p99": float(np.nanpercentile(r, 99)), "ratio_min": float(np.nanmin(r)),
+            "conservatism_median": float(np.median(c)), "conservatism_p99": float(np.percentile(c, 99)),
+        }
+    return out
+
+
+class _Calls:
+    """The filter with its call replaced (spying on every step); everything else passes through."""
+
+    def __init__(self, filt: Any, call: Any) -> None:
+        self._filt, self._call = filt, call
+
+    def __call__(self, *args: Any) -> Any:
+        return self._call(*args)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._filt, name)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--json", metavar="PATH", help="write every number here")
+    parser.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
+    parser.add_argument("--modes", nargs="+", default=["oracle", "icl", "robust"])
+    parser.add_argument("--models", nargs="+", default=list(MODELS))
+    parser.add_argument("--check", type=int, default=200, metavar="N", help="infeasible steps checked by the oracle per run (default 200)")
+    parser.add_argument("--quick", action="store_true", help="1 s per run (a smoke test)")
+    args = parser.parse_args()
+    duration = 1.0 if args.quick else args.duration
+    results = []
+    print(f"iclsafe at {Path(iclsafe.__file__).parent} ({'rows built at an input' if NEW_ROWS else 'trust-region rows'}), {duration:g} s per run")
+    print(f"{'model':15s} {'mode':7s} {'type':12s} {'rows':>7s} {'exact':>7s} {'ratio med':>10s} {'ratio p99':>10s} {'min':>7s} "
+          f"{'cons. med':>10s} {'cons. p99':>10s}  infeasible (false/checked)  h>0")
+    for name in args.models:
+        for mode in args.modes:
+            r = measure(name, mode, duration, args.check)
+            results.append(r)
+            for kind, t in r["per_type"].items():
+                print(f"{name:15s} {mode:7s} {kind:12s} {t['rows']:7d} {t['exact']:7d} {t['ratio_median']:10.3g} {t['ratio_p99']:10.3g} "
+                      f"{t['ratio_min']:7.3g} {t['conservatism_median']:10.3g} {t['conservatism_p99']:10.3g}  "
+                      f"{r['infeasible_steps']:6d} ({r['false_infeasible']}/{r['infeasible_checked']})  {r['barrier_violation_steps']}"
+                      + ("" if r["status"] == "completed" else f"  [{r['status']} at {r['steps']} steps]"))
+            sys.stdout.flush()
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({"new_rows": NEW_ROWS, "duration": duration, "runs": results}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
