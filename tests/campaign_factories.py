@@ -7,12 +7,13 @@ from iclsafe.scenarios import Scenario
 
 
 class FailingOnEpisodeOne(PointMassRandomizer):
-    """The point mass, except that building episode 1 raises (a bug in a user's scenario)."""
+    """The point mass, except that building episode 1 in a mode other than robust raises (a bug in a user's
+    scenario; the robust build of the start check, while the episode is drawn, still works)."""
 
     name = "failing_point_mass"
 
     def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
-        if episode.episode == 1 and episode.q0 is not None:
+        if episode.episode == 1 and episode.q0 is not None and mode != "robust":
             raise RuntimeError("boom in episode one")
         return super().build(episode, mode, solver)
 

@@ -29,6 +29,7 @@ from iclsafe.filter import SafetyFilter
 from iclsafe.scenarios import light_arm, paper_example, point_mass, two_link_arm
 
 TOLERANCE = 1e-12
+MODEL_TOLERANCE = 1e-6  # the model rows' slope in u (a one-sided difference), see Lockstep.linearised
 ROW_FIELDS = ("a", "phi", "c", "h", "psi", "y", "target", "remainder", "psi_next")
 
 
@@ -62,9 +63,13 @@ class Lockstep:
         self.extra_builders = extra_builders
         loop.row_builder = self
         filt = self.filter
-        self._build, self._context = filt.build, filt.context
+        self._build, self._context, self._linearised, self._step_context = filt.build, filt.context, filt._linearised, filt._context
+        self._bound_args, self._last_args = filt._bound_args, None
         filt.build = self.build  # instance attributes: __call__ goes through them
         filt.context = self.context
+        filt._linearised = self.linearised
+        filt._context = self.step_context
+        filt._bound_args = self.bound_args
         self.estimator = loop.estimator
         self._update, self._twin = self.estimator.update, None
         self.estimator.update = self.update
@@ -140,6 +145,39 @@ class Lockstep:
             self.note(f"context.{key}", relative_difference(getattr(compiled, key), getattr(reference, key)))
         return compiled
 
+    def bound_args(self, theta_hat: Any, theta_ub: float, transported: Any) -> Any:
+        self._last_args = (theta_hat, theta_ub, transported)
+        return self._bound_args(theta_hat, theta_ub, transported)
+
+    def step_context(self, args: Any) -> Any:
+        """The filter's per-step context (from its bound arguments) against the NumPy reference."""
+        compiled = self._step_context(args)
+        reference = SafetyFilter.context_reference(self.filter, *self._last_args)
+        for key in ("theta_ref", "deviation", "deviation_norm", "theta_lower"):
+            self.note(f"context.{key}", relative_difference(getattr(compiled, key), getattr(reference, key)))
+        return compiled
+
+    def linearised(self, rows: ConstraintRows, u_nom: Any, theta_hat: Any, theta_ub: float, transported: Any, names: Any, args: Any) -> Any:
+        """The fused QP of one linearisation against :meth:`SafetyFilter.build` in NumPy, and its exact value at ``u_lin``."""
+        problem, excess = self._linearised(rows, u_nom, theta_hat, theta_ub, transported, names, args)
+        filt = self.filter
+        kernel, filt._kernel = filt._kernel, None
+        try:
+            reference = SafetyFilter.build(filt, rows, u_nom, theta_hat, theta_ub, transported=transported)
+        finally:
+            filt._kernel = kernel
+        self.note("qp.theta_con", relative_difference(problem.theta_con, reference.theta_con))
+        for key in ("G", "h", "scale"):
+            # the model rows hold the bound's slope in u, a one-sided difference over a 1e-7 relative step: the
+            # two bounds' round-off (1e-16) shows in it at ~1e-9 (what the solver sees; every answer is checked exactly)
+            self.note(f"model.{key}", relative_difference(getattr(problem, key), getattr(reference, key)) * TOLERANCE / MODEL_TOLERANCE)
+        self.note("qp.unreachable", float(not np.array_equal(problem.unreachable, reference.unreachable)))
+        if rows.u_lin is not None:
+            exact = rows.a @ rows.u_lin + reference.theta_con + rows.c
+            floor = float(np.abs(reference.theta_con).max(initial=0.0))
+            self.note("qp.excess", relative_difference(excess, exact, floor))
+        return problem, excess
+
     def build(self, rows: ConstraintRows, u_nom: Any, theta_hat: Any, theta_ub: float, **kwargs: Any) -> Any:
         problem = self._build(rows, u_nom, theta_hat, theta_ub, **kwargs)
         filt = self.filter
@@ -197,7 +235,7 @@ def test_compiled_equals_reference_on_every_step_of_a_run(name: str, mode: str) 
     summary = scenario.run(duration).summary
     assert summary.status == "completed" and summary.barrier_violation_steps == 0
     assert check.builder.compiled and check.calls["rows.a"] >= summary.steps
-    assert check.calls["context.theta_ref"] >= summary.steps and check.calls["qp.G"] >= summary.steps
+    assert check.calls["context.theta_ref"] >= summary.steps and check.calls["qp.excess"] >= summary.steps and check.calls["model.G"] >= summary.steps
     assert check.calls["estimator.theta_hat"] == summary.steps
     if name != "paper_example":
         assert check.calls["dynamics.inverse_dynamics"] >= summary.steps and check.calls["dynamics.icl_z"] == summary.steps

@@ -408,3 +408,76 @@ def regressor_assemble(u, h, target, h1, grad1, curvature, Y, g, theta_ref, dt):
     for i in range(n_rows):
         c[i] = (h1[i] - target[i] + curvature[i]) / dt - a[i] @ u - phi[i] @ theta_ref
     return a, phi, c, h1.copy()
+
+
+# ------------------------------------------------ every set in one call
+# The same helpers as above, looped over every barrier set of a builder whose barriers, class-K
+# functions and coordinates are all built in (one call per step and per input instead of one per
+# set). Set table per set: first row, last row + 1, first coordinate, dimension k, margin, chain
+# (1.0/0.0), reach bound (chains).
+@njit(cache=True)
+def all_values(kind, params, set_table, ys, out):  # type: ignore[no-untyped-def]
+    """``h_i + margin`` of every row at the coordinates ``ys`` (every set's, concatenated), into ``out``."""
+    for s in range(set_table.shape[0]):
+        r0, r1, y0, k = int(set_table[s, 0]), int(set_table[s, 1]), int(set_table[s, 2]), int(set_table[s, 3])
+        set_values(kind[r0:r1], params[r0:r1], ys[y0 : y0 + k], set_table[s, 4], out[r0:r1])
+
+
+@njit(cache=True)
+def all_prepare(  # type: ignore[no-untyped-def]
+    kind, params, set_table, ys, Js, ys_prev, lift, gamma_kind, gamma_gain,
+    Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower,
+):
+    """One step's rows before the input (sections 1-2): ``(h, psi, target, Mr_inv, K, a_b, N_ref, mu, dual_e)``.
+    ``ys_prev`` holds the chains' coordinates one step back; an affine set's are ``y - dt J v``, computed here."""
+    n = kind.size
+    h = np.empty(n)
+    h_prev = np.empty(n)
+    all_values(kind, params, set_table, ys, h)
+    back = ys_prev.copy()
+    for s in range(set_table.shape[0]):
+        if set_table[s, 5] < 0.5:
+            y0, k = int(set_table[s, 2]), int(set_table[s, 3])
+            back[y0 : y0 + k] = ys[y0 : y0 + k] - dt * (Js[y0 : y0 + k] @ v)
+    all_values(kind, params, set_table, back, h_prev)
+    psi = (h - h_prev) / dt + lift * h
+    target = np.empty(n)
+    discrete_targets(psi, h, gamma_kind, gamma_gain, dt, True, target)
+    Mr_inv, K, a_b, N_ref, mu, dual_e = el_prepare(Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower)
+    return h, psi, target, Mr_inv, K, a_b, N_ref, mu, dual_e
+
+
+@njit(cache=True)
+def all_rows(  # type: ignore[no-untyped-def]
+    u, a0, q, q1, X, eta_M, eps_M, delta, kind, params, set_table, hinge_masks, slide_masks, ys, Js, ys1, Js1,
+    h, target, lift, B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv, dofs, implicit, dt, theta_ref, deviation, dual_e,
+):
+    """The rows at the input ``u`` (sections 2-4) for every set: ``(a, phi, c, remainder, psi_next, phi_u, c_u)``.
+    ``ys1``, ``Js1`` hold the chains' coordinates and Jacobians at ``q1``; an affine set's are computed here."""
+    n = kind.size
+    nv = v.size
+    h1 = np.empty(n)
+    grad1 = np.empty((n, nv))
+    curvature = np.zeros(n)
+    known = not np.any(deviation > 0.0)
+    dq = q1 - q
+    for s in range(set_table.shape[0]):
+        r0, r1, y0, k = int(set_table[s, 0]), int(set_table[s, 1]), int(set_table[s, 2]), int(set_table[s, 3])
+        chain = set_table[s, 5] > 0.5
+        if chain:
+            y1 = ys1[y0 : y0 + k]
+            J1 = np.ascontiguousarray(Js1[y0 : y0 + k])
+        else:
+            J1 = np.ascontiguousarray(Js[y0 : y0 + k])
+            y1 = ys[y0 : y0 + k] + J1 @ dq
+        set_linearisation(kind[r0:r1], params[r0:r1], y1, J1, set_table[s, 4], h1[r0:r1], grad1[r0:r1])
+        if not known:
+            if chain:
+                d1, d2 = chain_bounds(set_table[s, 6], hinge_masks[s], slide_masks[s], delta)
+            else:
+                d1, d2 = affine_bound(J1, delta), 0.0
+            set_curvature(kind[r0:r1], params[r0:r1], y1, d1, d2, curvature[r0:r1])
+    return el_assemble(
+        u, a0, h, target, h1, grad1, curvature, lift, B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv, dofs, implicit, dt,
+        theta_ref, deviation, X, eta_M, eps_M, dual_e,
+    )

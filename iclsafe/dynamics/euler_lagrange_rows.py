@@ -248,6 +248,18 @@ class EulerLagrangeRowBuilder(RowBuilder):
             else:
                 self._gamma_python = True
 
+        self._fused = self._fused_table() if compiled else None
+
+    def _fused_table(self) -> "_FusedTable | None":
+        """The tables of :func:`~iclsafe.dynamics._rows_kernels.all_rows` when every barrier, class-K function and
+        coordinate is built in and every chain has a reach bound (else ``None``: one set at a time)."""
+        plans = self._plans
+        if self._gamma_python or not all(p.table.compiled for p in plans) or not all(type(p.coordinates) in _COORDINATES for p in plans):
+            return None
+        if any(p.chain and p.reach is None for p in plans):
+            return None
+        return _FusedTable(plans, self.dynamics.model.nv)
+
     @property
     def compiled(self) -> bool:
         """Every barrier is evaluated by the compiled formulas (the row assembly always is)."""
@@ -276,8 +288,40 @@ class EulerLagrangeRowBuilder(RowBuilder):
         return out
 
 
+class _FusedTable:
+    """Every set's barriers and coordinates as the tables of :func:`~iclsafe.dynamics._rows_kernels.all_rows`, and its buffers."""
+
+    def __init__(self, plans: Sequence[_SetPlan], nv: int) -> None:
+        n = sum(len(p.table.barriers) for p in plans)
+        k_max = max(p.table.barriers[0].dim for p in plans)
+        self.kind = np.zeros(n, dtype=np.int64)
+        self.params = np.zeros((n, k_max + 1))
+        self.set_table = np.zeros((len(plans), 7))
+        self.hinge_masks = np.zeros((len(plans), nv), dtype=np.bool_)
+        self.slide_masks = np.zeros((len(plans), nv), dtype=np.bool_)
+        self.slices = []
+        y = 0
+        for s, p in enumerate(plans):
+            k = p.table.barriers[0].dim
+            assert p.table.kind is not None and p.table.params is not None
+            self.kind[p.rows] = p.table.kind
+            self.params[p.rows, : k + 1] = p.table.params
+            self.set_table[s] = (p.rows.start, p.rows.stop, y, k, p.table.margin, 1.0 if p.chain else 0.0, p.reach or 0.0)
+            self.hinge_masks[s], self.slide_masks[s] = p.hinge_mask, p.slide_mask
+            self.slices.append(slice(y, y + k))
+            y += k
+        self.ys = np.zeros(y)
+        self.Js = np.zeros((y, nv))
+        self.ys_prev = np.zeros(y)
+        self.ys1 = np.zeros(y)
+        self.Js1 = np.zeros((y, nv))
+
+
 class EulerLagrangeStepRows(StepRows):
     """The rows of one step of an :class:`EulerLagrangeRowBuilder`, as functions of the input."""
+
+    def __new__(cls, builder: EulerLagrangeRowBuilder, context: BoundContext) -> "EulerLagrangeStepRows":
+        return object.__new__(_FusedStepRows if builder._fused is not None and cls is EulerLagrangeStepRows else cls)
 
     def __init__(self, builder: EulerLagrangeRowBuilder, context: BoundContext) -> None:
         dyn = builder.dynamics
@@ -356,6 +400,67 @@ class EulerLagrangeStepRows(StepRows):
             u, a0, self.h, self.target, h1, grad1, curvature, builder._lift,
             dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.fixed_inertia, N_ref, Mr_inv, self.dofs, dyn.implicit, dt,
             ctx.theta_ref, ctx.deviation, X, eta_M, eps_M, dual_e,
+        )
+        return ConstraintRows(
+            a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
+            phi_u=phi_u, c_u=c_u, u_lin=u,
+        )
+
+
+class _FusedStepRows(EulerLagrangeStepRows):
+    """:class:`EulerLagrangeStepRows` with every set at once (:func:`~iclsafe.dynamics._rows_kernels.all_rows`):
+    the same helpers in one compiled call per step and per input, for builders of built-in parts only."""
+
+    def __init__(self, builder: EulerLagrangeRowBuilder, context: BoundContext) -> None:
+        dyn = builder.dynamics
+        table = builder._fused
+        assert table is not None
+        self.builder, self.context, self.table = builder, context, table
+        self.known = context.known
+        dt = dyn.dt
+        model, scratch = dyn.model, builder.scratch
+        self.q = dyn.configuration.copy()
+        self.v = dyn.velocity.copy()
+        self.dofs = dyn.uncertain_dofs
+        for plan, sl in zip(builder._plans, table.slices):
+            y, J, _ = dyn.kinematics(plan.coordinates)
+            table.ys[sl] = y
+            table.Js[sl] = J
+        if builder._chains:
+            scratch.qpos[:] = self.q - dt * self.v  # the previous configuration of the Euler step
+            mujoco.mj_kinematics(model, scratch)
+            for plan, sl in zip(builder._plans, table.slices):
+                if plan.chain:
+                    table.ys_prev[sl] = plan.coordinates.position(model, scratch)
+        self.h, self.psi, self.target, *self._prep = K.all_prepare(
+            table.kind, table.params, table.set_table, table.ys, table.Js, table.ys_prev, builder._lift,
+            builder._gamma_kind, builder._gamma_gain, dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.B, dyn.fixed_inertia,
+            self.dofs, dyn.implicit, dt, context.theta_ref, context.deviation, context.theta_lower,
+        )
+        self.ys, self.Js = table.ys.copy(), table.Js.copy()
+        self.y = self.ys
+
+    def at(self, u: NDArray[np.float64]) -> ConstraintRows:
+        builder, dyn, ctx, table = self.builder, self.builder.dynamics, self.context, self.table
+        dt = dyn.dt
+        Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
+        u = np.ascontiguousarray(u, dtype=float)
+        a0, q1, X, eta_M, eps_M, delta = K.el_step(
+            u, K_u, a_b, self.q, self.v, dt, dyn.Mbar, dyn.cbar, Mr_inv, self.dofs, dyn.implicit, ctx.deviation, mu, dual_e,
+            float(ctx.theta_ref[0]),
+        )
+        if builder._chains:
+            model, scratch = dyn.model, builder.scratch
+            scratch.qpos[:] = q1
+            mujoco.mj_kinematics(model, scratch)
+            mujoco.mj_comPos(model, scratch)
+            for plan, sl in zip(builder._plans, table.slices):
+                if plan.chain:
+                    table.ys1[sl], table.Js1[sl] = plan.coordinates.position_jacobian(model, scratch)
+        a, phi, c, remainder, psi_next, phi_u, c_u = K.all_rows(
+            u, a0, self.q, q1, X, eta_M, eps_M, delta, table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks,
+            self.ys, self.Js, table.ys1, table.Js1, self.h, self.target, builder._lift, dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known,
+            self.v, dyn.fixed_inertia, N_ref, Mr_inv, self.dofs, dyn.implicit, dt, ctx.theta_ref, ctx.deviation, dual_e,
         )
         return ConstraintRows(
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,

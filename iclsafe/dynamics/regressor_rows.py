@@ -25,6 +25,7 @@ rows there). The assembly is :func:`iclsafe.dynamics._rows_kernels.regressor_ass
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -117,9 +118,10 @@ class RegressorStepRows(StepRows):
         # E >= ||Y (theta - theta_ref)|| for every allowed theta
         self.spread = 0.0
         if not context.known:
-            by_coordinate = float(np.linalg.norm(self.Y, axis=0) @ context.deviation)
-            by_norm = float(np.linalg.norm(self.Y)) * context.deviation_norm if np.isfinite(context.deviation_norm) else np.inf
-            self.spread = min(by_coordinate, by_norm)
+            columns = (self.Y * self.Y).sum(axis=0)
+            by_coordinate = float(np.sqrt(columns) @ context.deviation)
+            norm = context.deviation_norm
+            self.spread = min(by_coordinate, math.sqrt(float(columns.sum())) * norm) if math.isfinite(norm) else by_coordinate
         self._h1 = np.empty(n)
         self._grad1 = np.empty((n, self.x.size))
         self._curvature = np.zeros(n)

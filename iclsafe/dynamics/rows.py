@@ -91,7 +91,9 @@ class BoundContext:
     @property
     def known(self) -> bool:
         """The set is one point: the parameters are known (``oracle``)."""
-        return not bool(np.any(self.deviation > 0.0))
+        if self.deviation_norm > 0.0:
+            return False
+        return not bool((self.deviation > 0.0).any())
 
 
 class StepRows(ABC):

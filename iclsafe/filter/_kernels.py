@@ -199,3 +199,61 @@ def applied(x, lb, ub, u_nom, u_lower, u_upper, active_tolerance):  # type: igno
         gap = max(gap, abs(u[j] - clipped))
         size = max(size, abs(u_nom[j]))
     return u, gap > active_tolerance * (1.0 + size)
+
+
+@njit(cache=True)
+def bound_slope(mode, kind, p1, p2, phi, phi_u, theta_con, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true):  # type: ignore[no-untyped-def]
+    """``d theta_con_i(phi_i(u)) / du`` per row, shape ``(d, m)``, by one-sided differences of :func:`bound`
+    along each ``phi_u[i, :, j]`` (see :meth:`SafetyFilter.bound_slope`)."""
+    d, p, m = phi_u.shape
+    probes = np.empty((d * m, p))
+    steps = np.zeros((d, m))
+    for i in range(d):
+        norm = 0.0
+        for k in range(p):
+            norm += phi[i, k] * phi[i, k]
+        norm = math.sqrt(norm)
+        for j in range(m):
+            size = 0.0
+            for k in range(p):
+                size += phi_u[i, k, j] * phi_u[i, k, j]
+            size = math.sqrt(size)
+            if size > 0.0:
+                steps[i, j] = 1e-7 * (norm + 1e-300) / size
+            for k in range(p):
+                probes[i * m + j, k] = phi[i, k] + steps[i, j] * phi_u[i, k, j]
+    moved = bound(mode, kind, p1, p2, probes, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true)
+    slope = np.zeros((d, m))
+    for i in range(d):
+        for j in range(m):
+            if steps[i, j] > 0.0:
+                value = (moved[i * m + j] - theta_con[i]) / steps[i, j]
+                if math.isfinite(value):
+                    slope[i, j] = value
+    return slope
+
+
+@njit(cache=True)
+def linearised_problem(  # type: ignore[no-untyped-def]
+    mode, kind, p1, p2, a, phi, c, phi_u, c_u, u_lin, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0,
+    allowance, theta_true, u_nom, lb, ub,
+):
+    """One linearisation's QP and its check, fused: ``(theta_con, a_model, c_model, G, h, scale, unreachable,
+    nominal_ok, excess)`` with the model rows ``a + d theta_con/du + dc/du`` (:meth:`SafetyFilter.build`) and
+    ``excess = a^T u_lin + theta_con + c`` (exact at ``u_lin``)."""
+    theta_con = bound(mode, kind, p1, p2, phi, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true)
+    slope = bound_slope(mode, kind, p1, p2, phi, phi_u, theta_con, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true)
+    d, m = a.shape
+    a_model = a + slope + c_u
+    c_model = c.copy()
+    excess = np.empty(d)
+    for i in range(d):
+        shift = 0.0
+        value = 0.0
+        for j in range(m):
+            shift += (slope[i, j] + c_u[i, j]) * u_lin[j]
+            value += a[i, j] * u_lin[j]
+        c_model[i] -= shift
+        excess[i] = value + theta_con[i] + c[i]
+    G, h, scale, unreachable, _, nominal_ok, _ = assemble(a_model, c_model, theta_con, u_nom, lb, ub)
+    return theta_con, a_model, c_model, G, h, scale, unreachable, nominal_ok, excess

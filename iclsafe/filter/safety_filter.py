@@ -196,6 +196,16 @@ class SafetyFilter:
             return mode, True, (t.basis, t.decay**t.steps, t.anchor, t.theta_hat_0, float(t.allowance))
         return mode, False, self._no_transport
 
+    def _bound_args(self, theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None) -> tuple:  # type: ignore[type-arg]
+        """Every argument of the bound kernels after ``phi``, for one step: ``(mode, kind, p1, p2, theta_hat, theta_ub,
+        use transport, basis, decay^n, anchor, theta_0, allowance, theta_true)``."""
+        assert self._kernel is not None
+        mode, use, (basis, decay_n, anchor, theta0, allowance) = self._kernel_inputs(theta_hat, theta_ub, transported)
+        kind, p1, p2 = self._kernel
+        truth = self.theta_true if self.theta_true is not None else self._no_truth
+        hat = np.asarray(theta_hat, dtype=float) if mode == _K.ICL else self._no_truth
+        return (mode, kind, p1, p2, hat, float(theta_ub) if mode == _K.ICL else 0.0, use, basis, decay_n, anchor, theta0, allowance, truth)
+
     @property
     def needs_transport(self) -> bool:
         """The filter uses the estimator's transported set (``icl`` with ``icl_bound="transported"``)."""
@@ -204,6 +214,8 @@ class SafetyFilter:
     def reset(self) -> None:
         """Forget the previous input (the fallback of a step with no finite row); call before a new run."""
         self._u_prev: NDArray[np.float64] | None = None
+        self._backoff0: dict[int, NDArray[np.float64]] = {}
+        self._zero_arrays: dict[tuple[int, ...], NDArray[np.float64]] = {}
         self.rows_ns = 0  # time spent building rows inside calls [ns] (the loop reports it as its own stage)
 
     # ----------------------------------------------------------------- bounds
@@ -237,12 +249,8 @@ class SafetyFilter:
         With an unusable estimate or certificate (:meth:`estimate_fault`) ``icl`` gives the robust bound.
         """
         if self._kernel is not None:
-            mode, use, (basis, decay_n, anchor, theta0, allowance) = self._kernel_inputs(theta_hat, theta_ub, transported)
-            kind, p1, p2 = self._kernel
-            truth = self.theta_true if self.theta_true is not None else self._no_truth
-            hat = np.asarray(theta_hat, dtype=float) if mode == _K.ICL else self._no_truth
-            return _K.bound(mode, kind, p1, p2, np.ascontiguousarray(phi, dtype=float), hat, float(theta_ub) if mode == _K.ICL else 0.0,
-                            use, basis, decay_n, anchor, theta0, allowance, truth)
+            mode, kind, p1, p2, *rest = self._bound_args(theta_hat, theta_ub, transported)
+            return _K.bound(mode, kind, p1, p2, np.ascontiguousarray(phi, dtype=float), *rest)
         return self.bound_reference(phi, theta_hat, theta_ub, transported)
 
     def bound_reference(
@@ -269,16 +277,16 @@ class SafetyFilter:
     ) -> BoundContext:
         """What the rows may assume this step: the parameters the mode allows."""
         if self._kernel is not None:
-            mode, use, (basis, decay_n, anchor, theta0, allowance) = self._kernel_inputs(theta_hat, theta_ub, transported)
-            kind, p1, p2 = self._kernel
-            truth = self.theta_true if self.theta_true is not None else self._no_truth
-            hat = np.asarray(theta_hat, dtype=float) if mode == _K.ICL else self._no_truth
-            ref, deviation, norm, lower = _K.context(
-                mode, kind, p1, p2, self._box[0], self._box[1], hat, float(theta_ub) if mode == _K.ICL else 0.0,
-                use, basis, decay_n, anchor, theta0, allowance, truth, self._diameter,
-            )
-            return BoundContext(ref, deviation, float(norm), lower)
+            return self._context(self._bound_args(theta_hat, theta_ub, transported))
         return self.context_reference(theta_hat, theta_ub, transported)
+
+    def _context(self, args: tuple) -> BoundContext:  # type: ignore[type-arg]
+        """:meth:`context` from the step's :meth:`_bound_args`."""
+        mode, kind, p1, p2, hat, ub, use, basis, decay_n, anchor, theta0, allowance, truth = args
+        ref, deviation, norm, lower = _K.context(
+            mode, kind, p1, p2, self._box[0], self._box[1], hat, ub, use, basis, decay_n, anchor, theta0, allowance, truth, self._diameter,
+        )
+        return BoundContext(ref, deviation, float(norm), lower)
 
     def context_reference(
         self,
@@ -380,6 +388,10 @@ class SafetyFilter:
         linear or smooth in ``phi``, so the difference is its slope unless a kink lies within the step);
         a model for the solver only: every answer is checked by rows built at it.
         """
+        if self._kernel is not None:
+            mode, kind, p1, p2, *rest = self._bound_args(theta_hat, theta_ub, transported)
+            return _K.bound_slope(mode, kind, p1, p2, np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(phi_u, dtype=float),
+                                  np.asarray(theta_con, dtype=float), *rest)
         d, p, m = phi_u.shape
         directions = np.transpose(phi_u, (0, 2, 1))  # (d, m, p)
         sizes = np.sqrt((directions * directions).sum(axis=2))
@@ -458,6 +470,45 @@ class SafetyFilter:
                 status = "fallback"
         return x, status, infeasible, fault
 
+    def _linearised(
+        self,
+        rows: ConstraintRows,
+        u_nom: NDArray[np.float64],
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+        transported: TransportedSet | None,
+        names: tuple[str, ...],
+        args: tuple | None,  # type: ignore[type-arg]
+    ) -> tuple[SafetyProblem, NDArray[np.float64]]:
+        """The QP of rows built at an input and their exact value there (``excess``, see :meth:`SafetyProblem.excess`);
+        one compiled call when the rows carry their slopes in ``u``, else :meth:`build`."""
+        if args is None or rows.u_lin is None:
+            problem = self.build(rows, u_nom, theta_hat, theta_ub, transported=transported, names=names)
+            return problem, problem.excess(problem.u_nom if rows.u_lin is None else rows.u_lin)
+        d, p = rows.phi.shape
+        m = self.u_lower.size
+        phi_u = rows.phi_u if rows.phi_u is not None else self._zeros((d, p, m))
+        c_u = rows.c_u if rows.c_u is not None else self._zeros((d, m))
+        mode, kind, p1, p2, *rest = args
+        theta_con, a, c, G, h, scale, unreachable, nominal_ok, excess = _K.linearised_problem(  # type: ignore[call-arg]
+            mode, kind, p1, p2, rows.a, rows.phi, rows.c, phi_u, c_u, rows.u_lin, *rest, u_nom, self.u_lower, self.u_upper,
+        )
+        if not math.isfinite(float(theta_con.sum())):  # (the kernel's bound falls back per row; a non-finite phi stays a fault)
+            problem = self.build(rows, u_nom, theta_hat, theta_ub, transported=transported, names=names)
+            return problem, problem.excess(rows.u_lin)
+        problem = SafetyProblem(
+            P=self._P, q=-u_nom, G=G, h=h, lb=self.u_lower, ub=self.u_upper, u_nom=u_nom, theta_con=theta_con, scale=scale,
+            unreachable=unreachable, rows=rows, names=names, nominal_ok=bool(nominal_ok), a=a, c=c,
+        )
+        return problem, excess
+
+    def _zeros(self, shape: tuple[int, ...]) -> NDArray[np.float64]:
+        """A cached array of zeros (never written)."""
+        out = self._zero_arrays.get(shape)
+        if out is None:
+            out = self._zero_arrays[shape] = np.zeros(shape)
+        return out
+
     def _hold(self, candidate: NDArray[np.float64], lb: NDArray[np.float64], ub: NDArray[np.float64]) -> NDArray[np.float64]:
         """No finite row to go by: keep the previous input (clipped), else the clipped nominal."""
         base = candidate if self._u_prev is None else self._u_prev
@@ -533,8 +584,10 @@ class SafetyFilter:
         clock = time.perf_counter_ns
         lo, hi = self.u_lower, self.u_upper
         names = builder.names
+        args = self._bound_args(theta_hat, theta_ub, transported) if self._kernel is not None else None
+        context = self._context(args) if args is not None else self.context_reference(theta_hat, theta_ub, transported)
         started = clock()
-        step = builder.prepare(self.context(theta_hat, theta_ub, transported))
+        step = builder.prepare(context)
         rows_ns = clock() - started
         fault = None
         target = u_nom
@@ -542,7 +595,9 @@ class SafetyFilter:
             fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
             target = self._hold(np.where(self._bounded, 0.5 * (lo + hi), np.clip(0.0, lo, hi)), lo, hi)
         u = np.minimum(np.maximum(target, lo), hi)
-        backoff = np.full(builder.n_rows, _BACKOFF)
+        backoff = self._backoff0.get(builder.n_rows)
+        if backoff is None:
+            backoff = self._backoff0[builder.n_rows] = np.full(builder.n_rows, _BACKOFF)  # (never written: replaced when it grows)
         best: tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]] | None = None
         previous: SafetyProblem | None = None
         u_last = u
@@ -553,16 +608,15 @@ class SafetyFilter:
             rows = step.at(u)
             rows_ns += clock() - started
             built += 1
-            problem = self.build(rows, target, theta_hat, theta_ub, transported=transported, names=names)
-            excess = problem.excess(u)
-            if not np.all(np.isfinite(excess)):
+            problem, excess = self._linearised(rows, target, theta_hat, theta_ub, transported, names, args)
+            if not math.isfinite(float(excess.sum())):
                 # non-finite rows: the least-violation input of the finite ones (a fault, infeasible)
                 x, status, _, fault = self._solve(problem)
                 u = np.minimum(np.maximum(x, lo), hi)
                 best = (np.inf, u, problem, np.nan_to_num(problem.excess(u), nan=np.inf))
                 break
             scaled = excess / problem.scale
-            worst = float(scaled.max(initial=-np.inf))
+            worst = float(scaled.max()) if scaled.size else -np.inf
             if best is None or worst < best[0]:
                 best = (worst, u, problem, excess)
             if worst <= 0.0:
