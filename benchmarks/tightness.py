@@ -9,9 +9,11 @@ value at the true parameters without its remainder:
 
 - the **true one-step remainder** is ``|V - R_lin|``: what the row's linear part leaves out of the
   true step (second order in the input and the parameters);
-- the **ratio** is ``remainder / |V - R_lin|`` (>= 1 for a sound row; 1 is as tight as can be),
-  over the rows whose true remainder is at least ``1e-9`` of the row's scale; rows with both
-  below it are counted as **exact**;
+- the **ratio** is ``remainder / |V - R_lin|`` (1 is as tight as can be; below 1 where the true
+  step falls below the linear part, which needs no remainder), over the rows whose true remainder
+  is at least ``1e-9`` of the row's scale; rows with both below it are counted as **exact**;
+- **unsound** counts the rows whose claim at the true parameters is below the true step,
+  ``V > a^T u + phi^T theta_true + c`` (beyond ``1e-9`` of the row's scale): it must be 0;
 - the **conservatism** is ``(a^T u + theta_con + c - V) / s``: how far above the true step the
   bound the filter used lies, in the units of ``psi`` (the parameter bound included).
 
@@ -105,6 +107,8 @@ def measure(name: str, mode: str, duration: float, check_infeasible: int) -> dic
     conservatism: dict[str, list[float]] = {k: [] for k in set(kinds)}
     exact = {k: 0 for k in set(kinds)}
     counted = {k: 0 for k in set(kinds)}
+    unsound = {k: 0 for k in set(kinds)}
+    worst_unsound = {k: 0.0 for k in set(kinds)}
     for (rows, u, theta_con, _, _, _, theta), (after, *_) in zip(steps, steps[1:]):
         s = float(theta[0])
         scale = 1.0 if NEW_ROWS else dt * (1.0 + lifts * dt)
@@ -116,6 +120,9 @@ def measure(name: str, mode: str, duration: float, check_infeasible: int) -> dic
         used = R + (theta_con - rows.phi @ theta)
         for i, kind in enumerate(kinds):
             counted[kind] += 1
+            if V[i] - R[i] > size[i]:  # the row's claim at the true parameters is below the true step
+                unsound[kind] += 1
+                worst_unsound[kind] = max(worst_unsound[kind], float((V[i] - R[i]) / (1.0 + abs(V[i]))))
             conservatism[kind].append(float((used[i] - V[i]) * scale if np.isscalar(scale) else (used[i] - V[i]) * scale[i]) / s)
             if true[i] <= size[i] and rows.remainder[i] <= size[i]:
                 exact[kind] += 1
@@ -139,7 +146,7 @@ def measure(name: str, mode: str, duration: float, check_infeasible: int) -> dic
         r = np.array(ratios[kind]) if ratios[kind] else np.array([np.nan])
         c = np.array(conservatism[kind])
         out["per_type"][kind] = {
-            "rows": counted[kind], "exact": exact[kind],
+            "rows": counted[kind], "exact": exact[kind], "unsound": unsound[kind], "worst_unsound": worst_unsound[kind],
             "ratio_median": float(np.nanmedian(r)), "ratio_p99": float(np.nanpercentile(r, 99)), "ratio_min": float(np.nanmin(r)),
             "conservatism_median": float(np.median(c)), "conservatism_p99": float(np.percentile(c, 99)),
         }
@@ -172,14 +179,14 @@ def main() -> int:
     results = []
     print(f"iclsafe at {Path(iclsafe.__file__).parent} ({'rows built at an input' if NEW_ROWS else 'trust-region rows'}), {duration:g} s per run")
     print(f"{'model':15s} {'mode':7s} {'type':12s} {'rows':>7s} {'exact':>7s} {'ratio med':>10s} {'ratio p99':>10s} {'min':>7s} "
-          f"{'cons. med':>10s} {'cons. p99':>10s}  infeasible (false/checked)  h>0")
+          f"{'cons. med':>10s} {'cons. p99':>10s} {'unsound':>7s}  infeasible (false/checked)  h>0")
     for name in args.models:
         for mode in args.modes:
             r = measure(name, mode, duration, args.check)
             results.append(r)
             for kind, t in r["per_type"].items():
                 print(f"{name:15s} {mode:7s} {kind:12s} {t['rows']:7d} {t['exact']:7d} {t['ratio_median']:10.3g} {t['ratio_p99']:10.3g} "
-                      f"{t['ratio_min']:7.3g} {t['conservatism_median']:10.3g} {t['conservatism_p99']:10.3g}  "
+                      f"{t['ratio_min']:7.3g} {t['conservatism_median']:10.3g} {t['conservatism_p99']:10.3g} {t['unsound']:7d}  "
                       f"{r['infeasible_steps']:6d} ({r['false_infeasible']}/{r['infeasible_checked']})  {r['barrier_violation_steps']}"
                       + ("" if r["status"] == "completed" else f"  [{r['status']} at {r['steps']} steps]"))
             sys.stdout.flush()

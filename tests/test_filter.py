@@ -313,3 +313,21 @@ def test_the_campaign_episodes_that_needed_trust_region_special_cases_run_clean(
         summary = scenario.run(duration).summary
         assert summary.status == "completed", (scenario_name, episode, mode, summary.stop_reason)
         assert summary.infeasible_steps == 0 and summary.barrier_violation_steps == 0, (scenario_name, episode, mode)
+
+
+def test_an_infeasible_step_keeps_an_unlimited_input_near_the_nominal() -> None:
+    """Rows no input meets (u1 <= -1e9 and u1 >= 0) and no actuator limits: the relaxed QP alone would apply
+    u1 ~ -5e8 (measured below with the cap lifted); the filter keeps it within relax_radius (1 + ||u_nom||)."""
+    a = [[1.0, 0.0], [-1.0, 0.0]]
+    u_nom = np.array([0.5, 0.2])
+    free = SafetyFilter(BOX, [-np.inf] * 2, [np.inf] * 2, mode="robust", relax_radius=1e12)
+    wild = free(rows(a, c=[1e9, 0.0]), u_nom, BOX.center, 1.0)
+    assert wild.infeasible and wild.u[0] < -1e8
+    filt = SafetyFilter(BOX, [-np.inf] * 2, [np.inf] * 2, mode="robust")
+    result = filt(rows(a, c=[1e9, 0.0]), u_nom, BOX.center, 1.0)
+    assert result.infeasible and result.status == "relaxed"
+    radius = filt.relax_radius * (1.0 + np.abs(u_nom).max())
+    assert np.all(np.abs(result.u - u_nom) <= radius * (1 + 1e-12)) and result.u[0] == pytest.approx(u_nom[0] - radius)
+    np.testing.assert_allclose(result.slack, [1e9 + result.u[0], -result.u[0]], rtol=1e-12)
+    with pytest.raises(ConfigurationError, match="relax_radius must be positive and finite, got -1"):
+        SafetyFilter(BOX, [-1.0], [1.0], relax_radius=-1)
