@@ -72,7 +72,7 @@ from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robus
 ICL_BOUNDS = ("transported", "paper")
 _REACH = 1e-12  # rows with ||a_i|| below this times the largest are treated as unreachable by the input
 _FEASIBLE = 1e-7  # scaled violation a "solved" answer may have
-_BACKOFF = 2 * _FEASIBLE  # every solve asks this much more of each scaled row, so its answer passes the exact check
+_BACKOFF = 1e-7  # every solve asks this fraction of the input range more of each scaled row (see SafetyFilter._step)
 
 
 class SafetyFilter:
@@ -159,6 +159,7 @@ class SafetyFilter:
         self._P = np.eye(m)
         self._theta_shape = (parameter_set.dim,)
         self._bounded = np.isfinite(self.u_lower) & np.isfinite(self.u_upper)
+        self._range: float | None = float(np.max(self.u_upper - self.u_lower)) if self._bounded.all() else None
         self._backend.setup(self._P)
         self._set_kernel_parameters(compiled)
         self.reset()
@@ -214,7 +215,6 @@ class SafetyFilter:
     def reset(self) -> None:
         """Forget the previous input (the fallback of a step with no finite row); call before a new run."""
         self._u_prev: NDArray[np.float64] | None = None
-        self._backoff0: dict[int, NDArray[np.float64]] = {}
         self._zero_arrays: dict[tuple[int, ...], NDArray[np.float64]] = {}
         self.rows_ns = 0  # time spent building rows inside calls [ns] (the loop reports it as its own stage)
 
@@ -595,9 +595,11 @@ class SafetyFilter:
             fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
             target = self._hold(np.where(self._bounded, 0.5 * (lo + hi), np.clip(0.0, lo, hi)), lo, hi)
         u = np.minimum(np.maximum(target, lo), hi)
-        backoff = self._backoff0.get(builder.n_rows)
-        if backoff is None:
-            backoff = self._backoff0[builder.n_rows] = np.full(builder.n_rows, _BACKOFF)  # (never written: replaced when it grows)
+        # every solve asks a little more of each scaled row than the rows say: 1e-7 of the input's range (of
+        # 1 + |u_nom| where unlimited), so that the curvature of the barriers in u over the solver's move and the
+        # solver's own tolerance leave its answer inside the rows' exact check
+        size = self._range if self._range is not None else float(np.max(np.where(self._bounded, hi - lo, 1.0 + np.abs(u_nom))))
+        backoff = np.full(builder.n_rows, max(_BACKOFF * size, 2.0 * _FEASIBLE))
         best: tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]] | None = None
         previous: SafetyProblem | None = None
         u_last = u
