@@ -100,7 +100,10 @@ def measure(name: str, mode: str, duration: float, check_infeasible: int) -> dic
 
     loop.safety_filter = _Calls(filt, spy)  # type: ignore[assignment]
     started = time.perf_counter()
-    summary = scenario.run(duration).summary
+    try:
+        summary = scenario.run(duration).summary
+    except iclsafe.IclSafeError as err:  # a run that stopped (e.g. at a joint limit after infeasible steps): what ran counts
+        summary = err.result.summary  # type: ignore[attr-defined]
     wall = time.perf_counter() - started
     kinds = barrier_kinds(scenario)
     ratios: dict[str, list[float]] = {k: [] for k in set(kinds)}
