@@ -15,16 +15,16 @@ from typing import Any
 
 
 def _oracle_class() -> Any:
+    from iclsafe.barriers import Coordinates
+
+    if not hasattr(Coordinates, "position"):  # older coordinates: y is the first of (y, J, Jdot)
+        Coordinates.position = lambda self, model, data: self.evaluate(model, data)[0]  # type: ignore[attr-defined]
     try:
         from iclsafe.feasibility import FeasibilityOracle
 
         return FeasibilityOracle
     except ImportError:
         pass
-    from iclsafe.barriers import Coordinates
-
-    if not hasattr(Coordinates, "position"):  # older coordinates: y is the first of (y, J, Jdot)
-        Coordinates.position = lambda self, model, data: self.evaluate(model, data)[0]  # type: ignore[attr-defined]
     path = Path(__file__).resolve().parents[1] / "iclsafe" / "feasibility.py"
     spec = importlib.util.spec_from_file_location("iclsafe.feasibility", path)
     assert spec is not None and spec.loader is not None
