@@ -272,6 +272,8 @@ class EulerLagrangeRowBuilder(RowBuilder):
             raise ConfigurationError(
                 f"the mass must stay positive over the parameters the filter allows; got a lower bound {s_lo!r} (use a Box Theta with mass > 0)"
             )
+        if self._fused is not None:
+            return _FusedStepRows(self, context)
         return EulerLagrangeStepRows(self, context)
 
     def targets(self, psi: NDArray[np.float64], h: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -319,9 +321,6 @@ class _FusedTable:
 
 class EulerLagrangeStepRows(StepRows):
     """The rows of one step of an :class:`EulerLagrangeRowBuilder`, as functions of the input."""
-
-    def __new__(cls, builder: EulerLagrangeRowBuilder, context: BoundContext) -> "EulerLagrangeStepRows":
-        return object.__new__(_FusedStepRows if builder._fused is not None and cls is EulerLagrangeStepRows else cls)
 
     def __init__(self, builder: EulerLagrangeRowBuilder, context: BoundContext) -> None:
         dyn = builder.dynamics

@@ -625,13 +625,7 @@ class SafetyFilter:
                 verified = True
                 break
             if previous is not None:
-                # The previous rows' model under-predicted these misses by ``missed``, over a move of
-                # ``step``: the curvature in u. The next move is about as long as the misses, so the next
-                # answer should miss by about missed (3 miss / step)^2 (3: a safety factor on the move): ask that much more.
-                missed = np.maximum(scaled - previous.excess(u) / previous.scale, 0.0)
-                step_size = float(np.linalg.norm(u - u_last))
-                growth = min(1.0, (3.0 * float(np.max(np.where(scaled > 0.0, scaled, 0.0))) / max(step_size, 1e-300)) ** 2)
-                backoff = np.maximum(backoff, np.where(scaled > 0.0, missed * growth, 0.0))
+                backoff = _grown(backoff, scaled, previous.excess(u) / previous.scale, float(np.linalg.norm(u - u_last)))
             if attempt == self.linearisations - 1 or relaxed >= 2:
                 break  # (two relaxed solves: no input satisfies these rows, whatever the linearisation)
             x, qp_status, infeasible, _ = self._solve(problem.tightened(backoff))
@@ -643,14 +637,33 @@ class SafetyFilter:
                 break  # the answer did not move: no other point to check
             previous, u_last, u = problem, u, u_next
         assert best is not None
-        _, u, problem, excess = best
         self.rows_ns += rows_ns
+        _, u, problem, excess = best
+        return self._result(u, problem, excess, target, verified, status, built, solves, fault, names, time.perf_counter() - start)
+
+    def _result(
+        self,
+        u: NDArray[np.float64],
+        problem: SafetyProblem,
+        excess: NDArray[np.float64],
+        target: NDArray[np.float64],
+        verified: bool,
+        status: str,
+        built: int,
+        solves: int,
+        fault: str | None,
+        names: tuple[str, ...],
+        seconds: float,
+    ) -> FilterResult:
+        """The step's outcome: ``u`` with the rows built at it, ``excess`` their exact value there (see :meth:`_step`)."""
+        lo, hi = self.u_lower, self.u_upper
         infeasible = not verified
         if infeasible and self.on_infeasible == "raise" and fault is None:
+            worst = int(np.argmax(excess / problem.scale))
             raise NoSolutionFound(
                 problem, status,
                 f"the safety QP has no solution that the rows accept after {built} linearisation(s) "
-                f"(largest scaled miss {float((excess / problem.scale).max()):.3g} on {names[int(np.argmax(excess / problem.scale))] if names else 'a row'})",
+                f"(largest scaled miss {float(excess[worst] / problem.scale[worst]):.3g} on {names[worst] if names else 'a row'})",
             )
         if verified and built > 1:
             status = "solved"  # (a relaxed answer that every row, built at it, accepts is a solution)
@@ -663,9 +676,22 @@ class SafetyFilter:
         slack = np.maximum(excess, 0.0) if infeasible else np.zeros(excess.size)
         return FilterResult(
             u=u.copy(), theta_con=problem.theta_con, active=bool(active), infeasible=infeasible, slack=slack,
-            status=status, solve_time=time.perf_counter() - start, rows=problem.rows, fault=fault,
-            linearisations=built, solves=solves,
+            status=status, solve_time=seconds, rows=problem.rows, fault=fault, linearisations=built, solves=solves,
         )
+
+
+def _grown(
+    backoff: NDArray[np.float64], scaled: NDArray[np.float64], predicted: NDArray[np.float64], step: float,
+) -> NDArray[np.float64]:
+    """The backoff for the next solve after a miss: the rows' model, built at the last input, predicted
+    ``predicted`` (scaled) at this one and the rows built here say ``scaled``, over a move of ``step``. The
+    miss is the curvature in ``u`` over that move; the next move is about as long as the misses (the
+    largest, times 3 for safety), so the next answer should miss by about ``missed (3 max(miss) / step)^2``:
+    each row that missed asks that much more (never less than before)."""
+    missed = np.maximum(scaled - predicted, 0.0)
+    largest = float(np.max(np.where(scaled > 0.0, scaled, 0.0)))
+    growth = min(1.0, (3.0 * largest / max(step, 1e-300)) ** 2)
+    return np.maximum(backoff, np.where(scaled > 0.0, missed * growth, 0.0))
 
 
 def least_violation_input(
