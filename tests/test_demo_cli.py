@@ -19,6 +19,7 @@ SUMMARY_KEYS = {
     "status": str, "stop_reason": type(None), "stopped_at": type(None), "requested_duration": float,
     "lambda_min_final": float, "lambda_min_series": dict, "fault_steps": int, "first_fault": type(None), "rejected_increments": int,
     "null_reasons": dict, "certificate_resets": list, "truth_changes": list, "theta_true_final": list,
+    "first_violation": type(None), "first_infeasible": type(None),
 }
 
 

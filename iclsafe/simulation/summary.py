@@ -84,6 +84,11 @@ class RunAggregates:
             infeasible QP, with the filter active, with a fault.
         theta_hat_initial: ``theta_hat`` of row 0 (``None`` before any row).
         theta_error_initial: ``||theta_true - theta_hat||`` at row 0.
+        first_violation_step, first_infeasible_step: The first step with some ``h_i > 0``, and the
+            first infeasible step (``None`` while there is none).
+        violation_rows, infeasible_rows: Per barrier row, whether it had ``h_i > 0`` on some step,
+            and whether it needed slack on some infeasible step (``None`` before any row).
+        barrier_names: The rows' names (from the trace), or ``None`` if the trace has none.
     """
 
     def __init__(self, dt: float, theta_true: ArrayLike) -> None:
@@ -99,6 +104,11 @@ class RunAggregates:
         self.fault_steps = 0
         self.theta_hat_initial: NDArray[np.float64] | None = None
         self.theta_error_initial: float | None = None
+        self.first_violation_step: int | None = None
+        self.first_infeasible_step: int | None = None
+        self.violation_rows: NDArray[np.bool_] | None = None
+        self.infeasible_rows: NDArray[np.bool_] | None = None
+        self.barrier_names: tuple[str, ...] | None = None
         self._barrier_bins = BinnedMax(self.per_bin)
         self._lambda_bins = BinnedMax(self.per_bin)
 
@@ -119,15 +129,52 @@ class RunAggregates:
             self.theta_hat_initial = trace.theta_hat[start].copy()
             self.theta_error_initial = float(error[0])
         self.max_barrier = float(np.fmax(self.max_barrier, np.fmax.reduce(hmax)))
-        self.barrier_violation_steps += int(np.count_nonzero(hmax > 0.0))
+        violated = hmax > 0.0
+        infeasible = trace.infeasible[sl]
+        self._note_rows(trace, first, sl, violated, infeasible)
+        self.barrier_violation_steps += int(np.count_nonzero(violated))
         self.bound_violation_steps += int(np.count_nonzero(error > trace.theta_ub[sl]))
-        self.infeasible_steps += int(np.count_nonzero(trace.infeasible[sl]))
+        self.infeasible_steps += int(np.count_nonzero(infeasible))
         self.active_steps += int(np.count_nonzero(trace.active[sl]))
         if trace.fault.shape[0]:
             self.fault_steps += int(np.count_nonzero(trace.fault[sl]))
         self._add_to_series(first, hmax)
         self._lambda_bins.add(first, trace.lambda_min[sl])
         self.steps += stop - start
+
+    def _note_rows(
+        self, trace: Trace, first: int, sl: slice, violated: NDArray[np.bool_], infeasible: NDArray[np.bool_],
+    ) -> None:
+        """Which steps first had ``h > 0`` or an infeasible QP, and which barrier rows were involved."""
+        d = trace.h.shape[1]
+        if self.violation_rows is None:
+            self.violation_rows = np.zeros(d, dtype=bool)
+            self.infeasible_rows = np.zeros(d, dtype=bool)
+            names = trace.names.get("barriers") if trace.names else None
+            self.barrier_names = tuple(names) if names is not None and len(names) == d else None
+        assert self.infeasible_rows is not None
+        if violated.any():
+            if self.first_violation_step is None:
+                self.first_violation_step = first + int(np.argmax(violated))
+            self.violation_rows |= np.any(trace.h[sl][violated] > 0.0, axis=0)
+        if infeasible.any():
+            if self.first_infeasible_step is None:
+                self.first_infeasible_step = first + int(np.argmax(infeasible))
+            if trace.slack.shape[0]:
+                self.infeasible_rows |= np.any(trace.slack[sl][infeasible] > 0.0, axis=0)
+
+    def row_names(self, which: NDArray[np.bool_] | None) -> list[str]:
+        """The names (or ``row k``) of the barrier rows flagged in ``which``."""
+        if which is None:
+            return []
+        names = self.barrier_names or tuple(f"row {k}" for k in range(which.size))
+        return [name for name, hit in zip(names, which) if hit]
+
+    def first_event(self, step: int | None, which: NDArray[np.bool_] | None) -> dict[str, Any] | None:
+        """``{"time", "step", "barriers"}`` of a first event, or ``None`` if there was none."""
+        if step is None:
+            return None
+        return {"time": step * self.dt, "step": int(step), "barriers": self.row_names(which)}
 
     def close(self) -> None:
         """Nothing to release (part of the sink protocol)."""
@@ -197,6 +244,10 @@ class RunSummary:
             the step's data increment).
         first_fault: ``{"time": s, "step": k, "cause": str}`` of the first fault (including
             one that stopped the run), or ``None``.
+        first_violation: ``{"time": s, "step": k, "barriers": [names]}``: the first step with some
+            ``h_i > 0`` and every barrier row that had ``h_i > 0`` on some step; ``None`` if none did.
+        first_infeasible: Likewise for the first infeasible step and every row that needed slack on
+            some infeasible step; ``None`` if the QP was always feasible.
         rejected_increments: Data increments the estimator refused (non-finite).
         certificate_resets: Every self-check failure: ``{"time", "step", "residual", "threshold"}``
             (the certificate was found false on that step's data; the estimator restarted and
@@ -243,6 +294,8 @@ class RunSummary:
     us_per_step: float | None
     recording: str | None
     null_reasons: dict[str, str] = field(default_factory=dict)
+    first_violation: dict[str, Any] | None = None
+    first_infeasible: dict[str, Any] | None = None
 
     @classmethod
     def from_aggregates(
@@ -318,6 +371,8 @@ class RunSummary:
             us_per_step=float(wall_time_s / n * 1e6) if n else None,
             recording=recording,
             null_reasons=reasons,
+            first_violation=agg.first_event(agg.first_violation_step, agg.violation_rows),
+            first_infeasible=agg.first_event(agg.first_infeasible_step, agg.infeasible_rows),
         )
         summary._clear_non_finite()
         return summary
