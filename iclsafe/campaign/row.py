@@ -17,6 +17,7 @@ STATUSES = ("completed", "stopped", "error")
 a run could start, or the worker failed (no numbers; ``error`` says why)."""
 
 _F, _I, _S = pa.float64(), pa.int64(), pa.string()
+_NAMES = pa.list_(_S)
 ARROW_TYPES: dict[str, pa.DataType] = {
     "episode": _I, "mode": _S, "seed_entropy": _I, "seed_spawn_key": pa.list_(_I),
     "theta_true": pa.list_(_F), "theta_hat_0": pa.list_(_F), "q0": pa.list_(_F),
@@ -24,6 +25,10 @@ ARROW_TYPES: dict[str, pa.DataType] = {
     "status": _S, "error": _S, "steps": _I, "max_barrier": _F, "L": _F,
     "barrier_violation_steps": _I, "infeasible_steps": _I, "bound_violation_steps": _I, "fault_steps": _I,
     "certificate_resets": _I, "theta_error_initial": _F, "theta_error_final": _F, "theta_bound_final": _F,
+    "stopped_at_step": _I, "stopped_at_time": _F,
+    "first_violation_step": _I, "first_violation_time": _F, "violation_barriers": _NAMES,
+    "first_infeasible_step": _I, "first_infeasible_time": _F, "infeasible_barriers": _NAMES,
+    "first_fault_step": _I, "first_fault_time": _F, "first_fault_cause": _S,
     "wall_time_s": _F,
 }
 
@@ -49,6 +54,14 @@ class EpisodeRow:
             fault_steps: steps with a fault; certificate_resets: self-check restarts.
         theta_error_initial, theta_error_final: ``||theta_true - theta_hat||`` at the start and the end.
         theta_bound_final: ``theta_UB`` at the end.
+        stopped_at_step, stopped_at_time: The first step that did not complete in a ``stopped`` run
+            (``error`` says why); ``None`` for a completed run.
+        first_violation_step, first_violation_time: The first step with some ``h_i > 0`` (``None``: none);
+            violation_barriers: every barrier row with ``h_i > 0`` on some step.
+        first_infeasible_step, first_infeasible_time: The first infeasible QP step; infeasible_barriers:
+            every row that needed slack on some infeasible step.
+        first_fault_step, first_fault_time, first_fault_cause: The first fault, including one that
+            stopped the run (which ``fault_steps`` does not count).
         wall_time_s: Wall time of the whole unit (drawing, building, running) [s]; not reproduced by a replay.
     """
 
@@ -75,6 +88,17 @@ class EpisodeRow:
     theta_error_initial: float | None
     theta_error_final: float | None
     theta_bound_final: float | None
+    stopped_at_step: int | None
+    stopped_at_time: float | None
+    first_violation_step: int | None
+    first_violation_time: float | None
+    violation_barriers: tuple[str, ...]
+    first_infeasible_step: int | None
+    first_infeasible_time: float | None
+    infeasible_barriers: tuple[str, ...]
+    first_fault_step: int | None
+    first_fault_time: float | None
+    first_fault_cause: str | None
     wall_time_s: float
 
     @property
@@ -86,6 +110,10 @@ class EpisodeRow:
         cls, spec: EpisodeSpec, mode: str, summary: RunSummary, *, status: str, error: str | None, wall_time_s: float,
     ) -> "EpisodeRow":
         """The row of a run that started (``status`` ``completed`` or ``stopped``)."""
+        stopped = summary.stopped_at if status != "completed" else None
+        violation = getattr(summary, "first_violation", None) or {}
+        infeasible = getattr(summary, "first_infeasible", None) or {}
+        fault = summary.first_fault or {}
         return cls(
             **_draws(spec, mode), status=status, error=error, steps=int(summary.steps),
             max_barrier=summary.max_barrier, L=summary.late_peak(),
@@ -93,6 +121,14 @@ class EpisodeRow:
             bound_violation_steps=int(summary.bound_violation_steps), fault_steps=int(summary.fault_steps),
             certificate_resets=len(summary.certificate_resets), theta_error_initial=summary.theta_error_initial,
             theta_error_final=summary.theta_error_final, theta_bound_final=summary.theta_bound_final,
+            stopped_at_step=_int(stopped.get("step")) if stopped else None,
+            stopped_at_time=_float(stopped.get("time")) if stopped else None,
+            first_violation_step=_int(violation.get("step")), first_violation_time=_float(violation.get("time")),
+            violation_barriers=tuple(str(b) for b in violation.get("barriers", ())),
+            first_infeasible_step=_int(infeasible.get("step")), first_infeasible_time=_float(infeasible.get("time")),
+            infeasible_barriers=tuple(str(b) for b in infeasible.get("barriers", ())),
+            first_fault_step=_int(fault.get("step")), first_fault_time=_float(fault.get("time")),
+            first_fault_cause=None if fault.get("cause") is None else " ".join(str(fault["cause"]).split()),
             wall_time_s=float(wall_time_s),
         )
 
@@ -109,8 +145,12 @@ class EpisodeRow:
         }
         empty: dict[str, Any] = dict.fromkeys(
             ["steps", "max_barrier", "L", "barrier_violation_steps", "infeasible_steps", "bound_violation_steps",
-             "fault_steps", "certificate_resets", "theta_error_initial", "theta_error_final", "theta_bound_final"],
+             "fault_steps", "certificate_resets", "theta_error_initial", "theta_error_final", "theta_bound_final",
+             "stopped_at_step", "stopped_at_time", "first_violation_step", "first_violation_time",
+             "first_infeasible_step", "first_infeasible_time", "first_fault_step", "first_fault_time", "first_fault_cause"],
         )
+        empty["violation_barriers"] = ()
+        empty["infeasible_barriers"] = ()
         return cls(**draws, **empty, status="error", error=" ".join(str(error).split()), wall_time_s=float(wall_time_s))
 
     def to_dict(self) -> dict[str, Any]:
@@ -138,6 +178,14 @@ class EpisodeRow:
         """The columns (except :data:`NOT_REPRODUCED`) where ``other`` differs: exact equality, ``None`` equal to ``None``."""
         a, b = self.to_dict(), other.to_dict()
         return [name for name in ARROW_TYPES if name not in NOT_REPRODUCED and a[name] != b[name]]
+
+
+def _int(value: Any) -> int | None:
+    return None if value is None else int(value)
+
+
+def _float(value: Any) -> float | None:
+    return None if value is None else float(value)
 
 
 def _draws(spec: EpisodeSpec, mode: str) -> dict[str, Any]:

@@ -12,8 +12,9 @@ from .. import __version__
 from ..exceptions import ConfigurationError
 from ..filter import Mode
 
-FORMAT = 1
-"""Version of the results file's layout (bumped when the columns change)."""
+FORMAT = 2
+"""Version of the results file's layout (bumped when the columns change; 2: the first h > 0, infeasible and fault
+steps, the stop step and the barrier rows involved)."""
 
 IDENTITY_FIELDS = ("scenario", "episodes", "seed", "modes", "duration", "randomize_gain", "solver", "format")
 """The metadata that must be equal for ``--resume`` to continue a results file (the iclsafe version is stored, not compared)."""

@@ -30,6 +30,18 @@ def run_unit(settings: CampaignSettings, episode: int, mode: str, *, rrd: str | 
     with the numbers so far and the message; anything else that raised (while drawing, building or
     running; a bug included) gives ``status="error"`` with the message and the seed.
     """
+    return run_unit_checked(settings, episode, mode, rrd=rrd)[0]
+
+
+def run_unit_checked(
+    settings: CampaignSettings, episode: int, mode: str, *, rrd: str | Path | None = None,
+) -> tuple[EpisodeRow, bool]:
+    """:func:`run_unit`, and whether its failure may be the process's rather than the unit's.
+
+    The flag is true for an error row from an exception iclsafe did not raise on purpose (a bug, a
+    broken library state): the engines run such a unit once more on a fresh worker before they
+    keep the error. Deliberate iclsafe errors (a bad start, a stop part-way) are the unit's own.
+    """
     start = time.perf_counter()
     seed = settings.episode_seed(episode)
     spec: EpisodeSpec | None = None
@@ -42,7 +54,7 @@ def run_unit(settings: CampaignSettings, episode: int, mode: str, *, rrd: str | 
         return EpisodeRow.from_summary(
             spec, mode, result.summary, status=status, error=result.summary.stop_reason,
             wall_time_s=time.perf_counter() - start,
-        )
+        ), False
     except IclSafeError as err:
         message = f"{type(err).__name__}: {err}"
         partial = getattr(err, "result", None)
@@ -50,16 +62,21 @@ def run_unit(settings: CampaignSettings, episode: int, mode: str, *, rrd: str | 
             return EpisodeRow.from_summary(
                 spec, mode, partial.summary, status="stopped", error=" ".join(message.split()),
                 wall_time_s=time.perf_counter() - start,
-            )
+            ), False
         return EpisodeRow.failed(episode, mode, seed.entropy, seed.spawn_key, message, spec=spec,  # type: ignore[arg-type]
-                                 wall_time_s=time.perf_counter() - start)
+                                 wall_time_s=time.perf_counter() - start), False
     except Exception as err:  # noqa: BLE001 - an episode's bug must not end the campaign; its row says what it was
         where = traceback.extract_tb(err.__traceback__)[-1]
         message = f"{type(err).__name__}: {err} (at {Path(where.filename).name}:{where.lineno})"
         return EpisodeRow.failed(episode, mode, seed.entropy, seed.spawn_key, message, spec=spec,  # type: ignore[arg-type]
-                                 wall_time_s=time.perf_counter() - start)
+                                 wall_time_s=time.perf_counter() - start), True
 
 
 def run_units(settings: CampaignSettings, units: Sequence[Unit]) -> list[EpisodeRow]:
     """:func:`run_unit` for each unit, in order (one task of a batching engine)."""
     return [run_unit(settings, episode, mode) for episode, mode in units]
+
+
+def run_units_checked(settings: CampaignSettings, units: Sequence[Unit]) -> list[tuple[EpisodeRow, bool]]:
+    """:func:`run_unit_checked` for each unit, in order."""
+    return [run_unit_checked(settings, episode, mode) for episode, mode in units]
