@@ -14,6 +14,7 @@ from .exceptions import (
     IclSafeError,
     ModelError,
     NoSolutionFound,
+    StorageError,
     UnsafeInitialStateError,
 )
 
@@ -25,6 +26,7 @@ __all__ = [
     "IclSafeError",
     "ModelError",
     "NoSolutionFound",
+    "StorageError",
     "UnsafeInitialStateError",
     "__version__",
 ]

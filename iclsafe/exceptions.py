@@ -10,7 +10,8 @@ and exit non-zero without a traceback.
     ├── ModelError                                 an MJCF model cannot be used
     ├── UnsafeInitialStateError                    the run would start outside the safe set
     ├── NoSolutionFound                            the safety QP has no solution
-    └── FaultError                                 a non-finite value the loop cannot continue from
+    ├── FaultError                                 a non-finite value the loop cannot continue from
+    └── StorageError                               an output could not be written (a full disk, ...)
 
 An error that stops a run after it started (``Scenario.run``) carries what the run
 produced up to then in its ``result`` attribute (a ``RunResult`` whose summary has
@@ -75,6 +76,14 @@ class FaultError(IclSafeError):
     Raised mid-run, it stops the run with status ``"stopped"``; the message names the
     value, the step and the time. (Faults the loop can absorb, such as a non-finite data
     increment the estimator skips, are counted instead: ``RunSummary.fault_steps``.)
+    """
+
+
+class StorageError(IclSafeError):
+    """An output could not be written (no space left, a read-only or vanished disk).
+
+    The message names the file and the cause and says what was kept (e.g. the campaign
+    rows already on disk) and how to continue. Raised instead of the ``OSError``.
     """
 
 

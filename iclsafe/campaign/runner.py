@@ -6,10 +6,12 @@ import sys
 import time
 from dataclasses import dataclass
 
+from ..exceptions import StorageError
 from ..simulation import StopRequest
 from .engine import Engine
 from .settings import CampaignSettings
 from .store import ResultStore
+from .units import PendingUnits, pending_from_done
 
 FLUSH_SECONDS = 1.0
 """A finished row is written (as part of a part file) within about this long [s]; rows finishing closer
@@ -42,29 +44,39 @@ def run_campaign(
     store: ResultStore,
     engine: Engine,
     *,
-    done: set[tuple[int, str]],
     stop: StopRequest,
+    units: PendingUnits | None = None,
+    done: set[tuple[int, str]] | None = None,
     progress: bool | None = None,
     flush_seconds: float = FLUSH_SECONDS,
 ) -> CampaignOutcome:
-    """Run every (episode, mode) not in ``done`` (from :meth:`ResultStore.check`) and write the rows as they finish.
+    """Run the ``units`` still to do (from :meth:`ResultStore.open`; or every unit not in ``done``) and write
+    the rows as they finish.
 
     A stop request (SIGINT/SIGTERM through :func:`~iclsafe.simulation.handle_signals`) ends the engine's
     workers; every row finished so far is written and the file consolidated before this returns.
 
     Args:
         progress: Show a progress bar (``None``: only on a terminal).
+
+    Raises:
+        StorageError: A part or the merged file could not be written (a full disk): the engine is
+            stopped, the rows already on disk are kept, nothing partial is left; ``--resume``
+            continues once there is space.
     """
     from tqdm import tqdm
 
     start = time.perf_counter()
-    units = [(e, m) for e in range(settings.episodes) for m in settings.modes if (e, m) not in done]
+    if units is None:
+        units = pending_from_done(settings, done)
     total = settings.episodes * len(settings.modes)
+    todo = len(units)
     pending: list = []
     ran = 0
     last_flush = time.monotonic()
-    bar = tqdm(total=total, initial=total - len(units), unit="run", desc=settings.scenario, disable=(not progress) if progress is not None else None, file=sys.stderr)
+    bar = tqdm(total=total, initial=total - todo, unit="run", desc=settings.scenario, disable=(not progress) if progress is not None else None, file=sys.stderr)
     rows = 0
+    failure: StorageError | None = None
     try:
         rows_iter = engine.run(settings, units, lambda: stop.reason is not None)
         try:
@@ -74,17 +86,28 @@ def run_campaign(
                     ran += 1
                     bar.update(1)
                 if pending and time.monotonic() - last_flush >= flush_seconds:
-                    store.append(pending)
-                    pending = []
+                    batch, pending = pending, []
+                    store.append(batch)
                     last_flush = time.monotonic()
+        except StorageError as err:
+            failure = err  # the disk is full: stop the workers (below), keep what is on disk
         finally:
             rows_iter.close()  # type: ignore[attr-defined]
     finally:
         stop.finalising = True  # a second signal now only waits for the rows to be written
         bar.close()
-        store.append(pending)
-        rows = store.consolidate()
+        if failure is None:
+            try:
+                store.append(pending)
+            except StorageError as err:
+                failure = err
+        try:
+            rows = store.consolidate()
+        except StorageError as err:
+            failure = failure or err  # the parts are whole and stay: reading and --resume see them
+    if failure is not None:
+        raise failure
     return CampaignOutcome(
-        skipped=total - len(units), ran=ran, total=total, rows=rows, interrupted=stop.reason,
+        skipped=total - todo, ran=ran, total=total, rows=rows, interrupted=stop.reason,
         wall_time_s=time.perf_counter() - start,
     )
