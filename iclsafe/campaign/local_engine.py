@@ -1,113 +1,308 @@
-"""The default engine: a pool of worker processes on this machine."""
+"""The default engine: a pool of worker processes on this machine, one unit per worker at a time.
+
+Each worker is a fresh interpreter (``spawn``) with its own pipe, and holds one unit at a time, so
+the driver always knows which unit a worker was running:
+
+- a worker that dies (a crash, a kill, the OOM killer) costs only the unit it held: that unit is
+  run again on a fresh worker (a new process that has run nothing before), and only when it has
+  killed ``max_retries + 1`` workers, the last ones fresh, does it become an error row; every other
+  unit goes on untouched;
+- an error row from an unexpected exception on a worker that had run other units first is run
+  once more on a fresh worker, and kept only if it fails there too (the worker's state may have
+  been the cause);
+- workers end with the driver, however it ends: each asks the kernel for SIGKILL when its parent
+  dies (``prctl(PR_SET_PDEATHSIG)`` on Linux), polls its parent otherwise, and leaves when its pipe
+  closes.
+"""
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import signal
-from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from multiprocessing.connection import Connection, wait
+from pathlib import Path
+from typing import Any
 
 from ..exceptions import ConfigurationError
 from .engine import Engine
 from .row import EpisodeRow
 from .settings import CampaignSettings
-from .worker import Unit, run_unit
+from .worker import Unit, run_unit_checked
 
 POLL_SECONDS = 0.2
+PARENT_POLL_SECONDS = 0.5
 
 SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 """Set for the workers (unless already set): each runs one episode of tiny matrices, and BLAS threads of
 several workers would only compete for the same cores."""
 
 
-def _init_worker() -> None:
-    """Workers leave SIGINT to the parent (a Ctrl-C reaches the whole process group), which ends them itself."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where known, else ``os.cpu_count()``)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def capped_workers(workers: int | None, what: str = "--workers") -> tuple[int, str | None]:
+    """``workers`` (default: every core) capped at the usable cores, and a note if it was capped."""
+    cores = usable_cores()
+    if workers is None:
+        return cores, None
+    if workers > cores:
+        return cores, f"{what} {workers} is more than the {cores} core(s) here; using {cores}"
+    return workers, None
+
+
+def check_workers(workers: Any) -> None:
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigurationError(f"--workers must be a positive whole number, got {workers!r}")
+
+
+# ------------------------------------------------------------------------------------- the worker side
+def die_with_parent(parent: int) -> None:
+    """End this process when ``parent`` ends: the kernel's parent-death signal (Linux), else a polling thread."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before the signal was asked for
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_SECONDS)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="iclsafe-parent-watch", daemon=True).start()
+
+
+def _serve(conn: Connection, parent: int, settings: CampaignSettings) -> None:
+    """A worker: run the units the driver sends, one at a time, until ``None`` or the pipe closes."""
+    die_with_parent(parent)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C reaches the whole process group; the driver ends us
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):
+            return
+        if message is None:
+            return
+        episode, mode, rrd = message
+        result = run_unit_checked(settings, episode, mode, rrd=rrd)
+        try:
+            conn.send(result)
+        except (BrokenPipeError, OSError):
+            return
+
+
+# ------------------------------------------------------------------------------------- the driver side
+class _Slot:
+    """One worker process and what it holds."""
+
+    def __init__(self, ctx: Any, settings: CampaignSettings) -> None:
+        mine, theirs = ctx.Pipe(duplex=True)
+        self.process = ctx.Process(target=_serve, args=(theirs, os.getpid(), settings), daemon=True, name="iclsafe-worker")
+        self.process.start()
+        theirs.close()
+        self.conn: Connection = mine
+        self.unit: Unit | None = None
+        self.ran = 0  # units finished here
+
+    @property
+    def fresh(self) -> bool:
+        return self.ran == 0 and self.unit is None
+
+    def send(self, unit: Unit, rrd: str | None = None) -> None:
+        self.unit = unit
+        self.conn.send((unit[0], unit[1], rrd))
+
+    def receive(self) -> tuple[EpisodeRow, bool] | None:
+        """The unit's result, or ``None`` if the worker died without one."""
+        try:
+            if self.conn.poll():
+                return self.conn.recv()  # type: ignore[no-any-return]
+        except (EOFError, OSError):
+            pass
+        return None
+
+    def death(self) -> str:
+        self.process.join(timeout=5)
+        code = self.process.exitcode
+        if code is None:
+            return "its pipe closed"
+        if code < 0:
+            try:
+                return f"killed by {signal.Signals(-code).name}"
+            except ValueError:
+                return f"killed by signal {-code}"
+        return f"exit status {code}"
+
+    def end(self, now: bool) -> None:
+        """End the worker: ask it to leave (``now=False``) or terminate it; then make sure it is gone."""
+        if not now and self.process.is_alive():
+            try:
+                self.conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+            self.process.join(timeout=5)
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(timeout=5)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(timeout=5)
+        self.conn.close()
+        try:
+            self.process.close()
+        except ValueError:
+            pass
 
 
 class LocalEngine(Engine):
-    """A process pool (``spawn``: fresh interpreters, no forked threads) of ``workers`` processes, one unit per task.
+    """A pool of ``workers`` processes (``spawn``: fresh interpreters, no forked threads), one unit each at a time.
 
     Args:
-        workers: Processes (default: every core, ``os.cpu_count()``).
-        max_retries: Times a unit is run again after its worker process died (then it is an error row).
+        workers: Processes (default: every core); more than the cores is capped (see :attr:`notes`).
+        max_retries: Times a unit is run again on a fresh worker after its worker process died
+            (then it is an error row).
     """
 
     name = "local"
 
     def __init__(self, workers: int | None = None, max_retries: int = 2) -> None:
-        if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-            raise ConfigurationError(f"--workers must be a positive whole number, got {workers!r}")
-        self._workers = workers or os.cpu_count() or 1
+        check_workers(workers)
+        self._workers, note = capped_workers(workers)
+        self.notes: list[str] = [note] if note else []
         self.max_retries = max_retries
 
     @property
     def workers(self) -> int:
         return self._workers
 
-    def run(self, settings: CampaignSettings, units: Sequence[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
-        saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
-        for key, value in SINGLE_THREAD_ENV.items():
-            os.environ.setdefault(key, value)  # inherited by the spawned workers
+    def run(self, settings: CampaignSettings, units: Iterable[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
+        with _single_threaded_workers():
+            yield from self._run(settings, units, should_stop, None)
+
+    def run_one(self, settings: CampaignSettings, unit: Unit, rrd: str | Path | None = None) -> EpisodeRow:
+        """Run one unit on a fresh worker process (with its recording to ``rrd``), and return its row.
+
+        If the worker dies, the row is an error row saying so (the unit is run again up to
+        ``max_retries`` times first); the caller's process is never at risk.
+        """
+        with _single_threaded_workers():
+            for row in self._run(settings, [unit], lambda: False, None if rrd is None else str(rrd)):
+                if row is not None:
+                    return row
+        raise AssertionError("the pool ended without a row")  # pragma: no cover
+
+    def _run(
+        self, settings: CampaignSettings, units: Iterable[Unit], should_stop: Callable[[], bool], rrd: str | None,
+    ) -> Iterator[EpisodeRow | None]:
+        ctx = multiprocessing.get_context("spawn")
+        todo = iter(units)
+        exhausted = False
+        retry: deque[Unit] = deque()  # units to run again, each on a fresh worker
+        deaths: dict[Unit, list[str]] = {}
+        rerun: set[Unit] = set()
+        slots: list[_Slot] = []
+        stopped = False
         try:
-            yield from self._run(settings, units, should_stop)
+            while True:
+                if should_stop():
+                    stopped = True
+                    return
+                # Hand out work: a retry only to a fresh worker (a spent idle one is replaced by one).
+                for i in range(self._workers):
+                    if i < len(slots) and slots[i].unit is not None:
+                        continue
+                    if retry:
+                        if i < len(slots) and not slots[i].fresh:
+                            slots[i].end(now=False)
+                            slots[i] = _Slot(ctx, settings)
+                        elif i >= len(slots):
+                            slots.append(_Slot(ctx, settings))
+                        slots[i].send(retry.popleft(), rrd)
+                        continue
+                    if exhausted:
+                        continue
+                    unit = next(todo, None)
+                    if unit is None:
+                        exhausted = True
+                        continue
+                    if i >= len(slots):
+                        slots.append(_Slot(ctx, settings))
+                    slots[i].send(unit, rrd)
+                busy = [s for s in slots if s.unit is not None]
+                if not busy:
+                    return
+                ready = wait([s.conn for s in busy] + [s.process.sentinel for s in busy], timeout=POLL_SECONDS)
+                if not ready:
+                    yield None
+                    continue
+                for slot in busy:
+                    if slot.conn not in ready and slot.process.sentinel not in ready:
+                        continue
+                    unit = slot.unit
+                    assert unit is not None
+                    result = slot.receive()
+                    if result is None:  # the worker died holding this unit
+                        deaths.setdefault(unit, []).append(slot.death())
+                        slot.end(now=True)
+                        slots.remove(slot)  # the hand-out above starts a fresh one when there is work
+                        if len(deaths[unit]) > self.max_retries:
+                            yield _died(settings, unit, deaths[unit])
+                        else:
+                            retry.append(unit)
+                        continue
+                    row, suspect = result
+                    was_fresh = slot.ran == 0
+                    slot.unit = None
+                    slot.ran += 1
+                    if row.status == "error" and suspect and not was_fresh and unit not in rerun:
+                        rerun.add(unit)  # maybe the worker's state, not the unit: once more on a fresh worker
+                        retry.append(unit)
+                        continue
+                    yield row
         finally:
-            for key, old in saved.items():
-                if old is None:
-                    os.environ.pop(key, None)
-                else:
-                    os.environ[key] = old
-
-    def _run(self, settings: CampaignSettings, units: Sequence[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
-        attempts: dict[Unit, int] = {}
-        todo = list(units)
-        while todo:
-            lost: list[Unit] = []
-            executor = ProcessPoolExecutor(
-                max_workers=min(self._workers, len(todo)), mp_context=multiprocessing.get_context("spawn"),
-                initializer=_init_worker,
-            )
-            try:
-                futures: dict[Future[EpisodeRow], Unit] = {executor.submit(run_unit, settings, e, m): (e, m) for e, m in todo}
-                todo = []
-                while futures:
-                    if should_stop():
-                        return
-                    done, _ = wait(futures, timeout=POLL_SECONDS, return_when=FIRST_COMPLETED)
-                    if not done:
-                        yield None
-                    for future in done:
-                        unit = futures.pop(future)
-                        try:
-                            row = future.result()
-                        except BrokenProcessPool:
-                            lost.append(unit)
-                            continue
-                        yield row
-            finally:
-                _terminate(executor)
-            for unit in lost:
-                attempts[unit] = attempts.get(unit, 0) + 1
-                if attempts[unit] > self.max_retries:
-                    seed = settings.episode_seed(unit[0])
-                    yield EpisodeRow.failed(
-                        unit[0], unit[1], seed.entropy, seed.spawn_key,  # type: ignore[arg-type]
-                        f"worker process died {attempts[unit]} times while running this unit (or a unit beside it)",
-                    )
-                else:
-                    todo.append(unit)
+            for slot in slots:
+                slot.end(now=stopped or slot.unit is not None)
 
 
-def _terminate(executor: ProcessPoolExecutor) -> None:
-    """Stop the pool now: cancel what has not started and end the worker processes (running units are abandoned)."""
-    processes = list(getattr(executor, "_processes", {}).values())  # no public way before Python 3.14
-    executor.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        if process.is_alive():
-            process.terminate()
-    for process in processes:
-        process.join(timeout=5)
-        if process.is_alive():
-            process.kill()
+def _died(settings: CampaignSettings, unit: Unit, causes: list[str]) -> EpisodeRow:
+    seed = settings.episode_seed(unit[0])
+    if len(causes) == 1:
+        message = f"the worker process died while running this unit ({causes[0]})"
+    else:
+        message = (
+            f"the worker process died {len(causes)} times while running this unit, the last {len(causes) - 1} on a fresh "
+            f"worker ({causes[0] + ' each time' if len(set(causes)) == 1 else '; '.join(causes)})"
+        )
+    return EpisodeRow.failed(unit[0], unit[1], seed.entropy, seed.spawn_key, message)  # type: ignore[arg-type]
+
+
+class _single_threaded_workers:
+    """Set :data:`SINGLE_THREAD_ENV` (where unset) while workers are spawned, so they inherit it."""
+
+    def __enter__(self) -> None:
+        self.saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
+        for key, value in SINGLE_THREAD_ENV.items():
+            os.environ.setdefault(key, value)
+
+    def __exit__(self, *exc: object) -> None:
+        for key, old in self.saved.items():
+            if old is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = old
