@@ -1,95 +1,373 @@
-"""Ray: the units in batches, as tasks on a local Ray or an existing cluster (``pip install 'iclsafe[ray]'``)."""
+"""Ray: the units in batches, as tasks on a local Ray or an existing cluster (``pip install 'iclsafe[ray]'``).
+
+- A batch whose task fails (its worker died) costs no row: its units are run again one per task,
+  each on a fresh worker (``max_calls=1``); a unit is an error row only when it has failed
+  ``max_retries + 1`` times that way. An error row from an unexpected exception is likewise run
+  once more on a fresh worker before it is kept.
+- Only a few batches are in flight at a time, taken lazily from the units, so the driver's memory
+  does not grow with the campaign.
+- A local Ray started here ends with the driver, however the driver ends: its processes start with
+  SIGINT blocked (a Ctrl-C to the terminal reaches the driver, which stops the campaign and Ray
+  itself), and a small reaper process, in a session of its own, kills every process Ray started
+  when the driver's pipe to it closes (a SIGKILL of the driver included).
+- ``address``: the cluster is probed first (a TCP connection within ``connect_timeout``), and a
+  connection that still does not come up in that time ends the command with one line.
+"""
 
 from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Iterator, Sequence
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from itertools import islice
 from typing import Any
 
 from ..exceptions import ConfigurationError
 from .engine import Engine
+from .local_engine import capped_workers, check_workers
 from .row import EpisodeRow
 from .settings import CampaignSettings
-from .worker import Unit, run_units
+from .worker import Unit, run_units_checked
 
 POLL_SECONDS = 0.2
+CONNECT_TIMEOUT = 15.0
+"""Seconds a Ray cluster given by ``--address`` has to answer."""
+
+_REAPER = r"""
+import os, signal, sys
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+def started(pid):
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            data = f.read()
+        return data[data.rindex(b")") + 2:].split()[19]
+    except (OSError, ValueError, IndexError):
+        return None
+known = {}
+for line in sys.stdin.buffer:
+    words = line.split()
+    if words == [b"done"]:
+        break
+    if len(words) == 2 and words[0].isdigit():
+        known[int(words[0])] = words[1]
+for pid, when in known.items():
+    if started(pid) == when:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+"""
+"""The reaper: reads ``pid start-time`` lines until ``done`` or end of input (its driver is gone), then
+SIGKILLs each of those processes that still runs (the start time guards against a reused pid)."""
+
+
+def _start_time(pid: int) -> bytes | None:
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            data = f.read()
+        return data[data.rindex(b")") + 2:].split()[19]
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+class _Reaper:
+    """Kills the processes a local Ray started when the driver ends (normally or not); Linux only."""
+
+    def __init__(self) -> None:
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.sent: set[int] = set()
+        self.last = 0.0
+        self.roots: list[Any] | None = None  # the children Ray started (psutil processes)
+        if not os.path.isdir("/proc/self"):
+            return
+        import psutil
+
+        self.before = {p.pid for p in psutil.Process().children()}  # ours already: never Ray's
+        self.proc = subprocess.Popen(
+            [sys.executable, "-S", "-c", _REAPER], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL, start_new_session=True, close_fds=True,
+        )
+
+    def register(self, force: bool = False) -> None:
+        """Tell the reaper about Ray's processes: the children this process gained in ``ray.init`` (the
+        first call, right after it) and their descendants (at most once a second unless ``force``)."""
+        if self.proc is None or self.proc.stdin is None or (not force and time.monotonic() - self.last < 1.0):
+            return
+        self.last = time.monotonic()
+        import psutil
+
+        try:
+            if self.roots is None:  # the first call, right after ray.init: its new children are Ray's
+                self.roots = [p for p in psutil.Process().children() if p.pid not in self.before and p.pid != self.proc.pid]
+            children = list(self.roots)
+            for root in self.roots:
+                try:
+                    children.extend(root.children(recursive=True))
+                except psutil.Error:
+                    pass
+        except psutil.Error:
+            return
+        lines = []
+        for child in children:
+            if child.pid == self.proc.pid or child.pid in self.sent:
+                continue
+            when = _start_time(child.pid)
+            if when is not None:
+                lines.append(b"%d %s\n" % (child.pid, when))
+                self.sent.add(child.pid)
+        if lines:
+            try:
+                self.proc.stdin.write(b"".join(lines))
+                self.proc.stdin.flush()
+            except OSError:
+                pass
+
+    def reap(self) -> None:
+        """Kill what is left of the registered processes now, and end the reaper."""
+        if self.proc is None:
+            return
+        try:
+            if self.proc.stdin is not None:
+                self.proc.stdin.close()  # end of input: the reaper kills what is left
+        except OSError:
+            pass
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.proc = None
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Refuse an address nothing answers at, within ``timeout`` (one line)."""
+    if address == "auto":
+        return
+    rest = address.split("://", 1)[1] if "://" in address else address
+    host, sep, port_text = rest.rpartition(":")
+    if not sep:
+        host, port_text = rest, "6379" if "://" not in address else "10001"
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ConfigurationError(
+            f"--address {address!r} has no valid port; give host:port (the head's GCS, default 6379), ray://host:10001 or auto"
+        ) from None
+    try:
+        with socket.create_connection((host.strip("[]") or "127.0.0.1", port), timeout=timeout):
+            pass
+    except OSError as err:
+        cause = "timed out" if isinstance(err, TimeoutError | socket.timeout) else (err.strerror or str(err))
+        raise ConfigurationError(
+            f"no Ray cluster answers at --address {address!r} ({cause} within {timeout:g} s); check the address "
+            "(host:port of the head's GCS, ray://host:10001, or auto for the cluster started on this machine)"
+        ) from None
 
 
 class RayEngine(Engine):
-    """Batches of units as Ray tasks, collected with ``ray.wait`` as they finish.
+    """Batches of units as Ray tasks, collected with ``ray.wait`` as they finish (see the module docstring).
 
-    A task whose worker dies is retried by Ray (``max_retries``); a task that still fails gives
-    error rows for its units. Every node must have iclsafe (and a ``module:factory`` scenario's
-    module) importable.
+    Every node must have iclsafe (and a ``module:factory`` scenario's module) importable.
 
     Args:
-        workers: CPUs of a local Ray started here (default: every core); ignored with ``address``.
+        workers: CPUs of a local Ray started here (default: every core; more is capped); ignored with ``address``.
         address: An existing cluster's address (``auto``, ``ray://host:10001``, ``host:6379``); ``None``
             starts a local Ray for the campaign and stops it at the end.
         batch_size: Units per task (default: about four tasks per CPU, at most 16 units each, so
             each task is long enough for Ray and the load still balances).
-        max_retries: Ray's retries of a task after its worker was lost.
+        max_retries: Times a unit is run again, alone on a fresh worker, after a task holding it failed.
+        connect_timeout: Seconds ``address`` has to answer.
     """
 
     name = "ray"
 
     def __init__(
-        self, workers: int | None = None, address: str | None = None, batch_size: int | None = None, max_retries: int = 3,
+        self, workers: int | None = None, address: str | None = None, batch_size: int | None = None, max_retries: int = 2,
+        connect_timeout: float = CONNECT_TIMEOUT,
     ) -> None:
         try:
             import ray  # noqa: F401
         except ImportError:
             raise ConfigurationError("--engine ray needs Ray: pip install 'iclsafe[ray]'") from None
-        if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-            raise ConfigurationError(f"--workers must be a positive whole number, got {workers!r}")
-        self._workers = workers
+        check_workers(workers)
+        self.notes: list[str] = []
+        if address is None:
+            self._workers, note = capped_workers(workers)
+            if note:
+                self.notes.append(note)
+        else:
+            self._workers = workers or 1
+            if workers is not None:
+                self.notes.append(f"--workers {workers} is ignored with --address: the cluster's CPUs run the tasks")
         self.address = address
         self.batch_size = batch_size
         self.max_retries = max_retries
-        self._cpus = workers or 1
+        self.connect_timeout = connect_timeout
+        self._cpus = self._workers
+        self._started_here = False
+        self._reaper: _Reaper | None = None
 
     @property
     def workers(self) -> int:
         return self._cpus
 
-    def run(self, settings: CampaignSettings, units: Sequence[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
+    # ------------------------------------------------------------------ set-up
+    def start(self) -> None:
+        """Start a local Ray, or connect to ``address``; one line and no traceback if that fails."""
         import ray
 
-        started = not ray.is_initialized()
-        if started:
-            kwargs: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.WARNING, "log_to_driver": False}
-            if self.address is not None:
-                ray.init(address=self.address, **kwargs)
-            else:
-                ray.init(num_cpus=self._workers, **kwargs)
+        if ray.is_initialized():
+            return
+        kwargs: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.WARNING, "log_to_driver": False}
+        main = threading.current_thread() is threading.main_thread()
+        saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
+        mask: set[Any] | None = None
         try:
-            self._cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
-            size = self.batch_size or max(1, min(16, math.ceil(len(units) / (4 * self._cpus))))
-            task = ray.remote(num_cpus=1, max_retries=self.max_retries)(run_units)
-            pending = {task.remote(settings, list(units[k:k + size])): list(units[k:k + size]) for k in range(0, len(units), size)}
-            try:
-                while pending:
-                    if should_stop():
-                        return
-                    ready, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_SECONDS)
-                    if not ready:
-                        yield None
-                    for ref in ready:
-                        batch = pending.pop(ref)
-                        try:
-                            rows = ray.get(ref)
-                        except Exception as err:  # noqa: BLE001 - lost after the retries: the units become error rows
-                            rows = [_lost(settings, unit, err) for unit in batch]
-                        yield from rows
-            finally:
-                for ref in pending:
-                    ray.cancel(ref, force=True)
+            if self.address is not None:
+                _probe(self.address, self.connect_timeout)
+                # Ray's native client logs each failed connection attempt; the deadline below says it in one line.
+                os.environ.setdefault("RAY_BACKEND_LOG_LEVEL", "fatal")
+                with _deadline(self.connect_timeout, f"the Ray cluster at --address {self.address!r} did not finish connecting"):
+                    ray.init(address=self.address, **kwargs)
+            else:
+                self._reaper = _Reaper()
+                # Ray's processes inherit a blocked SIGINT: a Ctrl-C to the terminal's process group
+                # reaches only the driver (which gets it once unblocked below, so it is not lost).
+                mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+                ray.init(num_cpus=self._workers, **kwargs)
+                self._started_here = True
+                if self._reaper is not None:
+                    self._reaper.register(force=True)
+        except ConfigurationError:
+            self.close()
+            raise
+        except Exception as err:  # noqa: BLE001 - Ray's own errors, as one line
+            self.close()
+            where = f"the Ray cluster at --address {self.address!r}" if self.address is not None else "a local Ray"
+            raise ConfigurationError(f"cannot start or reach {where}: {type(err).__name__}: {' '.join(str(err).split())}") from None
         finally:
-            if started:
+            for s, handler in saved.items():  # Ray's own SIGTERM handler would exit with a crash message
+                signal.signal(s, handler)
+            if mask is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        self._cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    def close(self) -> None:
+        """Stop a local Ray started here (and every process it started), or disconnect."""
+        import ray
+
+        try:
+            if ray.is_initialized() and (self._started_here or self.address is not None):
                 ray.shutdown()
+        finally:
+            self._started_here = False
+            if self._reaper is not None:
+                self._reaper.reap()
+                self._reaper = None
+
+    # ------------------------------------------------------------------ running
+    def run(self, settings: CampaignSettings, units: Iterable[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
+        self.start()
+        try:
+            yield from self._run(settings, units, should_stop)
+        finally:
+            self.close()
+
+    def _run(self, settings: CampaignSettings, units: Iterable[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
+        import ray
+
+        count = len(units) if hasattr(units, "__len__") else 16 * 4 * self._cpus  # type: ignore[arg-type]
+        size = self.batch_size or max(1, min(16, math.ceil(count / (4 * self._cpus))))
+        in_flight = 4 * self._cpus
+        batch_task = ray.remote(num_cpus=1, max_retries=0)(run_units_checked)
+        single_task = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_units_checked)  # a fresh worker each
+        todo = iter(units)
+        exhausted = False
+        singles: deque[Unit] = deque()
+        failures: dict[Unit, list[str]] = {}
+        rerun: set[Unit] = set()
+        pending: dict[Any, tuple[list[Unit], bool]] = {}
+        try:
+            while True:
+                if should_stop():
+                    return
+                while len(pending) < in_flight and (singles or not exhausted):
+                    if singles:
+                        unit = singles.popleft()
+                        pending[single_task.remote(settings, [unit])] = ([unit], True)
+                        continue
+                    batch = list(islice(todo, size))
+                    if not batch:
+                        exhausted = True
+                        break
+                    pending[batch_task.remote(settings, batch)] = (batch, False)
+                if not pending:
+                    return
+                if self._reaper is not None:
+                    self._reaper.register()
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_SECONDS)
+                if not ready:
+                    yield None
+                    continue
+                for ref in ready:
+                    batch, fresh = pending.pop(ref)
+                    try:
+                        results: Sequence[tuple[EpisodeRow, bool]] = ray.get(ref)
+                    except Exception as err:  # noqa: BLE001 - the task failed (its worker died): its units run again
+                        cause = f"{type(err).__name__}: {' '.join(str(err).split())[:300]}"
+                        for unit in batch:
+                            if fresh:
+                                failures.setdefault(unit, []).append(cause)
+                            if len(failures.get(unit, [])) > self.max_retries:
+                                yield _lost(settings, unit, failures[unit])
+                            else:
+                                singles.append(unit)
+                        continue
+                    for unit, (row, suspect) in zip(batch, results):
+                        if row.status == "error" and suspect and not fresh and unit not in rerun:
+                            rerun.add(unit)
+                            singles.append(unit)
+                            continue
+                        yield row
+        finally:
+            for ref in pending:
+                try:
+                    ray.cancel(ref, force=True)
+                except Exception:  # noqa: BLE001 - already finished or gone
+                    pass
 
 
-def _lost(settings: CampaignSettings, unit: Unit, err: BaseException) -> EpisodeRow:
+class _deadline:
+    """End the process with one line if the block has not finished in ``seconds`` (a call that cannot be
+    interrupted, e.g. Ray's connection to a GCS that never answers). Used before anything is written."""
+
+    def __init__(self, seconds: float, what: str) -> None:
+        self.seconds, self.what = seconds, what
+        self.done = threading.Event()
+
+    def __enter__(self) -> None:
+        def watch() -> None:
+            if not self.done.wait(self.seconds):
+                os.write(2, f"iclsafe campaign: error: {self.what} within {self.seconds:g} s; check the address\n".encode())
+                os._exit(2)
+
+        threading.Thread(target=watch, name="iclsafe-connect-deadline", daemon=True).start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.done.set()
+
+
+def _lost(settings: CampaignSettings, unit: Unit, causes: list[str]) -> EpisodeRow:
     seed = settings.episode_seed(unit[0])
-    return EpisodeRow.failed(unit[0], unit[1], seed.entropy, seed.spawn_key, f"ray task failed: {type(err).__name__}: {err}")  # type: ignore[arg-type]
+    return EpisodeRow.failed(
+        unit[0], unit[1], seed.entropy, seed.spawn_key,  # type: ignore[arg-type]
+        f"the ray task running this unit alone on a fresh worker failed {len(causes)} times ({causes[-1]})",
+    )
