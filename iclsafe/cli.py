@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import shutil
 import signal
 import sys
 import warnings
@@ -32,7 +33,8 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from .exceptions import ConfigurationError, IclSafeError
+from . import startup
+from .exceptions import ConfigurationError, IclSafeError, StorageError
 from .filter import Mode
 from .scenarios import RunResult, Scenario
 from .simulation import RunSummary, StopRequest, TruthChange, check_output_path, handle_signals, write_json
@@ -232,6 +234,38 @@ def solver_warnings(show: bool) -> Iterator[None]:
         yield
 
 
+class RecordingFailed(StorageError):
+    """The recording could not be written (e.g. the disk is full); its unfinished file was removed."""
+
+    def __init__(self, path: str | None, cause: BaseException) -> None:
+        directory = Path(path or ".").parent
+        try:
+            free = f"; {shutil.disk_usage(directory).free} bytes free there"
+        except OSError:
+            free = ""
+        reason = cause.strerror if isinstance(cause, OSError) and cause.strerror else f"{type(cause).__name__}: {cause}"
+        super().__init__(
+            f"the recording {path!r} could not be written ({' '.join(str(reason).split())}{free}); its unfinished file "
+            "was removed and an earlier recording at that path is untouched"
+        )
+
+
+def _discard_unfinished_recording(path: str | None) -> bool:
+    """Remove the unfinished file of a recording that could not be completed; whether there was one."""
+    if path is None:
+        return False
+    from .recording.recorder import partial_path
+
+    unfinished = partial_path(path)
+    try:
+        unfinished.unlink()
+    except FileNotFoundError:
+        return False
+    except OSError:
+        pass
+    return True
+
+
 def _exit_status(stop: StopRequest) -> int:
     """130 for SIGINT (or a KeyboardInterrupt), 143 for SIGTERM: 128 + the signal number."""
     return 128 + (stop.signal if stop.signal is not None else int(signal.SIGINT))
@@ -262,6 +296,10 @@ def run_demo(
     args = parser.parse_args(argv)
     stop = StopRequest()
     with handle_signals(stop), solver_warnings(args.solver_warnings):
+        startup.started()
+        signum = startup.take()  # a signal while the command was starting (imports): stop before the first step
+        if signum is not None:
+            stop.request(startup.name(signum), signum)
         return _run(args, prog, build, after_run, keep_trace(args) if callable(keep_trace) else bool(keep_trace), stop)
 
 
@@ -299,8 +337,11 @@ def _run(
                 result = scenario.run(args.duration, rrd=recordings[mode], keep_trace=keep_trace, stop=stop, changes=args.change)
             except BaseException as err:  # keep the run so far, whatever stopped it (a bug still shows its traceback)
                 partial = getattr(err, "result", None)
+                lost = _discard_unfinished_recording(recordings[mode])
                 if partial is not None:
                     keep(partial.summary)
+                if lost and not isinstance(err, IclSafeError | KeyboardInterrupt):
+                    raise RecordingFailed(recordings[mode], err) from None
                 raise
             results[mode] = result
             keep(result.summary)
@@ -320,7 +361,7 @@ def _run(
         if after_run is not None:
             after_run(args, results)
     except IclSafeError as err:
-        kept = f" (summary of the run so far written to {args.summary})" if args.summary and getattr(err, "result", None) else ""
+        kept = f" (summary of the run so far written to {args.summary})" if args.summary and (getattr(err, "result", None) or summaries) else ""
         print(f"{prog}: error: {' '.join(str(err).split())}{kept}", file=sys.stderr)
         return 2
     except OSError as err:

@@ -5,10 +5,14 @@
     iclsafe campaign point_mass --episodes 500 --seed 1 --duration 30 --results out/pm.parquet --resume
     iclsafe replay out/pm.parquet --episode 17 --mode icl --rrd out/pm_17.rrd
 
-Bad input (an unknown scenario or mode, ``--episodes`` <= 0, a results path that cannot be
-written, a results file of another campaign on ``--resume``) gives a one-line error on stderr and
-exit status 2, before anything is written. SIGINT/SIGTERM stop a campaign: every finished row is
-written and the file consolidated, exit 130/143; ``--resume`` continues it.
+Bad input (an unknown scenario or mode, ``--episodes`` <= 0 or too many to keep track of, a
+``--duration`` whose run cannot fit, a results path that cannot be written or that another
+campaign is writing, outputs that clash with each other or with an input, a results file of
+another campaign on ``--resume``) gives a one-line error on stderr and exit status 2, before
+anything is written. SIGINT/SIGTERM stop a campaign: every finished row is written and the file
+consolidated, the report and ``--summary`` are written, exit 130/143; ``--resume`` continues it.
+A full disk is one line and exit 2, with every row already on disk kept. A signal while the
+command starts (imports, set-up) ends it with one line and 130/143.
 """
 
 from __future__ import annotations
@@ -18,12 +22,14 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
+from pathlib import Path
+from typing import Any, NoReturn
 
+from . import startup  # nothing heavy is imported before main() has installed its start-up signal handling
 from .exceptions import ConfigurationError, IclSafeError
-from .filter import Mode
 
 PROG = "iclsafe"
+MODES = ("icl", "robust", "oracle")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -47,12 +53,14 @@ def build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
     camp.add_argument("--modes", nargs="+", default=["icl", "robust", "oracle"], metavar="MODE", help="filter modes (default: icl robust oracle)")
     camp.add_argument("--duration", type=float, default=30.0, metavar="T", help="simulated seconds per run (default 30)")
-    camp.add_argument("--results", required=True, metavar="FILE.parquet", help="results file (appended to as runs finish)")
-    camp.add_argument("--workers", type=int, metavar="K", help="parallel workers (default: every core)")
+    camp.add_argument("--results", required=True, metavar="FILE.parquet", help="results file (appended to as runs finish; one campaign at a time)")
+    camp.add_argument("--workers", type=int, metavar="K", help="parallel workers (default: every core; more than the cores is capped)")
     camp.add_argument("--engine", choices=["local", "ray"], default="local", help="local process pool (default) or Ray")
     camp.add_argument("--address", metavar="ADDR", help="with --engine ray: join this cluster (default: start a local Ray)")
-    camp.add_argument("--resume", action="store_true", help="continue the campaign in --results: skip the (episode, mode) pairs it has")
-    camp.add_argument("--summary", metavar="FILE.json", help="write the per-mode table and the failures as JSON")
+    camp.add_argument("--resume", action="store_true", help="continue the campaign in --results: skip the (episode, mode) pairs it has "
+                      "(error rows are run again); a missing file starts the campaign")
+    camp.add_argument("--no-retry-errors", action="store_true", help="with --resume: keep the error rows instead of running them again")
+    camp.add_argument("--summary", metavar="FILE.json", help="write the per-mode table, the runs to look at and the failures as JSON")
     camp.add_argument("--plots", metavar="DIR", help="write histograms (L per mode, L_robust/L_icl) as PNGs (needs matplotlib)")
     camp.add_argument("--randomize-gain", action="store_true", help="also draw the ICL gain (a factor in [0.5, 2], log-uniform)")
     camp.add_argument("--solver", default="piqp", help="QP solver (default piqp)")
@@ -68,7 +76,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``iclsafe``; returns the exit status."""
-    args_list = list(sys.argv[1:] if argv is None else argv)
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    startup.install(PROG)
+    # Rerun's native writer logs its own lines when a recording fails (a full disk); the command
+    # reports that failure itself, in one line.
+    os.environ.setdefault("RUST_LOG", "off")
+    try:
+        status = _main(list(sys.argv[1:] if argv is None else argv))
+        late = startup.take()
+        if late is not None and status == 0:
+            print(f"{PROG}: interrupted by {startup.name(late)} at the end; everything was written", file=sys.stderr)
+            status = 128 + late
+        return status
+    finally:
+        startup.started()
+        startup.take()
+        for s, handler in previous.items():
+            if handler is not None:
+                signal.signal(s, handler)
+
+
+def _main(args_list: list[str]) -> int:
     if args_list[:1] == ["run"] and len(args_list) >= 2 and not args_list[1].startswith("-"):
         from .ready_made import READY_MADE, run_ready_made
 
@@ -88,7 +116,90 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as err:
         print(f"{PROG} {args.command}: error: {err.strerror or err}: {err.filename or ''}".rstrip(": "), file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{PROG} {args.command}: interrupted", file=sys.stderr)
+        return 130
     return 0
+
+
+def _interrupted_at_start(command: str, signum: int) -> int:
+    print(f"{PROG} {command}: interrupted by {startup.name(signum)} while starting; nothing was written", file=sys.stderr)
+    return 128 + signum
+
+
+# ---------------------------------------------------------------------------------- outputs
+def _is_parquet(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return f.read(4) == b"PAR1"
+    except OSError:
+        return False
+
+
+def _inside(path: Path, directory: Path) -> bool:
+    return path == directory or directory in path.parents
+
+
+def check_outputs(outputs: list[tuple[str, str, Path, bool]], inputs: list[tuple[str, str, Path]]) -> None:
+    """Every output against every other and against the inputs (real paths: symlinks resolved), before anything is written.
+
+    Args:
+        outputs: ``(what, as given, real path, is_directory)``; a directory clashes with anything inside it.
+        inputs: ``(what, as given, real path)``.
+
+    Raises:
+        ConfigurationError: One line naming the two that clash (or an output that holds Parquet data).
+    """
+    for k, (what, given, real, is_dir) in enumerate(outputs):
+        for what2, given2, real2, is_dir2 in outputs[:k]:
+            if real == real2 or (is_dir2 and _inside(real, real2)) or (is_dir and _inside(real2, real)):
+                raise ConfigurationError(
+                    f"the {what} {given!r} and the {what2} {given2!r} are the same path ({str(real)!r}) or one holds the other; "
+                    "give them different paths"
+                )
+        for what2, given2, real2 in inputs:
+            if real == real2 or (is_dir and _inside(real2, real)):
+                raise ConfigurationError(f"the {what} {given!r} would overwrite the {what2} {given2!r}; give another path")
+        if not is_dir and real.is_file() and _is_parquet(real) and what != "results":
+            raise ConfigurationError(
+                f"the {what} {given!r} is an existing Parquet file (results of a campaign?); it is not overwritten: give another path"
+            )
+
+
+def _campaign_outputs(args: argparse.Namespace) -> tuple[dict[str, Path], list[tuple[str, str, Path, bool]]]:
+    from .campaign.report import plot_files
+    from .campaign.store import output_paths, real_path
+
+    paths = output_paths(args.results)
+    outputs: list[tuple[str, str, Path, bool]] = [
+        ("results", args.results, paths["results"], False),
+        ("results' parts folder", str(paths["parts"]), paths["parts"], True),
+        ("results' lock file", str(paths["lock"]), paths["lock"], False),
+    ]
+    if args.summary:
+        paths["summary"] = real_path(args.summary)
+        outputs.append(("summary", args.summary, paths["summary"], False))
+    if args.plots:
+        paths["plots"] = real_path(args.plots)
+        outputs.append(("plots folder", args.plots, paths["plots"], False))
+        outputs.extend(("plot", str(f), real_path(f), False) for f in plot_files(args.plots))
+    return paths, outputs
+
+
+def _scenario_inputs(scenario: str) -> list[tuple[str, str, Path]]:
+    """The file of a ``module:factory`` scenario's module (an input no output may overwrite)."""
+    import importlib.util
+
+    module, sep, _ = scenario.partition(":")
+    if not sep:
+        return []
+    try:
+        spec = importlib.util.find_spec(module)
+    except (ImportError, ValueError):
+        return []
+    if spec is None or not spec.origin or not os.path.isfile(spec.origin):
+        return []
+    return [("scenario module", spec.origin, Path(os.path.realpath(spec.origin)))]
 
 
 def _check_directory(path: str, what: str) -> None:
@@ -100,10 +211,12 @@ def _check_directory(path: str, what: str) -> None:
         raise ConfigurationError(f"cannot create the {what} directory {path!r} ({err.strerror or err})") from None
 
 
+# ---------------------------------------------------------------------------------- campaign
 def _campaign(args: argparse.Namespace) -> int:
     from .campaign import CampaignSettings, LocalEngine, RayEngine, ResultStore, resolve, run_campaign, summarize, write_plots
-    from .campaign.store import read_results
-    from .estimator import steps_in
+    from .campaign.sizes import check_duration, check_episodes
+    from .campaign.lock import describe_owner
+    from .campaign.store import read_table
     from .simulation import StopRequest, check_output_path, handle_signals, write_json
 
     # Everything is checked before anything is written.
@@ -111,43 +224,88 @@ def _campaign(args: argparse.Namespace) -> int:
         scenario=args.scenario, episodes=args.episodes, seed=args.seed, modes=tuple(args.modes), duration=args.duration,
         randomize_gain=args.randomize_gain, solver=args.solver,
     )
-    randomizer = resolve(settings.scenario)
-    probe = randomizer.build(randomizer.draw(0, settings.episode_seed(0), settings.randomize_gain), settings.modes[0], settings.solver)
-    steps_in(settings.duration, probe.loop.dynamics.dt, "--duration")
+    if args.no_retry_errors and not args.resume:
+        raise ConfigurationError("--no-retry-errors is for --resume (it keeps the error rows of the file instead of running them again)")
+    paths, outputs = _campaign_outputs(args)
+    check_outputs(outputs, _scenario_inputs(settings.scenario))
+    check_output_path(paths["results"], "results")
+    store = ResultStore(args.results, settings)
+    store.lock.acquire()  # another campaign on this file: refuse at once, before anything is built or started
+    stale = store.lock.stale
+    store.lock.release()
+    if args.summary:
+        check_output_path(paths["summary"], "summary")
+    if args.plots:
+        import importlib.util
+
+        if importlib.util.find_spec("matplotlib") is None:
+            raise ConfigurationError("--plots needs matplotlib: pip install 'iclsafe[plots]'")
     if args.engine == "ray":
         engine: LocalEngine | RayEngine = RayEngine(workers=args.workers, address=args.address)
     else:
         if args.address is not None:
             raise ConfigurationError("--address is for --engine ray")
         engine = LocalEngine(workers=args.workers)
-    if args.summary:
-        check_output_path(args.summary, "summary")
+    randomizer = resolve(settings.scenario)
+    first = randomizer.draw(0, settings.episode_seed(0), settings.randomize_gain)
+    probe = randomizer.build(first, settings.modes[0], settings.solver)
+    check_duration(settings, probe, engine.workers if args.address is None else 1)
+    check_episodes(settings, first)
+    del probe
     if args.plots:
-        import importlib.util
-
-        if importlib.util.find_spec("matplotlib") is None:
-            raise ConfigurationError("--plots needs matplotlib: pip install 'iclsafe[plots]'")
         _check_directory(args.plots, "plots")
-    store = ResultStore(args.results, settings)
-    done = store.check(args.resume)
+    for note in getattr(engine, "notes", []):
+        print(f"{PROG} campaign: note: {note}", file=sys.stderr)
+    signum = startup.take()
+    if signum is not None:
+        return _interrupted_at_start("campaign", signum)
 
     stop = StopRequest()
     try:
+        engine.start()
+        signum = startup.take()
+        if signum is not None:
+            return _interrupted_at_start("campaign", signum)
+        states = store.open(args.resume)
+        if stale:
+            print(f"{PROG} campaign: note: took over the stale lock of {describe_owner(stale)} (no longer running)", file=sys.stderr)
+        units = states.pending(retry_errors=not args.no_retry_errors)
+        if args.resume and not states.count(1) and not states.count(2):
+            print(f"{PROG} campaign: note: {args.results} has no rows yet; starting the campaign", file=sys.stderr)
+        retried = states.count(2) if not args.no_retry_errors else 0
+        if retried:
+            print(f"{PROG} campaign: note: running the {retried} error row(s) of {args.results} again "
+                  "(--no-retry-errors keeps them)", file=sys.stderr)
+        startup.started()
         with handle_signals(stop):
-            outcome = run_campaign(settings, store, engine, done=done, stop=stop, progress=False if args.no_progress else None)
-    except KeyboardInterrupt:
-        print(f"{PROG} campaign: interrupted; the rows finished so far are in {args.results} (--resume continues)", file=sys.stderr)
-        return 130
-    _, rows = read_results(args.results)
-    report = summarize(settings, rows)
+            signum = startup.take()
+            if signum is not None:
+                stop.request(startup.name(signum), signum)
+            try:
+                outcome = run_campaign(settings, store, engine, units=units, stop=stop, progress=False if args.no_progress else None)
+            except KeyboardInterrupt:
+                print(f"{PROG} campaign: interrupted; the rows finished so far are in {args.results} (--resume continues)", file=sys.stderr)
+                return 130
+        table = read_table(store.path)[1] if outcome.rows else None
+    finally:
+        store.close()
+        engine.close()
+    from .campaign.row import arrow_schema
+
+    table = table if table is not None else arrow_schema().empty_table()
+    report = summarize(settings, table)
     print(f"{settings.scenario}: {outcome.ran} runs in {outcome.wall_time_s:.1f} s with {engine.name} x{engine.workers}"
           + (f" ({outcome.skipped} already in the file)" if outcome.skipped else "") + f"; results in {args.results}")
     print(report.table())
     if args.summary:
-        write_json({**report.to_dict(), "wall_time_s": outcome.wall_time_s, "engine": engine.name, "workers": engine.workers}, args.summary)
+        payload: dict[str, Any] = {
+            **report.to_dict(), "wall_time_s": outcome.wall_time_s, "engine": engine.name, "workers": engine.workers,
+            "interrupted": outcome.interrupted,
+        }
+        write_json(payload, paths["summary"])
         print(f"summary written to {args.summary}")
     if args.plots:
-        for path in write_plots(settings, rows, args.plots):
+        for path in write_plots(settings, table, paths["plots"]):
             print(f"plot written to {path}")
     if outcome.interrupted is not None:
         print(f"{PROG} campaign: interrupted by {outcome.interrupted}; {outcome.rows} of {outcome.total} rows are in "
@@ -156,33 +314,61 @@ def _campaign(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------- replay
 def _replay(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .campaign import run_unit
-    from .campaign.row import NOT_REPRODUCED, ARROW_TYPES
-    from .campaign.store import read_results
+    from .campaign import LocalEngine, run_unit
+    from .campaign.row import ARROW_TYPES, NOT_REPRODUCED
+    from .campaign.store import output_paths, read_row, real_path
     from .simulation import check_output_path
 
-    settings, rows = read_results(args.results)
-    if args.mode not in [m.value for m in Mode] or args.mode not in settings.modes:
+    settings, row = read_row(args.results, args.episode, args.mode)
+    if args.mode not in MODES or args.mode not in settings.modes:
         raise ConfigurationError(f"mode {args.mode!r} is not one of this campaign's modes: {' '.join(settings.modes)}")
-    matching = [r for r in rows if r.episode == args.episode and r.mode == args.mode]
-    if not matching:
+    if row is None:
         raise ConfigurationError(
             f"{args.results!r} has no row for episode {args.episode} in mode {args.mode} (episodes 0..{settings.episodes - 1}; "
             "a campaign that was stopped may not have run it yet)"
         )
-    row = matching[0]
     seed = np.random.SeedSequence(row.seed_entropy, spawn_key=tuple(row.seed_spawn_key))
     if tuple(seed.spawn_key) != tuple(settings.episode_seed(row.episode).spawn_key) or seed.entropy != settings.seed:
         raise ConfigurationError(f"the row's seed {row.seed_entropy} {list(row.seed_spawn_key)} is not episode {row.episode}'s of this campaign")
+    rrd = None
     if args.rrd:
-        check_output_path(args.rrd, "recording")
-    again = run_unit(settings, row.episode, row.mode, rrd=args.rrd)
+        paths = output_paths(args.results)
+        rrd = real_path(args.rrd)
+        check_outputs(
+            [("recording", args.rrd, rrd, False)],
+            [("results file", args.results, paths["results"]), ("results' parts folder", str(paths["parts"]), paths["parts"]),
+             ("results' lock file", str(paths["lock"]), paths["lock"])],
+        )
+        if _inside(rrd, paths["parts"]):
+            raise ConfigurationError(f"the recording {args.rrd!r} is inside the results' parts folder {str(paths['parts'])!r}; give another path")
+        check_output_path(rrd, "recording")
+    signum = startup.take()
+    if signum is not None:
+        return _interrupted_at_start("replay", signum)
+    title = f"episode {row.episode} [{row.mode}] of {settings.scenario} (seed {row.seed_entropy}, spawn key {list(row.seed_spawn_key)})"
+    if row.status == "error":
+        print(f"replay of {title}: the row is an error row, with no numbers to compare: {row.error}")
+        print("running it again on a fresh worker process:")
+        again = LocalEngine(workers=1, max_retries=0).run_one(settings, (row.episode, row.mode), rrd=rrd)
+        b = again.to_dict()
+        for name in ARROW_TYPES:
+            print(f"  {name:24s} {_short(b[name]):>28s}")
+        if rrd is not None and again.status != "error":
+            print(f"recording written to {args.rrd}")
+        if again.status == "error":
+            print(f"reproduced: the unit fails again: {again.error}")
+            return 0
+        print(f"{PROG} replay: the error did not reproduce: the unit ran ({again.status}) on a fresh worker; "
+              "`iclsafe campaign ... --resume` runs error rows again", file=sys.stderr)
+        return 1
+    again = run_unit(settings, row.episode, row.mode, rrd=rrd)
     differ = row.mismatches(again)
     a, b = row.to_dict(), again.to_dict()
-    print(f"replay of episode {row.episode} [{row.mode}] of {settings.scenario} (seed {row.seed_entropy}, spawn key {list(row.seed_spawn_key)})")
+    print(f"replay of {title}")
     for name in ARROW_TYPES:
         mark = "" if name in NOT_REPRODUCED else ("  ** differs **" if name in differ else "")
         print(f"  {name:24s} {_short(a[name]):>28s}  {_short(b[name]):>28s}{mark}")

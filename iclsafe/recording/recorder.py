@@ -57,6 +57,12 @@ from .drawing import Drawing
 from .mujoco_geometry import MujocoGeometry
 
 
+def partial_path(path: str | Path) -> Path:
+    """Where the recording of ``path`` is written until it is complete (``.<name>.partial`` next to it)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.partial")
+
+
 def _heap_trimmer():  # type: ignore[no-untyped-def]
     """glibc's ``malloc_trim``, or ``None`` elsewhere."""
     try:
@@ -162,7 +168,7 @@ class RerunRecorder:
         self.path = path
         # Write next to the target and move it into place on close, so an existing
         # recording is only replaced by a finished (or, after an error, flushed) one.
-        self._partial = path.with_name(f".{path.name}.partial")
+        self._partial = partial_path(path)
         self.names = names
         self.theta_true = np.asarray(theta_true, dtype=float)
         self.drawing = drawing or Drawing(lower=np.array([-1.0, -1.0]), upper=np.array([1.0, 1.0]))
