@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import signal
+
 from iclsafe.campaign import EpisodeSpec, PointMassRandomizer, ScenarioRandomizer
 from iclsafe.scenarios import Scenario
 
@@ -23,3 +26,40 @@ def failing_point_mass() -> ScenarioRandomizer:
 
 def not_a_randomizer() -> object:
     return 42
+
+
+class CrashingOnEpisodeOne(PointMassRandomizer):
+    """The point mass, except that running episode 1 in mode icl kills its process (a segfault in a native library)."""
+
+    name = "crashing_point_mass"
+
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
+        if episode.episode == 1 and mode == "icl" and episode.q0 is not None:
+            os.kill(os.getpid(), signal.SIGSEGV)
+        return super().build(episode, mode, solver)
+
+
+def crashing_point_mass() -> ScenarioRandomizer:
+    return CrashingOnEpisodeOne()
+
+
+UNIT_LOG = "ICLSAFE_TEST_UNIT_LOG"
+"""Environment variable: a file where :class:`LoggedPointMass` appends ``pid episode mode`` as each unit starts."""
+
+
+class LoggedPointMass(PointMassRandomizer):
+    """The point mass, noting which process starts which unit (so a test can kill the worker of a given unit)."""
+
+    name = "logged_point_mass"
+
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
+        scenario = super().build(episode, mode, solver)
+        log = os.environ.get(UNIT_LOG)
+        if log and episode.q0 is not None:
+            with open(log, "a") as f:
+                f.write(f"{os.getpid()} {episode.episode} {mode}\n")
+        return scenario
+
+
+def logged_point_mass() -> ScenarioRandomizer:
+    return LoggedPointMass()
