@@ -56,13 +56,24 @@ def rows_of(path: Path) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
-    """The rows of the small campaign, uninterrupted, on 2 workers."""
+def reference_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small campaign, uninterrupted, on 2 workers (copy it; never change it)."""
     path = tmp_path_factory.mktemp("reference") / "reference.parquet"
     assert main(["campaign", *SMALL, "--workers", "2", "--results", str(path)]) == 0
-    rows = rows_of(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference(reference_file: Path) -> list[dict]:
+    """The rows of the reference campaign."""
+    rows = rows_of(reference_file)
     assert len(rows) == UNITS and all(r["status"] == "completed" for r in rows)
     return rows
+
+
+def copy_of(reference_file: Path, target: Path) -> Path:
+    shutil.copy(reference_file, target)
+    return target
 
 
 def leftovers(directory: Path) -> list[str]:
@@ -138,10 +149,9 @@ def pool_started(pid: int) -> bool:
 
 # ------------------------------------------------------------------------------------------ clashes
 def test_outputs_that_clash_are_refused_in_one_line_and_nothing_is_touched(
-    reference: list[dict], tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    reference: list[dict], reference_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
 ) -> None:
-    results = tmp_path / "r.parquet"
-    assert main(["campaign", *SMALL, "--results", str(results)]) == 0
+    results = copy_of(reference_file, tmp_path / "r.parquet")
     before = results.read_bytes()
     link = tmp_path / "link.json"
     link.symlink_to(results)
@@ -167,10 +177,9 @@ def test_outputs_that_clash_are_refused_in_one_line_and_nothing_is_touched(
 
 
 def test_replay_recording_that_clashes_with_the_results_is_refused(
-    reference: list[dict], tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    reference: list[dict], reference_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
 ) -> None:
-    results = tmp_path / "r.parquet"
-    assert main(["campaign", *SMALL, "--results", str(results)]) == 0
+    results = copy_of(reference_file, tmp_path / "r.parquet")
     before = results.read_bytes()
     link = tmp_path / "link.rrd"
     link.symlink_to(results)
@@ -184,12 +193,10 @@ def test_replay_recording_that_clashes_with_the_results_is_refused(
 
 
 def test_a_symlinked_results_file_is_followed_and_resumed_and_workers_are_capped(
-    reference: list[dict], tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    reference: list[dict], reference_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
 ) -> None:
     """The results and the summary are symlinks: the rows go to their targets, the links stay links."""
-    full = tmp_path / "full.parquet"
-    assert main(["campaign", *SMALL, "--results", str(full)]) == 0
-    settings, rows = read_results(full)
+    settings, rows = read_results(reference_file)
     target_dir = tmp_path / "real"
     target_dir.mkdir()
     target = target_dir / "r.parquet"
@@ -230,10 +237,12 @@ def test_a_second_campaign_on_the_same_path_refuses_at_once_and_touches_nothing(
     assert rows_of(results) == reference and leftovers(tmp_path) == []
 
 
-def test_a_stale_lock_is_taken_over(reference: list[dict], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    results = tmp_path / "r.parquet"
+def test_a_stale_lock_is_taken_over(
+    reference: list[dict], reference_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    results = copy_of(reference_file, tmp_path / "r.parquet")
     lock_path(results).write_text(json.dumps({"pid": 999999, "host": socket.gethostname(), "started": 0}))
-    assert main(["campaign", *SMALL, "--results", str(results)]) == 0
+    assert main(["campaign", *SMALL, "--results", str(results), "--resume"]) == 0
     assert "took over the stale lock of pid 999999" in capsys.readouterr().err
     assert rows_of(results) == reference and leftovers(tmp_path) == []
 
@@ -265,10 +274,9 @@ def test_one_crashing_unit_costs_only_itself(
 
 
 def test_resume_reruns_error_rows_unless_told_not_to_and_replay_reports_the_rerun(
-    reference: list[dict], tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    reference: list[dict], reference_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
 ) -> None:
-    results = tmp_path / "r.parquet"
-    assert main(["campaign", *SMALL, "--results", str(results)]) == 0
+    results = copy_of(reference_file, tmp_path / "r.parquet")
     settings, _ = read_results(results)
     poisoned = EpisodeRow.failed(2, "robust", 7, (2,), "the worker process died 3 times (a flaky machine)")
     store = ResultStore(results, settings)
@@ -448,11 +456,9 @@ store.consolidate()
 """
 
 
-def test_a_kill_during_consolidation_leaves_no_temporary_file(reference: list[dict], tmp_path: Path) -> None:
+def test_a_kill_during_consolidation_leaves_no_temporary_file(reference: list[dict], reference_file: Path, tmp_path: Path) -> None:
     results = tmp_path / "r.parquet"
-    assert main(["campaign", *SMALL, "--results", str(results)]) == 0
-    settings, rows = read_results(results)
-    results.unlink()
+    settings, rows = read_results(reference_file)
     store = ResultStore(results, settings)  # the state a kill mid-campaign leaves: parts only
     store.open(resume=False)
     store.append(rows[:5])
