@@ -233,9 +233,8 @@ class RayEngine(Engine):
         try:
             if self.address is not None:
                 _probe(self.address, self.connect_timeout)
-                # Ray's native client logs each failed connection attempt; the deadline below says it in one line.
-                os.environ.setdefault("RAY_BACKEND_LOG_LEVEL", "fatal")
-                with _deadline(self.connect_timeout, f"the Ray cluster at --address {self.address!r} did not finish connecting"):
+                what = f"the Ray cluster at --address {self.address!r} did not finish connecting"
+                with _quiet_stderr() as real_stderr, _deadline(self.connect_timeout, what, real_stderr):
                     ray.init(address=self.address, **kwargs)
             else:
                 self._reaper = _Reaper()
@@ -345,18 +344,44 @@ class RayEngine(Engine):
                     pass
 
 
+class _quiet_stderr:
+    """Hold what is written to file descriptor 2 in the block (Ray's native client logs every failed
+    connection attempt there) and write it out afterwards only if the block succeeded. Yields the real
+    stderr's descriptor."""
+
+    def __enter__(self) -> int:
+        import tempfile
+
+        sys.stderr.flush()
+        self.real = os.dup(2)
+        self.held = tempfile.TemporaryFile()
+        os.dup2(self.held.fileno(), 2)
+        return self.real
+
+    def __exit__(self, kind: object, *exc: object) -> None:
+        sys.stderr.flush()
+        os.dup2(self.real, 2)
+        os.close(self.real)
+        if kind is None:
+            self.held.seek(0)
+            text = self.held.read()
+            if text:
+                os.write(2, text)
+        self.held.close()
+
+
 class _deadline:
     """End the process with one line if the block has not finished in ``seconds`` (a call that cannot be
     interrupted, e.g. Ray's connection to a GCS that never answers). Used before anything is written."""
 
-    def __init__(self, seconds: float, what: str) -> None:
-        self.seconds, self.what = seconds, what
+    def __init__(self, seconds: float, what: str, stderr: int = 2) -> None:
+        self.seconds, self.what, self.stderr = seconds, what, stderr
         self.done = threading.Event()
 
     def __enter__(self) -> None:
         def watch() -> None:
             if not self.done.wait(self.seconds):
-                os.write(2, f"iclsafe campaign: error: {self.what} within {self.seconds:g} s; check the address\n".encode())
+                os.write(self.stderr, f"iclsafe campaign: error: {self.what} within {self.seconds:g} s; check the address\n".encode())
                 os._exit(2)
 
         threading.Thread(target=watch, name="iclsafe-connect-deadline", daemon=True).start()
