@@ -39,13 +39,18 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .ready_made import READY_MADE
-
+def build_parser(ready_made: bool = True) -> argparse.ArgumentParser:
+    """The command line; ``ready_made=False`` leaves out the ready-made names of ``run`` (they load the
+    simulation stack, which ``campaign`` and ``replay`` must not load in the driver)."""
     parser = _Parser(prog=PROG, description="Adaptive safety with ICL: ready-made runs, safety campaigns, replays.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="run a ready-made scenario (the demos' flags: iclsafe run NAME --help)")
-    run.add_argument("scenario", choices=sorted(READY_MADE))
+    if ready_made:
+        from .ready_made import READY_MADE
+
+        run.add_argument("scenario", choices=sorted(READY_MADE))
+    else:
+        run.add_argument("scenario")
 
     camp = sub.add_parser("campaign", help="run many randomized episodes and write one row per (episode, mode) to Parquet")
     camp.add_argument("scenario", help="point_mass, two_link_arm, paper_example, light_arm, or module:factory")
@@ -102,7 +107,7 @@ def _main(args_list: list[str]) -> int:
 
         if args_list[1] in READY_MADE:
             return run_ready_made(args_list[1], args_list[2:])
-    parser = build_parser()
+    parser = build_parser(ready_made=args_list[:1] not in (["campaign"], ["replay"]))
     args = parser.parse_args(args_list)
     try:
         if args.command == "campaign":
@@ -213,11 +218,17 @@ def _check_directory(path: str, what: str) -> None:
 
 # ---------------------------------------------------------------------------------- campaign
 def _campaign(args: argparse.Namespace) -> int:
-    from .campaign import CampaignSettings, LocalEngine, RayEngine, ResultStore, resolve, run_campaign, summarize, write_plots
-    from .campaign.sizes import check_duration, check_episodes
+    # The driver stays light (bookkeeping and Parquet): nothing here loads the simulation stack; the
+    # checks that need the scenario run in a process of their own (campaign/preflight.py).
+    from .campaign.local_engine import LocalEngine
     from .campaign.lock import describe_owner
-    from .campaign.store import read_table
-    from .simulation import StopRequest, check_output_path, handle_signals, write_json
+    from .campaign.preflight import check_scenario
+    from .campaign.report import summarize, write_plots
+    from .campaign.row import arrow_schema
+    from .campaign.runner import CampaignStop, run_campaign, stop_on_signals
+    from .campaign.settings import CampaignSettings
+    from .campaign.store import ResultStore, read_table
+    from .files import check_output_path, write_json
 
     # Everything is checked before anything is written.
     settings = CampaignSettings(
@@ -240,18 +251,17 @@ def _campaign(args: argparse.Namespace) -> int:
 
         if importlib.util.find_spec("matplotlib") is None:
             raise ConfigurationError("--plots needs matplotlib: pip install 'iclsafe[plots]'")
+    engine: Any
     if args.engine == "ray":
-        engine: LocalEngine | RayEngine = RayEngine(workers=args.workers, address=args.address)
+        from .campaign.ray_engine import RayEngine
+
+        engine = RayEngine(workers=args.workers, address=args.address)
     else:
         if args.address is not None:
             raise ConfigurationError("--address is for --engine ray")
         engine = LocalEngine(workers=args.workers)
-    randomizer = resolve(settings.scenario)
-    first = randomizer.draw(0, settings.episode_seed(0), settings.randomize_gain)
-    probe = randomizer.build(first, settings.modes[0], settings.solver)
-    check_duration(settings, probe, engine.workers if args.address is None else 1)
-    check_episodes(settings, first)
-    del probe
+    if check_scenario(settings, engine.workers if args.address is None else 1, lambda: startup.pending() is not None) is None:
+        return _interrupted_at_start("campaign", startup.take() or int(signal.SIGINT))
     if args.plots:
         _check_directory(args.plots, "plots")
     for note in getattr(engine, "notes", []):
@@ -260,7 +270,7 @@ def _campaign(args: argparse.Namespace) -> int:
     if signum is not None:
         return _interrupted_at_start("campaign", signum)
 
-    stop = StopRequest()
+    stop = CampaignStop()
     try:
         engine.start()
         signum = startup.take()
@@ -276,8 +286,9 @@ def _campaign(args: argparse.Namespace) -> int:
         if retried:
             print(f"{PROG} campaign: note: running the {retried} error row(s) of {args.results} again "
                   "(--no-retry-errors keeps them)", file=sys.stderr)
+        del states
         startup.started()
-        with handle_signals(stop):
+        with stop_on_signals(stop):
             signum = startup.take()
             if signum is not None:
                 stop.request(startup.name(signum), signum)
@@ -286,13 +297,10 @@ def _campaign(args: argparse.Namespace) -> int:
             except KeyboardInterrupt:
                 print(f"{PROG} campaign: interrupted; the rows finished so far are in {args.results} (--resume continues)", file=sys.stderr)
                 return 130
-        table = read_table(store.path)[1] if outcome.rows else None
+        table = read_table(store.path)[1] if outcome.rows else arrow_schema().empty_table()
     finally:
         store.close()
         engine.close()
-    from .campaign.row import arrow_schema
-
-    table = table if table is not None else arrow_schema().empty_table()
     report = summarize(settings, table)
     print(f"{settings.scenario}: {outcome.ran} runs in {outcome.wall_time_s:.1f} s with {engine.name} x{engine.workers}"
           + (f" ({outcome.skipped} already in the file)" if outcome.skipped else "") + f"; results in {args.results}")
@@ -318,10 +326,11 @@ def _campaign(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .campaign import LocalEngine, run_unit
+    from .campaign.local_engine import LocalEngine
     from .campaign.row import ARROW_TYPES, NOT_REPRODUCED
     from .campaign.store import output_paths, read_row, real_path
-    from .simulation import check_output_path
+    from .campaign.worker import run_unit
+    from .files import check_output_path
 
     settings, row = read_row(args.results, args.episode, args.mode)
     if args.mode not in MODES or args.mode not in settings.modes:

@@ -5,31 +5,42 @@ Episode ``i`` of a campaign with root seed ``S`` and ``N`` episodes draws everyt
 ``numpy.random.SeedSequence(S).spawn(N)[i]``, so a row depends only on ``(S, i, mode)`` and the
 settings, never on the workers or the order. See ``iclsafe campaign --help`` and the README.
 
-Layering: this package uses :mod:`iclsafe.scenarios`; the scenarios never import it.
+Layering: this package uses :mod:`iclsafe.scenarios`; the scenarios never import it. The names
+below are loaded on first use: the campaign driver (settings, store, engines, report) never
+loads the simulation stack, which only the workers (and the scenario's randomizer) need.
 """
 
-from .engine import Engine
-from .episode import EpisodeSpec
-from .light_arm_randomizer import LightArmRandomizer
-from .local_engine import LocalEngine
-from .paper_example_randomizer import PaperExampleRandomizer
-from .point_mass_randomizer import PointMassRandomizer
-from .randomizer import ScenarioRandomizer, barrier_values
-from .ray_engine import RayEngine
-from .registry import BUILT_IN, resolve
-from .report import CampaignReport, ModeStats, summarize, write_plots
-from .row import EpisodeRow
-from .runner import CampaignOutcome, run_campaign
-from .settings import CampaignSettings
-from .store import ResultStore, read_results
-from .two_link_arm_randomizer import TwoLinkArmRandomizer
-from .worker import draw_episode, run_unit, run_units
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+_WHERE = {
+    "BUILT_IN": "registry", "resolve": "registry",
+    "CampaignOutcome": "runner", "CampaignStop": "runner", "run_campaign": "runner", "stop_on_signals": "runner",
+    "CampaignReport": "report", "ModeStats": "report", "summarize": "report", "write_plots": "report",
+    "CampaignSettings": "settings",
+    "Engine": "engine",
+    "EpisodeRow": "row",
+    "EpisodeSpec": "episode",
+    "LightArmRandomizer": "light_arm_randomizer",
+    "LocalEngine": "local_engine",
+    "PaperExampleRandomizer": "paper_example_randomizer",
+    "PointMassRandomizer": "point_mass_randomizer",
+    "RayEngine": "ray_engine",
+    "ResultStore": "store", "read_results": "store", "read_table": "store",
+    "ScenarioRandomizer": "randomizer", "barrier_values": "randomizer",
+    "TwoLinkArmRandomizer": "two_link_arm_randomizer",
+    "UnitStates": "units",
+    "draw_episode": "worker", "run_unit": "worker", "run_units": "worker",
+}
 
 __all__ = [
     "BUILT_IN",
     "CampaignOutcome",
     "CampaignReport",
     "CampaignSettings",
+    "CampaignStop",
     "Engine",
     "EpisodeRow",
     "EpisodeSpec",
@@ -42,13 +53,48 @@ __all__ = [
     "ResultStore",
     "ScenarioRandomizer",
     "TwoLinkArmRandomizer",
+    "UnitStates",
     "barrier_values",
     "draw_episode",
     "read_results",
+    "read_table",
     "resolve",
     "run_campaign",
-    "run_units",
     "run_unit",
+    "run_units",
+    "stop_on_signals",
     "summarize",
     "write_plots",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))
+
+
+if TYPE_CHECKING:
+    from .engine import Engine
+    from .episode import EpisodeSpec
+    from .light_arm_randomizer import LightArmRandomizer
+    from .local_engine import LocalEngine
+    from .paper_example_randomizer import PaperExampleRandomizer
+    from .point_mass_randomizer import PointMassRandomizer
+    from .randomizer import ScenarioRandomizer, barrier_values
+    from .ray_engine import RayEngine
+    from .registry import BUILT_IN, resolve
+    from .report import CampaignReport, ModeStats, summarize, write_plots
+    from .row import EpisodeRow
+    from .runner import CampaignOutcome, CampaignStop, run_campaign, stop_on_signals
+    from .settings import CampaignSettings
+    from .store import ResultStore, read_results, read_table
+    from .two_link_arm_randomizer import TwoLinkArmRandomizer
+    from .units import UnitStates
+    from .worker import draw_episode, run_unit, run_units

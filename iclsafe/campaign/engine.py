@@ -7,7 +7,7 @@ from collections.abc import Callable, Iterable, Iterator
 
 from .row import EpisodeRow
 from .settings import CampaignSettings
-from .worker import Unit
+from .units import Unit
 
 
 class Engine(ABC):

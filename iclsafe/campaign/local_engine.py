@@ -34,7 +34,7 @@ from ..exceptions import ConfigurationError
 from .engine import Engine
 from .row import EpisodeRow
 from .settings import CampaignSettings
-from .worker import Unit, run_unit_checked
+from .units import Unit
 
 POLL_SECONDS = 0.2
 PARENT_POLL_SECONDS = 0.5
@@ -99,6 +99,8 @@ def _serve(conn: Connection, parent: int, settings: CampaignSettings) -> None:
             return
         if message is None:
             return
+        from .worker import run_unit_checked  # here: the driver never loads the simulation stack
+
         episode, mode, rrd = message
         result = run_unit_checked(settings, episode, mode, rrd=rrd)
         try:
@@ -192,7 +194,7 @@ class LocalEngine(Engine):
         return self._workers
 
     def run(self, settings: CampaignSettings, units: Iterable[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
-        with _single_threaded_workers():
+        with single_threaded_workers():
             yield from self._run(settings, units, should_stop, None)
 
     def run_one(self, settings: CampaignSettings, unit: Unit, rrd: str | Path | None = None) -> EpisodeRow:
@@ -201,7 +203,7 @@ class LocalEngine(Engine):
         If the worker dies, the row is an error row saying so (the unit is run again up to
         ``max_retries`` times first); the caller's process is never at risk.
         """
-        with _single_threaded_workers():
+        with single_threaded_workers():
             for row in self._run(settings, [unit], lambda: False, None if rrd is None else str(rrd)):
                 if row is not None:
                     return row
@@ -292,7 +294,7 @@ def _died(settings: CampaignSettings, unit: Unit, causes: list[str]) -> EpisodeR
     return EpisodeRow.failed(unit[0], unit[1], seed.entropy, seed.spawn_key, message)  # type: ignore[arg-type]
 
 
-class _single_threaded_workers:
+class single_threaded_workers:
     """Set :data:`SINGLE_THREAD_ENV` (where unset) while workers are spawned, so they inherit it."""
 
     def __enter__(self) -> None:

@@ -35,7 +35,7 @@ from .engine import Engine
 from .local_engine import capped_workers, check_workers
 from .row import EpisodeRow
 from .settings import CampaignSettings
-from .worker import Unit, run_units_checked
+from .units import Unit
 
 POLL_SECONDS = 0.2
 CONNECT_TIMEOUT = 15.0
@@ -67,6 +67,13 @@ for pid, when in known.items():
 """
 """The reaper: reads ``pid start-time`` lines until ``done`` or end of input (its driver is gone), then
 SIGKILLs each of those processes that still runs (the start time guards against a reused pid)."""
+
+
+def run_units_task(settings: CampaignSettings, units: list[Unit]) -> list[tuple[EpisodeRow, bool]]:
+    """The Ray task: :func:`~iclsafe.campaign.worker.run_units_checked`, imported on the worker (not in the driver)."""
+    from .worker import run_units_checked
+
+    return run_units_checked(settings, units)
 
 
 def _start_time(pid: int) -> bytes | None:
@@ -286,8 +293,8 @@ class RayEngine(Engine):
         count = len(units) if hasattr(units, "__len__") else 16 * 4 * self._cpus  # type: ignore[arg-type]
         size = self.batch_size or max(1, min(16, math.ceil(count / (4 * self._cpus))))
         in_flight = 4 * self._cpus
-        batch_task = ray.remote(num_cpus=1, max_retries=0)(run_units_checked)
-        single_task = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_units_checked)  # a fresh worker each
+        batch_task = ray.remote(num_cpus=1, max_retries=0)(run_units_task)
+        single_task = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_units_task)  # a fresh worker each
         todo = iter(units)
         exhausted = False
         singles: deque[Unit] = deque()

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pyarrow as pa
 
-from ..simulation import RunSummary
 from .episode import EpisodeSpec
+
+if TYPE_CHECKING:  # the campaign driver never loads the simulation stack
+    from ..simulation import RunSummary
 
 STATUSES = ("completed", "stopped", "error")
 """``completed``: the run went the whole duration. ``stopped``: an iclsafe error stopped it part-way

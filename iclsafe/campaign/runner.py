@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 from ..exceptions import StorageError
-from ..simulation import StopRequest
 from .engine import Engine
 from .settings import CampaignSettings
 from .store import ResultStore
@@ -16,6 +20,51 @@ from .units import PendingUnits, pending_from_done
 FLUSH_SECONDS = 1.0
 """A finished row is written (as part of a part file) within about this long [s]; rows finishing closer
 together share a part file."""
+
+
+class CampaignStop:
+    """A request to stop the campaign (as :class:`iclsafe.simulation.StopRequest`, which it mirrors: the driver
+    does not load the simulation stack).
+
+    Attributes:
+        reason: Why (``"SIGTERM"``, ...), or ``None`` while no stop is requested.
+        signal: The signal number that asked, if any.
+        finalising: Set while the rows are written at the end (signals are then only noted).
+    """
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+        self.signal: int | None = None
+        self.finalising = False
+
+    def request(self, reason: str, signum: int | None = None) -> None:
+        """Ask the campaign to stop (the first request wins)."""
+        if self.reason is None:
+            self.reason = reason
+            self.signal = signum
+
+
+@contextmanager
+def stop_on_signals(stop: Any, signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[Any]:
+    """While active, SIGINT and SIGTERM ask ``stop`` to end the campaign; a second one while it still runs
+    raises ``KeyboardInterrupt`` (the rows are still written); while it finalises, signals are only noted.
+    Outside the main thread this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def on_signal(signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        if stop.reason is not None and not stop.finalising:
+            raise KeyboardInterrupt(f"second stop request ({name})")
+        stop.request(name, signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in signums}
+    try:
+        yield stop
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 @dataclass(frozen=True)
@@ -44,7 +93,7 @@ def run_campaign(
     store: ResultStore,
     engine: Engine,
     *,
-    stop: StopRequest,
+    stop: Any,
     units: PendingUnits | None = None,
     done: set[tuple[int, str]] | None = None,
     progress: bool | None = None,
@@ -53,8 +102,9 @@ def run_campaign(
     """Run the ``units`` still to do (from :meth:`ResultStore.open`; or every unit not in ``done``) and write
     the rows as they finish.
 
-    A stop request (SIGINT/SIGTERM through :func:`~iclsafe.simulation.handle_signals`) ends the engine's
-    workers; every row finished so far is written and the file consolidated before this returns.
+    ``stop`` is a :class:`CampaignStop` (or an :class:`iclsafe.simulation.StopRequest`): a stop request
+    (SIGINT/SIGTERM through :func:`stop_on_signals`) ends the engine's workers; every row finished so far
+    is written and the file consolidated before this returns.
 
     Args:
         progress: Show a progress bar (``None``: only on a terminal).

@@ -10,7 +10,6 @@ import numpy as np
 
 from .. import __version__
 from ..exceptions import ConfigurationError
-from ..filter import Mode
 
 FORMAT = 2
 """Version of the results file's layout (bumped when the columns change; 2: the first h > 0, infeasible and fault
@@ -20,6 +19,9 @@ IDENTITY_FIELDS = ("scenario", "episodes", "seed", "modes", "duration", "randomi
 """The metadata that must be equal for ``--resume`` to continue a results file (the iclsafe version is stored, not compared)."""
 
 MAX_SEED = 2**63 - 1
+
+MODES = ("icl", "robust", "oracle")
+"""The filter modes (``iclsafe.filter.Mode``'s values; not imported here, so the campaign driver stays light)."""
 
 
 @dataclass(frozen=True)
@@ -51,7 +53,7 @@ class CampaignSettings:
             raise ConfigurationError(f"--episodes must be a positive whole number, got {self.episodes!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or not 0 <= self.seed <= MAX_SEED:
             raise ConfigurationError(f"--seed must be a whole number in [0, 2**63), got {self.seed!r}")
-        valid = [m.value for m in Mode]
+        valid = list(MODES)
         if not self.modes:
             raise ConfigurationError(f"--modes needs at least one mode; valid: {' '.join(valid)}")
         for mode in self.modes:

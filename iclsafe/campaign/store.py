@@ -38,7 +38,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from ..exceptions import ConfigurationError, StorageError
-from ..simulation import check_output_path
+from ..files import check_output_path
 from .lock import WriterLock, lock_path
 from .row import ARROW_TYPES, EpisodeRow, arrow_schema, rows_to_table
 from .settings import FORMAT, CampaignSettings

@@ -13,9 +13,7 @@ from .episode import EpisodeSpec
 from .registry import resolve
 from .row import EpisodeRow
 from .settings import CampaignSettings
-
-Unit = tuple[int, str]
-"""``(episode, mode)``."""
+from .units import Unit
 
 
 def draw_episode(settings: CampaignSettings, episode: int) -> EpisodeSpec:
