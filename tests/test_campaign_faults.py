@@ -136,6 +136,13 @@ def descendants(pid: int) -> list[int]:
     return [c.pid for c in psutil.Process(pid).children(recursive=True)]
 
 
+def lock_held(results: Path, pid: int) -> bool:
+    try:
+        return json.loads(lock_path(results).read_text()).get("pid") == pid
+    except (OSError, ValueError):
+        return False
+
+
 def pool_started(pid: int) -> bool:
     """The campaign ``pid`` has started its pool (a spawned worker), so it has passed its checks and holds the lock."""
     for child in psutil.Process(pid).children():
@@ -225,7 +232,7 @@ def test_a_second_campaign_on_the_same_path_refuses_at_once_and_touches_nothing(
 ) -> None:
     results = tmp_path / "r.parquet"
     first = start("campaign", *SMALL, "--workers", "2", "--results", str(results))
-    wait_for(lambda: lock_path(results).exists() and str(first.pid) in lock_path(results).read_text(), proc=first)
+    wait_for(lambda: lock_held(results, first.pid) and pool_started(first.pid), proc=first)
     capsys.readouterr()
     for seed in ("7", "8"):  # the same settings, and another seed
         args = [a if a != "7" else seed for a in SMALL]
@@ -356,7 +363,8 @@ def test_sigkill_of_the_driver_leaves_no_process_and_resume_completes(
 def test_sigterm_before_the_first_row_then_resume_starts_the_campaign(reference: list[dict], tmp_path: Path) -> None:
     results = tmp_path / "r.parquet"
     proc = start("campaign", *SMALL, "--workers", "2", "--results", str(results))
-    wait_for(lambda: pool_started(proc.pid), proc=proc)  # the pool is starting: set up, no row yet
+    # The lock is held (the file is open for writing) and the pool is starting: set up, no row yet.
+    wait_for(lambda: lock_held(results, proc.pid) and pool_started(proc.pid), proc=proc)
     assert not has_part(results)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=120)
@@ -579,3 +587,21 @@ def test_the_driver_keeps_a_few_bytes_per_pending_unit() -> None:
     tracemalloc.stop()
     assert len(pending) == 1_000_000 and first[0] == (0, "icl") and first[-1] == (9, "icl")
     assert peak < 8 * 2**20, peak
+
+
+DRIVER_IMPORTS = r"""
+import sys
+import iclsafe.command as command
+command.build_parser(ready_made=False)
+from iclsafe.campaign import CampaignSettings, LocalEngine, ResultStore, summarize, run_campaign, read_table
+from iclsafe.campaign.preflight import check_scenario
+heavy = [m for m in ("iclsafe.scenarios", "iclsafe.simulation", "iclsafe.filter", "numba", "mujoco", "rerun") if m in sys.modules]
+print(heavy)
+"""
+
+
+def test_the_campaign_driver_does_not_load_the_simulation_stack() -> None:
+    """What keeps the driver small (benchmarks/campaign_memory.py: ~120 MiB for 10^6 units, against ~300 with the stack)."""
+    out = subprocess.run([sys.executable, "-c", DRIVER_IMPORTS], cwd=REPO, env=env(), capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
