@@ -24,8 +24,8 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO
-from iclsafe.campaign import EpisodeRow, ResultStore, read_results
+from conftest import FULL_CAMPAIGNS, REPO
+from iclsafe.campaign import EpisodeRow, ResultStore, read_results, read_table, summarize
 from iclsafe.campaign.lock import lock_path
 from iclsafe.campaign.row import NOT_REPRODUCED
 from iclsafe.campaign.settings import CampaignSettings
@@ -483,6 +483,45 @@ def test_a_kill_during_consolidation_leaves_no_temporary_file(reference: list[di
     assert rows_of(results) == reference and leftovers(tmp_path) == []
 
 
+SIGNAL_WHILE_MERGING = r"""
+import sys, time
+import pyarrow.parquet as pq
+from iclsafe.campaign.store import ResultStore
+from iclsafe.command import main
+real_write, real_consolidate, merging = pq.write_table, ResultStore.consolidate, []
+def consolidate(self):
+    merging.append(True)
+    return real_consolidate(self)
+def write_table(table, where, **kw):
+    if merging:
+        print("merging", file=sys.stderr, flush=True)
+        time.sleep(3)                      # SIGTERM arrives here
+    return real_write(table, where, **kw)
+ResultStore.consolidate, pq.write_table = consolidate, write_table
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_a_signal_during_consolidation_waits_for_the_merged_file(reference: list[dict], reference_file: Path, tmp_path: Path) -> None:
+    results = tmp_path / "r.parquet"
+    settings, rows = read_results(reference_file)
+    store = ResultStore(results, settings)  # parts of 5 rows: the resumed campaign runs 3 units, then merges
+    store.open(resume=False)
+    store.append(rows[:5])
+    store.close()
+    proc = subprocess.Popen([sys.executable, "-c", SIGNAL_WHILE_MERGING, "campaign", *SMALL, "--workers", "2", "--results",
+                             str(results), "--resume"], cwd=REPO, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        if line.strip() == "merging":
+            break
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert f"interrupted by SIGTERM; {UNITS} of {UNITS} rows are in" in err and "Traceback" not in err
+    assert rows_of(results) == reference and leftovers(tmp_path) == []
+
+
 # ------------------------------------------------------------------------------------------ a full disk
 @pytest.fixture
 def small_disk(tmp_path: Path):  # type: ignore[no-untyped-def]
@@ -605,3 +644,76 @@ def test_the_campaign_driver_does_not_load_the_simulation_stack() -> None:
     out = subprocess.run([sys.executable, "-c", DRIVER_IMPORTS], cwd=REPO, env=env(), capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+# ------------------------------------------------------------------------------------------ the report
+def _row(episode: int, mode: str, **changes: object) -> EpisodeRow:
+    base = EpisodeRow.failed(episode, mode, 7, (episode,), "x")
+    values = {**base.to_dict(), "status": "completed", "error": None, "steps": 1000, "max_barrier": -0.1, "L": -0.1,
+              "barrier_violation_steps": 0, "infeasible_steps": 0, "bound_violation_steps": 0, "fault_steps": 0,
+              "certificate_resets": 0, **changes}
+    return EpisodeRow.from_dict(values)
+
+
+def test_the_report_names_every_run_to_look_at_and_keeps_stopped_runs_out_of_the_headline() -> None:
+    settings = CampaignSettings("paper_example", 3, seed=7, modes=("icl", "robust"), duration=10.0)
+    rows = [
+        _row(0, "icl", L=-0.02), _row(0, "robust", L=-0.7),
+        _row(1, "icl", L=-0.03, infeasible_steps=3, first_infeasible_step=0, first_infeasible_time=0.0, infeasible_barriers=("B2",)),
+        _row(1, "robust", L=-0.9, barrier_violation_steps=5, first_violation_step=40, first_violation_time=0.04,
+             violation_barriers=("B1", "B3"), max_barrier=0.01),
+        _row(2, "icl", L=-0.025),
+        _row(2, "robust", status="stopped", error="FaultError: non-finite state x=[1e156, 1e163]", steps=21, L=9.1e81,
+             max_barrier=9.1e81, stopped_at_step=21, stopped_at_time=0.021, first_fault_step=21, first_fault_time=0.021,
+             first_fault_cause="non-finite state x=[1e156, 1e163]", barrier_violation_steps=17, first_violation_step=4,
+             first_violation_time=0.004, violation_barriers=("B1", "B2", "B3")),
+    ]
+    report = summarize(settings, rows)
+    robust = report.modes["robust"]
+    assert robust.worst_L == -0.7 and robust.median_L == -0.8 and robust.stopped_worst_L == 9.1e81  # 9.1e81 kept apart
+    assert (robust.stopped, robust.failed, robust.errors, robust.fault_episodes, robust.fault_steps) == (1, 0, 1, 1, 0)
+    assert report.ratio_episodes["robust_over_icl"] == 2  # the stopped run is in no ratio
+    assert [(r["episode"], r["mode"]) for r in report.look_at] == [(1, "icl"), (1, "robust"), (2, "robust")]
+    text = report.table().splitlines()
+    lines = text[text.index(next(t for t in text if t.startswith("runs to look at"))) + 1:]
+    assert lines[0] == "  episode 1 icl: completed; infeasible on 3 step(s) from t=0 s (step 0), rows B2; max h -0.1, L -0.03"
+    assert lines[1] == "  episode 1 robust: completed; h > 0 on 5 step(s) from t=0.04 s (step 40), rows B1, B3; max h 0.01, L -0.9"
+    assert lines[2].startswith("  episode 2 robust: stopped at t=0.021 s (step 21): FaultError: non-finite state")
+    assert "h > 0 on 17 step(s) from t=0.004 s (step 4), rows B1, B2, B3" in lines[2]
+    assert "first fault at t=0.021 s (step 21) (0 fault steps counted): the one that stopped it" in lines[2]
+    assert lines[2].endswith("L 9.1e+81 [stopped: not in the headline]")
+    assert report.failures == [{"episode": 2, "mode": "robust", "status": "stopped", "seed_entropy": 7, "seed_spawn_key": [2],
+                                "error": "FaultError: non-finite state x=[1e156, 1e163]"}]
+
+
+@pytest.mark.skipif(not FULL_CAMPAIGNS, reason="20 episodes x 3 modes x 10 s per scenario: ICLSAFE_FULL_CAMPAIGNS=1")
+@pytest.mark.parametrize("engine", ["local", pytest.param("ray", marks=needs_ray)])
+@pytest.mark.parametrize("scenario", ["paper_example", "two_link_arm"])
+def test_acceptance_report_of_a_campaign_with_stopped_and_infeasible_runs(scenario: str, engine: str, tmp_path: Path) -> None:
+    """The issue's acceptance campaign: every run with h > 0, infeasible steps or a fault is named with its first
+    time and step, its rows and the reason; the headline worst L is over completed runs only."""
+    results = REPO / "out" / f"issue17_{scenario}_{engine}.parquet"
+    args = ["campaign", scenario, "--episodes", "20", "--seed", "7", "--duration", "10", "--engine", engine, "--workers", "2",
+            "--results", str(results), "--summary", str(results.with_suffix(".json")), "--no-progress"]
+    if results.exists() or parts_dir(results).exists():
+        args.append("--resume")
+    assert main(args) == 0
+    settings, table = read_table(results)
+    report = summarize(settings, table)
+    print(report.table(listed=1000))
+    rows = read_results(results)[1]
+    flagged = {(r.episode, r.mode) for r in rows if r.status != "completed" or r.barrier_violation_steps or r.infeasible_steps
+               or r.fault_steps or r.first_fault_step is not None}
+    assert {(r["episode"], r["mode"]) for r in report.look_at} == flagged
+    for r in report.look_at:
+        line = next(t for t in report.table(listed=1000).splitlines() if t.startswith(f"  episode {r['episode']} {r['mode']}:"))
+        if r["violation_steps"]:
+            assert f"(step {r['first_violation_step']}), rows " in line
+        if r["infeasible_steps"]:
+            assert f"(step {r['first_infeasible_step']}), rows " in line
+        if r["status"] == "stopped":
+            assert f"stopped at t={r['stopped_at_time']:.4g} s (step {r['stopped_at_step']}): " in line
+    for mode, stats in report.modes.items():
+        completed = [r.L for r in rows if r.mode == mode and r.status == "completed" and r.L is not None]
+        assert stats.worst_L == (max(completed) if completed else None)
+

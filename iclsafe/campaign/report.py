@@ -164,9 +164,10 @@ def describe_run(run: dict[str, Any]) -> str:
             f"infeasible on {run['infeasible_steps']} step(s) from {_at(run['first_infeasible_time'], run['first_infeasible_step'])}, rows {rows}"
         )
     if run.get("first_fault_step") is not None:
-        parts.append(
-            f"fault from {_at(run['first_fault_time'], run['first_fault_step'])} ({run['fault_steps'] or 0} counted): {run['first_fault_cause']}"
-        )
+        cause = run["first_fault_cause"] or "?"
+        if run["status"] == "stopped" and run.get("stopped_at_step") == run["first_fault_step"] and cause in (run["reason"] or ""):
+            cause = "the one that stopped it"
+        parts.append(f"first fault at {_at(run['first_fault_time'], run['first_fault_step'])} ({run['fault_steps'] or 0} fault steps counted): {cause}")
     if run.get("L") is not None:
         mark = " [stopped: not in the headline]" if run["status"] != "completed" else ""
         parts.append(f"max h {_cell(run['max_barrier'])}, L {_cell(run['L'])}{mark}")
