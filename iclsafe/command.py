@@ -29,7 +29,7 @@ from . import startup  # nothing heavy is imported before main() has installed i
 from .exceptions import ConfigurationError, IclSafeError
 
 PROG = "iclsafe"
-MODES = ("icl", "robust", "oracle")
+MODES = ("icl", "robust", "oracle")  # = campaign.settings.MODES (checked by a test)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -717,3 +717,12 @@ def test_acceptance_report_of_a_campaign_with_stopped_and_infeasible_runs(scenar
         completed = [r.L for r in rows if r.mode == mode and r.status == "completed" and r.L is not None]
         assert stats.worst_L == (max(completed) if completed else None)
 
+
+
+def test_the_campaign_knows_every_filter_mode() -> None:
+    """settings.MODES mirrors iclsafe.filter.Mode (not imported there, to keep the driver light)."""
+    from iclsafe.campaign.settings import MODES
+    from iclsafe.command import MODES as COMMAND_MODES
+    from iclsafe.filter import Mode
+
+    assert sorted(MODES) == sorted(COMMAND_MODES) == sorted(m.value for m in Mode)
