@@ -360,11 +360,17 @@ def test_sigkill_of_the_driver_leaves_no_process_and_resume_completes(
     assert rows_of(results) == reference and leftovers(tmp_path) == []
 
 
-def test_sigterm_before_the_first_row_then_resume_starts_the_campaign(reference: list[dict], tmp_path: Path) -> None:
+@pytest.mark.parametrize("engine", ["local", pytest.param("ray", marks=ray_faults)])
+def test_sigterm_before_the_first_row_then_resume_starts_the_campaign(reference: list[dict], tmp_path: Path, engine: str) -> None:
     results = tmp_path / "r.parquet"
-    proc = start("campaign", *SMALL, "--workers", "2", "--results", str(results))
+    proc = start("campaign", *SMALL, "--workers", "2", "--engine", engine, "--results", str(results))
     # The lock is held (the file is open for writing) and the pool is starting: set up, no row yet.
-    wait_for(lambda: lock_held(results, proc.pid) and pool_started(proc.pid), proc=proc)
+    if engine == "local":
+        wait_for(lambda: lock_held(results, proc.pid) and pool_started(proc.pid), proc=proc)
+    else:  # Ray is up before the lock is taken (a first, momentary look at the lock comes before the checks)
+        wait_for(lambda: lock_held(results, proc.pid), proc=proc)
+        time.sleep(0.3)
+        assert lock_held(results, proc.pid)
     assert not has_part(results)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=120)
@@ -555,8 +561,9 @@ def fill(directory: Path) -> Path:
     return filler
 
 
+@pytest.mark.parametrize("engine", ["local", pytest.param("ray", marks=ray_faults)])
 def test_a_full_disk_mid_campaign_keeps_every_row_on_disk_and_resume_continues(
-    reference: list[dict], small_disk: Path, capsys: pytest.CaptureFixture[str],
+    reference: list[dict], small_disk: Path, capsys: pytest.CaptureFixture[str], engine: str,
 ) -> None:
     results = small_disk / "r.parquet"
     filled: list[Path] = []
@@ -569,7 +576,7 @@ def test_a_full_disk_mid_campaign_keeps_every_row_on_disk_and_resume_continues(
 
     filler = threading.Thread(target=fill_after_the_first_part)
     filler.start()
-    status = main(["campaign", *SMALL, "--workers", "1", "--results", str(results), "--summary", str(small_disk / "s.json")])
+    status = main(["campaign", *SMALL, "--workers", "1", "--engine", engine, "--results", str(results), "--summary", str(small_disk / "s.json")])
     filler.join()
     line = one_line(capsys.readouterr().err)
     assert status == 2 and "No space left on device" in line and "--resume continues" in line, line
