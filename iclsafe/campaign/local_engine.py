@@ -69,7 +69,17 @@ def check_workers(workers: Any) -> None:
 
 # ------------------------------------------------------------------------------------- the worker side
 def die_with_parent(parent: int) -> None:
-    """End this process when ``parent`` ends: the kernel's parent-death signal (Linux), else a polling thread."""
+    """End this process when ``parent`` ends: the kernel's parent-death signal (Linux), else a polling thread.
+
+    Also makes this process the leader of a process group of its own, so that the driver can end it
+    together with any helper process it started (:func:`end_group`; some libraries run a small
+    ``python -c`` while they load, which would otherwise print a broken-pipe traceback), and so that
+    a Ctrl-C to the terminal reaches only the driver, which ends the workers itself.
+    """
+    try:
+        os.setpgid(0, 0)
+    except OSError:
+        pass
     if sys.platform.startswith("linux"):
         try:
             libc = ctypes.CDLL(None, use_errno=True)
@@ -86,6 +96,23 @@ def die_with_parent(parent: int) -> None:
                 os._exit(1)
 
     threading.Thread(target=watch, name="iclsafe-parent-watch", daemon=True).start()
+
+
+def end_group(process: Any) -> None:
+    """SIGKILL the process group of a worker (see :func:`die_with_parent`), or the worker alone if it has none yet."""
+    pid = process.pid
+    if pid is None:
+        return
+    try:
+        if os.getpgid(pid) == pid:
+            os.killpg(pid, signal.SIGKILL)
+            return
+    except OSError:
+        pass
+    try:
+        process.kill()
+    except (OSError, ValueError):
+        pass
 
 
 def _serve(conn: Connection, parent: int, settings: CampaignSettings) -> None:
@@ -160,10 +187,7 @@ class _Slot:
                 pass
             self.process.join(timeout=5)
         if self.process.is_alive():
-            self.process.terminate()
-            self.process.join(timeout=5)
-        if self.process.is_alive():
-            self.process.kill()
+            end_group(self.process)  # a unit abandoned: nothing of it is kept, so no grace period
             self.process.join(timeout=5)
         self.conn.close()
         try:

@@ -18,7 +18,7 @@ from multiprocessing.connection import Connection, wait
 from typing import Any
 
 from ..exceptions import ConfigurationError, IclSafeError
-from .local_engine import single_threaded_workers, die_with_parent
+from .local_engine import die_with_parent, end_group, single_threaded_workers
 from .settings import CampaignSettings
 
 HEAVY = "iclsafe.scenarios"
@@ -99,8 +99,5 @@ def check_scenario(
     finally:
         mine.close()
         if process.is_alive():
-            process.terminate()
+            end_group(process)
         process.join(timeout=5)
-        if process.is_alive():
-            process.kill()
-            process.join()
