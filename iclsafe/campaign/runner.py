@@ -2,18 +2,69 @@
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
-from ..simulation import StopRequest
+from ..exceptions import StorageError
 from .engine import Engine
 from .settings import CampaignSettings
 from .store import ResultStore
+from .units import PendingUnits, pending_from_done
 
 FLUSH_SECONDS = 1.0
 """A finished row is written (as part of a part file) within about this long [s]; rows finishing closer
 together share a part file."""
+
+
+class CampaignStop:
+    """A request to stop the campaign (as :class:`iclsafe.simulation.StopRequest`, which it mirrors: the driver
+    does not load the simulation stack).
+
+    Attributes:
+        reason: Why (``"SIGTERM"``, ...), or ``None`` while no stop is requested.
+        signal: The signal number that asked, if any.
+        finalising: Set while the rows are written at the end (signals are then only noted).
+    """
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+        self.signal: int | None = None
+        self.finalising = False
+
+    def request(self, reason: str, signum: int | None = None) -> None:
+        """Ask the campaign to stop (the first request wins)."""
+        if self.reason is None:
+            self.reason = reason
+            self.signal = signum
+
+
+@contextmanager
+def stop_on_signals(stop: Any, signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[Any]:
+    """While active, SIGINT and SIGTERM ask ``stop`` to end the campaign; a second one while it still runs
+    raises ``KeyboardInterrupt`` (the rows are still written); while it finalises, signals are only noted.
+    Outside the main thread this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def on_signal(signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        if stop.reason is not None and not stop.finalising:
+            raise KeyboardInterrupt(f"second stop request ({name})")
+        stop.request(name, signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in signums}
+    try:
+        yield stop
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 @dataclass(frozen=True)
@@ -42,29 +93,40 @@ def run_campaign(
     store: ResultStore,
     engine: Engine,
     *,
-    done: set[tuple[int, str]],
-    stop: StopRequest,
+    stop: Any,
+    units: PendingUnits | None = None,
+    done: set[tuple[int, str]] | None = None,
     progress: bool | None = None,
     flush_seconds: float = FLUSH_SECONDS,
 ) -> CampaignOutcome:
-    """Run every (episode, mode) not in ``done`` (from :meth:`ResultStore.check`) and write the rows as they finish.
+    """Run the ``units`` still to do (from :meth:`ResultStore.open`; or every unit not in ``done``) and write
+    the rows as they finish.
 
-    A stop request (SIGINT/SIGTERM through :func:`~iclsafe.simulation.handle_signals`) ends the engine's
-    workers; every row finished so far is written and the file consolidated before this returns.
+    ``stop`` is a :class:`CampaignStop` (or an :class:`iclsafe.simulation.StopRequest`): a stop request
+    (SIGINT/SIGTERM through :func:`stop_on_signals`) ends the engine's workers; every row finished so far
+    is written and the file consolidated before this returns.
 
     Args:
         progress: Show a progress bar (``None``: only on a terminal).
+
+    Raises:
+        StorageError: A part or the merged file could not be written (a full disk): the engine is
+            stopped, the rows already on disk are kept, nothing partial is left; ``--resume``
+            continues once there is space.
     """
     from tqdm import tqdm
 
     start = time.perf_counter()
-    units = [(e, m) for e in range(settings.episodes) for m in settings.modes if (e, m) not in done]
+    if units is None:
+        units = pending_from_done(settings, done)
     total = settings.episodes * len(settings.modes)
+    todo = len(units)
     pending: list = []
     ran = 0
     last_flush = time.monotonic()
-    bar = tqdm(total=total, initial=total - len(units), unit="run", desc=settings.scenario, disable=(not progress) if progress is not None else None, file=sys.stderr)
+    bar = tqdm(total=total, initial=total - todo, unit="run", desc=settings.scenario, disable=(not progress) if progress is not None else None, file=sys.stderr)
     rows = 0
+    failure: StorageError | None = None
     try:
         rows_iter = engine.run(settings, units, lambda: stop.reason is not None)
         try:
@@ -74,17 +136,28 @@ def run_campaign(
                     ran += 1
                     bar.update(1)
                 if pending and time.monotonic() - last_flush >= flush_seconds:
-                    store.append(pending)
-                    pending = []
+                    batch, pending = pending, []
+                    store.append(batch)
                     last_flush = time.monotonic()
+        except StorageError as err:
+            failure = err  # the disk is full: stop the workers (below), keep what is on disk
         finally:
             rows_iter.close()  # type: ignore[attr-defined]
     finally:
         stop.finalising = True  # a second signal now only waits for the rows to be written
         bar.close()
-        store.append(pending)
-        rows = store.consolidate()
+        if failure is None:
+            try:
+                store.append(pending)
+            except StorageError as err:
+                failure = err
+        try:
+            rows = store.consolidate()
+        except StorageError as err:
+            failure = failure or err  # the parts are whole and stay: reading and --resume see them
+    if failure is not None:
+        raise failure
     return CampaignOutcome(
-        skipped=total - len(units), ran=ran, total=total, rows=rows, interrupted=stop.reason,
+        skipped=total - todo, ran=ran, total=total, rows=rows, interrupted=stop.reason,
         wall_time_s=time.perf_counter() - start,
     )
