@@ -78,6 +78,8 @@ class CampaignReport:
         failures: ``{"episode", "mode", "status", "seed_entropy", "seed_spawn_key", "error"}`` of every row not completed.
         look_at: Every run with ``h > 0``, an infeasible step, a fault, or not completed: episode, mode,
             status, the first step/time of each (and the barrier rows involved), where it stopped and why, L.
+        check_rejected: Starts inside the safe set that the robust start check rejected, over all episodes.
+        check_rejected_episodes: Episodes with at least one such start.
     """
 
     settings: dict[str, Any]
@@ -89,6 +91,8 @@ class CampaignReport:
     ratio_episodes: dict[str, int] = field(default_factory=dict)
     failures: list[dict[str, Any]] = field(default_factory=list)
     look_at: list[dict[str, Any]] = field(default_factory=list)
+    check_rejected: int = 0
+    check_rejected_episodes: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -125,6 +129,10 @@ class CampaignReport:
             out.append(f"median L_robust / L_icl = {self.median_robust_over_icl:.4g} over {self.ratio_episodes['robust_over_icl']} episodes")
         if self.median_icl_over_oracle is not None:
             out.append(f"median L_icl / L_oracle = {self.median_icl_over_oracle:.6g} over {self.ratio_episodes['icl_over_oracle']} episodes")
+        out.append(
+            f"starts rejected by the robust start check: {self.check_rejected} in {self.check_rejected_episodes} episode(s) "
+            "(an episode's start is drawn again until the robust filter keeps its first second)"
+        )
         if self.rows != self.expected_rows:
             out.append(f"rows: {self.rows} of {self.expected_rows} (the campaign is not finished: --resume continues it)")
         if self.look_at:
@@ -235,6 +243,11 @@ def summarize(settings: CampaignSettings, rows: Sequence[EpisodeRow] | pa.Table)
             stopped_worst_L=max(apart) if apart else None,
         )
     ratios = ratio_values(table)
+    rejected: dict[int, int] = {}
+    if n and "check_rejected" in table.column_names:
+        for episode, count in zip(table["episode"].to_pylist(), table["check_rejected"].to_pylist()):
+            if count is not None:
+                rejected[int(episode)] = int(count)
     flagged = ~completed | (violations > 0) | (infeasible > 0) | (faults > 0) | faulted
     picked = table.select(list(_LOOK_AT_COLUMNS)).filter(pa.array(flagged)).to_pylist() if n else []
     order = {m: k for k, m in enumerate(settings.modes)}
@@ -254,6 +267,8 @@ def summarize(settings: CampaignSettings, rows: Sequence[EpisodeRow] | pa.Table)
             for r in picked if r["status"] != "completed"
         ],
         look_at=look_at,
+        check_rejected=sum(rejected.values()),
+        check_rejected_episodes=sum(1 for c in rejected.values() if c > 0),
     )
 
 

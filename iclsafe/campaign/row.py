@@ -23,7 +23,7 @@ _NAMES = pa.list_(_S)
 ARROW_TYPES: dict[str, pa.DataType] = {
     "episode": _I, "mode": _S, "seed_entropy": _I, "seed_spawn_key": pa.list_(_I),
     "theta_true": pa.list_(_F), "theta_hat_0": pa.list_(_F), "q0": pa.list_(_F),
-    "reference_phase": _F, "reference_scale": _F, "icl_gain_factor": _F,
+    "reference_phase": _F, "reference_scale": _F, "icl_gain_factor": _F, "check_rejected": _I,
     "status": _S, "error": _S, "steps": _I, "max_barrier": _F, "L": _F,
     "barrier_violation_steps": _I, "infeasible_steps": _I, "bound_violation_steps": _I, "fault_steps": _I,
     "certificate_resets": _I, "theta_error_initial": _F, "theta_error_final": _F, "theta_bound_final": _F,
@@ -47,6 +47,8 @@ class EpisodeRow:
         seed_entropy, seed_spawn_key: The episode's seed (``SeedSequence(entropy, spawn_key=...)``).
         theta_true, theta_hat_0, q0: The draws (empty when the episode failed before they were made).
         reference_phase [rad], reference_scale [-], icl_gain_factor [-]: The other draws (``None`` likewise).
+        check_rejected: Starts inside the safe set that the robust start check rejected before this
+            episode's (``EpisodeSpec.check_rejected``; ``None`` when the episode failed before its draw).
         status: ``completed``, ``stopped`` or ``error`` (see :data:`STATUSES`); error: the message, or ``None``.
         steps: Physics steps that ran.
         max_barrier: Max of every ``h_i`` over the run (``<= 0``: safe).
@@ -77,6 +79,7 @@ class EpisodeRow:
     reference_phase: float | None
     reference_scale: float | None
     icl_gain_factor: float | None
+    check_rejected: int | None
     status: str
     error: str | None
     steps: int | None
@@ -143,7 +146,7 @@ class EpisodeRow:
         draws: dict[str, Any] = _draws(spec, mode) if spec is not None else {
             "episode": int(episode), "mode": mode, "seed_entropy": int(seed_entropy),
             "seed_spawn_key": tuple(int(k) for k in seed_spawn_key), "theta_true": (), "theta_hat_0": (), "q0": (),
-            "reference_phase": None, "reference_scale": None, "icl_gain_factor": None,
+            "reference_phase": None, "reference_scale": None, "icl_gain_factor": None, "check_rejected": None,
         }
         empty: dict[str, Any] = dict.fromkeys(
             ["steps", "max_barrier", "L", "barrier_violation_steps", "infeasible_steps", "bound_violation_steps",
@@ -197,6 +200,7 @@ def _draws(spec: EpisodeSpec, mode: str) -> dict[str, Any]:
         "theta_true": tuple(float(x) for x in spec.theta_true), "theta_hat_0": tuple(float(x) for x in spec.theta_hat_0),
         "q0": tuple(float(x) for x in (spec.q0 or ())), "reference_phase": float(spec.reference_phase),
         "reference_scale": float(spec.reference_scale), "icl_gain_factor": float(spec.icl_gain_factor),
+        "check_rejected": int(spec.check_rejected),
     }
 
 
