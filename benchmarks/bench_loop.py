@@ -57,7 +57,7 @@ def recorded_problems(scenario: Scenario, duration: float, every: int) -> list[S
     filt = scenario.loop.safety_filter
     seen: list[SafetyProblem] = []
     built: list[SafetyProblem] = []
-    solve, build = filt._solve, filt.build
+    solve, linearised = filt._solve, filt._linearised
 
     def spy(problem: SafetyProblem):  # type: ignore[no-untyped-def]
         x, status, infeasible, fault = solve(problem)
@@ -65,17 +65,17 @@ def recorded_problems(scenario: Scenario, duration: float, every: int) -> list[S
             seen.append(problem)
         return x, status, infeasible, fault
 
-    def spy_build(*args, **kwargs):  # type: ignore[no-untyped-def]
-        problem = build(*args, **kwargs)
+    def spy_built(*args, **kwargs):  # type: ignore[no-untyped-def]
+        problem, excess = linearised(*args, **kwargs)
         built.append(problem)
-        return problem
+        return problem, excess
 
     filt._solve = spy  # type: ignore[method-assign]
-    filt.build = spy_build  # type: ignore[method-assign]
+    filt._linearised = spy_built  # type: ignore[method-assign]
     try:
         scenario.run(duration)
     finally:
-        del filt._solve, filt.build
+        del filt._solve, filt._linearised
     return (seen or built)[::every]  # (a short run may never need the solver: then the QPs it built)
 
 
