@@ -205,14 +205,18 @@ def test_badly_scaled_infeasible_rows_never_make_the_filter_fail(seed: int, log_
 
 
 def test_fallback_input_minimises_the_worst_violation_without_a_solver() -> None:
-    """Two opposite rows u1 >= 3 and u1 <= -1 in |u| <= 10: the least worst violation is at u1 = 1 (2 each)."""
+    """Two opposite rows u1 >= 3 and u1 <= -1 in |u| <= 10: the least worst violation is at u1 = 1 (2 each);
+    with a third row u2 <= -20 outside the box, the box limits it to u2 = -10 (violation 10 wins)."""
     from iclsafe.filter import least_violation_input
 
     G = np.array([[-1.0, 0.0], [1.0, 0.0]])
     h = np.array([-3.0, -1.0])
     u = least_violation_input(G, h, np.array([-10.0, -10.0]), np.array([10.0, 10.0]), np.array([8.0, 4.0]))
-    assert float(np.max(G @ u - h)) == pytest.approx(2.0, abs=0.05)
-    assert np.all(np.abs(u) <= 10.0)
+    assert float(np.max(G @ u - h)) == pytest.approx(2.0, abs=1e-9) and u[0] == pytest.approx(1.0, abs=1e-9)
+    G3, h3 = np.vstack([G, [0.0, 1.0]]), np.r_[h, -20.0]
+    u = least_violation_input(G3, h3, np.array([-10.0, -10.0]), np.array([10.0, 10.0]), np.zeros(2))
+    assert float(np.max(G3 @ u - h3)) == pytest.approx(10.0, abs=1e-9) and u[1] == pytest.approx(-10.0)
+    assert least_violation_input(np.zeros((0, 2)), np.zeros(0), -np.ones(2), np.ones(2), np.array([3.0, 0.5])).tolist() == [1.0, 0.5]
 
 
 def test_a_registered_back_end_is_used_by_name_and_sees_the_fixed_cost_once() -> None:

@@ -55,7 +55,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
-from itertools import product
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -696,39 +695,34 @@ def _grown(
 
 def least_violation_input(
     G: NDArray[np.float64],
-    h: NDArray[np.float64],
+    b: NDArray[np.float64],
     lb: NDArray[np.float64],
     ub: NDArray[np.float64],
     start: NDArray[np.float64],
-    iterations: int = 300,
 ) -> NDArray[np.float64]:
-    """An input of the box ``[lb, ub]`` with the smallest largest violation ``max_i (G_i u - h_i)``, without a QP solver.
+    r"""An input of the box ``[lb, ub]`` with the smallest largest violation, without the QP solver.
 
-    The fallback when the solver fails even on the relaxed QP. Candidates: ``start``, the box
-    centre, and (for up to 10 bounded inputs) every corner of the box; the best is refined by
-    projected subgradient descent on ``max_i (G_i u - h_i)`` with diminishing steps. With scaled
-    rows (unit ``||G_i||``) the value is the distance beyond the worst row.
+    The fallback when the solver fails even on the relaxed QP: the linear program
+
+    .. math::  \min_{u, t}\ t \quad\text{s.t.}\quad G u - b \le t\,\mathbf 1,\quad lb \le u \le ub,
+
+    solved by SciPy's HiGHS (``scipy.optimize.linprog``). An input without limits is searched within
+    ``1e3 (1 + |start|)`` of ``start``. With scaled rows (unit ``||G_i||``) the value is the distance beyond
+    the worst row. If HiGHS fails too, ``start`` clipped to the box.
     """
+    from scipy.optimize import linprog
+
+    clipped = np.minimum(np.maximum(start, lb), ub)
     if G.shape[0] == 0:
-        return np.minimum(np.maximum(start, lb), ub)
-
-    def worst(u: NDArray[np.float64]) -> float:
-        return float(np.max(G @ u - h))
-
-    box = np.isfinite(lb) & np.isfinite(ub)
-    candidates = [np.minimum(np.maximum(start, lb), ub)]
-    if box.all():
-        candidates.append(0.5 * (lb + ub))
-        if lb.size <= 10:
-            candidates.extend(np.array(c) for c in product(*zip(lb, ub)))
-    u = min(candidates, key=worst)
-    best, best_value = u.copy(), worst(u)
-    span = float(np.max(np.where(box, ub - lb, 1.0 + np.abs(u)), initial=1.0))
-    for k in range(iterations):
-        i = int(np.argmax(G @ u - h))
-        step = span / (k + 2.0)
-        u = np.minimum(np.maximum(u - step * G[i], lb), ub)
-        value = worst(u)
-        if value < best_value:
-            best, best_value = u.copy(), value
-    return best
+        return clipped
+    m = lb.size
+    reach = 1e3 * (1.0 + np.abs(clipped))
+    lo = np.where(np.isfinite(lb), lb, clipped - reach)
+    hi = np.where(np.isfinite(ub), ub, clipped + reach)
+    result = linprog(
+        np.r_[np.zeros(m), 1.0], A_ub=np.hstack([G, -np.ones((G.shape[0], 1))]), b_ub=b,
+        bounds=[*zip(lo, hi), (None, None)], method="highs",
+    )
+    if result.status != 0 or not np.all(np.isfinite(result.x)):
+        return clipped
+    return np.minimum(np.maximum(result.x[:m], lo), hi)

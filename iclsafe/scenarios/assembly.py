@@ -13,7 +13,7 @@ from ..control import NominalController
 from ..dynamics import Dynamics
 from ..estimator import ICLEstimator
 from ..exceptions import ConfigurationError
-from ..filter import Mode, SafetyFilter
+from ..filter import Mode, SafetyFilter, available_backends
 from ..parameters import ParameterSet
 from ..plants import Plant
 from ..simulation import ClosedLoop
@@ -44,17 +44,6 @@ class EstimatorSettings:
     self_check: bool = True
 
 
-def valid_solvers() -> list[str]:
-    """The solver names the filter accepts here: ``piqp`` (persistent), then every installed qpsolvers backend."""
-    try:
-        import qpsolvers
-
-        installed = sorted(qpsolvers.available_solvers)
-    except ImportError:  # pragma: no cover - qpsolvers is a dependency
-        installed = []
-    return ["piqp", *(f"qpsolvers:{s}" if s == "piqp" else s for s in installed)]
-
-
 def check_solver(solver: object) -> str:
     """``solver`` if it is a non-empty string naming a QP solver (the back end checks the name itself).
 
@@ -62,7 +51,7 @@ def check_solver(solver: object) -> str:
         ConfigurationError: Not a string, or empty; lists the valid names.
     """
     if not isinstance(solver, str) or not solver.strip():
-        raise ConfigurationError(f"solver must be the name of a QP solver, got {solver!r}; valid: {valid_solvers()}")
+        raise ConfigurationError(f"solver must be the name of a QP solver, got {solver!r}; valid: {available_backends()}")
     return solver
 
 

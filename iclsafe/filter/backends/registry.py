@@ -22,10 +22,13 @@ def register_backend(name: str, factory: Callable[[], QPBackend]) -> None:
 
 
 def available_backends() -> list[str]:
-    """Every name :func:`make_backend` accepts: the registered ones and the installed qpsolvers solvers."""
+    """Every name :func:`make_backend` accepts (the one list of solver names): the registered ones (``piqp``
+    first), then each installed qpsolvers solver, by its name and as ``qpsolvers:NAME``."""
     import qpsolvers
 
-    return sorted(set(_REGISTRY) | set(qpsolvers.available_solvers) | {f"qpsolvers:{s}" for s in qpsolvers.available_solvers})
+    installed = sorted(qpsolvers.available_solvers)
+    names = [*_REGISTRY, *(s for s in installed if s not in _REGISTRY), *(f"qpsolvers:{s}" for s in installed)]
+    return list(dict.fromkeys(names))
 
 
 def make_backend(solver: str | QPBackend) -> QPBackend:
