@@ -87,7 +87,7 @@ def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> fl
     solver = piqp.DenseSolver()
     solver.settings.verbose = False
     G = np.asfortranarray(first.G).copy()
-    solver.setup(np.asfortranarray(first.P), first.q, None, None, G, None, first.h, first.lb, first.ub)
+    solver.setup(np.asfortranarray(first.P), first.q, None, None, G, None, first.b, first.lb, first.ub)
     u = np.zeros(dyn.n_inputs)
     n_problems = len(problems)
     if isinstance(plant, MujocoPlant):
@@ -100,7 +100,7 @@ def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> fl
             mujoco.mj_step(pm, pd)
             mujoco.mj_forward(nm, nd)
             G[:] = p.G
-            solver.update(c=p.q, G=G, h_u=p.h, x_l=p.lb, x_u=p.ub)
+            solver.update(c=p.q, G=G, h_u=p.b, x_l=p.lb, x_u=p.ub)
             solver.solve()
 
         reset = lambda: plant.reset(q0, v0)  # noqa: E731
@@ -113,7 +113,7 @@ def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> fl
             plant.step(u)  # the Euler step (evaluates Y(x, t) once)
             structure.evaluate(plant.state()[0], k * dyn.dt)  # the nominal model's forward pass: Y(x, t)
             G[:] = p.G
-            solver.update(c=p.q, G=G, h_u=p.h, x_l=p.lb, x_u=p.ub)
+            solver.update(c=p.q, G=G, h_u=p.b, x_l=p.lb, x_u=p.ub)
             solver.solve()
 
         reset = lambda: plant.reset(x0)  # noqa: E731
@@ -149,11 +149,11 @@ def qp_routes(problems: list[SafetyProblem], repeats: int) -> dict[str, dict[str
         solver = piqp.DenseSolver()
         solver.settings.verbose = False
         G = np.asfortranarray(p0.G).copy()
-        solver.setup(np.asfortranarray(p0.P), p0.q, None, None, G, None, p0.h, p0.lb, p0.ub)
+        solver.setup(np.asfortranarray(p0.P), p0.q, None, None, G, None, p0.b, p0.lb, p0.ub)
         xs = []
         for p in problems:
             G[:] = p.G
-            solver.update(c=p.q, G=G, h_u=p.h, x_l=p.lb, x_u=p.ub)
+            solver.update(c=p.q, G=G, h_u=p.b, x_l=p.lb, x_u=p.ub)
             solver.solve()
             xs.append(solver.result.x.copy())
         return xs
@@ -162,7 +162,7 @@ def qp_routes(problems: list[SafetyProblem], repeats: int) -> dict[str, dict[str
         def run() -> list[np.ndarray]:
             xs = []
             for p in problems:
-                sol = qpsolvers.solve_problem(qpsolvers.Problem(p.P, p.q, p.G, p.h, lb=p.lb, ub=p.ub), solver=name)
+                sol = qpsolvers.solve_problem(qpsolvers.Problem(p.P, p.q, p.G, p.b, lb=p.lb, ub=p.ub), solver=name)
                 xs.append(np.asarray(sol.x, dtype=float) if sol.found else np.full(p.q.size, np.nan))
             return xs
 

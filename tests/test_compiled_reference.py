@@ -167,7 +167,7 @@ class Lockstep:
         finally:
             filt._kernel = kernel
         self.note("qp.theta_con", relative_difference(problem.theta_con, reference.theta_con))
-        for key in ("G", "h", "scale"):
+        for key in ("G", "b", "scale"):
             # the model rows hold the bound's slope in u, a one-sided difference over a 1e-7 relative step: the
             # two bounds' round-off (1e-16) shows in it at ~1e-9 (what the solver sees; every answer is checked exactly)
             self.note(f"model.{key}", relative_difference(getattr(problem, key), getattr(reference, key)) * TOLERANCE / MODEL_TOLERANCE)
@@ -190,7 +190,7 @@ class Lockstep:
             self.note(f"qp.{key}", relative_difference(getattr(problem, key), getattr(reference, key)))
         self.note("qp.unreachable", float(not np.array_equal(problem.unreachable, reference.unreachable)))
         candidate = np.clip(reference.u_nom, reference.lb, reference.ub)
-        skip = bool(np.isfinite(reference.G).all() and not reference.unreachable.any() and (reference.G @ candidate <= reference.h).all())
+        skip = bool(np.isfinite(reference.G).all() and not reference.unreachable.any() and (reference.G @ candidate <= reference.b).all())
         if problem.nominal_ok is not None:
             self.note("qp.nominal_ok", float(problem.nominal_ok != skip))
         return problem

@@ -220,7 +220,7 @@ def test_fallback_input_minimises_the_worst_violation_without_a_solver() -> None
 
 
 def test_a_registered_back_end_is_used_by_name_and_sees_the_fixed_cost_once() -> None:
-    """register_backend: the filter builds it by name, calls setup(P) once with P = I, then solve(q, G, h, lb, ub) per QP."""
+    """register_backend: the filter builds it by name, calls setup(P) once with P = I, then solve(q, G, b, lb, ub) per QP."""
     from iclsafe.filter import PersistentPiqp, available_backends, make_backend, register_backend
 
     calls: dict[str, int] = {"setup": 0, "solve": 0}
@@ -233,9 +233,9 @@ def test_a_registered_back_end_is_used_by_name_and_sees_the_fixed_cost_once() ->
             np.testing.assert_array_equal(P, np.eye(2))
             super().setup(P)
 
-        def solve(self, q, G, h, lb, ub):  # type: ignore[no-untyped-def]
+        def solve(self, q, G, b, lb, ub):  # type: ignore[no-untyped-def]
             calls["solve"] += 1
-            return super().solve(q, G, h, lb, ub)
+            return super().solve(q, G, b, lb, ub)
 
     register_backend("counting", Counting)
     assert "counting" in available_backends() and isinstance(make_backend("counting"), Counting)
@@ -257,7 +257,7 @@ def test_a_failing_solver_falls_back_and_counts_the_step_infeasible() -> None:
     class Broken(QPBackend):
         name = "broken"
 
-        def solve(self, q, G, h, lb, ub):  # type: ignore[no-untyped-def]
+        def solve(self, q, G, b, lb, ub):  # type: ignore[no-untyped-def]
             return None, "broken"
 
     filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", solver=Broken())

@@ -136,7 +136,7 @@ def context(mode, kind, p1, p2, box_lower, box_upper, theta_hat, theta_ub, use_t
 
 @njit(cache=True)
 def assemble(a, c, theta_con, u_nom, lb, ub):  # type: ignore[no-untyped-def]
-    """The scaled rows and the skip test: ``(G, h, scale, unreachable, candidate, nominal_ok, rows_finite)``."""
+    """The scaled rows and the skip test: ``(G, b, scale, unreachable, candidate, nominal_ok, rows_finite)``."""
     d, m = a.shape
     scale = np.empty(d)
     largest = 0.0
@@ -148,7 +148,7 @@ def assemble(a, c, theta_con, u_nom, lb, ub):  # type: ignore[no-untyped-def]
         largest = max(largest, scale[i])
     reach_floor = REACH * max(largest, 1e-300)
     G = np.zeros((d, m))
-    h = np.empty(d)
+    b = np.empty(d)
     unreachable = np.zeros(d, dtype=np.bool_)
     rows_finite = np.ones(d, dtype=np.bool_)
     for i in range(d):
@@ -158,12 +158,12 @@ def assemble(a, c, theta_con, u_nom, lb, ub):  # type: ignore[no-untyped-def]
         if reach:
             for j in range(m):
                 G[i, j] = a[i, j] / safe
-            h[i] = hi
+            b[i] = hi
         else:
             unreachable[i] = hi < 0.0
-            h[i] = max(hi, 0.0) if not math.isnan(hi) else hi
+            b[i] = max(hi, 0.0) if not math.isnan(hi) else hi
         scale[i] = safe
-        if not math.isfinite(h[i]):
+        if not math.isfinite(b[i]):
             rows_finite[i] = False
         for j in range(m):
             if not math.isfinite(G[i, j]):
@@ -179,10 +179,10 @@ def assemble(a, c, theta_con, u_nom, lb, ub):  # type: ignore[no-untyped-def]
         value = 0.0
         for j in range(m):
             value += G[i, j] * candidate[j]
-        if not value <= h[i]:
+        if not value <= b[i]:
             ok = False
             break
-    return G, h, scale, unreachable, candidate, ok, rows_finite
+    return G, b, scale, unreachable, candidate, ok, rows_finite
 
 
 @njit(cache=True)
@@ -238,7 +238,7 @@ def linearised_problem(  # type: ignore[no-untyped-def]
     mode, kind, p1, p2, a, phi, c, phi_u, c_u, u_lin, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0,
     allowance, theta_true, u_nom, lb, ub,
 ):
-    """One linearisation's QP and its check, fused: ``(theta_con, a_model, c_model, G, h, scale, unreachable,
+    """One linearisation's QP and its check, fused: ``(theta_con, a_model, c_model, G, b, scale, unreachable,
     nominal_ok, excess)`` with the model rows ``a + d theta_con/du + dc/du`` (:meth:`SafetyFilter.build`) and
     ``excess = a^T u_lin + theta_con + c`` (exact at ``u_lin``)."""
     theta_con = bound(mode, kind, p1, p2, phi, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true)
@@ -255,5 +255,5 @@ def linearised_problem(  # type: ignore[no-untyped-def]
             value += a[i, j] * u_lin[j]
         c_model[i] -= shift
         excess[i] = value + theta_con[i] + c[i]
-    G, h, scale, unreachable, _, nominal_ok, _ = assemble(a_model, c_model, theta_con, u_nom, lb, ub)
-    return theta_con, a_model, c_model, G, h, scale, unreachable, nominal_ok, excess
+    G, b, scale, unreachable, _, nominal_ok, _ = assemble(a_model, c_model, theta_con, u_nom, lb, ub)
+    return theta_con, a_model, c_model, G, b, scale, unreachable, nominal_ok, excess

@@ -15,21 +15,21 @@ class SafetyProblem:
     r"""One instance of the safety QP, in the form of ``qpsolvers.Problem``:
 
     .. math::
-        \min_u \tfrac12 u^T P u + q^T u \quad\text{s.t.}\quad G u \le h,\ lb \le u \le ub,
+        \min_u \tfrac12 u^T P u + q^T u \quad\text{s.t.}\quad G u \le b,\ lb \le u \le ub,
 
     with ``P = I``, ``q = -u_nom`` (so the cost is :math:`\tfrac12\|u - u_{nom}\|^2` up to a
-    constant) and one row of ``G u <= h`` per barrier, **scaled** by the norm of its input
-    coefficients: ``G_i = a_i / ||a_i||``, ``h_i = -(theta_con_i + c_i) / ||a_i||`` (eq. 16/20). The
-    solver then sees rows of unit gradient whatever the model's units, and ``G u - h`` is the
+    constant) and one row of ``G u <= b`` per barrier, **scaled** by the norm of its input
+    coefficients: ``G_i = a_i / ||a_i||``, ``b_i = -(theta_con_i + c_i) / ||a_i||`` (eq. 16/20). The
+    solver then sees rows of unit gradient whatever the model's units, and ``G u - b`` is the
     distance of ``u`` beyond each row. A row with no input coefficient (``||a_i|| = 0``) is kept
-    as ``0 u <= max(h_i, 0)``; if its ``h_i < 0`` it is violated whatever ``u`` (:attr:`unreachable`).
+    as ``0 u <= max(b_i, 0)``; if its ``b_i < 0`` it is violated whatever ``u`` (:attr:`unreachable`).
     ``lb, ub``: the actuator limits.
 
     Attributes:
         P: Shape ``(m, m)``.
         q: Shape ``(m,)``.
         G: Shape ``(d, m)``, scaled rows.
-        h: Shape ``(d,)``, scaled.
+        b: Shape ``(d,)``, scaled.
         lb, ub: Shape ``(m,)``.
         u_nom: The nominal input, shape ``(m,)``.
         theta_con: The bounds used on the uncertain terms, shape ``(d,)``.
@@ -48,7 +48,7 @@ class SafetyProblem:
     P: NDArray[np.float64]
     q: NDArray[np.float64]
     G: NDArray[np.float64]
-    h: NDArray[np.float64]
+    b: NDArray[np.float64]
     lb: NDArray[np.float64]
     ub: NDArray[np.float64]
     u_nom: NDArray[np.float64]
@@ -70,16 +70,16 @@ class SafetyProblem:
         return a @ u + self.theta_con + c
 
     def tightened(self, backoff: NDArray[np.float64]) -> "SafetyProblem":
-        """The same problem with every reachable scaled row asking ``backoff_i`` more (``G_i u <= h_i - backoff_i``)."""
-        return replace(self, h=self.h - np.where(self.unreachable, 0.0, backoff), nominal_ok=None)
+        """The same problem with every reachable scaled row asking ``backoff_i`` more (``G_i u <= b_i - backoff_i``)."""
+        return replace(self, b=self.b - np.where(self.unreachable, 0.0, backoff), nominal_ok=None)
 
     def row_violation(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         """How far ``u`` is beyond each row, in the rows' own units: ``max(a_i^T u + theta_con_i + c_i, 0)``, shape ``(d,)``."""
-        return np.maximum(self.G @ u - self.h, 0.0) * self.scale + np.where(self.unreachable, -self.h * self.scale, 0.0)
+        return np.maximum(self.G @ u - self.b, 0.0) * self.scale + np.where(self.unreachable, -self.b * self.scale, 0.0)
 
     def violation(self, u: NDArray[np.float64]) -> float:
         """Largest violation of a scaled row or a bound at ``u`` (0 when ``u`` is feasible)."""
-        rows = float(np.max(self.G @ u - self.h, initial=0.0))
+        rows = float(np.max(self.G @ u - self.b, initial=0.0))
         bounds = float(max(np.max(self.lb - u, initial=0.0), np.max(u - self.ub, initial=0.0)))
         return max(rows, bounds, 0.0)
 

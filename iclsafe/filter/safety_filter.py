@@ -42,7 +42,8 @@ crashes mid-run. It solves the relaxed QP
 box, and for an input without actuator limits additionally ``|u_j - u_{nom,j}| <= relax_radius
 (1 + ||u_nom||_inf)``: rows that cannot all hold never send an unlimited input off to infinity.
 If the solver fails on that too, the **fallback** is the input of ``U_r`` that minimises the
-largest scaled violation ``max_i (a_i^T u - b_i)/||a_i||`` (:func:`least_violation_input`).
+largest scaled violation ``max_i (a_i^T u - b_i)/||a_i||`` (:func:`least_violation_input`, a linear
+program).
 With ``on_infeasible="raise"`` it raises :class:`~iclsafe.exceptions.NoSolutionFound` instead.
 
 **Faults.** A non-finite estimate or certificate makes the filter use the robust bound for
@@ -350,7 +351,7 @@ class SafetyFilter:
             a, c = a + slope, c - slope @ rows.u_lin
             model = (a, c)
         if self._kernel is not None:
-            G, h, scale, unreachable, _, nominal_ok, _ = _K.assemble(np.ascontiguousarray(a), c, theta_con, u_nom, lb, ub)
+            G, b, scale, unreachable, _, nominal_ok, _ = _K.assemble(np.ascontiguousarray(a), c, theta_con, u_nom, lb, ub)
         else:
             if not np.all(np.isfinite(theta_con)):
                 theta_con = np.where(np.isfinite(theta_con), theta_con, robust_bound(rows.phi, self.parameter_set))
@@ -358,15 +359,15 @@ class SafetyFilter:
             reach = scale > _REACH * max(float(scale.max(initial=0.0)), 1e-300)
             scale = np.where(reach, scale, 1.0)
             G = np.where(reach[:, None], a / scale[:, None], 0.0)
-            h = -(theta_con + c) / scale
-            unreachable = ~reach & (h < 0.0)
-            h = np.where(reach, h, np.maximum(h, 0.0))
+            b = -(theta_con + c) / scale
+            unreachable = ~reach & (b < 0.0)
+            b = np.where(reach, b, np.maximum(b, 0.0))
             nominal_ok = None
         if backoff is not None:
-            h = h - np.where(unreachable, 0.0, backoff)
+            b = b - np.where(unreachable, 0.0, backoff)
             nominal_ok = None
         return SafetyProblem(
-            P=self._P, q=-u_nom, G=G, h=h, lb=lb, ub=ub, u_nom=u_nom, theta_con=theta_con, scale=scale,
+            P=self._P, q=-u_nom, G=G, b=b, lb=lb, ub=ub, u_nom=u_nom, theta_con=theta_con, scale=scale,
             unreachable=unreachable, rows=rows, names=tuple(names),
             nominal_ok=None if nominal_ok is None else bool(nominal_ok) and bool(np.isfinite(u_nom).all()),
             a=None if model is None else model[0], c=None if model is None else model[1],
@@ -415,7 +416,7 @@ class SafetyFilter:
         start = time.perf_counter()
         x, status, infeasible, fault = self._solve(problem)
         u, active = _K.applied(x, problem.lb, problem.ub, problem.u_nom if fault is None else x, self.u_lower, self.u_upper, self.active_tolerance)
-        slack = np.nan_to_num(problem.row_violation(u), nan=np.inf) if infeasible else np.zeros(problem.h.size)
+        slack = np.nan_to_num(problem.row_violation(u), nan=np.inf) if infeasible else np.zeros(problem.b.size)
         return FilterResult(
             u=u, theta_con=problem.theta_con, active=active, infeasible=infeasible, slack=slack,
             status=status, solve_time=time.perf_counter() - start, rows=problem.rows, fault=fault, linearisations=0, solves=int(status != "nominal"),
@@ -423,7 +424,7 @@ class SafetyFilter:
 
     def _solve(self, problem: SafetyProblem) -> tuple[NDArray[np.float64], str, bool, str | None]:
         """``(x, status, infeasible, fault)`` for ``problem`` (see :meth:`solve`)."""
-        q, G, h, lb, ub = problem.q, problem.G, problem.h, problem.lb, problem.ub
+        q, G, b, lb, ub = problem.q, problem.G, problem.b, problem.lb, problem.ub
         u_nom = problem.u_nom
         fault = None
         if not math.isfinite(float(u_nom @ u_nom)) and not np.all(np.isfinite(u_nom)):
@@ -431,22 +432,22 @@ class SafetyFilter:
             fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
             u_nom = self._hold(np.where(np.isfinite(lb) & np.isfinite(ub), 0.5 * (lb + ub), np.clip(0.0, lb, ub)), lb, ub)
             q = -u_nom
-        rows_ok = math.isfinite(float(np.vdot(G, G)) + float(h @ h)) or bool(np.isfinite(G).all() and np.isfinite(h).all())
-        finite = np.isfinite(G).all(axis=1) & np.isfinite(h) if not rows_ok else None
+        rows_ok = math.isfinite(float(np.vdot(G, G)) + float(b @ b)) or bool(np.isfinite(G).all() and np.isfinite(b).all())
+        finite = np.isfinite(G).all(axis=1) & np.isfinite(b) if not rows_ok else None
         if finite is not None:
             bad = np.flatnonzero(~finite).tolist()
-            labels = [problem.names[i] for i in bad] if len(problem.names) == h.size else bad
+            labels = [problem.names[i] for i in bad] if len(problem.names) == b.size else bad
             fault = f"non-finite rows {labels}: least-violation input of the finite ones"
         candidate = np.minimum(np.maximum(u_nom, lb), ub)
         x: NDArray[np.float64] | None
         nominal_ok = problem.nominal_ok if problem.nominal_ok is not None and fault is None else None
         if nominal_ok is None:
-            nominal_ok = rows_ok and not problem.unreachable.any() and bool((G @ candidate <= h).all())
+            nominal_ok = rows_ok and not problem.unreachable.any() and bool((G @ candidate <= b).all())
         if nominal_ok:
             x, status = candidate, "nominal"
         elif rows_ok:
-            x, status = self._backend.solve(q, G, h, lb, ub)
-            if x is not None and (not math.isfinite(float(x @ x)) or (h.size and float((G @ x - h).max()) > _FEASIBLE)):
+            x, status = self._backend.solve(q, G, b, lb, ub)
+            if x is not None and (not math.isfinite(float(x @ x)) or (b.size and float((G @ x - b).max()) > _FEASIBLE)):
                 x, status = None, "inaccurate"
             if x is not None and problem.unreachable.any():
                 status = "relaxed"  # the reachable rows hold; the others cannot, whatever u
@@ -459,13 +460,14 @@ class SafetyFilter:
                     problem,
                     status,
                     f"the safety QP has no solution (solver {self._backend.name}: {status}); "
-                    f"scaled rows G u <= h with G={G.tolist()}, h={h.tolist()} and bounds [{lb.tolist()}, {ub.tolist()}]",
+                    f"scaled rows G u <= b with G={G.tolist()}, b={b.tolist()} and bounds [{lb.tolist()}, {ub.tolist()}]",
                 )
             if rows_ok:
                 x, status = self._solve_relaxed(problem, q)
             else:
                 assert finite is not None
-                x = least_violation_input(G[finite], h[finite], lb, ub, candidate) if finite.any() else self._hold(candidate, lb, ub)
+                box_lo, box_hi = self.relaxed_box(u_nom, lb, ub)
+                x = least_violation_input(G[finite], b[finite], box_lo, box_hi, candidate) if finite.any() else self._hold(candidate, lb, ub)
                 status = "fallback"
         return x, status, infeasible, fault
 
@@ -489,14 +491,14 @@ class SafetyFilter:
         phi_u = rows.phi_u if rows.phi_u is not None else self._zeros((d, p, m))
         c_u = rows.c_u if rows.c_u is not None else self._zeros((d, m))
         mode, kind, p1, p2, *rest = args
-        theta_con, a, c, G, h, scale, unreachable, nominal_ok, excess = _K.linearised_problem(  # type: ignore[call-arg]
+        theta_con, a, c, G, b, scale, unreachable, nominal_ok, excess = _K.linearised_problem(  # type: ignore[call-arg]
             mode, kind, p1, p2, rows.a, rows.phi, rows.c, phi_u, c_u, rows.u_lin, *rest, u_nom, self.u_lower, self.u_upper,
         )
         if not math.isfinite(float(theta_con.sum())):  # (the kernel's bound falls back per row; a non-finite phi stays a fault)
             problem = self.build(rows, u_nom, theta_hat, theta_ub, transported=transported, names=names)
             return problem, problem.excess(rows.u_lin)
         problem = SafetyProblem(
-            P=self._P, q=-u_nom, G=G, h=h, lb=self.u_lower, ub=self.u_upper, u_nom=u_nom, theta_con=theta_con, scale=scale,
+            P=self._P, q=-u_nom, G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=u_nom, theta_con=theta_con, scale=scale,
             unreachable=unreachable, rows=rows, names=names, nominal_ok=bool(nominal_ok), a=a, c=c,
         )
         return problem, excess
@@ -524,7 +526,7 @@ class SafetyFilter:
         return lo, hi
 
     def _solve_relaxed(self, problem: SafetyProblem, q_nominal: NDArray[np.float64]) -> tuple[NDArray[np.float64], str]:
-        m, d = problem.q.size, problem.h.size
+        m, d = problem.q.size, problem.b.size
         rho = self.slack_penalty
         box_lo, box_hi = self.relaxed_box(-q_nominal, problem.lb, problem.ub)
         P = np.diag(np.concatenate([np.ones(m), np.full(d, rho)]))
@@ -536,12 +538,12 @@ class SafetyFilter:
             self._relaxed_backend = self._backend.spawn()
         if self._relaxed_backend.P is None or not np.array_equal(self._relaxed_backend.P, P):
             self._relaxed_backend.setup(P)  # fixed for a run: P = diag(I_m, rho I_d)
-        x, _ = self._relaxed_backend.solve(q, G, problem.h, lb, ub)
+        x, _ = self._relaxed_backend.solve(q, G, problem.b, lb, ub)
         if x is not None and np.all(np.isfinite(x)):
             return np.minimum(np.maximum(x[:m], box_lo), box_hi), "relaxed"
         # The relaxed QP is always feasible (any u in the box with enough slack): the solver failed.
         start = np.minimum(np.maximum(-q_nominal, box_lo), box_hi)
-        return least_violation_input(problem.G, problem.h, box_lo, box_hi, start), "fallback"
+        return least_violation_input(problem.G, problem.b, box_lo, box_hi, start), "fallback"
 
     # ------------------------------------------------------------ one step
     def __call__(

@@ -32,20 +32,20 @@ class PersistentPiqp(QPBackend):
     def spawn(self) -> PersistentPiqp:
         return PersistentPiqp(*self._eps)
 
-    def _build(self, q: NDArray[np.float64], G: NDArray[np.float64], h: NDArray[np.float64], lb: NDArray[np.float64], ub: NDArray[np.float64]) -> None:
+    def _build(self, q: NDArray[np.float64], G: NDArray[np.float64], b: NDArray[np.float64], lb: NDArray[np.float64], ub: NDArray[np.float64]) -> None:
         solver = self._piqp.DenseSolver()
         solver.settings.verbose = False
         solver.settings.eps_abs, solver.settings.eps_rel = self._eps
         self._G = np.asfortranarray(G, dtype=float).copy()
-        solver.setup(np.asfortranarray(self.P, dtype=float), q, None, None, self._G, None, h, lb, ub)
+        solver.setup(np.asfortranarray(self.P, dtype=float), q, None, None, self._G, None, b, lb, ub)
         self._solver = solver
 
-    def solve(self, q, G, h, lb, ub):  # type: ignore[no-untyped-def]
+    def solve(self, q, G, b, lb, ub):  # type: ignore[no-untyped-def]
         if self._solver is None or self._G.shape != G.shape:
-            self._build(q, G, h, lb, ub)
+            self._build(q, G, b, lb, ub)
         else:
             self._G[:] = G
-            self._solver.update(c=q, G=self._G, h_u=h, x_l=lb, x_u=ub)
+            self._solver.update(c=q, G=self._G, h_u=b, x_l=lb, x_u=ub)
         assert self._solver is not None
         status = self._solver.solve()
         if status == self._piqp.PIQP_SOLVED:

@@ -9,11 +9,11 @@ from numpy.typing import NDArray
 
 
 class QPBackend(ABC):
-    r"""Solves :math:`\min_x \tfrac12 x^T P x + q^T x \;\text{s.t.}\; G x \le h,\; lb \le x \le ub` of fixed size.
+    r"""Solves :math:`\min_x \tfrac12 x^T P x + q^T x \;\text{s.t.}\; G x \le b,\; lb \le x \le ub` of fixed size.
 
     The safety QP keeps ``P`` fixed for a whole run (``I`` for eq. 20, ``diag(I, rho I)`` for
     the relaxed QP), and that is part of the type: :meth:`setup` takes ``P`` once, and every
-    :meth:`solve` brings only what changes between steps: ``q``, the scaled rows ``G, h`` and
+    :meth:`solve` brings only what changes between steps: ``q``, the scaled rows ``G, b`` and
     the input box ``lb, ub`` (the relaxed QP narrows it for inputs without limits). A back end may
     keep a factorisation or a warm start between calls.
 
@@ -33,7 +33,7 @@ class QPBackend(ABC):
         self,
         q: NDArray[np.float64],
         G: NDArray[np.float64],
-        h: NDArray[np.float64],
+        b: NDArray[np.float64],
         lb: NDArray[np.float64],
         ub: NDArray[np.float64],
     ) -> tuple[NDArray[np.float64] | None, str]:

@@ -31,8 +31,8 @@ class QpsolversBackend(QPBackend):
         other.show_warnings = self.show_warnings
         return other
 
-    def solve(self, q, G, h, lb, ub):  # type: ignore[no-untyped-def]
-        problem = self._qpsolvers.Problem(self.P, q, G, h, lb=lb, ub=ub)
+    def solve(self, q, G, b, lb, ub):  # type: ignore[no-untyped-def]
+        problem = self._qpsolvers.Problem(self.P, q, G, b, lb=lb, ub=ub)
         with warnings.catch_warnings():
             if not self.show_warnings:
                 warnings.simplefilter("ignore")
