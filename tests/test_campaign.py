@@ -64,7 +64,7 @@ def test_corners_of_theta_come_first_and_the_draws_are_inside() -> None:
         assert h.max() < -randomizer.margin and psi.max() <= 0.0
         assert 0.0 <= spec.reference_phase < 2 * np.pi and 0.8 <= spec.reference_scale <= 1.2 and spec.icl_gain_factor == 1.0
     assert draw_episode(settings, 9) == specs[9]  # deterministic
-    # The root seed's spawned children, as design.md section 11 says.
+    # The root seed's spawned children: episode i draws from SeedSequence(S).spawn(N)[i].
     child = np.random.SeedSequence(3).spawn(10)[9]
     assert (specs[9].seed_entropy, specs[9].seed_spawn_key) == (child.entropy, child.spawn_key)
     gains = [draw_episode(CampaignSettings("point_mass", 10, seed=3, randomize_gain=True), i) for i in range(10)]

@@ -1,4 +1,4 @@
-"""Non-finite values reaching the filter are faults: counted, never applied as a silent "solved" step (design section 9)."""
+"""Non-finite values reaching the filter are faults: counted, never applied as a silent "solved" step."""
 
 from __future__ import annotations
 

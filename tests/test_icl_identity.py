@@ -1,4 +1,4 @@
-"""The ICL data equation holds to round-off in discrete time (design section 2)."""
+"""The ICL data equation holds to round-off in discrete time (iclsafe/dynamics/euler_lagrange.py derives it)."""
 
 from __future__ import annotations
 

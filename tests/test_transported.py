@@ -1,4 +1,4 @@
-"""The transported-set bound: sound for every theta in Theta, never looser than eq. 17 (design section 8)."""
+"""The transported-set bound: sound for every theta in Theta, never looser than eq. 17 (iclsafe/estimator/transported.py derives it)."""
 
 from __future__ import annotations
 

@@ -69,7 +69,7 @@ class CampaignSettings:
         object.__setattr__(self, "duration", float(self.duration))
 
     def episode_seed(self, episode: int) -> np.random.SeedSequence:
-        """``SeedSequence(seed).spawn(episodes)[episode]`` (design.md section 11), built directly from its spawn key."""
+        """``SeedSequence(seed).spawn(episodes)[episode]`` (the episode's own stream, whatever the workers or the order), built directly from its spawn key."""
         if not 0 <= episode < self.episodes:
             raise ConfigurationError(f"episode {episode} is outside this campaign's 0..{self.episodes - 1}")
         return np.random.SeedSequence(self.seed, spawn_key=(int(episode),))

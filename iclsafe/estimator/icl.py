@@ -39,7 +39,7 @@ itself. Without ``b``, ``theta_UB`` would decay below the round-off floor of
 ``||theta_tilde||`` on a long run and the certificate would silently become false; with
 it, ``theta_UB`` settles at that floor (about ``data_tolerance * theta_bar * cond(S)``).
 
-**Transported set** (design section 8): the estimator also keeps
+**Transported set** (:mod:`iclsafe.estimator.transported`): the estimator also keeps
 ``Phi_k = A_{k-1} ... A_0`` on the eigenbasis of the last sample, and
 :meth:`ICLEstimator.transported_set` gives ``theta - theta_hat_k in Phi_k (Theta - theta_hat_0)``
 plus a rounding ball (:mod:`iclsafe.estimator.transported`).

@@ -1,4 +1,4 @@
-r"""The transported-set certificate: where ``theta - theta_hat_k`` can be, not only how far (design section 8).
+r"""The transported-set certificate: where ``theta - theta_hat_k`` can be, not only how far.
 
 With exact data the ICL error obeys :math:`\tilde\theta_{k+1} = A_k\tilde\theta_k`
 (:mod:`iclsafe.estimator.icl`), so

@@ -31,7 +31,7 @@ the actuator box.
 :class:`SafetyProblem`), so badly scaled models (``||a|| ~ 1e5`` or ``1e-5``) reach the solver as
 rows of unit gradient.
 
-**No solution** (design section 4): the filter never applies ``u_nom`` silently and never
+**No solution**: the filter never applies ``u_nom`` silently and never
 crashes mid-run. It solves the relaxed QP
 
 .. math::

@@ -16,7 +16,7 @@ class EulerPlant(Plant):
     """``x_{k+1} = x_k + dt (Y(x_k, t_k) theta + g(x_k) u_k)``, the rule the ICL data assumes.
 
     (The paper simulated with ode45; stepping with the rule the data equation assumes
-    keeps the ICL identity exact, see design section 2.)
+    keeps the ICL identity exact: see :mod:`iclsafe.dynamics.regressor_form`.)
 
     Args:
         model: Structure ``Y``, ``g``.
