@@ -51,3 +51,76 @@ def test_the_import_scan_sees_relative_and_lazy_imports() -> None:
     assert "barriers" in imported_subpackages(module) and "simulation" in imported_subpackages(module)
     scenario = PACKAGE / "scenarios" / "scenario.py"
     assert {"plants", "recording", "simulation"} <= imported_subpackages(scenario)
+
+
+def _module_imports(path: Path, name: str, modules: set[str]) -> set[str]:
+    """The ``iclsafe`` modules ``name`` (at ``path``) imports at run time, at any depth of the file (inside
+    functions too); imports under ``if TYPE_CHECKING:`` are for annotations only and are left out.
+    ``from X import a`` is the module ``X.a`` if there is one, else ``X`` itself (its ``__init__``)."""
+    is_package = path.name == "__init__.py"
+    own = name.split(".")
+    tree = ast.parse(path.read_text())
+    typing_only: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
+            typing_only.update(id(n) for n in ast.walk(node))
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                package = own if is_package else own[:-1]
+                package = package[: len(package) - (node.level - 1)]
+                target = ".".join(package + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            for alias in node.names:
+                found.add(f"{target}.{alias.name}" if f"{target}.{alias.name}" in modules else target)
+        elif isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+    return (found & modules) - {name}
+
+
+def test_no_module_imports_itself_through_others() -> None:
+    """The import graph of every ``iclsafe`` module (function-local imports included) has no cycle."""
+    modules: dict[str, Path] = {}
+    for path in PACKAGE.rglob("*.py"):
+        parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+        modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    graph = {name: _module_imports(path, name, set(modules)) for name, path in modules.items()}
+    # every module on a cycle is in a strongly connected component of more than one module
+    order: list[str] = []
+    seen: set[str] = set()
+
+    def visit(v: str, edges: dict[str, set[str]], out: list[str]) -> None:
+        stack = [(v, iter(sorted(edges[v])))]
+        seen.add(v)
+        while stack:
+            node, children = stack[-1]
+            child = next(children, None)
+            if child is None:
+                stack.pop()
+                out.append(node)
+            elif child not in seen:
+                seen.add(child)
+                stack.append((child, iter(sorted(edges[child]))))
+
+    for v in sorted(graph):
+        if v not in seen:
+            visit(v, graph, order)
+    reverse: dict[str, set[str]] = {v: set() for v in graph}
+    for v, targets in graph.items():
+        for w in targets:
+            reverse[w].add(v)
+    seen.clear()
+    cycles = []
+    for v in reversed(order):
+        if v not in seen:
+            component: list[str] = []
+            visit(v, reverse, component)
+            if len(component) > 1:
+                cycles.append(sorted(component))
+    assert cycles == []
+    assert "iclsafe.dynamics.euler_lagrange_rows" in graph["iclsafe.dynamics.euler_lagrange"]  # (the scan sees imports)
+    assert "iclsafe.barriers" in graph["iclsafe.dynamics.euler_lagrange_rows"]
