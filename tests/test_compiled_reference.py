@@ -90,16 +90,17 @@ class Lockstep:
             twin.compiled = False
             self._twin = twin
         Y, z = Y.copy(), z.copy()  # the twin gets the same increment even if the dynamics reuses its buffer
-        accepted = self._update(Y, z)
+        event = self._update(Y, z)
         twin = self._twin
-        self.note("estimator.accepted", float(accepted != twin.update(Y, z)))
+        twin_event = twin.update(Y, z)
+        self.note("estimator.accepted", float((event.accepted, event.reset) != (twin_event.accepted, twin_event.reset)))
         est = self.estimator
         self.note("estimator.theta_hat", relative_difference(est.theta_hat, twin.theta_hat))
         self.note("estimator.theta_ub", relative_difference(est.theta_ub, twin.theta_ub))
         self.note("estimator.resets", float(len(est.resets) != len(twin.resets)))
         t, r = est.transported_set(), twin.transported_set()
         self.note("estimator.transport", max(relative_difference(t.basis, r.basis), relative_difference(t.anchor, r.anchor)))
-        return accepted
+        return event
 
     def inverse_dynamics(self, command: Any, theta: Any) -> Any:
         u = self._inverse(command, theta)

@@ -53,10 +53,10 @@ def test_random_nan_inf_injection_is_skipped_and_counted(faults: dict[int, tuple
                 Yb.flat[index] = value
             else:
                 zb[index % 2] = value
-            assert faulty.update(Yb, zb) is False
+            assert faulty.update(Yb, zb).accepted is False
             reference.update(np.zeros_like(Y), np.zeros_like(z))
         else:
-            assert faulty.update(Y, z) is True
+            assert faulty.update(Y, z).accepted is True
             reference.update(Y, z)
         assert np.isfinite(faulty.theta_hat).all()
         assert math.isfinite(faulty.theta_ub) and faulty.theta_ub >= 0.0
@@ -79,7 +79,7 @@ def test_reset_clears_the_fault_counters() -> None:
 def test_data_whose_squares_overflow_are_refused() -> None:
     est = make_estimator()
     Y, z = data(0)
-    assert est.update(Y * 1e200, z * 1e200) is False
+    assert est.update(Y * 1e200, z * 1e200).accepted is False
     assert est.rejected_increments == 1
     for k in range(1, 100):
         est.update(*data(k))
@@ -91,7 +91,7 @@ def test_finite_increments_whose_sums_overflow_drop_the_sample() -> None:
     big = 1e154  # each increment's square is finite, the sums built from a window of them are not
     for k in range(200):
         Y, z = data(k)
-        assert est.update(Y * big, z * big) is True
+        assert est.update(Y * big, z * big).accepted is True
     assert est.rejected_increments == 0 and est.rejected_samples >= 1
     assert np.isfinite(est.gram).all() and np.isfinite(est.theta_hat).all() and math.isfinite(est.theta_ub)
 
@@ -145,3 +145,20 @@ def test_numpy_durations_accepted(duration, steps: int) -> None:  # type: ignore
 def test_bool_and_non_numbers_refused_as_durations(duration) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ConfigurationError, match="duration must be positive and finite"):
         steps_in(duration, 0.001, "duration")
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_update_returns_the_self_check_restart_as_an_event(compiled: bool) -> None:
+    """Data of another truth: the step that shows it returns a reset event whose residual breaks its
+    threshold, the same numbers the estimator records; the other steps return plain accepted events."""
+    est = make_estimator()
+    est.compiled = compiled
+    events = [est.update(*data(k)) for k in range(300)]
+    assert all(e.accepted and not e.reset for e in events) and est.theta_ub < est.vartheta_bar
+    Y, _ = data(300)
+    event = est.update(Y, Y @ (THETA + np.array([1.0, 0.0, 0.0])) + 1.0)
+    assert event.accepted and event.reset
+    assert event.reset_residual is not None and event.reset_threshold is not None
+    assert event.reset_residual > event.reset_threshold > 0.0
+    assert est.resets[-1]["residual"] == event.reset_residual and est.resets[-1]["threshold"] == event.reset_threshold
+    assert est.theta_ub == pytest.approx(est.vartheta_bar, rel=1e-9)  # restarted

@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -82,6 +83,31 @@ certificate climb above ``vartheta_bar`` and can carry ``theta_hat`` out of ``Th
 start, 1e25 moves ``theta_hat`` to 7e4). Nothing is gained there either: once
 ``k_CL dt lambda_min >= 40`` every excited direction already converges in one step.
 """
+
+
+@dataclass(frozen=True)
+class UpdateEvent:
+    """What one :meth:`ICLEstimator.update` did.
+
+    Attributes:
+        accepted: The data increment was used (``False``: it was not finite and was skipped).
+        reset_residual: When the self-check found the certificate false on this step's data
+            and restarted it: the residual ``||z_k - Y_k theta_hat_k||``; else ``None``.
+        reset_threshold: The bound the residual broke, with the residual; else ``None``.
+    """
+
+    accepted: bool
+    reset_residual: float | None = None
+    reset_threshold: float | None = None
+
+    @property
+    def reset(self) -> bool:
+        """The certificate was restarted on this step."""
+        return self.reset_residual is not None
+
+
+_ACCEPTED = UpdateEvent(accepted=True)
+_REFUSED = UpdateEvent(accepted=False)
 
 
 def is_real_scalar(value: object) -> bool:
@@ -332,7 +358,7 @@ class ICLEstimator:
         return self._r.copy()
 
     # ----------------------------------------------------------------- update
-    def update(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> bool:
+    def update(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> UpdateEvent:
         """Advance one physics step.
 
         Propagates ``theta_hat`` and ``theta_UB`` over ``dt`` with the data known at the
@@ -351,7 +377,8 @@ class ICLEstimator:
             z: Data increment ``z_k``, shape ``(n,)``.
 
         Returns:
-            ``True`` if the increment was used, ``False`` if it was refused.
+            What the step did: whether the increment was used, and the self-check's
+            restart if there was one (also appended to :attr:`resets`).
 
         Raises:
             ConfigurationError: ``Y`` or ``z`` has the wrong shape (names both shapes).
@@ -366,17 +393,20 @@ class ICLEstimator:
         accepted, residual, threshold = _KE.check(
             Y, z, self._theta, float(self._theta_ub), self.self_check, self.data_tolerance, self._theta_bar, _EPS
         )
+        event = _ACCEPTED if accepted else _REFUSED
         if accepted and residual > threshold:
-            self._fail_check(residual, threshold)
+            event = self._fail_check(residual, threshold)
         slot = self._n_updates % self.window_steps
         self._theta = _KE.advance(self._A, self._theta, self._c, Y, z, accepted, self._Y_ring, self._z_ring, slot)
-        return self._advance(accepted)
+        self._advance(accepted)
+        return event
 
-    def _update_reference(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> bool:
+    def _update_reference(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> UpdateEvent:
         """:meth:`update` in NumPy (the reference the kernels are tested against)."""
         accepted = math.isfinite(np.vdot(Y, Y) + np.vdot(z, z))
+        event = _ACCEPTED if accepted else _REFUSED
         if accepted and self.self_check:
-            self._check(Y, z)
+            event = self._check(Y, z) or event
         self._theta = self._A @ self._theta + self._c
         slot = self._n_updates % self.window_steps
         if accepted:
@@ -385,9 +415,10 @@ class ICLEstimator:
         else:
             self._Y_ring[slot] = 0.0
             self._z_ring[slot] = 0.0
-        return self._advance(accepted)
+        self._advance(accepted)
+        return event
 
-    def _advance(self, accepted: bool) -> bool:
+    def _advance(self, accepted: bool) -> None:
         """The scalar part of a step (certificate, counters) and, when a window closes on the grid, a sample."""
         self._theta_ub = self._contraction * self._theta_ub + self._floor_increment
         self._floor = self._contraction * self._floor + self._floor_increment
@@ -402,22 +433,21 @@ class ICLEstimator:
         k = self._n_updates - self.window_steps
         if k >= 0 and k % self.sample_steps == 0:
             self._sample()
-        return accepted
 
-    def _check(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> None:
+    def _check(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> UpdateEvent | None:
         """The self-check of the module docstring on a finite increment; on a failure, restart and record it."""
         residual = float(np.linalg.norm(z - Y @ self._theta))
         size_Y, size_z = math.sqrt(float(np.vdot(Y, Y))), float(np.linalg.norm(z))
         n, p = self._Y_shape
         rounding = 4 * (n + p) * _EPS * (size_z + size_Y * float(np.linalg.norm(self._theta)))
         threshold = size_Y * self._theta_ub + self.data_tolerance * (size_z + self._theta_bar * size_Y) + rounding
-        if residual > threshold:
-            self._fail_check(residual, threshold)
+        return self._fail_check(residual, threshold) if residual > threshold else None
 
-    def _fail_check(self, residual: float, threshold: float) -> None:
+    def _fail_check(self, residual: float, threshold: float) -> UpdateEvent:
         """The certificate is known false: record the event, restart from the projected estimate."""
         self.resets.append({"step": self._steps_total, "residual": residual, "threshold": threshold})
         self._restart(self.parameter_set.project(self._theta))
+        return UpdateEvent(accepted=True, reset_residual=residual, reset_threshold=threshold)
 
     def _sample(self) -> None:
         Ycal = self._Y_ring.sum(axis=0)

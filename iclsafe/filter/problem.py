@@ -105,6 +105,7 @@ class FilterResult:
             non-finite estimate, certificate or row).
         linearisations: How many times the rows were built this step (0 for rows given directly).
         solves: How many QPs were solved this step.
+        rows_time: The part of ``solve_time`` spent building rows [s] (0 for rows given directly).
     """
 
     u: NDArray[np.float64]
@@ -118,3 +119,4 @@ class FilterResult:
     fault: str | None = None
     linearisations: int = 0
     solves: int = 0
+    rows_time: float = 0.0

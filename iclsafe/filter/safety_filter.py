@@ -216,7 +216,6 @@ class SafetyFilter:
         """Forget the previous input (the fallback of a step with no finite row); call before a new run."""
         self._u_prev: NDArray[np.float64] | None = None
         self._zero_arrays: dict[tuple[int, ...], NDArray[np.float64]] = {}
-        self.rows_ns = 0  # time spent building rows inside calls [ns] (the loop reports it as its own stage)
 
     # ----------------------------------------------------------------- bounds
     def estimate_fault(self, theta_hat: NDArray[np.float64], theta_ub: float) -> str | None:
@@ -638,9 +637,9 @@ class SafetyFilter:
                 break  # the answer did not move: no other point to check
             previous, u_last, u = problem, u, u_next
         assert best is not None
-        self.rows_ns += rows_ns
         _, u, problem, excess = best
-        return self._result(u, problem, excess, target, verified, status, built, solves, fault, names, time.perf_counter() - start)
+        seconds = time.perf_counter() - start
+        return self._result(u, problem, excess, target, verified, status, built, solves, fault, names, seconds, rows_ns * 1e-9)
 
     def _result(
         self,
@@ -655,6 +654,7 @@ class SafetyFilter:
         fault: str | None,
         names: tuple[str, ...],
         seconds: float,
+        rows_seconds: float = 0.0,
     ) -> FilterResult:
         """The step's outcome: ``u`` with the rows built at it, ``excess`` their exact value there (see :meth:`_step`)."""
         lo, hi = self.u_lower, self.u_upper
@@ -678,6 +678,7 @@ class SafetyFilter:
         return FilterResult(
             u=u.copy(), theta_con=problem.theta_con, active=bool(active), infeasible=infeasible, slack=slack,
             status=status, solve_time=seconds, rows=problem.rows, fault=fault, linearisations=built, solves=solves,
+            rows_time=rows_seconds,
         )
 
 

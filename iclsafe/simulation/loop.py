@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..barriers import BarrierSet
 from ..control import NominalController
 from ..dynamics import ConstraintRows, Dynamics
-from ..estimator import ICLEstimator, steps_in
+from ..estimator import ICLEstimator, UpdateEvent, steps_in
 from ..exceptions import ConfigurationError, FaultError, IclSafeError, ModelError, UnsafeInitialStateError
 from ..filter import SafetyFilter
 from ..plants import Plant
@@ -454,222 +454,260 @@ class ClosedLoop:
             ConfigurationError, UnsafeInitialStateError, ModelError: Before the first step
                 (bad duration, bad start, a controller that does not fit); no sink is touched.
         """
-        dyn, plant = self.dynamics, self.plant
-        n = steps_in(duration, dyn.dt, "duration")
+        n = steps_in(duration, self.dynamics.dt, "duration")
         if not (isinstance(chunk_steps, (int, np.integer)) and not isinstance(chunk_steps, bool) and chunk_steps >= 1):
             raise ConfigurationError(f"chunk_steps must be an integer >= 1, got {chunk_steps!r}")
-        chunk_steps = int(chunk_steps)
-        all_sinks = [*sinks, *([sink] if sink is not None else [])]
         if reset or self._sizes is None:
             self.reset()
             self.check_initial_state()
-        sizes = self._require_sizes()
-        est, filt, ctrl, builder = self.estimator, self.safety_filter, self.controller, self.row_builder
-        dt = dyn.dt
-        history = InfeasibleHistory(self.barrier_names, dt)
-        truth = plant.true_theta()
-        pending = schedule(
-            changes, theta_names=dyn.theta_names, theta_true=truth, parameter_set=est.parameter_set, dt=dt, steps=n
-        )
-        applied: list[dict[str, Any]] = []
-        resets: list[dict[str, Any]] = []
-        resets_seen = len(est.resets)
-        transport = filt.needs_transport
-        trace = Trace.allocate(
-            n if keep_trace else min(n, chunk_steps), **sizes,
-            names={
-                "barriers": self.barrier_names,
-                "theta": tuple(dyn.theta_names),
-                "inputs": tuple(dyn.input_names),
-                "q": tuple(dyn.configuration_names()),
-            },
-        )
-        fixed_theta = self.nominal_theta
-        # A nominal told the truth, and the oracle filter, follow the truth when it changes.
-        nominal_follows_truth = fixed_theta is not None and np.array_equal(fixed_theta, truth)
-        oracle_truth = getattr(filt, "theta_true", None)
-        filter_follows_truth = oracle_truth is not None and np.array_equal(oracle_truth, truth)
-        T = trace
-        clock = time.perf_counter_ns
-        stages = dict.fromkeys(_STAGES, 0)
-        q, v = plant.state()
-        steps = 0  # global: steps whose row is written
-        done = [0] * len(all_sinks)  # global: steps handed to each sink
-        broken: dict[int, str] = {}
-        status: str = "completed"
+        run = self._start(n, int(chunk_steps), keep_trace, changes)
+        sinks_out = _Sinks([*sinks, *([sink] if sink is not None else [])], run.trace)
+        stop_request = stop if stop is not None else StopRequest()
+        status = "completed"
         reason: str | None = None
         error: BaseException | None = None
-        first_fault: dict[str, Any] | None = None
-        last_rejected = est.rejected_increments
-        stop_request = stop if stop is not None else StopRequest()
-
-        def deliver(upto: int, *, finish: bool = False) -> BaseException | None:
-            """Hand each working sink its rows up to global step ``upto`` (and close it if ``finish``).
-
-            A sink that fails is marked broken and gets nothing more; the first failure is returned.
-            """
-            failure: BaseException | None = None
-            for i, s in enumerate(all_sinks):
-                if i in broken:
-                    continue
-                try:
-                    if upto > done[i]:
-                        s.write(T, done[i] - T.first_step, upto - T.first_step)
-                        done[i] = upto
-                    if finish:
-                        abort = getattr(s, "abort", None) if upto == 0 else None
-                        (abort if callable(abort) else s.close)()
-                except Exception as err:  # noqa: BLE001 - reported in the outcome
-                    broken[i] = f"{type(err).__name__}: {' '.join(str(err).split())}"
-                    failure = failure or err
-            return failure
-
         start = time.perf_counter()
         try:
-            for c0 in range(0, n, chunk_steps):
-                c1 = min(n, c0 + chunk_steps)
-                base = c0 if keep_trace else 0
-                if not keep_trace:
-                    T.first_step, T.steps = c0, 0
-                times: NDArray[np.float64] = np.arange(c0, c1, dtype=np.float64) * dt
-                T.time[base : base + c1 - c0] = times
-                T.fault[base : base + c1 - c0] = False
-                T.reset[base : base + c1 - c0] = False
-                ctrl.prepare(times)
-                row = base
-                for i, t in enumerate(times.tolist()):
-                    if stop_request.reason is not None:
-                        raise _StopRequested
-                    if pending and pending[0][0] == c0 + i:
-                        while pending and pending[0][0] == c0 + i:
-                            step_at, index, value = pending.pop(0)
-                            plant.set_true_parameter(index, value)
-                            applied.append({"time": t, "step": step_at, "name": dyn.theta_names[index], "value": value})
-                        truth = plant.true_theta()
-                        if nominal_follows_truth:
-                            fixed_theta = truth.copy()
-                        if filter_follows_truth:
-                            filt.theta_true = truth.copy()
-                    c0_ns = clock()
-                    dyn.update(q, v, t)
-                    theta_hat = est.theta_hat
-                    theta_ub = est.theta_ub
-                    lambda_min = est.lambda_min
-                    u_nom, ref = ctrl.compute(dyn, t, q, v, theta_hat if fixed_theta is None else fixed_theta, i)
-                    c1_ns = clock()
-                    c2_ns = clock()
-                    rows_before = getattr(filt, "rows_ns", 0)
-                    result = filt(builder, u_nom, theta_hat, theta_ub, est.transported_set() if transport else None)
-                    rows_ns = getattr(filt, "rows_ns", 0) - rows_before
-                    rows = result.rows
-                    fault = result.fault
-                    c3_ns = clock()
-                    if result.infeasible:
-                        history.note(c0 + i, result.slack)
-                    try:
-                        u = plant.step(result.u)
-                    except ModelError as err:
-                        raise ModelError(history.prefix() + str(err)) from None
-                    q_next, v_next = plant.state()
-                    c4_ns = clock()
-                    Y, z = dyn.icl_increment(u, q_next, v_next)
-                    est.update(Y, z)
-                    c5_ns = clock()
-                    T.theta_true[row] = truth
-                    if len(est.resets) != resets_seen:
-                        T.reset[row] = True
-                        for event in est.resets[resets_seen:]:
-                            resets.append({"time": t, "step": c0 + i, "residual": event["residual"], "threshold": event["threshold"]})
-                        resets_seen = len(est.resets)
-                    T.q[row] = q
-                    T.v[row] = v
-                    T.points[row] = rows.y
-                    T.reference[row] = ref
-                    T.u_nom[row] = u_nom
-                    T.u[row] = u
-                    T.h[row] = rows.h
-                    T.psi[row] = rows.psi
-                    T.theta_con[row] = result.theta_con
-                    T.slack[row] = result.slack
-                    T.theta_hat[row] = theta_hat
-                    T.theta_ub[row] = theta_ub
-                    T.lambda_min[row] = lambda_min
-                    T.active[row] = result.active
-                    T.infeasible[row] = result.infeasible
-                    T.solve_time[row] = result.solve_time
-                    rejected = est.rejected_increments
-                    if fault is not None or rejected != last_rejected:
-                        # Rare path. A non-finite state shows here too: its data increment is
-                        # refused (plants also raise FaultError for a non-finite state themselves).
-                        state_ok = math.isfinite(q_next @ q_next + v_next @ v_next)
-                        T.fault[row] = True
-                        if first_fault is None:
-                            if not state_ok:
-                                cause = f"non-finite measured state q={q_next.tolist()}, v={v_next.tolist()} after the step"
-                            elif fault is not None:
-                                cause = str(fault)
-                            else:
-                                cause = "non-finite ICL data increment (Y, z): skipped by the estimator"
-                            first_fault = {"time": t, "step": c0 + i, "cause": cause}
-                        last_rejected = rejected
-                        if not state_ok:
-                            T.steps = row + 1
-                            steps = c0 + i + 1
-                            raise FaultError(
-                                f"non-finite measured state q={q_next.tolist()}, v={v_next.tolist()} after step {steps - 1} "
-                                f"(t={t:.4f} s): the run cannot go on from it"
-                            )
-                    row += 1
-                    T.steps = row
-                    steps = c0 + i + 1
-                    q, v = q_next, v_next
-                    c6_ns = clock()
-                    stages["nominal"] += c1_ns - c0_ns
-                    stages["barrier_rows"] += rows_ns
-                    stages["qp"] += c3_ns - c2_ns - rows_ns
-                    stages["plant"] += c4_ns - c3_ns
-                    stages["icl"] += c5_ns - c4_ns
-                    stages["trace"] += c6_ns - c5_ns
-                c7_ns = clock()
-                failure = deliver(steps)
-                stages["recording"] += clock() - c7_ns
-                if failure is not None:
-                    raise failure
+            self._drive(run, sinks_out, stop_request)
         except _StopRequested:
             status, reason = "interrupted", stop_request.reason
         except KeyboardInterrupt as err:
             status, reason, error = "interrupted", f"KeyboardInterrupt{f' ({err})' if str(err) else ''}", err
         except IclSafeError as err:
             status, reason, error = "stopped", " ".join(str(err).split()), err
-            if isinstance(err, FaultError) and first_fault is None:
-                first_fault = {"time": steps * dt, "step": steps, "cause": reason}
+            if isinstance(err, FaultError) and run.first_fault is None:
+                run.first_fault = {"time": run.steps * run.dt, "step": run.steps, "cause": reason}
         except Exception as err:  # a bug or an unexpected numerical error: keep what ran, then re-raise
-            status, reason, error = "stopped", f"{type(err).__name__}: {' '.join(str(err).split())}", err
+            status, reason, error = "stopped", _one_line(err), err
         finally:
             stop_request.finalising = True
             try:
-                c7_ns = clock()
-                failure = deliver(steps, finish=True)
+                started = time.perf_counter_ns()
+                failure = sinks_out.deliver(run.steps, finish=True)
                 if failure is not None and error is None:
-                    status, reason, error = "stopped", f"{type(failure).__name__}: {' '.join(str(failure).split())}", failure
-                stages["recording"] += clock() - c7_ns
+                    status, reason, error = "stopped", _one_line(failure), failure
+                run.stages[-1] += time.perf_counter_ns() - started
             finally:
                 stop_request.finalising = False
-        wall = time.perf_counter() - start
-        stage_seconds = {name: ns * 1e-9 for name, ns in stages.items()}
-        trace.stage_seconds = stage_seconds
+        return self._outcome(run, sinks_out, time.perf_counter() - start, status, reason, error, keep_trace)
+
+    def _start(self, n: int, chunk_steps: int, keep_trace: bool, changes: Sequence[TruthChange]) -> _Run:
+        """The bookkeeping of a run of ``n`` steps that starts now (the plant at the initial state)."""
+        dyn, est, filt = self.dynamics, self.estimator, self.safety_filter
+        truth = self.plant.true_theta()
+        pending = schedule(changes, theta_names=dyn.theta_names, theta_true=truth, parameter_set=est.parameter_set, dt=dyn.dt, steps=n)
+        names = {
+            "barriers": self.barrier_names,
+            "theta": tuple(dyn.theta_names),
+            "inputs": tuple(dyn.input_names),
+            "q": tuple(dyn.configuration_names()),
+        }
+        trace = Trace.allocate(n if keep_trace else min(n, chunk_steps), **self._require_sizes(), names=names)
+        oracle_truth = getattr(filt, "theta_true", None)
+        q, v = self.plant.state()
+        return _Run(
+            n=n, chunk_steps=chunk_steps, keep_trace=keep_trace, dt=dyn.dt, trace=trace,
+            history=InfeasibleHistory(self.barrier_names, dyn.dt), truth=truth, pending=pending,
+            fixed_theta=self.nominal_theta, transport=filt.needs_transport,
+            # a nominal told the truth, and the oracle filter, follow the truth when it changes
+            nominal_follows_truth=self.nominal_theta is not None and np.array_equal(self.nominal_theta, truth),
+            filter_follows_truth=oracle_truth is not None and np.array_equal(oracle_truth, truth),
+            q=q, v=v,
+        )
+
+    def _drive(self, run: _Run, sinks: _Sinks, stop: StopRequest) -> None:
+        """The steps of a run, chunk by chunk; each full chunk goes to the sinks."""
+        T, dt = run.trace, run.dt
+        for c0 in range(0, run.n, run.chunk_steps):
+            c1 = min(run.n, c0 + run.chunk_steps)
+            base = c0 if run.keep_trace else 0
+            if not run.keep_trace:
+                T.first_step, T.steps = c0, 0
+            times: NDArray[np.float64] = np.arange(c0, c1, dtype=np.float64) * dt
+            T.time[base : base + c1 - c0] = times
+            T.fault[base : base + c1 - c0] = False
+            T.reset[base : base + c1 - c0] = False
+            self.controller.prepare(times)
+            for i, t in enumerate(times.tolist()):
+                if stop.reason is not None:
+                    raise _StopRequested
+                if run.pending and run.pending[0][0] == c0 + i:
+                    self._change_truth(run, c0 + i, t)
+                self._step(run, c0 + i, t, i, base + i)
+                T.steps = base + i + 1
+                run.steps = c0 + i + 1
+            started = time.perf_counter_ns()
+            failure = sinks.deliver(run.steps)
+            run.stages[-1] += time.perf_counter_ns() - started
+            if failure is not None:
+                raise failure
+
+    def _step(self, run: _Run, k: int, t: float, i: int, row: int) -> None:
+        """Physics step ``k`` at time ``t`` (step ``i`` of its chunk), written to trace row ``row``."""
+        dyn, est, clock = self.dynamics, self.estimator, time.perf_counter_ns
+        q, v = run.q, run.v
+        t0 = clock()
+        dyn.update(q, v, t)
+        theta_hat, theta_ub, lambda_min = est.theta_hat, est.theta_ub, est.lambda_min
+        u_nom, ref = self.controller.compute(dyn, t, q, v, theta_hat if run.fixed_theta is None else run.fixed_theta, i)
+        t1 = clock()
+        result = self.safety_filter(self.row_builder, u_nom, theta_hat, theta_ub, est.transported_set() if run.transport else None)
+        t2 = clock()
+        if result.infeasible:
+            run.history.note(k, result.slack)
+        try:
+            u = self.plant.step(result.u)
+        except ModelError as err:
+            raise ModelError(run.history.prefix() + str(err)) from None
+        q_next, v_next = self.plant.state()
+        t3 = clock()
+        event = est.update(*dyn.icl_increment(u, q_next, v_next))
+        t4 = clock()
+        run.trace.record(row, q, v, ref, u_nom, u, result, theta_hat, theta_ub, lambda_min, run.truth)
+        if result.fault is not None or event.reset or not event.accepted:
+            self._note_event(run, k, t, row, event, result.fault, q_next, v_next)
+        run.q, run.v = q_next, v_next
+        rows_ns = int(result.rows_time * 1e9)
+        stages = run.stages  # nominal, barrier_rows, qp, plant, icl, trace (recording: the driver)
+        stages[0] += t1 - t0
+        stages[1] += rows_ns
+        stages[2] += t2 - t1 - rows_ns
+        stages[3] += t3 - t2
+        stages[4] += t4 - t3
+        stages[5] += clock() - t4
+
+    def _change_truth(self, run: _Run, k: int, t: float) -> None:
+        """Apply the changes of the true parameters scheduled for step ``k``."""
+        while run.pending and run.pending[0][0] == k:
+            _, index, value = run.pending.pop(0)
+            self.plant.set_true_parameter(index, value)
+            run.applied.append({"time": t, "step": k, "name": self.dynamics.theta_names[index], "value": value})
+        run.truth = self.plant.true_theta()
+        if run.nominal_follows_truth:
+            run.fixed_theta = run.truth.copy()
+        if run.filter_follows_truth:
+            self.safety_filter.theta_true = run.truth.copy()
+
+    def _note_event(
+        self,
+        run: _Run,
+        k: int,
+        t: float,
+        row: int,
+        event: UpdateEvent,
+        fault: str | None,
+        q_next: NDArray[np.float64],
+        v_next: NDArray[np.float64],
+    ) -> None:
+        """The rare path of a step: a certificate restart, a filter fault or a refused data increment.
+
+        A non-finite state shows here too (its data increment is refused; plants also raise
+        :class:`FaultError` for a non-finite state themselves): the run cannot go on from it.
+        """
+        T = run.trace
+        if event.reset:
+            T.reset[row] = True
+            run.resets.append({"time": t, "step": k, "residual": event.reset_residual, "threshold": event.reset_threshold})
+        if fault is None and event.accepted:
+            return
+        state_ok = math.isfinite(q_next @ q_next + v_next @ v_next)
+        T.fault[row] = True
+        if run.first_fault is None:
+            if not state_ok:
+                cause = f"non-finite measured state q={q_next.tolist()}, v={v_next.tolist()} after the step"
+            elif fault is not None:
+                cause = str(fault)
+            else:
+                cause = "non-finite ICL data increment (Y, z): skipped by the estimator"
+            run.first_fault = {"time": t, "step": k, "cause": cause}
+        if not state_ok:
+            T.steps = row + 1
+            run.steps = k + 1
+            raise FaultError(
+                f"non-finite measured state q={q_next.tolist()}, v={v_next.tolist()} after step {k} "
+                f"(t={t:.4f} s): the run cannot go on from it"
+            )
+
+    def _outcome(
+        self, run: _Run, sinks: _Sinks, wall: float, status: str, reason: str | None, error: BaseException | None, keep_trace: bool,
+    ) -> LoopOutcome:
+        stage_seconds = {name: ns * 1e-9 for name, ns in zip(_STAGES, run.stages)}
+        run.trace.stage_seconds = stage_seconds
         return LoopOutcome(
-            trace=trace if keep_trace else None,
-            steps=steps,
-            requested_steps=n,
+            trace=run.trace if keep_trace else None,
+            steps=run.steps,
+            requested_steps=run.n,
             wall_time_s=wall,
             status=status,
             stop_reason=reason,
-            first_fault=first_fault,
+            first_fault=run.first_fault,
             error=error,
-            certificate_resets=resets,
-            truth_changes=applied,
-            theta_true_final=truth.copy(),
-            sink_errors={type(all_sinks[i]).__name__: msg for i, msg in broken.items()},
+            certificate_resets=run.resets,
+            truth_changes=run.applied,
+            theta_true_final=run.truth.copy(),
+            sink_errors=sinks.errors(),
             stage_seconds=stage_seconds,
         )
+
+
+def _one_line(err: BaseException) -> str:
+    return f"{type(err).__name__}: {' '.join(str(err).split())}"
+
+
+@dataclass
+class _Run:
+    """The bookkeeping of one run: what the driver and the step share (nothing else reads it)."""
+
+    n: int  # steps asked for
+    chunk_steps: int
+    keep_trace: bool
+    dt: float
+    trace: Trace
+    history: InfeasibleHistory
+    truth: NDArray[np.float64]  # the true parameters now
+    pending: list[tuple[int, int, float]]  # scheduled truth changes (step, parameter index, value)
+    fixed_theta: NDArray[np.float64] | None  # the nominal controller's parameters (None: the estimate)
+    transport: bool  # the filter wants the estimator's transported set
+    nominal_follows_truth: bool
+    filter_follows_truth: bool
+    q: NDArray[np.float64]  # the state measured at the start of the next step
+    v: NDArray[np.float64]
+    steps: int = 0  # global: steps whose row is written
+    first_fault: dict[str, Any] | None = None
+    applied: list[dict[str, Any]] = field(default_factory=list)
+    resets: list[dict[str, Any]] = field(default_factory=list)
+    stages: list[int] = field(default_factory=lambda: [0] * len(_STAGES))  # [ns], in the order of _STAGES
+
+
+class _Sinks:
+    """The sinks of a run: each gets its rows up to a step; one that fails gets nothing more."""
+
+    def __init__(self, sinks: Sequence[TraceSink], trace: Trace) -> None:
+        self.sinks = list(sinks)
+        self.trace = trace
+        self.done = [0] * len(self.sinks)  # global: steps handed to each sink
+        self.broken: dict[int, str] = {}
+
+    def deliver(self, upto: int, *, finish: bool = False) -> BaseException | None:
+        """Hand each working sink its rows up to global step ``upto`` (and close it if ``finish``;
+        a run with no step aborts it when it can). Returns the first failure, if any."""
+        T = self.trace
+        failure: BaseException | None = None
+        for i, s in enumerate(self.sinks):
+            if i in self.broken:
+                continue
+            try:
+                if upto > self.done[i]:
+                    s.write(T, self.done[i] - T.first_step, upto - T.first_step)
+                    self.done[i] = upto
+                if finish:
+                    abort = getattr(s, "abort", None) if upto == 0 else None
+                    (abort if callable(abort) else s.close)()
+            except Exception as err:  # noqa: BLE001 - reported in the outcome
+                self.broken[i] = _one_line(err)
+                failure = failure or err
+        return failure
+
+    def errors(self) -> dict[str, str]:
+        """The sinks that failed, by type name, with their error."""
+        return {type(self.sinks[i]).__name__: message for i, message in self.broken.items()}

@@ -9,9 +9,13 @@ aggregates) and then reused, so memory does not grow with the run's length.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from ..filter import FilterResult
 
 # float64 columns of one row besides the sized ones: time, theta_ub, lambda_min, solve_time.
 _SCALAR_COLUMNS = 4
@@ -101,6 +105,44 @@ class Trace:
             infeasible=z(n, dtype=bool), solve_time=z(n), fault=z(n, dtype=bool), theta_true=np.full((n, p), np.nan),
             reset=z(n, dtype=bool), names=dict(names or {}),
         )
+
+    def record(
+        self,
+        row: int,
+        q: NDArray[np.float64],
+        v: NDArray[np.float64],
+        reference: NDArray[np.float64],
+        u_nom: NDArray[np.float64],
+        u: NDArray[np.float64],
+        result: FilterResult,
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+        lambda_min: float,
+        theta_true: NDArray[np.float64],
+    ) -> None:
+        """Write row ``row``: the state measured, the inputs, the filter's outcome and the estimate it used.
+
+        ``fault`` and ``reset`` are not touched (the loop sets them on the rare steps that have them);
+        ``steps`` neither (the loop counts the rows it has written).
+        """
+        rows = result.rows
+        self.q[row] = q
+        self.v[row] = v
+        self.points[row] = rows.y
+        self.reference[row] = reference
+        self.u_nom[row] = u_nom
+        self.u[row] = u
+        self.h[row] = rows.h
+        self.psi[row] = rows.psi
+        self.theta_con[row] = result.theta_con
+        self.slack[row] = result.slack
+        self.theta_hat[row] = theta_hat
+        self.theta_ub[row] = theta_ub
+        self.lambda_min[row] = lambda_min
+        self.theta_true[row] = theta_true
+        self.active[row] = result.active
+        self.infeasible[row] = result.infeasible
+        self.solve_time[row] = result.solve_time
 
     @property
     def capacity(self) -> int:
