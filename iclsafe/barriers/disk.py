@@ -13,7 +13,7 @@ from .barrier import Barrier, clip_to_box
 
 
 class KeepOutDisk(Barrier):
-    r"""Outside of a disk (ball in ``k`` dimensions): :math:`h(y) = \rho - \|y - y_c\|`.
+    r"""Outside of a disk (ball in ``k`` dimensions): :math:`h(y) = r - \|y - y_c\|`.
 
     ``h`` is the signed distance to the circle, positive inside (unsafe). With
     :math:`u = (y - y_c)/\|y - y_c\|`: gradient :math:`-u`, Hessian
@@ -22,7 +22,7 @@ class KeepOutDisk(Barrier):
 
     Args:
         center: Centre ``y_c``, shape ``(k,)``.
-        radius: ``rho > 0`` [units of ``y``].
+        radius: ``r > 0`` [units of ``y``].
         name: Label.
     """
 

@@ -45,14 +45,14 @@ class Reference(ABC):
 class EllipticSpiral(Reference):
     r"""An ellipse whose size grows linearly, optionally up to a cap:
 
-    .. math::  r(t) = c + \rho(t)\,[a\cos(\omega t + \varphi),\ b\sin(\omega t + \varphi)],
-               \qquad \rho(t) = \min(g\,t,\ \rho_{max}).
+    .. math::  r(t) = c + s(t)\,[a\cos(\omega t + \varphi),\ b\sin(\omega t + \varphi)],
+               \qquad s(t) = \min(g\,t,\ s_{max}).
 
     The paper's Section VI reference is ``radii=(2, 1), omega=1, growth=0.27``
     (no cap). With a cap it becomes a steady ellipse after ``rho_max / g`` seconds.
 
     Args:
-        radii: ``(a, b)`` [m per unit of rho].
+        radii: ``(a, b)`` [m per unit of s].
         omega: Angular rate [rad/s].
         growth: ``g`` [1/s], ``> 0``.
         max_scale: ``rho_max`` (``inf`` for a pure spiral).
@@ -91,10 +91,10 @@ class EllipticSpiral(Reference):
         de = w * self.radii * np.array([-np.sin(a), np.cos(a)])
         dde = -(w * w) * e
         if self.growth * t < self.max_scale:
-            rho, drho = self.growth * t, self.growth
+            s, ds = self.growth * t, self.growth
         else:
-            rho, drho = self.max_scale, 0.0
-        return ReferenceSample(self.center + rho * e, drho * e + rho * de, 2.0 * drho * de + rho * dde)
+            s, ds = self.max_scale, 0.0
+        return ReferenceSample(self.center + s * e, ds * e + s * de, 2.0 * ds * de + s * dde)
 
     def sample_many(self, times: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         t = np.asarray(times, dtype=float)[:, None]
@@ -104,9 +104,9 @@ class EllipticSpiral(Reference):
         de = w * self.radii * np.hstack([-np.sin(a), np.cos(a)])
         dde = -(w * w) * e
         growing = self.growth * t < self.max_scale
-        rho = np.where(growing, self.growth * t, self.max_scale)
-        drho = np.where(growing, self.growth, 0.0)
-        return self.center + rho * e, drho * e + rho * de, 2.0 * drho * de + rho * dde
+        s = np.where(growing, self.growth * t, self.max_scale)
+        ds = np.where(growing, self.growth, 0.0)
+        return self.center + s * e, ds * e + s * de, 2.0 * ds * de + s * dde
 
 
 class JointSinusoids(Reference):

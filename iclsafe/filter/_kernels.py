@@ -135,18 +135,26 @@ def context(mode, kind, p1, p2, box_lower, box_upper, theta_hat, theta_ub, use_t
 
 
 @njit(cache=True)
-def assemble(a, c, theta_con, u_nom, lb, ub):  # type: ignore[no-untyped-def]
-    """The scaled rows and the skip test: ``(G, b, scale, unreachable, candidate, nominal_ok, rows_finite)``."""
+def row_norms(a):  # type: ignore[no-untyped-def]
+    """``||a_i||`` per row, shape ``(d,)``."""
     d, m = a.shape
-    scale = np.empty(d)
-    largest = 0.0
+    norms = np.empty(d)
     for i in range(d):
         s = 0.0
         for j in range(m):
             s += a[i, j] * a[i, j]
-        scale[i] = math.sqrt(s)
-        largest = max(largest, scale[i])
-    reach_floor = REACH * max(largest, 1e-300)
+        norms[i] = math.sqrt(s)
+    return norms
+
+
+@njit(cache=True)
+def scaled_rows(a, c, theta_con):  # type: ignore[no-untyped-def]
+    """``(G, b, scale, unreachable, rows_finite)``: row ``i`` of ``a u + theta_con + c <= 0`` divided by
+    ``||a_i||``; a row whose ``||a_i||`` is below ``REACH`` of the largest keeps ``G_i = 0`` and
+    ``b_i = max(-(theta_con_i + c_i), 0)`` (unreachable when that is negative: no input helps)."""
+    d, m = a.shape
+    scale = row_norms(a)
+    reach_floor = REACH * max(scale.max() if d else 0.0, 1e-300)
     G = np.zeros((d, m))
     b = np.empty(d)
     unreachable = np.zeros(d, dtype=np.bool_)
@@ -158,30 +166,40 @@ def assemble(a, c, theta_con, u_nom, lb, ub):  # type: ignore[no-untyped-def]
         if reach:
             for j in range(m):
                 G[i, j] = a[i, j] / safe
+                rows_finite[i] = rows_finite[i] and math.isfinite(G[i, j])
             b[i] = hi
         else:
             unreachable[i] = hi < 0.0
             b[i] = max(hi, 0.0) if not math.isnan(hi) else hi
         scale[i] = safe
-        if not math.isfinite(b[i]):
-            rows_finite[i] = False
+        rows_finite[i] = rows_finite[i] and math.isfinite(b[i])
+    return G, b, scale, unreachable, rows_finite
+
+
+@njit(cache=True)
+def rows_hold(G, b, unreachable, rows_finite, u):  # type: ignore[no-untyped-def]
+    """Every row is finite, reachable and holds at ``u`` (``G u <= b``)."""
+    d, m = G.shape
+    for i in range(d):
+        if unreachable[i] or not rows_finite[i]:
+            return False
+        value = 0.0
         for j in range(m):
-            if not math.isfinite(G[i, j]):
-                rows_finite[i] = False
+            value += G[i, j] * u[j]
+        if not value <= b[i]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def assemble(a, c, theta_con, u_nom, lb, ub):  # type: ignore[no-untyped-def]
+    """The scaled rows and the skip test: ``(G, b, scale, unreachable, candidate, nominal_ok, rows_finite)``."""
+    G, b, scale, unreachable, rows_finite = scaled_rows(a, c, theta_con)
+    m = u_nom.size
     candidate = np.empty(m)
     for j in range(m):
         candidate[j] = min(max(u_nom[j], lb[j]), ub[j])
-    ok = True
-    for i in range(d):
-        if unreachable[i] or not rows_finite[i]:
-            ok = False
-            break
-        value = 0.0
-        for j in range(m):
-            value += G[i, j] * candidate[j]
-        if not value <= b[i]:
-            ok = False
-            break
+    ok = rows_hold(G, b, unreachable, rows_finite, candidate)
     return G, b, scale, unreachable, candidate, ok, rows_finite
 
 
@@ -202,9 +220,9 @@ def applied(x, lb, ub, u_nom, u_lower, u_upper, active_tolerance):  # type: igno
 
 
 @njit(cache=True)
-def bound_slope(mode, kind, p1, p2, phi, phi_u, theta_con, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true):  # type: ignore[no-untyped-def]
-    """``d theta_con_i(phi_i(u)) / du`` per row, shape ``(d, m)``, by one-sided differences of :func:`bound`
-    along each ``phi_u[i, :, j]`` (see :meth:`SafetyFilter.bound_slope`)."""
+def slope_probes(phi, phi_u):  # type: ignore[no-untyped-def]
+    """``(probes, steps)`` for :func:`bound_slope`: ``probes[i m + j] = phi_i + steps[i, j] phi_u[i, :, j]``, each step
+    ``1e-7 ||phi_i|| / ||phi_u[i, :, j]||`` (0 where ``phi_i`` does not move with ``u_j``)."""
     d, p, m = phi_u.shape
     probes = np.empty((d * m, p))
     steps = np.zeros((d, m))
@@ -222,7 +240,16 @@ def bound_slope(mode, kind, p1, p2, phi, phi_u, theta_con, theta_hat, theta_ub, 
                 steps[i, j] = 1e-7 * (norm + 1e-300) / size
             for k in range(p):
                 probes[i * m + j, k] = phi[i, k] + steps[i, j] * phi_u[i, k, j]
+    return probes, steps
+
+
+@njit(cache=True)
+def bound_slope(mode, kind, p1, p2, phi, phi_u, theta_con, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true):  # type: ignore[no-untyped-def]
+    """``d theta_con_i(phi_i(u)) / du`` per row, shape ``(d, m)``, by one-sided differences of :func:`bound`
+    along each ``phi_u[i, :, j]`` (see :meth:`SafetyFilter.bound_slope`)."""
+    probes, steps = slope_probes(phi, phi_u)
     moved = bound(mode, kind, p1, p2, probes, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true)
+    d, m = steps.shape
     slope = np.zeros((d, m))
     for i in range(d):
         for j in range(m):

@@ -35,7 +35,7 @@ rows of unit gradient.
 crashes mid-run. It solves the relaxed QP
 
 .. math::
-    \min_{u,\sigma\ge0} \tfrac12\|u - u_{nom}\|^2 + \rho_s(\tfrac12\|\sigma\|^2 + 1^T\sigma)
+    \min_{u,\sigma\ge0} \tfrac12\|u - u_{nom}\|^2 + w\,(\tfrac12\|\sigma\|^2 + 1^T\sigma)
     \quad\text{s.t.}\quad \hat a_i^T u - \sigma_i \le \hat b_i,\ u \in U_r,
 
 (scaled rows) and applies its input (after it has been checked as in 3). ``U_r`` is the actuator
@@ -70,7 +70,6 @@ from . import _kernels as _K
 from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
 
 ICL_BOUNDS = ("transported", "paper")
-_REACH = 1e-12  # rows with ||a_i|| below this times the largest are treated as unreachable by the input
 _FEASIBLE = 1e-7  # scaled violation a "solved" answer may have
 _BACKOFF = 1e-7  # every solve asks this fraction of the input range more of each scaled row (see SafetyFilter._step)
 
@@ -87,7 +86,7 @@ class SafetyFilter:
             solver updated in place), a name given to :func:`~iclsafe.filter.register_backend`,
             or any qpsolvers solver (:func:`~iclsafe.filter.available_backends` lists them).
         on_infeasible: ``"relax"`` (default, see module doc) or ``"raise"``.
-        slack_penalty: ``rho_s`` of the relaxed QP (on scaled rows).
+        slack_penalty: ``w``, the weight of the slacks in the relaxed QP (on scaled rows), ``> 0``.
         active_tolerance: ``u`` counts as changed when it differs from the clipped
             nominal by more than this times ``1 + ||u_nom||_inf`` (in any entry).
         icl_bound: How ``icl`` bounds a row's uncertain term: ``"transported"`` (default; the
@@ -120,33 +119,10 @@ class SafetyFilter:
     ) -> None:
         self.mode = Mode.parse(mode)
         self.parameter_set = parameter_set
-        self.u_lower = np.asarray(u_lower, dtype=float).copy()
-        self.u_upper = np.asarray(u_upper, dtype=float).copy()
-        if self.u_lower.shape != self.u_upper.shape or self.u_lower.ndim != 1:
-            raise ConfigurationError(f"u_lower and u_upper must be vectors of one length, got {self.u_lower.shape} and {self.u_upper.shape}")
-        if np.any(np.isnan(self.u_lower)) or np.any(np.isnan(self.u_upper)) or np.any(self.u_lower > self.u_upper):
-            raise ConfigurationError(
-                f"actuator limits must satisfy u_lower <= u_upper (no NaN), got {self.u_lower.tolist()} and {self.u_upper.tolist()}"
-            )
-        if self.mode is Mode.ORACLE:
-            if theta_true is None:
-                raise ConfigurationError("mode 'oracle' needs theta_true (it is a reference that knows the parameters)")
-            self.theta_true: NDArray[np.float64] | None = np.asarray(theta_true, dtype=float)
-            if self.theta_true.shape != (parameter_set.dim,):
-                raise ConfigurationError(f"theta_true must have shape ({parameter_set.dim},), got {self.theta_true.shape}")
-        else:
-            self.theta_true = None
-        if icl_bound not in ICL_BOUNDS:
-            raise ConfigurationError(f"icl_bound must be one of {list(ICL_BOUNDS)}, got {icl_bound!r}")
+        self.u_lower, self.u_upper = _input_limits(u_lower, u_upper)
+        self.theta_true: NDArray[np.float64] | None = _oracle_truth(self.mode, theta_true, parameter_set.dim)
+        _check_options(icl_bound, on_infeasible, slack_penalty, linearisations, relax_radius)
         self.icl_bound = icl_bound
-        if on_infeasible not in ("relax", "raise"):
-            raise ConfigurationError(f"on_infeasible must be 'relax' or 'raise', got {on_infeasible!r}")
-        if not (np.isfinite(slack_penalty) and slack_penalty > 0):
-            raise ConfigurationError(f"slack_penalty must be positive, got {slack_penalty!r}")
-        if isinstance(linearisations, bool) or int(linearisations) != linearisations or linearisations < 1:
-            raise ConfigurationError(f"linearisations must be a whole number >= 1, got {linearisations!r}")
-        if not (isinstance(relax_radius, (int, float)) and np.isfinite(relax_radius) and relax_radius > 0):
-            raise ConfigurationError(f"relax_radius must be positive and finite, got {relax_radius!r}")
         self.on_infeasible = on_infeasible
         self.slack_penalty = float(slack_penalty)
         self.active_tolerance = float(active_tolerance)
@@ -349,19 +325,9 @@ class SafetyFilter:
                 slope = slope + rows.c_u
             a, c = a + slope, c - slope @ rows.u_lin
             model = (a, c)
-        if self._kernel is not None:
-            G, b, scale, unreachable, _, nominal_ok, _ = _K.assemble(np.ascontiguousarray(a), c, theta_con, u_nom, lb, ub)
-        else:
-            if not np.all(np.isfinite(theta_con)):
-                theta_con = np.where(np.isfinite(theta_con), theta_con, robust_bound(rows.phi, self.parameter_set))
-            scale = np.sqrt((a * a).sum(axis=1))
-            reach = scale > _REACH * max(float(scale.max(initial=0.0)), 1e-300)
-            scale = np.where(reach, scale, 1.0)
-            G = np.where(reach[:, None], a / scale[:, None], 0.0)
-            b = -(theta_con + c) / scale
-            unreachable = ~reach & (b < 0.0)
-            b = np.where(reach, b, np.maximum(b, 0.0))
-            nominal_ok = None
+        if self._kernel is None and not np.all(np.isfinite(theta_con)):
+            theta_con = np.where(np.isfinite(theta_con), theta_con, robust_bound(rows.phi, self.parameter_set))
+        G, b, scale, unreachable, _, nominal_ok, _ = _K.assemble(np.ascontiguousarray(a, dtype=float), c, theta_con, u_nom, lb, ub)
         if backoff is not None:
             b = b - np.where(unreachable, 0.0, backoff)
             nominal_ok = None
@@ -423,52 +389,64 @@ class SafetyFilter:
 
     def _solve(self, problem: SafetyProblem) -> tuple[NDArray[np.float64], str, bool, str | None]:
         """``(x, status, infeasible, fault)`` for ``problem`` (see :meth:`solve`)."""
-        q, G, b, lb, ub = problem.q, problem.G, problem.b, problem.lb, problem.ub
-        u_nom = problem.u_nom
-        fault = None
+        G, b, lb, ub = problem.G, problem.b, problem.lb, problem.ub
+        u_nom, q, fault = problem.u_nom, problem.q, None
         if not math.isfinite(float(u_nom @ u_nom)) and not np.all(np.isfinite(u_nom)):
             # A non-finite nominal input is a fault: aim for the previous input (or the box centre) instead.
             fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
             u_nom = self._hold(np.where(np.isfinite(lb) & np.isfinite(ub), 0.5 * (lb + ub), np.clip(0.0, lb, ub)), lb, ub)
             q = -u_nom
         rows_ok = math.isfinite(float(np.vdot(G, G)) + float(b @ b)) or bool(np.isfinite(G).all() and np.isfinite(b).all())
-        finite = np.isfinite(G).all(axis=1) & np.isfinite(b) if not rows_ok else None
-        if finite is not None:
-            bad = np.flatnonzero(~finite).tolist()
+        if not rows_ok:
+            bad = np.flatnonzero(~(np.isfinite(G).all(axis=1) & np.isfinite(b))).tolist()
             labels = [problem.names[i] for i in bad] if len(problem.names) == b.size else bad
             fault = f"non-finite rows {labels}: least-violation input of the finite ones"
         candidate = np.minimum(np.maximum(u_nom, lb), ub)
-        x: NDArray[np.float64] | None
         nominal_ok = problem.nominal_ok if problem.nominal_ok is not None and fault is None else None
         if nominal_ok is None:
             nominal_ok = rows_ok and not problem.unreachable.any() and bool((G @ candidate <= b).all())
+        x: NDArray[np.float64] | None
         if nominal_ok:
             x, status = candidate, "nominal"
         elif rows_ok:
-            x, status = self._backend.solve(q, G, b, lb, ub)
-            if x is not None and (not math.isfinite(float(x @ x)) or (b.size and float((G @ x - b).max()) > _FEASIBLE)):
-                x, status = None, "inaccurate"
-            if x is not None and problem.unreachable.any():
-                status = "relaxed"  # the reachable rows hold; the others cannot, whatever u
+            x, status = self._solve_rows(problem, q)
         else:
             x, status = None, "fault"
         infeasible = x is None or status == "relaxed" or not rows_ok
         if x is None:
-            if self.on_infeasible == "raise" and rows_ok:
-                raise NoSolutionFound(
-                    problem,
-                    status,
-                    f"the safety QP has no solution (solver {self._backend.name}: {status}); "
-                    f"scaled rows G u <= b with G={G.tolist()}, b={b.tolist()} and bounds [{lb.tolist()}, {ub.tolist()}]",
-                )
-            if rows_ok:
-                x, status = self._solve_relaxed(problem, q)
-            else:
-                assert finite is not None
-                box_lo, box_hi = self.relaxed_box(u_nom, lb, ub)
-                x = least_violation_input(G[finite], b[finite], box_lo, box_hi, candidate) if finite.any() else self._hold(candidate, lb, ub)
-                status = "fallback"
+            x, status = self._without_solution(problem, q, status, rows_ok, u_nom)
         return x, status, infeasible, fault
+
+    def _solve_rows(self, problem: SafetyProblem, q: NDArray[np.float64]) -> tuple[NDArray[np.float64] | None, str]:
+        """The QP of finite rows: ``(x, status)``, ``x`` ``None`` unless the solver's answer is finite and meets the rows."""
+        G, b = problem.G, problem.b
+        x, status = self._backend.solve(q, G, b, problem.lb, problem.ub)
+        if x is not None and (not math.isfinite(float(x @ x)) or (b.size and float((G @ x - b).max()) > _FEASIBLE)):
+            return None, "inaccurate"
+        if x is not None and problem.unreachable.any():
+            status = "relaxed"  # the reachable rows hold; the others cannot, whatever u
+        return x, status
+
+    def _without_solution(
+        self, problem: SafetyProblem, q: NDArray[np.float64], status: str, rows_ok: bool, u_nom: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], str]:
+        """No solution (``status`` says why): raise (``on_infeasible="raise"``), else the relaxed QP's input, or with
+        non-finite rows the least-violation input of the finite ones."""
+        G, b, lb, ub = problem.G, problem.b, problem.lb, problem.ub
+        if rows_ok and self.on_infeasible == "raise":
+            raise NoSolutionFound(
+                problem,
+                status,
+                f"the safety QP has no solution (solver {self._backend.name}: {status}); "
+                f"scaled rows G u <= b with G={G.tolist()}, b={b.tolist()} and bounds [{lb.tolist()}, {ub.tolist()}]",
+            )
+        if rows_ok:
+            return self._solve_relaxed(problem, q)
+        finite = np.isfinite(G).all(axis=1) & np.isfinite(b)
+        candidate = np.minimum(np.maximum(u_nom, lb), ub)
+        box_lo, box_hi = self.relaxed_box(u_nom, lb, ub)
+        x = least_violation_input(G[finite], b[finite], box_lo, box_hi, candidate) if finite.any() else self._hold(candidate, lb, ub)
+        return x, "fallback"
 
     def _linearised(
         self,
@@ -526,17 +504,17 @@ class SafetyFilter:
 
     def _solve_relaxed(self, problem: SafetyProblem, q_nominal: NDArray[np.float64]) -> tuple[NDArray[np.float64], str]:
         m, d = problem.q.size, problem.b.size
-        rho = self.slack_penalty
+        w = self.slack_penalty
         box_lo, box_hi = self.relaxed_box(-q_nominal, problem.lb, problem.ub)
-        P = np.diag(np.concatenate([np.ones(m), np.full(d, rho)]))
-        q = np.concatenate([q_nominal, np.full(d, rho)])
+        P = np.diag(np.concatenate([np.ones(m), np.full(d, w)]))
+        q = np.concatenate([q_nominal, np.full(d, w)])
         G = np.hstack([problem.G, -np.eye(d)])
         lb = np.concatenate([box_lo, np.zeros(d)])
         ub = np.concatenate([box_hi, np.full(d, np.inf)])
         if self._relaxed_backend is None:
             self._relaxed_backend = self._backend.spawn()
         if self._relaxed_backend.P is None or not np.array_equal(self._relaxed_backend.P, P):
-            self._relaxed_backend.setup(P)  # fixed for a run: P = diag(I_m, rho I_d)
+            self._relaxed_backend.setup(P)  # fixed for a run: P = diag(I_m, w I_d)
         x, _ = self._relaxed_backend.solve(q, G, problem.b, lb, ub)
         if x is not None and np.all(np.isfinite(x)):
             return np.minimum(np.maximum(x[:m], box_lo), box_hi), "relaxed"
@@ -589,17 +567,9 @@ class SafetyFilter:
         started = clock()
         step = builder.prepare(context)
         rows_ns = clock() - started
-        fault = None
-        target = u_nom
-        if not math.isfinite(float(u_nom @ u_nom)):
-            fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
-            target = self._hold(np.where(self._bounded, 0.5 * (lo + hi), np.clip(0.0, lo, hi)), lo, hi)
+        target, fault = self._target(u_nom)
         u = np.minimum(np.maximum(target, lo), hi)
-        # every solve asks a little more of each scaled row than the rows say: 1e-7 of the input's range (of
-        # 1 + |u_nom| where unlimited), so that the curvature of the barriers in u over the solver's move and the
-        # solver's own tolerance leave its answer inside the rows' exact check
-        size = self._range if self._range is not None else float(np.max(np.where(self._bounded, hi - lo, 1.0 + np.abs(u_nom))))
-        backoff = np.full(builder.n_rows, max(_BACKOFF * size, 2.0 * _FEASIBLE))
+        backoff = self._backoff(u_nom, builder.n_rows)
         best: tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]] | None = None
         previous: SafetyProblem | None = None
         u_last = u
@@ -641,6 +611,22 @@ class SafetyFilter:
         seconds = time.perf_counter() - start
         return self._result(u, problem, excess, target, verified, status, built, solves, fault, names, seconds, rows_ns * 1e-9)
 
+    def _target(self, u_nom: NDArray[np.float64]) -> tuple[NDArray[np.float64], str | None]:
+        """The input the step aims at: ``u_nom``, or when it is not finite the previous input (a fault, named)."""
+        if math.isfinite(float(u_nom @ u_nom)):
+            return u_nom, None
+        lo, hi = self.u_lower, self.u_upper
+        fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
+        return self._hold(np.where(self._bounded, 0.5 * (lo + hi), np.clip(0.0, lo, hi)), lo, hi), fault
+
+    def _backoff(self, u_nom: NDArray[np.float64], n_rows: int) -> NDArray[np.float64]:
+        """How much more than the rows say each solve asks of each scaled row, at first: 1e-7 of the input's range
+        (of ``1 + |u_nom|`` where unlimited), so that the curvature of the barriers in ``u`` over the solver's move
+        and the solver's own tolerance leave its answer inside the rows' exact check (:func:`_grown` adds to it)."""
+        lo, hi = self.u_lower, self.u_upper
+        size = self._range if self._range is not None else float(np.max(np.where(self._bounded, hi - lo, 1.0 + np.abs(u_nom))))
+        return np.full(n_rows, max(_BACKOFF * size, 2.0 * _FEASIBLE))
+
     def _result(
         self,
         u: NDArray[np.float64],
@@ -680,6 +666,42 @@ class SafetyFilter:
             status=status, solve_time=seconds, rows=problem.rows, fault=fault, linearisations=built, solves=solves,
             rows_time=rows_seconds,
         )
+
+
+def _input_limits(u_lower: ArrayLike, u_upper: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The actuator box as two float vectors (copies), checked: one length, no NaN, ``lower <= upper``."""
+    lo, hi = np.asarray(u_lower, dtype=float).copy(), np.asarray(u_upper, dtype=float).copy()
+    if lo.shape != hi.shape or lo.ndim != 1:
+        raise ConfigurationError(f"u_lower and u_upper must be vectors of one length, got {lo.shape} and {hi.shape}")
+    if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+        raise ConfigurationError(f"actuator limits must satisfy u_lower <= u_upper (no NaN), got {lo.tolist()} and {hi.tolist()}")
+    return lo, hi
+
+
+def _oracle_truth(mode: Mode, theta_true: ArrayLike | None, dim: int) -> NDArray[np.float64] | None:
+    """The true parameters an oracle filter knows, checked (``None`` for the other modes)."""
+    if mode is not Mode.ORACLE:
+        return None
+    if theta_true is None:
+        raise ConfigurationError("mode 'oracle' needs theta_true (it is a reference that knows the parameters)")
+    truth = np.asarray(theta_true, dtype=float)
+    if truth.shape != (dim,):
+        raise ConfigurationError(f"theta_true must have shape ({dim},), got {truth.shape}")
+    return truth
+
+
+def _check_options(icl_bound: str, on_infeasible: str, slack_penalty: float, linearisations: int, relax_radius: float) -> None:
+    """Refuse a bad filter option with a message that names it and what is valid."""
+    if icl_bound not in ICL_BOUNDS:
+        raise ConfigurationError(f"icl_bound must be one of {list(ICL_BOUNDS)}, got {icl_bound!r}")
+    if on_infeasible not in ("relax", "raise"):
+        raise ConfigurationError(f"on_infeasible must be 'relax' or 'raise', got {on_infeasible!r}")
+    if not (np.isfinite(slack_penalty) and slack_penalty > 0):
+        raise ConfigurationError(f"slack_penalty must be positive, got {slack_penalty!r}")
+    if isinstance(linearisations, bool) or int(linearisations) != linearisations or linearisations < 1:
+        raise ConfigurationError(f"linearisations must be a whole number >= 1, got {linearisations!r}")
+    if not (isinstance(relax_radius, (int, float)) and np.isfinite(relax_radius) and relax_radius > 0):
+        raise ConfigurationError(f"relax_radius must be positive and finite, got {relax_radius!r}")
 
 
 def _grown(

@@ -10,14 +10,14 @@ from .parameter_set import ParameterSet
 
 
 class Ball(ParameterSet):
-    r"""The ball :math:`\Theta = \{\theta : \|\theta - c\| \le \rho\}`.
+    r"""The ball :math:`\Theta = \{\theta : \|\theta - c\| \le r\}`.
 
-    Support function: :math:`\sigma(\phi) = \phi^T c + \rho\|\phi\|`. With
+    Support function: :math:`\sigma(\phi) = \phi^T c + r\|\phi\|`. With
     ``center = 0`` and ``radius = theta_bar`` this is exactly the robust term
     :math:`\|\nabla B^T Y\|\bar\theta` of the paper's eq. 13.
 
     Args:
-        radius: ``rho > 0``.
+        radius: ``r > 0``.
         center: Shape ``(p,)``; the origin when omitted (then ``dim`` is required).
         dim: Number of parameters when ``center`` is omitted.
     """

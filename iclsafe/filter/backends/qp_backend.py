@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 class QPBackend(ABC):
     r"""Solves :math:`\min_x \tfrac12 x^T P x + q^T x \;\text{s.t.}\; G x \le b,\; lb \le x \le ub` of fixed size.
 
-    The safety QP keeps ``P`` fixed for a whole run (``I`` for eq. 20, ``diag(I, rho I)`` for
+    The safety QP keeps ``P`` fixed for a whole run (``I`` for eq. 20, ``diag(I, w I)`` for
     the relaxed QP), and that is part of the type: :meth:`setup` takes ``P`` once, and every
     :meth:`solve` brings only what changes between steps: ``q``, the scaled rows ``G, b`` and
     the input box ``lb, ub`` (the relaxed QP narrows it for inputs without limits). A back end may
