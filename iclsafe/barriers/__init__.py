@@ -1,6 +1,6 @@
 """Barrier function candidates, the coordinates they are written in, and class-K functions."""
 
-from .barrier import Barrier
+from .barrier import Barrier, CompiledBarrier
 from .barrier_set import BarrierSet
 from .class_k import ClassK, Cubic, Linear
 from .body_position import BodyPosition
@@ -18,6 +18,7 @@ __all__ = [
     "BodyPosition",
     "BarrierSet",
     "ClassK",
+    "CompiledBarrier",
     "Coordinates",
     "Cubic",
     "FunctionBarrier",

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -112,6 +114,59 @@ class Barrier(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"
+
+
+class CompiledBarrier(Barrier):
+    """A barrier whose formulas are compiled kernels, written once beside its class (the built-ins).
+
+    A subclass sets ``kind`` (its code in the row kernels' dispatch,
+    :mod:`iclsafe.dynamics._rows_kernels`), the four kernels (``@jit`` functions of its module)
+    and, in ``__init__``, ``params``: its parameters packed into one row of ``k + 1`` floats. The
+    Python methods below call the same kernels the rows call, so each formula exists once.
+
+    Kernel signatures (``y`` shape ``(k,)``):
+
+    - ``value_kernel(params, y, k) -> h``;
+    - ``gradient_kernel(params, y, k, g)`` writes ``dh/dy`` into ``g`` ``(k,)``;
+    - ``hessian_kernel(params, y, k, H)`` writes ``d2h/dy2`` into ``H`` ``(k, k)``;
+    - ``bounds_kernel(params, y, k, radius) -> (G1, G2, G3)``, as :meth:`Barrier.derivative_bounds`.
+    """
+
+    kind: ClassVar[int]
+    value_kernel: ClassVar[Callable[..., Any]]
+    gradient_kernel: ClassVar[Callable[..., Any]]
+    hessian_kernel: ClassVar[Callable[..., Any]]
+    bounds_kernel: ClassVar[Callable[..., Any]]
+    params: NDArray[np.float64]
+
+    def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        y = np.asarray(y, dtype=float)
+        kernel, params, k = type(self).value_kernel, self.params, self.dim
+        if y.ndim == 1:
+            return np.float64(kernel(params, np.ascontiguousarray(y), k))  # type: ignore[return-value]
+        flat = np.ascontiguousarray(y.reshape(-1, k))
+        return np.array([kernel(params, point, k) for point in flat], dtype=float).reshape(y.shape[:-1])
+
+    def gradient(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        g = np.zeros(self.dim)
+        type(self).gradient_kernel(self.params, np.ascontiguousarray(y, dtype=float), self.dim, g)
+        return g
+
+    def hessian(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        H = np.zeros((self.dim, self.dim))
+        type(self).hessian_kernel(self.params, np.ascontiguousarray(y, dtype=float), self.dim, H)
+        return H
+
+    def evaluate_into(self, y: NDArray[np.float64], gradient: NDArray[np.float64], hessian: NDArray[np.float64]) -> float:
+        point = np.ascontiguousarray(y, dtype=float)
+        cls = type(self)
+        cls.gradient_kernel(self.params, point, self.dim, gradient)
+        cls.hessian_kernel(self.params, point, self.dim, hessian)
+        return float(cls.value_kernel(self.params, point, self.dim))
+
+    def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
+        g1, g2, g3 = type(self).bounds_kernel(self.params, np.ascontiguousarray(y, dtype=float), self.dim, float(radius))
+        return float(g1), float(g2), float(g3)
 
 
 def clip_to_box(

@@ -7,12 +7,71 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._jit import jit
 from ..exceptions import ConfigurationError
 from .surface import Circle, Surface
-from .barrier import Barrier, clip_to_box
+from .barrier import CompiledBarrier, clip_to_box
+
+KIND = 2
+"""The keep-out disk's code in the row kernels' dispatch."""
 
 
-class KeepOutDisk(Barrier):
+@jit
+def _distance(params, y, k):  # type: ignore[no-untyped-def]
+    """``||y - y_c||`` with ``params = [y_c, r]``."""
+    dist = 0.0
+    for a in range(k):
+        dist += (y[a] - params[a]) ** 2
+    return math.sqrt(dist)
+
+
+@jit
+def disk_value(params, y, k):  # type: ignore[no-untyped-def]
+    """``r - ||y - y_c||``."""
+    return params[k] - _distance(params, y, k)
+
+
+@jit
+def disk_gradient(params, y, k, g):  # type: ignore[no-untyped-def]
+    """``-u`` into ``g``, ``u = (y - y_c) / ||y - y_c||`` (at the centre, deep in the unsafe set, ``u = e_1``)."""
+    dist = _distance(params, y, k)
+    for a in range(k):
+        g[a] = 0.0
+    if dist <= 1e-12 * params[k]:
+        g[0] = -1.0
+        return
+    for a in range(k):
+        g[a] = -(y[a] - params[a]) / dist
+
+
+@jit
+def disk_hessian(params, y, k, H):  # type: ignore[no-untyped-def]
+    """``(u u^T - I) / ||y - y_c||`` into ``H`` (at the centre: ``u = e_1`` over ``1e-12 r``)."""
+    dist = _distance(params, y, k)
+    u = np.zeros(k)
+    if dist <= 1e-12 * params[k]:
+        dist = 1e-12 * params[k]
+        u[0] = 1.0
+    else:
+        for a in range(k):
+            u[a] = (y[a] - params[a]) / dist
+    for a in range(k):
+        for b in range(k):
+            H[a, b] = (u[a] * u[b] - (1.0 if a == b else 0.0)) / dist
+
+
+@jit
+def disk_bounds(params, y, k, radius):  # type: ignore[no-untyped-def]
+    r"""With ``r = ||y' - y_c|| >= ||y - y_c|| - radius =: r_min``: unit gradient,
+    :math:`\|\nabla^2 h\| = 1/r` and :math:`|\nabla^3 h[e,e,e]| = 3 |e^Tu| (1 - (e^Tu)^2)/r^2 \le 3/r^2`;
+    ``inf`` if the ball reaches the centre."""
+    r_min = _distance(params, y, k) - radius
+    if r_min <= 0.0:
+        return 1.0, np.inf, np.inf
+    return 1.0, 1.0 / r_min, 3.0 / (r_min * r_min)
+
+
+class KeepOutDisk(CompiledBarrier):
     r"""Outside of a disk (ball in ``k`` dimensions): :math:`h(y) = r - \|y - y_c\|`.
 
     ``h`` is the signed distance to the circle, positive inside (unsafe). With
@@ -36,56 +95,17 @@ class KeepOutDisk(Barrier):
         self.radius = float(radius)
         self.name = name
         self.dim = int(c.size)
-        self._eye = np.eye(self.dim)
+        self.params = np.append(c, self.radius)
 
     def surfaces(self, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> list[Surface]:
         """The planar disk's circle."""
         return [Circle(self.center.copy(), self.radius)] if self.dim == 2 else []
 
-    def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        return self.radius - np.linalg.norm(np.asarray(y) - self.center, axis=-1)
-
-    def _direction(self, y: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
-        d = np.asarray(y, dtype=float) - self.center
-        r = float(np.sqrt(d @ d))
-        if r <= 1e-12 * self.radius:  # the centre: any direction (it is deep in the unsafe set)
-            return self._eye[0], 1e-12 * self.radius
-        return d / r, r
-
-    def gradient(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        return -self._direction(y)[0]
-
-    def hessian(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        u, r = self._direction(y)
-        return (np.outer(u, u) - self._eye) / r
-
-    def evaluate(self, y: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
-        u, r = self._direction(y)
-        return self.radius - float(np.linalg.norm(np.asarray(y) - self.center)), -u, (np.outer(u, u) - self._eye) / r
-
-    def evaluate_into(self, y: NDArray[np.float64], gradient: NDArray[np.float64], hessian: NDArray[np.float64]) -> float:
-        if self.dim != 2:
-            return super().evaluate_into(y, gradient, hessian)
-        dx, dy = float(y[0]) - float(self.center[0]), float(y[1]) - float(self.center[1])
-        r = math.sqrt(dx * dx + dy * dy)
-        if r <= 1e-12 * self.radius:  # the centre: any direction (it is deep in the unsafe set)
-            dx, dy, r = self.radius * 1e-12, 0.0, self.radius * 1e-12
-        ux, uy = dx / r, dy / r
-        gradient[0], gradient[1] = -ux, -uy
-        hessian[0, 0] = (ux * ux - 1.0) / r
-        hessian[1, 1] = (uy * uy - 1.0) / r
-        hessian[0, 1] = hessian[1, 0] = ux * uy / r
-        return self.radius - math.sqrt((float(y[0]) - float(self.center[0])) ** 2 + (float(y[1]) - float(self.center[1])) ** 2)
-
-    def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
-        r"""With ``r = ||y' - y_c|| >= ||y - y_c|| - radius =: r_min``: unit gradient,
-        :math:`\|\nabla^2 h\| = 1/r` and :math:`|\nabla^3 h[e,e,e]| = 3 |e^Tu| (1 - (e^Tu)^2)/r^2 \le 3/r^2`;
-        ``inf`` if the ball reaches the centre.
-        """
-        r_min = float(np.linalg.norm(np.asarray(y, dtype=float) - self.center)) - radius
-        if r_min <= 0.0:
-            return 1.0, math.inf, math.inf
-        return 1.0, 1.0 / r_min, 3.0 / (r_min * r_min)
+    kind = KIND
+    value_kernel = staticmethod(disk_value)
+    gradient_kernel = staticmethod(disk_gradient)
+    hessian_kernel = staticmethod(disk_hessian)
+    bounds_kernel = staticmethod(disk_bounds)
 
     def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
         if self.dim != 2:

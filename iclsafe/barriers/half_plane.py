@@ -2,15 +2,54 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._jit import jit
 from ..exceptions import ConfigurationError
 from .surface import Segment, Surface
-from .barrier import Barrier, clip_to_box
+from .barrier import CompiledBarrier, clip_to_box
+
+KIND = 0
+"""The half-plane's code in the row kernels' dispatch."""
 
 
-class HalfPlane(Barrier):
+@jit
+def half_plane_value(params, y, k):  # type: ignore[no-untyped-def]
+    """``n^T y - b`` with ``params = [n, b]``."""
+    value = -params[k]
+    for a in range(k):
+        value += params[a] * y[a]
+    return value
+
+
+@jit
+def half_plane_gradient(params, y, k, g):  # type: ignore[no-untyped-def]
+    """``n`` into ``g``."""
+    for a in range(k):
+        g[a] = params[a]
+
+
+@jit
+def half_plane_hessian(params, y, k, H):  # type: ignore[no-untyped-def]
+    """Zero."""
+    for a in range(k):
+        for b in range(k):
+            H[a, b] = 0.0
+
+
+@jit
+def half_plane_bounds(params, y, k, radius):  # type: ignore[no-untyped-def]
+    """``(||n||, 0, 0)``: constant gradient, no curvature."""
+    norm = 0.0
+    for a in range(k):
+        norm += params[a] * params[a]
+    return math.sqrt(norm), 0.0, 0.0
+
+
+class HalfPlane(CompiledBarrier):
     r"""Safe side of a hyperplane: :math:`h(y) = n^T y - b`, with ``n`` normalised.
 
     With a unit normal, ``h`` is the signed distance to the plane [units of ``y``];
@@ -38,7 +77,7 @@ class HalfPlane(Barrier):
         self.name = name
         self.dim = int(n.size)
         self.linear = True
-        self._zero_hessian = np.zeros((self.dim, self.dim))
+        self.params = np.append(self.normal, self.offset)
 
     @classmethod
     def from_coefficients(
@@ -53,26 +92,11 @@ class HalfPlane(Barrier):
         scale = float(np.linalg.norm(a)) if normalize else 1.0
         return cls(a, -float(constant) / scale, name=name, normalize=normalize)
 
-    def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.asarray(y) @ self.normal - self.offset
-
-    def gradient(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        return self.normal.copy()
-
-    def hessian(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        return self._zero_hessian.copy()
-
-    def evaluate(self, y: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
-        return float(y @ self.normal) - self.offset, self.normal, self._zero_hessian
-
-    def evaluate_into(self, y: NDArray[np.float64], gradient: NDArray[np.float64], hessian: NDArray[np.float64]) -> float:
-        gradient[:] = self.normal
-        hessian[:] = 0.0
-        return float(y @ self.normal) - self.offset
-
-    def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
-        """``(||n||, 0, 0)``: constant gradient, no curvature."""
-        return float(np.linalg.norm(self.normal)), 0.0, 0.0
+    kind = KIND
+    value_kernel = staticmethod(half_plane_value)
+    gradient_kernel = staticmethod(half_plane_gradient)
+    hessian_kernel = staticmethod(half_plane_hessian)
+    bounds_kernel = staticmethod(half_plane_bounds)
 
     def surfaces(self, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> list[Surface]:
         """The wall's pieces inside the box, as straight segments."""

@@ -7,11 +7,46 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from .._jit import jit
 from ..exceptions import ConfigurationError
-from .barrier import Barrier, clip_to_box
+from .barrier import CompiledBarrier, clip_to_box
+
+KIND = 1
+"""The parabola's code in the row kernels' dispatch."""
 
 
-class Parabola(Barrier):
+@jit
+def parabola_value(params, y, k):  # type: ignore[no-untyped-def]
+    """``y1^2 / c - y2 - c`` with ``params = [c, ...]``."""
+    c = params[0]
+    return y[0] * y[0] / c - y[1] - c
+
+
+@jit
+def parabola_gradient(params, y, k, g):  # type: ignore[no-untyped-def]
+    """``(2 y1 / c, -1)`` into ``g``."""
+    g[0] = 2.0 * y[0] / params[0]
+    g[1] = -1.0
+
+
+@jit
+def parabola_hessian(params, y, k, H):  # type: ignore[no-untyped-def]
+    """``diag(2 / c, 0)`` into ``H``."""
+    H[0, 0] = 2.0 / params[0]
+    H[0, 1] = 0.0
+    H[1, 0] = 0.0
+    H[1, 1] = 0.0
+
+
+@jit
+def parabola_bounds(params, y, k, radius):  # type: ignore[no-untyped-def]
+    """``||grad|| = sqrt(1 + (2 y1 / c)^2)`` at most at ``|y1| + radius``; constant Hessian ``diag(2/c, 0)``; no third derivative."""
+    c = params[0]
+    reach = abs(y[0]) + radius
+    return math.sqrt(1.0 + (2.0 * reach / c) ** 2), 2.0 / c, 0.0
+
+
+class Parabola(CompiledBarrier):
     r"""Region above an upward parabola: :math:`h(y) = y_1^2/c - y_2 - c`.
 
     Safe where :math:`y_2 \ge y_1^2/c - c`; vertex at ``(0, -c)``. With the two
@@ -29,34 +64,13 @@ class Parabola(Barrier):
         self.c = float(c)
         self.name = name
         self.dim = 2
-        self._hess = np.array([[2.0 / self.c, 0.0], [0.0, 0.0]])
+        self.params = np.array([self.c, 0.0, 0.0])
 
-    def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        y = np.asarray(y)
-        return y[..., 0] ** 2 / self.c - y[..., 1] - self.c
-
-    def gradient(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.array([2.0 * y[0] / self.c, -1.0])
-
-    def hessian(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        return self._hess.copy()
-
-    def evaluate(self, y: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
-        y0 = float(y[0])
-        return y0 * y0 / self.c - float(y[1]) - self.c, np.array([2.0 * y0 / self.c, -1.0]), self._hess
-
-    def evaluate_into(self, y: NDArray[np.float64], gradient: NDArray[np.float64], hessian: NDArray[np.float64]) -> float:
-        y0, c = float(y[0]), self.c
-        gradient[0] = 2.0 * y0 / c
-        gradient[1] = -1.0
-        hessian[0, 0] = 2.0 / c
-        hessian[0, 1] = hessian[1, 0] = hessian[1, 1] = 0.0
-        return y0 * y0 / c - float(y[1]) - c
-
-    def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
-        """``||grad|| = sqrt(1 + (2 y1 / c)^2)`` at most at ``|y1| + radius``; constant Hessian ``diag(2/c, 0)``; no third derivative."""
-        reach = abs(float(y[0])) + radius
-        return math.sqrt(1.0 + (2.0 * reach / self.c) ** 2), 2.0 / self.c, 0.0
+    kind = KIND
+    value_kernel = staticmethod(parabola_value)
+    gradient_kernel = staticmethod(parabola_gradient)
+    hessian_kernel = staticmethod(parabola_hessian)
+    bounds_kernel = staticmethod(parabola_bounds)
 
     def boundary(self, lower: NDArray[np.float64], upper: NDArray[np.float64], n: int = 400) -> list[NDArray[np.float64]]:
         y1 = np.linspace(lower[0], upper[0], n)

@@ -8,10 +8,10 @@ Euler step. The NumPy forms stay as ``*_reference`` methods, the tests' oracle.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from .._jit import jit
 
 
-@njit(cache=True)
+@jit
 def inverse_dynamics(theta, Mbar, fixed, implicit_dt, dofs, cbar, v, f_known, B_pinv, command):  # type: ignore[no-untyped-def]
     n = Mbar.shape[0]
     s = theta[0]
@@ -39,7 +39,7 @@ def inverse_dynamics(theta, Mbar, fixed, implicit_dt, dofs, cbar, v, f_known, B_
     return u
 
 
-@njit(cache=True)
+@jit
 def icl_increment(Y, Mbar, cbar, dt, v, v_next, implicit, dofs, hB, u, f_known, fixed):  # type: ignore[no-untyped-def]
     """Fills ``Y`` (n, p) in place and returns ``z`` (n,)."""
     n = Mbar.shape[0]

@@ -1,16 +1,16 @@
 """Compiled kernels of the discrete-step rows (:mod:`iclsafe.dynamics.euler_lagrange_rows`,
 :mod:`iclsafe.dynamics.regressor_rows`).
 
-The maths is written once, here, and derived in those modules' docstrings; the builders call
-these kernels for every barrier set, and evaluate the barriers of a set either with the
-built-in formulas below (half-plane, parabola, disk) or through the barrier's own Python
-methods (any other :class:`~iclsafe.barriers.Barrier`). Compiled with ``numba.njit(cache=True)``
-on first use (cached on disk, so a second process starts warm); with ``NUMBA_DISABLE_JIT=1``
-the same code runs as plain Python (a test compares the two).
+The rows' maths is written once, here, and derived in those modules' docstrings; the builders
+call these kernels for every barrier set. The built-in barriers' formulas live beside their
+classes (:class:`~iclsafe.barriers.CompiledBarrier`: ``half_plane.py``, ``parabola.py``,
+``disk.py``), and the dispatch below calls them by the barrier's ``kind``; a set with any other
+:class:`~iclsafe.barriers.Barrier` is evaluated through the barriers' own Python methods.
+Compiled with :func:`iclsafe._jit.jit` on first use and cached on disk; with
+``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (a test compares the two).
 
-Barrier table: per row ``kind`` (0 half-plane ``n^T y - b``, 1 parabola ``y1^2/c - y2 - c``,
-2 keep-out disk ``r - ||y - c||``) and ``params`` (half-plane: ``n`` then ``b``; parabola:
-``c``; disk: centre then radius).
+Barrier table: per row ``kind`` and ``params``, the barrier's parameters as one row of
+``k + 1`` floats (:attr:`CompiledBarrier.params`).
 """
 
 from __future__ import annotations
@@ -18,13 +18,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .._jit import jit
+from ..barriers.disk import KIND as DISK  # noqa: F401 - the kinds the dispatch knows, read by the builders
+from ..barriers.disk import disk_bounds, disk_gradient, disk_value
+from ..barriers.half_plane import KIND as HALF_PLANE
+from ..barriers.half_plane import half_plane_bounds, half_plane_gradient, half_plane_value
+from ..barriers.parabola import KIND as PARABOLA
+from ..barriers.parabola import parabola_bounds, parabola_gradient, parabola_value
 
-HALF_PLANE, PARABOLA, DISK = 0, 1, 2
 LINEAR, CUBIC = 0, 1
 
 
-@njit(cache=True)
+@jit
 def _mul(bound, size):  # type: ignore[no-untyped-def]
     """``bound * size`` with ``0 * inf = 0`` either way (a zero bound or a zero size bounds nothing)."""
     if bound == 0.0 or size == 0.0:
@@ -33,68 +38,38 @@ def _mul(bound, size):  # type: ignore[no-untyped-def]
 
 
 # ------------------------------------------------------------------ barriers
-@njit(cache=True)
+@jit
 def barrier_value(kind, params, y, k):  # type: ignore[no-untyped-def]
     """Value of a built-in barrier at ``y`` (shape ``(k,)``)."""
     if kind == HALF_PLANE:
-        value = -params[k]
-        for a in range(k):
-            value += params[a] * y[a]
-        return value
+        return half_plane_value(params, y, k)
     if kind == PARABOLA:
-        c = params[0]
-        return y[0] * y[0] / c - y[1] - c
-    dist = 0.0
-    for a in range(k):
-        dist += (y[a] - params[a]) ** 2
-    return params[k] - math.sqrt(dist)
+        return parabola_value(params, y, k)
+    return disk_value(params, y, k)
 
 
-@njit(cache=True)
+@jit
 def barrier_gradient(kind, params, y, k, g):  # type: ignore[no-untyped-def]
     """Write the gradient of a built-in barrier at ``y`` into ``g`` (shape ``(k,)``)."""
-    for a in range(k):
-        g[a] = 0.0
     if kind == HALF_PLANE:
-        for a in range(k):
-            g[a] = params[a]
+        half_plane_gradient(params, y, k, g)
     elif kind == PARABOLA:
-        g[0] = 2.0 * y[0] / params[0]
-        g[1] = -1.0
+        parabola_gradient(params, y, k, g)
     else:
-        dist = 0.0
-        for a in range(k):
-            dist += (y[a] - params[a]) ** 2
-        dist = math.sqrt(dist)
-        if dist <= 1e-12 * params[k]:  # the centre (deep in the unsafe set): any unit direction
-            g[0] = -1.0
-        else:
-            for a in range(k):
-                g[a] = -(y[a] - params[a]) / dist
+        disk_gradient(params, y, k, g)
 
 
-@njit(cache=True)
+@jit
 def derivative_bounds(kind, params, y, k, radius):  # type: ignore[no-untyped-def]
     """``(G1, G2, G3)`` of the built-in barriers' ``derivative_bounds`` over the ball of ``radius`` around ``y``."""
     if kind == HALF_PLANE:
-        norm = 0.0
-        for a in range(k):
-            norm += params[a] * params[a]
-        return math.sqrt(norm), 0.0, 0.0
+        return half_plane_bounds(params, y, k, radius)
     if kind == PARABOLA:
-        c = params[0]
-        reach = abs(y[0]) + radius
-        return math.sqrt(1.0 + (2.0 * reach / c) ** 2), 2.0 / c, 0.0
-    dist = 0.0
-    for a in range(k):
-        dist += (y[a] - params[a]) ** 2
-    r_min = math.sqrt(dist) - radius
-    if r_min <= 0.0:
-        return 1.0, np.inf, np.inf
-    return 1.0, 1.0 / r_min, 3.0 / (r_min * r_min)
+        return parabola_bounds(params, y, k, radius)
+    return disk_bounds(params, y, k, radius)
 
 
-@njit(cache=True)
+@jit
 def set_values(kind, params, y, margin, out):  # type: ignore[no-untyped-def]
     """``h_i(y) + margin`` for every barrier of one set, into ``out`` (shape ``(d,)``)."""
     k = y.size
@@ -102,7 +77,7 @@ def set_values(kind, params, y, margin, out):  # type: ignore[no-untyped-def]
         out[i] = barrier_value(kind[i], params[i], y, k) + margin
 
 
-@njit(cache=True)
+@jit
 def set_linearisation(kind, params, y, J, margin, value, grad_q):  # type: ignore[no-untyped-def]
     """Value ``h_i(y) + margin`` (into ``value``) and configuration gradient ``J^T dh_i/dy``
     (into ``grad_q``, shape ``(d, nv)``) of every barrier of one set at the point ``y`` with Jacobian ``J``."""
@@ -118,7 +93,7 @@ def set_linearisation(kind, params, y, J, margin, value, grad_q):  # type: ignor
             grad_q[i, j] = acc
 
 
-@njit(cache=True)
+@jit
 def set_curvature(kind, params, y, d1, d2, out):  # type: ignore[no-untyped-def]
     """A bound on the second-order remainder ``|h(y(1)) - h(y) - dh(y)^T y'(0)|`` of every barrier of one
     set along a path ``y(tau)``, ``tau in [0, 1]``, from ``y`` with ``||y'|| <= d1`` and ``||y''|| <= d2``, into
@@ -131,7 +106,7 @@ def set_curvature(kind, params, y, d1, d2, out):  # type: ignore[no-untyped-def]
 
 
 # ------------------------------------------------------------- coordinates
-@njit(cache=True)
+@jit
 def chain_bounds(reach, hinge, slide, delta):  # type: ignore[no-untyped-def]
     """``(d1, d2)`` of :meth:`PointOnChain.kinematic_bounds` over the whole step (``reach`` = R,
     masks of the chain's dofs, ``delta`` the joints' displacement bound)."""
@@ -155,7 +130,7 @@ def chain_bounds(reach, hinge, slide, delta):  # type: ignore[no-untyped-def]
     return best1, best2
 
 
-@njit(cache=True)
+@jit
 def affine_bound(J, delta):  # type: ignore[no-untyped-def]
     """``sum_j ||J[:, j]|| delta_j`` with ``0 * inf = 0``: how far an affine point moves."""
     out = 0.0
@@ -169,7 +144,7 @@ def affine_bound(J, delta):  # type: ignore[no-untyped-def]
 
 
 # ------------------------------------------------------- targets (both forms)
-@njit(cache=True)
+@jit
 def discrete_targets(psi, h, gamma_kind, gamma_gain, dt, capped, out):  # type: ignore[no-untyped-def]
     """The most ``psi`` may be after the step, per row: ``psi - dt gamma(psi)``, capped at 0 where
     ``psi <= 0``; with ``capped`` also at ``-h/dt`` (relative degree 2: keeps ``h <= 0`` after the step)."""
@@ -187,7 +162,7 @@ def discrete_targets(psi, h, gamma_kind, gamma_gain, dt, capped, out):  # type: 
 
 
 # ------------------------------------------------------------ Euler-Lagrange
-@njit(cache=True)
+@jit
 def el_prepare(Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
     """Section 2 of :mod:`~iclsafe.dynamics.euler_lagrange_rows` for one step and one parameter set:
     ``(Mr_inv, K, a_b, N_ref, mu, dual_e)``: ``M_r^{-1}``, ``K = M_r^{-1} B``, ``a_b`` (so that
@@ -225,7 +200,7 @@ def el_prepare(Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref
     return Mr_inv, K, a_b, N_ref, mu, dual_e
 
 
-@njit(cache=True)
+@jit
 def el_step(u, K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, mu, dual_e, s_ref):  # type: ignore[no-untyped-def]
     """The step at the reference parameters under ``u`` and how far the truth can be from it (section 4):
     ``(a_0, q_1, X, eta_M, eps_M, delta)``: acceleration, next configuration, ``X = M_r^{-1} Phi``
@@ -263,7 +238,7 @@ def el_step(u, K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, 
     return a0, q1, X, eta_M, eps_M, delta
 
 
-@njit(cache=True)
+@jit
 def quadratic_max(A, radius):  # type: ignore[no-untyped-def]
     """An upper bound on ``x^T A x`` over the box ``|x_j| <= radius_j`` (``A`` square).
 
@@ -293,7 +268,7 @@ def quadratic_max(A, radius):  # type: ignore[no-untyped-def]
     return best
 
 
-@njit(cache=True)
+@jit
 def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, implicit, dt, s_ref, deviation, eta_M, eps_M, dual_e):  # type: ignore[no-untyped-def]
     """An upper bound on ``-w^T Delta_N eta`` over the allowed parameters (section 4 of
     :mod:`~iclsafe.dynamics.euler_lagrange_rows`): the quadratic form, maximised over the box of
@@ -330,7 +305,7 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, implicit, dt, s_ref, 
     return quad + cubic + _mul(dual * eps_M * eps_M, eta_M)
 
 
-@njit(cache=True)
+@jit
 def el_assemble(  # type: ignore[no-untyped-def]
     u, a0, h, target, h1, grad1, curvature, lift,
     B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv, dofs, implicit, dt,
@@ -396,7 +371,7 @@ def el_assemble(  # type: ignore[no-untyped-def]
 
 
 # ------------------------------------------------------------- paper form
-@njit(cache=True)
+@jit
 def regressor_assemble(u, h, target, h1, grad1, curvature, Y, g, theta_ref, dt):  # type: ignore[no-untyped-def]
     """The paper form's rows at the input ``u`` (:mod:`~iclsafe.dynamics.regressor_rows`):
     ``(a, phi, c, psi_next)``; ``curvature`` is the bound on the second-order remainder of each
@@ -415,7 +390,7 @@ def regressor_assemble(u, h, target, h1, grad1, curvature, Y, g, theta_ref, dt):
 # functions and coordinates are all built in (one call per step and per input instead of one per
 # set). Set table per set: first row, last row + 1, first coordinate, dimension k, margin, chain
 # (1.0/0.0), reach bound (chains).
-@njit(cache=True)
+@jit
 def all_values(kind, params, set_table, ys, out):  # type: ignore[no-untyped-def]
     """``h_i + margin`` of every row at the coordinates ``ys`` (every set's, concatenated), into ``out``."""
     for s in range(set_table.shape[0]):
@@ -423,7 +398,7 @@ def all_values(kind, params, set_table, ys, out):  # type: ignore[no-untyped-def
         set_values(kind[r0:r1], params[r0:r1], ys[y0 : y0 + k], set_table[s, 4], out[r0:r1])
 
 
-@njit(cache=True)
+@jit
 def all_prepare(  # type: ignore[no-untyped-def]
     kind, params, set_table, ys, Js, ys_prev, lift, gamma_kind, gamma_gain,
     Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower,
@@ -447,7 +422,7 @@ def all_prepare(  # type: ignore[no-untyped-def]
     return h, psi, target, Mr_inv, K, a_b, N_ref, mu, dual_e
 
 
-@njit(cache=True)
+@jit
 def all_rows(  # type: ignore[no-untyped-def]
     u, a0, q, q1, X, eta_M, eps_M, delta, kind, params, set_table, hinge_masks, slide_masks, ys, Js, ys1, Js1,
     h, target, lift, B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv, dofs, implicit, dt, theta_ref, deviation, dual_e,

@@ -95,7 +95,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from ..barriers import BarrierSet, BodyPosition, Coordinates, Cubic, HalfPlane, JointPositions, KeepOutDisk, Linear, Parabola, SitePosition
+from ..barriers import Barrier, BarrierSet, BodyPosition, CompiledBarrier, Coordinates, Cubic, JointPositions, Linear, SitePosition
 from ..barriers.coordinates import PointOnChain
 from ..exceptions import ConfigurationError, ModelError
 from . import _rows_kernels as K
@@ -104,7 +104,18 @@ from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
 if TYPE_CHECKING:
     from .euler_lagrange import EulerLagrangeDynamics
 
-_BARRIERS = {HalfPlane: K.HALF_PLANE, Parabola: K.PARABOLA, KeepOutDisk: K.DISK}
+_BARRIER_KINDS = (K.HALF_PLANE, K.PARABOLA, K.DISK)  # the kinds the row kernels dispatch on
+
+
+def _compiled_formulas(barrier: Barrier) -> bool:
+    """The rows may evaluate ``barrier`` by its compiled kernels: a :class:`CompiledBarrier` the row kernels
+    dispatch on, whose Python methods are the kernels' (a subclass that overrides one in Python is not)."""
+    if not isinstance(barrier, CompiledBarrier):
+        return False
+    cls = type(barrier)
+    return cls.kind in _BARRIER_KINDS and all(
+        getattr(cls, name) is getattr(CompiledBarrier, name) for name in ("value", "gradient", "derivative_bounds")
+    )
 _CLASS_K = {Linear: K.LINEAR, Cubic: K.CUBIC}
 _COORDINATES = (SitePosition, BodyPosition, JointPositions)
 
@@ -136,17 +147,10 @@ class BarrierTable:
         k = self.barriers[0].dim
         self.kind: NDArray[np.int64] | None = None
         self.params: NDArray[np.float64] | None = None
-        if compiled and all(type(b) in _BARRIERS for b in self.barriers):
-            kind = np.array([_BARRIERS[type(b)] for b in self.barriers], dtype=np.int64)
-            params = np.zeros((len(self.barriers), k + 1))
-            for i, b in enumerate(self.barriers):
-                if kind[i] == K.HALF_PLANE:
-                    params[i, :k], params[i, k] = b.normal, b.offset  # type: ignore[attr-defined]
-                elif kind[i] == K.PARABOLA:
-                    params[i, 0] = b.c  # type: ignore[attr-defined]
-                else:
-                    params[i, :k], params[i, k] = b.center, b.radius  # type: ignore[attr-defined]
-            self.kind, self.params = kind, params
+        if compiled and all(_compiled_formulas(b) for b in self.barriers):
+            self.kind = np.array([b.kind for b in self.barriers], dtype=np.int64)  # type: ignore[attr-defined]
+            self.params = np.array([b.params for b in self.barriers], dtype=np.float64)  # type: ignore[attr-defined]
+            assert self.params.shape == (len(self.barriers), k + 1)
 
     @property
     def compiled(self) -> bool:

@@ -10,10 +10,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .._jit import jit
 
 
-@njit(cache=True)
+@jit
 def check(Y, z, theta, theta_ub, self_check, data_tolerance, theta_bar, eps):  # type: ignore[no-untyped-def]
     """``(accepted, residual, threshold)``; the self-check failed when ``accepted and residual > threshold``."""
     n, p = Y.shape
@@ -41,7 +41,7 @@ def check(Y, z, theta, theta_ub, self_check, data_tolerance, theta_bar, eps):  #
     return accepted, math.sqrt(rr), threshold
 
 
-@njit(cache=True)
+@jit
 def advance(A, theta, c, Y, z, accepted, Y_ring, z_ring, slot):  # type: ignore[no-untyped-def]
     """The new ``theta_hat`` ``(p,)``; the increment (or zeros) written to ring slot ``slot``."""
     p = theta.size

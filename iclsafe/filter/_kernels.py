@@ -11,14 +11,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .._jit import jit
 
 BOX, BALL = 0, 1
 ROBUST, ICL, ORACLE = 0, 1, 2
 REACH = 1e-12
 
 
-@njit(cache=True)
+@jit
 def support(kind, p1, p2, phi):  # type: ignore[no-untyped-def]
     """``sigma_Theta(phi_i)`` per row of ``phi`` ``(d, p)``."""
     d, p = phi.shape
@@ -38,7 +38,7 @@ def support(kind, p1, p2, phi):  # type: ignore[no-untyped-def]
     return out
 
 
-@njit(cache=True)
+@jit
 def project(kind, p1, p2, theta):  # type: ignore[no-untyped-def]
     """The member of ``Theta`` nearest ``theta``."""
     out = theta.copy()
@@ -57,13 +57,13 @@ def project(kind, p1, p2, theta):  # type: ignore[no-untyped-def]
     return out
 
 
-@njit(cache=True)
+@jit
 def transport(basis, decay_n, anchor, phi):  # type: ignore[no-untyped-def]
     """``Phi^T phi_i`` per row."""
     return ((phi @ basis) * decay_n) @ anchor
 
 
-@njit(cache=True)
+@jit
 def excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi):  # type: ignore[no-untyped-def]
     """``max phi_i^T (theta - theta_hat)`` over the transported set, per row."""
     moved = transport(basis, decay_n, anchor, phi)
@@ -76,7 +76,7 @@ def excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi):  # 
     return out
 
 
-@njit(cache=True)
+@jit
 def bound(mode, kind, p1, p2, phi, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true):  # type: ignore[no-untyped-def]
     """``theta_con`` per row (``mode`` already robust when the estimate is unusable)."""
     if mode == ORACLE:
@@ -100,7 +100,7 @@ def bound(mode, kind, p1, p2, phi, theta_hat, theta_ub, use_transport, basis, de
     return out
 
 
-@njit(cache=True)
+@jit
 def context(mode, kind, p1, p2, box_lower, box_upper, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true, diameter):  # type: ignore[no-untyped-def]
     """``(theta_ref, deviation, deviation_norm, theta_lower)`` of :func:`~iclsafe.filter.uncertainty.parameter_context`
     (and the transported set's per-coordinate deviation for icl)."""
@@ -134,7 +134,7 @@ def context(mode, kind, p1, p2, box_lower, box_upper, theta_hat, theta_ub, use_t
     return ref, deviation, theta_ub, lower
 
 
-@njit(cache=True)
+@jit
 def row_norms(a):  # type: ignore[no-untyped-def]
     """``||a_i||`` per row, shape ``(d,)``."""
     d, m = a.shape
@@ -147,7 +147,7 @@ def row_norms(a):  # type: ignore[no-untyped-def]
     return norms
 
 
-@njit(cache=True)
+@jit
 def scaled_rows(a, c, theta_con):  # type: ignore[no-untyped-def]
     """``(G, b, scale, unreachable, rows_finite)``: row ``i`` of ``a u + theta_con + c <= 0`` divided by
     ``||a_i||``; a row whose ``||a_i||`` is below ``REACH`` of the largest keeps ``G_i = 0`` and
@@ -176,7 +176,7 @@ def scaled_rows(a, c, theta_con):  # type: ignore[no-untyped-def]
     return G, b, scale, unreachable, rows_finite
 
 
-@njit(cache=True)
+@jit
 def rows_hold(G, b, unreachable, rows_finite, u):  # type: ignore[no-untyped-def]
     """Every row is finite, reachable and holds at ``u`` (``G u <= b``)."""
     d, m = G.shape
@@ -191,7 +191,7 @@ def rows_hold(G, b, unreachable, rows_finite, u):  # type: ignore[no-untyped-def
     return True
 
 
-@njit(cache=True)
+@jit
 def assemble(a, c, theta_con, u_nom, lb, ub):  # type: ignore[no-untyped-def]
     """The scaled rows and the skip test: ``(G, b, scale, unreachable, candidate, nominal_ok, rows_finite)``."""
     G, b, scale, unreachable, rows_finite = scaled_rows(a, c, theta_con)
@@ -203,7 +203,7 @@ def assemble(a, c, theta_con, u_nom, lb, ub):  # type: ignore[no-untyped-def]
     return G, b, scale, unreachable, candidate, ok, rows_finite
 
 
-@njit(cache=True)
+@jit
 def applied(x, lb, ub, u_nom, u_lower, u_upper, active_tolerance):  # type: ignore[no-untyped-def]
     """``(u, active)``: ``x`` clipped to ``[lb, ub]``, and whether it differs from the actuator-clipped nominal by more than
     ``active_tolerance (1 + max |u_nom|)``."""
@@ -219,7 +219,7 @@ def applied(x, lb, ub, u_nom, u_lower, u_upper, active_tolerance):  # type: igno
     return u, gap > active_tolerance * (1.0 + size)
 
 
-@njit(cache=True)
+@jit
 def slope_probes(phi, phi_u):  # type: ignore[no-untyped-def]
     """``(probes, steps)`` for :func:`bound_slope`: ``probes[i m + j] = phi_i + steps[i, j] phi_u[i, :, j]``, each step
     ``1e-7 ||phi_i|| / ||phi_u[i, :, j]||`` (0 where ``phi_i`` does not move with ``u_j``)."""
@@ -243,7 +243,7 @@ def slope_probes(phi, phi_u):  # type: ignore[no-untyped-def]
     return probes, steps
 
 
-@njit(cache=True)
+@jit
 def bound_slope(mode, kind, p1, p2, phi, phi_u, theta_con, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true):  # type: ignore[no-untyped-def]
     """``d theta_con_i(phi_i(u)) / du`` per row, shape ``(d, m)``, by one-sided differences of :func:`bound`
     along each ``phi_u[i, :, j]`` (see :meth:`SafetyFilter.bound_slope`)."""
@@ -260,7 +260,7 @@ def bound_slope(mode, kind, p1, p2, phi, phi_u, theta_con, theta_hat, theta_ub, 
     return slope
 
 
-@njit(cache=True)
+@jit
 def linearised_problem(  # type: ignore[no-untyped-def]
     mode, kind, p1, p2, a, phi, c, phi_u, c_u, u_lin, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0,
     allowance, theta_true, u_nom, lb, ub,
