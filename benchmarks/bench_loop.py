@@ -25,6 +25,7 @@ microseconds per solve and the worst constraint violation.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import warnings
 import platform
@@ -34,12 +35,15 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
+from unittest import mock
 
 import mujoco
 import numpy as np
 import piqp
 import qpsolvers
 
+from iclsafe.barriers import Barrier, BarrierSet, FunctionBarrier, HalfPlane
 from iclsafe.dynamics import EulerLagrangeDynamics
 from iclsafe.filter import SafetyProblem
 from iclsafe.plants import MujocoPlant
@@ -137,6 +141,29 @@ def loop_us(make: Callable[[], Scenario], duration: float, record_dir: Path | No
     stages = {name: seconds / n * 1e6 for name, seconds in result.trace.stage_seconds.items()}
     total = result.summary.wall_time_s
     return total / n * 1e6, stages
+
+
+_FAR_HALF_PLANE = 10.0  # [m] x <= 10: a barrier the point mass never comes near (its rows never bind)
+
+
+def point_mass_plus_one(kind: str) -> Scenario:
+    """The point mass (icl) with one more barrier in its set, ``x <= 10 m``: ``"none"`` (the set as
+    shipped), ``"built-in"`` (a :class:`HalfPlane`) or ``"function"`` (the same as a :class:`FunctionBarrier`,
+    evaluated in Python beside the compiled rows)."""
+    module = importlib.import_module("iclsafe.scenarios.point_mass")  # the module (the package's name is the factory)
+
+    if kind == "none":
+        return point_mass(mode="icl")
+    extra: Barrier = HalfPlane.from_coefficients([1.0, 0.0], -_FAR_HALF_PLANE, name="far")
+    if kind == "function":
+        extra = FunctionBarrier(lambda y: y[0] - _FAR_HALF_PLANE, lambda y: np.array([1.0, 0.0]), dim=2, name="far", linear=True)
+    shipped = module.BarrierSet
+
+    def plus_one(barriers: list[Barrier], **options: Any) -> BarrierSet:
+        return shipped(barriers=[*barriers, extra], **options)
+
+    with mock.patch.object(module, "BarrierSet", plus_one):
+        return point_mass(mode="icl")
 
 
 def qp_routes(problems: list[SafetyProblem], repeats: int) -> dict[str, dict[str, float]]:
@@ -258,6 +285,17 @@ def main(argv: list[str] | None = None) -> int:
                 "stages_numpy": numpy_stages,
                 "qp_routes": qp_routes(problems, repeats),
             }
+        if "point_mass" in args.scenarios:
+            plus: dict[str, list[float]] = {"none": [], "built-in": [], "function": []}
+            for _ in range(repeats):
+                for kind, runs in plus.items():
+                    runs.append(loop_us(lambda: point_mass_plus_one(kind), duration, None)[0])  # noqa: B023 - called at once
+            med = {kind: statistics.median(runs) for kind, runs in plus.items()}
+            results["point_mass_plus_one_barrier"] = {
+                **{f"{kind}_us": us for kind, us in med.items()},
+                "ratio_function_none": med["function"] / med["none"],
+                "ratio_function_builtin": med["function"] / med["built-in"],
+            }
         if not args.quick:
             results["point_mass_demo_60s_rec_wall_s"] = demo_wall_time(60.0, tmpdir)
             cache = tmpdir / "numba_cache"
@@ -303,6 +341,11 @@ def print_table(results: dict[str, object]) -> None:
     for name in names:
         for route, r in results[name]["qp_routes"].items():  # type: ignore[index]
             print(f"  {name:15s} {route:22s} {r['us_per_solve']:9.1f}  {r['worst_violation']:9.2e}  {r['max_diff_vs_piqp']:9.2e}")
+    if "point_mass_plus_one_barrier" in results:
+        p: dict[str, float] = results["point_mass_plus_one_barrier"]  # type: ignore[assignment]
+        print(f"\npoint mass with one more barrier (x <= 10 m), us per step: shipped set {p['none_us']:.1f}, "
+              f"+ a HalfPlane {p['built-in_us']:.1f}, + a FunctionBarrier {p['function_us']:.1f}; "
+              f"FunctionBarrier / shipped {p['ratio_function_none']:.3f}, / HalfPlane {p['ratio_function_builtin']:.3f}")
     if "point_mass_demo_60s_rec_wall_s" in results:
         print(f"\npoint-mass demo, 60 s at 1 kHz with recording: {results['point_mass_demo_60s_rec_wall_s']:.2f} s wall")
     if "start_up_s" in results:

@@ -128,3 +128,17 @@ def test_planar_barriers_draw_themselves_as_segments_and_circles() -> None:
     drawn = barrier_surfaces(bset, Drawing(lower=lower, upper=upper), depth=0.1)
     assert set(drawn) == {"wall", "disk"}
     assert isinstance(drawn["wall"], rr.Boxes3D) and isinstance(drawn["disk"], rr.Cylinders3D)
+
+
+def test_a_linear_function_barrier_has_the_half_planes_exact_derivative_bounds() -> None:
+    """``linear=True`` without ``derivative_bounds``: the gradient is constant, so (|grad|, 0, 0), as the built-in half-plane."""
+    a = np.array([3.0, -4.0])
+    plane = HalfPlane.from_coefficients(a, -1.0)  # (a^T y - 1) / |a|
+    function = FunctionBarrier(lambda y: float(a @ y - 1.0) / 5.0, lambda y: a / 5.0, dim=2, linear=True)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        y, radius = rng.normal(size=2), float(rng.uniform(0.0, 3.0))
+        assert function.derivative_bounds(y, radius) == pytest.approx(plane.derivative_bounds(y, radius), abs=1e-12)
+        assert function.value(y) == pytest.approx(plane.value(y), abs=1e-12)
+        assert function.derivative_bounds(y, radius) == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
+    assert function.certified

@@ -9,8 +9,9 @@ and the trajectories part.) The rows' reference evaluates every barrier through 
 methods (the path of a user's barrier) instead of the compiled formulas; the context, bounds,
 QP, inverse dynamics and estimator have NumPy references.
 
-A mixed barrier set (built-in barriers plus a Python ``FunctionBarrier``) goes through the
-Python path; its rows are checked against the compiled rows of the same set built in. The row
+A mixed barrier set (built-in barriers plus a Python ``FunctionBarrier``) keeps the fused compiled
+path, with the user's barrier evaluated by a per-row callback; its rows are checked against the
+compiled rows of the same set built in. The row
 kernels themselves are checked against the same code run as plain Python (``NUMBA_DISABLE_JIT=1``).
 """
 
@@ -252,17 +253,23 @@ def _python_disk(disk: KeepOutDisk) -> FunctionBarrier:
     )
 
 
-def test_a_mixed_set_takes_the_python_path_and_gives_the_compiled_rows() -> None:
-    scenario = point_mass(mode="icl")
+@pytest.mark.parametrize("name", ["point_mass", "two_link_arm"])
+def test_a_mixed_set_keeps_the_fused_path_and_gives_the_compiled_rows(name: str) -> None:
+    """One disk of the set replaced by the same disk as a ``FunctionBarrier``: an affine set (point
+    mass) and a chain (arm), with unknown parameters first (the callback's curvature) and known later."""
+    scenario = {"point_mass": point_mass, "two_link_arm": two_link_arm}[name](mode="icl")
     loop = scenario.loop
-    (bset,) = loop.barrier_sets
-    mixed = BarrierSet(
+    sets = list(loop.barrier_sets)
+    (index,) = [i for i, s in enumerate(sets) if any(isinstance(b, KeepOutDisk) for b in s.barriers)]
+    bset = sets[index]
+    sets[index] = BarrierSet(
         barriers=[_python_disk(b) if isinstance(b, KeepOutDisk) else b for b in bset.barriers],
         coordinates=bset.coordinates, gamma=bset.gamma, lift_gain=bset.lift_gain, margin=bset.margin,
     )
-    assert sum(isinstance(b, FunctionBarrier) for b in mixed.barriers) == 1 and len(mixed.barriers) == 4
-    mixed_builder = loop.dynamics.bind([mixed])
+    assert sum(isinstance(b, FunctionBarrier) for s in sets for b in s.barriers) == 1
+    mixed_builder = loop.dynamics.bind(sets)
     assert loop.row_builder.compiled and not mixed_builder.compiled
+    assert mixed_builder._fused is not None and len(mixed_builder._fused.callback_plans) == 1  # the fused path, one set with a callback
     check = Lockstep(scenario, extra_builders=(mixed_builder,))
     summary = scenario.run(acceptance_duration(60.0, 5.0)).summary
     assert summary.status == "completed" and check.calls["mixed.a"] >= summary.steps

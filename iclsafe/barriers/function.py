@@ -64,6 +64,8 @@ class FunctionBarrier(Barrier):
         self.fd_step = float(fd_step)
 
     def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
+        if self._bounds is None and self.linear:  # a constant gradient: exact
+            return float(np.linalg.norm(self.gradient(y))), 0.0, 0.0
         if self._bounds is None:
             return super().derivative_bounds(y, radius)
         g1, g2, g3 = (float(b) for b in self._bounds(np.asarray(y, dtype=float), float(radius)))

@@ -10,7 +10,10 @@ Compiled with :func:`iclsafe._jit.jit` on first use and cached on disk; with
 ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (a test compares the two).
 
 Barrier table: per row ``kind`` and ``params``, the barrier's parameters as one row of
-``k + 1`` floats (:attr:`CompiledBarrier.params`).
+``k + 1`` floats (:attr:`CompiledBarrier.params`). A row of kind :data:`CALLBACK` (a barrier of
+the user's own in a set of built-in ones) is skipped by every kernel here: its value, gradient and
+curvature are written into the same arrays by the barrier's Python methods, before the kernels
+that read them (:class:`~iclsafe.dynamics.euler_lagrange_rows.BarrierTable`).
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from ..barriers.parabola import KIND as PARABOLA
 from ..barriers.parabola import parabola_bounds, parabola_gradient, parabola_value
 
 LINEAR, CUBIC = 0, 1
+CALLBACK = -1
+"""The kind of a barrier the kernels do not evaluate (its Python methods fill its entries)."""
 
 
 @jit
@@ -74,7 +79,8 @@ def set_values(kind, params, y, margin, out):  # type: ignore[no-untyped-def]
     """``h_i(y) + margin`` for every barrier of one set, into ``out`` (shape ``(d,)``)."""
     k = y.size
     for i in range(kind.size):
-        out[i] = barrier_value(kind[i], params[i], y, k) + margin
+        if kind[i] != CALLBACK:
+            out[i] = barrier_value(kind[i], params[i], y, k) + margin
 
 
 @jit
@@ -84,6 +90,8 @@ def set_linearisation(kind, params, y, J, margin, value, grad_q):  # type: ignor
     k = y.size
     g = np.zeros(k)
     for i in range(kind.size):
+        if kind[i] == CALLBACK:
+            continue
         value[i] = barrier_value(kind[i], params[i], y, k) + margin
         barrier_gradient(kind[i], params[i], y, k, g)
         for j in range(J.shape[1]):
@@ -101,6 +109,8 @@ def set_curvature(kind, params, y, d1, d2, out):  # type: ignore[no-untyped-def]
     has no bound over the ball of radius ``d1``)."""
     k = y.size
     for i in range(kind.size):
+        if kind[i] == CALLBACK:
+            continue
         g1, g2, _ = derivative_bounds(kind[i], params[i], y, k, d1)
         out[i] = min(0.5 * (_mul(g2, d1 * d1) + _mul(g1, d2)), 2.0 * _mul(g1, d1))
 
@@ -400,14 +410,13 @@ def all_values(kind, params, set_table, ys, out):  # type: ignore[no-untyped-def
 
 @jit
 def all_prepare(  # type: ignore[no-untyped-def]
-    kind, params, set_table, ys, Js, ys_prev, lift, gamma_kind, gamma_gain,
+    kind, params, set_table, ys, Js, ys_prev, h, h_prev, lift, gamma_kind, gamma_gain,
     Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower,
 ):
     """One step's rows before the input (sections 1-2): ``(h, psi, target, Mr_inv, K, a_b, N_ref, mu, dual_e)``.
-    ``ys_prev`` holds the chains' coordinates one step back; an affine set's are ``y - dt J v``, computed here."""
+    ``ys_prev`` holds the chains' coordinates one step back; an affine set's are ``y - dt J v``, computed here.
+    ``h`` and ``h_prev`` (shape ``(n,)``) are written here, except the :data:`CALLBACK` rows, which hold theirs."""
     n = kind.size
-    h = np.empty(n)
-    h_prev = np.empty(n)
     all_values(kind, params, set_table, ys, h)
     back = ys_prev.copy()
     for s in range(set_table.shape[0]):
@@ -425,16 +434,16 @@ def all_prepare(  # type: ignore[no-untyped-def]
 @jit
 def all_rows(  # type: ignore[no-untyped-def]
     u, a0, q, q1, X, eta_M, eps_M, delta, kind, params, set_table, hinge_masks, slide_masks, ys, Js, ys1, Js1,
-    h, target, lift, B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv, dofs, implicit, dt, theta_ref, deviation, dual_e,
+    h1, grad1, curvature, h, target, lift, B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv, dofs, implicit, dt, theta_ref,
+    deviation, dual_e,
 ):
     """The rows at the input ``u`` (sections 2-4) for every set: ``(a, phi, c, remainder, psi_next, phi_u, c_u)``.
-    ``ys1``, ``Js1`` hold the chains' coordinates and Jacobians at ``q1``; an affine set's are computed here."""
-    n = kind.size
-    nv = v.size
-    h1 = np.empty(n)
-    grad1 = np.empty((n, nv))
-    curvature = np.zeros(n)
+    ``ys1``, ``Js1`` hold the chains' coordinates and Jacobians at ``q1``; an affine set's are computed here.
+    ``h1``, ``grad1`` and ``curvature`` (shapes ``(n,)``, ``(n, nv)``, ``(n,)``) are written here, except the
+    :data:`CALLBACK` rows, which hold theirs (``curvature`` is read only with unknown parameters)."""
     known = not np.any(deviation > 0.0)
+    if known:
+        curvature[:] = 0.0
     dq = q1 - q
     for s in range(set_table.shape[0]):
         r0, r1, y0, k = int(set_table[s, 0]), int(set_table[s, 1]), int(set_table[s, 2]), int(set_table[s, 3])

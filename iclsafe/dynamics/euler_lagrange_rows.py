@@ -132,13 +132,16 @@ def discrete_target(psi: NDArray[np.float64], gamma_psi: NDArray[np.float64], dt
 
 
 class BarrierTable:
-    """One barrier set's barriers, evaluated by the compiled formulas when every one is built in.
+    """One barrier set's barriers: the built-in ones evaluated by their compiled formulas, any other
+    through its own Python methods (a per-row callback), in the set's order.
 
     Attributes:
         barriers: The set's barriers.
         margin: The set's margin (added to every value).
-        kind, params: The compiled table (``None`` when a barrier is not built in: the
-            barriers' own methods are called instead).
+        kind, params: The compiled table (``None`` with ``compiled=False``: every barrier's own
+            methods are called); a row of kind :data:`~iclsafe.dynamics._rows_kernels.CALLBACK` is a
+            barrier of the user's own, which the kernels skip.
+        callbacks: ``(row, barrier)`` of the barriers evaluated in Python.
     """
 
     def __init__(self, barrier_set: BarrierSet, *, compiled: bool = True) -> None:
@@ -147,29 +150,41 @@ class BarrierTable:
         k = self.barriers[0].dim
         self.kind: NDArray[np.int64] | None = None
         self.params: NDArray[np.float64] | None = None
-        if compiled and all(_compiled_formulas(b) for b in self.barriers):
-            self.kind = np.array([b.kind for b in self.barriers], dtype=np.int64)  # type: ignore[attr-defined]
-            self.params = np.array([b.params for b in self.barriers], dtype=np.float64)  # type: ignore[attr-defined]
+        self.callbacks: tuple[tuple[int, Barrier], ...] = tuple(enumerate(self.barriers))
+        if compiled:
+            built_in = [_compiled_formulas(b) for b in self.barriers]
+            self.kind = np.array([b.kind if c else K.CALLBACK for b, c in zip(self.barriers, built_in)], dtype=np.int64)  # type: ignore[attr-defined]
+            self.params = np.array([b.params if c else np.zeros(k + 1) for b, c in zip(self.barriers, built_in)], dtype=np.float64)  # type: ignore[attr-defined]
             assert self.params.shape == (len(self.barriers), k + 1)
+            self.callbacks = tuple((i, b) for i, (b, c) in enumerate(zip(self.barriers, built_in)) if not c)
 
     @property
     def compiled(self) -> bool:
-        return self.kind is not None
+        """Every barrier is built in and evaluated by the compiled formulas."""
+        return self.kind is not None and not self.callbacks
 
     def values(self, y: NDArray[np.float64], out: NDArray[np.float64]) -> None:
         """``h_i(y) + margin`` into ``out``."""
         if self.kind is not None:
             K.set_values(self.kind, self.params, np.ascontiguousarray(y), self.margin, out)
-            return
-        for i, b in enumerate(self.barriers):
+        self.callback_values(y, out)
+
+    def callback_values(self, y: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+        """``h_i(y) + margin`` of the barriers evaluated in Python, into their entries of ``out``."""
+        for i, b in self.callbacks:
             out[i] = float(b.value(y)) + self.margin
 
     def linearisation(self, y: NDArray[np.float64], J: NDArray[np.float64], value: NDArray[np.float64], grad_q: NDArray[np.float64]) -> None:
         """``h_i(y) + margin`` into ``value`` and ``J^T dh_i/dy`` into the rows of ``grad_q``."""
         if self.kind is not None:
             K.set_linearisation(self.kind, self.params, np.ascontiguousarray(y), np.ascontiguousarray(J), self.margin, value, grad_q)
-            return
-        for i, b in enumerate(self.barriers):
+        self.callback_linearisation(y, J, value, grad_q)
+
+    def callback_linearisation(
+        self, y: NDArray[np.float64], J: NDArray[np.float64], value: NDArray[np.float64], grad_q: NDArray[np.float64],
+    ) -> None:
+        """:meth:`linearisation` of the barriers evaluated in Python, into their entries."""
+        for i, b in self.callbacks:
             value[i] = float(b.value(y)) + self.margin
             grad_q[i] = np.asarray(b.gradient(y), dtype=float) @ J
 
@@ -177,8 +192,11 @@ class BarrierTable:
         """``min((G2 d1^2 + G1 d2)/2, 2 G1 d1)`` per barrier into ``out`` (see :func:`~iclsafe.dynamics._rows_kernels.set_curvature`)."""
         if self.kind is not None:
             K.set_curvature(self.kind, self.params, np.ascontiguousarray(y), float(d1), float(d2), out)
-            return
-        for i, b in enumerate(self.barriers):
+        self.callback_curvature(y, d1, d2, out)
+
+    def callback_curvature(self, y: NDArray[np.float64], d1: float, d2: float, out: NDArray[np.float64]) -> None:
+        """:meth:`curvature` of the barriers evaluated in Python, into their entries."""
+        for i, b in self.callbacks:
             g1, g2, _ = b.derivative_bounds(y, d1)
             out[i] = min(0.5 * (float(K._mul(g2, d1 * d1)) + float(K._mul(g1, d2))), 2.0 * float(K._mul(g1, d1)))
 
@@ -255,10 +273,11 @@ class EulerLagrangeRowBuilder(RowBuilder):
         self._fused = self._fused_table() if compiled else None
 
     def _fused_table(self) -> "_FusedTable | None":
-        """The tables of :func:`~iclsafe.dynamics._rows_kernels.all_rows` when every barrier, class-K function and
-        coordinate is built in and every chain has a reach bound (else ``None``: one set at a time)."""
+        """The tables of :func:`~iclsafe.dynamics._rows_kernels.all_rows` when every class-K function and coordinate
+        is built in and every chain has a reach bound (else ``None``: one set at a time). Barriers of the user's
+        own are evaluated by their Python methods beside the kernels (:class:`BarrierTable`)."""
         plans = self._plans
-        if self._gamma_python or not all(p.table.compiled for p in plans) or not all(type(p.coordinates) in _COORDINATES for p in plans):
+        if self._gamma_python or any(p.table.kind is None for p in plans) or not all(type(p.coordinates) in _COORDINATES for p in plans):
             return None
         if any(p.chain and p.reach is None for p in plans):
             return None
@@ -321,6 +340,8 @@ class _FusedTable:
         self.ys_prev = np.zeros(y)
         self.ys1 = np.zeros(y)
         self.Js1 = np.zeros((y, nv))
+        self.n_rows, self.nv = n, nv
+        self.callback_plans = [(p, sl) for p, sl in zip(plans, self.slices) if p.table.callbacks]  # barriers of the user's own
 
 
 class EulerLagrangeStepRows(StepRows):
@@ -435,8 +456,13 @@ class _FusedStepRows(EulerLagrangeStepRows):
             for plan, sl in zip(builder._plans, table.slices):
                 if plan.chain:
                     table.ys_prev[sl] = plan.coordinates.position(model, scratch)
+        h, h_prev = np.empty(table.n_rows), np.empty(table.n_rows)
+        for plan, sl in table.callback_plans:
+            y, J = table.ys[sl], table.Js[sl]
+            plan.table.callback_values(y, h[plan.rows])
+            plan.table.callback_values(table.ys_prev[sl] if plan.chain else y - dt * (J @ self.v), h_prev[plan.rows])
         self.h, self.psi, self.target, *self._prep = K.all_prepare(
-            table.kind, table.params, table.set_table, table.ys, table.Js, table.ys_prev, builder._lift,
+            table.kind, table.params, table.set_table, table.ys, table.Js, table.ys_prev, h, h_prev, builder._lift,
             builder._gamma_kind, builder._gamma_gain, dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.B, dyn.fixed_inertia,
             self.dofs, dyn.implicit, dt, context.theta_ref, context.deviation, context.theta_lower,
         )
@@ -460,12 +486,36 @@ class _FusedStepRows(EulerLagrangeStepRows):
             for plan, sl in zip(builder._plans, table.slices):
                 if plan.chain:
                     table.ys1[sl], table.Js1[sl] = plan.coordinates.position_jacobian(model, scratch)
+        h1, grad1, curvature = np.empty(table.n_rows), np.empty((table.n_rows, table.nv)), np.zeros(table.n_rows)
+        for plan, sl in table.callback_plans:
+            self._callback_rows(plan, sl, q1, delta, h1, grad1, curvature)
         a, phi, c, remainder, psi_next, phi_u, c_u = K.all_rows(
             u, a0, self.q, q1, X, eta_M, eps_M, delta, table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks,
-            self.ys, self.Js, table.ys1, table.Js1, self.h, self.target, builder._lift, dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known,
+            self.ys, self.Js, table.ys1, table.Js1, h1, grad1, curvature, self.h, self.target, builder._lift, dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known,
             self.v, dyn.fixed_inertia, N_ref, Mr_inv, self.dofs, dyn.implicit, dt, ctx.theta_ref, ctx.deviation, dual_e,
         )
         return ConstraintRows(
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
             phi_u=phi_u, c_u=c_u, u_lin=u,
         )
+
+    def _callback_rows(
+        self, plan: _SetPlan, sl: slice, q1: NDArray[np.float64], delta: NDArray[np.float64],
+        h1: NDArray[np.float64], grad1: NDArray[np.float64], curvature: NDArray[np.float64],
+    ) -> None:
+        """The entries of the barriers of the user's own in ``plan``'s set at ``q1``: value, gradient and, with
+        unknown parameters, curvature (what :func:`~iclsafe.dynamics._rows_kernels.all_rows` does for the others)."""
+        table, rows = self.table, plan.rows
+        if plan.chain:
+            y1, J1 = table.ys1[sl], np.ascontiguousarray(table.Js1[sl])
+        else:  # affine: exact
+            J1 = np.ascontiguousarray(self.Js[sl])
+            y1 = self.ys[sl] + J1 @ (q1 - self.q)
+        plan.table.callback_linearisation(y1, J1, h1[rows], grad1[rows])
+        if not self.known:
+            if plan.chain:
+                assert plan.reach is not None  # the fused path has a reach bound for every chain
+                d1, d2 = K.chain_bounds(float(plan.reach), plan.hinge_mask, plan.slide_mask, delta)
+            else:
+                d1, d2 = K.affine_bound(J1, delta), 0.0
+            plan.table.callback_curvature(y1, d1, d2, curvature[rows])
