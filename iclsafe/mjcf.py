@@ -197,12 +197,30 @@ def _nonzero(values: NDArray[np.float64]) -> bool:
 def unsupported_features(model: mujoco.MjModel, uncertain_joints: Sequence[str]) -> list[str]:
     """Every feature of ``model`` outside the declared form, each with why (empty if none).
 
+    Listed family by family: options, joints, degrees of freedom, constraints, external forces,
+    tendons, actuators, force limits. Uncertain joints without an actuator are looked for only when
+    there is nothing else: that reads ``B`` from MuJoCo, which is constant only for a supported model.
+
     Raises:
         ModelError: The declared uncertain joints are themselves invalid (see :func:`uncertain_dofs`).
     """
     dofs = uncertain_dofs(model, uncertain_joints)
+    problems = [
+        *_option_problems(model, dofs),
+        *_joint_problems(model),
+        *_dof_problems(model),
+        *_constraint_problems(model),
+        *_external_force_problems(model),
+        *_tendon_problems(model),
+        *_actuator_problems(model),
+        *_force_limit_problems(model),
+    ]
+    return problems or _unactuated_uncertain_joints(model, uncertain_joints, dofs)
+
+
+def _option_problems(model: mujoco.MjModel, dofs: NDArray[np.int_]) -> list[str]:
+    """Options outside the declared form: another integrator, sleeping, plugins, actuation or uncertain damping disabled."""
     problems: list[str] = []
-    jnames = joint_names(model)
     flags = int(model.opt.disableflags)
     if int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_EULER):
         kind = mujoco.mjtIntegrator(model.opt.integrator).name.removeprefix("mjINT_")
@@ -218,8 +236,13 @@ def unsupported_features(model: mujoco.MjModel, uncertain_joints: Sequence[str])
         problems.append("actuation is disabled (flag actuation='disable'): the filter's inputs would do nothing")
     if flags & int(_DSBL.mjDSBL_DAMPER) and _nonzero(model.dof_damping[dofs]):
         problems.append("damping is disabled (flag damper='disable') although uncertain joints declare damping")
-    for j in range(model.njnt):
-        name = jnames[j]
+    return problems
+
+
+def _joint_problems(model: mujoco.MjModel) -> list[str]:
+    """Joints that are not hinges or slides, and joint springs that are not linear."""
+    problems: list[str] = []
+    for j, name in enumerate(joint_names(model)):
         if int(model.jnt_type[j]) not in _SCALAR_JOINTS:
             problems.append(f"joint {name!r} is a free or ball joint; only hinge and slide joints are supported")
             continue
@@ -227,13 +250,29 @@ def unsupported_features(model: mujoco.MjModel, uncertain_joints: Sequence[str])
             problems.append(f"joint {name!r} has a nonlinear spring (stiffnesspoly): only linear springs are a known term")
         if model.jnt_springyield[j] != 0.0 or int(model.jnt_plasticadr[j]) >= 0:
             problems.append(f"joint {name!r} has a yielding or plastic spring, a history-dependent force")
+    return problems
+
+
+def _dof_problems(model: mujoco.MjModel) -> list[str]:
+    """Friction loss and nonlinear damping, per degree of freedom (named by its joint: one line per dof)."""
+    problems: list[str] = []
+    jnames = joint_names(model)
     for v in range(model.nv):
         name = jnames[int(model.dof_jntid[v])]
         if model.dof_frictionloss[v] != 0.0:
-            problems.append(f"joint {name!r} has frictionloss {model.dof_frictionloss[v]:g}: dry friction is a constraint force outside the declared form")
+            problems.append(
+                f"joint {name!r} has frictionloss {model.dof_frictionloss[v]:g}: "
+                "dry friction is a constraint force outside the declared form"
+            )
         if _nonzero(model.dof_dampingpoly[v]):
             problems.append(f"joint {name!r} has nonlinear damping (dampingpoly): only viscous damping is modelled")
-    if model.neq > 0 and not (flags & int(_DSBL.mjDSBL_EQUALITY)):
+    return problems
+
+
+def _constraint_problems(model: mujoco.MjModel) -> list[str]:
+    """Constraint forces the model can produce: equality constraints (unless disabled), contacts (the first pair found)."""
+    problems: list[str] = []
+    if model.neq > 0 and not (int(model.opt.disableflags) & int(_DSBL.mjDSBL_EQUALITY)):
         problems.append(f"the model has {model.neq} equality constraint(s): constraint forces are outside the declared form")
     pair = _possible_contacts(model)
     if pair is not None:
@@ -241,58 +280,93 @@ def unsupported_features(model: mujoco.MjModel, uncertain_joints: Sequence[str])
             f"geoms {pair[0]} and {pair[1]} can collide: contact forces are outside the declared form; "
             'disable contacts (<option><flag contact="disable"/></option>) or set contype="0" conaffinity="0"'
         )
+    return problems
+
+
+def _external_force_problems(model: mujoco.MjModel) -> list[str]:
+    """Forces from outside the bodies' dynamics: gravity compensation and fluid (density, viscosity) forces."""
+    problems: list[str] = []
     if _nonzero(model.body_gravcomp):
         problems.append("gravity compensation (gravcomp) is not supported: it would be a force the estimator cannot see")
     if model.opt.density != 0.0 or model.opt.viscosity != 0.0:
         problems.append("fluid forces (option density/viscosity) are outside the declared form; set both to 0")
-    tnames = names(model, mujoco.mjtObj.mjOBJ_TENDON, model.ntendon)
-    for t in range(model.ntendon):
-        fixed = _fixed_tendon(model, t)
+    return problems
+
+
+def _tendon_problems(model: mujoco.MjModel) -> list[str]:
+    """Tendons outside the known terms: passive spatial tendons, friction loss, nonlinear or history-dependent springs."""
+    problems: list[str] = []
+    for t, name in enumerate(names(model, mujoco.mjtObj.mjOBJ_TENDON, model.ntendon)):
         passive = model.tendon_stiffness[t] != 0.0 or model.tendon_damping[t] != 0.0 or model.tendon_armature[t] != 0.0
-        if passive and not fixed:
-            problems.append(f"tendon {tnames[t]!r} is spatial and has stiffness, damping or armature: only fixed tendons have constant moment arms")
+        if passive and not _fixed_tendon(model, t):
+            problems.append(
+                f"tendon {name!r} is spatial and has stiffness, damping or armature: only fixed tendons have constant moment arms"
+            )
         if model.tendon_frictionloss[t] != 0.0:
-            problems.append(f"tendon {tnames[t]!r} has frictionloss: dry friction is outside the declared form")
+            problems.append(f"tendon {name!r} has frictionloss: dry friction is outside the declared form")
         if _nonzero(model.tendon_dampingpoly[t]) or _nonzero(model.tendon_stiffnesspoly[t]):
-            problems.append(f"tendon {tnames[t]!r} has a nonlinear spring or damper (stiffnesspoly/dampingpoly)")
+            problems.append(f"tendon {name!r} has a nonlinear spring or damper (stiffnesspoly/dampingpoly)")
         if model.tendon_springyield[t] != 0.0 or int(model.tendon_plasticadr[t]) >= 0:
-            problems.append(f"tendon {tnames[t]!r} has a yielding or plastic spring, a history-dependent force")
+            problems.append(f"tendon {name!r} has a yielding or plastic spring, a history-dependent force")
+    return problems
+
+
+def _actuator_problems(model: mujoco.MjModel) -> list[str]:
+    """No actuators at all, or actuators that are not ``<motor>``-like on a joint or fixed tendon (one actuator after another)."""
+    problems: list[str] = []
     if model.nu == 0:
         problems.append("the model has no actuators; the safety filter needs inputs")
-    anames = names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu)
-    for a in range(model.nu):
-        name, trn = anames[a], int(model.actuator_trntype[a])
-        target = int(model.actuator_trnid[a, 0])
-        if trn in (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT)):
-            if int(model.jnt_type[target]) not in _SCALAR_JOINTS:
-                problems.append(f"actuator {name!r} drives a free or ball joint")
-        elif trn == int(mujoco.mjtTrn.mjTRN_TENDON):
-            if not _fixed_tendon(model, target):
-                problems.append(f"actuator {name!r} drives a spatial tendon, whose moment arm changes with q; only fixed tendons are supported")
-        else:
-            kind = mujoco.mjtTrn(trn).name.removeprefix("mjTRN_").lower()
-            problems.append(f"actuator {name!r} has a {kind} transmission; only joints and fixed tendons (constant moment arms) are supported")
-        if int(model.actuator_dyntype[a]) != int(mujoco.mjtDyn.mjDYN_NONE):
-            problems.append(f"actuator {name!r} has activation dynamics; the filter needs u to act directly (use <motor>)")
-        if int(model.actuator_gaintype[a]) != int(mujoco.mjtGain.mjGAIN_FIXED) or int(model.actuator_biastype[a]) != int(mujoco.mjtBias.mjBIAS_NONE):
-            problems.append(f"actuator {name!r} has a non-fixed gain or a bias; use <motor> (force = gear * ctrl)")
-        if model.actuator_armature[a] != 0.0 or model.actuator_damping[a] != 0.0 or _nonzero(model.actuator_dampingpoly[a]):
-            problems.append(f"actuator {name!r} has armature or damping of its own; put them on the joint instead")
-        if model.actuator_delay[a] != 0.0 or _nonzero(model.actuator_history[a]):
-            problems.append(f"actuator {name!r} has a delay: u must act in the step it is applied")
-        lo, hi = model.actuator_ctrlrange[a]
-        if model.actuator_ctrllimited[a] and not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-            problems.append(f"actuator {name!r} has ctrlrange [{lo:g}, {hi:g}]; need finite lo < hi")
-    problems.extend(_force_limit_problems(model))
-    if not problems:
-        B = actuation_matrix(model)
-        for name, dof in zip(uncertain_joints, dofs):
-            if not np.any(B[dof] != 0.0):
-                problems.append(
-                    f"uncertain joint {name!r} has no actuator acting on it: the method needs every damped "
-                    "joint to be actuated so its damping enters the input constraints through B"
-                )
+    for a, name in enumerate(names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu)):
+        transmission = _transmission_problem(model, a, name)
+        if transmission is not None:
+            problems.append(transmission)
+        problems.extend(_actuator_force_problems(model, a, name))
     return problems
+
+
+def _transmission_problem(model: mujoco.MjModel, a: int, name: str) -> str | None:
+    """Why actuator ``a`` has no constant moment arm (a free or ball joint, a spatial tendon, a site ...); None if it has."""
+    trn = int(model.actuator_trntype[a])
+    target = int(model.actuator_trnid[a, 0])
+    if trn in (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT)):
+        if int(model.jnt_type[target]) not in _SCALAR_JOINTS:
+            return f"actuator {name!r} drives a free or ball joint"
+        return None
+    if trn == int(mujoco.mjtTrn.mjTRN_TENDON):
+        if not _fixed_tendon(model, target):
+            return f"actuator {name!r} drives a spatial tendon, whose moment arm changes with q; only fixed tendons are supported"
+        return None
+    kind = mujoco.mjtTrn(trn).name.removeprefix("mjTRN_").lower()
+    return f"actuator {name!r} has a {kind} transmission; only joints and fixed tendons (constant moment arms) are supported"
+
+
+def _actuator_force_problems(model: mujoco.MjModel, a: int, name: str) -> list[str]:
+    """Why the force of actuator ``a`` is not ``gear * ctrl`` in the step it is applied, within a valid control range."""
+    problems: list[str] = []
+    if int(model.actuator_dyntype[a]) != int(mujoco.mjtDyn.mjDYN_NONE):
+        problems.append(f"actuator {name!r} has activation dynamics; the filter needs u to act directly (use <motor>)")
+    fixed_gain = int(model.actuator_gaintype[a]) == int(mujoco.mjtGain.mjGAIN_FIXED)
+    if not fixed_gain or int(model.actuator_biastype[a]) != int(mujoco.mjtBias.mjBIAS_NONE):
+        problems.append(f"actuator {name!r} has a non-fixed gain or a bias; use <motor> (force = gear * ctrl)")
+    if model.actuator_armature[a] != 0.0 or model.actuator_damping[a] != 0.0 or _nonzero(model.actuator_dampingpoly[a]):
+        problems.append(f"actuator {name!r} has armature or damping of its own; put them on the joint instead")
+    if model.actuator_delay[a] != 0.0 or _nonzero(model.actuator_history[a]):
+        problems.append(f"actuator {name!r} has a delay: u must act in the step it is applied")
+    lo, hi = model.actuator_ctrlrange[a]
+    if model.actuator_ctrllimited[a] and not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        problems.append(f"actuator {name!r} has ctrlrange [{lo:g}, {hi:g}]; need finite lo < hi")
+    return problems
+
+
+def _unactuated_uncertain_joints(model: mujoco.MjModel, uncertain_joints: Sequence[str], dofs: NDArray[np.int_]) -> list[str]:
+    """The declared uncertain joints no actuator acts on (their damping would not enter the input constraints)."""
+    B = actuation_matrix(model)
+    return [
+        f"uncertain joint {name!r} has no actuator acting on it: the method needs every damped "
+        "joint to be actuated so its damping enters the input constraints through B"
+        for name, dof in zip(uncertain_joints, dofs)
+        if not np.any(B[dof] != 0.0)
+    ]
 
 
 def _drivers(model: mujoco.MjModel) -> tuple[dict[int, list[int]], dict[int, list[int]]]:
