@@ -236,41 +236,17 @@ class LocalEngine(Engine):
     def _run(
         self, settings: CampaignSettings, units: Iterable[Unit], should_stop: Callable[[], bool], rrd: str | None,
     ) -> Iterator[EpisodeRow | None]:
-        ctx = multiprocessing.get_context("spawn")
-        todo = iter(units)
-        exhausted = False
-        retry: deque[Unit] = deque()  # units to run again, each on a fresh worker
-        deaths: dict[Unit, list[str]] = {}
-        rerun: set[Unit] = set()
-        slots: list[_Slot] = []
+        """The rows as workers finish them (``None`` when none finished within :data:`POLL_SECONDS`), until the
+        units are done or ``should_stop()``; every worker is ended on the way out (at once if stopped or busy)."""
+        pool = _Pool(multiprocessing.get_context("spawn"), settings, units, self._workers, self.max_retries, rrd)
         stopped = False
         try:
             while True:
                 if should_stop():
                     stopped = True
                     return
-                # Hand out work: a retry only to a fresh worker (a spent idle one is replaced by one).
-                for i in range(self._workers):
-                    if i < len(slots) and slots[i].unit is not None:
-                        continue
-                    if retry:
-                        if i < len(slots) and not slots[i].fresh:
-                            slots[i].end(now=False)
-                            slots[i] = _Slot(ctx, settings)
-                        elif i >= len(slots):
-                            slots.append(_Slot(ctx, settings))
-                        slots[i].send(retry.popleft(), rrd)
-                        continue
-                    if exhausted:
-                        continue
-                    unit = next(todo, None)
-                    if unit is None:
-                        exhausted = True
-                        continue
-                    if i >= len(slots):
-                        slots.append(_Slot(ctx, settings))
-                    slots[i].send(unit, rrd)
-                busy = [s for s in slots if s.unit is not None]
+                pool.hand_out()
+                busy = [s for s in pool.slots if s.unit is not None]
                 if not busy:
                     return
                 ready = wait([s.conn for s in busy] + [s.process.sentinel for s in busy], timeout=POLL_SECONDS)
@@ -278,32 +254,97 @@ class LocalEngine(Engine):
                     yield None
                     continue
                 for slot in busy:
-                    if slot.conn not in ready and slot.process.sentinel not in ready:
-                        continue
-                    unit = slot.unit
-                    assert unit is not None
-                    result = slot.receive()
-                    if result is None:  # the worker died holding this unit
-                        deaths.setdefault(unit, []).append(slot.death())
-                        slot.end(now=True)
-                        slots.remove(slot)  # the hand-out above starts a fresh one when there is work
-                        if len(deaths[unit]) > self.max_retries:
-                            yield _died(settings, unit, deaths[unit])
-                        else:
-                            retry.append(unit)
-                        continue
-                    row, suspect = result
-                    was_fresh = slot.ran == 0
-                    slot.unit = None
-                    slot.ran += 1
-                    if row.status == "error" and suspect and not was_fresh and unit not in rerun:
-                        rerun.add(unit)  # maybe the worker's state, not the unit: once more on a fresh worker
-                        retry.append(unit)
-                        continue
-                    yield row
+                    if slot.conn in ready or slot.process.sentinel in ready:
+                        row = pool.collect(slot)
+                        if row is not None:
+                            yield row
         finally:
-            for slot in slots:
+            for slot in pool.slots:
                 slot.end(now=stopped or slot.unit is not None)
+
+
+class _Pool:
+    """The driver's bookkeeping for one run: the worker slots, the units not yet handed out, and the units to run
+    again (each on a fresh worker) after their worker died or gave a suspect error row.
+
+    Args:
+        ctx: The ``spawn`` multiprocessing context the workers are started from.
+        size: Workers at most.
+        max_retries: Deaths of its worker a unit is run again after (then it is an error row).
+        rrd: Recording path sent with every unit (``run_one``), or ``None``.
+    """
+
+    def __init__(
+        self, ctx: Any, settings: CampaignSettings, units: Iterable[Unit], size: int, max_retries: int, rrd: str | None,
+    ) -> None:
+        self.ctx, self.settings, self.size, self.max_retries, self.rrd = ctx, settings, size, max_retries, rrd
+        self.todo = iter(units)
+        self.exhausted = False
+        self.retry: deque[Unit] = deque()  # units to run again, each on a fresh worker
+        self.deaths: dict[Unit, list[str]] = {}  # unit -> how each worker that held it died
+        self.rerun: set[Unit] = set()  # units whose suspect error row is being run once more
+        self.slots: list[_Slot] = []
+
+    def hand_out(self) -> None:
+        """Give every idle worker a unit: a retry only to a fresh worker (a spent idle one is replaced by one)."""
+        for i in range(self.size):
+            if i < len(self.slots) and self.slots[i].unit is not None:
+                continue
+            if self.retry:
+                self._fresh_slot(i).send(self.retry.popleft(), self.rrd)
+                continue
+            unit = self._next_unit()
+            if unit is not None:
+                self._slot(i).send(unit, self.rrd)
+
+    def _next_unit(self) -> Unit | None:
+        """The next unit not yet handed out, or ``None`` once there are no more."""
+        if self.exhausted:
+            return None
+        unit = next(self.todo, None)
+        if unit is None:
+            self.exhausted = True
+        return unit
+
+    def _slot(self, i: int) -> _Slot:
+        """Slot ``i``, started if there is none yet (slots are filled in order, so ``i`` is then the next one)."""
+        if i >= len(self.slots):
+            self.slots.append(_Slot(self.ctx, self.settings))
+        return self.slots[i]
+
+    def _fresh_slot(self, i: int) -> _Slot:
+        """Slot ``i`` as a worker that has run nothing yet: a spent idle one is ended and replaced."""
+        if i < len(self.slots) and not self.slots[i].fresh:
+            self.slots[i].end(now=False)
+            self.slots[i] = _Slot(self.ctx, self.settings)
+        return self._slot(i)
+
+    def collect(self, slot: _Slot) -> EpisodeRow | None:
+        """The row of a ``slot`` whose worker answered or died, or ``None`` if its unit is to run again instead."""
+        unit = slot.unit
+        assert unit is not None
+        result = slot.receive()
+        if result is None:  # the worker died holding this unit
+            return self._worker_died(slot, unit)
+        row, suspect = result
+        was_fresh = slot.ran == 0
+        slot.unit = None
+        slot.ran += 1
+        if row.status == "error" and suspect and not was_fresh and unit not in self.rerun:
+            self.rerun.add(unit)  # maybe the worker's state, not the unit: once more on a fresh worker
+            self.retry.append(unit)
+            return None
+        return row
+
+    def _worker_died(self, slot: _Slot, unit: Unit) -> EpisodeRow | None:
+        """Remove the dead worker of ``slot``; ``unit`` runs again, or is an error row once it has killed too many."""
+        self.deaths.setdefault(unit, []).append(slot.death())
+        slot.end(now=True)
+        self.slots.remove(slot)  # the hand-out starts a fresh one when there is work
+        if len(self.deaths[unit]) > self.max_retries:
+            return _died(self.settings, unit, self.deaths[unit])
+        self.retry.append(unit)
+        return None
 
 
 def _died(settings: CampaignSettings, unit: Unit, causes: list[str]) -> EpisodeRow:
