@@ -109,33 +109,46 @@ class _Reaper:
         if self.proc is None or self.proc.stdin is None or (not force and time.monotonic() - self.last < 1.0):
             return
         self.last = time.monotonic()
-        import psutil
-
-        try:
-            if self.roots is None:  # the first call, right after ray.init: its new children are Ray's
-                self.roots = [p for p in psutil.Process().children() if p.pid not in self.before and p.pid != self.proc.pid]
-            children = list(self.roots)
-            for root in self.roots:
-                try:
-                    children.extend(root.children(recursive=True))
-                except psutil.Error:
-                    pass
-        except psutil.Error:
+        processes = self._ray_processes(self.proc.pid)
+        if processes is None:
             return
-        lines = []
-        for child in children:
-            if child.pid == self.proc.pid or child.pid in self.sent:
-                continue
-            when = _start_time(child.pid)
-            if when is not None:
-                lines.append(b"%d %s\n" % (child.pid, when))
-                self.sent.add(child.pid)
+        lines = self._unsent(processes, self.proc.pid)
         if lines:
             try:
                 self.proc.stdin.write(b"".join(lines))
                 self.proc.stdin.flush()
             except OSError:
                 pass
+
+    def _ray_processes(self, reaper: int) -> list[Any] | None:
+        """Ray's processes now (psutil processes): the children this process gained in ``ray.init`` (taken on the first
+        call, right after it; the reaper, pid ``reaper``, left out) and their descendants; ``None`` if psutil cannot tell."""
+        import psutil
+
+        try:
+            if self.roots is None:  # the first call, right after ray.init: its new children are Ray's
+                self.roots = [p for p in psutil.Process().children() if p.pid not in self.before and p.pid != reaper]
+            processes = list(self.roots)
+            for root in self.roots:
+                try:
+                    processes.extend(root.children(recursive=True))
+                except psutil.Error:
+                    pass
+        except psutil.Error:
+            return None
+        return processes
+
+    def _unsent(self, processes: list[Any], reaper: int) -> list[bytes]:
+        """The reaper's ``pid start-time`` lines for the ``processes`` not sent to it yet (now marked as sent)."""
+        lines = []
+        for process in processes:
+            if process.pid == reaper or process.pid in self.sent:
+                continue
+            when = _start_time(process.pid)
+            if when is not None:
+                lines.append(b"%d %s\n" % (process.pid, when))
+                self.sent.add(process.pid)
+        return lines
 
     def reap(self) -> None:
         """Kill what is left of the registered processes now, and end the reaper."""
@@ -288,67 +301,110 @@ class RayEngine(Engine):
             self.close()
 
     def _run(self, settings: CampaignSettings, units: Iterable[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
+        """The rows as tasks finish (``None`` when none finished within :data:`POLL_SECONDS`), until the units are
+        done or ``should_stop()``; the tasks still in flight are cancelled on the way out."""
         import ray
 
-        count = len(units) if hasattr(units, "__len__") else 16 * 4 * self._cpus  # type: ignore[arg-type]
-        size = self.batch_size or max(1, min(16, math.ceil(count / (4 * self._cpus))))
-        in_flight = 4 * self._cpus
-        batch_task = ray.remote(num_cpus=1, max_retries=0)(run_units_task)
-        single_task = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_units_task)  # a fresh worker each
-        todo = iter(units)
-        exhausted = False
-        singles: deque[Unit] = deque()
-        failures: dict[Unit, list[str]] = {}
-        rerun: set[Unit] = set()
-        pending: dict[Any, tuple[list[Unit], bool]] = {}
+        tasks = _Tasks(settings, units, self._batch_size(units), 4 * self._cpus, self.max_retries)
         try:
             while True:
                 if should_stop():
                     return
-                while len(pending) < in_flight and (singles or not exhausted):
-                    if singles:
-                        unit = singles.popleft()
-                        pending[single_task.remote(settings, [unit])] = ([unit], True)
-                        continue
-                    batch = list(islice(todo, size))
-                    if not batch:
-                        exhausted = True
-                        break
-                    pending[batch_task.remote(settings, batch)] = (batch, False)
-                if not pending:
+                tasks.submit()
+                if not tasks.pending:
                     return
                 if self._reaper is not None:
                     self._reaper.register()
-                ready, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_SECONDS)
+                ready, _ = ray.wait(list(tasks.pending), num_returns=1, timeout=POLL_SECONDS)
                 if not ready:
                     yield None
                     continue
                 for ref in ready:
-                    batch, fresh = pending.pop(ref)
-                    try:
-                        results: Sequence[tuple[EpisodeRow, bool]] = ray.get(ref)
-                    except Exception as err:  # noqa: BLE001 - the task failed (its worker died): its units run again
-                        cause = f"{type(err).__name__}: {' '.join(str(err).split())[:300]}"
-                        for unit in batch:
-                            if fresh:
-                                failures.setdefault(unit, []).append(cause)
-                            if len(failures.get(unit, [])) > self.max_retries:
-                                yield _lost(settings, unit, failures[unit])
-                            else:
-                                singles.append(unit)
-                        continue
-                    for unit, (row, suspect) in zip(batch, results):
-                        if row.status == "error" and suspect and not fresh and unit not in rerun:
-                            rerun.add(unit)
-                            singles.append(unit)
-                            continue
-                        yield row
+                    yield from tasks.finished(ref)
         finally:
-            for ref in pending:
-                try:
-                    ray.cancel(ref, force=True)
-                except Exception:  # noqa: BLE001 - already finished or gone
-                    pass
+            tasks.cancel()
+
+    def _batch_size(self, units: Iterable[Unit]) -> int:
+        """Units per task: ``batch_size``, else about four tasks per CPU of at most 16 units each (16 when ``units``
+        has no length)."""
+        count = len(units) if hasattr(units, "__len__") else 16 * 4 * self._cpus  # type: ignore[arg-type]
+        return self.batch_size or max(1, min(16, math.ceil(count / (4 * self._cpus))))
+
+
+class _Tasks:
+    """The Ray tasks of one run: the units not yet sent (taken lazily, in batches), the units to run again alone
+    on a fresh worker, and the tasks in flight (at most ``in_flight``).
+
+    Args:
+        batch_size: Units per batch task.
+        max_retries: Failed tasks of its own (alone on a fresh worker) after which a unit is an error row.
+    """
+
+    def __init__(
+        self, settings: CampaignSettings, units: Iterable[Unit], batch_size: int, in_flight: int, max_retries: int,
+    ) -> None:
+        import ray
+
+        self.settings, self.batch_size, self.in_flight, self.max_retries = settings, batch_size, in_flight, max_retries
+        self.batch_task = ray.remote(num_cpus=1, max_retries=0)(run_units_task)
+        self.single_task = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_units_task)  # a fresh worker each
+        self.todo = iter(units)
+        self.exhausted = False
+        self.singles: deque[Unit] = deque()  # units to run again, one per task
+        self.failures: dict[Unit, list[str]] = {}  # unit -> why each task that held it alone failed
+        self.rerun: set[Unit] = set()  # units whose suspect error row is being run once more
+        self.pending: dict[Any, tuple[list[Unit], bool]] = {}  # task -> (its units, whether it is a single task)
+
+    def submit(self) -> None:
+        """Start tasks until ``in_flight`` are in flight: the units to run again first (one per task), then batches."""
+        while len(self.pending) < self.in_flight and (self.singles or not self.exhausted):
+            if self.singles:
+                unit = self.singles.popleft()
+                self.pending[self.single_task.remote(self.settings, [unit])] = ([unit], True)
+                continue
+            batch = list(islice(self.todo, self.batch_size))
+            if not batch:
+                self.exhausted = True
+                break
+            self.pending[self.batch_task.remote(self.settings, batch)] = (batch, False)
+
+    def finished(self, ref: Any) -> Iterator[EpisodeRow]:
+        """The rows kept from the finished task ``ref``; its units to run again are queued instead."""
+        import ray
+
+        batch, single = self.pending.pop(ref)
+        try:
+            results: Sequence[tuple[EpisodeRow, bool]] = ray.get(ref)
+        except Exception as err:  # noqa: BLE001 - the task failed (its worker died): its units run again
+            yield from self._failed(batch, single, f"{type(err).__name__}: {' '.join(str(err).split())[:300]}")
+            return
+        for unit, (row, suspect) in zip(batch, results):
+            if row.status == "error" and suspect and not single and unit not in self.rerun:
+                self.rerun.add(unit)  # maybe the worker's state, not the unit: once more on a fresh worker
+                self.singles.append(unit)
+                continue
+            yield row
+
+    def _failed(self, batch: list[Unit], single: bool, cause: str) -> Iterator[EpisodeRow]:
+        """After the task holding ``batch`` failed with ``cause``: an error row for each unit that has now failed
+        ``max_retries + 1`` times alone on a fresh worker; the others run again, alone."""
+        for unit in batch:
+            if single:
+                self.failures.setdefault(unit, []).append(cause)
+            if len(self.failures.get(unit, [])) > self.max_retries:
+                yield _lost(self.settings, unit, self.failures[unit])
+            else:
+                self.singles.append(unit)
+
+    def cancel(self) -> None:
+        """Cancel the tasks still in flight (``force``: their workers are killed)."""
+        import ray
+
+        for ref in self.pending:
+            try:
+                ray.cancel(ref, force=True)
+            except Exception:  # noqa: BLE001 - already finished or gone
+                pass
 
 
 class _quiet_stderr:
