@@ -303,6 +303,26 @@ def run_demo(
         return _run(args, prog, build, after_run, keep_trace(args) if callable(keep_trace) else bool(keep_trace), stop)
 
 
+class _SummaryKeeper:
+    """The summaries of the modes run so far: each printed as it comes, and the JSON (``--summary``) rewritten
+    with it (with ``--compare``: every mode kept so far, and the ratios)."""
+
+    def __init__(self, path: str | None, compare: bool) -> None:
+        self.path, self.compare = path, compare
+        self.summaries: dict[str, RunSummary] = {}
+
+    def keep(self, summary: RunSummary) -> None:
+        """Print one mode's summary and write the JSON so far (only finished modes with --compare)."""
+        self.summaries[summary.mode] = summary
+        print(describe(summary), flush=True)
+        if self.path:
+            payload: Any = summary.to_dict() if not self.compare else {
+                **{m: s.to_dict() for m, s in self.summaries.items()},
+                "ratios": compare_ratios(self.summaries),
+            }
+            write_json(payload, self.path)
+
+
 def _run(
     args: argparse.Namespace,
     prog: str,
@@ -311,58 +331,32 @@ def _run(
     keep_trace: bool,
     stop: StopRequest,
 ) -> int:
+    """Check the outputs, run each mode in turn (until one does not complete or a stop is asked for), report.
+
+    Returns the exit status: 0, 2 after an error (one line on stderr), 130 or 143 when interrupted.
+    """
     modes = COMPARE_ORDER if args.compare else [args.mode]
     recordings = {m: _rrd_for(args.rrd, m, args.compare) for m in modes}
     results: dict[str, RunResult] = {}
-    summaries: dict[str, RunSummary] = {}
-
-    def keep(summary: RunSummary) -> None:
-        """Print one mode's summary and write the JSON so far (only finished modes with --compare)."""
-        summaries[summary.mode] = summary
-        print(describe(summary), flush=True)
-        if args.summary:
-            payload: Any = summary.to_dict() if not args.compare else {
-                **{m: s.to_dict() for m, s in summaries.items()},
-                "ratios": compare_ratios(summaries),
-            }
-            write_json(payload, args.summary)
-
+    keeper = _SummaryKeeper(args.summary, args.compare)
     try:
         check_outputs(args.summary, [r for r in recordings.values() if r is not None])
         for mode in modes:
             if stop.reason is not None:
                 break
-            scenario = build(args, mode)
-            try:
-                result = scenario.run(args.duration, rrd=recordings[mode], keep_trace=keep_trace, stop=stop, changes=args.change)
-            except BaseException as err:  # keep the run so far, whatever stopped it (a bug still shows its traceback)
-                partial = getattr(err, "result", None)
-                lost = _discard_unfinished_recording(recordings[mode])
-                if partial is not None:
-                    keep(partial.summary)
-                if lost and not isinstance(err, IclSafeError | KeyboardInterrupt):
-                    raise RecordingFailed(recordings[mode], err) from None
-                raise
+            result = _run_mode(build(args, mode), args, recordings[mode], keep_trace, stop, keeper)
             results[mode] = result
-            keep(result.summary)
+            keeper.keep(result.summary)
             if result.summary.status != "completed":
                 break
         if stop.reason is not None:
-            where = summaries[max(summaries, key=lambda m: COMPARE_ORDER.index(m))] if summaries else None
-            at = f" at t={where.duration:g} s (step {where.steps})" if where is not None and where.status != "completed" else ""
-            kept = f"; summary written to {args.summary}" if args.summary and summaries else ""
-            print(f"{prog}: interrupted by {stop.reason}{at}{kept}; recordings written so far are kept", file=sys.stderr)
+            print(_interrupted_line(prog, stop, keeper.summaries, args.summary), file=sys.stderr)
             return _exit_status(stop)
-        if args.compare:
-            print()
-            print(compare_table(summaries))
-        if args.summary:
-            print(f"summary written to {args.summary}")
-        if after_run is not None:
-            after_run(args, results)
+        _report(args, keeper.summaries, results, after_run)
     except IclSafeError as err:
-        kept = f" (summary of the run so far written to {args.summary})" if args.summary and (getattr(err, "result", None) or summaries) else ""
-        print(f"{prog}: error: {' '.join(str(err).split())}{kept}", file=sys.stderr)
+        written = args.summary and (getattr(err, "result", None) or keeper.summaries)
+        note = f" (summary of the run so far written to {args.summary})" if written else ""
+        print(f"{prog}: error: {' '.join(str(err).split())}{note}", file=sys.stderr)
         return 2
     except OSError as err:
         print(f"{prog}: error: {err.strerror or err}: {err.filename or ''}".rstrip(": "), file=sys.stderr)
@@ -371,3 +365,46 @@ def _run(
         print(f"{prog}: interrupted (the summary and recordings written so far are kept)", file=sys.stderr)
         return 130
     return 0
+
+
+def _run_mode(
+    scenario: Scenario, args: argparse.Namespace, recording: str | None, keep_trace: bool, stop: StopRequest,
+    keeper: _SummaryKeeper,
+) -> RunResult:
+    """Run one mode; if anything stops it, keep the summary of the run so far and remove an unfinished recording.
+
+    Raises:
+        RecordingFailed: The run failed (not with an iclsafe error or a Ctrl-C) and left an unfinished recording.
+    """
+    try:
+        return scenario.run(args.duration, rrd=recording, keep_trace=keep_trace, stop=stop, changes=args.change)
+    except BaseException as err:  # keep the run so far, whatever stopped it (a bug still shows its traceback)
+        partial = getattr(err, "result", None)
+        lost = _discard_unfinished_recording(recording)
+        if partial is not None:
+            keeper.keep(partial.summary)
+        if lost and not isinstance(err, IclSafeError | KeyboardInterrupt):
+            raise RecordingFailed(recording, err) from None
+        raise
+
+
+def _interrupted_line(prog: str, stop: StopRequest, summaries: dict[str, RunSummary], summary_path: str | None) -> str:
+    """What a stopped run says on stderr: the signal, where the last mode run stopped, what was written."""
+    where = summaries[max(summaries, key=lambda m: COMPARE_ORDER.index(m))] if summaries else None
+    at = f" at t={where.duration:g} s (step {where.steps})" if where is not None and where.status != "completed" else ""
+    written = f"; summary written to {summary_path}" if summary_path and summaries else ""
+    return f"{prog}: interrupted by {stop.reason}{at}{written}; recordings written so far are kept"
+
+
+def _report(
+    args: argparse.Namespace, summaries: dict[str, RunSummary], results: dict[str, RunResult],
+    after_run: Callable[[argparse.Namespace, dict[str, RunResult]], None] | None,
+) -> None:
+    """After every mode ran: the side-by-side table (``--compare``), where the summary went, then ``after_run``."""
+    if args.compare:
+        print()
+        print(compare_table(summaries))
+    if args.summary:
+        print(f"summary written to {args.summary}")
+    if after_run is not None:
+        after_run(args, results)
