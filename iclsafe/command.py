@@ -227,19 +227,41 @@ def _check_directory(path: str, what: str) -> None:
 
 # ---------------------------------------------------------------------------------- campaign
 def _campaign(args: argparse.Namespace) -> int:
-    # The driver stays light (bookkeeping and Parquet): nothing here loads the simulation stack; the
-    # checks that need the scenario run in a process of their own (campaign/preflight.py).
-    from .campaign.local_engine import LocalEngine
-    from .campaign.lock import describe_owner
+    """``iclsafe campaign``: check everything, then run the pending units, then report.
+
+    The driver stays light (bookkeeping and Parquet): nothing here loads the simulation stack; the
+    checks that need the scenario run in a process of their own (campaign/preflight.py).
+    """
     from .campaign.preflight import check_scenario
-    from .campaign.report import summarize, write_plots
-    from .campaign.row import arrow_schema
-    from .campaign.runner import CampaignStop, run_campaign, stop_on_signals
-    from .campaign.settings import CampaignSettings
-    from .campaign.store import ResultStore, read_table
-    from .files import check_output_path, write_json
 
     # Everything is checked before anything is written.
+    settings, paths, store, stale = _campaign_store(args)
+    engine = _campaign_engine(args)
+    if check_scenario(settings, engine.workers if args.address is None else 1, lambda: startup.pending() is not None) is None:
+        return _interrupted_at_start("campaign", startup.take() or int(signal.SIGINT))
+    if args.plots:
+        _check_directory(args.plots, "plots")
+    for note in getattr(engine, "notes", []):
+        print(f"{PROG} campaign: note: {note}", file=sys.stderr)
+    signum = startup.take()
+    if signum is not None:
+        return _interrupted_at_start("campaign", signum)
+    ran = _campaign_run(args, settings, store, engine, stale)
+    if isinstance(ran, int):
+        return ran
+    return _campaign_report(args, settings, paths, engine, *ran)
+
+
+def _campaign_store(args: argparse.Namespace) -> tuple[Any, dict[str, Path], Any, Any]:
+    """The settings, the output paths (checked against each other and the inputs) and the results store.
+
+    The store's lock is taken and released at once (a campaign running on the same results refuses
+    here, before anything is built); the stale lock it took over, if any, is returned to be named.
+    """
+    from .campaign.settings import CampaignSettings
+    from .campaign.store import ResultStore
+    from .files import check_output_path
+
     settings = CampaignSettings(
         scenario=args.scenario, episodes=args.episodes, seed=args.seed, modes=tuple(args.modes), duration=args.duration,
         randomize_gain=args.randomize_gain, solver=args.solver,
@@ -250,7 +272,7 @@ def _campaign(args: argparse.Namespace) -> int:
     check_outputs(outputs, _scenario_inputs(settings.scenario))
     check_output_path(paths["results"], "results")
     store = ResultStore(args.results, settings)
-    store.lock.acquire()  # another campaign on this file: refuse at once, before anything is built or started
+    store.lock.acquire()
     stale = store.lock.stale
     store.lock.release()
     if args.summary:
@@ -260,24 +282,31 @@ def _campaign(args: argparse.Namespace) -> int:
 
         if importlib.util.find_spec("matplotlib") is None:
             raise ConfigurationError("--plots needs matplotlib: pip install 'iclsafe[plots]'")
-    engine: Any
+    return settings, paths, store, stale
+
+
+def _campaign_engine(args: argparse.Namespace) -> Any:
+    """The engine ``--engine`` names (not started yet)."""
     if args.engine == "ray":
         from .campaign.ray_engine import RayEngine
 
-        engine = RayEngine(workers=args.workers, address=args.address)
-    else:
-        if args.address is not None:
-            raise ConfigurationError("--address is for --engine ray")
-        engine = LocalEngine(workers=args.workers)
-    if check_scenario(settings, engine.workers if args.address is None else 1, lambda: startup.pending() is not None) is None:
-        return _interrupted_at_start("campaign", startup.take() or int(signal.SIGINT))
-    if args.plots:
-        _check_directory(args.plots, "plots")
-    for note in getattr(engine, "notes", []):
-        print(f"{PROG} campaign: note: {note}", file=sys.stderr)
-    signum = startup.take()
-    if signum is not None:
-        return _interrupted_at_start("campaign", signum)
+        return RayEngine(workers=args.workers, address=args.address)
+    from .campaign.local_engine import LocalEngine
+
+    if args.address is not None:
+        raise ConfigurationError("--address is for --engine ray")
+    return LocalEngine(workers=args.workers)
+
+
+def _campaign_run(args: argparse.Namespace, settings: Any, store: Any, engine: Any, stale: Any) -> int | tuple[Any, Any]:
+    """Start the engine, open the store (``--resume``: its pending units) and run them.
+
+    Returns ``(outcome, table of every row)``, or the exit status when a signal came first.
+    """
+    from .campaign.lock import describe_owner
+    from .campaign.row import arrow_schema
+    from .campaign.runner import CampaignStop, run_campaign, stop_on_signals
+    from .campaign.store import read_table
 
     stop = CampaignStop()
     try:
@@ -310,6 +339,14 @@ def _campaign(args: argparse.Namespace) -> int:
     finally:
         store.close()
         engine.close()
+    return outcome, table
+
+
+def _campaign_report(args: argparse.Namespace, settings: Any, paths: dict[str, Path], engine: Any, outcome: Any, table: Any) -> int:
+    """Print the report, write the summary and plots asked for; the exit status (128 + signal if interrupted)."""
+    from .campaign.report import summarize, write_plots
+    from .files import write_json
+
     report = summarize(settings, table)
     print(f"{settings.scenario}: {outcome.ran} runs in {outcome.wall_time_s:.1f} s with {engine.name} x{engine.workers}"
           + (f" ({outcome.skipped} already in the file)" if outcome.skipped else "") + f"; results in {args.results}")
@@ -333,13 +370,8 @@ def _campaign(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------------- replay
 def _replay(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from .campaign.local_engine import LocalEngine
-    from .campaign.row import ARROW_TYPES, NOT_REPRODUCED
-    from .campaign.store import output_paths, read_row, real_path
-    from .campaign.worker import run_unit
-    from .files import check_output_path
+    """``iclsafe replay``: run one row's unit again and compare (an error row: run it on a fresh worker)."""
+    from .campaign.store import read_row
 
     settings, row = read_row(args.results, args.episode, args.mode)
     if args.mode not in MODES or args.mode not in settings.modes:
@@ -349,40 +381,72 @@ def _replay(args: argparse.Namespace) -> int:
             f"{args.results!r} has no row for episode {args.episode} in mode {args.mode} (episodes 0..{settings.episodes - 1}; "
             "a campaign that was stopped may not have run it yet)"
         )
-    seed = np.random.SeedSequence(row.seed_entropy, spawn_key=tuple(row.seed_spawn_key))
-    if tuple(seed.spawn_key) != tuple(settings.episode_seed(row.episode).spawn_key) or seed.entropy != settings.seed:
-        raise ConfigurationError(f"the row's seed {row.seed_entropy} {list(row.seed_spawn_key)} is not episode {row.episode}'s of this campaign")
-    rrd = None
-    if args.rrd:
-        paths = output_paths(args.results)
-        rrd = real_path(args.rrd)
-        check_outputs(
-            [("recording", args.rrd, rrd, False)],
-            [("results file", args.results, paths["results"]), ("results' parts folder", str(paths["parts"]), paths["parts"]),
-             ("results' lock file", str(paths["lock"]), paths["lock"])],
-        )
-        if _inside(rrd, paths["parts"]):
-            raise ConfigurationError(f"the recording {args.rrd!r} is inside the results' parts folder {str(paths['parts'])!r}; give another path")
-        check_output_path(rrd, "recording")
+    _check_row_seed(settings, row)
+    rrd = _replay_recording(args)
     signum = startup.take()
     if signum is not None:
         return _interrupted_at_start("replay", signum)
     title = f"episode {row.episode} [{row.mode}] of {settings.scenario} (seed {row.seed_entropy}, spawn key {list(row.seed_spawn_key)})"
     if row.status == "error":
-        print(f"replay of {title}: the row is an error row, with no numbers to compare: {row.error}")
-        print("running it again on a fresh worker process:")
-        again = LocalEngine(workers=1, max_retries=0).run_one(settings, (row.episode, row.mode), rrd=rrd)
-        b = again.to_dict()
-        for name in ARROW_TYPES:
-            print(f"  {name:24s} {_short(b[name]):>28s}")
-        if rrd is not None and again.status != "error":
-            print(f"recording written to {args.rrd}")
-        if again.status == "error":
-            print(f"reproduced: the unit fails again: {again.error}")
-            return 0
-        print(f"{PROG} replay: the error did not reproduce: the unit ran ({again.status}) on a fresh worker; "
-              "`iclsafe campaign ... --resume` runs error rows again", file=sys.stderr)
-        return 1
+        return _replay_error_row(args, settings, row, rrd, title)
+    return _replay_compare(args, settings, row, rrd, title)
+
+
+def _check_row_seed(settings: Any, row: Any) -> None:
+    """The row's seed must be its episode's seed in this campaign (else the file was edited or mixed)."""
+    import numpy as np
+
+    seed = np.random.SeedSequence(row.seed_entropy, spawn_key=tuple(row.seed_spawn_key))
+    if tuple(seed.spawn_key) != tuple(settings.episode_seed(row.episode).spawn_key) or seed.entropy != settings.seed:
+        raise ConfigurationError(f"the row's seed {row.seed_entropy} {list(row.seed_spawn_key)} is not episode {row.episode}'s of this campaign")
+
+
+def _replay_recording(args: argparse.Namespace) -> Path | None:
+    """The ``--rrd`` path, checked against the results file, its parts folder and its lock (``None`` without it)."""
+    from .campaign.store import output_paths, real_path
+    from .files import check_output_path
+
+    if not args.rrd:
+        return None
+    paths = output_paths(args.results)
+    rrd = real_path(args.rrd)
+    check_outputs(
+        [("recording", args.rrd, rrd, False)],
+        [("results file", args.results, paths["results"]), ("results' parts folder", str(paths["parts"]), paths["parts"]),
+         ("results' lock file", str(paths["lock"]), paths["lock"])],
+    )
+    if _inside(rrd, paths["parts"]):
+        raise ConfigurationError(f"the recording {args.rrd!r} is inside the results' parts folder {str(paths['parts'])!r}; give another path")
+    check_output_path(rrd, "recording")
+    return rrd
+
+
+def _replay_error_row(args: argparse.Namespace, settings: Any, row: Any, rrd: Path | None, title: str) -> int:
+    """An error row has no numbers to compare: run its unit on a fresh worker; 0 if it fails again, 1 if it runs."""
+    from .campaign.local_engine import LocalEngine
+    from .campaign.row import ARROW_TYPES
+
+    print(f"replay of {title}: the row is an error row, with no numbers to compare: {row.error}")
+    print("running it again on a fresh worker process:")
+    again = LocalEngine(workers=1, max_retries=0).run_one(settings, (row.episode, row.mode), rrd=rrd)
+    b = again.to_dict()
+    for name in ARROW_TYPES:
+        print(f"  {name:24s} {_short(b[name]):>28s}")
+    if rrd is not None and again.status != "error":
+        print(f"recording written to {args.rrd}")
+    if again.status == "error":
+        print(f"reproduced: the unit fails again: {again.error}")
+        return 0
+    print(f"{PROG} replay: the error did not reproduce: the unit ran ({again.status}) on a fresh worker; "
+          "`iclsafe campaign ... --resume` runs error rows again", file=sys.stderr)
+    return 1
+
+
+def _replay_compare(args: argparse.Namespace, settings: Any, row: Any, rrd: Path | None, title: str) -> int:
+    """Run the row's unit again here and print both side by side; 0 if every reproduced column is equal, else 1."""
+    from .campaign.row import ARROW_TYPES, NOT_REPRODUCED
+    from .campaign.worker import run_unit
+
     again = run_unit(settings, row.episode, row.mode, rrd=rrd)
     differ = row.mismatches(again)
     a, b = row.to_dict(), again.to_dict()
