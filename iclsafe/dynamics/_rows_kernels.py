@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 from .._jit import jit
+from ..barriers.class_k import class_k_value
 from ..barriers.disk import KIND as DISK  # noqa: F401 - the kinds the dispatch knows, read by the builders
 from ..barriers.disk import disk_bounds, disk_gradient, disk_value
 from ..barriers.half_plane import KIND as HALF_PLANE
@@ -29,7 +30,6 @@ from ..barriers.half_plane import half_plane_bounds, half_plane_gradient, half_p
 from ..barriers.parabola import KIND as PARABOLA
 from ..barriers.parabola import parabola_bounds, parabola_gradient, parabola_value
 
-LINEAR, CUBIC = 0, 1
 CALLBACK = -1
 """The kind of a barrier the kernels do not evaluate (its Python methods fill its entries)."""
 
@@ -160,7 +160,7 @@ def discrete_targets(psi, h, gamma_kind, gamma_gain, dt, capped, out):  # type: 
     ``psi <= 0``; with ``capped`` also at ``-h/dt`` (relative degree 2: keeps ``h <= 0`` after the step)."""
     for i in range(psi.size):
         p = psi[i]
-        gamma = gamma_gain[i] * p if gamma_kind[i] == LINEAR else gamma_gain[i] * p * p * p
+        gamma = class_k_value(gamma_kind[i], gamma_gain[i], p)
         target = p - dt * gamma
         if p <= 0.0 and target > 0.0:
             target = 0.0

@@ -116,7 +116,7 @@ def _compiled_formulas(barrier: Barrier) -> bool:
     return cls.kind in _BARRIER_KINDS and all(
         getattr(cls, name) is getattr(CompiledBarrier, name) for name in ("value", "gradient", "derivative_bounds")
     )
-_CLASS_K = {Linear: K.LINEAR, Cubic: K.CUBIC}
+_CLASS_K = {Linear: Linear.kind, Cubic: Cubic.kind}  # the class-K functions the row kernels evaluate
 _COORDINATES = (SitePosition, BodyPosition, JointPositions)
 
 
