@@ -114,9 +114,16 @@ def context(mode, kind, p1, p2, box_lower, box_upper, theta_hat, theta_ub, use_t
             ref = p1.copy()
         deviation = np.maximum(box_upper - ref, ref - box_lower)
         return ref, deviation, 0.5 * diameter, box_lower.copy()
-    ref = project(kind, p1, p2, theta_hat)
-    deviation = np.minimum(np.full(p, theta_ub), np.maximum(box_upper - ref, ref - box_lower))
-    lower = np.maximum(box_lower, ref - theta_ub)
+    nearest = project(kind, p1, p2, theta_hat)
+    lower = np.maximum(box_lower, nearest - theta_ub)
+    upper = np.minimum(box_upper, nearest + theta_ub)
+    ref = 0.5 * (lower + upper)
+    deviation = 0.5 * (upper - lower)
+    centre = 0.5 * (p1 + p2) if kind == BOX else p1
+    norm = min(
+        theta_ub + np.sqrt(np.sum((ref - nearest) ** 2)), np.sqrt(np.sum(deviation**2)),
+        0.5 * diameter + np.sqrt(np.sum((ref - centre) ** 2)),
+    )
     if use_transport:
         eye = np.eye(p)
         up = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, eye)
@@ -131,7 +138,7 @@ def context(mode, kind, p1, p2, box_lower, box_upper, theta_hat, theta_ub, use_t
             for j in range(p):
                 deviation[j] = min(deviation[j], moved[j])
                 lower[j] = max(lower[j], max(box_lower[j], ref[j] - deviation[j]))
-    return ref, deviation, theta_ub, lower
+    return ref, deviation, norm, lower
 
 
 @jit

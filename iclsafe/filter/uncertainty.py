@@ -72,9 +72,17 @@ def parameter_context(
 
     - robust: the centre of ``Theta``, the largest distance of a member from it per coordinate and
       in norm (half the diameter), its lower corner;
-    - icl: ``theta_hat`` projected into ``Theta`` (non-expansive, so every member within
-      ``theta_UB`` of ``theta_hat`` is within ``theta_UB`` of it), deviation
-      ``min(theta_UB, extent of Theta)`` per coordinate, ``theta_UB``, the lower corner of that set;
+    - icl: the centre of the box ``[lo, hi]`` that holds every member of ``Theta`` within ``theta_UB``
+      of ``theta_hat``: with ``p = proj_Theta(theta_hat)`` (non-expansive, so each such member is within
+      ``theta_UB`` of ``p``, in norm and so per coordinate), ``lo = max(lower, p - theta_UB)`` and
+      ``hi = min(upper, p + theta_UB)`` with ``[lower, upper]`` the bounding box of ``Theta``; deviation
+      ``(hi - lo) / 2`` per coordinate, norm ``min(theta_UB + ||ref - p||, ||deviation||, diameter / 2 +
+      ||ref - centre||)`` (every member is within half the diameter of the centre), lower
+      corner ``lo``. Before the first data (``theta_UB`` at least the diameter) this is the robust
+      context, wherever ``theta_hat`` starts; once ``theta_UB`` is small and ``p`` inside ``Theta`` by
+      more than it, it is ``p`` with deviation ``theta_UB``. (Centring on ``p`` instead would double
+      the deviation on one side while ``theta_UB`` reaches past ``Theta``, and the rows' parameter
+      remainder grows with its square.)
     - oracle: the truth, no deviation.
     """
     lower, upper = parameter_set.bounding_box()
@@ -85,6 +93,14 @@ def parameter_context(
         ref = parameter_set.center
         deviation = np.maximum(upper - ref, ref - lower)
         return ref, deviation, 0.5 * parameter_set.diameter, lower
-    ref = parameter_set.project(theta_hat)
-    deviation = np.minimum(theta_ub, np.maximum(upper - ref, ref - lower))
-    return ref, deviation, float(theta_ub), np.maximum(lower, ref - theta_ub)
+    p = parameter_set.project(theta_hat)
+    lo = np.maximum(lower, p - theta_ub)
+    hi = np.minimum(upper, p + theta_ub)
+    ref = 0.5 * (lo + hi)
+    deviation = 0.5 * (hi - lo)
+    norm = min(
+        float(theta_ub) + float(np.linalg.norm(ref - p)),
+        float(np.linalg.norm(deviation)),
+        0.5 * parameter_set.diameter + float(np.linalg.norm(ref - parameter_set.center)),
+    )
+    return ref, deviation, norm, lo
