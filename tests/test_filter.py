@@ -219,6 +219,22 @@ def test_fallback_input_minimises_the_worst_violation_without_a_solver() -> None
     assert least_violation_input(np.zeros((0, 2)), np.zeros(0), -np.ones(2), np.ones(2), np.array([3.0, 0.5])).tolist() == [1.0, 0.5]
 
 
+def test_fallback_input_that_can_meet_the_rows_moves_no_further_than_it_must() -> None:
+    """Feasible rows: the start when it meets them, else the nearest input that does (not the deepest one:
+    the least-violation program alone went to the box's corner, 1e3 from a start, into rows left out as faults)."""
+    from iclsafe.filter import least_violation_input
+
+    G = np.array([[1.0, 0.0], [0.0, -1.0]])  # u1 <= 2, u2 >= -1
+    b = np.array([2.0, 1.0])
+    lb, ub = np.full(2, -1e3), np.full(2, 1e3)
+    start = np.array([0.5, 3.0])
+    np.testing.assert_array_equal(least_violation_input(G, b, lb, ub, start), start)
+    u = least_violation_input(G, b, lb, ub, np.array([5.0, -4.0]))  # both rows violated: the nearest point meeting both
+    np.testing.assert_allclose(u, [2.0, -1.0], atol=1e-9)
+    u = least_violation_input(G, b, np.full(2, -np.inf), np.full(2, np.inf), np.array([5.0, 7.0]))  # no limits
+    np.testing.assert_allclose(u, [2.0, 7.0], atol=1e-9)
+
+
 def test_a_registered_back_end_is_used_by_name_and_sees_the_fixed_cost_once() -> None:
     """register_backend: the filter builds it by name, calls setup(P) once with P = I, then solve(q, G, b, lb, ub) per QP."""
     from iclsafe.filter import PersistentPiqp, available_backends, make_backend, register_backend

@@ -725,15 +725,24 @@ def least_violation_input(
     ub: NDArray[np.float64],
     start: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    r"""An input of the box ``[lb, ub]`` with the smallest largest violation, without the QP solver.
+    r"""The input of the box ``[lb, ub]`` nearest ``start`` among those with the smallest largest violation,
+    without the QP solver.
 
-    The fallback when the solver fails even on the relaxed QP: the linear program
+    The fallback when the solver fails even on the relaxed QP, or when some rows are not finite (a
+    fault: only the finite rows are given). Two linear programs, solved by SciPy's HiGHS
+    (``scipy.optimize.linprog``): the least largest violation
 
-    .. math::  \min_{u, t}\ t \quad\text{s.t.}\quad G u - b \le t\,\mathbf 1,\quad lb \le u \le ub,
+    .. math::  t^* = \min_{u, t}\ t \quad\text{s.t.}\quad G u - b \le t\,\mathbf 1,\quad lb \le u \le ub,
 
-    solved by SciPy's HiGHS (``scipy.optimize.linprog``). An input without limits is searched within
-    ``1e3 (1 + |start|)`` of ``start``. With scaled rows (unit ``||G_i||``) the value is the distance beyond
-    the worst row. If HiGHS fails too, ``start`` clipped to the box.
+    then the input nearest ``start`` (in the 1-norm) that keeps every row within ``max(t^*, 0)``:
+
+    .. math::  \min_{u}\ \|u - \mathrm{start}\|_1 \quad\text{s.t.}\quad G u - b \le \max(t^*, 0),\quad lb \le u \le ub.
+
+    (The first alone would push a feasible input as deep into the rows as the box allows: far from
+    ``start``, and, when rows were left out as faults, into whatever those rows guarded.) An input
+    without limits is searched within ``1e3 (1 + |start|)`` of ``start``. With scaled rows (unit
+    ``||G_i||``) ``t^*`` is the distance beyond the worst row. If HiGHS fails, the first program's
+    answer, or ``start`` clipped to the box.
     """
     from scipy.optimize import linprog
 
@@ -744,10 +753,23 @@ def least_violation_input(
     reach = 1e3 * (1.0 + np.abs(clipped))
     lo = np.where(np.isfinite(lb), lb, clipped - reach)
     hi = np.where(np.isfinite(ub), ub, clipped + reach)
+    if np.all(G @ clipped - b <= 0.0):
+        return clipped
     result = linprog(
         np.r_[np.zeros(m), 1.0], A_ub=np.hstack([G, -np.ones((G.shape[0], 1))]), b_ub=b,
         bounds=[*zip(lo, hi), (None, None)], method="highs",
     )
     if result.status != 0 or not np.all(np.isfinite(result.x)):
         return clipped
-    return np.minimum(np.maximum(result.x[:m], lo), hi)
+    least = np.minimum(np.maximum(result.x[:m], lo), hi)
+    allowance = max(float(result.x[m]), 0.0) + 1e-12 * (1.0 + float(np.abs(b).max()))
+    eye = np.eye(m)
+    nearest = linprog(  # variables (u, s): min sum s  s.t.  G u <= b + allowance,  +-(u - start) <= s
+        np.r_[np.zeros(m), np.ones(m)],
+        A_ub=np.vstack([np.hstack([G, np.zeros((G.shape[0], m))]), np.hstack([eye, -eye]), np.hstack([-eye, -eye])]),
+        b_ub=np.r_[b + allowance, clipped, -clipped],
+        bounds=[*zip(lo, hi), *[(0.0, None)] * m], method="highs",
+    )
+    if nearest.status != 0 or not np.all(np.isfinite(nearest.x)):
+        return least
+    return np.minimum(np.maximum(nearest.x[:m], lo), hi)
