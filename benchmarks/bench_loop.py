@@ -47,12 +47,13 @@ from iclsafe.barriers import Barrier, BarrierSet, FunctionBarrier, HalfPlane
 from iclsafe.dynamics import EulerLagrangeDynamics
 from iclsafe.filter import SafetyProblem
 from iclsafe.plants import MujocoPlant
-from iclsafe.scenarios import Scenario, paper_example, point_mass, two_link_arm
+from iclsafe.scenarios import Scenario, panda, paper_example, point_mass, two_link_arm
 
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "point_mass": lambda: point_mass(mode="icl"),
     "paper_example": lambda: paper_example("icl"),
     "two_link_arm": lambda: two_link_arm(mode="icl"),
+    "panda": lambda: panda(mode="icl"),
 }
 
 
