@@ -41,10 +41,14 @@ class PandaConfig:
     joint_margin: float = 0.05
     theta_lower: tuple[float, ...] = (12.0, 0.0, 0.0, 0.0)
     theta_upper: tuple[float, ...] = (22.0, 2.0, 2.0, 2.0)
-    task_gamma: float = 10.0
-    task_lift: float = 10.0
-    joint_gamma: float = 10.0
-    joint_lift: float = 10.0
+    # class-K and lift gains [1/s]: at 10 the reference drove 2 of 50 campaign episodes (seed 0) into
+    # states at ~15 s where no torque in the motors' box met the table's and joints 2 and 4's targets
+    # together (the feasibility oracle found none, in oracle mode too); at 5 the arm nears its
+    # barriers slowly enough to brake at every one of them at once
+    task_gamma: float = 5.0
+    task_lift: float = 5.0
+    joint_gamma: float = 5.0
+    joint_lift: float = 5.0
     window: float = 0.1
     sample_period: float = 0.05
     icl_rate: float | None = 20.0  # [1/s] scale-free gain (k_CL = rate N / lambda_max(S)); None: icl_gain
