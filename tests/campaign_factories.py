@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 
@@ -56,7 +57,8 @@ class LoggedPointMass(PointMassRandomizer):
     def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
         scenario = super().build(episode, mode, solver)
         log = os.environ.get(UNIT_LOG)
-        if log and episode.q0 is not None:
+        checking = multiprocessing.current_process().name == "iclsafe-check"  # the campaign's scenario check, not a unit
+        if log and episode.q0 is not None and not checking:
             with open(log, "a") as f:
                 f.write(f"{os.getpid()} {episode.episode} {mode}\n")
         return scenario

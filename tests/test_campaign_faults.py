@@ -310,7 +310,7 @@ def _kill_three_workers(log: Path, done: threading.Event, killed: list[tuple[int
         for line in lines:
             pid, episode, mode = line.split()
             unit = (int(episode), mode)
-            if unit in seen or len(killed) >= 3 or int(pid) == os.getpid():  # (the driver builds a probe of episode 0)
+            if unit in seen or len(killed) >= 3 or int(pid) == os.getpid():  # (a probe built in the driver itself)
                 continue
             seen.add(unit)
             try:
