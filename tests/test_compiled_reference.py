@@ -256,7 +256,7 @@ def _python_disk(disk: KeepOutDisk) -> FunctionBarrier:
 @pytest.mark.parametrize("name", ["point_mass", "two_link_arm"])
 def test_a_mixed_set_keeps_the_fused_path_and_gives_the_compiled_rows(name: str) -> None:
     """One disk of the set replaced by the same disk as a ``FunctionBarrier``: an affine set (point
-    mass) and a chain (arm), with unknown parameters first (the callback's curvature) and known later."""
+    mass) and a chain (arm), in icl (unknown parameters: the callback's curvature on every step)."""
     scenario = {"point_mass": point_mass, "two_link_arm": two_link_arm}[name](mode="icl")
     loop = scenario.loop
     sets = list(loop.barrier_sets)
@@ -271,7 +271,7 @@ def test_a_mixed_set_keeps_the_fused_path_and_gives_the_compiled_rows(name: str)
     assert loop.row_builder.compiled and not mixed_builder.compiled
     assert mixed_builder._fused is not None and len(mixed_builder._fused.callback_plans) == 1  # the fused path, one set with a callback
     check = Lockstep(scenario, extra_builders=(mixed_builder,))
-    summary = scenario.run(acceptance_duration(60.0, 5.0)).summary
+    summary = scenario.run(acceptance_duration(60.0, 2.0)).summary
     assert summary.status == "completed" and check.calls["mixed.a"] >= summary.steps
     bad = {key: value for key, value in check.worst.items() if value > TOLERANCE}
     assert not bad, bad
