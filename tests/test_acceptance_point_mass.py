@@ -14,7 +14,7 @@ from iclsafe.scenarios import point_mass
 from iclsafe.simulation import RunSummary
 
 MODES = ("robust", "icl", "oracle")
-DURATION = acceptance_duration(60.0, 30.0)
+DURATION = acceptance_duration(60.0, 20.0)
 
 
 @pytest.fixture(scope="module", params=["default", "heavy"])

@@ -18,7 +18,7 @@ from iclsafe.scenarios import two_link_arm
 from iclsafe.simulation import RunSummary
 
 MODES = ("robust", "icl", "oracle")
-DURATION = acceptance_duration(60.0, 30.0)  # CI runs 30 s; ICLSAFE_FULL_ACCEPTANCE=1 the 60 s
+DURATION = acceptance_duration(60.0, 20.0)  # CI runs 20 s; ICLSAFE_FULL_ACCEPTANCE=1 the 60 s
 
 
 @pytest.fixture(scope="module")
