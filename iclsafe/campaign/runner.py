@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import signal
 import sys
-import threading
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
 from ..exceptions import StorageError
+from ..signals import stop_on_signals  # noqa: F401 - re-exported: iclsafe.campaign.stop_on_signals
 from .engine import Engine
 from .settings import CampaignSettings
 from .store import ResultStore
@@ -42,29 +39,6 @@ class CampaignStop:
         if self.reason is None:
             self.reason = reason
             self.signal = signum
-
-
-@contextmanager
-def stop_on_signals(stop: Any, signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[Any]:
-    """While active, SIGINT and SIGTERM ask ``stop`` to end the campaign; a second one while it still runs
-    raises ``KeyboardInterrupt`` (the rows are still written); while it finalises, signals are only noted.
-    Outside the main thread this does nothing."""
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-
-    def on_signal(signum: int, frame: Any) -> None:
-        name = signal.Signals(signum).name
-        if stop.reason is not None and not stop.finalising:
-            raise KeyboardInterrupt(f"second stop request ({name})")
-        stop.request(name, signum)
-
-    previous = {s: signal.signal(s, on_signal) for s in signums}
-    try:
-        yield stop
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 @dataclass(frozen=True)

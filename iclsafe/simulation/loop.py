@@ -23,11 +23,8 @@ Lifecycle of :meth:`ClosedLoop.run`:
 from __future__ import annotations
 
 import math
-import signal
-import threading
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -38,6 +35,7 @@ from ..barriers import BarrierSet
 from ..control import NominalController
 from ..dynamics import ConstraintRows, Dynamics
 from ..estimator import ICLEstimator, UpdateEvent, steps_in
+from ..signals import stop_on_signals
 from ..exceptions import ConfigurationError, FaultError, IclSafeError, ModelError, UnsafeInitialStateError
 from ..filter import SafetyFilter
 from ..plants import Plant
@@ -131,31 +129,8 @@ class StopRequest:
         self.finalising = False
 
 
-@contextmanager
-def handle_signals(stop: StopRequest, signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[StopRequest]:
-    """While active, SIGINT and SIGTERM ask ``stop`` to end the run at the next step instead of killing it.
-
-    A second signal while the run is still going raises ``KeyboardInterrupt`` (the loop
-    still finalises its sinks); while the loop finalises, signals are only noted. The
-    previous handlers are restored on exit. Outside the main thread this does nothing
-    (Python delivers signals to the main thread only).
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-
-    def on_signal(signum: int, frame: Any) -> None:
-        name = signal.Signals(signum).name
-        if stop.reason is not None and not stop.finalising:
-            raise KeyboardInterrupt(f"second stop request ({name})")
-        stop.request(name, signum)
-
-    previous = {s: signal.signal(s, on_signal) for s in signums}
-    try:
-        yield stop
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+handle_signals = stop_on_signals
+"""SIGINT and SIGTERM ask a :class:`StopRequest` to end the run at the next step (:func:`iclsafe.signals.stop_on_signals`)."""
 
 
 @dataclass
