@@ -351,3 +351,36 @@ def test_an_infeasible_step_keeps_an_unlimited_input_near_the_nominal() -> None:
     np.testing.assert_allclose(result.slack, [1e9 + result.u[0], -result.u[0]], rtol=1e-12)
     with pytest.raises(ConfigurationError, match="relax_radius must be positive and finite, got -1"):
         SafetyFilter(BOX, [-1.0], [1.0], relax_radius=-1)
+
+
+def test_a_row_that_misses_again_asks_its_whole_miss_more() -> None:
+    """The backoff after a miss (safety_filter._grown): a first miss is taken for curvature in u and grows the
+    backoff by the miss times (3 max miss / move)^2; a row that misses again asks its whole miss more (its model is
+    wrong to first order: a kink of the bound); a row that holds keeps its backoff."""
+    from iclsafe.filter.safety_filter import _grown
+
+    backoff = np.full(2, 1e-6)
+    scaled, predicted = np.array([6.9e-4, -1.0]), np.array([-7.4e-5, -0.5])
+    first, missed = _grown(backoff, scaled, predicted, 0.05, np.zeros(2, dtype=bool))
+    miss = 6.9e-4 + 7.4e-5
+    assert first[0] == pytest.approx(max(1e-6, miss * (3 * 6.9e-4 / 0.05) ** 2), rel=1e-12)
+    assert missed.tolist() == [True, False] and first[1] == 1e-6
+    second, missed = _grown(first, scaled, predicted, 0.05, missed)
+    assert second[0] == pytest.approx(miss, rel=1e-12) and second[1] == 1e-6
+    assert missed.tolist() == [True, False]
+
+
+def test_the_seven_joint_arm_step_that_oscillated_between_two_linearisations_is_solved() -> None:
+    """Found by the 7-joint arm campaign (seed 0 of 50, episode 8, icl, t = 0.484 s): the sphere row's transported
+    bound has a kink between two answers, so each answer's linear model sent the next solve to the other side and
+    every one of the five builds missed by ~7e-4 (scaled), an infeasible step where MuJoCo's step has room. With a
+    repeated miss asking its whole miss more, the step is solved and the episode has no infeasible step."""
+    from iclsafe.campaign.registry import resolve
+    from iclsafe.campaign.settings import CampaignSettings
+    from iclsafe.campaign.worker import draw_episode
+
+    settings = CampaignSettings("panda", 50, 0, modes=("icl", "oracle"), duration=30.0)
+    summary = resolve("panda").build(draw_episode(settings, 8), "icl").run(0.6).summary
+    assert summary.status == "completed", summary.stop_reason
+    assert summary.infeasible_steps == 0 and summary.barrier_violation_steps == 0
+    assert summary.max_barrier < 0.0

@@ -572,9 +572,9 @@ class SafetyFilter:
         backoff = self._backoff(u_nom, builder.n_rows)
         best: tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]] | None = None
         previous: SafetyProblem | None = None
+        missed = np.zeros(builder.n_rows, dtype=np.bool_)  # the rows that missed at an answer of this step
         u_last = u
-        status, solves, built, relaxed = "nominal", 0, 0, 0
-        verified = False
+        status, solves, built, relaxed, verified = "nominal", 0, 0, 0, False
         for attempt in range(self.linearisations):
             started = clock()
             rows = step.at(u)
@@ -595,7 +595,7 @@ class SafetyFilter:
                 verified = True
                 break
             if previous is not None:
-                backoff = _grown(backoff, scaled, previous.excess(u) / previous.scale, float(np.linalg.norm(u - u_last)))
+                backoff, missed = _grown(backoff, scaled, previous.excess(u) / previous.scale, float(np.linalg.norm(u - u_last)), missed)
             if attempt == self.linearisations - 1 or relaxed >= 2:
                 break  # (two relaxed solves: no input satisfies these rows, whatever the linearisation)
             x, qp_status, infeasible, _ = self._solve(problem.tightened(backoff))
@@ -706,16 +706,22 @@ def _check_options(icl_bound: str, on_infeasible: str, slack_penalty: float, lin
 
 def _grown(
     backoff: NDArray[np.float64], scaled: NDArray[np.float64], predicted: NDArray[np.float64], step: float,
-) -> NDArray[np.float64]:
+    repeated: NDArray[np.bool_],
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """The backoff for the next solve after a miss: the rows' model, built at the last input, predicted
-    ``predicted`` (scaled) at this one and the rows built here say ``scaled``, over a move of ``step``. The
-    miss is the curvature in ``u`` over that move; the next move is about as long as the misses (the
-    largest, times 3 for safety), so the next answer should miss by about ``missed (3 max(miss) / step)^2``:
-    each row that missed asks that much more (never less than before)."""
+    ``predicted`` (scaled) at this one and the rows built here say ``scaled``, over a move of ``step``.
+
+    A first miss is taken for the curvature in ``u`` over that move: the next move is about as long as the
+    misses (the largest, times 3 for safety), so the next answer should miss by about
+    ``missed (3 max(miss) / step)^2``, and each row that missed asks that much more. A row that misses again
+    (``repeated``: it missed at an earlier answer of this step) has a model wrong to first order, which a
+    shorter move does not cure: a kink of its parameter bound in ``phi`` (the box's support function, the
+    transported set's corners) or the slope in ``u`` of its parameter remainder, which the model leaves out;
+    it asks its whole miss more. Never less than before. Returns the backoff and the rows that have missed."""
     missed = np.maximum(scaled - predicted, 0.0)
     largest = float(np.max(np.where(scaled > 0.0, scaled, 0.0)))
-    growth = min(1.0, (3.0 * largest / max(step, 1e-300)) ** 2)
-    return np.maximum(backoff, np.where(scaled > 0.0, missed * growth, 0.0))
+    growth = np.where(repeated, 1.0, min(1.0, (3.0 * largest / max(step, 1e-300)) ** 2))
+    return np.maximum(backoff, np.where(scaled > 0.0, missed * growth, 0.0)), repeated | (scaled > 0.0)
 
 
 def least_violation_input(
