@@ -37,6 +37,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from .._jit import jit
+
 _AXES = {"x": 0, "y": 1, "z": 2}
 _HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
 _SLIDE = int(mujoco.mjtJoint.mjJNT_SLIDE)
@@ -102,11 +104,45 @@ class Coordinates(ABC):
         return id(self)
 
 
-def _affine_bound(J: NDArray[np.float64], delta: NDArray[np.float64]) -> tuple[float, float, float]:
-    """``(||J delta||max, 0, 0)`` over ``|delta'| <= delta`` (dofs that do not move ``y`` count 0, even at ``inf``)."""
-    weights = np.linalg.norm(J, axis=0)
-    used = weights > 0.0
-    return float(weights[used] @ delta[used]), 0.0, 0.0
+@jit
+def affine_bound(J, delta):  # type: ignore[no-untyped-def]
+    """``sum_j ||J[:, j]|| delta_j``: how far an affine point ``y = y_0 + J q`` moves over ``|delta'| <= delta``
+    (a dof that does not move ``y`` counts 0, even with ``delta_j = inf``)."""
+    out = 0.0
+    for j in range(J.shape[1]):
+        norm = 0.0
+        for i in range(J.shape[0]):
+            norm += J[i, j] * J[i, j]
+        if norm > 0.0 and delta[j] != 0.0:
+            out += math.sqrt(norm) * delta[j]
+    return out
+
+
+@jit
+def chain_bounds(reach, hinge, slide, delta, over_step):  # type: ignore[no-untyped-def]
+    """``(d_1, d_2, d_3)`` of a point on a chain (module docstring): ``rho Lambda^n e^Lambda`` (``e^0 = 1``
+    without ``over_step``: the derivatives at the start of the step), the least over ``rho`` in
+    ``{R, R + S, 10 (R + S)}``, ``R = reach``, ``S`` the slide displacement; ``hinge``/``slide`` mask the
+    chain's dofs, ``delta`` bounds every joint's displacement."""
+    omega = 0.0
+    side = 0.0
+    for j in range(delta.size):
+        if hinge[j]:
+            omega += delta[j]
+        if slide[j]:
+            side += delta[j]
+    best1, best2, best3 = math.inf, math.inf, math.inf
+    for rho in (reach, reach + side, 10.0 * (reach + side)):
+        if rho <= 0.0:
+            if side > 0.0:
+                continue
+            return 0.0, 0.0, 0.0  # the point lies on every hinge axis and no slide moves it
+        lam = omega + side / rho
+        grow = math.exp(lam) if over_step else 1.0
+        best1 = min(best1, rho * lam * grow)
+        best2 = min(best2, rho * lam * lam * grow)
+        best3 = min(best3, rho * lam * lam * lam * grow)
+    return best1, best2, best3
 
 
 class PointOnChain(Coordinates):
@@ -149,6 +185,10 @@ class PointOnChain(Coordinates):
         self._hinges = np.array([j for j in joints if int(model.jnt_type[j]) == _HINGE], dtype=int)
         self._hinge_dofs = np.array([int(model.jnt_dofadr[j]) for j in self._hinges], dtype=int)
         self._slide_dofs = np.array([int(model.jnt_dofadr[j]) for j in joints if int(model.jnt_type[j]) == _SLIDE], dtype=int)
+        self.hinge_mask = np.zeros(model.nv, dtype=np.bool_)  # the chain's dofs, for the compiled bounds
+        self.slide_mask = np.zeros(model.nv, dtype=np.bool_)
+        self.hinge_mask[self._hinge_dofs] = True
+        self.slide_mask[self._slide_dofs] = True
         self.affine = self._hinges.size == 0
         self.reach_bound = self._global_reach(model) if self._slide_dofs.size == 0 else None
         self._jacp = np.zeros((3, model.nv))
@@ -206,18 +246,6 @@ class PointOnChain(Coordinates):
     ) -> tuple[float, float, float]:
         if self.affine:
             self._jacobian(model, data, self._jacp)
-            return _affine_bound(self._jacp[self._rows], delta)
-        R = self.reach(data)
-        omega = float(delta[self._hinge_dofs].sum())
-        slide = float(delta[self._slide_dofs].sum()) if self._slide_dofs.size else 0.0
-        best = [math.inf, math.inf, math.inf]
-        for rho in {R, R + slide, 10.0 * (R + slide)}:
-            if rho <= 0.0:
-                if slide > 0.0:
-                    continue
-                return 0.0, 0.0, 0.0  # the point lies on every hinge axis and no slide moves it
-            lam = omega + slide / rho
-            grow = math.exp(lam) if over_step else 1.0
-            for n in range(3):
-                best[n] = min(best[n], rho * lam ** (n + 1) * grow)
-        return best[0], best[1], best[2]
+            return affine_bound(np.ascontiguousarray(self._jacp[self._rows]), delta), 0.0, 0.0
+        d1, d2, d3 = chain_bounds(self.reach(data), self.hinge_mask, self.slide_mask, delta, over_step)
+        return float(d1), float(d2), float(d3)

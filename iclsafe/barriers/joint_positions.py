@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from .coordinates import Coordinates, _affine_bound
+from .coordinates import Coordinates, affine_bound
 
 
 class JointPositions(Coordinates):
@@ -64,7 +64,7 @@ class JointPositions(Coordinates):
     def kinematic_bounds(
         self, model: mujoco.MjModel, data: mujoco.MjData, delta: NDArray[np.float64], *, over_step: bool = True
     ) -> tuple[float, float, float]:
-        return _affine_bound(self._J, delta)
+        return affine_bound(self._J, delta), 0.0, 0.0
 
     def describe(self) -> str:
         return f"joints {list(self.joints)}"

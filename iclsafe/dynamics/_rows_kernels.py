@@ -23,6 +23,7 @@ import math
 import numpy as np
 from .._jit import jit
 from ..barriers.class_k import class_k_value
+from ..barriers.coordinates import affine_bound, chain_bounds
 from ..barriers.disk import KIND as DISK  # noqa: F401 - the kinds the dispatch knows, read by the builders
 from ..barriers.disk import disk_bounds, disk_gradient, disk_value
 from ..barriers.half_plane import KIND as HALF_PLANE
@@ -113,44 +114,6 @@ def set_curvature(kind, params, y, d1, d2, out):  # type: ignore[no-untyped-def]
             continue
         g1, g2, _ = derivative_bounds(kind[i], params[i], y, k, d1)
         out[i] = min(0.5 * (_mul(g2, d1 * d1) + _mul(g1, d2)), 2.0 * _mul(g1, d1))
-
-
-# ------------------------------------------------------------- coordinates
-@jit
-def chain_bounds(reach, hinge, slide, delta):  # type: ignore[no-untyped-def]
-    """``(d1, d2)`` of :meth:`PointOnChain.kinematic_bounds` over the whole step (``reach`` = R,
-    masks of the chain's dofs, ``delta`` the joints' displacement bound)."""
-    omega = 0.0
-    side = 0.0
-    for j in range(delta.size):
-        if hinge[j]:
-            omega += delta[j]
-        if slide[j]:
-            side += delta[j]
-    best1, best2 = np.inf, np.inf
-    for rho in (reach, reach + side, 10.0 * (reach + side)):
-        if rho <= 0.0:
-            if side > 0.0:
-                continue
-            return 0.0, 0.0
-        lam = omega + side / rho
-        grow = math.exp(lam)
-        best1 = min(best1, rho * lam * grow)
-        best2 = min(best2, rho * lam * lam * grow)
-    return best1, best2
-
-
-@jit
-def affine_bound(J, delta):  # type: ignore[no-untyped-def]
-    """``sum_j ||J[:, j]|| delta_j`` with ``0 * inf = 0``: how far an affine point moves."""
-    out = 0.0
-    for j in range(J.shape[1]):
-        norm = 0.0
-        for i in range(J.shape[0]):
-            norm += J[i, j] * J[i, j]
-        if norm > 0.0:
-            out += _mul(math.sqrt(norm), delta[j])
-    return out
 
 
 # ------------------------------------------------------- targets (both forms)
@@ -457,7 +420,7 @@ def all_rows(  # type: ignore[no-untyped-def]
         set_linearisation(kind[r0:r1], params[r0:r1], y1, J1, set_table[s, 4], h1[r0:r1], grad1[r0:r1])
         if not known:
             if chain:
-                d1, d2 = chain_bounds(set_table[s, 6], hinge_masks[s], slide_masks[s], delta)
+                d1, d2, _ = chain_bounds(set_table[s, 6], hinge_masks[s], slide_masks[s], delta, True)
             else:
                 d1, d2 = affine_bound(J1, delta), 0.0
             set_curvature(kind[r0:r1], params[r0:r1], y1, d1, d2, curvature[r0:r1])

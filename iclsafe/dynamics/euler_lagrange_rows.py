@@ -215,11 +215,9 @@ class _SetPlan:
         self.gamma = barrier_set.gamma
         # the compiled kinematic bound: a chain of hinges has a reach bound valid at every configuration
         self.reach = getattr(coords, "reach_bound", None) if isinstance(coords, PointOnChain) else None
-        self.hinge_mask = np.zeros(nv, dtype=np.bool_)
-        self.slide_mask = np.zeros(nv, dtype=np.bool_)
-        if isinstance(coords, PointOnChain):
-            self.hinge_mask[coords._hinge_dofs] = True
-            self.slide_mask[coords._slide_dofs] = True
+        chain = isinstance(coords, PointOnChain)
+        self.hinge_mask = coords.hinge_mask if chain else np.zeros(nv, dtype=np.bool_)  # type: ignore[attr-defined]
+        self.slide_mask = coords.slide_mask if chain else np.zeros(nv, dtype=np.bool_)  # type: ignore[attr-defined]
 
 
 class EulerLagrangeRowBuilder(RowBuilder):
@@ -414,7 +412,7 @@ class EulerLagrangeStepRows(StepRows):
             if not self.known:
                 if plan.chain:
                     if plan.reach is not None:
-                        d1, d2 = K.chain_bounds(float(plan.reach), plan.hinge_mask, plan.slide_mask, delta)
+                        d1, d2, _ = K.chain_bounds(float(plan.reach), plan.hinge_mask, plan.slide_mask, delta, True)
                     else:
                         d1, d2, _ = plan.coordinates.kinematic_bounds(model, scratch, delta)
                 else:
@@ -515,7 +513,7 @@ class _FusedStepRows(EulerLagrangeStepRows):
         if not self.known:
             if plan.chain:
                 assert plan.reach is not None  # the fused path has a reach bound for every chain
-                d1, d2 = K.chain_bounds(float(plan.reach), plan.hinge_mask, plan.slide_mask, delta)
+                d1, d2, _ = K.chain_bounds(float(plan.reach), plan.hinge_mask, plan.slide_mask, delta, True)
             else:
                 d1, d2 = K.affine_bound(J1, delta), 0.0
             plan.table.callback_curvature(y1, d1, d2, curvature[rows])
