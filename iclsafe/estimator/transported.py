@@ -30,12 +30,70 @@ steps since; ``Phi_k^T phi = W^T (e^n * (V^T phi))`` with ``W = V^T Phi_s`` kept
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .._jit import jit
 from ..parameters import ParameterSet
+
+
+@jit
+def transport_rows(basis, decay_n, anchor, phi):  # type: ignore[no-untyped-def]
+    """``Phi_k^T phi_i = W^T (e^n * (V^T phi_i))`` per row of ``phi`` ``(d, p)`` (``decay_n = e^n``, ``anchor = W``)."""
+    return ((phi @ basis) * decay_n) @ anchor
+
+
+@jit
+def excursion_rows(support_moved, moved, theta_hat_0, phi, allowance):  # type: ignore[no-untyped-def]
+    """``sigma_Theta(Phi^T phi_i) - (Phi^T phi_i)^T theta_hat_0 + ||phi_i|| epsilon`` per row, from the support values
+    ``support_moved`` of the transported rows ``moved = Phi^T phi``: ``max phi_i^T (theta - theta_hat_k)`` over the set."""
+    out = support_moved - moved @ theta_hat_0
+    for i in range(phi.shape[0]):
+        norm = 0.0
+        for j in range(phi.shape[1]):
+            norm += phi[i, j] * phi[i, j]
+        out[i] += math.sqrt(norm) * allowance
+    return out
+
+
+@jit
+def adaptive_bound(robust, phi, theta_hat, theta_ub, excursion, use_excursion):  # type: ignore[no-untyped-def]
+    """``min(sigma_Theta(phi_i), phi_i^T theta_hat + ||phi_i|| theta_UB[, phi_i^T theta_hat + excursion_i])`` per row
+    (eq. 17, and the transported set with ``use_excursion``); ``robust = sigma_Theta(phi)``. A non-finite result is
+    replaced by the robust bound."""
+    d = phi.shape[0]
+    out = np.empty(d)
+    base = phi @ theta_hat
+    for i in range(d):
+        norm = 0.0
+        for j in range(phi.shape[1]):
+            norm += phi[i, j] * phi[i, j]
+        paper = base[i] + math.sqrt(norm) * theta_ub
+        value = min(robust[i], paper)
+        if use_excursion:
+            value = min(value, base[i] + excursion[i])
+        out[i] = value if math.isfinite(value) else robust[i]  # a non-finite bound: the robust one
+    return out
+
+
+@jit
+def narrowed_deviation(deviation, lower, up, down, theta_hat, ref, box_lower):  # type: ignore[no-untyped-def]
+    """Narrow a context's per-coordinate ``deviation`` and ``lower`` corner around ``ref`` by the transported set:
+    ``|theta_j - ref_j| <= max(up_j, down_j) + |theta_hat_j - ref_j|`` with ``up``/``down`` the excursions along
+    ``+-e_j``; unchanged when one of those is not finite."""
+    p = theta_hat.size
+    moved = np.empty(p)
+    for j in range(p):
+        moved[j] = max(up[j], down[j]) + abs(theta_hat[j] - ref[j])
+        if not math.isfinite(moved[j]):
+            return deviation, lower
+    for j in range(p):
+        deviation[j] = min(deviation[j], moved[j])
+        lower[j] = max(lower[j], max(box_lower[j], ref[j] - deviation[j]))
+    return deviation, lower
 
 
 @dataclass(frozen=True)
@@ -70,12 +128,13 @@ class TransportedSet:
 
     def transport(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
         """``Phi_k^T phi_i`` for each row, shape ``(d, p)`` for ``phi`` of shape ``(d, p)``."""
-        return ((phi @ self.basis) * self.decay**self.steps) @ self.anchor
+        return transport_rows(self.basis, self.decay**self.steps, self.anchor, np.ascontiguousarray(phi, dtype=float))
 
     def excursion(self, phi: NDArray[np.float64], parameter_set: ParameterSet) -> NDArray[np.float64]:
         """``max phi_i^T (theta - theta_hat_k)`` over the set, per row: ``sigma(Phi^T phi) - phi^T Phi theta_hat_0 + ||phi|| eps``."""
+        phi = np.ascontiguousarray(phi, dtype=float)
         moved = self.transport(phi)
-        return parameter_set.support(moved) - moved @ self.theta_hat_0 + np.sqrt((phi * phi).sum(axis=1)) * self.allowance
+        return excursion_rows(np.asarray(parameter_set.support(moved), dtype=float), moved, self.theta_hat_0, phi, float(self.allowance))
 
     def deviation(self, parameter_set: ParameterSet) -> NDArray[np.float64]:
         """``max |theta_j - theta_hat_j|`` over the set, per coordinate, shape ``(p,)``."""
@@ -92,7 +151,6 @@ def transported_bound(
     transported: TransportedSet,
 ) -> NDArray[np.float64]:
     """``min(sigma_Theta(phi), eq. 17, phi^T theta_hat + excursion)`` per row (module docstring); shape ``(d,)``."""
-    robust = parameter_set.support(phi)
-    paper = phi @ theta_hat + np.sqrt((phi * phi).sum(axis=1)) * theta_ub
-    transported_term = phi @ theta_hat + transported.excursion(phi, parameter_set)
-    return np.minimum(robust, np.minimum(paper, transported_term))
+    phi = np.ascontiguousarray(phi, dtype=float)
+    robust = np.asarray(parameter_set.support(phi), dtype=float)
+    return adaptive_bound(robust, phi, np.asarray(theta_hat, dtype=float), float(theta_ub), transported.excursion(phi, parameter_set), True)

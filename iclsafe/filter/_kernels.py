@@ -1,9 +1,12 @@
 """Compiled kernels of the safety filter's per-step bookkeeping (:mod:`iclsafe.filter.safety_filter`).
 
-The same maths as the NumPy path (:meth:`SafetyFilter.context`, :meth:`SafetyFilter.bound`,
-:meth:`SafetyFilter.build` and the skip test of :meth:`SafetyFilter.solve`) for the built-in
-parameter sets: ``Box`` (kind 0: ``p1 = lower``, ``p2 = upper``) and ``Ball`` (kind 1: ``p1 =
-centre``, ``p2[0] = radius``). Modes: 0 robust, 1 icl, 2 oracle. Tests compare both paths.
+The per-step path of :meth:`SafetyFilter.context`, :meth:`SafetyFilter.bound`, :meth:`SafetyFilter.build`
+and the skip test of :meth:`SafetyFilter.solve` for the built-in parameter sets: ``Box`` (kind 0: ``p1 =
+lower``, ``p2 = upper``) and ``Ball`` (kind 1: ``p1 = centre``, ``p2[0] = radius``). Modes: 0 robust, 1 icl,
+2 oracle. The formulas are written once, beside what they belong to: the sets' support and projection in
+:mod:`iclsafe.parameters`, the transported set and the eq.-17 bound in :mod:`iclsafe.estimator.transported`,
+the contexts in :mod:`iclsafe.filter.uncertainty`; the reference path (any other parameter set) calls the
+same functions with the set's own support.
 """
 
 from __future__ import annotations
@@ -12,68 +15,38 @@ import math
 
 import numpy as np
 from .._jit import jit
+from ..parameters.ball import KIND as BALL  # noqa: F401 - the kinds the dispatch knows
+from ..parameters.ball import ball_project, ball_support
+from ..parameters.box import KIND as BOX
+from ..parameters.box import box_project, box_support
+from ..estimator.transported import adaptive_bound, excursion_rows, narrowed_deviation, transport_rows
+from .uncertainty import icl_context, robust_context
 
-BOX, BALL = 0, 1
 ROBUST, ICL, ORACLE = 0, 1, 2
 REACH = 1e-12
 
 
 @jit
 def support(kind, p1, p2, phi):  # type: ignore[no-untyped-def]
-    """``sigma_Theta(phi_i)`` per row of ``phi`` ``(d, p)``."""
-    d, p = phi.shape
-    out = np.zeros(d)
-    for i in range(d):
-        if kind == BOX:
-            for j in range(p):
-                mid = 0.5 * (p1[j] + p2[j])
-                half = 0.5 * (p2[j] - p1[j])
-                out[i] += phi[i, j] * mid + abs(phi[i, j]) * half
-        else:
-            norm = 0.0
-            for j in range(p):
-                out[i] += phi[i, j] * p1[j]
-                norm += phi[i, j] * phi[i, j]
-            out[i] += p2[0] * math.sqrt(norm)
-    return out
+    """``sigma_Theta(phi_i)`` per row of ``phi`` ``(d, p)`` (the set's own kernel)."""
+    if kind == BOX:
+        return box_support(p1, p2, phi)
+    return ball_support(p1, p2, phi)
 
 
 @jit
 def project(kind, p1, p2, theta):  # type: ignore[no-untyped-def]
-    """The member of ``Theta`` nearest ``theta``."""
-    out = theta.copy()
+    """The member of ``Theta`` nearest ``theta`` (the set's own kernel)."""
     if kind == BOX:
-        for j in range(theta.size):
-            out[j] = min(max(theta[j], p1[j]), p2[j])
-        return out
-    dist = 0.0
-    for j in range(theta.size):
-        dist += (theta[j] - p1[j]) ** 2
-    dist = math.sqrt(dist)
-    if dist <= p2[0]:
-        return out
-    for j in range(theta.size):
-        out[j] = p1[j] + (theta[j] - p1[j]) * (p2[0] / dist)
-    return out
-
-
-@jit
-def transport(basis, decay_n, anchor, phi):  # type: ignore[no-untyped-def]
-    """``Phi^T phi_i`` per row."""
-    return ((phi @ basis) * decay_n) @ anchor
+        return box_project(p1, p2, theta)
+    return ball_project(p1, p2, theta)
 
 
 @jit
 def excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi):  # type: ignore[no-untyped-def]
     """``max phi_i^T (theta - theta_hat)`` over the transported set, per row."""
-    moved = transport(basis, decay_n, anchor, phi)
-    out = support(kind, p1, p2, moved) - moved @ theta0
-    for i in range(phi.shape[0]):
-        norm = 0.0
-        for j in range(phi.shape[1]):
-            norm += phi[i, j] * phi[i, j]
-        out[i] += math.sqrt(norm) * allowance
-    return out
+    moved = transport_rows(basis, decay_n, anchor, phi)
+    return excursion_rows(support(kind, p1, p2, moved), moved, theta0, phi, allowance)
 
 
 @jit
@@ -84,20 +57,8 @@ def bound(mode, kind, p1, p2, phi, theta_hat, theta_ub, use_transport, basis, de
     robust = support(kind, p1, p2, phi)
     if mode == ROBUST:
         return robust
-    d = phi.shape[0]
-    out = np.empty(d)
-    base = phi @ theta_hat
-    moved = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi) if use_transport else base
-    for i in range(d):
-        norm = 0.0
-        for j in range(phi.shape[1]):
-            norm += phi[i, j] * phi[i, j]
-        paper = base[i] + math.sqrt(norm) * theta_ub
-        value = min(robust[i], paper)
-        if use_transport:
-            value = min(value, base[i] + moved[i])
-        out[i] = value if math.isfinite(value) else robust[i]  # a non-finite bound: the robust one
-    return out
+    moved = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi) if use_transport else robust
+    return adaptive_bound(robust, phi, theta_hat, theta_ub, moved, use_transport)
 
 
 @jit
@@ -107,37 +68,15 @@ def context(mode, kind, p1, p2, box_lower, box_upper, theta_hat, theta_ub, use_t
     p = theta_hat.size
     if mode == ORACLE:
         return theta_true.copy(), np.zeros(p), 0.0, theta_true.copy()
+    centre = 0.5 * (p1 + p2) if kind == BOX else p1.copy()
     if mode == ROBUST:
-        if kind == BOX:
-            ref = 0.5 * (p1 + p2)
-        else:
-            ref = p1.copy()
-        deviation = np.maximum(box_upper - ref, ref - box_lower)
-        return ref, deviation, 0.5 * diameter, box_lower.copy()
-    nearest = project(kind, p1, p2, theta_hat)
-    lower = np.maximum(box_lower, nearest - theta_ub)
-    upper = np.minimum(box_upper, nearest + theta_ub)
-    ref = 0.5 * (lower + upper)
-    deviation = 0.5 * (upper - lower)
-    centre = 0.5 * (p1 + p2) if kind == BOX else p1
-    norm = min(
-        theta_ub + np.sqrt(np.sum((ref - nearest) ** 2)), np.sqrt(np.sum(deviation**2)),
-        0.5 * diameter + np.sqrt(np.sum((ref - centre) ** 2)),
-    )
+        return robust_context(centre, box_lower, box_upper, diameter)
+    ref, deviation, norm, lower = icl_context(project(kind, p1, p2, theta_hat), box_lower, box_upper, theta_ub, centre, diameter)
     if use_transport:
         eye = np.eye(p)
         up = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, eye)
         down = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, -eye)
-        finite = True
-        moved = np.empty(p)
-        for j in range(p):
-            moved[j] = max(up[j], down[j]) + abs(theta_hat[j] - ref[j])
-            if not math.isfinite(moved[j]):
-                finite = False
-        if finite:
-            for j in range(p):
-                deviation[j] = min(deviation[j], moved[j])
-                lower[j] = max(lower[j], max(box_lower[j], ref[j] - deviation[j]))
+        deviation, lower = narrowed_deviation(deviation, lower, up, down, theta_hat, ref, box_lower)
     return ref, deviation, norm, lower
 
 

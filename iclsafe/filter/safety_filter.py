@@ -61,7 +61,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..dynamics import BoundContext, ConstraintRows, RowBuilder
-from ..estimator.transported import TransportedSet, transported_bound
+from ..estimator.transported import TransportedSet, narrowed_deviation, transported_bound
 from ..exceptions import ConfigurationError, NoSolutionFound
 from ..parameters import ParameterSet
 from .backends import QPBackend, make_backend
@@ -146,10 +146,9 @@ class SafetyFilter:
 
         theta = self.parameter_set
         self._kernel: tuple[int, NDArray[np.float64], NDArray[np.float64]] | None = None
-        if compiled and type(theta) is Box:
-            self._kernel = (_K.BOX, theta.lower.copy(), theta.upper.copy())
-        elif compiled and type(theta) is Ball:
-            self._kernel = (_K.BALL, theta.center, np.array([theta.radius]))
+        if compiled and type(theta) in (Box, Ball):  # (a subclass may override the set's maths in Python)
+            p1, p2 = theta.kernel_params  # type: ignore[attr-defined]
+            self._kernel = (theta.kind, p1.copy(), p2.copy())  # type: ignore[attr-defined]
         self._box = theta.bounding_box()
         self._diameter = float(theta.diameter)
         self._mode_code = {Mode.ROBUST: _K.ROBUST, Mode.ICL: _K.ICL, Mode.ORACLE: _K.ORACLE}[self.mode]
@@ -276,11 +275,10 @@ class SafetyFilter:
         ref, deviation, deviation_norm, lower = parameter_context(mode, self.parameter_set, theta_hat, theta_ub, self.theta_true)
         if mode is Mode.ICL and transported is not None and self.icl_bound == "transported":
             # |theta_j - ref_j| <= |theta_j - theta_hat_j| + |theta_hat_j - ref_j|, the first from the transported set
-            moved = transported.deviation(self.parameter_set) + np.abs(theta_hat - ref)
-            if np.all(np.isfinite(moved)):
-                deviation = np.minimum(deviation, moved)
-                box_lower, _ = self.parameter_set.bounding_box()
-                lower = np.maximum(lower, np.maximum(box_lower, ref - deviation))
+            eye = np.eye(self.parameter_set.dim)
+            up, down = transported.excursion(eye, self.parameter_set), transported.excursion(-eye, self.parameter_set)
+            box_lower, _ = self.parameter_set.bounding_box()
+            deviation, lower = narrowed_deviation(deviation.copy(), lower.copy(), up, down, np.asarray(theta_hat, dtype=float), ref, box_lower)
         return BoundContext(ref, deviation, deviation_norm, lower)
 
     # ----------------------------------------------------------------- build

@@ -22,6 +22,8 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
+from .._jit import jit
+from ..estimator.transported import adaptive_bound
 from ..exceptions import ConfigurationError
 from ..parameters import ParameterSet
 
@@ -52,8 +54,9 @@ def icl_bound(
     phi: NDArray[np.float64], parameter_set: ParameterSet, theta_hat: NDArray[np.float64], theta_ub: float
 ) -> NDArray[np.float64]:
     """``min(sigma_Theta(phi_i), phi_i^T theta_hat + ||phi_i|| theta_ub)`` per row (eq. 17)."""
-    adaptive = phi @ theta_hat + np.sqrt((phi * phi).sum(axis=1)) * theta_ub
-    return np.minimum(parameter_set.support(phi), adaptive)
+    phi = np.ascontiguousarray(phi, dtype=float)
+    robust = np.asarray(parameter_set.support(phi), dtype=float)
+    return adaptive_bound(robust, phi, np.asarray(theta_hat, dtype=float), float(theta_ub), robust, False)
 
 
 def oracle_bound(phi: NDArray[np.float64], theta_true: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -90,17 +93,28 @@ def parameter_context(
         assert theta_true is not None
         return theta_true, np.zeros_like(theta_true), 0.0, theta_true
     if mode is Mode.ROBUST:
-        ref = parameter_set.center
-        deviation = np.maximum(upper - ref, ref - lower)
-        return ref, deviation, 0.5 * parameter_set.diameter, lower
-    p = parameter_set.project(theta_hat)
-    lo = np.maximum(lower, p - theta_ub)
-    hi = np.minimum(upper, p + theta_ub)
-    ref = 0.5 * (lo + hi)
-    deviation = 0.5 * (hi - lo)
+        return robust_context(parameter_set.center, lower, upper, float(parameter_set.diameter))
+    nearest = np.asarray(parameter_set.project(theta_hat), dtype=float)
+    return icl_context(nearest, lower, upper, float(theta_ub), parameter_set.center, float(parameter_set.diameter))
+
+
+@jit
+def robust_context(centre, box_lower, box_upper, diameter):  # type: ignore[no-untyped-def]
+    """The robust context (:func:`parameter_context`): ``(centre, max(upper - centre, centre - lower), diameter / 2, lower)``."""
+    deviation = np.maximum(box_upper - centre, centre - box_lower)
+    return centre.copy(), deviation, 0.5 * diameter, box_lower.copy()
+
+
+@jit
+def icl_context(nearest, box_lower, box_upper, theta_ub, centre, diameter):  # type: ignore[no-untyped-def]
+    """The icl context (:func:`parameter_context`) around ``nearest = proj_Theta(theta_hat)``: the centre of
+    ``[max(lower, nearest - theta_UB), min(upper, nearest + theta_UB)]``, its half-widths, the norm bound, its lower corner."""
+    lower = np.maximum(box_lower, nearest - theta_ub)
+    upper = np.minimum(box_upper, nearest + theta_ub)
+    ref = 0.5 * (lower + upper)
+    deviation = 0.5 * (upper - lower)
     norm = min(
-        float(theta_ub) + float(np.linalg.norm(ref - p)),
-        float(np.linalg.norm(deviation)),
-        0.5 * parameter_set.diameter + float(np.linalg.norm(ref - parameter_set.center)),
+        theta_ub + np.sqrt(np.sum((ref - nearest) ** 2)), np.sqrt(np.sum(deviation**2)),
+        0.5 * diameter + np.sqrt(np.sum((ref - centre) ** 2)),
     )
-    return ref, deviation, norm, lo
+    return ref, deviation, norm, lower

@@ -2,11 +2,46 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._jit import jit
 from ..exceptions import ConfigurationError
 from .parameter_set import ParameterSet
+
+KIND = 1
+"""The code of a ball in the compiled kernels (its parameter rows: ``center``, ``[radius]``)."""
+
+
+@jit
+def ball_support(center, radius, phi):  # type: ignore[no-untyped-def]
+    """``sigma(phi_i) = phi_i^T c + r ||phi_i||`` per row of ``phi`` ``(d, p)`` (``radius = [r]``)."""
+    d, p = phi.shape
+    out = np.zeros(d)
+    for i in range(d):
+        norm = 0.0
+        for j in range(p):
+            out[i] += phi[i, j] * center[j]
+            norm += phi[i, j] * phi[i, j]
+        out[i] += radius[0] * math.sqrt(norm)
+    return out
+
+
+@jit
+def ball_project(center, radius, theta):  # type: ignore[no-untyped-def]
+    """The member nearest ``theta``: ``theta`` itself inside, else its radial projection onto the sphere."""
+    out = theta.copy()
+    dist = 0.0
+    for j in range(theta.size):
+        dist += (theta[j] - center[j]) ** 2
+    dist = math.sqrt(dist)
+    if dist <= radius[0]:
+        return out
+    for j in range(theta.size):
+        out[j] = center[j] + (theta[j] - center[j]) * (radius[0] / dist)
+    return out
 
 
 class Ball(ParameterSet):
@@ -36,6 +71,14 @@ class Ball(ParameterSet):
             raise ConfigurationError(f"Ball radius must be positive and finite, got {radius!r}")
         self._center = c
         self.radius = r
+        self._radius = np.array([r])
+
+    kind = KIND
+
+    @property
+    def kernel_params(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(center, [radius])``: the ball as the compiled kernels take it."""
+        return self._center, self._radius
 
     @property
     def dim(self) -> int:
@@ -57,13 +100,12 @@ class Ball(ParameterSet):
         return self._center - self.radius, self._center + self.radius
 
     def project(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        t = np.asarray(theta, dtype=float)
-        offset = t - self._center
-        distance = float(np.linalg.norm(offset))
-        return t.copy() if distance <= self.radius else self._center + offset * (self.radius / distance)
+        return ball_project(self._center, self._radius, np.ascontiguousarray(theta, dtype=float))
 
     def support(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
-        return phi @ self._center + self.radius * np.linalg.norm(phi, axis=-1)
+        rows = np.ascontiguousarray(np.atleast_2d(phi), dtype=float)
+        out = ball_support(self._center, self._radius, rows)
+        return out if np.ndim(phi) > 1 else out[0]
 
     def contains(self, theta: ArrayLike, tol: float = 1e-12) -> bool:
         t = np.asarray(theta, dtype=float)

@@ -5,8 +5,34 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._jit import jit
 from ..exceptions import ConfigurationError
 from .parameter_set import ParameterSet
+
+KIND = 0
+"""The code of a box in the compiled kernels (its parameter rows: ``lower``, ``upper``)."""
+
+
+@jit
+def box_support(lower, upper, phi):  # type: ignore[no-untyped-def]
+    """``sigma(phi_i) = sum_j (phi_ij m_j + |phi_ij| r_j)`` per row of ``phi`` ``(d, p)``, centre ``m``, half-widths ``r``."""
+    d, p = phi.shape
+    out = np.zeros(d)
+    for i in range(d):
+        for j in range(p):
+            mid = 0.5 * (lower[j] + upper[j])
+            half = 0.5 * (upper[j] - lower[j])
+            out[i] += phi[i, j] * mid + abs(phi[i, j]) * half
+    return out
+
+
+@jit
+def box_project(lower, upper, theta):  # type: ignore[no-untyped-def]
+    """The member nearest ``theta``: ``theta`` clipped to ``[lower, upper]``."""
+    out = theta.copy()
+    for j in range(theta.size):
+        out[j] = min(max(theta[j], lower[j]), upper[j])
+    return out
 
 
 class Box(ParameterSet):
@@ -41,7 +67,13 @@ class Box(ParameterSet):
         self.lower = lo
         self.upper = hi
         self._mid = 0.5 * (lo + hi)
-        self._half = 0.5 * (hi - lo)
+
+    kind = KIND
+
+    @property
+    def kernel_params(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lower, upper)``: the box as the compiled kernels take it."""
+        return self.lower, self.upper
 
     @property
     def dim(self) -> int:
@@ -63,10 +95,12 @@ class Box(ParameterSet):
         return self.lower.copy(), self.upper.copy()
 
     def project(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.minimum(np.maximum(np.asarray(theta, dtype=float), self.lower), self.upper)
+        return box_project(self.lower, self.upper, np.ascontiguousarray(theta, dtype=float))
 
     def support(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
-        return phi @ self._mid + np.abs(phi) @ self._half
+        rows = np.ascontiguousarray(np.atleast_2d(phi), dtype=float)
+        out = box_support(self.lower, self.upper, rows)
+        return out if np.ndim(phi) > 1 else out[0]
 
     def contains(self, theta: ArrayLike, tol: float = 1e-12) -> bool:
         t = np.asarray(theta, dtype=float)
