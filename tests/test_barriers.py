@@ -142,3 +142,41 @@ def test_a_linear_function_barrier_has_the_half_planes_exact_derivative_bounds()
         assert function.value(y) == pytest.approx(plane.value(y), abs=1e-12)
         assert function.derivative_bounds(y, radius) == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
     assert function.certified
+
+
+def test_the_row_kernels_dispatch_on_every_registered_compiled_barrier() -> None:
+    """The generated dispatch (iclsafe.barriers.dispatch) knows every registered kind and calls that barrier's own
+    kernels: value, gradient and derivative bounds equal the barrier's methods at random points."""
+    from iclsafe.barriers import CompiledBarrier, HalfPlane, KeepOutDisk, Parabola
+    from iclsafe.barriers import dispatch
+
+    assert dispatch.KINDS == tuple(sorted(CompiledBarrier.registry))
+    barriers = [HalfPlane([1.0, -2.0, 0.5], 0.3), Parabola(0.7), KeepOutDisk([0.1, 0.2, 0.3], 0.4)]
+    assert {b.kind for b in barriers} <= set(dispatch.KINDS)
+    rng = np.random.default_rng(3)
+    for b in barriers:
+        for _ in range(5):
+            y = rng.normal(size=b.dim)
+            g = np.zeros(b.dim)
+            dispatch.barrier_gradient(b.kind, b.params, y, b.dim, g)
+            assert dispatch.barrier_value(b.kind, b.params, y, b.dim) == float(b.value(y))
+            np.testing.assert_array_equal(g, b.gradient(y))
+            assert tuple(dispatch.derivative_bounds(b.kind, b.params, y, b.dim, 0.05)) == b.derivative_bounds(y, 0.05)
+
+
+def test_a_compiled_barrier_with_a_kind_in_use_is_refused_with_the_kinds_in_use() -> None:
+    from iclsafe.barriers import CompiledBarrier, KeepOutDisk
+    from iclsafe.barriers.disk import disk_bounds, disk_gradient, disk_hessian, disk_value
+
+    before = dict(CompiledBarrier.registry)
+    with pytest.raises(ConfigurationError, match=rf"kind {KeepOutDisk.kind} is KeepOutDisk's; the kinds in use are \[0, 1, 2"):
+        class Clash(CompiledBarrier):  # noqa: F841 - defining it is the test
+            kind = KeepOutDisk.kind
+            value_kernel = staticmethod(disk_value)
+            gradient_kernel = staticmethod(disk_gradient)
+            hessian_kernel = staticmethod(disk_hessian)
+            bounds_kernel = staticmethod(disk_bounds)
+    with pytest.raises(ConfigurationError, match="sets kind 99 but has no value_kernel, gradient_kernel, hessian_kernel, bounds_kernel"):
+        class Incomplete(CompiledBarrier):  # noqa: F841
+            kind = 99
+    assert CompiledBarrier.registry == before

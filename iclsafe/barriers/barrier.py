@@ -119,10 +119,13 @@ class Barrier(ABC):
 class CompiledBarrier(Barrier):
     """A barrier whose formulas are compiled kernels, written once beside its class (the built-ins).
 
-    A subclass sets ``kind`` (its code in the row kernels' dispatch,
-    :mod:`iclsafe.dynamics._rows_kernels`), the four kernels (``@jit`` functions of its module)
-    and, in ``__init__``, ``params``: its parameters packed into one row of ``k + 1`` floats. The
-    Python methods below call the same kernels the rows call, so each formula exists once.
+    A subclass sets ``kind`` (its code in the row kernels' dispatch, an integer no other compiled
+    barrier uses), the four kernels (``@jit`` functions at the top level of its module) and, in
+    ``__init__``, ``params``: its parameters packed into one row of ``k + 1`` floats. Defining the
+    class registers it (:attr:`registry`); the dispatch the row kernels call is generated from the
+    registry (:mod:`iclsafe.barriers.dispatch`), so a new compiled barrier is its own file and its
+    export in ``iclsafe.barriers``. The Python methods below call the same kernels the rows call,
+    so each formula exists once.
 
     Kernel signatures (``y`` shape ``(k,)``):
 
@@ -138,6 +141,27 @@ class CompiledBarrier(Barrier):
     hessian_kernel: ClassVar[Callable[..., Any]]
     bounds_kernel: ClassVar[Callable[..., Any]]
     params: NDArray[np.float64]
+
+    registry: ClassVar[dict[int, type["CompiledBarrier"]]] = {}
+    """Every subclass that sets its own ``kind``, by kind: what the row kernels' dispatch is generated
+    from (:mod:`iclsafe.barriers.dispatch`). Defining the class registers it."""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "kind" not in cls.__dict__:
+            return  # (a subclass of a compiled barrier shares its kind)
+        from ..exceptions import ConfigurationError
+
+        missing = [name for name in ("value_kernel", "gradient_kernel", "hessian_kernel", "bounds_kernel") if not hasattr(cls, name)]
+        if missing:
+            raise ConfigurationError(f"compiled barrier {cls.__name__} sets kind {cls.kind} but has no {', '.join(missing)}")
+        taken = CompiledBarrier.registry.get(cls.kind)
+        if taken is not None and taken.__qualname__ != cls.__qualname__:
+            raise ConfigurationError(
+                f"compiled barrier {cls.__name__}: kind {cls.kind} is {taken.__name__}'s; the kinds in use are "
+                f"{sorted(CompiledBarrier.registry)}, take another"
+            )
+        CompiledBarrier.registry[cls.kind] = cls
 
     def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
         y = np.asarray(y, dtype=float)

@@ -4,8 +4,9 @@
 The rows' maths is written once, here, and derived in those modules' docstrings; the builders
 call these kernels for every barrier set. The built-in barriers' formulas live beside their
 classes (:class:`~iclsafe.barriers.CompiledBarrier`: ``half_plane.py``, ``parabola.py``,
-``disk.py``), and the dispatch below calls them by the barrier's ``kind``; a set with any other
-:class:`~iclsafe.barriers.Barrier` is evaluated through the barriers' own Python methods.
+``disk.py``, ...), and the kernels below call them by the barrier's ``kind`` through the dispatch
+generated from the registered barriers (:mod:`iclsafe.barriers.dispatch`); any other
+:class:`~iclsafe.barriers.Barrier` is evaluated through its own Python methods.
 Compiled with :func:`iclsafe._jit.jit` on first use and cached on disk; with
 ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (a test compares the two).
 
@@ -24,12 +25,7 @@ import numpy as np
 from .._jit import jit
 from ..barriers.class_k import class_k_value
 from ..barriers.coordinates import affine_bound, chain_bounds
-from ..barriers.disk import KIND as DISK  # noqa: F401 - the kinds the dispatch knows, read by the builders
-from ..barriers.disk import disk_bounds, disk_gradient, disk_value
-from ..barriers.half_plane import KIND as HALF_PLANE
-from ..barriers.half_plane import half_plane_bounds, half_plane_gradient, half_plane_value
-from ..barriers.parabola import KIND as PARABOLA
-from ..barriers.parabola import parabola_bounds, parabola_gradient, parabola_value
+from ..barriers.dispatch import barrier_gradient, barrier_value, derivative_bounds
 
 CALLBACK = -1
 """The kind of a barrier the kernels do not evaluate (its Python methods fill its entries)."""
@@ -44,37 +40,6 @@ def _mul(bound, size):  # type: ignore[no-untyped-def]
 
 
 # ------------------------------------------------------------------ barriers
-@jit
-def barrier_value(kind, params, y, k):  # type: ignore[no-untyped-def]
-    """Value of a built-in barrier at ``y`` (shape ``(k,)``)."""
-    if kind == HALF_PLANE:
-        return half_plane_value(params, y, k)
-    if kind == PARABOLA:
-        return parabola_value(params, y, k)
-    return disk_value(params, y, k)
-
-
-@jit
-def barrier_gradient(kind, params, y, k, g):  # type: ignore[no-untyped-def]
-    """Write the gradient of a built-in barrier at ``y`` into ``g`` (shape ``(k,)``)."""
-    if kind == HALF_PLANE:
-        half_plane_gradient(params, y, k, g)
-    elif kind == PARABOLA:
-        parabola_gradient(params, y, k, g)
-    else:
-        disk_gradient(params, y, k, g)
-
-
-@jit
-def derivative_bounds(kind, params, y, k, radius):  # type: ignore[no-untyped-def]
-    """``(G1, G2, G3)`` of the built-in barriers' ``derivative_bounds`` over the ball of ``radius`` around ``y``."""
-    if kind == HALF_PLANE:
-        return half_plane_bounds(params, y, k, radius)
-    if kind == PARABOLA:
-        return parabola_bounds(params, y, k, radius)
-    return disk_bounds(params, y, k, radius)
-
-
 @jit
 def set_values(kind, params, y, margin, out):  # type: ignore[no-untyped-def]
     """``h_i(y) + margin`` for every barrier of one set, into ``out`` (shape ``(d,)``)."""

@@ -97,6 +97,7 @@ from numpy.typing import NDArray
 
 from ..barriers import Barrier, BarrierSet, BodyPosition, CompiledBarrier, Coordinates, Cubic, JointPositions, Linear, SitePosition
 from ..barriers.coordinates import PointOnChain
+from ..barriers.dispatch import KINDS
 from ..exceptions import ConfigurationError, ModelError
 from . import _rows_kernels as K
 from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
@@ -104,7 +105,7 @@ from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
 if TYPE_CHECKING:
     from .euler_lagrange import EulerLagrangeDynamics
 
-_BARRIER_KINDS = (K.HALF_PLANE, K.PARABOLA, K.DISK)  # the kinds the row kernels dispatch on
+_BARRIER_KINDS = KINDS  # the kinds the row kernels dispatch on
 
 
 def _compiled_formulas(barrier: Barrier) -> bool:
