@@ -121,10 +121,11 @@ class CompiledBarrier(Barrier):
 
     A subclass sets ``kind`` (its code in the row kernels' dispatch, an integer no other compiled
     barrier uses), the four kernels (``@jit`` functions at the top level of its module) and, in
-    ``__init__``, ``params``: its parameters packed into one row of ``k + 1`` floats. Defining the
-    class registers it (:attr:`registry`); the dispatch the row kernels call is generated from the
-    registry (:mod:`iclsafe.barriers.dispatch`), so a new compiled barrier is its own file and its
-    export in ``iclsafe.barriers``. The Python methods below call the same kernels the rows call,
+    ``__init__``, ``params``: its parameters packed into one row of floats (any length: the rows'
+    table is as wide as its longest row, zero-padded). Defining the class registers it
+    (:attr:`registry`); the dispatch the row kernels call is generated from the registry
+    (:mod:`iclsafe.barriers.dispatch`), so a new compiled barrier is its own file and its export
+    in ``iclsafe.barriers``. The Python methods below call the same kernels the rows call,
     so each formula exists once.
 
     Kernel signatures (``y`` shape ``(k,)``):

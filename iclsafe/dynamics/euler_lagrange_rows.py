@@ -155,8 +155,11 @@ class BarrierTable:
         if compiled:
             built_in = [_compiled_formulas(b) for b in self.barriers]
             self.kind = np.array([b.kind if c else K.CALLBACK for b, c in zip(self.barriers, built_in)], dtype=np.int64)  # type: ignore[attr-defined]
-            self.params = np.array([b.params if c else np.zeros(k + 1) for b, c in zip(self.barriers, built_in)], dtype=np.float64)  # type: ignore[attr-defined]
-            assert self.params.shape == (len(self.barriers), k + 1)
+            width = max([k + 1] + [b.params.size for b, c in zip(self.barriers, built_in) if c])  # type: ignore[attr-defined]
+            self.params = np.zeros((len(self.barriers), width))  # (each barrier's row, zero-padded)
+            for i, (b, c) in enumerate(zip(self.barriers, built_in)):
+                if c:
+                    self.params[i, : b.params.size] = b.params  # type: ignore[attr-defined]
             self.callbacks = tuple((i, b) for i, (b, c) in enumerate(zip(self.barriers, built_in)) if not c)
 
     @property
@@ -317,9 +320,9 @@ class _FusedTable:
 
     def __init__(self, plans: Sequence[_SetPlan], nv: int) -> None:
         n = sum(len(p.table.barriers) for p in plans)
-        k_max = max(p.table.barriers[0].dim for p in plans)
+        width = max(p.table.params.shape[1] for p in plans if p.table.params is not None)
         self.kind = np.zeros(n, dtype=np.int64)
-        self.params = np.zeros((n, k_max + 1))
+        self.params = np.zeros((n, width))
         self.set_table = np.zeros((len(plans), 7))
         self.hinge_masks = np.zeros((len(plans), nv), dtype=np.bool_)
         self.slide_masks = np.zeros((len(plans), nv), dtype=np.bool_)
@@ -329,7 +332,7 @@ class _FusedTable:
             k = p.table.barriers[0].dim
             assert p.table.kind is not None and p.table.params is not None
             self.kind[p.rows] = p.table.kind
-            self.params[p.rows, : k + 1] = p.table.params
+            self.params[p.rows, : p.table.params.shape[1]] = p.table.params
             self.set_table[s] = (p.rows.start, p.rows.stop, y, k, p.table.margin, 1.0 if p.chain else 0.0, p.reach or 0.0)
             self.hinge_masks[s], self.slide_masks[s] = p.hinge_mask, p.slide_mask
             self.slices.append(slice(y, y + k))
