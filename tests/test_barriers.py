@@ -150,7 +150,8 @@ def test_the_row_kernels_dispatch_on_every_registered_compiled_barrier() -> None
     from iclsafe.barriers import CompiledBarrier, HalfPlane, KeepOutDisk, Parabola
     from iclsafe.barriers import dispatch
 
-    assert dispatch.KINDS == tuple(sorted(CompiledBarrier.registry))
+    package = sorted(kind for kind, cls in CompiledBarrier.registry.items() if cls.__module__.startswith("iclsafe."))
+    assert dispatch.KINDS == tuple(package) and len(package) >= 3
     barriers = [HalfPlane([1.0, -2.0, 0.5], 0.3), Parabola(0.7), KeepOutDisk([0.1, 0.2, 0.3], 0.4)]
     assert {b.kind for b in barriers} <= set(dispatch.KINDS)
     rng = np.random.default_rng(3)
@@ -180,3 +181,40 @@ def test_a_compiled_barrier_with_a_kind_in_use_is_refused_with_the_kinds_in_use(
         class Incomplete(CompiledBarrier):  # noqa: F841
             kind = 99
     assert CompiledBarrier.registry == before
+
+
+def test_a_compiled_barrier_of_the_users_own_runs_through_its_methods_with_the_same_rows() -> None:
+    """A CompiledBarrier defined outside the package is registered but not in the package's dispatch (its cached
+    kernels must not depend on what a program defines): the rows call its Python methods (a per-row callback), and
+    they equal the rows of the built-in barrier with the same kernels and parameters."""
+    from iclsafe.barriers import BarrierSet, CompiledBarrier, SitePosition
+    from iclsafe.barriers import dispatch
+    from iclsafe.barriers.disk import disk_bounds, disk_gradient, disk_hessian, disk_value
+    from iclsafe.scenarios import point_mass
+
+    class MyDisk(CompiledBarrier):
+        kind = 77
+        value_kernel = staticmethod(disk_value)
+        gradient_kernel = staticmethod(disk_gradient)
+        hessian_kernel = staticmethod(disk_hessian)
+        bounds_kernel = staticmethod(disk_bounds)
+
+        def __init__(self, center: list[float], radius: float) -> None:
+            self.name, self.dim, self.params = "mine", 2, np.array([*center, radius])
+
+    try:
+        assert 77 not in dispatch.KINDS
+        scenario = point_mass(mode="icl")
+        dyn = scenario.loop.dynamics
+        rows = {}
+        for barrier in (MyDisk([0.3, -0.2], 0.15), KeepOutDisk([0.3, -0.2], 0.15, name="mine")):
+            builder = dyn.bind([BarrierSet([barrier], SitePosition("center", "xy"))])
+            assert builder._fused is not None
+            assert [b for _, b in builder._plans[0].table.callbacks] == ([barrier] if isinstance(barrier, MyDisk) else [])
+            step = builder.prepare(scenario.loop.safety_filter.context(np.array([1.0, 0.5, 0.5]), 0.3))
+            rows[type(barrier).__name__] = step.at(np.array([0.4, -0.3]))
+        mine, built_in = rows["MyDisk"], rows["KeepOutDisk"]
+        for field in ("a", "phi", "c", "h", "psi_next", "remainder"):
+            np.testing.assert_array_equal(getattr(mine, field), getattr(built_in, field))
+    finally:
+        CompiledBarrier.registry.pop(77, None)

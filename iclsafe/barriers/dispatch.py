@@ -8,14 +8,15 @@ The compiled row kernels (:mod:`iclsafe.dynamics._rows_kernels`) hold every barr
 - ``derivative_bounds(kind, params, y, k, radius) -> (G1, G2, G3)``.
 
 Numba compiles a call only to a function it knows when it compiles, so these are written out as a
-chain of ``if kind == ...`` over :attr:`CompiledBarrier.registry` (every compiled barrier defined
-when this module is first imported: the built-ins, and any barrier module ``iclsafe.barriers``
-imports). The source goes to a file named by its hash (in ``barriers/__pycache__``, or the
-temporary directory when the package is read-only) so that Numba caches it like any other
-kernel; the source carries a hash of the kernels' files, so a change of the registry or of a
-kernel is a new file (Numba would otherwise keep the old callee in the cached dispatch). A :class:`CompiledBarrier` defined later (a
-user's own, outside the package) is not in the dispatch: the rows evaluate it through its Python
-methods (:data:`KINDS` says which kinds are compiled in).
+chain of ``if kind == ...`` over the package's compiled barriers in :attr:`CompiledBarrier.registry`
+(every one that ``iclsafe.barriers`` imports). The source goes to a file named by its hash (in
+``barriers/__pycache__``, or the temporary directory when the package is read-only) so that Numba
+caches it like any other kernel; the source carries a hash of the kernels' files, so a change of
+the registry or of a kernel is a new file (Numba would otherwise keep the old callee in the
+cached dispatch). A :class:`CompiledBarrier` of the user's own, outside the package, is not in the
+dispatch (the package's cached row kernels are compiled against the package's dispatch, which
+must not depend on what a program defined before importing them): the rows evaluate it through
+its Python methods, which call its own compiled kernels (:data:`KINDS` says which kinds are in).
 """
 
 from __future__ import annotations
@@ -110,10 +111,11 @@ def _load(source: str) -> ModuleType:
     return module
 
 
-_module = _load(dispatch_source(CompiledBarrier.registry))
+_PACKAGE_BARRIERS = {kind: cls for kind, cls in CompiledBarrier.registry.items() if cls.__module__.startswith("iclsafe.")}
+_module = _load(dispatch_source(_PACKAGE_BARRIERS))
 barrier_value = _module.barrier_value
 barrier_gradient = _module.barrier_gradient
 derivative_bounds = _module.derivative_bounds
 
-KINDS: tuple[int, ...] = tuple(sorted(CompiledBarrier.registry))
-"""The kinds compiled into the dispatch."""
+KINDS: tuple[int, ...] = tuple(sorted(_PACKAGE_BARRIERS))
+"""The kinds compiled into the dispatch: the package's compiled barriers."""
