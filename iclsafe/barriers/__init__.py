@@ -4,6 +4,7 @@ from .barrier import Barrier, CompiledBarrier
 from .barrier_set import BarrierSet
 from .class_k import ClassK, Cubic, Linear
 from .body_position import BodyPosition
+from .capsule import KeepOutCapsule
 from .coordinates import Coordinates, PointOnChain
 from .disk import KeepOutDisk
 from .function import FunctionBarrier
@@ -24,6 +25,7 @@ __all__ = [
     "FunctionBarrier",
     "HalfPlane",
     "JointPositions",
+    "KeepOutCapsule",
     "KeepOutDisk",
     "Linear",
     "Parabola",
