@@ -16,8 +16,9 @@ leaves no temporary file; where the file system cannot do that, a ``.NAME.PID.tm
 and the next writer removes any such leftover (it holds the lock, so none is in use). After a
 hard kill (SIGKILL, power loss) the parts stay; reading the file and ``--resume`` take them into
 account. A row read later replaces one read earlier for the same (episode, mode): the parts are
-read in the order they were written, after the consolidated file. Every file carries the
-campaign's settings as schema metadata (key ``iclsafe.campaign``).
+read in the order they were written, after the consolidated file (one :mod:`pyarrow.dataset` of
+the files, one fragment each). Every file carries the campaign's settings as schema metadata
+(key ``iclsafe.campaign``), checked file by file.
 """
 
 from __future__ import annotations
@@ -29,12 +30,13 @@ import os
 import re
 import shutil
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
+import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
 from ..exceptions import ConfigurationError, StorageError
@@ -84,14 +86,27 @@ def _settings_of(path: Path, schema: pa.Schema) -> CampaignSettings:
     return CampaignSettings.from_metadata(data)
 
 
-def _read_one(path: Path, columns: list[str] | None = None) -> tuple[CampaignSettings, pa.Table]:
+def _scan(sources: list[Path], columns: list[str]) -> Iterator[tuple[Path, CampaignSettings, pa.Table]]:
+    """Each source's settings and rows (``columns``), in the order given: the files read as one Parquet dataset
+    (:mod:`pyarrow.dataset`, one fragment per file), each fragment's schema metadata checked on its own.
+
+    Raises:
+        ConfigurationError: A source is not a results file or not readable (named).
+    """
+    fragments = {}
     try:
-        schema = pq.read_schema(path)
-        settings = _settings_of(path, schema)
-        table = pq.read_table(path, columns=columns or list(ARROW_TYPES))
+        dataset = ds.dataset([str(s) for s in sources], schema=arrow_schema(), format="parquet")
+        fragments = {fragment.path: fragment for fragment in dataset.get_fragments()}
     except (OSError, pa.ArrowException) as err:
-        raise ConfigurationError(f"{str(path)!r} is not a readable Parquet file ({' '.join(str(err).split())})") from None
-    return settings, table
+        raise ConfigurationError(f"results {[str(s) for s in sources]} are not readable Parquet files ({' '.join(str(err).split())})") from None
+    for source in sources:
+        try:
+            fragment = fragments[str(source)]
+            settings = _settings_of(source, fragment.physical_schema)
+            table = fragment.to_table(columns=columns)
+        except (OSError, pa.ArrowException) as err:
+            raise ConfigurationError(f"{str(source)!r} is not a readable Parquet file ({' '.join(str(err).split())})") from None
+        yield source, settings, table
 
 
 def _part_files(path: Path) -> list[Path]:
@@ -153,8 +168,7 @@ def read_table(path: str | Path) -> tuple[CampaignSettings, pa.Table]:
         raise ConfigurationError(f"results file {str(given)!r} does not exist")
     settings: CampaignSettings | None = None
     tables = []
-    for source in sources:
-        found, table = _read_one(source)
+    for source, found, table in _scan(sources, list(ARROW_TYPES)):
         if settings is None:
             settings = found
         _same_campaign(given, settings, source, found)
@@ -258,8 +272,7 @@ class ResultStore:
             raise ConfigurationError(
                 f"results file {self.shown!r} already exists; --resume continues its campaign, or choose another path"
             )
-        for source in sources:
-            found, table = _read_one(source, columns=["episode", "mode", "status"])
+        for _, found, table in _scan(sources, ["episode", "mode", "status"]):
             differences = self.settings.differences(found)
             if differences:
                 raise ConfigurationError(
