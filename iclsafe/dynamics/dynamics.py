@@ -24,6 +24,14 @@ class Dynamics(ABC):
     3. :meth:`icl_increment` after the plant stepped, giving ``(Y_k, z_k)`` with
        ``z_k = Y_k theta`` exact to round-off for the way the plant is stepped.
 
+    **The step's state snapshot.** :meth:`update` is the one place that reads the state into the
+    model for the controller, the rows and the estimator: it fills the step's quantities once
+    (for a MuJoCo model the mass matrix, the bias and passive forces: ``Mbar``, ``cbar``,
+    ``f_known``), and the kinematics of each set of coordinates are evaluated at most once per
+    update and shared by every reader (:meth:`EulerLagrangeDynamics.kinematics`). The stages read
+    these public fields and never each other's state; the rows' look-ahead configurations use a
+    scratch copy of the model's data of their own.
+
     Attributes:
         theta_names: Names of the parameters, length ``p``.
         n_inputs: ``m``.

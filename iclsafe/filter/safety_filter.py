@@ -137,11 +137,12 @@ class SafetyFilter:
         self._bounded = np.isfinite(self.u_lower) & np.isfinite(self.u_upper)
         self._range: float | None = float(np.max(self.u_upper - self.u_lower)) if self._bounded.all() else None
         self._backend.setup(self._P)
-        self._set_kernel_parameters(compiled)
+        self.use_compiled(compiled)
         self.reset()
 
-    def _set_kernel_parameters(self, compiled: bool) -> None:
-        """The compiled path's description of ``Theta`` (a ``Box`` or a ``Ball``; anything else uses NumPy)."""
+    def use_compiled(self, compiled: bool) -> None:
+        """The per-step bookkeeping through the compiled kernels (``Theta`` a ``Box`` or a ``Ball``; anything else, or
+        ``compiled=False``, the NumPy reference path)."""
         from ..parameters import Ball, Box
 
         theta = self.parameter_set
@@ -154,6 +155,10 @@ class SafetyFilter:
         self._mode_code = {Mode.ROBUST: _K.ROBUST, Mode.ICL: _K.ICL, Mode.ORACLE: _K.ORACLE}[self.mode]
         self._no_truth = np.zeros(theta.dim)
         self._no_transport = (np.eye(theta.dim), np.ones(theta.dim), np.eye(theta.dim), np.zeros(theta.dim), 0.0)
+
+    def spawn_backend(self) -> QPBackend:
+        """A new back-end of this filter's solver (for another filter beside this one)."""
+        return self._backend.spawn()
 
     @property
     def compiled(self) -> bool:

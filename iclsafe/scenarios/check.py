@@ -117,7 +117,7 @@ def _robust_run(scenario, theta: ParameterSet, sets: Sequence[BarrierSet] | None
     """The scenario's loop for ``duration`` s with a robust filter over ``theta`` (and other barrier sets); restores the loop."""
     loop = scenario.loop
     own = loop.safety_filter
-    robust = SafetyFilter(theta, own.u_lower, own.u_upper, mode=Mode.ROBUST, solver=own._backend.spawn())
+    robust = SafetyFilter(theta, own.u_lower, own.u_upper, mode=Mode.ROBUST, solver=own.spawn_backend())
     saved = (loop.safety_filter, loop.barrier_sets, loop.row_builder, loop.barrier_names)
     try:
         loop.safety_filter = robust

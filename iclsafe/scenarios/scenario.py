@@ -265,7 +265,7 @@ class Scenario:
         from ..plants import MujocoPlant
         from ..recording import MujocoGeometry, RerunRecorder
 
-        sizes = self.loop._require_sizes()
+        sizes = self.loop.require_sizes()
         plant = self.loop.plant
         moving = len(MujocoGeometry(plant.model).moving_bodies) if isinstance(plant, MujocoPlant) else 0
         return RerunRecorder.bytes_per_step(

@@ -247,7 +247,7 @@ class ClosedLoop:
         dynamics' inverse dynamics and ICL data, the estimator's update. Off is the plain NumPy
         reference path (same maths; the tests compare the two, the benchmark times both)."""
         self.row_builder = self.dynamics.bind(self.barrier_sets, compiled=compiled)
-        self.safety_filter._set_kernel_parameters(compiled)
+        self.safety_filter.use_compiled(compiled)
         for part in (self.dynamics, self.estimator):
             if hasattr(part, "compiled"):
                 part.compiled = compiled
@@ -379,14 +379,15 @@ class ClosedLoop:
 
         Needs :meth:`check_initial_state` first (it measures the row sizes).
         """
-        sizes = self._require_sizes()
+        sizes = self.require_sizes()
         held = steps if keep_trace else min(steps, chunk_steps)
         table = min(steps, chunk_steps) * 8 * (1 + 3 * max(sizes["n_reference"], sizes["nq"]))
         per_bin = max(int(round(SERIES_DT / self.dynamics.dt)), 1)
         bins = -(-steps // per_bin)
         return held * Trace.row_bytes(**sizes) + table + bins * 64
 
-    def _require_sizes(self) -> dict[str, int]:
+    def require_sizes(self) -> dict[str, int]:
+        """The trace's column sizes (the initial state checked and the loop reset on first use)."""
         if self._sizes is None:
             self.reset()
             self.check_initial_state()
@@ -477,7 +478,7 @@ class ClosedLoop:
             "inputs": tuple(dyn.input_names),
             "q": tuple(dyn.configuration_names()),
         }
-        trace = Trace.allocate(n if keep_trace else min(n, chunk_steps), **self._require_sizes(), names=names)
+        trace = Trace.allocate(n if keep_trace else min(n, chunk_steps), **self.require_sizes(), names=names)
         oracle_truth = getattr(filt, "theta_true", None)
         q, v = self.plant.state()
         return _Run(
