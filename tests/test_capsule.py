@@ -13,6 +13,8 @@ from iclsafe.mjcf import load_model
 from iclsafe.parameters import Box
 from iclsafe.scenarios import EstimatorSettings, mujoco_scenario
 
+from models import POINT_MASS_3D
+
 A, B, R = np.array([0.2, -0.1, 0.0]), np.array([0.9, 0.4, 0.3]), 0.25
 
 
@@ -70,25 +72,6 @@ def test_bad_capsules_are_refused_with_the_value() -> None:
         KeepOutCapsule([0, 0], [1, 0, 0], 1.0)
 
 
-XML = """
-<mujoco model="pillar_mass">
-  <option timestep="0.001" integrator="Euler" gravity="0 0 -9.81"><flag contact="disable"/></option>
-  <worldbody>
-    <body name="puck">
-      <joint name="px" type="slide" axis="1 0 0" damping="0.5"/>
-      <joint name="py" type="slide" axis="0 1 0" damping="0.9"/>
-      <joint name="pz" type="slide" axis="0 0 1" damping="0.3"/>
-      <geom type="sphere" size="0.05" mass="1.2"/>
-      <site name="tip"/>
-    </body>
-  </worldbody>
-  <actuator>
-    <motor joint="px" ctrlrange="-30 30"/>
-    <motor joint="py" ctrlrange="-30 30"/>
-    <motor joint="pz" ctrlrange="-40 40"/>
-  </actuator>
-</mujoco>
-"""
 
 PILLAR = KeepOutCapsule([-0.42, 0.42, -0.15], [-0.42, 0.42, 0.15], 0.12, name="pillar")
 
@@ -111,8 +94,8 @@ def test_a_point_mass_kept_out_of_a_pillar_on_every_step(mode: str) -> None:
     barriers = BarrierSet([HalfPlane([0.0, 0.0, -1.0], 0.2, name="floor"), PILLAR], SitePosition("tip", "xyz"),
                           gamma=Linear(6.0), lift_gain=6.0)
     scenario = mujoco_scenario(
-        "pillar_mass", load_model(XML, is_xml=True), ["px", "py", "pz"], [barriers],
-        ComputedTorque(Circle(), kp=16.0, kd=8.0), Box([0.8, 0.0, 0.0, 0.0], [2.0, 1.5, 1.5, 1.5]),
+        "pillar_mass", load_model(POINT_MASS_3D, is_xml=True), ["x", "y", "z"], [barriers],
+        ComputedTorque(Circle(), kp=16.0, kd=8.0), Box([0.4, 0.0, 0.0, 0.0], [1.5, 1.5, 1.5, 1.5]),
         mode=mode, initial_q=[0.0, 0.0, 0.0], estimator=EstimatorSettings(window=0.1, sample_period=0.01, gain=2.0),
     )
     builder = scenario.loop.row_builder

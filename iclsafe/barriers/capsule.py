@@ -16,56 +16,41 @@ KIND = 3
 
 
 @jit
-def _closest(params, y, k):  # type: ignore[no-untyped-def]
-    """``(s, L, d)`` with ``params = [a, b, r]``: the position ``s`` of ``y`` along the axis from ``a`` (unclamped,
-    in units of ``y``), the segment's length ``L`` and the distance ``d`` from ``y`` to the segment."""
+def _along(params, y, k):  # type: ignore[no-untyped-def]
+    """``((y - a)^T (b - a), ||b - a||^2)`` with ``params = [a, b, r]``."""
     length2 = 0.0
     along = 0.0
     for i in range(k):
         w = params[k + i] - params[i]
         length2 += w * w
         along += (y[i] - params[i]) * w
-    length = math.sqrt(length2)
-    t = 0.0
-    if length2 > 0.0:
-        t = min(max(along / length2, 0.0), 1.0)
+    return along, length2
+
+
+@jit
+def _offset(params, y, k, out):  # type: ignore[no-untyped-def]
+    """``y - p(y)`` into ``out`` (``p`` the closest point of the segment); returns ``(s, L, ||y - p||)``: the position
+    ``s`` of ``y`` along the axis from ``a`` (unclamped, in units of ``y``) and the segment's length ``L``."""
+    along, length2 = _along(params, y, k)
+    t = min(max(along / length2, 0.0), 1.0) if length2 > 0.0 else 0.0
     dist2 = 0.0
     for i in range(k):
-        offset = y[i] - (params[i] + t * (params[k + i] - params[i]))
-        dist2 += offset * offset
+        out[i] = y[i] - (params[i] + t * (params[k + i] - params[i]))
+        dist2 += out[i] * out[i]
+    length = math.sqrt(length2)
     return (along / length if length > 0.0 else 0.0), length, math.sqrt(dist2)
 
 
 @jit
 def capsule_value(params, y, k):  # type: ignore[no-untyped-def]
     """``r - dist(y, [a, b])``."""
-    return params[2 * k] - _closest(params, y, k)[2]
-
-
-@jit
-def _offset(params, y, k, out):  # type: ignore[no-untyped-def]
-    """``y - p(y)`` into ``out`` (``p`` the closest point of the segment); returns the unclamped ``t`` of ``p``."""
-    length2 = 0.0
-    along = 0.0
-    for i in range(k):
-        w = params[k + i] - params[i]
-        length2 += w * w
-        along += (y[i] - params[i]) * w
-    t_free = along / length2 if length2 > 0.0 else 0.0
-    t = min(max(t_free, 0.0), 1.0)
-    for i in range(k):
-        out[i] = y[i] - (params[i] + t * (params[k + i] - params[i]))
-    return t_free
+    return params[2 * k] - _offset(params, y, k, np.empty(k))[2]
 
 
 @jit
 def capsule_gradient(params, y, k, g):  # type: ignore[no-untyped-def]
     """``-u`` into ``g``, ``u = (y - p(y)) / ||y - p(y)||`` (on the segment, deep in the unsafe set: ``u = e_1``)."""
-    _offset(params, y, k, g)
-    dist = 0.0
-    for i in range(k):
-        dist += g[i] * g[i]
-    dist = math.sqrt(dist)
+    dist = _offset(params, y, k, g)[2]
     if dist <= 1e-12 * params[2 * k]:
         for i in range(k):
             g[i] = 0.0
@@ -80,11 +65,7 @@ def capsule_hessian(params, y, k, H):  # type: ignore[no-untyped-def]
     """``-(I - u u^T - w w^T) / d`` beside the segment (``w`` its unit axis), ``-(I - u u^T) / d`` beyond an end
     (the sphere around it); one-sided on the planes through the ends, where the Hessian jumps."""
     u = np.zeros(k)
-    t_free = _offset(params, y, k, u)
-    dist = 0.0
-    for i in range(k):
-        dist += u[i] * u[i]
-    dist = math.sqrt(dist)
+    along, length, dist = _offset(params, y, k, u)
     if dist <= 1e-12 * params[2 * k]:
         dist = 1e-12 * params[2 * k]
         for i in range(k):
@@ -93,16 +74,10 @@ def capsule_hessian(params, y, k, H):  # type: ignore[no-untyped-def]
     else:
         for i in range(k):
             u[i] /= dist
-    w = np.zeros(k)
-    length = 0.0
-    for i in range(k):
-        w[i] = params[k + i] - params[i]
-        length += w[i] * w[i]
-    length = math.sqrt(length)
-    beside = length > 0.0 and 0.0 < t_free < 1.0
+    beside = length > 0.0 and 0.0 < along < length
     for i in range(k):
         for j in range(k):
-            axial = w[i] * w[j] / (length * length) if beside else 0.0
+            axial = (params[k + i] - params[i]) * (params[k + j] - params[j]) / (length * length) if beside else 0.0
             H[i, j] = (u[i] * u[j] + axial - (1.0 if i == j else 0.0)) / dist
 
 
@@ -113,7 +88,7 @@ def capsule_bounds(params, y, k, radius):  # type: ignore[no-untyped-def]
     where it exists, has eigenvalues in ``[0, 1/d]``); the third derivative is that of a cylinder or a sphere,
     ``<= 3/d_min^2``, unless the ball reaches a plane through an end, where the Hessian jumps (``inf``).
     ``inf`` bounds where the ball reaches the segment."""
-    along, length, dist = _closest(params, y, k)
+    along, length, dist = _offset(params, y, k, np.empty(k))
     d_min = dist - radius
     if d_min <= 0.0:
         return 1.0, np.inf, np.inf
