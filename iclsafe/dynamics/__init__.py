@@ -1,5 +1,6 @@
 """Plant forms as the controller knows them, and the constraint rows they give."""
 
+from .body_inertia import BodyRegressor, body_parameters, set_body_parameters
 from .dynamics import Dynamics
 from .euler_lagrange import EulerLagrangeDynamics
 from .euler_lagrange_rows import EulerLagrangeRowBuilder, discrete_target
@@ -8,6 +9,7 @@ from .regressor_rows import RegressorRowBuilder
 from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
 
 __all__ = [
+    "BodyRegressor",
     "BoundContext",
     "ConstraintRows",
     "Dynamics",
@@ -18,5 +20,7 @@ __all__ = [
     "RegressorRowBuilder",
     "RowBuilder",
     "StepRows",
+    "body_parameters",
     "discrete_target",
+    "set_body_parameters",
 ]

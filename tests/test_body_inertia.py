@@ -1,0 +1,134 @@
+"""Inertial parameters of a body and their regressor (iclsafe/dynamics/body_inertia.py), checked against MuJoCo's
+own inverse dynamics (mj_rne) with random parameters: mj_rne is linear in each body's ten parameters, so the
+difference of two mj_rne calls with two parameter sets must equal Y times their difference."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from iclsafe import ConfigurationError, ModelError
+from iclsafe.dynamics.body_inertia import OPTIONS, BodyRegressor, body_parameters, inertia_matrix, set_body_parameters
+from iclsafe.scenarios import PANDA_MODEL
+
+BODIES = ("link7", "link4")
+
+
+def random_parameters(rng: np.random.Generator) -> np.ndarray:
+    """A physically consistent pi: mass 0.1-3 kg, centre of mass in a 10 cm box, principal moments obeying the
+    triangle inequalities, in a random frame."""
+    m = float(rng.uniform(0.1, 3.0))
+    c = rng.uniform(-0.1, 0.1, size=3)
+    a, b = rng.uniform(0.001, 0.05, size=2)
+    moments = np.array([a, b, float(rng.uniform(abs(a - b), a + b))])
+    axes, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    about_com = axes @ np.diag(moments) @ axes.T
+    inertia = about_com + m * (float(c @ c) * np.eye(3) - np.outer(c, c))
+    return np.array([m, *(m * c), inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]])
+
+
+def rne(model: mujoco.MjModel, data: mujoco.MjData, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+    data.qpos[:], data.qvel[:], data.qacc[:] = q, v, a
+    mujoco.mj_fwdPosition(model, data)
+    mujoco.mj_fwdVelocity(model, data)
+    out = np.zeros(model.nv)
+    mujoco.mj_rne(model, data, 1, out)
+    return out
+
+
+def random_state(model: mujoco.MjModel, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    lo, hi = model.jnt_range[:, 0], model.jnt_range[:, 1]
+    return rng.uniform(lo, hi), rng.normal(scale=2.0, size=model.nv), rng.normal(scale=10.0, size=model.nv)
+
+
+def test_parameters_read_and_written_back_are_the_same_and_inconsistent_ones_are_refused() -> None:
+    model = mujoco.MjModel.from_xml_path(str(PANDA_MODEL))
+    rng = np.random.default_rng(0)
+    for body in BODIES:
+        pi = random_parameters(rng)
+        set_body_parameters(model, body, pi)
+        np.testing.assert_allclose(body_parameters(model, body), pi, rtol=1e-12, atol=1e-15)
+    pi = body_parameters(model, "link7")
+    bad = pi.copy()
+    bad[4:7] = [1.0, 0.1, 0.1]  # Ixx > Iyy + Izz about the centre of mass
+    with pytest.raises(ConfigurationError, match="not physically consistent.*principal moments"):
+        set_body_parameters(model, "link7", bad)
+    with pytest.raises(ConfigurationError, match="mass must be > 0, got -1.0"):
+        set_body_parameters(model, "link7", np.array([-1.0, *pi[1:]]))
+    with pytest.raises(ModelError, match="body 'hand' is not a body of the model.*link7"):
+        body_parameters(model, "hand")
+    with pytest.raises(ConfigurationError, match="option 'inertia' is not one of \\['mass', 'mass\\+com', 'full'\\]"):
+        BodyRegressor(model, {"link7": "inertia"})
+
+
+@pytest.mark.parametrize("option", list(OPTIONS))
+def test_the_regressor_times_the_parameters_is_mujocos_inverse_dynamics(option: str) -> None:
+    """On 1000 random states and parameter pairs per option: mj_rne(pi_2) - mj_rne(pi_1) = Y (theta_2 - theta_1)
+    to 1e-10 of the torques, for two bodies at once (the last link and one in the middle)."""
+    model = mujoco.MjModel.from_xml_path(str(PANDA_MODEL))
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(1)
+    for body in BODIES:
+        set_body_parameters(model, body, random_parameters(rng))
+    regressor = BodyRegressor(model, {body: option for body in BODIES})
+    assert regressor.dim == len(BODIES) * OPTIONS[option] and regressor.names[0].startswith("link7.m")
+    reference = {body: body_parameters(model, body) for body in BODIES}
+
+    def draw() -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """theta and the full pi of each body for the option (the fixed part from the reference)."""
+        theta, full = [], {}
+        for body in BODIES:
+            pi0 = reference[body]
+            if option == "full":
+                pi = random_parameters(rng)
+                theta += list(pi)
+            elif option == "mass+com":  # (m, h) moved a little, I_o kept: still consistent
+                pi = pi0.copy()
+                pi[0] *= float(rng.uniform(0.8, 1.2))
+                pi[1:4] += rng.uniform(-0.002, 0.002, size=3)
+                theta += list(pi[:4])
+            else:
+                s = float(rng.uniform(0.2, 3.0))
+                pi = s * pi0 / pi0[0]
+                theta.append(s)
+            full[body] = pi
+        return np.array(theta), full
+
+    worst = 0.0
+    for _ in range(1000):
+        q, v, a = random_state(model, rng)
+        (theta_1, pi_1), (theta_2, pi_2) = draw(), draw()
+        taus = []
+        for pis in (pi_1, pi_2):
+            for body in BODIES:
+                set_body_parameters(model, body, pis[body])
+            taus.append(rne(model, data, q, v, a))
+        for body in BODIES:  # the regressor is built on the reference parameters (it does not depend on them)
+            set_body_parameters(model, body, reference[body])
+        rne(model, data, q, v, a)
+        Y, known = regressor.evaluate(model, data, a)
+        assert Y.shape == (model.nv, regressor.dim)
+        predicted = Y @ (theta_2 - theta_1)
+        scale = max(float(np.abs(taus[0]).max()), float(np.abs(taus[1]).max()))
+        worst = max(worst, float(np.abs(taus[1] - taus[0] - predicted).max()) / scale)
+    print(f"{option}: worst relative difference {worst:.2e}")
+    assert worst <= 1e-10, worst
+
+
+def test_one_bodys_regressor_is_its_share_of_the_inverse_dynamics() -> None:
+    """Y_b pi_b + the rest = mj_rne, where the rest is mj_rne with the body's mass made negligible (1e-12 of it)."""
+    model = mujoco.MjModel.from_xml_path(str(PANDA_MODEL))
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(2)
+    regressor = BodyRegressor(model, {"link7": "full"})
+    pi = body_parameters(model, "link7")
+    for _ in range(20):
+        q, v, a = random_state(model, rng)
+        total = rne(model, data, q, v, a)
+        Y, _ = regressor.evaluate(model, data, a)
+        set_body_parameters(model, "link7", 1e-12 * pi)
+        rest = rne(model, data, q, v, a)
+        set_body_parameters(model, "link7", pi)
+        np.testing.assert_allclose(Y @ pi + rest, total, rtol=0, atol=1e-10 * float(np.abs(total).max()))
+    assert float(np.abs(inertia_matrix(pi) - inertia_matrix(pi).T).max()) == 0.0
