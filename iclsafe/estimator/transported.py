@@ -80,14 +80,14 @@ def adaptive_bound(robust, phi, theta_hat, theta_ub, excursion, use_excursion): 
 
 
 @jit
-def narrowed_deviation(deviation, lower, up, down, theta_hat, ref, box_lower):  # type: ignore[no-untyped-def]
+def narrowed_deviation(deviation, lower, spread, theta_hat, ref, box_lower):  # type: ignore[no-untyped-def]
     """Narrow a context's per-coordinate ``deviation`` and ``lower`` corner around ``ref`` by the transported set:
-    ``|theta_j - ref_j| <= max(up_j, down_j) + |theta_hat_j - ref_j|`` with ``up``/``down`` the excursions along
-    ``+-e_j``; unchanged when one of those is not finite."""
+    ``|theta_j - ref_j| <= spread_j + |theta_hat_j - ref_j|`` with ``spread`` = :meth:`TransportedSet.deviation`;
+    unchanged when one of those is not finite."""
     p = theta_hat.size
     moved = np.empty(p)
     for j in range(p):
-        moved[j] = max(up[j], down[j]) + abs(theta_hat[j] - ref[j])
+        moved[j] = spread[j] + abs(theta_hat[j] - ref[j])
         if not math.isfinite(moved[j]):
             return deviation, lower
     for j in range(p):

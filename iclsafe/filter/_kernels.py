@@ -76,7 +76,7 @@ def context(mode, kind, p1, p2, box_lower, box_upper, theta_hat, theta_ub, use_t
         eye = np.eye(p)
         up = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, eye)
         down = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, -eye)
-        deviation, lower = narrowed_deviation(deviation, lower, up, down, theta_hat, ref, box_lower)
+        deviation, lower = narrowed_deviation(deviation, lower, np.maximum(up, down), theta_hat, ref, box_lower)
     return ref, deviation, norm, lower
 
 

@@ -280,10 +280,9 @@ class SafetyFilter:
         ref, deviation, deviation_norm, lower = parameter_context(mode, self.parameter_set, theta_hat, theta_ub, self.theta_true)
         if mode is Mode.ICL and transported is not None and self.icl_bound == "transported":
             # |theta_j - ref_j| <= |theta_j - theta_hat_j| + |theta_hat_j - ref_j|, the first from the transported set
-            eye = np.eye(self.parameter_set.dim)
-            up, down = transported.excursion(eye, self.parameter_set), transported.excursion(-eye, self.parameter_set)
             box_lower, _ = self.parameter_set.bounding_box()
-            deviation, lower = narrowed_deviation(deviation.copy(), lower.copy(), up, down, np.asarray(theta_hat, dtype=float), ref, box_lower)
+            spread = transported.deviation(self.parameter_set)
+            deviation, lower = narrowed_deviation(deviation.copy(), lower.copy(), spread, np.asarray(theta_hat, dtype=float), ref, box_lower)
         return BoundContext(ref, deviation, deviation_norm, lower)
 
     # ----------------------------------------------------------------- build
