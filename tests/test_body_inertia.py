@@ -132,3 +132,33 @@ def test_one_bodys_regressor_is_its_share_of_the_inverse_dynamics() -> None:
         set_body_parameters(model, "link7", pi)
         np.testing.assert_allclose(Y @ pi + rest, total, rtol=0, atol=1e-10 * float(np.abs(total).max()))
     assert float(np.abs(inertia_matrix(pi) - inertia_matrix(pi).T).max()) == 0.0
+
+
+def test_the_regressor_makes_mujocos_euler_step_exact_icl_data() -> None:
+    """The ICL data equation with the body regressor against MuJoCo's own integrator: after one Euler step (implicit
+    damping, armature) from random states under random inputs, every body's Y_b(q, v, a) pi_b summed, with
+    a = (v' - v) / dt, equals the step's forces less armature and implicit damping:
+    sum_b Y_b pi_b = qfrc_actuator + qfrc_passive + qfrc_constraint - (A + dt D) a, to round-off."""
+    model = mujoco.MjModel.from_xml_path(str(PANDA_MODEL))
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(3)
+    bodies = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)]
+    regressor = BodyRegressor(model, {body: "full" for body in bodies})
+    pi = np.concatenate([body_parameters(model, body) for body in bodies])
+    dt = model.opt.timestep
+    implicit = np.diag(model.dof_armature + dt * model.dof_damping)
+    worst = 0.0
+    for _ in range(200):
+        q, v, _ = random_state(model, rng)
+        data.qpos[:], data.qvel[:] = q, v
+        data.ctrl[:] = rng.uniform(model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1])
+        mujoco.mj_step(model, data)  # (the force fields are those of the state the step started from)
+        a = (np.array(data.qvel) - v) / dt
+        forces = data.qfrc_actuator + data.qfrc_passive + data.qfrc_constraint - implicit @ a
+        data.qpos[:], data.qvel[:] = q, v
+        mujoco.mj_fwdPosition(model, data)
+        mujoco.mj_fwdVelocity(model, data)
+        Y, _ = regressor.evaluate(model, data, a)
+        worst = max(worst, float(np.abs(Y @ pi - forces).max()) / float(np.abs(forces).max()))
+    print(f"Euler step: worst relative difference {worst:.2e}")
+    assert worst <= 1e-10, worst
