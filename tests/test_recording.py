@@ -68,3 +68,14 @@ def test_a_failing_start_leaves_an_existing_recording_untouched(tmp_path: Path) 
     with pytest.raises(UnsafeInitialStateError, match="keep_out"):
         scenario.run(1.0, rrd=path)
     assert path.read_bytes() == b"previous recording"
+
+
+def test_reading_back_without_the_catalog_extra_is_one_line_naming_it(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Without rerun's catalog extra (datafusion) reading a recording back is a ConfigurationError that says what to install."""
+    import sys
+
+    from iclsafe import ConfigurationError
+
+    monkeypatch.setitem(sys.modules, "datafusion", None)  # (import datafusion now raises ImportError)
+    with pytest.raises(ConfigurationError, match=r"needs rerun-sdk\[catalog\] \(datafusion is not installed\)"):
+        read_columns(tmp_path / "missing.rrd", ["/barriers/max_h"])
