@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 from .._jit import jit
+from .._linalg import bilinear, dot, mm, mv
 from ..barriers.class_k import class_k_value
 from ..barriers.coordinates import affine_bound, chain_bounds
 from ..barriers.dispatch import barrier_gradient, barrier_value, derivative_bounds
@@ -116,8 +117,8 @@ def el_prepare(Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref
     rhs = f - s_ref * cbar
     for j in range(dofs.size):
         rhs[dofs[j]] -= theta_ref[1 + j] * v[dofs[j]]
-    K = Mr_inv @ B
-    a_b = Mr_inv @ rhs
+    K = mm(Mr_inv, B)
+    a_b = mv(Mr_inv, rhs)
     dual_e = np.empty(nv)
     for j in range(nv):
         dual_e[j] = math.sqrt(max(Mr_inv[j, j], 0.0))
@@ -147,7 +148,7 @@ def el_step(u, K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, 
     ``dt^2 |eta_j|`` (how far the true next configuration is from ``q_1``)."""
     nv = v.size
     p = 1 + dofs.size
-    a0 = K @ u + a_b
+    a0 = mv(K, u) + a_b
     q1 = np.empty(nv)
     for j in range(nv):
         q1[j] = q[j] + dt * (v[j] + dt * a0[j])
@@ -156,9 +157,9 @@ def el_step(u, K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, 
     eps_M = 0.0
     delta = np.zeros(nv)
     if np.any(deviation > 0.0):
-        phi_s = cbar + Mbar @ a0
-        X[:, 0] = Mr_inv @ phi_s
-        y_dual = deviation[0] * math.sqrt(max(phi_s @ (Mr_inv @ phi_s), 0.0))
+        phi_s = cbar + mv(Mbar, a0)
+        X[:, 0] = mv(Mr_inv, phi_s)
+        y_dual = deviation[0] * math.sqrt(max(bilinear(phi_s, Mr_inv, phi_s), 0.0))
         eps_M = deviation[0] / s_ref
         for j in range(dofs.size):
             dof = dofs[j]
@@ -214,15 +215,16 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, implicit, dt, s_ref, 
     nv = w.size
     p = X.shape[1]
     # n_j = N_j w: N_s = -N_ref / s_ref, N_d_j = I dt e_j e_j^T
+    Nw = mv(N_ref, w)
     n = np.zeros((p, nv))
-    n[0] = -(N_ref @ w) / s_ref
+    n[0] = -Nw / s_ref
     for j in range(dofs.size):
         n[1 + j, dofs[j]] = implicit * dt * w[dofs[j]]
-    A = n @ X  # -w^T Delta_N eta_1 = sum_jk A_jk x_j x_k (x = theta - theta_ref, eta_1 = -X x)
+    A = mm(n, X)  # -w^T Delta_N eta_1 = sum_jk A_jk x_j x_k (x = theta - theta_ref, eta_1 = -X x)
     A = 0.5 * (A + A.T)
     quad = quadratic_max(A, deviation)
     # cubic: -w^T Delta_N z_1, z_1 = M_r^{-1} Delta_M X x: -sum_jlk x_j x_l x_k (M_r^{-1} n_j)^T M_l X_k
-    V = n @ Mr_inv
+    V = mm(n, Mr_inv)
     cubic = 0.0
     for j in range(p):
         if deviation[j] == 0.0:
@@ -230,13 +232,12 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, implicit, dt, s_ref, 
         for k in range(p):
             if deviation[k] == 0.0:
                 continue
-            cubic += abs(V[j] @ Mbar_X_T[k]) * deviation[j] * deviation[0] * deviation[k]
+            cubic += abs(dot(V[j], Mbar_X_T[k])) * deviation[j] * deviation[0] * deviation[k]
             for l in range(dofs.size):
                 dof = dofs[l]
                 cubic += implicit * dt * abs(V[j, dof] * X[dof, k]) * deviation[j] * deviation[1 + l] * deviation[k]
     # the rest: ||Delta_N w||_* eps_M^2 ||eta||_M
-    Nw = N_ref @ w
-    dual = (deviation[0] / s_ref) * math.sqrt(max(Nw @ (Mr_inv @ Nw), 0.0))
+    dual = (deviation[0] / s_ref) * math.sqrt(max(bilinear(Nw, Mr_inv, Nw), 0.0))
     for j in range(dofs.size):
         dof = dofs[j]
         dual += implicit * dt * deviation[1 + j] * abs(w[dof]) * dual_e[dof]
@@ -267,16 +268,16 @@ def el_assemble(  # type: ignore[no-untyped-def]
     psi_next = np.empty(n_rows)
     phi_u = np.zeros((n_rows, p, m))
     c_u = np.zeros((n_rows, m))
-    base = f - fixed_inertia @ a0
-    Na0 = N_ref @ a0
-    NK = N_ref @ K
-    NfK = fixed_inertia @ K
-    Mbar_X_T = np.ascontiguousarray((Mbar @ X).T)
+    base = f - mv(fixed_inertia, a0)
+    Na0 = mv(N_ref, a0)
+    NK = mm(N_ref, K)
+    NfK = mm(fixed_inertia, K)
+    Mbar_X_T = np.ascontiguousarray(mm(Mbar, X).T)
     for i in range(n_rows):
         lam = lift[i]
         w1 = 1.0 + lam * dt
         g = grad1[i]
-        w_t = s_ref * (Mr_inv @ g)  # M_t^{-1} grad, M_t = M_r / s_ref
+        w_t = s_ref * mv(Mr_inv, g)  # M_t^{-1} grad, M_t = M_r / s_ref
         F0 = (w1 * h1[i] - h[i]) / dt
         psi_next[i] = F0
         scale = w1 * dt
@@ -285,7 +286,7 @@ def el_assemble(  # type: ignore[no-untyped-def]
             for j in range(nv):
                 acc += B[j, col] * w_t[j]
             a[i, col] = scale * acc
-        phi[i, 0] = F0 - target[i] - scale * (g @ a0) - scale * (w_t @ cbar) + scale * (w_t @ Na0) / s_ref
+        phi[i, 0] = F0 - target[i] - scale * dot(g, a0) - scale * dot(w_t, cbar) + scale * dot(w_t, Na0) / s_ref
         for col in range(m):  # (F0 - scale g^T a0 does not move with u to first order)
             acc = 0.0
             acc_f = 0.0
@@ -304,7 +305,7 @@ def el_assemble(  # type: ignore[no-untyped-def]
             rem = scale * inertia_remainder(w_t, N_ref, Mr_inv, Mbar_X_T, X, dofs, implicit, dt, s_ref, deviation, eta_M, eps_M, dual_e)
             rem += _mul(s_hi * w1 / dt, curvature[i])
         remainder[i] = rem
-        c[i] = scale * (w_t @ base) + rem
+        c[i] = scale * dot(w_t, base) + rem
     return a, phi, c, remainder, psi_next, phi_u, c_u
 
 
@@ -350,7 +351,7 @@ def all_prepare(  # type: ignore[no-untyped-def]
     for s in range(set_table.shape[0]):
         if set_table[s, 5] < 0.5:
             y0, k = int(set_table[s, 2]), int(set_table[s, 3])
-            back[y0 : y0 + k] = ys[y0 : y0 + k] - dt * (Js[y0 : y0 + k] @ v)
+            back[y0 : y0 + k] = ys[y0 : y0 + k] - dt * mv(Js[y0 : y0 + k], v)
     all_values(kind, params, set_table, back, h_prev)
     psi = (h - h_prev) / dt + lift * h
     target = np.empty(n)
@@ -381,7 +382,7 @@ def all_rows(  # type: ignore[no-untyped-def]
             J1 = np.ascontiguousarray(Js1[y0 : y0 + k])
         else:
             J1 = np.ascontiguousarray(Js[y0 : y0 + k])
-            y1 = ys[y0 : y0 + k] + J1 @ dq
+            y1 = ys[y0 : y0 + k] + mv(J1, dq)
         set_linearisation(kind[r0:r1], params[r0:r1], y1, J1, set_table[s, 4], h1[r0:r1], grad1[r0:r1])
         if not known:
             if chain:
@@ -392,4 +393,20 @@ def all_rows(  # type: ignore[no-untyped-def]
     return el_assemble(
         u, a0, h, target, h1, grad1, curvature, lift, B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv, dofs, implicit, dt,
         theta_ref, deviation, X, eta_M, eps_M, dual_e,
+    )
+
+
+@jit
+def affine_rows(  # type: ignore[no-untyped-def]
+    u, K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, mu, dual_e, s_ref, kind, params, set_table,
+    hinge_masks, slide_masks, ys, Js, ys1, Js1, h, target, lift, B, f, fixed_inertia, N_ref, theta_ref,
+):
+    """:func:`el_step` then :func:`all_rows` in one call, for a table with no chain and no barrier of the user's own
+    (every coordinate affine: the next configuration needs no MuJoCo kinematics between the two)."""
+    a0, q1, X, eta_M, eps_M, delta = el_step(u, K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, mu, dual_e, s_ref)
+    n, nv = kind.size, v.size
+    return all_rows(
+        u, a0, q, q1, X, eta_M, eps_M, delta, kind, params, set_table, hinge_masks, slide_masks, ys, Js, ys1, Js1,
+        np.empty(n), np.empty((n, nv)), np.zeros(n), h, target, lift, B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv,
+        dofs, implicit, dt, theta_ref, deviation, dual_e,
     )

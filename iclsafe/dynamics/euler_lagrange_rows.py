@@ -470,12 +470,27 @@ class _FusedStepRows(EulerLagrangeStepRows):
         )
         self.ys, self.Js = table.ys.copy(), table.Js.copy()
         self.y = self.ys
+        self._affine: tuple | None = None  # type: ignore[type-arg]
+        if not builder._chains and not table.callback_plans:  # every input's rows in one call (K.affine_rows)
+            Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
+            self._affine = (
+                K_u, a_b, self.q, self.v, dt, dyn.Mbar, dyn.cbar, Mr_inv, self.dofs, dyn.implicit, context.deviation, mu, dual_e,
+                float(context.theta_ref[0]), table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks,
+                self.ys, self.Js, table.ys1, table.Js1, self.h, self.target, builder._lift, dyn.B, dyn.f_known,
+                dyn.fixed_inertia, N_ref, context.theta_ref,
+            )
 
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
+        u = np.ascontiguousarray(u, dtype=float)
+        if self._affine is not None:
+            a, phi, c, remainder, psi_next, phi_u, c_u = K.affine_rows(u, *self._affine)
+            return ConstraintRows(
+                a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
+                phi_u=phi_u, c_u=c_u, u_lin=u,
+            )
         builder, dyn, ctx, table = self.builder, self.builder.dynamics, self.context, self.table
         dt = dyn.dt
         Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
-        u = np.ascontiguousarray(u, dtype=float)
         a0, q1, X, eta_M, eps_M, delta = K.el_step(
             u, K_u, a_b, self.q, self.v, dt, dyn.Mbar, dyn.cbar, Mr_inv, self.dofs, dyn.implicit, ctx.deviation, mu, dual_e,
             float(ctx.theta_ref[0]),

@@ -37,20 +37,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._jit import jit
+from .._linalg import mm, mv
 from ..parameters import ParameterSet
 
 
 @jit
 def transport_rows(basis, decay_n, anchor, phi):  # type: ignore[no-untyped-def]
     """``Phi_k^T phi_i = W^T (e^n * (V^T phi_i))`` per row of ``phi`` ``(d, p)`` (``decay_n = e^n``, ``anchor = W``)."""
-    return ((phi @ basis) * decay_n) @ anchor
+    return mm(mm(phi, basis) * decay_n, anchor)
 
 
 @jit
 def excursion_rows(support_moved, moved, theta_hat_0, phi, allowance):  # type: ignore[no-untyped-def]
     """``sigma_Theta(Phi^T phi_i) - (Phi^T phi_i)^T theta_hat_0 + ||phi_i|| epsilon`` per row, from the support values
     ``support_moved`` of the transported rows ``moved = Phi^T phi``: ``max phi_i^T (theta - theta_hat_k)`` over the set."""
-    out = support_moved - moved @ theta_hat_0
+    out = support_moved - mv(moved, theta_hat_0)
     for i in range(phi.shape[0]):
         norm = 0.0
         for j in range(phi.shape[1]):
@@ -66,7 +67,7 @@ def adaptive_bound(robust, phi, theta_hat, theta_ub, excursion, use_excursion): 
     replaced by the robust bound."""
     d = phi.shape[0]
     out = np.empty(d)
-    base = phi @ theta_hat
+    base = mv(phi, theta_hat)
     for i in range(d):
         norm = 0.0
         for j in range(phi.shape[1]):

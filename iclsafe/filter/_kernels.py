@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 from .._jit import jit
+from .._linalg import mv
 from ..parameters.ball import KIND as BALL  # noqa: F401 - the kinds the dispatch knows
 from ..parameters.ball import ball_project, ball_support
 from ..parameters.box import KIND as BOX
@@ -53,7 +54,7 @@ def excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi):  # 
 def bound(mode, kind, p1, p2, phi, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true):  # type: ignore[no-untyped-def]
     """``theta_con`` per row (``mode`` already robust when the estimate is unusable)."""
     if mode == ORACLE:
-        return phi @ theta_true
+        return mv(phi, theta_true)
     robust = support(kind, p1, p2, phi)
     if mode == ROBUST:
         return robust
@@ -230,3 +231,41 @@ def linearised_problem(  # type: ignore[no-untyped-def]
         excess[i] = value + theta_con[i] + c[i]
     G, b, scale, unreachable, _, nominal_ok, _ = assemble(a_model, c_model, theta_con, u_nom, lb, ub)
     return theta_con, a_model, c_model, G, b, scale, unreachable, nominal_ok, excess
+
+
+@jit
+def tightened(G, b, unreachable, backoff, u_nom, lb, ub):  # type: ignore[no-untyped-def]
+    """``(b - backoff on the reachable rows, usual, nominal_ok)`` for the next solve (:meth:`SafetyProblem.tightened`):
+    ``usual`` when every row is finite and reachable and ``u_nom`` is finite (the solver's usual case);
+    ``nominal_ok`` when then the box-clipped ``u_nom`` meets every tightened row."""
+    d, m = G.shape
+    tight = np.empty(d)
+    usual = True
+    for j in range(m):
+        usual = usual and math.isfinite(u_nom[j])
+    for i in range(d):
+        tight[i] = b[i] - (0.0 if unreachable[i] else backoff[i])
+        usual = usual and not unreachable[i] and math.isfinite(tight[i])
+        for j in range(m):
+            usual = usual and math.isfinite(G[i, j])
+    candidate = np.empty(m)
+    for j in range(m):
+        candidate[j] = min(max(u_nom[j], lb[j]), ub[j])
+    nominal_ok = usual and rows_hold(G, tight, unreachable, np.ones(d, dtype=np.bool_), candidate)
+    return tight, usual, nominal_ok
+
+
+@jit
+def answer_holds(G, b, x, tolerance):  # type: ignore[no-untyped-def]
+    """``x`` is finite and every row holds to ``tolerance``: ``max_i (G_i x - b_i) <= tolerance``."""
+    d, m = G.shape
+    for j in range(m):
+        if not math.isfinite(x[j]):
+            return False
+    for i in range(d):
+        value = 0.0
+        for j in range(m):
+            value += G[i, j] * x[j]
+        if value - b[i] > tolerance:
+            return False
+    return True
