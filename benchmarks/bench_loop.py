@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
 """The closed loop at the physics rate, against the cost of its irreducible library calls.
 
-For each scenario (point mass, paper example, two-link arm), in one process:
+For each scenario (point mass, paper example, two-link arm, 7-joint arm), in one process:
 
 - ``bare``: per step, only the library calls no implementation can avoid: ``mj_step`` on
   the plant (the Euler step for the paper form), one forward pass of the nominal model
-  (``mj_forward``; ``Y(x, t)`` for the paper form), and one update + solve of a persistent
-  PIQP solver on a QP of the same size (replaying QPs recorded from a real run);
+  (``mj_forward``; ``Y(x, t)`` for the paper form), and one solve by the filter's own QP back end
+  (the compiled projection by default) of a QP of the same size (replaying QPs recorded from a real run);
 - ``full``: iclsafe's closed loop in icl mode, recording off;
 - ``full_rec``: the same, every step recorded to an ``.rrd``;
 - ``stages``: ``full`` split into nominal (model + controller), barrier rows, QP, plant,
@@ -14,7 +14,7 @@ For each scenario (point mass, paper example, two-link arm), in one process:
 
 Each number is the median over ``--repeats`` runs of microseconds per physics step; the
 ratios are taken within this one run. Then the QP routes side by side on QPs recorded
-from a real run: ``qpsolvers.solve_problem(..., solver="piqp")``, the persistent PIQP
+from a real run: the compiled projection, ``qpsolvers.solve_problem(..., solver="piqp")``, the persistent PIQP
 solver, and every other qpsolvers backend installed (daqp, quadprog, proxqp, clarabel, ...):
 microseconds per solve and the worst constraint violation.
 
@@ -45,7 +45,7 @@ import qpsolvers
 
 from iclsafe.barriers import Barrier, BarrierSet, FunctionBarrier, HalfPlane
 from iclsafe.dynamics import EulerLagrangeDynamics
-from iclsafe.filter import SafetyProblem
+from iclsafe.filter import ProjectionQP, SafetyProblem
 from iclsafe.plants import MujocoPlant
 from iclsafe.scenarios import Scenario, panda, paper_example, point_mass, two_link_arm
 
@@ -85,14 +85,12 @@ def recorded_problems(scenario: Scenario, duration: float, every: int) -> list[S
 
 
 def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> float:
-    """Microseconds per step of mj_step + nominal forward + persistent PIQP update and solve."""
+    """Microseconds per step of mj_step + nominal forward + one solve of a recorded QP by the filter's own back end."""
     loop = scenario.loop
     plant, dyn = loop.plant, loop.dynamics
     first = problems[0]
-    solver = piqp.DenseSolver()
-    solver.settings.verbose = False
-    G = np.asfortranarray(first.G).copy()
-    solver.setup(np.asfortranarray(first.P), first.q, None, None, G, None, first.b, first.lb, first.ub)
+    backend = loop.safety_filter.spawn_backend()
+    backend.setup(first.P)
     u = np.zeros(dyn.n_inputs)
     n_problems = len(problems)
     if isinstance(plant, MujocoPlant):
@@ -104,9 +102,7 @@ def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> fl
             p = problems[k % n_problems]
             mujoco.mj_step(pm, pd)
             mujoco.mj_forward(nm, nd)
-            G[:] = p.G
-            solver.update(c=p.q, G=G, h_u=p.b, x_l=p.lb, x_u=p.ub)
-            solver.solve()
+            backend.solve(p.q, p.G, p.b, p.lb, p.ub)
 
         reset = lambda: plant.reset(q0, v0)  # noqa: E731
     else:
@@ -117,9 +113,7 @@ def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> fl
             p = problems[k % n_problems]
             plant.step(u)  # the Euler step (evaluates Y(x, t) once)
             structure.evaluate(plant.state()[0], k * dyn.dt)  # the nominal model's forward pass: Y(x, t)
-            G[:] = p.G
-            solver.update(c=p.q, G=G, h_u=p.b, x_l=p.lb, x_u=p.ub)
-            solver.solve()
+            backend.solve(p.q, p.G, p.b, p.lb, p.ub)
 
         reset = lambda: plant.reset(x0)  # noqa: E731
     reset()
@@ -196,7 +190,16 @@ def qp_routes(problems: list[SafetyProblem], repeats: int) -> dict[str, dict[str
 
         return run
 
-    routes: dict[str, Callable[[], list[np.ndarray]]] = {"piqp_persistent": persistent}
+    def projection() -> list[np.ndarray]:
+        backend = ProjectionQP()
+        backend.setup(problems[0].P)
+        xs = []
+        for p in problems:
+            x, _ = backend.solve(p.q, p.G, p.b, p.lb, p.ub)
+            xs.append(x if x is not None else np.full(p.q.size, np.nan))
+        return xs
+
+    routes: dict[str, Callable[[], list[np.ndarray]]] = {"piqp_persistent": persistent, "projection": projection}
     for name in sorted(qpsolvers.available_solvers):
         routes[f"qpsolvers:{name}"] = via_qpsolvers(name)
     for label, run in routes.items():

@@ -35,7 +35,7 @@ from typing import Any
 
 from . import startup
 from .exceptions import ConfigurationError, IclSafeError, StorageError
-from .filter import Mode
+from .filter import DEFAULT_SOLVER, Mode
 from .scenarios import RunResult, Scenario
 from .simulation import RunSummary, StopRequest, TruthChange, check_output_path, handle_signals, write_json
 
@@ -54,7 +54,7 @@ def build_parser(prog: str, description: str, default_duration: float, default_m
     parser.add_argument("--rrd", metavar="PATH", help="record every physics step to this Rerun file (with --compare: PATH_<mode>.rrd)")
     parser.add_argument("--summary", metavar="PATH", help="write the JSON run summary here")
     parser.add_argument("--compare", action="store_true", help="run robust, icl and oracle on the same scenario, side by side")
-    parser.add_argument("--solver", default="piqp", help="QP solver: piqp (persistent, default) or any qpsolvers name")
+    parser.add_argument("--solver", default=DEFAULT_SOLVER, help=f"QP solver: {DEFAULT_SOLVER} (the default, compiled and exact), piqp, or any qpsolvers name")
     parser.add_argument("--solver-warnings", action="store_true", help="show the QP solvers' Python warnings (hidden by default)")
     tuning = parser.add_argument_group("estimator and initial state (defaults: the scenario's)")
     tuning.add_argument("--icl-gain", type=float, metavar="K", help="adaptation gain k_CL > 0")

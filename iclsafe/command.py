@@ -31,6 +31,7 @@ from .exceptions import ConfigurationError, IclSafeError
 
 PROG = "iclsafe"
 MODES = ("icl", "robust", "oracle")  # = campaign.settings.MODES (checked by a test)
+DEFAULT_SOLVER = "projection"  # = filter.DEFAULT_SOLVER (checked by the same test)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -72,7 +73,7 @@ def build_parser(ready_made: bool = True) -> argparse.ArgumentParser:
     camp.add_argument("--summary", metavar="FILE.json", help="write the per-mode table, the runs to look at and the failures as JSON")
     camp.add_argument("--plots", metavar="DIR", help="write histograms (L per mode, L_robust/L_icl) as PNGs (needs matplotlib)")
     camp.add_argument("--randomize-gain", action="store_true", help="also draw the ICL gain (a factor in [0.5, 2], log-uniform)")
-    camp.add_argument("--solver", default="piqp", help="QP solver (default piqp)")
+    camp.add_argument("--solver", default=DEFAULT_SOLVER, help=f"QP solver (default {DEFAULT_SOLVER})")
     camp.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     rep = sub.add_parser("replay", help="re-run one (episode, mode) of a results file and compare it with its row")

@@ -6,6 +6,7 @@ import multiprocessing
 import os
 import signal
 
+from iclsafe.filter import DEFAULT_SOLVER
 from iclsafe.campaign import EpisodeSpec, PointMassRandomizer, ScenarioRandomizer
 from iclsafe.scenarios import Scenario
 
@@ -16,7 +17,7 @@ class FailingOnEpisodeOne(PointMassRandomizer):
 
     name = "failing_point_mass"
 
-    def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         if episode.episode == 1 and episode.q0 is not None and mode != "robust":
             raise RuntimeError("boom in episode one")
         return super().build(episode, mode, solver)
@@ -35,7 +36,7 @@ class CrashingOnEpisodeOne(PointMassRandomizer):
 
     name = "crashing_point_mass"
 
-    def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         if episode.episode == 1 and mode == "icl" and episode.q0 is not None:
             os.kill(os.getpid(), signal.SIGSEGV)
         return super().build(episode, mode, solver)
@@ -54,7 +55,7 @@ class LoggedPointMass(PointMassRandomizer):
 
     name = "logged_point_mass"
 
-    def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         scenario = super().build(episode, mode, solver)
         log = os.environ.get(UNIT_LOG)
         checking = multiprocessing.current_process().name == "iclsafe-check"  # the campaign's scenario check, not a unit

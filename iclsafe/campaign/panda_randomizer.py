@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..filter import DEFAULT_SOLVER
 from .. import mjcf
 from ..parameters import Box, ParameterSet
 from ..scenarios import PANDA_MODEL, PandaConfig, Scenario, panda
@@ -40,7 +41,7 @@ class PandaRandomizer(ScenarioRandomizer):
         q = np.asarray(self.config.initial_q, dtype=float)
         return np.maximum(q - self.start_width, self._box[0]), np.minimum(q + self.start_width, self._box[1])
 
-    def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         cfg = self.config
         gains: dict[str, Any] = (
             {"icl_rate": cfg.icl_rate * episode.icl_gain_factor} if cfg.icl_rate is not None

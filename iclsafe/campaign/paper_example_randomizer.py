@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
+from ..filter import DEFAULT_SOLVER
 from ..exceptions import ConfigurationError
 from ..parameters import Ball, ParameterSet
 from ..scenarios import PaperExampleConfig, Scenario, paper_example
@@ -45,7 +46,7 @@ class PaperExampleRandomizer(ScenarioRandomizer):
                 return candidate
         raise ConfigurationError(f"no theta_hat_0 in Theta within {radius:g} of {theta_true.tolist()} in {self.max_tries} draws")
 
-    def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         cfg = self.config
         config = replace(cfg, **{**episode_overrides(cfg, episode), "theta_true": tuple(episode.theta_true)})
         return paper_example(mode, config, solver=solver)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from ..filter import DEFAULT_SOLVER
 from ..parameters import Box, ParameterSet
 from ..scenarios import POINT_MASS_MODEL, PointMassConfig, Scenario, point_mass
 from .episode import EpisodeSpec
@@ -33,7 +34,7 @@ class PointMassRandomizer(ScenarioRandomizer):
         c = self.config.shape_c
         return np.array([-c, -c]), np.array([c, c])
 
-    def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         cfg = self.config
         config = replace(cfg, **episode_overrides(cfg, episode))
         model = model_with_truth(self.model, cfg.uncertain_joints, episode.theta_true)

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..filter import DEFAULT_SOLVER
 from ..exceptions import ConfigurationError
 from ..parameters import Ball, Box, ParameterSet
 from ..scenarios import Scenario
@@ -64,7 +65,7 @@ class ScenarioRandomizer(ABC):
         """Lower and upper corners, shape ``(nq,)`` each, of the box the starts are drawn from."""
 
     @abstractmethod
-    def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         """The scenario of ``episode`` in ``mode`` (``episode.q0 is None``: the scenario's own start, used while drawing)."""
 
     def corners(self) -> list[NDArray[np.float64]]:

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ..filter import DEFAULT_SOLVER
 from .. import __version__
 from ..exceptions import ConfigurationError
 
@@ -45,7 +46,7 @@ class CampaignSettings:
     modes: tuple[str, ...] = ("icl", "robust", "oracle")
     duration: float = 30.0
     randomize_gain: bool = False
-    solver: str = "piqp"
+    solver: str = DEFAULT_SOLVER
     format: int = field(default=FORMAT)
 
     def __post_init__(self) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from ..filter import DEFAULT_SOLVER
 from .. import mjcf
 from ..parameters import Box, ParameterSet
 from ..scenarios import TWO_LINK_ARM_MODEL, Scenario, TwoLinkArmConfig, two_link_arm
@@ -35,7 +36,7 @@ class TwoLinkArmRandomizer(ScenarioRandomizer):
     def configuration_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return self._box[0].copy(), self._box[1].copy()
 
-    def build(self, episode: EpisodeSpec, mode: str, solver: str = "piqp") -> Scenario:
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         cfg = self.config
         config = replace(cfg, **episode_overrides(cfg, episode))
         model = model_with_truth(self.model, cfg.uncertain_joints, episode.theta_true)

@@ -1,14 +1,16 @@
 """The safety filter: the QP of eq. 20, its bounds (eq. 13, 17), solvers, the check of each answer, and infeasibility handling."""
 
-from .backends import PersistentPiqp, QPBackend, QpsolversBackend, available_backends, make_backend, register_backend
+from .backends import DEFAULT_SOLVER, PersistentPiqp, ProjectionQP, QPBackend, QpsolversBackend, available_backends, make_backend, register_backend
 from .problem import FilterResult, SafetyProblem
 from .safety_filter import SafetyFilter, least_violation_input
 from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
 
 __all__ = [
+    "DEFAULT_SOLVER",
     "FilterResult",
     "Mode",
     "PersistentPiqp",
+    "ProjectionQP",
     "QPBackend",
     "QpsolversBackend",
     "SafetyFilter",

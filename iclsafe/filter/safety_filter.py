@@ -64,7 +64,7 @@ from ..dynamics import BoundContext, ConstraintRows, RowBuilder
 from ..estimator.transported import TransportedSet, narrowed_deviation, transported_bound
 from ..exceptions import ConfigurationError, NoSolutionFound
 from ..parameters import ParameterSet
-from .backends import QPBackend, make_backend
+from .backends import DEFAULT_SOLVER, QPBackend, make_backend
 from .problem import FilterResult, SafetyProblem
 from . import _kernels as _K
 from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
@@ -82,9 +82,10 @@ class SafetyFilter:
         u_lower, u_upper: Actuator limits, shape ``(m,)`` (``+-inf`` where unlimited).
         mode: ``"icl"`` (eq. 17), ``"robust"`` (eq. 13) or ``"oracle"``.
         theta_true: Required for ``oracle`` only (a reference, never deployable).
-        solver: A :class:`~iclsafe.filter.QPBackend` instance, or a name: ``"piqp"`` (persistent
-            solver updated in place), a name given to :func:`~iclsafe.filter.register_backend`,
-            or any qpsolvers solver (:func:`~iclsafe.filter.available_backends` lists them).
+        solver: A :class:`~iclsafe.filter.QPBackend` instance, or a name: ``"projection"`` (the default: the
+            compiled exact solver, :class:`~iclsafe.filter.ProjectionQP`), ``"piqp"`` (persistent PIQP solver updated
+            in place), a name given to :func:`~iclsafe.filter.register_backend`, or any qpsolvers solver
+            (:func:`~iclsafe.filter.available_backends` lists them).
         on_infeasible: ``"relax"`` (default, see module doc) or ``"raise"``.
         slack_penalty: ``w``, the weight of the slacks in the relaxed QP (on scaled rows), ``> 0``.
         active_tolerance: ``u`` counts as changed when it differs from the clipped
@@ -108,7 +109,7 @@ class SafetyFilter:
         *,
         mode: str | Mode = Mode.ICL,
         theta_true: ArrayLike | None = None,
-        solver: str | QPBackend = "piqp",
+        solver: str | QPBackend = DEFAULT_SOLVER,
         on_infeasible: str = "relax",
         slack_penalty: float = 1e6,
         active_tolerance: float = 1e-6,
@@ -419,6 +420,22 @@ class SafetyFilter:
             x, status = self._without_solution(problem, q, status, rows_ok, u_nom)
         return x, status, infeasible, fault
 
+    def _solve_tightened(self, problem: SafetyProblem, backoff: NDArray[np.float64]) -> tuple[NDArray[np.float64], str, bool]:
+        """``(x, status, infeasible)`` of :meth:`_solve` on ``problem.tightened(backoff)``: the tightened rows and their
+        skip test in one compiled call, the solver, its answer checked in another; anything unusual (a non-finite row
+        or nominal input, an unreachable row, a failed or inaccurate solve) takes the general path."""
+        b, usual, nominal_ok = _K.tightened(problem.G, problem.b, problem.unreachable, backoff, problem.u_nom, problem.lb, problem.ub)
+        if usual and nominal_ok:
+            return np.minimum(np.maximum(problem.u_nom, problem.lb), problem.ub), "nominal", False
+        if usual:
+            x, status = self._backend.solve(problem.q, problem.G, b, problem.lb, problem.ub)
+            if x is not None and _K.answer_holds(problem.G, b, x, _FEASIBLE):
+                return x, status, False
+            x, status = self._without_solution(replace(problem, b=b, nominal_ok=None), problem.q, status if x is None else "inaccurate", True, problem.u_nom)
+            return x, status, True
+        x, status, infeasible, _ = self._solve(problem.tightened(backoff))
+        return x, status, infeasible
+
     def _solve_rows(self, problem: SafetyProblem, q: NDArray[np.float64]) -> tuple[NDArray[np.float64] | None, str]:
         """The QP of finite rows: ``(x, status)``, ``x`` ``None`` unless the solver's answer is finite and meets the rows."""
         G, b = problem.G, problem.b
@@ -600,7 +617,7 @@ class SafetyFilter:
                 backoff, missed = _grown(backoff, scaled, previous.excess(u) / previous.scale, float(np.linalg.norm(u - u_last)), missed)
             if attempt == self.linearisations - 1 or relaxed >= 2:
                 break  # (two relaxed solves: no input satisfies these rows, whatever the linearisation)
-            x, qp_status, infeasible, _ = self._solve(problem.tightened(backoff))
+            x, qp_status, infeasible = self._solve_tightened(problem, backoff)
             solves += 1
             relaxed += int(infeasible)
             status = "solved" if qp_status == "nominal" else qp_status

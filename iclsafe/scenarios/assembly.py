@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..filter import DEFAULT_SOLVER
 from ..barriers import BarrierSet
 from ..control import NominalController
 from ..dynamics import Dynamics
@@ -72,7 +73,7 @@ def closed_loop(
     *,
     mode: Mode,
     estimator: EstimatorSettings,
-    solver: str = "piqp",
+    solver: str = DEFAULT_SOLVER,
     nominal_knows_truth: bool = False,
     icl_bound: str = "transported",
 ) -> ClosedLoop:

@@ -8,6 +8,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..filter import DEFAULT_SOLVER
 from ..barriers import BarrierSet, HalfPlane, Linear, SitePosition, joint_limit_barriers
 from ..control import ComputedTorque, JointSinusoids
 from ..filter import Mode
@@ -61,7 +62,7 @@ def light_arm(
     mode: str | Mode = Mode.ICL,
     config: LightArmConfig = LightArmConfig(),
     *,
-    solver: str = "piqp",
+    solver: str = DEFAULT_SOLVER,
     nominal_knows_truth: bool = False,
 ) -> Scenario:
     """Build the light-arm scenario from an MJCF of its structure (hinges ``shoulder``, ``elbow``, ``wrist``, site ``tip``)."""

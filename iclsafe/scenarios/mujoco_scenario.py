@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..filter import DEFAULT_SOLVER
 from .. import mjcf
 from ..barriers import BarrierSet
 from ..control import NominalController
@@ -47,7 +48,7 @@ def mujoco_scenario(
     initial_q: ArrayLike,
     initial_v: ArrayLike | None = None,
     estimator: EstimatorSettings = EstimatorSettings(),
-    solver: str = "piqp",
+    solver: str = DEFAULT_SOLVER,
     nominal_knows_truth: bool = False,
     icl_bound: str = "transported",
     drawing: Drawing | None = None,

@@ -8,6 +8,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..filter import DEFAULT_SOLVER
 from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers
 from ..control import ComputedTorque, JointSinusoids
 from ..filter import Mode
@@ -71,7 +72,7 @@ def panda(
     mode: str | Mode = Mode.ICL,
     config: PandaConfig = PandaConfig(),
     *,
-    solver: str = "piqp",
+    solver: str = DEFAULT_SOLVER,
     nominal_knows_truth: bool = False,
 ) -> Scenario:
     """Build the 7-joint arm scenario from an MJCF of its structure (hinges ``joint1..joint7``, site ``hand``)."""

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..filter import DEFAULT_SOLVER
 from ..barriers import BarrierSet, Cubic, HalfPlane, Parabola
 from ..control import EllipticSpiral, FirstOrderTracking
 from ..dynamics import RegressorDynamics, RegressorModel
@@ -60,7 +61,7 @@ def paper_example(
     mode: str | Mode = Mode.ICL,
     config: PaperExampleConfig = PaperExampleConfig(),
     *,
-    solver: str = "piqp",
+    solver: str = DEFAULT_SOLVER,
     nominal_knows_truth: bool = True,
 ) -> Scenario:
     """Build the paper's example. The nominal controller knows theta (as in the paper) unless told otherwise."""

@@ -8,6 +8,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..filter import DEFAULT_SOLVER
 from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, Parabola, SitePosition
 from ..control import ComputedTorque, EllipticSpiral
 from ..filter import Mode
@@ -64,7 +65,7 @@ def point_mass(
     mode: str | Mode = Mode.ICL,
     config: PointMassConfig = PointMassConfig(),
     *,
-    solver: str = "piqp",
+    solver: str = DEFAULT_SOLVER,
     nominal_knows_truth: bool = False,
 ) -> Scenario:
     """Build the point-mass scenario from an MJCF of the point-mass structure.

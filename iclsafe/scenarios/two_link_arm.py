@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from ..filter import DEFAULT_SOLVER
 from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers
 from ..control import EllipticSpiral, TaskSpaceComputedTorque
 from ..exceptions import ConfigurationError
@@ -86,7 +87,7 @@ def two_link_arm(
     mode: str | Mode = Mode.ICL,
     config: TwoLinkArmConfig = TwoLinkArmConfig(),
     *,
-    solver: str = "piqp",
+    solver: str = DEFAULT_SOLVER,
     nominal_knows_truth: bool = False,
 ) -> Scenario:
     """Build the arm scenario from an MJCF of the two-link structure (hinges ``shoulder``, ``elbow``)."""

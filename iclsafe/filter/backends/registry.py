@@ -6,10 +6,15 @@ from collections.abc import Callable
 
 from ...exceptions import ConfigurationError
 from .persistent_piqp import PersistentPiqp
+from .projection import ProjectionQP
 from .qp_backend import QPBackend
 from .qpsolvers_backend import QpsolversBackend
 
-_REGISTRY: dict[str, Callable[[], QPBackend]] = {"piqp": PersistentPiqp}
+_REGISTRY: dict[str, Callable[[], QPBackend]] = {"projection": ProjectionQP, "piqp": PersistentPiqp}
+
+DEFAULT_SOLVER = "projection"
+"""The back end every filter, scenario, campaign and command uses unless told otherwise: the compiled exact
+projection (:class:`ProjectionQP`); ``"piqp"`` is the persistent interior-point solver."""
 
 
 def register_backend(name: str, factory: Callable[[], QPBackend]) -> None:
@@ -22,8 +27,8 @@ def register_backend(name: str, factory: Callable[[], QPBackend]) -> None:
 
 
 def available_backends() -> list[str]:
-    """Every name :func:`make_backend` accepts (the one list of solver names): the registered ones (``piqp``
-    first), then each installed qpsolvers solver, by its name and as ``qpsolvers:NAME``."""
+    """Every name :func:`make_backend` accepts (the one list of solver names): the registered ones (the default,
+    ``projection``, first), then each installed qpsolvers solver, by its name and as ``qpsolvers:NAME``."""
     import qpsolvers
 
     installed = sorted(qpsolvers.available_solvers)
@@ -34,7 +39,7 @@ def available_backends() -> list[str]:
 def make_backend(solver: str | QPBackend) -> QPBackend:
     """A back end from a name (or the instance itself).
 
-    ``"piqp"`` is the persistent fast path; a name registered with :func:`register_backend`
+    ``"projection"`` (the default) is the compiled exact solver, ``"piqp"`` the persistent PIQP solver; a name registered with :func:`register_backend`
     gives that; any other name goes through qpsolvers (``"qpsolvers:piqp"`` forces the
     qpsolvers route for PIQP, to compare the two).
 
