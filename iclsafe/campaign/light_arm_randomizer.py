@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..filter import DEFAULT_SOLVER
+from .settings import DEFAULT_SOLVER
 from .. import mjcf
 from ..parameters import Box, ParameterSet
 from ..scenarios import LIGHT_ARM_MODEL, LightArmConfig, Scenario, light_arm

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from ..filter import DEFAULT_SOLVER
+from .settings import DEFAULT_SOLVER
 from ..exceptions import ConfigurationError
 from ..parameters import Ball, ParameterSet
 from ..scenarios import PaperExampleConfig, Scenario, paper_example

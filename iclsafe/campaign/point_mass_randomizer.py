@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..filter import DEFAULT_SOLVER
+from .settings import DEFAULT_SOLVER
 from ..parameters import Box, ParameterSet
 from ..scenarios import POINT_MASS_MODEL, PointMassConfig, Scenario, point_mass
 from .episode import EpisodeSpec

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..filter import DEFAULT_SOLVER
+from .settings import DEFAULT_SOLVER
 from ..exceptions import ConfigurationError
 from ..parameters import Ball, Box, ParameterSet
 from ..scenarios import Scenario

@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 
-from ..filter import DEFAULT_SOLVER
 from .. import __version__
 from ..exceptions import ConfigurationError
 
@@ -23,6 +22,9 @@ MAX_SEED = 2**63 - 1
 
 MODES = ("icl", "robust", "oracle")
 """The filter modes (``iclsafe.filter.Mode``'s values; not imported here, so the campaign driver stays light)."""
+
+DEFAULT_SOLVER = "projection"
+"""``iclsafe.filter.DEFAULT_SOLVER`` (repeated, not imported, for the same reason; a test checks they agree)."""
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..filter import DEFAULT_SOLVER
+from .settings import DEFAULT_SOLVER
 from .. import mjcf
 from ..parameters import Box, ParameterSet
 from ..scenarios import TWO_LINK_ARM_MODEL, Scenario, TwoLinkArmConfig, two_link_arm
