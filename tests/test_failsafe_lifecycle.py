@@ -106,7 +106,7 @@ def test_bool_duration_refused(duration) -> None:  # type: ignore[no-untyped-def
 
 
 def test_solver_none_lists_the_valid_solvers() -> None:
-    with pytest.raises(ConfigurationError, match=r"solver must be the name of a QP solver, got None; valid: \['piqp'"):
+    with pytest.raises(ConfigurationError, match=r"solver must be the name of a QP solver, got None; valid: \['projection', 'piqp'"):
         point_mass(solver=None)  # type: ignore[arg-type]
     with pytest.raises(ConfigurationError, match="solver must be the name"):
         paper_example(solver=3)  # type: ignore[arg-type]

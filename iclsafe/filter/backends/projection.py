@@ -363,6 +363,13 @@ class ProjectionQP(QPBackend):
     def spawn(self) -> ProjectionQP:
         return ProjectionQP(self.max_iter)
 
+    def for_relaxed(self) -> QPBackend:
+        """PIQP: the relaxed QP's slacks are as large as the rows' misses (``1e9`` for rows no input meets), far beyond
+        the distances least-distance programming resolves (its residual shrinks as ``1 / distance^2``)."""
+        from .persistent_piqp import PersistentPiqp
+
+        return PersistentPiqp()
+
     def solve(self, q, G, b, lb, ub):  # type: ignore[no-untyped-def]
         x, status = solve_diagonal(self._d, q, np.ascontiguousarray(G, dtype=float), b, lb, ub, self.max_iter)
         if status == SOLVED:

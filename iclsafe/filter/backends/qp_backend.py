@@ -41,5 +41,10 @@ class QPBackend(ABC):
         ``x`` is ``None`` when no solution was found (``status`` says why)."""
 
     def spawn(self) -> QPBackend:
-        """A new, unset back end of the same kind and settings (the filter's relaxed QP gets its own)."""
+        """A new, unset back end of the same kind and settings (for another filter beside this one)."""
         return type(self)()
+
+    def for_relaxed(self) -> QPBackend:
+        """A new back end for the filter's slack-relaxed QP (``P = diag(I, w I)``, slacks that may be as large as the
+        rows' misses): :meth:`spawn` unless a back end says otherwise."""
+        return self.spawn()
