@@ -256,7 +256,7 @@ def test_a_registered_back_end_is_used_by_name_and_sees_the_fixed_cost_once() ->
     register_backend("counting", Counting)
     assert "counting" in available_backends() and isinstance(make_backend("counting"), Counting)
     filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", solver="counting")
-    reference = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust")
+    reference = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", solver="piqp")
     for k in range(3):
         r = rows([[1.0, 0.5], [-0.2, 1.0]], c=[1.0 + k, -0.5])
         u_nom = np.array([4.0, 3.0])
@@ -384,3 +384,36 @@ def test_the_seven_joint_arm_step_that_oscillated_between_two_linearisations_is_
     assert summary.status == "completed", summary.stop_reason
     assert summary.infeasible_steps == 0 and summary.barrier_violation_steps == 0
     assert summary.max_barrier < 0.0
+
+
+@pytest.mark.parametrize("mode", ["icl", "robust"])
+def test_the_compiled_step_is_the_python_loop_bitwise(mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The point mass's filter step as one compiled call (filter/_step_kernel.py) and as the Python loop, on the same
+    inputs at every step of a 2 s run: the same input, rows, bound, status and counts, bit for bit."""
+    scenario = point_mass(mode=mode)
+    step = SafetyFilter._step
+    fused = SafetyFilter._fused_step
+    seen = {"steps": 0, "active": 0, "compiled": 0, "solves": 0}
+
+    def both(self, builder, u_nom, theta_hat, theta_ub, transported):  # type: ignore[no-untyped-def]
+        used = []
+        monkeypatch.setattr(SafetyFilter, "_fused_step", lambda *a: used.append(fused(*a)) or used[-1])
+        compiled = step(self, builder, u_nom, theta_hat, theta_ub, transported)
+        monkeypatch.setattr(SafetyFilter, "_fused_step", lambda *a: None)
+        plain = step(self, builder, u_nom, theta_hat, theta_ub, transported)
+        assert np.array_equal(compiled.u, plain.u)
+        assert np.array_equal(compiled.theta_con, plain.theta_con)
+        assert np.array_equal(compiled.rows.a, plain.rows.a) and np.array_equal(compiled.rows.c, plain.rows.c)
+        assert (compiled.status, compiled.linearisations, compiled.solves, compiled.active, compiled.infeasible) == (
+            plain.status, plain.linearisations, plain.solves, plain.active, plain.infeasible)
+        seen["steps"] += 1
+        seen["active"] += int(plain.active)
+        seen["compiled"] += int(used[0] is not None)
+        seen["solves"] += plain.solves
+        return compiled
+
+    monkeypatch.setattr(SafetyFilter, "_step", both)
+    outcome = scenario.loop.run(2.0)
+    assert outcome.status == "completed" and seen["steps"] == 2000
+    assert seen["compiled"] == 2000  # every step took the compiled path
+    assert seen["active"] > 300 and seen["solves"] > 300  # and the filter worked on many of them

@@ -470,10 +470,10 @@ class _FusedStepRows(EulerLagrangeStepRows):
         )
         self.ys, self.Js = table.ys.copy(), table.Js.copy()
         self.y = self.ys
-        self._affine: tuple | None = None  # type: ignore[type-arg]
+        self.compiled_rows = None
         if not builder._chains and not table.callback_plans:  # every input's rows in one call (K.affine_rows)
             Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
-            self._affine = (
+            self.compiled_rows = (
                 K_u, a_b, self.q, self.v, dt, dyn.Mbar, dyn.cbar, Mr_inv, self.dofs, dyn.implicit, context.deviation, mu, dual_e,
                 float(context.theta_ref[0]), table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks,
                 self.ys, self.Js, table.ys1, table.Js1, self.h, self.target, builder._lift, dyn.B, dyn.f_known,
@@ -482,12 +482,8 @@ class _FusedStepRows(EulerLagrangeStepRows):
 
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
         u = np.ascontiguousarray(u, dtype=float)
-        if self._affine is not None:
-            a, phi, c, remainder, psi_next, phi_u, c_u = K.affine_rows(u, *self._affine)
-            return ConstraintRows(
-                a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
-                phi_u=phi_u, c_u=c_u, u_lin=u,
-            )
+        if self.compiled_rows is not None:
+            return self.from_compiled(u, K.affine_rows(u, *self.compiled_rows))
         builder, dyn, ctx, table = self.builder, self.builder.dynamics, self.context, self.table
         dt = dyn.dt
         Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
@@ -511,6 +507,13 @@ class _FusedStepRows(EulerLagrangeStepRows):
             self.ys, self.Js, table.ys1, table.Js1, h1, grad1, curvature, self.h, self.target, builder._lift, dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known,
             self.v, dyn.fixed_inertia, N_ref, Mr_inv, self.dofs, dyn.implicit, dt, ctx.theta_ref, ctx.deviation, dual_e,
         )
+        return ConstraintRows(
+            a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
+            phi_u=phi_u, c_u=c_u, u_lin=u,
+        )
+
+    def from_compiled(self, u: NDArray[np.float64], out: tuple) -> ConstraintRows:  # type: ignore[type-arg]
+        a, phi, c, remainder, psi_next, phi_u, c_u = out
         return ConstraintRows(
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
             phi_u=phi_u, c_u=c_u, u_lin=u,

@@ -101,15 +101,23 @@ class StepRows(ABC):
 
     Attributes:
         h, psi, target: As in :class:`ConstraintRows` (they do not depend on the input).
+        compiled_rows: When the rows at any input are one compiled call, its arguments after ``u``
+            (:func:`iclsafe.dynamics._rows_kernels.affine_rows`; the safety filter then runs its whole
+            step compiled, and :meth:`from_compiled` makes the rows of its answer); ``None`` otherwise.
     """
 
     h: NDArray[np.float64]
     psi: NDArray[np.float64]
     target: NDArray[np.float64]
+    compiled_rows: tuple | None = None  # type: ignore[type-arg]
 
     @abstractmethod
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
         """The rows linearised at the input ``u`` (shape ``(m,)``), exact there."""
+
+    def from_compiled(self, u: NDArray[np.float64], out: tuple) -> ConstraintRows:  # type: ignore[type-arg]
+        """The rows at ``u`` from the output of the :attr:`compiled_rows` call there (only with :attr:`compiled_rows`)."""
+        raise NotImplementedError(f"{type(self).__name__} has no compiled rows")
 
 
 class RowBuilder(ABC):

@@ -27,6 +27,14 @@ the plant's discrete step itself: no trust region, no curvature bound in ``u``. 
 directly (:class:`~iclsafe.dynamics.ConstraintRows`, not through a builder) are solved once on
 the actuator box.
 
+**Compiled step.** When the rows at any input are one compiled call (an Euler-Lagrange builder
+whose coordinates are all affine and whose barriers are all built in:
+:attr:`~iclsafe.dynamics.StepRows.compiled_rows`) and the solver is the compiled
+:class:`~iclsafe.filter.ProjectionQP` (the default), steps 1-3 run as one compiled call
+(:mod:`iclsafe.filter._step_kernel`): the same functions in the same order, bitwise the same
+answers; a step that leaves the usual path there (a non-finite or unreachable row, a QP without a
+solution) is done by the Python loop from its start.
+
 **Scaling.** Each row is divided by ``||a_i||`` before the solver sees it (see
 :class:`SafetyProblem`), so badly scaled models (``||a|| ~ 1e5`` or ``1e-5``) reach the solver as
 rows of unit gradient.
@@ -60,13 +68,14 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..dynamics import BoundContext, ConstraintRows, RowBuilder
+from ..dynamics import BoundContext, ConstraintRows, RowBuilder, StepRows
 from ..estimator.transported import TransportedSet, narrowed_deviation, transported_bound
 from ..exceptions import ConfigurationError, NoSolutionFound
 from ..parameters import ParameterSet
-from .backends import DEFAULT_SOLVER, QPBackend, make_backend
+from .backends import DEFAULT_SOLVER, ProjectionQP, QPBackend, make_backend
 from .problem import FilterResult, SafetyProblem
 from . import _kernels as _K
+from . import _step_kernel as _S
 from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
 
 ICL_BOUNDS = ("transported", "paper")
@@ -531,7 +540,7 @@ class SafetyFilter:
         lb = np.concatenate([box_lo, np.zeros(d)])
         ub = np.concatenate([box_hi, np.full(d, np.inf)])
         if self._relaxed_backend is None:
-            self._relaxed_backend = self._backend.spawn()
+            self._relaxed_backend = self._backend.for_relaxed()
         if self._relaxed_backend.P is None or not np.array_equal(self._relaxed_backend.P, P):
             self._relaxed_backend.setup(P)  # fixed for a run: P = diag(I_m, w I_d)
         x, _ = self._relaxed_backend.solve(q, G, problem.b, lb, ub)
@@ -587,12 +596,13 @@ class SafetyFilter:
         step = builder.prepare(context)
         rows_ns = clock() - started
         target, fault = self._target(u_nom)
-        u = np.minimum(np.maximum(target, lo), hi)
         backoff = self._backoff(u_nom, builder.n_rows)
+        if (fused := self._fused_step(step, args, target, backoff.copy(), names, fault, start, rows_ns)) is not None:
+            return fused
+        u_last = u = np.minimum(np.maximum(target, lo), hi)
         best: tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]] | None = None
         previous: SafetyProblem | None = None
         missed = np.zeros(builder.n_rows, dtype=np.bool_)  # the rows that missed at an answer of this step
-        u_last = u
         status, solves, built, relaxed, verified = "nominal", 0, 0, 0, False
         for attempt in range(self.linearisations):
             started = clock()
@@ -629,6 +639,29 @@ class SafetyFilter:
         _, u, problem, excess = best
         seconds = time.perf_counter() - start
         return self._result(u, problem, excess, target, verified, status, built, solves, fault, names, seconds, rows_ns * 1e-9)
+
+    def _fused_step(
+        self, step: StepRows, args: tuple | None, target: NDArray[np.float64], backoff: NDArray[np.float64],  # type: ignore[type-arg]
+        names: tuple[str, ...], fault: str | None, start: float, rows_ns: int,
+    ) -> FilterResult | None:
+        """:meth:`_step`'s loop as one compiled call (:mod:`iclsafe.filter._step_kernel`; module doc, "Compiled step"),
+        or ``None`` where it does not apply or the step left the usual path (then :meth:`_step` does it in Python, from
+        its start). Its rows time is the preparation's."""
+        backend = self._backend
+        if args is None or getattr(step, "compiled_rows", None) is None or type(backend) is not ProjectionQP:
+            return None
+        usual, verified, built, solves, u, out, built_problem, excess = _S.filter_step(
+            step.compiled_rows, args, target, self.u_lower, self.u_upper, backoff, self.linearisations, backend.max_iter,
+        )
+        if not usual:
+            return None
+        theta_con, a, c, G, b, scale, unreachable, nominal_ok, _ = built_problem
+        problem = SafetyProblem(
+            P=self._P, q=-target, G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=target, theta_con=theta_con, scale=scale,
+            unreachable=unreachable, rows=step.from_compiled(u, out), names=names, nominal_ok=bool(nominal_ok), a=a, c=c,
+        )
+        status = "nominal" if solves == 0 else "solved"
+        return self._result(u, problem, excess, target, verified, status, built, solves, fault, names, time.perf_counter() - start, rows_ns * 1e-9)
 
     def _target(self, u_nom: NDArray[np.float64]) -> tuple[NDArray[np.float64], str | None]:
         """The input the step aims at: ``u_nom``, or when it is not finite the previous input (a fault, named)."""

@@ -1,0 +1,111 @@
+"""The filter's linearise-solve-check loop (:meth:`SafetyFilter._step`) as one compiled call.
+
+For a step whose rows at any input are one compiled call (an Euler-Lagrange builder whose coordinates
+are all affine and whose barriers are all built in: :attr:`~iclsafe.dynamics.StepRows.compiled_rows`)
+and the filter's compiled solver (:class:`~iclsafe.filter.ProjectionQP`), the whole loop of
+:meth:`SafetyFilter._step` runs here: the rows at an input, their bound and scaled QP, the exact check,
+the backoff after a miss, the tightened solve, the next input. It is the same functions in the same
+order as the Python loop; anything the usual path does not cover (a non-finite row, an unreachable
+row, a solve that finds no input) ends the call with ``USUAL = False`` and the Python loop does the
+step instead, from its start.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import jit
+from ..dynamics._rows_kernels import affine_rows
+from . import _kernels as K
+from .backends.projection import SOLVED, solve_diagonal
+
+_FEASIBLE = 1e-7  # = safety_filter._FEASIBLE
+
+
+@jit
+def _grow(backoff, scaled, predicted, step, repeated):  # type: ignore[no-untyped-def]
+    """:func:`~iclsafe.filter.safety_filter._grown`, compiled (same formula, in place)."""
+    largest = 0.0
+    for i in range(scaled.size):
+        largest = max(largest, scaled[i])
+    growth_first = min(1.0, (3.0 * largest / max(step, 1e-300)) ** 2)
+    for i in range(scaled.size):
+        if scaled[i] > 0.0:
+            missed = max(scaled[i] - predicted[i], 0.0)
+            backoff[i] = max(backoff[i], missed * (1.0 if repeated[i] else growth_first))
+            repeated[i] = True
+
+
+@jit
+def _predicted(a, c, theta_con, scale, u):  # type: ignore[no-untyped-def]
+    """The previous model's scaled value at ``u``: ``(a u + theta_con + c) / scale`` per row."""
+    d, m = a.shape
+    out = np.empty(d)
+    for i in range(d):
+        value = 0.0
+        for j in range(m):
+            value += a[i, j] * u[j]
+        out[i] = (value + theta_con[i] + c[i]) / scale[i]
+    return out
+
+
+@jit
+def _next_input(G, b, unreachable, backoff, target, lo, hi, ones, max_iter):  # type: ignore[no-untyped-def]
+    """``(x, usual)``: the tightened QP's answer (the clipped target when it meets every row), or ``usual = False``."""
+    tight, usual, nominal_ok = K.tightened(G, b, unreachable, backoff, target, lo, hi)
+    if not usual:
+        return target.copy(), False
+    if nominal_ok:
+        return np.minimum(np.maximum(target, lo), hi), True
+    x, status = solve_diagonal(ones, -target, G, tight, lo, hi, max_iter)
+    if status != SOLVED or not K.answer_holds(G, tight, x, _FEASIBLE):
+        return x, False
+    return x, True
+
+
+@jit
+def filter_step(rows_args, bound_args, target, lo, hi, backoff, linearisations, max_iter):  # type: ignore[no-untyped-def]
+    """``(usual, verified, built, solves, u, rows, problem, excess)`` of one step (see the module docstring): ``rows`` =
+    ``affine_rows(u, *rows_args)`` at the applied ``u``; ``problem`` = ``linearised_problem``'s output there."""
+    mode, kind, p1, p2, hat, ub, use, basis, decay_n, anchor, theta0, allowance, truth = bound_args
+    ones = np.ones(target.size)
+    u = np.minimum(np.maximum(target, lo), hi)
+    missed = np.zeros(backoff.size, dtype=np.bool_)
+    best_worst, best_u = np.inf, u
+    rows = affine_rows(u, *rows_args)
+    problem = K.linearised_problem(mode, kind, p1, p2, rows[0], rows[1], rows[2], rows[5], rows[6], u, hat, ub, use, basis,
+                                   decay_n, anchor, theta0, allowance, truth, target, lo, hi)
+    best_rows, best_problem = rows, problem
+    previous, u_last = problem, u
+    built, solves, verified = 0, 0, False
+    for attempt in range(linearisations):
+        if attempt > 0:
+            rows = affine_rows(u, *rows_args)
+            problem = K.linearised_problem(mode, kind, p1, p2, rows[0], rows[1], rows[2], rows[5], rows[6], u, hat, ub, use,
+                                           basis, decay_n, anchor, theta0, allowance, truth, target, lo, hi)
+        built += 1
+        theta_con, a_m, c_m, G, b, scale, unreachable, _, excess = problem
+        if not (math.isfinite(theta_con.sum()) and math.isfinite(excess.sum())):
+            return False, False, built, solves, u, best_rows, best_problem, excess
+        scaled = excess / scale
+        worst = scaled.max() if scaled.size else -np.inf
+        if worst < best_worst:
+            best_worst, best_u, best_rows, best_problem = worst, u, rows, problem
+        if worst <= 0.0:
+            verified = True
+            break
+        if attempt > 0:
+            _grow(backoff, scaled, _predicted(previous[1], previous[2], previous[0], previous[5], u), np.linalg.norm(u - u_last), missed)
+        if attempt == linearisations - 1:
+            break
+        x, usual = _next_input(G, b, unreachable, backoff, target, lo, hi, ones, max_iter)
+        solves += 1
+        if not usual:
+            return False, False, built, solves, u, best_rows, best_problem, excess
+        u_next = np.minimum(np.maximum(x, lo), hi)
+        if np.all(u_next == u):
+            break
+        previous, u_last, u = problem, u, u_next
+    return True, verified, built, solves, best_u, best_rows, best_problem, best_problem[8]
