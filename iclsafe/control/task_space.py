@@ -4,11 +4,28 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._jit import jit
+from .._linalg import mm, mv
 from ..barriers import SitePosition
 from ..dynamics import Dynamics, EulerLagrangeDynamics
 from ..exceptions import ConfigurationError
 from .controller import ReferenceTracking
 from .reference import Reference
+
+
+@jit
+def task_space_command(J, Jdot, v, p, position, velocity, acceleration, kp, kd, damping):  # type: ignore[no-untyped-def]
+    """``qddot_cmd = J^T (J J^T + mu^2 I)^{-1} (a - Jdot v)`` with ``a = acc_d + kd (vel_d - J v) + kp (pos_d - p)``
+    (:class:`TaskSpaceComputedTorque`); ``J``, ``Jdot`` ``(k, nv)``, shape ``(nv,)``."""
+    k = J.shape[0]
+    Jv, Jdot_v = mv(J, v), mv(Jdot, v)
+    a = np.empty(k)
+    for i in range(k):
+        a[i] = acceleration[i] + kd * (velocity[i] - Jv[i]) + kp * (position[i] - p[i]) - Jdot_v[i]
+    JJt = mm(J, np.ascontiguousarray(J.T))
+    for i in range(k):
+        JJt[i, i] += damping * damping
+    return mv(np.ascontiguousarray(J.T), np.linalg.solve(JJt, a))
 
 
 class TaskSpaceComputedTorque(ReferenceTracking):
@@ -44,9 +61,8 @@ class TaskSpaceComputedTorque(ReferenceTracking):
             self.coordinates.bind(dynamics.model)
             self._bound_to = dynamics.model
         p, J, Jdot = dynamics.kinematics(self.coordinates)  # shared with the barrier rows of the same site
-        Jdot_v = Jdot @ v
         r = self.sample(t, k)
-        a = r.acceleration + self.kd * (r.velocity - J @ v) + self.kp * (r.position - p)
-        JJt = J @ J.T + (self.damping**2) * np.eye(J.shape[0])
-        qddot = J.T @ np.linalg.solve(JJt, a - Jdot_v)
+        qddot = task_space_command(
+            J, Jdot, np.asarray(v, dtype=float), p, r.position, r.velocity, r.acceleration, self.kp, self.kd, self.damping,
+        )
         return dynamics.inverse_dynamics(qddot, theta), r.position
