@@ -38,11 +38,15 @@ NUMBERS = (
 )
 
 
+EXTRA: list[str] = []  # options given to every demo (``--solver NAME``)
+
+
 def _demo(script: str, args: list[str]) -> dict[str, Any] | None:
     """Run a demo with ``--summary``; its JSON (``None`` if it wrote none)."""
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(tmp) / "s.json"
-        subprocess.run([sys.executable, str(ROOT / "demos" / script), *args, "--summary", str(summary)], capture_output=True, text=True)
+        command = [sys.executable, str(ROOT / "demos" / script), *args, *EXTRA, "--summary", str(summary)]
+        subprocess.run(command, capture_output=True, text=True)
         return json.loads(summary.read_text()) if summary.exists() else None
 
 
@@ -91,7 +95,10 @@ def main() -> int:
     parser.add_argument("--against", type=Path, nargs="+", help="earlier --json files to compare with (later files win)")
     parser.add_argument("--quick", action="store_true", help="a tenth of each duration")
     parser.add_argument("--only", nargs="+", choices=sorted(CASES), help="run only these cases")
+    parser.add_argument("--solver", help="the QP solver of every run (default: the filter's default)")
     args = parser.parse_args()
+    if args.solver:
+        EXTRA[:] = ["--solver", args.solver]
     results = {name: run_case(name, 0.1 if args.quick else 1.0) for name in (args.only or CASES)}
     print(f"{'run':16} {'mode':7} {'max h':>12} {'L':>12} {'h>0':>5} {'infeas':>6} {'cert':>5} {'resets':>6} {'faults':>6} {'|err| final':>11}  status")
     for name, modes in results.items():
