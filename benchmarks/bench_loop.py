@@ -58,29 +58,31 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
 
 
 def recorded_problems(scenario: Scenario, duration: float, every: int) -> list[SafetyProblem]:
-    """Feasible QPs of a real run (every one the filter built and did not find infeasible), every ``every``-th one."""
+    """Feasible QPs of a real run (every one the filter built and did not find infeasible), every ``every``-th one.
+    The run takes the filter's Python loop (the compiled one gives the same answers but keeps its QPs inside)."""
     filt = scenario.loop.safety_filter
     seen: list[SafetyProblem] = []
     built: list[SafetyProblem] = []
-    solve, linearised = filt._solve, filt._linearised
+    solve, linearised = filt._solve_tightened, filt._linearised
 
-    def spy(problem: SafetyProblem):  # type: ignore[no-untyped-def]
-        x, status, infeasible, fault = solve(problem)
+    def spy(problem: SafetyProblem, backoff: np.ndarray):  # type: ignore[no-untyped-def]
+        x, status, infeasible = solve(problem, backoff)
         if not infeasible:
-            seen.append(problem)
-        return x, status, infeasible, fault
+            seen.append(problem.tightened(backoff))
+        return x, status, infeasible
 
     def spy_built(*args, **kwargs):  # type: ignore[no-untyped-def]
         problem, excess = linearised(*args, **kwargs)
         built.append(problem)
         return problem, excess
 
-    filt._solve = spy  # type: ignore[method-assign]
+    filt._solve_tightened = spy  # type: ignore[method-assign]
     filt._linearised = spy_built  # type: ignore[method-assign]
+    filt._fused_step = lambda *args: None  # type: ignore[method-assign]
     try:
         scenario.run(duration)
     finally:
-        del filt._solve, filt._linearised
+        del filt._solve_tightened, filt._linearised, filt._fused_step
     return (seen or built)[::every]  # (a short run may never need the solver: then the QPs it built)
 
 

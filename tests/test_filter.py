@@ -386,11 +386,15 @@ def test_the_seven_joint_arm_step_that_oscillated_between_two_linearisations_is_
     assert summary.max_barrier < 0.0
 
 
-@pytest.mark.parametrize("mode", ["icl", "robust"])
-def test_the_compiled_step_is_the_python_loop_bitwise(mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The point mass's filter step as one compiled call (filter/_step_kernel.py) and as the Python loop, on the same
-    inputs at every step of a 2 s run: the same input, rows, bound, status and counts, bit for bit."""
-    scenario = point_mass(mode=mode)
+@pytest.mark.parametrize(("name", "mode", "duration"), [("point_mass", "icl", 2.0), ("point_mass", "robust", 2.0), ("panda", "icl", 0.6)])
+def test_the_compiled_step_is_the_python_loop_bitwise(name: str, mode: str, duration: float, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The filter step through compiled passes (filter/_step_kernel.py: one call on the point mass, whose rows are
+    affine; a Python loop around MuJoCo's kinematics on the 7-joint arm's chains) and as the Python loop, on the same
+    inputs at every step of a run: the same input, rows, bound, status and counts, bit for bit."""
+    from iclsafe.scenarios import panda
+
+    scenario = point_mass(mode=mode) if name == "point_mass" else panda(mode=mode)
+    steps = round(duration / scenario.loop.dynamics.dt)
     step = SafetyFilter._step
     fused = SafetyFilter._fused_step
     seen = {"steps": 0, "active": 0, "compiled": 0, "solves": 0}
@@ -413,7 +417,7 @@ def test_the_compiled_step_is_the_python_loop_bitwise(mode: str, monkeypatch: py
         return compiled
 
     monkeypatch.setattr(SafetyFilter, "_step", both)
-    outcome = scenario.loop.run(2.0)
-    assert outcome.status == "completed" and seen["steps"] == 2000
-    assert seen["compiled"] == 2000  # every step took the compiled path
-    assert seen["active"] > 300 and seen["solves"] > 300  # and the filter worked on many of them
+    outcome = scenario.loop.run(duration)
+    assert outcome.status == "completed" and seen["steps"] == steps
+    assert seen["compiled"] == steps  # every step took the compiled path
+    assert seen["active"] > 0.15 * steps and seen["solves"] > 0.15 * steps  # and the filter worked on many of them

@@ -480,10 +480,15 @@ class _FusedStepRows(EulerLagrangeStepRows):
                 dyn.fixed_inertia, N_ref, context.theta_ref,
             )
 
+    has_arrays = True
+
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
         u = np.ascontiguousarray(u, dtype=float)
+        return self.from_compiled(u, self.arrays_at(u))
+
+    def arrays_at(self, u: NDArray[np.float64]) -> tuple:  # type: ignore[type-arg]
         if self.compiled_rows is not None:
-            return self.from_compiled(u, K.affine_rows(u, *self.compiled_rows))
+            return K.affine_rows(u, *self.compiled_rows)
         builder, dyn, ctx, table = self.builder, self.builder.dynamics, self.context, self.table
         dt = dyn.dt
         Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
@@ -502,14 +507,10 @@ class _FusedStepRows(EulerLagrangeStepRows):
         h1, grad1, curvature = np.empty(table.n_rows), np.empty((table.n_rows, table.nv)), np.zeros(table.n_rows)
         for plan, sl in table.callback_plans:
             self._callback_rows(plan, sl, q1, delta, h1, grad1, curvature)
-        a, phi, c, remainder, psi_next, phi_u, c_u = K.all_rows(
+        return K.all_rows(
             u, a0, self.q, q1, X, eta_M, eps_M, delta, table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks,
             self.ys, self.Js, table.ys1, table.Js1, h1, grad1, curvature, self.h, self.target, builder._lift, dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known,
             self.v, dyn.fixed_inertia, N_ref, Mr_inv, self.dofs, dyn.implicit, dt, ctx.theta_ref, ctx.deviation, dual_e,
-        )
-        return ConstraintRows(
-            a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
-            phi_u=phi_u, c_u=c_u, u_lin=u,
         )
 
     def from_compiled(self, u: NDArray[np.float64], out: tuple) -> ConstraintRows:  # type: ignore[type-arg]

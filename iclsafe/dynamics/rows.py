@@ -101,23 +101,30 @@ class StepRows(ABC):
 
     Attributes:
         h, psi, target: As in :class:`ConstraintRows` (they do not depend on the input).
-        compiled_rows: When the rows at any input are one compiled call, its arguments after ``u``
+        has_arrays: :meth:`arrays_at` gives the rows at an input as plain arrays (the safety filter then
+            drives its step through compiled calls, and :meth:`from_compiled` makes the applied input's rows).
+        compiled_rows: When the rows at any input are moreover one compiled call, its arguments after ``u``
             (:func:`iclsafe.dynamics._rows_kernels.affine_rows`; the safety filter then runs its whole
-            step compiled, and :meth:`from_compiled` makes the rows of its answer); ``None`` otherwise.
+            step as one compiled call); ``None`` otherwise.
     """
 
     h: NDArray[np.float64]
     psi: NDArray[np.float64]
     target: NDArray[np.float64]
+    has_arrays: bool = False
     compiled_rows: tuple | None = None  # type: ignore[type-arg]
 
     @abstractmethod
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
         """The rows linearised at the input ``u`` (shape ``(m,)``), exact there."""
 
+    def arrays_at(self, u: NDArray[np.float64]) -> tuple:  # type: ignore[type-arg]
+        """The rows at ``u`` as ``(a, phi, c, remainder, psi_next, phi_u, c_u)`` (only with :attr:`has_arrays`)."""
+        raise NotImplementedError(f"{type(self).__name__} has no array form of its rows")
+
     def from_compiled(self, u: NDArray[np.float64], out: tuple) -> ConstraintRows:  # type: ignore[type-arg]
-        """The rows at ``u`` from the output of the :attr:`compiled_rows` call there (only with :attr:`compiled_rows`)."""
-        raise NotImplementedError(f"{type(self).__name__} has no compiled rows")
+        """The rows at ``u`` from :meth:`arrays_at`'s output there (only with :attr:`has_arrays`)."""
+        raise NotImplementedError(f"{type(self).__name__} has no array form of its rows")
 
 
 class RowBuilder(ABC):

@@ -65,47 +65,62 @@ def _next_input(G, b, unreachable, backoff, target, lo, hi, ones, max_iter):  # 
     return x, True
 
 
+VERIFIED, LAST, STILL, NEXT, UNUSUAL = 0, 1, 2, 3, 4
+"""What :func:`attempt` found at an input: every row holds there; no more builds allowed; the next answer did not
+move; try ``u_next``; the usual path does not cover it (the Python loop does the step)."""
+
+
 @jit
-def filter_step(rows_args, bound_args, target, lo, hi, backoff, linearisations, max_iter):  # type: ignore[no-untyped-def]
-    """``(usual, verified, built, solves, u, rows, problem, excess)`` of one step (see the module docstring): ``rows`` =
-    ``affine_rows(u, *rows_args)`` at the applied ``u``; ``problem`` = ``linearised_problem``'s output there."""
+def attempt(rows, u, bound_args, target, lo, hi, backoff, missed, previous, u_last, first, last, max_iter):  # type: ignore[no-untyped-def]
+    """One pass of :meth:`SafetyFilter._step`'s loop at ``u`` from the rows built there (``rows`` = ``(a, phi, c,
+    remainder, psi_next, phi_u, c_u)``): ``(code, problem, worst, u_next)``, ``problem`` = ``linearised_problem``'s output
+    and ``worst`` its largest scaled excess. ``previous`` = ``(a, c, theta_con, scale)`` of the last pass's model
+    (unread on the ``first``); ``backoff`` and ``missed`` are updated in place after a miss."""
     mode, kind, p1, p2, hat, ub, use, basis, decay_n, anchor, theta0, allowance, truth = bound_args
-    ones = np.ones(target.size)
-    u = np.minimum(np.maximum(target, lo), hi)
-    missed = np.zeros(backoff.size, dtype=np.bool_)
-    best_worst, best_u = np.inf, u
-    rows = affine_rows(u, *rows_args)
     problem = K.linearised_problem(mode, kind, p1, p2, rows[0], rows[1], rows[2], rows[5], rows[6], u, hat, ub, use, basis,
                                    decay_n, anchor, theta0, allowance, truth, target, lo, hi)
-    best_rows, best_problem = rows, problem
-    previous, u_last = problem, u
-    built, solves, verified = 0, 0, False
-    for attempt in range(linearisations):
-        if attempt > 0:
-            rows = affine_rows(u, *rows_args)
-            problem = K.linearised_problem(mode, kind, p1, p2, rows[0], rows[1], rows[2], rows[5], rows[6], u, hat, ub, use,
-                                           basis, decay_n, anchor, theta0, allowance, truth, target, lo, hi)
+    theta_con, _, _, G, b, scale, unreachable, _, excess = problem
+    if not (math.isfinite(theta_con.sum()) and math.isfinite(excess.sum())):
+        return UNUSUAL, problem, np.inf, u
+    scaled = excess / scale
+    worst = scaled.max() if scaled.size else -np.inf
+    if worst <= 0.0:
+        return VERIFIED, problem, worst, u
+    if not first:
+        _grow(backoff, scaled, _predicted(previous[0], previous[1], previous[2], previous[3], u), np.linalg.norm(u - u_last), missed)
+    if last:
+        return LAST, problem, worst, u
+    x, usual = _next_input(G, b, unreachable, backoff, target, lo, hi, np.ones(target.size), max_iter)
+    if not usual:
+        return UNUSUAL, problem, worst, u
+    u_next = np.minimum(np.maximum(x, lo), hi)
+    return (STILL if np.all(u_next == u) else NEXT), problem, worst, u_next
+
+
+@jit
+def model_of(problem):  # type: ignore[no-untyped-def]
+    """``(a, c, theta_con, scale)`` of a ``linearised_problem`` output: what :func:`attempt` needs of the last pass."""
+    return problem[1], problem[2], problem[0], problem[5]
+
+
+@jit
+def filter_step(rows_args, bound_args, target, lo, hi, backoff, linearisations, max_iter):  # type: ignore[no-untyped-def]
+    """``(usual, verified, built, solves, u, rows, problem, excess)`` of one step (module docstring) for rows that are
+    ``affine_rows(u, *rows_args)``: the loop of :meth:`SafetyFilter._compiled_loop`, with the rows compiled too."""
+    missed = np.zeros(backoff.size, dtype=np.bool_)
+    u = np.minimum(np.maximum(target, lo), hi)
+    rows = affine_rows(u, *rows_args)
+    none = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))
+    code, problem, worst, u_next = attempt(rows, u, bound_args, target, lo, hi, backoff, missed, none, u, True, linearisations == 1, max_iter)
+    best_worst, best_u, best_rows, best_problem = worst, u, rows, problem
+    built, solves = 1, int(code >= STILL)
+    while code == NEXT:
+        previous, u_last, u = model_of(problem), u, u_next
+        rows = affine_rows(u, *rows_args)
+        code, problem, worst, u_next = attempt(rows, u, bound_args, target, lo, hi, backoff, missed, previous, u_last, False,
+                                               built + 1 == linearisations, max_iter)
         built += 1
-        theta_con, a_m, c_m, G, b, scale, unreachable, _, excess = problem
-        if not (math.isfinite(theta_con.sum()) and math.isfinite(excess.sum())):
-            return False, False, built, solves, u, best_rows, best_problem, excess
-        scaled = excess / scale
-        worst = scaled.max() if scaled.size else -np.inf
-        if worst < best_worst:
+        solves += int(code >= STILL)
+        if code != UNUSUAL and worst < best_worst:
             best_worst, best_u, best_rows, best_problem = worst, u, rows, problem
-        if worst <= 0.0:
-            verified = True
-            break
-        if attempt > 0:
-            _grow(backoff, scaled, _predicted(previous[1], previous[2], previous[0], previous[5], u), np.linalg.norm(u - u_last), missed)
-        if attempt == linearisations - 1:
-            break
-        x, usual = _next_input(G, b, unreachable, backoff, target, lo, hi, ones, max_iter)
-        solves += 1
-        if not usual:
-            return False, False, built, solves, u, best_rows, best_problem, excess
-        u_next = np.minimum(np.maximum(x, lo), hi)
-        if np.all(u_next == u):
-            break
-        previous, u_last, u = problem, u, u_next
-    return True, verified, built, solves, best_u, best_rows, best_problem, best_problem[8]
+    return code != UNUSUAL, code == VERIFIED, built, solves, best_u, best_rows, best_problem, best_problem[8]

@@ -80,6 +80,7 @@ from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robus
 
 ICL_BOUNDS = ("transported", "paper")
 _FEASIBLE = 1e-7  # scaled violation a "solved" answer may have
+_NO_MODEL = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))  # the "last pass's model" of a step's first pass
 _BACKOFF = 1e-7  # every solve asks this fraction of the input range more of each scaled row (see SafetyFilter._step)
 
 
@@ -644,24 +645,48 @@ class SafetyFilter:
         self, step: StepRows, args: tuple | None, target: NDArray[np.float64], backoff: NDArray[np.float64],  # type: ignore[type-arg]
         names: tuple[str, ...], fault: str | None, start: float, rows_ns: int,
     ) -> FilterResult | None:
-        """:meth:`_step`'s loop as one compiled call (:mod:`iclsafe.filter._step_kernel`; module doc, "Compiled step"),
-        or ``None`` where it does not apply or the step left the usual path (then :meth:`_step` does it in Python, from
-        its start). Its rows time is the preparation's."""
+        """:meth:`_step`'s loop through compiled passes (:mod:`iclsafe.filter._step_kernel`; module doc, "Compiled
+        step"), or ``None`` where it does not apply or the step left the usual path (then :meth:`_step` does it in
+        Python, from its start). Its rows time is the preparation's."""
         backend = self._backend
-        if args is None or getattr(step, "compiled_rows", None) is None or type(backend) is not ProjectionQP:
+        if args is None or not getattr(step, "has_arrays", False) or type(backend) is not ProjectionQP:
             return None
-        usual, verified, built, solves, u, out, built_problem, excess = _S.filter_step(
-            step.compiled_rows, args, target, self.u_lower, self.u_upper, backoff, self.linearisations, backend.max_iter,
-        )
+        lo, hi = self.u_lower, self.u_upper
+        if step.compiled_rows is not None:  # the rows compiled too: the whole loop in one call
+            loop = _S.filter_step(step.compiled_rows, args, target, lo, hi, backoff, self.linearisations, backend.max_iter)
+        else:
+            loop = self._compiled_loop(step, args, target, backoff, backend.max_iter)
+        usual, verified, built, solves, u, out, built_problem, excess = loop
         if not usual:
             return None
         theta_con, a, c, G, b, scale, unreachable, nominal_ok, _ = built_problem
         problem = SafetyProblem(
-            P=self._P, q=-target, G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=target, theta_con=theta_con, scale=scale,
+            P=self._P, q=-target, G=G, b=b, lb=lo, ub=hi, u_nom=target, theta_con=theta_con, scale=scale,
             unreachable=unreachable, rows=step.from_compiled(u, out), names=names, nominal_ok=bool(nominal_ok), a=a, c=c,
         )
         status = "nominal" if solves == 0 else "solved"
         return self._result(u, problem, excess, target, verified, status, built, solves, fault, names, time.perf_counter() - start, rows_ns * 1e-9)
+
+    def _compiled_loop(self, step: StepRows, args: tuple, target: NDArray[np.float64], backoff: NDArray[np.float64], max_iter: int) -> tuple:  # type: ignore[type-arg]
+        """:func:`~iclsafe.filter._step_kernel.filter_step`'s loop in Python around its compiled passes, for rows whose
+        build at an input needs MuJoCo (chains) or Python (barriers of the user's own) between them."""
+        lo, hi, linearisations = self.u_lower, self.u_upper, self.linearisations
+        missed = np.zeros(backoff.size, dtype=np.bool_)
+        u = u_last = np.minimum(np.maximum(target, lo), hi)
+        previous, best, built, solves, code = _NO_MODEL, None, 0, 0, _S.NEXT
+        while code == _S.NEXT:
+            rows = step.arrays_at(u)
+            code, problem, worst, u_next = _S.attempt(
+                rows, u, args, target, lo, hi, backoff, missed, previous, u_last, built == 0, built + 1 == linearisations, max_iter,
+            )
+            built, solves = built + 1, solves + int(code >= _S.STILL)
+            if code == _S.UNUSUAL:
+                return False, False, built, solves, u, rows, problem, problem[8]
+            if best is None or worst < best[0]:
+                best = (worst, u, rows, problem)
+            previous, u_last, u = (problem[1], problem[2], problem[0], problem[5]), u, u_next
+        assert best is not None
+        return True, code == _S.VERIFIED, built, solves, best[1], best[2], best[3], best[3][8]
 
     def _target(self, u_nom: NDArray[np.float64]) -> tuple[NDArray[np.float64], str | None]:
         """The input the step aims at: ``u_nom``, or when it is not finite the previous input (a fault, named)."""
