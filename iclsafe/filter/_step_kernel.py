@@ -111,13 +111,14 @@ def filter_step(rows_args, bound_args, target, lo, hi, backoff, linearisations, 
     u = np.minimum(np.maximum(target, lo), hi)
     rows = affine_rows(u, *rows_args)
     none = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))
-    code, problem, worst, u_next = attempt(rows, u, bound_args, target, lo, hi, backoff, missed, none, u, True, linearisations == 1, max_iter)
+    first = linearisations > 0  # (True, not a literal: one compiled attempt for every call)
+    code, problem, worst, u_next = attempt(rows, u, bound_args, target, lo, hi, backoff, missed, none, u, first, linearisations == 1, max_iter)
     best_worst, best_u, best_rows, best_problem = worst, u, rows, problem
     built, solves = 1, int(code >= STILL)
     while code == NEXT:
         previous, u_last, u = model_of(problem), u, u_next
         rows = affine_rows(u, *rows_args)
-        code, problem, worst, u_next = attempt(rows, u, bound_args, target, lo, hi, backoff, missed, previous, u_last, False,
+        code, problem, worst, u_next = attempt(rows, u, bound_args, target, lo, hi, backoff, missed, previous, u_last, built == 0,
                                                built + 1 == linearisations, max_iter)
         built += 1
         solves += int(code >= STILL)
