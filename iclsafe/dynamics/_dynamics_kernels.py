@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 from .._jit import jit
+from .._linalg import mv
 
 
 @jit
@@ -29,14 +30,7 @@ def inverse_dynamics(theta, Mbar, fixed, implicit_dt, dofs, cbar, v, f_known, B_
         acc += s * cbar[i]
         acc += d[i] * v[i]
         tau[i] = acc - f_known[i]
-    m = B_pinv.shape[0]
-    u = np.empty(m)
-    for r in range(m):
-        acc = 0.0
-        for i in range(n):
-            acc += B_pinv[r, i] * tau[i]
-        u[r] = acc
-    return u
+    return mv(B_pinv, tau)
 
 
 @jit

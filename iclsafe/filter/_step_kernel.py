@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from .._jit import jit
+from .._linalg import mv
 from ..dynamics._rows_kernels import affine_rows
 from . import _kernels as K
 from .backends.projection import SOLVED, solve_diagonal
@@ -41,14 +42,7 @@ def _grow(backoff, scaled, predicted, step, repeated):  # type: ignore[no-untype
 @jit
 def _predicted(a, c, theta_con, scale, u):  # type: ignore[no-untyped-def]
     """The previous model's scaled value at ``u``: ``(a u + theta_con + c) / scale`` per row."""
-    d, m = a.shape
-    out = np.empty(d)
-    for i in range(d):
-        value = 0.0
-        for j in range(m):
-            value += a[i, j] * u[j]
-        out[i] = (value + theta_con[i] + c[i]) / scale[i]
-    return out
+    return (mv(a, u) + theta_con + c) / scale
 
 
 @jit
