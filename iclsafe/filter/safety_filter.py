@@ -27,13 +27,15 @@ the plant's discrete step itself: no trust region, no curvature bound in ``u``. 
 directly (:class:`~iclsafe.dynamics.ConstraintRows`, not through a builder) are solved once on
 the actuator box.
 
-**Compiled step.** When the rows at any input are one compiled call (an Euler-Lagrange builder
-whose coordinates are all affine and whose barriers are all built in:
-:attr:`~iclsafe.dynamics.StepRows.compiled_rows`) and the solver is the compiled
-:class:`~iclsafe.filter.ProjectionQP` (the default), steps 1-3 run as one compiled call
-(:mod:`iclsafe.filter._step_kernel`): the same functions in the same order, bitwise the same
-answers; a step that leaves the usual path there (a non-finite or unreachable row, a QP without a
-solution) is done by the Python loop from its start.
+**Compiled step.** With the compiled solver (:class:`~iclsafe.filter.ProjectionQP`, the default)
+and rows that come as arrays (:attr:`~iclsafe.dynamics.StepRows.has_arrays`: the fused
+Euler-Lagrange builder), each pass of step 2 (bound, scaled QP, exact check, backoff, tightened
+solve, next input) is one kernel (:mod:`iclsafe.filter._step_kernel`); when the rows at any input
+are a kernel too (:attr:`~iclsafe.dynamics.StepRows.compiled_rows`: affine coordinates and built-in
+barriers only) the whole of steps 1-3 is one call, else a short Python loop calls the rows (MuJoCo's
+kinematics for chains, callbacks for barriers of your own) and the pass in turn. Same functions in
+the same order: bitwise the answers of the Python loop, which does any step that leaves the usual
+path there (a non-finite or unreachable row, a QP without a solution) from its start.
 
 **Scaling.** Each row is divided by ``||a_i||`` before the solver sees it (see
 :class:`SafetyProblem`), so badly scaled models (``||a|| ~ 1e5`` or ``1e-5``) reach the solver as

@@ -75,7 +75,7 @@ def point_mass(
             its mass and dampings are the truth (any values inside ``Theta``).
         mode: ``icl``, ``robust`` or ``oracle``.
         config: Gains and settings.
-        solver: QP solver (``piqp`` persistent fast path, or a qpsolvers name).
+        solver: QP solver (``projection``, the compiled exact default; ``piqp``; or a qpsolvers name).
         nominal_knows_truth: The paper's variant: the nominal controller uses the true
             parameters (the filter still never does).
     """
