@@ -69,6 +69,13 @@ def set_linearisation(kind, params, y, J, margin, value, grad_q):  # type: ignor
 
 
 @jit
+def curvature_bound(g1, g2, d1, d2):  # type: ignore[no-untyped-def]
+    """``min((G2 d1^2 + G1 d2)/2, 2 G1 d1)`` from a barrier's bounds ``G1``, ``G2`` on its gradient and Hessian over the
+    ball of radius ``d1`` (see :func:`set_curvature`)."""
+    return min(0.5 * (_mul(g2, d1 * d1) + _mul(g1, d2)), 2.0 * _mul(g1, d1))
+
+
+@jit
 def set_curvature(kind, params, y, d1, d2, out):  # type: ignore[no-untyped-def]
     """A bound on the second-order remainder ``|h(y(1)) - h(y) - dh(y)^T y'(0)|`` of every barrier of one
     set along a path ``y(tau)``, ``tau in [0, 1]``, from ``y`` with ``||y'|| <= d1`` and ``||y''|| <= d2``, into
@@ -79,7 +86,7 @@ def set_curvature(kind, params, y, d1, d2, out):  # type: ignore[no-untyped-def]
         if kind[i] == CALLBACK:
             continue
         g1, g2, _ = derivative_bounds(kind[i], params[i], y, k, d1)
-        out[i] = min(0.5 * (_mul(g2, d1 * d1) + _mul(g1, d2)), 2.0 * _mul(g1, d1))
+        out[i] = curvature_bound(g1, g2, d1, d2)
 
 
 # ------------------------------------------------------- targets (both forms)

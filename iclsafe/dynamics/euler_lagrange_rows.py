@@ -202,7 +202,7 @@ class BarrierTable:
         """:meth:`curvature` of the barriers evaluated in Python, into their entries."""
         for i, b in self.callbacks:
             g1, g2, _ = b.derivative_bounds(y, d1)
-            out[i] = min(0.5 * (float(K._mul(g2, d1 * d1)) + float(K._mul(g1, d2))), 2.0 * float(K._mul(g1, d1)))
+            out[i] = K.curvature_bound(float(g1), float(g2), float(d1), float(d2))
 
 
 class _SetPlan:
@@ -530,7 +530,7 @@ class _FusedStepRows(EulerLagrangeStepRows):
         if plan.chain:
             y1, J1 = table.ys1[sl], np.ascontiguousarray(table.Js1[sl])
         else:  # affine: exact
-            J1 = np.ascontiguousarray(self.Js[sl])
+            J1 = self.Js[sl]  # (rows of a C-ordered array: contiguous)
             y1 = self.ys[sl] + J1 @ (q1 - self.q)
         plan.table.callback_linearisation(y1, J1, h1[rows], grad1[rows])
         if not self.known:
