@@ -93,9 +93,12 @@ def test_projection_is_exact_on_a_known_vertex() -> None:
     assert x is not None and np.max(np.abs(x - 0.5)) <= 1e-15
 
 
-def test_projection_refuses_a_general_cost() -> None:
+def test_projection_refuses_a_general_cost_and_a_bad_iteration_limit() -> None:
     with pytest.raises(ConfigurationError, match=r"diagonal cost matrix.*P=\[\[1.0, 0.5\], \[0.5, 1.0\]\].*solver='piqp'"):
         ProjectionQP().setup(np.array([[1.0, 0.5], [0.5, 1.0]]))
+    for bad in (0, -3, 2.5, True, "500"):
+        with pytest.raises(ConfigurationError, match=rf"max_iter must be a whole number >= 1, got {bad!r}"):
+            ProjectionQP(max_iter=bad)  # type: ignore[arg-type]
 
 
 def test_one_default_solver_everywhere() -> None:

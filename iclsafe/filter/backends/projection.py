@@ -346,6 +346,8 @@ class ProjectionQP(QPBackend):
     name = "projection"
 
     def __init__(self, max_iter: int = 500) -> None:
+        if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+            raise ConfigurationError(f"ProjectionQP max_iter must be a whole number >= 1, got {max_iter!r}")
         self.max_iter = int(max_iter)
         self._d = np.ones(0)
 
