@@ -25,6 +25,8 @@ from .uncertainty import icl_context, robust_context
 
 ROBUST, ICL, ORACLE = 0, 1, 2
 REACH = 1e-12
+FEASIBLE = 1e-7
+"""The scaled violation a solver's answer may have and still count as solved (both the Python and the compiled loop)."""
 
 
 @jit

@@ -22,8 +22,6 @@ from ..dynamics._rows_kernels import affine_rows
 from . import _kernels as K
 from .backends.projection import SOLVED, solve_diagonal
 
-_FEASIBLE = 1e-7  # = safety_filter._FEASIBLE
-
 
 @jit
 def _grow(backoff, scaled, predicted, step, repeated):  # type: ignore[no-untyped-def]
@@ -54,7 +52,7 @@ def _next_input(G, b, unreachable, backoff, target, lo, hi, ones, max_iter):  # 
     if nominal_ok:
         return np.minimum(np.maximum(target, lo), hi), True
     x, status = solve_diagonal(ones, -target, G, tight, lo, hi, max_iter)
-    if status != SOLVED or not K.answer_holds(G, tight, x, _FEASIBLE):
+    if status != SOLVED or not K.answer_holds(G, tight, x, K.FEASIBLE):
         return x, False
     return x, True
 

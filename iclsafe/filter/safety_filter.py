@@ -81,7 +81,7 @@ from . import _step_kernel as _S
 from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
 
 ICL_BOUNDS = ("transported", "paper")
-_FEASIBLE = 1e-7  # scaled violation a "solved" answer may have
+_FEASIBLE = _K.FEASIBLE  # scaled violation a "solved" answer may have
 _NO_MODEL = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))  # the "last pass's model" of a step's first pass
 _BACKOFF = 1e-7  # every solve asks this fraction of the input range more of each scaled row (see SafetyFilter._step)
 
