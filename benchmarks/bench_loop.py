@@ -78,11 +78,11 @@ def recorded_problems(scenario: Scenario, duration: float, every: int) -> list[S
 
     filt._solve_tightened = spy  # type: ignore[method-assign]
     filt._linearised = spy_built  # type: ignore[method-assign]
-    filt._fused_step = lambda *args: None  # type: ignore[method-assign]
+    filt._fused_step = filt._whole_step = lambda *args: None  # type: ignore[method-assign]
     try:
         scenario.run(duration)
     finally:
-        del filt._solve_tightened, filt._linearised, filt._fused_step
+        del filt._solve_tightened, filt._linearised, filt._fused_step, filt._whole_step
     return (seen or built)[::every]  # (a short run may never need the solver: then the QPs it built)
 
 

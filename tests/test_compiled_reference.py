@@ -127,6 +127,11 @@ class Lockstep:
     def prepare(self, context: Any) -> Any:
         return _LockstepStep(self, context)
 
+    def step_arguments(self) -> None:
+        """``None``: every step goes through :meth:`prepare`, whose builds are compared here (the filter's one-call
+        step gives the same bits as that path: tests/test_filter.py checks it)."""
+        return None
+
     def compare(self, label: str, rows: ConstraintRows, other: ConstraintRows, theta_ref: Any) -> None:
         self.note_rows(label, rows, other, theta_ref, self.dynamics.dt, self.note)
 

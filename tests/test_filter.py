@@ -388,22 +388,24 @@ def test_the_seven_joint_arm_step_that_oscillated_between_two_linearisations_is_
 
 @pytest.mark.parametrize(("name", "mode", "duration"), [("point_mass", "icl", 2.0), ("point_mass", "robust", 2.0), ("panda", "icl", 0.6)])
 def test_the_compiled_step_is_the_python_loop_bitwise(name: str, mode: str, duration: float, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The filter step through compiled passes (filter/_step_kernel.py: one call on the point mass, whose rows are
-    affine; a Python loop around MuJoCo's kinematics on the 7-joint arm's chains) and as the Python loop, on the same
+    """The filter step through compiled passes (filter/_step_kernel.py: one call from the context on, on the point
+    mass, whose rows are affine; a Python loop around MuJoCo's kinematics on the 7-joint arm's chains) and as the Python loop, on the same
     inputs at every step of a run: the same input, rows, bound, status and counts, bit for bit."""
     from iclsafe.scenarios import panda
 
     scenario = point_mass(mode=mode) if name == "point_mass" else panda(mode=mode)
     steps = round(duration / scenario.loop.dynamics.dt)
     step = SafetyFilter._step
-    fused = SafetyFilter._fused_step
+    compiled_paths = {name: getattr(SafetyFilter, name) for name in ("_whole_step", "_fused_step")}
     seen = {"steps": 0, "active": 0, "compiled": 0, "solves": 0}
 
     def both(self, builder, u_nom, theta_hat, theta_ub, transported):  # type: ignore[no-untyped-def]
-        used = []
-        monkeypatch.setattr(SafetyFilter, "_fused_step", lambda *a: used.append(fused(*a)) or used[-1])
+        used: list[object] = []
+        for name, path in compiled_paths.items():
+            monkeypatch.setattr(SafetyFilter, name, lambda *a, path=path: used.append(path(*a)) or used[-1])
         compiled = step(self, builder, u_nom, theta_hat, theta_ub, transported)
-        monkeypatch.setattr(SafetyFilter, "_fused_step", lambda *a: None)
+        for name in compiled_paths:
+            monkeypatch.setattr(SafetyFilter, name, lambda *a: None)
         plain = step(self, builder, u_nom, theta_hat, theta_ub, transported)
         assert np.array_equal(compiled.u, plain.u)
         assert np.array_equal(compiled.theta_con, plain.theta_con)
@@ -412,7 +414,7 @@ def test_the_compiled_step_is_the_python_loop_bitwise(name: str, mode: str, dura
             plain.status, plain.linearisations, plain.solves, plain.active, plain.infeasible)
         seen["steps"] += 1
         seen["active"] += int(plain.active)
-        seen["compiled"] += int(used[0] is not None)
+        seen["compiled"] += int(any(result is not None for result in used))
         seen["solves"] += plain.solves
         return compiled
 

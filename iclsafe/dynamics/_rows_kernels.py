@@ -417,3 +417,25 @@ def affine_rows(  # type: ignore[no-untyped-def]
         np.empty(n), np.empty((n, nv)), np.zeros(n), h, target, lift, B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv,
         dofs, implicit, dt, theta_ref, deviation, dual_e,
     )
+
+
+@jit
+def affine_prepare(  # type: ignore[no-untyped-def]
+    kind, params, set_table, ys, Js, ys_prev, lift, gamma_kind, gamma_gain, Mbar, cbar, f, q, v, B, fixed_inertia, dofs,
+    implicit, dt, hinge_masks, slide_masks, ys1, Js1, theta_ref, deviation, theta_lower,
+):
+    """:func:`all_prepare` for a table with no chain and no barrier of the user's own, and the arguments of
+    :func:`affine_rows` after ``u`` that it leaves: ``(h, psi, target, ys, rows_args)``. ``q``, ``v``, ``ys`` and
+    ``Js`` (the state of the last update and its coordinates) are copied: ``rows_args`` holds this step's."""
+    n = kind.size
+    q, v = q.copy(), v.copy()
+    h, psi, target, Mr_inv, K, a_b, N_ref, mu, dual_e = all_prepare(
+        kind, params, set_table, ys, Js, ys_prev, np.empty(n), np.empty(n), lift, gamma_kind, gamma_gain,
+        Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower,
+    )
+    ys, Js = ys.copy(), Js.copy()
+    rows_args = (
+        K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, mu, dual_e, theta_ref[0], kind, params, set_table,
+        hinge_masks, slide_masks, ys, Js, ys1, Js1, h, target, lift, B, f, fixed_inertia, N_ref, theta_ref,
+    )
+    return h, psi, target, ys, rows_args

@@ -89,7 +89,7 @@ the kinematics (MuJoCo, on a scratch ``MjData`` of the nominal model) and the ba
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -100,7 +100,7 @@ from ..barriers.coordinates import PointOnChain
 from ..barriers.dispatch import KINDS
 from ..exceptions import ConfigurationError, ModelError
 from . import _rows_kernels as K
-from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
+from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows, rows_from_arrays
 
 if TYPE_CHECKING:
     from .euler_lagrange import EulerLagrangeDynamics
@@ -273,6 +273,7 @@ class EulerLagrangeRowBuilder(RowBuilder):
                 self._gamma_python = True
 
         self._fused = self._fused_table() if compiled else None
+        self._step_arguments: tuple[tuple[Any, ...], tuple[Any, ...]] | None = None  # (the dynamics' arrays, step_arguments())
 
     def _fused_table(self) -> "_FusedTable | None":
         """The tables of :func:`~iclsafe.dynamics._rows_kernels.all_rows` when every class-K function and coordinate
@@ -300,6 +301,36 @@ class EulerLagrangeRowBuilder(RowBuilder):
         if self._fused is not None:
             return _FusedStepRows(self, context)
         return EulerLagrangeStepRows(self, context)
+
+    def fill_coordinates(self) -> None:
+        """Every set's coordinates and Jacobians at the last update into the fused table's ``ys``, ``Js``."""
+        table, dyn = self._fused, self.dynamics
+        assert table is not None
+        for plan, sl in zip(self._plans, table.slices):
+            y, J, _ = dyn.kinematics(plan.coordinates)
+            table.ys[sl] = y
+            table.Js[sl] = J
+
+    def step_arguments(self) -> tuple[Any, ...] | None:
+        """:func:`~iclsafe.dynamics._rows_kernels.affine_prepare`'s arguments before ``theta_ref`` for the state at
+        the last update (:meth:`RowBuilder.step_arguments`): when the fused table has no chain and no barrier of the
+        user's own; else ``None``."""
+        table, dyn = self._fused, self.dynamics
+        if table is None or self._chains or table.callback_plans:
+            return None
+        self.fill_coordinates()
+        # every array here is the dynamics' or the table's own, filled in place at each update: the tuple is made
+        # again only when one of the dynamics' arrays was replaced
+        state = (dyn.Mbar, dyn.cbar, dyn.f_known, dyn.configuration, dyn.velocity, dyn.B, dyn.fixed_inertia, dyn.uncertain_dofs, dyn.implicit, dyn.dt)
+        cached = self._step_arguments
+        if cached is None or any(new is not old for new, old in zip(state, cached[0])):
+            Mbar, cbar, f_known, q, v, B, fixed_inertia, dofs, implicit, dt = state
+            self._step_arguments = cached = state, (
+                table.kind, table.params, table.set_table, table.ys, table.Js, table.ys_prev, self._lift, self._gamma_kind,
+                self._gamma_gain, Mbar, cbar, f_known, q, v, B, fixed_inertia, dofs, implicit, dt, table.hinge_masks,
+                table.slide_masks, table.ys1, table.Js1,
+            )
+        return cached[1]
 
     def targets(self, psi: NDArray[np.float64], h: NDArray[np.float64]) -> NDArray[np.float64]:
         """The target of every row for ``psi`` and ``h`` now (module docstring, section 1)."""
@@ -443,15 +474,18 @@ class _FusedStepRows(EulerLagrangeStepRows):
         assert table is not None
         self.builder, self.context, self.table = builder, context, table
         self.known = context.known
-        dt = dyn.dt
-        model, scratch = dyn.model, builder.scratch
         self.q = dyn.configuration.copy()
         self.v = dyn.velocity.copy()
         self.dofs = dyn.uncertain_dofs
-        for plan, sl in zip(builder._plans, table.slices):
-            y, J, _ = dyn.kinematics(plan.coordinates)
-            table.ys[sl] = y
-            table.Js[sl] = J
+        self.compiled_rows = None
+        if (arguments := builder.step_arguments()) is not None:  # every input's rows in one call (K.affine_rows)
+            arguments += (context.theta_ref, context.deviation, context.theta_lower)
+            self.h, self.psi, self.target, self.ys, self.compiled_rows = K.affine_prepare(*arguments)
+            self.Js, self.y = self.compiled_rows[20], self.ys
+            return
+        dt = dyn.dt
+        model, scratch = dyn.model, builder.scratch
+        builder.fill_coordinates()
         if builder._chains:
             scratch.qpos[:] = self.q - dt * self.v  # the previous configuration of the Euler step
             mujoco.mj_kinematics(model, scratch)
@@ -470,15 +504,6 @@ class _FusedStepRows(EulerLagrangeStepRows):
         )
         self.ys, self.Js = table.ys.copy(), table.Js.copy()
         self.y = self.ys
-        self.compiled_rows = None
-        if not builder._chains and not table.callback_plans:  # every input's rows in one call (K.affine_rows)
-            Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
-            self.compiled_rows = (
-                K_u, a_b, self.q, self.v, dt, dyn.Mbar, dyn.cbar, Mr_inv, self.dofs, dyn.implicit, context.deviation, mu, dual_e,
-                float(context.theta_ref[0]), table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks,
-                self.ys, self.Js, table.ys1, table.Js1, self.h, self.target, builder._lift, dyn.B, dyn.f_known,
-                dyn.fixed_inertia, N_ref, context.theta_ref,
-            )
 
     has_arrays = True
 
@@ -514,11 +539,7 @@ class _FusedStepRows(EulerLagrangeStepRows):
         )
 
     def from_compiled(self, u: NDArray[np.float64], out: tuple) -> ConstraintRows:  # type: ignore[type-arg]
-        a, phi, c, remainder, psi_next, phi_u, c_u = out
-        return ConstraintRows(
-            a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
-            phi_u=phi_u, c_u=c_u, u_lin=u,
-        )
+        return rows_from_arrays(u, out, self.h, self.psi, self.y, self.target)
 
     def _callback_rows(
         self, plan: _SetPlan, sl: slice, q1: NDArray[np.float64], delta: NDArray[np.float64],

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -96,6 +96,18 @@ class BoundContext:
         return not bool((self.deviation > 0.0).any())
 
 
+def rows_from_arrays(
+    u: NDArray[np.float64], arrays: tuple, h: NDArray[np.float64], psi: NDArray[np.float64],  # type: ignore[type-arg]
+    y: NDArray[np.float64], target: NDArray[np.float64],
+) -> ConstraintRows:
+    """The rows at ``u`` from their array form ``(a, phi, c, remainder, psi_next, phi_u, c_u)`` there
+    (:meth:`StepRows.arrays_at`) and the step's ``h``, ``psi``, ``y`` and ``target``."""
+    a, phi, c, remainder, psi_next, phi_u, c_u = arrays
+    return ConstraintRows(
+        a=a, phi=phi, c=c, h=h, psi=psi, y=y, target=target, remainder=remainder, psi_next=psi_next, phi_u=phi_u, c_u=c_u, u_lin=u,
+    )
+
+
 class StepRows(ABC):
     """The rows of one step as a function of the input (made by :meth:`RowBuilder.prepare`).
 
@@ -104,8 +116,7 @@ class StepRows(ABC):
         has_arrays: :meth:`arrays_at` gives the rows at an input as plain arrays (the safety filter then
             drives its step through compiled calls, and :meth:`from_compiled` makes the applied input's rows).
         compiled_rows: When the rows at any input are moreover one compiled call, its arguments after ``u``
-            (:func:`iclsafe.dynamics._rows_kernels.affine_rows`; the safety filter then runs its whole
-            step as one compiled call); ``None`` otherwise.
+            (:func:`iclsafe.dynamics._rows_kernels.affine_rows`, which :meth:`arrays_at` then calls); ``None`` otherwise.
     """
 
     h: NDArray[np.float64]
@@ -147,6 +158,13 @@ class RowBuilder(ABC):
     @abstractmethod
     def prepare(self, context: BoundContext) -> StepRows:
         """The rows of the current state for every ``theta`` that ``context`` allows, as functions of the input."""
+
+    def step_arguments(self) -> tuple[Any, ...] | None:
+        """When the whole step's rows are compiled (no MuJoCo call or Python between the inputs tried): the arguments
+        of :func:`~iclsafe.dynamics._rows_kernels.affine_prepare` before ``theta_ref``, for the state at the last
+        update, and the safety filter runs the step (context, rows, QPs, checks) as one compiled call
+        (:func:`~iclsafe.filter._step_kernel.whole_step`); ``None`` (the default): it goes through :meth:`prepare`."""
+        return None
 
     def rows(self, context: BoundContext, u: NDArray[np.float64]) -> ConstraintRows:
         """``prepare(context).at(u)``: the rows at the current state, linearised at ``u``."""

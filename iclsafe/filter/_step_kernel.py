@@ -18,7 +18,7 @@ import numpy as np
 
 from .._jit import jit
 from .._linalg import mv
-from ..dynamics._rows_kernels import affine_rows
+from ..dynamics._rows_kernels import affine_prepare, affine_rows
 from . import _kernels as K
 from .backends.projection import SOLVED, solve_diagonal
 
@@ -117,3 +117,20 @@ def filter_step(rows_args, bound_args, target, lo, hi, backoff, linearisations, 
         if code != UNUSUAL and worst < best_worst:
             best_worst, best_u, best_rows, best_problem = worst, u, rows, problem
     return code != UNUSUAL, code == VERIFIED, built, solves, best_u, best_rows, best_problem, best_problem[8]
+
+
+@jit
+def whole_step(bound_args, box_lower, box_upper, diameter, prepare_args, target, lo, hi, backoff, linearisations, max_iter):  # type: ignore[no-untyped-def]
+    """The step from the parameters the mode allows to the applied input, for rows whose whole step is compiled
+    (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments` = ``prepare_args``): the context
+    (:meth:`SafetyFilter.context`), the rows before the input (:func:`~iclsafe.dynamics._rows_kernels.affine_prepare`)
+    and :func:`filter_step`, in one call: ``(filter_step's output, h, psi, y, target of the rows)``, or ``None`` when
+    the context leaves the mass no positive lower bound (:meth:`~iclsafe.dynamics.RowBuilder.prepare` refuses it)."""
+    mode, kind, p1, p2, hat, ub, use, basis, decay_n, anchor, theta0, allowance, truth = bound_args
+    theta_ref, deviation, _, theta_lower = K.context(
+        mode, kind, p1, p2, box_lower, box_upper, hat, ub, use, basis, decay_n, anchor, theta0, allowance, truth, diameter,
+    )
+    if not theta_lower[0] > 0.0:
+        return None
+    h, psi, rows_target, y, rows_args = affine_prepare(*prepare_args, theta_ref, deviation, theta_lower)
+    return filter_step(rows_args, bound_args, target, lo, hi, backoff, linearisations, max_iter), h, psi, y, rows_target

@@ -30,10 +30,11 @@ the actuator box.
 **Compiled step.** With the compiled solver (:class:`~iclsafe.filter.ProjectionQP`, the default)
 and rows that come as arrays (:attr:`~iclsafe.dynamics.StepRows.has_arrays`: the fused
 Euler-Lagrange builder), each pass of step 2 (bound, scaled QP, exact check, backoff, tightened
-solve, next input) is one kernel (:mod:`iclsafe.filter._step_kernel`); when the rows at any input
-are a kernel too (:attr:`~iclsafe.dynamics.StepRows.compiled_rows`: affine coordinates and built-in
-barriers only) the whole of steps 1-3 is one call, else a short Python loop calls the rows (MuJoCo's
-kinematics for chains, callbacks for barriers of your own) and the pass in turn. Same functions in
+solve, next input) is one kernel (:mod:`iclsafe.filter._step_kernel`); when the builder's whole
+step is compiled (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments`: affine coordinates and
+built-in barriers only) the context, the rows and steps 1-3 are one call, else a short Python loop
+calls the rows (MuJoCo's kinematics for chains, callbacks for barriers of your own) and the pass in
+turn. Same functions in
 the same order: bitwise the answers of the Python loop, which does any step that leaves the usual
 path there (a non-finite or unreachable row, a QP without a solution) from its start.
 
@@ -65,12 +66,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..dynamics import BoundContext, ConstraintRows, RowBuilder, StepRows
+from ..dynamics.rows import rows_from_arrays
 from ..estimator.transported import TransportedSet, narrowed_deviation, transported_bound
 from ..exceptions import ConfigurationError, NoSolutionFound
 from ..parameters import ParameterSet
@@ -591,9 +594,10 @@ class SafetyFilter:
         """Linearise, solve and check (module doc, steps 1-3)."""
         start = time.perf_counter()
         clock = time.perf_counter_ns
-        lo, hi = self.u_lower, self.u_upper
         names = builder.names
         args = self._bound_args(theta_hat, theta_ub, transported) if self._kernel is not None else None
+        if args is not None and (whole := self._whole_step(builder, args, u_nom, names, start)) is not None:
+            return whole
         context = self._context(args) if args is not None else self.context_reference(theta_hat, theta_ub, transported)
         started = clock()
         step = builder.prepare(context)
@@ -602,10 +606,20 @@ class SafetyFilter:
         backoff = self._backoff(u_nom, builder.n_rows)
         if (fused := self._fused_step(step, args, target, backoff.copy(), names, fault, start, rows_ns)) is not None:
             return fused
+        return self._python_loop(step, names, target, backoff, theta_hat, theta_ub, transported, args, fault, start, rows_ns)
+
+    def _python_loop(
+        self, step: StepRows, names: tuple[str, ...], target: NDArray[np.float64], backoff: NDArray[np.float64],
+        theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None, args: tuple | None,  # type: ignore[type-arg]
+        fault: str | None, start: float, rows_ns: int,
+    ) -> FilterResult:
+        """:meth:`_step`'s loop (steps 2-3 of the module doc) in Python: every step the compiled paths do not take."""
+        clock = time.perf_counter_ns
+        lo, hi = self.u_lower, self.u_upper
         u_last = u = np.minimum(np.maximum(target, lo), hi)
         best: tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]] | None = None
         previous: SafetyProblem | None = None
-        missed = np.zeros(builder.n_rows, dtype=np.bool_)  # the rows that missed at an answer of this step
+        missed = np.zeros(len(names), dtype=np.bool_)  # the rows that missed at an answer of this step
         status, solves, built, relaxed, verified = "nominal", 0, 0, 0, False
         for attempt in range(self.linearisations):
             started = clock()
@@ -641,7 +655,8 @@ class SafetyFilter:
         assert best is not None
         _, u, problem, excess = best
         seconds = time.perf_counter() - start
-        return self._result(u, problem, excess, target, verified, status, built, solves, fault, names, seconds, rows_ns * 1e-9)
+        return self._result(u, problem.theta_con, problem.rows, lambda: problem, excess, target, verified, status, built, solves, fault, names,
+                            seconds, rows_ns * 1e-9)
 
     def _fused_step(
         self, step: StepRows, args: tuple | None, target: NDArray[np.float64], backoff: NDArray[np.float64],  # type: ignore[type-arg]
@@ -653,21 +668,55 @@ class SafetyFilter:
         backend = self._backend
         if args is None or not getattr(step, "has_arrays", False) or type(backend) is not ProjectionQP:
             return None
-        lo, hi = self.u_lower, self.u_upper
-        if step.compiled_rows is not None:  # the rows compiled too: the whole loop in one call
-            loop = _S.filter_step(step.compiled_rows, args, target, lo, hi, backoff, self.linearisations, backend.max_iter)
-        else:
-            loop = self._compiled_loop(step, args, target, backoff, backend.max_iter)
-        usual, verified, built, solves, u, out, built_problem, excess = loop
+        loop = self._compiled_loop(step, args, target, backoff, backend.max_iter)
+        return self._loop_result(loop, step.from_compiled, target, names, fault, start, rows_ns)
+
+    def _whole_step(
+        self, builder: RowBuilder, args: tuple, u_nom: NDArray[np.float64], names: tuple[str, ...], start: float,  # type: ignore[type-arg]
+    ) -> FilterResult | None:
+        """:meth:`_step` as one compiled call (:func:`~iclsafe.filter._step_kernel.whole_step`) where the builder's
+        whole step is compiled (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments`) and the solver is, or ``None``
+        (then :meth:`_step` goes on, from the context). Its rows time is the coordinates' (the rest is in the call)."""
+        backend = self._backend
+        if type(backend) is not ProjectionQP:
+            return None
+        started = time.perf_counter_ns()
+        prepare_args = builder.step_arguments()
+        if prepare_args is None:
+            return None
+        rows_ns = time.perf_counter_ns() - started
+        target, fault = self._target(u_nom)
+        box_lower, box_upper = self._box
+        out = _S.whole_step(
+            args, box_lower, box_upper, self._diameter, prepare_args, target, self.u_lower, self.u_upper,
+            self._backoff(u_nom, builder.n_rows), self.linearisations, backend.max_iter,
+        )
+        if out is None:
+            return None
+        loop, h, psi, y, rows_target = out
+        return self._loop_result(loop, lambda u, arrays: rows_from_arrays(u, arrays, h, psi, y, rows_target), target, names, fault, start, rows_ns)
+
+    def _loop_result(
+        self, loop: tuple, rows_at: Callable[[NDArray[np.float64], tuple], ConstraintRows], target: NDArray[np.float64],  # type: ignore[type-arg]
+        names: tuple[str, ...], fault: str | None, start: float, rows_ns: int,
+    ) -> FilterResult | None:
+        """The step's result from a compiled loop's output (:func:`~iclsafe.filter._step_kernel.filter_step`'s),
+        ``rows_at(u, arrays)`` making the applied input's rows; ``None`` when the loop left the usual path."""
+        usual, verified, built, solves, u, arrays, built_problem, excess = loop
         if not usual:
             return None
         theta_con, a, c, G, b, scale, unreachable, nominal_ok, _ = built_problem
-        problem = SafetyProblem(
-            P=self._P, q=-target, G=G, b=b, lb=lo, ub=hi, u_nom=target, theta_con=theta_con, scale=scale,
-            unreachable=unreachable, rows=step.from_compiled(u, out), names=names, nominal_ok=bool(nominal_ok), a=a, c=c,
-        )
+        rows = rows_at(u, arrays)
+
+        def problem() -> SafetyProblem:
+            return SafetyProblem(
+                P=self._P, q=-target, G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=target, theta_con=theta_con, scale=scale,
+                unreachable=unreachable, rows=rows, names=names, nominal_ok=bool(nominal_ok), a=a, c=c,
+            )
+
         status = "nominal" if solves == 0 else "solved"
-        return self._result(u, problem, excess, target, verified, status, built, solves, fault, names, time.perf_counter() - start, rows_ns * 1e-9)
+        seconds = time.perf_counter() - start
+        return self._result(u, theta_con, rows, problem, excess, target, verified, status, built, solves, fault, names, seconds, rows_ns * 1e-9)
 
     def _compiled_loop(self, step: StepRows, args: tuple, target: NDArray[np.float64], backoff: NDArray[np.float64], max_iter: int) -> tuple:  # type: ignore[type-arg]
         """:func:`~iclsafe.filter._step_kernel.filter_step`'s loop in Python around its compiled passes, for rows whose
@@ -709,7 +758,9 @@ class SafetyFilter:
     def _result(
         self,
         u: NDArray[np.float64],
-        problem: SafetyProblem,
+        theta_con: NDArray[np.float64],
+        rows: ConstraintRows,
+        problem: Callable[[], SafetyProblem],
         excess: NDArray[np.float64],
         target: NDArray[np.float64],
         verified: bool,
@@ -721,15 +772,17 @@ class SafetyFilter:
         seconds: float,
         rows_seconds: float = 0.0,
     ) -> FilterResult:
-        """The step's outcome: ``u`` with the rows built at it, ``excess`` their exact value there (see :meth:`_step`)."""
+        """The step's outcome: ``u`` with the rows built at it, ``excess`` their exact value there (see :meth:`_step`),
+        ``theta_con`` their bound; ``problem()`` makes the QP they came from (for :class:`NoSolutionFound`)."""
         lo, hi = self.u_lower, self.u_upper
         infeasible = not verified
         if infeasible and self.on_infeasible == "raise" and fault is None:
-            worst = int(np.argmax(excess / problem.scale))
+            qp = problem()
+            worst = int(np.argmax(excess / qp.scale))
             raise NoSolutionFound(
-                problem, status,
+                qp, status,
                 f"the safety QP has no solution that the rows accept after {built} linearisation(s) "
-                f"(largest scaled miss {float(excess[worst] / problem.scale[worst]):.3g} on {names[worst] if names else 'a row'})",
+                f"(largest scaled miss {float(excess[worst] / qp.scale[worst]):.3g} on {names[worst] if names else 'a row'})",
             )
         if verified and built > 1:
             status = "solved"  # (a relaxed answer that every row, built at it, accepts is a solution)
@@ -741,8 +794,8 @@ class SafetyFilter:
                 status = "unverified"  # every QP was solved, but no answer passed the exact check
         slack = np.maximum(excess, 0.0) if infeasible else np.zeros(excess.size)
         return FilterResult(
-            u=u.copy(), theta_con=problem.theta_con, active=bool(active), infeasible=infeasible, slack=slack,
-            status=status, solve_time=seconds, rows=problem.rows, fault=fault, linearisations=built, solves=solves,
+            u=u.copy(), theta_con=theta_con, active=bool(active), infeasible=infeasible, slack=slack,
+            status=status, solve_time=seconds, rows=rows, fault=fault, linearisations=built, solves=solves,
             rows_time=rows_seconds,
         )
 
