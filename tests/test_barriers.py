@@ -218,3 +218,33 @@ def test_a_compiled_barrier_of_the_users_own_runs_through_its_methods_with_the_s
             np.testing.assert_array_equal(getattr(mine, field), getattr(built_in, field))
     finally:
         CompiledBarrier.registry.pop(77, None)
+
+
+def test_a_site_on_slides_keeps_its_jacobian_and_it_is_mujocos_at_every_configuration() -> None:
+    """A point carried by slide joints only is affine in q: SitePosition computes its Jacobian once per model and
+    returns that (Jdot = 0). It must be mj_jacSite's, bit for bit, at any configuration, and a model with
+    different axes must get its own."""
+    import mujoco
+
+    from iclsafe.barriers import SitePosition
+
+    def slides(axis_y: str) -> mujoco.MjModel:
+        return mujoco.MjModel.from_xml_string(f"""<mujoco><worldbody><body><joint name="x" type="slide" axis="1 0 0"/><geom size="0.1" mass="1"/>
+          <body><joint name="y" type="slide" axis="{axis_y}"/><geom size="0.1" mass="1"/><site name="p" pos="0.2 0.1 0"/>
+          </body></body></worldbody></mujoco>""")
+
+    coordinates = SitePosition("p", "xy")
+    rng = np.random.default_rng(3)
+    for axis_y in ("0 1 0", "0.6 0.8 0"):
+        model = slides(axis_y)
+        coordinates.bind(model)
+        assert coordinates.affine
+        data = mujoco.MjData(model)
+        for _ in range(20):
+            data.qpos[:] = rng.uniform(-5.0, 5.0, size=model.nq)
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
+            y, J, Jdot = coordinates.evaluate(model, data)
+            jac = np.zeros((3, model.nv))
+            mujoco.mj_jacSite(model, data, jac, None, 0)
+            assert np.array_equal(J, jac[:2]) and np.array_equal(y, data.site_xpos[0, :2]) and not Jdot.any()

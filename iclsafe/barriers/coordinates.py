@@ -194,6 +194,7 @@ class PointOnChain(Coordinates):
         self._jacp = np.zeros((3, model.nv))
         self._jacp_dot = np.zeros((3, model.nv))
         self._y = np.zeros(self.dim)
+        self._fixed_jacobian: tuple[mujoco.MjModel, NDArray[np.float64]] | None = None  # (model, J) when affine
 
     def position(self, model: mujoco.MjModel, data: mujoco.MjData) -> NDArray[np.float64]:
         self._y[:] = self._position(data)[self._rows]
@@ -207,11 +208,17 @@ class PointOnChain(Coordinates):
     def evaluate(
         self, model: mujoco.MjModel, data: mujoco.MjData
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        self._jacobian(model, data, self._jacp)
         position = self._position(data)
         rows = self._rows
-        if not self.affine:
-            mujoco.mj_jacDot(model, data, self._jacp_dot, None, position, self._body_id)
+        if self.affine:  # slides only: the axes never turn, so J is the same (to the bit) at every configuration, Jdot = 0
+            fixed = self._fixed_jacobian
+            if fixed is None or fixed[0] is not model:
+                self._jacobian(model, data, self._jacp)
+                self._fixed_jacobian = fixed = (model, self._jacp[rows].copy())
+            self._y[:] = position[rows]
+            return self._y, fixed[1], self._jacp_dot[rows]
+        self._jacobian(model, data, self._jacp)
+        mujoco.mj_jacDot(model, data, self._jacp_dot, None, position, self._body_id)
         self._y[:] = position[rows]
         return self._y, self._jacp[rows], self._jacp_dot[rows]
 

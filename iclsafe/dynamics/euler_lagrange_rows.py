@@ -88,6 +88,7 @@ the kinematics (MuJoCo, on a scratch ``MjData`` of the nominal model) and the ba
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -323,7 +324,7 @@ class EulerLagrangeRowBuilder(RowBuilder):
         # again only when one of the dynamics' arrays was replaced
         state = (dyn.Mbar, dyn.cbar, dyn.f_known, dyn.configuration, dyn.velocity, dyn.B, dyn.fixed_inertia, dyn.uncertain_dofs, dyn.implicit, dyn.dt)
         cached = self._step_arguments
-        if cached is None or any(new is not old for new, old in zip(state, cached[0])):
+        if cached is None or not all(map(operator.is_, state, cached[0])):
             Mbar, cbar, f_known, q, v, B, fixed_inertia, dofs, implicit, dt = state
             self._step_arguments = cached = state, (
                 table.kind, table.params, table.set_table, table.ys, table.Js, table.ys_prev, self._lift, self._gamma_kind,
