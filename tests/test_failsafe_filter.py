@@ -94,8 +94,15 @@ def _inject(scenario, rng: np.random.Generator, steps: int, kinds: list[str]) ->
     def prepare(context):  # type: ignore[no-untyped-def]
         return Injected(real_prepare(context))
 
+    real_arguments = builder.step_arguments
+
+    def step_arguments():  # type: ignore[no-untyped-def]
+        # the one-call step (RowBuilder.step_arguments) does not go through prepare: a step whose rows are hit takes prepare's path
+        return None if hit.get(clock.step) == "rows" else real_arguments()
+
     dyn.icl_increment = increment  # type: ignore[method-assign]
     builder.prepare = prepare  # type: ignore[method-assign]
+    builder.step_arguments = step_arguments  # type: ignore[method-assign]
     return set(hit)
 
 

@@ -2,7 +2,8 @@
 
 ``check``: is the increment finite, and the self-check's residual ``||z - Y theta_hat||`` and
 threshold ``||Y|| theta_UB + tol (||z|| + theta_bar ||Y||) + rounding``; ``advance``:
-``theta_hat <- A theta_hat + c`` and the increment stored in the window's ring (zeros if refused).
+``theta_hat <- A theta_hat + c`` and the increment stored in the window's ring (zeros if refused);
+``check_and_advance``: the two in one call, the second only when the self-check passed.
 """
 
 from __future__ import annotations
@@ -57,3 +58,13 @@ def advance(A, theta, c, Y, z, accepted, Y_ring, z_ring, slot):  # type: ignore[
         for j in range(Y.shape[1]):
             Y_ring[slot, i, j] = Y[i, j] if accepted else 0.0
     return out
+
+
+@jit
+def check_and_advance(A, theta, c, Y, z, theta_ub, self_check, data_tolerance, theta_bar, eps, Y_ring, z_ring, slot):  # type: ignore[no-untyped-def]
+    """:func:`check`, then :func:`advance` unless the self-check failed (then the estimator restarts first and advances
+    from there): ``(accepted, residual, threshold, advanced, theta_hat)``, ``theta_hat`` the input one when not ``advanced``."""
+    accepted, residual, threshold = check(Y, z, theta, theta_ub, self_check, data_tolerance, theta_bar, eps)
+    if accepted and residual > threshold:
+        return accepted, residual, threshold, False, theta
+    return accepted, residual, threshold, True, advance(A, theta, c, Y, z, accepted, Y_ring, z_ring, slot)

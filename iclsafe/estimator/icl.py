@@ -390,14 +390,16 @@ class ICLEstimator:
             )
         if not self.compiled:
             return self._update_reference(Y, z)
-        accepted, residual, threshold = _KE.check(
-            Y, z, self._theta, float(self._theta_ub), self.self_check, self.data_tolerance, self._theta_bar, _EPS
+        accepted, residual, threshold, advanced, theta = _KE.check_and_advance(
+            self._A, self._theta, self._c, Y, z, float(self._theta_ub), self.self_check, self.data_tolerance, self._theta_bar, _EPS,
+            self._Y_ring, self._z_ring, self._n_updates % self.window_steps,
         )
         event = _ACCEPTED if accepted else _REFUSED
-        if accepted and residual > threshold:
+        if not advanced:  # the self-check failed: restart, then the step from the restarted estimator
             event = self._fail_check(residual, threshold)
-        slot = self._n_updates % self.window_steps
-        self._theta = _KE.advance(self._A, self._theta, self._c, Y, z, accepted, self._Y_ring, self._z_ring, slot)
+            slot = self._n_updates % self.window_steps
+            theta = _KE.advance(self._A, self._theta, self._c, Y, z, accepted, self._Y_ring, self._z_ring, slot)
+        self._theta = theta
         self._advance(accepted)
         return event
 
