@@ -1,10 +1,12 @@
 """The filter's linearise-solve-check loop (:meth:`SafetyFilter._step`) as one compiled call.
 
 For a step whose rows at any input are one compiled call (an Euler-Lagrange builder whose coordinates
-are all affine and whose barriers are all built in: :attr:`~iclsafe.dynamics.StepRows.compiled_rows`)
-and the filter's compiled solver (:class:`~iclsafe.filter.ProjectionQP`), the whole loop of
-:meth:`SafetyFilter._step` runs here: the rows at an input, their bound and scaled QP, the exact check,
-the backoff after a miss, the tightened solve, the next input. It is the same functions in the same
+are all affine and whose barriers are all built in: :meth:`~iclsafe.dynamics.RowBuilder.step_arguments`)
+and the filter's compiled solver (:class:`~iclsafe.filter.ProjectionQP`), the whole of
+:meth:`SafetyFilter._step` runs here (:func:`whole_step`): the context, the rows' preparation, then the
+loop (:func:`filter_step`): the rows at an input, their bound and scaled QP, the exact check, the
+backoff after a miss, the tightened solve, the next input. Rows that need MuJoCo or Python at each
+input take :func:`attempt` alone, one pass per call. It is the same functions in the same
 order as the Python loop; anything the usual path does not cover (a non-finite row, an unreachable
 row, a solve that finds no input) ends the call with ``USUAL = False`` and the Python loop does the
 step instead, from its start.
