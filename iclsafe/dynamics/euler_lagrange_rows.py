@@ -475,15 +475,15 @@ class _FusedStepRows(EulerLagrangeStepRows):
         assert table is not None
         self.builder, self.context, self.table = builder, context, table
         self.known = context.known
-        self.q = dyn.configuration.copy()
-        self.v = dyn.velocity.copy()
         self.dofs = dyn.uncertain_dofs
         self.compiled_rows = None
         if (arguments := builder.step_arguments()) is not None:  # every input's rows in one call (K.affine_rows)
             arguments += (context.theta_ref, context.deviation, context.theta_lower)
-            self.h, self.psi, self.target, self.ys, self.compiled_rows = K.affine_prepare(*arguments)
-            self.Js, self.y = self.compiled_rows[20], self.ys
+            self.h, self.psi, self.target, self.ys, self.compiled_rows = K.affine_prepare(*arguments)  # (copies q, v, ys, Js)
+            self.y = self.ys
             return
+        self.q = dyn.configuration.copy()
+        self.v = dyn.velocity.copy()
         dt = dyn.dt
         model, scratch = dyn.model, builder.scratch
         builder.fill_coordinates()
