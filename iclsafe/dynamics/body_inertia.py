@@ -26,6 +26,15 @@ kinematics (``mj_jac``, ``mj_jacDot``): ``omega = R^T J_r v``, ``alpha = R^T (J_
 ``a = R^T (J_p qacc + Jdot_p v - g)``. Summed over the bodies this is MuJoCo's ``mj_rne`` (tested
 to round-off against it with random parameters).
 
+**Inertia and bias, affine in pi.** At ``qacc`` the body's joint forces split into ``M_b(pi) qacc + c_b(pi)``
+(``c_b = Y_b(q, v, 0) pi``: Coriolis, centrifugal and gravity). With ``P = R^T J_p`` and ``G = R^T J_r`` (the
+Jacobians in the body frame) and ``S(h)`` the cross-product matrix,
+
+.. math::  M_b(\pi) = m\,P^TP + G^T S(h) P + P^T S(h)^T G + G^T I_o\,G,
+
+linear in ``pi`` (:meth:`BodyRegressor.inertia_terms` gives one ``(nv, nv)`` matrix per parameter); summed
+over the bodies it is ``mj_fullM`` without armature.
+
 **Options per body** (:data:`OPTIONS`): ``"full"`` all ten; ``"mass+com"`` ``(m, h)`` with ``I_o``
 the model's (the rest of ``Y_b pi`` is known); ``"mass"`` one scale ``m`` of the model's whole
 ``pi`` (``pi = m pi_0 / m_0``: the body's density scaled).
@@ -170,6 +179,49 @@ class BodyRegressor:
         out = self._full
         out[:] = self._jacp.T @ (R @ force) + self._jacr.T @ (R @ torque)
         return out
+
+    def _body_terms(self, model: mujoco.MjModel, data: mujoco.MjData, body: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(M, c)`` of one body, one entry per parameter of ``pi``: shapes ``(10, nv, nv)`` and ``(nv, 10)``."""
+        c = self.body_regressor(model, data, body, np.zeros(model.nv)).copy()  # (leaves the Jacobians of the body)
+        R = np.array(data.xmat[body]).reshape(3, 3)
+        P, G = R.T @ self._jacp, R.T @ self._jacr
+        M = np.empty((10, model.nv, model.nv))
+        M[0] = P.T @ P
+        for i in range(3):
+            cross = np.zeros((3, 3))  # S(e_i)
+            cross[(i + 1) % 3, (i + 2) % 3], cross[(i + 2) % 3, (i + 1) % 3] = -1.0, 1.0
+            half = G.T @ cross @ P
+            M[1 + i] = half + half.T
+        for col, (i, j) in enumerate(_INERTIA_INDEX):
+            outer = np.outer(G[i], G[j])
+            M[4 + col] = outer + outer.T if i != j else outer
+        return M, c
+
+    def inertia_terms(
+        self, model: mujoco.MjModel, data: mujoco.MjData
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(M_theta, C_theta, M_known, c_known)``: the declared bodies' joint forces at ``qacc`` are
+        ``sum_j theta_j (M_theta[j] qacc + C_theta[:, j]) + M_known qacc + c_known`` (the known part: the model's
+        ``I_o`` of the ``"mass+com"`` bodies), shapes ``(dim, nv, nv)``, ``(nv, dim)``, ``(nv, nv)``, ``(nv,)``;
+        ``data`` as for :meth:`body_regressor`."""
+        nv = model.nv
+        M_theta, C_theta = np.zeros((self.dim, nv, nv)), np.zeros((nv, self.dim))
+        M_known, c_known = np.zeros((nv, nv)), np.zeros(nv)
+        col = 0
+        for name, body, option in self._bodies:
+            M, c = self._body_terms(model, data, body)
+            pi0 = self.known[name]
+            if option == "full":
+                M_theta[col : col + 10], C_theta[:, col : col + 10] = M, c
+            elif option == "mass+com":
+                M_theta[col : col + 4], C_theta[:, col : col + 4] = M[:4], c[:, :4]
+                M_known += np.tensordot(pi0[4:], M[4:], axes=1)
+                c_known += c[:, 4:] @ pi0[4:]
+            else:
+                direction = pi0 / pi0[0]
+                M_theta[col], C_theta[:, col] = np.tensordot(direction, M, axes=1), c @ direction
+            col += OPTIONS[option]
+        return M_theta, C_theta, M_known, c_known
 
     def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData, qacc: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(Y, tau_known)``: the declared bodies' joint forces are ``Y theta + tau_known`` (``tau_known`` the
