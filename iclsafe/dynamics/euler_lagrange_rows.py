@@ -387,10 +387,25 @@ class EulerLagrangeStepRows(StepRows):
         self.context = context
         self.known = context.known
         dt = dyn.dt
+        self.dofs = dyn.uncertain_dofs
+        self._barrier_state()
+        n = builder.n_rows
+        self._prep = K.el_prepare(
+            dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.B, dyn.fixed_inertia, self.dofs, dyn.implicit, dt,
+            context.theta_ref, context.deviation, context.theta_lower,
+        )
+        self._h1 = np.empty(n)
+        self._grad1 = np.empty((n, dyn.model.nv))
+        self._curvature = np.zeros(n)
+
+    def _barrier_state(self) -> None:
+        """``q``, ``v``, ``h``, ``psi``, ``target`` and ``y`` of the state at the last update (module docstring, section 1),
+        and each set's coordinates and Jacobian there (``_ys``, ``_Js``)."""
+        builder, dyn = self.builder, self.builder.dynamics
+        dt = dyn.dt
         model, scratch = dyn.model, builder.scratch
         self.q = dyn.configuration.copy()
         self.v = dyn.velocity.copy()
-        self.dofs = dyn.uncertain_dofs
         n = builder.n_rows
         h = np.empty(n)
         h_prev = np.empty(n)
@@ -414,25 +429,11 @@ class EulerLagrangeStepRows(StepRows):
         self.target = builder.targets(self.psi, h)
         self._ys = [y.copy() for y in points]
         self.y = np.concatenate(self._ys)
-        self._prep = K.el_prepare(
-            dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.B, dyn.fixed_inertia, self.dofs, dyn.implicit, dt,
-            context.theta_ref, context.deviation, context.theta_lower,
-        )
-        self._h1 = np.empty(n)
-        self._grad1 = np.empty((n, model.nv))
-        self._curvature = np.zeros(n)
 
-    def at(self, u: NDArray[np.float64]) -> ConstraintRows:
-        """The rows linearised at ``u`` (module docstring, sections 2-4)."""
-        builder, dyn, ctx = self.builder, self.builder.dynamics, self.context
-        model, scratch = dyn.model, builder.scratch
-        dt = dyn.dt
-        Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
-        u = np.ascontiguousarray(u, dtype=float)
-        a0, q1, X, eta_M, eps_M, delta = K.el_step(
-            u, K_u, a_b, self.q, self.v, dt, dyn.Mbar, dyn.cbar, Mr_inv, self.dofs, dyn.implicit, ctx.deviation, mu, dual_e,
-            float(ctx.theta_ref[0]),
-        )
+    def _barriers_at(self, q1: NDArray[np.float64], delta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(H(q1), dH/dq(q1), |R_2| bound)`` per row at the next configuration ``q1``, the curvature bound for joint
+        displacements of at most ``delta`` (zero for known parameters); buffers of this object, valid until the next call."""
+        builder, model, scratch = self.builder, self.builder.dynamics.model, self.builder.scratch
         h1, grad1, curvature = self._h1, self._grad1, self._curvature
         if builder._chains:
             scratch.qpos[:] = q1
@@ -454,6 +455,19 @@ class EulerLagrangeStepRows(StepRows):
                 else:
                     d1, d2 = K.affine_bound(np.ascontiguousarray(J1), delta), 0.0
                 plan.table.curvature(y1, d1, d2, curvature[rows])
+        return h1, grad1, curvature
+
+    def at(self, u: NDArray[np.float64]) -> ConstraintRows:
+        """The rows linearised at ``u`` (module docstring, sections 2-4)."""
+        builder, dyn, ctx = self.builder, self.builder.dynamics, self.context
+        dt = dyn.dt
+        Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
+        u = np.ascontiguousarray(u, dtype=float)
+        a0, q1, X, eta_M, eps_M, delta = K.el_step(
+            u, K_u, a_b, self.q, self.v, dt, dyn.Mbar, dyn.cbar, Mr_inv, self.dofs, dyn.implicit, ctx.deviation, mu, dual_e,
+            float(ctx.theta_ref[0]),
+        )
+        h1, grad1, curvature = self._barriers_at(q1, delta)
         a, phi, c, remainder, psi_next, phi_u, c_u = K.el_assemble(
             u, a0, self.h, self.target, h1, grad1, curvature, builder._lift,
             dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.fixed_inertia, N_ref, Mr_inv, self.dofs, dyn.implicit, dt,
