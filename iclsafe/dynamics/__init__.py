@@ -6,6 +6,8 @@ from .euler_lagrange import EulerLagrangeDynamics
 from .euler_lagrange_rows import EulerLagrangeRowBuilder, discrete_target
 from .regressor_form import RegressorDynamics, RegressorModel
 from .regressor_rows import RegressorRowBuilder
+from .rigid_body import RigidBodyDynamics, payload_box
+from .rigid_body_rows import RigidBodyRowBuilder
 from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
 
 __all__ = [
@@ -18,9 +20,12 @@ __all__ = [
     "RegressorDynamics",
     "RegressorModel",
     "RegressorRowBuilder",
+    "RigidBodyDynamics",
+    "RigidBodyRowBuilder",
     "RowBuilder",
     "StepRows",
     "body_parameters",
     "discrete_target",
+    "payload_box",
     "set_body_parameters",
 ]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import copy
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import mujoco
 import numpy as np
@@ -12,6 +12,8 @@ from numpy.typing import NDArray
 
 from .. import mjcf
 from ..exceptions import ConfigurationError, FaultError, ModelError
+from ..dynamics.body_inertia import OPTIONS, body_parameters, set_body_parameters
+from ..dynamics.rigid_body import true_parameters
 from .plant import Plant
 
 # MuJoCo warnings after which it has silently reset the simulation or zeroed the input.
@@ -36,10 +38,14 @@ class MujocoPlant(Plant):
         model: The compiled MJCF (this object keeps it; the controller works on its
             own nominal copy).
         uncertain_joints: The joints whose damping is a parameter, for :meth:`true_theta`.
+        uncertain_bodies: Bodies whose inertial parameters are parameters (before the dampings), with the options of
+            :class:`~iclsafe.dynamics.RigidBodyDynamics`; ``None``: the total mass is the first parameter.
     """
 
-    def __init__(self, model: mujoco.MjModel, uncertain_joints: Sequence[str]) -> None:
+    def __init__(self, model: mujoco.MjModel, uncertain_joints: Sequence[str], uncertain_bodies: Mapping[str, str] | None = None) -> None:
         self.model = model
+        self.uncertain_bodies = dict(uncertain_bodies or {})
+        self._reference = {body: body_parameters(model, body) for body in self.uncertain_bodies}  # ("mass", "mass+com")
         self.data = mujoco.MjData(model)
         self.dt = float(model.opt.timestep)
         self.uncertain_joints = tuple([uncertain_joints] if isinstance(uncertain_joints, str) else uncertain_joints)
@@ -64,6 +70,8 @@ class MujocoPlant(Plant):
         if self._pristine is not None:  # undo truth changes of an earlier run: back to the model as given
             self.model.body_mass[:] = self._pristine.body_mass
             self.model.body_inertia[:] = self._pristine.body_inertia
+            self.model.body_ipos[:] = self._pristine.body_ipos
+            self.model.body_iquat[:] = self._pristine.body_iquat
             self.model.dof_damping[:] = self._pristine.dof_damping
             mujoco.mj_setConst(self.model, self.data)
         mujoco.mj_resetData(self.model, self.data)
@@ -109,24 +117,57 @@ class MujocoPlant(Plant):
 
     def set_true_parameter(self, index: int, value: float) -> None:
         """Index 0: the total mass (every body scaled, ``mj_setTotalmass``); ``j >= 1``: the damping of
-        uncertain joint ``j - 1``. MuJoCo's cached derived quantities are refreshed with ``mj_setConst``.
+        uncertain joint ``j - 1``. With uncertain bodies, the parameters of :meth:`true_theta`'s order instead
+        (:meth:`set_true_parameters`). MuJoCo's cached derived quantities are refreshed with ``mj_setConst``.
 
         The model is this plant's own copy: the caller's model is never changed.
+        """
+        self.set_true_parameters([(index, value)])
+
+    def set_true_parameters(self, changes: Sequence[tuple[int, float]]) -> None:
+        """Several parameters at once, ``(index, value)`` pairs (:meth:`set_true_parameter`).
+
+        Raises:
+            ConfigurationError: A body's new parameters are not physically consistent (named with their values).
         """
         qpos, qvel, t = self.data.qpos.copy(), self.data.qvel.copy(), self.data.time
         if self._pristine is None:
             self._pristine = self.model
             self.model = copy.deepcopy(self.model)
             self.data = mujoco.MjData(self.model)
-        if int(index) == 0:
-            mujoco.mj_setTotalmass(self.model, float(value))
+        if self.uncertain_bodies:
+            self._write_theta(changes)
         else:
-            dof = mjcf.uncertain_dofs(self.model, self.uncertain_joints)[int(index) - 1]
-            self.model.dof_damping[dof] = float(value)
+            for index, value in changes:
+                if int(index) == 0:
+                    mujoco.mj_setTotalmass(self.model, float(value))
+                else:
+                    dof = mjcf.uncertain_dofs(self.model, self.uncertain_joints)[int(index) - 1]
+                    self.model.dof_damping[dof] = float(value)
         mujoco.mj_setConst(self.model, self.data)  # (it leaves the data at qpos0: put the state back)
         self.data.qpos[:], self.data.qvel[:] = qpos, qvel
         self.data.time = t
         mujoco.mj_forward(self.model, self.data)
 
+    def _write_theta(self, changes: Sequence[tuple[int, float]]) -> None:
+        """The uncertain bodies' and joints' parameters with ``changes`` made, written into the model."""
+        theta = self.true_theta()
+        for index, value in changes:
+            theta[int(index)] = float(value)
+        col = 0
+        for body, option in self.uncertain_bodies.items():
+            pi = self._reference[body].copy()
+            if option == "full":
+                pi = theta[col : col + 10]
+            elif option == "mass+com":
+                pi[:4] = theta[col : col + 4]
+            else:
+                pi = theta[col] * pi / pi[0]
+            set_body_parameters(self.model, body, pi)
+            col += OPTIONS[option]
+        self.model.dof_damping[mjcf.uncertain_dofs(self.model, self.uncertain_joints)] = theta[col:]
+
     def true_theta(self) -> NDArray[np.float64]:
+        if self.uncertain_bodies:
+            return true_parameters(self.model, self.uncertain_bodies, self.uncertain_joints)
         return mjcf.true_parameters(self.model, self.uncertain_joints)

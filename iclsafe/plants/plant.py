@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,3 +59,10 @@ class Plant(ABC):
         from ..exceptions import ConfigurationError
 
         raise ConfigurationError(f"{type(self).__name__} cannot change its true parameters during a run")
+
+    def set_true_parameters(self, changes: Sequence[tuple[int, float]]) -> None:
+        """Make several changes of :meth:`set_true_parameter` at once, as ``(index, value)`` pairs (a payload's mass and
+        centre of mass move together; in between the parameters might not be physically consistent). The default
+        makes them one by one."""
+        for index, value in changes:
+            self.set_true_parameter(index, value)

@@ -554,10 +554,12 @@ class ClosedLoop:
 
     def _change_truth(self, run: _Run, k: int, t: float) -> None:
         """Apply the changes of the true parameters scheduled for step ``k``."""
+        now: list[tuple[int, float]] = []
         while run.pending and run.pending[0][0] == k:
             _, index, value = run.pending.pop(0)
-            self.plant.set_true_parameter(index, value)
+            now.append((index, value))
             run.applied.append({"time": t, "step": k, "name": self.dynamics.theta_names[index], "value": value})
+        self.plant.set_true_parameters(now)
         run.truth = self.plant.true_theta()
         if run.nominal_follows_truth:
             run.fixed_theta = run.truth.copy()

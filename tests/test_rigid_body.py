@@ -1,0 +1,203 @@
+"""The rigid-body form (iclsafe/dynamics/rigid_body.py, rigid_body_rows.py): unknown inertial parameters of a declared
+body and unknown joint dampings on the 7-joint arm, checked against MuJoCo itself.
+
+- its affine decomposition M_e(theta) = M_f + sum_j theta_j M_j, C theta is MuJoCo's mass matrix and bias;
+- its ICL data are exact for MuJoCo's Euler step (implicit damping, armature) with a payload in the hand;
+- its rows hold for MuJoCo's true next step, for payloads and dampings drawn in Theta, at wide and narrow
+  parameter sets, and are MuJoCo's step itself (no remainder) for known parameters.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import mujoco
+import numpy as np
+import pytest
+
+from iclsafe import ConfigurationError
+from iclsafe.barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers
+from iclsafe.dynamics import BodyRegressor, BoundContext, RigidBodyDynamics, body_parameters, payload_box, set_body_parameters
+from iclsafe.dynamics.body_inertia import OPTIONS
+from iclsafe.plants import MujocoPlant
+from iclsafe.scenarios import PANDA_MODEL
+
+UNCERTAIN_JOINTS = ("joint1", "joint2", "joint4")
+COM_LOWER, COM_UPPER = (-0.05, -0.05, 0.08), (0.05, 0.05, 0.18)
+
+
+def payload(rng: np.random.Generator) -> np.ndarray:
+    """A consistent payload for link7: 0-3 kg, centre of mass in the box, principal moments up to 2.5e-3."""
+    m = float(rng.uniform(0.0, 3.0))
+    c = rng.uniform(COM_LOWER, COM_UPPER)
+    about_origin = np.diag(rng.uniform(0.0, 0.0025, size=3)) + m * (float(c @ c) * np.eye(3) - np.outer(c, c))
+    return np.array([m, *(m * c), *(about_origin[i, j] for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)))])
+
+
+@pytest.fixture(scope="module")
+def arm() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(str(PANDA_MODEL))
+
+
+def random_state(model: mujoco.MjModel, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    return rng.uniform(model.jnt_range[:, 0] + 0.1, model.jnt_range[:, 1] - 0.1), rng.normal(scale=1.0, size=model.nv)
+
+
+@pytest.mark.parametrize("option", list(OPTIONS))
+def test_the_decomposition_is_mujocos_mass_matrix_and_bias(arm: mujoco.MjModel, option: str) -> None:
+    """sum_j theta_j M_j + M_known = mj_fullM less armature, C theta + c_known = qfrc_bias, every body declared."""
+    model = copy.deepcopy(arm)
+    data = mujoco.MjData(model)
+    bodies = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)]
+    regressor = BodyRegressor(model, {b: option for b in bodies})
+    theta = np.concatenate([body_parameters(model, b)[: OPTIONS[option]] for b in bodies])
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        data.qpos[:], data.qvel[:] = random_state(model, rng)
+        mujoco.mj_fwdPosition(model, data)
+        mujoco.mj_fwdVelocity(model, data)
+        M_theta, C_theta, M_known, c_known = regressor.inertia_terms(model, data)
+        M = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, M)
+        M -= np.diag(model.dof_armature)
+        np.testing.assert_allclose(np.tensordot(theta, M_theta, axes=1) + M_known, M, rtol=0, atol=1e-13 * np.abs(M).max())
+        np.testing.assert_allclose(C_theta @ theta + c_known, data.qfrc_bias, rtol=0, atol=1e-13 * np.abs(data.qfrc_bias).max())
+
+
+def test_icl_data_are_exact_for_mujocos_step_with_a_payload(arm: mujoco.MjModel) -> None:
+    """Y_k theta = z_k for one MuJoCo step (implicit damping, armature) from random states under random inputs, with
+    a random payload and dampings in the truth, to round-off of z."""
+    rng = np.random.default_rng(1)
+    truth = copy.deepcopy(arm)
+    own = body_parameters(truth, "link7")
+    dynamics = RigidBodyDynamics(arm, {"link7": "full"}, UNCERTAIN_JOINTS)
+    assert dynamics.theta_names[:3] == ("link7.m", "link7.mcx", "link7.mcy") and dynamics.theta_names[-1] == "damping_joint4"
+    plant = MujocoPlant(truth, UNCERTAIN_JOINTS, {"link7": "full"})
+    worst = 0.0
+    for _ in range(100):
+        theta = np.concatenate([own + payload(rng), rng.uniform(0.0, 2.0, size=3)])
+        plant.set_true_parameters(list(enumerate(theta)))
+        np.testing.assert_allclose(plant.true_theta(), theta, rtol=1e-12, atol=1e-15)
+        q, v = random_state(arm, rng)
+        plant.reset(q, v)
+        plant.set_true_parameters(list(enumerate(theta)))  # (reset restores the model as given)
+        dynamics.update(q, v, 0.0)
+        u = plant.step(rng.uniform(dynamics.u_lower, dynamics.u_upper))
+        q1, v1 = plant.state()
+        Y, z = dynamics.icl_increment(u, q1, v1)
+        worst = max(worst, float(np.abs(Y @ theta - z).max()) / float(np.abs(z).max()))
+    print(f"worst relative ICL residual {worst:.2e}")
+    assert worst <= 1e-10
+
+
+def test_a_reset_plant_is_the_model_as_given(arm: mujoco.MjModel) -> None:
+    plant = MujocoPlant(copy.deepcopy(arm), UNCERTAIN_JOINTS, {"link7": "full"})
+    before = plant.true_theta()
+    pi = before.copy()
+    pi[:10] += payload(np.random.default_rng(2))
+    plant.set_true_parameters(list(enumerate(pi)))
+    assert plant.true_theta()[0] > before[0]
+    plant.reset(np.zeros(7), np.zeros(7))
+    np.testing.assert_allclose(plant.true_theta(), before, rtol=1e-12, atol=1e-15)
+    bad = before.copy()
+    bad[4] = 10.0  # I_xx far above I_yy + I_zz
+    with pytest.raises(ConfigurationError, match="not physically consistent"):
+        plant.set_true_parameters([(4, 10.0)])
+
+
+def test_payload_box_holds_every_consistent_payload(arm: mujoco.MjModel) -> None:
+    lower, upper = payload_box(arm, "link7", (0.0, 3.0), COM_LOWER, COM_UPPER, max_moment=0.005)
+    own = body_parameters(arm, "link7")
+    rng = np.random.default_rng(3)
+    for _ in range(2000):
+        pi = own + payload(rng)
+        assert (pi >= lower - 1e-15).all() and (pi <= upper + 1e-15).all()
+    np.testing.assert_allclose(lower[0], own[0])
+    with pytest.raises(ConfigurationError, match=r"payload mass range \(2.0, 1.0\) must be 0 <= lo <= hi"):
+        payload_box(arm, "link7", (2.0, 1.0), COM_LOWER, COM_UPPER)
+
+
+def _rows_and_truth(arm: mujoco.MjModel, spread: float, seed: int, trials: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(bound - (psi_true - target), remainder)`` per trial: the row at the applied input with the true theta, less
+    what MuJoCo's true step gives (must be >= 0), for random states, inputs, truths and contexts whose deviations are
+    ``spread`` of Theta's half-widths (at least the distance to the truth)."""
+    rng = np.random.default_rng(seed)
+    lo_b, hi_b = payload_box(arm, "link7", (0.0, 3.0), COM_LOWER, COM_UPPER, max_moment=0.005)
+    lo, hi = np.concatenate([lo_b, np.zeros(3)]), np.concatenate([hi_b, np.full(3, 2.0)])
+    own = body_parameters(arm, "link7")
+    dynamics = RigidBodyDynamics(arm, {"link7": "full"}, UNCERTAIN_JOINTS, inertia_floor=np.concatenate([own, np.zeros(3)]))
+    sets = [
+        BarrierSet([HalfPlane([0.0, 0.0, -1.0], -0.2, name="table"), KeepOutDisk((0.45, 0.35, 0.45), 0.12, name="sphere")],
+                   SitePosition("hand", "xyz"), gamma=Linear(5.0), lift_gain=5.0),
+        joint_limit_barriers(arm, tuple(f"joint{i}" for i in range(1, 8)), margin=0.05, gamma=Linear(5.0), lift_gain=5.0),
+    ]
+    builder = dynamics.bind(sets)
+    truth = copy.deepcopy(arm)
+    data = mujoco.MjData(truth)
+    out = []
+    while len(out) < trials:
+        theta = np.concatenate([own + payload(rng), rng.uniform(0.0, 2.0, size=3)])
+        set_body_parameters(truth, "link7", theta[:10])
+        truth.dof_damping[[0, 1, 3]] = theta[10:]
+        mujoco.mj_setConst(truth, data)
+        ref = np.clip(theta + spread * rng.uniform(-0.5, 0.5, theta.size) * (hi - lo), lo, hi)
+        deviation = np.maximum(np.abs(theta - ref), spread * (hi - lo) / 2)
+        q, v = random_state(arm, rng)
+        u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
+        dynamics.update(q, v, 0.0)
+        rows = builder.prepare(BoundContext(ref, deviation, float(np.linalg.norm(deviation)), ref - deviation)).at(u)
+        data.qpos[:], data.qvel[:], data.ctrl[:] = q, v, u
+        data.time = 0.0
+        mujoco.mj_step(truth, data)
+        if data.nefc:
+            continue
+        dynamics.update(np.array(data.qpos), np.array(data.qvel), 0.0)
+        h_next = builder.prepare(BoundContext(ref, 0.0 * deviation, 0.0, ref)).h
+        psi_true = ((1.0 + builder._lift * dynamics.dt) * h_next - rows.h) / dynamics.dt
+        out.append((rows.a @ u + rows.phi @ theta + rows.c - (psi_true - rows.target), rows.remainder))
+    return out
+
+
+@pytest.mark.parametrize("spread", [1.0, 0.1, 1e-3])
+def test_rows_hold_for_mujocos_true_step(arm: mujoco.MjModel, spread: float) -> None:
+    """Every row, at the input it was built for and the true parameters, is at least psi' - target of MuJoCo's
+    true step: 200 random states, inputs, payloads and dampings per spread of the allowed parameters."""
+    results = _rows_and_truth(arm, spread, seed=int(spread * 1000) + 4, trials=200)
+    slack = np.concatenate([s for s, _ in results])
+    remainder = np.concatenate([r for _, r in results])
+    print(f"spread {spread}: min slack {slack.min():.3e}, median remainder {np.median(remainder):.3e}")
+    assert slack.min() >= -1e-9
+    assert np.isfinite(remainder).all() and (remainder >= 0.0).all()
+
+
+def test_the_remainder_vanishes_quadratically_as_the_allowed_set_shrinks(arm: mujoco.MjModel) -> None:
+    """So icl tends to oracle: a hundredth of the spread gives at most a thousandth of the median remainder."""
+    wide, narrow = (float(np.median(np.concatenate([r for _, r in _rows_and_truth(arm, s, seed=6, trials=50)]))) for s in (0.1, 1e-3))
+    print(f"median remainder {wide:.3e} -> {narrow:.3e}")
+    assert 0.0 < narrow <= 1e-3 * wide
+
+
+def test_with_known_parameters_the_row_is_mujocos_step(arm: mujoco.MjModel) -> None:
+    """Deviation 0 (oracle): no remainder, and the row at the truth equals psi' - target of the true step to round-off."""
+    rng = np.random.default_rng(5)
+    own = body_parameters(arm, "link7")
+    truth = copy.deepcopy(arm)
+    theta = np.concatenate([own + payload(rng), [0.5, 1.0, 1.5]])
+    set_body_parameters(truth, "link7", theta[:10])
+    truth.dof_damping[[0, 1, 3]] = theta[10:]
+    data = mujoco.MjData(truth)
+    dynamics = RigidBodyDynamics(arm, {"link7": "full"}, UNCERTAIN_JOINTS)
+    builder = dynamics.bind([joint_limit_barriers(arm, tuple(f"joint{i}" for i in range(1, 8)), margin=0.05)])
+    known = BoundContext(theta, np.zeros(theta.size), 0.0, theta)
+    for _ in range(50):
+        q, v = random_state(arm, rng)
+        u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
+        dynamics.update(q, v, 0.0)
+        rows = builder.prepare(known).at(u)
+        assert (rows.remainder == 0.0).all()
+        data.qpos[:], data.qvel[:], data.ctrl[:] = q, v, u
+        mujoco.mj_step(truth, data)
+        dynamics.update(np.array(data.qpos), np.array(data.qvel), 0.0)
+        h_next = builder.prepare(known).h
+        psi_true = ((1.0 + builder._lift * dynamics.dt) * h_next - rows.h) / dynamics.dt
+        np.testing.assert_allclose(rows.a @ u + rows.phi @ theta + rows.c, psi_true - rows.target, rtol=0, atol=1e-9)
