@@ -41,14 +41,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import mjcf
-from ..barriers import BarrierSet, Coordinates
+from ..barriers import BarrierSet
 from . import _dynamics_kernels as _DK
 from .dynamics import Dynamics
+from .mujoco_state import MujocoState
 from .euler_lagrange_rows import EulerLagrangeRowBuilder
 from .rows import RowBuilder
 
 
-class EulerLagrangeDynamics(Dynamics):
+class EulerLagrangeDynamics(MujocoState, Dynamics):
     """The controller's model of an MJCF: nominal inertia, known terms, actuation, declared unknowns.
 
     Args:
@@ -117,40 +118,6 @@ class EulerLagrangeDynamics(Dynamics):
         self.cbar[:] = self._bias
         self.f_known[:] = self._passive
         self._updates += 1
-
-    def kinematics(self, coordinates: Coordinates) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """``(y, J, Jdot)`` of ``coordinates`` at the last :meth:`update` (``Jdot`` along ``v``), shapes ``(k,)``, ``(k, nv)``, ``(k, nv)``.
-
-        Evaluated once per update and shared by every caller with the same
-        :meth:`~iclsafe.barriers.Coordinates.share_key` (the controller and the barrier rows of
-        one site): callers must not write to them; valid until the next update.
-        """
-        key = coordinates.share_key()
-        hit = self._kinematics.get(key)
-        if hit is not None and hit[0] == self._updates:
-            return hit[1]
-        y, J, Jdot = coordinates.evaluate(self.model, self.data)
-        out = (y.copy(), J.copy(), Jdot.copy())
-        self._kinematics[key] = (self._updates, out)
-        return out
-
-    @property
-    def configuration(self) -> NDArray[np.float64]:
-        """``q_k`` of the last :meth:`update`, shape ``(nq,)`` (a view)."""
-        return self._qpos
-
-    @property
-    def uncertain_dofs(self) -> NDArray[np.int64]:
-        """The dof of each uncertain joint, in the order of ``theta[1:]``, shape ``(k,)``."""
-        return self._dofs_int
-
-    @property
-    def velocity(self) -> NDArray[np.float64]:
-        """``v_k`` of the last :meth:`update`, shape ``(nv,)`` (a view)."""
-        return self._v
-
-    def configuration_names(self) -> tuple[str, ...]:
-        return tuple(mjcf.joint_names(self.model))
 
     def mass_matrix(self) -> NDArray[np.float64]:
         """Dense ``Mbar(q)`` at the last update, shape ``(nv, nv)`` (a copy)."""

@@ -41,14 +41,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import mjcf
-from ..barriers import BarrierSet, Coordinates
+from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
 from .body_inertia import BodyRegressor, body_parameters
 from .dynamics import Dynamics
+from .mujoco_state import MujocoState
 from .rows import RowBuilder
 
 
-class RigidBodyDynamics(Dynamics):
+class RigidBodyDynamics(MujocoState, Dynamics):
     """The controller's model of an MJCF whose declared bodies' inertia and declared joints' dampings are unknown.
 
     Args:
@@ -90,7 +91,7 @@ class RigidBodyDynamics(Dynamics):
         self.model, self.data, self.known = nominal, data, known
         self.uncertain_bodies = dict(uncertain_bodies)
         self.uncertain_joints = tuple(uncertain_joints)
-        self._dofs = np.asarray(known.uncertain_dofs, dtype=np.int64)
+        self._dofs = self._dofs_int = np.asarray(known.uncertain_dofs, dtype=np.int64)
         self.n_body_parameters = self.regressor.dim
         # the declared bodies' parameters in the nominal copy: MuJoCo's M and bias include them, and update() takes
         # them out again exactly (M_f = fullM - sum_j reference_j M_j), so that MuJoCo's own factorisation of M stays
@@ -118,6 +119,7 @@ class RigidBodyDynamics(Dynamics):
         self.C_theta = np.zeros((nv, p))
         for col, dof in enumerate(self._dofs, start=self.n_body_parameters):
             self.M_theta[col, dof, dof] = self.implicit * self.dt
+        self._qpos = data.qpos
         self._v = np.zeros(nv)
         self._Y = np.zeros((nv, p))
         self._updates = 0
@@ -141,36 +143,6 @@ class RigidBodyDynamics(Dynamics):
         self.M_f += self.fixed_inertia
         self.f_0[:] = data.qfrc_passive - data.qfrc_bias + C_body @ self._reference
         self._updates += 1
-
-    def kinematics(self, coordinates: Coordinates) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """``(y, J, Jdot)`` of ``coordinates`` at the last :meth:`update`, shared as in
-        :meth:`EulerLagrangeDynamics.kinematics <iclsafe.dynamics.EulerLagrangeDynamics.kinematics>`."""
-        key = coordinates.share_key()
-        hit = self._kinematics.get(key)
-        if hit is not None and hit[0] == self._updates:
-            return hit[1]
-        y, J, Jdot = coordinates.evaluate(self.model, self.data)
-        out = (y.copy(), J.copy(), Jdot.copy())
-        self._kinematics[key] = (self._updates, out)
-        return out
-
-    @property
-    def configuration(self) -> NDArray[np.float64]:
-        """``q_k`` of the last :meth:`update`, shape ``(nq,)`` (a view)."""
-        return self.data.qpos
-
-    @property
-    def velocity(self) -> NDArray[np.float64]:
-        """``v_k`` of the last :meth:`update`, shape ``(nv,)`` (a view)."""
-        return self._v
-
-    @property
-    def uncertain_dofs(self) -> NDArray[np.int64]:
-        """The dof of each uncertain joint, in the order of the damping parameters, shape ``(k,)``."""
-        return self._dofs
-
-    def configuration_names(self) -> tuple[str, ...]:
-        return tuple(mjcf.joint_names(self.model))
 
     def effective_inertia(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
         """``M_e(theta) = M_f + sum_j theta_j M_j`` at the last update, shape ``(nv, nv)``."""

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +14,7 @@ from ..filter import DEFAULT_SOLVER
 from .. import mjcf
 from ..barriers import BarrierSet
 from ..control import NominalController
-from ..dynamics import EulerLagrangeDynamics
+from ..dynamics import Dynamics, EulerLagrangeDynamics, RigidBodyDynamics
 from ..exceptions import ConfigurationError
 from ..filter import Mode
 from ..parameters import ParameterSet
@@ -53,6 +53,8 @@ def mujoco_scenario(
     icl_bound: str = "transported",
     drawing: Drawing | None = None,
     parameters: dict[str, Any] | None = None,
+    uncertain_bodies: Mapping[str, str] | None = None,
+    inertia_floor: ArrayLike | None = None,
 ) -> Scenario:
     """A :class:`Scenario` for an MJCF model under the ICL safety filter.
 
@@ -72,6 +74,11 @@ def mujoco_scenario(
         icl_bound: ``"transported"`` (default) or ``"paper"`` (eq. 17), see :class:`~iclsafe.filter.SafetyFilter`.
         drawing: How to draw the recording's planar view (default: none).
         parameters: Settings to report.
+        uncertain_bodies: Bodies whose inertial parameters are unknown, ``{body: "mass" | "mass+com" | "full"}``
+            (:class:`~iclsafe.dynamics.RigidBodyDynamics`; theta is their parameters, then the dampings). ``None``:
+            the total mass is unknown (:class:`~iclsafe.dynamics.EulerLagrangeDynamics`).
+        inertia_floor: With ``uncertain_bodies``: parameters whose effective inertia the truth's is never below
+            (:class:`~iclsafe.dynamics.RigidBodyDynamics`).
 
     Raises:
         ModelError: The model cannot be served (see :func:`iclsafe.mjcf.check_supported`).
@@ -85,8 +92,12 @@ def mujoco_scenario(
     v0 = None if initial_v is None else _finite_vector(initial_v, "initial_v")
     if not isinstance(model, mujoco.MjModel):
         model = mjcf.load_model(model)
-    plant = MujocoPlant(model, uncertain_joints)
-    dynamics = EulerLagrangeDynamics(model, uncertain_joints)
+    plant = MujocoPlant(model, uncertain_joints, uncertain_bodies)
+    dynamics: Dynamics
+    if uncertain_bodies:
+        dynamics = RigidBodyDynamics(model, uncertain_bodies, uncertain_joints, inertia_floor=inertia_floor)
+    else:
+        dynamics = EulerLagrangeDynamics(model, uncertain_joints)
     theta_true = plant.true_theta()
     if parameter_set.dim != dynamics.n_theta:
         raise ConfigurationError(

@@ -80,31 +80,43 @@ def panda(
 
     model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
 
-    def barrier_sets(m: mujoco.MjModel) -> list[BarrierSet]:
-        task = BarrierSet(
-            [
-                HalfPlane([0.0, 0.0, -1.0], -config.table_z, name="table"),
-                KeepOutDisk(config.sphere_center, config.sphere_radius, name="sphere"),
-            ],
-            SitePosition("hand", "xyz"), gamma=Linear(config.task_gamma), lift_gain=config.task_lift,
-        )
-        joints = joint_limit_barriers(
-            m, JOINTS, margin=config.joint_margin, gamma=Linear(config.joint_gamma), lift_gain=config.joint_lift,
-        )
-        return [task, joints]
+    return mujoco_scenario(
+        "panda", model, config.uncertain_joints, lambda m: barrier_sets(m, config), controller(config),
+        Box(config.theta_lower, config.theta_upper), mode=mode, initial_q=config.initial_q,
+        estimator=estimator_settings(config), solver=solver, nominal_knows_truth=nominal_knows_truth,
+        icl_bound=config.icl_bound, drawing=DRAWING,
+        parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
+    )
 
+
+DRAWING = Drawing(lower=np.array([-0.9, -0.1]), upper=np.array([0.9, 1.3]), axis_names=("x", "z"), plane="xz", surface_depth=0.8)
+
+
+def barrier_sets(m: mujoco.MjModel, config: PandaConfig) -> list[BarrierSet]:
+    """The table and the sphere on the hand site, and every joint's limits, with ``config``'s margins and gains."""
+    task = BarrierSet(
+        [
+            HalfPlane([0.0, 0.0, -1.0], -config.table_z, name="table"),
+            KeepOutDisk(config.sphere_center, config.sphere_radius, name="sphere"),
+        ],
+        SitePosition("hand", "xyz"), gamma=Linear(config.task_gamma), lift_gain=config.task_lift,
+    )
+    joints = joint_limit_barriers(m, JOINTS, margin=config.joint_margin, gamma=Linear(config.joint_gamma), lift_gain=config.joint_lift)
+    return [task, joints]
+
+
+def controller(config: PandaConfig) -> ComputedTorque:
+    """Computed torque on one sinusoid per joint (``config``'s reference and gains)."""
     reference = JointSinusoids(
         config.reference_center, config.reference_amplitude, config.reference_omega,
         phase=config.reference_phase, ramp=config.reference_ramp,
     )
-    drawing = Drawing(lower=np.array([-0.9, -0.1]), upper=np.array([0.9, 1.3]), axis_names=("x", "z"), plane="xz", surface_depth=0.8)
-    return mujoco_scenario(
-        "panda", model, config.uncertain_joints, barrier_sets, ComputedTorque(reference, kp=config.kp, kd=config.kd),
-        Box(config.theta_lower, config.theta_upper), mode=mode, initial_q=config.initial_q,
-        estimator=EstimatorSettings(
-            window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate,
-            theta_hat_0=config.theta_hat_0, self_check=config.self_check,
-        ),
-        solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=drawing,
-        parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
+    return ComputedTorque(reference, kp=config.kp, kd=config.kd)
+
+
+def estimator_settings(config: PandaConfig) -> EstimatorSettings:
+    """``config``'s ICL settings."""
+    return EstimatorSettings(
+        window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate,
+        theta_hat_0=config.theta_hat_0, self_check=config.self_check,
     )

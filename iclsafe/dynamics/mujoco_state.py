@@ -1,0 +1,62 @@
+"""What every MuJoCo-model form reads from its scratch data after an update: the state and shared kinematics."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import mjcf
+from ..barriers import Coordinates
+
+
+class MujocoState:
+    """The state of the last update of a MuJoCo form and the kinematics its stages share (a mixin).
+
+    The form sets ``model`` and ``data`` (its nominal copy and scratch data), ``_qpos`` (``data.qpos``), ``_v``
+    (the velocity of the last update), ``_dofs_int`` (the uncertain joints' dofs), ``_updates`` (incremented by each
+    update) and ``_kinematics`` (an empty dict).
+    """
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    _qpos: NDArray[np.float64]
+    _v: NDArray[np.float64]
+    _dofs_int: NDArray[np.int64]
+    _updates: int
+    _kinematics: dict[object, tuple[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]]
+
+    def kinematics(self, coordinates: Coordinates) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(y, J, Jdot)`` of ``coordinates`` at the last :meth:`update` (``Jdot`` along ``v``), shapes ``(k,)``, ``(k, nv)``, ``(k, nv)``.
+
+        Evaluated once per update and shared by every caller with the same
+        :meth:`~iclsafe.barriers.Coordinates.share_key` (the controller and the barrier rows of
+        one site): callers must not write to them; valid until the next update.
+        """
+        key = coordinates.share_key()
+        hit = self._kinematics.get(key)
+        if hit is not None and hit[0] == self._updates:
+            return hit[1]
+        y, J, Jdot = coordinates.evaluate(self.model, self.data)
+        out = (y.copy(), J.copy(), Jdot.copy())
+        self._kinematics[key] = (self._updates, out)
+        return out
+
+    @property
+    def configuration(self) -> NDArray[np.float64]:
+        """``q_k`` of the last :meth:`update`, shape ``(nq,)`` (a view)."""
+        return self._qpos
+
+    @property
+    def uncertain_dofs(self) -> NDArray[np.int64]:
+        """The dof of each uncertain joint, in the order of the damping parameters, shape ``(k,)``."""
+        return self._dofs_int
+
+    @property
+    def velocity(self) -> NDArray[np.float64]:
+        """``v_k`` of the last :meth:`update`, shape ``(nv,)`` (a view)."""
+        return self._v
+
+    def configuration_names(self) -> tuple[str, ...]:
+        return tuple(mjcf.joint_names(self.model))
+

@@ -1,0 +1,88 @@
+"""The 7-joint arm carrying an unknown payload: its mass, centre of mass and inertia learnt with a certificate."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ..dynamics import body_parameters, payload_box, set_body_parameters
+from ..exceptions import ConfigurationError
+from ..filter import DEFAULT_SOLVER, Mode
+from ..parameters import Box
+from .mujoco_scenario import mujoco_scenario
+from .panda import DEFAULT_MODEL, DRAWING, PandaConfig, barrier_sets, controller, estimator_settings
+from .scenario import Scenario, model_label
+
+
+@dataclass(frozen=True)
+class PayloadConfig(PandaConfig):
+    """The 7-joint arm scenario (:class:`PandaConfig`: barriers, reference, gains) with a payload in the hand.
+
+    Unknown: the ten inertial parameters of ``body`` (the last link, which carries the hand) with its payload, and
+    the dampings of ``uncertain_joints``. Theta is the box of :func:`~iclsafe.dynamics.payload_box`: a payload of
+    ``payload_mass`` kg whose centre of mass lies in ``[payload_com_lower, payload_com_upper]`` (the body frame, m)
+    and whose principal moments are at most ``payload_max_moment`` kg m^2; dampings in ``[0, damping_upper]``. The
+    truth: the payload ``mass``, at ``com`` (a point mass there plus ``moments`` about it).
+    """
+
+    body: str = "link7"
+    payload_mass_range: tuple[float, float] = (0.0, 3.0)
+    payload_com_lower: tuple[float, float, float] = (-0.05, -0.05, 0.08)  # a 10 cm box around the hand (z = 0.107)
+    payload_com_upper: tuple[float, float, float] = (0.05, 0.05, 0.18)
+    payload_max_moment: float = 0.005
+    damping_upper: float = 2.0
+    mass: float = 1.5
+    com: tuple[float, float, float] = (0.02, -0.01, 0.13)
+    moments: tuple[float, float, float] = (0.001, 0.001, 0.0005)
+
+
+def payload_parameters(mass: float, com: tuple[float, float, float], moments: tuple[float, float, float]) -> np.ndarray:
+    """The ten parameters of a payload of ``mass`` [kg] at ``com`` [m] with principal ``moments`` [kg m^2] about it
+    along the body axes, shape ``(10,)`` (``pi`` of :mod:`iclsafe.dynamics.body_inertia`)."""
+    c = np.asarray(com, dtype=float)
+    about_origin = np.diag(moments) + mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
+    return np.array([mass, *(mass * c), *(about_origin[i, j] for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)))])
+
+
+def payload(
+    model_path: str | Path | mujoco.MjModel = DEFAULT_MODEL,
+    mode: str | Mode = Mode.ICL,
+    config: PayloadConfig = PayloadConfig(),
+    *,
+    solver: str = DEFAULT_SOLVER,
+    nominal_knows_truth: bool = False,
+) -> Scenario:
+    """Build the payload scenario on an MJCF of the 7-joint arm's structure (the model's ``body`` without payload).
+
+    Raises:
+        ConfigurationError: The payload lies outside its declared ranges, or a setting is invalid.
+    """
+    from .. import mjcf
+
+    model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
+    model = copy.deepcopy(model)  # the payload is written into the plant's model, not the caller's
+    own = body_parameters(model, config.body)
+    lower, upper = payload_box(
+        model, config.body, config.payload_mass_range, config.payload_com_lower, config.payload_com_upper,
+        max_moment=config.payload_max_moment,
+    )
+    if not (config.payload_mass_range[0] <= config.mass <= config.payload_mass_range[1]):
+        raise ConfigurationError(f"payload mass {config.mass!r} kg is outside payload_mass_range {config.payload_mass_range}")
+    if not (np.less_equal(config.payload_com_lower, config.com).all() and np.less_equal(config.com, config.payload_com_upper).all()):
+        raise ConfigurationError(
+            f"payload centre of mass {config.com} is outside the box [{config.payload_com_lower}, {config.payload_com_upper}]"
+        )
+    set_body_parameters(model, config.body, own + payload_parameters(config.mass, config.com, config.moments))
+    k = len(config.uncertain_joints)
+    return mujoco_scenario(
+        "payload", model, config.uncertain_joints, lambda m: barrier_sets(m, config), controller(config),
+        Box(np.concatenate([lower, np.zeros(k)]), np.concatenate([upper, np.full(k, config.damping_upper)])),
+        mode=mode, initial_q=config.initial_q, estimator=estimator_settings(config), solver=solver,
+        nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=DRAWING,
+        uncertain_bodies={config.body: "full"}, inertia_floor=np.concatenate([own, np.zeros(k)]),
+        parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
+    )
