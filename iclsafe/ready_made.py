@@ -8,6 +8,7 @@ Each entry says how to build the scenario from the parsed flags of :func:`iclsaf
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -21,6 +22,7 @@ from .scenarios import (
     LightArmConfig,
     PandaConfig,
     PaperExampleConfig,
+    PayloadConfig,
     PointMassConfig,
     RunResult,
     Scenario,
@@ -28,6 +30,8 @@ from .scenarios import (
     light_arm,
     panda,
     paper_example,
+    payload,
+    payload_change,
     point_mass,
     two_link_arm,
 )
@@ -92,6 +96,57 @@ def _build_panda(args: argparse.Namespace, mode: str) -> Scenario:
         overrides["icl_rate"] = None  # an explicit k_CL replaces the scenario's scale-free rate
     config = replace(PandaConfig(), **overrides)
     return panda(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
+
+
+def _parse_payload(text: str, form: str, example: str) -> list[float]:
+    """The numbers of ``MASS@X,Y,Z`` (or ``T:MASS@X,Y,Z``), or an argparse error naming the form."""
+    try:
+        head, where = text.split("@", 1)
+        numbers = [float(x) for x in head.split(":")] + [float(x) for x in where.split(",")]
+    except ValueError:
+        numbers = []
+    if len(numbers) != form.count(",") + form.count(":") + 2 or not all(map(math.isfinite, numbers)):
+        raise argparse.ArgumentTypeError(f"payload {text!r} is not of the form {form} (e.g. {example})")
+    return numbers
+
+
+def _payload(text: str) -> tuple[float, tuple[float, float, float]]:
+    """``MASS@X,Y,Z`` -> ``(MASS, (X, Y, Z))``."""
+    m, x, y, z = _parse_payload(text, "MASS@X,Y,Z", "0.5@0.02,-0.01,0.13")
+    return m, (x, y, z)
+
+
+def _payload_change(text: str) -> tuple[float, float, tuple[float, float, float]]:
+    """``T:MASS@X,Y,Z`` -> ``(T, MASS, (X, Y, Z))``."""
+    t, m, x, y, z = _parse_payload(text, "T:MASS@X,Y,Z", "15:2.5@0.02,0.04,0.13")
+    return t, m, (x, y, z)
+
+
+def _payload_arguments(parser: argparse.ArgumentParser) -> None:
+    _nominal_knows_truth_flag("the nominal controller uses the true parameters (the filter never does)")(parser)
+    parser.add_argument(
+        "--payload", metavar="MASS@X,Y,Z", type=_payload,
+        help="the payload the arm carries: MASS kg with its centre of mass at (X, Y, Z) m in the last link's frame "
+        "(default 1.5@0.02,-0.01,0.13)",
+    )
+    parser.add_argument(
+        "--payload-change", metavar="T:MASS@X,Y,Z", type=_payload_change,
+        help="replace the payload at T seconds by MASS kg with its centre of mass at (X, Y, Z) m in the last link's frame",
+    )
+
+
+def _build_payload(args: argparse.Namespace, mode: str) -> Scenario:
+    overrides = config_overrides(args)
+    if args.icl_gain is not None and args.icl_rate is None:
+        overrides["icl_rate"] = None  # an explicit k_CL replaces the scenario's scale-free rate
+    if args.payload is not None:
+        overrides["mass"], overrides["com"] = args.payload
+    config = replace(PayloadConfig(), **overrides)
+    if args.payload_change and not getattr(args, "payload_changes_added", False):  # (once: build runs per mode)
+        time, mass, com = args.payload_change
+        args.change = [*args.change, *payload_change(config, time, mass, com)]
+        args.payload_changes_added = True
+    return payload(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
 
 
 PAPER_TIMES_OF_INTEREST = (7.3, 10.4, 14.0)
@@ -168,6 +223,11 @@ READY_MADE: dict[str, ReadyMade] = {
         "a table, a keep-out sphere and every joint limit, under the ICL safety filter.",
         _build_panda, 30.0, str(PANDA_MODEL),
         _nominal_knows_truth_flag("the nominal controller uses the true parameters (the filter never does)"),
+    ),
+    "payload": ReadyMade(
+        "The 7-joint arm carrying an unknown payload (0-3 kg, centre of mass in a 10 cm box): the ten inertial "
+        "parameters of its last link and three dampings learnt under the ICL safety filter.",
+        _build_payload, 30.0, str(PANDA_MODEL), _payload_arguments,
     ),
 }
 

@@ -3,8 +3,12 @@ the rigid-body form keep every barrier, and a payload changed mid-run is written
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
+from conftest import run_demo
 
 from iclsafe import ConfigurationError
 from iclsafe.scenarios import PayloadConfig, payload, payload_parameters
@@ -33,3 +37,38 @@ def test_a_payload_outside_its_ranges_is_refused() -> None:
         payload(config=PayloadConfig(mass=4.0))
     with pytest.raises(ConfigurationError, match="payload centre of mass .* is outside the box"):
         payload(config=PayloadConfig(com=(0.2, 0.0, 0.1)))
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--payload", "0.5@0.02"], "payload '0.5@0.02' is not of the form MASS@X,Y,Z (e.g. 0.5@0.02,-0.01,0.13)"),
+        (["--payload", "3.5@0,0,0.13"], "payload mass 3.5 kg is outside payload_mass_range (0.0, 3.0)"),
+        (["--payload-change", "1:2@0,0.3,0.13"], "payload centre of mass (0.0, 0.3, 0.13) is outside the box"),
+        (["--payload-change", "nan:2@0,0,0.13"], "is not of the form T:MASS@X,Y,Z"),
+    ],
+)
+def test_bad_payload_flags_get_a_clear_error_without_traceback(args: list[str], expected: str, tmp_path: Path) -> None:
+    summary = tmp_path / "old.json"
+    summary.write_text('{"kept": true}')
+    out = run_demo("payload.py", "--duration", "0.2", *args, "--summary", str(summary))
+    assert out.returncode == 2, out.stderr
+    assert expected in out.stderr and "payload.py: error: " in out.stderr and "Traceback" not in out.stderr
+    assert json.loads(summary.read_text()) == {"kept": True}
+
+
+def test_the_demo_changes_the_payload_and_the_self_check_finds_it_on_that_step(tmp_path: Path) -> None:
+    """0.5 kg, then 2.5 kg 5 cm further along y at 8 s (when the data have pinned the first payload down): the
+    change's ten truth changes on one step, the certificate found false on it and restarted, no barrier crossed."""
+    summary = tmp_path / "s.json"
+    out = run_demo(
+        "payload.py", "--duration", "8.1", "--payload", "0.5@0.02,-0.01,0.13", "--payload-change", "8:2.5@0.02,0.04,0.13",
+        "--summary", str(summary),
+    )
+    assert out.returncode == 0, out.stderr
+    s = json.loads(summary.read_text())
+    assert [c["step"] for c in s["truth_changes"]] == [4000] * 10 and s["truth_changes"][0]["name"] == "link7.m"
+    assert [r["step"] for r in s["certificate_resets"]] == [4000]
+    assert s["bound_violation_steps"] == 1  # the change's own step, before its data exist
+    assert s["barrier_violation_steps"] == 0 and s["max_barrier"] < 0.0
+    assert s["theta_true_final"][0] == pytest.approx(s["theta_true"][0] + 2.0)

@@ -201,3 +201,24 @@ def test_with_known_parameters_the_row_is_mujocos_step(arm: mujoco.MjModel) -> N
         h_next = builder.prepare(known).h
         psi_true = ((1.0 + builder._lift * dynamics.dt) * h_next - rows.h) / dynamics.dt
         np.testing.assert_allclose(rows.a @ u + rows.phi @ theta + rows.c, psi_true - rows.target, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("p", [1, 3, 10, 13])
+def test_box_norm_max_is_the_largest_vertex_per_group(p: int) -> None:
+    """The compiled Gray-code walk against every vertex enumerated (groups of 10 added, as documented)."""
+    import itertools
+
+    from iclsafe.dynamics.rigid_body_rows import box_norm_max
+
+    rng = np.random.default_rng(p)
+    Z, d = rng.normal(size=(2, 3, 7, p)), rng.uniform(0.0, 1.0, p)
+
+    def brute(z: np.ndarray) -> float:
+        return sum(
+            max(float(np.linalg.norm(z[:, g : g + 10] @ (np.array(s) * d[g : g + 10]))) for s in itertools.product((-1, 1), repeat=min(10, p - g)))
+            for g in range(0, p, 10)
+        )
+
+    got = box_norm_max(Z, d)
+    assert got.shape == (2, 3)
+    np.testing.assert_allclose(got, [[brute(z) for z in row] for row in Z], rtol=1e-13)

@@ -67,6 +67,11 @@ def _body_id(model: mujoco.MjModel, body: str) -> int:
     return int(index)
 
 
+def _skew(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``S(x)`` with ``S(x) y = x cross y``, shape ``(3, 3)``."""
+    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+
+
 def inertia_matrix(pi: NDArray[np.float64]) -> NDArray[np.float64]:
     """``I_o`` from ``pi[4:10]``, shape ``(3, 3)``."""
     inertia = np.zeros((3, 3))
@@ -168,14 +173,13 @@ class BodyRegressor:
         force = np.zeros((3, 10))  # f = A_f pi, n = A_n pi (body frame)
         torque = np.zeros((3, 10))
         force[:, 0] = accel
-        for i in range(3):
-            e = np.eye(3)[i]
-            force[:, 1 + i] = np.cross(alpha, e) + np.cross(omega, np.cross(omega, e))
-            torque[:, 1 + i] = np.cross(e, accel)
+        W = _skew(omega)
+        force[:, 1:4] = _skew(alpha) + W @ W  # alpha x e_i + omega x (omega x e_i), column i
+        torque[:, 1:4] = -_skew(accel)  # e_i x accel
         for col, (i, j) in enumerate(_INERTIA_INDEX):
             basis = np.zeros((3, 3))
             basis[i, j] = basis[j, i] = 1.0
-            torque[:, 4 + col] = basis @ alpha + np.cross(omega, basis @ omega)
+            torque[:, 4 + col] = basis @ alpha + W @ (basis @ omega)
         out = self._full
         out[:] = self._jacp.T @ (R @ force) + self._jacr.T @ (R @ torque)
         return out

@@ -11,49 +11,56 @@ what differs is how the step depends on ``theta``.
 ``w = M_r^{-1} g`` and ``F_0 = ((1 + lambda dt) H(q_0') - H(q))/dt``, ``psi'`` under ``u_0`` and ``theta_ref``.
 
 **The gap.** With ``Delta = theta - theta_ref`` and ``Delta_M = sum_j Delta_j M_j``, the true acceleration
-``a = a_0 + eta`` has ``M_e(theta) eta = -Phi Delta``, ``Phi_j = C_j + M_j a_0``; so
-``eta = -X Delta + rho`` with ``X = M_r^{-1} Phi`` and ``rho = -M_r^{-1} Delta_M eta``. The true next
-configuration is ``q_0' + dt^2 eta`` and
+``a = a_0 + eta`` has ``M_e(theta) eta = -Phi Delta``, ``Phi_j = C_j + M_j a_0``. From
+``M_e^{-1} = M_r^{-1} - M_r^{-1} Delta_M M_e^{-1}``,
 
-.. math::  \psi' - T = F_0 - T - (1+\lambda dt)\,dt\,w^T\Phi\,\Delta + (1+\lambda dt)\,dt\,g^T\rho + (1+\lambda dt) R_2/dt,
+.. math::  g^T\eta = -w^T\Phi\,\Delta - (\Delta_M w)^T\eta, \qquad
+           \psi' - T = F_0 - T - (1+\lambda dt)\,dt\,w^T\Phi\,\Delta - (1+\lambda dt)\,dt\,(\Delta_M w)^T\eta + (1+\lambda dt) R_2/dt,
 
 ``R_2 = H(q_0' + dt^2 eta) - H(q_0') - dt^2 g^T eta``. The row ``a^T u + phi^T theta + c <= 0`` keeps the first
 three terms, ``a = (1+lambda dt) dt B^T w`` (``dF_0/du``), ``phi = -(1+lambda dt) dt Phi^T w`` and
-``c = F_0 - T - a^T u_0 - phi^T theta_ref + remainder``, and ``remainder`` bounds the last two over every allowed
-``theta`` (``|Delta_j| <= delta_j``, the context's deviation):
+``c = F_0 - T - a^T u_0 - phi^T theta_ref + remainder``; ``remainder`` bounds the last two for the true ``theta``,
+which lies in the context's box ``|Delta_j| <= delta_j``.
 
-- in the norms ``||x||_M = sqrt(x^T M_r x)`` and ``||x||_* = sqrt(x^T M_r^{-1} x)``, with
-  ``eps_M = sum_j delta_j ||M_r^{-1/2} M_j M_r^{-1/2}||_2 >= ||M_r^{-1/2} Delta_M M_r^{-1/2}||_2`` and
-  ``mu = 1 - eps_M`` (so ``M_e(theta) >= mu M_r``; with an inertia floor, :class:`~iclsafe.dynamics.RigidBodyDynamics`'s
-  ``inertia_floor``, ``mu`` is the larger of that and ``lambda_min(M_r^{-1/2} M_e(floor) M_r^{-1/2})``): ``mu ||eta||_M^2 <= eta^T M_e eta = -eta^T Phi Delta``
-  gives ``||eta||_M <= eta_M := sum_j delta_j ||Phi_j||_* / mu``, and
-  ``|g^T rho| = |w^T Delta_M eta| <= sum_j delta_j ||M_j w||_* eta_M`` (at most ``||w||_M eps_M eta_M``,
-  ``||w||_M = sqrt(g^T w)``; the smaller is used);
+**The metric.** Let ``F`` be a matrix the truth's effective inertia is never below, ``M_e(theta) >= F``: either
+``(1 - eps_M) M_r`` with ``eps_M = sum_j delta_j ||M_r^{-1/2} M_j M_r^{-1/2}||_2`` (when that is positive; it
+tends to ``M_r`` as the box shrinks), or ``M_e(floor)`` with :class:`~iclsafe.dynamics.RigidBodyDynamics`'s
+``inertia_floor`` (the body without its payload: a physically consistent payload adds a positive semi-definite
+inertia), whichever has the larger ``mu = lambda_min(M_r^{-1/2} F M_r^{-1/2})``. Then ``M_e^{-1} <= F^{-1}`` and,
+writing ``||x||_F = sqrt(x^T F^{-1} x)``, the Cauchy-Schwarz inequality in the inner product of ``M_e^{-1}`` gives
+
+- ``|(Delta_M w)^T eta| = |(Delta_M w)^T M_e^{-1} Phi Delta| <= max ||Delta_M w||_F * G``, with
+  ``G = max ||Phi Delta||_F``: second order in ``delta``;
+- the whole gap at once, ``|g^T eta| <= ||g||_F G`` (first order, but needing no first-order term: such a row has
+  ``phi = 0``). Each row takes the smaller of ``|phi|^T delta`` + the first bound and the second; both are sound;
 - ``|R_2| <=`` the barrier's curvature bound (:meth:`~iclsafe.barriers.Barrier.derivative_bounds`) for joint
-  displacements ``dt^2 |eta_k| <= dt^2 (sum_j |X_kj| delta_j + sqrt((M_r^{-1})_kk) eps_M eta_M)``.
+  displacements ``dt^2 |eta_k|``, with ``|eta_k| <= min(||e_k||_F G, sum_j |X_kj| delta_j + max ||Delta_M M_r^{-1}
+  e_k||_F G)`` (``X = M_r^{-1} Phi``).
 
-Both vanish quadratically with ``delta``: as the certificate shrinks ``icl`` tends to ``oracle``, where the row is
-MuJoCo's step at ``u_0``. The joint displacements are also at most ``dt^2 sqrt((M_r^{-1})_kk) eta_M``
-(``|e_k^T eta| <= ||e_k||_* ||eta||_M``); the smaller of the two is used.
+The maxima are over the box, at its vertices (the norm of a linear map of ``Delta`` is convex:
+:func:`box_norm_max`, exact for up to 10 parameters, groups of 10 added beyond). The first-order row's remainder
+vanishes quadratically with ``delta``: as the certificate shrinks ``icl`` tends to ``oracle``, where the row is
+MuJoCo's step at ``u_0``. If neither ``F`` is positive definite (no floor and ``eps_M >= 1``) the allowed parameters
+include inertias these bounds cannot tell from singular: every row's remainder is ``inf`` (the filter finds no
+input and the fail-safe acts). ``phi`` and ``c`` move with ``u`` through ``a_0``:
+``d phi_j/du = -(1+lambda dt) dt K^T M_j w`` (``K = M_r^{-1} B``) and ``dc/du = -(d phi/du)^T theta_ref``.
 
-**Wide parameter sets.** Far from the truth (``robust``, or ``icl`` before it has learnt) ``eps_M`` can exceed 1 and
-the first-order row is loose. A row may then keep the whole gap in its remainder instead: ``|g^T eta| <=
-||g||_{M_e^{-1}} ||eta||_{M_e} <= ||g||_* ||Phi Delta||_* / mu = ||g||_* eta_M``, with ``phi = 0``. Each row takes the
-smaller of the two over the context's deviations (``|phi|^T delta`` + its remainder, or that bound); both are sound.
-If ``mu <= 0`` the allowed parameters include inertias this bound cannot tell from singular: every row's remainder
-is ``inf`` (the filter finds no input and the fail-safe acts). ``phi`` and ``c``
-move with ``u`` through ``a_0``: ``d phi_j/du = -(1+lambda dt) dt K^T M_j w`` (``K = M_r^{-1} B``) and
-``dc/du = -(d phi/du)^T theta_ref``.
+**How tight, measured** (the 7-joint arm at rest at its home pose, a 0-3 kg payload in a 10 cm box, dampings in
+``[0, 2]``, the whole box allowed): the first-order term alone is within 1.6x of the largest true change of
+``psi`` over the box's consistent payloads; with the remainder the bound is 2.6x (the table) to 22x (joint 7) above
+it. The rest of the gap is the product of two worst cases over a box that also holds inconsistent payloads.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .._jit import jit
 from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
 from .euler_lagrange_rows import EulerLagrangeRowBuilder, EulerLagrangeStepRows, _FusedTable
@@ -80,6 +87,55 @@ class RigidBodyRowBuilder(EulerLagrangeRowBuilder):
         return RigidBodyStepRows(self, context)
 
 
+def box_norm_max(Z: NDArray[np.float64], deviation: NDArray[np.float64]) -> NDArray[np.float64]:
+    """An upper bound on ``max ||Z x||`` over the box ``|x_j| <= deviation_j``, for a stack of matrices ``Z``
+    (shape ``(..., n, p)``; the result has shape ``(...)``).
+
+    A norm of a linear map is convex, so its maximum over a box is at a vertex: every vertex of each group of at
+    most 10 consecutive coordinates (``2^9`` up to sign, visited in Gray-code order so that each costs ``O(n)``),
+    the groups' maxima added (the triangle inequality; exact for one group). Compiled (:func:`_box_norm_max`).
+    """
+    Z = np.asarray(Z, dtype=float)
+    stack = np.ascontiguousarray(Z.reshape((-1,) + Z.shape[-2:]))
+    return _box_norm_max(stack, np.ascontiguousarray(deviation, dtype=float)).reshape(Z.shape[:-2])
+
+
+@jit
+def _box_norm_max(Z, deviation):  # type: ignore[no-untyped-def]
+    """:func:`box_norm_max` of ``Z`` of shape ``(b, n, p)``."""
+    b, n, p = Z.shape
+    out = np.zeros(b)
+    value = np.empty(n)
+    for s in range(b):
+        total = 0.0
+        for start in range(0, p, 10):
+            stop = min(start + 10, p)
+            for i in range(n):  # the vertex x = +deviation
+                acc = 0.0
+                for j in range(start, stop):
+                    acc += Z[s, i, j] * deviation[j]
+                value[i] = acc
+            signs = np.ones(stop - start)
+            best = 0.0
+            for i in range(n):
+                best += value[i] * value[i]
+            for step in range(1, 1 << (stop - start - 1)):  # Gray code over the group's other coordinates
+                flip = 1
+                while not (step & (1 << (flip - 1))):
+                    flip += 1
+                j = start + flip
+                signs[flip] = -signs[flip]
+                change = 2.0 * signs[flip] * deviation[j]
+                norm2 = 0.0
+                for i in range(n):
+                    value[i] += change * Z[s, i, j]
+                    norm2 += value[i] * value[i]
+                best = max(best, norm2)
+            total += math.sqrt(best)
+        out[s] = total
+    return out
+
+
 class RigidBodyStepRows(EulerLagrangeStepRows):
     """The rows of one step of a :class:`RigidBodyRowBuilder`, as functions of the input."""
 
@@ -89,30 +145,29 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         self._barrier_state()
         nv = dyn.model.nv
         theta_ref = np.asarray(context.theta_ref, dtype=float)
-        M_r = dyn.effective_inertia(theta_ref)
-        try:
-            L = np.linalg.cholesky(0.5 * (M_r + M_r.T))
-        except np.linalg.LinAlgError:
-            raise ConfigurationError(
-                f"the effective inertia at the reference parameters {theta_ref.tolist()} is not positive definite; "
-                "Theta must hold physically meaningful parameters (positive masses and inertias)"
-            ) from None
+        L = _cholesky(dyn.effective_inertia(theta_ref), theta_ref)
         L_inv = np.linalg.inv(L)
         self._Mr_inv = L_inv.T @ L_inv
-        self._L_inv = L_inv
         self._K = self._Mr_inv @ dyn.B
         self._a_b = self._Mr_inv @ (dyn.f_0 - dyn.C_theta @ theta_ref)
-        self._dual_e = np.sqrt(np.maximum(np.diag(self._Mr_inv), 0.0))
         self._M_theta, self._C_theta = dyn.M_theta.copy(), dyn.C_theta.copy()
         self.eps_M, self.mu = 0.0, 1.0
+        self._F_inv = L_inv  # F = the lower bound on the truth's effective inertia: ||x||_{F^-1} = ||F_inv x||
         if not self.known:
             scaled = L_inv @ self._M_theta @ L_inv.T  # (p, nv, nv): M_r^{-1/2} M_j M_r^{-1/2} up to a rotation
             norms = np.abs(np.linalg.eigvalsh(0.5 * (scaled + scaled.transpose(0, 2, 1)))).max(axis=1)
             self.eps_M = float(np.asarray(context.deviation, dtype=float) @ norms)
             self.mu = 1.0 - self.eps_M
-            if dyn.inertia_floor is not None:  # M_e(theta_true) >= M_e(floor) (the truth is the floor plus a payload)
-                low = L_inv @ dyn.effective_inertia(dyn.inertia_floor) @ L_inv.T
-                self.mu = max(self.mu, float(np.linalg.eigvalsh(0.5 * (low + low.T))[0]))
+            floor_mu = -np.inf
+            if dyn.inertia_floor is not None:  # M_e(theta_true) >= M_e(floor)
+                floor = dyn.effective_inertia(dyn.inertia_floor)
+                low = L_inv @ floor @ L_inv.T
+                floor_mu = float(np.linalg.eigvalsh(0.5 * (low + low.T))[0])
+            if self.mu >= floor_mu and self.mu > 0.0:  # F = (1 - eps_M) M_r (near M_r when the set is narrow)
+                self._F_inv = L_inv / np.sqrt(self.mu)
+            elif floor_mu > 0.0:  # F = M_e(floor)
+                self.mu = floor_mu
+                self._F_inv = np.linalg.inv(_cholesky(floor, np.asarray(dyn.inertia_floor, dtype=float)))
         n = builder.n_rows
         self._h1 = np.empty(n)
         self._grad1 = np.empty((n, nv))
@@ -128,14 +183,20 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         a0 = self._K @ u + self._a_b
         q1 = self.q + dt * (self.v + dt * a0)
         Phi = self._C_theta + (self._M_theta @ a0).T  # (nv, p)
-        X = self._Mr_inv @ Phi
         gain = (1.0 + builder._lift * dt) * dt  # (1 + lambda dt) dt, per row
-        eta_M = 0.0
+        usable = self.known or self.mu > 0.0
+        gap = 0.0  # >= ||Phi Delta||_{F^-1} over the allowed parameters
         delta = np.zeros(q1.size)
-        if not self.known:
-            eta_M = float(deviation @ np.linalg.norm(self._L_inv @ Phi, axis=0)) / self.mu if self.mu > 0.0 else np.inf
-            delta = dt * dt * self._dual_e * eta_M  # |eta_k| <= ||e_k||_* ||eta||_M
-            delta = np.minimum(delta, dt * dt * (np.abs(X) @ deviation + self._dual_e * self.eps_M * eta_M))
+        if not self.known and usable:
+            F_inv = self._F_inv
+            gap = float(box_norm_max(F_inv @ Phi, deviation))
+            # |eta_k| = |e_k^T M_e^-1 Phi Delta| <= ||e_k||_{F^-1} gap, or first order plus ||Delta_M M_r^-1 e_k||_{F^-1} gap
+            whole = np.linalg.norm(F_inv, axis=0) * gap
+            columns = np.einsum("jab,bk->kja", self._M_theta, self._Mr_inv)  # (nv, p, nv): M_j M_r^-1 e_k
+            first = np.abs(self._Mr_inv @ Phi) @ deviation + box_norm_max(np.einsum("ab,kjb->kaj", F_inv, columns), deviation) * gap
+            delta = dt * dt * np.minimum(whole, first)
+        elif not usable:
+            delta = np.full(q1.size, np.inf)
         h1, grad1, curvature = self._barriers_at(q1, delta)
         W = grad1 @ self._Mr_inv  # (d, nv): w per row
         a = gain[:, None] * (W @ dyn.B)
@@ -145,21 +206,32 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         phi_u = -gain[:, None, None] * (Mw @ self._K)  # d phi_ij / du = -gain_i K^T M_j w_i: (d, p, m)
         remainder = np.zeros(self.h.size)
         if not self.known:
-            g_dual = np.sqrt(np.maximum(np.einsum("ij,ij->i", W, grad1), 0.0))  # ||g||_* = ||w||_M
-            curved = (1.0 + builder._lift * dt) * curvature / dt
-            # |w^T Delta_M eta| <= sum_j delta_j ||M_j w||_* ||eta||_M (<= ||w||_M eps_M eta_M)
-            spread = np.linalg.norm(Mw @ self._L_inv.T, axis=2) @ deviation
-            second = gain * np.minimum(spread, g_dual * self.eps_M) * eta_M + curved  # the first-order row's remainder
-            whole = gain * g_dual * eta_M + curved if self.mu > 0.0 else np.full(self.h.size, np.inf)
-            # |g^T eta| <= ||g||_* ||Phi Delta||_* / mu: a row with the whole gap in its remainder, where that is less
-            whole_row = whole < np.abs(phi) @ deviation + second
-            with np.errstate(invalid="ignore"):
+            remainder = np.full(self.h.size, np.inf)
+            if usable:
+                curved = (1.0 + builder._lift * dt) * curvature / dt
+                F_inv = self._F_inv
+                # first order: |(Delta_M w)^T eta| <= ||Delta_M w||_{F^-1} ||Phi Delta||_{F^-1}
+                second = gain * box_norm_max(np.einsum("ab,ijb->iaj", F_inv, Mw), deviation) * gap + curved
+                # the whole gap: |g^T eta| <= ||g||_{F^-1} ||Phi Delta||_{F^-1}
+                whole = gain * np.linalg.norm(grad1 @ F_inv.T, axis=1) * gap + curved
+                whole_row = whole < np.abs(phi) @ deviation + second
                 remainder = np.where(whole_row, whole, second)
-            phi[whole_row] = 0.0
-            phi_u[whole_row] = 0.0
+                phi[whole_row] = 0.0
+                phi_u[whole_row] = 0.0
         c = psi_next - self.target - a @ u - phi @ theta_ref + remainder
         c_u = -np.einsum("ijm,j->im", phi_u, theta_ref)
         return ConstraintRows(
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder,
             psi_next=psi_next, phi_u=phi_u, c_u=c_u, u_lin=u,
         )
+
+
+def _cholesky(M: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The lower Cholesky factor of the effective inertia at ``theta``, or a one-line error naming ``theta``."""
+    try:
+        return np.asarray(np.linalg.cholesky(0.5 * (M + M.T)), dtype=float)
+    except np.linalg.LinAlgError:
+        raise ConfigurationError(
+            f"the effective inertia at the parameters {np.asarray(theta).tolist()} is not positive definite; "
+            "Theta and the inertia floor must hold physically meaningful parameters (positive masses and inertias)"
+        ) from None

@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import copy
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from ..dynamics import body_parameters, payload_box, set_body_parameters
+from ..dynamics.body_inertia import INERTIAL_NAMES
 from ..exceptions import ConfigurationError
 from ..filter import DEFAULT_SOLVER, Mode
 from ..parameters import Box
+from ..simulation import TruthChange
 from .mujoco_scenario import mujoco_scenario
 from .panda import DEFAULT_MODEL, DRAWING, PandaConfig, barrier_sets, controller, estimator_settings
 from .scenario import Scenario, model_label
@@ -27,7 +29,25 @@ class PayloadConfig(PandaConfig):
     ``payload_mass`` kg whose centre of mass lies in ``[payload_com_lower, payload_com_upper]`` (the body frame, m)
     and whose principal moments are at most ``payload_max_moment`` kg m^2; dampings in ``[0, damping_upper]``. The
     truth: the payload ``mass``, at ``com`` (a point mass there plus ``moments`` about it).
+
+    Gains and ramp differ from :class:`PandaConfig`'s: until the data pin the payload down (the certificate takes a
+    few seconds of motion, ``||theta_tilde||`` about one) the rows must hold for every payload of the box, and a 3 kg
+    load is as heavy as the wrist it hangs from. With the class-K and lift gains at 5 and a 2 s ramp the rows found no
+    input on 279 of the first 1.5 s's steps (icl); with gains of 10 (more room per step far from a barrier) and the
+    reference ramped in over 4 s, none in 30 s.
     """
+
+    task_gamma: float = 10.0
+    task_lift: float = 10.0
+    joint_gamma: float = 10.0
+    joint_lift: float = 10.0
+    reference_ramp: float = 4.0
+    # the data are exact to 7e-14 of the forces (tests/test_rigid_body.py); the certificate's round-off floor is
+    # about data_tolerance * theta_bar * cond(S), and cond(S) is large here (masses of kg beside inertias of 1e-3)
+    data_tolerance: float = 1e-12
+    # [1/s]: after a payload change (0.5 -> 2.5 kg, 5 cm) the estimate came back to 1e-6 of its error in 12.1 s at
+    # 20, 11.1 s at 40, 9.9 s at 80 (the poorly excited inertias set the pace)
+    icl_rate: float | None = 80.0
 
     body: str = "link7"
     payload_mass_range: tuple[float, float] = (0.0, 3.0)
@@ -70,19 +90,44 @@ def payload(
         model, config.body, config.payload_mass_range, config.payload_com_lower, config.payload_com_upper,
         max_moment=config.payload_max_moment,
     )
-    if not (config.payload_mass_range[0] <= config.mass <= config.payload_mass_range[1]):
-        raise ConfigurationError(f"payload mass {config.mass!r} kg is outside payload_mass_range {config.payload_mass_range}")
-    if not (np.less_equal(config.payload_com_lower, config.com).all() and np.less_equal(config.com, config.payload_com_upper).all()):
-        raise ConfigurationError(
-            f"payload centre of mass {config.com} is outside the box [{config.payload_com_lower}, {config.payload_com_upper}]"
-        )
+    _check_payload(config, config.mass, config.com)
     set_body_parameters(model, config.body, own + payload_parameters(config.mass, config.com, config.moments))
     k = len(config.uncertain_joints)
     return mujoco_scenario(
         "payload", model, config.uncertain_joints, lambda m: barrier_sets(m, config), controller(config),
         Box(np.concatenate([lower, np.zeros(k)]), np.concatenate([upper, np.full(k, config.damping_upper)])),
-        mode=mode, initial_q=config.initial_q, estimator=estimator_settings(config), solver=solver,
+        mode=mode, initial_q=config.initial_q, solver=solver,
+        estimator=replace(estimator_settings(config), data_tolerance=config.data_tolerance),
         nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=DRAWING,
         uncertain_bodies={config.body: "full"}, inertia_floor=np.concatenate([own, np.zeros(k)]),
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
+
+
+def payload_change(
+    config: PayloadConfig, time: float, mass: float, com: tuple[float, float, float],
+    moments: tuple[float, float, float] | None = None, *, model: mujoco.MjModel | None = None,
+) -> list[TruthChange]:
+    """The changes of the truth that replace the payload at ``time`` [s] by ``mass`` [kg] at ``com`` [m] (principal
+    ``moments`` about it, default the config's): one :class:`~iclsafe.simulation.TruthChange` per parameter of
+    ``config.body``, applied together (``model``: the arm without payload, default the shipped one).
+
+    Raises:
+        ConfigurationError: The new payload lies outside the config's ranges.
+    """
+    from .. import mjcf
+
+    _check_payload(config, mass, com)
+    own = body_parameters(model if model is not None else mjcf.load_model(DEFAULT_MODEL), config.body)
+    pi = own + payload_parameters(mass, com, config.moments if moments is None else moments)
+    names = [f"{config.body}.{name}" for name in INERTIAL_NAMES]
+    return [TruthChange(float(time), name, float(value)) for name, value in zip(names, pi)]
+
+
+def _check_payload(config: PayloadConfig, mass: float, com: tuple[float, float, float]) -> None:
+    if not (config.payload_mass_range[0] <= mass <= config.payload_mass_range[1]):
+        raise ConfigurationError(f"payload mass {mass!r} kg is outside payload_mass_range {config.payload_mass_range}")
+    if not (np.less_equal(config.payload_com_lower, com).all() and np.less_equal(com, config.payload_com_upper).all()):
+        raise ConfigurationError(
+            f"payload centre of mass {tuple(com)} is outside the box [{config.payload_com_lower}, {config.payload_com_upper}]"
+        )
