@@ -72,3 +72,29 @@ def test_the_demo_changes_the_payload_and_the_self_check_finds_it_on_that_step(t
     assert s["bound_violation_steps"] == 1  # the change's own step, before its data exist
     assert s["barrier_violation_steps"] == 0 and s["max_barrier"] < 0.0
     assert s["theta_true_final"][0] == pytest.approx(s["theta_true"][0] + 2.0)
+
+
+def test_campaign_episodes_draw_consistent_payloads_corners_first() -> None:
+    """The payload randomizer: the first episodes take the corners of (mass, centre of mass, dampings), every truth is a
+    physically consistent payload in Theta, and the built scenario's truth is the episode's."""
+    from iclsafe.campaign import CampaignSettings
+    from iclsafe.campaign.registry import resolve
+    from iclsafe.campaign.worker import draw_episode
+    from iclsafe.dynamics import set_body_parameters
+    from iclsafe.scenarios import PANDA_MODEL
+    import mujoco
+
+    randomizer = resolve("payload")
+    corners = randomizer.corners()
+    assert len(corners) == 128
+    own = corners[0][0]
+    assert {round(c[0] - own, 12) for c in corners} == {0.0, 3.0}
+    settings = CampaignSettings("payload", 3, 0, modes=("icl",), duration=30.0)
+    model = mujoco.MjModel.from_xml_path(str(PANDA_MODEL))
+    for i in range(3):
+        episode = draw_episode(settings, i)
+        np.testing.assert_array_equal(episode.theta_true, corners[i])
+        assert randomizer.parameter_set().contains(np.array(episode.theta_true))
+        set_body_parameters(model, "link7", np.array(episode.theta_true[:10]))  # raises if not consistent
+        scenario = randomizer.build(episode, "icl")
+        np.testing.assert_allclose(scenario.theta_true, episode.theta_true, rtol=0, atol=1e-15)

@@ -27,6 +27,7 @@ _WHERE = {
     "LocalEngine": "local_engine",
     "PandaRandomizer": "panda_randomizer",
     "PaperExampleRandomizer": "paper_example_randomizer",
+    "PayloadRandomizer": "payload_randomizer",
     "PointMassRandomizer": "point_mass_randomizer",
     "RayEngine": "ray_engine",
     "ResultStore": "store", "read_results": "store", "read_table": "store",
@@ -50,6 +51,7 @@ __all__ = [
     "PandaRandomizer",
     "ModeStats",
     "PaperExampleRandomizer",
+    "PayloadRandomizer",
     "PointMassRandomizer",
     "RayEngine",
     "ResultStore",
@@ -89,6 +91,7 @@ if TYPE_CHECKING:
     from .local_engine import LocalEngine
     from .panda_randomizer import PandaRandomizer
     from .paper_example_randomizer import PaperExampleRandomizer
+    from .payload_randomizer import PayloadRandomizer
     from .point_mass_randomizer import PointMassRandomizer
     from .randomizer import ScenarioRandomizer, barrier_values
     from .ray_engine import RayEngine

@@ -10,6 +10,7 @@ from ..exceptions import ConfigurationError
 from .light_arm_randomizer import LightArmRandomizer
 from .panda_randomizer import PandaRandomizer
 from .paper_example_randomizer import PaperExampleRandomizer
+from .payload_randomizer import PayloadRandomizer
 from .point_mass_randomizer import PointMassRandomizer
 from .randomizer import ScenarioRandomizer
 from .two_link_arm_randomizer import TwoLinkArmRandomizer
@@ -20,6 +21,7 @@ BUILT_IN: dict[str, Callable[[], ScenarioRandomizer]] = {
     "paper_example": PaperExampleRandomizer,
     "light_arm": LightArmRandomizer,
     "panda": PandaRandomizer,
+    "payload": PayloadRandomizer,
 }
 
 
