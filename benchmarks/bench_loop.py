@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The closed loop at the physics rate, against the cost of its irreducible library calls.
 
-For each scenario (point mass, paper example, two-link arm, 7-joint arm), in one process:
+For each scenario (point mass, paper example, two-link arm, 7-joint arm, 7-joint arm with a payload), in one process:
 
 - ``bare``: per step, only the library calls no implementation can avoid: ``mj_step`` on
   the plant (the Euler step for the paper form), one forward pass of the nominal model
@@ -44,16 +44,17 @@ import piqp
 import qpsolvers
 
 from iclsafe.barriers import Barrier, BarrierSet, FunctionBarrier, HalfPlane
-from iclsafe.dynamics import EulerLagrangeDynamics
+from iclsafe.dynamics import EulerLagrangeDynamics, RigidBodyDynamics
 from iclsafe.filter import ProjectionQP, SafetyProblem
 from iclsafe.plants import MujocoPlant
-from iclsafe.scenarios import Scenario, panda, paper_example, point_mass, two_link_arm
+from iclsafe.scenarios import Scenario, panda, paper_example, payload, point_mass, two_link_arm
 
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "point_mass": lambda: point_mass(mode="icl"),
     "paper_example": lambda: paper_example("icl"),
     "two_link_arm": lambda: two_link_arm(mode="icl"),
     "panda": lambda: panda(mode="icl"),
+    "payload": lambda: payload(mode="icl"),  # (rows in NumPy, not compiled)
 }
 
 
@@ -96,7 +97,7 @@ def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> fl
     u = np.zeros(dyn.n_inputs)
     n_problems = len(problems)
     if isinstance(plant, MujocoPlant):
-        assert isinstance(dyn, EulerLagrangeDynamics)
+        assert isinstance(dyn, (EulerLagrangeDynamics, RigidBodyDynamics))
         pm, pd, nm, nd = plant.model, plant.data, dyn.model, dyn.data
         q0, v0 = plant.state()
 

@@ -30,18 +30,21 @@ class PayloadConfig(PandaConfig):
     and whose principal moments are at most ``payload_max_moment`` kg m^2; dampings in ``[0, damping_upper]``. The
     truth: the payload ``mass``, at ``com`` (a point mass there plus ``moments`` about it).
 
-    Gains and ramp differ from :class:`PandaConfig`'s: until the data pin the payload down (the certificate takes a
-    few seconds of motion, ``||theta_tilde||`` about one) the rows must hold for every payload of the box, and a 3 kg
-    load is as heavy as the wrist it hangs from. With the class-K and lift gains at 5 and a 2 s ramp the rows found no
-    input on 279 of the first 1.5 s's steps (icl); with gains of 10 (more room per step far from a barrier) and the
-    reference ramped in over 4 s, none in 30 s.
+    Gains and reference differ from :class:`PandaConfig`'s. Until the data pin the payload down (the certificate
+    takes a few seconds of motion) the rows must hold for every payload of the box, and a 3 kg load is as heavy as
+    the wrist it hangs from, on motors of +-12 N m. Measured: with the arm's gains (5) and 2 s ramp, icl found no input
+    on 279 of its first 1.5 s's steps; with gains 10 and a 4 s ramp none in 30 s at the default payload, but in a
+    campaign the oracle itself met states no torque could rescue with 3 kg at the far corners of the box (episodes 1,
+    3, 5 of seed 0). At half the arm's reference speeds, an 8 s ramp and gains 15 (more room per step far from a
+    barrier) those episodes and the others tried kept every barrier with no infeasible step, in icl and oracle.
     """
 
-    task_gamma: float = 10.0
-    task_lift: float = 10.0
-    joint_gamma: float = 10.0
-    joint_lift: float = 10.0
-    reference_ramp: float = 4.0
+    task_gamma: float = 15.0
+    task_lift: float = 15.0
+    joint_gamma: float = 15.0
+    joint_lift: float = 15.0
+    reference_omega: tuple[float, ...] = (0.25, 0.35, 0.225, 0.4, 0.3, 0.35, 0.3)  # half the arm's
+    reference_ramp: float = 8.0
     # the data are exact to 7e-14 of the forces (tests/test_rigid_body.py); the certificate's round-off floor is
     # about data_tolerance * theta_bar * cond(S), and cond(S) is large here (masses of kg beside inertias of 1e-3)
     data_tolerance: float = 1e-12
