@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from . import mjcf
 from .cli import build_parser, config_overrides, run_demo
 from .scenarios import (
     LIGHT_ARM_MODEL,
@@ -31,6 +32,7 @@ from .scenarios import (
     panda,
     paper_example,
     payload,
+    moments_for,
     payload_change,
     point_mass,
     two_link_arm,
@@ -126,8 +128,8 @@ def _payload_arguments(parser: argparse.ArgumentParser) -> None:
     _nominal_knows_truth_flag("the nominal controller uses the true parameters (the filter never does)")(parser)
     parser.add_argument(
         "--payload", metavar="MASS@X,Y,Z", type=_payload,
-        help="the payload the arm carries: MASS kg with its centre of mass at (X, Y, Z) m in the last link's frame "
-        "(default 1.5@0.02,-0.01,0.13)",
+        help="the payload the arm carries: MASS kg with its centre of mass at (X, Y, Z) m in the last link's frame, "
+        "its moments those of the default payload per kilogram (default 1.5@0.02,-0.01,0.13)",
     )
     parser.add_argument(
         "--payload-change", metavar="T:MASS@X,Y,Z", type=_payload_change,
@@ -141,10 +143,11 @@ def _build_payload(args: argparse.Namespace, mode: str) -> Scenario:
         overrides["icl_rate"] = None  # an explicit k_CL replaces the scenario's scale-free rate
     if args.payload is not None:
         overrides["mass"], overrides["com"] = args.payload
+        overrides["moments"] = moments_for(PayloadConfig(), args.payload[0])
     config = replace(PayloadConfig(), **overrides)
     if args.payload_change and not getattr(args, "payload_changes_added", False):  # (once: build runs per mode)
         time, mass, com = args.payload_change
-        args.change = [*args.change, *payload_change(config, time, mass, com)]
+        args.change = [*args.change, *payload_change(config, time, mass, com, model=mjcf.load_model(args.model))]
         args.payload_changes_added = True
     return payload(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
 

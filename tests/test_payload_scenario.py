@@ -37,6 +37,8 @@ def test_a_payload_outside_its_ranges_is_refused() -> None:
         payload(config=PayloadConfig(mass=4.0))
     with pytest.raises(ConfigurationError, match="payload centre of mass .* is outside the box"):
         payload(config=PayloadConfig(com=(0.2, 0.0, 0.1)))
+    with pytest.raises(ConfigurationError, match=r"payload moments \(0.01, 0.0, 0.0\) must each be in \[0, payload_max_moment=0.005\]"):
+        payload(config=PayloadConfig(moments=(0.01, 0.0, 0.0)))
 
 
 @pytest.mark.parametrize(

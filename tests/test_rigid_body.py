@@ -222,3 +222,52 @@ def test_box_norm_max_is_the_largest_vertex_per_group(p: int) -> None:
     got = box_norm_max(Z, d)
     assert got.shape == (2, 3)
     np.testing.assert_allclose(got, [[brute(z) for z in row] for row in Z], rtol=1e-13)
+
+
+def test_a_reference_where_the_inertia_is_not_positive_definite_is_moved_and_the_rows_stay_sound(arm: mujoco.MjModel) -> None:
+    """A corner of the payload box can hold parameters whose effective inertia is indefinite (icl's reference is the
+    estimate projected onto the box): the rows move the reference toward the floor, widen the deviations by the move,
+    and still hold for MuJoCo's true step."""
+    rng = np.random.default_rng(8)
+    lo_b, hi_b = payload_box(arm, "link7", (0.0, 3.0), COM_LOWER, COM_UPPER, max_moment=0.005)
+    own = body_parameters(arm, "link7")
+    floor = np.concatenate([own, np.zeros(3)])
+    dynamics = RigidBodyDynamics(arm, {"link7": "full"}, UNCERTAIN_JOINTS, inertia_floor=floor)
+    builder = dynamics.bind([joint_limit_barriers(arm, tuple(f"joint{i}" for i in range(1, 8)), margin=0.05)])
+    truth = copy.deepcopy(arm)
+    data = mujoco.MjData(truth)
+    moved = 0
+    for _ in range(400):
+        q, v = random_state(arm, rng)
+        dynamics.update(q, v, 0.0)
+        corner = np.concatenate([np.where(rng.random(10) < 0.5, lo_b, hi_b), rng.uniform(0.0, 2.0, 3)])
+        if np.linalg.eigvalsh(dynamics.effective_inertia(corner))[0] > 0.0:
+            continue
+        theta = np.concatenate([own + payload(rng), rng.uniform(0.0, 2.0, size=3)])
+        deviation = np.abs(theta - corner) + 1e-9
+        rows_of = builder.prepare(BoundContext(corner, deviation, float(np.linalg.norm(deviation)), corner - deviation))
+        assert not np.allclose(rows_of.context.theta_ref, corner) and (rows_of.context.deviation >= deviation).all()
+        u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
+        rows = rows_of.at(u)
+        set_body_parameters(truth, "link7", theta[:10])
+        truth.dof_damping[[0, 1, 3]] = theta[10:]
+        mujoco.mj_setConst(truth, data)
+        data.qpos[:], data.qvel[:], data.ctrl[:] = q, v, u
+        mujoco.mj_step(truth, data)
+        if data.nefc:
+            continue
+        dynamics.update(np.array(data.qpos), np.array(data.qvel), 0.0)
+        h_next = builder.prepare(BoundContext(theta, np.zeros(13), 0.0, theta)).h
+        psi_true = ((1.0 + builder._lift * dynamics.dt) * h_next - rows.h) / dynamics.dt
+        assert (rows.a @ u + rows.phi @ theta + rows.c - (psi_true - rows.target)).min() >= -1e-9
+        moved += 1
+    print(f"{moved} references moved")
+    assert moved >= 5
+
+
+def test_a_simple_body_is_refused_with_the_mjcf_fix() -> None:
+    xml = '<mujoco><worldbody><body name="b"><joint name="j" axis="0 1 0"/><geom size="0.1" mass="1"/></body></worldbody></mujoco>'
+    from iclsafe import ModelError
+
+    with pytest.raises(ModelError, match="body 'b' is compiled as simple.*simple=.false."):
+        MujocoPlant(mujoco.MjModel.from_xml_string(xml), (), {"b": "full"})

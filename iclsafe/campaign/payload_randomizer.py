@@ -13,7 +13,8 @@ from numpy.typing import NDArray
 from .. import mjcf
 from ..dynamics import body_parameters, payload_box
 from ..parameters import Box, ParameterSet
-from ..scenarios import PANDA_MODEL, PayloadConfig, Scenario, payload, payload_parameters
+from ..exceptions import ConfigurationError
+from ..scenarios import PANDA_MODEL, PayloadConfig, Scenario, moments_for, payload, payload_parameters
 from .episode import EpisodeSpec
 from .panda_randomizer import PandaRandomizer
 from .settings import DEFAULT_SOLVER
@@ -35,6 +36,12 @@ class PayloadRandomizer(PandaRandomizer):
     def __init__(self, config: PayloadConfig = PayloadConfig(), model: str | Path = PANDA_MODEL) -> None:
         super().__init__(config, model)
         self.config: PayloadConfig = config
+        heaviest = moments_for(config, config.payload_mass_range[1])
+        if not all(0.0 <= x <= config.payload_max_moment for x in heaviest):
+            raise ConfigurationError(
+                f"the heaviest payload's moments {heaviest} (the config's per kilogram) exceed payload_max_moment="
+                f"{config.payload_max_moment} kg m^2: the truth would leave Theta"
+            )
         self._arm = mjcf.load_model(model)
         self._own = body_parameters(self._arm, config.body)
         k = len(config.uncertain_joints)
@@ -53,10 +60,8 @@ class PayloadRandomizer(PandaRandomizer):
 
     def _theta_of(self, physical: NDArray[np.float64]) -> NDArray[np.float64]:
         """``theta`` of ``[m, cx, cy, cz, d...]``: the body with that payload, then the dampings."""
-        cfg = self.config
-        per_kg = np.asarray(cfg.moments, dtype=float) / cfg.mass
         m, com = float(physical[0]), physical[1:4]
-        pi = self._own + payload_parameters(m, (float(com[0]), float(com[1]), float(com[2])), tuple(m * per_kg))  # type: ignore[arg-type]
+        pi = self._own + payload_parameters(m, (float(com[0]), float(com[1]), float(com[2])), moments_for(self.config, m))
         return np.concatenate([pi, physical[4:]])
 
     def corners(self) -> list[NDArray[np.float64]]:
@@ -72,16 +77,15 @@ class PayloadRandomizer(PandaRandomizer):
     def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         cfg = self.config
         theta = np.asarray(episode.theta_true, dtype=float)
-        m = float(theta[0] - self._own[0])
+        m = float(np.clip(theta[0] - self._own[0], *cfg.payload_mass_range))  # (a corner comes back off by round-off)
         com = (theta[1:4] - self._own[1:4]) / m if m > 0.0 else np.asarray(cfg.com, dtype=float)
-        com = np.clip(com, cfg.payload_com_lower, cfg.payload_com_upper)  # (a corner comes back off by round-off)
-        per_kg = np.asarray(cfg.moments, dtype=float) / cfg.mass
+        com = np.clip(com, cfg.payload_com_lower, cfg.payload_com_upper)
         rate = None if cfg.icl_rate is None else cfg.icl_rate * episode.icl_gain_factor
         gain = cfg.icl_gain if cfg.icl_rate is not None else cfg.icl_gain * episode.icl_gain_factor
-        c, moments = (float(x) for x in com), (float(x) for x in m * per_kg)
+        c = (float(x) for x in com)
         config = replace(
             cfg,
-            mass=m, com=(next(c), next(c), next(c)), moments=(next(moments), next(moments), next(moments)),
+            mass=m, com=(next(c), next(c), next(c)), moments=moments_for(cfg, m),
             theta_hat_0=tuple(episode.theta_hat_0),
             reference_amplitude=tuple(episode.reference_scale * np.asarray(cfg.reference_amplitude)),
             reference_phase=episode.reference_phase,

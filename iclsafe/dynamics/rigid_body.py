@@ -243,10 +243,10 @@ def payload_box(
     c_lo, c_hi = np.asarray(com_lower, dtype=float), np.asarray(com_upper, dtype=float)
     if not (0.0 <= lo_m <= hi_m) or not np.isfinite(hi_m):
         raise ConfigurationError(f"payload mass range {mass!r} must be 0 <= lo <= hi < inf")
-    if c_lo.shape != (3,) or c_hi.shape != (3,) or not (c_lo <= c_hi).all():
-        raise ConfigurationError(f"payload centre-of-mass box [{c_lo.tolist()}, {c_hi.tolist()}] must be 3 + 3 numbers with lower <= upper")
-    if not max_moment >= 0.0:
-        raise ConfigurationError(f"max_moment must be >= 0, got {max_moment!r}")
+    if c_lo.shape != (3,) or c_hi.shape != (3,) or not (c_lo <= c_hi).all() or not np.isfinite([*c_lo, *c_hi]).all():
+        raise ConfigurationError(f"payload centre-of-mass box [{c_lo.tolist()}, {c_hi.tolist()}] must be 3 + 3 finite numbers with lower <= upper")
+    if not 0.0 <= max_moment < np.inf:
+        raise ConfigurationError(f"max_moment must be finite and >= 0, got {max_moment!r}")
 
     def product_range(*intervals: tuple[float, float]) -> tuple[float, float]:
         corners = [1.0]

@@ -141,10 +141,11 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
 
     def __init__(self, builder: RigidBodyRowBuilder, context: BoundContext) -> None:
         dyn: RigidBodyDynamics = builder.dynamics  # type: ignore[assignment]
-        self.builder, self.context, self.known = builder, context, context.known
+        self.builder = builder
         self._barrier_state()
         nv = dyn.model.nv
-        theta_ref = np.asarray(context.theta_ref, dtype=float)
+        theta_ref, context = _positive_reference(dyn, context)
+        self.context, self.known = context, context.known
         L = _cholesky(dyn.effective_inertia(theta_ref), theta_ref)
         L_inv = np.linalg.inv(L)
         self._Mr_inv = L_inv.T @ L_inv
@@ -224,6 +225,26 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder,
             psi_next=psi_next, phi_u=phi_u, c_u=c_u, u_lin=u,
         )
+
+
+def _positive_reference(dyn: "RigidBodyDynamics", context: BoundContext) -> tuple[NDArray[np.float64], BoundContext]:
+    """``theta_ref`` and the context, unless the effective inertia is not positive definite there (a reference on a
+    face of a box that holds inconsistent parameters): then the first point of ``theta_ref + t (floor - theta_ref)``,
+    ``t = 1/4, 1/2, 3/4, 1``, where it is, with every deviation widened by the move (``|theta - theta'| <=
+    |theta - theta_ref| + |theta_ref - theta'|``: the rows stay sound). Without a floor the reference is kept (and
+    refused by :func:`_cholesky`)."""
+    theta_ref = np.asarray(context.theta_ref, dtype=float)
+    if dyn.inertia_floor is None or np.linalg.eigvalsh(dyn.effective_inertia(theta_ref))[0] > 0.0:
+        return theta_ref, context
+    for t in (0.25, 0.5, 0.75, 1.0):
+        moved = theta_ref + t * (dyn.inertia_floor - theta_ref)
+        if np.linalg.eigvalsh(dyn.effective_inertia(moved))[0] > 0.0:
+            shift = np.abs(moved - theta_ref)
+            deviation = np.asarray(context.deviation, dtype=float) + shift
+            return moved, BoundContext(
+                moved, deviation, float(context.deviation_norm + np.linalg.norm(shift)), np.minimum(context.theta_lower, moved - deviation),
+            )
+    return theta_ref, context
 
 
 def _cholesky(M: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -46,6 +46,12 @@ class MujocoPlant(Plant):
         self.model = model
         self.uncertain_bodies = dict(uncertain_bodies or {})
         self._reference = {body: body_parameters(model, body) for body in self.uncertain_bodies}  # ("mass", "mass+com")
+        for body in self.uncertain_bodies:
+            if model.body_simple[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)]:
+                raise ModelError(
+                    f"body {body!r} is compiled as simple (its inertial frame is its own frame), and MuJoCo refuses to move "
+                    f"its centre of mass at run time: declare it <body name=\"{body}\" simple=\"false\"> in the MJCF"
+                )
         self.data = mujoco.MjData(model)
         self.dt = float(model.opt.timestep)
         self.uncertain_joints = tuple([uncertain_joints] if isinstance(uncertain_joints, str) else uncertain_joints)
@@ -155,6 +161,7 @@ class MujocoPlant(Plant):
         for index, value in changes:
             theta[int(index)] = float(value)
         col = 0
+        bodies = []
         for body, option in self.uncertain_bodies.items():
             pi = self._reference[body].copy()
             if option == "full":
@@ -163,8 +170,14 @@ class MujocoPlant(Plant):
                 pi[:4] = theta[col : col + 4]
             else:
                 pi = theta[col] * pi / pi[0]
-            set_body_parameters(self.model, body, pi)
+            bodies.append((body, pi))
             col += OPTIONS[option]
+        if len(bodies) > 1:  # every body checked before any is written
+            scratch = copy.deepcopy(self.model)
+            for body, pi in bodies:
+                set_body_parameters(scratch, body, pi)
+        for body, pi in bodies:
+            set_body_parameters(self.model, body, pi)
         self.model.dof_damping[mjcf.uncertain_dofs(self.model, self.uncertain_joints)] = theta[col:]
 
     def true_theta(self) -> NDArray[np.float64]:

@@ -7,7 +7,7 @@ from .light_arm import DEFAULT_MODEL as LIGHT_ARM_MODEL
 from .light_arm import LightArmConfig, light_arm
 from .panda import DEFAULT_MODEL as PANDA_MODEL
 from .panda import PandaConfig, panda
-from .payload import PayloadConfig, payload, payload_change, payload_parameters
+from .payload import PayloadConfig, moments_for, payload, payload_change, payload_parameters
 from .paper_example import PAPER_MODEL, PaperExampleConfig, paper_example, paper_regressor
 from .point_mass import DEFAULT_MODEL as POINT_MASS_MODEL
 from .point_mass import PointMassConfig, point_mass
@@ -36,6 +36,7 @@ __all__ = [
     "check_scenario",
     "closed_loop",
     "light_arm",
+    "moments_for",
     "mujoco_scenario",
     "panda",
     "paper_example",

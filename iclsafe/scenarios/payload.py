@@ -95,6 +95,7 @@ def payload(
     )
     _check_payload(config, config.mass, config.com)
     set_body_parameters(model, config.body, own + payload_parameters(config.mass, config.com, config.moments))
+    mujoco.mj_setConst(model, mujoco.MjData(model))  # (derived constants: subtree masses, inverse weights)
     k = len(config.uncertain_joints)
     return mujoco_scenario(
         "payload", model, config.uncertain_joints, lambda m: barrier_sets(m, config), controller(config),
@@ -112,19 +113,28 @@ def payload_change(
     moments: tuple[float, float, float] | None = None, *, model: mujoco.MjModel | None = None,
 ) -> list[TruthChange]:
     """The changes of the truth that replace the payload at ``time`` [s] by ``mass`` [kg] at ``com`` [m] (principal
-    ``moments`` about it, default the config's): one :class:`~iclsafe.simulation.TruthChange` per parameter of
-    ``config.body``, applied together (``model``: the arm without payload, default the shipped one).
+    ``moments`` about it, default the config's per kilogram: :func:`moments_for`): one
+    :class:`~iclsafe.simulation.TruthChange` per parameter of ``config.body``, applied together (``model``: the arm
+    without payload, default the shipped one; it must be the scenario's).
 
     Raises:
         ConfigurationError: The new payload lies outside the config's ranges.
     """
     from .. import mjcf
 
-    _check_payload(config, mass, com)
+    moments = moments_for(config, mass) if moments is None else moments
+    _check_payload(replace(config, moments=moments), mass, com)
     own = body_parameters(model if model is not None else mjcf.load_model(DEFAULT_MODEL), config.body)
-    pi = own + payload_parameters(mass, com, config.moments if moments is None else moments)
+    pi = own + payload_parameters(mass, com, moments)
     names = [f"{config.body}.{name}" for name in INERTIAL_NAMES]
     return [TruthChange(float(time), name, float(value)) for name, value in zip(names, pi)]
+
+
+def moments_for(config: PayloadConfig, mass: float) -> tuple[float, float, float]:
+    """The principal moments of a payload of ``mass`` kg shaped as ``config``'s (its moments per kilogram), kg m^2."""
+    scale = mass / config.mass if config.mass > 0.0 else 0.0
+    a, b, c = (scale * float(x) for x in config.moments)
+    return a, b, c
 
 
 def _check_payload(config: PayloadConfig, mass: float, com: tuple[float, float, float]) -> None:
@@ -134,3 +144,5 @@ def _check_payload(config: PayloadConfig, mass: float, com: tuple[float, float, 
         raise ConfigurationError(
             f"payload centre of mass {tuple(com)} is outside the box [{config.payload_com_lower}, {config.payload_com_upper}]"
         )
+    if not all(0.0 <= x <= config.payload_max_moment for x in config.moments):
+        raise ConfigurationError(f"payload moments {config.moments} must each be in [0, payload_max_moment={config.payload_max_moment}] kg m^2")
