@@ -82,14 +82,8 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
         self.uncertain_joints = tuple(uncertain_joints)
         self._dofs = known.uncertain_dofs
         self.theta_names = ("mass", *(f"damping_{j}" for j in self.uncertain_joints))
-        self.dt = float(nominal.opt.timestep)
-        self.n_inputs = int(nominal.nu)
-        self.n_equations = int(nominal.nv)
-        self.input_names = tuple(mjcf.names(nominal, mujoco.mjtObj.mjOBJ_ACTUATOR, nominal.nu))
-        self.B = mjcf.actuation_matrix(nominal)
-        self._B_pinv = np.linalg.pinv(self.B)
+        self._read_actuation(nominal)
         self._hB = self.dt * self.B
-        self.u_lower, self.u_upper = mjcf.input_limits(nominal)  # ctrlrange and the force limits folded in
         self.implicit = 1.0 if known.implicit_damping else 0.0
         nv, p = nominal.nv, len(self.theta_names)
         self._v = np.zeros(nv)

@@ -26,6 +26,17 @@ class MujocoState:
     _updates: int
     _kinematics: dict[object, tuple[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]]
 
+    def _read_actuation(self, nominal: mujoco.MjModel) -> None:
+        """``dt``, ``n_inputs``, ``n_equations``, ``input_names``, ``B`` (and its pseudo-inverse) and the input limits
+        (``ctrlrange`` and the force limits folded in) of ``nominal``."""
+        self.dt = float(nominal.opt.timestep)
+        self.n_inputs = int(nominal.nu)
+        self.n_equations = int(nominal.nv)
+        self.input_names = tuple(mjcf.names(nominal, mujoco.mjtObj.mjOBJ_ACTUATOR, nominal.nu))
+        self.B = mjcf.actuation_matrix(nominal)
+        self._B_pinv = np.linalg.pinv(self.B)
+        self.u_lower, self.u_upper = mjcf.input_limits(nominal)
+
     def kinematics(self, coordinates: Coordinates) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(y, J, Jdot)`` of ``coordinates`` at the last :meth:`update` (``Jdot`` along ``v``), shapes ``(k,)``, ``(k, nv)``, ``(k, nv)``.
 

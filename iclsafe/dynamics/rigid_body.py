@@ -98,13 +98,7 @@ class RigidBodyDynamics(MujocoState, Dynamics):
         # positive definite (a body with its inertia removed can leave a joint with none)
         self._reference = true_parameters(nominal, uncertain_bodies, ())
         self.theta_names = (*self.regressor.names, *(f"damping_{j}" for j in self.uncertain_joints))
-        self.dt = float(nominal.opt.timestep)
-        self.n_inputs = int(nominal.nu)
-        self.n_equations = int(nominal.nv)
-        self.input_names = tuple(mjcf.names(nominal, mujoco.mjtObj.mjOBJ_ACTUATOR, nominal.nu))
-        self.B = mjcf.actuation_matrix(nominal)
-        self._B_pinv = np.linalg.pinv(self.B)
-        self.u_lower, self.u_upper = mjcf.input_limits(nominal)
+        self._read_actuation(nominal)
         self.inertia_floor = None if inertia_floor is None else np.asarray(inertia_floor, dtype=float)
         if self.inertia_floor is not None and self.inertia_floor.shape != (len(self.theta_names),):
             raise ConfigurationError(
