@@ -144,9 +144,8 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         self.builder = builder
         self._barrier_state()
         nv = dyn.model.nv
-        theta_ref, context = _positive_reference(dyn, context)
+        theta_ref, context, L = _reference_factor(dyn, context)
         self.context, self.known = context, context.known
-        L = _cholesky(dyn.effective_inertia(theta_ref), theta_ref)
         L_inv = np.linalg.inv(L)
         self._Mr_inv = L_inv.T @ L_inv
         self._K = self._Mr_inv @ dyn.B
@@ -227,30 +226,45 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         )
 
 
-def _positive_reference(dyn: "RigidBodyDynamics", context: BoundContext) -> tuple[NDArray[np.float64], BoundContext]:
-    """``theta_ref`` and the context, unless the effective inertia is not positive definite there (a reference on a
-    face of a box that holds inconsistent parameters): then the first point of ``theta_ref + t (floor - theta_ref)``,
-    ``t = 1/4, 1/2, 3/4, 1``, where it is, with every deviation widened by the move (``|theta - theta'| <=
-    |theta - theta_ref| + |theta_ref - theta'|``: the rows stay sound). Without a floor the reference is kept (and
-    refused by :func:`_cholesky`)."""
+def _reference_factor(dyn: "RigidBodyDynamics", context: BoundContext) -> tuple[NDArray[np.float64], BoundContext, NDArray[np.float64]]:
+    """``theta_ref``, the context and the Cholesky factor of ``M_r = M_e(theta_ref)``. Where ``M_r`` is not positive
+    definite (a reference on a face of a box that holds inconsistent parameters) and there is a floor: the first
+    point of ``theta_ref + t (floor - theta_ref)``, ``t = 1/4, 1/2, 3/4, 1``, where it is, with every deviation widened
+    by the move (``|theta - theta'| <= |theta - theta_ref| + |theta_ref - theta'|``: the rows stay sound).
+
+    Raises:
+        ConfigurationError: No such point (no floor, or none of them positive definite), naming ``theta_ref``.
+    """
     theta_ref = np.asarray(context.theta_ref, dtype=float)
-    if dyn.inertia_floor is None or np.linalg.eigvalsh(dyn.effective_inertia(theta_ref))[0] > 0.0:
-        return theta_ref, context
-    for t in (0.25, 0.5, 0.75, 1.0):
-        moved = theta_ref + t * (dyn.inertia_floor - theta_ref)
-        if np.linalg.eigvalsh(dyn.effective_inertia(moved))[0] > 0.0:
+    try:
+        return theta_ref, context, _factor(dyn.effective_inertia(theta_ref))
+    except np.linalg.LinAlgError:
+        pass
+    if dyn.inertia_floor is not None:
+        for t in (0.25, 0.5, 0.75, 1.0):
+            moved = theta_ref + t * (dyn.inertia_floor - theta_ref)
+            try:
+                L = _factor(dyn.effective_inertia(moved))
+            except np.linalg.LinAlgError:
+                continue
             shift = np.abs(moved - theta_ref)
             deviation = np.asarray(context.deviation, dtype=float) + shift
-            return moved, BoundContext(
+            widened = BoundContext(
                 moved, deviation, float(context.deviation_norm + np.linalg.norm(shift)), np.minimum(context.theta_lower, moved - deviation),
             )
-    return theta_ref, context
+            return moved, widened, L
+    return theta_ref, context, _cholesky(dyn.effective_inertia(theta_ref), theta_ref)
+
+
+def _factor(M: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The lower Cholesky factor of ``M`` (symmetrised); ``LinAlgError`` when it is not positive definite."""
+    return np.asarray(np.linalg.cholesky(0.5 * (M + M.T)), dtype=float)
 
 
 def _cholesky(M: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
     """The lower Cholesky factor of the effective inertia at ``theta``, or a one-line error naming ``theta``."""
     try:
-        return np.asarray(np.linalg.cholesky(0.5 * (M + M.T)), dtype=float)
+        return _factor(M)
     except np.linalg.LinAlgError:
         raise ConfigurationError(
             f"the effective inertia at the parameters {np.asarray(theta).tolist()} is not positive definite; "
