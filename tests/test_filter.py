@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from iclsafe import ConfigurationError, NoSolutionFound
-from iclsafe.dynamics import ConstraintRows
+from iclsafe.dynamics import BoundContext, ConstraintRows, RowBuilder, StepRows
 from iclsafe.filter import SafetyFilter, icl_bound, oracle_bound, robust_bound
 from iclsafe.parameters import Ball, Box
 from iclsafe.scenarios import point_mass
@@ -423,3 +423,71 @@ def test_the_compiled_step_is_the_python_loop_bitwise(name: str, mode: str, dura
     assert outcome.status == "completed" and seen["steps"] == steps
     assert seen["compiled"] == steps  # every step took the compiled path
     assert seen["active"] > 0.15 * steps and seen["solves"] > 0.15 * steps  # and the filter worked on many of them
+
+
+class _KinkedStep(StepRows):
+    """Rows ``f_i(u) = g_i^T u + k_i |h_i^T u - d_i| + c_i``: convex in ``u`` with a kink, as a parameter bound's
+    support function makes the rows of a step; exact at the input they are built for, tangent elsewhere."""
+
+    def __init__(self, g: np.ndarray, k: np.ndarray, h: np.ndarray, d: np.ndarray, c: np.ndarray) -> None:
+        self.g, self.k, self.h_dir, self.d, self.c0 = g, k, h, d, c
+        n = g.shape[0]
+        self.h, self.psi, self.target = np.zeros(n), np.zeros(n), np.zeros(n)
+
+    def value(self, u: np.ndarray) -> np.ndarray:
+        return self.g @ u + self.k * np.abs(self.h_dir @ u - self.d) + self.c0
+
+    def at(self, u: np.ndarray) -> ConstraintRows:
+        a = self.g + (self.k * np.sign(self.h_dir @ u - self.d))[:, None] * self.h_dir
+        n = a.shape[0]
+        return ConstraintRows(a=a, phi=np.zeros((n, 3)), c=self.value(u) - a @ u, h=self.h, psi=self.psi, y=np.zeros(1),
+                              target=self.target, remainder=np.zeros(n), u_lin=np.array(u, dtype=float))
+
+
+class _Fixed(RowBuilder):
+    def __init__(self, step: _KinkedStep) -> None:
+        self.step, self.names = step, tuple(f"row{i}" for i in range(step.g.shape[0]))
+
+    def prepare(self, context: BoundContext) -> StepRows:
+        return self.step
+
+
+def _kinked(rng: np.random.Generator) -> _KinkedStep:
+    return _KinkedStep(rng.normal(size=(3, 2)), rng.uniform(0.5, 3.0, 3), rng.normal(size=(3, 2)), rng.normal(size=3), rng.normal(size=3))
+
+
+def test_an_input_inside_the_rows_model_is_applied_where_every_linearisation_misses() -> None:
+    """Three kinked rows (seed 0, draw 4) the nominal violates: each QP answer of steps 1-3 crosses a kink and
+    misses, so five builds end unverified; the search of step 4 (the deepest point of the tangents built, near the
+    best answer) finds an input every row accepts, and the rows built there say so."""
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        step, u_nom = _kinked(rng), rng.normal(size=2) * 3.0
+    plain = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", restore=False)(_Fixed(step), u_nom, BOX.center, 1.0)
+    assert plain.infeasible and plain.status == "unverified" and step.value(plain.u).max() > 0.0
+    found = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust")(_Fixed(step), u_nom, BOX.center, 1.0)
+    assert not found.infeasible and found.status == "restored" and found.linearisations > plain.linearisations
+    assert step.value(found.u).max() <= 0.0 and np.all(found.rows.a @ found.u + found.rows.c <= 0.0)
+    assert np.all(found.slack == 0.0)
+
+
+def test_on_random_kinked_rows_the_search_leaves_no_step_infeasible_that_has_room() -> None:
+    """400 draws of three kinked rows on [-10, 10]^2; on those where a 401 x 401 grid finds room, steps 1-3 alone
+    call 21 of 91 infeasible and the search leaves none (measured); every input applied as feasible meets every row."""
+    rng = np.random.default_rng(0)
+    axis = np.linspace(-10.0, 10.0, 401)
+    grid = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
+    counts, room = {False: 0, True: 0}, 0
+    for _ in range(400):
+        step = _kinked(rng)
+        if (grid @ step.g.T + step.k * np.abs(grid @ step.h_dir.T - step.d) + step.c0).max(axis=1).min() > -1e-3:
+            continue
+        room += 1
+        u_nom = rng.normal(size=2) * 3.0
+        for restore in (False, True):
+            result = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", restore=restore)(_Fixed(step), u_nom, BOX.center, 1.0)
+            counts[restore] += result.infeasible
+            if not result.infeasible:
+                assert step.value(result.u).max() <= 0.0
+    assert room == 91
+    assert counts[False] >= 15 and counts[True] == 0

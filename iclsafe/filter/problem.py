@@ -97,8 +97,10 @@ class FilterResult:
             (zeros when feasible).
         status: ``"nominal"`` (the clipped nominal satisfies every row, no solver call),
             ``"solved"``, ``"relaxed"`` (slack-relaxed QP), ``"fallback"`` (the solver failed
-            on the relaxed QP too: least-violation input, computed without it) or ``"unverified"``
-            (every QP was solved, but no answer passed the check of the rows built at it).
+            on the relaxed QP too: least-violation input, computed without it), ``"restored"`` (no
+            answer of the QPs passed the check of the rows built at it, an input inside their model
+            did: :class:`~iclsafe.filter.SafetyFilter`'s step 4) or ``"unverified"`` (every QP was
+            solved, but no answer passed that check).
         solve_time: Wall time of the filter [s].
         rows: The rows built at the applied input (barrier values, ``psi``, coordinates).
         fault: ``None``, or why this step could not use the filter's normal path (a

@@ -18,9 +18,17 @@ are exact at the input they are built for and a first-order model elsewhere
    ``u_0`` and ``u_1``) is tightened for the next solve by how much its model under-predicted
    the miss, and the QP is solved on the rows at ``u_1``, and so on, up to ``linearisations``
    builds in all;
-3. applies the first input that every row, built at that input, accepts. If none does, the
-   step is infeasible: the input with the smallest largest (scaled) miss is applied, and the
-   step reports how far it misses each row.
+3. applies the first input that every row, built at that input, accepts;
+4. if none does, searches near the best answer ``u_b`` (the smallest largest scaled miss ``e``):
+   the input deepest inside the rows' model built at ``u_b`` within ``|u - u_b|_inf <= 2 e``,
+   then ``8 e`` (a linear program), and the points of the segment from it back towards ``u_b``
+   at ``s = 1, 1/2, 1/4``, each checked by the rows built there; the last accepted one nearest
+   ``u_b`` is applied (status ``"restored"``). The rows' parameter bounds (support functions of
+   ``phi(u)``) are convex in ``u``, so tangent models put each QP answer just outside them, and near a kink of those bounds
+   the backoff of step 2 may not catch up within ``linearisations`` builds; an input inside
+   the model holds where such an answer misses. If the search finds none, the step is
+   infeasible: the input with the smallest largest (scaled) miss is applied, and the step
+   reports how far it misses each row.
 
 Every applied input is thus checked by the rows built at it, which for known parameters are
 the plant's discrete step itself: no trust region, no curvature bound in ``u``. Rows given
@@ -66,7 +74,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -112,6 +120,9 @@ class SafetyFilter:
             each answer; see the module doc), ``>= 1``.
         relax_radius: How far an infeasible step's input may go from the nominal in an input
             without actuator limits, in units of ``1 + ||u_nom||_inf``.
+        restore: When no answer of the linearisations passes the exact check, search the rows' model for
+            an input inside it before calling the step infeasible (module doc, step 4). ``False``: steps
+            1-3 only (to measure what the search adds).
         compiled: Use the compiled kernels for the per-step bookkeeping when ``Theta`` is a
             ``Box`` or a ``Ball`` (``False``: always the NumPy reference).
     """
@@ -131,6 +142,7 @@ class SafetyFilter:
         icl_bound: str = "transported",
         linearisations: int = 5,
         relax_radius: float = 10.0,
+        restore: bool = True,
         compiled: bool = True,
     ) -> None:
         self.mode = Mode.parse(mode)
@@ -144,6 +156,7 @@ class SafetyFilter:
         self.active_tolerance = float(active_tolerance)
         self.linearisations = int(linearisations)
         self.relax_radius = float(relax_radius)
+        self.restore = bool(restore)
         self._backend: QPBackend = make_backend(solver)
         self.solver = self._backend.name
         self._relaxed_backend: QPBackend | None = None
@@ -621,12 +634,14 @@ class SafetyFilter:
         previous: SafetyProblem | None = None
         missed = np.zeros(len(names), dtype=np.bool_)  # the rows that missed at an answer of this step
         status, solves, built, relaxed, verified = "nominal", 0, 0, 0, False
+        models: list[SafetyProblem] = []
         for attempt in range(self.linearisations):
             started = clock()
             rows = step.at(u)
             rows_ns += clock() - started
             built += 1
             problem, excess = self._linearised(rows, target, theta_hat, theta_ub, transported, names, args)
+            models.append(problem)
             if not math.isfinite(float(excess.sum())):
                 # non-finite rows: the least-violation input of the finite ones (a fault, infeasible)
                 x, status, _, fault = self._solve(problem)
@@ -653,10 +668,52 @@ class SafetyFilter:
                 break  # the answer did not move: no other point to check
             previous, u_last, u = problem, u, u_next
         assert best is not None
+        if not verified and self.restore and math.isfinite(best[0]):
+            started = clock()
+            restored = self._restored(step, best, models, target, theta_hat, theta_ub, transported, names, args)
+            rows_ns += clock() - started
+            if restored is not None:
+                best, verified, status, built = restored[:4], True, "restored", built + restored[4]
         _, u, problem, excess = best
         seconds = time.perf_counter() - start
         return self._result(u, problem.theta_con, problem.rows, lambda: problem, excess, target, verified, status, built, solves, fault, names,
                             seconds, rows_ns * 1e-9)
+
+    def _restored(
+        self, step: StepRows, best: tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]], models: Sequence[SafetyProblem],
+        target: NDArray[np.float64],
+        theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None, names: tuple[str, ...], args: tuple | None,  # type: ignore[type-arg]
+    ) -> tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64], int] | None:
+        """An input every row accepts when linearise-solve-check found none (module doc, step 4), as
+        ``(largest scaled row, u, problem, excess)`` of its rows plus how many builds it took; ``None`` if the
+        search finds none.
+
+        ``best`` is the answer ``u_b`` with the smallest largest scaled miss ``e`` and its problem (the rows' model
+        built at ``u_b``, scaled to unit input gradients, so ``e`` is a distance in ``u``). Within
+        ``|u - u_b|_inf <= 2 e`` (then ``8 e``) the model's deepest input ``u_d`` (:func:`deepest_input`); the rows
+        are built at ``u_b + s (u_d - u_b)`` for ``s = 1, 1/2, 1/4`` while they accept it, and the last accepted
+        point (nearest ``u_b``) is returned."""
+        miss, u_best, _, _ = best
+        G = np.vstack([m.G for m in models])
+        b = np.concatenate([m.b for m in models])
+        built, accepted = 0, None
+        for reach in (2.0, 8.0):  # trust regions: the model holds near u_best
+            radius = reach * miss
+            lo, hi = np.maximum(self.u_lower, u_best - radius), np.minimum(self.u_upper, u_best + radius)
+            u_deep = deepest_input(G, b, lo, hi, u_best)
+            if u_deep is None:
+                continue
+            for s in (1.0, 0.5, 0.25):
+                u = np.minimum(np.maximum(u_best + s * (u_deep - u_best), self.u_lower), self.u_upper)
+                candidate, excess = self._linearised(step.at(u), target, theta_hat, theta_ub, transported, names, args)
+                built += 1
+                scaled = excess / candidate.scale
+                if not (scaled.size == 0 or float(scaled.max()) <= 0.0):
+                    break
+                accepted = (float(scaled.max()) if scaled.size else -np.inf, u, candidate, excess)
+            if accepted is not None:
+                break
+        return None if accepted is None else (*accepted, built)
 
     def _fused_step(
         self, step: StepRows, args: tuple | None, target: NDArray[np.float64], backoff: NDArray[np.float64],  # type: ignore[type-arg]
@@ -703,8 +760,8 @@ class SafetyFilter:
         """The step's result from a compiled loop's output (:func:`~iclsafe.filter._step_kernel.filter_step`'s),
         ``rows_at(u, arrays)`` making the applied input's rows; ``None`` when the loop left the usual path."""
         usual, verified, built, solves, u, arrays, built_problem, excess = loop
-        if not usual:
-            return None
+        if not usual or (not verified and self.restore):
+            return None  # (an unverified step is done again in Python, with the search of step 4)
         theta_con, a, c, G, b, scale, unreachable, nominal_ok, _ = built_problem
         rows = rows_at(u, arrays)
 
@@ -784,7 +841,7 @@ class SafetyFilter:
                 f"the safety QP has no solution that the rows accept after {built} linearisation(s) "
                 f"(largest scaled miss {float(excess[worst] / qp.scale[worst]):.3g} on {names[worst] if names else 'a row'})",
             )
-        if verified and built > 1:
+        if verified and built > 1 and status != "restored":
             status = "solved"  # (a relaxed answer that every row, built at it, accepts is a solution)
         if verified and status == "nominal":
             active = False
@@ -888,19 +945,14 @@ def least_violation_input(
     if G.shape[0] == 0:
         return clipped
     m = lb.size
-    reach = 1e3 * (1.0 + np.abs(clipped))
-    lo = np.where(np.isfinite(lb), lb, clipped - reach)
-    hi = np.where(np.isfinite(ub), ub, clipped + reach)
+    lo, hi = _search_box(lb, ub, clipped)
     if np.all(G @ clipped - b <= 0.0):
         return clipped
-    result = linprog(
-        np.r_[np.zeros(m), 1.0], A_ub=np.hstack([G, -np.ones((G.shape[0], 1))]), b_ub=b,
-        bounds=[*zip(lo, hi), (None, None)], method="highs",
-    )
-    if result.status != 0 or not np.all(np.isfinite(result.x)):
+    deepest = _deepest(G, b, lo, hi)
+    if deepest is None:
         return clipped
-    least = np.minimum(np.maximum(result.x[:m], lo), hi)
-    allowance = max(float(result.x[m]), 0.0) + 1e-12 * (1.0 + float(np.abs(b).max()))
+    least, worst = deepest
+    allowance = max(worst, 0.0) + 1e-12 * (1.0 + float(np.abs(b).max()))
     eye = np.eye(m)
     nearest = linprog(  # variables (u, s): min sum s  s.t.  G u <= b + allowance,  +-(u - start) <= s
         np.r_[np.zeros(m), np.ones(m)],
@@ -911,3 +963,40 @@ def least_violation_input(
     if nearest.status != 0 or not np.all(np.isfinite(nearest.x)):
         return least
     return np.minimum(np.maximum(nearest.x[:m], lo), hi)
+
+
+def deepest_input(
+    G: NDArray[np.float64], b: NDArray[np.float64], lb: NDArray[np.float64], ub: NDArray[np.float64], start: NDArray[np.float64],
+) -> NDArray[np.float64] | None:
+    r"""The input of the box ``[lb, ub]`` deepest inside the (scaled) rows ``G u <= b``: the answer of
+
+    .. math::  \min_{u, t}\ t \quad\text{s.t.}\quad G u - b \le t\,\mathbf 1,\quad lb \le u \le ub
+
+    (SciPy's HiGHS; an unlimited input is searched within ``1e3 (1 + |start|)`` of ``start``), or ``None`` if no
+    input has ``t < 0`` or HiGHS fails. With unit ``||G_i||``, ``-t`` is the input's distance inside the nearest row.
+    """
+    if G.shape[0] == 0:
+        return None
+    clipped = np.minimum(np.maximum(start, lb), ub)
+    deepest = _deepest(G, b, *_search_box(lb, ub, clipped))
+    return None if deepest is None or deepest[1] >= 0.0 else deepest[0]
+
+
+def _search_box(lb: NDArray[np.float64], ub: NDArray[np.float64], start: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The box the linear programs search: ``[lb, ub]``, an unlimited side ``1e3 (1 + |start|)`` from ``start``."""
+    reach = 1e3 * (1.0 + np.abs(start))
+    return np.where(np.isfinite(lb), lb, start - reach), np.where(np.isfinite(ub), ub, start + reach)
+
+
+def _deepest(G: NDArray[np.float64], b: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64]) -> tuple[NDArray[np.float64], float] | None:
+    """``(u, t)`` of :func:`deepest_input`'s program on the finite box ``[lo, hi]``; ``None`` if HiGHS fails."""
+    from scipy.optimize import linprog
+
+    m = lo.size
+    result = linprog(
+        np.r_[np.zeros(m), 1.0], A_ub=np.hstack([G, -np.ones((G.shape[0], 1))]), b_ub=b,
+        bounds=[*zip(lo, hi), (None, None)], method="highs",
+    )
+    if result.status != 0 or not np.all(np.isfinite(result.x)):
+        return None
+    return np.minimum(np.maximum(result.x[:m], lo), hi), float(result.x[m])
