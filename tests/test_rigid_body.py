@@ -271,3 +271,29 @@ def test_a_simple_body_is_refused_with_the_mjcf_fix() -> None:
 
     with pytest.raises(ModelError, match="body 'b' is compiled as simple.*simple=.false."):
         MujocoPlant(mujoco.MjModel.from_xml_string(xml), (), {"b": "full"})
+
+
+def test_the_midpoint_bound_holds_for_every_inertia_between_its_limits() -> None:
+    """The inequality of the rows' midpoint bound (iclsafe.dynamics.rigid_body_rows): for F <= M <= U (positive
+    definite), |x^T M^-1 y| <= |x^T C y| + ||x||_A ||y||_A with C = (F^-1 + U^-1)/2, A = (F^-1 - U^-1)/2, on 2000
+    random draws of F, U - F >= 0, M between them and x, y; some draw comes within a factor 2 of the bound."""
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for _ in range(2000):
+        n = int(rng.integers(1, 8))
+        G = rng.normal(size=(n, n))
+        F = G @ G.T + 0.1 * np.eye(n)
+        H = rng.normal(size=(n, n)) * rng.uniform(0.0, 3.0)
+        gap = H @ H.T  # U - F
+        values, vectors = np.linalg.eigh(gap)
+        root = (vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T
+        w_values, w_vectors = np.linalg.eigh(rng.normal(size=(n, n)) + rng.normal(size=(n, n)).T)
+        W = (w_vectors * rng.uniform(0.0, 1.0, n)) @ w_vectors.T  # 0 <= W <= I
+        M = F + root @ W @ root
+        F_inv, U_inv = np.linalg.inv(F), np.linalg.inv(F + gap)
+        C, A = 0.5 * (F_inv + U_inv), 0.5 * (F_inv - U_inv)
+        x, y = rng.normal(size=n), rng.normal(size=n)
+        bound = abs(x @ C @ y) + np.sqrt(x @ A @ x) * np.sqrt(y @ A @ y)
+        assert abs(x @ np.linalg.solve(M, y)) <= bound * (1 + 1e-9) + 1e-12
+        worst = max(worst, abs(x @ np.linalg.solve(M, y)) / bound)
+    assert worst > 0.5

@@ -32,10 +32,18 @@ writing ``||x||_F = sqrt(x^T F^{-1} x)``, the Cauchy-Schwarz inequality in the i
 - ``|(Delta_M w)^T eta| = |(Delta_M w)^T M_e^{-1} Phi Delta| <= max ||Delta_M w||_F * G``, with
   ``G = max ||Phi Delta||_F``: second order in ``delta``;
 - the whole gap at once, ``|g^T eta| <= ||g||_F G`` (first order, but needing no first-order term: such a row has
-  ``phi = 0``). Each row takes the smaller of ``|phi|^T delta`` + the first bound and the second; both are sound;
+  ``phi = 0``);
+- the midpoint: with also ``M_e(theta) <= U = (1 + eps_M) M_r`` (true for every ``theta`` of the box, since
+  ``Delta_M <= eps_M M_r``), ``U^{-1} <= M_e^{-1} <= F^{-1}``, so ``M_e^{-1} = C + E`` with
+  ``C = (F^{-1} + U^{-1})/2`` and ``-A <= E <= A``, ``A = (F^{-1} - U^{-1})/2``; for such ``E``,
+  ``|x^T E y| <= ||x||_A ||y||_A`` (``||x||_A = sqrt(x^T A x)``: ``A^{-1/2} E A^{-1/2}`` has norm at most 1). Hence
+  ``g^T eta = -g^T C Phi Delta - g^T E Phi Delta``: the first term is linear in ``Delta`` and kept in ``phi``
+  (``phi = -(1+lambda dt) dt Phi^T C g``), the second is at most ``||g||_A max ||Phi Delta||_A``. Its remainder is at
+  most half the whole-gap bound (``A <= F^{-1}/2``), and it tends to the first-order row as the box shrinks
+  (``eps_M -> 0``: ``C -> M_r^{-1}``, ``A -> 0``). Each row takes the least of the three (all sound);
 - ``|R_2| <=`` the barrier's curvature bound (:meth:`~iclsafe.barriers.Barrier.derivative_bounds`) for joint
   displacements ``dt^2 |eta_k|``, with ``|eta_k| <= min(||e_k||_F G, sum_j |X_kj| delta_j + max ||Delta_M M_r^{-1}
-  e_k||_F G)`` (``X = M_r^{-1} Phi``).
+  e_k||_F G, |C Phi|_k delta + ||e_k||_A max ||Phi Delta||_A)`` (``X = M_r^{-1} Phi``).
 
 The maxima are over the box, at its vertices (the norm of a linear map of ``Delta`` is convex:
 :func:`box_norm_max`, exact for up to 10 parameters, groups of 10 added beyond). The first-order row's remainder
@@ -46,9 +54,11 @@ input and the fail-safe acts). ``phi`` and ``c`` move with ``u`` through ``a_0``
 ``d phi_j/du = -(1+lambda dt) dt K^T M_j w`` (``K = M_r^{-1} B``) and ``dc/du = -(d phi/du)^T theta_ref``.
 
 **How tight, measured** (the 7-joint arm at rest at its home pose, a 0-3 kg payload in a 10 cm box, dampings in
-``[0, 2]``, the whole box allowed): the first-order term alone is within 1.6x of the largest true change of
-``psi`` over the box's consistent payloads; with the remainder the bound is 2.6x (the table) to 22x (joint 7) above
-it. The rest of the gap is the product of two worst cases over a box that also holds inconsistent payloads.
+``[0, 2]``, the whole box allowed), against the largest true change of ``psi`` over the box's consistent
+payloads: 2.5x (the table), 3.1x (the sphere), 1.6-9x (joints 1-6) and 17-18x (joint 7) above it (before the
+midpoint bound: 2.6x, 4.0x, 1.7-9x, 22-23x). The rest of the gap is Cauchy-Schwarz over a box that also holds
+inconsistent payloads: the payload's weight is a large torque on the shoulder joints, and ``||.||_A`` cannot tell
+how little of it reaches the wrist.
 """
 
 from __future__ import annotations
@@ -168,6 +178,12 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
             elif floor_mu > 0.0:  # F = M_e(floor)
                 self.mu = floor_mu
                 self._F_inv = np.linalg.inv(_cholesky(floor, np.asarray(dyn.inertia_floor, dtype=float)))
+            if self.mu > 0.0:  # F <= M_e(theta) <= U = (1 + eps_M) M_r: M_e^-1 = C + X with -A <= X <= A
+                F_inverse = self._F_inv.T @ self._F_inv
+                U_inverse = self._Mr_inv / (1.0 + self.eps_M)
+                self._C = 0.5 * (F_inverse + U_inverse)
+                values, vectors = np.linalg.eigh(0.5 * (F_inverse - U_inverse))
+                self._A_half = (vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T  # ||A_half x||^2 = x^T A x
         n = builder.n_rows
         self._h1 = np.empty(n)
         self._grad1 = np.empty((n, nv))
@@ -185,45 +201,70 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         Phi = self._C_theta + (self._M_theta @ a0).T  # (nv, p)
         gain = (1.0 + builder._lift * dt) * dt  # (1 + lambda dt) dt, per row
         usable = self.known or self.mu > 0.0
-        gap = 0.0  # >= ||Phi Delta||_{F^-1} over the allowed parameters
-        delta = np.zeros(q1.size)
-        if not self.known and usable:
-            F_inv = self._F_inv
-            gap = float(box_norm_max(F_inv @ Phi, deviation))
-            # |eta_k| = |e_k^T M_e^-1 Phi Delta| <= ||e_k||_{F^-1} gap, or first order plus ||Delta_M M_r^-1 e_k||_{F^-1} gap
-            whole = np.linalg.norm(F_inv, axis=0) * gap
-            columns = np.einsum("jab,bk->kja", self._M_theta, self._Mr_inv)  # (nv, p, nv): M_j M_r^-1 e_k
-            first = np.abs(self._Mr_inv @ Phi) @ deviation + box_norm_max(np.einsum("ab,kjb->kaj", F_inv, columns), deviation) * gap
-            delta = dt * dt * np.minimum(whole, first)
-        elif not usable:
-            delta = np.full(q1.size, np.inf)
-        h1, grad1, curvature = self._barriers_at(q1, delta)
+        gap, spread, delta = self._displacements(Phi, deviation, usable)
+        h1, grad1, curvature = self._barriers_at(q1, dt * dt * delta)
         W = grad1 @ self._Mr_inv  # (d, nv): w per row
         a = gain[:, None] * (W @ dyn.B)
         phi = -gain[:, None] * (W @ Phi)
         psi_next = ((1.0 + builder._lift * dt) * h1 - self.h) / dt
-        Mw = np.einsum("jab,ib->ija", self._M_theta, W)  # (d, p, nv): M_j w_i
-        phi_u = -gain[:, None, None] * (Mw @ self._K)  # d phi_ij / du = -gain_i K^T M_j w_i: (d, p, m)
+        phi_u = -gain[:, None, None] * (np.einsum("jab,ib->ija", self._M_theta, W) @ self._K)  # d phi_ij / du = -gain_i K^T M_j w_i
         remainder = np.zeros(self.h.size)
         if not self.known:
             remainder = np.full(self.h.size, np.inf)
             if usable:
                 curved = (1.0 + builder._lift * dt) * curvature / dt
-                F_inv = self._F_inv
-                # first order: |(Delta_M w)^T eta| <= ||Delta_M w||_{F^-1} ||Phi Delta||_{F^-1}
-                second = gain * box_norm_max(np.einsum("ab,ijb->iaj", F_inv, Mw), deviation) * gap + curved
-                # the whole gap: |g^T eta| <= ||g||_{F^-1} ||Phi Delta||_{F^-1}
-                whole = gain * np.linalg.norm(grad1 @ F_inv.T, axis=1) * gap + curved
-                whole_row = whole < np.abs(phi) @ deviation + second
-                remainder = np.where(whole_row, whole, second)
-                phi[whole_row] = 0.0
-                phi_u[whole_row] = 0.0
+                remainder = self._remainders(grad1, W, Phi, phi, phi_u, gain, gap, spread, deviation) + curved
         c = psi_next - self.target - a @ u - phi @ theta_ref + remainder
         c_u = -np.einsum("ijm,j->im", phi_u, theta_ref)
         return ConstraintRows(
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder,
             psi_next=psi_next, phi_u=phi_u, c_u=c_u, u_lin=u,
         )
+
+    def _displacements(self, Phi: NDArray[np.float64], deviation: NDArray[np.float64], usable: bool) -> tuple[float, float, NDArray[np.float64]]:
+        """``(gap, spread, |eta| bound)``: ``gap >= ||Phi Delta||_{F^-1}`` and ``spread >= ||Phi Delta||_A`` over the
+        allowed parameters, and per joint a bound on ``|eta_k| = |e_k^T M_e^-1 Phi Delta|`` (shape ``(nv,)``; zeros
+        for known parameters, ``inf`` where no bound is usable): the least of ``||e_k||_{F^-1} gap``, first order
+        plus ``||Delta_M M_r^-1 e_k||_{F^-1} gap`` and ``|e_k^T C Phi Delta| + ||e_k||_A spread``."""
+        nv = Phi.shape[0]
+        if self.known:
+            return 0.0, 0.0, np.zeros(nv)
+        if not usable:
+            return 0.0, 0.0, np.full(nv, np.inf)
+        F_inv = self._F_inv
+        gap = float(box_norm_max(F_inv @ Phi, deviation))
+        spread = float(box_norm_max(self._A_half @ Phi, deviation))
+        whole = np.linalg.norm(F_inv, axis=0) * gap
+        columns = np.einsum("jab,bk->kja", self._M_theta, self._Mr_inv)  # (nv, p, nv): M_j M_r^-1 e_k
+        first = np.abs(self._Mr_inv @ Phi) @ deviation + box_norm_max(np.einsum("ab,kjb->kaj", F_inv, columns), deviation) * gap
+        middle = np.abs(self._C @ Phi) @ deviation + np.linalg.norm(self._A_half, axis=0) * spread
+        return gap, spread, np.minimum(np.minimum(whole, first), middle)
+
+    def _remainders(
+        self, grad1: NDArray[np.float64], W: NDArray[np.float64], Phi: NDArray[np.float64], phi: NDArray[np.float64],
+        phi_u: NDArray[np.float64], gain: NDArray[np.float64], gap: float, spread: float, deviation: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """Each row's remainder (without the curvature term) for the least of the three bounds of the module
+        docstring, writing the chosen bound's ``phi`` and ``d phi / du`` into ``phi`` and ``phi_u`` (the first-order
+        row's as given; zero for the whole gap; ``-gain C g`` terms for the midpoint)."""
+        F_inv = self._F_inv
+        # first order at M_r: |(Delta_M w)^T eta| <= ||Delta_M w||_{F^-1} ||Phi Delta||_{F^-1}
+        Mw = np.einsum("jab,ib->ija", self._M_theta, W)  # (d, p, nv): M_j w_i
+        second = gain * box_norm_max(np.einsum("ab,ijb->iaj", F_inv, Mw), deviation) * gap
+        # the whole gap: |g^T eta| <= ||g||_{F^-1} ||Phi Delta||_{F^-1}
+        whole = gain * np.linalg.norm(grad1 @ F_inv.T, axis=1) * gap
+        # the midpoint: |g^T eta| <= |g^T C Phi Delta| + ||g||_A ||Phi Delta||_A, the first term kept in phi
+        CG = grad1 @ self._C  # (d, nv): C g per row
+        phi_mid = -gain[:, None] * (CG @ Phi)
+        mid = gain * np.linalg.norm(grad1 @ self._A_half, axis=1) * spread
+        choice = np.argmin(np.stack([whole, np.abs(phi) @ deviation + second, np.abs(phi_mid) @ deviation + mid]), axis=0)
+        phi[choice == 0] = 0.0
+        phi_u[choice == 0] = 0.0
+        middle = choice == 2
+        if middle.any():
+            phi[middle] = phi_mid[middle]
+            phi_u[middle] = -gain[middle, None, None] * (np.einsum("jab,ib->ija", self._M_theta, CG[middle]) @ self._K)
+        return np.asarray(np.choose(choice, [whole, second, mid]), dtype=float)
 
 
 def _reference_factor(dyn: "RigidBodyDynamics", context: BoundContext) -> tuple[NDArray[np.float64], BoundContext, NDArray[np.float64]]:
