@@ -22,25 +22,26 @@ three terms, ``a = (1+lambda dt) dt B^T w`` (``dF_0/du``), ``phi = -(1+lambda dt
 ``c = F_0 - T - a^T u_0 - phi^T theta_ref + remainder``; ``remainder`` bounds the last two for the true ``theta``,
 which lies in the context's box ``|Delta_j| <= delta_j``.
 
-**The metric.** Let ``F`` be a matrix the truth's effective inertia is never below, ``M_e(theta) >= F``: either
-``(1 - eps_M) M_r`` with ``eps_M = sum_j delta_j ||M_r^{-1/2} M_j M_r^{-1/2}||_2`` (when that is positive; it
-tends to ``M_r`` as the box shrinks), or ``M_e(floor)`` with :class:`~iclsafe.dynamics.RigidBodyDynamics`'s
-``inertia_floor`` (the body without its payload: a physically consistent payload adds a positive semi-definite
-inertia), whichever has the larger ``mu = lambda_min(M_r^{-1/2} F M_r^{-1/2})``. Then ``M_e^{-1} <= F^{-1}`` and,
+**The metric.** Let ``F`` be a matrix the truth's effective inertia is never below, ``M_e(theta) >= F``. With
+``|M_j|`` the matrix ``M_j`` with its eigenvalues made positive, ``Delta_j M_j <= delta_j |M_j|``, so every
+``theta`` of the box has ``M_r - S <= M_e(theta) <= M_r + S = U``, ``S = sum_j delta_j |M_j|``. ``F`` is
+whichever of ``(1 - eps_M) M_r`` (``eps_M = sum_j delta_j ||M_r^{-1/2} M_j M_r^{-1/2}||_2``), ``M_r - S`` (both
+tend to ``M_r`` as the box shrinks) and ``M_e(floor)`` (:class:`~iclsafe.dynamics.RigidBodyDynamics`'s
+``inertia_floor``, the body without its payload: a physically consistent payload adds a positive semi-definite
+inertia) has the largest ``mu = lambda_min(M_r^{-1/2} F M_r^{-1/2})``. Then ``M_e^{-1} <= F^{-1}`` and,
 writing ``||x||_F = sqrt(x^T F^{-1} x)``, the Cauchy-Schwarz inequality in the inner product of ``M_e^{-1}`` gives
 
 - ``|(Delta_M w)^T eta| = |(Delta_M w)^T M_e^{-1} Phi Delta| <= max ||Delta_M w||_F * G``, with
   ``G = max ||Phi Delta||_F``: second order in ``delta``;
 - the whole gap at once, ``|g^T eta| <= ||g||_F G`` (first order, but needing no first-order term: such a row has
   ``phi = 0``);
-- the midpoint: with also ``M_e(theta) <= U = (1 + eps_M) M_r`` (true for every ``theta`` of the box, since
-  ``Delta_M <= eps_M M_r``), ``U^{-1} <= M_e^{-1} <= F^{-1}``, so ``M_e^{-1} = C + E`` with
+- the midpoint: with also ``M_e(theta) <= U``, ``U^{-1} <= M_e^{-1} <= F^{-1}``, so ``M_e^{-1} = C + E`` with
   ``C = (F^{-1} + U^{-1})/2`` and ``-A <= E <= A``, ``A = (F^{-1} - U^{-1})/2``; for such ``E``,
   ``|x^T E y| <= ||x||_A ||y||_A`` (``||x||_A = sqrt(x^T A x)``: ``A^{-1/2} E A^{-1/2}`` has norm at most 1). Hence
   ``g^T eta = -g^T C Phi Delta - g^T E Phi Delta``: the first term is linear in ``Delta`` and kept in ``phi``
   (``phi = -(1+lambda dt) dt Phi^T C g``), the second is at most ``||g||_A max ||Phi Delta||_A``. Its remainder is at
   most half the whole-gap bound (``A <= F^{-1}/2``), and it tends to the first-order row as the box shrinks
-  (``eps_M -> 0``: ``C -> M_r^{-1}``, ``A -> 0``). Each row takes the least of the three (all sound);
+  (``C -> M_r^{-1}``, ``A -> 0``). Each row takes the least of the three (all sound);
 - ``|R_2| <=`` the barrier's curvature bound (:meth:`~iclsafe.barriers.Barrier.derivative_bounds`) for joint
   displacements ``dt^2 |eta_k|``, with ``|eta_k| <= min(||e_k||_F G, sum_j |X_kj| delta_j + max ||Delta_M M_r^{-1}
   e_k||_F G, |C Phi|_k delta + ||e_k||_A max ||Phi Delta||_A)`` (``X = M_r^{-1} Phi``).
@@ -48,14 +49,14 @@ writing ``||x||_F = sqrt(x^T F^{-1} x)``, the Cauchy-Schwarz inequality in the i
 The maxima are over the box, at its vertices (the norm of a linear map of ``Delta`` is convex:
 :func:`box_norm_max`, exact for up to 10 parameters, groups of 10 added beyond). The first-order row's remainder
 vanishes quadratically with ``delta``: as the certificate shrinks ``icl`` tends to ``oracle``, where the row is
-MuJoCo's step at ``u_0``. If neither ``F`` is positive definite (no floor and ``eps_M >= 1``) the allowed parameters
+MuJoCo's step at ``u_0``. If no ``F`` is positive definite (no floor, ``eps_M >= 1`` and ``M_r - S`` indefinite) the allowed parameters
 include inertias these bounds cannot tell from singular: every row's remainder is ``inf`` (the filter finds no
 input and the fail-safe acts). ``phi`` and ``c`` move with ``u`` through ``a_0``:
 ``d phi_j/du = -(1+lambda dt) dt K^T M_j w`` (``K = M_r^{-1} B``) and ``dc/du = -(d phi/du)^T theta_ref``.
 
 **How tight, measured** (the 7-joint arm at rest at its home pose, a 0-3 kg payload in a 10 cm box, dampings in
 ``[0, 2]``, the whole box allowed), against the largest true change of ``psi`` over the box's consistent
-payloads: 2.5x (the table), 3.1x (the sphere), 1.6-9x (joints 1-6) and 17-18x (joint 7) above it (before the
+payloads: 2.4x (the table), 2.8x (the sphere), 1.4-4.5x (joints 1-6) and 14-15x (joint 7) above it (before the
 midpoint bound: 2.6x, 4.0x, 1.7-9x, 22-23x). The rest of the gap is Cauchy-Schwarz over a box that also holds
 inconsistent payloads: the payload's weight is a large torque on the shoulder joints, and ``||.||_A`` cannot tell
 how little of it reaches the wrist.
@@ -164,30 +165,42 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         self.eps_M, self.mu = 0.0, 1.0
         self._F_inv = L_inv  # F = the lower bound on the truth's effective inertia: ||x||_{F^-1} = ||F_inv x||
         if not self.known:
-            scaled = L_inv @ self._M_theta @ L_inv.T  # (p, nv, nv): M_r^{-1/2} M_j M_r^{-1/2} up to a rotation
-            norms = np.abs(np.linalg.eigvalsh(0.5 * (scaled + scaled.transpose(0, 2, 1)))).max(axis=1)
-            self.eps_M = float(np.asarray(context.deviation, dtype=float) @ norms)
-            self.mu = 1.0 - self.eps_M
-            floor_mu = -np.inf
-            if dyn.inertia_floor is not None:  # M_e(theta_true) >= M_e(floor)
-                floor = dyn.effective_inertia(dyn.inertia_floor)
-                low = L_inv @ floor @ L_inv.T
-                floor_mu = float(np.linalg.eigvalsh(0.5 * (low + low.T))[0])
-            if self.mu >= floor_mu and self.mu > 0.0:  # F = (1 - eps_M) M_r (near M_r when the set is narrow)
-                self._F_inv = L_inv / np.sqrt(self.mu)
-            elif floor_mu > 0.0:  # F = M_e(floor)
-                self.mu = floor_mu
-                self._F_inv = np.linalg.inv(_cholesky(floor, np.asarray(dyn.inertia_floor, dtype=float)))
-            if self.mu > 0.0:  # F <= M_e(theta) <= U = (1 + eps_M) M_r: M_e^-1 = C + X with -A <= X <= A
-                F_inverse = self._F_inv.T @ self._F_inv
-                U_inverse = self._Mr_inv / (1.0 + self.eps_M)
-                self._C = 0.5 * (F_inverse + U_inverse)
-                values, vectors = np.linalg.eigh(0.5 * (F_inverse - U_inverse))
-                self._A_half = (vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T  # ||A_half x||^2 = x^T A x
+            self._inertia_bounds(dyn, theta_ref, np.asarray(context.deviation, dtype=float), np.asarray(L_inv, dtype=float))
         n = builder.n_rows
         self._h1 = np.empty(n)
         self._grad1 = np.empty((n, nv))
         self._curvature = np.zeros(n)
+
+    def _inertia_bounds(self, dyn: "RigidBodyDynamics", theta_ref: NDArray[np.float64], deviation: NDArray[np.float64], L_inv: NDArray[np.float64]) -> None:
+        """``F <= M_e(theta) <= U`` for the allowed parameters (module docstring): ``eps_M``, ``mu`` and ``F``'s factor,
+        and the midpoint ``C`` and ``A^{1/2}`` of ``[U^{-1}, F^{-1}]``. ``F`` is whichever of ``(1 - eps_M) M_r``,
+        ``M_r - sum_j delta_j |M_j|`` and ``M_e(floor)`` has the largest ``mu``; ``U = M_r + sum_j delta_j |M_j|``
+        (``|M_j|``: ``M_j`` with its eigenvalues made positive, so ``Delta_j M_j <= delta_j |M_j|``)."""
+        M_theta = 0.5 * (self._M_theta + self._M_theta.transpose(0, 2, 1))
+        scaled = L_inv @ M_theta @ L_inv.T  # (p, nv, nv): M_r^{-1/2} M_j M_r^{-1/2} up to a rotation
+        self.eps_M = float(deviation @ np.abs(np.linalg.eigvalsh(scaled)).max(axis=1))
+        values, vectors = np.linalg.eigh(M_theta)
+        spread = np.tensordot(deviation, np.einsum("jak,jk,jbk->jab", vectors, np.abs(values), vectors), axes=1)  # sum delta_j |M_j|
+        M_r = dyn.effective_inertia(theta_ref)
+        candidates: list[tuple[float, NDArray[np.float64] | None]] = [(1.0 - self.eps_M, None)]  # (mu, F), None: (1 - eps_M) M_r
+        candidates.append((_lowest(L_inv, M_r - spread), M_r - spread))
+        if dyn.inertia_floor is not None:  # M_e(theta_true) >= M_e(floor)
+            floor = dyn.effective_inertia(dyn.inertia_floor)
+            candidates.append((_lowest(L_inv, floor), floor))
+        self.mu, F = max(candidates, key=lambda item: item[0])
+        if self.mu <= 0.0:
+            return
+        try:
+            self._F_inv = L_inv / np.sqrt(self.mu) if F is None else np.linalg.inv(_factor(F))
+        except np.linalg.LinAlgError:  # positive definite only to round-off: no usable bound
+            self.mu = 0.0
+            return
+        F_inverse = self._F_inv.T @ self._F_inv
+        U_inverse = np.linalg.inv(_factor(M_r + spread))
+        U_inverse = U_inverse.T @ U_inverse
+        self._C = 0.5 * (F_inverse + U_inverse)
+        values, vectors = np.linalg.eigh(0.5 * (F_inverse - U_inverse))
+        self._A_half = (vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T  # ||A_half x||^2 = x^T A x
 
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
         """The rows linearised at ``u`` (module docstring)."""
@@ -295,6 +308,12 @@ def _reference_factor(dyn: "RigidBodyDynamics", context: BoundContext) -> tuple[
             )
             return moved, widened, L
     return theta_ref, context, _cholesky(dyn.effective_inertia(theta_ref), theta_ref)
+
+
+def _lowest(L_inv: NDArray[np.float64], F: NDArray[np.float64]) -> float:
+    """``mu = lambda_min(M_r^{-1/2} F M_r^{-1/2})`` (``L_inv``: the inverse Cholesky factor of ``M_r``)."""
+    low = L_inv @ F @ L_inv.T
+    return float(np.linalg.eigvalsh(0.5 * (low + low.T))[0])
 
 
 def _factor(M: NDArray[np.float64]) -> NDArray[np.float64]:

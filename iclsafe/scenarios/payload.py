@@ -39,10 +39,10 @@ class PayloadConfig(PandaConfig):
     barrier) those episodes and the others tried kept every barrier with no infeasible step, in icl and oracle.
     """
 
-    task_gamma: float = 15.0
-    task_lift: float = 15.0
-    joint_gamma: float = 15.0
-    joint_lift: float = 15.0
+    task_gamma: float = 10.0
+    task_lift: float = 10.0
+    joint_gamma: float = 10.0
+    joint_lift: float = 10.0
     reference_omega: tuple[float, ...] = (0.25, 0.35, 0.225, 0.4, 0.3, 0.35, 0.3)  # half the arm's
     reference_ramp: float = 8.0
     # the data are exact to 7e-14 of the forces (tests/test_rigid_body.py); the certificate's round-off floor is
