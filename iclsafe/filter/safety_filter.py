@@ -20,8 +20,8 @@ are exact at the input they are built for and a first-order model elsewhere
    builds in all;
 3. applies the first input that every row, built at that input, accepts;
 4. if none does, searches near the best answer ``u_b`` (the smallest largest scaled miss ``e``):
-   the input deepest inside the rows' model built at ``u_b`` within ``|u - u_b|_inf <= 2 e``,
-   then ``8 e`` (a linear program), and the points of the segment from it back towards ``u_b``
+   the input deepest inside every tangent model built this step, within ``|u - u_b|_inf <= 8 e``
+   (a linear program), and the points of the segment from it back towards ``u_b``
    at ``s = 1, 1/2, 1/4``, each checked by the rows built there; the last accepted one nearest
    ``u_b`` is applied (status ``"restored"``). The rows' parameter bounds (support functions of
    ``phi(u)``) are convex in ``u``, so tangent models put each QP answer just outside them, and near a kink of those bounds
@@ -689,30 +689,27 @@ class SafetyFilter:
         search finds none.
 
         ``best`` is the answer ``u_b`` with the smallest largest scaled miss ``e`` and its problem (the rows' model
-        built at ``u_b``, scaled to unit input gradients, so ``e`` is a distance in ``u``). Within
-        ``|u - u_b|_inf <= 2 e`` (then ``8 e``) the model's deepest input ``u_d`` (:func:`deepest_input`); the rows
+        built at ``u_b``, scaled to unit input gradients, so ``e`` is a distance in ``u``); ``models`` every problem
+        built this step. Within ``|u - u_b|_inf <= 8 e`` the input ``u_d`` deepest inside all their rows at once
+        (:func:`deepest_input`; tangents of rows convex in ``u`` all lie below them); the rows
         are built at ``u_b + s (u_d - u_b)`` for ``s = 1, 1/2, 1/4`` while they accept it, and the last accepted
         point (nearest ``u_b``) is returned."""
         miss, u_best, _, _ = best
         G = np.vstack([m.G for m in models])
         b = np.concatenate([m.b for m in models])
         built, accepted = 0, None
-        for reach in (2.0, 8.0):  # trust regions: the model holds near u_best
-            radius = reach * miss
-            lo, hi = np.maximum(self.u_lower, u_best - radius), np.minimum(self.u_upper, u_best + radius)
-            u_deep = deepest_input(G, b, lo, hi, u_best)
-            if u_deep is None:
-                continue
-            for s in (1.0, 0.5, 0.25):
-                u = np.minimum(np.maximum(u_best + s * (u_deep - u_best), self.u_lower), self.u_upper)
-                candidate, excess = self._linearised(step.at(u), target, theta_hat, theta_ub, transported, names, args)
-                built += 1
-                scaled = excess / candidate.scale
-                if not (scaled.size == 0 or float(scaled.max()) <= 0.0):
-                    break
-                accepted = (float(scaled.max()) if scaled.size else -np.inf, u, candidate, excess)
-            if accepted is not None:
+        radius = 8.0 * miss  # a trust region: the models hold near u_best
+        u_deep = deepest_input(G, b, np.maximum(self.u_lower, u_best - radius), np.minimum(self.u_upper, u_best + radius), u_best)
+        if u_deep is None:
+            return None
+        for s in (1.0, 0.5, 0.25):
+            u = np.minimum(np.maximum(u_best + s * (u_deep - u_best), self.u_lower), self.u_upper)
+            candidate, excess = self._linearised(step.at(u), target, theta_hat, theta_ub, transported, names, args)
+            built += 1
+            scaled = excess / candidate.scale
+            if not (scaled.size == 0 or float(scaled.max()) <= 0.0):
                 break
+            accepted = (float(scaled.max()) if scaled.size else -np.inf, u, candidate, excess)
         return None if accepted is None else (*accepted, built)
 
     def _fused_step(
