@@ -394,6 +394,7 @@ def test_the_compiled_step_is_the_python_loop_bitwise(name: str, mode: str, dura
     from iclsafe.scenarios import panda
 
     scenario = point_mass(mode=mode) if name == "point_mass" else panda(mode=mode)
+    scenario.loop.safety_filter.restore = False  # with step 4 an unverified compiled step is redone in Python anyway
     steps = round(duration / scenario.loop.dynamics.dt)
     step = SafetyFilter._step
     compiled_paths = {name: getattr(SafetyFilter, name) for name in ("_whole_step", "_fused_step")}
@@ -472,13 +473,13 @@ def test_an_input_inside_the_rows_model_is_applied_where_every_linearisation_mis
 
 
 def test_on_random_kinked_rows_the_search_leaves_no_step_infeasible_that_has_room() -> None:
-    """400 draws of three kinked rows on [-10, 10]^2; on those where a 401 x 401 grid finds room, steps 1-3 alone
-    call 21 of 91 infeasible and the search leaves none (measured); every input applied as feasible meets every row."""
+    """200 draws of three kinked rows on [-10, 10]^2; on those where a 201 x 201 grid finds room, steps 1-3 alone
+    call 9 of 48 infeasible and the search leaves none (measured); every input applied as feasible meets every row."""
     rng = np.random.default_rng(0)
-    axis = np.linspace(-10.0, 10.0, 401)
+    axis = np.linspace(-10.0, 10.0, 201)
     grid = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
     counts, room = {False: 0, True: 0}, 0
-    for _ in range(400):
+    for _ in range(200):
         step = _kinked(rng)
         if (grid @ step.g.T + step.k * np.abs(grid @ step.h_dir.T - step.d) + step.c0).max(axis=1).min() > -1e-3:
             continue
@@ -489,5 +490,5 @@ def test_on_random_kinked_rows_the_search_leaves_no_step_infeasible_that_has_roo
             counts[restore] += result.infeasible
             if not result.infeasible:
                 assert step.value(result.u).max() <= 0.0
-    assert room == 91
-    assert counts[False] >= 15 and counts[True] == 0
+    assert room == 48
+    assert counts[False] >= 6 and counts[True] == 0

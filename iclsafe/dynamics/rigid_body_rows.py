@@ -35,16 +35,16 @@ writing ``||x||_F = sqrt(x^T F^{-1} x)``, the Cauchy-Schwarz inequality in the i
   ``G = max ||Phi Delta||_F``: second order in ``delta``;
 - the whole gap at once, ``|g^T eta| <= ||g||_F G`` (first order, but needing no first-order term: such a row has
   ``phi = 0``);
-- the midpoint: with also ``M_e(theta) <= U``, ``U^{-1} <= M_e^{-1} <= F^{-1}``, so ``M_e^{-1} = C + E`` with
-  ``C = (F^{-1} + U^{-1})/2`` and ``-A <= E <= A``, ``A = (F^{-1} - U^{-1})/2``; for such ``E``,
-  ``|x^T E y| <= ||x||_A ||y||_A`` (``||x||_A = sqrt(x^T A x)``: ``A^{-1/2} E A^{-1/2}`` has norm at most 1). Hence
-  ``g^T eta = -g^T C Phi Delta - g^T E Phi Delta``: the first term is linear in ``Delta`` and kept in ``phi``
-  (``phi = -(1+lambda dt) dt Phi^T C g``), the second is at most ``||g||_A max ||Phi Delta||_A``. Its remainder is at
+- the midpoint: with also ``M_e(theta) <= U``, ``U^{-1} <= M_e^{-1} <= F^{-1}``, so ``M_e^{-1} = N + E`` with
+  ``N = (F^{-1} + U^{-1})/2`` and ``-A <= E <= A``, ``A = (F^{-1} - U^{-1})/2``; for such ``E``,
+  ``|x^T E y| <= ||x||_A ||y||_A`` (``||x||_A = sqrt(x^T A x)``, ``A`` an inverse inertia as ``F^{-1}`` is in ``||.||_F``: ``A^{-1/2} E A^{-1/2}`` has norm at most 1). Hence
+  ``g^T eta = -g^T N Phi Delta - g^T E Phi Delta``: the first term is linear in ``Delta`` and kept in ``phi``
+  (``phi = -(1+lambda dt) dt Phi^T N g``), the second is at most ``||g||_A max ||Phi Delta||_A``. Its remainder is at
   most half the whole-gap bound (``A <= F^{-1}/2``), and it tends to the first-order row as the box shrinks
-  (``C -> M_r^{-1}``, ``A -> 0``). Each row takes the least of the three (all sound);
+  (``N -> M_r^{-1}``, ``A -> 0``). Each row takes the least of the three (all sound);
 - ``|R_2| <=`` the barrier's curvature bound (:meth:`~iclsafe.barriers.Barrier.derivative_bounds`) for joint
   displacements ``dt^2 |eta_k|``, with ``|eta_k| <= min(||e_k||_F G, sum_j |X_kj| delta_j + max ||Delta_M M_r^{-1}
-  e_k||_F G, |C Phi|_k delta + ||e_k||_A max ||Phi Delta||_A)`` (``X = M_r^{-1} Phi``).
+  e_k||_F G, |N Phi|_k delta + ||e_k||_A max ||Phi Delta||_A)`` (``X = M_r^{-1} Phi``).
 
 The maxima are over the box, at its vertices (the norm of a linear map of ``Delta`` is convex:
 :func:`box_norm_max`, exact for up to 10 parameters, groups of 10 added beyond). The first-order row's remainder
@@ -52,7 +52,9 @@ vanishes quadratically with ``delta``: as the certificate shrinks ``icl`` tends 
 MuJoCo's step at ``u_0``. If no ``F`` is positive definite (no floor, ``eps_M >= 1`` and ``M_r - S`` indefinite) the allowed parameters
 include inertias these bounds cannot tell from singular: every row's remainder is ``inf`` (the filter finds no
 input and the fail-safe acts). ``phi`` and ``c`` move with ``u`` through ``a_0``:
-``d phi_j/du = -(1+lambda dt) dt K^T M_j w`` (``K = M_r^{-1} B``) and ``dc/du = -(d phi/du)^T theta_ref``.
+``d phi_j/du = -(1+lambda dt) dt K^T M_j w`` (``K = M_r^{-1} B``; ``N g`` in place of ``w`` for a midpoint row, 0 for a
+whole-gap row) and ``dc/du = -(d phi/du)^T theta_ref``; the remainder's own slope in ``u`` is left out of that
+model (the filter checks every input it applies with the rows built there).
 
 **How tight, measured** (the 7-joint arm at rest at its home pose, a 0-3 kg payload in a 10 cm box, dampings in
 ``[0, 2]``, the whole box allowed), against the largest true change of ``psi`` over the box's consistent
@@ -173,32 +175,36 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
 
     def _inertia_bounds(self, dyn: "RigidBodyDynamics", theta_ref: NDArray[np.float64], deviation: NDArray[np.float64], L_inv: NDArray[np.float64]) -> None:
         """``F <= M_e(theta) <= U`` for the allowed parameters (module docstring): ``eps_M``, ``mu`` and ``F``'s factor,
-        and the midpoint ``C`` and ``A^{1/2}`` of ``[U^{-1}, F^{-1}]``. ``F`` is whichever of ``(1 - eps_M) M_r``,
+        and the midpoint ``N`` and ``A^{1/2}`` of ``[U^{-1}, F^{-1}]``. ``F`` is whichever of ``(1 - eps_M) M_r``,
         ``M_r - sum_j delta_j |M_j|`` and ``M_e(floor)`` has the largest ``mu``; ``U = M_r + sum_j delta_j |M_j|``
         (``|M_j|``: ``M_j`` with its eigenvalues made positive, so ``Delta_j M_j <= delta_j |M_j|``)."""
         M_theta = 0.5 * (self._M_theta + self._M_theta.transpose(0, 2, 1))
         scaled = L_inv @ M_theta @ L_inv.T  # (p, nv, nv): M_r^{-1/2} M_j M_r^{-1/2} up to a rotation
         self.eps_M = float(deviation @ np.abs(np.linalg.eigvalsh(scaled)).max(axis=1))
         values, vectors = np.linalg.eigh(M_theta)
-        spread = np.tensordot(deviation, np.einsum("jak,jk,jbk->jab", vectors, np.abs(values), vectors), axes=1)  # sum delta_j |M_j|
+        S = np.tensordot(deviation, np.einsum("jak,jk,jbk->jab", vectors, np.abs(values), vectors), axes=1)  # sum_j delta_j |M_j|
         M_r = dyn.effective_inertia(theta_ref)
         candidates: list[tuple[float, NDArray[np.float64] | None]] = [(1.0 - self.eps_M, None)]  # (mu, F), None: (1 - eps_M) M_r
-        candidates.append((_lowest(L_inv, M_r - spread), M_r - spread))
+        candidates.append((_lowest(L_inv, M_r - S), M_r - S))
         if dyn.inertia_floor is not None:  # M_e(theta_true) >= M_e(floor)
             floor = dyn.effective_inertia(dyn.inertia_floor)
             candidates.append((_lowest(L_inv, floor), floor))
-        self.mu, F = max(candidates, key=lambda item: item[0])
+        self.mu = 0.0
+        for mu, F in sorted(candidates, key=lambda item: -item[0]):  # the largest mu that factors
+            if mu <= 0.0:
+                return
+            try:
+                self._F_inv = L_inv / np.sqrt(mu) if F is None else np.linalg.inv(_factor(F))
+            except np.linalg.LinAlgError:  # positive definite only to round-off
+                continue
+            self.mu = mu
+            break
         if self.mu <= 0.0:
             return
-        try:
-            self._F_inv = L_inv / np.sqrt(self.mu) if F is None else np.linalg.inv(_factor(F))
-        except np.linalg.LinAlgError:  # positive definite only to round-off: no usable bound
-            self.mu = 0.0
-            return
         F_inverse = self._F_inv.T @ self._F_inv
-        U_inverse = np.linalg.inv(_factor(M_r + spread))
+        U_inverse = np.linalg.inv(_factor(M_r + S))
         U_inverse = U_inverse.T @ U_inverse
-        self._C = 0.5 * (F_inverse + U_inverse)
+        self._N = 0.5 * (F_inverse + U_inverse)
         values, vectors = np.linalg.eigh(0.5 * (F_inverse - U_inverse))
         self._A_half = (vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T  # ||A_half x||^2 = x^T A x
 
@@ -214,7 +220,7 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         Phi = self._C_theta + (self._M_theta @ a0).T  # (nv, p)
         gain = (1.0 + builder._lift * dt) * dt  # (1 + lambda dt) dt, per row
         usable = self.known or self.mu > 0.0
-        gap, spread, delta = self._displacements(Phi, deviation, usable)
+        gap, gap_A, delta = self._displacements(Phi, deviation, usable)
         h1, grad1, curvature = self._barriers_at(q1, dt * dt * delta)
         W = grad1 @ self._Mr_inv  # (d, nv): w per row
         a = gain[:, None] * (W @ dyn.B)
@@ -226,7 +232,7 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
             remainder = np.full(self.h.size, np.inf)
             if usable:
                 curved = (1.0 + builder._lift * dt) * curvature / dt
-                remainder = self._remainders(grad1, W, Phi, phi, phi_u, gain, gap, spread, deviation) + curved
+                remainder = self._remainders(grad1, W, Phi, phi, phi_u, gain, gap, gap_A, deviation) + curved
         c = psi_next - self.target - a @ u - phi @ theta_ref + remainder
         c_u = -np.einsum("ijm,j->im", phi_u, theta_ref)
         return ConstraintRows(
@@ -235,10 +241,10 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         )
 
     def _displacements(self, Phi: NDArray[np.float64], deviation: NDArray[np.float64], usable: bool) -> tuple[float, float, NDArray[np.float64]]:
-        """``(gap, spread, |eta| bound)``: ``gap >= ||Phi Delta||_{F^-1}`` and ``spread >= ||Phi Delta||_A`` over the
+        """``(gap, gap_A, |eta| bound)``: ``gap >= ||Phi Delta||_{F^-1}`` and ``gap_A >= ||Phi Delta||_A`` over the
         allowed parameters, and per joint a bound on ``|eta_k| = |e_k^T M_e^-1 Phi Delta|`` (shape ``(nv,)``; zeros
         for known parameters, ``inf`` where no bound is usable): the least of ``||e_k||_{F^-1} gap``, first order
-        plus ``||Delta_M M_r^-1 e_k||_{F^-1} gap`` and ``|e_k^T C Phi Delta| + ||e_k||_A spread``."""
+        plus ``||Delta_M M_r^-1 e_k||_{F^-1} gap`` and ``|e_k^T N Phi Delta| + ||e_k||_A gap_A``."""
         nv = Phi.shape[0]
         if self.known:
             return 0.0, 0.0, np.zeros(nv)
@@ -246,37 +252,37 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
             return 0.0, 0.0, np.full(nv, np.inf)
         F_inv = self._F_inv
         gap = float(box_norm_max(F_inv @ Phi, deviation))
-        spread = float(box_norm_max(self._A_half @ Phi, deviation))
+        gap_A = float(box_norm_max(self._A_half @ Phi, deviation))
         whole = np.linalg.norm(F_inv, axis=0) * gap
         columns = np.einsum("jab,bk->kja", self._M_theta, self._Mr_inv)  # (nv, p, nv): M_j M_r^-1 e_k
         first = np.abs(self._Mr_inv @ Phi) @ deviation + box_norm_max(np.einsum("ab,kjb->kaj", F_inv, columns), deviation) * gap
-        middle = np.abs(self._C @ Phi) @ deviation + np.linalg.norm(self._A_half, axis=0) * spread
-        return gap, spread, np.minimum(np.minimum(whole, first), middle)
+        middle = np.abs(self._N @ Phi) @ deviation + np.linalg.norm(self._A_half, axis=0) * gap_A
+        return gap, gap_A, np.minimum(np.minimum(whole, first), middle)
 
     def _remainders(
         self, grad1: NDArray[np.float64], W: NDArray[np.float64], Phi: NDArray[np.float64], phi: NDArray[np.float64],
-        phi_u: NDArray[np.float64], gain: NDArray[np.float64], gap: float, spread: float, deviation: NDArray[np.float64],
+        phi_u: NDArray[np.float64], gain: NDArray[np.float64], gap: float, gap_A: float, deviation: NDArray[np.float64],
     ) -> NDArray[np.float64]:
         """Each row's remainder (without the curvature term) for the least of the three bounds of the module
         docstring, writing the chosen bound's ``phi`` and ``d phi / du`` into ``phi`` and ``phi_u`` (the first-order
-        row's as given; zero for the whole gap; ``-gain C g`` terms for the midpoint)."""
+        row's as given; zero for the whole gap; ``-gain N g`` terms for the midpoint)."""
         F_inv = self._F_inv
         # first order at M_r: |(Delta_M w)^T eta| <= ||Delta_M w||_{F^-1} ||Phi Delta||_{F^-1}
         Mw = np.einsum("jab,ib->ija", self._M_theta, W)  # (d, p, nv): M_j w_i
         second = gain * box_norm_max(np.einsum("ab,ijb->iaj", F_inv, Mw), deviation) * gap
         # the whole gap: |g^T eta| <= ||g||_{F^-1} ||Phi Delta||_{F^-1}
         whole = gain * np.linalg.norm(grad1 @ F_inv.T, axis=1) * gap
-        # the midpoint: |g^T eta| <= |g^T C Phi Delta| + ||g||_A ||Phi Delta||_A, the first term kept in phi
-        CG = grad1 @ self._C  # (d, nv): C g per row
-        phi_mid = -gain[:, None] * (CG @ Phi)
-        mid = gain * np.linalg.norm(grad1 @ self._A_half, axis=1) * spread
+        # the midpoint: |g^T eta| <= |g^T N Phi Delta| + ||g||_A ||Phi Delta||_A, the first term kept in phi
+        NG = grad1 @ self._N  # (d, nv): N g per row
+        phi_mid = -gain[:, None] * (NG @ Phi)
+        mid = gain * np.linalg.norm(grad1 @ self._A_half, axis=1) * gap_A
         choice = np.argmin(np.stack([whole, np.abs(phi) @ deviation + second, np.abs(phi_mid) @ deviation + mid]), axis=0)
         phi[choice == 0] = 0.0
         phi_u[choice == 0] = 0.0
         middle = choice == 2
         if middle.any():
             phi[middle] = phi_mid[middle]
-            phi_u[middle] = -gain[middle, None, None] * (np.einsum("jab,ib->ija", self._M_theta, CG[middle]) @ self._K)
+            phi_u[middle] = -gain[middle, None, None] * (np.einsum("jab,ib->ija", self._M_theta, NG[middle]) @ self._K)
         return np.asarray(np.choose(choice, [whole, second, mid]), dtype=float)
 
 

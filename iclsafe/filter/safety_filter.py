@@ -24,7 +24,7 @@ are exact at the input they are built for and a first-order model elsewhere
    (a linear program), and the points of the segment from it back towards ``u_b``
    at ``s = 1, 1/2, 1/4``, each checked by the rows built there; the last accepted one nearest
    ``u_b`` is applied (status ``"restored"``). The rows' parameter bounds (support functions of
-   ``phi(u)``) are convex in ``u``, so tangent models put each QP answer just outside them, and near a kink of those bounds
+   ``phi(u)``) are convex in ``u``, so tangent models tend to put each QP answer just outside them, and near a kink of those bounds
    the backoff of step 2 may not catch up within ``linearisations`` builds; an input inside
    the model holds where such an answer misses. If the search finds none, the step is
    infeasible: the input with the smallest largest (scaled) miss is applied, and the step
@@ -44,7 +44,8 @@ built-in barriers only) the context, the rows and steps 1-3 are one call, else a
 calls the rows (MuJoCo's kinematics for chains, callbacks for barriers of your own) and the pass in
 turn. Same functions in
 the same order: bitwise the answers of the Python loop, which does any step that leaves the usual
-path there (a non-finite or unreachable row, a QP without a solution) from its start.
+path there (a non-finite or unreachable row, a QP without a solution, and with ``restore`` a step
+that ends unverified, for step 4) from its start.
 
 **Scaling.** Each row is divided by ``||a_i||`` before the solver sees it (see
 :class:`SafetyProblem`), so badly scaled models (``||a|| ~ 1e5`` or ``1e-5``) reach the solver as
@@ -120,9 +121,10 @@ class SafetyFilter:
             each answer; see the module doc), ``>= 1``.
         relax_radius: How far an infeasible step's input may go from the nominal in an input
             without actuator limits, in units of ``1 + ||u_nom||_inf``.
-        restore: When no answer of the linearisations passes the exact check, search the rows' model for
-            an input inside it before calling the step infeasible (module doc, step 4). ``False``: steps
-            1-3 only (to measure what the search adds).
+        restore: When no answer of the linearisations passes the exact check, search the rows' models for
+            an input inside them before calling the step infeasible (module doc, step 4; up to 3 more
+            builds of the rows). ``False``: steps 1-3 only (to measure what the search adds). With
+            ``on_infeasible="raise"`` the first QP without a solution raises, before step 4.
         compiled: Use the compiled kernels for the per-step bookkeeping when ``Theta`` is a
             ``Box`` or a ``Ball`` (``False``: always the NumPy reference).
     """
@@ -157,6 +159,7 @@ class SafetyFilter:
         self.linearisations = int(linearisations)
         self.relax_radius = float(relax_radius)
         self.restore = bool(restore)
+        self._unverified = False
         self._backend: QPBackend = make_backend(solver)
         self.solver = self._backend.name
         self._relaxed_backend: QPBackend | None = None
@@ -604,10 +607,11 @@ class SafetyFilter:
         theta_ub: float,
         transported: TransportedSet | None,
     ) -> FilterResult:
-        """Linearise, solve and check (module doc, steps 1-3)."""
+        """Linearise, solve and check (module doc, steps 1-4)."""
         start = time.perf_counter()
         clock = time.perf_counter_ns
         names = builder.names
+        self._unverified = False  # a compiled path ended unverified: the Python loop redoes the step, with step 4
         args = self._bound_args(theta_hat, theta_ub, transported) if self._kernel is not None else None
         if args is not None and (whole := self._whole_step(builder, args, u_nom, names, start)) is not None:
             return whole
@@ -617,7 +621,7 @@ class SafetyFilter:
         rows_ns = clock() - started
         target, fault = self._target(u_nom)
         backoff = self._backoff(u_nom, builder.n_rows)
-        if (fused := self._fused_step(step, args, target, backoff.copy(), names, fault, start, rows_ns)) is not None:
+        if not self._unverified and (fused := self._fused_step(step, args, target, backoff.copy(), names, fault, start, rows_ns)) is not None:
             return fused
         return self._python_loop(step, names, target, backoff, theta_hat, theta_ub, transported, args, fault, start, rows_ns)
 
@@ -757,8 +761,11 @@ class SafetyFilter:
         """The step's result from a compiled loop's output (:func:`~iclsafe.filter._step_kernel.filter_step`'s),
         ``rows_at(u, arrays)`` making the applied input's rows; ``None`` when the loop left the usual path."""
         usual, verified, built, solves, u, arrays, built_problem, excess = loop
-        if not usual or (not verified and self.restore):
-            return None  # (an unverified step is done again in Python, with the search of step 4)
+        if not usual:
+            return None
+        if not verified and self.restore:
+            self._unverified = True
+            return None
         theta_con, a, c, G, b, scale, unreachable, nominal_ok, _ = built_problem
         rows = rows_at(u, arrays)
 

@@ -35,8 +35,10 @@ class PayloadConfig(PandaConfig):
     the wrist it hangs from, on motors of +-12 N m. Measured: with the arm's gains (5) and 2 s ramp, icl found no input
     on 279 of its first 1.5 s's steps; with gains 10 and a 4 s ramp none in 30 s at the default payload, but in a
     campaign the oracle itself met states no torque could rescue with 3 kg at the far corners of the box (episodes 1,
-    3, 5 of seed 0). At half the arm's reference speeds, an 8 s ramp and gains 15 (more room per step far from a
-    barrier) those episodes and the others tried kept every barrier with no infeasible step, in icl and oracle.
+    3, 5 of seed 0). At half the arm's reference speeds and an 8 s ramp, gains 15 (and 12) still left episode 17 (3
+    kg at a far corner) without an input for the oracle at 20.16 s; gains 10 brake early enough for it, and with the
+    rows' midpoint bound and the filter's search of step 4 the wide certificate of the first seconds finds inputs
+    too (episodes 0-11, 17 and 33 kept every barrier with no infeasible step, in icl and oracle).
     """
 
     task_gamma: float = 10.0
