@@ -60,7 +60,7 @@ model (the filter checks every input it applies with the rows built there).
 ``[0, 2]``, the whole box allowed), against the largest true change of ``psi`` over the box's consistent
 payloads: 2.4x (the table), 2.8x (the sphere), 1.4-4.5x (joints 1-6) and 14-15x (joint 7) above it (before the
 midpoint bound: 2.6x, 4.0x, 1.7-9x, 22-23x). The rest of the gap is Cauchy-Schwarz over a box that also holds
-inconsistent payloads: the payload's weight is a large torque on the shoulder joints, and ``||.||_A`` cannot tell
+inconsistent payloads: the payload's weight is a large torque on the joints near the base, and ``||.||_A`` cannot tell
 how little of it reaches the wrist.
 """
 
