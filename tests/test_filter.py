@@ -492,3 +492,60 @@ def test_on_random_kinked_rows_the_search_leaves_no_step_infeasible_that_has_roo
                 assert step.value(result.u).max() <= 0.0
     assert room == 48
     assert counts[False] >= 6 and counts[True] == 0
+
+
+# a state of the payload scenario's robust run (7.248 s, gains 10, the nominal's error clipped at 0.2 rad) where the
+# rows' model moves strongly with u (the whole ten-parameter box: remainders and parameter bounds of the size of the
+# rows' reach) and neither the linearisations nor the trust-region search of step 4 find an input
+PAYLOAD_STATE = dict(
+    q=[2.775914, 1.015759, 2.728015, -1.232954, 2.634246, 2.867067, 1.522191],
+    v=[-0.079709, -0.74064, 0.183276, -0.126007, -0.235446, -0.448877, -0.966352],
+    u_nom=[6.458799, -23.64464, 21.174089, 1.444713, -0.171548, -5.107351, 2.033576],
+)
+
+
+def test_cutting_planes_find_an_input_where_the_trust_region_does_not(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Step 4's second search at a recorded state of the 7-joint arm with an unknown payload (robust, the whole box):
+    without it the step is infeasible; with it the filter applies an input the rows built there accept, and MuJoCo's
+    own step meets every barrier's target there for the true payload and for the 128 corner payloads of the box."""
+    import copy
+
+    import mujoco
+
+    import iclsafe.filter.safety_filter as module
+    from iclsafe import mjcf
+    from iclsafe.campaign.payload_randomizer import PayloadRandomizer
+    from iclsafe.dynamics import set_body_parameters
+    from iclsafe.feasibility import FeasibilityOracle
+    from iclsafe.scenarios import PANDA_MODEL, PayloadConfig, payload
+    from iclsafe.scenarios.panda import barrier_sets
+
+    config = PayloadConfig(error_limit=0.2)
+    scenario = payload(mode="robust", config=config)
+    loop = scenario.loop
+    q, v, u_nom = (np.array(PAYLOAD_STATE[k]) for k in ("q", "v", "u_nom"))
+
+    def filtered() -> object:
+        loop.safety_filter.reset()
+        loop.dynamics.update(q, v, 7.248)
+        return loop.safety_filter(loop.row_builder, u_nom, loop.estimator.theta_hat, loop.estimator.theta_ub)
+
+    monkeypatch.setattr(module, "CUTTING_PLANES", 0)
+    alone = filtered()
+    monkeypatch.undo()
+    found = filtered()
+    assert alone.infeasible and alone.status == "unverified"
+    assert not found.infeasible and found.status == "restored" and np.all(found.slack == 0.0)
+    models = [loop.plant.model]
+    arm = mjcf.load_model(PANDA_MODEL)
+    for theta in PayloadRandomizer(config).corners():  # every corner of mass x centre of mass x dampings
+        corner = copy.deepcopy(arm)
+        set_body_parameters(corner, config.body, theta[:10])
+        corner.dof_damping[mjcf.uncertain_dofs(corner, config.uncertain_joints)] = theta[10:]
+        mujoco.mj_setConst(corner, mujoco.MjData(corner))
+        models.append(corner)
+    oracle = FeasibilityOracle(models, barrier_sets(models[0], config), loop.safety_filter.u_lower, loop.safety_filter.u_upper)
+    h, _, target = oracle.targets(q, v)
+    margins = oracle.margins(q, v, found.u, target, h)
+    print(f"{alone.status} -> {found.status} after {found.linearisations} builds; least MuJoCo margin over 129 payloads {margins.min():.3e}")
+    assert margins.shape == (129, 16) and margins.min() >= 0.0

@@ -100,3 +100,27 @@ def test_campaign_episodes_draw_consistent_payloads_corners_first() -> None:
         set_body_parameters(model, "link7", np.array(episode.theta_true[:10]))  # raises if not consistent
         scenario = randomizer.build(episode, "icl")
         np.testing.assert_allclose(scenario.theta_true, episode.theta_true, rtol=0, atol=1e-15)
+
+
+def test_the_nominal_clips_its_position_error_at_error_limit() -> None:
+    """The scenario's computed torque with ``error_limit`` (a saturated PD): the commanded acceleration is the one
+    for the error clipped to +-0.2 rad, checked against the unclipped controller at a state 2 rad behind the reference
+    in one joint and 0.1 rad in another (the arm's own inverse dynamics turns either into torques)."""
+    from iclsafe.control import ComputedTorque, JointSinusoids
+
+    scenario = payload(mode="oracle")
+    dyn = scenario.loop.dynamics
+    reference = JointSinusoids(np.zeros(7), 0.0, 1.0)  # at rest at 0
+    q, v = np.zeros(7), np.zeros(7)
+    q[1], q[3] = -2.0, -0.1
+    dyn.update(q, v, 0.0)
+    theta = scenario.theta_true
+    clipped, _ = ComputedTorque(reference, kp=100.0, kd=20.0, error_limit=0.2).compute(dyn, 0.0, q, v, theta)
+    command = np.zeros(7)
+    command[1], command[3] = 100.0 * 0.2, 100.0 * 0.1  # joint 2's 2 rad clipped to 0.2, joint 4's 0.1 kept
+    np.testing.assert_allclose(clipped, dyn.inverse_dynamics(command, theta), rtol=1e-12, atol=1e-12)
+    plain, _ = ComputedTorque(reference, kp=100.0, kd=20.0).compute(dyn, 0.0, q, v, theta)
+    command[1] = 200.0
+    np.testing.assert_allclose(plain, dyn.inverse_dynamics(command, theta), rtol=1e-12, atol=1e-12)
+    with pytest.raises(ConfigurationError, match=r"error_limit must be positive and finite \(or None\), got -1.0"):
+        ComputedTorque(reference, kp=100.0, kd=20.0, error_limit=-1.0)

@@ -224,6 +224,49 @@ def test_box_norm_max_is_the_largest_vertex_per_group(p: int) -> None:
     np.testing.assert_allclose(got, [[brute(z) for z in row] for row in Z], rtol=1e-13)
 
 
+@pytest.mark.parametrize("p", [3, 10, 13])
+def test_box_norm_vertices_are_where_box_norm_max_is_reached(p: int) -> None:
+    """Each group's vertex gives that group's maximum: the groups' norms at the returned vertex add up to box_norm_max."""
+    from iclsafe.dynamics.rigid_body_rows import box_norm_max, box_norm_vertices
+
+    rng = np.random.default_rng(10 + p)
+    for _ in range(20):
+        Z, d = rng.normal(size=(7, p)), rng.uniform(0.0, 1.0, p)
+        x = box_norm_vertices(Z, d)
+        np.testing.assert_array_equal(np.abs(x), d)
+        at_vertex = sum(float(np.linalg.norm(Z[:, g : g + 10] @ x[g : g + 10])) for g in range(0, p, 10))
+        np.testing.assert_allclose(at_vertex, box_norm_max(Z, d), rtol=1e-13)
+
+
+def test_the_rows_model_of_their_remainder_in_u_is_its_slope(arm: mujoco.MjModel) -> None:
+    """The filter solves with the rows' first-order model in u; c_u carries the remainder's slope (through the gaps'
+    dependence on the acceleration), checked against central differences of the remainder over the whole box, on 20
+    random states. Joint limits are flat, so the left-out curvature term is zero and only g's tiny motion with q' differs
+    (measured: at most 6e-8 relative)."""
+    rng = np.random.default_rng(11)
+    lo_b, hi_b = payload_box(arm, "link7", (0.0, 3.0), COM_LOWER, COM_UPPER, max_moment=0.005)
+    lo, hi = np.concatenate([lo_b, np.zeros(3)]), np.concatenate([hi_b, np.full(3, 2.0)])
+    own = body_parameters(arm, "link7")
+    dynamics = RigidBodyDynamics(arm, {"link7": "full"}, UNCERTAIN_JOINTS, inertia_floor=np.concatenate([own, np.zeros(3)]))
+    builder = dynamics.bind([joint_limit_barriers(arm, tuple(f"joint{i}" for i in range(1, 8)), margin=0.05)])
+    ref, deviation = (lo + hi) / 2, (hi - lo) / 2
+    context = BoundContext(ref, deviation, float(np.linalg.norm(deviation)), lo)
+    errors = []
+    for _ in range(20):
+        q, v = random_state(arm, rng)
+        dynamics.update(q, v, 0.0)
+        step = builder.prepare(context)
+        u = rng.uniform(dynamics.u_lower, dynamics.u_upper) * 0.5
+        rows = step.at(u)
+        model = rows.c_u + np.einsum("ijm,j->im", rows.phi_u, ref)  # c_u less the linear part's -phi_u theta_ref
+        eps = 1e-4 * (dynamics.u_upper - dynamics.u_lower)
+        fd = np.stack([(step.at(u + e * k).remainder - step.at(u - e * k).remainder) / (2 * e) for k, e in zip(np.eye(u.size), eps)], axis=1)
+        assert np.abs(fd).max() > 0.0
+        errors.append(float(np.linalg.norm(model - fd) / np.linalg.norm(fd)))
+    print(f"relative error of the remainder's slope: median {np.median(errors):.2e}, max {max(errors):.2e}")
+    assert max(errors) < 1e-5
+
+
 def test_a_reference_where_the_inertia_is_not_positive_definite_is_moved_and_the_rows_stay_sound(arm: mujoco.MjModel) -> None:
     """A corner of the payload box can hold parameters whose effective inertia is indefinite (icl's reference is the
     estimate projected onto the box): the rows move the reference toward the floor, widen the deviations by the move,

@@ -149,6 +149,45 @@ def _box_norm_max(Z, deviation):  # type: ignore[no-untyped-def]
     return out
 
 
+@jit
+def box_norm_vertices(Z, deviation):  # type: ignore[no-untyped-def]
+    """The vertex of each group of :func:`box_norm_max` where ``||Z x||`` is largest, for ``Z`` of shape ``(n, p)``:
+    ``x`` of shape ``(p,)`` with ``x_j = +-deviation_j`` (the groups' vertices side by side). The slope of the bound in
+    anything ``Z`` moves with is the sum over the groups of ``(dZ x_g)^T Z x_g / ||Z x_g||`` there."""
+    n, p = Z.shape
+    x = deviation.copy()
+    value = np.empty(n)
+    for start in range(0, p, 10):
+        stop = min(start + 10, p)
+        for i in range(n):
+            acc = 0.0
+            for j in range(start, stop):
+                acc += Z[i, j] * deviation[j]
+            value[i] = acc
+        signs = np.ones(stop - start)
+        best = 0.0
+        for i in range(n):
+            best += value[i] * value[i]
+        best_signs = signs.copy()
+        for step in range(1, 1 << (stop - start - 1)):
+            flip = 1
+            while not (step & (1 << (flip - 1))):
+                flip += 1
+            j = start + flip
+            signs[flip] = -signs[flip]
+            change = 2.0 * signs[flip] * deviation[j]
+            norm2 = 0.0
+            for i in range(n):
+                value[i] += change * Z[i, j]
+                norm2 += value[i] * value[i]
+            if norm2 > best:
+                best = norm2
+                best_signs[:] = signs
+        for j in range(start, stop):
+            x[j] = best_signs[j - start] * deviation[j]
+    return x
+
+
 class RigidBodyStepRows(EulerLagrangeStepRows):
     """The rows of one step of a :class:`RigidBodyRowBuilder`, as functions of the input."""
 
@@ -232,9 +271,13 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
             remainder = np.full(self.h.size, np.inf)
             if usable:
                 curved = (1.0 + builder._lift * dt) * curvature / dt
-                remainder = self._remainders(grad1, W, Phi, phi, phi_u, gain, gap, gap_A, deviation) + curved
+                remainder, on_gap, on_gap_A = self._remainders(grad1, W, Phi, phi, phi_u, gain, gap, gap_A, deviation)
+                remainder = remainder + curved
         c = psi_next - self.target - a @ u - phi @ theta_ref + remainder
         c_u = -np.einsum("ijm,j->im", phi_u, theta_ref)
+        if not self.known and usable and np.all(np.isfinite(remainder)):
+            slope_gap, slope_gap_A = self._gap_slopes(Phi, deviation)
+            c_u = c_u + np.outer(on_gap, slope_gap) + np.outer(on_gap_A, slope_gap_A)
         return ConstraintRows(
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder,
             psi_next=psi_next, phi_u=phi_u, c_u=c_u, u_lin=u,
@@ -259,13 +302,34 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         middle = np.abs(self._N @ Phi) @ deviation + np.linalg.norm(self._A_half, axis=0) * gap_A
         return gap, gap_A, np.minimum(np.minimum(whole, first), middle)
 
+    def _gap_slopes(self, Phi: NDArray[np.float64], deviation: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``d gap / du`` and ``d gap_A / du`` (shape ``(m,)`` each) of :meth:`_displacements`'s bounds, at their
+        maximising vertices: ``Phi Delta`` moves with ``u`` as ``(sum_j Delta_j M_j) K``. The remainders are
+        multiples of these gaps, so this is most of their slope in ``u``: the filter's model of the row (``c_u``) has
+        it, and its answers land nearer where the rows built there accept them (soundness is the exact check's)."""
+        slopes = []
+        for metric in (self._F_inv, self._A_half):
+            Z = np.ascontiguousarray(metric @ Phi)
+            x = box_norm_vertices(Z, np.ascontiguousarray(deviation, dtype=float))
+            slope = np.zeros(self._K.shape[1])
+            for start in range(0, x.size, 10):
+                group = slice(start, min(start + 10, x.size))
+                value = Z[:, group] @ x[group]
+                norm = float(np.linalg.norm(value))
+                if norm > 0.0:
+                    moves = metric @ np.tensordot(x[group], self._M_theta[group], axes=1) @ self._K  # d(Z x_g)/du
+                    slope += moves.T @ value / norm
+            slopes.append(slope)
+        return slopes[0], slopes[1]
+
     def _remainders(
         self, grad1: NDArray[np.float64], W: NDArray[np.float64], Phi: NDArray[np.float64], phi: NDArray[np.float64],
         phi_u: NDArray[np.float64], gain: NDArray[np.float64], gap: float, gap_A: float, deviation: NDArray[np.float64],
-    ) -> NDArray[np.float64]:
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Each row's remainder (without the curvature term) for the least of the three bounds of the module
         docstring, writing the chosen bound's ``phi`` and ``d phi / du`` into ``phi`` and ``phi_u`` (the first-order
-        row's as given; zero for the whole gap; ``-gain N g`` terms for the midpoint)."""
+        row's as given; zero for the whole gap; ``-gain N g`` terms for the midpoint); and what multiplies ``gap`` and
+        ``gap_A`` in each chosen remainder (shape ``(d,)`` each, for :meth:`_gap_slopes`)."""
         F_inv = self._F_inv
         # first order at M_r: |(Delta_M w)^T eta| <= ||Delta_M w||_{F^-1} ||Phi Delta||_{F^-1}
         Mw = np.einsum("jab,ib->ija", self._M_theta, W)  # (d, p, nv): M_j w_i
@@ -277,13 +341,16 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         phi_mid = -gain[:, None] * (NG @ Phi)
         mid = gain * np.linalg.norm(grad1 @ self._A_half, axis=1) * gap_A
         choice = np.argmin(np.stack([whole, np.abs(phi) @ deviation + second, np.abs(phi_mid) @ deviation + mid]), axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            per_gap = np.where(gap > 0.0, np.choose(choice, [whole, second, 0.0 * whole]) / gap, 0.0)
+            per_gap_A = np.where(gap_A > 0.0, np.where(choice == 2, mid, 0.0) / gap_A, 0.0)
         phi[choice == 0] = 0.0
         phi_u[choice == 0] = 0.0
         middle = choice == 2
         if middle.any():
             phi[middle] = phi_mid[middle]
             phi_u[middle] = -gain[middle, None, None] * (np.einsum("jab,ib->ija", self._M_theta, NG[middle]) @ self._K)
-        return np.asarray(np.choose(choice, [whole, second, mid]), dtype=float)
+        return np.asarray(np.choose(choice, [whole, second, mid]), dtype=float), per_gap, per_gap_A
 
 
 def _reference_factor(dyn: "RigidBodyDynamics", context: BoundContext) -> tuple[NDArray[np.float64], BoundContext, NDArray[np.float64]]:

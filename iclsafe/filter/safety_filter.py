@@ -23,12 +23,18 @@ are exact at the input they are built for and a first-order model elsewhere
    the input deepest inside every tangent model built this step, within ``|u - u_b|_inf <= 8 e``
    (a linear program), and the points of the segment from it back towards ``u_b``
    at ``s = 1, 1/2, 1/4``, each checked by the rows built there; the last accepted one nearest
-   ``u_b`` is applied (status ``"restored"``). The rows' parameter bounds (support functions of
-   ``phi(u)``) are convex in ``u``, so tangent models tend to put each QP answer just outside them, and near a kink of those bounds
+   ``u_b`` is applied (status ``"restored"``). If none is accepted, cutting planes on the whole
+   actuator box: the input nearest the target at least ``e`` inside every model built so far
+   (a linear program), checked by the rows built there, whose model joins the others when it
+   misses (up to :data:`CUTTING_PLANES` inputs; the depth is quartered down to 0 when no input
+   lies that deep). The rows' parameter bounds (support functions of ``phi(u)``) and remainders
+   are convex in ``u``, so tangent models tend to put each QP answer just outside them, and near a kink of those bounds
    the backoff of step 2 may not catch up within ``linearisations`` builds; an input inside
-   the model holds where such an answer misses. If the search finds none, the step is
-   infeasible: the input with the smallest largest (scaled) miss is applied, and the step
-   reports how far it misses each row.
+   the models holds where such an answer misses. Where the rows move far with ``u`` (the
+   7-joint arm with an unknown payload, robust over the whole box: the models of two builds
+   send each answer to the other's side) only the models of all builds together find one.
+   If the search finds none, the step is infeasible: the input with the smallest largest
+   (scaled) miss is applied, and the step reports how far it misses each row.
 
 Every applied input is thus checked by the rows built at it, which for known parameters are
 the plant's discrete step itself: no trust region, no curvature bound in ``u``. Rows given
@@ -95,6 +101,10 @@ from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robus
 ICL_BOUNDS = ("transported", "paper")
 _FEASIBLE = _K.FEASIBLE  # scaled violation a "solved" answer may have
 _NO_MODEL = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))  # the "last pass's model" of a step's first pass
+_Accepted = tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]]
+"""An input every row accepts: ``(largest scaled row, u, problem, excess)`` of the rows built there."""
+CUTTING_PLANES = 8
+"""Step 4's second search: at most this many inputs, each nearest the target inside every row model built so far."""
 _BACKOFF = 1e-7  # every solve asks this fraction of the input range more of each scaled row (see SafetyFilter._step)
 
 
@@ -694,27 +704,65 @@ class SafetyFilter:
 
         ``best`` is the answer ``u_b`` with the smallest largest scaled miss ``e`` and its problem (the rows' model
         built at ``u_b``, scaled to unit input gradients, so ``e`` is a distance in ``u``); ``models`` every problem
-        built this step. Within ``|u - u_b|_inf <= 8 e`` the input ``u_d`` deepest inside all their rows at once
-        (:func:`deepest_input`; tangents of rows convex in ``u`` all lie below them); the rows
-        are built at ``u_b + s (u_d - u_b)`` for ``s = 1, 1/2, 1/4`` while they accept it, and the last accepted
-        point (nearest ``u_b``) is returned."""
+        built this step: :meth:`_near_best`, then :meth:`_cutting_planes` from the target."""
         miss, u_best, _, _ = best
         G = np.vstack([m.G for m in models])
         b = np.concatenate([m.b for m in models])
-        built, accepted = 0, None
-        radius = 8.0 * miss  # a trust region: the models hold near u_best
-        u_deep = deepest_input(G, b, np.maximum(self.u_lower, u_best - radius), np.minimum(self.u_upper, u_best + radius), u_best)
-        if u_deep is None:
-            return None
-        for s in (1.0, 0.5, 0.25):
-            u = np.minimum(np.maximum(u_best + s * (u_deep - u_best), self.u_lower), self.u_upper)
+        built = [0]
+
+        def check(u: NDArray[np.float64]) -> tuple[_Accepted | None, SafetyProblem]:
+            """The rows built at ``u``: ``(largest scaled row, u, problem, excess)`` if every row accepts it, and the problem."""
+            built[0] += 1
             candidate, excess = self._linearised(step.at(u), target, theta_hat, theta_ub, transported, names, args)
-            built += 1
             scaled = excess / candidate.scale
             if not (scaled.size == 0 or float(scaled.max()) <= 0.0):
-                break
-            accepted = (float(scaled.max()) if scaled.size else -np.inf, u, candidate, excess)
-        return None if accepted is None else (*accepted, built)
+                return None, candidate
+            return (float(scaled.max()) if scaled.size else -np.inf, u, candidate, excess), candidate
+
+        found = self._near_best(check, G, b, u_best, miss)
+        if found is None:
+            found = self._cutting_planes(check, G, b, np.minimum(np.maximum(target, self.u_lower), self.u_upper), miss)
+        return None if found is None else (*found, built[0])
+
+    def _near_best(
+        self, check: Callable[[NDArray[np.float64]], tuple["_Accepted | None", SafetyProblem]], G: NDArray[np.float64],
+        b: NDArray[np.float64], u_best: NDArray[np.float64], miss: float,
+    ) -> "_Accepted | None":
+        """Step 4's first search: the deepest input of the models within ``8 e`` of ``u_b``, then back towards ``u_b``
+        at ``s = 1, 1/2, 1/4`` while the rows accept; the last accepted point."""
+        radius = 8.0 * miss  # a trust region: the models hold near u_best
+        u_deep = deepest_input(G, b, np.maximum(self.u_lower, u_best - radius), np.minimum(self.u_upper, u_best + radius), u_best)
+        accepted = None
+        if u_deep is not None:
+            for s in (1.0, 0.5, 0.25):
+                found, _ = check(np.minimum(np.maximum(u_best + s * (u_deep - u_best), self.u_lower), self.u_upper))
+                if found is None:
+                    break
+                accepted = found
+        return accepted
+
+    def _cutting_planes(
+        self, check: Callable[[NDArray[np.float64]], tuple["_Accepted | None", SafetyProblem]], G: NDArray[np.float64],
+        b: NDArray[np.float64], start: NDArray[np.float64], miss: float,
+    ) -> "_Accepted | None":
+        """Step 4's second search, on the whole actuator box: the input nearest ``start`` (1-norm) at least ``depth``
+        inside every model built so far (:func:`nearest_inside`), the rows built there, and their model added to the
+        others when they miss (a cutting-plane method: each model of rows convex in ``u`` lies below them, so the
+        models together close in on where the rows hold). ``depth`` starts at ``e`` and is quartered, down to 0, when
+        no input lies that deep; at most :data:`CUTTING_PLANES` inputs."""
+        depth = miss
+        for _ in range(CUTTING_PLANES):
+            u = nearest_inside(G, b - depth, self.u_lower, self.u_upper, start)
+            if u is None:
+                if depth == 0.0:
+                    return None
+                depth = 0.0 if depth < 1e-6 * miss else 0.25 * depth
+                continue
+            found, candidate = check(u)
+            if found is not None:
+                return found
+            G, b = np.vstack([G, candidate.G]), np.concatenate([b, candidate.b])
+        return None
 
     def _fused_step(
         self, step: StepRows, args: tuple | None, target: NDArray[np.float64], backoff: NDArray[np.float64],  # type: ignore[type-arg]
@@ -967,6 +1015,32 @@ def least_violation_input(
     if nearest.status != 0 or not np.all(np.isfinite(nearest.x)):
         return least
     return np.minimum(np.maximum(nearest.x[:m], lo), hi)
+
+
+def nearest_inside(
+    G: NDArray[np.float64], b: NDArray[np.float64], lb: NDArray[np.float64], ub: NDArray[np.float64], start: NDArray[np.float64],
+) -> NDArray[np.float64] | None:
+    r"""The input of the box ``[lb, ub]`` nearest ``start`` in the 1-norm with ``G u <= b``:
+
+    .. math::  \min_{u}\ \|u - \mathrm{start}\|_1 \quad\text{s.t.}\quad G u \le b,\quad lb \le u \le ub
+
+    (SciPy's HiGHS; an unlimited input is searched within ``1e3 (1 + |start|)`` of ``start``), or ``None`` if no
+    input satisfies the rows or HiGHS fails.
+    """
+    from scipy.optimize import linprog
+
+    clipped = np.minimum(np.maximum(start, lb), ub)
+    lo, hi = _search_box(lb, ub, clipped)
+    m = lo.size
+    eye = np.eye(m)
+    result = linprog(  # variables (u, s): min sum s  s.t.  G u <= b,  +-(u - start) <= s
+        np.r_[np.zeros(m), np.ones(m)],
+        A_ub=np.vstack([np.hstack([G, np.zeros((G.shape[0], m))]), np.hstack([eye, -eye]), np.hstack([-eye, -eye])]),
+        b_ub=np.r_[b, clipped, -clipped], bounds=[*zip(lo, hi), *[(0.0, None)] * m], method="highs",
+    )
+    if result.status != 0 or not np.all(np.isfinite(result.x)):
+        return None
+    return np.minimum(np.maximum(result.x[:m], lo), hi)
 
 
 def deepest_input(

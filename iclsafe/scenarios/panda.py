@@ -56,6 +56,7 @@ class PandaConfig:
     icl_gain: float = 1.0
     kp: float = 100.0
     kd: float = 20.0
+    error_limit: float | None = None  # [rad] clip of the nominal's position error (ComputedTorque); None: none
     reference_center: tuple[float, ...] = HOME
     reference_amplitude: tuple[float, ...] = (3.1, 1.9, 3.1, 1.7, 3.1, 2.3, 3.0)
     reference_omega: tuple[float, ...] = (0.5, 0.7, 0.45, 0.8, 0.6, 0.7, 0.6)
@@ -111,7 +112,7 @@ def controller(config: PandaConfig) -> ComputedTorque:
         config.reference_center, config.reference_amplitude, config.reference_omega,
         phase=config.reference_phase, ramp=config.reference_ramp,
     )
-    return ComputedTorque(reference, kp=config.kp, kd=config.kd)
+    return ComputedTorque(reference, kp=config.kp, kd=config.kd, error_limit=config.error_limit)
 
 
 def estimator_settings(config: PandaConfig) -> EstimatorSettings:

@@ -38,7 +38,12 @@ class PayloadConfig(PandaConfig):
     3, 5 of seed 0). At half the arm's reference speeds and an 8 s ramp, gains 15 (and 12) still left episode 17 (3
     kg at a far corner) without an input for the oracle at 20.16 s; gains 10 brake early enough for it, and with the
     rows' midpoint bound and the filter's search of step 4 the wide certificate of the first seconds finds inputs
-    too (episodes 0-11, 17 and 33 kept every barrier with no infeasible step, in icl and oracle).
+    too (episodes 0-11, 17 and 33 kept every barrier with no infeasible step, in icl and oracle). The nominal's
+    position error is clipped at ``error_limit`` = 0.2 rad: unclipped, in episodes 19 and 42 the filter held the arm
+    back while the reference ran on, and when the barriers let go the nominal pulled the joints towards it at up to 13
+    rad/s (joint 3 from 0.4 to 10.8 rad/s in 0.4 s), where no torque could brake at the table and two joint limits at
+    once (the oracle found no input either); clipped, it returns at about ``kp 0.2 / kd`` = 1 rad/s and both keep every
+    barrier with no infeasible step.
     """
 
     task_gamma: float = 10.0
@@ -47,6 +52,7 @@ class PayloadConfig(PandaConfig):
     joint_lift: float = 10.0
     reference_omega: tuple[float, ...] = (0.25, 0.35, 0.225, 0.4, 0.3, 0.35, 0.3)  # half the arm's
     reference_ramp: float = 8.0
+    error_limit: float | None = 0.2
     # the data are exact to 7e-14 of the forces (tests/test_rigid_body.py); the certificate's round-off floor is
     # about data_tolerance * theta_bar * cond(S), and cond(S) is large here (masses of kg beside inertias of 1e-3)
     data_tolerance: float = 1e-12
