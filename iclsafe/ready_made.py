@@ -135,6 +135,11 @@ def _payload_arguments(parser: argparse.ArgumentParser) -> None:
         "--payload-change", metavar="T:MASS@X,Y,Z", type=_payload_change,
         help="replace the payload at T seconds by MASS kg with its centre of mass at (X, Y, Z) m in the last link's frame",
     )
+    parser.add_argument(
+        "--guard-changes", action="store_true",
+        help="keep every barrier also on the step where the payload changes unannounced (the filter then keeps "
+        "a little farther from its barriers: README, 'An unknown payload')",
+    )
 
 
 def _build_payload(args: argparse.Namespace, mode: str) -> Scenario:
@@ -144,6 +149,8 @@ def _build_payload(args: argparse.Namespace, mode: str) -> Scenario:
     if args.payload is not None:
         overrides["mass"], overrides["com"] = args.payload
         overrides["moments"] = moments_for(PayloadConfig(), args.payload[0])
+    if args.guard_changes:
+        overrides["guard_changes"] = True
     config = replace(PayloadConfig(), **overrides)
     if args.payload_change and not getattr(args, "payload_changes_added", False):  # (once: build runs per mode)
         time, mass, com = args.payload_change

@@ -549,3 +549,11 @@ def test_cutting_planes_find_an_input_where_the_trust_region_does_not(monkeypatc
     margins = oracle.margins(q, v, found.u, target, h)
     print(f"{alone.status} -> {found.status} after {found.linearisations} builds; least MuJoCo margin over 129 payloads {margins.min():.3e}")
     assert margins.shape == (129, 16) and margins.min() >= 0.0
+
+
+def test_the_guard_refuses_rows_that_do_not_say_where_their_barrier_is_crossed() -> None:
+    """guard_changes needs the lifted rows' crossing (-H/dt); rows without it get a one-line error naming their type."""
+    step = _kinked(np.random.default_rng(0))
+    guarded = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="icl", guard_changes=True)
+    with pytest.raises(ConfigurationError, match="guard_changes needs rows that say where their barrier is crossed .*_KinkedStep does not"):
+        guarded(_Fixed(step), np.zeros(2), BOX.center, 1.0)

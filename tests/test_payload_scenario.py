@@ -60,17 +60,19 @@ def test_bad_payload_flags_get_a_clear_error_without_traceback(args: list[str], 
 
 
 def test_the_demo_changes_the_payload_and_the_self_check_finds_it_on_that_step(tmp_path: Path) -> None:
-    """0.5 kg, then 2.5 kg 5 cm further along y at 8 s (when the data have pinned the first payload down): the
-    change's ten truth changes on one step, the certificate found false on it and restarted, no barrier crossed."""
+    """0.5 kg, then 2.5 kg 5 cm further along y at 11 s (when the data have pinned the first payload down: theta_UB
+    1.4e-6; at 8 s it is still 0.32 and the change is found 12 steps late, once it is outside the certificate), with the
+    filter's guard: the change's ten truth changes on one step, the certificate found false on it and restarted, no
+    barrier crossed."""
     summary = tmp_path / "s.json"
     out = run_demo(
-        "payload.py", "--duration", "8.1", "--payload", "0.5@0.02,-0.01,0.13", "--payload-change", "8:2.5@0.02,0.04,0.13",
-        "--summary", str(summary),
+        "payload.py", "--duration", "11.1", "--payload", "0.5@0.02,-0.01,0.13", "--payload-change", "11:2.5@0.02,0.04,0.13",
+        "--guard-changes", "--summary", str(summary),
     )
     assert out.returncode == 0, out.stderr
     s = json.loads(summary.read_text())
-    assert [c["step"] for c in s["truth_changes"]] == [4000] * 10 and s["truth_changes"][0]["name"] == "link7.m"
-    assert [r["step"] for r in s["certificate_resets"]] == [4000]
+    assert [c["step"] for c in s["truth_changes"]] == [5500] * 10 and s["truth_changes"][0]["name"] == "link7.m"
+    assert [r["step"] for r in s["certificate_resets"]] == [5500]
     assert s["bound_violation_steps"] == 1  # the change's own step, before its data exist
     assert s["barrier_violation_steps"] == 0 and s["max_barrier"] < 0.0
     assert s["theta_true_final"][0] == pytest.approx(s["theta_true"][0] + 2.0)
@@ -124,3 +126,47 @@ def test_the_nominal_clips_its_position_error_at_error_limit() -> None:
     np.testing.assert_allclose(plain, dyn.inverse_dynamics(command, theta), rtol=1e-12, atol=1e-12)
     with pytest.raises(ConfigurationError, match=r"error_limit must be positive and finite \(or None\), got -1.0"):
         ComputedTorque(reference, kp=100.0, kd=20.0, error_limit=-1.0)
+
+
+@pytest.mark.parametrize("barrier", ["joint4_max", "joint2_min"])
+def test_the_guard_keeps_the_barrier_whatever_payload_the_step_runs_with(barrier: str) -> None:
+    """guard_changes at rest on a barrier (h = -1e-7): the oracle filter (0.5 kg, known) holds the arm there, and one
+    step with a payload it has not seen, MuJoCo's own step for the 128 corner payloads of the box, crosses the barrier
+    for some of them; with the guard no corner payload crosses it, nor any other barrier (margins of -h/dt - psi')."""
+    import copy
+
+    import mujoco
+
+    from iclsafe import mjcf
+    from iclsafe.campaign.payload_randomizer import PayloadRandomizer
+    from iclsafe.dynamics import set_body_parameters
+    from iclsafe.feasibility import FeasibilityOracle
+    from iclsafe.scenarios import PANDA_MODEL
+    from iclsafe.scenarios.panda import HOME, barrier_sets
+
+    config = PayloadConfig(mass=0.5, moments=(0.000333, 0.000333, 0.000167))
+    arm = mjcf.load_model(PANDA_MODEL)
+    corners = []
+    for theta in PayloadRandomizer(config).corners():
+        model = copy.deepcopy(arm)
+        set_body_parameters(model, config.body, theta[:10])
+        model.dof_damping[mjcf.uncertain_dofs(model, config.uncertain_joints)] = theta[10:]
+        mujoco.mj_setConst(model, mujoco.MjData(model))
+        corners.append(model)
+    least = {}
+    for guard in (False, True):
+        loop = payload(mode="oracle", config=PayloadConfig(**{**config.__dict__, "guard_changes": guard})).loop
+        oracle = FeasibilityOracle(corners, barrier_sets(corners[0], config), loop.safety_filter.u_lower, loop.safety_filter.u_upper)
+        i = loop.barrier_names.index(barrier)
+        q, v = np.array(HOME), np.zeros(7)
+        joint = int(barrier[5]) - 1
+        q[joint] += (oracle.targets(q, v)[0][i] + 1e-7) * (-1.0 if barrier.endswith("max") else 1.0)
+        h = oracle.targets(q, v)[0]
+        assert h[i] == pytest.approx(-1e-7, abs=1e-12) and (h < 0.0).all()
+        loop.safety_filter.reset()
+        loop.dynamics.update(q, v, 0.0)
+        result = loop.safety_filter(loop.row_builder, np.zeros(7), loop.estimator.theta_hat, loop.estimator.theta_ub)
+        assert not result.infeasible
+        least[guard] = float(oracle.margins(q, v, result.u, -h / oracle.dt, h).min())  # >= 0: h(q') <= 0 for every corner
+    print(f"{barrier}: least margin over 128 payloads {least[False]:.3e} unguarded, {least[True]:.3e} guarded")
+    assert least[False] < 0.0 <= least[True]

@@ -399,7 +399,7 @@ class EulerLagrangeStepRows(StepRows):
         self._curvature = np.zeros(n)
 
     def _barrier_state(self) -> None:
-        """``q``, ``v``, ``h``, ``psi``, ``target`` and ``y`` of the state at the last update (module docstring, section 1),
+        """``q``, ``v``, ``h``, ``psi``, ``target``, ``crossing`` and ``y`` of the state at the last update (module docstring, section 1),
         and each set's coordinates and Jacobian there (``_ys``, ``_Js``)."""
         builder, dyn = self.builder, self.builder.dynamics
         dt = dyn.dt
@@ -427,6 +427,8 @@ class EulerLagrangeStepRows(StepRows):
         self.h = h
         self.psi = (h - h_prev) / dt + builder._lift * h
         self.target = builder.targets(self.psi, h)
+        with np.errstate(invalid="ignore"):
+            self.crossing = -h / dt
         self._ys = [y.copy() for y in points]
         self.y = np.concatenate(self._ys)
 

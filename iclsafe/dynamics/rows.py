@@ -117,11 +117,15 @@ class StepRows(ABC):
             drives its step through compiled calls, and :meth:`from_compiled` makes the applied input's rows).
         compiled_rows: When the rows at any input are moreover one compiled call, its arguments after ``u``
             (:func:`iclsafe.dynamics._rows_kernels.affine_rows`, which :meth:`arrays_at` then calls); ``None`` otherwise.
+        crossing: The ``psi'`` at which the step ends on each barrier, shape ``(d,)``: ``-H/dt`` for the lifted rows
+            (``(1 + lambda dt) H(q') = H(q) + dt psi'``); ``None`` where the rows do not say
+            (:class:`~iclsafe.filter.guarded_rows.GuardedStepRows` needs it).
     """
 
     h: NDArray[np.float64]
     psi: NDArray[np.float64]
     target: NDArray[np.float64]
+    crossing: NDArray[np.float64] | None = None
     has_arrays: bool = False
     compiled_rows: tuple | None = None  # type: ignore[type-arg]
 

@@ -93,6 +93,7 @@ from ..estimator.transported import TransportedSet, narrowed_deviation, transpor
 from ..exceptions import ConfigurationError, NoSolutionFound
 from ..parameters import ParameterSet
 from .backends import DEFAULT_SOLVER, ProjectionQP, QPBackend, make_backend
+from .guarded_rows import GuardedStepRows
 from .problem import FilterResult, SafetyProblem
 from . import _kernels as _K
 from . import _step_kernel as _S
@@ -135,6 +136,10 @@ class SafetyFilter:
             an input inside them before calling the step infeasible (module doc, step 4; up to 3 more
             builds of the rows). ``False``: steps 1-3 only (to measure what the search adds). With
             ``on_infeasible="raise"`` the first QP without a solution raises, before step 4.
+        guard_changes: Also keep every barrier for one step if the truth changes to anything in ``Theta``
+            unannounced (a payload grasped): each row is the larger of the mode's row and a row that keeps
+            ``H(q') <= 0`` for every ``theta`` of ``Theta`` (:mod:`~iclsafe.filter.guarded_rows`; rows built twice
+            per input, in Python). Robust rows need no guard; ``False``: the paper's filter.
         compiled: Use the compiled kernels for the per-step bookkeeping when ``Theta`` is a
             ``Box`` or a ``Ball`` (``False``: always the NumPy reference).
     """
@@ -155,6 +160,7 @@ class SafetyFilter:
         linearisations: int = 5,
         relax_radius: float = 10.0,
         restore: bool = True,
+        guard_changes: bool = False,
         compiled: bool = True,
     ) -> None:
         self.mode = Mode.parse(mode)
@@ -169,6 +175,8 @@ class SafetyFilter:
         self.linearisations = int(linearisations)
         self.relax_radius = float(relax_radius)
         self.restore = bool(restore)
+        self.guard_changes = bool(guard_changes)
+        self._robust_context = BoundContext(*parameter_context(Mode.ROBUST, parameter_set, parameter_set.center, 0.0, None))
         self._unverified = False
         self._backend: QPBackend = make_backend(solver)
         self.solver = self._backend.name
@@ -623,11 +631,16 @@ class SafetyFilter:
         names = builder.names
         self._unverified = False  # a compiled path ended unverified: the Python loop redoes the step, with step 4
         args = self._bound_args(theta_hat, theta_ub, transported) if self._kernel is not None else None
-        if args is not None and (whole := self._whole_step(builder, args, u_nom, names, start)) is not None:
+        guard = self.guard_changes and self.mode is not Mode.ROBUST
+        if args is not None and not guard and (whole := self._whole_step(builder, args, u_nom, names, start)) is not None:
             return whole
         context = self._context(args) if args is not None else self.context_reference(theta_hat, theta_ub, transported)
         started = clock()
         step = builder.prepare(context)
+        if guard:
+            step = GuardedStepRows(
+                step, builder.prepare(self._robust_context), self.parameter_set, lambda phi: self.bound(phi, theta_hat, theta_ub, transported),
+            )
         rows_ns = clock() - started
         target, fault = self._target(u_nom)
         backoff = self._backoff(u_nom, builder.n_rows)

@@ -76,11 +76,12 @@ def closed_loop(
     solver: str = DEFAULT_SOLVER,
     nominal_knows_truth: bool = False,
     icl_bound: str = "transported",
+    guard_changes: bool = False,
 ) -> ClosedLoop:
     """The ICL estimator, the safety filter in ``mode`` and the loop around ``plant``.
 
     ``theta_true`` is used only by the ``oracle`` filter and by a nominal controller
-    that is told the truth (``nominal_knows_truth``).
+    that is told the truth (``nominal_knows_truth``). ``guard_changes``: see :class:`~iclsafe.filter.SafetyFilter`.
 
     Raises:
         ConfigurationError: A setting is invalid (e.g. ``solver`` not a string: the message lists the valid ones).
@@ -104,7 +105,7 @@ def closed_loop(
     )
     safety_filter = SafetyFilter(
         parameter_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
-        theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver, icl_bound=icl_bound,
+        theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver, icl_bound=icl_bound, guard_changes=guard_changes,
     )
     return ClosedLoop(
         plant, dynamics, barrier_sets, controller, icl, safety_filter,

@@ -55,6 +55,7 @@ def mujoco_scenario(
     parameters: dict[str, Any] | None = None,
     uncertain_bodies: Mapping[str, str] | None = None,
     inertia_floor: ArrayLike | None = None,
+    guard_changes: bool = False,
 ) -> Scenario:
     """A :class:`Scenario` for an MJCF model under the ICL safety filter.
 
@@ -79,6 +80,8 @@ def mujoco_scenario(
             the total mass is unknown (:class:`~iclsafe.dynamics.EulerLagrangeDynamics`).
         inertia_floor: With ``uncertain_bodies``: parameters whose effective inertia the truth's is never below
             (:class:`~iclsafe.dynamics.RigidBodyDynamics`).
+        guard_changes: Keep every barrier for one step if the truth changes unannounced to anything in ``Theta``
+            (:class:`~iclsafe.filter.SafetyFilter`).
 
     Raises:
         ModelError: The model cannot be served (see :func:`iclsafe.mjcf.check_supported`).
@@ -122,6 +125,7 @@ def mujoco_scenario(
     loop = closed_loop(
         plant, dynamics, sets, controller, parameter_set, theta_true,
         mode=mode, estimator=estimator, solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=icl_bound,
+        guard_changes=guard_changes,
     )
     return Scenario(
         name=name, mode=mode, loop=loop, theta_true=theta_true,

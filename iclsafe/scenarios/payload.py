@@ -42,14 +42,19 @@ class PayloadConfig(PandaConfig):
     position error is clipped at ``error_limit`` = 0.2 rad: unclipped, in episodes 19 and 42 the filter held the arm
     back while the reference ran on, and when the barriers let go the nominal pulled the joints towards it at up to 13
     rad/s (joint 3 from 0.4 to 10.8 rad/s in 0.4 s), where no torque could brake at the table and two joint limits at
-    once (the oracle found no input either); clipped, it returns at about ``kp 0.2 / kd`` = 1 rad/s and both keep every
-    barrier with no infeasible step.
+    once (the oracle found no input either); clipped, it returns at about ``kp 0.2 / kd`` = 1 rad/s. And the
+    reference stays inside the joint ranges (the arm's reaches past every limit): with the 3.7 kg link pinned at joint
+    2's and joint 6's upper limits by the reference, the table left only the wrist to lift the hand, and episodes 4 and
+    5 spun joints 5 and 7 to 7 rad/s at full torque and found no input at 25.6 s, the oracle too. The joint limits stay
+    barriers (the filter's own motion can reach them); the reference now crosses only the table and the sphere.
     """
 
     task_gamma: float = 10.0
     task_lift: float = 10.0
     joint_gamma: float = 10.0
     joint_lift: float = 10.0
+    # every joint's sinusoid stays 0.1 rad inside its joint-limit barrier at the campaigns' largest size (x1.2)
+    reference_amplitude: tuple[float, ...] = (2.289, 1.343, 2.289, 1.125, 2.289, 1.198, 1.635)
     reference_omega: tuple[float, ...] = (0.25, 0.35, 0.225, 0.4, 0.3, 0.35, 0.3)  # half the arm's
     reference_ramp: float = 8.0
     error_limit: float | None = 0.2
@@ -69,6 +74,9 @@ class PayloadConfig(PandaConfig):
     mass: float = 1.5
     com: tuple[float, float, float] = (0.02, -0.01, 0.13)
     moments: tuple[float, float, float] = (0.001, 0.001, 0.0005)
+    # the filter's guard against a change of the truth it has not seen (SafetyFilter(guard_changes=...)): on for a
+    # payload that may be grasped or dropped at any time
+    guard_changes: bool = False
 
 
 def payload_parameters(mass: float, com: tuple[float, float, float], moments: tuple[float, float, float]) -> np.ndarray:
@@ -111,7 +119,7 @@ def payload(
         mode=mode, initial_q=config.initial_q, solver=solver,
         estimator=replace(estimator_settings(config), data_tolerance=config.data_tolerance),
         nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=DRAWING,
-        uncertain_bodies={config.body: "full"}, inertia_floor=np.concatenate([own, np.zeros(k)]),
+        uncertain_bodies={config.body: "full"}, inertia_floor=np.concatenate([own, np.zeros(k)]), guard_changes=config.guard_changes,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
 
