@@ -128,6 +128,25 @@ def test_the_nominal_clips_its_position_error_at_error_limit() -> None:
         ComputedTorque(reference, kp=100.0, kd=20.0, error_limit=-1.0)
 
 
+def _least_crossing_margins(loop, corners: list, barrier_sets: list, barrier: str) -> float:  # type: ignore[no-untyped-def]
+    """At rest at the home pose with ``barrier`` at h = -1e-7: the filter's input for a zero nominal, and the least
+    ``-h/dt - psi'`` over every barrier and every model of ``corners`` under MuJoCo's own step (>= 0: h(q') <= 0)."""
+    from iclsafe.feasibility import FeasibilityOracle
+    from iclsafe.scenarios.panda import HOME
+
+    oracle = FeasibilityOracle(corners, barrier_sets, loop.safety_filter.u_lower, loop.safety_filter.u_upper)
+    i = loop.barrier_names.index(barrier)
+    q, v = np.array(HOME), np.zeros(7)
+    q[int(barrier[5]) - 1] += (oracle.targets(q, v)[0][i] + 1e-7) * (-1.0 if barrier.endswith("max") else 1.0)
+    h = oracle.targets(q, v)[0]
+    assert h[i] == pytest.approx(-1e-7, abs=1e-12) and (h < 0.0).all()
+    loop.safety_filter.reset()
+    loop.dynamics.update(q, v, 0.0)
+    result = loop.safety_filter(loop.row_builder, np.zeros(7), loop.estimator.theta_hat, loop.estimator.theta_ub)
+    assert not result.infeasible
+    return float(oracle.margins(q, v, result.u, -h / oracle.dt, h).min())
+
+
 @pytest.mark.parametrize("barrier", ["joint4_max", "joint2_min"])
 def test_the_guard_keeps_the_barrier_whatever_payload_the_step_runs_with(barrier: str) -> None:
     """guard_changes at rest on a barrier (h = -1e-7): the oracle filter (0.5 kg, known) holds the arm there, and one
@@ -140,9 +159,8 @@ def test_the_guard_keeps_the_barrier_whatever_payload_the_step_runs_with(barrier
     from iclsafe import mjcf
     from iclsafe.campaign.payload_randomizer import PayloadRandomizer
     from iclsafe.dynamics import set_body_parameters
-    from iclsafe.feasibility import FeasibilityOracle
     from iclsafe.scenarios import PANDA_MODEL
-    from iclsafe.scenarios.panda import HOME, barrier_sets
+    from iclsafe.scenarios.panda import barrier_sets
 
     config = PayloadConfig(mass=0.5, moments=(0.000333, 0.000333, 0.000167))
     arm = mjcf.load_model(PANDA_MODEL)
@@ -156,17 +174,29 @@ def test_the_guard_keeps_the_barrier_whatever_payload_the_step_runs_with(barrier
     least = {}
     for guard in (False, True):
         loop = payload(mode="oracle", config=PayloadConfig(**{**config.__dict__, "guard_changes": guard})).loop
-        oracle = FeasibilityOracle(corners, barrier_sets(corners[0], config), loop.safety_filter.u_lower, loop.safety_filter.u_upper)
-        i = loop.barrier_names.index(barrier)
-        q, v = np.array(HOME), np.zeros(7)
-        joint = int(barrier[5]) - 1
-        q[joint] += (oracle.targets(q, v)[0][i] + 1e-7) * (-1.0 if barrier.endswith("max") else 1.0)
-        h = oracle.targets(q, v)[0]
-        assert h[i] == pytest.approx(-1e-7, abs=1e-12) and (h < 0.0).all()
-        loop.safety_filter.reset()
-        loop.dynamics.update(q, v, 0.0)
-        result = loop.safety_filter(loop.row_builder, np.zeros(7), loop.estimator.theta_hat, loop.estimator.theta_ub)
-        assert not result.infeasible
-        least[guard] = float(oracle.margins(q, v, result.u, -h / oracle.dt, h).min())  # >= 0: h(q') <= 0 for every corner
+        least[guard] = _least_crossing_margins(loop, corners, barrier_sets(corners[0], config), barrier)
     print(f"{barrier}: least margin over 128 payloads {least[False]:.3e} unguarded, {least[True]:.3e} guarded")
+    assert least[False] < 0.0 <= least[True]
+
+
+def test_the_guard_works_on_the_compiled_rows_of_an_unknown_total_mass() -> None:
+    """The 7-joint arm with an unknown total mass (12-22 kg; the fused compiled rows), 16.7 kg known to the oracle, at
+    rest on joint 4's upper barrier: one step of MuJoCo at the 16 corners of Theta crosses it unguarded, not guarded."""
+    import itertools
+
+    from iclsafe.campaign.mujoco_truth import model_with_truth
+    from iclsafe.scenarios import PANDA_MODEL, PandaConfig, panda
+    from iclsafe.scenarios.panda import barrier_sets
+
+    config = PandaConfig()
+    corners = [
+        model_with_truth(PANDA_MODEL, config.uncertain_joints, np.where(bits, config.theta_upper, config.theta_lower))
+        for bits in itertools.product((False, True), repeat=len(config.theta_lower))
+    ]
+    least = {}
+    for guard in (False, True):
+        loop = panda(mode="oracle", config=config).loop
+        loop.safety_filter.guard_changes = guard
+        least[guard] = _least_crossing_margins(loop, corners, barrier_sets(corners[0], config), "joint4_max")
+    print(f"least margin over 16 corners {least[False]:.3e} unguarded, {least[True]:.3e} guarded")
     assert least[False] < 0.0 <= least[True]

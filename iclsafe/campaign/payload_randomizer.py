@@ -29,9 +29,10 @@ class PayloadRandomizer(PandaRandomizer):
 
     name = "payload"
     check_duration = 0.5
-    """[s] The robust start check is shorter than the arm's 1 s: over the whole ten-parameter box the robust rows of the
-    default start find no input on 9 steps after 0.98 s (``iclsafe check payload``), while icl's data have narrowed the
-    mass to a third of its range by 0.6 s."""
+    """[s] The robust start check is shorter than the arm's 1 s: before the filter's cutting planes (step 4), over the
+    whole ten-parameter box the robust rows of the default start found no input on 9 steps after 0.98 s, while icl's
+    data have narrowed the mass to a third of its range by 0.6 s. ``iclsafe check payload`` now passes the whole 1 s;
+    0.5 s is kept so that a seed draws the episodes the README's campaign measured."""
 
     def __init__(self, config: PayloadConfig = PayloadConfig(), model: str | Path = PANDA_MODEL) -> None:
         super().__init__(config, model)

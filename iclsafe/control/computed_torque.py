@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import numbers
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -36,7 +39,9 @@ class ComputedTorque(ReferenceTracking):
         kp_a, kd_a = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
         if np.any(kp_a <= 0) or np.any(kd_a <= 0) or not (np.all(np.isfinite(kp_a)) and np.all(np.isfinite(kd_a))):
             raise ConfigurationError(f"kp and kd must be positive and finite, got kp={kp!r} kd={kd!r}")
-        if error_limit is not None and not (isinstance(error_limit, (int, float)) and np.isfinite(error_limit) and error_limit > 0):
+        if error_limit is not None and (
+            isinstance(error_limit, bool) or not isinstance(error_limit, numbers.Real) or not (math.isfinite(error_limit) and error_limit > 0)
+        ):
             raise ConfigurationError(f"error_limit must be positive and finite (or None), got {error_limit!r}")
         super().__init__(reference)
         self.kp = kp_a

@@ -497,6 +497,8 @@ class _FusedStepRows(EulerLagrangeStepRows):
             arguments += (context.theta_ref, context.deviation, context.theta_lower)
             self.h, self.psi, self.target, self.ys, self.compiled_rows = K.affine_prepare(*arguments)  # (copies q, v, ys, Js)
             self.y = self.ys
+            with np.errstate(invalid="ignore"):
+                self.crossing = -self.h / dyn.dt
             return
         self.q = dyn.configuration.copy()
         self.v = dyn.velocity.copy()
@@ -521,6 +523,8 @@ class _FusedStepRows(EulerLagrangeStepRows):
         )
         self.ys, self.Js = table.ys.copy(), table.Js.copy()
         self.y = self.ys
+        with np.errstate(invalid="ignore"):
+            self.crossing = -self.h / dt
 
     has_arrays = True
 

@@ -53,8 +53,10 @@ MuJoCo's step at ``u_0``. If no ``F`` is positive definite (no floor, ``eps_M >=
 include inertias these bounds cannot tell from singular: every row's remainder is ``inf`` (the filter finds no
 input and the fail-safe acts). ``phi`` and ``c`` move with ``u`` through ``a_0``:
 ``d phi_j/du = -(1+lambda dt) dt K^T M_j w`` (``K = M_r^{-1} B``; ``N g`` in place of ``w`` for a midpoint row, 0 for a
-whole-gap row) and ``dc/du = -(d phi/du)^T theta_ref``; the remainder's own slope in ``u`` is left out of that
-model (the filter checks every input it applies with the rows built there).
+whole-gap row) and ``dc/du = -(d phi/du)^T theta_ref`` plus the remainder's slope through ``G`` and ``max ||Phi Delta||_A``
+(``Phi Delta`` moves with ``u`` as ``(sum_j Delta_j M_j) K``, taken at each bound's maximising vertex:
+:meth:`RigidBodyStepRows._gap_slopes`); the rest of it (the curvature term, ``g``'s motion) is left out of that model
+(the filter checks every input it applies with the rows built there).
 
 **How tight, measured** (the 7-joint arm at rest at its home pose, a 0-3 kg payload in a 10 cm box, dampings in
 ``[0, 2]``, the whole box allowed), against the largest true change of ``psi`` over the box's consistent

@@ -26,8 +26,8 @@ are exact at the input they are built for and a first-order model elsewhere
    ``u_b`` is applied (status ``"restored"``). If none is accepted, cutting planes on the whole
    actuator box: the input nearest the target at least ``e`` inside every model built so far
    (a linear program), checked by the rows built there, whose model joins the others when it
-   misses (up to :data:`CUTTING_PLANES` inputs; the depth is quartered down to 0 when no input
-   lies that deep). The rows' parameter bounds (support functions of ``phi(u)``) and remainders
+   misses (up to :data:`CUTTING_PLANES` programs; the depth is quartered after a program without
+   an answer). The rows' parameter bounds (support functions of ``phi(u)``) and remainders
    are convex in ``u``, so tangent models tend to put each QP answer just outside them, and near a kink of those bounds
    the backoff of step 2 may not catch up within ``linearisations`` builds; an input inside
    the models holds where such an answer misses. Where the rows move far with ``u`` (the
@@ -105,7 +105,8 @@ _NO_MODEL = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))  # the "la
 _Accepted = tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]]
 """An input every row accepts: ``(largest scaled row, u, problem, excess)`` of the rows built there."""
 CUTTING_PLANES = 8
-"""Step 4's second search: at most this many inputs, each nearest the target inside every row model built so far."""
+"""Step 4's second search: at most this many linear programs, each for the input nearest the target inside every row
+model built so far (``e`` deep, quartered after a program without an answer)."""
 _BACKOFF = 1e-7  # every solve asks this fraction of the input range more of each scaled row (see SafetyFilter._step)
 
 
@@ -761,8 +762,8 @@ class SafetyFilter:
         """Step 4's second search, on the whole actuator box: the input nearest ``start`` (1-norm) at least ``depth``
         inside every model built so far (:func:`nearest_inside`), the rows built there, and their model added to the
         others when they miss (a cutting-plane method: each model of rows convex in ``u`` lies below them, so the
-        models together close in on where the rows hold). ``depth`` starts at ``e`` and is quartered, down to 0, when
-        no input lies that deep; at most :data:`CUTTING_PLANES` inputs."""
+        models together close in on where the rows hold). ``depth`` starts at ``e`` and is quartered after each
+        program without an answer (0 once below ``1e-6 e``); at most :data:`CUTTING_PLANES` programs, answered or not."""
         depth = miss
         for _ in range(CUTTING_PLANES):
             u = nearest_inside(G, b - depth, self.u_lower, self.u_upper, start)
