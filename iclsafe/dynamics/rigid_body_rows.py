@@ -121,32 +121,12 @@ def _box_norm_max(Z, deviation):  # type: ignore[no-untyped-def]
     b, n, p = Z.shape
     out = np.zeros(b)
     value = np.empty(n)
+    signs = np.ones(min(p, 10))
+    best_signs = np.ones(min(p, 10))
     for s in range(b):
         total = 0.0
         for start in range(0, p, 10):
-            stop = min(start + 10, p)
-            for i in range(n):  # the vertex x = +deviation
-                acc = 0.0
-                for j in range(start, stop):
-                    acc += Z[s, i, j] * deviation[j]
-                value[i] = acc
-            signs = np.ones(stop - start)
-            best = 0.0
-            for i in range(n):
-                best += value[i] * value[i]
-            for step in range(1, 1 << (stop - start - 1)):  # Gray code over the group's other coordinates
-                flip = 1
-                while not (step & (1 << (flip - 1))):
-                    flip += 1
-                j = start + flip
-                signs[flip] = -signs[flip]
-                change = 2.0 * signs[flip] * deviation[j]
-                norm2 = 0.0
-                for i in range(n):
-                    value[i] += change * Z[s, i, j]
-                    norm2 += value[i] * value[i]
-                best = max(best, norm2)
-            total += math.sqrt(best)
+            total += math.sqrt(_group_walk(Z[s], deviation, start, min(start + 10, p), value, signs, best_signs))
         out[s] = total
     return out
 
@@ -159,35 +139,50 @@ def box_norm_vertices(Z, deviation):  # type: ignore[no-untyped-def]
     n, p = Z.shape
     x = deviation.copy()
     value = np.empty(n)
+    signs = np.ones(min(p, 10))
+    best_signs = np.ones(min(p, 10))
     for start in range(0, p, 10):
         stop = min(start + 10, p)
-        for i in range(n):
-            acc = 0.0
-            for j in range(start, stop):
-                acc += Z[i, j] * deviation[j]
-            value[i] = acc
-        signs = np.ones(stop - start)
-        best = 0.0
-        for i in range(n):
-            best += value[i] * value[i]
-        best_signs = signs.copy()
-        for step in range(1, 1 << (stop - start - 1)):
-            flip = 1
-            while not (step & (1 << (flip - 1))):
-                flip += 1
-            j = start + flip
-            signs[flip] = -signs[flip]
-            change = 2.0 * signs[flip] * deviation[j]
-            norm2 = 0.0
-            for i in range(n):
-                value[i] += change * Z[i, j]
-                norm2 += value[i] * value[i]
-            if norm2 > best:
-                best = norm2
-                best_signs[:] = signs
+        _group_walk(Z, deviation, start, stop, value, signs, best_signs)
         for j in range(start, stop):
             x[j] = best_signs[j - start] * deviation[j]
     return x
+
+
+@jit
+def _group_walk(Z, deviation, start, stop, value, signs, best_signs):  # type: ignore[no-untyped-def]
+    """The largest ``||Z x||^2`` over the vertices ``x_j = +-deviation_j``, ``start <= j < stop`` (``Z`` of shape
+    ``(n, p)``, the other coordinates 0), with the signs of one vertex reaching it in ``best_signs[:stop - start]``:
+    ``2^(k-1)`` vertices up to sign, in Gray-code order (one column per vertex). ``value``, ``signs``: scratch."""
+    n = Z.shape[0]
+    k = stop - start
+    for i in range(n):  # the vertex x = +deviation
+        acc = 0.0
+        for j in range(start, stop):
+            acc += Z[i, j] * deviation[j]
+        value[i] = acc
+    best = 0.0
+    for i in range(n):
+        best += value[i] * value[i]
+    for m in range(k):
+        signs[m] = 1.0
+        best_signs[m] = 1.0
+    for step in range(1, 1 << (k - 1)):  # Gray code over the group's other coordinates
+        flip = 1
+        while not (step & (1 << (flip - 1))):
+            flip += 1
+        j = start + flip
+        signs[flip] = -signs[flip]
+        change = 2.0 * signs[flip] * deviation[j]
+        norm2 = 0.0
+        for i in range(n):
+            value[i] += change * Z[i, j]
+            norm2 += value[i] * value[i]
+        if norm2 > best:
+            best = norm2
+            for m in range(k):
+                best_signs[m] = signs[m]
+    return best
 
 
 class RigidBodyStepRows(EulerLagrangeStepRows):
