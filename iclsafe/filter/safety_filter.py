@@ -1003,14 +1003,11 @@ def least_violation_input(
     ``start``, and, when rows were left out as faults, into whatever those rows guarded.) An input
     without limits is searched within ``1e3 (1 + |start|)`` of ``start``. With scaled rows (unit
     ``||G_i||``) ``t^*`` is the distance beyond the worst row. If HiGHS fails, the first program's
-    answer, or ``start`` clipped to the box.
+    answer, or ``start`` clipped to the box (the second is :func:`nearest_inside`).
     """
-    from scipy.optimize import linprog
-
     clipped = np.minimum(np.maximum(start, lb), ub)
     if G.shape[0] == 0:
         return clipped
-    m = lb.size
     lo, hi = _search_box(lb, ub, clipped)
     if np.all(G @ clipped - b <= 0.0):
         return clipped
@@ -1019,16 +1016,8 @@ def least_violation_input(
         return clipped
     least, worst = deepest
     allowance = max(worst, 0.0) + 1e-12 * (1.0 + float(np.abs(b).max()))
-    eye = np.eye(m)
-    nearest = linprog(  # variables (u, s): min sum s  s.t.  G u <= b + allowance,  +-(u - start) <= s
-        np.r_[np.zeros(m), np.ones(m)],
-        A_ub=np.vstack([np.hstack([G, np.zeros((G.shape[0], m))]), np.hstack([eye, -eye]), np.hstack([-eye, -eye])]),
-        b_ub=np.r_[b + allowance, clipped, -clipped],
-        bounds=[*zip(lo, hi), *[(0.0, None)] * m], method="highs",
-    )
-    if nearest.status != 0 or not np.all(np.isfinite(nearest.x)):
-        return least
-    return np.minimum(np.maximum(nearest.x[:m], lo), hi)
+    nearest = nearest_inside(G, b + allowance, lb, ub, clipped)
+    return least if nearest is None else nearest
 
 
 def nearest_inside(
