@@ -88,6 +88,7 @@ the kinematics (MuJoCo, on a scratch ``MjData`` of the nominal model) and the ba
 
 from __future__ import annotations
 
+import copy
 import operator
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -102,6 +103,7 @@ from ..barriers.dispatch import KINDS
 from ..exceptions import ConfigurationError, ModelError
 from . import _rows_kernels as K
 from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows, rows_from_arrays
+from .vertex_rows import VertexStepRows
 
 if TYPE_CHECKING:
     from .euler_lagrange import EulerLagrangeDynamics
@@ -303,6 +305,16 @@ class EulerLagrangeRowBuilder(RowBuilder):
             return _FusedStepRows(self, context)
         return EulerLagrangeStepRows(self, context)
 
+    def box_rows(self, context: BoundContext) -> StepRows | None:
+        """The rows over the context's box from the vertices of its damping box (:mod:`~iclsafe.dynamics.vertex_rows`),
+        or ``None`` where they add nothing or do not apply: known parameters, no uncertain damping that deviates, or a
+        chain of coordinates without a reach bound (its kinematic bounds hold only along rays from one configuration)."""
+        if context.known or not bool((np.asarray(context.deviation)[1:] > 0.0).any()):
+            return None
+        if any(p.chain and p.reach is None for p in self._plans):
+            return None
+        return VertexStepRows(EulerLagrangeStepRows(self, context), context)
+
     def fill_coordinates(self) -> None:
         """Every set's coordinates and Jacobians at the last update into the fused table's ``ys``, ``Js``."""
         table, dyn = self._fused, self.dynamics
@@ -398,6 +410,18 @@ class EulerLagrangeStepRows(StepRows):
         self._grad1 = np.empty((n, dyn.model.nv))
         self._curvature = np.zeros(n)
 
+    def with_context(self, context: BoundContext) -> "EulerLagrangeStepRows":
+        """The same state's rows for another ``context`` (the barrier values now are shared, not recomputed)."""
+        other = copy.copy(self)
+        dyn = self.builder.dynamics
+        other.context, other.known = context, context.known
+        other._prep = K.el_prepare(
+            dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.B, dyn.fixed_inertia, self.dofs, dyn.implicit, dyn.dt,
+            context.theta_ref, context.deviation, context.theta_lower,
+        )
+        other._h1, other._grad1, other._curvature = np.empty_like(self._h1), np.empty_like(self._grad1), np.zeros_like(self._curvature)
+        return other
+
     def _barrier_state(self) -> None:
         """``q``, ``v``, ``h``, ``psi``, ``target``, ``crossing`` and ``y`` of the state at the last update (module docstring, section 1),
         and each set's coordinates and Jacobian there (``_ys``, ``_Js``)."""
@@ -432,7 +456,7 @@ class EulerLagrangeStepRows(StepRows):
         self._ys = [y.copy() for y in points]
         self.y = np.concatenate(self._ys)
 
-    def _barriers_at(self, q1: NDArray[np.float64], delta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    def barriers_at(self, q1: NDArray[np.float64], delta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(H(q1), dH/dq(q1), |R_2| bound)`` per row at the next configuration ``q1``, the curvature bound for joint
         displacements of at most ``delta`` (zero for known parameters); buffers of this object, valid until the next call."""
         builder, model, scratch = self.builder, self.builder.dynamics.model, self.builder.scratch
@@ -461,6 +485,12 @@ class EulerLagrangeStepRows(StepRows):
 
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
         """The rows linearised at ``u`` (module docstring, sections 2-4)."""
+        return self.at_with_reach(u)[0]
+
+    def at_with_reach(self, u: NDArray[np.float64]) -> tuple[ConstraintRows, NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`at`, with where the step can end: ``(rows, q_1, delta)``, ``q_1`` the next configuration under ``u`` at
+        ``theta_ref`` and ``delta`` the per-joint bound on how far the true one is from it over the context's parameters
+        (shape ``(nv,)`` each; :func:`~iclsafe.dynamics._rows_kernels.el_step`)."""
         builder, dyn, ctx = self.builder, self.builder.dynamics, self.context
         dt = dyn.dt
         Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
@@ -469,16 +499,17 @@ class EulerLagrangeStepRows(StepRows):
             u, K_u, a_b, self.q, self.v, dt, dyn.Mbar, dyn.cbar, Mr_inv, self.dofs, dyn.implicit, ctx.deviation, mu, dual_e,
             float(ctx.theta_ref[0]),
         )
-        h1, grad1, curvature = self._barriers_at(q1, delta)
+        h1, grad1, curvature = self.barriers_at(q1, delta)
         a, phi, c, remainder, psi_next, phi_u, c_u = K.el_assemble(
             u, a0, self.h, self.target, h1, grad1, curvature, builder._lift,
             dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.fixed_inertia, N_ref, Mr_inv, self.dofs, dyn.implicit, dt,
             ctx.theta_ref, ctx.deviation, X, eta_M, eps_M, dual_e,
         )
-        return ConstraintRows(
+        rows = ConstraintRows(
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
             phi_u=phi_u, c_u=c_u, u_lin=u,
         )
+        return rows, q1, delta
 
 
 class _FusedStepRows(EulerLagrangeStepRows):

@@ -257,7 +257,7 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         gain = (1.0 + builder._lift * dt) * dt  # (1 + lambda dt) dt, per row
         usable = self.known or self.mu > 0.0
         gap, gap_A, delta = self._displacements(Phi, deviation, usable)
-        h1, grad1, curvature = self._barriers_at(q1, dt * dt * delta)
+        h1, grad1, curvature = self.barriers_at(q1, dt * dt * delta)
         W = grad1 @ self._Mr_inv  # (d, nv): w per row
         a = gain[:, None] * (W @ dyn.B)
         phi = -gain[:, None] * (W @ Phi)

@@ -33,8 +33,15 @@ are exact at the input they are built for and a first-order model elsewhere
    the models holds where such an answer misses. Where the rows move far with ``u`` (the
    7-joint arm with an unknown payload, robust over the whole box: the models of two builds
    send each answer to the other's side) only the models of all builds together find one.
-   If the search finds none, the step is infeasible: the input with the smallest largest
-   (scaled) miss is applied, and the step reports how far it misses each row.
+   If the search finds none,
+5. where the builder has rows over the box that are tighter than the mode's where those are loose
+   (:meth:`~iclsafe.dynamics.RowBuilder.box_rows`: the Euler-Lagrange rows at the vertices of the
+   damping box, :mod:`~iclsafe.dynamics.vertex_rows`), steps 2-4 run again in Python with each
+   barrier's row the smaller of the two at every input (:mod:`~iclsafe.filter.least_rows`); an
+   answer of that pass is applied only if the rows built at it accept it. Steps the mode's rows
+   solve never get here, so they are bitwise as without it. If this finds none either, the step
+   is infeasible: the input with the smallest largest (scaled) miss of the mode's rows is
+   applied, and the step reports how far it misses each row.
 
 Every applied input is thus checked by the rows built at it, which for known parameters are
 the plant's discrete step itself: no trust region, no curvature bound in ``u``. Rows given
@@ -94,6 +101,7 @@ from ..exceptions import ConfigurationError, NoSolutionFound
 from ..parameters import ParameterSet
 from .backends import DEFAULT_SOLVER, ProjectionQP, QPBackend, make_backend
 from .guarded_rows import GuardedStepRows
+from .least_rows import LeastStepRows
 from .problem import FilterResult, SafetyProblem
 from . import _kernels as _K
 from . import _step_kernel as _S
@@ -626,7 +634,136 @@ class SafetyFilter:
         theta_ub: float,
         transported: TransportedSet | None,
     ) -> FilterResult:
-        """Linearise, solve and check (module doc, steps 1-4)."""
+        """Linearise, solve and check with the mode's rows (module doc, steps 1-4), and where they find no input, again
+        with the smaller of them and the builder's box rows (step 5); the box rows' answer only where it is verified."""
+        try:
+            result: FilterResult | None = self._mode_step(builder, u_nom, theta_hat, theta_ub, transported)
+        except NoSolutionFound as error:
+            if self.mode is Mode.ORACLE:
+                raise
+            result, raised = None, error
+        if result is not None and not (result.infeasible and result.fault is None and self.mode is not Mode.ORACLE):
+            return result
+        boxed = self._box_step(builder, u_nom, theta_hat, theta_ub, transported)
+        if boxed is None:
+            if result is None:
+                raise raised
+            return result
+        return boxed if result is None or not boxed.infeasible else result
+
+    def _box_step(
+        self,
+        builder: RowBuilder,
+        u_nom: NDArray[np.float64],
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+        transported: TransportedSet | None,
+    ) -> FilterResult | None:
+        """Step 5 (module doc): steps 2-4 in Python on :class:`~iclsafe.filter.least_rows.LeastStepRows` of the mode's
+        rows and :meth:`~iclsafe.dynamics.RowBuilder.box_rows` over the same context; ``None`` if the builder has none."""
+        start = time.perf_counter()
+        args = self._bound_args(theta_hat, theta_ub, transported) if self._kernel is not None else None
+        context = self._context(args) if args is not None else self.context_reference(theta_hat, theta_ub, transported)
+        started = time.perf_counter_ns()
+        box = builder.box_rows(context)
+        if box is None:
+            return None
+
+        def bound(phi: NDArray[np.float64]) -> NDArray[np.float64]:
+            return self.bound(phi, theta_hat, theta_ub, transported)
+
+        step: StepRows = LeastStepRows(builder.prepare(context), box, bound)
+        if self.guard_changes and self.mode is not Mode.ROBUST:
+            step = GuardedStepRows(step, builder.prepare(self._robust_context), self.parameter_set, bound)
+        rows_ns = time.perf_counter_ns() - started
+        target, fault = self._target(u_nom)
+        planes = getattr(box, "planes", None)
+        if planes is not None:
+            # from the target, then from the previous input: the planes' remainders grow with the motion an input asks
+            # for and their slope in u is not in the model, so planes built far out may see no input that is there
+            starts = [target] if self._u_prev is None else [target, self._u_prev]
+            for first in starts:
+                result = self._planes_loop(step, planes, builder.names, target, first, theta_hat, theta_ub, transported, args, fault, start,
+                                           rows_ns)
+                if not result.infeasible:
+                    return result
+        backoff = self._backoff(u_nom, builder.n_rows)
+        return self._python_loop(step, builder.names, target, backoff, theta_hat, theta_ub, transported, args, fault, start, rows_ns)
+
+    def _planes_backend(self) -> QPBackend:
+        """The solver of step 5's QP on every plane (qpsolvers' PIQP: hundreds of rows, where the projection's iterations
+        may not converge), made on first use."""
+        backend = getattr(self, "_planes_qp", None)
+        if backend is None:
+            backend = self._planes_qp = make_backend("qpsolvers:piqp")
+            backend.setup(self._P)
+        return backend
+
+    def _planes_loop(
+        self, step: StepRows, planes: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]],
+        names: tuple[str, ...], target: NDArray[np.float64], first: NDArray[np.float64],
+        theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None, args: tuple | None,  # type: ignore[type-arg]
+        fault: str | None, start: float, rows_ns: int,
+    ) -> FilterResult:
+        """Step 5's search on box rows that are the largest of several planes per barrier (one per vertex of the box:
+        :meth:`~iclsafe.dynamics.vertex_rows.VertexStepRows.planes`): the QP on every plane at once, built at the last
+        answer, whose answer is checked by ``step``'s rows built there; the planes of a barrier that missed there ask its
+        scaled miss more in the next QP (as step 2's backoff). The tangent of the largest plane alone (steps 2-4) would
+        send each answer to another vertex's side; all planes together are the box's own model of the step. The planes
+        are first built at ``first``."""
+        clock = time.perf_counter_ns
+        lo, hi = self.u_lower, self.u_upper
+        u = np.minimum(np.maximum(first, lo), hi)
+        best: tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]] | None = None
+        shift: NDArray[np.float64] | None = None
+        built, solves, verified = 0, 0, False
+        for _ in range(self.linearisations):
+            started = clock()
+            rows = step.at(u)
+            A, value, row = planes(u)
+            rows_ns += clock() - started
+            built += 1
+            problem, excess = self._linearised(rows, target, theta_hat, theta_ub, transported, names, args)
+            scaled = excess / problem.scale
+            worst = float(scaled.max()) if scaled.size else -np.inf
+            if not math.isfinite(worst):
+                break
+            if best is None or worst < best[0]:
+                best = (worst, u, problem, excess)
+            if worst <= 0.0:
+                verified = True
+                break
+            norm = np.linalg.norm(A, axis=1)
+            norm = np.where(norm > 0.0, norm, 1.0)
+            G = A / norm[:, None]
+            b = (A @ u - value) / norm  # value_j + A_j (u' - u) <= 0, scaled to unit gradients
+            shift = np.zeros(b.size) if shift is None else shift + np.maximum(scaled, 0.0)[row]
+            x, _ = self._planes_backend().solve(-target, G, b - shift, lo, hi)
+            solves += 1
+            if x is None or not _K.answer_holds(G, b - shift, x, _FEASIBLE):
+                break  # no input meets every plane: the box rows have none either
+            u_next = np.minimum(np.maximum(x, lo), hi)
+            if np.array_equal(u_next, u):
+                break
+            u = u_next
+        if best is None:  # (non-finite rows at the first input: the mode's answer stands)
+            rows = step.at(u)
+            problem, excess = self._linearised(rows, target, theta_hat, theta_ub, transported, names, args)
+            best = (np.inf, u, problem, excess)
+        _, u, problem, excess = best
+        status = "solved" if verified else "unverified"
+        return self._result(u, problem.theta_con, problem.rows, lambda: problem, excess, target, verified, status, built, solves, fault, names,
+                            time.perf_counter() - start, rows_ns * 1e-9, may_raise=False)
+
+    def _mode_step(
+        self,
+        builder: RowBuilder,
+        u_nom: NDArray[np.float64],
+        theta_hat: NDArray[np.float64],
+        theta_ub: float,
+        transported: TransportedSet | None,
+    ) -> FilterResult:
+        """Linearise, solve and check with the mode's rows (module doc, steps 1-4)."""
         start = time.perf_counter()
         clock = time.perf_counter_ns
         names = builder.names
@@ -894,12 +1031,13 @@ class SafetyFilter:
         names: tuple[str, ...],
         seconds: float,
         rows_seconds: float = 0.0,
+        may_raise: bool = True,
     ) -> FilterResult:
         """The step's outcome: ``u`` with the rows built at it, ``excess`` their exact value there (see :meth:`_step`),
         ``theta_con`` their bound; ``problem()`` makes the QP they came from (for :class:`NoSolutionFound`)."""
         lo, hi = self.u_lower, self.u_upper
         infeasible = not verified
-        if infeasible and self.on_infeasible == "raise" and fault is None:
+        if infeasible and self.on_infeasible == "raise" and fault is None and may_raise:
             qp = problem()
             worst = int(np.argmax(excess / qp.scale))
             raise NoSolutionFound(

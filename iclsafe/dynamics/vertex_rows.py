@@ -1,0 +1,173 @@
+r"""Rows over a parameter box built at the vertices of its damping box: as tight as the box in the dampings.
+
+The rows of :mod:`iclsafe.dynamics.euler_lagrange_rows` linearise the step in ``theta`` at one reference and bound
+the rest by a series in ``M_r^{-1} dt Delta_D``. On an arm with little armature ``dt D`` is comparable to a wrist's
+inertia, the series is not small, and the rows over a wide damping box are far above the true worst case (infeasible
+from rest where one input meets every target for every vertex of the box). These rows avoid the series.
+
+Notation as in :mod:`~iclsafe.dynamics.euler_lagrange_rows`: ``theta = [s, d_1, ..., d_k]`` (total mass, dampings of
+the uncertain joints), MuJoCo's Euler step ``M_e(theta) a = B u + f - s cbar - D(d) v``, ``M_e = s Mbar + N_f + I dt
+D(d)``, ``v' = v + dt a``, ``q' = q + dt v'``; the lifting ``psi' = ((1 + lambda dt) H(q') - H(q)) / dt`` must end at
+most at the target ``T``.
+
+**Fact 1: each damping is linear-fractional.** With ``s`` and the other dampings fixed, ``d_j`` enters ``M_e`` as the
+rank-one update ``I dt d_j e_j e_j^T`` and the right side as ``-d_j v_j e_j``. By Sherman-Morrison every component of
+``a``, hence of ``q'``, is ``(alpha + beta d_j) / (1 + gamma d_j)`` with ``gamma = I dt (M_0^{-1})_jj >= 0``: monotone
+in ``d_j`` on ``d_j >= 0``. A function monotone in each coordinate separately is largest over a box at one of its
+vertices (move one coordinate at a time to its better end). Applied to every linear functional ``l^T q'``: at a fixed
+mass, ``q'(s, d)`` lies in the convex hull of the ``2^k`` vertex configurations ``q'(s, d_v)``.
+
+**Fact 2: the barrier between the vertices.** For ``x = sum_v w_v x_v`` (``w`` convex weights), Taylor's theorem at
+``x`` gives ``H(x_v) >= H(x) + grad H(x)^T (x_v - x) - R`` with ``R`` a bound on the second-order remainder over the
+displacements ``x_v - x``; weighting by ``w_v`` (the linear terms cancel), ``H(x) <= max_v H(x_v) + R``. Hence
+
+.. math::  \psi'(s, d) \le \max_v \psi'(s, d_v) + \rho, \qquad \rho = (1 + \lambda dt)\,R / dt.
+
+**The mass stays in the rows' own form.** It is not linear-fractional once ``N_f`` or ``I dt D`` is not zero. At
+each damping vertex ``d_v`` the rows of :mod:`~iclsafe.dynamics.euler_lagrange_rows` with ``theta_ref = (s_ref, d_v)``
+and deviation ``(delta_s, 0, ..., 0)`` bound ``s (psi'(s, d_v) - T)`` for every ``s`` of ``[s_lo, s_hi] = s_ref -+
+delta_s``, with a remainder of second order in ``delta_s`` alone (no damping series):
+
+.. math::  R_v(u) = a_v^T u + \phi_{v,s} s^* + \phi_{v,d}^T d_v + c_v \ \ge\ s\,(\psi'(s, d_v) - T),
+
+``s^*`` the end of the mass interval where ``phi_{v,s} s`` is largest (exact at the input the rows are built for, the
+first-order model in ``u`` elsewhere, as every row). **The row** is
+
+.. math::  W(u) = \max_v R_v(u) + s_{hi}\,\rho \le 0 .
+
+If it holds, every ``R_v <= -s_hi rho <= 0``, so ``psi'(s, d_v) - T <= R_v / s <= -rho`` and, by Fact 2,
+``psi'(s, d) <= T`` for every ``theta`` of the box. (Quantitatively: ``psi'(theta) - T <= W / s_hi`` where
+``W <= 0``, ``<= W / s_lo`` elsewhere.) It is stored with ``phi = 0`` (the vertex folded into ``c``), the largest
+vertex's ``a``, ``psi_next`` and remainder plus ``s_hi rho``, and ``c_u`` its slope through ``phi_u``.
+
+**R.** Every reachable ``q'`` and every ``x_v`` lie in the box ``[lo, hi]`` that holds each vertex's reach
+``q_1v -+ delta_v`` (``q_1v`` the vertex's predicted next configuration, ``delta_v`` the rows' bound on the true one's
+distance from it over the mass interval); so ``|x_v - x| <= w = hi - lo`` per joint and each segment ``x -> x_v`` lies
+within ``1.5 w`` of the box's centre ``c``. ``R`` is the rows' curvature bound ``min((G_2 d_1^2 + G_1 d_2)/2, 2 G_1 d_1)``
+at ``c`` for joint displacements ``2 w`` (:meth:`EulerLagrangeStepRows.barriers_at`): the kinematic bounds ``d_n``
+of affine coordinates and of chains with a reach bound hold at every configuration and grow with the displacement,
+and ``G_n`` is taken over the ball of radius ``d_1(2 w)`` around ``y(c)``, which holds every segment's image. (Other
+coordinates give bounds only along rays from one configuration: the builder offers no vertex rows for them.)
+``R`` is of order ``dt^4`` times the spread of the vertices' accelerations squared: these rows are as tight as the box.
+
+Cost: ``2^k`` builds of the rows per input (one per damping vertex) and one curvature pass; the safety filter uses
+them only on steps its mode's rows find infeasible (:class:`~iclsafe.filter.least_rows.LeastStepRows`).
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .rows import BoundContext, ConstraintRows, StepRows
+
+if TYPE_CHECKING:
+    from .euler_lagrange_rows import EulerLagrangeStepRows
+
+MASS_PIECES = 4
+"""Pieces the mass interval is split into: each piece's rows have a mass remainder and a curvature term between the
+vertices that shrink with the square of its width (measured: the 7-joint arm without armature, robust)."""
+
+
+def damping_vertices(context: BoundContext) -> list[NDArray[np.float64]]:
+    """The vertices ``theta_v = (s_ref, d_v)`` of the context's damping box, shape ``(p,)`` each (a damping with no
+    deviation is one value, not two)."""
+    ref, deviation = np.asarray(context.theta_ref, dtype=float), np.asarray(context.deviation, dtype=float)
+    axes = [(r - w, r + w) if w > 0.0 else (r,) for r, w in zip(ref[1:], deviation[1:])]
+    return [np.array([ref[0], *d]) for d in itertools.product(*axes)]
+
+
+class VertexStepRows(StepRows):
+    """The rows of one step over the context's box from its damping vertices (module docstring).
+
+    Args:
+        base: The step's rows for ``context`` (their barrier state is shared; their own context is the hull's).
+        context: The box: ``theta_ref -+ deviation``.
+    """
+
+    def __init__(self, base: "EulerLagrangeStepRows", context: BoundContext, *, mass_pieces: int = MASS_PIECES) -> None:
+        ref, deviation = np.asarray(context.theta_ref, dtype=float), np.asarray(context.deviation, dtype=float)
+        pieces = max(1, int(mass_pieces)) if deviation[0] > 0.0 else 1
+        half = deviation[0] / pieces
+        s_lo = float(context.theta_lower[0])
+        self.vertices = damping_vertices(context)
+        self._pieces: list[tuple[float, list["EulerLagrangeStepRows"], "EulerLagrangeStepRows"]] = []
+        for p in range(pieces):
+            s_mid = float(ref[0] - deviation[0] + (2 * p + 1) * half)
+            steps = []
+            for v in self.vertices:
+                theta_ref = np.r_[s_mid, v[1:]]
+                mass_only = np.zeros_like(deviation)
+                mass_only[0] = half
+                steps.append(base.with_context(BoundContext(
+                    theta_ref=theta_ref, deviation=mass_only, deviation_norm=float(half),
+                    theta_lower=np.r_[max(s_lo, s_mid - half), v[1:]])))
+            piece = np.r_[s_mid, ref[1:]]
+            hull = base.with_context(BoundContext(theta_ref=piece, deviation=np.r_[half, deviation[1:]],
+                                                  deviation_norm=float(np.hypot(half, np.linalg.norm(deviation[1:]))),
+                                                  theta_lower=np.r_[max(s_lo, s_mid - half), context.theta_lower[1:]]))
+            self._pieces.append((s_mid, steps, hull))
+        self._half = half
+        self._last: tuple | None = None  # type: ignore[type-arg]
+        builder = base.builder
+        dt = builder.dynamics.dt
+        self._scale = (1.0 + builder._lift * dt) / dt  # psi per unit of H at the next configuration
+        self.h, self.psi, self.target, self.crossing, self.y = base.h, base.psi, base.target, base.crossing, base.y
+
+    def planes(self, u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+        """Every piece's and vertex's row at ``u`` (the curvature between the vertices included) as planes in the input:
+        ``(A, value, row)``, the plane ``j`` of barrier ``row[j]`` is ``value_j + A_j^T (u' - u)``, shapes ``(P, m)``,
+        ``(P,)``, ``(P,)`` with ``P = pieces x vertices x rows``. Their largest per barrier is :meth:`at`'s row; a QP on all
+        of them at once sees every vertex (the largest alone shows only one tangent per build)."""
+        groups = self._groups(u)
+        A = np.concatenate([g[1] + g[2] for g in groups])
+        value = np.concatenate([g[0] for g in groups])
+        row = np.tile(np.arange(groups[0][0].size), len(groups))
+        return A, value, row
+
+    def at(self, u: NDArray[np.float64]) -> ConstraintRows:
+        u = np.ascontiguousarray(u, dtype=float)
+        groups = self._groups(u)
+        value, a, c_u, remainder, psi_next = (None if x is None else np.array(x, dtype=float) for x in groups[0])
+        assert value is not None and a is not None and c_u is not None and remainder is not None
+        for g in groups[1:]:
+            larger = g[0] > value
+            value[larger], a[larger], c_u[larger], remainder[larger] = g[0][larger], g[1][larger], g[2][larger], g[3][larger]
+            if psi_next is not None and g[4] is not None:
+                psi_next[larger] = g[4][larger]
+        return ConstraintRows(
+            a=a, phi=np.zeros((a.shape[0], self.vertices[0].size)), c=value - a @ u, h=self.h, psi=self.psi,
+            y=self.y, target=self.target, remainder=remainder, psi_next=psi_next, phi_u=None, c_u=c_u, u_lin=u,
+        )
+
+    def _groups(self, u: NDArray[np.float64]) -> list[tuple]:  # type: ignore[type-arg]
+        """``(W_pv, a_v, c_u, remainder + s_hi rho, psi_next)`` per row, for every piece ``p`` of the mass interval and
+        damping vertex ``v`` at ``u`` (module docstring), cached for the last ``u``."""
+        u = np.ascontiguousarray(u, dtype=float)
+        if self._last is not None and np.array_equal(self._last[0], u):
+            return self._last[1]
+        groups: list[tuple] = []  # type: ignore[type-arg]
+        for s_mid, steps, hull in self._pieces:
+            s_lo, s_hi = s_mid - self._half, s_mid + self._half
+            lo = hi = None
+            found = []
+            for vertex, step in zip(self.vertices, steps):
+                r, q1, delta = step.at_with_reach(u)
+                theta = np.repeat(vertex[None, :], r.a.shape[0], axis=0)  # each row's end of the mass interval
+                theta[:, 0] = np.where(r.phi[:, 0] > 0.0, s_hi, s_lo)
+                value = r.a @ u + np.einsum("ij,ij->i", r.phi, theta) + r.c
+                c_u = np.zeros_like(r.a) if r.c_u is None else np.array(r.c_u, dtype=float)
+                if r.phi_u is not None:
+                    c_u += np.einsum("ijm,ij->im", r.phi_u, theta)
+                found.append((value, r.a, c_u, np.asarray(r.remainder, dtype=float), r.psi_next))
+                lo = q1 - delta if lo is None else np.minimum(lo, q1 - delta)
+                hi = q1 + delta if hi is None else np.maximum(hi, q1 + delta)
+            assert lo is not None and hi is not None
+            _, _, curvature = hull.barriers_at(0.5 * (lo + hi), 2.0 * (hi - lo))
+            between = s_hi * self._scale * curvature  # s_hi rho: the barrier's curvature between the vertices
+            groups.extend((value + between, a, c_u, remainder + between, psi_next) for value, a, c_u, remainder, psi_next in found)
+        self._last = (u.copy(), groups)
+        return groups

@@ -1,0 +1,159 @@
+"""The rows over a parameter box from its damping vertices (iclsafe.dynamics.vertex_rows) against MuJoCo's true step.
+
+For random states, inputs and boxes, the box rows ``W`` are built at an input; MuJoCo is stepped once with it for the
+box's vertices and for random points inside the box (the claim is for every theta of the box, not only its vertices),
+and for every barrier row ``psi'(theta) - target <= W / s_hi`` where ``W <= 0`` (``W / s_lo`` elsewhere): a box row
+that holds keeps every barrier's lifting under its target for every theta of the box. The tightness check: on the
+7-joint arm without armature the box rows leave a fifth of what the rows linearised at the box's centre leave above the
+true worst case over the box.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+
+import mujoco
+import numpy as np
+import pytest
+from test_discrete_rows import CASES, _model
+
+from iclsafe import mjcf
+from iclsafe.dynamics import BoundContext, EulerLagrangeDynamics
+from iclsafe.dynamics.vertex_rows import damping_vertices
+from iclsafe.filter import SafetyFilter
+from iclsafe.parameters import Box
+
+
+def _with_truth(model: mujoco.MjModel, joints: list[str], theta: np.ndarray) -> mujoco.MjModel:
+    truth = copy.deepcopy(model)
+    mujoco.mj_setTotalmass(truth, float(theta[0]))
+    truth.dof_damping[mjcf.uncertain_dofs(truth, joints)] = theta[1:]
+    mujoco.mj_setConst(truth, mujoco.MjData(truth))
+    return truth
+
+
+def _true_lifting(builder, dynamics, model, joints, theta, q, v, u):  # type: ignore[no-untyped-def]
+    """``psi'`` per barrier after MuJoCo's step from ``(q, v)`` under ``u`` with the true parameters ``theta``."""
+    truth = _with_truth(model, joints, theta)
+    data = mujoco.MjData(truth)
+    data.qpos[:], data.qvel[:], data.ctrl[:] = q, v, u
+    mujoco.mj_step(truth, data)
+    assert data.nefc == 0  # (the Euler-Lagrange form: no constraint force in the step)
+    dynamics.update(data.qpos.copy(), data.qvel.copy(), 0.0)
+    psi1 = builder.prepare(BoundContext(theta, np.zeros_like(theta), 0.0, theta)).psi.copy()
+    dynamics.update(q, v, 0.0)
+    return psi1
+
+
+def _box_context(box: Box, rng: np.random.Generator, whole: bool) -> BoundContext:
+    """The whole box (robust) or a random sub-box of it (icl's certificate box)."""
+    if whole:
+        lower, upper = box.lower, box.upper
+    else:
+        a, b = rng.uniform(box.lower, box.upper), rng.uniform(box.lower, box.upper)
+        lower, upper = np.minimum(a, b), np.maximum(a, b)
+    ref, deviation = 0.5 * (lower + upper), 0.5 * (upper - lower)
+    return BoundContext(ref, deviation, float(np.linalg.norm(deviation)), lower.copy())
+
+
+def _check_case(model, joints, box, sets, rng, states, *, speed: float, thetas_inside: int = 6):  # type: ignore[no-untyped-def]
+    dynamics = EulerLagrangeDynamics(model, joints)
+    builder = dynamics.bind(sets)
+    lo, hi = dynamics.u_lower, dynamics.u_upper
+    checked = 0
+    limited = model.jnt_limited.astype(bool)
+    q_lo = np.where(limited, model.jnt_range[:, 0] + 0.1, -1.0)  # (inside the joint ranges: no constraint force)
+    q_hi = np.where(limited, model.jnt_range[:, 1] - 0.1, 1.0)
+    for k in range(states):
+        q = rng.uniform(np.maximum(q_lo, -1.0), np.minimum(q_hi, 1.0))
+        v = rng.uniform(-speed, speed, model.nv) * rng.uniform(0.0, 1.0)
+        u = rng.uniform(lo, hi)
+        context = _box_context(box, rng, whole=k % 2 == 0)
+        dynamics.update(q, v, 0.0)
+        step = builder.box_rows(context)
+        assert step is not None
+        rows = step.at(u)
+        np.testing.assert_array_equal(rows.phi, 0.0)
+        W = rows.a @ u + rows.c
+        ref, dev = context.theta_ref, context.deviation
+        s_lo, s_hi = ref[0] - dev[0], ref[0] + dev[0]
+        corners = [np.array(t) for t in itertools.product(*zip(ref - dev, ref + dev))]
+        inside = [rng.uniform(ref - dev, ref + dev) for _ in range(thetas_inside)]
+        for theta in corners + inside:
+            gap = _true_lifting(builder, dynamics, model, joints, theta, q, v, u) - rows.target
+            claim = np.where(W <= 0.0, W / s_hi, W / s_lo)
+            tol = 1e-9 * (1.0 + np.abs(gap) + np.abs(claim))
+            assert np.all(gap <= claim + tol), (theta, gap - claim)
+            checked += 1
+    return checked
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("implicit", [True, False])
+def test_box_rows_bound_the_true_step_for_every_theta_of_the_box(case: str, implicit: bool) -> None:
+    """Vertices and random interior points of the box (and of random sub-boxes), on linear coordinates, a chain and the
+    light arm (armature, tendons, springs, known damping), both damping treatments."""
+    xml, joints, box, make_sets = CASES[case]()
+    model = _model(xml, 0.005, implicit)
+    rng = np.random.default_rng(7)
+    checked = _check_case(model, joints, box, make_sets(model), rng, states=8, speed=2.0)  # type: ignore[operator]
+    assert checked >= 8 * 10
+
+
+def _bare_panda() -> tuple[mujoco.MjModel, tuple[str, ...], Box, list]:  # type: ignore[type-arg]
+    from iclsafe.scenarios.panda import DEFAULT_MODEL, PandaConfig, barrier_sets
+
+    model = mjcf.load_model(DEFAULT_MODEL)
+    model.dof_armature[:] = 0.0  # the arms that ship none
+    joints = ("joint5", "joint6", "joint7")  # the wrist: inertia comparable to dt * damping
+    config = PandaConfig(uncertain_joints=joints)
+    return model, joints, Box([12.0, 0.0, 0.0, 0.0], [22.0, 2.0, 2.0, 2.0]), barrier_sets(model, config)
+
+
+def _per_mass(value: np.ndarray, box: Box) -> np.ndarray:
+    """What a row bounding ``s (psi' - target)`` for every mass of the box says of ``psi' - target``."""
+    return np.where(value <= 0.0, value / box.upper[0], value / box.lower[0])
+
+
+def test_box_rows_on_a_seven_joint_arm_without_armature_are_sound_and_as_tight_as_the_box() -> None:
+    """The 7-joint arm (chains: table and sphere on the hand, every joint limit) with no armature and its wrist's
+    dampings uncertain: sound at the box's vertices and inside it, and far closer to the true worst case over the box
+    than the rows linearised at the box's centre."""
+    model, joints, box, sets = _bare_panda()
+    rng = np.random.default_rng(3)
+    _check_case(model, joints, box, sets, rng, states=3, speed=1.0, thetas_inside=4)
+
+    dynamics = EulerLagrangeDynamics(model, joints)
+    builder = dynamics.bind(sets)
+    filt = SafetyFilter(box, dynamics.u_lower, dynamics.u_upper, mode="robust")
+    context = filt.context(box.center, float(box.diameter))
+    over_box, over_centre = [], []
+    for _ in range(3):
+        q = np.array([0.0, 0.0, 0.0, -1.57079, 0.0, 1.57079, -0.7853]) + rng.uniform(-0.3, 0.3, 7)
+        v = rng.uniform(-1.0, 1.0, 7)
+        u = 0.3 * rng.uniform(dynamics.u_lower, dynamics.u_upper)
+        dynamics.update(q, v, 0.0)
+        rows = builder.box_rows(context).at(u)  # type: ignore[union-attr]
+        centre = builder.prepare(context).at(u)
+        W = _per_mass(rows.a @ u + rows.c, box)
+        W_centre = _per_mass(centre.a @ u + filt.bound(centre.phi, box.center, float(box.diameter)) + centre.c, box)
+        worst = np.max([
+            _true_lifting(builder, dynamics, model, joints, np.array(t), q, v, u) - rows.target
+            for t in itertools.product(*zip(box.lower, box.upper))
+        ], axis=0)
+        over_box.append(W - worst)
+        over_centre.append(W_centre - worst)
+    over_box_a, over_centre_a = np.concatenate(over_box), np.concatenate(over_centre)
+    assert np.all(over_box_a >= -1e-9)  # (sound at the vertices)
+    # above the true worst over the box, summed over the rows: the box rows 1.87, the centre's 9.68 (measured at these
+    # states, at 0.3 of the torque box: accelerations of hundreds of rad/s^2 on the wrist, where the mass's own remainder
+    # and the curvature between the vertices grow with the motion)
+    assert over_box_a.sum() <= 0.25 * over_centre_a.sum(), (over_box_a.sum(), over_centre_a.sum())
+
+
+def test_damping_vertices_skip_dampings_without_deviation() -> None:
+    context = BoundContext(np.array([2.0, 0.5, 1.0, 0.2]), np.array([0.5, 0.5, 0.0, 0.1]), 1.0, np.array([1.5, 0.0, 1.0, 0.1]))
+    vertices = damping_vertices(context)
+    assert len(vertices) == 4
+    assert {tuple(v) for v in vertices} == {(2.0, d1, 1.0, d3) for d1 in (0.0, 1.0) for d3 in (0.1, 0.30000000000000004)}
