@@ -1,7 +1,7 @@
 """The feasibility oracle for a closed loop, also on an older checkout that has none.
 
 :func:`oracle_for` builds :class:`iclsafe.feasibility.FeasibilityOracle` for a loop's true model,
-barrier sets and input limits. On an older checkout of iclsafe (run with ``PYTHONPATH``) the
+barrier sets and input limits; :func:`box_oracle_for` the box oracle (:mod:`iclsafe.box_feasibility`) of a scenario. On an older checkout of iclsafe (run with ``PYTHONPATH``) the
 oracle module of this repository is loaded into it: it needs only MuJoCo, the barriers'
 ``value`` and the coordinates' positions, which every version has.
 """
@@ -32,6 +32,25 @@ def _oracle_class() -> Any:
     sys.modules["iclsafe.feasibility"] = module
     spec.loader.exec_module(module)
     return module.FeasibilityOracle
+
+
+def box_oracle_for(scenario: Any, *, samples: int = 4) -> Any:
+    """:class:`iclsafe.box_feasibility.BoxFeasibilityOracle` of ``scenario`` (its truth, barriers, input box, Theta),
+    on an older checkout loaded from this repository as :func:`oracle_for` loads the oracle."""
+    _oracle_class()  # (iclsafe.feasibility, from this repository if the checkout has none)
+    try:
+        from iclsafe.box_feasibility import BoxFeasibilityOracle
+
+        return BoxFeasibilityOracle.from_scenario(scenario, samples=samples)
+    except ImportError:
+        pass
+    path = Path(__file__).resolve().parents[1] / "iclsafe" / "box_feasibility.py"
+    spec = importlib.util.spec_from_file_location("iclsafe.box_feasibility", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["iclsafe.box_feasibility"] = module
+    spec.loader.exec_module(module)
+    return module.BoxFeasibilityOracle.from_scenario(scenario, samples=samples)
 
 
 def oracle_for(loop: Any) -> Any:

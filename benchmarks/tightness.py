@@ -21,12 +21,28 @@ value at the true parameters without its remainder:
 searches the actuator box with MuJoCo's own step for an input meeting every target under the
 true parameters; a step where it finds one (margin >= 0) is falsely infeasible.
 
+**Against the box** (:mod:`iclsafe.box_feasibility`): the mode's box is ``Theta`` for robust, for icl the box its
+certificate allows, ``[max(lower, p - theta_UB), min(upper, p + theta_UB)]`` with ``p = proj_Theta(theta_hat)``
+(``Theta`` on a step with an unusable estimate), the truth alone for oracle. Its models are the box's vertices,
+``--samples`` random points inside and the truth (the payload form: consistent payloads, see the module).
+
+- **box false** counts the infeasible steps where the box oracle finds ONE input meeting every target for every
+  model of the box at once: the rows there are looser than the box itself, not only than the truth;
+- the **box ratio** of a row is ``(used - V) / (W - V)`` at the input the filter applied, with ``used = a^T u +
+  theta_con + c`` the bound the filter used, ``V = w_true (psi'_true - target)`` the truth's true value and ``W =
+  max_k w_k (psi'_k - target)`` the true worst over the box's models (each stepped by MuJoCo); ``w`` is the mass
+  ``s`` for the total-mass rows (they are multiplied by it) and 1 for the payload form. 1: the row is exactly as
+  tight as the box; above 1 it claims more spread than the box has. Rows with ``W - V`` below ``1e-9`` of their
+  scale are counted as **box-exact** (the box adds nothing there, e.g. oracle). **<box** counts rows with ``used <
+  W``: for robust a row below the true worst of ``Theta`` (unsound); for icl the bound covers the certificate's
+  ball within Theta (or the transported set), which is smaller than its bounding box, so it may be below.
+
 The same script measures an older checkout (``PYTHONPATH=that/checkout``): its rows followed the
 continuous lifting ``psi = hdot + lambda h`` and were scaled ``s (psi' - target) / (dt (1 + lambda dt))``;
 the script reads which one it runs on.
 
     python benchmarks/tightness.py --json out/tightness.json
-    python benchmarks/tightness.py --quick
+    python benchmarks/tightness.py --quick --modes robust icl --json out/tightness_quick.json
 """
 
 from __future__ import annotations
@@ -40,6 +56,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 import iclsafe
 from iclsafe.barriers import HalfPlane, JointPositions, KeepOutDisk, Parabola
@@ -47,12 +64,17 @@ from iclsafe.dynamics import ConstraintRows
 from iclsafe.scenarios import Scenario, light_arm, point_mass, two_link_arm
 
 try:
+    from iclsafe.scenarios import payload
+except ImportError:  # an older checkout without the payload form
+    payload = None  # type: ignore[assignment]
+
+try:
     from iclsafe.scenarios import panda
 except ImportError:  # an older checkout without the 7-joint arm
     panda = None  # type: ignore[assignment]
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from feasibility_oracle import oracle_for  # noqa: E402  (the oracle, or a copy for an older checkout)
+from feasibility_oracle import box_oracle_for, oracle_for  # noqa: E402  (the oracle, or a copy for an older checkout)
 
 NEW_ROWS = "psi_next" in ConstraintRows._fields
 MODELS: dict[str, Callable[[str], Scenario]] = {
@@ -62,6 +84,8 @@ MODELS: dict[str, Callable[[str], Scenario]] = {
 }
 if panda is not None:
     MODELS["panda"] = lambda mode: panda(mode=mode)
+if payload is not None:
+    MODELS["payload"] = lambda mode: payload(mode=mode)
 
 
 def barrier_kinds(scenario: Scenario) -> list[str]:
@@ -82,8 +106,8 @@ def barrier_kinds(scenario: Scenario) -> list[str]:
     return kinds
 
 
-def measure(name: str, mode: str, duration: float, check_infeasible: int) -> dict[str, Any]:
-    """One run: per-row remainders, conservatism and the false-infeasible count."""
+def measure(name: str, mode: str, duration: float, check_infeasible: int, samples: int = 4) -> dict[str, Any]:
+    """One run: per-row remainders, conservatism, the false-infeasible counts (truth and box) and the box ratio."""
     scenario = MODELS[name](mode)
     loop = scenario.loop
     filt = loop.safety_filter
@@ -95,7 +119,8 @@ def measure(name: str, mode: str, duration: float, check_infeasible: int) -> dic
     def spy(rows, u_nom, theta_hat, theta_ub, transported=None):  # type: ignore[no-untyped-def]
         q, v = loop.plant.state()
         result = call(rows, u_nom, theta_hat, theta_ub, transported)
-        steps.append((result.rows, result.u.copy(), result.theta_con.copy(), bool(result.infeasible), q, v, loop.plant.true_theta()))
+        steps.append((result.rows, result.u.copy(), result.theta_con.copy(), bool(result.infeasible), q, v, loop.plant.true_theta(),
+                      np.array(theta_hat, dtype=float), float(theta_ub)))
         return result
 
     loop.safety_filter = _Calls(filt, spy)  # type: ignore[assignment]
@@ -112,8 +137,9 @@ def measure(name: str, mode: str, duration: float, check_infeasible: int) -> dic
     counted = {k: 0 for k in set(kinds)}
     unsound = {k: 0 for k in set(kinds)}
     worst_unsound = {k: 0.0 for k in set(kinds)}
-    for (rows, u, theta_con, _, _, _, theta), (after, *_) in zip(steps, steps[1:]):
-        s = float(theta[0])
+    rigid = bool(getattr(loop.plant, "uncertain_bodies", None))  # the payload form's rows are not multiplied by a mass
+    for (rows, u, theta_con, _, _, _, theta, *_), (after, *_) in zip(steps, steps[1:]):
+        s = 1.0 if rigid else float(theta[0])
         scale = 1.0 if NEW_ROWS else dt * (1.0 + lifts * dt)
         V = s * (after.psi - rows.target) / scale
         R = rows.a @ u + rows.phi @ theta + rows.c
@@ -137,13 +163,17 @@ def measure(name: str, mode: str, duration: float, check_infeasible: int) -> dic
     if infeasible and check_infeasible:
         oracle = oracle_for(loop)
         for k in infeasible[:check_infeasible]:
-            _, u, _, _, q, v, _ = steps[k]
+            _, u, _, _, q, v, *_ = steps[k]
             checked += 1
             false += int(oracle.check(q, v, u).feasible)
+    box_started = time.perf_counter()
+    box = measure_box(scenario, mode, steps, kinds, infeasible[:check_infeasible], samples)
     out: dict[str, Any] = {
         "model": name, "mode": mode, "steps": summary.steps, "status": summary.status,
         "infeasible_steps": summary.infeasible_steps, "barrier_violation_steps": summary.barrier_violation_steps,
         "false_infeasible": false, "infeasible_checked": checked, "wall_s": wall, "per_type": {},
+        "box_false_infeasible": box["false"], "box_checked": box["checked"], "box_models": box["models"],
+        "box_wall_s": time.perf_counter() - box_started,
     }
     for kind in sorted(set(kinds)):
         r = np.array(ratios[kind]) if ratios[kind] else np.array([np.nan])
@@ -152,8 +182,62 @@ def measure(name: str, mode: str, duration: float, check_infeasible: int) -> dic
             "rows": counted[kind], "exact": exact[kind], "unsound": unsound[kind], "worst_unsound": worst_unsound[kind],
             "ratio_median": float(np.nanmedian(r)), "ratio_p99": float(np.nanpercentile(r, 99)), "ratio_min": float(np.nanmin(r)),
             "conservatism_median": float(np.median(c)), "conservatism_p99": float(np.percentile(c, 99)),
+            **box["per_type"][kind],
         }
     return out
+
+
+def measure_box(
+    scenario: Scenario, mode: str, steps: list[tuple[Any, ...]], kinds: list[str], infeasible: list[int], samples: int,
+) -> dict[str, Any]:
+    """The box ratio of every row of every step and the false-infeasible count against the box (module doc)."""
+    loop = scenario.loop
+    filt = loop.safety_filter
+    oracle = box_oracle_for(scenario, samples=samples)
+    lower, upper = oracle.lower, oracle.upper
+    truth = oracle.truth
+    rigid = oracle.payload is not None
+
+    def box_of(theta_hat: NDArray, theta_ub: float) -> tuple[NDArray, NDArray]:
+        if mode == "oracle":
+            return truth, truth
+        fault = filt.estimate_fault(theta_hat, theta_ub) if hasattr(filt, "estimate_fault") else None
+        if mode == "icl" and fault is None:
+            centre = filt.parameter_set.project(theta_hat)
+            return np.maximum(lower, centre - theta_ub), np.minimum(upper, centre + theta_ub)
+        return lower, upper
+
+    ratios: dict[str, list[float]] = {k: [] for k in set(kinds)}
+    exact = {k: 0 for k in set(kinds)}
+    below = {k: 0 for k in set(kinds)}
+    n_models: list[int] = []
+    for rows, u, theta_con, _, q, v, _, theta_hat, theta_ub in steps:
+        lo, hi = box_of(theta_hat, theta_ub)
+        margins, target, thetas, _ = oracle.step_margins(q, v, u, lo, hi)
+        n_models.append(len(thetas))
+        weight = np.ones(len(thetas)) if rigid else thetas[:, 0]
+        values = weight[:, None] * ((target - margins) - rows.target)  # w_k (psi'_k - target), shape (n_models, d)
+        worst, true = values.max(axis=0), values[-1]  # (the truth is the last model)
+        used = rows.a @ u + theta_con + rows.c
+        size = 1e-9 * (1.0 + np.abs(true) + np.abs(used))
+        for i, kind in enumerate(kinds):
+            below[kind] += int(used[i] < worst[i] - size[i])
+            if worst[i] - true[i] <= size[i]:
+                exact[kind] += 1
+            else:
+                ratios[kind].append(float((used[i] - true[i]) / (worst[i] - true[i])))
+    false = 0
+    for k in infeasible:
+        _, u, _, _, q, v, _, theta_hat, theta_ub = steps[k]
+        false += int(oracle.check(q, v, *box_of(theta_hat, theta_ub), start=u).feasible)
+    per_type = {}
+    for kind in sorted(set(kinds)):
+        r = np.array(ratios[kind]) if ratios[kind] else np.array([np.nan])
+        per_type[kind] = {
+            "box_ratio_median": float(np.nanmedian(r)), "box_ratio_p99": float(np.nanpercentile(r, 99)),
+            "box_exact": exact[kind], "below_box": below[kind],
+        }
+    return {"false": false, "checked": len(infeasible), "models": int(np.median(n_models)) if n_models else 0, "per_type": per_type}
 
 
 class _Calls:
@@ -175,22 +259,28 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
     parser.add_argument("--modes", nargs="+", default=["oracle", "icl", "robust"])
     parser.add_argument("--models", nargs="+", default=list(MODELS))
-    parser.add_argument("--check", type=int, default=200, metavar="N", help="infeasible steps checked by the oracle per run (default 200)")
+    parser.add_argument("--check", type=int, default=None, metavar="N",
+                        help="infeasible steps checked by the oracle and the box oracle per run (default 200; 30 with --quick)")
+    parser.add_argument("--samples", type=int, default=4, metavar="N", help="random points inside the box besides its vertices (default 4)")
     parser.add_argument("--quick", action="store_true", help="1 s per run (a smoke test)")
     args = parser.parse_args()
     duration = 1.0 if args.quick else args.duration
+    check = args.check if args.check is not None else (30 if args.quick else 200)
     results = []
     print(f"iclsafe at {Path(iclsafe.__file__).parent} ({'rows built at an input' if NEW_ROWS else 'trust-region rows'}), {duration:g} s per run")
     print(f"{'model':15s} {'mode':7s} {'type':12s} {'rows':>7s} {'exact':>7s} {'ratio med':>10s} {'ratio p99':>10s} {'min':>7s} "
-          f"{'cons. med':>10s} {'cons. p99':>10s} {'unsound':>7s}  infeasible (false/checked)  h>0")
+          f"{'cons. med':>10s} {'cons. p99':>10s} {'unsound':>7s} {'box med':>8s} {'box p99':>8s} {'box-ex':>7s} {'<box':>6s}  "
+          "infeasible (false/checked) [box false/checked, models]  h>0")
     for name in args.models:
         for mode in args.modes:
-            r = measure(name, mode, duration, args.check)
+            r = measure(name, mode, duration, check, args.samples)
             results.append(r)
             for kind, t in r["per_type"].items():
                 print(f"{name:15s} {mode:7s} {kind:12s} {t['rows']:7d} {t['exact']:7d} {t['ratio_median']:10.3g} {t['ratio_p99']:10.3g} "
-                      f"{t['ratio_min']:7.3g} {t['conservatism_median']:10.3g} {t['conservatism_p99']:10.3g} {t['unsound']:7d}  "
-                      f"{r['infeasible_steps']:6d} ({r['false_infeasible']}/{r['infeasible_checked']})  {r['barrier_violation_steps']}"
+                      f"{t['ratio_min']:7.3g} {t['conservatism_median']:10.3g} {t['conservatism_p99']:10.3g} {t['unsound']:7d} "
+                      f"{t['box_ratio_median']:8.3g} {t['box_ratio_p99']:8.3g} {t['box_exact']:7d} {t['below_box']:6d}  "
+                      f"{r['infeasible_steps']:6d} ({r['false_infeasible']}/{r['infeasible_checked']}) "
+                      f"[{r['box_false_infeasible']}/{r['box_checked']}, {r['box_models']}]  {r['barrier_violation_steps']}"
                       + ("" if r["status"] == "completed" else f"  [{r['status']} at {r['steps']} steps]"))
             sys.stdout.flush()
     if args.json:

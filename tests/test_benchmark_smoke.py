@@ -30,3 +30,21 @@ def test_benchmark_quick_run_writes_json(tmp_path: Path) -> None:
         assert routes["piqp_persistent"]["worst_violation"] <= 1e-7  # the fast path solves the recorded QPs
         assert routes["qpsolvers:piqp"]["max_diff_vs_piqp"] <= 1e-5  # and agrees with the qpsolvers route
     assert "point_mass" in out.stdout and "full/bare" in out.stdout
+
+
+def test_tightness_quick_run_reports_the_box_oracle(tmp_path: Path) -> None:
+    """benchmarks/tightness.py on the point mass, robust, 1 s: the box columns are there, the robust rows are never below
+    the true worst of Theta's models (a sound row), and their ratio to it is at least 1."""
+    out_json = tmp_path / "tightness.json"
+    out = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "tightness.py"), "--quick", "--models", "point_mass", "--modes", "robust",
+         "--samples", "2", "--json", str(out_json)],
+        capture_output=True, text=True, timeout=600, cwd=REPO,
+    )
+    assert out.returncode == 0, out.stderr
+    (run,) = json.loads(out_json.read_text())["runs"]
+    assert run["box_models"] == 8 + 2 + 1 and run["box_checked"] == run["box_false_infeasible"] == 0
+    for kind, t in run["per_type"].items():
+        assert t["below_box"] == 0, kind
+        assert 1.0 - 1e-6 <= t["box_ratio_median"] <= t["box_ratio_p99"], kind
+    assert "box med" in out.stdout
