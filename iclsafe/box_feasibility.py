@@ -20,8 +20,9 @@ coordinates and gains, writes parameters into MuJoCo models and steps them. At a
 - **payload form** (``theta = [pi, d]``, ``pi`` the ten inertial parameters of one body, ``"full"``: see
   :mod:`iclsafe.dynamics.body_inertia`; :class:`PayloadSet`): ``Theta``'s box holds parameters no body has, so the
   points are physically consistent payloads: point masses at the 8 corners of the centre-of-mass box at the least
-  and the most payload mass (one point for a zero mass), the extreme points of the consistent set that the mass and
-  the centre reach, times the damping vertices; ``samples`` random consistent payloads (mass, centre uniform in
+  and the most payload mass (one point for a zero mass), the consistent set's extreme points among payloads with
+  no rotational inertia of their own (moments up to ``max_moment`` appear only among the samples), times the
+  damping vertices; ``samples`` random consistent payloads (mass, centre uniform in
   their ranges, principal moments uniform in ``[0, max_moment]`` obeying the triangle inequalities, a random
   orientation) with random dampings; and the truth. For a sub-box, the payload's mass range and centre box implied
   by the sub-box's ``m`` and ``h = m c`` ranges are used, and only the payloads whose ten parameters lie in the
@@ -33,7 +34,8 @@ vertices of ``Theta`` cost nothing after the first check; on icl's shrinking box
 and ``mj_setConst`` per model.
 
 Neither sampling nor vertices make this an exact test of "every theta of the box" (the total mass enters
-non-linearly; section 14 of the design notes); they make it a measured one, with the worst model named.
+non-linearly, and a payload box holds inconsistent parameters); they make it a measured one, with the worst
+model named.
 """
 
 from __future__ import annotations
@@ -51,7 +53,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import mjcf
 from .barriers import BarrierSet
-from .dynamics.body_inertia import body_parameters, set_body_parameters
 from .exceptions import ConfigurationError
 from .feasibility import FeasibilityOracle
 
@@ -172,6 +173,8 @@ class BoxFeasibilityOracle:
             lo_m, hi_m = (float(x) for x in payload.mass)
             if own.shape != (10,) or not (0.0 <= lo_m <= hi_m < np.inf) or not np.less_equal(payload.com_lower, payload.com_upper).all():
                 raise ConfigurationError(f"payload set {payload!r}: need own of shape (10,), 0 <= mass lo <= hi < inf, com_lower <= com_upper")
+            from .dynamics.body_inertia import body_parameters  # (here: the module loads on checkouts without it)
+
             body_parameters(pristine, payload.body)  # (a body the model has, else ModelError)
         if samples < 0:
             raise ConfigurationError(f"samples must be >= 0, got {samples!r}")
@@ -344,6 +347,8 @@ class BoxFeasibilityOracle:
             mujoco.mj_setTotalmass(model, float(theta[0]))
             model.dof_damping[self._dofs] = theta[1:]
         else:
+            from .dynamics.body_inertia import set_body_parameters
+
             set_body_parameters(model, self.payload.body, theta[:10])
             model.dof_damping[self._dofs] = theta[10:]
         mujoco.mj_setConst(model, self._scratch)
