@@ -58,7 +58,7 @@ def build_parser(ready_made: bool = True) -> argparse.ArgumentParser:
         check.add_argument("scenario")
 
     camp = sub.add_parser("campaign", help="run many randomized episodes and write one row per (episode, mode) to Parquet")
-    camp.add_argument("scenario", help="point_mass, two_link_arm, paper_example, light_arm, panda, payload, or module:factory")
+    camp.add_argument("scenario", help="point_mass, two_link_arm, paper_example, light_arm, panda, payload, gen3, or module:factory")
     camp.add_argument("--episodes", type=int, required=True, metavar="N", help="episodes (> 0); episode i draws from SeedSequence(S).spawn(N)[i]")
     camp.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
     camp.add_argument("--modes", nargs="+", default=["icl", "robust", "oracle"], metavar="MODE", help="filter modes (default: icl robust oracle)")

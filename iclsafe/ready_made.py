@@ -16,10 +16,12 @@ from pathlib import Path
 from . import mjcf
 from .cli import build_parser, config_overrides, run_demo
 from .scenarios import (
+    GEN3_MODEL,
     LIGHT_ARM_MODEL,
     PANDA_MODEL,
     POINT_MASS_MODEL,
     TWO_LINK_ARM_MODEL,
+    Gen3Config,
     LightArmConfig,
     PandaConfig,
     PaperExampleConfig,
@@ -28,6 +30,7 @@ from .scenarios import (
     RunResult,
     Scenario,
     TwoLinkArmConfig,
+    gen3,
     light_arm,
     panda,
     paper_example,
@@ -98,6 +101,14 @@ def _build_panda(args: argparse.Namespace, mode: str) -> Scenario:
         overrides["icl_rate"] = None  # an explicit k_CL replaces the scenario's scale-free rate
     config = replace(PandaConfig(), **overrides)
     return panda(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
+
+
+def _build_gen3(args: argparse.Namespace, mode: str) -> Scenario:
+    overrides = config_overrides(args)
+    if args.icl_gain is not None and args.icl_rate is None:
+        overrides["icl_rate"] = None  # an explicit k_CL replaces the scenario's scale-free rate
+    config = replace(Gen3Config(), **overrides)
+    return gen3(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
 
 
 def _parse_payload(text: str, form: str, example: str) -> list[float]:
@@ -232,6 +243,12 @@ READY_MADE: dict[str, ReadyMade] = {
         "A 7-joint arm (Franka Emika Panda, 2 ms, armature and damping as shipped) with unknown mass and three dampings: "
         "a table, a keep-out sphere and every joint limit, under the ICL safety filter.",
         _build_panda, 30.0, str(PANDA_MODEL),
+        _nominal_knows_truth_flag("the nominal controller uses the true parameters (the filter never does)"),
+    ),
+    "gen3": ReadyMade(
+        "A 7-joint arm with no armature (Kinova Gen3, 2 ms, no armature and no damping as shipped) with unknown mass and "
+        "three dampings: a table, a keep-out sphere and its three joint limits, under the ICL safety filter.",
+        _build_gen3, 30.0, str(GEN3_MODEL),
         _nominal_knows_truth_flag("the nominal controller uses the true parameters (the filter never does)"),
     ),
     "payload": ReadyMade(

@@ -3,6 +3,8 @@
 from .assembly import EstimatorSettings, closed_loop
 from .check import CheckReport, RowShortfall, check_scenario
 from .mujoco_scenario import mujoco_scenario
+from .gen3 import DEFAULT_MODEL as GEN3_MODEL
+from .gen3 import Gen3Config, gen3
 from .light_arm import DEFAULT_MODEL as LIGHT_ARM_MODEL
 from .light_arm import LightArmConfig, light_arm
 from .panda import DEFAULT_MODEL as PANDA_MODEL
@@ -19,6 +21,8 @@ __all__ = [
     "CheckReport",
     "Drawing",
     "EstimatorSettings",
+    "GEN3_MODEL",
+    "Gen3Config",
     "LIGHT_ARM_MODEL",
     "LightArmConfig",
     "PANDA_MODEL",
@@ -35,6 +39,7 @@ __all__ = [
     "TwoLinkArmConfig",
     "check_scenario",
     "closed_loop",
+    "gen3",
     "light_arm",
     "moments_for",
     "mujoco_scenario",
