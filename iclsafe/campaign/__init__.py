@@ -23,6 +23,7 @@ _WHERE = {
     "Engine": "engine",
     "EpisodeRow": "row",
     "EpisodeSpec": "episode",
+    "Gen3Randomizer": "gen3_randomizer",
     "LightArmRandomizer": "light_arm_randomizer",
     "LocalEngine": "local_engine",
     "PandaRandomizer": "panda_randomizer",
@@ -46,6 +47,7 @@ __all__ = [
     "Engine",
     "EpisodeRow",
     "EpisodeSpec",
+    "Gen3Randomizer",
     "LightArmRandomizer",
     "LocalEngine",
     "PandaRandomizer",
@@ -87,6 +89,7 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:
     from .engine import Engine
     from .episode import EpisodeSpec
+    from .gen3_randomizer import Gen3Randomizer
     from .light_arm_randomizer import LightArmRandomizer
     from .local_engine import LocalEngine
     from .panda_randomizer import PandaRandomizer

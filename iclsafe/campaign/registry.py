@@ -7,6 +7,7 @@ from collections.abc import Callable
 from functools import lru_cache
 
 from ..exceptions import ConfigurationError
+from .gen3_randomizer import Gen3Randomizer
 from .light_arm_randomizer import LightArmRandomizer
 from .panda_randomizer import PandaRandomizer
 from .paper_example_randomizer import PaperExampleRandomizer
@@ -22,6 +23,7 @@ BUILT_IN: dict[str, Callable[[], ScenarioRandomizer]] = {
     "light_arm": LightArmRandomizer,
     "panda": PandaRandomizer,
     "payload": PayloadRandomizer,
+    "gen3": Gen3Randomizer,
 }
 
 
