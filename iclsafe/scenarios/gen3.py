@@ -44,7 +44,7 @@ class Gen3Config:
     armature"): with no armature the last joint's inertia about its axis is 6e-4 kg m^2, and the
     filter's least-change input (in N m) reaches its targets through the wrist, which then spins up
     (tens to hundreds of rad/s) wherever the arm is held at a barrier; with the shipped home pose as
-    the centre (elbow reference 0.75 rad past its limit) and the unclipped nominal, the oracle was
+    the centre (elbow reference 0.7 rad past its limit) and the unclipped nominal, the oracle was
     infeasible at 19-25 s. Hence ``START``, the elbow's smaller amplitude and ``error_limit``.
     """
 
