@@ -13,6 +13,8 @@ and exit non-zero without a traceback.
     ├── FaultError                                 a non-finite value the loop cannot continue from
     └── StorageError                               an output could not be written (a full disk, ...)
 
+    UnlimitedInputWarning (a UserWarning)          an actuator without a ctrlrange: the filter has no box for it
+
 An error that stops a run after it started (``Scenario.run``) carries what the run
 produced up to then in its ``result`` attribute (a ``RunResult`` whose summary has
 ``status == "stopped"``); the recording is finalised before the error propagates.
@@ -91,3 +93,9 @@ def require(condition: bool, message: str) -> None:
     """Raise :class:`ConfigurationError` with ``message`` unless ``condition`` holds."""
     if not condition:
         raise ConfigurationError(message)
+
+
+class UnlimitedInputWarning(UserWarning):
+    """A MuJoCo actuator has no ``ctrlrange`` (nor a force limit that folds into one), so the safety filter has no
+    input box for it: where a step is infeasible its input may go up to the filter's ``relax_radius`` times
+    ``1 + ||u_nom||_inf`` from the nominal. Given once per actuator and model file, when the model is read."""

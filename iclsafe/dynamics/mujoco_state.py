@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import warnings
+
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from .. import mjcf
 from ..barriers import Coordinates
+from ..exceptions import UnlimitedInputWarning
 
 
 class MujocoState:
@@ -36,6 +39,13 @@ class MujocoState:
         self.B = mjcf.actuation_matrix(nominal)
         self._B_pinv = np.linalg.pinv(self.B)
         self.u_lower, self.u_upper = mjcf.input_limits(nominal)
+        for name, lo, hi in zip(self.input_names, self.u_lower, self.u_upper):
+            if not (np.isfinite(lo) and np.isfinite(hi)):
+                warnings.warn(
+                    f"actuator {name!r} has no ctrlrange [{lo:g}, {hi:g}]: the safety filter has no input box for it, and an "
+                    "infeasible step's input may go relax_radius (1 + ||u_nom||_inf) from the nominal (give it ctrllimited=\"true\" "
+                    "ctrlrange=\"lo hi\")", UnlimitedInputWarning, stacklevel=2,
+                )
 
     def kinematics(self, coordinates: Coordinates) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(y, J, Jdot)`` of ``coordinates`` at the last :meth:`update` (``Jdot`` along ``v``), shapes ``(k,)``, ``(k, nv)``, ``(k, nv)``.

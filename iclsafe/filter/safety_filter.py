@@ -140,7 +140,8 @@ class SafetyFilter:
         linearisations: How many times a step may build its rows (at the nominal input, then at
             each answer; see the module doc), ``>= 1``.
         relax_radius: How far an infeasible step's input may go from the nominal in an input
-            without actuator limits, in units of ``1 + ||u_nom||_inf``.
+            without actuator limits, in units of ``1 + ||u_nom||_inf``: every path of an infeasible step
+            (the relaxed QP, the fallback, step 4's searches, step 5) ends inside that radius.
         restore: When no answer of the linearisations passes the exact check, search the rows' models for
             an input inside them before calling the step infeasible (module doc, step 4; up to 3 more
             builds of the rows). ``False``: steps 1-3 only (to measure what the search adds). With
@@ -643,13 +644,38 @@ class SafetyFilter:
                 raise
             result, raised = None, error
         if result is not None and not (result.infeasible and result.fault is None and self.mode is not Mode.ORACLE):
-            return result
+            return self._within_reach(result, builder, u_nom, theta_hat, theta_ub, transported)
         boxed = self._box_step(builder, u_nom, theta_hat, theta_ub, transported)
         if boxed is None:
             if result is None:
                 raise raised
+            return self._within_reach(result, builder, u_nom, theta_hat, theta_ub, transported)
+        return self._within_reach(boxed if result is None or not boxed.infeasible else result, builder, u_nom, theta_hat, theta_ub, transported)
+
+    def _within_reach(
+        self, result: FilterResult, builder: RowBuilder, u_nom: NDArray[np.float64], theta_hat: NDArray[np.float64], theta_ub: float,
+        transported: TransportedSet | None,
+    ) -> FilterResult:
+        """An infeasible step's input in ``U_r`` (:meth:`relaxed_box` of the target): where a search went further out in
+        an input without limits, the input clipped into ``U_r`` with the rows built there (so the step reports their
+        misses at the input applied). A feasible step, or every input limited: ``result`` itself."""
+        if not result.infeasible or self._bounded.all():
             return result
-        return boxed if result is None or not boxed.infeasible else result
+        target, fault = self._target(u_nom)
+        lo, hi = self.relaxed_box(target, self.u_lower, self.u_upper)
+        u = np.minimum(np.maximum(result.u, lo), hi)
+        if np.array_equal(u, result.u):
+            return result
+        start = time.perf_counter()
+        args = self._bound_args(theta_hat, theta_ub, transported) if self._kernel is not None else None
+        context = self._context(args) if args is not None else self.context_reference(theta_hat, theta_ub, transported)
+        rows = builder.prepare(context).at(u)
+        problem, excess = self._linearised(rows, target, theta_hat, theta_ub, transported, builder.names, args)
+        scaled = excess / problem.scale
+        verified = bool(scaled.size == 0 or float(scaled.max()) <= 0.0)
+        return self._result(u, problem.theta_con, rows, lambda: problem, excess, target, verified, result.status, result.linearisations + 1,
+                            result.solves, result.fault or fault, builder.names, result.solve_time + time.perf_counter() - start,
+                            result.rows_time, may_raise=False)
 
     def _box_step(
         self,

@@ -12,12 +12,18 @@ from ..filter import DEFAULT_SOLVER
 from ..barriers import BarrierSet
 from ..control import NominalController
 from ..dynamics import Dynamics
+from ..dynamics.mujoco_state import MujocoState
 from ..estimator import ICLEstimator
 from ..exceptions import ConfigurationError
 from ..filter import Mode, SafetyFilter, available_backends
 from ..parameters import ParameterSet
 from ..plants import Plant
 from ..simulation import ClosedLoop
+
+MUJOCO_RELAX_RADIUS = 1.0
+"""The safety filter's ``relax_radius`` for a MuJoCo model: an infeasible step's input is at most ``1 + ||u_nom||_inf``
+from the nominal in every actuator without a ctrlrange (at most about twice the nominal's largest entry), where the
+filter's general default (10) let an arm's motors reach 455 N m on an infeasible step."""
 
 
 @dataclass(frozen=True)
@@ -106,6 +112,7 @@ def closed_loop(
     safety_filter = SafetyFilter(
         parameter_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
         theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver, icl_bound=icl_bound, guard_changes=guard_changes,
+        **({"relax_radius": MUJOCO_RELAX_RADIUS} if isinstance(dynamics, MujocoState) else {}),
     )
     return ClosedLoop(
         plant, dynamics, barrier_sets, controller, icl, safety_filter,
