@@ -307,11 +307,8 @@ class EulerLagrangeRowBuilder(RowBuilder):
 
     def box_rows(self, context: BoundContext) -> StepRows | None:
         """The rows over the context's box from the vertices of its damping box (:mod:`~iclsafe.dynamics.vertex_rows`),
-        or ``None`` where they add nothing or do not apply: known parameters, no uncertain damping that deviates, or a
-        chain of coordinates without a reach bound (its kinematic bounds hold only along rays from one configuration)."""
+        or ``None`` where they add nothing: known parameters, or no uncertain damping that deviates."""
         if context.known or not bool((np.asarray(context.deviation)[1:] > 0.0).any()):
-            return None
-        if any(p.chain and p.reach is None for p in self._plans):
             return None
         return VertexStepRows(EulerLagrangeStepRows(self, context), context)
 

@@ -17,11 +17,12 @@ in ``d_j`` on ``d_j >= 0``. A function monotone in each coordinate separately is
 vertices (move one coordinate at a time to its better end). Applied to every linear functional ``l^T q'``: at a fixed
 mass, ``q'(s, d)`` lies in the convex hull of the ``2^k`` vertex configurations ``q'(s, d_v)``.
 
-**Fact 2: the barrier between the vertices.** For ``x = sum_v w_v x_v`` (``w`` convex weights), Taylor's theorem at
-``x`` gives ``H(x_v) >= H(x) + grad H(x)^T (x_v - x) - R`` with ``R`` a bound on the second-order remainder over the
-displacements ``x_v - x``; weighting by ``w_v`` (the linear terms cancel), ``H(x) <= max_v H(x_v) + R``. Hence
+**Fact 2: the barrier between the vertices.** Let every reachable ``q'`` and every vertex configuration ``x_v`` lie in a
+box of centre ``c`` and half-widths ``w`` (below), and ``R`` bound the second-order remainder of ``H`` about ``c`` over
+that box: ``|H(c + D) - H(c) - g_c^T D| <= R`` for ``|D_j| <= w_j``. By Fact 1 (at a fixed mass)
+``g_c^T (q' - c) <= max_v g_c^T (x_v - c)``, so ``H(q') <= H(c) + max_v g_c^T (x_v - c) + R <= max_v H(x_v) + 2 R``:
 
-.. math::  \psi'(s, d) \le \max_v \psi'(s, d_v) + \rho, \qquad \rho = (1 + \lambda dt)\,R / dt.
+.. math::  \psi'(s, d) \le \max_v \psi'(s, d_v) + \rho, \qquad \rho = 2 (1 + \lambda dt)\,R / dt.
 
 **The mass stays in the rows' own form.** It is not linear-fractional once ``N_f`` or ``I dt D`` is not zero. At
 each damping vertex ``d_v`` the rows of :mod:`~iclsafe.dynamics.euler_lagrange_rows` with ``theta_ref = (s_ref, d_v)``
@@ -42,13 +43,12 @@ vertex's ``a``, ``psi_next`` and remainder plus ``s_hi rho``, and ``c_u`` its sl
 
 **R.** Every reachable ``q'`` and every ``x_v`` lie in the box ``[lo, hi]`` that holds each vertex's reach
 ``q_1v -+ delta_v`` (``q_1v`` the vertex's predicted next configuration, ``delta_v`` the rows' bound on the true one's
-distance from it over the mass interval); so ``|x_v - x| <= w = hi - lo`` per joint and each segment ``x -> x_v`` lies
-within ``1.5 w`` of the box's centre ``c``. ``R`` is the rows' curvature bound ``min((G_2 d_1^2 + G_1 d_2)/2, 2 G_1 d_1)``
-at ``c`` for joint displacements ``2 w`` (:meth:`EulerLagrangeStepRows.barriers_at`): the kinematic bounds ``d_n``
-of affine coordinates and of chains with a reach bound hold at every configuration and grow with the displacement,
-and ``G_n`` is taken over the ball of radius ``d_1(2 w)`` around ``y(c)``, which holds every segment's image. (Other
-coordinates give bounds only along rays from one configuration: the builder offers no vertex rows for them.)
-``R`` is of order ``dt^4`` times the spread of the vertices' accelerations squared: these rows are as tight as the box.
+distance from it over the mass interval); ``c`` is its centre and ``w = (hi - lo) / 2``. ``R`` is the rows' own
+curvature bound ``min((G_2 d_1^2 + G_1 d_2)/2, 2 G_1 d_1)`` at ``c`` for joint displacements ``w``
+(:meth:`EulerLagrangeStepRows.barriers_at`: the coordinates' kinematic bounds ``d_n`` along rays from ``c``, the
+barrier's derivative bounds ``G_n`` over the ball of radius ``d_1`` about ``y(c)``), the bound the rows use for their
+own gap. ``R`` is of order the square of the vertices' spread of the next configuration (``dt^2`` times the spread of
+their accelerations, plus the mass interval's share): these rows are as tight as the box but for that.
 
 Cost: ``2^k`` builds of the rows per input (one per damping vertex) and one curvature pass; the safety filter uses
 them only on steps its mode's rows find infeasible (:class:`~iclsafe.filter.least_rows.LeastStepRows`).
@@ -166,8 +166,8 @@ class VertexStepRows(StepRows):
                 lo = q1 - delta if lo is None else np.minimum(lo, q1 - delta)
                 hi = q1 + delta if hi is None else np.maximum(hi, q1 + delta)
             assert lo is not None and hi is not None
-            _, _, curvature = hull.barriers_at(0.5 * (lo + hi), 2.0 * (hi - lo))
-            between = s_hi * self._scale * curvature  # s_hi rho: the barrier's curvature between the vertices
+            _, _, curvature = hull.barriers_at(0.5 * (lo + hi), 0.5 * (hi - lo))
+            between = 2.0 * s_hi * self._scale * curvature  # s_hi rho: the barrier's curvature about the hull's centre
             groups.extend((value + between, a, c_u, remainder + between, psi_next) for value, a, c_u, remainder, psi_next in found)
         self._last = (u.copy(), groups)
         return groups
