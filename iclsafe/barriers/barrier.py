@@ -123,9 +123,10 @@ class CompiledBarrier(Barrier):
     barrier uses), the four kernels (``@jit`` functions at the top level of its module) and, in
     ``__init__``, ``params``: its parameters packed into one row of floats (any length: the rows'
     table is as wide as its longest row, zero-padded). Defining the class registers it
-    (:attr:`registry`); the dispatch the row kernels call is generated from the registry
-    (:mod:`iclsafe.barriers.dispatch`), so a new compiled barrier is its own file and its export
-    in ``iclsafe.barriers``. The Python methods below call the same kernels the rows call,
+    (:attr:`registry`); the dispatch the row kernels call is generated from the registry as
+    checked-in source (``python -m iclsafe.barriers._dispatch_source``, see
+    :mod:`iclsafe.barriers.dispatch`), so a new compiled barrier is its own file, its export in
+    ``iclsafe.barriers`` and the regenerated dispatch. The Python methods below call the same kernels the rows call,
     so each formula exists once.
 
     Kernel signatures (``y`` shape ``(k,)``):

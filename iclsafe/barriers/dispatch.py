@@ -1,4 +1,4 @@
-"""The row kernels' dispatch on a compiled barrier's ``kind``, generated from the registered barriers.
+"""The row kernels' dispatch on a compiled barrier's ``kind``, over the registered barriers.
 
 The compiled row kernels (:mod:`iclsafe.dynamics._rows_kernels`) hold every barrier of a set as a
 ``kind`` code and a parameter row, and call the barrier's own kernels through three functions:
@@ -7,115 +7,54 @@ The compiled row kernels (:mod:`iclsafe.dynamics._rows_kernels`) hold every barr
 - ``barrier_gradient(kind, params, y, k, g)`` (writes ``dh/dy`` into ``g``),
 - ``derivative_bounds(kind, params, y, k, radius) -> (G1, G2, G3)``.
 
-Numba compiles a call only to a function it knows when it compiles, so these are written out as a
-chain of ``if kind == ...`` over the package's compiled barriers in :attr:`CompiledBarrier.registry`
-(every one that ``iclsafe.barriers`` imports). The source goes to a file named by its hash (in
-``barriers/__pycache__``, or the temporary directory when the package is read-only) so that Numba
-caches it like any other kernel; the source carries a hash of the kernels' files, so a change of
-the registry or of a kernel is a new file (Numba would otherwise keep the old callee in the
-cached dispatch). A :class:`CompiledBarrier` of the user's own, outside the package, is not in the
-dispatch (the package's cached row kernels are compiled against the package's dispatch, which
-must not depend on what a program defined before importing them): the rows evaluate it through
-its Python methods, which call its own compiled kernels (:data:`KINDS` says which kinds are in).
+Numba compiles a call only to a function it knows when it compiles, so these are a chain of
+``if kind == ...`` over the package's compiled barriers in :attr:`CompiledBarrier.registry`
+(every one that ``iclsafe.barriers`` imports). The chain is ordinary checked-in source,
+:mod:`iclsafe.barriers._kind_dispatch`, written by ``python -m iclsafe.barriers._dispatch_source``
+from the registry: nothing is generated, written or imported from outside the package at run time
+(a dispatch written at import into a temporary folder let another user plant the code that ran).
+Importing this module checks that the checked-in dispatch is the registry's (the same kinds, each
+calling its barrier's own kernels) and refuses, in one line, a stale one: a compiled barrier added
+to the package without regenerating it would otherwise be evaluated by another barrier's formulas.
+
+A :class:`CompiledBarrier` of the user's own, outside the package, is not in the dispatch (the
+package's cached row kernels are compiled against the package's dispatch, which must not depend on
+what a program defined before importing them): the rows evaluate it through its Python methods,
+which call its own compiled kernels (:data:`KINDS` says which kinds are in).
 """
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
-import os
-import sys
-import tempfile
-from collections.abc import Callable
-from pathlib import Path
-from types import ModuleType
-from typing import Any
+from ..exceptions import ConfigurationError
+from . import _kind_dispatch
+from ._dispatch_source import GENERATED, dispatch_source, package_barriers
 
-from .barrier import CompiledBarrier
+__all__ = ["KINDS", "barrier_gradient", "barrier_value", "derivative_bounds", "dispatch_source"]
 
-_ROLES = (("value", "value_kernel", "params, y, k"), ("gradient", "gradient_kernel", "params, y, k, g"),
-          ("bounds", "bounds_kernel", "params, y, k, radius"))
+_ROLES = (("value", "value_kernel"), ("gradient", "gradient_kernel"), ("bounds", "bounds_kernel"))
 
 
-def _kernel_name(kernel: Callable[..., Any]) -> tuple[str, str]:
-    """``(module, name)`` of a kernel (a Numba dispatcher or, with the JIT disabled, the function)."""
-    function = getattr(kernel, "py_func", kernel)
-    module, name = function.__module__, function.__name__
-    if getattr(sys.modules.get(module), name, None) is not kernel:
-        raise TypeError(f"kernel {module}.{name} must be a top-level function of its module to be dispatched on")
-    return module, name
+def _check(registry: dict[int, type]) -> None:
+    """Raise :class:`ConfigurationError` unless the checked-in dispatch calls exactly ``registry``'s kernels."""
+    compiled = tuple(getattr(_kind_dispatch, "KINDS", ()))
+    wrong = [
+        f"{registry[kind].__name__}.{attribute}"
+        for kind in compiled if kind in registry
+        for role, attribute in _ROLES
+        if getattr(_kind_dispatch, f"{role}_{kind}", None) is not getattr(registry[kind], attribute)
+    ]
+    if compiled != tuple(sorted(registry)) or wrong:
+        detail = f"calls other kernels than {', '.join(wrong)}" if wrong else f"dispatches on kinds {list(compiled)}"
+        raise ConfigurationError(
+            f"{GENERATED} {detail} but the package's compiled barriers are kinds {sorted(registry)}: "
+            "regenerate it with python -m iclsafe.barriers._dispatch_source"
+        )
 
 
-def _sources_digest(modules: set[str]) -> str:
-    """A hash of the source files of ``modules``."""
-    digest = hashlib.sha256()
-    for module in sorted(modules):
-        path = getattr(sys.modules[module], "__file__", None)
-        digest.update(module.encode())
-        if path is not None:
-            digest.update(Path(path).read_bytes())
-    return digest.hexdigest()[:16]
+_check(package_barriers())
+barrier_value = _kind_dispatch.barrier_value
+barrier_gradient = _kind_dispatch.barrier_gradient
+derivative_bounds = _kind_dispatch.derivative_bounds
 
-
-def dispatch_source(registry: dict[int, type[CompiledBarrier]]) -> str:
-    """The dispatch module's source for ``registry`` (kinds in increasing order; the last kind is the default)."""
-    kinds = sorted(registry)
-    imports, modules = [], set()
-    for kind in kinds:
-        for role, attribute, _ in _ROLES:
-            module, name = _kernel_name(getattr(registry[kind], attribute))
-            modules.add(module)
-            imports.append(f"from {module} import {name} as {role}_{kind}  # {registry[kind].__name__}")
-    lines = ['"""Generated by iclsafe.barriers.dispatch from the registered compiled barriers: do not edit."""', "",
-             f"# kernel sources: {_sources_digest(modules)} (a change of a kernel makes a new file, so no stale cache)",
-             "from iclsafe._jit import jit", *imports]
-    calls = (("barrier_value", "value", "return "), ("barrier_gradient", "gradient", ""), ("derivative_bounds", "bounds", "return "))
-    for function, role, ret in calls:
-        arguments = next(a for r, _, a in _ROLES if r == role)
-        lines += ["", "", "@jit", f"def {function}(kind, {arguments}):  # type: ignore[no-untyped-def]"]
-        for kind in kinds[:-1]:
-            lines += [f"    if kind == {kind}:", f"        {ret}{role}_{kind}({arguments})"]
-            if not ret:
-                lines.append("        return")
-        lines.append(f"    {ret}{role}_{kinds[-1]}({arguments})")
-    return "\n".join(lines) + "\n"
-
-
-def _load(source: str) -> ModuleType:
-    """Write ``source`` to its file (named by its hash) unless it is there, and import it."""
-    digest = hashlib.sha256(source.encode()).hexdigest()[:16]
-    name = f"kind_dispatch_{digest}"
-    folders = [Path(__file__).resolve().parent / "__pycache__", Path(tempfile.gettempdir()) / "iclsafe-dispatch"]
-    for folder in folders:
-        path = folder / f"{name}.py"
-        try:
-            if not (path.exists() and path.read_text(encoding="utf-8") == source):
-                folder.mkdir(parents=True, exist_ok=True)
-                for old in folder.glob("kind_dispatch_*.py"):
-                    if old != path:  # (another registry's or older kernels' dispatch, and its Numba cache)
-                        for stale in [old, *folder.glob(f"__pycache__/{old.stem}.*")]:
-                            stale.unlink(missing_ok=True)
-                temporary = path.with_name(f".{path.name}.{os.getpid()}")
-                temporary.write_text(source, encoding="utf-8")
-                temporary.replace(path)
-            break
-        except OSError:
-            continue
-    else:  # pragma: no cover - no writable folder at all
-        raise OSError(f"cannot write the barrier dispatch to any of {[str(f) for f in folders]}")
-    spec = importlib.util.spec_from_file_location(f"iclsafe.barriers._{name}", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-_PACKAGE_BARRIERS = {kind: cls for kind, cls in CompiledBarrier.registry.items() if cls.__module__.startswith("iclsafe.")}
-_module = _load(dispatch_source(_PACKAGE_BARRIERS))
-barrier_value = _module.barrier_value
-barrier_gradient = _module.barrier_gradient
-derivative_bounds = _module.derivative_bounds
-
-KINDS: tuple[int, ...] = tuple(sorted(_PACKAGE_BARRIERS))
+KINDS: tuple[int, ...] = tuple(_kind_dispatch.KINDS)
 """The kinds compiled into the dispatch: the package's compiled barriers."""

@@ -5,7 +5,7 @@ The rows' maths is written once, here, and derived in those modules' docstrings;
 call these kernels for every barrier set. The built-in barriers' formulas live beside their
 classes (:class:`~iclsafe.barriers.CompiledBarrier`: ``half_plane.py``, ``parabola.py``,
 ``disk.py``, ...), and the kernels below call them by the barrier's ``kind`` through the dispatch
-generated from the registered barriers (:mod:`iclsafe.barriers.dispatch`); any other
+over the registered barriers (:mod:`iclsafe.barriers.dispatch`); any other
 :class:`~iclsafe.barriers.Barrier` is evaluated through its own Python methods.
 Compiled with :func:`iclsafe._jit.jit` on first use and cached on disk; with
 ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (a test compares the two).
