@@ -1,7 +1,13 @@
-"""The kernel cache guard: a changed kernel source clears every cached kernel, nothing else does."""
+"""The kernels' disk cache: where it lives (a per-user directory no other user can write, or none with one line),
+and the guard (a changed kernel source clears every cached kernel, nothing else does)."""
 
 from __future__ import annotations
 
+import hashlib
+import os
+import stat
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -11,8 +17,8 @@ from iclsafe._jit import guard_cache
 
 def _package(root: Path) -> Path:
     package = root / "pkg"
-    (package / "sub" / "__pycache__").mkdir(parents=True)
-    (package / "__pycache__").mkdir()
+    (package / "sub").mkdir(parents=True)
+    (root / "cache" / "sub").mkdir(parents=True)
     (package / "_jit.py").write_text("def jit(f):\n    return f\n")
     (package / "sub" / "kernels.py").write_text("from .._jit import jit\n\n@jit\ndef f(x):\n    return x\n")
     (package / "plain.py").write_text("X = 1\n")
@@ -20,9 +26,19 @@ def _package(root: Path) -> Path:
 
 
 def _cached(package: Path) -> list[str]:
-    for name in ("sub/__pycache__/kernels.f-3.py312.nbi", "sub/__pycache__/kernels.f-3.py312.1.nbc"):
-        (package / name).write_bytes(b"x")
-    return sorted(p.name for p in package.rglob("__pycache__/*.nb?"))
+    """Two cache files of a kernel of ``package``, in its cache directory (``<root>/cache``, mirroring the package)."""
+    cache = package.parent / "cache"
+    for name in ("sub/kernels.f-3.py312.nbi", "sub/kernels.f-3.py312.1.nbc"):
+        (cache / name).write_bytes(b"x")
+    return sorted(p.name for p in cache.rglob("*.nb?"))
+
+
+def _left(package: Path) -> int:
+    return len(list((package.parent / "cache").rglob("*.nb?")))
+
+
+def _guard(package: Path) -> bool:
+    return guard_cache(package, package.parent / "cache")
 
 
 @pytest.fixture(autouse=True)
@@ -32,31 +48,171 @@ def _jit_on(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def test_unchanged_sources_keep_the_cache(tmp_path: Path) -> None:
     package = _package(tmp_path)
-    guard_cache(package)  # first sight: writes the stamp
+    _guard(package)  # first sight: writes the stamp
     assert len(_cached(package)) == 2
-    assert guard_cache(package) is False
-    assert len(list(package.rglob("__pycache__/*.nb?"))) == 2
+    assert _guard(package) is False
+    assert _left(package) == 2
 
 
 def test_a_changed_kernel_source_clears_every_cached_kernel(tmp_path: Path) -> None:
     package = _package(tmp_path)
-    guard_cache(package)
+    _guard(package)
     _cached(package)
     kernels = package / "sub" / "kernels.py"
     kernels.write_text(kernels.read_text() + "\n# changed\n")
-    assert guard_cache(package) is True
-    assert list(package.rglob("__pycache__/*.nb?")) == []
-    assert guard_cache(package) is False  # the new stamp is kept
+    assert _guard(package) is True
+    assert _left(package) == 0
+    assert _guard(package) is False  # the new stamp is kept
 
 
 def test_a_changed_plain_module_or_a_new_kernel_module(tmp_path: Path) -> None:
     package = _package(tmp_path)
-    guard_cache(package)
+    _guard(package)
     _cached(package)
     (package / "plain.py").write_text("X = 2\n")  # no kernels in it: the cache stays
-    assert guard_cache(package) is False
-    assert len(list(package.rglob("__pycache__/*.nb?"))) == 2
+    assert _guard(package) is False
+    assert _left(package) == 2
     (package / "new.py").write_text("from ._jit import jit\n")  # a kernel source added: cleared
-    assert guard_cache(package) is True
-    assert list(package.rglob("__pycache__/*.nb?")) == []
+    assert _guard(package) is True
+    assert _left(package) == 0
 
+
+
+def test_a_read_only_package_is_guarded_too(tmp_path: Path) -> None:
+    """The cache is the user's, not the package's: a read-only install upgraded under it must not keep stale callers."""
+    package = _package(tmp_path)
+    _guard(package)
+    _cached(package)
+    kernels = package / "sub" / "kernels.py"
+    kernels.write_text(kernels.read_text() + "\n# upgraded\n")
+    for folder in (package / "sub", package):
+        folder.chmod(0o555)
+    try:
+        assert _guard(package) is True
+        assert _left(package) == 0
+    finally:
+        for folder in (package, package / "sub"):
+            folder.chmod(0o755)
+
+
+# ------------------------------------------------------------------ where the cache may live
+def test_unsafe_reason_accepts_only_a_directory_of_yours_that_no_one_else_can_swap(tmp_path: Path) -> None:
+    from iclsafe._jit import unsafe_reason
+
+    mine = tmp_path / "mine"
+    mine.mkdir(mode=0o700)
+    assert unsafe_reason(mine) is None
+    assert unsafe_reason(mine, uid=os.geteuid() + 4242) == f"is owned by uid {os.geteuid()}, not by you (uid {os.geteuid() + 4242})"
+    mine.chmod(0o777)
+    assert unsafe_reason(mine) == "is writable by other users (mode 0777)"
+    mine.chmod(0o700)
+    link = tmp_path / "link"
+    link.symlink_to(mine)
+    assert unsafe_reason(link) == "is a symbolic link"
+    (tmp_path / "file").write_text("")
+    assert unsafe_reason(tmp_path / "file") == "is not a directory"
+    assert unsafe_reason(tmp_path / "missing").startswith("cannot be read (")
+    shared = tmp_path / "shared"
+    (shared / "inner").mkdir(parents=True, mode=0o700)
+    shared.chmod(0o777)  # anyone may rename inner/ and put their own in its place
+    assert unsafe_reason(shared / "inner") == f"is inside {shared}, writable by other users (mode 0777)"
+    shared.chmod(0o1777)  # sticky, as /tmp: only inner's owner may rename it
+    assert unsafe_reason(shared / "inner") is None
+
+
+def _environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, numba_cache_dir: Path | None = None) -> Path:
+    """HOME, TMPDIR (and NUMBA_CACHE_DIR) in ``tmp_path``; returns the temporary directory."""
+    import tempfile
+
+    home, temporary = tmp_path / "home", tmp_path / "tmp"
+    home.mkdir(mode=0o700)
+    temporary.mkdir(mode=0o700)
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setattr(tempfile, "tempdir", str(temporary))
+    if numba_cache_dir is None:
+        monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    else:
+        monkeypatch.setenv("NUMBA_CACHE_DIR", str(numba_cache_dir))
+    return temporary
+
+
+def test_the_cache_goes_to_the_first_safe_per_user_directory_created_0700(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from iclsafe._jit import cache_directory
+
+    temporary = _environment(monkeypatch, tmp_path)
+    package = tmp_path / "site" / "iclsafe"
+    root, notice = cache_directory(package)
+    assert notice is None and root is not None
+    assert root.parent == tmp_path / "home" / ".cache" / "iclsafe" and root.name.startswith("iclsafe-")
+    assert stat.S_IMODE(root.stat().st_mode) == 0o700 and stat.S_IMODE(root.parent.stat().st_mode) == 0o700
+    assert cache_directory(tmp_path / "other" / "iclsafe")[0] != root  # one cache per installed package
+    (tmp_path / "home" / ".cache" / "iclsafe").chmod(0o777)  # another user could plant files there
+    root, notice = cache_directory(package)
+    assert notice is None and root is not None and root.parent == temporary / f"iclsafe-{os.geteuid()}"
+
+
+def test_no_safe_directory_means_no_cache_and_one_line_naming_each_and_why(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from iclsafe._jit import cache_directory
+
+    temporary = _environment(monkeypatch, tmp_path)
+    (tmp_path / "home" / ".cache" / "iclsafe").mkdir(parents=True, mode=0o777)
+    (tmp_path / "home" / ".cache" / "iclsafe").chmod(0o777)
+    (temporary / "elsewhere").mkdir()
+    (temporary / f"iclsafe-{os.geteuid()}").symlink_to(temporary / "elsewhere")
+    root, notice = cache_directory(tmp_path / "site" / "iclsafe")
+    assert root is None and notice is not None and "\n" not in notice
+    assert notice.startswith("iclsafe: the compiled kernels are not cached on disk")
+    assert "~/.cache/iclsafe is writable by other users (mode 0777)" in notice
+    assert f"{temporary}/iclsafe-{os.geteuid()} is a symbolic link" in notice
+    assert "NUMBA_CACHE_DIR" in notice
+    assert list((temporary / "elsewhere").iterdir()) == []  # nothing written through the link
+
+
+def test_numba_cache_dir_is_used_alone_and_checked_like_the_others(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from iclsafe._jit import cache_directory
+
+    chosen = tmp_path / "chosen"
+    _environment(monkeypatch, tmp_path, chosen)
+    root, notice = cache_directory(tmp_path / "site" / "iclsafe")
+    assert notice is None and root is not None and root.parent == chosen
+    chosen.chmod(0o777)
+    root, notice = cache_directory(tmp_path / "site" / "iclsafe")
+    assert root is None and notice is not None and f"{chosen} is writable by other users (mode 0777)" in notice
+    assert not (tmp_path / "home" / ".cache").exists()  # the user's choice is not second-guessed with another place
+
+
+def _compile_one_kernel(env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    code = (
+        "import numpy as np\n"
+        "from iclsafe.barriers.disk import disk_value\n"
+        "assert disk_value(np.array([0.0, 0.0, 1.0]), np.array([3.0, 4.0]), 2) == -4.0\n"
+        "print(disk_value.stats.cache_path)\n"
+    )
+    clean = {k: v for k, v in os.environ.items() if k not in ("NUMBA_DISABLE_JIT", "ICLSAFE_CACHE_NOTICE_SHOWN")}
+    return subprocess.run([sys.executable, "-c", code], env={**clean, **env}, capture_output=True, text=True, timeout=300)
+
+
+def test_a_kernel_is_cached_in_the_per_user_directory_and_nowhere_else(tmp_path: Path) -> None:
+    import iclsafe
+
+    chosen = tmp_path / "chosen"
+    done = _compile_one_kernel({"NUMBA_CACHE_DIR": str(chosen)})
+    assert done.returncode == 0 and done.stderr == "", done.stderr
+    tag = hashlib.sha256(str(Path(iclsafe.__file__).resolve().parent).encode()).hexdigest()[:16]
+    assert done.stdout.strip() == str(chosen / f"iclsafe-{tag}" / "barriers")
+    assert [p.name for p in (chosen / f"iclsafe-{tag}" / "barriers").glob("disk.disk_value-*.nbi")] != []
+    assert (chosen / f"iclsafe-{tag}" / "kernel_sources.json").is_file()
+
+
+def test_an_unsafe_cache_directory_runs_uncached_with_one_line_and_writes_nothing(tmp_path: Path) -> None:
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)
+    done = _compile_one_kernel({"NUMBA_CACHE_DIR": str(shared)})
+    assert done.returncode == 0, done.stderr
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("iclsafe: the compiled kernels are not cached on disk"), done.stderr
+    assert f"{shared} is writable by other users (mode 0777)" in lines[0]
+    assert done.stdout.strip() == "None"  # Numba's NullCache: no cache path
+    assert list(shared.iterdir()) == []
