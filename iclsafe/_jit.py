@@ -91,9 +91,21 @@ def unsafe_reason(path: Path, uid: int | None = None) -> str | None:
         return f"is owned by uid {st.st_uid}, not by you (uid {uid})"
     if st.st_mode & 0o022:
         return f"is writable by other users ({_mode(st)})"
+    return _above_reason(path, uid)
+
+
+def _above_reason(path: Path, uid: int, missing_ok: bool = False) -> str | None:
+    """Why a directory above ``path`` lets another user than ``uid`` (or root) swap ``path`` for theirs; ``None`` if none does.
+
+    With ``missing_ok`` a directory that does not exist yet (one the caller would create) is passed over.
+    """
     for parent in _ancestors(path):
         try:
             st = os.lstat(parent)
+        except FileNotFoundError:
+            if missing_ok:
+                continue
+            return f"is inside {parent}, which does not exist"
         except OSError as error:
             return f"is inside {parent}, which cannot be read ({error.strerror})"
         if st.st_uid not in (uid, 0):
@@ -136,6 +148,10 @@ def _prepare(directory: Path, floor: Path | None = None) -> str | None:
     exists, and check it: ``None`` if it is usable, else why not."""
     if floor is not None and not floor.is_dir():
         return f"cannot be created ({floor} does not exist)"
+    if not os.path.lexists(directory):  # create nothing inside another user's folder
+        reason = _above_reason(directory, os.geteuid(), missing_ok=True)
+        if reason is not None:
+            return reason
     try:
         directory.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
         directory.mkdir(mode=0o700, exist_ok=True)
