@@ -24,6 +24,8 @@ and not writable by others unless sticky (``/tmp``) -- else another user could s
 (:func:`unsafe_reason`). Inside it the cache of one installed package is ``iclsafe-<hash of the
 package's path>/``, mirroring the package's folders. When no candidate is safe the kernels are
 compiled without a disk cache, and one line on stderr says so and why (:data:`NOTICE`).
+(Numba's ``NUMBA_CACHE_LOCATOR_CLASSES``, where it has it, replaces every locator list, this one
+too: that is the user's explicit choice.)
 
 **The guard.** Numba invalidates a cached function when *its own* file changes, not when a
 function it calls from another file does (numba issue #1833): the caller would keep running the
