@@ -86,6 +86,12 @@ if panda is not None:
     MODELS["panda"] = lambda mode: panda(mode=mode)
 if payload is not None:
     MODELS["payload"] = lambda mode: payload(mode=mode)
+try:
+    from iclsafe.scenarios import gen3
+
+    MODELS["gen3"] = lambda mode: gen3(mode=mode)
+except ImportError:  # an older checkout without the arm that ships no armature
+    pass
 
 
 def barrier_kinds(scenario: Scenario) -> list[str]:

@@ -24,7 +24,17 @@ that box: ``|H(c + D) - H(c) - g_c^T D| <= R`` for ``|D_j| <= w_j``. By Fact 1 (
 
 .. math::  \psi'(s, d) \le \max_v \psi'(s, d_v) + \rho, \qquad \rho = 2 (1 + \lambda dt)\,R / dt.
 
-**The mass stays in the rows' own form.** It is not linear-fractional once ``N_f`` or ``I dt D`` is not zero. At
+**Fact 3: with no fixed inertia, the mass is a vertex parameter too.** Dividing the step by ``s``,
+``(Mbar + N_f / s + I dt D(d / s)) a = (B u + f) / s - D(d / s) v - cbar``. Where ``N_f = 0`` (no armature, no
+implicit known damping: the arms that ship none) this is, in ``mu = 1/s`` and ``beta = d / s``, affine in ``mu`` and
+linear-fractional in each ``beta_j`` (Fact 1's rank-one form): monotone in each. The box ``[1/s_hi, 1/s_lo] x
+prod_j [d_lo_j / s_hi, d_hi_j / s_lo]`` holds ``(1/s, d/s)`` of every ``theta`` of the box, so ``q'`` lies in the hull
+of the next configurations at its ``2^(k+1)`` vertices, the models ``theta_v = (1/mu_v, beta_v / mu_v)``: the mass
+``s_lo`` with dampings ``d_lo s_lo / s_hi`` or ``d_hi``, and ``s_hi`` with ``d_lo`` or ``d_hi s_hi / s_lo`` (a slightly
+wider damping range in exchange for no mass remainder at all). Each vertex's row is then the exact row of that model,
+``R_v = s_v (psi'(theta_v) - T)``, and the row is ``max_v (R_v + s_v rho)``.
+
+**Otherwise the mass stays in the rows' own form.** It is not linear-fractional once ``N_f`` or ``I dt D`` is not zero. At
 each damping vertex ``d_v`` the rows of :mod:`~iclsafe.dynamics.euler_lagrange_rows` with ``theta_ref = (s_ref, d_v)``
 and deviation ``(delta_s, 0, ..., 0)`` bound ``s (psi'(s, d_v) - T)`` for every ``s`` of ``[s_lo, s_hi] = s_ref -+
 delta_s``, with a remainder of second order in ``delta_s`` alone (no damping series):
@@ -86,36 +96,58 @@ class VertexStepRows(StepRows):
     Args:
         base: The step's rows for ``context`` (their barrier state is shared; their own context is the hull's).
         context: The box: ``theta_ref -+ deviation``.
+        mass_pieces: Pieces of the mass interval where the model has fixed inertia (armature, implicit known damping).
     """
 
     def __init__(self, base: "EulerLagrangeStepRows", context: BoundContext, *, mass_pieces: int = MASS_PIECES) -> None:
         ref, deviation = np.asarray(context.theta_ref, dtype=float), np.asarray(context.deviation, dtype=float)
-        pieces = max(1, int(mass_pieces)) if deviation[0] > 0.0 else 1
-        half = deviation[0] / pieces
-        s_lo = float(context.theta_lower[0])
+        dyn = base.builder.dynamics
         self.vertices = damping_vertices(context)
-        self._pieces: list[tuple[float, list["EulerLagrangeStepRows"], "EulerLagrangeStepRows"]] = []
-        for p in range(pieces):
-            s_mid = float(ref[0] - deviation[0] + (2 * p + 1) * half)
-            steps = []
-            for v in self.vertices:
-                theta_ref = np.r_[s_mid, v[1:]]
-                mass_only = np.zeros_like(deviation)
-                mass_only[0] = half
-                steps.append(base.with_context(BoundContext(
-                    theta_ref=theta_ref, deviation=mass_only, deviation_norm=float(half),
-                    theta_lower=np.r_[max(s_lo, s_mid - half), v[1:]])))
-            piece = np.r_[s_mid, ref[1:]]
-            hull = base.with_context(BoundContext(theta_ref=piece, deviation=np.r_[half, deviation[1:]],
-                                                  deviation_norm=float(np.hypot(half, np.linalg.norm(deviation[1:]))),
-                                                  theta_lower=np.r_[max(s_lo, s_mid - half), context.theta_lower[1:]]))
-            self._pieces.append((s_mid, steps, hull))
-        self._half = half
+        # (steps, their mass intervals (s_lo, s_hi) each, the hull's rows): one group per piece of the mass interval
+        self._groups_of: list[tuple[list["EulerLagrangeStepRows"], list[tuple[float, float]], "EulerLagrangeStepRows"]] = []
+        if deviation[0] > 0.0 and not np.any(dyn.fixed_inertia):
+            self._groups_of.append(self._ratio_vertices(base, context))
+        else:
+            self._groups_of.extend(self._mass_pieces(base, context, max(1, int(mass_pieces)) if deviation[0] > 0.0 else 1))
         self._last: tuple | None = None  # type: ignore[type-arg]
         builder = base.builder
-        dt = builder.dynamics.dt
-        self._scale = (1.0 + builder._lift * dt) / dt  # psi per unit of H at the next configuration
+        self._scale = (1.0 + builder._lift * dyn.dt) / dyn.dt  # psi per unit of H at the next configuration
         self.h, self.psi, self.target, self.crossing, self.y = base.h, base.psi, base.target, base.crossing, base.y
+
+    def _ratio_vertices(self, base: "EulerLagrangeStepRows", context: BoundContext) -> tuple:  # type: ignore[type-arg]
+        """No fixed inertia: the exact rows at the vertices of the box of ``(1/s, d/s)`` (module docstring, Fact 3)."""
+        ref, deviation = np.asarray(context.theta_ref, dtype=float), np.asarray(context.deviation, dtype=float)
+        s_lo, s_hi = float(ref[0] - deviation[0]), float(ref[0] + deviation[0])
+        d_lo, d_hi = ref[1:] - deviation[1:], ref[1:] + deviation[1:]
+        steps, masses = [], []
+        for s in (s_lo, s_hi):
+            axes = [(lo * s / s_hi, hi * s / s_lo) if w > 0.0 else (r * s / s_hi, r * s / s_lo) if r != 0.0 else (0.0,)
+                    for lo, hi, r, w in zip(d_lo, d_hi, ref[1:], deviation[1:])]
+            for d in itertools.product(*axes):
+                theta = np.array([s, *d])
+                steps.append(base.with_context(BoundContext(theta, np.zeros_like(theta), 0.0, theta)))
+                masses.append((s, s))
+        return steps, masses, base
+
+    def _mass_pieces(self, base: "EulerLagrangeStepRows", context: BoundContext, pieces: int) -> list[tuple]:  # type: ignore[type-arg]
+        """Fixed inertia: each damping vertex's rows over ``pieces`` equal pieces of the mass interval (the mass in the
+        rows' own form, its remainder second order in the piece's half-width)."""
+        ref, deviation = np.asarray(context.theta_ref, dtype=float), np.asarray(context.deviation, dtype=float)
+        half = deviation[0] / pieces
+        s_floor = float(context.theta_lower[0])
+        out = []
+        for p in range(pieces):
+            s_mid = float(ref[0] - deviation[0] + (2 * p + 1) * half)
+            lower = max(s_floor, s_mid - half)
+            mass_only = np.zeros_like(deviation)
+            mass_only[0] = half
+            steps = [base.with_context(BoundContext(np.r_[s_mid, v[1:]], mass_only, float(half), np.r_[lower, v[1:]]))
+                     for v in self.vertices]
+            hull = base.with_context(BoundContext(np.r_[s_mid, ref[1:]], np.r_[half, deviation[1:]],
+                                                  float(np.hypot(half, np.linalg.norm(deviation[1:]))),
+                                                  np.r_[lower, context.theta_lower[1:]]))
+            out.append((steps, [(s_mid - half, s_mid + half)] * len(steps), hull))
+        return out
 
     def planes(self, u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
         """Every piece's and vertex's row at ``u`` (the curvature between the vertices included) as planes in the input:
@@ -150,24 +182,23 @@ class VertexStepRows(StepRows):
         if self._last is not None and np.array_equal(self._last[0], u):
             return self._last[1]
         groups: list[tuple] = []  # type: ignore[type-arg]
-        for s_mid, steps, hull in self._pieces:
-            s_lo, s_hi = s_mid - self._half, s_mid + self._half
+        for steps, masses, hull in self._groups_of:
             lo = hi = None
             found = []
-            for vertex, step in zip(self.vertices, steps):
+            for step, (s_lo, s_hi) in zip(steps, masses):
                 r, q1, delta = step.at_with_reach(u)
-                theta = np.repeat(vertex[None, :], r.a.shape[0], axis=0)  # each row's end of the mass interval
+                theta = np.repeat(step.context.theta_ref[None, :], r.a.shape[0], axis=0)  # each row's end of the mass interval
                 theta[:, 0] = np.where(r.phi[:, 0] > 0.0, s_hi, s_lo)
                 value = r.a @ u + np.einsum("ij,ij->i", r.phi, theta) + r.c
                 c_u = np.zeros_like(r.a) if r.c_u is None else np.array(r.c_u, dtype=float)
                 if r.phi_u is not None:
                     c_u += np.einsum("ijm,ij->im", r.phi_u, theta)
-                found.append((value, r.a, c_u, np.asarray(r.remainder, dtype=float), r.psi_next))
+                found.append((value, r.a, c_u, np.asarray(r.remainder, dtype=float), r.psi_next, s_hi))
                 lo = q1 - delta if lo is None else np.minimum(lo, q1 - delta)
                 hi = q1 + delta if hi is None else np.maximum(hi, q1 + delta)
             assert lo is not None and hi is not None
             _, _, curvature = hull.barriers_at(0.5 * (lo + hi), 0.5 * (hi - lo))
-            between = 2.0 * s_hi * self._scale * curvature  # s_hi rho: the barrier's curvature about the hull's centre
-            groups.extend((value + between, a, c_u, remainder + between, psi_next) for value, a, c_u, remainder, psi_next in found)
+            rho = 2.0 * self._scale * curvature  # the barrier's curvature about the hull's centre, in psi
+            groups.extend((value + s_hi * rho, a, c_u, remainder + s_hi * rho, psi_next) for value, a, c_u, remainder, psi_next, s_hi in found)
         self._last = (u.copy(), groups)
         return groups
