@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from . import startup
+from .arguments import Parser
 from .exceptions import ConfigurationError, IclSafeError, StorageError
 from .filter import DEFAULT_SOLVER, Mode
 from .scenarios import RunResult, Scenario
@@ -46,7 +47,7 @@ Builder = Callable[[argparse.Namespace, str], Scenario]
 
 
 def build_parser(prog: str, description: str, default_duration: float, default_model: str | None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser = Parser(prog=prog, description=description)
     parser.add_argument("--mode", choices=MODES, default="icl", help="how the filter bounds the unknown terms (default: icl)")
     parser.add_argument("--duration", type=float, default=default_duration, metavar="S", help=f"simulated seconds (default: {default_duration:g})")
     if default_model is not None:

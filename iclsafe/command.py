@@ -24,9 +24,10 @@ import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 from . import startup  # nothing heavy is imported before main() has installed its start-up signal handling
+from .arguments import Parser
 from .exceptions import ConfigurationError, IclSafeError
 
 PROG = "iclsafe"
@@ -34,18 +35,11 @@ MODES = ("icl", "robust", "oracle")  # = campaign.settings.MODES (checked by a t
 DEFAULT_SOLVER = "projection"  # = filter.DEFAULT_SOLVER (checked by the same test)
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (``PROG: error: ...``, exit 2) instead of the usage block."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
-
-
 def build_parser(ready_made: bool = True) -> argparse.ArgumentParser:
     """The command line; ``ready_made=False`` leaves out the ready-made names of ``run`` (they load the
     simulation stack, which ``campaign`` and ``replay`` must not load in the driver)."""
-    parser = _Parser(prog=PROG, description="Adaptive safety with ICL: ready-made runs, safety campaigns, replays.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = Parser(prog=PROG, description="Adaptive safety with ICL: ready-made runs, safety campaigns, replays.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     run = sub.add_parser("run", help="run a ready-made scenario (the demos' flags: iclsafe run NAME --help)")
     check = sub.add_parser("check", help="whether the robust filter keeps a ready-made scenario's first second, and what would fix it")
     if ready_made:

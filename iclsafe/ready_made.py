@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from . import mjcf
+from .exceptions import ConfigurationError
 from .cli import build_parser, config_overrides, run_demo
 from .scenarios import (
     LIGHT_ARM_MODEL,
@@ -132,8 +133,9 @@ def _payload_arguments(parser: argparse.ArgumentParser) -> None:
         "its moments those of the default payload per kilogram (default 1.5@0.02,-0.01,0.13)",
     )
     parser.add_argument(
-        "--payload-change", metavar="T:MASS@X,Y,Z", type=_payload_change,
-        help="replace the payload at T seconds by MASS kg with its centre of mass at (X, Y, Z) m in the last link's frame",
+        "--payload-change", metavar="T:MASS@X,Y,Z", type=_payload_change, action="append", default=[],
+        help="replace the payload at T seconds by MASS kg with its centre of mass at (X, Y, Z) m in the last link's frame; "
+        "repeatable: every change applies, each at its own time (two at the same time are refused)",
     )
     parser.add_argument(
         "--guard-changes", action="store_true",
@@ -153,8 +155,15 @@ def _build_payload(args: argparse.Namespace, mode: str) -> Scenario:
         overrides["guard_changes"] = True
     config = replace(PayloadConfig(), **overrides)
     if args.payload_change and not getattr(args, "payload_changes_added", False):  # (once: build runs per mode)
-        time, mass, com = args.payload_change
-        args.change = [*args.change, *payload_change(config, time, mass, com, model=mjcf.load_model(args.model))]
+        times = [time for time, _, _ in args.payload_change]
+        twice = sorted({t for t in times if times.count(t) > 1})
+        if twice:
+            raise ConfigurationError(
+                f"--payload-change is given twice for t={twice[0]:g} s; give one payload per time (the changes apply in time order)"
+            )
+        model = mjcf.load_model(args.model)
+        for time, mass, com in args.payload_change:
+            args.change = [*args.change, *payload_change(config, time, mass, com, model=model)]
         args.payload_changes_added = True
     return payload(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
 
