@@ -12,14 +12,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..estimator import steps_in
 from ..exceptions import ConfigurationError
 from ..scenarios.scenario import MEMORY_FRACTION, available_memory
 from .row import EpisodeRow, rows_to_table
 from .settings import CampaignSettings
 from .units import UnitStates
 
-MAX_STEPS = 2**63 - 1
 MERGE_COPIES = 3
 """How many copies of a row's Arrow bytes the driver may hold at once at the end: the tables read,
 the merged table and the report's columns."""
@@ -33,25 +31,14 @@ def size_text(n: float) -> str:
 
 
 def check_duration(settings: CampaignSettings, scenario: Any, runs_at_once: int) -> int:
-    """The steps of one run of ``settings.duration``; refuses a duration that does not fit (one line).
+    """The steps of one run of ``settings.duration``; refuses a duration that does not fit (one line): the rule of
+    ``iclsafe run`` (:meth:`~iclsafe.scenarios.Scenario.check_size`) for ``runs_at_once`` runs.
 
     Args:
         scenario: A built scenario of the campaign (its loop gives the step and the sizes).
         runs_at_once: Runs that may hold their memory at the same time on this machine.
     """
-    loop = scenario.loop
-    steps = steps_in(settings.duration, loop.dynamics.dt, "--duration")
-    if steps > MAX_STEPS:
-        raise ConfigurationError(f"--duration {settings.duration:g} s is {steps} steps, more than the 2**63 - 1 a results row can count")
-    need = loop.memory_estimate(steps, keep_trace=False)
-    have = available_memory()
-    if have is not None and need * runs_at_once > MEMORY_FRACTION * have:
-        at_once = f" per run, {size_text(need * runs_at_once)} for {runs_at_once} at once" if runs_at_once > 1 else ""
-        raise ConfigurationError(
-            f"--duration {settings.duration:g} s ({steps} steps) needs about {size_text(need)} of memory{at_once}, more than "
-            f"{MEMORY_FRACTION:.0%} of the {size_text(have)} available; choose a shorter --duration"
-        )
-    return steps
+    return int(scenario.check_size(settings.duration, keep_trace=False, runs_at_once=runs_at_once, name="--duration"))
 
 
 def bytes_per_unit(settings: CampaignSettings, spec: Any) -> int:

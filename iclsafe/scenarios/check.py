@@ -140,10 +140,12 @@ def check_scenario(scenario, duration: float = CHECK_DURATION, *, fixes: bool = 
         fixes: When infeasible, also try a narrower ``Theta`` and faster class-K gains.
 
     Raises:
-        ConfigurationError, UnsafeInitialStateError, ModelError: The start itself is invalid (as for a run).
+        ConfigurationError, UnsafeInitialStateError, ModelError: The start itself is invalid (as for a run), or the
+            check's run cannot fit (the size rules of a run, :meth:`~iclsafe.scenarios.Scenario.check_size`).
     """
     loop = scenario.loop
     theta = loop.estimator.parameter_set
+    scenario.check_size(duration, keep_trace=True)  # the rule of a run, before the trace is allocated
     outcome = _robust_run(scenario, theta, None, duration)
     trace = outcome.trace
     n = trace.steps

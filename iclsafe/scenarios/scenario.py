@@ -44,6 +44,9 @@ KEEP_TRACE_AUTO_BYTES = 128 * 2**20
 """``keep_trace=None`` keeps the whole trace when it needs at most this many bytes (128 MiB:
 about 7 minutes of the point mass at 1 kHz, 5 of the two-link arm); longer runs are streamed."""
 
+MAX_STEPS = 2**63 - 1
+"""The most steps a run may have: its counts are 64-bit (the summary's, a campaign row's)."""
+
 MEMORY_FRACTION = 0.75
 """A run is refused up front when its estimated memory exceeds this fraction of the
 memory available now (``MemAvailable``), or its recording the free disk space."""
@@ -187,7 +190,7 @@ class Scenario:
             parameter_set=loop.estimator.parameter_set, dt=dt, steps=n,
         )
         target = None if rrd is None else check_output_path(rrd, "recording")
-        self._check_resources(n, keep, chunk_steps, target)
+        self._check_resources(n, keep, chunk_steps, target, 1, "duration", stream_hint=keep)
         sinks: list[Any] = []
         aggregates = RunAggregates(dt, self.theta_true)
         sinks.append(aggregates)
@@ -200,6 +203,26 @@ class Scenario:
             outcome.error.result = result  # type: ignore[attr-defined]
             raise outcome.error
         return result
+
+    def check_size(
+        self, duration: float, *, keep_trace: bool = False, chunk_steps: int = DEFAULT_CHUNK_STEPS, rrd: str | Path | None = None,
+        runs_at_once: int = 1, name: str = "duration",
+    ) -> int:
+        """The size rules of :meth:`run` alone, before anything is built for the run: ``duration`` is a positive whole
+        number of steps that a 64-bit count holds, the memory of ``runs_at_once`` such runs is under ``MEMORY_FRACTION``
+        of the memory available, and the recording (``rrd``) fits the free disk there. What ``iclsafe run``, ``check``,
+        ``campaign`` and ``replay`` refuse up front. Returns the steps.
+
+        Args:
+            name: How the message names the duration (``"--duration"`` on the command line).
+
+        Raises:
+            ConfigurationError: One line naming the value, the estimate and what would fit.
+        """
+        n = steps_in(duration, self.loop.dynamics.dt, name)
+        self.loop.require_sizes()
+        self._check_resources(n, bool(keep_trace), chunk_steps, None if rrd is None else Path(rrd), runs_at_once, name)
+        return n
 
     def check(self, duration: float = CHECK_DURATION, *, fixes: bool = True) -> CheckReport:
         """Whether the robust filter over ``Theta`` keeps the first ``duration`` seconds from the start
@@ -239,25 +262,34 @@ class Scenario:
             planar_set=planar_set, geometry=MujocoGeometry(plant.model) if isinstance(plant, MujocoPlant) else None,
         )
 
-    def _check_resources(self, steps: int, keep_trace: bool, chunk_steps: int, rrd: Path | None) -> None:
-        """Refuse a run whose memory or recording cannot fit, naming the estimate."""
+    def _check_resources(
+        self, steps: int, keep_trace: bool, chunk_steps: int, rrd: Path | None, runs_at_once: int = 1, name: str = "duration",
+        *, stream_hint: bool = False,
+    ) -> None:
+        """Refuse a run whose step count, memory (``runs_at_once`` of them) or recording cannot fit, naming the estimate."""
         loop = self.loop
         duration = steps * loop.dynamics.dt
+        if steps > MAX_STEPS:
+            raise ConfigurationError(
+                f"{name} {duration:g} s is {float(steps):.3g} steps, more than the 2**63 - 1 a 64-bit count holds; choose a shorter {name}"
+            )
         need = loop.memory_estimate(steps, keep_trace=keep_trace, chunk_steps=chunk_steps)
         have = available_memory()
-        if have is not None and need > MEMORY_FRACTION * have:
-            hint = " (keep_trace=False streams the trace instead)" if keep_trace else ""
+        if have is not None and need * runs_at_once > MEMORY_FRACTION * have:
+            hint = " (keep_trace=False streams the trace instead)" if stream_hint else ""
+            at_once = f" per run, {_size(need * runs_at_once)} for {runs_at_once} at once" if runs_at_once > 1 else ""
             raise ConfigurationError(
-                f"duration {duration:g} s ({steps} steps) needs about {_size(need)} of memory, more than "
-                f"{MEMORY_FRACTION:.0%} of the {_size(have)} available{hint}; choose a shorter duration"
+                f"{name} {duration:g} s ({steps} steps) needs about {_size(need)} of memory{at_once}, more than "
+                f"{MEMORY_FRACTION:.0%} of the {_size(have)} available{hint}; choose a shorter {name}"
             )
         if rrd is not None:
             per_step = self._recording_bytes_per_step()
-            free = shutil.disk_usage(rrd.parent if str(rrd.parent) else ".").free
+            where = rrd.parent if str(rrd.parent) else Path(".")
+            free = shutil.disk_usage(where).free
             if steps * per_step > free:
                 raise ConfigurationError(
                     f"the recording of {duration:g} s ({steps} steps) needs about {_size(steps * per_step)} "
-                    f"(~{per_step} B per step), more than the {_size(free)} free in {str(rrd.parent)!r}; "
+                    f"(~{per_step} B per step), more than the {_size(free)} free in {str(where)!r}; "
                     "record a shorter run or write elsewhere"
                 )
 
