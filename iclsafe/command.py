@@ -33,6 +33,7 @@ from .exceptions import ConfigurationError, IclSafeError
 PROG = "iclsafe"
 MODES = ("icl", "robust", "oracle")  # = campaign.settings.MODES (checked by a test)
 DEFAULT_SOLVER = "projection"  # = filter.DEFAULT_SOLVER (checked by the same test)
+CHECK_TIMEOUT = 600.0  # = campaign.preflight.CHECK_TIMEOUT (checked by the same test)
 
 
 def build_parser(ready_made: bool = True) -> argparse.ArgumentParser:
@@ -69,12 +70,20 @@ def build_parser(ready_made: bool = True) -> argparse.ArgumentParser:
     camp.add_argument("--randomize-gain", action="store_true", help="also draw the ICL gain (a factor in [0.5, 2], log-uniform)")
     camp.add_argument("--solver", default=DEFAULT_SOLVER, help=f"QP solver (default {DEFAULT_SOLVER})")
     camp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    camp.add_argument("--check-timeout", type=float, default=CHECK_TIMEOUT, metavar="SECONDS",
+                      help=f"end the scenario check (importing the scenario, drawing and building episode 0) after this long "
+                      f"(default {CHECK_TIMEOUT:g}; a factory that never returns is then one line)")
 
     rep = sub.add_parser("replay", help="re-run one (episode, mode) of a results file and compare it with its row")
     rep.add_argument("results", metavar="FILE.parquet")
     rep.add_argument("--episode", type=int, required=True, metavar="I")
     rep.add_argument("--mode", required=True, metavar="M")
     rep.add_argument("--rrd", metavar="PATH", help="record every physics step of the replay to this Rerun file")
+    rep.add_argument("--scenario", metavar="MODULE:FACTORY",
+                     help="the module:factory the results file was made with: replay imports and calls it only when it is "
+                     "given here, equal to the file's (a built-in scenario needs no flag); a file cannot choose the code you run")
+    rep.add_argument("--check-timeout", type=float, default=CHECK_TIMEOUT, metavar="SECONDS",
+                     help=f"end the scenario check before the replay after this long (default {CHECK_TIMEOUT:g})")
     return parser
 
 
@@ -129,6 +138,13 @@ def _main(args_list: list[str]) -> int:
         print(f"{PROG} {args.command}: interrupted", file=sys.stderr)
         return 130
     return 0
+
+
+def _check_timeout(seconds: float) -> None:
+    import math
+
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise ConfigurationError(f"--check-timeout must be a positive, finite number of seconds, got {seconds!r}")
 
 
 def _interrupted_at_start(command: str, signum: int) -> int:
@@ -230,9 +246,11 @@ def _campaign(args: argparse.Namespace) -> int:
     from .campaign.preflight import check_scenario
 
     # Everything is checked before anything is written.
+    _check_timeout(args.check_timeout)
     settings, paths, store, stale = _campaign_store(args)
     engine = _campaign_engine(args)
-    if check_scenario(settings, engine.workers if args.address is None else 1, lambda: startup.pending() is not None) is None:
+    should_stop = lambda: startup.pending() is not None  # noqa: E731
+    if check_scenario(settings, engine.workers if args.address is None else 1, should_stop, timeout=args.check_timeout) is None:
         return _interrupted_at_start("campaign", startup.take() or int(signal.SIGINT))
     if args.plots:
         _check_directory(args.plots, "plots")
@@ -365,10 +383,18 @@ def _campaign_report(args: argparse.Namespace, settings: Any, paths: dict[str, P
 
 # ---------------------------------------------------------------------------------- replay
 def _replay(args: argparse.Namespace) -> int:
-    """``iclsafe replay``: run one row's unit again and compare (an error row: run it on a fresh worker)."""
+    """``iclsafe replay``: run one row's unit again and compare (an error row: run it on a fresh worker).
+
+    The file's scenario is imported only when it is built in or the command line names it (``--scenario``); the
+    campaign's checks run first (the size rules, the recording's disk, ``--check-timeout``); a recording that
+    could not be written is one line (exit 2), with its unfinished file removed.
+    """
+    from .campaign.preflight import check_scenario
     from .campaign.store import read_row
 
+    _check_timeout(args.check_timeout)
     settings, row = read_row(args.results, args.episode, args.mode)
+    _check_replay_scenario(args, settings.scenario)  # before anything of the file's scenario is imported
     if args.mode not in MODES or args.mode not in settings.modes:
         raise ConfigurationError(f"mode {args.mode!r} is not one of this campaign's modes: {' '.join(settings.modes)}")
     if row is None:
@@ -378,13 +404,89 @@ def _replay(args: argparse.Namespace) -> int:
         )
     _check_row_seed(settings, row)
     rrd = _replay_recording(args)
+    # the campaign's own checks (the size rules, the recording's disk), in a process of their own, with a time limit
+    should_stop = lambda: startup.pending() is not None  # noqa: E731
+    rrd_text = None if rrd is None else str(rrd)
+    if check_scenario(settings, 1, should_stop, timeout=args.check_timeout, rrd=rrd_text, bookkeeping=False) is None:
+        return _interrupted_at_start("replay", startup.take() or int(signal.SIGINT))
     signum = startup.take()
     if signum is not None:
         return _interrupted_at_start("replay", signum)
     title = f"episode {row.episode} [{row.mode}] of {settings.scenario} (seed {row.seed_entropy}, spawn key {list(row.seed_spawn_key)})"
+    before = _file_identity(rrd)
     if row.status == "error":
-        return _replay_error_row(args, settings, row, rrd, title)
-    return _replay_compare(args, settings, row, rrd, title)
+        again = _replay_error_row_run(settings, row, rrd)
+    else:
+        from .campaign.worker import run_unit
+
+        again = run_unit(settings, row.episode, row.mode, rrd=rrd)
+    if rrd is not None:
+        _check_recording_written(args.rrd, rrd, before, again)
+    if row.status == "error":
+        return _replay_error_row(args, row, rrd, title, again)
+    return _replay_compare(args, row, rrd, title, again)
+
+
+def _check_replay_scenario(args: argparse.Namespace, scenario: str) -> None:
+    """A ``module:factory`` recorded in the file is code: it runs only when the command line names the same one."""
+    import shlex
+
+    from .campaign.settings import BUILT_IN_SCENARIOS
+
+    given = args.scenario
+    if given is None and scenario in BUILT_IN_SCENARIOS:
+        return
+    if given is None:
+        raise ConfigurationError(
+            f"{args.results!r} was made with the scenario {scenario!r}, a module:factory that replay would import and call; "
+            f"replay runs it only if you name it: --scenario {shlex.quote(scenario)} (only for code you trust)"
+        )
+    if given != scenario:
+        raise ConfigurationError(
+            f"--scenario {given!r} is not the scenario of {args.results!r}, which was made with {scenario!r}; "
+            f"give --scenario {shlex.quote(scenario)} to replay it (it imports and calls that code), or another file"
+        )
+
+
+def _file_identity(path: Path | None) -> tuple[int, int, int] | None:
+    """What tells a new file at ``path`` from the one there now (``None``: no file)."""
+    if path is None:
+        return None
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino, st.st_mtime_ns
+
+
+def _check_recording_written(given: str, rrd: Path, before: tuple[int, int, int] | None, again: Any) -> None:
+    """The replay's recording is a new complete file at ``rrd``; else its unfinished file is removed and one line says so.
+
+    Raises:
+        StorageError: The recording was not written (a full disk, a folder that vanished, ...).
+    """
+    import shutil
+
+    from .exceptions import StorageError
+    from .files import partial_path
+
+    now = _file_identity(rrd)
+    if now is not None and now != before:
+        return
+    try:
+        partial_path(rrd).unlink()
+    except OSError:
+        pass
+    cause = " ".join(str(again.error).split()) if again.status == "error" and again.error else "the run ended before the recording was complete"
+    try:
+        free = f"; {shutil.disk_usage(rrd.parent).free} bytes free in {str(rrd.parent)!r}"
+    except OSError:
+        free = f"; its folder {str(rrd.parent)!r} is gone" if not rrd.parent.exists() else ""
+    kept = "the recording there before is untouched" if before is not None else "no file is left there"
+    raise StorageError(
+        f"the recording {given!r} could not be written ({cause}{free}); its unfinished file was removed and {kept}; "
+        "the replay's numbers are not shown (the run stopped with its recording): free some space or give another --rrd"
+    )
 
 
 def _check_row_seed(settings: Any, row: Any) -> None:
@@ -416,14 +518,19 @@ def _replay_recording(args: argparse.Namespace) -> Path | None:
     return rrd
 
 
-def _replay_error_row(args: argparse.Namespace, settings: Any, row: Any, rrd: Path | None, title: str) -> int:
-    """An error row has no numbers to compare: run its unit on a fresh worker; 0 if it fails again, 1 if it runs."""
+def _replay_error_row_run(settings: Any, row: Any, rrd: Path | None) -> Any:
+    """An error row's unit, run again on a fresh worker (it may crash: the driver is never at risk)."""
     from .campaign.local_engine import LocalEngine
+
+    return LocalEngine(workers=1, max_retries=0).run_one(settings, (row.episode, row.mode), rrd=rrd)
+
+
+def _replay_error_row(args: argparse.Namespace, row: Any, rrd: Path | None, title: str, again: Any) -> int:
+    """An error row has no numbers to compare: its unit ran on a fresh worker; 0 if it failed again, 1 if it ran."""
     from .campaign.row import ARROW_TYPES
 
     print(f"replay of {title}: the row is an error row, with no numbers to compare: {row.error}")
     print("running it again on a fresh worker process:")
-    again = LocalEngine(workers=1, max_retries=0).run_one(settings, (row.episode, row.mode), rrd=rrd)
     b = again.to_dict()
     for name in ARROW_TYPES:
         print(f"  {name:24s} {_short(b[name]):>28s}")
@@ -437,19 +544,17 @@ def _replay_error_row(args: argparse.Namespace, settings: Any, row: Any, rrd: Pa
     return 1
 
 
-def _replay_compare(args: argparse.Namespace, settings: Any, row: Any, rrd: Path | None, title: str) -> int:
-    """Run the row's unit again here and print both side by side; 0 if every reproduced column is equal, else 1."""
+def _replay_compare(args: argparse.Namespace, row: Any, rrd: Path | None, title: str, again: Any) -> int:
+    """The row's unit, run again here, and the row side by side; 0 if every reproduced column is equal, else 1."""
     from .campaign.row import ARROW_TYPES, NOT_REPRODUCED
-    from .campaign.worker import run_unit
 
-    again = run_unit(settings, row.episode, row.mode, rrd=rrd)
     differ = row.mismatches(again)
     a, b = row.to_dict(), again.to_dict()
     print(f"replay of {title}")
     for name in ARROW_TYPES:
         mark = "" if name in NOT_REPRODUCED else ("  ** differs **" if name in differ else "")
         print(f"  {name:24s} {_short(a[name]):>28s}  {_short(b[name]):>28s}{mark}")
-    if args.rrd:
+    if rrd is not None:
         print(f"recording written to {args.rrd}")
     if differ:
         print(f"{PROG} replay: the replay differs from the row in {', '.join(differ)}", file=sys.stderr)

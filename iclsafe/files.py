@@ -34,6 +34,12 @@ def finite_or_none(data: Any) -> Any:
     return data
 
 
+def partial_path(path: str | Path) -> Path:
+    """Where the recording of ``path`` is written until it is complete (``.<name>.partial`` next to it)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.partial")
+
+
 def check_output_path(path: str | Path, what: str) -> Path:
     """Check that ``path`` can receive an output file, before anything runs.
 

@@ -353,7 +353,7 @@ def test_a_recording_beyond_the_free_disk_is_refused_with_the_estimate(tmp_path:
     usage = real_shutil.disk_usage(tmp_path)
     monkeypatch.setattr(scenario_module.shutil, "disk_usage", lambda path: usage._replace(free=1_000_000))
     rrd = tmp_path / "x.rrd"
-    with pytest.raises(ConfigurationError, match=r"the recording of 60 s \(60000 steps\) needs about .* B per step\), more than the 1 MB free"):
+    with pytest.raises(ConfigurationError, match=r"the recording of 60 s \(60000 steps\) needs about .* B per step and 262 kB of header\), more than the 1 MB free"):
         point_mass().run(60.0, rrd=rrd)
     assert list(tmp_path.iterdir()) == []
     point_mass().run(0.5, rrd=rrd)  # 500 steps fit

@@ -13,7 +13,8 @@ from __future__ import annotations
 from typing import Any
 
 from ..exceptions import ConfigurationError
-from ..scenarios.scenario import MEMORY_FRACTION, available_memory
+from ..resources import available_memory, size_text
+from ..scenarios.scenario import MEMORY_FRACTION
 from .row import EpisodeRow, rows_to_table
 from .settings import CampaignSettings
 from .units import UnitStates
@@ -21,13 +22,6 @@ from .units import UnitStates
 MERGE_COPIES = 3
 """How many copies of a row's Arrow bytes the driver may hold at once at the end: the tables read,
 the merged table and the report's columns."""
-
-
-def size_text(n: float) -> str:
-    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
-        if n >= scale:
-            return f"{n / scale:.3g} {unit}"
-    return f"{n:.0f} B"
 
 
 def check_duration(settings: CampaignSettings, scenario: Any, runs_at_once: int) -> int:

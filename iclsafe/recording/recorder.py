@@ -40,7 +40,10 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import errno
 import os
+import shutil
+import time
 from pathlib import Path
 from typing import Any
 
@@ -52,15 +55,10 @@ from ..barriers import BarrierSet
 from ..barriers.surface import Circle, Segment
 from ..simulation.summary import check_output_path
 from ..simulation.trace import Trace
+from ..files import partial_path
 from .blueprint import default_blueprint
 from .drawing import Drawing
 from .mujoco_geometry import MujocoGeometry
-
-
-def partial_path(path: str | Path) -> Path:
-    """Where the recording of ``path`` is written until it is complete (``.<name>.partial`` next to it)."""
-    path = Path(path)
-    return path.with_name(f".{path.name}.partial")
 
 
 def _heap_trimmer():  # type: ignore[no-untyped-def]
@@ -76,6 +74,49 @@ def _heap_trimmer():  # type: ignore[no-untyped-def]
 
 
 _MALLOC_TRIM = _heap_trimmer()
+
+FLUSH_POLL_SECONDS = 1.0
+"""How long one wait for the file writer lasts before the recorder looks whether it can still make progress."""
+
+FLUSH_STALL_SECONDS = 60.0
+"""A flush whose file has not grown for this long, with room on the disk, is given up (the writer is stuck)."""
+
+FULL_DISK_BYTES = 64 * 1024
+"""Free bytes under which a flush that is not done counts as stopped by a full disk."""
+
+
+def _timed_out(err: BaseException) -> bool:
+    return isinstance(err, RuntimeError) and "timed out" in str(err).lower()
+
+
+def flush_stream(stream: Any, partial: Path) -> None:
+    """``stream.flush()`` that cannot hang: rerun's flush may wait forever once its file writer stopped (a full disk
+    at the wrong moment); this waits while the file grows, and raises once it cannot.
+
+    Raises:
+        OSError: ``ENOSPC`` (the disk under ``partial`` is full), ``ENOENT`` (the file or its folder vanished), or
+            ``EIO`` (no progress for ``FLUSH_STALL_SECONDS``); or the writer's own error.
+    """
+    size, since = -1, time.monotonic()
+    while True:
+        try:
+            stream.flush(timeout_sec=FLUSH_POLL_SECONDS)
+            return
+        except RuntimeError as err:
+            if not _timed_out(err):
+                raise
+        try:
+            now = os.stat(partial).st_size
+            free = shutil.disk_usage(partial.parent).free
+        except FileNotFoundError:
+            raise FileNotFoundError(errno.ENOENT, "the recording's unfinished file or its folder vanished", str(partial)) from None
+        if free < FULL_DISK_BYTES:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(partial))
+        if now != size:
+            size, since = now, time.monotonic()
+        elif time.monotonic() - since > FLUSH_STALL_SECONDS:
+            raise OSError(errno.EIO, f"the recording's writer made no progress for {FLUSH_STALL_SECONDS:g} s", str(partial))
+
 
 _BOUNDARY_COLOR = (255, 140, 0)
 _PATH_COLOR = (60, 170, 60)
@@ -178,6 +219,11 @@ class RerunRecorder:
         self._stream.send_recording_name(title)
         self._closed = False
         self._static(planar_set)
+
+    FIXED_BYTES = 256 * 1024
+    """What a recording holds whatever its length, an upper estimate: the header, the blueprint and the static
+    entities (~200 kB measured on the point mass and the Panda). A disk with less room than this plus the steps
+    is refused up front: rerun's ``save`` can wait forever when the disk fills while it writes them."""
 
     @staticmethod
     def bytes_per_step(*, d: int, m: int, p: int, nq: int, nv: int, n_reference: int, moving_bodies: int = 0, stride: int = 10) -> int:
@@ -324,7 +370,7 @@ class RerunRecorder:
     def close(self) -> None:
         """Flush and close the file, then move it to its path (idempotent)."""
         if not self._closed:
-            self._stream.flush()
+            flush_stream(self._stream, self._partial)
             self._stream.disconnect()
             self._closed = True
             os.replace(self._partial, self.path)
@@ -333,7 +379,7 @@ class RerunRecorder:
         """Close and delete the partial file without touching the target path (idempotent)."""
         if not self._closed:
             try:
-                self._stream.flush()
+                flush_stream(self._stream, self._partial)
                 self._stream.disconnect()
             finally:
                 self._closed = True

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,6 +13,7 @@ from numpy.typing import NDArray
 
 from ..estimator import steps_in
 from ..exceptions import ConfigurationError
+from ..resources import available_memory
 from ..filter import Mode
 from ..simulation import ClosedLoop, LoopOutcome, RunAggregates, RunSummary, StopRequest, Trace, check_output_path
 from ..simulation.changes import TruthChange, schedule
@@ -87,21 +87,6 @@ class RunResult:
 
     def __repr__(self) -> str:
         return f"RunResult(status={self.summary.status!r}, steps={self.summary.steps}, trace={'kept' if self.has_trace else 'not kept'})"
-
-
-def available_memory() -> int | None:
-    """Memory available to a new allocation now [bytes] (``MemAvailable`` on Linux), or ``None`` if unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def _size(n: float) -> str:
@@ -286,11 +271,12 @@ class Scenario:
             per_step = self._recording_bytes_per_step()
             where = rrd.parent if str(rrd.parent) else Path(".")
             free = shutil.disk_usage(where).free
-            if steps * per_step > free:
+            need = RerunRecorder.FIXED_BYTES + steps * per_step
+            if need > free:
                 raise ConfigurationError(
-                    f"the recording of {duration:g} s ({steps} steps) needs about {_size(steps * per_step)} "
-                    f"(~{per_step} B per step), more than the {_size(free)} free in {str(where)!r}; "
-                    "record a shorter run or write elsewhere"
+                    f"the recording of {duration:g} s ({steps} steps) needs about {_size(need)} "
+                    f"(~{per_step} B per step and {_size(RerunRecorder.FIXED_BYTES)} of header), more than the "
+                    f"{_size(free)} free in {str(where)!r}; record a shorter run or write elsewhere"
                 )
 
     def _recording_bytes_per_step(self) -> int:
