@@ -220,6 +220,11 @@ class ResultStore:
         self.lock = WriterLock(self.path, self.shown)
         self.written_rows = 0
         """Rows this store wrote as parts (since it was opened)."""
+        self._kept: dict[Path, int | None] = {}
+        """Every part file on disk since the store was opened (read at open: ``None`` rows; written: its rows)."""
+        self._lost: dict[Path, int | None] = {}
+        """Those of them that vanished while the campaign ran (``consolidate`` names them)."""
+        self._folder_vanished = False
 
     # ---------------------------------------------------------------- opening
     def open(self, resume: bool) -> UnitStates:
@@ -282,6 +287,7 @@ class ResultStore:
             states.mark(table["episode"], table["mode"], table["status"])
         parts = _part_files(self.path)
         self._next_part = int(_PART.match(parts[-1].name).group(1)) + 1 if parts else 0  # type: ignore[union-attr]
+        self._kept = {part: None for part in parts}
         return states
 
     def _remove_stale_temporaries(self) -> None:
@@ -306,6 +312,7 @@ class ResultStore:
         if not rows:
             return
         directory = parts_dir(self.path)
+        self._note_lost()  # before the folder is made again; named by consolidate (the campaign goes on)
         table = rows_to_table(rows, self._metadata)
         try:
             directory.mkdir(exist_ok=True)
@@ -319,7 +326,28 @@ class ResultStore:
                     continue
         except OSError as err:
             raise StorageError(self._storage_message(err, directory, f"{len(rows)} finished row(s) could not be written")) from None
+        self._kept[target] = len(rows)
         self.written_rows += len(rows)
+
+    def _note_lost(self) -> None:
+        """Note the part files of this campaign that were on disk and are gone (someone removed them or their folder)."""
+        lost = [(part, rows) for part, rows in self._kept.items() if not part.is_file()]
+        for part, rows in lost:
+            del self._kept[part]
+            self._lost[part] = rows
+        if lost and not parts_dir(self.path).is_dir():
+            self._folder_vanished = True
+
+    def _lost_message(self) -> str:
+        """One line on the rows lost with vanished part files, and what is on disk now (files that exist)."""
+        rows = sum(r for r in self._lost.values() if r is not None)
+        earlier = sum(1 for r in self._lost.values() if r is None)
+        counted = f"{rows} finished row(s)" + (f" and the rows of {earlier} part file(s) of an earlier run" if earlier else "")
+        gone = "the parts folder" if self._folder_vanished else f"{len(self._lost)} part file(s) in the parts folder"
+        return (
+            f"{gone} {str(parts_dir(self.path))!r} vanished while the campaign ran: {counted} in it are lost; "
+            f"{self._on_disk()}; --resume runs the lost rows again"
+        )
 
     def consolidate(self) -> int:
         """Merge the file and its parts into ``FILE.parquet`` (complete, then renamed over it) and remove the parts.
@@ -327,9 +355,13 @@ class ResultStore:
         Returns the row count.
 
         Raises:
-            StorageError: The merged file could not be written; the file and its parts are as they were.
+            StorageError: The merged file could not be written (the file and its parts are as they were), or part
+                files of this campaign vanished while it ran (the rest is merged, then the message counts the lost rows).
         """
+        self._note_lost()
         if not _sources(self.path):
+            if self._lost:
+                raise StorageError(self._lost_message())
             return 0
         _, table = read_table(self.path)
         try:
@@ -337,17 +369,31 @@ class ResultStore:
         except OSError as err:
             raise StorageError(self._storage_message(err, self.path, "the parts could not be merged into it")) from None
         shutil.rmtree(parts_dir(self.path), ignore_errors=True)
+        self._kept = {}
+        if self._lost:
+            raise StorageError(self._lost_message())
         return table.num_rows
+
+    def _on_disk(self) -> str:
+        """Where the campaign's rows are now, naming only files that exist."""
+        parts = _part_files(self.path)
+        places = ([repr(self.shown)] if self.path.is_file() else []) + (
+            [f"{len(parts)} part file(s) in {str(parts_dir(self.path))!r}"] if parts else []
+        )
+        if not places:
+            return f"no row is on disk yet (there is no {self.shown!r} and no part file)"
+        try:
+            _, table = read_table(self.path)
+            count = f"{table.num_rows} row(s)"
+        except ConfigurationError:
+            count = "the rows"
+        alone = "" if self.path.is_file() else f" ({self.shown!r} itself is not written yet; reading it and --resume take the parts)"
+        return f"{count} are on disk in {' and '.join(places)}{alone}"
 
     def _storage_message(self, err: OSError, where: Path, what: str) -> str:
         cause = err.strerror or str(err)
-        try:
-            _, table = read_table(self.path)
-            kept = f"{table.num_rows} row(s) are on disk in {self.shown!r}"
-        except ConfigurationError:
-            kept = f"no row is on disk in {self.shown!r} yet"
         hint = "free some space, then --resume continues" if err.errno == errno.ENOSPC else "fix it, then --resume continues"
-        return f"cannot write {str(where)!r} ({cause}): {what}; {kept} (nothing partial is left); {hint}"
+        return f"cannot write {str(where)!r} ({cause}): {what}; {self._on_disk()} (nothing partial is left); {hint}"
 
 
 def glob_escape(name: str) -> str:
