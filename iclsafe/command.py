@@ -12,8 +12,11 @@ campaign is writing, outputs that clash with each other or with an input, a resu
 another campaign on ``--resume``) gives a one-line error on stderr and exit status 2, before
 anything is written. SIGINT/SIGTERM stop a campaign: every finished row is written and the file
 consolidated, the report and ``--summary`` are written, exit 130/143; ``--resume`` continues it.
-A full disk is one line and exit 2, with every row already on disk kept. A signal while the
-command starts (imports, set-up) ends it with one line and 130/143.
+A full disk or a lost folder is one line and exit 2, with every row already on disk kept and only files
+that exist named. A flag given twice is refused in one line (``--change`` and ``--payload-change`` repeat by
+design). ``replay`` imports the ``module:factory`` of a results file only when ``--scenario`` names the
+same one, and runs the campaign's checks first; the scenario check of ``campaign`` and ``replay`` ends after
+``--check-timeout`` seconds. A signal while the command starts (imports, set-up) ends it with one line and 130/143.
 """
 
 from __future__ import annotations

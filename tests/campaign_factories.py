@@ -67,3 +67,18 @@ class LoggedPointMass(PointMassRandomizer):
 
 def logged_point_mass() -> ScenarioRandomizer:
     return LoggedPointMass()
+
+
+def never_returns() -> ScenarioRandomizer:
+    """A factory that hangs (the scenario check's time limit ends it)."""
+    import time
+
+    time.sleep(3600)
+    raise AssertionError("unreachable")
+
+
+def out_of_memory() -> ScenarioRandomizer:
+    """A factory that meets MuJoCo's allocation failure, as under a memory cap (ulimit -v)."""
+    import mujoco
+
+    raise mujoco.FatalError("Could not allocate memory")

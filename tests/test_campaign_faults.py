@@ -275,7 +275,7 @@ def test_one_crashing_unit_costs_only_itself(
     out = capsys.readouterr().out
     assert "episode 1 icl: error:" in out  # named under the table
     # Replaying the error row runs it again in a fresh process (which dies again): reported, not compared.
-    assert main(["replay", str(results), "--episode", "1", "--mode", "icl"]) == 0
+    assert main(["replay", str(results), "--episode", "1", "--mode", "icl", "--scenario", CRASHING[0]]) == 0
     assert "reproduced: the unit fails again" in capsys.readouterr().out
     assert leftovers(tmp_path) == []
 
