@@ -100,7 +100,7 @@ class VertexStepRows(StepRows):
     """
 
     def __init__(self, base: "EulerLagrangeStepRows", context: BoundContext, *, mass_pieces: int = MASS_PIECES) -> None:
-        ref, deviation = np.asarray(context.theta_ref, dtype=float), np.asarray(context.deviation, dtype=float)
+        deviation = np.asarray(context.deviation, dtype=float)
         dyn = base.builder.dynamics
         self.vertices = damping_vertices(context)
         # (steps, their mass intervals (s_lo, s_hi) each, the hull's rows): one group per piece of the mass interval

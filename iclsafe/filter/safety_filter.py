@@ -109,6 +109,8 @@ from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robus
 
 ICL_BOUNDS = ("transported", "paper")
 _FEASIBLE = _K.FEASIBLE  # scaled violation a "solved" answer may have
+RELAX_RADIUS = 10.0
+"""The filter's default ``relax_radius`` (in units of ``1 + ||u_nom||_inf``)."""
 _NO_MODEL = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))  # the "last pass's model" of a step's first pass
 _Accepted = tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]]
 """An input every row accepts: ``(largest scaled row, u, problem, excess)`` of the rows built there."""
@@ -168,7 +170,7 @@ class SafetyFilter:
         active_tolerance: float = 1e-6,
         icl_bound: str = "transported",
         linearisations: int = 5,
-        relax_radius: float = 10.0,
+        relax_radius: float = RELAX_RADIUS,
         restore: bool = True,
         guard_changes: bool = False,
         compiled: bool = True,
