@@ -29,7 +29,7 @@ def test_a_too_wide_theta_fails_names_its_rows_and_what_fixes_it() -> None:
     scenario = two_link_arm(mode="icl", config=config)
     before = scenario.run(0.3).summary
     report = scenario.check()
-    assert not report.feasible and report.infeasible_steps > 100
+    assert not report.feasible and report.infeasible_steps > 50  # (92 of 1000 with the box rows of step 5; over 100 without)
     assert report.rows and all(r.worst_slack > 0 and r.steps > 0 for r in report.rows)
     assert [r.worst_slack for r in report.rows] == sorted((r.worst_slack for r in report.rows), reverse=True)
     assert set(r.name for r in report.rows) <= set(scenario.loop.barrier_names)

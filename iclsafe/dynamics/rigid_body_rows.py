@@ -79,7 +79,7 @@ from .._jit import jit
 from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
 from .euler_lagrange_rows import EulerLagrangeRowBuilder, EulerLagrangeStepRows, _FusedTable
-from .rows import BoundContext, ConstraintRows
+from .rows import BoundContext, ConstraintRows, StepRows
 
 if TYPE_CHECKING:
     from .rigid_body import RigidBodyDynamics
@@ -97,6 +97,12 @@ class RigidBodyRowBuilder(EulerLagrangeRowBuilder):
 
     def _fused_table(self) -> "_FusedTable | None":
         return None  # the fused kernels are the total-mass form's
+
+    def box_rows(self, context: BoundContext) -> StepRows | None:
+        """None: a body's inertial parameters enter the step as matrices of rank up to six, not rank-one updates, so the
+        vertex argument of :mod:`~iclsafe.dynamics.vertex_rows` does not hold for them (the dampings alone would leave
+        the payload's remainder as it is)."""
+        return None
 
     def prepare(self, context: BoundContext) -> "RigidBodyStepRows":
         return RigidBodyStepRows(self, context)
