@@ -30,9 +30,11 @@ implicit known damping: the arms that ship none) this is, in ``mu = 1/s`` and ``
 linear-fractional in each ``beta_j`` (Fact 1's rank-one form): monotone in each. The box ``[1/s_hi, 1/s_lo] x
 prod_j [d_lo_j / s_hi, d_hi_j / s_lo]`` holds ``(1/s, d/s)`` of every ``theta`` of the box, so ``q'`` lies in the hull
 of the next configurations at its ``2^(k+1)`` vertices, the models ``theta_v = (1/mu_v, beta_v / mu_v)``: the mass
-``s_lo`` with dampings ``d_lo s_lo / s_hi`` or ``d_hi``, and ``s_hi`` with ``d_lo`` or ``d_hi s_hi / s_lo`` (a slightly
-wider damping range in exchange for no mass remainder at all). Each vertex's row is then the exact row of that model,
-``R_v = s_v (psi'(theta_v) - T)``, and the row is ``max_v (R_v + s_v rho)``.
+``s_lo`` with dampings ``d_lo s_lo / s_hi`` or ``d_hi``, and ``s_hi`` with ``d_lo`` or ``d_hi s_hi / s_lo``: a damping
+range wider by ``s_hi / s_lo`` in exchange for no mass remainder at all, so the mass interval is split into
+:data:`MASS_PIECES` pieces of equal ratio (``(1.25/0.8)^(1/4) = 1.12`` for a mass known to -20 %/+25 %), each with its
+own vertices and hull. Each vertex's row is the exact row of that model, ``R_v = s_v (psi'(theta_v) - T)``, and the
+row is ``max_v (R_v + s_v rho)`` over every piece.
 
 **Otherwise the mass stays in the rows' own form.** It is not linear-fractional once ``N_f`` or ``I dt D`` is not zero. At
 each damping vertex ``d_v`` the rows of :mod:`~iclsafe.dynamics.euler_lagrange_rows` with ``theta_ref = (s_ref, d_v)``
@@ -106,7 +108,9 @@ class VertexStepRows(StepRows):
         # (steps, their mass intervals (s_lo, s_hi) each, the hull's rows): one group per piece of the mass interval
         self._groups_of: list[tuple[list["EulerLagrangeStepRows"], list[tuple[float, float]], "EulerLagrangeStepRows"]] = []
         if deviation[0] > 0.0 and not np.any(dyn.fixed_inertia):
-            self._groups_of.append(self._ratio_vertices(base, context))
+            s_lo, s_hi = float(context.theta_ref[0] - deviation[0]), float(context.theta_ref[0] + deviation[0])
+            ends = s_lo * (s_hi / s_lo) ** (np.arange(max(1, int(mass_pieces)) + 1) / max(1, int(mass_pieces)))  # equal ratios
+            self._groups_of.extend(self._ratio_vertices(base, context, float(a), float(b)) for a, b in zip(ends[:-1], ends[1:]))
         else:
             self._groups_of.extend(self._mass_pieces(base, context, max(1, int(mass_pieces)) if deviation[0] > 0.0 else 1))
         self._last: tuple | None = None  # type: ignore[type-arg]
@@ -114,10 +118,10 @@ class VertexStepRows(StepRows):
         self._scale = (1.0 + builder._lift * dyn.dt) / dyn.dt  # psi per unit of H at the next configuration
         self.h, self.psi, self.target, self.crossing, self.y = base.h, base.psi, base.target, base.crossing, base.y
 
-    def _ratio_vertices(self, base: "EulerLagrangeStepRows", context: BoundContext) -> tuple:  # type: ignore[type-arg]
-        """No fixed inertia: the exact rows at the vertices of the box of ``(1/s, d/s)`` (module docstring, Fact 3)."""
+    def _ratio_vertices(self, base: "EulerLagrangeStepRows", context: BoundContext, s_lo: float, s_hi: float) -> tuple:  # type: ignore[type-arg]
+        """No fixed inertia: the exact rows at the vertices of the box of ``(1/s, d/s)`` over the masses ``[s_lo, s_hi]``
+        (module docstring, Fact 3)."""
         ref, deviation = np.asarray(context.theta_ref, dtype=float), np.asarray(context.deviation, dtype=float)
-        s_lo, s_hi = float(ref[0] - deviation[0]), float(ref[0] + deviation[0])
         d_lo, d_hi = ref[1:] - deviation[1:], ref[1:] + deviation[1:]
         steps, masses = [], []
         for s in (s_lo, s_hi):
