@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -109,10 +110,11 @@ def closed_loop(
         theta_names=dynamics.theta_names,
         self_check=estimator.self_check,
     )
+    radius: dict[str, Any] = {"relax_radius": MUJOCO_RELAX_RADIUS} if isinstance(dynamics, MujocoState) else {}
     safety_filter = SafetyFilter(
         parameter_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
         theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver, icl_bound=icl_bound, guard_changes=guard_changes,
-        **({"relax_radius": MUJOCO_RELAX_RADIUS} if isinstance(dynamics, MujocoState) else {}),
+        **radius,
     )
     return ClosedLoop(
         plant, dynamics, barrier_sets, controller, icl, safety_filter,
