@@ -170,3 +170,36 @@ class JointSinusoids(Reference):
         vel = A * (dg * s + g * w * c)
         acc = A * (ddg * s + 2.0 * dg * w * c - g * w * w * s)
         return pos, vel, acc
+
+
+class TimeScaled(Reference):
+    r"""Another reference run at ``speed`` times its pace: :math:`r_s(t) = r(k t)`, so
+    :math:`\dot r_s(t) = k\,\dot r(k t)` and :math:`\ddot r_s(t) = k^2\,\ddot r(k t)` (``k = speed``).
+
+    The same path, slower for ``k < 1``: the tracking controller then asks for smaller velocities and
+    accelerations, which is what ``iclsafe check`` tries when a start is infeasible for the robust filter.
+    Works for any :class:`Reference` (it samples the wrapped one at the scaled times).
+
+    Args:
+        reference: The reference to slow down (or speed up).
+        speed: ``k > 0``; ``0.5`` is half as fast.
+    """
+
+    def __init__(self, reference: Reference, speed: float) -> None:
+        if not isinstance(reference, Reference):
+            raise ConfigurationError(f"TimeScaled needs a Reference, got {type(reference).__name__}")
+        if isinstance(speed, bool) or not (isinstance(speed, (int, float, np.floating, np.integer)) and np.isfinite(speed) and speed > 0):
+            raise ConfigurationError(f"TimeScaled speed must be positive and finite, got {speed!r}")
+        self.reference = reference
+        self.speed = float(speed)
+        self.dim = reference.dim
+
+    def __call__(self, t: float) -> ReferenceSample:
+        k = self.speed
+        r = self.reference(k * t)
+        return ReferenceSample(r.position, k * r.velocity, (k * k) * r.acceleration)
+
+    def sample_many(self, times: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        k = self.speed
+        p, v, a = self.reference.sample_many(k * np.asarray(times, dtype=float))
+        return p, k * v, (k * k) * a
