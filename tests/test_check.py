@@ -23,8 +23,8 @@ def test_shipped_scenarios_pass_the_robust_start_check(build) -> None:  # type: 
 
 
 def test_a_too_wide_theta_fails_names_its_rows_and_what_fixes_it() -> None:
-    """The arm with a mass range [1, 6] kg: the robust rows cannot hold it at rest for every mass; with
-    Theta at half its width (about its centre), or faster class-K gains, they can."""
+    """The arm with a mass range [1, 6] kg: the robust rows cannot hold it for every mass; raised class-K or
+    lifting gains can. Theta narrowed about its centre would leave out the true mass (2 kg), so it is not tried."""
     config = replace(TwoLinkArmConfig(), theta_lower=(1.0, 0.0, 0.0), theta_upper=(6.0, 1.0, 1.0))
     scenario = two_link_arm(mode="icl", config=config)
     before = scenario.run(0.3).summary
@@ -33,11 +33,11 @@ def test_a_too_wide_theta_fails_names_its_rows_and_what_fixes_it() -> None:
     assert report.rows and all(r.worst_slack > 0 and r.steps > 0 for r in report.rows)
     assert [r.worst_slack for r in report.rows] == sorted((r.worst_slack for r in report.rows), reverse=True)
     assert set(r.name for r in report.rows) <= set(scenario.loop.barrier_names)
-    fixes = dict(report.fixes)
-    assert fixes["every barrier set's class-K gain x4"] is True
-    assert any(text.startswith("Theta narrowed to 0.5") and ok for text, ok in report.fixes)
+    assert [fix.kind for fix in report.fixes] == ["class_k", "lift"]
+    assert report.fixes[0].value == ((24.0, 6.0), (24.0, 6.0))
+    assert not any(t.fix.kind == "theta" for t in report.trials) and "leaves out the model's true parameters" in report.untried[0]
     text = report.describe()
-    assert "infeasible on" in text and "feasible with: Theta narrowed to 0.5" in text
+    assert "infeasible on" in text and "\n    class-K gains x4: set (table, wall, keep_out) Linear(24) (now 6)" in text
     # the scenario is left as it was: its next run is the run before the check
     after = scenario.run(0.3).summary
     assert scenario.loop.safety_filter.mode.value == "icl"
@@ -60,7 +60,7 @@ def test_the_check_command_exit_status_and_report(tmp_path: Path) -> None:
     lines = done.stdout.splitlines()
     assert lines[0].startswith("two_link_arm: robust rows over Theta for the first 1 s from the start: infeasible on")
     assert any(line.strip().startswith("row ") and "worst slack" in line for line in lines)
-    assert "the actuators cannot meet these rows" in done.stdout
+    assert "none of the tried changes makes the start feasible: " in done.stdout and "feasible for the first" not in done.stdout
     done = _iclsafe("check", "two_link_arm", "--initial-q", "9", "9")
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert done.stderr.strip().splitlines() == [

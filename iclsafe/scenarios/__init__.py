@@ -1,7 +1,7 @@
 """Ready-made scenarios (each builds a ClosedLoop from a model and a config)."""
 
 from .assembly import EstimatorSettings, closed_loop
-from .check import CheckReport, RowShortfall, check_scenario
+from .check import CheckReport, Fix, RowShortfall, Trial, check_scenario
 from .mujoco_scenario import mujoco_scenario
 from .gen3 import DEFAULT_MODEL as GEN3_MODEL
 from .gen3 import Gen3Config, gen3
@@ -21,6 +21,7 @@ __all__ = [
     "CheckReport",
     "Drawing",
     "EstimatorSettings",
+    "Fix",
     "GEN3_MODEL",
     "Gen3Config",
     "LIGHT_ARM_MODEL",
@@ -36,6 +37,7 @@ __all__ = [
     "RunResult",
     "Scenario",
     "TWO_LINK_ARM_MODEL",
+    "Trial",
     "TwoLinkArmConfig",
     "check_scenario",
     "closed_loop",
