@@ -35,7 +35,7 @@ import numpy as np
 from ..barriers import BarrierSet, Cubic, Linear
 from ..control import ReferenceTracking, TimeScaled
 from ..estimator import ICLEstimator
-from ..exceptions import ConfigurationError
+from ..exceptions import ConfigurationError, IclSafeError
 from ..filter import FilterResult, Mode, SafetyFilter
 from ..parameters import Box, ParameterSet
 from ..simulation import StopRequest
@@ -336,6 +336,8 @@ def _try(scenario: Any, fix: Fix, duration: float) -> Trial:
     try:
         _apply(loop, fix)
         outcome, probe = _robust_run(scenario, loop.estimator.parameter_set, duration, trial=True)
+    except IclSafeError as err:  # the change makes the start itself invalid: it is no fix
+        return Trial(fix, False, f"the start is refused: {' '.join(str(err).split())}")
     finally:
         loop.estimator, loop.safety_filter, loop.barrier_sets, loop.row_builder, loop.barrier_names, initial = saved
         if reference is not None:
