@@ -2,6 +2,7 @@
 
     iclsafe run point_mass --compare                  # a ready-made scenario, as demos/point_mass.py
     iclsafe check panda                               # can the robust filter keep its first second?
+    iclsafe check mypkg.scenarios:randomizer          # the same for episode 0 of a campaign scenario of your own
     iclsafe campaign point_mass --episodes 500 --seed 1 --duration 30 --results out/pm.parquet
     iclsafe campaign point_mass --episodes 500 --seed 1 --duration 30 --results out/pm.parquet --resume
     iclsafe replay out/pm.parquet --episode 17 --mode icl --rrd out/pm_17.rrd
@@ -123,6 +124,8 @@ def _main(args_list: list[str]) -> int:
 
         if args_list[1] in READY_MADE:
             return check_ready_made(args_list[1], args_list[2:])
+        if ":" in args_list[1]:
+            return _check_factory(args_list[1], args_list[2:])
     parser = build_parser(ready_made=args_list[:1] not in (["campaign"], ["replay"]))
     args = parser.parse_args(args_list)
     try:
@@ -141,6 +144,35 @@ def _main(args_list: list[str]) -> int:
         print(f"{PROG} {args.command}: interrupted", file=sys.stderr)
         return 130
     return 0
+
+
+def _check_factory(scenario: str, argv: list[str]) -> int:
+    """``iclsafe check module:factory``: the robust start check of episode ``--episode`` of a campaign's own scenario
+    (``factory()`` returns an :class:`~iclsafe.campaign.ScenarioRandomizer`, as ``iclsafe campaign`` takes it; the
+    episode drawn as the campaign draws it from ``--seed``). Exit 0 when feasible, 1 when not, 2 on bad input."""
+    from .scenarios.check import CHECK_DURATION
+
+    prog = f"{PROG} check {scenario}"
+    parser = Parser(prog=prog, description="Robust start check of episode N of a campaign scenario of your own (module:factory).")
+    parser.add_argument("--episode", type=int, default=0, metavar="N", help="the episode to check (default 0)")
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="the campaign's seed (default 0)")
+    parser.add_argument("--duration", type=float, default=CHECK_DURATION, metavar="S", help=f"seconds checked (default {CHECK_DURATION:g})")
+    args = parser.parse_args(argv)
+    try:
+        if args.episode < 0 or args.seed < 0:
+            raise ConfigurationError(f"--episode and --seed must be >= 0, got {args.episode} and {args.seed}")
+        import numpy as np
+
+        from .campaign.registry import resolve
+
+        randomizer = resolve(scenario)
+        spec = randomizer.draw(args.episode, np.random.SeedSequence(args.seed).spawn(args.episode + 1)[args.episode])
+        report = randomizer.build(spec, "robust").check(args.duration)
+    except IclSafeError as err:
+        print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
+        return 2
+    print(report.describe())
+    return 0 if report.feasible else 1
 
 
 def _check_timeout(seconds: float) -> None:

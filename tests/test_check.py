@@ -68,3 +68,18 @@ def test_the_check_command_exit_status_and_report(tmp_path: Path) -> None:
         "has h=7.5 > 0 (start where every h_i <= 0)"
     ]
     np.testing.assert_equal(done.stdout, "")
+
+
+def test_the_check_command_takes_a_campaign_scenario_of_your_own(capsys: pytest.CaptureFixture[str]) -> None:
+    """``iclsafe check module:factory``: episode N of a campaign scenario (a factory returning a ScenarioRandomizer, as
+    ``iclsafe campaign`` takes it), drawn as the campaign draws it; a factory that is not one is one line, exit 2."""
+    from iclsafe.command import main
+
+    assert main(["check", "campaign_factories:failing_point_mass", "--episode", "1", "--duration", "0.2"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("point_mass") and "feasible on every step (200 steps)" in out
+    assert main(["check", "campaign_factories:not_a_randomizer"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not an iclsafe.campaign.ScenarioRandomizer" in err[0] and "Traceback" not in err[0]
+    assert main(["check", "campaign_factories:failing_point_mass", "--episode", "-1"]) == 2
+    assert "--episode and --seed must be >= 0, got -1 and 0" in capsys.readouterr().err
