@@ -113,19 +113,24 @@ def main(argv: Sequence[str] | None = None) -> int:
                 signal.signal(s, handler)
 
 
+def _named_scenario(args_list: list[str]) -> int | None:
+    """``run`` or ``check`` of a ready-made scenario, or ``check`` of a ``module:factory``: its exit status; else ``None``."""
+    if args_list[:1] not in (["run"], ["check"]) or len(args_list) < 2 or args_list[1].startswith("-"):
+        return None
+    from .ready_made import READY_MADE, check_ready_made, run_ready_made
+
+    name, rest = args_list[1], args_list[2:]
+    if name in READY_MADE:
+        return run_ready_made(name, rest) if args_list[0] == "run" else check_ready_made(name, rest)
+    if args_list[0] == "check" and ":" in name:
+        return _check_factory(name, rest)
+    return None
+
+
 def _main(args_list: list[str]) -> int:
-    if args_list[:1] == ["run"] and len(args_list) >= 2 and not args_list[1].startswith("-"):
-        from .ready_made import READY_MADE, run_ready_made
-
-        if args_list[1] in READY_MADE:
-            return run_ready_made(args_list[1], args_list[2:])
-    if args_list[:1] == ["check"] and len(args_list) >= 2 and not args_list[1].startswith("-"):
-        from .ready_made import READY_MADE, check_ready_made
-
-        if args_list[1] in READY_MADE:
-            return check_ready_made(args_list[1], args_list[2:])
-        if ":" in args_list[1]:
-            return _check_factory(args_list[1], args_list[2:])
+    status = _named_scenario(args_list)
+    if status is not None:
+        return status
     parser = build_parser(ready_made=args_list[:1] not in (["campaign"], ["replay"]))
     args = parser.parse_args(args_list)
     try:
