@@ -157,3 +157,40 @@ def test_damping_vertices_skip_dampings_without_deviation() -> None:
     vertices = damping_vertices(context)
     assert len(vertices) == 4
     assert {tuple(v) for v in vertices} == {(2.0, d1, 1.0, d3) for d1 in (0.0, 1.0) for d3 in (0.1, 0.30000000000000004)}
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_local_chain_bounds_hold_along_the_step(seed: int) -> None:
+    """``||d^n y / d tau^n|| <= d_n`` on ``q + tau delta``, ``tau in [0, 1]``, for the local chain bounds (the point's
+    distance to each hinge axis at ``q``), by finite differences of MuJoCo's site position on the 7-joint arm (the hand,
+    every world axis), with the wrist moving most; and never above the reach-based bounds."""
+    from iclsafe.barriers import SitePosition
+    from iclsafe.barriers.coordinates import chain_bounds, local_chain_bounds
+
+    model, _, _, _ = _bare_panda()
+    rng = np.random.default_rng(seed)
+    coords = SitePosition("hand", "xyz")
+    coords.bind(model)
+    data = mujoco.MjData(model)
+    q0 = rng.uniform(model.jnt_range[:, 0], model.jnt_range[:, 1])
+    delta = rng.uniform(-1.0, 1.0, model.nv) * np.array([1e-3] * 4 + [1e-2] * 3) * rng.uniform(0.1, 10.0)
+    data.qpos[:] = q0
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    coords.position_jacobian(model, data)
+    d1, d2 = local_chain_bounds(coords.point_jacobian(), float(coords.reach_bound), coords.hinge_mask, coords.slide_mask, np.abs(delta))
+    g1, g2, _ = chain_bounds(float(coords.reach_bound), coords.hinge_mask, coords.slide_mask, np.abs(delta), True)
+    assert d1 <= g1 and d2 <= g2
+    taus = np.linspace(0.0, 1.0, 401)
+    ys = []
+    for tau in taus:
+        data.qpos[:] = q0 + tau * delta
+        mujoco.mj_kinematics(model, data)
+        ys.append(data.site_xpos[coords._site_id].copy())
+    y = np.array(ys)
+    dtau = taus[1] - taus[0]
+    y1 = np.gradient(y, dtau, axis=0)
+    y2 = np.gradient(y1, dtau, axis=0)
+    n1, n2 = (np.linalg.norm(v[3:-3], axis=1).max() for v in (y1, y2))
+    assert n1 <= d1 * (1 + 1e-3) + 1e-14 / dtau, (n1, d1)
+    assert n2 <= d2 * (1 + 1e-3) + 1e-13 / dtau**2, (n2, d2)

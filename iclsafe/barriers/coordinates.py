@@ -145,6 +145,39 @@ def chain_bounds(reach, hinge, slide, delta, over_step):  # type: ignore[no-unty
     return best1, best2, best3
 
 
+@jit
+def local_chain_bounds(jacp, reach, hinge, slide, delta):  # type: ignore[no-untyped-def]
+    """``(d_1, d_2)`` of a point on a chain over ``q + tau delta'``, ``|delta'| <= delta``, ``tau in [0, 1]``, from the
+    point's distance to each hinge axis at ``q`` (``r_j = ||jacp[:, j]||``, ``jacp`` the point's full ``(3, nv)``
+    translational Jacobian there), each of the two the smaller of this and :func:`chain_bounds`'s.
+
+    For hinges, ``dy/dq_j = w_j x (y - p_j)`` has norm ``r_j``, and ``d^2 y / dq_i dq_j`` is ``w_i x (w_j x (y - p_j))``
+    for ``i`` before ``j`` on the chain (dof order), of norm at most ``r_j``: the later joint's distance. Along the
+    segment the point moves relative to any axis by at most :func:`chain_bounds`'s ``d_1`` (the same bound holds for
+    every part of the chain), so ``r_j <= r_j(q) + d_1``. A slide moves the point by ``|delta_j|`` and pairs with a
+    hinge at most once each way. Then ``d_1 <= sum_j (r_j + d_1) delta_j (+ slides)`` and
+    ``d_2 <= sum_{i,j} delta_i delta_j (r_later + d_1) + 2 (sum_hinges delta)(sum_slides delta)``: far below the
+    reach-based bounds where the joints that move most barely move the point (a wrist about an axis through it)."""
+    g1, g2, _ = chain_bounds(reach, hinge, slide, delta, True)
+    d1 = 0.0
+    d2 = 0.0
+    hinges = 0.0
+    slides = 0.0
+    for j in range(delta.size):
+        if delta[j] == 0.0:
+            continue
+        if hinge[j]:
+            r = math.sqrt(jacp[0, j] * jacp[0, j] + jacp[1, j] * jacp[1, j] + jacp[2, j] * jacp[2, j]) + g1
+            d1 += r * delta[j]
+            d2 += r * delta[j] * (delta[j] + 2.0 * hinges)
+            hinges += delta[j]
+        elif slide[j]:
+            d1 += delta[j]
+            slides += delta[j]
+    d2 += 2.0 * hinges * slides
+    return min(d1, g1), min(d2, g2)
+
+
 class PointOnChain(Coordinates):
     """Shared machinery of a world point carried by a body (a site, a body origin), some world axes kept.
 
@@ -204,6 +237,11 @@ class PointOnChain(Coordinates):
         self._jacobian(model, data, self._jacp)
         self._y[:] = self._position(data)[self._rows]
         return self._y, self._jacp[self._rows]
+
+    def point_jacobian(self) -> NDArray[np.float64]:
+        """The point's full translational Jacobian ``(3, nv)`` (every world axis, kept or not) at the configuration of
+        the last :meth:`position_jacobian` call (a buffer of this object)."""
+        return self._jacp
 
     def evaluate(
         self, model: mujoco.MjModel, data: mujoco.MjData

@@ -98,7 +98,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..barriers import Barrier, BarrierSet, BodyPosition, CompiledBarrier, Coordinates, Cubic, JointPositions, Linear, SitePosition
-from ..barriers.coordinates import PointOnChain
+from ..barriers.coordinates import PointOnChain, local_chain_bounds
 from ..barriers.dispatch import KINDS
 from ..exceptions import ConfigurationError, ModelError
 from . import _rows_kernels as K
@@ -453,7 +453,9 @@ class EulerLagrangeStepRows(StepRows):
         self._ys = [y.copy() for y in points]
         self.y = np.concatenate(self._ys)
 
-    def barriers_at(self, q1: NDArray[np.float64], delta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    def barriers_at(
+        self, q1: NDArray[np.float64], delta: NDArray[np.float64], *, local: bool = False,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(H(q1), dH/dq(q1), |R_2| bound)`` per row at the next configuration ``q1``, the curvature bound for joint
         displacements of at most ``delta`` (zero for known parameters); buffers of this object, valid until the next call."""
         builder, model, scratch = self.builder, self.builder.dynamics.model, self.builder.scratch
@@ -471,7 +473,11 @@ class EulerLagrangeStepRows(StepRows):
             plan.table.linearisation(y1, J1, h1[rows], grad1[rows])
             if not self.known:
                 if plan.chain:
-                    if plan.reach is not None:
+                    if plan.reach is not None and local:
+                        d1, d2 = local_chain_bounds(
+                            plan.coordinates.point_jacobian(), float(plan.reach), plan.hinge_mask, plan.slide_mask, delta,  # type: ignore[attr-defined]
+                        )
+                    elif plan.reach is not None:
                         d1, d2, _ = K.chain_bounds(float(plan.reach), plan.hinge_mask, plan.slide_mask, delta, True)
                     else:
                         d1, d2, _ = plan.coordinates.kinematic_bounds(model, scratch, delta)

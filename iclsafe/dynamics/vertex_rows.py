@@ -57,9 +57,10 @@ vertex's ``a``, ``psi_next`` and remainder plus ``s_hi rho``, and ``c_u`` its sl
 ``q_1v -+ delta_v`` (``q_1v`` the vertex's predicted next configuration, ``delta_v`` the rows' bound on the true one's
 distance from it over the mass interval); ``c`` is its centre and ``w = (hi - lo) / 2``. ``R`` is the rows' own
 curvature bound ``min((G_2 d_1^2 + G_1 d_2)/2, 2 G_1 d_1)`` at ``c`` for joint displacements ``w``
-(:meth:`EulerLagrangeStepRows.barriers_at`: the coordinates' kinematic bounds ``d_n`` along rays from ``c``, the
-barrier's derivative bounds ``G_n`` over the ball of radius ``d_1`` about ``y(c)``), the bound the rows use for their
-own gap. ``R`` is of order the square of the vertices' spread of the next configuration (``dt^2`` times the spread of
+(:meth:`EulerLagrangeStepRows.barriers_at`: the coordinates' kinematic bounds ``d_n`` along rays from ``c``, for a
+chain from the point's distance to each hinge axis at ``c`` (:func:`~iclsafe.barriers.coordinates.local_chain_bounds`:
+a wrist spun about an axis through the hand moves it little), the barrier's derivative bounds ``G_n`` over the ball of
+radius ``d_1`` about ``y(c)``). ``R`` is of order the square of the vertices' spread of the next configuration (``dt^2`` times the spread of
 their accelerations, plus the mass interval's share): these rows are as tight as the box but for that.
 
 Cost: ``2^k`` builds of the rows per input (one per damping vertex) and one curvature pass; the safety filter uses
@@ -201,7 +202,7 @@ class VertexStepRows(StepRows):
                 lo = q1 - delta if lo is None else np.minimum(lo, q1 - delta)
                 hi = q1 + delta if hi is None else np.maximum(hi, q1 + delta)
             assert lo is not None and hi is not None
-            _, _, curvature = hull.barriers_at(0.5 * (lo + hi), 0.5 * (hi - lo))
+            _, _, curvature = hull.barriers_at(0.5 * (lo + hi), 0.5 * (hi - lo), local=True)
             rho = 2.0 * self._scale * curvature  # the barrier's curvature about the hull's centre, in psi
             groups.extend((value + s_hi * rho, a, c_u, remainder + s_hi * rho, psi_next) for value, a, c_u, remainder, psi_next, s_hi in found)
         self._last = (u.copy(), groups)
