@@ -10,27 +10,18 @@ true worst case over the box.
 
 from __future__ import annotations
 
-import copy
 import itertools
 
 import mujoco
 import numpy as np
 import pytest
-from test_discrete_rows import CASES, _model
+from test_discrete_rows import CASES, _model, _with_truth
 
 from iclsafe import mjcf
 from iclsafe.dynamics import BoundContext, EulerLagrangeDynamics
 from iclsafe.dynamics.vertex_rows import damping_vertices
 from iclsafe.filter import SafetyFilter
 from iclsafe.parameters import Box
-
-
-def _with_truth(model: mujoco.MjModel, joints: list[str], theta: np.ndarray) -> mujoco.MjModel:
-    truth = copy.deepcopy(model)
-    mujoco.mj_setTotalmass(truth, float(theta[0]))
-    truth.dof_damping[mjcf.uncertain_dofs(truth, joints)] = theta[1:]
-    mujoco.mj_setConst(truth, mujoco.MjData(truth))
-    return truth
 
 
 def _true_lifting(builder, dynamics, model, joints, theta, q, v, u):  # type: ignore[no-untyped-def]

@@ -2,20 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from ..filter import DEFAULT_SOLVER
-from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers
-from ..control import ComputedTorque, JointSinusoids
-from ..filter import Mode
-from ..parameters import Box
-from .assembly import EstimatorSettings
-from .mujoco_scenario import mujoco_scenario
-from .scenario import MODELS_DIR, Drawing, Scenario, model_label
+from ..filter import DEFAULT_SOLVER, Mode
+from .panda import PandaConfig, arm_scenario
+from .scenario import MODELS_DIR, Drawing, Scenario
 
 DEFAULT_MODEL = MODELS_DIR / "gen3.xml"
 JOINTS = tuple(f"joint_{i}" for i in range(1, 8))
@@ -28,7 +23,7 @@ TOTAL_MASS = 8.1879  # [kg] the shipped inertials' sum, base included
 
 
 @dataclass(frozen=True)
-class Gen3Config:
+class Gen3Config(PandaConfig):
     """Gains and settings of the no-armature 7-joint arm scenario (units: m, rad, s, kg, N m).
 
     ``models/gen3.xml``: 8.19 kg in all, no joint armature and no joint damping (as shipped), torque
@@ -87,47 +82,8 @@ def gen3(
 ) -> Scenario:
     """Build the no-armature 7-joint arm scenario from an MJCF of its structure (hinges ``joint_1..joint_7``,
     ``joint_2``, ``joint_4``, ``joint_6`` with ranges, site ``pinch_site``)."""
-    from .. import mjcf
-
-    model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
-
-    return mujoco_scenario(
-        "gen3", model, config.uncertain_joints, lambda m: barrier_sets(m, config), controller(config),
-        Box(config.theta_lower, config.theta_upper), mode=mode, initial_q=config.initial_q,
-        estimator=estimator_settings(config), solver=solver, nominal_knows_truth=nominal_knows_truth,
-        icl_bound=config.icl_bound, drawing=DRAWING,
-        parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
-    )
+    return arm_scenario("gen3", model_path, mode, config, "pinch_site", LIMITED_JOINTS, DRAWING, solver=solver,
+                        nominal_knows_truth=nominal_knows_truth)
 
 
 DRAWING = Drawing(lower=np.array([-0.8, -0.1]), upper=np.array([0.8, 1.2]), axis_names=("x", "z"), plane="xz", surface_depth=0.7)
-
-
-def barrier_sets(m: mujoco.MjModel, config: Gen3Config) -> list[BarrierSet]:
-    """The table and the sphere on the pinch site, and the limited joints' limits, with ``config``'s margins and gains."""
-    task = BarrierSet(
-        [
-            HalfPlane([0.0, 0.0, -1.0], -config.table_z, name="table"),
-            KeepOutDisk(config.sphere_center, config.sphere_radius, name="sphere"),
-        ],
-        SitePosition("pinch_site", "xyz"), gamma=Linear(config.task_gamma), lift_gain=config.task_lift,
-    )
-    joints = joint_limit_barriers(m, LIMITED_JOINTS, margin=config.joint_margin, gamma=Linear(config.joint_gamma), lift_gain=config.joint_lift)
-    return [task, joints]
-
-
-def controller(config: Gen3Config) -> ComputedTorque:
-    """Computed torque on one sinusoid per joint (``config``'s reference and gains)."""
-    reference = JointSinusoids(
-        config.reference_center, config.reference_amplitude, config.reference_omega,
-        phase=config.reference_phase, ramp=config.reference_ramp,
-    )
-    return ComputedTorque(reference, kp=config.kp, kd=config.kd, error_limit=config.error_limit)
-
-
-def estimator_settings(config: Gen3Config) -> EstimatorSettings:
-    """``config``'s ICL settings."""
-    return EstimatorSettings(
-        window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate,
-        theta_hat_0=config.theta_hat_0, self_check=config.self_check,
-    )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -77,15 +78,24 @@ def panda(
     nominal_knows_truth: bool = False,
 ) -> Scenario:
     """Build the 7-joint arm scenario from an MJCF of its structure (hinges ``joint1..joint7``, site ``hand``)."""
+    return arm_scenario("panda", model_path, mode, config, "hand", JOINTS, DRAWING, solver=solver, nominal_knows_truth=nominal_knows_truth)
+
+
+def arm_scenario(
+    name: str, model_path: str | Path | mujoco.MjModel, mode: str | Mode, config: PandaConfig, site: str, limited_joints: Sequence[str],
+    drawing: Drawing, *, solver: str, nominal_knows_truth: bool,
+) -> Scenario:
+    """A 7-joint arm's scenario from ``config`` (:class:`PandaConfig` or a subclass with other defaults): the table and
+    the sphere on ``site``, the limits of ``limited_joints``, computed torque on one sinusoid per joint."""
     from .. import mjcf
 
     model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
 
     return mujoco_scenario(
-        "panda", model, config.uncertain_joints, lambda m: barrier_sets(m, config), controller(config),
+        name, model, config.uncertain_joints, lambda m: barrier_sets(m, config, site, limited_joints), controller(config),
         Box(config.theta_lower, config.theta_upper), mode=mode, initial_q=config.initial_q,
         estimator=estimator_settings(config), solver=solver, nominal_knows_truth=nominal_knows_truth,
-        icl_bound=config.icl_bound, drawing=DRAWING,
+        icl_bound=config.icl_bound, drawing=drawing,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
 
@@ -93,16 +103,16 @@ def panda(
 DRAWING = Drawing(lower=np.array([-0.9, -0.1]), upper=np.array([0.9, 1.3]), axis_names=("x", "z"), plane="xz", surface_depth=0.8)
 
 
-def barrier_sets(m: mujoco.MjModel, config: PandaConfig) -> list[BarrierSet]:
-    """The table and the sphere on the hand site, and every joint's limits, with ``config``'s margins and gains."""
+def barrier_sets(m: mujoco.MjModel, config: PandaConfig, site: str = "hand", limited_joints: Sequence[str] = JOINTS) -> list[BarrierSet]:
+    """The table and the sphere on ``site``, and the limits of ``limited_joints``, with ``config``'s margins and gains."""
     task = BarrierSet(
         [
             HalfPlane([0.0, 0.0, -1.0], -config.table_z, name="table"),
             KeepOutDisk(config.sphere_center, config.sphere_radius, name="sphere"),
         ],
-        SitePosition("hand", "xyz"), gamma=Linear(config.task_gamma), lift_gain=config.task_lift,
+        SitePosition(site, "xyz"), gamma=Linear(config.task_gamma), lift_gain=config.task_lift,
     )
-    joints = joint_limit_barriers(m, JOINTS, margin=config.joint_margin, gamma=Linear(config.joint_gamma), lift_gain=config.joint_lift)
+    joints = joint_limit_barriers(m, limited_joints, margin=config.joint_margin, gamma=Linear(config.joint_gamma), lift_gain=config.joint_lift)
     return [task, joints]
 
 
