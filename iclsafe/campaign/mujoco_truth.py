@@ -27,5 +27,9 @@ def model_with_truth(source: str | Path, uncertain_joints: Sequence[str], theta:
 
 
 def joint_box(model: mujoco.MjModel) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The joint ranges of ``model`` (every joint limited; hinges and slides), shape ``(nq,)`` each."""
-    return model.jnt_range[:, 0].astype(float).copy(), model.jnt_range[:, 1].astype(float).copy()
+    """The joint ranges of ``model`` (hinges and slides), shape ``(nq,)`` each: ``(-inf, inf)`` for a joint without a
+    range (a continuous hinge)."""
+    limited = model.jnt_limited.astype(bool)
+    lo = np.where(limited, model.jnt_range[:, 0], -np.inf).astype(float)
+    hi = np.where(limited, model.jnt_range[:, 1], np.inf).astype(float)
+    return lo, hi

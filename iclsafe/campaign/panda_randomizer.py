@@ -24,6 +24,8 @@ class PandaRandomizer(ScenarioRandomizer):
     common phase and amplitude (x0.8 .. x1.2), optionally the scale-free gain ``icl_rate``."""
 
     name = "panda"
+    scenario = staticmethod(panda)
+    """The scenario an episode is built with (a subclass for another arm of the Panda's form gives its own)."""
     margin = 0.01  # [m] and [rad]
     start_width = 0.5
     """[rad] Starts are drawn within this of ``config.initial_q`` in each joint (the home pose, above the
@@ -56,4 +58,4 @@ class PandaRandomizer(ScenarioRandomizer):
             **gains,
         )
         model = model_with_truth(self.model, cfg.uncertain_joints, episode.theta_true)
-        return panda(model, mode=mode, config=config, solver=solver)
+        return self.scenario(model, mode=mode, config=config, solver=solver)
