@@ -14,6 +14,7 @@ from .settings import DEFAULT_SOLVER
 from ..exceptions import ConfigurationError
 from ..parameters import Ball, Box, ParameterSet
 from ..scenarios import Scenario
+from ..scenarios.check import keeps_start
 from .episode import EpisodeSpec
 
 
@@ -129,7 +130,7 @@ class ScenarioRandomizer(ABC):
                 continue
             if self.check_duration > 0.0:
                 candidate = self.build(EpisodeSpec(**{**spec.__dict__, "q0": tuple(float(x) for x in q)}), "robust")
-                if not candidate.check(self.check_duration, fixes=False).feasible:
+                if not keeps_start(candidate, self.check_duration):
                     rejected += 1
                     if rejected > self.max_check_rejections:
                         raise ConfigurationError(

@@ -327,6 +327,14 @@ def _robust_run(scenario: Any, theta: ParameterSet, duration: float, *, trial: b
     return outcome, robust
 
 
+def keeps_start(scenario: Any, duration: float = CHECK_DURATION) -> bool:
+    """Whether the robust filter over ``Theta`` keeps the first ``duration`` s of ``scenario`` (every step feasible, the
+    run completed): :func:`check_scenario`'s verdict without its report, ended at the first infeasible step (what a
+    campaign's start check needs; the scenario is left as it was)."""
+    outcome, probe = _robust_run(scenario, scenario.loop.estimator.parameter_set, duration, trial=True)
+    return bool(outcome.status == "completed" and probe.infeasible_steps == 0)
+
+
 def _try(scenario: Any, fix: Fix, duration: float) -> Trial:
     """Make ``fix``, run robustly, undo it."""
     loop = scenario.loop
