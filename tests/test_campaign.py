@@ -192,7 +192,8 @@ def test_an_existing_or_foreign_file_is_never_touched(reference: Path, tmp_path:
     _one_line_error(capsys, main(["campaign", *SMALL, "--results", str(out)]), "already exists; --resume continues")
     other = [a if a != "11" else "12" for a in SMALL]
     _one_line_error(capsys, main(["campaign", *other, "--results", str(out), "--resume"]), "is of another campaign (seed 11")
-    _one_line_error(capsys, main(["campaign", *SMALL[:-1], "--duration", "0.5", "--results", str(out), "--resume"]), "duration")
+    longer = [a if a != "0.4" else "0.5" for a in SMALL]  # (another duration: a flag given twice is refused on its own)
+    _one_line_error(capsys, main(["campaign", *longer, "--results", str(out), "--resume"]), "duration")
     not_results = tmp_path / "other.parquet"
     not_results.write_bytes(b"not parquet")
     _one_line_error(capsys, main(["campaign", *SMALL, "--results", str(not_results), "--resume"]), "not a readable Parquet file")

@@ -103,7 +103,8 @@ def test_bad_input_gets_a_clear_error_without_traceback(args: list[str], expecte
     args = [str(_renamed_joint_model(tmp_path)) if a == "@renamed@" else a for a in args]
     summary = tmp_path / "old.json"
     summary.write_text('{"kept": true}')
-    out = run_demo("point_mass.py", "--duration", "0.5", *args, "--summary", str(summary))
+    duration = [] if "--duration" in args else ["--duration", "0.5"]  # (a flag given twice is refused on its own)
+    out = run_demo("point_mass.py", *duration, *args, "--summary", str(summary))
     assert out.returncode == 2
     assert expected in out.stderr, out.stderr
     assert out.stderr.startswith("point_mass.py: error: ")
