@@ -32,8 +32,8 @@ prod_j [d_lo_j / s_hi, d_hi_j / s_lo]`` holds ``(1/s, d/s)`` of every ``theta`` 
 of the next configurations at its ``2^(k+1)`` vertices, the models ``theta_v = (1/mu_v, beta_v / mu_v)``: the mass
 ``s_lo`` with dampings ``d_lo s_lo / s_hi`` or ``d_hi``, and ``s_hi`` with ``d_lo`` or ``d_hi s_hi / s_lo``: a damping
 range wider by ``s_hi / s_lo`` in exchange for no mass remainder at all, so the mass interval is split into
-:data:`MASS_PIECES` pieces of equal ratio (``(1.25/0.8)^(1/4) = 1.12`` for a mass known to -20 %/+25 %), each with its
-own vertices and hull. Each vertex's row is the exact row of that model, ``R_v = s_v (psi'(theta_v) - T)``, and the
+:data:`RATIO_PIECES` pieces of equal ratio (``(1.25/0.8)^(1/8) = 1.057`` for a mass known to -20 %/+25 %), each with
+its own vertices and hull. Each vertex's row is the exact row of that model, ``R_v = s_v (psi'(theta_v) - T)``, and the
 row is ``max_v (R_v + s_v rho)`` over every piece.
 
 **Otherwise the mass stays in the rows' own form.** It is not linear-fractional once ``N_f`` or ``I dt D`` is not zero. At
@@ -81,8 +81,14 @@ if TYPE_CHECKING:
     from .euler_lagrange_rows import EulerLagrangeStepRows
 
 MASS_PIECES = 4
-"""Pieces the mass interval is split into: each piece's rows have a mass remainder and a curvature term between the
-vertices that shrink with the square of its width (measured: the 7-joint arm without armature, robust)."""
+"""Pieces the mass interval is split into where the model has fixed inertia: each piece's rows have a mass remainder and
+a curvature term between the vertices that shrink with the square of its width (the Panda with armature 0 and its wrist
+dampings uncertain, robust, 2 s: 0 infeasible steps with 4 pieces, 816 with the mode's rows alone)."""
+
+RATIO_PIECES = 8
+"""Pieces of equal ratio the mass interval is split into where the model has no fixed inertia (Fact 3): each widens the
+damping box by its ratio, ``(1.25/0.8)^(1/8) = 1.057`` (measured on gen3, robust, 30 s: 1 piece 851 infeasible steps,
+4 pieces 232, 8 pieces 145; each piece costs ``2^(k+1)`` row builds per input on step 5's steps)."""
 
 
 def damping_vertices(context: BoundContext) -> list[NDArray[np.float64]]:
@@ -100,9 +106,12 @@ class VertexStepRows(StepRows):
         base: The step's rows for ``context`` (their barrier state is shared; their own context is the hull's).
         context: The box: ``theta_ref -+ deviation``.
         mass_pieces: Pieces of the mass interval where the model has fixed inertia (armature, implicit known damping).
+        ratio_pieces: Pieces of equal ratio of the mass interval where it has none (Fact 3).
     """
 
-    def __init__(self, base: "EulerLagrangeStepRows", context: BoundContext, *, mass_pieces: int = MASS_PIECES) -> None:
+    def __init__(
+        self, base: "EulerLagrangeStepRows", context: BoundContext, *, mass_pieces: int = MASS_PIECES, ratio_pieces: int = RATIO_PIECES,
+    ) -> None:
         deviation = np.asarray(context.deviation, dtype=float)
         dyn = base.builder.dynamics
         self.vertices = damping_vertices(context)
@@ -110,7 +119,8 @@ class VertexStepRows(StepRows):
         self._groups_of: list[tuple[list["EulerLagrangeStepRows"], list[tuple[float, float]], "EulerLagrangeStepRows"]] = []
         if deviation[0] > 0.0 and not np.any(dyn.fixed_inertia):
             s_lo, s_hi = float(context.theta_ref[0] - deviation[0]), float(context.theta_ref[0] + deviation[0])
-            ends = s_lo * (s_hi / s_lo) ** (np.arange(max(1, int(mass_pieces)) + 1) / max(1, int(mass_pieces)))  # equal ratios
+            n = max(1, int(ratio_pieces))
+            ends = s_lo * (s_hi / s_lo) ** (np.arange(n + 1) / n)  # equal ratios
             self._groups_of.extend(self._ratio_vertices(base, context, float(a), float(b)) for a, b in zip(ends[:-1], ends[1:]))
         else:
             self._groups_of.extend(self._mass_pieces(base, context, max(1, int(mass_pieces)) if deviation[0] > 0.0 else 1))
