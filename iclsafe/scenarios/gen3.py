@@ -47,29 +47,14 @@ class Gen3Config(PandaConfig):
     table_z: float = 0.15
     sphere_center: tuple[float, float, float] = (0.0, 0.4, 0.45)
     sphere_radius: float = 0.1
-    joint_margin: float = 0.05
     theta_lower: tuple[float, ...] = (0.8 * TOTAL_MASS, 0.0, 0.0, 0.0)
     theta_upper: tuple[float, ...] = (1.25 * TOTAL_MASS, 1.0, 1.0, 1.0)
-    task_gamma: float = 5.0  # [1/s] class-K and lift gains, as the Panda's
-    task_lift: float = 5.0
-    joint_gamma: float = 5.0
-    joint_lift: float = 5.0
-    window: float = 0.1
-    sample_period: float = 0.05
-    icl_rate: float | None = 20.0  # [1/s] scale-free gain (k_CL = rate N / lambda_max(S)); None: icl_gain
-    icl_gain: float = 1.0
-    kp: float = 100.0
-    kd: float = 20.0
     error_limit: float | None = 0.2  # [rad] clip of the nominal's position error (ComputedTorque); None: none
     reference_center: tuple[float, ...] = START
     reference_amplitude: tuple[float, ...] = (2.5, 1.1, 2.5, 0.7, 2.5, 1.3, 2.5)
     reference_omega: tuple[float, ...] = (0.5, 1.2, 0.5, 1.8, 0.5, 1.0, 0.5)
-    reference_ramp: float = 2.0
-    reference_phase: float = 0.0  # [rad] added to every joint's sinusoid (campaigns randomize it)
     initial_q: tuple[float, ...] = START
-    theta_hat_0: tuple[float, ...] | None = None
-    self_check: bool = True  # the estimator's self-check (False: demonstration only)
-    icl_bound: str = "transported"  # "transported" or "paper" (eq. 17)
+    # (the margins, class-K and lift gains (5), estimator settings and nominal gains are the Panda's)
 
 
 def gen3(
