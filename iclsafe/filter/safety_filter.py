@@ -669,8 +669,7 @@ class SafetyFilter:
         if np.array_equal(u, result.u):
             return result
         start = time.perf_counter()
-        args = self._bound_args(theta_hat, theta_ub, transported) if self._kernel is not None else None
-        context = self._context(args) if args is not None else self.context_reference(theta_hat, theta_ub, transported)
+        args, context = self._step_context(theta_hat, theta_ub, transported)
         rows = builder.prepare(context).at(u)
         problem, excess = self._linearised(rows, target, theta_hat, theta_ub, transported, builder.names, args)
         scaled = excess / problem.scale
@@ -678,6 +677,14 @@ class SafetyFilter:
         return self._result(u, problem.theta_con, rows, lambda: problem, excess, target, verified, result.status, result.linearisations + 1,
                             result.solves, result.fault or fault, builder.names, result.solve_time + time.perf_counter() - start,
                             result.rows_time, may_raise=False)
+
+    def _step_context(
+        self, theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None,
+    ) -> tuple[tuple | None, BoundContext]:  # type: ignore[type-arg]
+        """The compiled bound's arguments (``None`` without the kernel) and the rows' context of this step, for the passes
+        after the mode's (step 5, the last clip of an infeasible step's input)."""
+        args = self._bound_args(theta_hat, theta_ub, transported) if self._kernel is not None else None
+        return args, self._context(args) if args is not None else self.context_reference(theta_hat, theta_ub, transported)
 
     def _box_step(
         self,
@@ -690,8 +697,7 @@ class SafetyFilter:
         """Step 5 (module doc): steps 2-4 in Python on :class:`~iclsafe.filter.least_rows.LeastStepRows` of the mode's
         rows and :meth:`~iclsafe.dynamics.RowBuilder.box_rows` over the same context; ``None`` if the builder has none."""
         start = time.perf_counter()
-        args = self._bound_args(theta_hat, theta_ub, transported) if self._kernel is not None else None
-        context = self._context(args) if args is not None else self.context_reference(theta_hat, theta_ub, transported)
+        args, context = self._step_context(theta_hat, theta_ub, transported)
         started = time.perf_counter_ns()
         box = builder.box_rows(context)
         if box is None:
