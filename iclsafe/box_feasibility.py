@@ -54,31 +54,11 @@ from numpy.typing import ArrayLike, NDArray
 from . import mjcf
 from .barriers import BarrierSet
 from .exceptions import ConfigurationError
+from .dynamics.rigid_body import PayloadSet
 from .feasibility import FeasibilityOracle
 
 if TYPE_CHECKING:
     from .scenarios import Scenario
-
-
-@dataclass(frozen=True)
-class PayloadSet:
-    """The physically consistent payloads of one body (the payload form's parameter set).
-
-    Attributes:
-        body: The body that carries the payload (its ten parameters are ``theta[:10]``).
-        own: The body's own parameters without payload, shape ``(10,)`` (``pi`` of
-            :mod:`iclsafe.dynamics.body_inertia`; ``pi = own + pi_payload``).
-        mass: The payload's mass range ``(lo, hi)`` [kg], ``0 <= lo <= hi``.
-        com_lower, com_upper: Its centre-of-mass box in the body frame [m], shape ``(3,)`` each.
-        max_moment: The most any principal moment about its centre of mass may be [kg m^2].
-    """
-
-    body: str
-    own: NDArray[np.float64]
-    mass: tuple[float, float]
-    com_lower: tuple[float, float, float]
-    com_upper: tuple[float, float, float]
-    max_moment: float = 0.0
 
 
 @dataclass(frozen=True)

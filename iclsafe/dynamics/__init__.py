@@ -6,7 +6,7 @@ from .euler_lagrange import EulerLagrangeDynamics
 from .euler_lagrange_rows import EulerLagrangeRowBuilder, discrete_target
 from .regressor_form import RegressorDynamics, RegressorModel
 from .regressor_rows import RegressorRowBuilder
-from .rigid_body import RigidBodyDynamics, payload_box
+from .rigid_body import PayloadSet, RigidBodyDynamics, payload_box, payload_only_box
 from .rigid_body_rows import RigidBodyRowBuilder
 from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
 
@@ -27,5 +27,7 @@ __all__ = [
     "body_parameters",
     "discrete_target",
     "payload_box",
+    "payload_only_box",
+    "PayloadSet",
     "set_body_parameters",
 ]

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -47,6 +48,38 @@ from .body_inertia import BodyRegressor, body_parameters
 from .dynamics import Dynamics
 from .mujoco_state import MujocoState
 from .rows import RowBuilder
+
+
+@dataclass(frozen=True)
+class PayloadSet:
+    """The physically consistent payloads of one body (the payload form's parameter set).
+
+    Attributes:
+        body: The body that carries the payload (its ten parameters are ``theta[:10]``).
+        own: The body's own parameters without payload, shape ``(10,)`` (``pi`` of
+            :mod:`iclsafe.dynamics.body_inertia`; ``pi = own + pi_payload``).
+        mass: The payload's mass range ``(lo, hi)`` [kg], ``0 <= lo <= hi``.
+        com_lower, com_upper: Its centre-of-mass box in the body frame [m], shape ``(3,)`` each.
+        max_moment: The most any principal moment about its centre of mass may be [kg m^2].
+    """
+
+    body: str
+    own: NDArray[np.float64]
+    mass: tuple[float, float]
+    com_lower: tuple[float, float, float]
+    com_upper: tuple[float, float, float]
+    max_moment: float = 0.0
+
+    def box(
+        self, mass: tuple[float, float] | None = None, com: tuple[ArrayLike, ArrayLike] | None = None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lower, upper)`` of the body's ten parameters, shape ``(10,)`` each, over these payloads with their mass
+        restricted to ``mass`` [kg] and their centre of mass to the box ``com = (lower, upper)`` [m] (defaults: the
+        whole ranges): :func:`payload_only_box` plus :attr:`own`."""
+        com_lower, com_upper = (self.com_lower, self.com_upper) if com is None else com
+        lo, hi = payload_only_box(self.mass if mass is None else mass, com_lower, com_upper, max_moment=self.max_moment)
+        return lo + self.own, hi + self.own
+
 
 
 class RigidBodyDynamics(MujocoState, Dynamics):
@@ -64,6 +97,9 @@ class RigidBodyDynamics(MujocoState, Dynamics):
             plus a physically consistent payload, whose inertia is positive semi-definite, and more damping). An
             assumption about the truth like ``Theta`` itself; it lets the rows bound the gap when the allowed
             parameters are wide (:mod:`~iclsafe.dynamics.rigid_body_rows`). ``None``: not assumed.
+        payload: The consistent payloads of the one ``"full"`` body (the truth's is one of them; ``Theta``'s box also
+            holds inconsistent parameters): with it, the box rows cover them by pieces of the payload's mass
+            (:meth:`RigidBodyRowBuilder.box_rows`). ``None``: no box rows.
 
     Raises:
         ModelError: The model has features outside the declared form, or a body or joint does not exist.
@@ -72,7 +108,7 @@ class RigidBodyDynamics(MujocoState, Dynamics):
 
     def __init__(
         self, model: mujoco.MjModel, uncertain_bodies: Mapping[str, str], uncertain_joints: Sequence[str] = (),
-        *, inertia_floor: ArrayLike | None = None,
+        *, inertia_floor: ArrayLike | None = None, payload: PayloadSet | None = None,
     ) -> None:
         if isinstance(uncertain_joints, str):
             uncertain_joints = [uncertain_joints]
@@ -104,6 +140,15 @@ class RigidBodyDynamics(MujocoState, Dynamics):
             raise ConfigurationError(
                 f"inertia_floor has {self.inertia_floor.size} values but theta has {len(self.theta_names)} {list(self.theta_names)}"
             )
+        if payload is not None and (list(uncertain_bodies.items()) != [(payload.body, "full")]):
+            raise ConfigurationError(
+                f"payload is for body {payload.body!r} in the 'full' form only; uncertain_bodies is {dict(uncertain_bodies)}"
+            )
+        if payload is not None:
+            if np.shape(payload.own) != (10,) or not np.all(np.isfinite(payload.own)):
+                raise ConfigurationError(f"payload.own must be 10 finite numbers, got {np.asarray(payload.own).tolist()}")
+            payload.box()  # (its ranges checked now, not on the first step that needs them)
+        self.payload = payload
         self.implicit = 1.0 if known.implicit_damping else 0.0
         nv, p = nominal.nv, len(self.theta_names)
         self.fixed_inertia = known.armature + self.implicit * self.dt * np.diag(known.damping)
@@ -221,12 +266,25 @@ def payload_box(
     *,
     max_moment: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The box of the ten parameters (``"full"``) of ``body`` carrying an unknown payload, ``(lower, upper)``.
+    """The box of the ten parameters (``"full"``) of ``body`` carrying an unknown payload, ``(lower, upper)``: the
+    body's own parameters (the model's) plus :func:`payload_only_box`.
+
+    Raises:
+        ConfigurationError: A negative or reversed mass range, a reversed centre box, or a negative ``max_moment``.
+    """
+    lower, upper = payload_only_box(mass, com_lower, com_upper, max_moment=max_moment)
+    own = body_parameters(model, body)
+    return own + lower, own + upper
+
+
+def payload_only_box(
+    mass: tuple[float, float], com_lower: ArrayLike, com_upper: ArrayLike, *, max_moment: float = 0.0,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The box of a payload's ten parameters alone, ``(lower, upper)`` (``pi_payload`` of the sum below).
 
     The payload: mass in ``mass`` [kg] (``0 <= lo <= hi``), centre of mass in the box ``[com_lower, com_upper]`` [m]
-    of the body frame, principal moments about its centre of mass at most ``max_moment`` [kg m^2]. The body's own
-    parameters (the model's) are added: ``pi = pi_body + pi_payload`` (the parameters of two bodies rigidly joined in
-    one frame add). Each entry's range is the range of the payload's entry over those sets: ``m c_i`` over the mass and
+    of the body frame, principal moments about its centre of mass at most ``max_moment`` [kg m^2]; the parameters of
+    two bodies rigidly joined in one frame add, ``pi = pi_body + pi_payload``. Each entry's range is the range of the payload's entry over those sets: ``m c_i`` over the mass and
     the centre's interval; ``I_o = I_c + m (c^Tc 1 - c c^T)`` entry by entry (the diagonal ``m (c_j^2 + c_k^2) + [0,
     max_moment]``, the products ``-m c_i c_j +- max_moment / 2``). Every consistent payload in those sets lies in the box.
 
@@ -263,5 +321,4 @@ def payload_box(
         else:
             lo, hi = product_range(masses, centre[i], centre[j])
             lower[4 + col], upper[4 + col] = -hi - 0.5 * max_moment, -lo + 0.5 * max_moment
-    own = body_parameters(model, body)
-    return own + lower, own + upper
+    return lower, upper

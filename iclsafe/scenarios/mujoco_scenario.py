@@ -14,7 +14,7 @@ from ..filter import DEFAULT_SOLVER
 from .. import mjcf
 from ..barriers import BarrierSet
 from ..control import NominalController
-from ..dynamics import Dynamics, EulerLagrangeDynamics, RigidBodyDynamics
+from ..dynamics import Dynamics, EulerLagrangeDynamics, PayloadSet, RigidBodyDynamics
 from ..exceptions import ConfigurationError
 from ..filter import Mode
 from ..parameters import ParameterSet
@@ -55,6 +55,7 @@ def mujoco_scenario(
     parameters: dict[str, Any] | None = None,
     uncertain_bodies: Mapping[str, str] | None = None,
     inertia_floor: ArrayLike | None = None,
+    payload: PayloadSet | None = None,
     guard_changes: bool = False,
 ) -> Scenario:
     """A :class:`Scenario` for an MJCF model under the ICL safety filter.
@@ -80,6 +81,8 @@ def mujoco_scenario(
             the total mass is unknown (:class:`~iclsafe.dynamics.EulerLagrangeDynamics`).
         inertia_floor: With ``uncertain_bodies``: parameters whose effective inertia the truth's is never below
             (:class:`~iclsafe.dynamics.RigidBodyDynamics`).
+        payload: With one ``"full"`` body: its consistent payloads (:class:`~iclsafe.dynamics.PayloadSet`), for the
+            box rows over them.
         guard_changes: Keep every barrier for one step if the truth changes unannounced to anything in ``Theta``
             (:class:`~iclsafe.filter.SafetyFilter`).
 
@@ -98,7 +101,7 @@ def mujoco_scenario(
     plant = MujocoPlant(model, uncertain_joints, uncertain_bodies)
     dynamics: Dynamics
     if uncertain_bodies:
-        dynamics = RigidBodyDynamics(model, uncertain_bodies, uncertain_joints, inertia_floor=inertia_floor)
+        dynamics = RigidBodyDynamics(model, uncertain_bodies, uncertain_joints, inertia_floor=inertia_floor, payload=payload)
     else:
         dynamics = EulerLagrangeDynamics(model, uncertain_joints)
     theta_true = plant.true_theta()

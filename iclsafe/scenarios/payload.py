@@ -9,7 +9,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ..dynamics import body_parameters, payload_box, set_body_parameters
+from ..dynamics import PayloadSet, body_parameters, payload_box, set_body_parameters
 from ..dynamics.body_inertia import INERTIAL_NAMES
 from ..exceptions import ConfigurationError
 from ..filter import DEFAULT_SOLVER, Mode
@@ -120,6 +120,8 @@ def payload(
         estimator=replace(estimator_settings(config), data_tolerance=config.data_tolerance),
         nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=DRAWING,
         uncertain_bodies={config.body: "full"}, inertia_floor=np.concatenate([own, np.zeros(k)]), guard_changes=config.guard_changes,
+        payload=PayloadSet(config.body, own, config.payload_mass_range, config.payload_com_lower, config.payload_com_upper,
+                           config.payload_max_moment),
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
 
