@@ -506,8 +506,10 @@ PAYLOAD_STATE = dict(
 
 def test_cutting_planes_find_an_input_where_the_trust_region_does_not(monkeypatch: pytest.MonkeyPatch) -> None:
     """Step 4's second search at a recorded state of the 7-joint arm with an unknown payload (robust, the whole box):
-    without it the step is infeasible; with it the filter applies an input the rows built there accept, and MuJoCo's
-    own step meets every barrier's target there for the true payload and for the 128 corner payloads of the box."""
+    without it (and without step 5) the step is infeasible; with it the filter applies an input the rows built there
+    accept, and MuJoCo's own step meets every barrier's target there for the true payload and for the 128 corner
+    payloads of the box. Without it but with step 5, the box rows over the consistent payloads find an input that MuJoCo's
+    step also keeps for all 129."""
     import copy
 
     import mujoco
@@ -530,11 +532,21 @@ def test_cutting_planes_find_an_input_where_the_trust_region_does_not(monkeypatc
         loop.dynamics.update(q, v, 7.248)
         return loop.safety_filter(loop.row_builder, u_nom, loop.estimator.theta_hat, loop.estimator.theta_ub)
 
+    def no_box_rows(context: object, level: int = 0) -> None:
+        return None
+
+    monkeypatch.setattr(loop.row_builder, "box_rows", no_box_rows)  # (step 4 alone: no step 5)
     monkeypatch.setattr(module, "CUTTING_PLANES", 0)
     alone = filtered()
     monkeypatch.undo()
+    monkeypatch.setattr(loop.row_builder, "box_rows", no_box_rows)
     found = filtered()
+    monkeypatch.undo()
+    monkeypatch.setattr(module, "CUTTING_PLANES", 0)
+    boxed = filtered()  # no cutting planes, but step 5's box rows over the consistent payloads
+    monkeypatch.undo()
     assert alone.infeasible and alone.status == "unverified"
+    assert not boxed.infeasible
     assert not found.infeasible and found.status == "restored" and np.all(found.slack == 0.0)
     models = [loop.plant.model]
     arm = mjcf.load_model(PANDA_MODEL)
@@ -547,7 +559,10 @@ def test_cutting_planes_find_an_input_where_the_trust_region_does_not(monkeypatc
     oracle = FeasibilityOracle(models, barrier_sets(models[0], config), loop.safety_filter.u_lower, loop.safety_filter.u_upper)
     h, _, target = oracle.targets(q, v)
     margins = oracle.margins(q, v, found.u, target, h)
-    print(f"{alone.status} -> {found.status} after {found.linearisations} builds; least MuJoCo margin over 129 payloads {margins.min():.3e}")
+    boxed_margins = oracle.margins(q, v, boxed.u, target, h)
+    print(f"{alone.status} -> {found.status} after {found.linearisations} builds; least MuJoCo margin over 129 payloads {margins.min():.3e}; "
+          f"the box rows' input {boxed_margins.min():.3e}")
+    assert boxed_margins.min() >= 0.0  # (the box rows hold for every consistent payload, these corners among them)
     assert margins.shape == (129, 16) and margins.min() >= 0.0
 
 

@@ -10,6 +10,7 @@ body and unknown joint dampings on the 7-joint arm, checked against MuJoCo itsel
 from __future__ import annotations
 
 import copy
+import itertools
 
 import mujoco
 import numpy as np
@@ -17,8 +18,10 @@ import pytest
 
 from iclsafe import ConfigurationError
 from iclsafe.barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers
-from iclsafe.dynamics import BodyRegressor, BoundContext, RigidBodyDynamics, body_parameters, payload_box, set_body_parameters
+from iclsafe.dynamics import BodyRegressor, BoundContext, PayloadSet, RigidBodyDynamics, body_parameters, payload_box, set_body_parameters
 from iclsafe.dynamics.body_inertia import OPTIONS
+from iclsafe.dynamics.rigid_body_rows import RigidBodyStepRows
+from iclsafe.dynamics.vertex_rows import VertexStepRows
 from iclsafe.plants import MujocoPlant
 from iclsafe.scenarios import PANDA_MODEL
 
@@ -117,23 +120,31 @@ def test_payload_box_holds_every_consistent_payload(arm: mujoco.MjModel) -> None
         payload_box(arm, "link7", (2.0, 1.0), COM_LOWER, COM_UPPER)
 
 
-def _rows_and_truth(arm: mujoco.MjModel, spread: float, seed: int, trials: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``(bound - (psi_true - target), remainder)`` per trial: the row at the applied input with the true theta, less
-    what MuJoCo's true step gives (must be >= 0), for random states, inputs, truths and contexts whose deviations are
-    ``spread`` of Theta's half-widths (at least the distance to the truth)."""
-    rng = np.random.default_rng(seed)
+def _payload_arm(arm: mujoco.MjModel, *, with_payload_set: bool = False):  # type: ignore[no-untyped-def]
+    """``(lo, hi, own, dynamics, builder, truth, data)``: Theta's box (a 0-3 kg payload of link7 in the centre-of-mass
+    box, moments up to 5e-3, dampings in [0, 2]), link7's own parameters, the payload form with its floor (and its
+    PayloadSet), the rows of the table, a sphere and every joint limit, and a truth model to step."""
     lo_b, hi_b = payload_box(arm, "link7", (0.0, 3.0), COM_LOWER, COM_UPPER, max_moment=0.005)
     lo, hi = np.concatenate([lo_b, np.zeros(3)]), np.concatenate([hi_b, np.full(3, 2.0)])
     own = body_parameters(arm, "link7")
-    dynamics = RigidBodyDynamics(arm, {"link7": "full"}, UNCERTAIN_JOINTS, inertia_floor=np.concatenate([own, np.zeros(3)]))
+    payloads = PayloadSet("link7", own, (0.0, 3.0), COM_LOWER, COM_UPPER, 0.005) if with_payload_set else None
+    dynamics = RigidBodyDynamics(arm, {"link7": "full"}, UNCERTAIN_JOINTS, inertia_floor=np.concatenate([own, np.zeros(3)]),
+                                 payload=payloads)
     sets = [
         BarrierSet([HalfPlane([0.0, 0.0, -1.0], -0.2, name="table"), KeepOutDisk((0.45, 0.35, 0.45), 0.12, name="sphere")],
                    SitePosition("hand", "xyz"), gamma=Linear(5.0), lift_gain=5.0),
         joint_limit_barriers(arm, tuple(f"joint{i}" for i in range(1, 8)), margin=0.05, gamma=Linear(5.0), lift_gain=5.0),
     ]
-    builder = dynamics.bind(sets)
     truth = copy.deepcopy(arm)
-    data = mujoco.MjData(truth)
+    return lo, hi, own, dynamics, dynamics.bind(sets), truth, mujoco.MjData(truth)
+
+
+def _rows_and_truth(arm: mujoco.MjModel, spread: float, seed: int, trials: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(bound - (psi_true - target), remainder)`` per trial: the row at the applied input with the true theta, less
+    what MuJoCo's true step gives (must be >= 0), for random states, inputs, truths and contexts whose deviations are
+    ``spread`` of Theta's half-widths (at least the distance to the truth)."""
+    rng = np.random.default_rng(seed)
+    lo, hi, own, dynamics, builder, truth, data = _payload_arm(arm)
     out = []
     while len(out) < trials:
         theta = np.concatenate([own + payload(rng), rng.uniform(0.0, 2.0, size=3)])
@@ -340,3 +351,98 @@ def test_the_midpoint_bound_holds_for_every_inertia_between_its_limits() -> None
         assert abs(x @ np.linalg.solve(M, y)) <= bound * (1 + 1e-9) + 1e-12
         worst = max(worst, abs(x @ np.linalg.solve(M, y)) / bound)
     assert worst > 0.5
+
+
+def _corner_payloads(rng: np.random.Generator, n: int) -> list[np.ndarray]:
+    """Point masses of 0 and 3 kg at the corners of the centre-of-mass box, then ``n`` random consistent payloads."""
+    out = []
+    for m in (0.0, 3.0):
+        for corner in itertools.product(*zip(COM_LOWER, COM_UPPER)):
+            c = np.array(corner)
+            I = m * (float(c @ c) * np.eye(3) - np.outer(c, c))
+            out.append(np.array([m, *(m * c), *(I[i, j] for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)))]))
+    return out + [payload(rng) for _ in range(n)]
+
+
+def test_box_rows_hold_for_every_consistent_payload_and_are_tighter_than_the_whole_box(arm: mujoco.MjModel) -> None:
+    """The payload form's box rows (pieces of the payload's mass at the damping vertices, PayloadSet known), as built
+    and refined where a row misses (mass, centre-of-mass box and a damping halved): at random states and inputs, over the whole box (robust) and random sub-boxes of it (icl), at least psi' - target of MuJoCo's
+    true step for point masses at the centre-of-mass box's corners at 0 and 3 kg and random consistent payloads, at the
+    dampings' vertices and inside; and closer to the true worst case than the rows of the whole box."""
+    rng = np.random.default_rng(21)
+    lo, hi, own, dynamics, builder, truth, data = _payload_arm(arm, with_payload_set=True)
+    over_box, over_refined, over_whole, checked = [], [], [], 0
+    for k in range(6):
+        inside: list[np.ndarray] = []
+        if k % 2 == 0:
+            low, high = lo, hi
+        else:  # a sub-box about a consistent payload
+            inside.append(payload(rng))
+            centre = np.concatenate([own + inside[0], rng.uniform(0.0, 2.0, 3)])
+            half = rng.uniform(0.05, 0.3) * (hi - lo) / 2
+            low, high = np.maximum(lo, centre - half), np.minimum(hi, centre + half)
+        context = BoundContext(0.5 * (low + high), 0.5 * (high - low), float(np.linalg.norm(0.5 * (high - low))), low.copy())
+        q, v = random_state(arm, rng)
+        v *= 0.5
+        u = 0.3 * rng.uniform(dynamics.u_lower, dynamics.u_upper)
+        dynamics.update(q, v, 0.0)
+        box = builder.box_rows(context)
+        assert box is not None
+        rows = box.at(u)
+        np.testing.assert_array_equal(rows.phi, 0.0)
+        W = rows.a @ u + rows.c
+        refined = VertexStepRows(RigidBodyStepRows(builder, context), context, refine=True).at(u)
+        W_refined = refined.a @ u + refined.c
+        whole = builder.prepare(context).at(u)
+        W_whole = whole.a @ u + whole.phi @ context.theta_ref + np.abs(whole.phi) @ context.deviation + whole.c
+        worst = np.full(W.size, -np.inf)
+        dampings = [np.array(d) for d in itertools.product(*zip(low[10:], high[10:]))] + [rng.uniform(low[10:], high[10:]) for _ in range(2)]
+        for pi in inside + _corner_payloads(rng, 4):
+            body = own + pi
+            if np.any(body < low[:10] - 1e-12) or np.any(body > high[:10] + 1e-12):
+                continue  # (not in this sub-box)
+            for d in dampings[:: 1 if k % 2 == 0 else 3]:
+                set_body_parameters(truth, "link7", body)
+                truth.dof_damping[[0, 1, 3]] = d
+                mujoco.mj_setConst(truth, data)
+                data.qpos[:], data.qvel[:], data.ctrl[:] = q, v, u
+                data.time = 0.0
+                mujoco.mj_step(truth, data)
+                assert data.nefc == 0
+                dynamics.update(np.array(data.qpos), np.array(data.qvel), 0.0)
+                h_next = builder.prepare(BoundContext(context.theta_ref, 0.0 * context.deviation, 0.0, context.theta_ref)).h
+                dynamics.update(q, v, 0.0)
+                gap = ((1.0 + builder._lift * dynamics.dt) * h_next - rows.h) / dynamics.dt - rows.target
+                assert np.all(gap <= W_refined + 1e-9 * (1.0 + np.abs(W_refined))), (k, gap - W_refined)
+                worst = np.maximum(worst, gap)
+                checked += 1
+        over_box.append(W - worst)
+        over_refined.append(W_refined - worst)
+        over_whole.append(W_whole - worst)
+    box_over, refined_over, whole_over = np.concatenate(over_box), np.concatenate(over_refined), np.concatenate(over_whole)
+    finite = np.isfinite(whole_over)
+    print(f"checked {checked} models; rows with a finite bound: box {int(np.isfinite(box_over).sum())}, whole box "
+          f"{int(finite.sum())} of {finite.size}; above the true worst, summed over the latter: box rows "
+          f"{box_over[finite].sum():.4g} (refined {refined_over[finite].sum():.4g}), whole box's {whole_over[finite].sum():.4g}")
+    assert checked >= 6 * 8
+    assert np.isfinite(box_over).sum() >= finite.sum()
+    assert box_over[finite].sum() <= 0.75 * whole_over[finite].sum()  # (measured: 1.27 against 1.90)
+    # (the pieces' rows are linearised at their own centres: a cut piece's row need not be below its parent's, but
+    # over the rows they are)
+    assert refined_over[finite].sum() < box_over[finite].sum()
+
+
+@pytest.mark.parametrize(
+    ("body", "own_size", "mass", "message"),
+    [
+        ("link7", 10, (3.0, 1.0), "payload mass range (3.0, 1.0) must be 0 <= lo <= hi < inf"),
+        ("link6", 10, (0.0, 1.0), "payload is for body 'link6' in the 'full' form only"),
+        ("link7", 3, (0.0, 1.0), "payload.own must be 10 finite numbers"),
+    ],
+)
+def test_a_bad_payload_set_is_refused_when_the_dynamics_are_made(arm: mujoco.MjModel, body: str, own_size: int, mass: tuple, message: str) -> None:  # type: ignore[type-arg]
+    """One line naming the bad value, before any step (not on the first step whose box rows need it)."""
+    own = body_parameters(arm, "link7")[:own_size]
+    with pytest.raises(ConfigurationError) as err:
+        RigidBodyDynamics(arm, {"link7": "full"}, UNCERTAIN_JOINTS, payload=PayloadSet(body, own, mass, COM_LOWER, COM_UPPER))
+    assert message in str(err.value) and "\n" not in str(err.value)

@@ -19,7 +19,8 @@ from test_discrete_rows import CASES, _model, _with_truth
 
 from iclsafe import mjcf
 from iclsafe.dynamics import BoundContext, EulerLagrangeDynamics
-from iclsafe.dynamics.vertex_rows import damping_vertices
+from iclsafe.dynamics.euler_lagrange_rows import EulerLagrangeStepRows
+from iclsafe.dynamics.vertex_rows import VertexStepRows, damping_vertices
 from iclsafe.filter import SafetyFilter
 from iclsafe.parameters import Box
 
@@ -48,7 +49,7 @@ def _box_context(box: Box, rng: np.random.Generator, whole: bool) -> BoundContex
     return BoundContext(ref, deviation, float(np.linalg.norm(deviation)), lower.copy())
 
 
-def _check_case(model, joints, box, sets, rng, states, *, speed: float, thetas_inside: int = 6):  # type: ignore[no-untyped-def]
+def _check_case(model, joints, box, sets, rng, states, *, speed: float, thetas_inside: int = 6, refine: bool = False):  # type: ignore[no-untyped-def]
     dynamics = EulerLagrangeDynamics(model, joints)
     builder = dynamics.bind(sets)
     lo, hi = dynamics.u_lower, dynamics.u_upper
@@ -62,7 +63,7 @@ def _check_case(model, joints, box, sets, rng, states, *, speed: float, thetas_i
         u = rng.uniform(lo, hi)
         context = _box_context(box, rng, whole=k % 2 == 0)
         dynamics.update(q, v, 0.0)
-        step = builder.box_rows(context)
+        step = VertexStepRows(EulerLagrangeStepRows(builder, context), context, refine=True) if refine else builder.box_rows(context)
         assert step is not None
         rows = step.at(u)
         np.testing.assert_array_equal(rows.phi, 0.0)
@@ -90,6 +91,54 @@ def test_box_rows_bound_the_true_step_for_every_theta_of_the_box(case: str, impl
     rng = np.random.default_rng(7)
     checked = _check_case(model, joints, box, make_sets(model), rng, states=8, speed=2.0)  # type: ignore[operator]
     assert checked >= 8 * 10
+
+
+@pytest.mark.parametrize("case", ["two_link", "light_arm"])
+def test_refined_box_rows_bound_the_true_step_for_every_theta_of_the_box(case: str) -> None:
+    """Refined box rows (the pieces of missed barriers cut: mass intervals halved, the damping that spreads the step most
+    halved): still sound at the box's vertices and inside it, on a chain without fixed inertia and on the light arm
+    (armature, known damping)."""
+    xml, joints, box, make_sets = CASES[case]()
+    model = _model(xml, 0.005, True)
+    rng = np.random.default_rng(11)
+    checked = _check_case(model, joints, box, make_sets(model), rng, states=4, speed=2.0, refine=True)  # type: ignore[operator]
+    assert checked >= 4 * 10
+
+
+def test_box_rows_refine_only_the_pieces_of_missed_barriers() -> None:
+    """Refinement cuts a piece only where a barrier's row is above zero, at most MAX_DEPTH times, and only lowers the
+    rows; the builder's box rows (level 0) never cut, and it has no level 1 (module euler_lagrange_rows: refinement
+    there led gen3's robust run elsewhere)."""
+    from iclsafe.dynamics.vertex_rows import MAX_DEPTH
+
+    xml, joints, box, make_sets = CASES["two_link"]()
+    model = _model(xml, 0.005, True)
+    dynamics = EulerLagrangeDynamics(model, joints)
+    builder = dynamics.bind(make_sets(model))  # type: ignore[operator]
+    context = BoundContext(box.center, 0.5 * (box.upper - box.lower), float(box.diameter) / 2, box.lower.copy())
+    rng = np.random.default_rng(5)
+    cut_somewhere = False
+    for _ in range(6):
+        dynamics.update(rng.uniform(-1.0, 1.0, 2), rng.uniform(-3.0, 3.0, 2), 0.0)
+        coarse = builder.box_rows(context, 0)
+        fine = VertexStepRows(EulerLagrangeStepRows(builder, context), context, refine=True)
+        assert coarse is not None and builder.box_rows(context, 1) is None
+        u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
+        W0 = coarse.at(u).a @ u + coarse.at(u).c
+        rows = fine.at(u)
+        W1 = rows.a @ u + rows.c
+        n0 = len(coarse.pieces)  # type: ignore[attr-defined]
+        depths = [p.depth for p in fine.pieces]  # type: ignore[attr-defined]
+        assert max(p.depth for p in coarse.pieces) == 0 and max(depths) <= MAX_DEPTH  # type: ignore[attr-defined]
+        if np.all(W0 <= 0.0):
+            assert len(depths) == n0 and max(depths) == 0  # nothing missed: nothing cut
+            np.testing.assert_array_equal(W1, W0)
+        else:
+            cut_somewhere |= len(depths) > n0
+            # the cut pieces' vertices lie in their parents' (1/s, d/s) boxes and their hulls are narrower
+            assert np.all(W1 <= W0 + 1e-9 * (1.0 + np.abs(W0))), W1 - W0
+            print("W0", W0.max(), "W1", W1.max(), "pieces", len(depths))
+    assert cut_somewhere
 
 
 def _bare_panda() -> tuple[mujoco.MjModel, tuple[str, ...], Box, list]:  # type: ignore[type-arg]

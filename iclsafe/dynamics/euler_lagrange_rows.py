@@ -305,12 +305,21 @@ class EulerLagrangeRowBuilder(RowBuilder):
             return _FusedStepRows(self, context)
         return EulerLagrangeStepRows(self, context)
 
-    def box_rows(self, context: BoundContext) -> StepRows | None:
+    def box_rows(self, context: BoundContext, level: int = 0) -> StepRows | None:
         """The rows over the context's box from the vertices of its damping box (:mod:`~iclsafe.dynamics.vertex_rows`),
-        or ``None`` where they add nothing: known parameters, or no uncertain damping that deviates."""
-        if context.known or not bool((np.asarray(context.deviation)[1:] > 0.0).any()):
+        level 0 only; ``None`` where they add nothing (known parameters, no uncertain damping that deviates) and above.
+
+        (Level 1, the pieces of missed barriers cut where the rows are built, is sound but not used here: on gen3,
+        robust, 30 s, it ended at a joint limit at 5.9 s after 248 infeasible steps, where level 0 alone completes with
+        145: the filter's other answers led the armature-free arm elsewhere.)"""
+        if context.known or not bool((np.asarray(context.deviation)[1:] > 0.0).any()) or level != 0:
             return None
         return VertexStepRows(EulerLagrangeStepRows(self, context), context)
+
+    def row_scale(self, theta: NDArray[np.float64]) -> float:
+        """What a row is ``psi' - target`` times at ``theta`` (at most): the total mass ``s = theta[0]`` (these rows bound
+        ``s (psi' - T)``, module docstring)."""
+        return float(theta[0])
 
     def fill_coordinates(self) -> None:
         """Every set's coordinates and Jacobians at the last update into the fused table's ``ys``, ``Js``."""

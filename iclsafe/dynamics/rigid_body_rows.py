@@ -68,6 +68,7 @@ how little of it reaches the wrist.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -80,6 +81,7 @@ from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
 from .euler_lagrange_rows import EulerLagrangeRowBuilder, EulerLagrangeStepRows, _FusedTable
 from .rows import BoundContext, ConstraintRows, StepRows
+from .vertex_rows import VertexStepRows
 
 if TYPE_CHECKING:
     from .rigid_body import RigidBodyDynamics
@@ -98,11 +100,22 @@ class RigidBodyRowBuilder(EulerLagrangeRowBuilder):
     def _fused_table(self) -> "_FusedTable | None":
         return None  # the fused kernels are the total-mass form's
 
-    def box_rows(self, context: BoundContext) -> StepRows | None:
-        """None: a body's inertial parameters enter the step as matrices of rank up to six, not rank-one updates, so the
-        vertex argument of :mod:`~iclsafe.dynamics.vertex_rows` does not hold for them (the dampings alone would leave
-        the payload's remainder as it is)."""
-        return None
+    def box_rows(self, context: BoundContext, level: int = 0) -> StepRows | None:
+        """Where the dynamics know their payloads' consistent set (:attr:`~iclsafe.dynamics.RigidBodyDynamics.payload`):
+        these rows over the pieces of the payload's mass, each piece's box holding only the payloads of that mass that
+        lie in the context's box, at each damping vertex (a damping is a rank-one update of the effective inertia here
+        as in :mod:`~iclsafe.dynamics.vertex_rows`, so the next configuration lies in the hull of the damping vertices'
+        at every payload); ``level`` 1 cuts the pieces of missed barriers. ``None``: no payload set, known parameters,
+        or above level 1. (A body's parameters enter as matrices of rank up to six, so they get no vertex argument:
+        each piece keeps this form's own remainder, smaller on a narrower box.)"""
+        if self.dynamics.payload is None or context.known or level not in (0, 1):  # type: ignore[attr-defined]
+            return None
+        rows = VertexStepRows(RigidBodyStepRows(self, context), context, refine=level == 1)
+        return rows if rows.pieces else None  # (none: no consistent payload in the context's box)
+
+    def row_scale(self, theta: NDArray[np.float64]) -> float:
+        """These rows are ``psi' - target`` itself (module docstring)."""
+        return 1.0
 
     def prepare(self, context: BoundContext) -> "RigidBodyStepRows":
         return RigidBodyStepRows(self, context)
@@ -195,9 +208,20 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
     """The rows of one step of a :class:`RigidBodyRowBuilder`, as functions of the input."""
 
     def __init__(self, builder: RigidBodyRowBuilder, context: BoundContext) -> None:
-        dyn: RigidBodyDynamics = builder.dynamics  # type: ignore[assignment]
         self.builder = builder
         self._barrier_state()
+        self._prepare(context)
+
+    def with_context(self, context: BoundContext) -> "RigidBodyStepRows":
+        """The same state's rows for another ``context`` (the barrier values now are shared, not recomputed)."""
+        other = copy.copy(self)
+        other._prepare(context)
+        return other
+
+    def _prepare(self, context: BoundContext) -> None:
+        """Everything that depends on the context: the reference's factor, the inertia bounds, the buffers."""
+        builder = self.builder
+        dyn: RigidBodyDynamics = builder.dynamics  # type: ignore[assignment]
         nv = dyn.model.nv
         theta_ref, context, L = _reference_factor(dyn, context)
         self.context, self.known = context, context.known
@@ -252,6 +276,11 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
 
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
         """The rows linearised at ``u`` (module docstring)."""
+        return self.at_with_reach(u)[0]
+
+    def at_with_reach(self, u: NDArray[np.float64]) -> tuple[ConstraintRows, NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`at`, with where the step can end: ``(rows, q_1, reach)``, ``q_1`` the next configuration under ``u`` at
+        ``theta_ref`` and ``reach = dt^2 |eta|``'s bound per joint over the context's parameters (shape ``(nv,)`` each)."""
         builder, dyn, ctx = self.builder, self.builder.dynamics, self.context
         dt = dyn.dt
         u = np.ascontiguousarray(u, dtype=float)
@@ -281,10 +310,11 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         if not self.known and usable and np.all(np.isfinite(remainder)):
             slope_gap, slope_gap_A = self._gap_slopes(Phi, deviation)
             c_u = c_u + np.outer(on_gap, slope_gap) + np.outer(on_gap_A, slope_gap_A)
-        return ConstraintRows(
+        rows = ConstraintRows(
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder,
             psi_next=psi_next, phi_u=phi_u, c_u=c_u, u_lin=u,
         )
+        return rows, q1, dt * dt * delta
 
     def _displacements(self, Phi: NDArray[np.float64], deviation: NDArray[np.float64], usable: bool) -> tuple[float, float, NDArray[np.float64]]:
         """``(gap, gap_A, |eta| bound)``: ``gap >= ||Phi Delta||_{F^-1}`` and ``gap_A >= ||Phi Delta||_A`` over the

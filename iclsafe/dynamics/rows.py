@@ -163,11 +163,12 @@ class RowBuilder(ABC):
     def prepare(self, context: BoundContext) -> StepRows:
         """The rows of the current state for every ``theta`` that ``context`` allows, as functions of the input."""
 
-    def box_rows(self, context: BoundContext) -> StepRows | None:
+    def box_rows(self, context: BoundContext, level: int = 0) -> StepRows | None:
         """Other rows of the current state, sound for every ``theta`` of the context's box and built to be as tight as the
         box where :meth:`prepare`'s rows are not (e.g. from the box's vertices: :mod:`~iclsafe.dynamics.vertex_rows`);
-        the safety filter tries them, beside :meth:`prepare`'s, on steps those find infeasible. ``None`` (the
-        default): there are none."""
+        the safety filter tries them, beside :meth:`prepare`'s, on steps those find infeasible, ``level = 0, 1, ...``
+        (finer and costlier) until one finds an input or a level returns ``None``. ``None`` (the default): there are
+        none."""
         return None
 
     def step_arguments(self) -> tuple[Any, ...] | None:

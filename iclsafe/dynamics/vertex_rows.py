@@ -63,6 +63,38 @@ a wrist spun about an axis through the hand moves it little), the barrier's deri
 radius ``d_1`` about ``y(c)``). ``R`` is of order the square of the vertices' spread of the next configuration (``dt^2`` times the spread of
 their accelerations, plus the mass interval's share): these rows are as tight as the box but for that.
 
+**The payload form** (:class:`~iclsafe.dynamics.RigidBodyRowBuilder`, ``theta = [pi, d]``, ``pi`` a body's ten
+parameters): Fact 1 holds for its dampings as they are (rank-one updates of ``M_e``), so at every payload the next
+configuration lies in the hull of the damping vertices'. The payload itself enters with rank up to six and keeps the
+form's own rows, but not over ``Theta``'s box, which also holds inconsistent parameters (a light payload with a heavy
+one's first moment): the payloads' mass range is cut into :data:`PAYLOAD_PIECES` pieces, each piece's box the ten
+parameters of the consistent payloads of that mass (:meth:`~iclsafe.dynamics.PayloadSet.box`) within the context's
+box, and at each damping vertex that piece's rows with deviations in ``pi`` only (its remainder over the narrower box);
+their ``phi`` term is folded at the box's worst corner. These rows are ``psi' - T`` itself (row scale 1, where the
+total-mass rows are ``s`` times it). Sound for every consistent payload of the context's box, not for the box's
+inconsistent points (the truth is a body).
+
+**Refinement: sub-boxes.** The box is also the union of sub-boxes, and the largest of their rows is sound for it.
+With ``refine``, where a barrier's row misses at the input the rows are built at, the piece that gives it that row is
+cut in four (:meth:`VertexStepRows.refine`: its mass interval halved, the damping that spreads the step most halved,
+:func:`split_damping`), narrowing the hull along that joint (``R`` with the square of the width) and Fact 3's damping
+widening, up to :data:`MAX_DEPTH` cuts and :data:`MAX_PIECES` pieces. The payload form's rows use it (level 1 of
+:meth:`~iclsafe.dynamics.RigidBodyRowBuilder.box_rows`, tried where level 0 finds no input); the total-mass form's do
+not (measured on gen3: below).
+
+**Not used: the exact ``(s, d)`` vertices.** With ``N_f = 0`` and ``d`` fixed, the step is not affine in ``s``, but
+``a(s) - L(s) = (s - s_lo)(s_hi - s) M_e(s)^{-1} Mbar delta`` exactly (``L`` the linear interpolation between the
+piece's ends, ``delta = (a(s_hi) - a(s_lo)) / (s_hi - s_lo)``: both sides times ``M_e(s)`` are quadratics in ``s``
+vanishing at both ends with the same leading term). Bounding that term by Cauchy-Schwarz in ``Mbar``'s metric, to avoid
+Fact 3's widening, was tried on gen3 (robust, 30 s): 45 of 100 infeasible steps false by the box oracle against 8
+of 145 with Fact 3, because the metric mixes the wrist's small inertia with the large accelerations of the links near the base.
+
+**Not used for the total-mass form: refinement.** On gen3 (robust, 30 s) cutting every piece in 16 up front (32 mass
+pieces, the spread damping in 4) met the box oracle's input at 5 of level 0's 8 false steps, but the run took 1000 s
+(120 s) and ended with 318 infeasible steps (8 false); refining only the pieces of missed barriers ended at a joint
+limit at 5.9 s after 248 infeasible steps. Where level 0 finds no input the box mostly has none either (137 of 145),
+and the other answers the finer rows find lead the armature-free arm elsewhere.
+
 Cost: ``2^k`` builds of the rows per input (one per damping vertex) and one curvature pass; the safety filter uses
 them only on steps its mode's rows find infeasible (:class:`~iclsafe.filter.least_rows.LeastStepRows`).
 """
@@ -70,7 +102,9 @@ them only on steps its mode's rows find infeasible (:class:`~iclsafe.filter.leas
 from __future__ import annotations
 
 import itertools
-from typing import TYPE_CHECKING
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -79,6 +113,7 @@ from .rows import BoundContext, ConstraintRows, StepRows
 
 if TYPE_CHECKING:
     from .euler_lagrange_rows import EulerLagrangeStepRows
+    from .rigid_body import PayloadSet
 
 MASS_PIECES = 4
 """Pieces the mass interval is split into where the model has fixed inertia: each piece's rows have a mass remainder and
@@ -91,12 +126,65 @@ damping box by its ratio, ``(1.25/0.8)^(1/8) = 1.057`` (measured on gen3, robust
 4 pieces 232, 8 pieces 145; each piece costs ``2^(k+1)`` row builds per input on step 5's steps)."""
 
 
-def damping_vertices(context: BoundContext) -> list[NDArray[np.float64]]:
-    """The vertices ``theta_v = (s_ref, d_v)`` of the context's damping box, shape ``(p,)`` each (a damping with no
-    deviation is one value, not two)."""
+PAYLOAD_PIECES = 8
+"""Pieces of equal width the payload's mass range is split into (the payload form): each piece's box holds only the
+payloads of that mass, ``m c`` and the moments in ranges proportional to it, far narrower than ``Theta``'s box, which
+also holds a light payload with a heavy one's first moment."""
+
+MAX_DEPTH = 3
+"""How often refinement may cut a piece (:meth:`VertexStepRows.refine`, four pieces per cut): at most 64 pieces in place
+of one, each with an eighth of its mass interval and of the spread damping's interval."""
+
+MAX_PIECES = 64
+"""The most pieces refinement makes in all (level 0 has :data:`RATIO_PIECES` or :data:`MASS_PIECES`): each costs its
+vertices' row builds at every input tried, so a step whose box has no input stops refining there."""
+
+
+def damping_vertices(context: BoundContext, first: int = 1) -> list[NDArray[np.float64]]:
+    """The vertices ``theta_v = (theta_ref[:first], d_v)`` of the context's damping box (the dampings are
+    ``theta[first:]``), shape ``(p,)`` each (a damping with no deviation is one value, not two)."""
     ref, deviation = np.asarray(context.theta_ref, dtype=float), np.asarray(context.deviation, dtype=float)
-    axes = [(r - w, r + w) if w > 0.0 else (r,) for r, w in zip(ref[1:], deviation[1:])]
-    return [np.array([ref[0], *d]) for d in itertools.product(*axes)]
+    axes = [(r - w, r + w) if w > 0.0 else (r,) for r, w in zip(ref[first:], deviation[first:])]
+    return [np.array([*ref[:first], *d]) for d in itertools.product(*axes)]
+
+
+def split_damping(context: BoundContext, dynamics: Any, pieces: int, first: int = 1) -> list[BoundContext]:
+    """The context's box cut into ``pieces`` equal sub-boxes along the one uncertain damping (``theta[first:]``) whose
+    interval spreads the next configuration most (``deviation_j |v_j| (M_e^{-1})_jj`` at the box's centre, the
+    acceleration it can change at the current state); ``[context]`` for ``pieces <= 1`` or no damping that deviates.
+    Their union is the box, so the largest of their rows is sound for it; each sub-box's hull is narrower along that
+    joint and its curvature term (module docstring, Fact 2, quadratic in the hull's width) smaller."""
+    deviation = np.asarray(context.deviation, dtype=float)
+    if pieces <= 1 or not bool((deviation[first:] > 0.0).any()):
+        return [context]
+    dofs = np.asarray(dynamics.uncertain_dofs, dtype=np.int64)
+    ref, lower = np.asarray(context.theta_ref, dtype=float), np.asarray(context.theta_lower, dtype=float)
+    inverse_diagonal = np.diag(np.linalg.inv(dynamics.effective_inertia(ref)))[dofs]
+    spread = deviation[first:] * np.abs(dynamics.velocity[dofs]) * inverse_diagonal
+    j = first + int(np.argmax(spread))
+    ends = ref[j] - deviation[j] + 2.0 * deviation[j] * np.arange(pieces + 1) / pieces
+    boxes = []
+    for lo, hi in zip(ends[:-1], ends[1:]):
+        r, d, low = ref.copy(), deviation.copy(), lower.copy()
+        r[j], d[j], low[j] = 0.5 * (lo + hi), 0.5 * (hi - lo), max(float(lower[j]), float(lo))
+        boxes.append(BoundContext(r, d, float(np.linalg.norm(d)), low))
+    return boxes
+
+
+@dataclass
+class _Piece:
+    """One piece of the cover: the damping box ``box`` with its first parameters (the mass, or a payload's ten)
+    restricted to the piece ``[lo, hi]`` of the mass (the total mass ``s``, or the payload's mass), its vertex steps,
+    the hull's rows, and how often it was cut (:meth:`VertexStepRows.refine`)."""
+
+    box: BoundContext
+    lo: float
+    hi: float
+    kind: str  # "ratio": Fact 3's (1/s, d/s) vertices; "mass": the mass in the rows' own form; "payload": a payload piece
+    steps: list["EulerLagrangeStepRows"]
+    hull: "EulerLagrangeStepRows"
+    depth: int = 0
+    com: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None  # a payload piece's centre-of-mass box [m]
 
 
 class VertexStepRows(StepRows):
@@ -107,69 +195,111 @@ class VertexStepRows(StepRows):
         context: The box: ``theta_ref -+ deviation``.
         mass_pieces: Pieces of the mass interval where the model has fixed inertia (armature, implicit known damping).
         ratio_pieces: Pieces of equal ratio of the mass interval where it has none (Fact 3).
+        refine: Cut, at each input the rows are built at, the piece that gives a missed barrier its row, up to
+            :data:`MAX_DEPTH` times (:meth:`refine`); ``False``: the pieces stay as built.
+
+    :attr:`pieces` is empty where the context's box holds no consistent payload; such rows must not be used (the
+    builder returns ``None`` instead).
     """
 
     def __init__(
         self, base: "EulerLagrangeStepRows", context: BoundContext, *, mass_pieces: int = MASS_PIECES, ratio_pieces: int = RATIO_PIECES,
+        refine: bool = False,
     ) -> None:
-        deviation = np.asarray(context.deviation, dtype=float)
-        dyn = base.builder.dynamics
-        self.vertices = damping_vertices(context)
-        # (steps, their mass intervals (s_lo, s_hi) each, the hull's rows): one group per piece of the mass interval
-        self._groups_of: list[tuple[list["EulerLagrangeStepRows"], list[tuple[float, float]], "EulerLagrangeStepRows"]] = []
-        if deviation[0] > 0.0 and not np.any(dyn.fixed_inertia):
-            s_lo, s_hi = float(context.theta_ref[0] - deviation[0]), float(context.theta_ref[0] + deviation[0])
+        builder = base.builder
+        dyn = builder.dynamics
+        self._base, self._dyn, self._refine = base, dyn, refine
+        self._payload: PayloadSet | None = getattr(dyn, "payload", None)
+        self._first = len(context.theta_ref) - len(dyn.uncertain_dofs)  # theta[first:] are the dampings
+        self.vertices = damping_vertices(context, self._first)
+        self.pieces: list[_Piece] = []
+        if self._payload is not None:
+            lo, hi = (float(x) for x in self._payload.mass)
+            ends = lo + (hi - lo) * np.arange(PAYLOAD_PIECES + 1) / PAYLOAD_PIECES if hi > lo else np.array([lo, hi])
+            self.pieces = [p for a, b in zip(ends[:-1], ends[1:]) if (p := self._piece("payload", context, float(a), float(b), 0))]
+        elif context.deviation[0] > 0.0 and not np.any(dyn.fixed_inertia):
+            s_lo, s_hi = float(context.theta_ref[0] - context.deviation[0]), float(context.theta_ref[0] + context.deviation[0])
             n = max(1, int(ratio_pieces))
             ends = s_lo * (s_hi / s_lo) ** (np.arange(n + 1) / n)  # equal ratios
-            self._groups_of.extend(self._ratio_vertices(base, context, float(a), float(b)) for a, b in zip(ends[:-1], ends[1:]))
+            self.pieces = [p for a, b in zip(ends[:-1], ends[1:]) if (p := self._piece("ratio", context, float(a), float(b), 0))]
         else:
-            self._groups_of.extend(self._mass_pieces(base, context, max(1, int(mass_pieces)) if deviation[0] > 0.0 else 1))
+            n = max(1, int(mass_pieces)) if context.deviation[0] > 0.0 else 1
+            half = float(context.deviation[0]) / n
+            centres = [float(context.theta_ref[0] - context.deviation[0] + (2 * p + 1) * half) for p in range(n)]
+            self.pieces = [p for c in centres if (p := self._piece("mass", context, c - half, c + half, 0, (c, half)))]
         self._last: tuple | None = None  # type: ignore[type-arg]
-        builder = base.builder
         self._scale = (1.0 + builder._lift * dyn.dt) / dyn.dt  # psi per unit of H at the next configuration
         self.h, self.psi, self.target, self.crossing, self.y = base.h, base.psi, base.target, base.crossing, base.y
 
-    def _ratio_vertices(self, base: "EulerLagrangeStepRows", context: BoundContext, s_lo: float, s_hi: float) -> tuple:  # type: ignore[type-arg]
-        """No fixed inertia: the exact rows at the vertices of the box of ``(1/s, d/s)`` over the masses ``[s_lo, s_hi]``
-        (module docstring, Fact 3)."""
-        ref, deviation = np.asarray(context.theta_ref, dtype=float), np.asarray(context.deviation, dtype=float)
-        d_lo, d_hi = ref[1:] - deviation[1:], ref[1:] + deviation[1:]
-        steps, masses = [], []
-        for s in (s_lo, s_hi):
-            axes = [(lo * s / s_hi, hi * s / s_lo) if w > 0.0 else (r * s / s_hi, r * s / s_lo) if r != 0.0 else (0.0,)
-                    for lo, hi, r, w in zip(d_lo, d_hi, ref[1:], deviation[1:])]
-            for d in itertools.product(*axes):
-                theta = np.array([s, *d])
-                steps.append(base.with_context(BoundContext(theta, np.zeros_like(theta), 0.0, theta)))
-                masses.append((s, s))
-        return steps, masses, base
+    def _piece(
+        self, kind: str, box: BoundContext, lo: float, hi: float, depth: int, centre: tuple[float, float] | None = None,
+        com: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+    ) -> _Piece | None:
+        """The piece of ``box``'s damping box over the masses ``[lo, hi]``: Fact 3's vertices (``"ratio"``), each damping
+        vertex's rows with the mass in their own form about ``centre = (s_mid, half)`` (``"mass"``, default the
+        interval's), or with the ten parameters of the payloads of that mass that lie in ``box`` (``"payload"``;
+        ``None`` if there are none)."""
+        base, first = self._base, self._first
+        ref, deviation = np.asarray(box.theta_ref, dtype=float), np.asarray(box.deviation, dtype=float)
+        steps = []
+        if kind == "ratio":
+            d_lo, d_hi = ref[1:] - deviation[1:], ref[1:] + deviation[1:]
+            for s in (lo, hi):
+                axes = [(a * s / hi, b * s / lo) if w > 0.0 else (r * s / hi, r * s / lo) if r != 0.0 else (0.0,)
+                        for a, b, r, w in zip(d_lo, d_hi, ref[1:], deviation[1:])]
+                for d in itertools.product(*axes):
+                    theta = np.array([s, *d])
+                    steps.append(base.with_context(BoundContext(theta, np.zeros_like(theta), 0.0, theta)))
+            return _Piece(box, lo, hi, kind, steps, base, depth)
+        if kind == "payload":
+            assert self._payload is not None
+            if com is None:
+                com = (np.asarray(self._payload.com_lower, dtype=float), np.asarray(self._payload.com_upper, dtype=float))
+            inner_lo, inner_hi = self._payload.box((lo, hi), com)
+            inner_lo = np.maximum(inner_lo, ref[:first] - deviation[:first])
+            inner_hi = np.minimum(inner_hi, ref[:first] + deviation[:first])
+            if np.any(inner_lo > inner_hi):
+                return None
+            mid, half_width, floor = 0.5 * (inner_lo + inner_hi), 0.5 * (inner_hi - inner_lo), inner_lo
+        else:
+            s_mid, half = (0.5 * (lo + hi), 0.5 * (hi - lo)) if centre is None else centre
+            mid, half_width = np.array([s_mid]), np.array([half])
+            floor = np.array([max(float(box.theta_lower[0]), s_mid - half)])
+        inner_only = np.r_[half_width, np.zeros(deviation.size - first)]
+        for v in damping_vertices(box, first):
+            steps.append(base.with_context(BoundContext(np.r_[mid, v[first:]], inner_only, float(np.linalg.norm(half_width)),
+                                                        np.r_[floor, v[first:]])))
+        if kind == "payload":
+            return _Piece(box, lo, hi, kind, steps, base, depth, com)
+        hull = base.with_context(BoundContext(np.r_[mid, ref[1:]], np.r_[half_width, deviation[1:]],
+                                              float(np.hypot(half_width[0], np.linalg.norm(deviation[1:]))),
+                                              np.r_[floor, np.asarray(box.theta_lower, dtype=float)[1:]]))
+        return _Piece(box, lo, hi, kind, steps, hull, depth)
 
-    def _mass_pieces(self, base: "EulerLagrangeStepRows", context: BoundContext, pieces: int) -> list[tuple]:  # type: ignore[type-arg]
-        """Fixed inertia: each damping vertex's rows over ``pieces`` equal pieces of the mass interval (the mass in the
-        rows' own form, its remainder second order in the piece's half-width)."""
-        ref, deviation = np.asarray(context.theta_ref, dtype=float), np.asarray(context.deviation, dtype=float)
-        half = deviation[0] / pieces
-        s_floor = float(context.theta_lower[0])
-        out = []
-        for p in range(pieces):
-            s_mid = float(ref[0] - deviation[0] + (2 * p + 1) * half)
-            lower = max(s_floor, s_mid - half)
-            mass_only = np.zeros_like(deviation)
-            mass_only[0] = half
-            steps = [base.with_context(BoundContext(np.r_[s_mid, v[1:]], mass_only, float(half), np.r_[lower, v[1:]]))
-                     for v in self.vertices]
-            hull = base.with_context(BoundContext(np.r_[s_mid, ref[1:]], np.r_[half, deviation[1:]],
-                                                  float(np.hypot(half, np.linalg.norm(deviation[1:]))),
-                                                  np.r_[lower, context.theta_lower[1:]]))
-            out.append((steps, [(s_mid - half, s_mid + half)] * len(steps), hull))
-        return out
+    def refine(self, piece: _Piece) -> list[_Piece]:
+        """``piece`` cut in up to four: its mass interval halved (in ratio for Fact 3's vertices: their damping widening
+        about halved; else the mass remainder about a quarter) and the damping that spreads the step most halved
+        (:func:`split_damping`: that joint's hull width halved, the curvature term about a quarter); a payload piece in
+        up to eight, its centre-of-mass box also halved along its longest side (its first moment's range halved).
+        Their union holds the piece, so the rows stay sound."""
+        mid = math.sqrt(piece.lo * piece.hi) if piece.kind == "ratio" else 0.5 * (piece.lo + piece.hi)
+        coms: list[tuple[NDArray[np.float64], NDArray[np.float64]] | None] = [piece.com]
+        if piece.com is not None:  # a payload piece: its centre-of-mass box halved along its longest side too
+            c_lo, c_hi = piece.com
+            j = int(np.argmax(c_hi - c_lo))
+            c_mid = 0.5 * (c_lo[j] + c_hi[j])
+            coms = [(c_lo, np.where(np.arange(3) == j, c_mid, c_hi)), (np.where(np.arange(3) == j, c_mid, c_lo), c_hi)]
+        children = [self._piece(piece.kind, box, a, b, piece.depth + 1, com=com)
+                    for box in split_damping(piece.box, self._dyn, 2, self._first)
+                    for a, b in ((piece.lo, mid), (mid, piece.hi)) for com in coms]
+        return [c for c in children if c is not None]
 
     def planes(self, u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
         """Every piece's and vertex's row at ``u`` (the curvature between the vertices included) as planes in the input:
         ``(A, value, row)``, the plane ``j`` of barrier ``row[j]`` is ``value_j + A_j^T (u' - u)``, shapes ``(P, m)``,
         ``(P,)``, ``(P,)`` with ``P = pieces x vertices x rows``. Their largest per barrier is :meth:`at`'s row; a QP on all
         of them at once sees every vertex (the largest alone shows only one tangent per build)."""
-        groups = self._groups(u)
+        groups = [g for found in self._groups(u) for g in found]
         A = np.concatenate([g[1] + g[2] for g in groups])
         value = np.concatenate([g[0] for g in groups])
         row = np.tile(np.arange(groups[0][0].size), len(groups))
@@ -177,7 +307,7 @@ class VertexStepRows(StepRows):
 
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
         u = np.ascontiguousarray(u, dtype=float)
-        groups = self._groups(u)
+        groups = [g for found in self._groups(u) for g in found]
         value, a, c_u, remainder, psi_next = (None if x is None else np.array(x, dtype=float) for x in groups[0])
         assert value is not None and a is not None and c_u is not None and remainder is not None
         for g in groups[1:]:
@@ -190,30 +320,47 @@ class VertexStepRows(StepRows):
             y=self.y, target=self.target, remainder=remainder, psi_next=psi_next, phi_u=None, c_u=c_u, u_lin=u,
         )
 
-    def _groups(self, u: NDArray[np.float64]) -> list[tuple]:  # type: ignore[type-arg]
-        """``(W_pv, a_v, c_u, remainder + s_hi rho, psi_next)`` per row, for every piece ``p`` of the mass interval and
-        damping vertex ``v`` at ``u`` (module docstring), cached for the last ``u``."""
+    def _groups(self, u: NDArray[np.float64]) -> list[list[tuple]]:  # type: ignore[type-arg]
+        """Per piece, ``(W_pv, a_v, c_u, remainder + s_hi rho, psi_next)`` per row for each of its vertices ``v`` at ``u``
+        (module docstring), cached for the last ``u``. With ``refine``, while a barrier's row is above zero and the
+        piece that gives it is cut fewer than :data:`MAX_DEPTH` times, that piece is replaced by its four
+        (:meth:`refine`) and the rows recomputed there (up to :data:`MAX_PIECES` pieces)."""
         u = np.ascontiguousarray(u, dtype=float)
         if self._last is not None and np.array_equal(self._last[0], u):
             return self._last[1]
-        groups: list[tuple] = []  # type: ignore[type-arg]
-        for steps, masses, hull in self._groups_of:
-            lo = hi = None
-            found = []
-            for step, (s_lo, s_hi) in zip(steps, masses):
-                r, q1, delta = step.at_with_reach(u)
-                theta = np.repeat(step.context.theta_ref[None, :], r.a.shape[0], axis=0)  # each row's end of the mass interval
-                theta[:, 0] = np.where(r.phi[:, 0] > 0.0, s_hi, s_lo)
-                value = r.a @ u + np.einsum("ij,ij->i", r.phi, theta) + r.c
-                c_u = np.zeros_like(r.a) if r.c_u is None else np.array(r.c_u, dtype=float)
-                if r.phi_u is not None:
-                    c_u += np.einsum("ijm,ij->im", r.phi_u, theta)
-                found.append((value, r.a, c_u, np.asarray(r.remainder, dtype=float), r.psi_next, s_hi))
-                lo = q1 - delta if lo is None else np.minimum(lo, q1 - delta)
-                hi = q1 + delta if hi is None else np.maximum(hi, q1 + delta)
-            assert lo is not None and hi is not None
-            _, _, curvature = hull.barriers_at(0.5 * (lo + hi), 0.5 * (hi - lo), local=True)
-            rho = 2.0 * self._scale * curvature  # the barrier's curvature about the hull's centre, in psi
-            groups.extend((value + s_hi * rho, a, c_u, remainder + s_hi * rho, psi_next) for value, a, c_u, remainder, psi_next, s_hi in found)
-        self._last = (u.copy(), groups)
-        return groups
+        found = [self._evaluate(piece, u) for piece in self.pieces]
+        while self._refine:
+            largest = np.array([np.max([g[0] for g in groups], axis=0) for groups in found])  # (pieces, rows)
+            worst = np.argmax(largest, axis=0)
+            missed = np.flatnonzero(largest.max(axis=0) > 0.0)
+            cut = sorted({int(worst[i]) for i in missed if self.pieces[int(worst[i])].depth < MAX_DEPTH})
+            cuts = [(index, self.refine(self.pieces[index])) for index in cut]
+            if not cuts or len(self.pieces) + sum(len(children) - 1 for _, children in cuts) > MAX_PIECES:
+                break
+            for index, children in reversed(cuts):
+                self.pieces[index:index + 1] = children
+                found[index:index + 1] = [self._evaluate(child, u) for child in children]
+        self._last = (u.copy(), found)
+        return found
+
+    def _evaluate(self, piece: _Piece, u: NDArray[np.float64]) -> list[tuple]:  # type: ignore[type-arg]
+        """One piece's vertex rows at ``u`` with the curvature between its vertices added (module docstring): each row's
+        ``phi`` term at the end of its step's box where it is largest, ``rho`` times the rows' scale there."""
+        lo = hi = None
+        found = []
+        row_scale = self._base.builder.row_scale
+        for step in piece.steps:
+            r, q1, delta = step.at_with_reach(u)
+            ref, dev = step.context.theta_ref, step.context.deviation
+            theta = np.where(r.phi > 0.0, ref + dev, ref - dev)  # each row's worst end of its step's box
+            value = r.a @ u + np.einsum("ij,ij->i", r.phi, theta) + r.c
+            c_u = np.zeros_like(r.a) if r.c_u is None else np.array(r.c_u, dtype=float)
+            if r.phi_u is not None:
+                c_u += np.einsum("ijm,ij->im", r.phi_u, theta)
+            found.append((value, r.a, c_u, np.asarray(r.remainder, dtype=float), r.psi_next, row_scale(ref + dev)))
+            lo = q1 - delta if lo is None else np.minimum(lo, q1 - delta)
+            hi = q1 + delta if hi is None else np.maximum(hi, q1 + delta)
+        assert lo is not None and hi is not None
+        _, _, curvature = piece.hull.barriers_at(0.5 * (lo + hi), 0.5 * (hi - lo), local=True)
+        rho = 2.0 * self._scale * curvature  # the barrier's curvature about the hull's centre, in psi
+        return [(value + scale * rho, a, c_u, remainder + scale * rho, psi_next) for value, a, c_u, remainder, psi_next, scale in found]

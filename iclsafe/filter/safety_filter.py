@@ -35,10 +35,13 @@ are exact at the input they are built for and a first-order model elsewhere
    send each answer to the other's side) only the models of all builds together find one.
    If the search finds none,
 5. where the builder has rows over the box that are tighter than the mode's where those are loose
-   (:meth:`~iclsafe.dynamics.RowBuilder.box_rows`: the Euler-Lagrange rows at the vertices of the
-   damping box, :mod:`~iclsafe.dynamics.vertex_rows`), steps 2-4 run again in Python with each
-   barrier's row the smaller of the two at every input (:mod:`~iclsafe.filter.least_rows`); an
-   answer of that pass is applied only if the rows built at it accept it. Steps the mode's rows
+   (:meth:`~iclsafe.dynamics.RowBuilder.box_rows`: the rows at the vertices of the damping box, over
+   pieces of the mass or of a payload's consistent set, :mod:`~iclsafe.dynamics.vertex_rows`), steps
+   2-4 run again in Python with each barrier's row the smaller of the two at every input
+   (:mod:`~iclsafe.filter.least_rows`); an answer of that pass is applied only if the rows built
+   at it accept it. If it finds none, the
+   same again with the box rows at their next refinement level (finer pieces of the box, each
+   costlier), until a level finds an input or there is no finer level. Steps the mode's rows
    solve never get here, so they are bitwise as without it. If this finds none either, the step
    is infeasible: the input with the smallest largest (scaled) miss of the mode's rows is
    applied, and the step reports how far it misses each row.
@@ -86,6 +89,7 @@ finite ones (or, if none is finite, the previous input); the step's ``fault`` sa
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -698,19 +702,36 @@ class SafetyFilter:
         rows and :meth:`~iclsafe.dynamics.RowBuilder.box_rows` over the same context; ``None`` if the builder has none."""
         start = time.perf_counter()
         args, context = self._step_context(theta_hat, theta_ub, transported)
-        started = time.perf_counter_ns()
-        box = builder.box_rows(context)
-        if box is None:
-            return None
+        target, fault = self._target(u_nom)
+        result: FilterResult | None = None
+        for level in itertools.count():
+            started = time.perf_counter_ns()
+            box = builder.box_rows(context, level)
+            if box is None:
+                return result
+            refined = self._box_level(builder, box, context, target, fault, u_nom, theta_hat, theta_ub, transported, args, start,
+                                      time.perf_counter_ns() - started)
+            if result is None or float(refined.slack.max(initial=0.0)) < float(result.slack.max(initial=0.0)):
+                result = refined
+            if not refined.infeasible:
+                return refined
+        return result  # (unreachable: itertools.count)
+
+    def _box_level(
+        self, builder: RowBuilder, box: StepRows, context: BoundContext, target: NDArray[np.float64], fault: str | None,
+        u_nom: NDArray[np.float64], theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None,
+        args: tuple | None, start: float, rows_ns: int,  # type: ignore[type-arg]
+    ) -> FilterResult:
+        """Step 5 at one refinement level of the box rows ``box``: the planes' QP, then steps 2-4 on the smaller rows."""
 
         def bound(phi: NDArray[np.float64]) -> NDArray[np.float64]:
             return self.bound(phi, theta_hat, theta_ub, transported)
 
+        started = time.perf_counter_ns()
         step: StepRows = LeastStepRows(builder.prepare(context), box, bound)
         if self.guard_changes and self.mode is not Mode.ROBUST:
             step = GuardedStepRows(step, builder.prepare(self._robust_context), self.parameter_set, bound)
-        rows_ns = time.perf_counter_ns() - started
-        target, fault = self._target(u_nom)
+        rows_ns += time.perf_counter_ns() - started
         planes = getattr(box, "planes", None)
         if planes is not None:
             # from the target, then from the previous input: the planes' remainders grow with the motion an input asks
@@ -771,10 +792,12 @@ class SafetyFilter:
             norm = np.where(norm > 0.0, norm, 1.0)
             G = A / norm[:, None]
             b = (A @ u - value) / norm  # value_j + A_j (u' - u) <= 0, scaled to unit gradients
-            shift = np.zeros(b.size) if shift is None else shift + np.maximum(scaled, 0.0)[row]
-            x, _ = self._planes_backend().solve(-target, G, b - shift, lo, hi)
+            # (per barrier: refined box rows may bring more planes at the next input)
+            shift = np.zeros(scaled.size) if shift is None else shift + np.maximum(scaled, 0.0)
+            shifted = b - shift[row]
+            x, _ = self._planes_backend().solve(-target, G, shifted, lo, hi)
             solves += 1
-            if x is None or not _K.answer_holds(G, b - shift, x, _FEASIBLE):
+            if x is None or not _K.answer_holds(G, shifted, x, _FEASIBLE):
                 break  # no input meets every plane: the box rows have none either
             u_next = np.minimum(np.maximum(x, lo), hi)
             if np.array_equal(u_next, u):
