@@ -43,9 +43,9 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from .exceptions import ModelError
+from .exceptions import ConfigurationError, ModelError
 
 _SCALAR_JOINTS = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 _DSBL = mujoco.mjtDisableBit
@@ -163,6 +163,35 @@ def armature_matrix(model: mujoco.MjModel) -> NDArray[np.float64]:
         mujoco.mj_fullM(m, data, M[i])
     A = M[0] - M[1]
     return 0.5 * (A + A.T)
+
+
+def inertia_weight(model: mujoco.MjModel, qpos: ArrayLike) -> NDArray[np.float64]:
+    r"""The safety filter's ``input_weight`` that makes it change accelerations, not torques, as little as it can.
+
+    ``w_j = (B^T M(q)^{-1} B)_{jj}``, divided by the smallest of them: the acceleration a unit input of actuator ``j``
+    gives along its own transmission, relative to the least responsive actuator. ``sum_j w_j du_j^2`` is the diagonal
+    of the kinetic metric :math:`\Delta\ddot q^T M \Delta\ddot q = \Delta u^T B^T M^{-1} B \Delta u` of a change
+    ``du`` of the input; on an arm without armature a wrist joint's weight is hundreds of times the base's, so the
+    filter no longer meets its targets by spinning the wrist. Dimensionless, shape ``(nu,)``; ``M`` at ``qpos``
+    (shape ``(nq,)``), armature included, ``B`` from :func:`actuation_matrix`.
+
+    Raises:
+        ConfigurationError: ``qpos`` is not ``nq`` finite numbers, or an actuator moves no joint.
+    """
+    q = np.asarray(qpos, dtype=float)
+    if q.shape != (model.nq,) or not np.all(np.isfinite(q)):
+        raise ConfigurationError(f"qpos must be {model.nq} finite numbers (nq), got {np.asarray(qpos).tolist()}")
+    data = mujoco.MjData(model)
+    data.qpos[:] = q
+    mujoco.mj_forward(model, data)
+    M = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, M)
+    B = actuation_matrix(model)
+    response = np.einsum("ij,ij->j", B, np.linalg.solve(M, B))
+    idle = np.flatnonzero(~(response > 0.0))
+    if idle.size:
+        raise ConfigurationError(f"actuators {[names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu)[a] for a in idle]} move no joint")
+    return response / response.min()
 
 
 def implicit_damping(model: mujoco.MjModel) -> bool:

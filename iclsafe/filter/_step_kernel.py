@@ -46,14 +46,15 @@ def _predicted(a, c, theta_con, scale, u):  # type: ignore[no-untyped-def]
 
 
 @jit
-def _next_input(G, b, unreachable, backoff, target, lo, hi, ones, max_iter):  # type: ignore[no-untyped-def]
-    """``(x, usual)``: the tightened QP's answer (the clipped target when it meets every row), or ``usual = False``."""
+def _next_input(G, b, unreachable, backoff, target, weight, lo, hi, max_iter):  # type: ignore[no-untyped-def]
+    """``(x, usual)``: the tightened QP's answer in the metric ``weight`` (the clipped target when it meets every row), or
+    ``usual = False``."""
     tight, usual, nominal_ok = K.tightened(G, b, unreachable, backoff, target, lo, hi)
     if not usual:
         return target.copy(), False
     if nominal_ok:
         return np.minimum(np.maximum(target, lo), hi), True
-    x, status = solve_diagonal(ones, -target, G, tight, lo, hi, max_iter)
+    x, status = solve_diagonal(weight, -weight * target, G, tight, lo, hi, max_iter)
     if status != SOLVED or not K.answer_holds(G, tight, x, K.FEASIBLE):
         return x, False
     return x, True
@@ -65,7 +66,7 @@ move; try ``u_next``; the usual path does not cover it (the Python loop does the
 
 
 @jit
-def attempt(rows, u, bound_args, target, lo, hi, backoff, missed, previous, u_last, first, last, max_iter):  # type: ignore[no-untyped-def]
+def attempt(rows, u, bound_args, target, weight, lo, hi, backoff, missed, previous, u_last, first, last, max_iter):  # type: ignore[no-untyped-def]
     """One pass of :meth:`SafetyFilter._step`'s loop at ``u`` from the rows built there (``rows`` = ``(a, phi, c,
     remainder, psi_next, phi_u, c_u)``): ``(code, problem, worst, u_next)``, ``problem`` = ``linearised_problem``'s output
     and ``worst`` its largest scaled excess. ``previous`` = ``(a, c, theta_con, scale)`` of the last pass's model
@@ -84,7 +85,7 @@ def attempt(rows, u, bound_args, target, lo, hi, backoff, missed, previous, u_la
         _grow(backoff, scaled, _predicted(previous[0], previous[1], previous[2], previous[3], u), np.linalg.norm(u - u_last), missed)
     if last:
         return LAST, problem, worst, u
-    x, usual = _next_input(G, b, unreachable, backoff, target, lo, hi, np.ones(target.size), max_iter)
+    x, usual = _next_input(G, b, unreachable, backoff, target, weight, lo, hi, max_iter)
     if not usual:
         return UNUSUAL, problem, worst, u
     u_next = np.minimum(np.maximum(x, lo), hi)
@@ -98,7 +99,7 @@ def model_of(problem):  # type: ignore[no-untyped-def]
 
 
 @jit
-def filter_step(rows_args, bound_args, target, lo, hi, backoff, linearisations, max_iter):  # type: ignore[no-untyped-def]
+def filter_step(rows_args, bound_args, target, weight, lo, hi, backoff, linearisations, max_iter):  # type: ignore[no-untyped-def]
     """``(usual, verified, built, solves, u, rows, problem, excess)`` of one step (module docstring) for rows that are
     ``affine_rows(u, *rows_args)``: the loop of :meth:`SafetyFilter._compiled_loop`, with the rows compiled too."""
     missed = np.zeros(backoff.size, dtype=np.bool_)
@@ -106,13 +107,14 @@ def filter_step(rows_args, bound_args, target, lo, hi, backoff, linearisations, 
     rows = affine_rows(u, *rows_args)
     none = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))
     first = linearisations > 0  # (True, not a literal: one compiled attempt for every call)
-    code, problem, worst, u_next = attempt(rows, u, bound_args, target, lo, hi, backoff, missed, none, u, first, linearisations == 1, max_iter)
+    code, problem, worst, u_next = attempt(rows, u, bound_args, target, weight, lo, hi, backoff, missed, none, u, first, linearisations == 1,
+                                           max_iter)
     best_worst, best_u, best_rows, best_problem = worst, u, rows, problem
     built, solves = 1, int(code >= STILL)
     while code == NEXT:
         previous, u_last, u = model_of(problem), u, u_next
         rows = affine_rows(u, *rows_args)
-        code, problem, worst, u_next = attempt(rows, u, bound_args, target, lo, hi, backoff, missed, previous, u_last, built == 0,
+        code, problem, worst, u_next = attempt(rows, u, bound_args, target, weight, lo, hi, backoff, missed, previous, u_last, built == 0,
                                                built + 1 == linearisations, max_iter)
         built += 1
         solves += int(code >= STILL)
@@ -122,7 +124,7 @@ def filter_step(rows_args, bound_args, target, lo, hi, backoff, linearisations, 
 
 
 @jit
-def whole_step(bound_args, box_lower, box_upper, diameter, prepare_args, target, lo, hi, backoff, linearisations, max_iter):  # type: ignore[no-untyped-def]
+def whole_step(bound_args, box_lower, box_upper, diameter, prepare_args, target, weight, lo, hi, backoff, linearisations, max_iter):  # type: ignore[no-untyped-def]
     """The step from the parameters the mode allows to the applied input, for rows whose whole step is compiled
     (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments` = ``prepare_args``): the context
     (:meth:`SafetyFilter.context`), the rows before the input (:func:`~iclsafe.dynamics._rows_kernels.affine_prepare`)
@@ -135,4 +137,4 @@ def whole_step(bound_args, box_lower, box_upper, diameter, prepare_args, target,
     if not theta_lower[0] > 0.0:
         return None
     h, psi, rows_target, y, rows_args = affine_prepare(*prepare_args, theta_ref, deviation, theta_lower)
-    return filter_step(rows_args, bound_args, target, lo, hi, backoff, linearisations, max_iter), h, psi, y, rows_target
+    return filter_step(rows_args, bound_args, target, weight, lo, hi, backoff, linearisations, max_iter), h, psi, y, rows_target

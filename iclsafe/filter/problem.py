@@ -17,11 +17,12 @@ class SafetyProblem:
     .. math::
         \min_u \tfrac12 u^T P u + q^T u \quad\text{s.t.}\quad G u \le b,\ lb \le u \le ub,
 
-    with ``P = I``, ``q = -u_nom`` (so the cost is :math:`\tfrac12\|u - u_{nom}\|^2` up to a
-    constant) and one row of ``G u <= b`` per barrier, **scaled** by the norm of its input
-    coefficients: ``G_i = a_i / ||a_i||``, ``b_i = -(theta_con_i + c_i) / ||a_i||`` (eq. 16/20). The
-    solver then sees rows of unit gradient whatever the model's units, and ``G u - b`` is the
-    distance of ``u`` beyond each row. A row with no input coefficient (``||a_i|| = 0``) is kept
+    with ``P = W = diag(w)``, ``q = -W u_nom`` (so the cost is :math:`\tfrac12\|u - u_{nom}\|_W^2` up to a
+    constant; ``w`` the filter's ``input_weight``, ones by default) and one row of ``G u <= b`` per
+    barrier, **scaled** by the norm of its input coefficients: ``G_i = a_i / ||a_i||``, ``b_i =
+    -(theta_con_i + c_i) / ||a_i||`` (eq. 16/20). The solver then sees rows of unit gradient whatever
+    the model's units, and ``G u - b`` is the distance of ``u`` beyond each row (in the input's own
+    units, whatever ``w``). A row with no input coefficient (``||a_i|| = 0``) is kept
     as ``0 u <= max(b_i, 0)``; if its ``b_i < 0`` it is violated whatever ``u`` (:attr:`unreachable`).
     ``lb, ub``: the actuator limits.
 

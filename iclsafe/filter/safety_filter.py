@@ -1,11 +1,18 @@
 r"""The safety filter: the QP of eq. 20 with one row per barrier, checked against the plant's own step.
 
 .. math::
-    u^* = \arg\min_u \|u - u_{nom}\|^2 \quad\text{s.t.}\quad
+    u^* = \arg\min_u \|u - u_{nom}\|_W^2 \quad\text{s.t.}\quad
     a_i^T u \le -\theta_{con,i} - c_i\ \ \forall i, \qquad u \in U,
 
-where ``theta_con_i`` bounds :math:`\phi_i^T\theta` per the filter's :class:`Mode` and ``U`` is
-the actuator box.
+where ``theta_con_i`` bounds :math:`\phi_i^T\theta` per the filter's :class:`Mode`, ``U`` is
+the actuator box and :math:`\|x\|_W^2 = \sum_j w_j x_j^2` with the filter's ``input_weight``
+(default all ones: the least change in the input's own units). A diagonal ``W`` keeps the box
+projection a clip, so step 1 below is the QP's solution in any such metric. On an arm whose
+joints differ widely in inertia, ``w_j = (B^T M^{-1} B)_{jj}`` (:func:`~iclsafe.mjcf.inertia_weight`)
+makes the filter change accelerations rather than torques as little as it can: the diagonal of
+the kinetic metric :math:`\Delta\ddot q^T M \Delta\ddot q = \Delta u^T B^T M^{-1} B \Delta u`
+of the change it makes (with ones, the cheapest torque for a target is on the lightest joint,
+which then spins up).
 
 **Linearise, solve, check.** With a :class:`~iclsafe.dynamics.RowBuilder` the rows of a step
 are exact at the input they are built for and a first-order model elsewhere
@@ -71,7 +78,7 @@ rows of unit gradient.
 crashes mid-run. It solves the relaxed QP
 
 .. math::
-    \min_{u,\sigma\ge0} \tfrac12\|u - u_{nom}\|^2 + w\,(\tfrac12\|\sigma\|^2 + 1^T\sigma)
+    \min_{u,\sigma\ge0} \tfrac12\|u - u_{nom}\|_W^2 + w\,(\tfrac12\|\sigma\|^2 + 1^T\sigma)
     \quad\text{s.t.}\quad \hat a_i^T u - \sigma_i \le \hat b_i,\ u \in U_r,
 
 (scaled rows) and applies its input (after it has been checked as in 3). ``U_r`` is the actuator
@@ -138,6 +145,8 @@ class SafetyFilter:
             (:func:`~iclsafe.filter.available_backends` lists them).
         on_infeasible: ``"relax"`` (default, see module doc) or ``"raise"``.
         slack_penalty: ``w``, the weight of the slacks in the relaxed QP (on scaled rows), ``> 0``.
+        input_weight: ``w_j``, shape ``(m,)``, finite and ``> 0``: the QP's cost is ``1/2 sum_j w_j (u_j - u_nom_j)^2``
+            (module doc). ``None`` (default): all ones.
         active_tolerance: ``u`` counts as changed when it differs from the clipped
             nominal by more than this times ``1 + ||u_nom||_inf`` (in any entry).
         icl_bound: How ``icl`` bounds a row's uncertain term: ``"transported"`` (default; the
@@ -178,6 +187,7 @@ class SafetyFilter:
         restore: bool = True,
         guard_changes: bool = False,
         compiled: bool = True,
+        input_weight: ArrayLike | None = None,
     ) -> None:
         self.mode = Mode.parse(mode)
         self.parameter_set = parameter_set
@@ -198,7 +208,8 @@ class SafetyFilter:
         self.solver = self._backend.name
         self._relaxed_backend: QPBackend | None = None
         m = self.u_lower.size
-        self._P = np.eye(m)
+        self.input_weight = _input_weight(input_weight, m)
+        self._P = np.diag(self.input_weight)
         self._theta_shape = (parameter_set.dim,)
         self._bounded = np.isfinite(self.u_lower) & np.isfinite(self.u_upper)
         self._range: float | None = float(np.max(self.u_upper - self.u_lower)) if self._bounded.all() else None
@@ -400,7 +411,7 @@ class SafetyFilter:
             b = b - np.where(unreachable, 0.0, backoff)
             nominal_ok = None
         return SafetyProblem(
-            P=self._P, q=-u_nom, G=G, b=b, lb=lb, ub=ub, u_nom=u_nom, theta_con=theta_con, scale=scale,
+            P=self._P, q=-self.input_weight * u_nom, G=G, b=b, lb=lb, ub=ub, u_nom=u_nom, theta_con=theta_con, scale=scale,
             unreachable=unreachable, rows=rows, names=tuple(names),
             nominal_ok=None if nominal_ok is None else bool(nominal_ok) and bool(np.isfinite(u_nom).all()),
             a=None if model is None else model[0], c=None if model is None else model[1],
@@ -463,7 +474,7 @@ class SafetyFilter:
             # A non-finite nominal input is a fault: aim for the previous input (or the box centre) instead.
             fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
             u_nom = self._hold(np.where(np.isfinite(lb) & np.isfinite(ub), 0.5 * (lb + ub), np.clip(0.0, lb, ub)), lb, ub)
-            q = -u_nom
+            q = -self.input_weight * u_nom
         rows_ok = math.isfinite(float(np.vdot(G, G)) + float(b @ b)) or bool(np.isfinite(G).all() and np.isfinite(b).all())
         if not rows_ok:
             bad = np.flatnonzero(~(np.isfinite(G).all(axis=1) & np.isfinite(b))).tolist()
@@ -559,7 +570,7 @@ class SafetyFilter:
             problem = self.build(rows, u_nom, theta_hat, theta_ub, transported=transported, names=names)
             return problem, problem.excess(rows.u_lin)
         problem = SafetyProblem(
-            P=self._P, q=-u_nom, G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=u_nom, theta_con=theta_con, scale=scale,
+            P=self._P, q=-self.input_weight * u_nom, G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=u_nom, theta_con=theta_con, scale=scale,
             unreachable=unreachable, rows=rows, names=names, nominal_ok=bool(nominal_ok), a=a, c=c,
         )
         return problem, excess
@@ -589,8 +600,9 @@ class SafetyFilter:
     def _solve_relaxed(self, problem: SafetyProblem, q_nominal: NDArray[np.float64]) -> tuple[NDArray[np.float64], str]:
         m, d = problem.q.size, problem.b.size
         w = self.slack_penalty
-        box_lo, box_hi = self.relaxed_box(-q_nominal, problem.lb, problem.ub)
-        P = np.diag(np.concatenate([np.ones(m), np.full(d, w)]))
+        target = -q_nominal / self.input_weight
+        box_lo, box_hi = self.relaxed_box(target, problem.lb, problem.ub)
+        P = np.diag(np.concatenate([self.input_weight, np.full(d, w)]))
         q = np.concatenate([q_nominal, np.full(d, w)])
         G = np.hstack([problem.G, -np.eye(d)])
         lb = np.concatenate([box_lo, np.zeros(d)])
@@ -598,12 +610,12 @@ class SafetyFilter:
         if self._relaxed_backend is None:
             self._relaxed_backend = self._backend.for_relaxed()
         if self._relaxed_backend.P is None or not np.array_equal(self._relaxed_backend.P, P):
-            self._relaxed_backend.setup(P)  # fixed for a run: P = diag(I_m, w I_d)
+            self._relaxed_backend.setup(P)  # fixed for a run: P = diag(W, w I_d)
         x, _ = self._relaxed_backend.solve(q, G, problem.b, lb, ub)
         if x is not None and np.all(np.isfinite(x)):
             return np.minimum(np.maximum(x[:m], box_lo), box_hi), "relaxed"
         # The relaxed QP is always feasible (any u in the box with enough slack): the solver failed.
-        start = np.minimum(np.maximum(-q_nominal, box_lo), box_hi)
+        start = np.minimum(np.maximum(target, box_lo), box_hi)
         return least_violation_input(problem.G, problem.b, box_lo, box_hi, start), "fallback"
 
     # ------------------------------------------------------------ one step
@@ -795,7 +807,7 @@ class SafetyFilter:
             # (per barrier: refined box rows may bring more planes at the next input)
             shift = np.zeros(scaled.size) if shift is None else shift + np.maximum(scaled, 0.0)
             shifted = b - shift[row]
-            x, _ = self._planes_backend().solve(-target, G, shifted, lo, hi)
+            x, _ = self._planes_backend().solve(-self.input_weight * target, G, shifted, lo, hi)
             solves += 1
             if x is None or not _K.answer_holds(G, shifted, x, _FEASIBLE):
                 break  # no input meets every plane: the box rows have none either
@@ -953,14 +965,14 @@ class SafetyFilter:
         self, check: Callable[[NDArray[np.float64]], tuple["_Accepted | None", SafetyProblem]], G: NDArray[np.float64],
         b: NDArray[np.float64], start: NDArray[np.float64], miss: float,
     ) -> "_Accepted | None":
-        """Step 4's second search, on the whole actuator box: the input nearest ``start`` (1-norm) at least ``depth``
+        """Step 4's second search, on the whole actuator box: the input nearest ``start`` (1-norm, each input scaled by ``sqrt(w_j)``) at least ``depth``
         inside every model built so far (:func:`nearest_inside`), the rows built there, and their model added to the
         others when they miss (a cutting-plane method: each model of rows convex in ``u`` lies below them, so the
         models together close in on where the rows hold). ``depth`` starts at ``e`` and is quartered after each
         program without an answer (0 once below ``1e-6 e``); at most :data:`CUTTING_PLANES` programs, answered or not."""
         depth = miss
         for _ in range(CUTTING_PLANES):
-            u = nearest_inside(G, b - depth, self.u_lower, self.u_upper, start)
+            u = nearest_inside(G, b - depth, self.u_lower, self.u_upper, start, np.sqrt(self.input_weight))
             if u is None:
                 if depth == 0.0:
                     return None
@@ -1002,7 +1014,7 @@ class SafetyFilter:
         target, fault = self._target(u_nom)
         box_lower, box_upper = self._box
         out = _S.whole_step(
-            args, box_lower, box_upper, self._diameter, prepare_args, target, self.u_lower, self.u_upper,
+            args, box_lower, box_upper, self._diameter, prepare_args, target, self.input_weight, self.u_lower, self.u_upper,
             self._backoff(u_nom, builder.n_rows), self.linearisations, backend.max_iter,
         )
         if out is None:
@@ -1027,7 +1039,7 @@ class SafetyFilter:
 
         def problem() -> SafetyProblem:
             return SafetyProblem(
-                P=self._P, q=-target, G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=target, theta_con=theta_con, scale=scale,
+                P=self._P, q=-self.input_weight * target, G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=target, theta_con=theta_con, scale=scale,
                 unreachable=unreachable, rows=rows, names=names, nominal_ok=bool(nominal_ok), a=a, c=c,
             )
 
@@ -1045,7 +1057,8 @@ class SafetyFilter:
         while code == _S.NEXT:
             rows = step.arrays_at(u)
             code, problem, worst, u_next = _S.attempt(
-                rows, u, args, target, lo, hi, backoff, missed, previous, u_last, built == 0, built + 1 == linearisations, max_iter,
+                rows, u, args, target, self.input_weight, lo, hi, backoff, missed, previous, u_last, built == 0, built + 1 == linearisations,
+                max_iter,
             )
             built, solves = built + 1, solves + int(code >= _S.STILL)
             if code == _S.UNUSUAL:
@@ -1126,6 +1139,20 @@ def _input_limits(u_lower: ArrayLike, u_upper: ArrayLike) -> tuple[NDArray[np.fl
     if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
         raise ConfigurationError(f"actuator limits must satisfy u_lower <= u_upper (no NaN), got {lo.tolist()} and {hi.tolist()}")
     return lo, hi
+
+
+def _input_weight(weight: ArrayLike | None, m: int) -> NDArray[np.float64]:
+    """The QP's input weight, shape ``(m,)`` (ones for ``None``).
+
+    Raises:
+        ConfigurationError: Not ``m`` finite positive numbers.
+    """
+    if weight is None:
+        return np.ones(m)
+    w = np.asarray(weight, dtype=float)
+    if w.shape != (m,) or not (np.all(np.isfinite(w)) and np.all(w > 0.0)):
+        raise ConfigurationError(f"input_weight must be {m} finite positive numbers (one per input), got {np.asarray(weight).tolist()}")
+    return w.copy()
 
 
 def _oracle_truth(mode: Mode, theta_true: ArrayLike | None, dim: int) -> NDArray[np.float64] | None:
@@ -1217,12 +1244,13 @@ def least_violation_input(
 
 def nearest_inside(
     G: NDArray[np.float64], b: NDArray[np.float64], lb: NDArray[np.float64], ub: NDArray[np.float64], start: NDArray[np.float64],
+    scale: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64] | None:
-    r"""The input of the box ``[lb, ub]`` nearest ``start`` in the 1-norm with ``G u <= b``:
+    r"""The input of the box ``[lb, ub]`` nearest ``start`` in the (scaled) 1-norm with ``G u <= b``:
 
-    .. math::  \min_{u}\ \|u - \mathrm{start}\|_1 \quad\text{s.t.}\quad G u \le b,\quad lb \le u \le ub
+    .. math::  \min_{u}\ \sum_j s_j |u_j - \mathrm{start}_j| \quad\text{s.t.}\quad G u \le b,\quad lb \le u \le ub
 
-    (SciPy's HiGHS; an unlimited input is searched within ``1e3 (1 + |start|)`` of ``start``), or ``None`` if no
+    (``s = scale``, shape ``(m,)``, default ones; SciPy's HiGHS; an unlimited input is searched within ``1e3 (1 + |start|)`` of ``start``), or ``None`` if no
     input satisfies the rows or HiGHS fails.
     """
     from scipy.optimize import linprog
@@ -1232,7 +1260,7 @@ def nearest_inside(
     m = lo.size
     eye = np.eye(m)
     result = linprog(  # variables (u, s): min sum s  s.t.  G u <= b,  +-(u - start) <= s
-        np.r_[np.zeros(m), np.ones(m)],
+        np.r_[np.zeros(m), np.ones(m) if scale is None else scale],
         A_ub=np.vstack([np.hstack([G, np.zeros((G.shape[0], m))]), np.hstack([eye, -eye]), np.hstack([-eye, -eye])]),
         b_ub=np.r_[b, clipped, -clipped], bounds=[*zip(lo, hi), *[(0.0, None)] * m], method="highs",
     )

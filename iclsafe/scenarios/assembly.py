@@ -6,7 +6,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..filter import DEFAULT_SOLVER
 from ..barriers import BarrierSet
@@ -84,11 +84,13 @@ def closed_loop(
     nominal_knows_truth: bool = False,
     icl_bound: str = "transported",
     guard_changes: bool = False,
+    input_weight: ArrayLike | None = None,
 ) -> ClosedLoop:
     """The ICL estimator, the safety filter in ``mode`` and the loop around ``plant``.
 
     ``theta_true`` is used only by the ``oracle`` filter and by a nominal controller
-    that is told the truth (``nominal_knows_truth``). ``guard_changes``: see :class:`~iclsafe.filter.SafetyFilter`.
+    that is told the truth (``nominal_knows_truth``). ``guard_changes``, ``input_weight``: see
+    :class:`~iclsafe.filter.SafetyFilter`.
 
     Raises:
         ConfigurationError: A setting is invalid (e.g. ``solver`` not a string: the message lists the valid ones).
@@ -113,7 +115,7 @@ def closed_loop(
     safety_filter = SafetyFilter(
         parameter_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
         theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver, icl_bound=icl_bound, guard_changes=guard_changes,
-        relax_radius=MUJOCO_RELAX_RADIUS if isinstance(dynamics, MujocoState) else RELAX_RADIUS,
+        relax_radius=MUJOCO_RELAX_RADIUS if isinstance(dynamics, MujocoState) else RELAX_RADIUS, input_weight=input_weight,
     )
     return ClosedLoop(
         plant, dynamics, barrier_sets, controller, icl, safety_filter,

@@ -286,7 +286,7 @@ def _set_theta(loop: Any, box: Box) -> None:
         box, own.u_lower, own.u_upper, mode=own.mode, theta_true=own.theta_true, solver=own.spawn_backend(),
         on_infeasible=own.on_infeasible, slack_penalty=own.slack_penalty, active_tolerance=own.active_tolerance,
         icl_bound=own.icl_bound, linearisations=own.linearisations, relax_radius=own.relax_radius, restore=own.restore,
-        guard_changes=own.guard_changes, compiled=own.compiled,
+        guard_changes=own.guard_changes, compiled=own.compiled, input_weight=own.input_weight,
     )
 
 
@@ -317,7 +317,7 @@ def _robust_run(scenario: Any, theta: ParameterSet, duration: float, *, trial: b
     loop = scenario.loop
     own = loop.safety_filter
     stop = StopRequest() if trial else None
-    robust = _Probe(theta, own.u_lower, own.u_upper, mode=Mode.ROBUST, solver=own.spawn_backend(), stop=stop)
+    robust = _Probe(theta, own.u_lower, own.u_upper, mode=Mode.ROBUST, solver=own.spawn_backend(), stop=stop, input_weight=own.input_weight)
     try:
         loop.safety_filter = robust
         outcome = loop.run(duration, keep_trace=not trial, stop=stop)

@@ -54,6 +54,7 @@ class Gen3Config(PandaConfig):
     reference_amplitude: tuple[float, ...] = (2.5, 1.1, 2.5, 0.7, 2.5, 1.3, 2.5)
     reference_omega: tuple[float, ...] = (0.5, 1.2, 0.5, 1.8, 0.5, 1.0, 0.5)
     initial_q: tuple[float, ...] = START
+    input_weight: str | None = "inertia"
     # (the margins, class-K and lift gains (5), estimator settings and nominal gains are the Panda's)
 
 

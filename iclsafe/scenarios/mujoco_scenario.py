@@ -8,7 +8,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ..filter import DEFAULT_SOLVER
 from .. import mjcf
@@ -57,6 +57,7 @@ def mujoco_scenario(
     inertia_floor: ArrayLike | None = None,
     payload: PayloadSet | None = None,
     guard_changes: bool = False,
+    input_weight: ArrayLike | str | None = None,
 ) -> Scenario:
     """A :class:`Scenario` for an MJCF model under the ICL safety filter.
 
@@ -85,6 +86,9 @@ def mujoco_scenario(
             box rows over them.
         guard_changes: Keep every barrier for one step if the truth changes unannounced to anything in ``Theta``
             (:class:`~iclsafe.filter.SafetyFilter`).
+        input_weight: The filter's QP metric (:class:`~iclsafe.filter.SafetyFilter`): ``None`` (ones, the least change
+            in N m), one positive number per actuator, or ``"inertia"``: :func:`~iclsafe.mjcf.inertia_weight` at
+            ``initial_q`` (the least change in acceleration; for arms whose joints differ widely in inertia).
 
     Raises:
         ModelError: The model cannot be served (see :func:`iclsafe.mjcf.check_supported`).
@@ -128,10 +132,23 @@ def mujoco_scenario(
     loop = closed_loop(
         plant, dynamics, sets, controller, parameter_set, theta_true,
         mode=mode, estimator=estimator, solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=icl_bound,
-        guard_changes=guard_changes,
+        guard_changes=guard_changes, input_weight=_input_weight(input_weight, model, q0),
     )
     return Scenario(
         name=name, mode=mode, loop=loop, theta_true=theta_true,
         drawing=drawing or Drawing(lower=np.array([-1.0, -1.0]), upper=np.array([1.0, 1.0])),
         parameters=dict(parameters or {}),
     )
+
+
+def _input_weight(weight: ArrayLike | str | None, model: mujoco.MjModel, q0: NDArray[np.float64]) -> ArrayLike | None:
+    """``mujoco_scenario``'s ``input_weight`` as the filter takes it (``"inertia"`` computed at ``q0``).
+
+    Raises:
+        ConfigurationError: A string other than ``"inertia"``.
+    """
+    if isinstance(weight, str):
+        if weight != "inertia":
+            raise ConfigurationError(f"input_weight {weight!r} is not a known metric; valid: 'inertia', None or one number per actuator")
+        return mjcf.inertia_weight(model, q0)
+    return weight

@@ -67,6 +67,7 @@ class PandaConfig:
     theta_hat_0: tuple[float, ...] | None = None
     self_check: bool = True  # the estimator's self-check (False: demonstration only)
     icl_bound: str = "transported"  # "transported" or "paper" (eq. 17)
+    input_weight: str | None = None  # the filter's QP metric: None (ones: least change in N m) or "inertia" (mujoco_scenario)
 
 
 def panda(
@@ -95,7 +96,7 @@ def arm_scenario(
         name, model, config.uncertain_joints, lambda m: barrier_sets(m, config, site, limited_joints), controller(config),
         Box(config.theta_lower, config.theta_upper), mode=mode, initial_q=config.initial_q,
         estimator=estimator_settings(config), solver=solver, nominal_knows_truth=nominal_knows_truth,
-        icl_bound=config.icl_bound, drawing=drawing,
+        icl_bound=config.icl_bound, drawing=drawing, input_weight=config.input_weight,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
 

@@ -118,7 +118,7 @@ def payload(
         Box(np.concatenate([lower, np.zeros(k)]), np.concatenate([upper, np.full(k, config.damping_upper)])),
         mode=mode, initial_q=config.initial_q, solver=solver,
         estimator=replace(estimator_settings(config), data_tolerance=config.data_tolerance),
-        nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=DRAWING,
+        nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=DRAWING, input_weight=config.input_weight,
         uncertain_bodies={config.body: "full"}, inertia_floor=np.concatenate([own, np.zeros(k)]), guard_changes=config.guard_changes,
         payload=PayloadSet(config.body, own, config.payload_mass_range, config.payload_com_lower, config.payload_com_upper,
                            config.payload_max_moment),
