@@ -166,14 +166,15 @@ def armature_matrix(model: mujoco.MjModel) -> NDArray[np.float64]:
 
 
 def inertia_weight(model: mujoco.MjModel, qpos: ArrayLike) -> NDArray[np.float64]:
-    r"""The safety filter's ``input_weight`` that makes it change accelerations, not torques, as little as it can.
+    r"""The safety filter's ``input_weight`` for an arm: each actuator weighted by the acceleration it gives its own joint.
 
     ``w_j = (B^T M(q)^{-1} B)_{jj}``, divided by the smallest of them: the acceleration a unit input of actuator ``j``
     gives along its own transmission, relative to the least responsive actuator. ``sum_j w_j du_j^2`` is the diagonal
     of the kinetic metric :math:`\Delta\ddot q^T M \Delta\ddot q = \Delta u^T B^T M^{-1} B \Delta u` of a change
-    ``du`` of the input; on an arm without armature a wrist joint's weight is hundreds of times the base's, so the
-    filter no longer meets its targets by spinning the wrist. Dimensionless, shape ``(nu,)``; ``M`` at ``qpos``
-    (shape ``(nq,)``), armature included, ``B`` from :func:`actuation_matrix`.
+    ``du`` of the input; on the arm without armature (``models/gen3.xml``, at ``gen3.START``) the wrist's weight is
+    770 times the shoulder's (joint 2, the least responsive), so the filter no longer meets its targets by spinning the
+    wrist. Shape ``(nu,)``, dimensionless where every actuator's input has the same units (all hinges, say); ``M``
+    is this model's at ``qpos`` (shape ``(nq,)``), armature included, ``B`` from :func:`actuation_matrix`.
 
     Raises:
         ConfigurationError: ``qpos`` is not ``nq`` finite numbers, or an actuator moves no joint.
@@ -186,11 +187,25 @@ def inertia_weight(model: mujoco.MjModel, qpos: ArrayLike) -> NDArray[np.float64
     mujoco.mj_forward(model, data)
     M = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, M)
-    B = actuation_matrix(model)
+    return response_weight(M, actuation_matrix(model), names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu))
+
+
+def response_weight(M: NDArray[np.float64], B: NDArray[np.float64], actuators: Sequence[str] = ()) -> NDArray[np.float64]:
+    """:func:`inertia_weight` from a mass matrix ``M`` ``(nv, nv)`` and ``B`` ``(nv, nu)`` (e.g. a dynamics form's
+    nominal ones): ``diag(B^T M^-1 B)`` divided by its smallest entry, shape ``(nu,)``.
+
+    Raises:
+        ConfigurationError: An actuator (named from ``actuators`` where given) gets no positive response (it moves no
+            joint, or ``M`` is not positive definite).
+    """
     response = np.einsum("ij,ij->j", B, np.linalg.solve(M, B))
     idle = np.flatnonzero(~(response > 0.0))
     if idle.size:
-        raise ConfigurationError(f"actuators {[names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu)[a] for a in idle]} move no joint")
+        labels = [actuators[int(a)] if a < len(actuators) else int(a) for a in idle]
+        raise ConfigurationError(
+            f"actuators {labels} get no positive acceleration response (diag(B^T M^-1 B) = {response[idle].tolist()}): "
+            "they move no joint, or the mass matrix is not positive definite"
+        )
     return response / response.min()
 
 

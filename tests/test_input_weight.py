@@ -74,8 +74,15 @@ def test_a_bad_input_weight_is_one_line_naming_it() -> None:
         with pytest.raises(ConfigurationError, match=r"input_weight must be 2 finite positive numbers \(one per input\), got") as info:
             SafetyFilter(BOX, [-1.0, -1.0], [1.0, 1.0], input_weight=bad)
         assert "\n" not in str(info.value)
+    for bad in ("inertia", [1.0, "a"], {"a": 1.0}):
+        with pytest.raises(ConfigurationError, match=r"input_weight must be 2 finite positive numbers \(one per input\), got") as info:
+            SafetyFilter(BOX, [-1.0, -1.0], [1.0, 1.0], input_weight=bad)
+        assert "\n" not in str(info.value)
     with pytest.raises(ConfigurationError, match=r"input_weight 'acceleration' is not a known metric; valid: 'inertia'"):
         gen3(mode="oracle", config=replace(Gen3Config(), input_weight="acceleration"))
+    filt = SafetyFilter(BOX, [-1.0, -1.0], [1.0, 1.0], input_weight=[1.0, 4.0])
+    with pytest.raises(ValueError, match="read-only"):
+        filt.input_weight[0] = 2.0  # (the QP's matrices are set up from it once)
 
 
 def test_inertia_weight_is_the_acceleration_a_unit_input_gives_its_own_joint() -> None:
@@ -99,6 +106,24 @@ def test_inertia_weight_is_the_acceleration_a_unit_input_gives_its_own_joint() -
     assert weight.min() == 1.0 and weight[6] > 300.0 * weight[1]
     with pytest.raises(ConfigurationError, match=r"qpos must be 7 finite numbers \(nq\), got \[0.0\]"):
         mjcf.inertia_weight(m, [0.0])
+
+
+def test_the_scenario_s_inertia_weight_never_reads_the_truth() -> None:
+    """mujoco_scenario(input_weight="inertia") takes the dynamics form's effective inertia at the centre of Theta: two
+    Pandas (0.1 kg m^2 armature, so the truth's own weights depend on its mass) whose true masses differ by 20 % get
+    the same weights, to round-off, while the truth's own mass matrix would give others."""
+    from iclsafe.scenarios import PANDA_MODEL
+
+    config = replace(PandaConfig(), input_weight="inertia")
+    weights, own = [], []
+    for factor in (1.0, 1.2):
+        model = mjcf.load_model(PANDA_MODEL)
+        model.body_mass[:] *= factor
+        model.body_inertia[:] *= factor
+        weights.append(panda(model, mode="icl", config=config).loop.safety_filter.input_weight)
+        own.append(mjcf.inertia_weight(model, config.initial_q))
+    np.testing.assert_allclose(weights[0], weights[1], rtol=1e-9)
+    assert np.max(np.abs(own[0] / own[1] - 1.0)) > 1e-3
 
 
 def test_the_compiled_step_with_a_weight_is_the_python_loop_bitwise(monkeypatch: pytest.MonkeyPatch) -> None:

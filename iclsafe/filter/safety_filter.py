@@ -9,9 +9,9 @@ the actuator box and :math:`\|x\|_W^2 = \sum_j w_j x_j^2` with the filter's ``in
 (default all ones: the least change in the input's own units). A diagonal ``W`` keeps the box
 projection a clip, so step 1 below is the QP's solution in any such metric. On an arm whose
 joints differ widely in inertia, ``w_j = (B^T M^{-1} B)_{jj}`` (:func:`~iclsafe.mjcf.inertia_weight`)
-makes the filter change accelerations rather than torques as little as it can: the diagonal of
-the kinetic metric :math:`\Delta\ddot q^T M \Delta\ddot q = \Delta u^T B^T M^{-1} B \Delta u`
-of the change it makes (with ones, the cheapest torque for a target is on the lightest joint,
+weights each actuator by the acceleration a unit of it gives its own joint: the diagonal of the
+kinetic metric :math:`\Delta\ddot q^T M \Delta\ddot q = \Delta u^T B^T M^{-1} B \Delta u` of the
+change the filter makes (with ones, the cheapest torque for a target is on the lightest joint,
 which then spins up).
 
 **Linearise, solve, check.** With a :class:`~iclsafe.dynamics.RowBuilder` the rows of a step
@@ -78,10 +78,11 @@ rows of unit gradient.
 crashes mid-run. It solves the relaxed QP
 
 .. math::
-    \min_{u,\sigma\ge0} \tfrac12\|u - u_{nom}\|_W^2 + w\,(\tfrac12\|\sigma\|^2 + 1^T\sigma)
+    \min_{u,\sigma\ge0} \tfrac12\|u - u_{nom}\|_W^2 + \rho\,(\tfrac12\|\sigma\|^2 + 1^T\sigma)
     \quad\text{s.t.}\quad \hat a_i^T u - \sigma_i \le \hat b_i,\ u \in U_r,
 
-(scaled rows) and applies its input (after it has been checked as in 3). ``U_r`` is the actuator
+(scaled rows; ``rho`` = ``slack_penalty`` times the largest ``w_j``, so the slacks outweigh every input alike) and
+applies its input (after it has been checked as in 3). ``U_r`` is the actuator
 box, and for an input without actuator limits additionally ``|u_j - u_{nom,j}| <= relax_radius
 (1 + ||u_nom||_inf)``: rows that cannot all hold never send an unlimited input off to infinity.
 If the solver fails on that too, the **fallback** is the input of ``U_r`` that minimises the
@@ -144,9 +145,11 @@ class SafetyFilter:
             in place), a name given to :func:`~iclsafe.filter.register_backend`, or any qpsolvers solver
             (:func:`~iclsafe.filter.available_backends` lists them).
         on_infeasible: ``"relax"`` (default, see module doc) or ``"raise"``.
-        slack_penalty: ``w``, the weight of the slacks in the relaxed QP (on scaled rows), ``> 0``.
+        slack_penalty: The weight of the slacks in the relaxed QP (on scaled rows) relative to the largest
+            ``input_weight``, ``> 0`` (``rho`` of the module doc).
         input_weight: ``w_j``, shape ``(m,)``, finite and ``> 0``: the QP's cost is ``1/2 sum_j w_j (u_j - u_nom_j)^2``
-            (module doc). ``None`` (default): all ones.
+            (module doc; :func:`~iclsafe.mjcf.inertia_weight` for an arm). ``None`` (default): all ones. Read-only
+            once the filter is made.
         active_tolerance: ``u`` counts as changed when it differs from the clipped
             nominal by more than this times ``1 + ||u_nom||_inf`` (in any entry).
         icl_bound: How ``icl`` bounds a row's uncertain term: ``"transported"`` (default; the
@@ -210,6 +213,7 @@ class SafetyFilter:
         m = self.u_lower.size
         self.input_weight = _input_weight(input_weight, m)
         self._P = np.diag(self.input_weight)
+        self._metric_scale = np.sqrt(self.input_weight)  # (the 1-norm of the linear programs, in the QP's metric)
         self._theta_shape = (parameter_set.dim,)
         self._bounded = np.isfinite(self.u_lower) & np.isfinite(self.u_upper)
         self._range: float | None = float(np.max(self.u_upper - self.u_lower)) if self._bounded.all() else None
@@ -454,7 +458,8 @@ class SafetyFilter:
     def solve(self, problem: SafetyProblem) -> FilterResult:
         """Solve ``problem`` on its box; fall back to the relaxed QP, then to the least-violation input (or raise).
 
-        The input box's projection of ``u_nom`` minimises ``||u - u_nom||^2`` over the box; when it
+        The input box's projection of ``u_nom`` minimises ``||u - u_nom||_W^2`` over the box (a clip, ``W`` being
+        diagonal); when it
         also satisfies every row it is the QP's solution, and no solver is called.
         """
         start = time.perf_counter()
@@ -536,11 +541,12 @@ class SafetyFilter:
                 f"scaled rows G u <= b with G={G.tolist()}, b={b.tolist()} and bounds [{lb.tolist()}, {ub.tolist()}]",
             )
         if rows_ok:
-            return self._solve_relaxed(problem, q)
+            return self._solve_relaxed(problem, q, u_nom)
         finite = np.isfinite(G).all(axis=1) & np.isfinite(b)
         candidate = np.minimum(np.maximum(u_nom, lb), ub)
         box_lo, box_hi = self.relaxed_box(u_nom, lb, ub)
-        x = least_violation_input(G[finite], b[finite], box_lo, box_hi, candidate) if finite.any() else self._hold(candidate, lb, ub)
+        x = (least_violation_input(G[finite], b[finite], box_lo, box_hi, candidate, self._metric_scale) if finite.any()
+             else self._hold(candidate, lb, ub))
         return x, "fallback"
 
     def _linearised(
@@ -597,10 +603,12 @@ class SafetyFilter:
         hi = np.where(free, np.minimum(ub, u_nom + radius), ub)
         return lo, hi
 
-    def _solve_relaxed(self, problem: SafetyProblem, q_nominal: NDArray[np.float64]) -> tuple[NDArray[np.float64], str]:
+    def _solve_relaxed(
+        self, problem: SafetyProblem, q_nominal: NDArray[np.float64], target: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], str]:
+        """The relaxed QP (module doc) aiming at ``target`` (``q_nominal = -W target``)."""
         m, d = problem.q.size, problem.b.size
-        w = self.slack_penalty
-        target = -q_nominal / self.input_weight
+        w = self.slack_penalty * float(self.input_weight.max())
         box_lo, box_hi = self.relaxed_box(target, problem.lb, problem.ub)
         P = np.diag(np.concatenate([self.input_weight, np.full(d, w)]))
         q = np.concatenate([q_nominal, np.full(d, w)])
@@ -616,7 +624,7 @@ class SafetyFilter:
             return np.minimum(np.maximum(x[:m], box_lo), box_hi), "relaxed"
         # The relaxed QP is always feasible (any u in the box with enough slack): the solver failed.
         start = np.minimum(np.maximum(target, box_lo), box_hi)
-        return least_violation_input(problem.G, problem.b, box_lo, box_hi, start), "fallback"
+        return least_violation_input(problem.G, problem.b, box_lo, box_hi, start, self._metric_scale), "fallback"
 
     # ------------------------------------------------------------ one step
     def __call__(
@@ -972,7 +980,7 @@ class SafetyFilter:
         program without an answer (0 once below ``1e-6 e``); at most :data:`CUTTING_PLANES` programs, answered or not."""
         depth = miss
         for _ in range(CUTTING_PLANES):
-            u = nearest_inside(G, b - depth, self.u_lower, self.u_upper, start, np.sqrt(self.input_weight))
+            u = nearest_inside(G, b - depth, self.u_lower, self.u_upper, start, self._metric_scale)
             if u is None:
                 if depth == 0.0:
                     return None
@@ -1148,11 +1156,19 @@ def _input_weight(weight: ArrayLike | None, m: int) -> NDArray[np.float64]:
         ConfigurationError: Not ``m`` finite positive numbers.
     """
     if weight is None:
-        return np.ones(m)
-    w = np.asarray(weight, dtype=float)
-    if w.shape != (m,) or not (np.all(np.isfinite(w)) and np.all(w > 0.0)):
-        raise ConfigurationError(f"input_weight must be {m} finite positive numbers (one per input), got {np.asarray(weight).tolist()}")
-    return w.copy()
+        w = np.ones(m)
+    else:
+        valid = f"input_weight must be {m} finite positive numbers (one per input)"
+        if isinstance(weight, str):
+            raise ConfigurationError(f"{valid}, got {weight!r} (a name such as 'inertia' is mujoco_scenario's, which computes the numbers)")
+        try:
+            w = np.array(weight, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigurationError(f"{valid}, got {weight!r}") from None
+        if w.shape != (m,) or not (np.all(np.isfinite(w)) and np.all(w > 0.0)):
+            raise ConfigurationError(f"{valid}, got {w.tolist()}")
+    w.setflags(write=False)
+    return w
 
 
 def _oracle_truth(mode: Mode, theta_true: ArrayLike | None, dim: int) -> NDArray[np.float64] | None:
@@ -1207,6 +1223,7 @@ def least_violation_input(
     lb: NDArray[np.float64],
     ub: NDArray[np.float64],
     start: NDArray[np.float64],
+    scale: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     r"""The input of the box ``[lb, ub]`` nearest ``start`` among those with the smallest largest violation,
     without the QP solver.
@@ -1217,7 +1234,8 @@ def least_violation_input(
 
     .. math::  t^* = \min_{u, t}\ t \quad\text{s.t.}\quad G u - b \le t\,\mathbf 1,\quad lb \le u \le ub,
 
-    then the input nearest ``start`` (in the 1-norm) that keeps every row within ``max(t^*, 0)``:
+    then the input nearest ``start`` (in the 1-norm, input ``j`` scaled by ``scale_j``, default ones) that keeps every
+    row within ``max(t^*, 0)``:
 
     .. math::  \min_{u}\ \|u - \mathrm{start}\|_1 \quad\text{s.t.}\quad G u - b \le \max(t^*, 0),\quad lb \le u \le ub.
 
@@ -1238,7 +1256,7 @@ def least_violation_input(
         return clipped
     least, worst = deepest
     allowance = max(worst, 0.0) + 1e-12 * (1.0 + float(np.abs(b).max()))
-    nearest = nearest_inside(G, b + allowance, lb, ub, clipped)
+    nearest = nearest_inside(G, b + allowance, lb, ub, clipped, scale)
     return least if nearest is None else nearest
 
 

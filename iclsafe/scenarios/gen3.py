@@ -37,10 +37,13 @@ class Gen3Config(PandaConfig):
 
     Tuned so that the oracle keeps every barrier feasibly (README, "A 7-joint arm with no
     armature"): with no armature the last joint's inertia about its axis is 6e-4 kg m^2, and the
-    filter's least-change input (in N m) reaches its targets through the wrist, which then spins up
+    filter's least-change input in N m reaches its targets through the wrist, which then spins up
     (tens to hundreds of rad/s) wherever the arm is held at a barrier; with the shipped home pose as
     the centre (elbow reference 0.7 rad past its limit) and the unclipped nominal, the oracle was
-    infeasible at 19-25 s. Hence ``START``, the elbow's smaller amplitude and ``error_limit``.
+    infeasible at 19-25 s. Hence ``START``, the elbow's smaller amplitude, ``error_limit`` and the
+    filter's metric ``input_weight = "inertia"`` (each actuator weighted by the acceleration it gives
+    its own joint, :func:`~iclsafe.mjcf.response_weight`): with it the oracle is feasible in every
+    episode of a 50-episode campaign (8 infeasible before).
     """
 
     uncertain_joints: tuple[str, ...] = ("joint_1", "joint_2", "joint_4")

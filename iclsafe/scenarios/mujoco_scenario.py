@@ -87,8 +87,10 @@ def mujoco_scenario(
         guard_changes: Keep every barrier for one step if the truth changes unannounced to anything in ``Theta``
             (:class:`~iclsafe.filter.SafetyFilter`).
         input_weight: The filter's QP metric (:class:`~iclsafe.filter.SafetyFilter`): ``None`` (ones, the least change
-            in N m), one positive number per actuator, or ``"inertia"``: :func:`~iclsafe.mjcf.inertia_weight` at
-            ``initial_q`` (the least change in acceleration; for arms whose joints differ widely in inertia).
+            in the input's own units), one positive number per actuator, or ``"inertia"``: each actuator weighted by
+            the acceleration it gives its own joint (:func:`~iclsafe.mjcf.response_weight` of the dynamics form's
+            effective inertia at ``initial_q`` and the centre of ``Theta``, never the truth's; for arms whose
+            joints differ widely in inertia).
 
     Raises:
         ModelError: The model cannot be served (see :func:`iclsafe.mjcf.check_supported`).
@@ -132,7 +134,7 @@ def mujoco_scenario(
     loop = closed_loop(
         plant, dynamics, sets, controller, parameter_set, theta_true,
         mode=mode, estimator=estimator, solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=icl_bound,
-        guard_changes=guard_changes, input_weight=_input_weight(input_weight, model, q0),
+        guard_changes=guard_changes, input_weight=_input_weight(input_weight, dynamics, parameter_set.center, q0),
     )
     return Scenario(
         name=name, mode=mode, loop=loop, theta_true=theta_true,
@@ -141,8 +143,11 @@ def mujoco_scenario(
     )
 
 
-def _input_weight(weight: ArrayLike | str | None, model: mujoco.MjModel, q0: NDArray[np.float64]) -> ArrayLike | None:
-    """``mujoco_scenario``'s ``input_weight`` as the filter takes it (``"inertia"`` computed at ``q0``).
+def _input_weight(
+    weight: ArrayLike | str | None, dynamics: Dynamics, theta: NDArray[np.float64], q0: NDArray[np.float64],
+) -> ArrayLike | None:
+    """``mujoco_scenario``'s ``input_weight`` as the filter takes it: ``"inertia"`` from the dynamics form's own
+    effective inertia at ``q0`` (at rest) and ``theta`` (the centre of ``Theta``), so that the truth never enters it.
 
     Raises:
         ConfigurationError: A string other than ``"inertia"``.
@@ -150,5 +155,7 @@ def _input_weight(weight: ArrayLike | str | None, model: mujoco.MjModel, q0: NDA
     if isinstance(weight, str):
         if weight != "inertia":
             raise ConfigurationError(f"input_weight {weight!r} is not a known metric; valid: 'inertia', None or one number per actuator")
-        return mjcf.inertia_weight(model, q0)
+        assert isinstance(dynamics, (EulerLagrangeDynamics, RigidBodyDynamics))
+        dynamics.update(q0, np.zeros(dynamics.model.nv), 0.0)
+        return mjcf.response_weight(dynamics.effective_inertia(theta), dynamics.B, dynamics.input_names)
     return weight

@@ -67,7 +67,7 @@ class PandaConfig:
     theta_hat_0: tuple[float, ...] | None = None
     self_check: bool = True  # the estimator's self-check (False: demonstration only)
     icl_bound: str = "transported"  # "transported" or "paper" (eq. 17)
-    input_weight: str | None = None  # the filter's QP metric: None (ones: least change in N m) or "inertia" (mujoco_scenario)
+    input_weight: str | tuple[float, ...] | None = None  # the filter's QP metric (mujoco_scenario): None (ones), "inertia" or one per actuator
 
 
 def panda(

@@ -1,6 +1,6 @@
 r"""An exact, compiled solver for the filter's QPs: the projection onto a polytope, by least-distance programming.
 
-The safety QP has a diagonal cost (``P = I`` for eq. 20, ``diag(I, w I)`` for the relaxed QP), so
+The safety QP has a diagonal cost (``P = W = diag(w)`` for eq. 20, ``diag(W, rho I)`` for the relaxed QP), so
 with :math:`y = D^{1/2} x` (``D = diag(P)``) it is the projection of :math:`y_0 = -D^{-1/2} q` onto a
 polytope:
 
