@@ -172,7 +172,7 @@ def inertia_weight(model: mujoco.MjModel, qpos: ArrayLike) -> NDArray[np.float64
     gives along its own transmission, relative to the least responsive actuator. ``sum_j w_j du_j^2`` is the diagonal
     of the kinetic metric :math:`\Delta\ddot q^T M \Delta\ddot q = \Delta u^T B^T M^{-1} B \Delta u` of a change
     ``du`` of the input; on the arm without armature (``models/gen3.xml``, at ``gen3.START``) the wrist's weight is
-    770 times the shoulder's (joint 2, the least responsive), so the filter no longer meets its targets by spinning the
+    770 times that of joint 2 (the least responsive), so the filter no longer meets its targets by spinning the
     wrist. Shape ``(nu,)``, dimensionless where every actuator's input has the same units (all hinges, say); ``M``
     is this model's at ``qpos`` (shape ``(nq,)``), armature included, ``B`` from :func:`actuation_matrix`.
 
