@@ -415,7 +415,7 @@ class SafetyFilter:
             b = b - np.where(unreachable, 0.0, backoff)
             nominal_ok = None
         return SafetyProblem(
-            P=self._P, q=-self.input_weight * u_nom, G=G, b=b, lb=lb, ub=ub, u_nom=u_nom, theta_con=theta_con, scale=scale,
+            P=self._P, q=self._linear_cost(u_nom), G=G, b=b, lb=lb, ub=ub, u_nom=u_nom, theta_con=theta_con, scale=scale,
             unreachable=unreachable, rows=rows, names=tuple(names),
             nominal_ok=None if nominal_ok is None else bool(nominal_ok) and bool(np.isfinite(u_nom).all()),
             a=None if model is None else model[0], c=None if model is None else model[1],
@@ -479,7 +479,7 @@ class SafetyFilter:
             # A non-finite nominal input is a fault: aim for the previous input (or the box centre) instead.
             fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
             u_nom = self._hold(np.where(np.isfinite(lb) & np.isfinite(ub), 0.5 * (lb + ub), np.clip(0.0, lb, ub)), lb, ub)
-            q = -self.input_weight * u_nom
+            q = self._linear_cost(u_nom)
         rows_ok = math.isfinite(float(np.vdot(G, G)) + float(b @ b)) or bool(np.isfinite(G).all() and np.isfinite(b).all())
         if not rows_ok:
             bad = np.flatnonzero(~(np.isfinite(G).all(axis=1) & np.isfinite(b))).tolist()
@@ -498,7 +498,7 @@ class SafetyFilter:
             x, status = None, "fault"
         infeasible = x is None or status == "relaxed" or not rows_ok
         if x is None:
-            x, status = self._without_solution(problem, q, status, rows_ok, u_nom)
+            x, status = self._without_solution(problem, status, rows_ok, u_nom)
         return x, status, infeasible, fault
 
     def _solve_tightened(self, problem: SafetyProblem, backoff: NDArray[np.float64]) -> tuple[NDArray[np.float64], str, bool]:
@@ -512,7 +512,7 @@ class SafetyFilter:
             x, status = self._backend.solve(problem.q, problem.G, b, problem.lb, problem.ub)
             if x is not None and _K.answer_holds(problem.G, b, x, _FEASIBLE):
                 return x, status, False
-            x, status = self._without_solution(replace(problem, b=b, nominal_ok=None), problem.q, status if x is None else "inaccurate", True, problem.u_nom)
+            x, status = self._without_solution(replace(problem, b=b, nominal_ok=None), status if x is None else "inaccurate", True, problem.u_nom)
             return x, status, True
         x, status, infeasible, _ = self._solve(problem.tightened(backoff))
         return x, status, infeasible
@@ -528,9 +528,9 @@ class SafetyFilter:
         return x, status
 
     def _without_solution(
-        self, problem: SafetyProblem, q: NDArray[np.float64], status: str, rows_ok: bool, u_nom: NDArray[np.float64],
+        self, problem: SafetyProblem, status: str, rows_ok: bool, u_nom: NDArray[np.float64],
     ) -> tuple[NDArray[np.float64], str]:
-        """No solution (``status`` says why): raise (``on_infeasible="raise"``), else the relaxed QP's input, or with
+        """No solution aiming at ``u_nom`` (``status`` says why): raise (``on_infeasible="raise"``), else the relaxed QP's input, or with
         non-finite rows the least-violation input of the finite ones."""
         G, b, lb, ub = problem.G, problem.b, problem.lb, problem.ub
         if rows_ok and self.on_infeasible == "raise":
@@ -541,7 +541,7 @@ class SafetyFilter:
                 f"scaled rows G u <= b with G={G.tolist()}, b={b.tolist()} and bounds [{lb.tolist()}, {ub.tolist()}]",
             )
         if rows_ok:
-            return self._solve_relaxed(problem, q, u_nom)
+            return self._solve_relaxed(problem, u_nom)
         finite = np.isfinite(G).all(axis=1) & np.isfinite(b)
         candidate = np.minimum(np.maximum(u_nom, lb), ub)
         box_lo, box_hi = self.relaxed_box(u_nom, lb, ub)
@@ -576,10 +576,14 @@ class SafetyFilter:
             problem = self.build(rows, u_nom, theta_hat, theta_ub, transported=transported, names=names)
             return problem, problem.excess(rows.u_lin)
         problem = SafetyProblem(
-            P=self._P, q=-self.input_weight * u_nom, G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=u_nom, theta_con=theta_con, scale=scale,
+            P=self._P, q=self._linear_cost(u_nom), G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=u_nom, theta_con=theta_con, scale=scale,
             unreachable=unreachable, rows=rows, names=names, nominal_ok=bool(nominal_ok), a=a, c=c,
         )
         return problem, excess
+
+    def _linear_cost(self, target: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``q = -W target``: the QP's linear term for aiming at ``target`` (cost ``1/2 u^T W u + q^T u``)."""
+        return -self.input_weight * target
 
     def _zeros(self, shape: tuple[int, ...]) -> NDArray[np.float64]:
         """A cached array of zeros (never written)."""
@@ -603,15 +607,13 @@ class SafetyFilter:
         hi = np.where(free, np.minimum(ub, u_nom + radius), ub)
         return lo, hi
 
-    def _solve_relaxed(
-        self, problem: SafetyProblem, q_nominal: NDArray[np.float64], target: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], str]:
-        """The relaxed QP (module doc) aiming at ``target`` (``q_nominal = -W target``)."""
+    def _solve_relaxed(self, problem: SafetyProblem, target: NDArray[np.float64]) -> tuple[NDArray[np.float64], str]:
+        """The relaxed QP (module doc) aiming at ``target``."""
         m, d = problem.q.size, problem.b.size
         w = self.slack_penalty * float(self.input_weight.max())
         box_lo, box_hi = self.relaxed_box(target, problem.lb, problem.ub)
         P = np.diag(np.concatenate([self.input_weight, np.full(d, w)]))
-        q = np.concatenate([q_nominal, np.full(d, w)])
+        q = np.concatenate([self._linear_cost(target), np.full(d, w)])
         G = np.hstack([problem.G, -np.eye(d)])
         lb = np.concatenate([box_lo, np.zeros(d)])
         ub = np.concatenate([box_hi, np.full(d, np.inf)])
@@ -815,7 +817,7 @@ class SafetyFilter:
             # (per barrier: refined box rows may bring more planes at the next input)
             shift = np.zeros(scaled.size) if shift is None else shift + np.maximum(scaled, 0.0)
             shifted = b - shift[row]
-            x, _ = self._planes_backend().solve(-self.input_weight * target, G, shifted, lo, hi)
+            x, _ = self._planes_backend().solve(self._linear_cost(target), G, shifted, lo, hi)
             solves += 1
             if x is None or not _K.answer_holds(G, shifted, x, _FEASIBLE):
                 break  # no input meets every plane: the box rows have none either
@@ -1047,7 +1049,7 @@ class SafetyFilter:
 
         def problem() -> SafetyProblem:
             return SafetyProblem(
-                P=self._P, q=-self.input_weight * target, G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=target, theta_con=theta_con, scale=scale,
+                P=self._P, q=self._linear_cost(target), G=G, b=b, lb=self.u_lower, ub=self.u_upper, u_nom=target, theta_con=theta_con, scale=scale,
                 unreachable=unreachable, rows=rows, names=names, nominal_ok=bool(nominal_ok), a=a, c=c,
             )
 

@@ -134,7 +134,7 @@ def mujoco_scenario(
     loop = closed_loop(
         plant, dynamics, sets, controller, parameter_set, theta_true,
         mode=mode, estimator=estimator, solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=icl_bound,
-        guard_changes=guard_changes, input_weight=_input_weight(input_weight, dynamics, parameter_set.center, q0),
+        guard_changes=guard_changes, input_weight=_filter_weight(input_weight, dynamics, parameter_set.center, q0),
     )
     return Scenario(
         name=name, mode=mode, loop=loop, theta_true=theta_true,
@@ -143,7 +143,7 @@ def mujoco_scenario(
     )
 
 
-def _input_weight(
+def _filter_weight(
     weight: ArrayLike | str | None, dynamics: Dynamics, theta: NDArray[np.float64], q0: NDArray[np.float64],
 ) -> ArrayLike | None:
     """``mujoco_scenario``'s ``input_weight`` as the filter takes it: ``"inertia"`` from the dynamics form's own
