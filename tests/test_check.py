@@ -55,10 +55,11 @@ def test_the_check_command_exit_status_and_report(tmp_path: Path) -> None:
     weak = (MODELS / "two_link_arm.xml").read_text().replace('ctrlrange="-40 40"', 'ctrlrange="-3 3"').replace('ctrlrange="-25 25"', 'ctrlrange="-2 2"')
     path = tmp_path / "weak_arm.xml"
     path.write_text(weak)
-    done = _iclsafe("check", "two_link_arm", "--model", str(path))
+    # 0.25 s: past where every tried change fails (0.113-0.195 s), so none is printed as a fix (the 1 s took 54 s)
+    done = _iclsafe("check", "two_link_arm", "--model", str(path), "--duration", "0.25")
     assert done.returncode == 1, done.stderr
     lines = done.stdout.splitlines()
-    assert lines[0].startswith("two_link_arm: robust rows over Theta for the first 1 s from the start: infeasible on")
+    assert lines[0].startswith("two_link_arm: robust rows over Theta for the first 0.25 s from the start: infeasible on")
     assert any(line.strip().startswith("row ") and "worst slack" in line for line in lines)
     assert "none of the tried changes makes the start feasible: " in done.stdout and "feasible for the first" not in done.stdout
     done = _iclsafe("check", "two_link_arm", "--initial-q", "9", "9")

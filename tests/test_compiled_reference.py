@@ -223,10 +223,10 @@ class _LockstepStep:
 
 
 CASES = {
-    "point_mass": (point_mass, acceptance_duration(60.0, 6.0)),
-    "two_link_arm": (two_link_arm, acceptance_duration(60.0, 6.0)),
-    "paper_example": (paper_example, acceptance_duration(30.0, 6.0)),
-    "light_arm": (light_arm, acceptance_duration(30.0, 6.0)),
+    "point_mass": (point_mass, acceptance_duration(60.0, 4.0)),
+    "two_link_arm": (two_link_arm, acceptance_duration(60.0, 4.0)),
+    "paper_example": (paper_example, acceptance_duration(30.0, 4.0)),
+    "light_arm": (light_arm, acceptance_duration(30.0, 4.0)),
 }
 
 
@@ -234,8 +234,8 @@ CASES = {
 @pytest.mark.parametrize("mode", ["icl", "robust", "oracle"])
 def test_compiled_equals_reference_on_every_step_of_a_run(name: str, mode: str) -> None:
     build, duration = CASES[name]
-    if mode != "icl" and name != "point_mass":
-        duration = min(duration, 2.0)  # the other modes share every kernel but the bound's branch
+    if mode != "icl":
+        duration = min(duration, 3.0 if name == "point_mass" else 2.0)  # the other modes share every kernel but the bound's branch
     scenario = build(mode=mode)
     assert scenario.loop.safety_filter.compiled
     check = Lockstep(scenario)

@@ -305,9 +305,9 @@ def test_a_run_with_badly_scaled_infeasible_rows_completes_and_counts_them() -> 
         "badly_scaled", model, ["x", "y"], [walls], ComputedTorque(reference, kp=100.0, kd=20.0), BOX,
         mode="robust", initial_q=[0.0, 0.0], estimator=EstimatorSettings(gain=10.0),
     )
-    result = scenario.run(3.0)
+    result = scenario.run(2.2)  # the walls bind from step 2034 on: ~166 infeasible steps (3 s gave 966, at ~55 ms each)
     trace, summary = result.trace, result.summary
-    assert summary.steps == 3000
+    assert summary.steps == 2200
     assert summary.infeasible_steps > 100
     assert summary.infeasible_steps == int(trace.infeasible[: trace.steps].sum())
     infeasible = trace.infeasible[: trace.steps]
