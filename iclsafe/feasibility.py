@@ -141,7 +141,9 @@ class FeasibilityOracle:
 
         q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
         h, _, target = self.targets(q, v)
-        centre = np.where(np.isfinite(self.lower) & np.isfinite(self.upper), 0.5 * (self.lower + self.upper), 0.0)
+        finite = np.isfinite(self.lower) & np.isfinite(self.upper)
+        centre = np.zeros(self.lower.shape)
+        centre[finite] = 0.5 * (self.lower[finite] + self.upper[finite])  # (an input without limits starts at 0)
         u = np.clip(centre if start is None else np.asarray(start, dtype=float), self.lower, self.upper)
         lo = np.where(np.isfinite(self.lower), self.lower, u - 1e3 * (1.0 + np.abs(u)))
         hi = np.where(np.isfinite(self.upper), self.upper, u + 1e3 * (1.0 + np.abs(u)))

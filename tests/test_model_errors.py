@@ -165,3 +165,42 @@ def test_joint_limit_barriers_keep_the_joints_mujoco_margin() -> None:
     model = mjcf.load_model(BASE.replace('damping="0.8"', 'damping="0.8" range="-0.5 0.5" margin="0.05"'), is_xml=True)
     bset = joint_limit_barriers(model, ["x"], margin=0.1)
     assert [round(b.offset, 12) for b in bset.barriers] == [0.35, 0.35]
+
+
+def test_joint_limit_barriers_take_one_margin_per_joint() -> None:
+    """A margin per joint (a short range beside a long one), in the order of ``joints``; a wrong count, a negative one
+    or one too large for its joint's range is one line that names it."""
+    from iclsafe import ConfigurationError
+    from iclsafe.barriers import joint_limit_barriers
+
+    model = mjcf.load_model(MODELS / "two_link_arm.xml")  # ranges: shoulder [-1.6, 1.6], elbow [-2.6, 2.6]
+    bset = joint_limit_barriers(model, ["shoulder", "elbow"], margin=[0.1, 0.5])
+    assert [b.name for b in bset.barriers] == ["shoulder_max", "shoulder_min", "elbow_max", "elbow_min"]
+    assert [round(b.offset, 12) for b in bset.barriers] == [1.5, 1.5, 2.1, 2.1]
+    assert [round(b.offset, 12) for b in joint_limit_barriers(model, ["elbow", "shoulder"], margin=0.2).barriers] == [2.4, 2.4, 1.4, 1.4]
+    with pytest.raises(ConfigurationError, match=r"one per joint \(2 for \['shoulder', 'elbow'\]\), got \[0.1\]"):
+        joint_limit_barriers(model, ["shoulder", "elbow"], margin=[0.1])
+    with pytest.raises(ConfigurationError, match=r"got \[0.1, -0.2\]"):
+        joint_limit_barriers(model, ["shoulder", "elbow"], margin=[0.1, -0.2])
+    with pytest.raises(ConfigurationError, match=r"margin 2 .* joint 'shoulder'; give that joint a margin below 1.6"):
+        joint_limit_barriers(model, ["shoulder", "elbow"], margin=[2.0, 0.1])
+    with pytest.raises(ConfigurationError, match=r"joints must be distinct, got \['elbow', 'elbow'\]"):
+        joint_limit_barriers(model, ["elbow", "elbow"])
+
+
+def test_joint_sinusoids_hold_a_joint_of_amplitude_zero_with_any_omega() -> None:
+    """A coordinate of amplitude 0 stays at its centre and needs no frequency (omega 0 is taken there); a moving one
+    with omega <= 0 is one line naming its index."""
+    import numpy as np
+
+    from iclsafe import ConfigurationError
+    from iclsafe.control import JointSinusoids
+
+    reference = JointSinusoids([0.1, -0.2, 0.3], amplitude=[1.0, 0.0, 0.5], omega=[2.0, 0.0, 1.0], ramp=1.0)
+    p, v, a = reference.sample_many(np.array([0.0, 0.4, 3.0]))
+    np.testing.assert_array_equal(p[:, 1], -0.2)
+    np.testing.assert_array_equal(v[:, 1], 0.0)
+    np.testing.assert_array_equal(a[:, 1], 0.0)
+    np.testing.assert_allclose(p[2], [0.1 + np.sin(6.0), -0.2, 0.3 + 0.5 * np.sin(3.0)], rtol=0, atol=1e-15)
+    with pytest.raises(ConfigurationError, match=r"omega must be > 0 where the amplitude is not 0, got omega \[2.0, 0.0, -1.0\] \(coordinates \[2\]"):
+        JointSinusoids([0.0, 0.0, 0.0], amplitude=[1.0, 0.0, 0.5], omega=[2.0, 0.0, -1.0])

@@ -67,3 +67,24 @@ def test_mujoco_scenarios_use_the_radius_of_one() -> None:
 
     assert MUJOCO_RELAX_RADIUS == 1.0
     assert point_mass(mode="robust").loop.safety_filter.relax_radius == MUJOCO_RELAX_RADIUS
+
+
+def test_the_feasibility_oracle_and_a_non_finite_nominal_raise_no_warning_without_input_limits() -> None:
+    """With no input box the oracle starts its search at 0 and the filter's fallback target is 0, each without the
+    ``invalid value encountered in add`` that ``0.5 (-inf + inf)`` gave: warnings are errors here."""
+    from iclsafe.feasibility import FeasibilityOracle
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UnlimitedInputWarning)
+        model = _unlimited_point_mass()
+        dynamics = EulerLagrangeDynamics(model, ["x", "y"])
+    walls = BarrierSet([HalfPlane([1.0, 0.0], 0.5, name="right")], SitePosition("center", "xy"), gamma=Linear(4.0), lift_gain=4.0)
+    oracle = FeasibilityOracle([model], [walls], dynamics.u_lower, dynamics.u_upper)
+    filt = SafetyFilter(Box([1.0, 0.0, 0.0], [3.0, 1.0, 1.0]), dynamics.u_lower, dynamics.u_upper, mode="robust")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        found = oracle.check(np.zeros(2), np.array([1.0, 0.0]))
+        target, fault = filt._target(np.array([np.nan, 1.0]))
+    assert found.feasible and np.all(np.isfinite(found.u)) and found.margin >= 0.0
+    np.testing.assert_array_equal(target, [0.0, 0.0])
+    assert fault is not None and "non-finite nominal input [nan, 1.0]" in fault

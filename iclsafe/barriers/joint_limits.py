@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from numpy.typing import ArrayLike
+
 import mujoco
 import numpy as np
 
@@ -18,7 +20,7 @@ def joint_limit_barriers(
     model: mujoco.MjModel,
     joints: Sequence[str],
     *,
-    margin: float = 0.0,
+    margin: float | ArrayLike = 0.0,
     gamma: ClassK | None = None,
     lift_gain: float = 1.0,
 ) -> BarrierSet:
@@ -32,33 +34,43 @@ def joint_limit_barriers(
     Args:
         model: The MJCF (joint ranges and margins are read).
         joints: Hinge or slide joints with a ``range``.
-        margin: Distance kept from each limit beyond the MJCF's own margin [rad or m], ``>= 0``.
+        margin: Distance kept from each limit beyond the MJCF's own margin [rad or m], ``>= 0``: one for every
+            joint, or one per joint in the order of ``joints`` (shape ``(len(joints),)``; e.g. a finger's short
+            range beside an arm's long ones).
         gamma, lift_gain: As in :class:`BarrierSet`.
 
     Raises:
         ModelError: A joint does not exist or has no range.
         ConfigurationError: The margins leave no room inside a range.
     """
-    if not (np.isfinite(margin) and margin >= 0):
-        raise ConfigurationError(f"margin must be >= 0, got {margin!r}")
+    joints = list(joints)
+    if len(set(joints)) != len(joints):
+        raise ConfigurationError(f"joints must be distinct, got {joints}")
+    try:
+        margins = np.broadcast_to(np.asarray(margin, dtype=float), (len(joints),)) if np.ndim(margin) == 0 else np.asarray(margin, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigurationError(f"margin must be a number or one number per joint, got {margin!r}") from None
+    if margins.shape != (len(joints),) or not np.all(np.isfinite(margins) & (margins >= 0)):
+        raise ConfigurationError(
+            f"margin must be >= 0 and finite, one for every joint or one per joint ({len(joints)} for {joints}), got {margin!r}"
+        )
     barriers = []
-    for name in joints:
+    for j, name in enumerate(joints):
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
         if jid < 0:
             raise ModelError(f"joint {name!r} does not exist in the model")
         lo, hi = (float(x) for x in model.jnt_range[jid])
         if not model.jnt_limited[jid] or hi <= lo:
             raise ModelError(f"joint {name!r} has no range in the MJCF; add range=\"lo hi\" to use joint-limit barriers")
-        keep = margin + max(float(model.jnt_margin[jid]), 0.0)
+        keep = float(margins[j]) + max(float(model.jnt_margin[jid]), 0.0)
         if hi - lo <= 2 * keep:
             raise ConfigurationError(
-                f"margin {margin} (plus the joint's MJCF margin {float(model.jnt_margin[jid]):g}) leaves no room inside "
-                f"the range [{lo}, {hi}] of joint {name!r}"
+                f"margin {float(margins[j]):g} (plus the joint's MJCF margin {float(model.jnt_margin[jid]):g}) leaves no room inside "
+                f"the range [{lo}, {hi}] of joint {name!r}; give that joint a margin below {max(0.5 * (hi - lo) - max(float(model.jnt_margin[jid]), 0.0), 0.0):g}"
             )
         k = len(joints)
-        j = list(joints).index(name)
         e = np.zeros(k)
         e[j] = 1.0
         barriers.append(HalfPlane(e, hi - keep, name=f"{name}_max"))
         barriers.append(HalfPlane(-e, -(lo + keep), name=f"{name}_min"))
-    return BarrierSet(barriers, JointPositions(list(joints)), gamma=gamma or Linear(1.0), lift_gain=lift_gain)
+    return BarrierSet(barriers, JointPositions(joints), gamma=gamma or Linear(1.0), lift_gain=lift_gain)

@@ -121,7 +121,8 @@ class JointSinusoids(Reference):
     Args:
         center: ``c``, shape ``(k,)`` [rad or m].
         amplitude: ``A``, shape ``(k,)`` (or a scalar for all).
-        omega: ``omega`` [rad/s], shape ``(k,)`` or scalar, ``> 0``.
+        omega: ``omega`` [rad/s], shape ``(k,)`` or scalar, ``> 0`` wherever the amplitude is not 0 (a coordinate of
+            amplitude 0 stays at its centre, whatever its omega).
         phase: ``varphi`` [rad], shape ``(k,)`` or scalar.
         ramp: Seconds over which the amplitude grows from 0 (``> 0``).
     """
@@ -144,8 +145,13 @@ class JointSinusoids(Reference):
             shapes[name] = arr.astype(float)
         if c.ndim != 1 or not np.all(np.isfinite(c)):
             raise ConfigurationError(f"JointSinusoids center must be a finite vector, got {center!r}")
-        if np.any(shapes["omega"] <= 0):
-            raise ConfigurationError(f"JointSinusoids omega must be > 0, got {omega!r}")
+        still = shapes["amplitude"] == 0.0  # a coordinate held at its centre needs no frequency
+        if np.any((shapes["omega"] <= 0) & ~still):
+            bad = np.flatnonzero((shapes["omega"] <= 0) & ~still).tolist()
+            raise ConfigurationError(
+                f"JointSinusoids omega must be > 0 where the amplitude is not 0, got omega {omega!r} "
+                f"(coordinates {bad}; an amplitude of 0 holds a coordinate at its centre with any omega)"
+            )
         if not (np.isfinite(ramp) and ramp > 0):
             raise ConfigurationError(f"JointSinusoids ramp must be positive and finite, got {ramp!r}")
         self.dim = k

@@ -1085,7 +1085,9 @@ class SafetyFilter:
             return u_nom, None
         lo, hi = self.u_lower, self.u_upper
         fault = f"non-finite nominal input {u_nom.tolist()}: the previous input is the target"
-        return self._hold(np.where(self._bounded, 0.5 * (lo + hi), np.clip(0.0, lo, hi)), lo, hi), fault
+        middle = np.clip(np.zeros(lo.shape), lo, hi)  # (an input without limits: 0, or its one finite limit's side)
+        middle[self._bounded] = 0.5 * (lo[self._bounded] + hi[self._bounded])
+        return self._hold(middle, lo, hi), fault
 
     def _backoff(self, u_nom: NDArray[np.float64], n_rows: int) -> NDArray[np.float64]:
         """How much more than the rows say each solve asks of each scaled row, at first: 1e-7 of the input's range
