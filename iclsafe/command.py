@@ -45,7 +45,7 @@ def build_parser(ready_made: bool = True) -> argparse.ArgumentParser:
     simulation stack, which ``campaign`` and ``replay`` must not load in the driver)."""
     parser = Parser(prog=PROG, description="Adaptive safety with ICL: ready-made runs, safety campaigns, replays.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    run = sub.add_parser("run", help="run a ready-made scenario (the demos' flags: iclsafe run NAME --help)")
+    run = sub.add_parser("run", help="run a ready-made scenario or episode N of a module:factory (the demos' flags: iclsafe run NAME --help)")
     check = sub.add_parser("check", help="whether the robust filter keeps a ready-made scenario's first second, and what would fix it")
     if ready_made:
         from .ready_made import READY_MADE
@@ -122,8 +122,8 @@ def _named_scenario(args_list: list[str]) -> int | None:
     name, rest = args_list[1], args_list[2:]
     if name in READY_MADE:
         return run_ready_made(name, rest) if args_list[0] == "run" else check_ready_made(name, rest)
-    if args_list[0] == "check" and ":" in name:
-        return _check_factory(name, rest)
+    if ":" in name:
+        return _run_factory(name, rest) if args_list[0] == "run" else _check_factory(name, rest)
     return None
 
 
@@ -151,6 +151,50 @@ def _main(args_list: list[str]) -> int:
     return 0
 
 
+def _episode_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--episode`` and ``--seed`` of a ``module:factory`` scenario (the episode drawn as ``iclsafe campaign`` draws it)."""
+    parser.add_argument("--episode", type=int, default=0, metavar="N", help="the episode to run (default 0)")
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="the campaign's seed (default 0)")
+
+
+def _factory_episode(scenario: str, episode: int, seed: int) -> tuple[Any, Any]:
+    """``(randomizer, episode spec)``: episode ``episode`` of the campaign scenario ``scenario`` (``module:factory``) drawn
+    from ``seed`` as ``iclsafe campaign`` draws it."""
+    import numpy as np
+
+    from .campaign.registry import resolve
+
+    if episode < 0 or seed < 0:
+        raise ConfigurationError(f"--episode and --seed must be >= 0, got {episode} and {seed}")
+    randomizer = resolve(scenario)
+    return randomizer, randomizer.draw(episode, np.random.SeedSequence(seed).spawn(episode + 1)[episode])
+
+
+def _run_factory(scenario: str, argv: list[str]) -> int:
+    """``iclsafe run module:factory``: episode ``--episode`` of a campaign's own scenario (``factory()`` returns an
+    :class:`~iclsafe.campaign.ScenarioRandomizer`), run with the demos' flags (mode, duration, recording, summary,
+    ``--compare``, solver, ``--change``). The ready-made scenarios' tuning flags (``--icl-gain``, ``--initial-q``, ...)
+    are refused: such a scenario's settings are its factory's."""
+    from .cli import config_overrides, run_demo
+
+    drawn: list[tuple[Any, Any]] = []
+
+    def build(args: argparse.Namespace, mode: str) -> Any:
+        given = config_overrides(args)
+        if given:
+            flags = ", ".join("--" + name.replace("_", "-") for name in given)
+            raise ConfigurationError(f"{flags}: a module:factory scenario takes its settings from its factory, not from these flags")
+        if not drawn:  # (once: --compare builds every mode from the same episode)
+            drawn.append(_factory_episode(scenario, args.episode, args.seed))
+        randomizer, spec = drawn[0]
+        return randomizer.build(spec, mode, solver=args.solver)
+
+    return run_demo(
+        argv, prog=f"{PROG} run {scenario}", build=build, default_duration=30.0, add_arguments=_episode_arguments,
+        description="Run episode N of a campaign scenario of your own (module:factory), drawn as iclsafe campaign draws it.",
+    )
+
+
 def _check_factory(scenario: str, argv: list[str]) -> int:
     """``iclsafe check module:factory``: the robust start check of episode ``--episode`` of a campaign's own scenario
     (``factory()`` returns an :class:`~iclsafe.campaign.ScenarioRandomizer`, as ``iclsafe campaign`` takes it; the
@@ -159,19 +203,11 @@ def _check_factory(scenario: str, argv: list[str]) -> int:
 
     prog = f"{PROG} check {scenario}"
     parser = Parser(prog=prog, description="Robust start check of episode N of a campaign scenario of your own (module:factory).")
-    parser.add_argument("--episode", type=int, default=0, metavar="N", help="the episode to check (default 0)")
-    parser.add_argument("--seed", type=int, default=0, metavar="S", help="the campaign's seed (default 0)")
+    _episode_arguments(parser)
     parser.add_argument("--duration", type=float, default=CHECK_DURATION, metavar="S", help=f"seconds checked (default {CHECK_DURATION:g})")
     args = parser.parse_args(argv)
     try:
-        if args.episode < 0 or args.seed < 0:
-            raise ConfigurationError(f"--episode and --seed must be >= 0, got {args.episode} and {args.seed}")
-        import numpy as np
-
-        from .campaign.registry import resolve
-
-        randomizer = resolve(scenario)
-        spec = randomizer.draw(args.episode, np.random.SeedSequence(args.seed).spawn(args.episode + 1)[args.episode])
+        randomizer, spec = _factory_episode(scenario, args.episode, args.seed)
         report = randomizer.build(spec, "robust").check(args.duration)
     except IclSafeError as err:
         print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)

@@ -84,3 +84,27 @@ def test_the_check_command_takes_a_campaign_scenario_of_your_own(capsys: pytest.
     assert len(err) == 1 and "not an iclsafe.campaign.ScenarioRandomizer" in err[0] and "Traceback" not in err[0]
     assert main(["check", "campaign_factories:failing_point_mass", "--episode", "-1"]) == 2
     assert "--episode and --seed must be >= 0, got -1 and 0" in capsys.readouterr().err
+
+
+def test_the_run_command_takes_a_campaign_scenario_of_your_own(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``iclsafe run module:factory --episode N``: the episode the campaign would run (its drawn truth), with the demos'
+    flags; the ready-made scenarios' tuning flags are one line, exit 2, and nothing is written."""
+    import json
+
+    from campaign_factories import failing_point_mass
+    from iclsafe.command import main
+
+    summary = tmp_path / "s.json"
+    assert main(["run", "campaign_factories:failing_point_mass", "--episode", "2", "--seed", "3", "--duration", "0.2",
+                 "--mode", "robust", "--summary", str(summary)]) == 0
+    s = json.loads(summary.read_text())
+    spec = failing_point_mass().draw(2, np.random.SeedSequence(3).spawn(3)[2])
+    assert s["mode"] == "robust" and s["steps"] == 200 and s["barrier_violation_steps"] == 0
+    np.testing.assert_allclose(s["theta_true"], spec.theta_true, rtol=0, atol=1e-12)
+    assert "point_mass [robust]" in capsys.readouterr().out
+    refused = tmp_path / "refused.json"
+    assert main(["run", "campaign_factories:failing_point_mass", "--icl-gain", "3", "--summary", str(refused)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["iclsafe run campaign_factories:failing_point_mass: error: --icl-gain: a module:factory scenario takes its "
+                   "settings from its factory, not from these flags"]
+    assert not refused.exists()
