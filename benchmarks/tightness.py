@@ -60,6 +60,11 @@ from numpy.typing import NDArray
 
 import iclsafe
 from iclsafe.barriers import HalfPlane, JointPositions, KeepOutDisk, Parabola
+
+try:
+    from iclsafe.barriers import JointSpeedLimit
+except ImportError:  # an older checkout without speed limits
+    JointSpeedLimit = None  # type: ignore[assignment,misc]
 from iclsafe.dynamics import ConstraintRows
 from iclsafe.scenarios import Scenario, light_arm, point_mass, two_link_arm
 
@@ -95,11 +100,13 @@ except ImportError:  # an older checkout without the arm that ships no armature
 
 
 def barrier_kinds(scenario: Scenario) -> list[str]:
-    """The type of each row: half-plane (task space), joint limit, disk/sphere, parabola, other."""
+    """The type of each row: half-plane (task space), joint limit, joint speed, disk/sphere, parabola, other."""
     kinds = []
     for bset in scenario.loop.barrier_sets:
         for b in bset.barriers:
-            if isinstance(bset.coordinates, JointPositions) and isinstance(b, HalfPlane):
+            if JointSpeedLimit is not None and isinstance(b, JointSpeedLimit):
+                kinds.append("joint speed")
+            elif isinstance(bset.coordinates, JointPositions) and isinstance(b, HalfPlane):
                 kinds.append("joint limit")
             elif isinstance(b, HalfPlane):
                 kinds.append("half-plane")

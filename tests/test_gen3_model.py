@@ -61,3 +61,21 @@ def test_a_short_oracle_run_keeps_every_barrier() -> None:
     assert summary.status == "completed" and summary.steps == 200
     assert summary.infeasible_steps == 0 and summary.barrier_violation_steps == 0
     assert summary.max_barrier <= 0.0
+
+
+def test_the_speed_limit_keeps_robust_feasible_where_the_rows_over_theta_ran_out_without_it() -> None:
+    """Robust over the whole of Theta: without a speed limit the filter's corrections spin joints up and from 2.788 s
+    no input meets the rows; with the scenario's 1.5 rad/s on every joint (its default) every step is feasible and no
+    joint is faster than the limit (tilted by 1e-4 |q_j|, barriers.joint_speeds)."""
+    from dataclasses import replace
+
+    from iclsafe.barriers.joint_speeds import SPEED_TILT
+
+    unlimited = gen3(mode="robust", config=replace(Gen3Config(), speed_limit=None)).run(2.9).summary
+    assert unlimited.infeasible_steps > 0 and unlimited.first_infeasible["time"] == pytest.approx(2.788)
+    result = gen3(mode="robust").run(2.9, keep_trace=True)
+    trace, summary = result.trace, result.summary
+    assert summary.status == "completed" and summary.infeasible_steps == 0 and summary.barrier_violation_steps == 0
+    n = trace.steps
+    assert np.all(np.abs(trace.v[:n]) <= Gen3Config().speed_limit + SPEED_TILT * np.abs(trace.q[:n]) + 1e-9)
+    assert np.abs(trace.v[:n]).max() > 0.99 * Gen3Config().speed_limit

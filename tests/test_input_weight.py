@@ -155,10 +155,11 @@ def test_the_compiled_step_with_a_weight_is_the_python_loop_bitwise(monkeypatch:
 def test_the_inertia_metric_keeps_the_wrist_of_the_arm_without_armature_slow() -> None:
     """gen3, icl, the first 12 s (the arm held at its barriers from about 3 s): with the least change in N m the filter
     meets its targets through the 6e-4 kg m^2 wrist, which spins past 20 rad/s; with the inertia metric (the scenario's
-    default) no joint passes 12 rad/s, and every barrier holds in both."""
+    default) no joint passes 12 rad/s, and every barrier holds in both (without the scenario's speed limit, which
+    holds every joint below 1.5 rad/s whatever the metric)."""
     fastest = {}
     for weight in (None, "inertia"):
-        result = gen3(mode="icl", config=replace(Gen3Config(), input_weight=weight)).run(12.0, keep_trace=True)
+        result = gen3(mode="icl", config=replace(Gen3Config(), input_weight=weight, speed_limit=None)).run(12.0, keep_trace=True)
         assert result.summary.status == "completed" and result.summary.barrier_violation_steps == 0
         fastest[weight] = float(np.abs(np.asarray(result.trace.v)).max())
     assert fastest[None] > 20.0 and fastest["inertia"] < 12.0

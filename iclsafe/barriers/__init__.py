@@ -11,6 +11,7 @@ from .function import FunctionBarrier
 from .half_plane import HalfPlane
 from .joint_limits import joint_limit_barriers
 from .joint_positions import JointPositions
+from .joint_speeds import JointSpeedLimit, joint_speed_barriers
 from .parabola import Parabola
 from .site_position import SitePosition
 
@@ -25,6 +26,7 @@ __all__ = [
     "FunctionBarrier",
     "HalfPlane",
     "JointPositions",
+    "JointSpeedLimit",
     "KeepOutCapsule",
     "KeepOutDisk",
     "Linear",
@@ -32,4 +34,5 @@ __all__ = [
     "PointOnChain",
     "SitePosition",
     "joint_limit_barriers",
+    "joint_speed_barriers",
 ]

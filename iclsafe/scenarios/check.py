@@ -11,7 +11,8 @@ the same ``duration`` (ended at its first infeasible step, since that one alread
 
 - ``Theta`` narrowed about its centre to 1/2, then 1/4 of its width (only a narrowed box that still
   holds the model's true parameters: the guarantees need them inside);
-- the barrier sets' class-K gains x4, their lifting gains (``BarrierSet.lift_gain``) x4, and, only if
+- the barrier sets' class-K gains x4, their lifting gains (``BarrierSet.lift_gain``) x4 (not a speed limit's set:
+  its lifting gain is the limit's scale, :mod:`iclsafe.barriers.joint_speeds`), and, only if
   neither alone works, both x4;
 - the nominal controller's reference slowed to 1/2, then 1/4 of its pace (:class:`~iclsafe.control.TimeScaled`,
   the same path), when the controller tracks a reference;
@@ -32,7 +33,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..barriers import BarrierSet, Cubic, Linear
+from ..barriers import BarrierSet, Cubic, JointSpeedLimit, Linear
 from ..control import ReferenceTracking, TimeScaled
 from ..estimator import ICLEstimator
 from ..exceptions import ConfigurationError, IclSafeError
@@ -205,18 +206,24 @@ def _gain_fixes(sets: Sequence[BarrierSet], factor: float) -> list[Fix] | None:
     if not all(type(b.gamma) in (Linear, Cubic) for b in sets):
         return None
     olds = [(float(b.gamma.gain), float(b.lift_gain)) for b in sets]  # type: ignore[attr-defined]
+    # a speed-limit set keeps its gains: its lifting gain is the limit's scale (barriers.joint_speeds), not a tuning
+    tuned = [not all(isinstance(b, JointSpeedLimit) for b in bset.barriers) for bset in sets]
+    if not any(tuned):
+        return None
+    scale = [factor if t else 1.0 for t in tuned]
     f = f"{factor:g}"
-    k = tuple((g * factor, lam) for g, lam in olds)
-    lift = tuple((g, lam * factor) for g, lam in olds)
-    both = tuple((g * factor, lam * factor) for g, lam in olds)
+    k = tuple((g * x, lam) for (g, lam), x in zip(olds, scale))
+    lift = tuple((g, lam * x) for (g, lam), x in zip(olds, scale))
+    both = tuple((g * x, lam * x) for (g, lam), x in zip(olds, scale))
+    shown = [(b, old) for b, old, t in zip(sets, olds, tuned) if t]
     return [
         Fix(f"class-K gains x{f}: " + ", ".join(f"{_set_label(b)} {type(b.gamma).__name__}({g * factor:g}) (now {g:g})"
-                                            for b, (g, _) in zip(sets, olds)), "class_k", k),
+                                            for b, (g, _) in shown), "class_k", k),
         Fix(f"lifting gains (lift_gain) x{f}: " + ", ".join(f"{_set_label(b)} {lam * factor:g} (now {lam:g})"
-                                                         for b, (_, lam) in zip(sets, olds)), "lift", lift),
+                                                         for b, (_, lam) in shown), "lift", lift),
         Fix(f"class-K and lifting gains x{f}: " + ", ".join(
             f"{_set_label(b)} {type(b.gamma).__name__}({g * factor:g}), lift_gain {lam * factor:g} (now {g:g}, {lam:g})"
-            for b, (g, lam) in zip(sets, olds)), "class_k_and_lift", both),
+            for b, (g, lam) in shown), "class_k_and_lift", both),
     ]
 
 

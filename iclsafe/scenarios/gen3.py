@@ -44,6 +44,14 @@ class Gen3Config(PandaConfig):
     filter's metric ``input_weight = "inertia"`` (each actuator weighted by the acceleration it gives
     its own joint, :func:`~iclsafe.mjcf.response_weight`): with it the oracle is feasible in every
     episode of a 50-episode campaign (8 infeasible before).
+
+    The speed limit ``|v_j| <= speed_limit`` on every joint (:func:`~iclsafe.barriers.joint_speed_barriers`):
+    the filter's corrections of one step leave speeds behind that no position barrier watches (joints 1 and 3
+    turning against each other, the last wrist rolling), and over the whole of ``Theta`` the rows' bound on
+    what the unknown parameters do in one step grows with those speeds until no input meets it. Measured
+    over 30 s from the start (README, "A 7-joint arm with no armature"): robust had 103 infeasible steps
+    (33 of them with an input for every model of the box) with no limit, 119 (4) at 3 rad/s, 15 at 2 rad/s
+    and none at 1.5 rad/s.
     """
 
     uncertain_joints: tuple[str, ...] = ("joint_1", "joint_2", "joint_4")
@@ -58,6 +66,8 @@ class Gen3Config(PandaConfig):
     reference_omega: tuple[float, ...] = (0.5, 1.2, 0.5, 1.8, 0.5, 1.0, 0.5)
     initial_q: tuple[float, ...] = START
     input_weight: str | None = "inertia"
+    speed_limit: float | None = 1.5  # [rad/s] every joint (the Gen3's rated speeds are about 1.2-1.4 rad/s)
+    speed_gamma: float = 500.0  # [1/s] = 1/dt: the limit itself, from one step to the next
     # (the margins, class-K and lift gains (5), estimator settings and nominal gains are the Panda's)
 
 

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 
 from ..filter import DEFAULT_SOLVER
-from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers
+from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers, joint_speed_barriers
 from ..control import ComputedTorque, JointSinusoids
 from ..filter import Mode
 from ..parameters import Box
@@ -58,6 +58,8 @@ class PandaConfig:
     kp: float = 100.0
     kd: float = 20.0
     error_limit: float | None = None  # [rad] clip of the nominal's position error (ComputedTorque); None: none
+    speed_limit: float | None = None  # [rad/s] every joint's |v_j| (barriers.joint_speed_barriers); None: no speed limit
+    speed_gamma: float = 50.0  # [1/s] class-K gain of the speed limits
     reference_center: tuple[float, ...] = HOME
     reference_amplitude: tuple[float, ...] = (3.1, 1.9, 3.1, 1.7, 3.1, 2.3, 3.0)
     reference_omega: tuple[float, ...] = (0.5, 0.7, 0.45, 0.8, 0.6, 0.7, 0.6)
@@ -105,7 +107,8 @@ DRAWING = Drawing(lower=np.array([-0.9, -0.1]), upper=np.array([0.9, 1.3]), axis
 
 
 def barrier_sets(m: mujoco.MjModel, config: PandaConfig, site: str = "hand", limited_joints: Sequence[str] = JOINTS) -> list[BarrierSet]:
-    """The table and the sphere on ``site``, and the limits of ``limited_joints``, with ``config``'s margins and gains."""
+    """The table and the sphere on ``site``, the limits of ``limited_joints`` and, with ``config.speed_limit``, every
+    actuated joint's speed limit, with ``config``'s margins and gains."""
     task = BarrierSet(
         [
             HalfPlane([0.0, 0.0, -1.0], -config.table_z, name="table"),
@@ -114,7 +117,10 @@ def barrier_sets(m: mujoco.MjModel, config: PandaConfig, site: str = "hand", lim
         SitePosition(site, "xyz"), gamma=Linear(config.task_gamma), lift_gain=config.task_lift,
     )
     joints = joint_limit_barriers(m, limited_joints, margin=config.joint_margin, gamma=Linear(config.joint_gamma), lift_gain=config.joint_lift)
-    return [task, joints]
+    if config.speed_limit is None:
+        return [task, joints]
+    actuated = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[i, 0])) for i in range(m.nu)]
+    return [task, joints, joint_speed_barriers(actuated, config.speed_limit, gamma=Linear(config.speed_gamma))]
 
 
 def controller(config: PandaConfig) -> ComputedTorque:
