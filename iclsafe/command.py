@@ -155,19 +155,21 @@ def _episode_arguments(parser: argparse.ArgumentParser) -> None:
     """``--episode`` and ``--seed`` of a ``module:factory`` scenario (the episode drawn as ``iclsafe campaign`` draws it)."""
     parser.add_argument("--episode", type=int, default=0, metavar="N", help="the episode to run (default 0)")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="the campaign's seed (default 0)")
+    parser.add_argument("--randomize-gain", action="store_true", help="the campaign drew the ICL gain too (campaign --randomize-gain)")
 
 
-def _factory_episode(scenario: str, episode: int, seed: int) -> tuple[Any, Any]:
-    """``(randomizer, episode spec)``: episode ``episode`` of the campaign scenario ``scenario`` (``module:factory``) drawn
-    from ``seed`` as ``iclsafe campaign`` draws it."""
+def _factory_episode(scenario: str, args: argparse.Namespace) -> tuple[Any, Any]:
+    """``(randomizer, episode spec)``: episode ``--episode`` of the campaign scenario ``scenario`` (``module:factory``) drawn
+    from ``--seed`` as ``iclsafe campaign`` draws it (``SeedSequence(S).spawn(N)[i]`` is ``SeedSequence(S, spawn_key=(i,))``)."""
     import numpy as np
 
     from .campaign.registry import resolve
 
+    episode, seed = args.episode, args.seed
     if episode < 0 or seed < 0:
         raise ConfigurationError(f"--episode and --seed must be >= 0, got {episode} and {seed}")
     randomizer = resolve(scenario)
-    return randomizer, randomizer.draw(episode, np.random.SeedSequence(seed).spawn(episode + 1)[episode])
+    return randomizer, randomizer.draw(episode, np.random.SeedSequence(seed, spawn_key=(episode,)), args.randomize_gain)
 
 
 def _run_factory(scenario: str, argv: list[str]) -> int:
@@ -185,7 +187,7 @@ def _run_factory(scenario: str, argv: list[str]) -> int:
             flags = ", ".join("--" + name.replace("_", "-") for name in given)
             raise ConfigurationError(f"{flags}: a module:factory scenario takes its settings from its factory, not from these flags")
         if not drawn:  # (once: --compare builds every mode from the same episode)
-            drawn.append(_factory_episode(scenario, args.episode, args.seed))
+            drawn.append(_factory_episode(scenario, args))
         randomizer, spec = drawn[0]
         return randomizer.build(spec, mode, solver=args.solver)
 
@@ -207,7 +209,7 @@ def _check_factory(scenario: str, argv: list[str]) -> int:
     parser.add_argument("--duration", type=float, default=CHECK_DURATION, metavar="S", help=f"seconds checked (default {CHECK_DURATION:g})")
     args = parser.parse_args(argv)
     try:
-        randomizer, spec = _factory_episode(scenario, args.episode, args.seed)
+        randomizer, spec = _factory_episode(scenario, args)
         report = randomizer.build(spec, "robust").check(args.duration)
     except IclSafeError as err:
         print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)

@@ -66,7 +66,7 @@ def test_a_short_oracle_run_keeps_every_barrier() -> None:
 def test_the_speed_limit_keeps_robust_feasible_where_the_rows_over_theta_ran_out_without_it() -> None:
     """Robust over the whole of Theta: without a speed limit the filter's corrections spin joints up and from 2.788 s
     no input meets the rows; with the scenario's 1.5 rad/s on every joint (its default) every step is feasible and no
-    joint is faster than the limit (tilted by 1e-4 |q_j|, barriers.joint_speeds)."""
+    joint is faster than the limit (tilted by 1e-3 |q_j|, barriers.joint_speeds)."""
     from dataclasses import replace
 
     from iclsafe.barriers.joint_speeds import SPEED_TILT

@@ -58,8 +58,9 @@ def test_the_speed_barriers_are_named_and_refuse_bad_limits_in_one_line() -> Non
         joint_speed_barriers(["x", "y"], [1.0, 2.0, 3.0])
     with pytest.raises(ConfigurationError, match=r"joints must be distinct and at least one, got \['x', 'x'\]"):
         joint_speed_barriers(["x", "x"], 1.0)
-    with pytest.raises(ConfigurationError, match=r"tilt must be in \(0, 0.01\] 1/s .*got 0.5"):
-        joint_speed_barriers(["x"], 1.0, tilt=0.5)
+    for tilt in (0.5, 1e-9, 5e-324):
+        with pytest.raises(ConfigurationError, match=rf"tilt must be in \[1e-6, 0.1\] 1/s .*got {tilt!r}$"):
+            joint_speed_barriers(["x"], 1.0, tilt=tilt)
 
 
 def test_the_check_advice_leaves_a_speed_limit_alone() -> None:
@@ -70,8 +71,11 @@ def test_the_check_advice_leaves_a_speed_limit_alone() -> None:
     walls = BarrierSet([HalfPlane([1.0, 0.0], 1.5, name="right")], SitePosition("center", "xy"), gamma=Linear(5.0), lift_gain=6.0)
     speeds = joint_speed_barriers(["x", "y"], LIMIT, gamma=Linear(20.0))
     fixes = _gain_fixes([walls, speeds], 4.0)
-    assert fixes is not None
-    assert [fix.value for fix in fixes] == [((20.0, 6.0), (20.0, SPEED_TILT)), ((5.0, 24.0), (20.0, SPEED_TILT)),
-                                            ((20.0, 24.0), (20.0, SPEED_TILT))]
+    assert not isinstance(fixes, str)
+    assert [fix.value for fix in fixes] == [((20.0, 6.0), None), ((5.0, 24.0), None), ((20.0, 24.0), None)]
     assert all("speed" not in fix.description for fix in fixes)
-    assert _gain_fixes([speeds], 4.0) is None
+    assert _gain_fixes([speeds], 4.0) == "raised class-K or lifting gains: every barrier set is a speed limit, whose gains are the limit itself"
+    # a set that mixes a speed limit with other barriers keeps its gains too (x4 on its lift would be 4x the limit)
+    mixed = BarrierSet([*speeds.barriers, HalfPlane([1.0, 0.0], 2.0, name="x_max")], speeds.coordinates, gamma=Linear(20.0),
+                       lift_gain=speeds.lift_gain)
+    assert [fix.value for fix in _gain_fixes([walls, mixed], 4.0)] == [((20.0, 6.0), None), ((5.0, 24.0), None), ((20.0, 24.0), None)]

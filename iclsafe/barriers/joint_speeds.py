@@ -12,8 +12,12 @@ that lifting is exactly (``H`` is affine, so the difference quotient is the join
 
 So the rows' promise ``psi' <= T <= 0`` (kept by induction from a start with ``psi <= 0``, e.g. at
 rest) is ``+-v_j <= w_j -+ eps q_j`` after every step: the speed limit, tilted by ``eps |q_j|``
-(``1e-4 * 3 rad = 3e-4 rad/s`` at the default ``eps``). ``H <= 0`` itself only asks ``|q_j| <
-w_j / eps`` (``3e4 rad`` for ``w = 3 rad/s``), which nothing reaches. The class-K function acts on
+(``1e-3 * 3 rad = 3e-3 rad/s`` at the default ``eps``). ``H <= 0`` itself only asks ``|q_j| <
+w_j / eps`` (``1500 rad`` for ``w = 1.5 rad/s``), which nothing reaches. A smaller ``eps`` tilts less but
+makes ``H`` large: at ``eps = 1e-4`` (``H ~ -1.5e4``) the rounding of ``H`` in ``(H(q') - H(q))/dt`` is
+~1e-9 rad/s, which ``benchmarks/tightness.py`` saw as rows below the true step by 4e-9 of their scale
+(gen3, icl); a larger one tilts more: at ``1e-2`` robust gen3 had 8 infeasible steps over 30 s, none at
+``1e-3`` or ``1e-4``. The class-K function acts on
 ``psi``: with ``Linear(k)`` the speed may approach its limit as ``exp(-k t)``.
 
 Nothing new is needed downstream: the rows of every dynamics form, their bounds over the parameter
@@ -41,7 +45,7 @@ from .class_k import ClassK, Linear
 from .half_plane import HalfPlane
 from .joint_positions import JointPositions
 
-SPEED_TILT = 1e-4
+SPEED_TILT = 1e-3
 """The default ``eps`` [1/s] (module doc): the limit moves by ``eps |q_j|``."""
 
 
@@ -75,7 +79,7 @@ def joint_speed_barriers(
         joints: Hinge or slide joints of the model (read as :class:`JointPositions`).
         speed_limit: ``w_j > 0`` [rad/s or m/s], one for every joint or one per joint (shape ``(len(joints),)``).
         gamma: Class-K function of the speed margin (default ``Linear(50)``: within ``dt`` of the limit in ``~1/50 s``).
-        tilt: ``eps > 0`` [1/s], the limit's tilt with the joint's position (module doc).
+        tilt: ``eps`` in ``[1e-6, 0.1]`` [1/s], the limit's tilt with the joint's position (module doc).
 
     Raises:
         ConfigurationError: A limit that is not positive and finite, a wrong count, repeated joints, a bad ``tilt``.
@@ -91,8 +95,11 @@ def joint_speed_barriers(
         raise ConfigurationError(
             f"speed_limit must be > 0 and finite, one for every joint or one per joint ({len(joints)} for {joints}), got {speed_limit!r}"
         )
-    if not (isinstance(tilt, (int, float)) and np.isfinite(tilt) and 0 < tilt <= 1e-2):
-        raise ConfigurationError(f"tilt must be in (0, 0.01] 1/s (the limit moves by tilt * |q_j|), got {tilt!r}")
+    if not (isinstance(tilt, (int, float)) and np.isfinite(tilt) and 1e-6 <= tilt <= 0.1):
+        raise ConfigurationError(
+            f"tilt must be in [1e-6, 0.1] 1/s (the limit moves by tilt * |q_j|; below 1e-6 the rounding of w / tilt in the "
+            f"rows' difference quotient grows past 1e-7 of the speed), got {tilt!r}"
+        )
     barriers = []
     for j, name in enumerate(joints):
         e = np.zeros(len(joints))

@@ -11,8 +11,8 @@ the same ``duration`` (ended at its first infeasible step, since that one alread
 
 - ``Theta`` narrowed about its centre to 1/2, then 1/4 of its width (only a narrowed box that still
   holds the model's true parameters: the guarantees need them inside);
-- the barrier sets' class-K gains x4, their lifting gains (``BarrierSet.lift_gain``) x4 (not a speed limit's set:
-  its lifting gain is the limit's scale, :mod:`iclsafe.barriers.joint_speeds`), and, only if
+- the barrier sets' class-K gains x4, their lifting gains (``BarrierSet.lift_gain``) x4 (a set with a speed limit
+  keeps both: its lifting gain is the limit's scale, :mod:`iclsafe.barriers.joint_speeds`), and, only if
   neither alone works, both x4;
 - the nominal controller's reference slowed to 1/2, then 1/4 of its pace (:class:`~iclsafe.control.TimeScaled`,
   the same path), when the controller tracks a reference;
@@ -27,6 +27,7 @@ estimator, barrier sets, reference and start are put back, and its next run star
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal
@@ -83,13 +84,13 @@ class Fix:
         kind: What it changes (:data:`FixKind`).
         value: The change itself: ``"theta"``: the new ``Theta`` (a :class:`~iclsafe.parameters.Box`);
             ``"class_k"``, ``"lift"``, ``"class_k_and_lift"``: ``(class-K gain, lifting gain)`` of every
-            barrier set, in the loop's order; ``"reference"``: the reference's new pace (0.5: half as fast);
+            barrier set, in the loop's order (``None`` for a set with a speed limit, which keeps its gains); ``"reference"``: the reference's new pace (0.5: half as fast);
             ``"at_rest"``: ``None``.
     """
 
     description: str
     kind: FixKind
-    value: Box | tuple[tuple[float, float], ...] | float | None
+    value: Box | tuple[tuple[float, float] | None, ...] | float | None
 
     def apply(self, scenario: Any) -> None:
         """Make this change to ``scenario`` (a :class:`~iclsafe.scenarios.Scenario`) for its later runs.
@@ -200,21 +201,27 @@ def _set_label(bset: BarrierSet) -> str:
     return f"set ({', '.join(bset.names)})"
 
 
-def _gain_fixes(sets: Sequence[BarrierSet], factor: float) -> list[Fix] | None:
-    """Class-K x ``factor``, lifting x ``factor``, and both; ``None`` when a set's class-K function is not a plain
-    :class:`~iclsafe.barriers.Linear` or :class:`~iclsafe.barriers.Cubic` (its gain is not a number to scale)."""
-    if not all(type(b.gamma) in (Linear, Cubic) for b in sets):
-        return None
-    olds = [(float(b.gamma.gain), float(b.lift_gain)) for b in sets]  # type: ignore[attr-defined]
-    # a speed-limit set keeps its gains: its lifting gain is the limit's scale (barriers.joint_speeds), not a tuning
-    tuned = [not all(isinstance(b, JointSpeedLimit) for b in bset.barriers) for bset in sets]
+def _speed_set(bset: BarrierSet) -> bool:
+    """The set holds a joint speed limit: its lifting gain is the limit's scale (:mod:`iclsafe.barriers.joint_speeds`)."""
+    return any(isinstance(b, JointSpeedLimit) for b in bset.barriers)
+
+
+def _gain_fixes(sets: Sequence[BarrierSet], factor: float) -> list[Fix] | str:
+    """Class-K x ``factor``, lifting x ``factor``, and both, for every set but a speed limit's (those keep theirs);
+    or why none is tried: no set to tune, or a set's class-K function not a plain :class:`~iclsafe.barriers.Linear` or
+    :class:`~iclsafe.barriers.Cubic` (its gain is not a number to scale)."""
+    tuned = [not _speed_set(b) for b in sets]
     if not any(tuned):
-        return None
-    scale = [factor if t else 1.0 for t in tuned]
+        return "raised class-K or lifting gains: every barrier set is a speed limit, whose gains are the limit itself"
+    if not all(type(b.gamma) in (Linear, Cubic) for b, t in zip(sets, tuned) if t):
+        return "raised class-K gains: a barrier set's class-K function is not Linear or Cubic"
+    olds = [(float(b.gamma.gain), float(b.lift_gain)) if t else (math.nan, float(b.lift_gain))  # type: ignore[attr-defined]
+            for b, t in zip(sets, tuned)]
     f = f"{factor:g}"
-    k = tuple((g * x, lam) for (g, lam), x in zip(olds, scale))
-    lift = tuple((g, lam * x) for (g, lam), x in zip(olds, scale))
-    both = tuple((g * x, lam * x) for (g, lam), x in zip(olds, scale))
+    keep = None  # a speed limit's set: left as it is (_apply)
+    k = tuple((g * factor, lam) if t else keep for (g, lam), t in zip(olds, tuned))
+    lift = tuple((g, lam * factor) if t else keep for (g, lam), t in zip(olds, tuned))
+    both = tuple((g * factor, lam * factor) if t else keep for (g, lam), t in zip(olds, tuned))
     shown = [(b, old) for b, old, t in zip(sets, olds, tuned) if t]
     return [
         Fix(f"class-K gains x{f}: " + ", ".join(f"{_set_label(b)} {type(b.gamma).__name__}({g * factor:g}) (now {g:g})"
@@ -249,7 +256,11 @@ def _apply(loop: Any, fix: Fix) -> None:
         if len(gains) != len(loop.barrier_sets):
             raise ConfigurationError(f"this fix sets the gains of {len(gains)} barrier sets; the scenario has {len(loop.barrier_sets)}")
         sets = []
-        for bset, (gain, lift) in zip(loop.barrier_sets, gains):
+        for bset, gains_of_set in zip(loop.barrier_sets, gains):
+            if gains_of_set is None:  # a speed limit's set keeps its gains
+                sets.append(bset)
+                continue
+            gain, lift = gains_of_set
             if type(bset.gamma) not in (Linear, Cubic):
                 raise ConfigurationError(f"the class-K function of {_set_label(bset)} is {bset.gamma!r}, not Linear or Cubic")
             sets.append(replace(bset, gamma=type(bset.gamma)(gain), lift_gain=lift))
@@ -390,8 +401,8 @@ def _candidates(scenario: Any) -> tuple[list[list[Fix]], list[str]]:
     else:
         untried.append(f"a narrower Theta: {type(theta).__name__} is not a box")
     gains = _gain_fixes(loop.barrier_sets, GAIN_FACTOR)
-    if gains is None:
-        untried.append("raised class-K gains: a barrier set's class-K function is not Linear or Cubic")
+    if isinstance(gains, str):
+        untried.append(gains)
     else:
         families.extend([[gains[0]], [gains[1]], [gains[2]]])
     if isinstance(loop.controller, ReferenceTracking):

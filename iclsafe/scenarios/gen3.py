@@ -67,7 +67,6 @@ class Gen3Config(PandaConfig):
     initial_q: tuple[float, ...] = START
     input_weight: str | None = "inertia"
     speed_limit: float | None = 1.5  # [rad/s] every joint (the Gen3's rated speeds are about 1.2-1.4 rad/s)
-    speed_gamma: float = 500.0  # [1/s] = 1/dt: the limit itself, from one step to the next
     # (the margins, class-K and lift gains (5), estimator settings and nominal gains are the Panda's)
 
 

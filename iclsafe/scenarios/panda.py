@@ -59,7 +59,7 @@ class PandaConfig:
     kd: float = 20.0
     error_limit: float | None = None  # [rad] clip of the nominal's position error (ComputedTorque); None: none
     speed_limit: float | None = None  # [rad/s] every joint's |v_j| (barriers.joint_speed_barriers); None: no speed limit
-    speed_gamma: float = 50.0  # [1/s] class-K gain of the speed limits
+    speed_gamma: float | None = None  # [1/s] class-K gain of the speed limits; None: 1/dt (the limit itself at every step)
     reference_center: tuple[float, ...] = HOME
     reference_amplitude: tuple[float, ...] = (3.1, 1.9, 3.1, 1.7, 3.1, 2.3, 3.0)
     reference_omega: tuple[float, ...] = (0.5, 0.7, 0.45, 0.8, 0.6, 0.7, 0.6)
@@ -120,7 +120,8 @@ def barrier_sets(m: mujoco.MjModel, config: PandaConfig, site: str = "hand", lim
     if config.speed_limit is None:
         return [task, joints]
     actuated = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[i, 0])) for i in range(m.nu)]
-    return [task, joints, joint_speed_barriers(actuated, config.speed_limit, gamma=Linear(config.speed_gamma))]
+    speed_gamma = 1.0 / float(m.opt.timestep) if config.speed_gamma is None else config.speed_gamma
+    return [task, joints, joint_speed_barriers(actuated, config.speed_limit, gamma=Linear(speed_gamma))]
 
 
 def controller(config: PandaConfig) -> ComputedTorque:
