@@ -13,7 +13,9 @@ value at the true parameters without its remainder:
   step falls below the linear part, which needs no remainder), over the rows whose true remainder
   is at least ``1e-9`` of the row's scale; rows with both below it are counted as **exact**;
 - **unsound** counts the rows whose claim at the true parameters is below the true step,
-  ``V > a^T u + phi^T theta_true + c`` (beyond ``1e-9`` of the row's scale): it must be 0;
+  ``V > a^T u + phi^T theta_true + c`` (beyond ``1e-9`` of the row's scale and beyond the rounding of ``psi``,
+  ``4 eps_mach s (|h| + |h'|) / dt``, which matters only for a barrier of large ``|h|`` such as a joint speed limit,
+  ``h ~ -w / eps_tilt``): it must be 0;
 - the **conservatism** is ``(a^T u + theta_con + c - V) / s``: how far above the true step the
   bound the filter used lies, in the units of ``psi`` (the parameter bound included).
 
@@ -158,7 +160,10 @@ def measure(name: str, mode: str, duration: float, check_infeasible: int, sample
         R = rows.a @ u + rows.phi @ theta + rows.c
         R_lin = R - rows.remainder
         true = np.abs(V - R_lin)
-        size = 1e-9 * (1.0 + np.abs(V) + np.abs(R))
+        # beyond 1e-9 of the row's scale and beyond the rounding of psi itself, which is computed from h now and next:
+        # a few ulps of |h| over dt (1e-13 for a barrier of order 1; ~1e-9 of a speed limit's row, whose h is -w/eps)
+        rounding = s * 4.0 * np.finfo(float).eps * (np.abs(rows.h) + np.abs(after.h)) / dt / scale
+        size = 1e-9 * (1.0 + np.abs(V) + np.abs(R)) + rounding
         used = R + (theta_con - rows.phi @ theta)
         for i, kind in enumerate(kinds):
             counted[kind] += 1
