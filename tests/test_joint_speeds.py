@@ -30,8 +30,9 @@ def _point_mass(mode: str, speed_limit: float | None):  # type: ignore[no-untype
 
 @pytest.mark.parametrize("mode", ["robust", "icl", "oracle"])
 def test_every_step_keeps_the_speed_limit_where_the_nominal_alone_does_not(mode: str) -> None:
-    free = _point_mass(mode, None).run(3.0, keep_trace=True).trace
-    assert np.abs(free.v[: free.steps]).max() > 2.0 * LIMIT  # the nominal alone goes well past the limit
+    if mode == "robust":  # (the nominal and the wall are the same in every mode)
+        free = _point_mass(mode, None).run(3.0, keep_trace=True).trace
+        assert np.abs(free.v[: free.steps]).max() > 2.0 * LIMIT  # the nominal alone goes well past the limit
     result = _point_mass(mode, LIMIT).run(3.0, keep_trace=True)
     trace, summary = result.trace, result.summary
     n = trace.steps
