@@ -12,7 +12,7 @@ import numpy as np
 from ..exceptions import ConfigurationError, ModelError
 from .barrier_set import BarrierSet
 from .class_k import ClassK, Linear
-from .joint_positions import JointPositions
+from .joint_positions import JointPositions, per_joint
 from .half_plane import HalfPlane
 
 
@@ -46,14 +46,7 @@ def joint_limit_barriers(
     joints = list(joints)
     if len(set(joints)) != len(joints):
         raise ConfigurationError(f"joints must be distinct, got {joints}")
-    try:
-        margins = np.broadcast_to(np.asarray(margin, dtype=float), (len(joints),)) if np.ndim(margin) == 0 else np.asarray(margin, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigurationError(f"margin must be a number or one number per joint, got {margin!r}") from None
-    if margins.shape != (len(joints),) or not np.all(np.isfinite(margins) & (margins >= 0)):
-        raise ConfigurationError(
-            f"margin must be >= 0 and finite, one for every joint or one per joint ({len(joints)} for {joints}), got {margin!r}"
-        )
+    margins = per_joint(margin, joints, "margin", positive=False)
     barriers = []
     for j, name in enumerate(joints):
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)

@@ -6,8 +6,9 @@ from collections.abc import Sequence
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from ..exceptions import ConfigurationError
 from .coordinates import Coordinates, affine_bound
 
 
@@ -68,3 +69,23 @@ class JointPositions(Coordinates):
 
     def describe(self) -> str:
         return f"joints {list(self.joints)}"
+
+
+def per_joint(value: ArrayLike, joints: Sequence[str], name: str, *, positive: bool) -> NDArray[np.float64]:
+    """``value`` as one number per joint (shape ``(len(joints),)``): a scalar for all, or a sequence in the order of
+    ``joints``; each finite and ``> 0`` (``positive``) or ``>= 0``.
+
+    Raises:
+        ConfigurationError: Not numbers, a wrong count, or a value out of range (the message names ``name``).
+    """
+    try:
+        out = np.broadcast_to(np.asarray(value, dtype=float), (len(joints),)) if np.ndim(value) == 0 else np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigurationError(f"{name} must be a number or one number per joint, got {value!r}") from None
+    in_range = out > 0 if positive else out >= 0
+    if out.shape != (len(joints),) or not np.all(np.isfinite(out) & in_range):
+        raise ConfigurationError(
+            f"{name} must be {'> 0' if positive else '>= 0'} and finite, one for every joint or one per joint "
+            f"({len(joints)} for {list(joints)}), got {value!r}"
+        )
+    return out

@@ -43,7 +43,7 @@ from ..exceptions import ConfigurationError
 from .barrier_set import BarrierSet
 from .class_k import ClassK, Linear
 from .half_plane import HalfPlane
-from .joint_positions import JointPositions
+from .joint_positions import JointPositions, per_joint
 
 SPEED_TILT = 1e-3
 """The default ``eps`` [1/s] (module doc): the limit moves by ``eps |q_j|``."""
@@ -87,14 +87,7 @@ def joint_speed_barriers(
     joints = list(joints)
     if not joints or len(set(joints)) != len(joints):
         raise ConfigurationError(f"joints must be distinct and at least one, got {joints}")
-    try:
-        limits = np.broadcast_to(np.asarray(speed_limit, dtype=float), (len(joints),)) if np.ndim(speed_limit) == 0 else np.asarray(speed_limit, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigurationError(f"speed_limit must be a number or one number per joint, got {speed_limit!r}") from None
-    if limits.shape != (len(joints),) or not np.all(np.isfinite(limits) & (limits > 0)):
-        raise ConfigurationError(
-            f"speed_limit must be > 0 and finite, one for every joint or one per joint ({len(joints)} for {joints}), got {speed_limit!r}"
-        )
+    limits = per_joint(speed_limit, joints, "speed_limit", positive=True)
     if not (isinstance(tilt, (int, float)) and np.isfinite(tilt) and 1e-6 <= tilt <= 0.1):
         raise ConfigurationError(
             f"tilt must be in [1e-6, 0.1] 1/s (the limit moves by tilt * |q_j|; below 1e-6 the rounding of w / tilt in the "
