@@ -357,6 +357,23 @@ class ICLEstimator:
         """``r = sum_j Ycal_j^T Zcal_j``, shape ``(p,)`` (a copy)."""
         return self._r.copy()
 
+    # ------------------------------------------------- compiled chunks' state
+    def pack(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(theta_hat, scalars)``: copies of the state a compiled chunk of steps advances
+        (:mod:`iclsafe.simulation._chunk_kernel`: ``scalars`` in the order of its ``THETA_UB ... LAMBDA_MIN``).
+        :meth:`unpack` takes them back; the arrays of the window and the update are shared, not copied."""
+        scalars = np.array([
+            self._theta_ub, self._floor, self._phi_norm, self._steps_since_sample, self._n_updates, self._steps_total,
+            self._contraction, self._floor_increment, self._lambda_min,
+        ], dtype=float)
+        return self._theta.copy(), scalars
+
+    def unpack(self, theta: NDArray[np.float64], scalars: NDArray[np.float64]) -> None:
+        """The state :meth:`pack` gave, as a compiled chunk left it (only its per-step part changes there)."""
+        self._theta = theta
+        self._theta_ub, self._floor, self._phi_norm = float(scalars[0]), float(scalars[1]), float(scalars[2])
+        self._steps_since_sample, self._n_updates, self._steps_total = int(scalars[3]), int(scalars[4]), int(scalars[5])
+
     # ----------------------------------------------------------------- update
     def update(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> UpdateEvent:
         """Advance one physics step.

@@ -100,8 +100,19 @@ class MujocoPlant(Plant):
             raise FaultError(f"non-finite input u={np.asarray(u).tolist()} at t={self.data.time:.4f} s: the plant cannot apply it")
         self.data.ctrl[:] = applied
         start = self.data.time
-        expected = start + self.dt
         mujoco.mj_step(self.model, self.data)
+        self.check_step(start)
+        return applied
+
+    def check_step(self, start: float) -> None:
+        """The checks of a step from time ``start`` that MuJoCo has just taken (:meth:`step` makes them; a compiled
+        run makes them too and calls this for the error when one fails).
+
+        Raises:
+            FaultError: MuJoCo reset the simulation for a bad value.
+            ModelError: A constraint force became active.
+        """
+        expected = start + self.dt
         # A reset shows as time not advancing by dt (from t = 0 it would advance: look at the warnings then).
         if abs(self.data.time - expected) > 0.5 * self.dt or (start == 0.0 and self._bad_value_warnings()):
             bad = self._bad_value_warnings()
@@ -116,7 +127,6 @@ class MujocoPlant(Plant):
                 "outside the declared Euler-Lagrange form, so the ICL data would no longer be exact; "
                 "keep the state away from joint limits with barriers, or remove the limits"
             )
-        return applied
 
     def _bad_value_warnings(self) -> list[str]:
         return [w.name.removeprefix("mjWARN_") for w in _BAD_VALUE_WARNINGS if self.data.warning[w].number]

@@ -39,7 +39,9 @@ from ..signals import stop_on_signals
 from ..exceptions import ConfigurationError, FaultError, IclSafeError, ModelError, UnsafeInitialStateError
 from ..filter import SafetyFilter
 from ..plants import Plant
+from . import _chunk_kernel as _chunk
 from .changes import TruthChange, schedule
+from .compiled_chunk import MAX_CHUNK, CompiledSteps
 from .summary import SERIES_DT
 from .trace import Trace
 
@@ -48,7 +50,7 @@ DEFAULT_CHUNK_STEPS = 20_000
 the ``.rrd`` footer's manifest keeps ~1.4 kB per Rerun chunk in memory until the file is
 closed: 5000-step chunks made an hour-long recording grow the process by ~25 MB, 20000
 by ~6 MB. The buffer costs ~400 B per row (8 MB for the point mass)."""
-_STAGES = ("nominal", "barrier_rows", "qp", "plant", "icl", "trace", "recording")
+_STAGES = ("nominal", "barrier_rows", "qp", "plant", "icl", "trace", "compiled", "recording")
 
 
 class TraceSink(Protocol):
@@ -241,6 +243,11 @@ class ClosedLoop:
         else:
             self.set_initial_state(*initial_state)
         self._sizes: dict[str, int] | None = None
+        self.chunked = True
+        """Run the steps as compiled chunks where every part of the loop has compiled code
+        (:mod:`~iclsafe.simulation.compiled_chunk`; same numbers). ``False``: every step through the per-step path."""
+        self.chunk_refusal = ""
+        """Why the last run's steps were not compiled chunks (``""``: they were)."""
 
     def use_compiled(self, compiled: bool) -> None:
         """Switch every per-step kernel on (default) or off: the rows, the filter's bookkeeping, the
@@ -481,6 +488,7 @@ class ClosedLoop:
         trace = Trace.allocate(n if keep_trace else min(n, chunk_steps), **self.require_sizes(), names=names)
         oracle_truth = getattr(filt, "theta_true", None)
         q, v = self.plant.state()
+        compiled, self.chunk_refusal = CompiledSteps.build(self, trace, truth) if self.chunked else (None, "chunked is off")
         return _Run(
             n=n, chunk_steps=chunk_steps, keep_trace=keep_trace, dt=dyn.dt, trace=trace,
             history=InfeasibleHistory(self.barrier_names, dyn.dt), truth=truth, pending=pending,
@@ -488,7 +496,7 @@ class ClosedLoop:
             # a nominal told the truth, and the oracle filter, follow the truth when it changes
             nominal_follows_truth=self.nominal_theta is not None and np.array_equal(self.nominal_theta, truth),
             filter_follows_truth=oracle_truth is not None and np.array_equal(oracle_truth, truth),
-            q=q, v=v,
+            q=q, v=v, compiled=compiled,
         )
 
     def _drive(self, run: _Run, sinks: _Sinks, stop: StopRequest) -> None:
@@ -504,14 +512,21 @@ class ClosedLoop:
             T.fault[base : base + c1 - c0] = False
             T.reset[base : base + c1 - c0] = False
             self.controller.prepare(times)
-            for i, t in enumerate(times.tolist()):
+            clock = times.tolist()
+            i = 0
+            while i < c1 - c0:
                 if stop.reason is not None:
                     raise _StopRequested
                 if run.pending and run.pending[0][0] == c0 + i:
-                    self._change_truth(run, c0 + i, t)
-                self._step(run, c0 + i, t, i, base + i)
+                    self._change_truth(run, c0 + i, clock[i])
+                done = self._compiled_steps(run, c0, i, base, c1 - c0, clock) if run.compiled is not None else 0
+                if done:
+                    i += done
+                    continue
+                self._step(run, c0 + i, clock[i], i, base + i)
                 T.steps = base + i + 1
                 run.steps = c0 + i + 1
+                i += 1
             started = time.perf_counter_ns()
             failure = sinks.deliver(run.steps)
             run.stages[-1] += time.perf_counter_ns() - started
@@ -551,6 +566,46 @@ class ClosedLoop:
         stages[3] += t3 - t2
         stages[4] += t4 - t3
         stages[5] += clock() - t4
+
+    def _compiled_steps(self, run: _Run, c0: int, i: int, base: int, length: int, clock: list[float]) -> int:
+        """Steps from step ``i`` of the chunk that starts at global step ``c0`` as compiled chunks
+        (:class:`~iclsafe.simulation.compiled_chunk.CompiledSteps`), up to the next scheduled truth change, the chunk's
+        end or :data:`~iclsafe.simulation.compiled_chunk.MAX_CHUNK` steps; the step a compiled call hands back is
+        finished here. Returns how many steps are done (0: the next step is the per-step path's)."""
+        assert run.compiled is not None
+        stop_at = min(length, i + MAX_CHUNK)
+        if run.pending:
+            stop_at = min(stop_at, run.pending[0][0] - c0)
+        if stop_at <= i:
+            return 0
+        started = time.perf_counter_ns()
+        done, code, z, start = run.compiled.advance(base + i, i, stop_at - i, run.truth, run.fixed_theta)
+        run.stages[6] += time.perf_counter_ns() - started
+        T = run.trace
+        if done:
+            T.solve_time[base + i : base + i + done] = (time.perf_counter_ns() - started) * 1e-9 / done
+            T.steps = base + i + done
+            run.steps = c0 + i + done
+            run.q, run.v = self.plant.state()
+        k, row = c0 + i + done, base + i + done
+        if code == _chunk.PLANT:  # the plant's check failed after step k: its error, as the per-step path gives it
+            try:
+                self.plant.check_step(start)  # type: ignore[attr-defined]
+            except ModelError as err:
+                raise ModelError(run.history.prefix() + str(err)) from None
+            raise RuntimeError(f"a compiled step's plant check failed at step {k} and the plant's own did not")
+        if code == _chunk.ESTIMATE:  # step k ran but for the estimator's update (a refused increment, a failed self-check)
+            q_next, v_next = self.plant.state()
+            event = self.estimator.update(self.dynamics._Y, z)  # type: ignore[attr-defined]
+            if event.reset or not event.accepted:
+                self._note_event(run, k, clock[i + done], row, event, None, q_next, v_next)
+            run.q, run.v = q_next, v_next
+            T.steps = row + 1
+            run.steps = k + 1
+            return done + 1
+        if code == _chunk.SAMPLE:
+            self.estimator._sample()  # type: ignore[attr-defined]
+        return done
 
     def _change_truth(self, run: _Run, k: int, t: float) -> None:
         """Apply the changes of the true parameters scheduled for step ``k``."""
@@ -655,6 +710,7 @@ class _Run:
     applied: list[dict[str, Any]] = field(default_factory=list)
     resets: list[dict[str, Any]] = field(default_factory=list)
     stages: list[int] = field(default_factory=lambda: [0] * len(_STAGES))  # [ns], in the order of _STAGES
+    compiled: CompiledSteps | None = None  # the steps as compiled chunks, where the loop has them
 
 
 class _Sinks:

@@ -1,0 +1,227 @@
+"""MuJoCo's C functions called from compiled code, with one source for the compiled and the Python path.
+
+Each function here is a plain Python function over the ``mujoco`` binding, and has a Numba
+``overload`` that calls the same C function of ``libmujoco`` by its symbol name. So a kernel that calls
+``step(model, data)`` runs MuJoCo's step from compiled code (no Python between physics steps), and
+the same kernel under ``NUMBA_DISABLE_JIT=1`` runs it through the binding (the tests compare the
+two). The call is by name, not by an address baked into the machine code, so the kernels stay
+cacheable on disk (:mod:`iclsafe._jit`): the library shipped inside the ``mujoco`` wheel is loaded
+into the process (``llvmlite.binding.load_library_permanently``) when this module is imported,
+before any cached kernel is.
+
+**Handles.** Compiled code cannot hold an ``MjModel`` or ``MjData``; it holds their addresses, the
+integers :func:`handle` returns (``obj._address``). The Python path maps an address back to its
+object (:func:`handle` remembers the object while NUMBA_DISABLE_JIT is set). A handle is valid while its
+object lives: the caller keeps the object (a plant, a dynamics form) for as long as it uses the handle.
+Array arguments are NumPy arrays (C-contiguous float64); the arrays of an ``MjData`` (``qpos``,
+``qvel``, ``ctrl``, ``site_xpos``, ...) are views of its memory, so compiled code reads and writes
+them directly between the calls.
+
+**Header fields.** Two scalars of ``mjData`` that the run needs after a step have no array view:
+``time`` and ``nefc``. :class:`DataFields` finds them from the views that border them in the
+struct (``mjData.energy`` follows ``time``; ``warning`` follows ``solver_fwdinv`` and the
+constraint counts follow ``timer``), and checks each offset against the binding on a model of
+its own when it is made; where a check fails (another MuJoCo layout) it says so and the caller
+keeps to the Python path.
+
+The signatures are MuJoCo 4.2's (``include/mujoco/mujoco.h`` in the wheel): ``mj_step(m, d)``,
+``mj_fwdPosition(m, d)``, ``mj_fwdVelocity(m, d)``, ``mj_fullM(m, d, dst)``,
+``mj_jacSite(m, d, jacp, jacr, site)``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from pathlib import Path
+from typing import Any
+
+import llvmlite.binding as llvm
+import mujoco
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic, overload
+from numpy.typing import NDArray
+
+from .exceptions import ModelError
+
+_DISABLED = os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
+
+
+def _library() -> Path:
+    """The ``libmujoco`` shipped inside the ``mujoco`` package."""
+    folder = Path(mujoco.__file__).resolve().parent
+    found = sorted(folder.glob("libmujoco.so*")) + sorted(folder.glob("libmujoco*.dylib")) + sorted(folder.glob("mujoco*.dll"))
+    found = [p for p in found if "filament" not in p.name]
+    if not found:
+        raise ModelError(f"no libmujoco found in {folder}: the mujoco wheel is expected to ship it")
+    return found[0]
+
+
+LIBRARY = _library()
+llvm.load_library_permanently(str(LIBRARY))
+
+_OBJECTS: dict[int, Any] = {}  # the Python path's address -> object (only under NUMBA_DISABLE_JIT)
+
+
+def handle(obj: mujoco.MjModel | mujoco.MjData) -> int:
+    """The address of a model or data, as compiled code passes it (keep ``obj`` alive while you use it)."""
+    address = int(obj._address)
+    if _DISABLED:
+        _OBJECTS[address] = obj
+    return address
+
+
+def _object(address: int) -> Any:
+    return _OBJECTS[int(address)]
+
+
+def _void_call(name: str, n_pointers: int) -> Any:
+    """An intrinsic calling the C function ``void name(void*, ..., void*)`` with ``n_pointers`` integer addresses."""
+
+    def typer(typingctx, *args):  # type: ignore[no-untyped-def]
+        def codegen(context, builder, signature, llargs):  # type: ignore[no-untyped-def]
+            pointer = ir.IntType(8).as_pointer()
+            function = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [pointer] * n_pointers), name)
+            builder.call(function, [builder.inttoptr(a, pointer) for a in llargs])
+            return context.get_dummy_value()
+
+        return types.void(*([types.intp] * n_pointers)), codegen
+
+    # an intrinsic needs a fixed arity: spell the two used here
+    if n_pointers == 2:
+        def two(typingctx, a, b):  # type: ignore[no-untyped-def]
+            return typer(typingctx, a, b)
+        two.__name__ = f"_c_{name}"
+        return intrinsic(two)
+    if n_pointers == 3:
+        def three(typingctx, a, b, c):  # type: ignore[no-untyped-def]
+            return typer(typingctx, a, b, c)
+        three.__name__ = f"_c_{name}"
+        return intrinsic(three)
+    raise ValueError(n_pointers)
+
+
+_c_step = _void_call("mj_step", 2)
+_c_fwd_position = _void_call("mj_fwdPosition", 2)
+_c_fwd_velocity = _void_call("mj_fwdVelocity", 2)
+_c_full_m = _void_call("mj_fullM", 3)
+
+
+@intrinsic
+def _c_jac_site(typingctx, m, d, jacp, jacr, site):  # type: ignore[no-untyped-def]
+    """``void mj_jacSite(const mjModel* m, const mjData* d, mjtNum* jacp, mjtNum* jacr, int site)``."""
+
+    def codegen(context, builder, signature, llargs):  # type: ignore[no-untyped-def]
+        pointer = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [pointer, pointer, pointer, pointer, ir.IntType(32)])
+        function = cgutils.get_or_insert_function(builder.module, fnty, "mj_jacSite")
+        args = [builder.inttoptr(a, pointer) for a in llargs[:4]] + [builder.trunc(llargs[4], ir.IntType(32))]
+        builder.call(function, args)
+        return context.get_dummy_value()
+
+    return types.void(types.intp, types.intp, types.intp, types.intp, types.intp), codegen
+
+
+# ------------------------------------------------------------- the functions
+def step(model: int, data: int) -> None:
+    """``mj_step``: one physics step of ``data`` (handles from :func:`handle`)."""
+    mujoco.mj_step(_object(model), _object(data))
+
+
+def fwd_position(model: int, data: int) -> None:
+    """``mj_fwdPosition``: the position-dependent stages (kinematics, inertia, ...)."""
+    mujoco.mj_fwdPosition(_object(model), _object(data))
+
+
+def fwd_velocity(model: int, data: int) -> None:
+    """``mj_fwdVelocity``: the velocity-dependent stages (bias and passive forces, ...)."""
+    mujoco.mj_fwdVelocity(_object(model), _object(data))
+
+
+def full_m(model: int, data: int, out: NDArray[np.float64]) -> None:
+    """``mj_fullM``: the dense joint-space inertia ``(nv, nv)`` into ``out`` (C-contiguous float64)."""
+    mujoco.mj_fullM(_object(model), _object(data), out)
+
+
+def jac_site(model: int, data: int, jacp: NDArray[np.float64], site: int) -> None:
+    """``mj_jacSite``: the translational Jacobian ``(3, nv)`` of site ``site`` into ``jacp`` (rotation not asked)."""
+    mujoco.mj_jacSite(_object(model), _object(data), jacp, None, int(site))
+
+
+@overload(step)
+def _step(model, data):  # type: ignore[no-untyped-def]
+    return lambda model, data: _c_step(model, data)
+
+
+@overload(fwd_position)
+def _fwd_position(model, data):  # type: ignore[no-untyped-def]
+    return lambda model, data: _c_fwd_position(model, data)
+
+
+@overload(fwd_velocity)
+def _fwd_velocity(model, data):  # type: ignore[no-untyped-def]
+    return lambda model, data: _c_fwd_velocity(model, data)
+
+
+@overload(full_m)
+def _full_m(model, data, out):  # type: ignore[no-untyped-def]
+    return lambda model, data, out: _c_full_m(model, data, out.ctypes.data)
+
+
+@overload(jac_site)
+def _jac_site(model, data, jacp, site):  # type: ignore[no-untyped-def]
+    return lambda model, data, jacp, site: _c_jac_site(model, data, jacp.ctypes.data, 0, site)
+
+
+# ------------------------------------------------------------ header fields
+class DataFields:
+    """``time`` and ``nefc`` of one ``MjData`` as arrays over its memory (``time[0]``, ``nefc[0]``), for compiled code.
+
+    Raises:
+        ModelError: The offsets found do not read what the binding reads (a MuJoCo of another layout).
+    """
+
+    def __init__(self, data: mujoco.MjData) -> None:
+        self.data = data  # (kept alive: the arrays below are views of its memory)
+        time_address = data.energy.ctypes.data - 8  # mjtNum time; mjtNum energy[2];
+        self.time = np.ctypeslib.as_array((ctypes.c_double * 1).from_address(time_address))
+        counts = data.solver_fwdinv.ctypes.data + 16 + 8 * mujoco.mjtWarning.mjNWARNING + 16 * mujoco.mjtTimer.mjNTIMER
+        self.nefc = np.ctypeslib.as_array((ctypes.c_int32 * 1).from_address(counts + 16))  # ncon, ne, nf, nl, nefc
+        self._check()
+
+    def _check(self) -> None:
+        saved = self.data.time
+        try:
+            for value in (1.25, -3.5e7):
+                self.data.time = value
+                if self.time[0] != value:
+                    raise ModelError(f"mjData.time is not where this MuJoCo ({mujoco.__version__}) was expected to keep it")
+        finally:
+            self.data.time = saved
+        if int(self.nefc[0]) != int(self.data.nefc):
+            raise ModelError(f"mjData.nefc is not where this MuJoCo ({mujoco.__version__}) was expected to keep it")
+
+
+def check_layout() -> str | None:
+    """``None`` when :class:`DataFields` reads this MuJoCo's ``time`` and ``nefc`` right (checked on a hinge held at its
+    limit, where ``nefc`` is 1); else why not."""
+    xml = """<mujoco><worldbody><body><joint name="j" type="hinge" limited="true" range="0 0.1"/>
+    <geom type="sphere" size="0.1" mass="1"/></body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    data.qpos[0] = 0.2
+    mujoco.mj_forward(model, data)
+    try:
+        fields = DataFields(data)
+    except ModelError as error:
+        return str(error)
+    if int(data.nefc) < 1 or int(fields.nefc[0]) != int(data.nefc):
+        return f"mjData.nefc is not where this MuJoCo ({mujoco.__version__}) was expected to keep it"
+    return None
+
+
+LAYOUT_PROBLEM = check_layout()
+"""Why compiled code cannot read ``time`` and ``nefc`` of this MuJoCo (``None``: it can)."""

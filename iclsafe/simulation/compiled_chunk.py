@@ -1,0 +1,192 @@
+"""The closed loop's steps as compiled chunks, where every part of the loop has compiled code.
+
+:class:`CompiledSteps` packs a :class:`~iclsafe.simulation.ClosedLoop`'s parts once per run into the fixed-layout
+tuples of :func:`~iclsafe.simulation._chunk_kernel.advance`, which then runs many physics steps per call with MuJoCo
+called from compiled code, and unpacks what changed (the estimator's state, the filter's last input). The loop's
+driver calls it between the events only Python handles (a truth change, a stop request, the chunk's end for the
+sinks), and does itself each step the chunk hands back (:data:`~iclsafe.simulation._chunk_kernel.REDO` ...).
+
+Which loops it takes (:meth:`CompiledSteps.build` says why not, otherwise): a :class:`~iclsafe.plants.MujocoPlant`;
+the Euler-Lagrange form with its kernels on; every barrier set built in on affine coordinates (a site or a body
+moved by slide joints only, joint positions), so that the filter's whole step is one compiled call
+(:meth:`~iclsafe.dynamics.RowBuilder.step_arguments`); the filter's compiled bound and its projection QP on bounded
+inputs, without ``guard_changes``; :class:`~iclsafe.control.ComputedTorque`; the ICL estimator with its kernels on.
+Anything else runs step by step as before, with the same numbers.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import mujoco_calls
+from ..barriers import BodyPosition, JointPositions, SitePosition
+from ..control import ComputedTorque
+from ..dynamics import EulerLagrangeDynamics
+from ..estimator import ICLEstimator
+from ..filter import Mode, ProjectionQP, SafetyFilter
+from ..plants import MujocoPlant
+from . import _chunk_kernel as C
+from .trace import Trace
+
+if TYPE_CHECKING:
+    from .loop import ClosedLoop
+
+MAX_CHUNK = 1000
+"""Steps per compiled call at most: a stop request (Ctrl-C) is seen within this many steps."""
+
+
+class CompiledSteps:
+    """One run's packed arguments of :func:`~iclsafe.simulation._chunk_kernel.advance` (made by :meth:`build`)."""
+
+    def __init__(self, loop: ClosedLoop, trace: Trace, truth: NDArray[np.float64], gathers: tuple[NDArray[np.int64], NDArray[np.int64]]) -> None:
+        plant, dyn, filt, ctrl, est = loop.plant, loop.dynamics, loop.safety_filter, loop.controller, loop.estimator
+        assert isinstance(plant, MujocoPlant) and isinstance(dyn, EulerLagrangeDynamics) and isinstance(ctrl, ComputedTorque)
+        assert isinstance(est, ICLEstimator) and isinstance(filt, SafetyFilter) and filt._kernel is not None
+        self.loop = loop
+        self._bind_plant()
+        nd = dyn.data
+        sources = (nd.site_xpos.reshape(-1), nd.xpos.reshape(-1), nd.qpos)
+        source, index = gathers
+        builder = loop.row_builder
+        table = builder._fused  # type: ignore[attr-defined]
+        self.nominal_args = (
+            mujoco_calls.handle(dyn.model), mujoco_calls.handle(nd), nd.qpos, nd.qvel, dyn.Mbar, dyn.cbar, dyn.f_known,
+            nd.qfrc_bias, nd.qfrc_passive, dyn._v, sources, source, index, table.ys,
+        )
+        m = dyn.n_inputs
+        nq = dyn.model.nq
+        self._control_constants = (
+            np.broadcast_to(ctrl.kp, (nq,)).astype(float).copy(), np.broadcast_to(ctrl.kd, (nq,)).astype(float).copy(),
+            float(ctrl.error_limit) if ctrl.error_limit is not None else 0.0, ctrl.error_limit is not None,
+            dyn.fixed_inertia, dyn.implicit * dyn.dt, dyn._dofs_int, dyn._B_pinv,
+        )
+        kind, p1, p2 = filt._kernel
+        prepare_args = builder.step_arguments()
+        assert prepare_args is not None
+        self._filter_constants = (prepare_args, filt._mode_code, kind, p1, p2, filt.needs_transport, filt._no_truth)
+        box_lower, box_upper = filt._box
+        backoff = filt._backoff(np.zeros(m), builder.n_rows)
+        self._filter_rest = (
+            box_lower, box_upper, filt._diameter, filt.input_weight, filt.u_lower, filt.u_upper, backoff, filt.linearisations,
+            filt._backend.max_iter, filt.active_tolerance,  # type: ignore[attr-defined]
+        )
+        self.trace_args = (
+            trace.q, trace.v, trace.points, trace.reference, trace.u_nom, trace.u, trace.h, trace.psi, trace.theta_con, trace.slack,
+            trace.theta_hat, trace.theta_ub, trace.lambda_min, trace.theta_true, trace.active, trace.infeasible, truth,
+        )
+        self._dyn_arrays = (dyn._Y, dyn._hB, bool(dyn.implicit), dyn.fixed_inertia, dyn._dofs_int)
+
+    def _bind_plant(self) -> None:
+        """The plant's arguments, for its model and data now (a truth change gives the plant a new copy of both)."""
+        plant = self.loop.plant
+        assert isinstance(plant, MujocoPlant)
+        self._plant_objects = (plant.model, plant.data)
+        self._fields = mujoco_calls.DataFields(plant.data)
+        pd = plant.data
+        self.plant_args = (
+            mujoco_calls.handle(plant.model), mujoco_calls.handle(pd), pd.qpos, pd.qvel, pd.ctrl, self._fields.time,
+            self._fields.nefc, plant._lo, plant._hi, float(plant.dt),
+        )
+
+    @staticmethod
+    def build(loop: ClosedLoop, trace: Trace, truth: NDArray[np.float64]) -> tuple[CompiledSteps | None, str]:
+        """``(steps, "")`` for a loop whose every part has compiled code (module docstring), else ``(None, why not)``.
+
+        The loop must have just been reset and checked (the nominal model at the initial state)."""
+        why = _parts_refusal(loop)
+        if why is not None:
+            return None, why
+        if loop.row_builder.step_arguments() is None:
+            return None, "the barrier rows need MuJoCo or Python at each input (chains, barriers of the user's own)"
+        gathers = _gathers(loop)
+        if gathers is None:
+            return None, "a barrier set's coordinates have no compiled gather"
+        return CompiledSteps(loop, trace, truth, gathers), ""
+
+    def advance(
+        self, row: int, i: int, n: int, truth: NDArray[np.float64], fixed: NDArray[np.float64] | None,
+    ) -> tuple[int, int, NDArray[np.float64], float]:
+        """Up to ``n`` steps from trace row ``row`` (reference row ``i``) with the true parameters ``truth`` and the
+        nominal controller's fixed parameters ``fixed`` (``None``: the estimate): ``(done, code, z, start)``
+        (:func:`~iclsafe.simulation._chunk_kernel.advance`; ``start`` the plant's time before the step it ended at)."""
+        loop = self.loop
+        est, filt, ctrl = loop.estimator, loop.safety_filter, loop.controller
+        plant = loop.plant
+        if plant.model is not self._plant_objects[0] or plant.data is not self._plant_objects[1]:  # type: ignore[attr-defined]
+            self._bind_plant()
+        positions, velocities, accelerations = ctrl._table  # type: ignore[misc, attr-defined]
+        control = (positions, velocities, accelerations, *self._control_constants,
+                   fixed if fixed is not None else est._theta, fixed is not None)
+        oracle = filt.theta_true if filt.theta_true is not None else filt._no_truth
+        filt_args = (*self._filter_constants, oracle, *self._filter_rest)
+        theta, scalars = est.pack()
+        estimator = (
+            est._A, est._c, est._Y_ring, est._z_ring, est._basis, est._decay, est._anchor, est._transport_start, theta, scalars,
+            est.window_steps, est.sample_steps, est.self_check, est.data_tolerance, est.vartheta_bar, est._theta_bar,
+            *self._dyn_arrays,
+        )
+        trace_args = (*self.trace_args[:-1], truth)
+        done, code, z, u_last, start = C.advance(self.plant_args, self.nominal_args, control, filt_args, estimator, trace_args, row, i, n)
+        est.unpack(theta, scalars)
+        if done or code != C.REDO:
+            filt._u_prev = u_last.copy()
+        return int(done), int(code), z, float(start)
+
+
+def _parts_refusal(loop: ClosedLoop) -> str | None:
+    """Why a part of ``loop`` has no compiled step here (module docstring), or ``None``."""
+    plant, dyn, filt, ctrl, est = loop.plant, loop.dynamics, loop.safety_filter, loop.controller, loop.estimator
+    checks = (
+        (mujoco_calls.LAYOUT_PROBLEM is None, mujoco_calls.LAYOUT_PROBLEM),
+        (type(plant) is MujocoPlant, f"the plant is a {type(plant).__name__}"),
+        (type(dyn) is EulerLagrangeDynamics and getattr(dyn, "compiled", False),
+         f"the dynamics are {type(dyn).__name__}{'' if getattr(dyn, 'compiled', False) else ', kernels off'}"),
+        (type(ctrl) is ComputedTorque, f"the controller is a {type(ctrl).__name__}"),
+        (type(est) is ICLEstimator and est.compiled, "the estimator is not the compiled ICL estimator"),
+        (type(filt) is SafetyFilter and filt._kernel is not None and type(filt._backend) is ProjectionQP,
+         "the filter has no compiled bound or QP"),
+        (not (filt.guard_changes and filt.mode is not Mode.ROBUST), "the filter guards changes of the truth"),
+        (filt._range is not None, "an input has no limits"),
+    )
+    for holds, why in checks:
+        if not holds:
+            return why
+    for part in (plant, dyn, filt, ctrl, est, loop.row_builder):
+        replaced = _replaced_method(part)
+        if replaced is not None:
+            return f"{type(part).__name__}.{replaced} is replaced on the instance"
+    return None
+
+
+def _replaced_method(part: object) -> str | None:
+    """The name of a method of ``part``'s class that ``part`` replaces with an attribute of its own (a wrapper, a
+    test's injection), or ``None``: the compiled step would not run it."""
+    for name, value in vars(part).items():
+        if callable(value) and callable(getattr(type(part), name, None)):
+            return name
+    return None
+
+
+def _gathers(loop: ClosedLoop) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
+    """Where each barrier coordinate is in the nominal data: ``(source, index)`` per entry of the fused table's ``ys``,
+    source 0 ``site_xpos``, 1 ``xpos``, 2 ``qpos`` (flattened); ``None`` when a set's coordinates are of another kind."""
+    builder = loop.row_builder
+    source: list[int] = []
+    index: list[int] = []
+    for plan in builder._plans:  # type: ignore[attr-defined]
+        coords = plan.coordinates
+        if type(coords) in (SitePosition, BodyPosition) and coords.affine:
+            rows = np.arange(3)[coords._rows]
+            base = coords._site_id if type(coords) is SitePosition else coords._body_id
+            source += [0 if type(coords) is SitePosition else 1] * rows.size
+            index += [3 * int(base) + int(r) for r in rows]
+        elif type(coords) is JointPositions:
+            source += [2] * coords.dim
+            index += [int(a) for a in coords._qadr]
+        else:
+            return None
+    return np.asarray(source, dtype=np.int64), np.asarray(index, dtype=np.int64)
+

@@ -1,0 +1,215 @@
+"""The closed loop as compiled chunks against the same loop step by step, and MuJoCo called from compiled code
+against the binding.
+
+The two runs of a pair start from the same scenario and differ only in ``ClosedLoop.chunked``; every column of
+their traces (but the wall times) must be equal to the bit, the estimator must end in the same state, and the
+chunked run must really have run its steps in chunks (the per-step stages stay near zero). The events a chunk hands
+back are run too: infeasible steps (the per-step path does them), a certificate restart after a truth change (the
+estimator's update is Python's), a joint limit reached (the plant's error), a stop request.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from iclsafe import mujoco_calls
+from iclsafe._jit import jit
+from iclsafe.scenarios import point_mass
+from iclsafe.simulation import StopRequest, TruthChange
+from iclsafe.simulation.loop import ClosedLoop
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+COLUMNS = ("time", "q", "v", "points", "reference", "u_nom", "u", "h", "psi", "theta_con", "slack", "theta_hat", "theta_ub",
+           "lambda_min", "theta_true", "active", "infeasible", "fault", "reset")
+
+
+def _pair(duration: float, make, **run):  # type: ignore[no-untyped-def]
+    """The same run step by step and chunked: ``(outcome, loop)`` of each."""
+    out = []
+    for chunked in (False, True):
+        loop: ClosedLoop = make().loop
+        loop.chunked = chunked
+        out.append((loop.run(duration, keep_trace=True, **run), loop))
+    return out
+
+
+def _assert_same(stepped, chunked) -> None:  # type: ignore[no-untyped-def]
+    (a, la), (b, lb) = stepped, chunked
+    assert lb.chunk_refusal == "" and b.stage_seconds["compiled"] > 0.0
+    assert (a.status, a.stop_reason, a.steps, a.first_fault) == (b.status, b.stop_reason, b.steps, b.first_fault)
+    assert a.certificate_resets == b.certificate_resets and a.truth_changes == b.truth_changes
+    for name in COLUMNS:
+        x, y = getattr(a.trace, name)[: a.trace.steps], getattr(b.trace, name)[: b.trace.steps]
+        assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), name
+    ea, eb = la.estimator, lb.estimator
+    assert np.array_equal(ea.theta_hat, eb.theta_hat) and ea.theta_ub == eb.theta_ub and ea.lambda_min == eb.lambda_min
+    assert (ea.n_samples, ea.rejected_increments) == (eb.n_samples, eb.rejected_increments)
+    assert np.array_equal(la.plant.state()[0], lb.plant.state()[0]) and np.array_equal(la.plant.state()[1], lb.plant.state()[1])
+
+
+def _chunked_share(outcome) -> float:  # type: ignore[no-untyped-def]
+    """The share of the loop's time (recording aside) spent in compiled chunks."""
+    stages = dict(outcome.stage_seconds)
+    stages.pop("recording")
+    return stages["compiled"] / sum(stages.values())
+
+
+@pytest.mark.parametrize("mode", ["robust", "icl", "oracle"])
+def test_chunks_give_the_steps_bit_for_bit(mode: str) -> None:
+    stepped, chunked = _pair(3.0, lambda: point_mass(mode=mode))
+    _assert_same(stepped, chunked)
+    assert stepped[0].stage_seconds["compiled"] == 0.0
+    assert _chunked_share(chunked[0]) > 0.9  # (the steps ran in chunks: the per-step stages hold only its first step)
+    assert chunked[1].estimator.n_samples > 50  # (icl's samples every 50 ms end chunks: 58 in 3 s)
+
+
+def _badly_scaled_walls():  # type: ignore[no-untyped-def]
+    """tests/test_filter.py's walls of ||a|| ~ 1e5 with +-2 N: infeasible from step 2034 on."""
+    from iclsafe import mjcf
+    from iclsafe.barriers import BarrierSet, HalfPlane, Linear, SitePosition
+    from iclsafe.control import ComputedTorque, EllipticSpiral
+    from iclsafe.parameters import Box
+    from iclsafe.scenarios import POINT_MASS_MODEL, EstimatorSettings, mujoco_scenario
+
+    model = mjcf.load_model(POINT_MASS_MODEL.read_text().replace('ctrlrange="-20 20"', 'ctrlrange="-2 2"'), is_xml=True)
+    walls = BarrierSet(
+        [HalfPlane([1e5, 0.0], 0.5e5, name="right", normalize=False), HalfPlane([-1e5, 0.0], 0.5e5, name="left", normalize=False)],
+        SitePosition("center", "xy"), gamma=Linear(20.0), lift_gain=20.0,
+    )
+    reference = EllipticSpiral(radii=(2.0, 0.2), omega=2.0, growth=1.0, max_scale=1.0)
+    return mujoco_scenario(
+        "badly_scaled", model, ["x", "y"], [walls], ComputedTorque(reference, kp=100.0, kd=20.0),
+        Box([1.0, 0.0, 0.0], [3.0, 1.5, 1.5]), mode="robust", initial_q=[0.0, 0.0], estimator=EstimatorSettings(gain=10.0),
+    )
+
+
+def test_infeasible_steps_go_to_the_per_step_path_with_the_same_numbers() -> None:
+    stepped, chunked = _pair(2.08, _badly_scaled_walls)
+    _assert_same(stepped, chunked)
+    infeasible = chunked[0].trace.infeasible.nonzero()[0]
+    assert infeasible.size > 20 and infeasible[0] > 2000
+    assert _chunked_share(chunked[0]) > 0.0
+
+
+def test_a_certificate_restart_after_a_truth_change() -> None:
+    change = [TruthChange(8.0, "mass", 2.6)]  # (by 8 s the certificate is small enough to be contradicted at once)
+    stepped, chunked = _pair(8.3, lambda: point_mass(mode="icl"), changes=change)
+    _assert_same(stepped, chunked)
+    assert [r["step"] for r in chunked[0].certificate_resets] == [8000]
+    assert chunked[0].trace.reset.nonzero()[0].tolist() == [8000]
+
+
+def test_a_joint_limit_stops_the_chunked_run_as_it_stops_the_per_step_run(tmp_path: Path) -> None:
+    text = (MODELS / "point_mass.xml").read_text()
+    spec = mujoco.MjSpec.from_string(text)
+    for joint in spec.joints:
+        if joint.name == "x":
+            joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+            joint.range = [-0.45, 0.45]
+    model = spec.compile()
+    stepped, chunked = _pair(6.0, lambda: point_mass(model, mode="icl"))
+    _assert_same(stepped, chunked)
+    assert chunked[0].status == "stopped" and "constraint forces became active" in chunked[0].stop_reason
+    assert "LIMIT_JOINT" in chunked[0].stop_reason and chunked[0].steps > 500
+
+
+def test_a_stop_request_ends_the_chunked_run_at_a_step_boundary() -> None:
+    class StopAt:
+        def __init__(self, stop: StopRequest) -> None:
+            self.stop = stop
+
+        def write(self, trace, start, stop) -> None:  # type: ignore[no-untyped-def]
+            self.stop.request("enough")
+
+        def close(self) -> None:
+            pass
+
+    stop = StopRequest()
+    loop = point_mass(mode="icl").loop
+    outcome = loop.run(3.0, sinks=[StopAt(stop)], chunk_steps=700, stop=stop)
+    assert (outcome.status, outcome.stop_reason, outcome.steps) == ("interrupted", "enough", 700)
+    assert loop.chunk_refusal == "" and outcome.stage_seconds["compiled"] > 0.0
+
+
+def test_a_loop_without_compiled_parts_says_why_it_runs_step_by_step() -> None:
+    loop = point_mass(mode="icl", solver="piqp").loop
+    loop.run(0.01)
+    assert loop.chunk_refusal == "the filter has no compiled bound or QP"
+    loop.use_compiled(False)
+    loop.run(0.01)
+    assert loop.chunk_refusal.startswith("the dynamics are EulerLagrangeDynamics, kernels off")
+
+
+# ------------------------------------------------------------- MuJoCo's calls
+@jit
+def _calls(model, data, steps, M, jacp, site):  # type: ignore[no-untyped-def]
+    for _ in range(steps):
+        mujoco_calls.step(model, data)
+    mujoco_calls.fwd_position(model, data)
+    mujoco_calls.fwd_velocity(model, data)
+    mujoco_calls.full_m(model, data, M)
+    mujoco_calls.jac_site(model, data, jacp, site)
+
+
+def test_mujocos_functions_called_from_compiled_code_equal_the_bindings() -> None:
+    model = mujoco.MjModel.from_xml_path(str(MODELS / "panda.xml"))
+    compiled, bound = mujoco.MjData(model), mujoco.MjData(model)
+    for data in (compiled, bound):
+        data.qpos[:] = model.qpos0 + 0.05
+        data.ctrl[:] = np.linspace(-1.0, 1.0, model.nu)
+    site = model.nsite - 1
+    M1, M2 = np.zeros((model.nv, model.nv)), np.zeros((model.nv, model.nv))
+    J1, J2 = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    _calls(mujoco_calls.handle(model), mujoco_calls.handle(compiled), 50, M1, J1, site)
+    for _ in range(50):
+        mujoco.mj_step(model, bound)
+    mujoco.mj_fwdPosition(model, bound)
+    mujoco.mj_fwdVelocity(model, bound)
+    mujoco.mj_fullM(model, bound, M2)
+    mujoco.mj_jacSite(model, bound, J2, None, site)
+    assert compiled.time == bound.time == pytest.approx(50 * model.opt.timestep)
+    for name in ("qpos", "qvel", "qacc", "qfrc_bias", "site_xpos"):
+        assert np.array_equal(getattr(compiled, name), getattr(bound, name)), name
+    assert np.array_equal(M1, M2) and np.array_equal(J1, J2) and np.abs(M1).max() > 0.0 and np.abs(J1).max() > 0.0
+
+
+def test_the_header_fields_read_what_the_binding_reads() -> None:
+    assert mujoco_calls.LAYOUT_PROBLEM is None
+    model = mujoco.MjModel.from_xml_path(str(MODELS / "panda.xml"))
+    data = mujoco.MjData(model)
+    fields = mujoco_calls.DataFields(data)
+    data.time = 0.125
+    assert fields.time[0] == 0.125
+    data.qpos[:] = model.jnt_range[:, 1] + 0.1 if model.njnt else data.qpos  # past every upper limit: nefc > 0
+    mujoco.mj_forward(model, data)
+    assert int(data.nefc) > 0 and int(fields.nefc[0]) == int(data.nefc)
+
+
+def test_the_chunk_runs_as_plain_python_with_the_same_numbers() -> None:
+    """The same chunk code under NUMBA_DISABLE_JIT=1 (MuJoCo through the binding) gives the per-step run's numbers."""
+    script = (
+        "import numpy as np\n"
+        "from iclsafe.scenarios import point_mass\n"
+        "out = []\n"
+        "for chunked in (False, True):\n"
+        "    loop = point_mass(mode='icl').loop\n"
+        "    loop.chunked = chunked\n"
+        "    o = loop.run(0.12, keep_trace=True)\n"
+        "    out.append((o.trace, loop.chunk_refusal, o.stage_seconds['compiled']))\n"
+        "(a, _, _), (b, why, seconds) = out\n"
+        "assert why == '' and seconds > 0.0, (why, seconds)\n"
+        "for name in ('q', 'v', 'u', 'u_nom', 'h', 'psi', 'theta_con', 'theta_hat', 'theta_ub'):\n"
+        "    assert np.array_equal(getattr(a, name), getattr(b, name)), name\n"
+        "print('same', a.steps)\n"
+    )
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["same", "120"]
