@@ -25,8 +25,8 @@ its own when it is made; where a check fails (another MuJoCo layout) it says so 
 keeps to the Python path.
 
 The signatures are MuJoCo 4.2's (``include/mujoco/mujoco.h`` in the wheel): ``mj_step(m, d)``,
-``mj_fwdPosition(m, d)``, ``mj_fwdVelocity(m, d)``, ``mj_fullM(m, d, dst)``,
-``mj_jacSite(m, d, jacp, jacr, site)``.
+``mj_fwdPosition(m, d)``, ``mj_fwdVelocity(m, d)``, ``mj_kinematics(m, d)``, ``mj_comPos(m, d)``,
+``mj_fullM(m, d, dst)``, ``mj_jacSite(m, d, jacp, jacr, site)``, ``mj_jacBody(m, d, jacp, jacr, body)``.
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic, overload
 from numpy.typing import NDArray
 
+from ._jit import jit  # noqa: F401  (marks this module a kernel source: the cache guard of _jit watches it)
 from .exceptions import ModelError
 
 _DISABLED = os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
@@ -105,24 +106,34 @@ def _void_call(name: str, n_pointers: int) -> Any:
 
 
 _c_step = _void_call("mj_step", 2)
+_c_kinematics = _void_call("mj_kinematics", 2)
+_c_com_pos = _void_call("mj_comPos", 2)
 _c_fwd_position = _void_call("mj_fwdPosition", 2)
 _c_fwd_velocity = _void_call("mj_fwdVelocity", 2)
 _c_full_m = _void_call("mj_fullM", 3)
 
 
-@intrinsic
-def _c_jac_site(typingctx, m, d, jacp, jacr, site):  # type: ignore[no-untyped-def]
-    """``void mj_jacSite(const mjModel* m, const mjData* d, mjtNum* jacp, mjtNum* jacr, int site)``."""
+def _jacobian_call(name: str) -> Any:
+    """An intrinsic calling ``void name(const mjModel* m, const mjData* d, mjtNum* jacp, mjtNum* jacr, int id)``
+    (``mj_jacSite``, ``mj_jacBody``) with integer addresses and an integer id."""
 
-    def codegen(context, builder, signature, llargs):  # type: ignore[no-untyped-def]
-        pointer = ir.IntType(8).as_pointer()
-        fnty = ir.FunctionType(ir.VoidType(), [pointer, pointer, pointer, pointer, ir.IntType(32)])
-        function = cgutils.get_or_insert_function(builder.module, fnty, "mj_jacSite")
-        args = [builder.inttoptr(a, pointer) for a in llargs[:4]] + [builder.trunc(llargs[4], ir.IntType(32))]
-        builder.call(function, args)
-        return context.get_dummy_value()
+    def call(typingctx, m, d, jacp, jacr, index):  # type: ignore[no-untyped-def]
+        def codegen(context, builder, signature, llargs):  # type: ignore[no-untyped-def]
+            pointer = ir.IntType(8).as_pointer()
+            fnty = ir.FunctionType(ir.VoidType(), [pointer, pointer, pointer, pointer, ir.IntType(32)])
+            function = cgutils.get_or_insert_function(builder.module, fnty, name)
+            args = [builder.inttoptr(a, pointer) for a in llargs[:4]] + [builder.trunc(llargs[4], ir.IntType(32))]
+            builder.call(function, args)
+            return context.get_dummy_value()
 
-    return types.void(types.intp, types.intp, types.intp, types.intp, types.intp), codegen
+        return types.void(types.intp, types.intp, types.intp, types.intp, types.intp), codegen
+
+    call.__name__ = f"_c_{name}"
+    return intrinsic(call)
+
+
+_c_jac_site = _jacobian_call("mj_jacSite")
+_c_jac_body = _jacobian_call("mj_jacBody")
 
 
 # ------------------------------------------------------------- the functions
@@ -141,6 +152,16 @@ def fwd_velocity(model: int, data: int) -> None:
     mujoco.mj_fwdVelocity(_object(model), _object(data))
 
 
+def kinematics(model: int, data: int) -> None:
+    """``mj_kinematics``: the positions and orientations of every body, site and joint anchor at ``qpos``."""
+    mujoco.mj_kinematics(_object(model), _object(data))
+
+
+def com_pos(model: int, data: int) -> None:
+    """``mj_comPos``: the centres of mass and the motion axes the Jacobians read (after :func:`kinematics`)."""
+    mujoco.mj_comPos(_object(model), _object(data))
+
+
 def full_m(model: int, data: int, out: NDArray[np.float64]) -> None:
     """``mj_fullM``: the dense joint-space inertia ``(nv, nv)`` into ``out`` (C-contiguous float64)."""
     mujoco.mj_fullM(_object(model), _object(data), out)
@@ -149,6 +170,11 @@ def full_m(model: int, data: int, out: NDArray[np.float64]) -> None:
 def jac_site(model: int, data: int, jacp: NDArray[np.float64], site: int) -> None:
     """``mj_jacSite``: the translational Jacobian ``(3, nv)`` of site ``site`` into ``jacp`` (rotation not asked)."""
     mujoco.mj_jacSite(_object(model), _object(data), jacp, None, int(site))
+
+
+def jac_body(model: int, data: int, jacp: NDArray[np.float64], body: int) -> None:
+    """``mj_jacBody``: the translational Jacobian ``(3, nv)`` of body ``body``'s origin into ``jacp``."""
+    mujoco.mj_jacBody(_object(model), _object(data), jacp, None, int(body))
 
 
 @overload(step)
@@ -164,6 +190,21 @@ def _fwd_position(model, data):  # type: ignore[no-untyped-def]
 @overload(fwd_velocity)
 def _fwd_velocity(model, data):  # type: ignore[no-untyped-def]
     return lambda model, data: _c_fwd_velocity(model, data)
+
+
+@overload(kinematics)
+def _kinematics(model, data):  # type: ignore[no-untyped-def]
+    return lambda model, data: _c_kinematics(model, data)
+
+
+@overload(com_pos)
+def _com_pos(model, data):  # type: ignore[no-untyped-def]
+    return lambda model, data: _c_com_pos(model, data)
+
+
+@overload(jac_body)
+def _jac_body(model, data, jacp, body):  # type: ignore[no-untyped-def]
+    return lambda model, data, jacp, body: _c_jac_body(model, data, jacp.ctypes.data, 0, body)
 
 
 @overload(full_m)

@@ -21,7 +21,7 @@ import pytest
 
 from iclsafe import mujoco_calls
 from iclsafe._jit import jit
-from iclsafe.scenarios import point_mass
+from iclsafe.scenarios import gen3, light_arm, panda, point_mass
 from iclsafe.simulation import StopRequest, TruthChange
 from iclsafe.simulation.loop import ClosedLoop
 
@@ -68,6 +68,17 @@ def test_chunks_give_the_steps_bit_for_bit(mode: str) -> None:
     assert stepped[0].stage_seconds["compiled"] == 0.0
     assert _chunked_share(chunked[0]) > 0.9  # (the steps ran in chunks: the per-step stages hold only its first step)
     assert chunked[1].estimator.n_samples > 50  # (icl's samples every 50 ms end chunks: 58 in 3 s)
+
+
+@pytest.mark.parametrize("make", [lambda: panda(mode="icl"), lambda: light_arm(mode="robust"), lambda: gen3(mode="oracle")],
+                         ids=["panda-icl", "light_arm-robust", "gen3-oracle"])
+def test_chains_run_in_chunks_with_mujocos_kinematics_called_from_compiled_code(make) -> None:  # type: ignore[no-untyped-def]
+    """Sites moved by hinges: the rows at each input need the kinematics at the next configuration (mj_kinematics,
+    mj_comPos, mj_jacSite on a scratch data), called from the compiled step."""
+    stepped, chunked = _pair(1.0, make)
+    _assert_same(stepped, chunked)
+    assert _chunked_share(chunked[0]) > 0.8
+    assert chunked[1].row_builder._chains  # type: ignore[attr-defined]
 
 
 def _badly_scaled_walls():  # type: ignore[no-untyped-def]

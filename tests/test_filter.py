@@ -389,12 +389,13 @@ def test_the_seven_joint_arm_step_that_oscillated_between_two_linearisations_is_
 @pytest.mark.parametrize(("name", "mode", "duration"), [("point_mass", "icl", 2.0), ("point_mass", "robust", 2.0), ("panda", "icl", 0.6)])
 def test_the_compiled_step_is_the_python_loop_bitwise(name: str, mode: str, duration: float, monkeypatch: pytest.MonkeyPatch) -> None:
     """The filter step through compiled passes (filter/_step_kernel.py: one call from the context on, on the point
-    mass, whose rows are affine; a Python loop around MuJoCo's kinematics on the 7-joint arm's chains) and as the Python loop, on the same
-    inputs at every step of a run: the same input, rows, bound, status and counts, bit for bit."""
+    mass, whose rows are affine, and on the 7-joint arm's chains, MuJoCo's kinematics called from it) and as the Python
+    loop, on the same inputs at every step of a run: the same input, rows, bound, status and counts, bit for bit."""
     from iclsafe.scenarios import panda
 
     scenario = point_mass(mode=mode) if name == "point_mass" else panda(mode=mode)
     scenario.loop.safety_filter.restore = False  # with step 4 an unverified compiled step is redone in Python anyway
+    scenario.loop.chunked = False  # (the filter's own step is what is compared: the per-step path calls it)
     steps = round(duration / scenario.loop.dynamics.dt)
     step = SafetyFilter._step
     compiled_paths = {name: getattr(SafetyFilter, name) for name in ("_whole_step", "_fused_step")}

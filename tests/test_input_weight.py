@@ -133,14 +133,17 @@ def test_the_compiled_step_with_a_weight_is_the_python_loop_bitwise(monkeypatch:
     filt = scenario.loop.safety_filter
     assert not np.all(filt.input_weight == 1.0)
     filt.restore = False
+    scenario.loop.chunked = False  # (the filter's own step is what is compared: the per-step path calls it)
     step = SafetyFilter._step
-    fused = SafetyFilter._fused_step
+    compiled_paths = {name: getattr(SafetyFilter, name) for name in ("_whole_step", "_fused_step")}
     seen = {"steps": 0, "solves": 0}
 
     def both(self, builder, u_nom, theta_hat, theta_ub, transported):  # type: ignore[no-untyped-def]
-        monkeypatch.setattr(SafetyFilter, "_fused_step", fused)
+        for name, path in compiled_paths.items():
+            monkeypatch.setattr(SafetyFilter, name, path)
         compiled = step(self, builder, u_nom, theta_hat, theta_ub, transported)
-        monkeypatch.setattr(SafetyFilter, "_fused_step", lambda *a: None)
+        for name in compiled_paths:
+            monkeypatch.setattr(SafetyFilter, name, lambda *a: None)
         plain = step(self, builder, u_nom, theta_hat, theta_ub, transported)
         assert np.array_equal(compiled.u, plain.u) and (compiled.status, compiled.solves) == (plain.status, plain.solves)
         seen["steps"] += 1

@@ -100,7 +100,9 @@ from numpy.typing import NDArray
 from ..barriers import Barrier, BarrierSet, BodyPosition, CompiledBarrier, Coordinates, Cubic, JointPositions, Linear, SitePosition
 from ..barriers.coordinates import PointOnChain, local_chain_bounds
 from ..barriers.dispatch import KINDS
+from .. import mujoco_calls
 from ..exceptions import ConfigurationError, ModelError
+from . import _chain_kernels as CK
 from . import _rows_kernels as K
 from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows, rows_from_arrays
 from .vertex_rows import VertexStepRows
@@ -331,11 +333,11 @@ class EulerLagrangeRowBuilder(RowBuilder):
             table.Js[sl] = J
 
     def step_arguments(self) -> tuple[Any, ...] | None:
-        """:func:`~iclsafe.dynamics._rows_kernels.affine_prepare`'s arguments before ``theta_ref`` for the state at
-        the last update (:meth:`RowBuilder.step_arguments`): when the fused table has no chain and no barrier of the
-        user's own; else ``None``."""
+        """:func:`~iclsafe.dynamics._chain_kernels.prepare_rows`' arguments before ``theta_ref`` for the state at the
+        last update (:meth:`RowBuilder.step_arguments`): when the fused table has no barrier of the user's own; else
+        ``None``. With chains the last one is the kinematics' (``kin``), and MuJoCo is called from compiled code."""
         table, dyn = self._fused, self.dynamics
-        if table is None or self._chains or table.callback_plans:
+        if table is None or table.callback_plans:
             return None
         self.fill_coordinates()
         # every array here is the dynamics' or the table's own, filled in place at each update: the tuple is made
@@ -348,8 +350,28 @@ class EulerLagrangeRowBuilder(RowBuilder):
                 table.kind, table.params, table.set_table, table.ys, table.Js, table.ys_prev, self._lift, self._gamma_kind,
                 self._gamma_gain, Mbar, cbar, f_known, q, v, B, fixed_inertia, dofs, implicit, dt, table.hinge_masks,
                 table.slide_masks, table.ys1, table.Js1,
-            )
+            ) + ((self._kinematics_arguments(),) if self._chains else ())
         return cached[1]
+
+    def _kinematics_arguments(self) -> tuple[Any, ...]:
+        """``kin`` of :func:`~iclsafe.dynamics._chain_kernels.chain_prepare`: what its compiled MuJoCo calls need."""
+        dyn, table, scratch = self.dynamics, self._fused, self.scratch
+        assert table is not None
+        chains = []
+        for s, (plan, sl) in enumerate(zip(self._plans, table.slices)):
+            if plan.chain:
+                coords = plan.coordinates
+                assert isinstance(coords, (SitePosition, BodyPosition))
+                axes = np.arange(3)[coords._rows]
+                kind, index = (0, coords._site_id) if isinstance(coords, SitePosition) else (1, coords._body_id)
+                chains.append([s, kind, int(index), sl.start, axes.size, *axes.tolist(), *([-1] * (3 - axes.size))])
+        def sources(data: mujoco.MjData) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+            return data.site_xpos.reshape(-1), data.xpos.reshape(-1)
+
+        return (
+            mujoco_calls.handle(dyn.model), mujoco_calls.handle(dyn.data), sources(dyn.data), mujoco_calls.handle(scratch), scratch.qpos,
+            sources(scratch), np.array(chains, dtype=np.int64).reshape(-1, 8), np.zeros((3, dyn.model.nv)),
+        )
 
     def targets(self, psi: NDArray[np.float64], h: NDArray[np.float64]) -> NDArray[np.float64]:
         """The target of every row for ``psi`` and ``h`` now (module docstring, section 1)."""
@@ -536,9 +558,10 @@ class _FusedStepRows(EulerLagrangeStepRows):
         self.known = context.known
         self.dofs = dyn.uncertain_dofs
         self.compiled_rows = None
-        if (arguments := builder.step_arguments()) is not None:  # every input's rows in one call (K.affine_rows)
-            arguments += (context.theta_ref, context.deviation, context.theta_lower)
-            self.h, self.psi, self.target, self.ys, self.compiled_rows = K.affine_prepare(*arguments)  # (copies q, v, ys, Js)
+        if (arguments := builder.step_arguments()) is not None:  # every input's rows in one call (affine_rows, chain_rows)
+            self.h, self.psi, self.target, self.ys, self.compiled_rows = CK.prepare_rows(  # (copies q, v, ys, Js)
+                arguments, context.theta_ref, context.deviation, context.theta_lower,
+            )
             self.y = self.ys
             with np.errstate(invalid="ignore"):
                 self.crossing = -self.h / dyn.dt
@@ -577,7 +600,7 @@ class _FusedStepRows(EulerLagrangeStepRows):
 
     def arrays_at(self, u: NDArray[np.float64]) -> tuple:  # type: ignore[type-arg]
         if self.compiled_rows is not None:
-            return K.affine_rows(u, *self.compiled_rows)
+            return CK.rows_at(u, self.compiled_rows)
         builder, dyn, ctx, table = self.builder, self.builder.dynamics, self.context, self.table
         dt = dyn.dt
         Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep

@@ -172,9 +172,10 @@ class RowBuilder(ABC):
         return None
 
     def step_arguments(self) -> tuple[Any, ...] | None:
-        """When the whole step's rows are compiled (no MuJoCo call or Python between the inputs tried): the arguments
-        of :func:`~iclsafe.dynamics._rows_kernels.affine_prepare` before ``theta_ref``, for the state at the last
-        update, and the safety filter runs the step (context, rows, QPs, checks) as one compiled call
+        """When the whole step's rows are compiled (no Python between the inputs tried; MuJoCo's kinematics, where the
+        rows need them, called from compiled code): the arguments of :func:`~iclsafe.dynamics._chain_kernels.prepare_rows`
+        before ``theta_ref``, for the state at the last update, and the safety filter runs the step (context, rows,
+        QPs, checks) as one compiled call
         (:func:`~iclsafe.filter._step_kernel.whole_step`); ``None`` (the default): it goes through :meth:`prepare`."""
         return None
 

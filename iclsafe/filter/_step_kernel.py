@@ -20,7 +20,7 @@ import numpy as np
 
 from .._jit import jit
 from .._linalg import mv
-from ..dynamics._rows_kernels import affine_prepare, affine_rows
+from ..dynamics._chain_kernels import prepare_rows, rows_at
 from . import _kernels as K
 from .backends.projection import SOLVED, solve_diagonal
 
@@ -104,7 +104,7 @@ def filter_step(rows_args, bound_args, target, weight, lo, hi, backoff, linearis
     ``affine_rows(u, *rows_args)``: the loop of :meth:`SafetyFilter._compiled_loop`, with the rows compiled too."""
     missed = np.zeros(backoff.size, dtype=np.bool_)
     u = np.minimum(np.maximum(target, lo), hi)
-    rows = affine_rows(u, *rows_args)
+    rows = rows_at(u, rows_args)
     none = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))
     first = linearisations > 0  # (True, not a literal: one compiled attempt for every call)
     code, problem, worst, u_next = attempt(rows, u, bound_args, target, weight, lo, hi, backoff, missed, none, u, first, linearisations == 1,
@@ -113,7 +113,7 @@ def filter_step(rows_args, bound_args, target, weight, lo, hi, backoff, linearis
     built, solves = 1, int(code >= STILL)
     while code == NEXT:
         previous, u_last, u = model_of(problem), u, u_next
-        rows = affine_rows(u, *rows_args)
+        rows = rows_at(u, rows_args)
         code, problem, worst, u_next = attempt(rows, u, bound_args, target, weight, lo, hi, backoff, missed, previous, u_last, built == 0,
                                                built + 1 == linearisations, max_iter)
         built += 1
@@ -136,5 +136,5 @@ def whole_step(bound_args, box_lower, box_upper, diameter, prepare_args, target,
     )
     if not theta_lower[0] > 0.0:
         return None
-    h, psi, rows_target, y, rows_args = affine_prepare(*prepare_args, theta_ref, deviation, theta_lower)
+    h, psi, rows_target, y, rows_args = prepare_rows(prepare_args, theta_ref, deviation, theta_lower)
     return filter_step(rows_args, bound_args, target, weight, lo, hi, backoff, linearisations, max_iter), h, psi, y, rows_target

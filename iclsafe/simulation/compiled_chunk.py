@@ -7,16 +7,16 @@ driver calls it between the events only Python handles (a truth change, a stop r
 sinks), and does itself each step the chunk hands back (:data:`~iclsafe.simulation._chunk_kernel.REDO` ...).
 
 Which loops it takes (:meth:`CompiledSteps.build` says why not, otherwise): a :class:`~iclsafe.plants.MujocoPlant`;
-the Euler-Lagrange form with its kernels on; every barrier set built in on affine coordinates (a site or a body
-moved by slide joints only, joint positions), so that the filter's whole step is one compiled call
-(:meth:`~iclsafe.dynamics.RowBuilder.step_arguments`); the filter's compiled bound and its projection QP on bounded
+the Euler-Lagrange form with its kernels on; every barrier set built in on built-in coordinates (a site, a body,
+joint positions), so that the filter's whole step is one compiled call
+(:meth:`~iclsafe.dynamics.RowBuilder.step_arguments`; MuJoCo's kinematics called from it for chains); the filter's compiled bound and its projection QP on bounded
 inputs, without ``guard_changes``; :class:`~iclsafe.control.ComputedTorque`; the ICL estimator with its kernels on.
 Anything else runs step by step as before, with the same numbers.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,8 +31,17 @@ from ..plants import MujocoPlant
 from . import _chunk_kernel as C
 from .trace import Trace
 
-if TYPE_CHECKING:
-    from .loop import ClosedLoop
+
+
+class ClosedLoopParts(Protocol):
+    """What this module reads of a :class:`~iclsafe.simulation.ClosedLoop` (its parts)."""
+
+    plant: Any
+    dynamics: Any
+    safety_filter: Any
+    controller: Any
+    estimator: Any
+    row_builder: Any
 
 MAX_CHUNK = 1000
 """Steps per compiled call at most: a stop request (Ctrl-C) is seen within this many steps."""
@@ -41,7 +50,7 @@ MAX_CHUNK = 1000
 class CompiledSteps:
     """One run's packed arguments of :func:`~iclsafe.simulation._chunk_kernel.advance` (made by :meth:`build`)."""
 
-    def __init__(self, loop: ClosedLoop, trace: Trace, truth: NDArray[np.float64], gathers: tuple[NDArray[np.int64], NDArray[np.int64]]) -> None:
+    def __init__(self, loop: ClosedLoopParts, trace: Trace, truth: NDArray[np.float64], gathers: tuple[NDArray[np.int64], NDArray[np.int64]]) -> None:
         plant, dyn, filt, ctrl, est = loop.plant, loop.dynamics, loop.safety_filter, loop.controller, loop.estimator
         assert isinstance(plant, MujocoPlant) and isinstance(dyn, EulerLagrangeDynamics) and isinstance(ctrl, ComputedTorque)
         assert isinstance(est, ICLEstimator) and isinstance(filt, SafetyFilter) and filt._kernel is not None
@@ -92,7 +101,7 @@ class CompiledSteps:
         )
 
     @staticmethod
-    def build(loop: ClosedLoop, trace: Trace, truth: NDArray[np.float64]) -> tuple[CompiledSteps | None, str]:
+    def build(loop: ClosedLoopParts, trace: Trace, truth: NDArray[np.float64]) -> tuple[CompiledSteps | None, str]:
         """``(steps, "")`` for a loop whose every part has compiled code (module docstring), else ``(None, why not)``.
 
         The loop must have just been reset and checked (the nominal model at the initial state)."""
@@ -100,7 +109,7 @@ class CompiledSteps:
         if why is not None:
             return None, why
         if loop.row_builder.step_arguments() is None:
-            return None, "the barrier rows need MuJoCo or Python at each input (chains, barriers of the user's own)"
+            return None, "the barrier rows need Python at each input (a barrier of the user's own, a set not fused)"
         gathers = _gathers(loop)
         if gathers is None:
             return None, "a barrier set's coordinates have no compiled gather"
@@ -136,7 +145,7 @@ class CompiledSteps:
         return int(done), int(code), z, float(start)
 
 
-def _parts_refusal(loop: ClosedLoop) -> str | None:
+def _parts_refusal(loop: ClosedLoopParts) -> str | None:
     """Why a part of ``loop`` has no compiled step here (module docstring), or ``None``."""
     plant, dyn, filt, ctrl, est = loop.plant, loop.dynamics, loop.safety_filter, loop.controller, loop.estimator
     checks = (
@@ -170,7 +179,7 @@ def _replaced_method(part: object) -> str | None:
     return None
 
 
-def _gathers(loop: ClosedLoop) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
+def _gathers(loop: ClosedLoopParts) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
     """Where each barrier coordinate is in the nominal data: ``(source, index)`` per entry of the fused table's ``ys``,
     source 0 ``site_xpos``, 1 ``xpos``, 2 ``qpos`` (flattened); ``None`` when a set's coordinates are of another kind."""
     builder = loop.row_builder
@@ -178,7 +187,7 @@ def _gathers(loop: ClosedLoop) -> tuple[NDArray[np.int64], NDArray[np.int64]] | 
     index: list[int] = []
     for plan in builder._plans:  # type: ignore[attr-defined]
         coords = plan.coordinates
-        if type(coords) in (SitePosition, BodyPosition) and coords.affine:
+        if type(coords) in (SitePosition, BodyPosition):
             rows = np.arange(3)[coords._rows]
             base = coords._site_id if type(coords) is SitePosition else coords._body_id
             source += [0 if type(coords) is SitePosition else 1] * rows.size
