@@ -26,7 +26,8 @@ keeps to the Python path.
 
 The signatures are MuJoCo 4.2's (``include/mujoco/mujoco.h`` in the wheel): ``mj_step(m, d)``,
 ``mj_fwdPosition(m, d)``, ``mj_fwdVelocity(m, d)``, ``mj_kinematics(m, d)``, ``mj_comPos(m, d)``,
-``mj_fullM(m, d, dst)``, ``mj_jacSite(m, d, jacp, jacr, site)``, ``mj_jacBody(m, d, jacp, jacr, body)``.
+``mj_fullM(m, d, dst)``, ``mj_jacSite(m, d, jacp, jacr, site)``, ``mj_jacBody(m, d, jacp, jacr, body)``,
+``mj_jacDot(m, d, jacp, jacr, point, body)``.
 """
 
 from __future__ import annotations
@@ -132,6 +133,21 @@ def _jacobian_call(name: str) -> Any:
     return intrinsic(call)
 
 
+@intrinsic
+def _c_jac_dot(typingctx, m, d, jacp, jacr, point, body):  # type: ignore[no-untyped-def]
+    """``void mj_jacDot(const mjModel* m, const mjData* d, mjtNum* jacp, mjtNum* jacr, const mjtNum point[3], int body)``."""
+
+    def codegen(context, builder, signature, llargs):  # type: ignore[no-untyped-def]
+        pointer = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [pointer] * 5 + [ir.IntType(32)])
+        function = cgutils.get_or_insert_function(builder.module, fnty, "mj_jacDot")
+        args = [builder.inttoptr(a, pointer) for a in llargs[:5]] + [builder.trunc(llargs[5], ir.IntType(32))]
+        builder.call(function, args)
+        return context.get_dummy_value()
+
+    return types.void(types.intp, types.intp, types.intp, types.intp, types.intp, types.intp), codegen
+
+
 _c_jac_site = _jacobian_call("mj_jacSite")
 _c_jac_body = _jacobian_call("mj_jacBody")
 
@@ -177,6 +193,12 @@ def jac_body(model: int, data: int, jacp: NDArray[np.float64], body: int) -> Non
     mujoco.mj_jacBody(_object(model), _object(data), jacp, None, int(body))
 
 
+def jac_dot(model: int, data: int, jacp_dot: NDArray[np.float64], point: NDArray[np.float64], body: int) -> None:
+    """``mj_jacDot``: the time derivative ``(3, nv)`` of the translational Jacobian of the world point ``point`` ``(3,)``
+    moving with body ``body`` into ``jacp_dot``."""
+    mujoco.mj_jacDot(_object(model), _object(data), jacp_dot, None, point, int(body))
+
+
 @overload(step)
 def _step(model, data):  # type: ignore[no-untyped-def]
     return lambda model, data: _c_step(model, data)
@@ -205,6 +227,11 @@ def _com_pos(model, data):  # type: ignore[no-untyped-def]
 @overload(jac_body)
 def _jac_body(model, data, jacp, body):  # type: ignore[no-untyped-def]
     return lambda model, data, jacp, body: _c_jac_body(model, data, jacp.ctypes.data, 0, body)
+
+
+@overload(jac_dot)
+def _jac_dot(model, data, jacp_dot, point, body):  # type: ignore[no-untyped-def]
+    return lambda model, data, jacp_dot, point, body: _c_jac_dot(model, data, jacp_dot.ctypes.data, 0, point.ctypes.data, body)
 
 
 @overload(full_m)

@@ -21,7 +21,7 @@ import pytest
 
 from iclsafe import mujoco_calls
 from iclsafe._jit import jit
-from iclsafe.scenarios import gen3, light_arm, panda, point_mass
+from iclsafe.scenarios import gen3, light_arm, panda, point_mass, two_link_arm
 from iclsafe.simulation import StopRequest, TruthChange
 from iclsafe.simulation.loop import ClosedLoop
 
@@ -70,11 +70,13 @@ def test_chunks_give_the_steps_bit_for_bit(mode: str) -> None:
     assert chunked[1].estimator.n_samples > 50  # (icl's samples every 50 ms end chunks: 58 in 3 s)
 
 
-@pytest.mark.parametrize("make", [lambda: panda(mode="icl"), lambda: light_arm(mode="robust"), lambda: gen3(mode="oracle")],
-                         ids=["panda-icl", "light_arm-robust", "gen3-oracle"])
+@pytest.mark.parametrize("make", [lambda: panda(mode="icl"), lambda: light_arm(mode="robust"), lambda: gen3(mode="oracle"),
+                                  lambda: two_link_arm(mode="icl")],
+                         ids=["panda-icl", "light_arm-robust", "gen3-oracle", "two_link_arm-icl"])
 def test_chains_run_in_chunks_with_mujocos_kinematics_called_from_compiled_code(make) -> None:  # type: ignore[no-untyped-def]
     """Sites moved by hinges: the rows at each input need the kinematics at the next configuration (mj_kinematics,
-    mj_comPos, mj_jacSite on a scratch data), called from the compiled step."""
+    mj_comPos, mj_jacSite on a scratch data), called from the compiled step; the two-link arm's task-space controller
+    needs the site's Jacobian and its derivative (mj_jacSite, mj_jacDot) on the nominal data."""
     stepped, chunked = _pair(1.0, make)
     _assert_same(stepped, chunked)
     assert _chunked_share(chunked[0]) > 0.8

@@ -5,7 +5,7 @@ runs up to ``n`` steps of the closed loop with no Python between them, in the or
 
 1. the nominal model at the measured state (``mj_fwdPosition``, ``mj_fwdVelocity``, ``mj_fullM``, called from
    compiled code: :mod:`iclsafe.mujoco_calls`) and the barrier coordinates there;
-2. the nominal input (computed torque on the controller's reference table);
+2. the nominal input (computed torque, in joints or at a site, on the controller's reference table);
 3. the filter's whole step (:func:`~iclsafe.filter._step_kernel.whole_step`: context, rows, bound, QP, check);
 4. the plant's step (``mj_step``) and its checks;
 5. the ICL data increment and the estimator's step (self-check, update, certificate, counters);
@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from .._jit import jit
+from ..control.task_space import task_space_command
 from ..dynamics._dynamics_kernels import icl_increment, inverse_dynamics
 from ..estimator._kernels import advance as estimator_advance
 from ..estimator._kernels import check as estimator_check
@@ -73,16 +74,38 @@ def _nominal(nominal):  # type: ignore[no-untyped-def]
 
 
 @jit
+def _task_command(task, v, position, velocity, acceleration):  # type: ignore[no-untyped-def]
+    """:meth:`TaskSpaceComputedTorque.compute`'s command ``qddot`` at the nominal data (the site's point, Jacobian and
+    its derivative there, as :meth:`~iclsafe.barriers.SitePosition.evaluate` gives them)."""
+    _, model, data, site_xpos, site, body, axes, jacp, jacp_dot, kp, kd, damping = task
+    mj.jac_site(model, data, jacp, site)
+    point = site_xpos[3 * site : 3 * site + 3]
+    mj.jac_dot(model, data, jacp_dot, point, body)
+    k, nv = axes.size, jacp.shape[1]
+    p, J, Jdot = np.empty(k), np.empty((k, nv)), np.empty((k, nv))
+    for r in range(k):
+        p[r] = point[axes[r]]
+        J[r] = jacp[axes[r]]
+        Jdot[r] = jacp_dot[axes[r]]
+    return task_space_command(J, Jdot, v, p, position, velocity, acceleration, kp, kd, damping)
+
+
+@jit
 def _nominal_input(control, q, v, theta, i, Mbar, cbar, f_known, v_last):  # type: ignore[no-untyped-def]
-    """:meth:`ComputedTorque.compute` at row ``i`` of its reference table: ``(u_nom, reference position)``."""
-    positions, velocities, accelerations, kp, kd, error_limit, limited, fixed_inertia, implicit_dt, dofs, B_pinv = control
-    n = q.size
-    command = np.empty(n)
-    for j in range(n):
-        error = positions[i, j] - q[j]
-        if limited:
-            error = min(max(error, -error_limit), error_limit)
-        command[j] = accelerations[i, j] + kd[j] * (velocities[i, j] - v[j]) + kp[j] * error
+    """The nominal controller's ``compute`` at row ``i`` of its reference table: ``(u_nom, reference position)``
+    (:class:`ComputedTorque`, or :class:`TaskSpaceComputedTorque` where ``control``'s task part says so)."""
+    positions, velocities, accelerations, kp, kd, error_limit, limited, fixed_inertia, implicit_dt, dofs, B_pinv = control[:11]
+    task = control[13]
+    if task[0]:
+        command = _task_command(task, v, positions[i], velocities[i], accelerations[i])
+    else:
+        n = q.size
+        command = np.empty(n)
+        for j in range(n):
+            error = positions[i, j] - q[j]
+            if limited:
+                error = min(max(error, -error_limit), error_limit)
+            command[j] = accelerations[i, j] + kd[j] * (velocities[i, j] - v[j]) + kp[j] * error
     return inverse_dynamics(theta, Mbar, fixed_inertia, implicit_dt, dofs, cbar, v_last, f_known, B_pinv, command), positions[i]
 
 
@@ -199,7 +222,7 @@ def advance(plant, nominal, control, filt, estimator, trace, row, i, n):  # type
         n_qpos[:] = q
         n_qvel[:] = v
         _nominal(nominal)
-        u_nom, reference = _nominal_input(control[:11], q, v, fixed_theta if use_fixed else theta, i + s, Mbar, cbar, f_known, v_last)
+        u_nom, reference = _nominal_input(control, q, v, fixed_theta if use_fixed else theta, i + s, Mbar, cbar, f_known, v_last)
         if not math.isfinite(np.sum(u_nom * u_nom)):
             return s, REDO, z, u_last, 0.0
         # 3. the filter

@@ -10,7 +10,8 @@ Which loops it takes (:meth:`CompiledSteps.build` says why not, otherwise): a :c
 the Euler-Lagrange form with its kernels on; every barrier set built in on built-in coordinates (a site, a body,
 joint positions), so that the filter's whole step is one compiled call
 (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments`; MuJoCo's kinematics called from it for chains); the filter's compiled bound and its projection QP on bounded
-inputs, without ``guard_changes``; :class:`~iclsafe.control.ComputedTorque`; the ICL estimator with its kernels on.
+inputs, without ``guard_changes``; :class:`~iclsafe.control.ComputedTorque` or
+:class:`~iclsafe.control.TaskSpaceComputedTorque` (at a site moved by hinges); the ICL estimator with its kernels on.
 Anything else runs step by step as before, with the same numbers.
 """
 
@@ -23,7 +24,7 @@ from numpy.typing import NDArray
 
 from .. import mujoco_calls
 from ..barriers import BodyPosition, JointPositions, SitePosition
-from ..control import ComputedTorque
+from ..control import ComputedTorque, TaskSpaceComputedTorque
 from ..dynamics import EulerLagrangeDynamics
 from ..estimator import ICLEstimator
 from ..filter import Mode, ProjectionQP, SafetyFilter
@@ -52,7 +53,7 @@ class CompiledSteps:
 
     def __init__(self, loop: ClosedLoopParts, trace: Trace, truth: NDArray[np.float64], gathers: tuple[NDArray[np.int64], NDArray[np.int64]]) -> None:
         plant, dyn, filt, ctrl, est = loop.plant, loop.dynamics, loop.safety_filter, loop.controller, loop.estimator
-        assert isinstance(plant, MujocoPlant) and isinstance(dyn, EulerLagrangeDynamics) and isinstance(ctrl, ComputedTorque)
+        assert isinstance(plant, MujocoPlant) and isinstance(dyn, EulerLagrangeDynamics) and isinstance(ctrl, (ComputedTorque, TaskSpaceComputedTorque))
         assert isinstance(est, ICLEstimator) and isinstance(filt, SafetyFilter) and filt._kernel is not None
         self.loop = loop
         self._bind_plant()
@@ -66,12 +67,8 @@ class CompiledSteps:
             nd.qfrc_bias, nd.qfrc_passive, dyn._v, sources, source, index, table.ys,
         )
         m = dyn.n_inputs
-        nq = dyn.model.nq
-        self._control_constants = (
-            np.broadcast_to(ctrl.kp, (nq,)).astype(float).copy(), np.broadcast_to(ctrl.kd, (nq,)).astype(float).copy(),
-            float(ctrl.error_limit) if ctrl.error_limit is not None else 0.0, ctrl.error_limit is not None,
-            dyn.fixed_inertia, dyn.implicit * dyn.dt, dyn._dofs_int, dyn._B_pinv,
-        )
+        self._control_constants = _joint_gains(ctrl, dyn.model.nq) + (dyn.fixed_inertia, dyn.implicit * dyn.dt, dyn._dofs_int, dyn._B_pinv)
+        self._task = _task_arguments(ctrl, dyn)
         kind, p1, p2 = filt._kernel
         prepare_args = builder.step_arguments()
         assert prepare_args is not None
@@ -128,7 +125,7 @@ class CompiledSteps:
             self._bind_plant()
         positions, velocities, accelerations = ctrl._table  # type: ignore[misc, attr-defined]
         control = (positions, velocities, accelerations, *self._control_constants,
-                   fixed if fixed is not None else est._theta, fixed is not None)
+                   fixed if fixed is not None else est._theta, fixed is not None, self._task)
         oracle = filt.theta_true if filt.theta_true is not None else filt._no_truth
         filt_args = (*self._filter_constants, oracle, *self._filter_rest)
         theta, scalars = est.pack()
@@ -145,6 +142,33 @@ class CompiledSteps:
         return int(done), int(code), z, float(start)
 
 
+def _joint_gains(ctrl: Any, nq: int) -> tuple[Any, ...]:
+    """``(kp, kd, error_limit, limited)`` of a :class:`ComputedTorque` (per coordinate); zeros for the task-space one."""
+    if isinstance(ctrl, TaskSpaceComputedTorque):
+        return np.zeros(nq), np.zeros(nq), 0.0, False
+    return (
+        np.broadcast_to(ctrl.kp, (nq,)).astype(float).copy(), np.broadcast_to(ctrl.kd, (nq,)).astype(float).copy(),
+        float(ctrl.error_limit) if ctrl.error_limit is not None else 0.0, ctrl.error_limit is not None,
+    )
+
+
+def _task_arguments(ctrl: Any, dyn: EulerLagrangeDynamics) -> tuple[Any, ...]:
+    """The task part of the chunk's controller arguments: ``(is task-space, nominal model, nominal data, its
+    site_xpos flattened, site, its body, axes, jacp, jacp_dot, kp, kd, damping)``."""
+    nv = dyn.model.nv
+    if not isinstance(ctrl, TaskSpaceComputedTorque):
+        return (False, 0, 0, np.zeros(3), 0, 0, np.zeros(0, dtype=np.int64), np.zeros((3, nv)), np.zeros((3, nv)), 0.0, 0.0, 0.0)
+    coords = ctrl.coordinates
+    if ctrl._bound_to is not dyn.model:
+        coords.bind(dyn.model)
+        ctrl._bound_to = dyn.model
+    return (
+        True, mujoco_calls.handle(dyn.model), mujoco_calls.handle(dyn.data), dyn.data.site_xpos.reshape(-1), int(coords._site_id),
+        int(coords._body_id), np.arange(3)[coords._rows].astype(np.int64), np.zeros((3, nv)), np.zeros((3, nv)), ctrl.kp, ctrl.kd,
+        ctrl.damping,
+    )
+
+
 def _parts_refusal(loop: ClosedLoopParts) -> str | None:
     """Why a part of ``loop`` has no compiled step here (module docstring), or ``None``."""
     plant, dyn, filt, ctrl, est = loop.plant, loop.dynamics, loop.safety_filter, loop.controller, loop.estimator
@@ -153,7 +177,8 @@ def _parts_refusal(loop: ClosedLoopParts) -> str | None:
         (type(plant) is MujocoPlant, f"the plant is a {type(plant).__name__}"),
         (type(dyn) is EulerLagrangeDynamics and getattr(dyn, "compiled", False),
          f"the dynamics are {type(dyn).__name__}{'' if getattr(dyn, 'compiled', False) else ', kernels off'}"),
-        (type(ctrl) is ComputedTorque, f"the controller is a {type(ctrl).__name__}"),
+        (type(ctrl) is ComputedTorque or (type(ctrl) is TaskSpaceComputedTorque and not ctrl.coordinates.affine),
+         f"the controller is a {type(ctrl).__name__}"),
         (type(est) is ICLEstimator and est.compiled, "the estimator is not the compiled ICL estimator"),
         (type(filt) is SafetyFilter and filt._kernel is not None and type(filt._backend) is ProjectionQP,
          "the filter has no compiled bound or QP"),
