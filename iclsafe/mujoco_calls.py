@@ -199,29 +199,17 @@ def jac_dot(model: int, data: int, jacp_dot: NDArray[np.float64], point: NDArray
     mujoco.mj_jacDot(_object(model), _object(data), jacp_dot, None, point, int(body))
 
 
-@overload(step)
-def _step(model, data):  # type: ignore[no-untyped-def]
-    return lambda model, data: _c_step(model, data)
+def _overload_model_data(function: Any, c_call: Any) -> None:
+    """Give ``function(model, data)`` its compiled form: the C call ``c_call`` on the two addresses."""
+
+    @overload(function)
+    def implementation(model, data):  # type: ignore[no-untyped-def]
+        return lambda model, data: c_call(model, data)
 
 
-@overload(fwd_position)
-def _fwd_position(model, data):  # type: ignore[no-untyped-def]
-    return lambda model, data: _c_fwd_position(model, data)
-
-
-@overload(fwd_velocity)
-def _fwd_velocity(model, data):  # type: ignore[no-untyped-def]
-    return lambda model, data: _c_fwd_velocity(model, data)
-
-
-@overload(kinematics)
-def _kinematics(model, data):  # type: ignore[no-untyped-def]
-    return lambda model, data: _c_kinematics(model, data)
-
-
-@overload(com_pos)
-def _com_pos(model, data):  # type: ignore[no-untyped-def]
-    return lambda model, data: _c_com_pos(model, data)
+for _function, _c_call in ((step, _c_step), (fwd_position, _c_fwd_position), (fwd_velocity, _c_fwd_velocity),
+                           (kinematics, _c_kinematics), (com_pos, _c_com_pos)):
+    _overload_model_data(_function, _c_call)
 
 
 @overload(jac_body)
