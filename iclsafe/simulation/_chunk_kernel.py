@@ -174,8 +174,10 @@ def _filter(filt, estimator, u_nom):  # type: ignore[no-untyped-def]
 
 
 @jit
-def _write_row(trace, row, q, v, y, reference, u_nom, u, h, psi, theta_con, theta, theta_ub, lambda_min, active):  # type: ignore[no-untyped-def]
-    """:meth:`Trace.record` of a feasible step (slack 0, not infeasible)."""
+def _write_row(trace, row, values):  # type: ignore[no-untyped-def]
+    """:meth:`Trace.record` of a feasible step (slack 0, not infeasible): ``values`` = ``(q, v, y, reference, u_nom, u, h,
+    psi, theta_con, theta_hat, theta_ub, lambda_min, active)``."""
+    q, v, y, reference, u_nom, u, h, psi, theta_con, theta, theta_ub, lambda_min, active = values
     T_q, T_v, T_points, T_reference, T_u_nom, T_u, T_h, T_psi, T_theta_con, T_slack, T_theta_hat, T_theta_ub, T_lambda_min, \
         T_theta_true, T_active, T_infeasible, truth = trace
     T_q[row] = q
@@ -243,8 +245,8 @@ def advance(plant, nominal, control, filt, estimator, trace, row, i, n):  # type
         z = icl_increment(Y, Mbar, cbar, dt, v_last, p_qvel.copy(), implicit, dofs, hB, applied, f_known, fixed_inertia)
         done, sample = _estimate(estimator[:16], Y, z)
         # 6. the row
-        _write_row(trace, row + s, q, v, y, reference, u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
-                   scalars[LAMBDA_MIN], active)
+        _write_row(trace, row + s, (q, v, y, reference, u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
+                                    scalars[LAMBDA_MIN], active))
         if not done:
             return s, ESTIMATE, z, u_last, 0.0
         if sample:
