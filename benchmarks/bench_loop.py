@@ -10,7 +10,8 @@ For each scenario (point mass, paper example, two-link arm, 7-joint arm, 7-joint
 - ``full``: iclsafe's closed loop in icl mode, recording off;
 - ``full_rec``: the same, every step recorded to an ``.rrd``;
 - ``stages``: ``full`` split into nominal (model + controller), barrier rows, QP, plant,
-  ICL (regressor + update), trace and recording, from ``Trace.stage_seconds``.
+  ICL (regressor + update), trace, compiled (the steps run as compiled chunks: every stage of
+  them in one) and recording, from ``Trace.stage_seconds``.
 
 Each number is the median over ``--repeats`` runs of microseconds per physics step; the
 ratios are taken within this one run. Then the QP routes side by side on QPs recorded

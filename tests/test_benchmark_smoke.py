@@ -23,8 +23,11 @@ def test_benchmark_quick_run_writes_json(tmp_path: Path) -> None:
         r = data[scenario]
         for key in ("bare_us", "full_us", "full_rec_us", "ratio_full_bare", "ratio_rec_full", "full_numpy_us", "ratio_numpy_full"):
             assert isinstance(r[key], float) and math.isfinite(r[key]) and r[key] > 0, (scenario, key)
-        assert set(r["stages"]) == {"nominal", "barrier_rows", "qp", "plant", "icl", "trace", "recording"}
+        assert set(r["stages"]) == {"nominal", "barrier_rows", "qp", "plant", "icl", "trace", "compiled", "recording"}
         assert r["stages"]["barrier_rows"] > 0 and r["stages_numpy"]["barrier_rows"] > 0  # the rows, timed inside the filter
+        # the point mass and the two-link arm run in compiled chunks (their first step is the per-step path's); the
+        # paper's regressor form and the NumPy path step by step
+        assert (r["stages"]["compiled"] > 0) == (scenario != "paper_example") and r["stages_numpy"]["compiled"] == 0
         routes = r["qp_routes"]
         assert "piqp_persistent" in routes and "qpsolvers:piqp" in routes
         assert routes["piqp_persistent"]["worst_violation"] <= 1e-7  # the fast path solves the recorded QPs

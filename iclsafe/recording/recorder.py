@@ -22,7 +22,7 @@ Entities (``d`` barriers, ``m`` inputs, ``p`` parameters):
 ``/estimate/lambda_min``       ``lambda_min(S)``
 ``/filter/active``, ``/filter/infeasible``  0/1 per step
 ``/filter/slack``, ``/filter/theta_con``    per barrier row
-``/filter/solve_time_us``      QP wall time [us]
+``/filter/solve_time_us``      QP wall time [us] (a step run in a compiled chunk: the chunk's time per step)
 ``/loop/fault``                0/1 per step: a fault was detected (filter fault or refused ICL data)
 ``/estimate/certificate_reset`` 0/1 per step: the self-check found the certificate false and restarted it
 ``/estimate/log10_bound/reset`` a marker on the bound plot at each reset (only those steps)

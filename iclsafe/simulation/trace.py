@@ -53,11 +53,14 @@ class Trace:
             one, or the estimator refused the step's data increment).
         reset: ``(N,)`` boolean: the estimator's self-check found the certificate false on
             this step's data and restarted it (the filter is robust from the next step).
-        solve_time: ``(N,)`` QP wall time [s].
+        solve_time: ``(N,)`` QP wall time [s]; in a step run in a compiled chunk, the chunk's wall
+            time per step (the whole step).
         first_step: Global step index of row 0.
         stage_seconds: Wall time of the loop by stage [s]: ``nominal`` (nominal model and
             controller), ``barrier_rows``, ``qp``, ``plant``, ``icl`` (regressor and update),
-            ``trace``, ``recording`` (all sinks: recording and running aggregates).
+            ``trace``, ``compiled`` (the steps run as compiled chunks, every stage of them:
+            :mod:`~iclsafe.simulation.compiled_chunk`), ``recording`` (all sinks: recording and
+            running aggregates).
     """
 
     time: NDArray[np.float64]
