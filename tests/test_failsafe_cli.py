@@ -74,16 +74,18 @@ def test_signal_at_two_seconds_leaves_summary_and_verifiable_recording(tmp_path:
 
 def test_compare_interrupted_in_its_second_mode_keeps_the_first(tmp_path: Path) -> None:
     js = tmp_path / "cmp.json"
-    process = start_demo("--compare", "--duration", "20", "--rrd", str(tmp_path / "c.rrd"), "--summary", str(js))
+    # 60 s a mode: in compiled chunks a mode takes about 3 s of wall time (20 s of it took 1 s: icl had finished
+    # within the 1.5 s this test once waited)
+    process = start_demo("--compare", "--duration", "60", "--rrd", str(tmp_path / "c.rrd"), "--summary", str(js))
     wait_for(tmp_path / ".c_icl.rrd.partial", process)  # robust finished, icl started
-    time.sleep(1.5)  # let icl run some steps (a run stopped before its first step leaves no recording, by design)
+    time.sleep(0.5)  # let icl run some steps (a run stopped before its first step leaves no recording, by design)
     process.send_signal(signal.SIGTERM)
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 143, stderr
     data = json.loads(js.read_text())
     assert set(data) == {"robust", "icl", "ratios"} and data["ratios"] == {}
-    assert data["robust"]["status"] == "completed" and data["robust"]["steps"] == 20_000
-    assert data["icl"]["status"] == "interrupted" and data["icl"]["steps"] < 20_000
+    assert data["robust"]["status"] == "completed" and data["robust"]["steps"] == 60_000
+    assert data["icl"]["status"] == "interrupted" and 0 < data["icl"]["steps"] < 60_000
     assert not (tmp_path / "c_oracle.rrd").exists()
     verify(tmp_path / "c_icl.rrd")
     assert recorded_steps(tmp_path / "c_icl.rrd") == list(range(data["icl"]["steps"]))
