@@ -42,7 +42,7 @@ def _pair(duration: float, make, **run):  # type: ignore[no-untyped-def]
 
 def _assert_same(stepped, chunked) -> None:  # type: ignore[no-untyped-def]
     (a, la), (b, lb) = stepped, chunked
-    assert lb.chunk_refusal == "" and b.stage_seconds["compiled"] > 0.0
+    assert lb.chunk_refusal == "" and b.compiled_steps > 0 and a.compiled_steps == 0
     assert (a.status, a.stop_reason, a.steps, a.first_fault) == (b.status, b.stop_reason, b.steps, b.first_fault)
     assert a.certificate_resets == b.certificate_resets and a.truth_changes == b.truth_changes
     for name in COLUMNS:
@@ -55,18 +55,15 @@ def _assert_same(stepped, chunked) -> None:  # type: ignore[no-untyped-def]
 
 
 def _chunked_share(outcome) -> float:  # type: ignore[no-untyped-def]
-    """The share of the loop's time (recording aside) spent in compiled chunks."""
-    stages = dict(outcome.stage_seconds)
-    stages.pop("recording")
-    return stages["compiled"] / sum(stages.values())
+    """The share of the run's steps completed inside compiled chunks."""
+    return outcome.compiled_steps / outcome.steps
 
 
 @pytest.mark.parametrize("mode", ["robust", "icl", "oracle"])
 def test_chunks_give_the_steps_bit_for_bit(mode: str) -> None:
     stepped, chunked = _pair(3.0, lambda: point_mass(mode=mode))
     _assert_same(stepped, chunked)
-    assert stepped[0].stage_seconds["compiled"] == 0.0
-    assert _chunked_share(chunked[0]) > 0.9  # (the steps ran in chunks: the per-step stages hold only its first step)
+    assert _chunked_share(chunked[0]) > 0.9  # (the first step, and the steps a chunk hands back, are the per-step path's)
     assert chunked[1].estimator.n_samples > 50  # (icl's samples every 50 ms end chunks: 58 in 3 s)
 
 
@@ -148,7 +145,7 @@ def test_a_stop_request_ends_the_chunked_run_at_a_step_boundary() -> None:
     loop = point_mass(mode="icl").loop
     outcome = loop.run(3.0, sinks=[StopAt(stop)], chunk_steps=700, stop=stop)
     assert (outcome.status, outcome.stop_reason, outcome.steps) == ("interrupted", "enough", 700)
-    assert loop.chunk_refusal == "" and outcome.stage_seconds["compiled"] > 0.0
+    assert loop.chunk_refusal == "" and 0 < outcome.compiled_steps < 700
 
 
 def test_a_loop_without_compiled_parts_says_why_it_runs_step_by_step() -> None:
@@ -215,9 +212,9 @@ def test_the_chunk_runs_as_plain_python_with_the_same_numbers() -> None:
         "    loop = point_mass(mode='icl').loop\n"
         "    loop.chunked = chunked\n"
         "    o = loop.run(0.12, keep_trace=True)\n"
-        "    out.append((o.trace, loop.chunk_refusal, o.stage_seconds['compiled']))\n"
-        "(a, _, _), (b, why, seconds) = out\n"
-        "assert why == '' and seconds > 0.0, (why, seconds)\n"
+        "    out.append((o.trace, loop.chunk_refusal, o.compiled_steps))\n"
+        "(a, _, _), (b, why, chunked) = out\n"
+        "assert why == '' and chunked > 100, (why, chunked)\n"
         "for name in ('q', 'v', 'u', 'u_nom', 'h', 'psi', 'theta_con', 'theta_hat', 'theta_ub'):\n"
         "    assert np.array_equal(getattr(a, name), getattr(b, name)), name\n"
         "print('same', a.steps)\n"

@@ -156,6 +156,8 @@ class LoopOutcome:
         truth_changes: The changes of the true parameters that were applied:
             ``{"time", "step", "name", "value"}`` each.
         theta_true_final: The true parameters at the end, shape ``(p,)``.
+        compiled_steps: Steps run in compiled chunks (:mod:`~iclsafe.simulation.compiled_chunk`); the
+            others went through the per-step path.
     """
 
     trace: Trace | None
@@ -171,6 +173,7 @@ class LoopOutcome:
     certificate_resets: list[dict[str, Any]] = field(default_factory=list)
     truth_changes: list[dict[str, Any]] = field(default_factory=list)
     theta_true_final: NDArray[np.float64] | None = None
+    compiled_steps: int = 0
 
 
 class _StopRequested(Exception):
@@ -584,6 +587,7 @@ class ClosedLoop:
         T = run.trace
         if done:
             T.solve_time[base + i : base + i + done] = (time.perf_counter_ns() - started) * 1e-9 / done
+            run.compiled_steps += done
             T.steps = base + i + done
             run.steps = c0 + i + done
             run.q, run.v = self.plant.state()
@@ -680,6 +684,7 @@ class ClosedLoop:
             theta_true_final=run.truth.copy(),
             sink_errors=sinks.errors(),
             stage_seconds=stage_seconds,
+            compiled_steps=run.compiled_steps,
         )
 
 
@@ -711,6 +716,7 @@ class _Run:
     resets: list[dict[str, Any]] = field(default_factory=list)
     stages: list[int] = field(default_factory=lambda: [0] * len(_STAGES))  # [ns], in the order of _STAGES
     compiled: CompiledSteps | None = None  # the steps as compiled chunks, where the loop has them
+    compiled_steps: int = 0  # steps completed inside compiled chunks
 
 
 class _Sinks:
