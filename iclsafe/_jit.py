@@ -36,7 +36,17 @@ the stamp stored in the package's cache directory and, when a kernel source chan
 removed, deletes every cached iclsafe kernel there (they compile again on first use). Nothing is
 deleted when the sources are as the cache saw them (the normal case). The guard runs for a
 read-only install too: the cache is the user's, and an administrator may upgrade the package
-under it.
+under it. The stamp also holds this module's own file and the LLVM settings below, so a change
+of either compiles the kernels again.
+
+**LLVM settings.** By default Numba optimises at ``-O3`` with loop and SLP vectorisation, and
+most of a first run's compile time is LLVM's passes over the kernels (and again over every
+kernel that calls them). iclsafe's kernels work on vectors of 2-10 numbers, where vectorised
+loops gain nothing, so they are compiled with the passes at ``-O1`` and no vectorisation
+(:data:`OPTIMISATION_LEVEL`, :data:`VECTORISE`), set only while one of iclsafe's kernels
+compiles and restored after (the user's own Numba code keeps Numba's settings). An environment
+variable ``NUMBA_OPT``, ``NUMBA_LOOP_VECTORIZE`` or ``NUMBA_SLP_VECTORIZE`` is the user's choice
+and is kept. The machine-code generator's level is Numba's (it is fixed when Numba starts).
 """
 
 from __future__ import annotations
@@ -53,6 +63,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from numba import njit
+from numba.core import config as _numba_config
 from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLocator, _SourceFileBackedLocatorMixin
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -242,11 +253,52 @@ def _notice(line: str) -> None:
     _noticed = True
 
 
+config: Any = _numba_config  # (Numba's settings are module attributes that mypy does not see)
+
+OPTIMISATION_LEVEL = 1
+"""LLVM's optimisation level for the passes over iclsafe's kernels (Numba's default is 3; module docstring)."""
+VECTORISE = False
+"""Whether LLVM vectorises iclsafe's kernels' loops (Numba's default is ``True``; module docstring)."""
+
+
+def _settings() -> dict[str, Any]:
+    """The Numba settings iclsafe's kernels compile with: :data:`OPTIMISATION_LEVEL` and :data:`VECTORISE`, except
+    where the environment sets them."""
+    chosen: dict[str, Any] = {}
+    if "NUMBA_OPT" not in os.environ:
+        chosen["OPT"] = type(config.OPT)(OPTIMISATION_LEVEL)
+    for name in ("LOOP_VECTORIZE", "SLP_VECTORIZE"):
+        if f"NUMBA_{name}" not in os.environ:
+            chosen[name] = VECTORISE
+    return chosen
+
+
+_SETTINGS = _settings()
+
+
+def _compiled_with_settings(compile_signature: Callable[..., Any]) -> Callable[..., Any]:
+    """``compile_signature`` (a dispatcher's ``compile``) run with :data:`_SETTINGS` in Numba's config, restored after
+    (a kernel it calls compiles inside it, with the same settings)."""
+
+    def compile(sig: Any) -> Any:
+        saved = {name: getattr(config, name) for name in _SETTINGS}
+        for name, value in _SETTINGS.items():
+            setattr(config, name, value)
+        try:
+            return compile_signature(sig)
+        finally:
+            for name, value in saved.items():
+                setattr(config, name, value)
+
+    return compile
+
+
 def jit(function: F) -> F:
     """Compile ``function`` with Numba in nopython mode, cached on disk in :data:`CACHE` (see the module docstring)."""
     dispatcher: Any = njit(cache=False)(function)
     if _DISABLED or not hasattr(dispatcher, "py_func"):
         return dispatcher
+    dispatcher.compile = _compiled_with_settings(dispatcher.compile)
     if CACHE is None:
         _notice(NOTICE or "iclsafe: the compiled kernels are not cached on disk")
         return dispatcher
@@ -279,11 +331,16 @@ def _sources(package: Path, previous: dict[str, list[Any]]) -> dict[str, list[An
             found[key] = old
         else:
             found[key] = [st.st_size, st.st_mtime_ns, _uses_jit(path)]
+    found[_SETTINGS_KEY] = [repr(sorted((name, int(value)) for name, value in _SETTINGS.items())), 0, True]
     return found
 
 
+_SETTINGS_KEY = "(llvm settings)"
+
+
 def _kernel_stamp(sources: dict[str, list[Any]]) -> dict[str, list[Any]]:
-    return {key: entry for key, entry in sources.items() if entry[2]}
+    """What the cached kernels depend on: the kernel sources, this module and the LLVM settings."""
+    return {key: entry for key, entry in sources.items() if entry[2] or key == "_jit.py" or key == _SETTINGS_KEY}
 
 
 def _clear_cache(cache: Path) -> None:

@@ -216,3 +216,49 @@ def test_an_unsafe_cache_directory_runs_uncached_with_one_line_and_writes_nothin
     assert f"{shared} is writable by other users (mode 0777)" in lines[0]
     assert done.stdout.strip() == "None"  # Numba's NullCache: no cache path
     assert list(shared.iterdir()) == []
+
+
+# ------------------------------------------------------------------ the LLVM settings of iclsafe's kernels
+def test_the_settings_hold_while_a_kernel_compiles_and_are_restored_after_even_on_an_error() -> None:
+    from numba.core import config
+
+    from iclsafe._jit import _SETTINGS, OPTIMISATION_LEVEL, VECTORISE, _compiled_with_settings
+
+    before = {name: getattr(config, name) for name in ("OPT", "LOOP_VECTORIZE", "SLP_VECTORIZE")}
+    seen: dict[str, object] = {}
+
+    def compile_signature(sig: object) -> str:
+        seen.update({name: getattr(config, name) for name in before})
+        if sig == "bad":
+            raise TypeError("typing failed")
+        return f"compiled {sig}"
+
+    assert _compiled_with_settings(compile_signature)("(float64,)") == "compiled (float64,)"
+    expected = {"OPT": OPTIMISATION_LEVEL, "LOOP_VECTORIZE": VECTORISE, "SLP_VECTORIZE": VECTORISE}
+    assert {name: seen[name] for name in _SETTINGS} == {name: expected[name] for name in _SETTINGS}
+    assert {name: getattr(config, name) for name in before} == before
+    with pytest.raises(TypeError, match="typing failed"):
+        _compiled_with_settings(compile_signature)("bad")
+    assert {name: getattr(config, name) for name in before} == before
+
+
+def test_numba_settings_in_the_environment_are_the_users_and_the_settings_are_in_the_stamp(tmp_path: Path) -> None:
+    code = "from iclsafe._jit import _SETTINGS; print(sorted((k, int(v)) for k, v in _SETTINGS.items()))"
+    env = {**os.environ, "NUMBA_OPT": "2", "NUMBA_CACHE_DIR": str(tmp_path / "c")}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[('LOOP_VECTORIZE', 0), ('SLP_VECTORIZE', 0)]"  # no OPT: NUMBA_OPT=2 stays
+
+    from iclsafe import _jit
+
+    package = _package(tmp_path)
+    _guard(package)
+    _cached(package)
+    saved = dict(_jit._SETTINGS)
+    try:
+        _jit._SETTINGS["LOOP_VECTORIZE"] = True  # kernels compiled with other settings must not be loaded
+        assert _guard(package) is True
+        assert _left(package) == 0
+    finally:
+        _jit._SETTINGS.clear()
+        _jit._SETTINGS.update(saved)
