@@ -90,17 +90,6 @@ def _truth_change(text: str) -> TruthChange:
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
-def config_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """The scenario-config fields set on the command line (``--icl-gain`` -> ``icl_gain`` ...)."""
-    fields = ("icl_gain", "icl_rate", "window", "sample_period", "theta_hat_0", "initial_q", "icl_bound", "self_check")
-    out: dict[str, Any] = {}
-    for name in fields:
-        value = getattr(args, name, None)
-        if value is not None:
-            out[name] = tuple(value) if isinstance(value, list) else value
-    return out
-
-
 def _fmt(x: float | None) -> str:
     if x is None:
         return "n/a"

@@ -33,6 +33,7 @@ from typing import Any
 from . import startup  # nothing heavy is imported before main() has installed its start-up signal handling
 from .arguments import Parser
 from .exceptions import ConfigurationError, IclSafeError
+from .ready_made import NAMES
 
 PROG = "iclsafe"
 MODES = ("icl", "robust", "oracle")  # = campaign.settings.MODES (checked by a test)
@@ -40,24 +41,17 @@ DEFAULT_SOLVER = "projection"  # = filter.DEFAULT_SOLVER (checked by the same te
 CHECK_TIMEOUT = 600.0  # = campaign.preflight.CHECK_TIMEOUT (checked by the same test)
 
 
-def build_parser(ready_made: bool = True) -> argparse.ArgumentParser:
-    """The command line; ``ready_made=False`` leaves out the ready-made names of ``run`` (they load the
-    simulation stack, which ``campaign`` and ``replay`` must not load in the driver)."""
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (building it loads nothing heavy: the ready-made names are :data:`iclsafe.ready_made.NAMES`)."""
     parser = Parser(prog=PROG, description="Adaptive safety with ICL: ready-made runs, safety campaigns, replays.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     run = sub.add_parser("run", help="run a ready-made scenario or episode N of a module:factory (the demos' flags: iclsafe run NAME --help)")
     check = sub.add_parser("check", help="whether the robust filter keeps a ready-made scenario's first second, and what would fix it")
-    if ready_made:
-        from .ready_made import READY_MADE
-
-        run.add_argument("scenario", choices=sorted(READY_MADE))
-        check.add_argument("scenario", choices=sorted(READY_MADE))
-    else:
-        run.add_argument("scenario")
-        check.add_argument("scenario")
+    run.add_argument("scenario", choices=sorted(NAMES))
+    check.add_argument("scenario", choices=sorted(NAMES))
 
     camp = sub.add_parser("campaign", help="run many randomized episodes and write one row per (episode, mode) to Parquet")
-    camp.add_argument("scenario", help="point_mass, two_link_arm, paper_example, light_arm, panda, payload, gen3, or module:factory")
+    camp.add_argument("scenario", help=f"{', '.join(NAMES)}, or module:factory")
     camp.add_argument("--episodes", type=int, required=True, metavar="N", help="episodes (> 0); episode i draws from SeedSequence(S).spawn(N)[i]")
     camp.add_argument("--seed", type=int, default=0, metavar="S", help="root seed (default 0)")
     camp.add_argument("--modes", nargs="+", default=["icl", "robust", "oracle"], metavar="MODE", help="filter modes (default: icl robust oracle)")
@@ -117,10 +111,10 @@ def _named_scenario(args_list: list[str]) -> int | None:
     """``run`` or ``check`` of a ready-made scenario, or ``check`` of a ``module:factory``: its exit status; else ``None``."""
     if args_list[:1] not in (["run"], ["check"]) or len(args_list) < 2 or args_list[1].startswith("-"):
         return None
-    from .ready_made import READY_MADE, check_ready_made, run_ready_made
+    from .ready_made import check_ready_made, run_ready_made
 
     name, rest = args_list[1], args_list[2:]
-    if name in READY_MADE:
+    if name in NAMES:
         return run_ready_made(name, rest) if args_list[0] == "run" else check_ready_made(name, rest)
     if ":" in name:
         return _run_factory(name, rest) if args_list[0] == "run" else _check_factory(name, rest)
@@ -131,7 +125,7 @@ def _main(args_list: list[str]) -> int:
     status = _named_scenario(args_list)
     if status is not None:
         return status
-    parser = build_parser(ready_made=args_list[:1] not in (["campaign"], ["replay"]))
+    parser = build_parser()
     args = parser.parse_args(args_list)
     try:
         if args.command == "campaign":
@@ -177,7 +171,8 @@ def _run_factory(scenario: str, argv: list[str]) -> int:
     :class:`~iclsafe.campaign.ScenarioRandomizer`), run with the demos' flags (mode, duration, recording, summary,
     ``--compare``, solver, ``--change``). The ready-made scenarios' tuning flags (``--icl-gain``, ``--initial-q``, ...)
     are refused: such a scenario's settings are its factory's."""
-    from .cli import config_overrides, run_demo
+    from .cli import run_demo
+    from .scenarios.entry import config_overrides
 
     drawn: list[tuple[Any, Any]] = []
 
@@ -509,10 +504,8 @@ def _check_replay_scenario(args: argparse.Namespace, scenario: str) -> None:
     """A ``module:factory`` recorded in the file is code: it runs only when the command line names the same one."""
     import shlex
 
-    from .campaign.settings import BUILT_IN_SCENARIOS
-
     given = args.scenario
-    if given is None and scenario in BUILT_IN_SCENARIOS:
+    if given is None and scenario in NAMES:
         return
     if given is None:
         raise ConfigurationError(

@@ -12,7 +12,7 @@ from .exceptions import ConfigurationError
 from .recording.recorder import safe_set_outline
 
 if TYPE_CHECKING:
-    from .scenarios import RunResult, Scenario
+    from .scenarios.scenario import RunResult, Scenario
 
 MARKERS = ("o", "s", "^", "D", "v", "P")
 

@@ -10,7 +10,7 @@ import pytest
 
 from iclsafe.barriers import BarrierSet, HalfPlane, Linear, SitePosition
 from iclsafe.box_feasibility import BoxFeasibilityOracle
-from iclsafe.campaign.mujoco_truth import model_with_truth
+from iclsafe.scenarios.mujoco_truth import model_with_truth
 from iclsafe.dynamics import body_parameters
 from iclsafe.exceptions import ConfigurationError
 from iclsafe.scenarios import TWO_LINK_ARM_MODEL, payload, two_link_arm

@@ -638,7 +638,7 @@ def test_the_driver_keeps_a_few_bytes_per_pending_unit() -> None:
 DRIVER_IMPORTS = r"""
 import sys
 import iclsafe.command as command
-command.build_parser(ready_made=False)
+command.build_parser()
 from iclsafe.campaign import CampaignSettings, LocalEngine, ResultStore, summarize, run_campaign, read_table
 from iclsafe.campaign.preflight import check_scenario
 heavy = [m for m in ("iclsafe.scenarios", "iclsafe.simulation", "iclsafe.filter", "numba", "mujoco", "rerun") if m in sys.modules]

@@ -95,13 +95,17 @@ def test_replay_refuses_a_factory_other_than_the_one_named(tiny_results: Path, t
 
 
 def test_the_command_knows_the_built_in_scenarios_and_the_check_timeout() -> None:
-    """The light copies the driver uses (it must not import the registry) agree with the real ones."""
+    """One registry: the campaign's randomizers and the commands' entries are the scenarios of ``NAMES``, each
+    named as registered; the light copy of the check timeout the driver uses agrees with the real one."""
     from iclsafe import command
     from iclsafe.campaign.preflight import CHECK_TIMEOUT
     from iclsafe.campaign.registry import BUILT_IN
-    from iclsafe.campaign.settings import BUILT_IN_SCENARIOS
+    from iclsafe.ready_made import NAMES, ready_made
 
-    assert BUILT_IN_SCENARIOS == tuple(BUILT_IN) and command.CHECK_TIMEOUT == CHECK_TIMEOUT
+    assert tuple(BUILT_IN) == NAMES == tuple(ready_made())
+    assert [BUILT_IN[name]().name for name in NAMES] == list(NAMES)
+    assert [ready_made()[name].name for name in NAMES] == list(NAMES)
+    assert command.CHECK_TIMEOUT == CHECK_TIMEOUT
 
 
 # ------------------------------------------------------------------------------------------ the same size rules

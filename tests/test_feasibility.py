@@ -79,7 +79,7 @@ def test_a_state_no_input_can_save_is_infeasible_for_the_oracle_and_the_filter(t
 def test_every_model_must_be_met_at_once() -> None:
     """Two truths (the arm at 1.5 and at 3 kg): an input that meets the targets of one need not meet both,
     and the oracle over both is never more feasible than over either."""
-    from iclsafe.campaign.mujoco_truth import model_with_truth
+    from iclsafe.scenarios.mujoco_truth import model_with_truth
 
     scenario = two_link_arm(mode="oracle")
     loop = scenario.loop

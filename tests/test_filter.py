@@ -517,7 +517,7 @@ def test_cutting_planes_find_an_input_where_the_trust_region_does_not(monkeypatc
 
     import iclsafe.filter.safety_filter as module
     from iclsafe import mjcf
-    from iclsafe.campaign.payload_randomizer import PayloadRandomizer
+    from iclsafe.scenarios.payload import PayloadRandomizer
     from iclsafe.dynamics import set_body_parameters
     from iclsafe.feasibility import FeasibilityOracle
     from iclsafe.scenarios import PANDA_MODEL, PayloadConfig, payload

@@ -157,7 +157,7 @@ def test_the_guard_keeps_the_barrier_whatever_payload_the_step_runs_with(barrier
     import mujoco
 
     from iclsafe import mjcf
-    from iclsafe.campaign.payload_randomizer import PayloadRandomizer
+    from iclsafe.scenarios.payload import PayloadRandomizer
     from iclsafe.dynamics import set_body_parameters
     from iclsafe.scenarios import PANDA_MODEL
     from iclsafe.scenarios.panda import barrier_sets
@@ -184,7 +184,7 @@ def test_the_guard_works_on_the_compiled_rows_of_an_unknown_total_mass() -> None
     rest on joint 4's upper barrier: one step of MuJoCo at the 16 corners of Theta crosses it unguarded, not guarded."""
     import itertools
 
-    from iclsafe.campaign.mujoco_truth import model_with_truth
+    from iclsafe.scenarios.mujoco_truth import model_with_truth
     from iclsafe.scenarios import PANDA_MODEL, PandaConfig, panda
     from iclsafe.scenarios.panda import barrier_sets
 

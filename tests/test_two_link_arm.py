@@ -116,12 +116,13 @@ def test_demo_through_the_command_line(tmp_path: Path) -> None:
 
 
 def test_no_model_specific_branch_in_the_library() -> None:
-    """Only the layers that wire the ready-made scenarios may know the models (iclsafe/scenarios/, the
-    commands, and the campaigns' per-scenario randomizers and their registry); the estimator, barriers,
-    rows, filter, plants, loop and recording are generic."""
+    """Only the layers that wire the ready-made scenarios may know the models (iclsafe/scenarios/, where each
+    one is a module with its randomizer, the registry and the commands, and the campaign package's re-exports
+    of the randomizers); the estimator, barriers, rows, filter, plants, loop, recording and the campaigns'
+    engines, store and registry are generic."""
     names = re.compile(r"point_mass|two_link|shoulder|elbow|end_effector|paper_regressor", re.IGNORECASE)
     wiring = {"cli.py", "command.py", "ready_made.py"}
-    campaign_wiring = re.compile(r"_randomizer\.py$|^registry\.py$|^__init__\.py$|^settings\.py$")
+    campaign_wiring = re.compile(r"^__init__\.py$")
     generic = [
         p for p in (REPO / "iclsafe").rglob("*.py")
         if "scenarios" not in p.parts and p.name not in wiring and not ("campaign" in p.parts and campaign_wiring.search(p.name))

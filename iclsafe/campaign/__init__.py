@@ -22,18 +22,18 @@ _WHERE = {
     "CampaignSettings": "settings",
     "Engine": "engine",
     "EpisodeRow": "row",
-    "EpisodeSpec": "episode",
-    "Gen3Randomizer": "gen3_randomizer",
-    "LightArmRandomizer": "light_arm_randomizer",
+    "EpisodeSpec": "..episode",
+    "Gen3Randomizer": "..scenarios.gen3",
+    "LightArmRandomizer": "..scenarios.light_arm",
     "LocalEngine": "local_engine",
-    "PandaRandomizer": "panda_randomizer",
-    "PaperExampleRandomizer": "paper_example_randomizer",
-    "PayloadRandomizer": "payload_randomizer",
-    "PointMassRandomizer": "point_mass_randomizer",
+    "PandaRandomizer": "..scenarios.panda",
+    "PaperExampleRandomizer": "..scenarios.paper_example",
+    "PayloadRandomizer": "..scenarios.payload",
+    "PointMassRandomizer": "..scenarios.point_mass",
     "RayEngine": "ray_engine",
     "ResultStore": "store", "read_results": "store", "read_table": "store",
-    "ScenarioRandomizer": "randomizer", "barrier_values": "randomizer",
-    "TwoLinkArmRandomizer": "two_link_arm_randomizer",
+    "ScenarioRandomizer": "..scenarios.randomizer", "barrier_values": "..scenarios.randomizer",
+    "TwoLinkArmRandomizer": "..scenarios.two_link_arm",
     "UnitStates": "units",
     "draw_episode": "worker", "run_unit": "worker", "run_units": "worker",
 }
@@ -76,7 +76,8 @@ __all__ = [
 
 def __getattr__(name: str) -> Any:
     if name in _WHERE:
-        value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+        where = _WHERE[name]  # a module of this package, or (with its dots) one of the layers below
+        value = getattr(importlib.import_module(where if where.startswith(".") else f".{where}", __name__), name)
         globals()[name] = value
         return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
@@ -88,15 +89,15 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:
     from .engine import Engine
-    from .episode import EpisodeSpec
-    from .gen3_randomizer import Gen3Randomizer
-    from .light_arm_randomizer import LightArmRandomizer
+    from ..episode import EpisodeSpec
+    from ..scenarios.gen3 import Gen3Randomizer
+    from ..scenarios.light_arm import LightArmRandomizer
     from .local_engine import LocalEngine
-    from .panda_randomizer import PandaRandomizer
-    from .paper_example_randomizer import PaperExampleRandomizer
-    from .payload_randomizer import PayloadRandomizer
-    from .point_mass_randomizer import PointMassRandomizer
-    from .randomizer import ScenarioRandomizer, barrier_values
+    from ..scenarios.panda import PandaRandomizer
+    from ..scenarios.paper_example import PaperExampleRandomizer
+    from ..scenarios.payload import PayloadRandomizer
+    from ..scenarios.point_mass import PointMassRandomizer
+    from ..scenarios.randomizer import ScenarioRandomizer, barrier_values
     from .ray_engine import RayEngine
     from .registry import BUILT_IN, resolve
     from .report import CampaignReport, ModeStats, summarize, write_plots
@@ -104,6 +105,6 @@ if TYPE_CHECKING:
     from .runner import CampaignOutcome, CampaignStop, run_campaign, stop_on_signals
     from .settings import CampaignSettings
     from .store import ResultStore, read_results, read_table
-    from .two_link_arm_randomizer import TwoLinkArmRandomizer
+    from ..scenarios.two_link_arm import TwoLinkArmRandomizer
     from .units import UnitStates
     from .worker import draw_episode, run_unit, run_units

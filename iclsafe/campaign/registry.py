@@ -7,24 +7,11 @@ from collections.abc import Callable
 from functools import lru_cache
 
 from ..exceptions import ConfigurationError
-from .gen3_randomizer import Gen3Randomizer
-from .light_arm_randomizer import LightArmRandomizer
-from .panda_randomizer import PandaRandomizer
-from .paper_example_randomizer import PaperExampleRandomizer
-from .payload_randomizer import PayloadRandomizer
-from .point_mass_randomizer import PointMassRandomizer
-from .randomizer import ScenarioRandomizer
-from .two_link_arm_randomizer import TwoLinkArmRandomizer
+from ..ready_made import ready_made
+from ..scenarios.randomizer import ScenarioRandomizer
 
-BUILT_IN: dict[str, Callable[[], ScenarioRandomizer]] = {
-    "point_mass": PointMassRandomizer,
-    "two_link_arm": TwoLinkArmRandomizer,
-    "paper_example": PaperExampleRandomizer,
-    "light_arm": LightArmRandomizer,
-    "panda": PandaRandomizer,
-    "payload": PayloadRandomizer,
-    "gen3": Gen3Randomizer,
-}
+BUILT_IN: dict[str, Callable[[], ScenarioRandomizer]] = {name: entry.randomizer for name, entry in ready_made().items()}
+"""The ready-made scenarios' randomizers (each defined in its scenario's module, :data:`iclsafe.ready_made.NAMES`)."""
 
 
 @lru_cache(maxsize=8)

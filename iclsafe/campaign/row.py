@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import pyarrow as pa
 
-from .episode import EpisodeSpec
+from ..episode import EpisodeSpec
 
 if TYPE_CHECKING:  # the campaign driver never loads the simulation stack
     from ..simulation import RunSummary

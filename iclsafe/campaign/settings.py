@@ -20,10 +20,6 @@ IDENTITY_FIELDS = ("scenario", "episodes", "seed", "modes", "duration", "randomi
 
 MAX_SEED = 2**63 - 1
 
-BUILT_IN_SCENARIOS = ("point_mass", "two_link_arm", "paper_example", "light_arm", "panda", "payload", "gen3")
-"""The names of :data:`iclsafe.campaign.registry.BUILT_IN` (repeated, not imported: the registry loads the simulation
-stack; a test checks they agree). Any other scenario is a ``module:factory``: code that is imported and called."""
-
 MODES = ("icl", "robust", "oracle")
 """The filter modes (``iclsafe.filter.Mode``'s values; not imported here, so the campaign driver stays light)."""
 

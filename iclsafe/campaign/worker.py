@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..cli import solver_warnings
 from ..exceptions import IclSafeError
-from .episode import EpisodeSpec
+from ..episode import EpisodeSpec
 from .registry import resolve
 from .row import EpisodeRow
 from .settings import CampaignSettings

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import argparse
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from ..filter import DEFAULT_SOLVER, Mode
-from .panda import PandaConfig, arm_scenario
+from .entry import KNOWS_TRUTH_HELP, ReadyMade, nominal_knows_truth_flag, scale_free_overrides
+from .panda import PandaConfig, PandaRandomizer, arm_scenario
 from .scenario import MODELS_DIR, Drawing, Scenario
 
 DEFAULT_MODEL = MODELS_DIR / "gen3.xml"
@@ -85,3 +87,30 @@ def gen3(
 
 
 DRAWING = Drawing(lower=np.array([-0.8, -0.1]), upper=np.array([0.8, 1.2]), axis_names=("x", "z"), plane="xz", surface_depth=0.7)
+
+
+class Gen3Randomizer(PandaRandomizer):
+    """The 7-joint arm with no armature: truth (mass, three dampings) and estimate in the config's box, a
+    start within :attr:`start_width` of ``config.initial_q`` in every joint (inside the limited joints'
+    ranges; joints 1, 3, 5 and 7 are continuous), and 0.01 inside every barrier), the sinusoids' common phase
+    and amplitude (x0.8 .. x1.2), optionally the scale-free gain ``icl_rate``."""
+
+    name = "gen3"
+    scenario = staticmethod(gen3)  # type: ignore[assignment]  # (it takes a Gen3Config, the config this randomizer holds)
+
+    def __init__(self, config: Gen3Config = Gen3Config(), model: str | Path = DEFAULT_MODEL) -> None:
+        super().__init__(config, model)
+
+
+def _build(args: argparse.Namespace, mode: str) -> Scenario:
+    config = replace(Gen3Config(), **scale_free_overrides(args))
+    return gen3(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
+
+
+ENTRY = ReadyMade(
+    "gen3",
+    "A 7-joint arm with no armature (Kinova Gen3, 2 ms, no armature and no damping as shipped) with unknown mass and "
+    "three dampings: a table, a keep-out sphere and its three joint limits, under the ICL safety filter.",
+    _build, Gen3Randomizer, 30.0, str(DEFAULT_MODEL), nominal_knows_truth_flag(KNOWS_TRUTH_HELP),
+)
+"""``iclsafe run gen3`` (and ``check``, ``campaign``), ``demos/gen3.py``."""

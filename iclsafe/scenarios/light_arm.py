@@ -2,19 +2,26 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import argparse
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
+from numpy.typing import NDArray
 
-from ..filter import DEFAULT_SOLVER
+from .. import mjcf
 from ..barriers import BarrierSet, HalfPlane, Linear, SitePosition, joint_limit_barriers
 from ..control import ComputedTorque, JointSinusoids
-from ..filter import Mode
-from ..parameters import Box
+from ..episode import EpisodeSpec
+from ..filter import DEFAULT_SOLVER, Mode
+from ..parameters import Box, ParameterSet
 from .assembly import EstimatorSettings
+from .entry import KNOWS_TRUTH_HELP, ReadyMade, nominal_knows_truth_flag, scale_free_overrides
 from .mujoco_scenario import mujoco_scenario
+from .mujoco_truth import joint_box, model_with_truth
+from .randomizer import ScenarioRandomizer
 from .scenario import MODELS_DIR, Drawing, Scenario, model_label
 
 DEFAULT_MODEL = MODELS_DIR / "light_arm.xml"
@@ -98,3 +105,63 @@ def light_arm(
         solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=drawing,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
+
+
+class LightArmRandomizer(ScenarioRandomizer):
+    """The light arm: truth (mass, shoulder and elbow dampings) and estimate in the config's box, a start within
+    :attr:`start_width` of the designed start in every joint and 0.01 inside every barrier, the sinusoids' common phase and amplitude (x0.8 .. x1.2), optionally
+    the gain (the scale-free ``icl_rate`` when the config uses it, else ``k_CL``)."""
+
+    name = "light_arm"
+    margin = 0.01  # [m] and [rad]
+    start_width = 0.25
+    """[rad] Starts are drawn within this of ``config.initial_q`` in each joint, not in the whole ranges: at this
+    inertia and step the motors cannot meet the robust rows (which icl uses until it has learned) from most of
+    the joint space, so from far away both stop infeasible at once (measured: every one of a few such starts)."""
+
+    def __init__(self, config: LightArmConfig = LightArmConfig(), model: str | Path = DEFAULT_MODEL) -> None:
+        self.config = config
+        self.model = model
+        self._box = joint_box(mjcf.load_model(model))
+
+    def parameter_set(self) -> ParameterSet:
+        return Box(self.config.theta_lower, self.config.theta_upper)
+
+    def configuration_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        q = np.asarray(self.config.initial_q, dtype=float)
+        return np.maximum(q - self.start_width, self._box[0]), np.minimum(q + self.start_width, self._box[1])
+
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
+        cfg = self.config
+        gains: dict[str, Any] = (
+            {"icl_rate": cfg.icl_rate * episode.icl_gain_factor} if cfg.icl_rate is not None
+            else {"icl_gain": cfg.icl_gain * episode.icl_gain_factor}
+        )
+        overrides: dict[str, Any] = dict(
+            theta_hat_0=tuple(episode.theta_hat_0),
+            reference_amplitude=tuple(episode.reference_scale * np.asarray(cfg.reference_amplitude)),
+            reference_phase=episode.reference_phase,
+            initial_q=cfg.initial_q if episode.q0 is None else tuple(episode.q0),
+            **gains,
+        )
+        config = replace(cfg, **overrides)
+        model = model_with_truth(self.model, cfg.uncertain_joints, episode.theta_true)
+        return light_arm(model, mode=mode, config=config, solver=solver)
+
+
+def _build(args: argparse.Namespace, mode: str) -> Scenario:
+    config = replace(LightArmConfig(), **scale_free_overrides(args), timestep=args.timestep)
+    return light_arm(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
+
+
+def _arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--timestep", type=float, metavar="S", help="physics step [s] instead of the MJCF's 0.02")
+    nominal_knows_truth_flag(KNOWS_TRUTH_HELP)(parser)
+
+
+ENTRY = ReadyMade(
+    "light_arm",
+    "A light, heavily damped three-link arm at a 20 ms step (armature, tendon-driven motors, a spring) under the ICL safety filter.",
+    _build, LightArmRandomizer, 30.0, str(DEFAULT_MODEL), _arguments,
+)
+"""``iclsafe run light_arm`` (and ``check``, ``campaign``), ``demos/light_arm.py``."""

@@ -2,21 +2,25 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import argparse
+from pathlib import Path
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..filter import DEFAULT_SOLVER
 from ..barriers import BarrierSet, Cubic, HalfPlane, Parabola
 from ..control import EllipticSpiral, FirstOrderTracking
 from ..dynamics import RegressorDynamics, RegressorModel
+from ..episode import EpisodeSpec
 from ..exceptions import ConfigurationError
-from ..filter import Mode
-from ..parameters import Ball
+from ..filter import DEFAULT_SOLVER, Mode
+from ..parameters import Ball, ParameterSet
 from ..plants import EulerPlant
 from .assembly import EstimatorSettings, closed_loop
-from .scenario import Drawing, Scenario
+from .entry import ReadyMade, config_overrides
+from .randomizer import ScenarioRandomizer, episode_overrides
+from .scenario import Drawing, RunResult, Scenario
 
 
 def paper_regressor(x: NDArray[np.float64], t: float) -> NDArray[np.float64]:
@@ -107,3 +111,100 @@ def paper_example(
         name="paper_example", mode=mode, loop=loop, theta_true=theta_true, drawing=drawing,
         parameters={**asdict(config), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
+
+
+class PaperExampleRandomizer(ScenarioRandomizer):
+    """The paper example: the truth uniform in the paper's ball ``||theta|| <= 43``; ``theta_hat_0`` uniform in
+    that ball within ``vartheta_bar = 22`` of the truth (Assumption 1: the initial error is at most
+    ``vartheta_bar``); a start in ``[-c, c]^2`` with every ``B_i < -0.05``; the spiral's phase and radii
+    (x0.8 .. x1.2); optionally ``k_CL``. The nominal controller knows ``theta``, as in the paper."""
+
+    name = "paper_example"
+    margin = 0.05  # [-] (the paper's raw barrier values)
+
+    def __init__(self, config: PaperExampleConfig = PaperExampleConfig()) -> None:
+        self.config = config
+
+    def parameter_set(self) -> ParameterSet:
+        return Ball(self.config.theta_bar, dim=4)
+
+    def configuration_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        c = self.config.c
+        return np.array([-c, -c]), np.array([c, c])
+
+    def sample_theta_hat_0(self, rng: np.random.Generator, theta_true: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Uniform in ``Theta`` intersected with the ball of radius ``vartheta_bar`` around the truth (by rejection)."""
+        theta = self.parameter_set()
+        radius = self.config.vartheta_bar
+        for _ in range(self.max_tries):
+            direction = rng.standard_normal(theta_true.size)
+            direction /= np.linalg.norm(direction)
+            candidate = theta_true + radius * rng.uniform() ** (1.0 / theta_true.size) * direction
+            if theta.contains(candidate):
+                return candidate
+        raise ConfigurationError(f"no theta_hat_0 in Theta within {radius:g} of {theta_true.tolist()} in {self.max_tries} draws")
+
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
+        cfg = self.config
+        config = replace(cfg, **{**episode_overrides(cfg, episode), "theta_true": tuple(episode.theta_true)})
+        return paper_example(mode, config, solver=solver)
+
+
+TIMES_OF_INTEREST = (7.3, 10.4, 14.0)
+"""[s] The times the paper's figures mark."""
+PAPER_EARLY, PAPER_LATE = -1.18, -0.014
+"""The paper's headline numbers: max B over t < 7.3 s and over t >= 10.4 s."""
+_built: dict[str, Scenario] = {}
+
+
+def _build(args: argparse.Namespace, mode: str) -> Scenario:
+    config = replace(PaperExampleConfig(), **config_overrides(args))
+    scenario = paper_example(mode, config, solver=args.solver, nominal_knows_truth=not args.nominal_uses_estimate)
+    _built[mode] = scenario
+    return scenario
+
+
+def _arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--figures", metavar="DIR", help="write Fig. 1 and Fig. 2 (and, with --compare, a comparison) as PNGs here")
+    parser.add_argument(
+        "--nominal-uses-estimate", action="store_true",
+        help="the nominal controller uses theta_hat instead of the true theta (the paper gives it the truth)",
+    )
+
+
+def paper_headline(result: RunResult) -> tuple[float | None, float | None]:
+    """max B over t < 7.3 s and over t >= 10.4 s (the paper's B_1 and B_2 of Section VI).
+
+    From the summary's 0.1 s series: 7.3 s and 10.4 s are bin edges, so this is the max over
+    exactly those steps, and it needs no trace in memory.
+    """
+    return result.summary.peak_between(0.0, 7.3), result.summary.peak_between(10.4)
+
+
+def _after_run(args: argparse.Namespace, results: dict[str, RunResult]) -> None:
+    print()
+    print(f"paper's headline   max B, t < 7.3 s      max B, t >= 10.4 s   (paper: {PAPER_EARLY}, {PAPER_LATE})")
+    for mode, result in results.items():
+        early, late = (float("nan") if x is None else x for x in paper_headline(result))
+        print(f"  {mode:8s}         {early:12.5g}          {late:12.5g}")
+    if args.figures:
+        from ..figures import compare_modes, phase_portrait, time_series
+
+        out = Path(args.figures)
+        out.mkdir(parents=True, exist_ok=True)
+        for mode, result in results.items():
+            scenario = _built[mode]
+            phase_portrait(scenario, result, out / f"paper_fig1_{mode}.png", times=TIMES_OF_INTEREST)
+            time_series(scenario, result, out / f"paper_fig2_{mode}.png", times=TIMES_OF_INTEREST)
+        if len(results) > 1:
+            compare_modes(results, out / "paper_compare.png", times=TIMES_OF_INTEREST, title="paper example: filter modes")
+        print(f"figures written to {out}/")
+
+
+ENTRY = ReadyMade(
+    "paper_example",
+    "The seed paper's Section VI example (eq. 24-26) through the iclsafe estimator and filter.",
+    _build, PaperExampleRandomizer, 30.0, None, _arguments, _after_run,
+    keep_trace=lambda args: bool(args.figures),  # the figures need every step; the rest streams
+)
+"""``iclsafe run paper_example`` (and ``check``, ``campaign``), ``demos/paper_example.py``."""

@@ -2,21 +2,28 @@
 
 from __future__ import annotations
 
+import argparse
 import copy
+import math
+import itertools
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import mujoco
 import numpy as np
+from numpy.typing import NDArray
 
+from .. import mjcf
 from ..dynamics import PayloadSet, body_parameters, payload_box, set_body_parameters
 from ..dynamics.body_inertia import INERTIAL_NAMES
+from ..episode import EpisodeSpec
 from ..exceptions import ConfigurationError
 from ..filter import DEFAULT_SOLVER, Mode
-from ..parameters import Box
+from ..parameters import Box, ParameterSet
 from ..simulation import TruthChange
+from .entry import KNOWS_TRUTH_HELP, ReadyMade, nominal_knows_truth_flag, scale_free_overrides
 from .mujoco_scenario import mujoco_scenario
-from .panda import DEFAULT_MODEL, DRAWING, PandaConfig, barrier_sets, controller, estimator_settings
+from .panda import DEFAULT_MODEL, DRAWING, PandaConfig, PandaRandomizer, barrier_sets, controller, estimator_settings
 from .scenario import Scenario, model_label
 
 
@@ -164,3 +171,155 @@ def _check_payload(config: PayloadConfig, mass: float, com: tuple[float, float, 
         )
     if not all(0.0 <= x <= config.payload_max_moment for x in config.moments):
         raise ConfigurationError(f"payload moments {config.moments} must each be in [0, payload_max_moment={config.payload_max_moment}] kg m^2")
+
+
+class PayloadRandomizer(PandaRandomizer):
+    """The payload scenario: a physically consistent truth (a payload of mass ``m`` in the config's range, its centre
+    of mass ``c`` in the config's box, its moments ``m`` times the config's per kilogram, and the three dampings in
+    ``[0, damping_upper]``), the corners of that seven-number box first (mass, centre, dampings: 128 of them), then
+    uniform draws; the estimate uniform in Theta (the ten-parameter box, where it need not be consistent); the start
+    and the reference as for the 7-joint arm."""
+
+    name = "payload"
+    check_duration = 0.5
+    """[s] The robust start check is shorter than the arm's 1 s: before the filter's cutting planes (step 4), over the
+    whole ten-parameter box the robust rows of the default start found no input on 9 steps after 0.98 s, while icl's
+    data have narrowed the mass to a third of its range by 0.6 s. ``iclsafe check payload`` now passes the whole 1 s;
+    0.5 s is kept so that a seed draws the episodes the README's campaign measured."""
+
+    def __init__(self, config: PayloadConfig = PayloadConfig(), model: str | Path = DEFAULT_MODEL) -> None:
+        super().__init__(config, model)
+        self.config: PayloadConfig = config
+        heaviest = moments_for(config, config.payload_mass_range[1])
+        if not all(0.0 <= x <= config.payload_max_moment for x in heaviest):
+            raise ConfigurationError(
+                f"the heaviest payload's moments {heaviest} (the config's per kilogram) exceed payload_max_moment="
+                f"{config.payload_max_moment} kg m^2: the truth would leave Theta"
+            )
+        self._arm = mjcf.load_model(model)
+        self._own = body_parameters(self._arm, config.body)
+        k = len(config.uncertain_joints)
+        lower, upper = payload_box(
+            self._arm, config.body, config.payload_mass_range, config.payload_com_lower, config.payload_com_upper,
+            max_moment=config.payload_max_moment,
+        )
+        self._theta = Box(np.concatenate([lower, np.zeros(k)]), np.concatenate([upper, np.full(k, config.damping_upper)]))
+        self._physical = (
+            np.array([config.payload_mass_range[0], *config.payload_com_lower, *np.zeros(k)]),
+            np.array([config.payload_mass_range[1], *config.payload_com_upper, *np.full(k, config.damping_upper)]),
+        )
+
+    def parameter_set(self) -> ParameterSet:
+        return self._theta
+
+    def _theta_of(self, physical: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``theta`` of ``[m, cx, cy, cz, d...]``: the body with that payload, then the dampings."""
+        m, com = float(physical[0]), physical[1:4]
+        pi = self._own + payload_parameters(m, (float(com[0]), float(com[1]), float(com[2])), moments_for(self.config, m))
+        return np.concatenate([pi, physical[4:]])
+
+    def corners(self) -> list[NDArray[np.float64]]:
+        lo, hi = self._physical
+        return [self._theta_of(np.where(np.array(bits[::-1], dtype=bool), hi, lo)) for bits in itertools.product((0, 1), repeat=lo.size)]
+
+    def sample_theta(self, rng: np.random.Generator) -> NDArray[np.float64]:
+        return self._theta_of(rng.uniform(*self._physical))
+
+    def sample_theta_hat_0(self, rng: np.random.Generator, theta_true: NDArray[np.float64]) -> NDArray[np.float64]:
+        return rng.uniform(self._theta.lower, self._theta.upper)
+
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
+        cfg = self.config
+        theta = np.asarray(episode.theta_true, dtype=float)
+        m = float(np.clip(theta[0] - self._own[0], *cfg.payload_mass_range))  # (a corner comes back off by round-off)
+        com = (theta[1:4] - self._own[1:4]) / m if m > 0.0 else np.asarray(cfg.com, dtype=float)
+        com = np.clip(com, cfg.payload_com_lower, cfg.payload_com_upper)
+        rate = None if cfg.icl_rate is None else cfg.icl_rate * episode.icl_gain_factor
+        gain = cfg.icl_gain if cfg.icl_rate is not None else cfg.icl_gain * episode.icl_gain_factor
+        c = (float(x) for x in com)
+        config = replace(
+            cfg,
+            mass=m, com=(next(c), next(c), next(c)), moments=moments_for(cfg, m),
+            theta_hat_0=tuple(episode.theta_hat_0),
+            reference_amplitude=tuple(episode.reference_scale * np.asarray(cfg.reference_amplitude)),
+            reference_phase=episode.reference_phase,
+            initial_q=cfg.initial_q if episode.q0 is None else tuple(episode.q0),
+            icl_rate=rate, icl_gain=gain,
+        )
+        model = copy.deepcopy(self._arm)
+        model.dof_damping[mjcf.uncertain_dofs(model, cfg.uncertain_joints)] = theta[10:]
+        return payload(model, mode=mode, config=config, solver=solver)
+
+
+def _parse_payload(text: str, form: str, example: str) -> list[float]:
+    """The numbers of ``MASS@X,Y,Z`` (or ``T:MASS@X,Y,Z``), or an argparse error naming the form."""
+    try:
+        head, where = text.split("@", 1)
+        numbers = [float(x) for x in head.split(":")] + [float(x) for x in where.split(",")]
+    except ValueError:
+        numbers = []
+    if len(numbers) != form.count(",") + form.count(":") + 2 or not all(map(math.isfinite, numbers)):
+        raise argparse.ArgumentTypeError(f"payload {text!r} is not of the form {form} (e.g. {example})")
+    return numbers
+
+
+def _payload(text: str) -> tuple[float, tuple[float, float, float]]:
+    """``MASS@X,Y,Z`` -> ``(MASS, (X, Y, Z))``."""
+    m, x, y, z = _parse_payload(text, "MASS@X,Y,Z", "0.5@0.02,-0.01,0.13")
+    return m, (x, y, z)
+
+
+def _payload_change(text: str) -> tuple[float, float, tuple[float, float, float]]:
+    """``T:MASS@X,Y,Z`` -> ``(T, MASS, (X, Y, Z))``."""
+    t, m, x, y, z = _parse_payload(text, "T:MASS@X,Y,Z", "15:2.5@0.02,0.04,0.13")
+    return t, m, (x, y, z)
+
+
+def _arguments(parser: argparse.ArgumentParser) -> None:
+    nominal_knows_truth_flag(KNOWS_TRUTH_HELP)(parser)
+    parser.add_argument(
+        "--payload", metavar="MASS@X,Y,Z", type=_payload,
+        help="the payload the arm carries: MASS kg with its centre of mass at (X, Y, Z) m in the last link's frame, "
+        "its moments those of the default payload per kilogram (default 1.5@0.02,-0.01,0.13)",
+    )
+    parser.add_argument(
+        "--payload-change", metavar="T:MASS@X,Y,Z", type=_payload_change, action="append", default=[],
+        help="replace the payload at T seconds by MASS kg with its centre of mass at (X, Y, Z) m in the last link's frame; "
+        "repeatable: every change applies, each at its own time (two at the same time are refused)",
+    )
+    parser.add_argument(
+        "--guard-changes", action="store_true",
+        help="keep every barrier also on the step where the payload changes unannounced (the filter then keeps "
+        "a little farther from its barriers: README, 'An unknown payload')",
+    )
+
+
+def _build(args: argparse.Namespace, mode: str) -> Scenario:
+    overrides = scale_free_overrides(args)
+    if args.payload is not None:
+        overrides["mass"], overrides["com"] = args.payload
+        overrides["moments"] = moments_for(PayloadConfig(), args.payload[0])
+    if args.guard_changes:
+        overrides["guard_changes"] = True
+    config = replace(PayloadConfig(), **overrides)
+    if args.payload_change and not getattr(args, "payload_changes_added", False):  # (once: build runs per mode)
+        times = [time for time, _, _ in args.payload_change]
+        twice = sorted({t for t in times if times.count(t) > 1})
+        if twice:
+            raise ConfigurationError(
+                f"--payload-change is given twice for t={twice[0]:g} s; give one payload per time (the changes apply in time order)"
+            )
+        model = mjcf.load_model(args.model)
+        for time, mass, com in args.payload_change:
+            args.change = [*args.change, *payload_change(config, time, mass, com, model=model)]
+        args.payload_changes_added = True
+    return payload(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
+
+
+ENTRY = ReadyMade(
+    "payload",
+    "The 7-joint arm carrying an unknown payload (0-3 kg, centre of mass in a 10 cm box): the ten inertial "
+    "parameters of its last link and three dampings learnt under the ICL safety filter.",
+    _build, PayloadRandomizer, 30.0, str(DEFAULT_MODEL), _arguments,
+)
+"""``iclsafe run payload`` (and ``check``, ``campaign``), ``demos/payload.py``."""

@@ -1,20 +1,31 @@
-"""The planar point-mass scenario: unknown mass and dampings, the paper's safe set plus a keep-out disk."""
+"""The planar point-mass scenario: unknown mass and dampings, the paper's safe set plus a keep-out disk.
+
+A ready-made scenario in one module: its settings (:class:`PointMassConfig`), its builder
+(:func:`point_mass`), its campaign episodes (:class:`PointMassRandomizer`) and its command
+(:data:`ENTRY`, registered by its name in :data:`iclsafe.ready_made.NAMES`). Copy it to add one.
+"""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import argparse
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import mujoco
 import numpy as np
+from numpy.typing import NDArray
 
+from ..episode import EpisodeSpec
 from ..filter import DEFAULT_SOLVER
 from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, Parabola, SitePosition
 from ..control import ComputedTorque, EllipticSpiral
 from ..filter import Mode
-from ..parameters import Box
+from ..parameters import Box, ParameterSet
 from .assembly import EstimatorSettings
+from .entry import ReadyMade, config_overrides, nominal_knows_truth_flag
 from .mujoco_scenario import mujoco_scenario
+from .mujoco_truth import model_with_truth
+from .randomizer import ScenarioRandomizer, episode_overrides
 from .scenario import MODELS_DIR, Drawing, Scenario, model_label
 
 DEFAULT_MODEL = MODELS_DIR / "point_mass.xml"
@@ -122,3 +133,42 @@ def point_mass(
         drawing=drawing,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
+
+
+class PointMassRandomizer(ScenarioRandomizer):
+    """The point mass: truth (mass, two dampings) and estimate in the config's box, a start anywhere in the
+    arena ``[-c, c]^2`` 2 cm inside every barrier, the ellipse's phase and radii (x0.8 .. x1.2), optionally ``k_CL``."""
+
+    name = "point_mass"
+    margin = 0.02  # [m] (the barriers are normalised: h is a distance)
+
+    def __init__(self, config: PointMassConfig = PointMassConfig(), model: str | Path = DEFAULT_MODEL) -> None:
+        self.config = config
+        self.model = model
+
+    def parameter_set(self) -> ParameterSet:
+        return Box(self.config.theta_lower, self.config.theta_upper)
+
+    def configuration_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        c = self.config.shape_c
+        return np.array([-c, -c]), np.array([c, c])
+
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
+        cfg = self.config
+        config = replace(cfg, **episode_overrides(cfg, episode))
+        model = model_with_truth(self.model, cfg.uncertain_joints, episode.theta_true)
+        return point_mass(model, mode=mode, config=config, solver=solver)
+
+
+def _build(args: argparse.Namespace, mode: str) -> Scenario:
+    config = replace(PointMassConfig(), **config_overrides(args))
+    return point_mass(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
+
+
+ENTRY = ReadyMade(
+    "point_mass",
+    "Planar point mass with unknown mass and dampings under the ICL safety filter.",
+    _build, PointMassRandomizer, 60.0, str(DEFAULT_MODEL),
+    nominal_knows_truth_flag("the paper's variant: the nominal controller uses the true parameters (the filter never does)"),
+)
+"""``iclsafe run point_mass``, ``iclsafe check point_mass``, ``iclsafe campaign point_mass``, ``demos/point_mass.py``."""

@@ -2,21 +2,26 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import argparse
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from ..filter import DEFAULT_SOLVER
+from .. import mjcf
 from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers
 from ..control import EllipticSpiral, TaskSpaceComputedTorque
+from ..episode import EpisodeSpec
 from ..exceptions import ConfigurationError
-from ..filter import Mode
-from ..parameters import Box
+from ..filter import DEFAULT_SOLVER, Mode
+from ..parameters import Box, ParameterSet
 from .assembly import EstimatorSettings
+from .entry import KNOWS_TRUTH_HELP, ReadyMade, config_overrides, nominal_knows_truth_flag
 from .mujoco_scenario import mujoco_scenario
+from .mujoco_truth import joint_box, model_with_truth
+from .randomizer import ScenarioRandomizer, episode_overrides
 from .scenario import MODELS_DIR, Drawing, Scenario, model_label
 
 DEFAULT_MODEL = MODELS_DIR / "two_link_arm.xml"
@@ -137,3 +142,42 @@ def two_link_arm(
         solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=drawing,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
+
+
+class TwoLinkArmRandomizer(ScenarioRandomizer):
+    """The two-link arm: truth (mass scale, two dampings) and estimate in the config's box, a start anywhere in
+    the joint ranges with the hand 1 cm inside the table, the wall and the disk and the joints 0.01 rad inside
+    their barriers, the ellipse's phase and radii (x0.8 .. x1.2), optionally ``k_CL``."""
+
+    name = "two_link_arm"
+    margin = 0.01  # [m] and [rad]
+
+    def __init__(self, config: TwoLinkArmConfig = TwoLinkArmConfig(), model: str | Path = DEFAULT_MODEL) -> None:
+        self.config = config
+        self.model = model
+        self._box = joint_box(mjcf.load_model(model))
+
+    def parameter_set(self) -> ParameterSet:
+        return Box(self.config.theta_lower, self.config.theta_upper)
+
+    def configuration_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self._box[0].copy(), self._box[1].copy()
+
+    def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
+        cfg = self.config
+        config = replace(cfg, **episode_overrides(cfg, episode))
+        model = model_with_truth(self.model, cfg.uncertain_joints, episode.theta_true)
+        return two_link_arm(model, mode=mode, config=config, solver=solver)
+
+
+def _build(args: argparse.Namespace, mode: str) -> Scenario:
+    config = replace(TwoLinkArmConfig(), **config_overrides(args))
+    return two_link_arm(args.model, mode=mode, config=config, solver=args.solver, nominal_knows_truth=args.nominal_knows_truth)
+
+
+ENTRY = ReadyMade(
+    "two_link_arm",
+    "A planar two-link arm with gravity, unknown mass scale and joint dampings, under the ICL safety filter.",
+    _build, TwoLinkArmRandomizer, 60.0, str(DEFAULT_MODEL), nominal_knows_truth_flag(KNOWS_TRUTH_HELP),
+)
+"""``iclsafe run two_link_arm`` (and ``check``, ``campaign``), ``demos/two_link_arm.py``."""

@@ -1,4 +1,8 @@
-"""One randomized episode: everything a run needs besides the mode, drawn from the episode's seed."""
+"""One randomized episode: everything a run needs besides the mode, drawn from the episode's seed.
+
+What a scenario's randomizer (:class:`iclsafe.scenarios.randomizer.ScenarioRandomizer`) draws and a campaign's row
+(:mod:`iclsafe.campaign`) records; a module of its own so that the campaign driver reads it without the simulation stack.
+"""
 
 from __future__ import annotations
 

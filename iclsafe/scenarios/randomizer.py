@@ -1,4 +1,8 @@
-"""How a campaign draws an episode of a scenario and builds it: the hook a scenario provides."""
+"""How a campaign draws an episode of a scenario and builds it: the hook a scenario provides.
+
+Every ready-made scenario defines its randomizer in its own module, beside its settings and builder
+(:data:`iclsafe.ready_made.NAMES`); a campaign (:mod:`iclsafe.campaign`) only calls it.
+"""
 
 from __future__ import annotations
 
@@ -10,12 +14,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .settings import DEFAULT_SOLVER
+from ..episode import EpisodeSpec
 from ..exceptions import ConfigurationError
+from ..filter import DEFAULT_SOLVER
 from ..parameters import Ball, Box, ParameterSet
-from ..scenarios import Scenario
-from ..scenarios.check import keeps_start
-from .episode import EpisodeSpec
+from .check import keeps_start
+from .scenario import Scenario
 
 
 class ScenarioRandomizer(ABC):
