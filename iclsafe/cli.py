@@ -211,12 +211,13 @@ def solver_warnings(show: bool) -> Iterator[None]:
     """Hide the QP solvers' Python warnings unless ``show`` (C-level solver output is not affected)."""
     with warnings.catch_warnings():
         if not show:
-            try:
-                from qpsolvers.warnings import QPWarning
+            if "qpsolvers" in sys.modules:  # (not imported for it: a run with the default solver never loads qpsolvers)
+                try:
+                    from qpsolvers.warnings import QPWarning
 
-                warnings.simplefilter("ignore", QPWarning)
-            except ImportError:  # pragma: no cover - older qpsolvers
-                pass
+                    warnings.simplefilter("ignore", QPWarning)
+                except ImportError:  # pragma: no cover - older qpsolvers
+                    pass
             warnings.filterwarnings(
                 "ignore", module=r"(qpsolvers|piqp|proxsuite|clarabel|daqp|quadprog|osqp|scs|ecos|cvxopt|highspy)(\..*)?$"
             )

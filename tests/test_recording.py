@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -79,3 +80,27 @@ def test_reading_back_without_the_catalog_extra_is_one_line_naming_it(monkeypatc
     monkeypatch.setitem(sys.modules, "datafusion", None)  # (import datafusion now raises ImportError)
     with pytest.raises(ConfigurationError, match=r"needs rerun-sdk\[catalog\] \(datafusion is not installed\)"):
         read_columns(tmp_path / "missing.rrd", ["/barriers/max_h"])
+
+
+LOADED = r"""
+import sys
+from iclsafe.scenarios import point_mass
+rrd = sys.argv[1] if len(sys.argv) > 1 else None
+result = point_mass(mode="icl").run(0.01, rrd=rrd)
+print(result.summary.steps, [m for m in ("rerun", "qpsolvers", "piqp") if m in sys.modules])
+"""
+
+
+def test_rerun_is_loaded_only_by_a_run_that_records_and_qpsolvers_only_by_its_solvers(tmp_path: Path) -> None:
+    """What a warm start does not pay for: a run without a recording never imports rerun, and the default solver
+    (the compiled projection) never imports qpsolvers or piqp."""
+    from conftest import REPO
+
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    plain = subprocess.run([sys.executable, "-c", LOADED], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert plain.returncode == 0, plain.stderr
+    assert plain.stdout.split()[0] == "10" and plain.stdout.strip().endswith("[]"), plain.stdout
+    recorded = subprocess.run([sys.executable, "-c", LOADED, str(tmp_path / "r.rrd")], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=600)
+    assert recorded.returncode == 0, recorded.stderr
+    assert recorded.stdout.strip() == "10 ['rerun']" and (tmp_path / "r.rrd").stat().st_size > 1000

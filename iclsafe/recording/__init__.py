@@ -1,9 +1,40 @@
-"""Recording runs to Rerun (``.rrd``), with a blueprint, and reading them back."""
+"""Recording runs to Rerun (``.rrd``), with a blueprint, and reading them back.
 
-from .blueprint import default_blueprint
-from .drawing import Drawing
-from .reader import read_columns
-from .mujoco_geometry import MujocoGeometry
-from .recorder import RerunRecorder, barrier_surfaces, safe_set_outline
+The names below are loaded on first use: ``rerun`` is imported only by a run that records (or reads a
+recording back), not by every program that imports the package.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+_WHERE = {
+    "Drawing": "drawing",
+    "MujocoGeometry": "mujoco_geometry",
+    "RerunRecorder": "recorder", "barrier_surfaces": "recorder", "safe_set_outline": "recorder",
+    "default_blueprint": "blueprint",
+    "read_columns": "reader",
+}
 
 __all__ = ["Drawing", "MujocoGeometry", "RerunRecorder", "barrier_surfaces", "default_blueprint", "read_columns", "safe_set_outline"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))
+
+
+if TYPE_CHECKING:
+    from .blueprint import default_blueprint
+    from .drawing import Drawing
+    from .mujoco_geometry import MujocoGeometry
+    from .reader import read_columns
+    from .recorder import RerunRecorder, barrier_surfaces, safe_set_outline

@@ -6,7 +6,7 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,9 +18,11 @@ from ..filter import Mode
 from ..simulation import ClosedLoop, LoopOutcome, RunAggregates, RunSummary, StopRequest, Trace, check_output_path
 from ..simulation.changes import TruthChange, schedule
 from ..simulation.loop import DEFAULT_CHUNK_STEPS
-from ..recording import RerunRecorder
 from ..recording.drawing import Drawing
 from .check import CHECK_DURATION, CheckReport, check_scenario
+
+if TYPE_CHECKING:
+    from ..recording.recorder import RerunRecorder  # (rerun is imported only when a run records)
 
 def _models_dir() -> Path:
     """Where the default MJCF models are: ``iclsafe/models`` in an installed wheel (copied there from the
@@ -226,7 +228,7 @@ class Scenario:
         """A :class:`~iclsafe.recording.RerunRecorder` laid out for this scenario: its names, its
         drawing, the planar barrier set drawn in the world view, and the MuJoCo model if any."""
         from ..plants import MujocoPlant
-        from ..recording import MujocoGeometry
+        from ..recording import MujocoGeometry, RerunRecorder
 
         loop, drawing = self.loop, self.drawing
         planar_set, offset = None, 0
@@ -268,6 +270,8 @@ class Scenario:
                 f"{MEMORY_FRACTION:.0%} of the {_size(have)} available{hint}; choose a shorter {name}"
             )
         if rrd is not None:
+            from ..recording import RerunRecorder
+
             per_step = self._recording_bytes_per_step()
             where = rrd.parent if str(rrd.parent) else Path(".")
             free = shutil.disk_usage(where).free
