@@ -32,7 +32,7 @@ class CampaignSettings:
     """One campaign.
 
     Attributes:
-        scenario: ``point_mass``, ``two_link_arm``, ``paper_example``, ``light_arm`` or ``module:factory``
+        scenario: A ready-made name (:data:`iclsafe.ready_made.NAMES`) or ``module:factory``
             (a callable returning a :class:`~iclsafe.campaign.ScenarioRandomizer`).
         episodes: ``N`` > 0; episode ``i`` (``0 <= i < N``) draws from ``SeedSequence(seed).spawn(N)[i]``.
         seed: Root entropy ``S`` (``0 <= S < 2**63``).
