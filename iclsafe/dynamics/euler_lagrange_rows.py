@@ -91,7 +91,7 @@ from __future__ import annotations
 import copy
 import operator
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -104,11 +104,9 @@ from .. import mujoco_calls
 from ..exceptions import ConfigurationError, ModelError
 from . import _chain_kernels as CK
 from . import _rows_kernels as K
+from .forms import EulerLagrangeForm
 from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows, rows_from_arrays
 from .vertex_rows import VertexStepRows
-
-if TYPE_CHECKING:
-    from .euler_lagrange import EulerLagrangeDynamics
 
 _BARRIER_KINDS = KINDS  # the kinds the row kernels dispatch on
 
@@ -243,7 +241,7 @@ class EulerLagrangeRowBuilder(RowBuilder):
         ModelError: A coordinate names a site, body or joint the model does not have.
     """
 
-    def __init__(self, dynamics: "EulerLagrangeDynamics", barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
+    def __init__(self, dynamics: EulerLagrangeForm, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
         model = dynamics.model
         if not np.array_equal(model.jnt_qposadr, model.jnt_dofadr):
             raise ModelError("the rows need hinge and slide joints only (one position per velocity)")

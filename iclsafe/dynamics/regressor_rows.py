@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,10 +35,9 @@ from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
 from . import _rows_kernels as K
 from .euler_lagrange_rows import _CLASS_K, BarrierTable, discrete_target
+from .forms import RegressorForm
 from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
 
-if TYPE_CHECKING:
-    from .regressor_form import RegressorDynamics
 
 
 class RegressorRowBuilder(RowBuilder):
@@ -50,7 +48,7 @@ class RegressorRowBuilder(RowBuilder):
             or the wrong dimension.
     """
 
-    def __init__(self, dynamics: "RegressorDynamics", barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
+    def __init__(self, dynamics: RegressorForm, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
         n_states = dynamics.structure.n_states
         for bset in barrier_sets:
             if bset.coordinates is not None:

@@ -71,7 +71,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -80,11 +80,9 @@ from .._jit import jit
 from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
 from .euler_lagrange_rows import EulerLagrangeRowBuilder, EulerLagrangeStepRows, _FusedTable
+from .forms import RigidBodyForm
 from .rows import BoundContext, ConstraintRows, StepRows
 from .vertex_rows import VertexStepRows
-
-if TYPE_CHECKING:
-    from .rigid_body import RigidBodyDynamics
 
 
 class RigidBodyRowBuilder(EulerLagrangeRowBuilder):
@@ -94,8 +92,8 @@ class RigidBodyRowBuilder(EulerLagrangeRowBuilder):
     dependence on ``theta`` is the general affine one of this module (NumPy, one step at a time).
     """
 
-    def __init__(self, dynamics: "RigidBodyDynamics", barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
-        super().__init__(dynamics, barrier_sets, compiled=compiled)  # type: ignore[arg-type]
+    def __init__(self, dynamics: RigidBodyForm, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
+        super().__init__(dynamics, barrier_sets, compiled=compiled)  # type: ignore[arg-type]  # (its overrides read the rest)
 
     def _fused_table(self) -> "_FusedTable | None":
         return None  # the fused kernels are the total-mass form's
@@ -108,7 +106,7 @@ class RigidBodyRowBuilder(EulerLagrangeRowBuilder):
         at every payload); ``level`` 1 cuts the pieces of missed barriers. ``None``: no payload set, known parameters,
         or above level 1. (A body's parameters enter as matrices of rank up to six, so they get no vertex argument:
         each piece keeps this form's own remainder, smaller on a narrower box.)"""
-        if self.dynamics.payload is None or context.known or level not in (0, 1):  # type: ignore[attr-defined]
+        if cast(RigidBodyForm, self.dynamics).payload is None or context.known or level not in (0, 1):
             return None
         rows = VertexStepRows(RigidBodyStepRows(self, context), context, refine=level == 1)
         return rows if rows.pieces else None  # (none: no consistent payload in the context's box)
@@ -221,7 +219,7 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
     def _prepare(self, context: BoundContext) -> None:
         """Everything that depends on the context: the reference's factor, the inertia bounds, the buffers."""
         builder = self.builder
-        dyn: RigidBodyDynamics = builder.dynamics  # type: ignore[assignment]
+        dyn = cast(RigidBodyForm, builder.dynamics)  # (a RigidBodyRowBuilder's)
         nv = dyn.model.nv
         theta_ref, context, L = _reference_factor(dyn, context)
         self.context, self.known = context, context.known
@@ -239,7 +237,7 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         self._grad1 = np.empty((n, nv))
         self._curvature = np.zeros(n)
 
-    def _inertia_bounds(self, dyn: "RigidBodyDynamics", theta_ref: NDArray[np.float64], deviation: NDArray[np.float64], L_inv: NDArray[np.float64]) -> None:
+    def _inertia_bounds(self, dyn: RigidBodyForm, theta_ref: NDArray[np.float64], deviation: NDArray[np.float64], L_inv: NDArray[np.float64]) -> None:
         """``F <= M_e(theta) <= U`` for the allowed parameters (module docstring): ``eps_M``, ``mu`` and ``F``'s factor,
         and the midpoint ``N`` and ``A^{1/2}`` of ``[U^{-1}, F^{-1}]``. ``F`` is whichever of ``(1 - eps_M) M_r``,
         ``M_r - sum_j delta_j |M_j|`` and ``M_e(floor)`` has the largest ``mu``; ``U = M_r + sum_j delta_j |M_j|``
@@ -386,7 +384,7 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         return np.asarray(np.choose(choice, [whole, second, mid]), dtype=float), per_gap, per_gap_A
 
 
-def _reference_factor(dyn: "RigidBodyDynamics", context: BoundContext) -> tuple[NDArray[np.float64], BoundContext, NDArray[np.float64]]:
+def _reference_factor(dyn: RigidBodyForm, context: BoundContext) -> tuple[NDArray[np.float64], BoundContext, NDArray[np.float64]]:
     """``theta_ref``, the context and the Cholesky factor of ``M_r = M_e(theta_ref)``. Where ``M_r`` is not positive
     definite (a reference on a face of a box that holds inconsistent parameters) and there is a floor: the first
     point of ``theta_ref + t (floor - theta_ref)``, ``t = 1/4, 1/2, 3/4, 1``, where it is, with every deviation widened

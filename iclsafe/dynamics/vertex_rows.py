@@ -104,16 +104,50 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .forms import ChainForm, PayloadBoxes
 from .rows import BoundContext, ConstraintRows, StepRows
 
-if TYPE_CHECKING:
-    from .euler_lagrange_rows import EulerLagrangeStepRows
-    from .rigid_body import PayloadSet
+
+class _BaseBuilder(Protocol):
+    @property
+    def dynamics(self) -> ChainForm: ...
+    @property
+    def _lift(self) -> NDArray[np.float64]: ...
+
+    def row_scale(self, theta: NDArray[np.float64]) -> float: ...
+
+
+class VertexBase(Protocol):
+    """What the vertex rows read of the step rows they start from (``EulerLagrangeStepRows``, ``RigidBodyStepRows``,
+    whose module imports this one): the barrier state now, the rows at an input, and the same rows for another box."""
+
+    @property
+    def builder(self) -> _BaseBuilder: ...
+    @property
+    def context(self) -> BoundContext: ...
+    @property
+    def h(self) -> NDArray[np.float64]: ...
+    @property
+    def psi(self) -> NDArray[np.float64]: ...
+    @property
+    def target(self) -> NDArray[np.float64]: ...
+    @property
+    def crossing(self) -> NDArray[np.float64] | None: ...
+    @property
+    def y(self) -> NDArray[np.float64]: ...
+
+    def with_context(self, context: BoundContext) -> "VertexBase": ...
+
+    def at_with_reach(self, u: NDArray[np.float64]) -> tuple[ConstraintRows, NDArray[np.float64], NDArray[np.float64]]: ...
+
+    def barriers_at(
+        self, q1: NDArray[np.float64], delta: NDArray[np.float64], *, local: bool = False,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]: ...
 
 MASS_PIECES = 4
 """Pieces the mass interval is split into where the model has fixed inertia: each piece's rows have a mass remainder and
@@ -181,8 +215,8 @@ class _Piece:
     lo: float
     hi: float
     kind: str  # "ratio": Fact 3's (1/s, d/s) vertices; "mass": the mass in the rows' own form; "payload": a payload piece
-    steps: list["EulerLagrangeStepRows"]
-    hull: "EulerLagrangeStepRows"
+    steps: list[VertexBase]
+    hull: VertexBase
     depth: int = 0
     com: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None  # a payload piece's centre-of-mass box [m]
 
@@ -203,13 +237,13 @@ class VertexStepRows(StepRows):
     """
 
     def __init__(
-        self, base: "EulerLagrangeStepRows", context: BoundContext, *, mass_pieces: int = MASS_PIECES, ratio_pieces: int = RATIO_PIECES,
+        self, base: VertexBase, context: BoundContext, *, mass_pieces: int = MASS_PIECES, ratio_pieces: int = RATIO_PIECES,
         refine: bool = False,
     ) -> None:
         builder = base.builder
         dyn = builder.dynamics
         self._base, self._dyn, self._refine = base, dyn, refine
-        self._payload: PayloadSet | None = getattr(dyn, "payload", None)
+        self._payload: PayloadBoxes | None = getattr(dyn, "payload", None)
         self._first = len(context.theta_ref) - len(dyn.uncertain_dofs)  # theta[first:] are the dampings
         self.vertices = damping_vertices(context, self._first)
         self.pieces: list[_Piece] = []
