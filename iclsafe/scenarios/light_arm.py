@@ -9,19 +9,18 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
 
 from .. import mjcf
 from ..barriers import BarrierSet, HalfPlane, Linear, SitePosition, joint_limit_barriers
 from ..control import ComputedTorque, JointSinusoids
 from ..episode import EpisodeSpec
 from ..filter import DEFAULT_SOLVER, Mode
-from ..parameters import Box, ParameterSet
+from ..parameters import Box
 from .assembly import EstimatorSettings
 from .entry import KNOWS_TRUTH_HELP, ReadyMade, nominal_knows_truth_flag, scale_free_overrides
 from .mujoco_scenario import mujoco_scenario
-from .mujoco_truth import joint_box, model_with_truth
-from .randomizer import ScenarioRandomizer
+from .mujoco_truth import model_with_truth
+from .randomizer import JointRangeRandomizer, scaled_gain
 from .scenario import MODELS_DIR, Drawing, Scenario, model_label
 
 DEFAULT_MODEL = MODELS_DIR / "light_arm.xml"
@@ -73,7 +72,6 @@ def light_arm(
     nominal_knows_truth: bool = False,
 ) -> Scenario:
     """Build the light-arm scenario from an MJCF of its structure (hinges ``shoulder``, ``elbow``, ``wrist``, site ``tip``)."""
-    from .. import mjcf
     from ..exceptions import ConfigurationError
 
     model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
@@ -107,7 +105,7 @@ def light_arm(
     )
 
 
-class LightArmRandomizer(ScenarioRandomizer):
+class LightArmRandomizer(JointRangeRandomizer):
     """The light arm: truth (mass, shoulder and elbow dampings) and estimate in the config's box, a start within
     :attr:`start_width` of the designed start in every joint and 0.01 inside every barrier, the sinusoids' common phase and amplitude (x0.8 .. x1.2), optionally
     the gain (the scale-free ``icl_rate`` when the config uses it, else ``k_CL``)."""
@@ -119,24 +117,14 @@ class LightArmRandomizer(ScenarioRandomizer):
     inertia and step the motors cannot meet the robust rows (which icl uses until it has learned) from most of
     the joint space, so from far away both stop infeasible at once (measured: every one of a few such starts)."""
 
+    config: LightArmConfig
+
     def __init__(self, config: LightArmConfig = LightArmConfig(), model: str | Path = DEFAULT_MODEL) -> None:
-        self.config = config
-        self.model = model
-        self._box = joint_box(mjcf.load_model(model))
-
-    def parameter_set(self) -> ParameterSet:
-        return Box(self.config.theta_lower, self.config.theta_upper)
-
-    def configuration_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        q = np.asarray(self.config.initial_q, dtype=float)
-        return np.maximum(q - self.start_width, self._box[0]), np.minimum(q + self.start_width, self._box[1])
+        super().__init__(config, model)
 
     def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         cfg = self.config
-        gains: dict[str, Any] = (
-            {"icl_rate": cfg.icl_rate * episode.icl_gain_factor} if cfg.icl_rate is not None
-            else {"icl_gain": cfg.icl_gain * episode.icl_gain_factor}
-        )
+        gains = scaled_gain(cfg, episode)
         overrides: dict[str, Any] = dict(
             theta_hat_0=tuple(episode.theta_hat_0),
             reference_amplitude=tuple(episode.reference_scale * np.asarray(cfg.reference_amplitude)),

@@ -6,23 +6,21 @@ import argparse
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
 
 from .. import mjcf
 from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers, joint_speed_barriers
 from ..control import ComputedTorque, JointSinusoids
 from ..episode import EpisodeSpec
 from ..filter import DEFAULT_SOLVER, Mode
-from ..parameters import Box, ParameterSet
+from ..parameters import Box
 from .assembly import EstimatorSettings
 from .entry import KNOWS_TRUTH_HELP, ReadyMade, nominal_knows_truth_flag, scale_free_overrides
 from .mujoco_scenario import mujoco_scenario
-from .mujoco_truth import joint_box, model_with_truth
-from .randomizer import ScenarioRandomizer
+from .mujoco_truth import model_with_truth
+from .randomizer import JointRangeRandomizer, scaled_gain
 from .scenario import MODELS_DIR, Drawing, Scenario, model_label
 
 DEFAULT_MODEL = MODELS_DIR / "panda.xml"
@@ -97,7 +95,6 @@ def arm_scenario(
 ) -> Scenario:
     """A 7-joint arm's scenario from ``config`` (:class:`PandaConfig` or a subclass with other defaults): the table and
     the sphere on ``site``, the limits of ``limited_joints``, computed torque on one sinusoid per joint."""
-    from .. import mjcf
 
     model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
 
@@ -148,7 +145,7 @@ def estimator_settings(config: PandaConfig) -> EstimatorSettings:
     )
 
 
-class PandaRandomizer(ScenarioRandomizer):
+class PandaRandomizer(JointRangeRandomizer):
     """The 7-joint arm: truth (mass, three dampings) and estimate in the config's box, a start within
     :attr:`start_width` of the home pose in every joint (and 0.01 inside every barrier), the sinusoids'
     common phase and amplitude (x0.8 .. x1.2), optionally the scale-free gain ``icl_rate``."""
@@ -161,24 +158,14 @@ class PandaRandomizer(ScenarioRandomizer):
     """[rad] Starts are drawn within this of ``config.initial_q`` in each joint (the home pose, above the
     table and clear of the sphere); the reference then sweeps every joint past its limits."""
 
+    config: PandaConfig
+
     def __init__(self, config: PandaConfig = PandaConfig(), model: str | Path = DEFAULT_MODEL) -> None:
-        self.config = config
-        self.model = model
-        self._box = joint_box(mjcf.load_model(model))
-
-    def parameter_set(self) -> ParameterSet:
-        return Box(self.config.theta_lower, self.config.theta_upper)
-
-    def configuration_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        q = np.asarray(self.config.initial_q, dtype=float)
-        return np.maximum(q - self.start_width, self._box[0]), np.minimum(q + self.start_width, self._box[1])
+        super().__init__(config, model)
 
     def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         cfg = self.config
-        gains: dict[str, Any] = (
-            {"icl_rate": cfg.icl_rate * episode.icl_gain_factor} if cfg.icl_rate is not None
-            else {"icl_gain": cfg.icl_gain * episode.icl_gain_factor}
-        )
+        gains = scaled_gain(cfg, episode)
         config = replace(
             cfg,
             theta_hat_0=tuple(episode.theta_hat_0),

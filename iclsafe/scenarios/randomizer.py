@@ -9,16 +9,19 @@ from __future__ import annotations
 import itertools
 import math
 from abc import ABC, abstractmethod
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import mjcf
 from ..episode import EpisodeSpec
 from ..exceptions import ConfigurationError
 from ..filter import DEFAULT_SOLVER
 from ..parameters import Ball, Box, ParameterSet
 from .check import keeps_start
+from .mujoco_truth import joint_box
 from .scenario import Scenario
 
 
@@ -148,6 +151,38 @@ class ScenarioRandomizer(ABC):
             f"{self.name}: no start with every h_i < -{self.margin:g} found in {self.max_tries} draws from the box "
             f"{lo.tolist()} .. {hi.tolist()}"
         )
+
+
+class JointRangeRandomizer(ScenarioRandomizer):
+    """A randomizer of a MuJoCo scenario whose settings ``config`` hold the box ``Theta`` (``theta_lower``,
+    ``theta_upper``) and the designed start ``initial_q``: the starts are drawn in the model's joint ranges, within
+    :attr:`start_width` of ``initial_q`` in every joint when that is set (the ready-made arms)."""
+
+    start_width: float | None = None
+    """[rad] or [m] How far from ``config.initial_q`` the starts are drawn in each joint; ``None``: the whole ranges."""
+
+    def __init__(self, config: Any, model: str | Path) -> None:
+        self.config = config
+        self.model = model
+        self._box = joint_box(mjcf.load_model(model))
+
+    def parameter_set(self) -> ParameterSet:
+        return Box(self.config.theta_lower, self.config.theta_upper)
+
+    def configuration_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        lo, hi = self._box
+        if self.start_width is None:
+            return lo.copy(), hi.copy()
+        q = np.asarray(self.config.initial_q, dtype=float)
+        return np.maximum(q - self.start_width, lo), np.minimum(q + self.start_width, hi)
+
+
+def scaled_gain(config: Any, episode: EpisodeSpec) -> dict[str, Any]:
+    """The ICL gain an episode sets on settings with a scale-free ``icl_rate`` or, where that is ``None``, an
+    ``icl_gain``: that one times the episode's gain factor."""
+    if config.icl_rate is not None:
+        return {"icl_rate": config.icl_rate * episode.icl_gain_factor}
+    return {"icl_gain": config.icl_gain * episode.icl_gain_factor}
 
 
 def episode_overrides(config: Any, episode: EpisodeSpec) -> dict[str, Any]:

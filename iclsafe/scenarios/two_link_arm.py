@@ -16,12 +16,12 @@ from ..control import EllipticSpiral, TaskSpaceComputedTorque
 from ..episode import EpisodeSpec
 from ..exceptions import ConfigurationError
 from ..filter import DEFAULT_SOLVER, Mode
-from ..parameters import Box, ParameterSet
+from ..parameters import Box
 from .assembly import EstimatorSettings
 from .entry import KNOWS_TRUTH_HELP, ReadyMade, config_overrides, nominal_knows_truth_flag
 from .mujoco_scenario import mujoco_scenario
-from .mujoco_truth import joint_box, model_with_truth
-from .randomizer import ScenarioRandomizer, episode_overrides
+from .mujoco_truth import model_with_truth
+from .randomizer import JointRangeRandomizer, episode_overrides
 from .scenario import MODELS_DIR, Drawing, Scenario, model_label
 
 DEFAULT_MODEL = MODELS_DIR / "two_link_arm.xml"
@@ -96,7 +96,6 @@ def two_link_arm(
     nominal_knows_truth: bool = False,
 ) -> Scenario:
     """Build the arm scenario from an MJCF of the two-link structure (hinges ``shoulder``, ``elbow``)."""
-    from .. import mjcf
 
     model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
     center = np.asarray(config.reference_center, dtype=float)
@@ -144,7 +143,7 @@ def two_link_arm(
     )
 
 
-class TwoLinkArmRandomizer(ScenarioRandomizer):
+class TwoLinkArmRandomizer(JointRangeRandomizer):
     """The two-link arm: truth (mass scale, two dampings) and estimate in the config's box, a start anywhere in
     the joint ranges with the hand 1 cm inside the table, the wall and the disk and the joints 0.01 rad inside
     their barriers, the ellipse's phase and radii (x0.8 .. x1.2), optionally ``k_CL``."""
@@ -152,16 +151,10 @@ class TwoLinkArmRandomizer(ScenarioRandomizer):
     name = "two_link_arm"
     margin = 0.01  # [m] and [rad]
 
+    config: TwoLinkArmConfig
+
     def __init__(self, config: TwoLinkArmConfig = TwoLinkArmConfig(), model: str | Path = DEFAULT_MODEL) -> None:
-        self.config = config
-        self.model = model
-        self._box = joint_box(mjcf.load_model(model))
-
-    def parameter_set(self) -> ParameterSet:
-        return Box(self.config.theta_lower, self.config.theta_upper)
-
-    def configuration_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return self._box[0].copy(), self._box[1].copy()
+        super().__init__(config, model)
 
     def build(self, episode: EpisodeSpec, mode: str, solver: str = DEFAULT_SOLVER) -> Scenario:
         cfg = self.config
