@@ -12,8 +12,9 @@ loads the simulation stack, which only the workers (and the scenario's randomize
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from .._lazy import lazy_exports
 
 _WHERE = {
     "BUILT_IN": "registry", "resolve": "registry",
@@ -74,17 +75,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        where = _WHERE[name]  # a module of this package, or (with its dots) one of the layers below
-        value = getattr(importlib.import_module(where if where.startswith(".") else f".{where}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_WHERE))
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE)
 
 
 if TYPE_CHECKING:

@@ -6,8 +6,9 @@ recording back), not by every program that imports the package.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from .._lazy import lazy_exports
 
 _WHERE = {
     "Drawing": "drawing",
@@ -20,16 +21,7 @@ _WHERE = {
 __all__ = ["Drawing", "MujocoGeometry", "RerunRecorder", "barrier_surfaces", "default_blueprint", "read_columns", "safe_set_outline"]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_WHERE))
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE)
 
 
 if TYPE_CHECKING:
