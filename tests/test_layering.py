@@ -54,20 +54,14 @@ def test_the_import_scan_sees_relative_and_lazy_imports() -> None:
 
 
 def _module_imports(path: Path, name: str, modules: set[str]) -> set[str]:
-    """The ``iclsafe`` modules ``name`` (at ``path``) imports at run time, at any depth of the file (inside
-    functions too); imports under ``if TYPE_CHECKING:`` are for annotations only and are left out.
+    """The ``iclsafe`` modules ``name`` (at ``path``) imports, at any depth of the file: inside functions and under
+    ``if TYPE_CHECKING:`` too (a module that names another in its annotations depends on it as well).
     ``from X import a`` is the module ``X.a`` if there is one, else ``X`` itself (its ``__init__``)."""
     is_package = path.name == "__init__.py"
     own = name.split(".")
     tree = ast.parse(path.read_text())
-    typing_only: set[int] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
-            typing_only.update(id(n) for n in ast.walk(node))
     found: set[str] = set()
     for node in ast.walk(tree):
-        if id(node) in typing_only:
-            continue
         if isinstance(node, ast.ImportFrom):
             if node.level:
                 package = own if is_package else own[:-1]
@@ -83,7 +77,7 @@ def _module_imports(path: Path, name: str, modules: set[str]) -> set[str]:
 
 
 def test_no_module_imports_itself_through_others() -> None:
-    """The import graph of every ``iclsafe`` module (function-local imports included) has no cycle."""
+    """The import graph of every ``iclsafe`` module (function-local and ``TYPE_CHECKING`` imports included) has no cycle."""
     modules: dict[str, Path] = {}
     for path in PACKAGE.rglob("*.py"):
         parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
@@ -124,3 +118,4 @@ def test_no_module_imports_itself_through_others() -> None:
     assert cycles == []
     assert "iclsafe.dynamics.euler_lagrange_rows" in graph["iclsafe.dynamics.euler_lagrange"]  # (the scan sees imports)
     assert "iclsafe.barriers" in graph["iclsafe.dynamics.euler_lagrange_rows"]
+    assert "iclsafe.scenarios.scenario" in graph["iclsafe.figures"]  # (and the ones under TYPE_CHECKING)
