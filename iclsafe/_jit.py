@@ -317,6 +317,10 @@ def _uses_jit(path: Path) -> bool:
     return _MARK.search(text) is not None
 
 
+_SETTINGS_KEY = "(llvm settings)"
+"""The stamp's entry for :data:`_SETTINGS` (not a file name)."""
+
+
 def _sources(package: Path, previous: dict[str, list[Any]]) -> dict[str, list[Any]]:
     """``{relative path: [size, mtime_ns, uses jit]}`` of the package's modules (read only where the stat changed)."""
     found: dict[str, list[Any]] = {}
@@ -333,9 +337,6 @@ def _sources(package: Path, previous: dict[str, list[Any]]) -> dict[str, list[An
             found[key] = [st.st_size, st.st_mtime_ns, _uses_jit(path)]
     found[_SETTINGS_KEY] = [repr(sorted((name, int(value)) for name, value in _SETTINGS.items())), 0, True]
     return found
-
-
-_SETTINGS_KEY = "(llvm settings)"
 
 
 def _kernel_stamp(sources: dict[str, list[Any]]) -> dict[str, list[Any]]:

@@ -24,6 +24,7 @@ from ..simulation import TruthChange
 from .entry import KNOWS_TRUTH_HELP, ReadyMade, nominal_knows_truth_flag, scale_free_overrides
 from .mujoco_scenario import mujoco_scenario
 from .panda import DEFAULT_MODEL, DRAWING, PandaConfig, PandaRandomizer, barrier_sets, controller, estimator_settings
+from .randomizer import scaled_gain
 from .scenario import Scenario, model_label
 
 
@@ -234,8 +235,6 @@ class PayloadRandomizer(PandaRandomizer):
         m = float(np.clip(theta[0] - self._own[0], *cfg.payload_mass_range))  # (a corner comes back off by round-off)
         com = (theta[1:4] - self._own[1:4]) / m if m > 0.0 else np.asarray(cfg.com, dtype=float)
         com = np.clip(com, cfg.payload_com_lower, cfg.payload_com_upper)
-        rate = None if cfg.icl_rate is None else cfg.icl_rate * episode.icl_gain_factor
-        gain = cfg.icl_gain if cfg.icl_rate is not None else cfg.icl_gain * episode.icl_gain_factor
         c = (float(x) for x in com)
         config = replace(
             cfg,
@@ -244,7 +243,7 @@ class PayloadRandomizer(PandaRandomizer):
             reference_amplitude=tuple(episode.reference_scale * np.asarray(cfg.reference_amplitude)),
             reference_phase=episode.reference_phase,
             initial_q=cfg.initial_q if episode.q0 is None else tuple(episode.q0),
-            icl_rate=rate, icl_gain=gain,
+            **scaled_gain(cfg, episode),
         )
         model = copy.deepcopy(self._arm)
         model.dof_damping[mjcf.uncertain_dofs(model, cfg.uncertain_joints)] = theta[10:]
