@@ -12,6 +12,7 @@ same functions with the set's own support.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from .._jit import jit
@@ -45,41 +46,69 @@ def project(kind, p1, p2, theta):  # type: ignore[no-untyped-def]
     return ball_project(p1, p2, theta)
 
 
-@jit
-def excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi):  # type: ignore[no-untyped-def]
-    """``max phi_i^T (theta - theta_hat)`` over the transported set, per row."""
-    moved = transport_rows(basis, decay_n, anchor, phi)
-    return excursion_rows(support(kind, p1, p2, moved), moved, theta0, phi, allowance)
+class BoundInputs(NamedTuple):
+    """What the bound kernels read besides the rows, for one step (one structure, built by
+    :meth:`SafetyFilter._bound_args` or, in a compiled chunk, from the estimator's state).
+
+    ``mode`` (:data:`ROBUST`, :data:`ICL`, :data:`ORACLE`; already robust when the estimate is unusable); the
+    parameter set ``kind`` with ``p1``, ``p2`` (module docstring); the estimate ``theta_hat`` ``(p,)`` and its
+    certificate ``theta_ub`` (icl); ``use_transport`` and the transported set (``basis`` ``(p, p)``, ``decay_n`` ``(p,)``
+    = ``decay ** steps``, ``anchor`` ``(p, p)``, ``theta0`` ``(p,)``, ``allowance``: :mod:`iclsafe.estimator.transported`);
+    ``theta_true`` ``(p,)`` (oracle).
+    """
+
+    mode: int
+    kind: int
+    p1: np.ndarray
+    p2: np.ndarray
+    theta_hat: np.ndarray
+    theta_ub: float
+    use_transport: bool
+    basis: np.ndarray
+    decay_n: np.ndarray
+    anchor: np.ndarray
+    theta0: np.ndarray
+    allowance: float
+    theta_true: np.ndarray
 
 
 @jit
-def bound(mode, kind, p1, p2, phi, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true):  # type: ignore[no-untyped-def]
-    """``theta_con`` per row (``mode`` already robust when the estimate is unusable)."""
-    if mode == ORACLE:
-        return mv(phi, theta_true)
-    robust = support(kind, p1, p2, phi)
-    if mode == ROBUST:
+def excursion(b, phi):  # type: ignore[no-untyped-def]
+    """``max phi_i^T (theta - theta_hat)`` over the transported set of ``b`` (:class:`BoundInputs`), per row."""
+    moved = transport_rows(b.basis, b.decay_n, b.anchor, phi)
+    return excursion_rows(support(b.kind, b.p1, b.p2, moved), moved, b.theta0, phi, b.allowance)
+
+
+@jit
+def bound(b, phi):  # type: ignore[no-untyped-def]
+    """``theta_con`` per row of ``phi`` ``(d, p)`` under ``b`` (:class:`BoundInputs`)."""
+    if b.mode == ORACLE:
+        return mv(phi, b.theta_true)
+    robust = support(b.kind, b.p1, b.p2, phi)
+    if b.mode == ROBUST:
         return robust
-    moved = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi) if use_transport else robust
-    return adaptive_bound(robust, phi, theta_hat, theta_ub, moved, use_transport)
+    moved = excursion(b, phi) if b.use_transport else robust
+    return adaptive_bound(robust, phi, b.theta_hat, b.theta_ub, moved, b.use_transport)
 
 
 @jit
-def context(mode, kind, p1, p2, box_lower, box_upper, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true, diameter):  # type: ignore[no-untyped-def]
+def context(b, box_lower, box_upper, diameter):  # type: ignore[no-untyped-def]
     """``(theta_ref, deviation, deviation_norm, theta_lower)`` of :func:`~iclsafe.filter.uncertainty.parameter_context`
-    (and the transported set's per-coordinate deviation for icl)."""
-    p = theta_hat.size
-    if mode == ORACLE:
-        return theta_true.copy(), np.zeros(p), 0.0, theta_true.copy()
+    under ``b`` (:class:`BoundInputs`; and the transported set's per-coordinate deviation for icl), with the
+    parameter set's bounding box ``box_lower``, ``box_upper`` ``(p,)`` and its ``diameter``."""
+    p = b.theta_hat.size
+    kind, p1, p2 = b.kind, b.p1, b.p2
+    if b.mode == ORACLE:
+        return b.theta_true.copy(), np.zeros(p), 0.0, b.theta_true.copy()
     centre = 0.5 * (p1 + p2) if kind == BOX else p1.copy()
-    if mode == ROBUST:
+    if b.mode == ROBUST:
         return robust_context(centre, box_lower, box_upper, diameter)
-    ref, deviation, norm, lower = icl_context(project(kind, p1, p2, theta_hat), box_lower, box_upper, theta_ub, centre, diameter)
-    if use_transport:
+    ref, deviation, norm, lower = icl_context(project(kind, p1, p2, b.theta_hat), box_lower, box_upper, b.theta_ub, centre, diameter)
+    if b.use_transport:
         eye = np.eye(p)
-        up = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, eye)
-        down = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, -eye)
-        deviation, lower = narrowed_deviation(deviation, lower, np.maximum(up, down), theta_hat, ref, box_lower)
+        up = excursion(b, eye)
+        down = excursion(b, -eye)
+        deviation, lower = narrowed_deviation(deviation, lower, np.maximum(up, down), b.theta_hat, ref, box_lower)
     return ref, deviation, norm, lower
 
 
@@ -193,11 +222,11 @@ def slope_probes(phi, phi_u):  # type: ignore[no-untyped-def]
 
 
 @jit
-def bound_slope(mode, kind, p1, p2, phi, phi_u, theta_con, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true):  # type: ignore[no-untyped-def]
+def bound_slope(b, phi, phi_u, theta_con):  # type: ignore[no-untyped-def]
     """``d theta_con_i(phi_i(u)) / du`` per row, shape ``(d, m)``, by one-sided differences of :func:`bound`
     along each ``phi_u[i, :, j]`` (see :meth:`SafetyFilter.bound_slope`)."""
     probes, steps = slope_probes(phi, phi_u)
-    moved = bound(mode, kind, p1, p2, probes, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true)
+    moved = bound(b, probes)
     d, m = steps.shape
     slope = np.zeros((d, m))
     for i in range(d):
@@ -210,15 +239,13 @@ def bound_slope(mode, kind, p1, p2, phi, phi_u, theta_con, theta_hat, theta_ub, 
 
 
 @jit
-def linearised_problem(  # type: ignore[no-untyped-def]
-    mode, kind, p1, p2, a, phi, c, phi_u, c_u, u_lin, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0,
-    allowance, theta_true, u_nom, lb, ub,
-):
-    """One linearisation's QP and its check, fused: ``(theta_con, a_model, c_model, G, b, scale, unreachable,
-    nominal_ok, excess)`` with the model rows ``a + d theta_con/du + dc/du`` (:meth:`SafetyFilter.build`) and
-    ``excess = a^T u_lin + theta_con + c`` (exact at ``u_lin``)."""
-    theta_con = bound(mode, kind, p1, p2, phi, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true)
-    slope = bound_slope(mode, kind, p1, p2, phi, phi_u, theta_con, theta_hat, theta_ub, use_transport, basis, decay_n, anchor, theta0, allowance, theta_true)
+def linearised_problem(b, a, phi, c, phi_u, c_u, u_lin, u_nom, lb, ub):  # type: ignore[no-untyped-def]
+    """One linearisation's QP and its check, fused, for rows ``a u + phi theta + c <= 0`` built at ``u_lin`` with their
+    slopes ``phi_u``, ``c_u`` in ``u`` and the bound inputs ``b`` (:class:`BoundInputs`): ``(theta_con, a_model,
+    c_model, G, b, scale, unreachable, nominal_ok, excess)`` with the model rows ``a + d theta_con/du + dc/du``
+    (:meth:`SafetyFilter.build`) and ``excess = a^T u_lin + theta_con + c`` (exact at ``u_lin``)."""
+    theta_con = bound(b, phi)
+    slope = bound_slope(b, phi, phi_u, theta_con)
     d, m = a.shape
     a_model = a + slope + c_u
     c_model = c.copy()
@@ -231,8 +258,8 @@ def linearised_problem(  # type: ignore[no-untyped-def]
             value += a[i, j] * u_lin[j]
         c_model[i] -= shift
         excess[i] = value + theta_con[i] + c[i]
-    G, b, scale, unreachable, _, nominal_ok, _ = assemble(a_model, c_model, theta_con, u_nom, lb, ub)
-    return theta_con, a_model, c_model, G, b, scale, unreachable, nominal_ok, excess
+    G, rhs, scale, unreachable, _, nominal_ok, _ = assemble(a_model, c_model, theta_con, u_nom, lb, ub)
+    return theta_con, a_model, c_model, G, rhs, scale, unreachable, nominal_ok, excess
 
 
 @jit

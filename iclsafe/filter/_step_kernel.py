@@ -15,6 +15,7 @@ step instead, from its start.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -45,16 +46,29 @@ def _predicted(a, c, theta_con, scale, u):  # type: ignore[no-untyped-def]
     return (mv(a, u) + theta_con + c) / scale
 
 
+class Aim(NamedTuple):
+    """What a step's QPs aim at and within: the ``target`` input ``(m,)``, the diagonal ``weight`` of their metric
+    ``(m,)`` (cost ``1/2 (u - target)^T diag(weight) (u - target)``), the input box ``lo``, ``hi`` ``(m,)`` and the
+    solver's iteration cap ``max_iter``."""
+
+    target: np.ndarray
+    weight: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    max_iter: int
+
+
 @jit
-def _next_input(G, b, unreachable, backoff, target, weight, lo, hi, max_iter):  # type: ignore[no-untyped-def]
-    """``(x, usual)``: the tightened QP's answer in the metric ``weight`` (the clipped target when it meets every row), or
-    ``usual = False``."""
+def _next_input(G, b, unreachable, backoff, aim):  # type: ignore[no-untyped-def]
+    """``(x, usual)``: the tightened QP's answer in the metric ``aim.weight`` (the clipped target when it meets every
+    row), or ``usual = False``."""
+    target, weight, lo, hi = aim.target, aim.weight, aim.lo, aim.hi
     tight, usual, nominal_ok = K.tightened(G, b, unreachable, backoff, target, lo, hi)
     if not usual:
         return target.copy(), False
     if nominal_ok:
         return np.minimum(np.maximum(target, lo), hi), True
-    x, status = solve_diagonal(weight, -weight * target, G, tight, lo, hi, max_iter)
+    x, status = solve_diagonal(weight, -weight * target, G, tight, lo, hi, aim.max_iter)
     if status != SOLVED or not K.answer_holds(G, tight, x, K.FEASIBLE):
         return x, False
     return x, True
@@ -66,14 +80,13 @@ move; try ``u_next``; the usual path does not cover it (the Python loop does the
 
 
 @jit
-def attempt(rows, u, bound_args, target, weight, lo, hi, backoff, missed, previous, u_last, first, last, max_iter):  # type: ignore[no-untyped-def]
+def attempt(rows, u, bound_inputs, aim, backoff, missed, previous, u_last, first, last):  # type: ignore[no-untyped-def]
     """One pass of :meth:`SafetyFilter._step`'s loop at ``u`` from the rows built there (``rows`` = ``(a, phi, c,
-    remainder, psi_next, phi_u, c_u)``): ``(code, problem, worst, u_next)``, ``problem`` = ``linearised_problem``'s output
+    remainder, psi_next, phi_u, c_u)``) under ``bound_inputs`` (:class:`~iclsafe.filter._kernels.BoundInputs`) and
+    ``aim`` (:class:`Aim`): ``(code, problem, worst, u_next)``, ``problem`` = ``linearised_problem``'s output
     and ``worst`` its largest scaled excess. ``previous`` = ``(a, c, theta_con, scale)`` of the last pass's model
     (unread on the ``first``); ``backoff`` and ``missed`` are updated in place after a miss."""
-    mode, kind, p1, p2, hat, ub, use, basis, decay_n, anchor, theta0, allowance, truth = bound_args
-    problem = K.linearised_problem(mode, kind, p1, p2, rows[0], rows[1], rows[2], rows[5], rows[6], u, hat, ub, use, basis,
-                                   decay_n, anchor, theta0, allowance, truth, target, lo, hi)
+    problem = K.linearised_problem(bound_inputs, rows[0], rows[1], rows[2], rows[5], rows[6], u, aim.target, aim.lo, aim.hi)
     theta_con, _, _, G, b, scale, unreachable, _, excess = problem
     if not (math.isfinite(theta_con.sum()) and math.isfinite(excess.sum())):
         return UNUSUAL, problem, np.inf, u
@@ -85,10 +98,10 @@ def attempt(rows, u, bound_args, target, weight, lo, hi, backoff, missed, previo
         _grow(backoff, scaled, _predicted(previous[0], previous[1], previous[2], previous[3], u), np.linalg.norm(u - u_last), missed)
     if last:
         return LAST, problem, worst, u
-    x, usual = _next_input(G, b, unreachable, backoff, target, weight, lo, hi, max_iter)
+    x, usual = _next_input(G, b, unreachable, backoff, aim)
     if not usual:
         return UNUSUAL, problem, worst, u
-    u_next = np.minimum(np.maximum(x, lo), hi)
+    u_next = np.minimum(np.maximum(x, aim.lo), aim.hi)
     return (STILL if np.all(u_next == u) else NEXT), problem, worst, u_next
 
 
@@ -99,23 +112,22 @@ def model_of(problem):  # type: ignore[no-untyped-def]
 
 
 @jit
-def filter_step(rows_args, bound_args, target, weight, lo, hi, backoff, linearisations, max_iter):  # type: ignore[no-untyped-def]
+def filter_step(rows_args, bound_inputs, aim, backoff, linearisations):  # type: ignore[no-untyped-def]
     """``(usual, verified, built, solves, u, rows, problem, excess)`` of one step (module docstring) for rows that are
     ``affine_rows(u, *rows_args)``: the loop of :meth:`SafetyFilter._compiled_loop`, with the rows compiled too."""
     missed = np.zeros(backoff.size, dtype=np.bool_)
-    u = np.minimum(np.maximum(target, lo), hi)
+    u = np.minimum(np.maximum(aim.target, aim.lo), aim.hi)
     rows = rows_at(u, rows_args)
     none = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))
     first = linearisations > 0  # (True, not a literal: one compiled attempt for every call)
-    code, problem, worst, u_next = attempt(rows, u, bound_args, target, weight, lo, hi, backoff, missed, none, u, first, linearisations == 1,
-                                           max_iter)
+    code, problem, worst, u_next = attempt(rows, u, bound_inputs, aim, backoff, missed, none, u, first, linearisations == 1)
     best_worst, best_u, best_rows, best_problem = worst, u, rows, problem
     built, solves = 1, int(code >= STILL)
     while code == NEXT:
         previous, u_last, u = model_of(problem), u, u_next
         rows = rows_at(u, rows_args)
-        code, problem, worst, u_next = attempt(rows, u, bound_args, target, weight, lo, hi, backoff, missed, previous, u_last, built == 0,
-                                               built + 1 == linearisations, max_iter)
+        code, problem, worst, u_next = attempt(rows, u, bound_inputs, aim, backoff, missed, previous, u_last, built == 0,
+                                               built + 1 == linearisations)
         built += 1
         solves += int(code >= STILL)
         if code != UNUSUAL and worst < best_worst:
@@ -124,17 +136,14 @@ def filter_step(rows_args, bound_args, target, weight, lo, hi, backoff, linearis
 
 
 @jit
-def whole_step(bound_args, box_lower, box_upper, diameter, prepare_args, target, weight, lo, hi, backoff, linearisations, max_iter):  # type: ignore[no-untyped-def]
+def whole_step(bound_inputs, box_lower, box_upper, diameter, prepare_args, aim, backoff, linearisations):  # type: ignore[no-untyped-def]
     """The step from the parameters the mode allows to the applied input, for rows whose whole step is compiled
     (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments` = ``prepare_args``): the context
     (:meth:`SafetyFilter.context`), the rows before the input (:func:`~iclsafe.dynamics._rows_kernels.affine_prepare`)
     and :func:`filter_step`, in one call: ``(filter_step's output, h, psi, y, target of the rows)``, or ``None`` when
     the context leaves the mass no positive lower bound (:meth:`~iclsafe.dynamics.RowBuilder.prepare` refuses it)."""
-    mode, kind, p1, p2, hat, ub, use, basis, decay_n, anchor, theta0, allowance, truth = bound_args
-    theta_ref, deviation, _, theta_lower = K.context(
-        mode, kind, p1, p2, box_lower, box_upper, hat, ub, use, basis, decay_n, anchor, theta0, allowance, truth, diameter,
-    )
+    theta_ref, deviation, _, theta_lower = K.context(bound_inputs, box_lower, box_upper, diameter)
     if not theta_lower[0] > 0.0:
         return None
     h, psi, rows_target, y, rows_args = prepare_rows(prepare_args, theta_ref, deviation, theta_lower)
-    return filter_step(rows_args, bound_args, target, weight, lo, hi, backoff, linearisations, max_iter), h, psi, y, rows_target
+    return filter_step(rows_args, bound_inputs, aim, backoff, linearisations), h, psi, y, rows_target

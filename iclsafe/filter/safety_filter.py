@@ -258,15 +258,15 @@ class SafetyFilter:
             return mode, True, (t.basis, t.decay**t.steps, t.anchor, t.theta_hat_0, float(t.allowance))
         return mode, False, self._no_transport
 
-    def _bound_args(self, theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None) -> tuple:  # type: ignore[type-arg]
-        """Every argument of the bound kernels after ``phi``, for one step: ``(mode, kind, p1, p2, theta_hat, theta_ub,
-        use transport, basis, decay^n, anchor, theta_0, allowance, theta_true)``."""
+    def _bound_args(self, theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None) -> _K.BoundInputs:
+        """What the bound kernels read besides the rows, for one step (:class:`~iclsafe.filter._kernels.BoundInputs`)."""
         assert self._kernel is not None
         mode, use, (basis, decay_n, anchor, theta0, allowance) = self._kernel_inputs(theta_hat, theta_ub, transported)
         kind, p1, p2 = self._kernel
         truth = self.theta_true if self.theta_true is not None else self._no_truth
         hat = np.asarray(theta_hat, dtype=float) if mode == _K.ICL else self._no_truth
-        return (mode, kind, p1, p2, hat, float(theta_ub) if mode == _K.ICL else 0.0, use, basis, decay_n, anchor, theta0, allowance, truth)
+        return _K.BoundInputs(mode, kind, p1, p2, hat, float(theta_ub) if mode == _K.ICL else 0.0, use, basis, decay_n, anchor, theta0,
+                              allowance, truth)
 
     @property
     def needs_transport(self) -> bool:
@@ -309,8 +309,7 @@ class SafetyFilter:
         With an unusable estimate or certificate (:meth:`estimate_fault`) ``icl`` gives the robust bound.
         """
         if self._kernel is not None:
-            mode, kind, p1, p2, *rest = self._bound_args(theta_hat, theta_ub, transported)
-            return _K.bound(mode, kind, p1, p2, np.ascontiguousarray(phi, dtype=float), *rest)
+            return _K.bound(self._bound_args(theta_hat, theta_ub, transported), np.ascontiguousarray(phi, dtype=float))
         return self.bound_reference(phi, theta_hat, theta_ub, transported)
 
     def bound_reference(
@@ -340,12 +339,9 @@ class SafetyFilter:
             return self._context(self._bound_args(theta_hat, theta_ub, transported))
         return self.context_reference(theta_hat, theta_ub, transported)
 
-    def _context(self, args: tuple) -> BoundContext:  # type: ignore[type-arg]
+    def _context(self, args: _K.BoundInputs) -> BoundContext:
         """:meth:`context` from the step's :meth:`_bound_args`."""
-        mode, kind, p1, p2, hat, ub, use, basis, decay_n, anchor, theta0, allowance, truth = args
-        ref, deviation, norm, lower = _K.context(
-            mode, kind, p1, p2, self._box[0], self._box[1], hat, ub, use, basis, decay_n, anchor, theta0, allowance, truth, self._diameter,
-        )
+        ref, deviation, norm, lower = _K.context(args, self._box[0], self._box[1], self._diameter)
         return BoundContext(ref, deviation, float(norm), lower)
 
     def context_reference(
@@ -437,9 +433,8 @@ class SafetyFilter:
         a model for the solver only: every answer is checked by rows built at it.
         """
         if self._kernel is not None:
-            mode, kind, p1, p2, *rest = self._bound_args(theta_hat, theta_ub, transported)
-            return _K.bound_slope(mode, kind, p1, p2, np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(phi_u, dtype=float),
-                                  np.asarray(theta_con, dtype=float), *rest)
+            return _K.bound_slope(self._bound_args(theta_hat, theta_ub, transported), np.ascontiguousarray(phi, dtype=float),
+                                  np.ascontiguousarray(phi_u, dtype=float), np.asarray(theta_con, dtype=float))
         d, p, m = phi_u.shape
         directions = np.transpose(phi_u, (0, 2, 1))  # (d, m, p)
         sizes = np.sqrt((directions * directions).sum(axis=2))
@@ -557,7 +552,7 @@ class SafetyFilter:
         theta_ub: float,
         transported: TransportedSet | None,
         names: tuple[str, ...],
-        args: tuple | None,  # type: ignore[type-arg]
+        args: _K.BoundInputs | None,
     ) -> tuple[SafetyProblem, NDArray[np.float64]]:
         """The QP of rows built at an input and their exact value there (``excess``, see :meth:`SafetyProblem.excess`);
         one compiled call when the rows carry their slopes in ``u``, else :meth:`build`."""
@@ -568,9 +563,8 @@ class SafetyFilter:
         m = self.u_lower.size
         phi_u = rows.phi_u if rows.phi_u is not None else self._zeros((d, p, m))
         c_u = rows.c_u if rows.c_u is not None else self._zeros((d, m))
-        mode, kind, p1, p2, *rest = args
-        theta_con, a, c, G, b, scale, unreachable, nominal_ok, excess = _K.linearised_problem(  # type: ignore[call-arg]
-            mode, kind, p1, p2, rows.a, rows.phi, rows.c, phi_u, c_u, rows.u_lin, *rest, u_nom, self.u_lower, self.u_upper,
+        theta_con, a, c, G, b, scale, unreachable, nominal_ok, excess = _K.linearised_problem(
+            args, rows.a, rows.phi, rows.c, phi_u, c_u, rows.u_lin, u_nom, self.u_lower, self.u_upper,
         )
         if not math.isfinite(float(theta_con.sum())):  # (the kernel's bound falls back per row; a non-finite phi stays a fault)
             problem = self.build(rows, u_nom, theta_hat, theta_ub, transported=transported, names=names)
@@ -706,7 +700,7 @@ class SafetyFilter:
 
     def _step_context(
         self, theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None,
-    ) -> tuple[tuple | None, BoundContext]:  # type: ignore[type-arg]
+    ) -> tuple[_K.BoundInputs | None, BoundContext]:
         """The compiled bound's arguments (``None`` without the kernel) and the rows' context of this step, for the passes
         after the mode's (step 5, the last clip of an infeasible step's input)."""
         args = self._bound_args(theta_hat, theta_ub, transported) if self._kernel is not None else None
@@ -742,7 +736,7 @@ class SafetyFilter:
     def _box_level(
         self, builder: RowBuilder, box: StepRows, context: BoundContext, target: NDArray[np.float64], fault: str | None,
         u_nom: NDArray[np.float64], theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None,
-        args: tuple | None, start: float, rows_ns: int,  # type: ignore[type-arg]
+        args: _K.BoundInputs | None, start: float, rows_ns: int,
     ) -> FilterResult:
         """Step 5 at one refinement level of the box rows ``box``: the planes' QP, then steps 2-4 on the smaller rows."""
 
@@ -779,7 +773,7 @@ class SafetyFilter:
     def _planes_loop(
         self, step: StepRows, planes: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]],
         names: tuple[str, ...], target: NDArray[np.float64], first: NDArray[np.float64],
-        theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None, args: tuple | None,  # type: ignore[type-arg]
+        theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None, args: _K.BoundInputs | None,
         fault: str | None, start: float, rows_ns: int,
     ) -> FilterResult:
         """Step 5's search on box rows that are the largest of several planes per barrier (one per vertex of the box:
@@ -867,7 +861,7 @@ class SafetyFilter:
 
     def _python_loop(
         self, step: StepRows, names: tuple[str, ...], target: NDArray[np.float64], backoff: NDArray[np.float64],
-        theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None, args: tuple | None,  # type: ignore[type-arg]
+        theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None, args: _K.BoundInputs | None,
         fault: str | None, start: float, rows_ns: int,
     ) -> FilterResult:
         """:meth:`_step`'s loop (steps 2-3 of the module doc) in Python: every step the compiled paths do not take."""
@@ -926,7 +920,7 @@ class SafetyFilter:
     def _restored(
         self, step: StepRows, best: tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]], models: Sequence[SafetyProblem],
         target: NDArray[np.float64],
-        theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None, names: tuple[str, ...], args: tuple | None,  # type: ignore[type-arg]
+        theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None, names: tuple[str, ...], args: _K.BoundInputs | None,
     ) -> tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64], int] | None:
         """An input every row accepts when linearise-solve-check found none (module doc, step 4), as
         ``(largest scaled row, u, problem, excess)`` of its rows plus how many builds it took; ``None`` if the
@@ -995,7 +989,7 @@ class SafetyFilter:
         return None
 
     def _fused_step(
-        self, step: StepRows, args: tuple | None, target: NDArray[np.float64], backoff: NDArray[np.float64],  # type: ignore[type-arg]
+        self, step: StepRows, args: _K.BoundInputs | None, target: NDArray[np.float64], backoff: NDArray[np.float64],
         names: tuple[str, ...], fault: str | None, start: float, rows_ns: int,
     ) -> FilterResult | None:
         """:meth:`_step`'s loop through compiled passes (:mod:`iclsafe.filter._step_kernel`; module doc, "Compiled
@@ -1008,7 +1002,7 @@ class SafetyFilter:
         return self._loop_result(loop, step.from_compiled, target, names, fault, start, rows_ns)
 
     def _whole_step(
-        self, builder: RowBuilder, args: tuple, u_nom: NDArray[np.float64], names: tuple[str, ...], start: float,  # type: ignore[type-arg]
+        self, builder: RowBuilder, args: _K.BoundInputs, u_nom: NDArray[np.float64], names: tuple[str, ...], start: float,
     ) -> FilterResult | None:
         """:meth:`_step` as one compiled call (:func:`~iclsafe.filter._step_kernel.whole_step`) where the builder's
         whole step is compiled (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments`) and the solver is, or ``None``
@@ -1024,8 +1018,8 @@ class SafetyFilter:
         target, fault = self._target(u_nom)
         box_lower, box_upper = self._box
         out = _S.whole_step(
-            args, box_lower, box_upper, self._diameter, prepare_args, target, self.input_weight, self.u_lower, self.u_upper,
-            self._backoff(u_nom, builder.n_rows), self.linearisations, backend.max_iter,
+            args, box_lower, box_upper, self._diameter, prepare_args, _S.Aim(target, self.input_weight, self.u_lower, self.u_upper, backend.max_iter),
+            self._backoff(u_nom, builder.n_rows), self.linearisations,
         )
         if out is None:
             return None
@@ -1057,18 +1051,18 @@ class SafetyFilter:
         seconds = time.perf_counter() - start
         return self._result(u, theta_con, rows, problem, excess, target, verified, status, built, solves, fault, names, seconds, rows_ns * 1e-9)
 
-    def _compiled_loop(self, step: StepRows, args: tuple, target: NDArray[np.float64], backoff: NDArray[np.float64], max_iter: int) -> tuple:  # type: ignore[type-arg]
+    def _compiled_loop(self, step: StepRows, args: _K.BoundInputs, target: NDArray[np.float64], backoff: NDArray[np.float64], max_iter: int) -> tuple:  # type: ignore[type-arg]
         """:func:`~iclsafe.filter._step_kernel.filter_step`'s loop in Python around its compiled passes, for rows whose
         build at an input needs MuJoCo (chains) or Python (barriers of the user's own) between them."""
         lo, hi, linearisations = self.u_lower, self.u_upper, self.linearisations
+        aim = _S.Aim(target, self.input_weight, lo, hi, max_iter)
         missed = np.zeros(backoff.size, dtype=np.bool_)
         u = u_last = np.minimum(np.maximum(target, lo), hi)
         previous, best, built, solves, code = _NO_MODEL, None, 0, 0, _S.NEXT
         while code == _S.NEXT:
             rows = step.arrays_at(u)
             code, problem, worst, u_next = _S.attempt(
-                rows, u, args, target, self.input_weight, lo, hi, backoff, missed, previous, u_last, built == 0, built + 1 == linearisations,
-                max_iter,
+                rows, u, args, aim, backoff, missed, previous, u_last, built == 0, built + 1 == linearisations,
             )
             built, solves = built + 1, solves + int(code >= _S.STILL)
             if code == _S.UNUSUAL:

@@ -29,7 +29,7 @@ from ..dynamics._dynamics_kernels import icl_increment, inverse_dynamics
 from ..estimator._kernels import advance as estimator_advance
 from ..estimator._kernels import check as estimator_check
 from ..filter import _kernels as K
-from ..filter._step_kernel import whole_step
+from ..filter._step_kernel import Aim, whole_step
 from .. import mujoco_calls as mj
 
 DONE, REDO, PLANT, ESTIMATE, SAMPLE = 0, 1, 2, 3, 4
@@ -111,20 +111,21 @@ def _nominal_input(control, q, v, theta, i, Mbar, cbar, f_known, v_last):  # typ
 
 @jit
 def _bound_args(filt, estimator, theta):  # type: ignore[no-untyped-def]
-    """:meth:`SafetyFilter._bound_args` from the estimator's state: the bound kernels' arguments after ``phi``."""
+    """:meth:`SafetyFilter._bound_args` from the estimator's state: the step's
+    :class:`~iclsafe.filter._kernels.BoundInputs`."""
     mode, kind, p1, p2, use_transport, no_truth, truth = filt[1], filt[2], filt[3], filt[4], filt[5], filt[6], filt[7]
     scalars, basis, decay, anchor, theta0, vartheta_bar = estimator[9], estimator[4], estimator[5], estimator[6], estimator[7], estimator[14]
     p = theta.size
     if mode != K.ICL:
         eye = np.eye(p)
-        return (mode, kind, p1, p2, no_truth, 0.0, False, eye, np.ones(p), eye, np.zeros(p), 0.0, truth)
+        return K.BoundInputs(mode, kind, p1, p2, no_truth, 0.0, False, eye, np.ones(p), eye, np.zeros(p), 0.0, truth)
     theta_ub = scalars[THETA_UB]
     if not use_transport:
         eye = np.eye(p)
-        return (mode, kind, p1, p2, theta, theta_ub, False, eye, np.ones(p), eye, np.zeros(p), 0.0, truth)
+        return K.BoundInputs(mode, kind, p1, p2, theta, theta_ub, False, eye, np.ones(p), eye, np.zeros(p), 0.0, truth)
     allowance = scalars[FLOOR] + 8 * p * 2.220446049250313e-16 * (int(scalars[STEPS_TOTAL]) + 1) * scalars[PHI_NORM] * vartheta_bar
     decay_n = _power(decay, int(scalars[SINCE_SAMPLE]))
-    return (mode, kind, p1, p2, theta, theta_ub, True, basis, decay_n, anchor, theta0, allowance, truth)
+    return K.BoundInputs(mode, kind, p1, p2, theta, theta_ub, True, basis, decay_n, anchor, theta0, allowance, truth)
 
 
 @jit
@@ -160,7 +161,7 @@ def _filter(filt, estimator, u_nom):  # type: ignore[no-untyped-def]
     if mode == K.ICL and not (math.isfinite(np.sum(theta * theta)) and math.isfinite(scalars[THETA_UB]) and scalars[THETA_UB] >= 0.0):
         return none
     args = _bound_args(filt, estimator, theta)
-    out = whole_step(args, box_lower, box_upper, diameter, prepare_args, u_nom, weight, lo, hi, backoff.copy(), linearisations, max_iter)
+    out = whole_step(args, box_lower, box_upper, diameter, prepare_args, Aim(u_nom, weight, lo, hi, max_iter), backoff.copy(), linearisations)
     if out is None:
         return none
     loop, h, psi, y, _ = out
