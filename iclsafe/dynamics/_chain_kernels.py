@@ -6,7 +6,7 @@ configuration ``q_1``, which only MuJoCo's kinematics give; :func:`chain_prepare
 (:mod:`iclsafe.mujoco_calls`) and are otherwise the same steps as
 :class:`~iclsafe.dynamics.euler_lagrange_rows._FusedStepRows` (its ``__init__`` and ``arrays_at``), in the same
 order, so their rows equal its to the bit. :func:`prepare_rows` and :func:`rows_at` take either kind of table's
-arguments (told apart by their length, at compile time) for the filter's one-call step.
+inputs (told apart by their named-tuple class, at compile time) for the filter's one-call step.
 
 ``kin`` = ``(model, nominal data, its sources, scratch data, its qpos, its sources, chains, jacp)``: handles
 (:func:`~iclsafe.mujoco_calls.handle`) of the nominal model and of its data at the last update and of a scratch
@@ -18,17 +18,39 @@ coordinate ``y0``, dimension ``k``, then the ``k`` world axes kept (0, 1, 2; unu
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba.extending import overload
 
 from .. import mujoco_calls as mj
 from .._jit import jit
-from ._rows_kernels import affine_prepare, affine_rows, all_prepare, all_rows, el_step
+from ._rows_kernels import (  # noqa: F401 - RowsPrepare and RowsAt: the affine tables' inputs, named here too
+    Coordinates, Reference, RowsAt, RowsPrepare, RowTable, StepModel, affine_prepare, affine_rows, all_prepare, all_rows, el_step,
+    step_state,
+)
 
-AFFINE_PREPARE_ARGS = 23
-"""``len`` of :meth:`~iclsafe.dynamics.RowBuilder.step_arguments` for a table without chains."""
-AFFINE_ROWS_ARGS = 31
-"""``len`` of the ``rows_args`` :func:`~iclsafe.dynamics._rows_kernels.affine_prepare` returns."""
+
+class ChainPrepare(NamedTuple):
+    """:func:`chain_prepare`'s inputs: the table, its coordinates' buffers, the model and ``kin`` (module docstring)."""
+
+    table: RowTable
+    coords: Coordinates
+    model: StepModel
+    kin: tuple  # type: ignore[type-arg]
+
+
+class ChainRowsAt(NamedTuple):
+    """:func:`chain_rows`' inputs after ``u``, for one step: :class:`~iclsafe.dynamics._rows_kernels.RowsAt`'s and
+    ``kin``."""
+
+    model: StepModel
+    ref: Reference
+    table: RowTable
+    coords: Coordinates
+    h: np.ndarray
+    target: np.ndarray
+    kin: tuple  # type: ignore[type-arg]
 
 
 @jit
@@ -52,76 +74,73 @@ def _chain_points(model, data, sources, chains, jacp, ys, Js, with_jacobian):  #
 
 
 @jit
-def chain_prepare(prepare_args, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
-    """``_FusedStepRows.__init__`` for a table with chains: ``(h, psi, target, ys, rows_args)`` (as
-    :func:`~iclsafe.dynamics._rows_kernels.affine_prepare` gives them). ``ys`` holds the points at the state of the
-    last update (every set's); the chains' Jacobians there are computed here, on the nominal data."""
-    (kind, params, set_table, ys, Js, ys_prev, lift, gamma_kind, gamma_gain, Mbar, cbar, f, q, v, B, fixed_inertia, dofs,
-     implicit, dt, hinge_masks, slide_masks, ys1, Js1, kin) = prepare_args
+def chain_prepare(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
+    """``_FusedStepRows.__init__`` for a table with chains (``prepare``: :class:`ChainPrepare`): ``(h, psi, target, ys,
+    at)`` (as :func:`~iclsafe.dynamics._rows_kernels.affine_prepare` gives them; ``at`` a :class:`ChainRowsAt`).
+    ``ys`` holds the points at the state of the last update (every set's); the chains' Jacobians there are computed
+    here, on the nominal data."""
+    table, buffers, shared, kin = prepare
     model, nominal, nominal_sources, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
-    _chain_points(model, nominal, nominal_sources, chains, jacp, ys, Js, True)
-    q, v = q.copy(), v.copy()
+    _chain_points(model, nominal, nominal_sources, chains, jacp, buffers.ys, buffers.Js, True)
+    step, _ = step_state(shared, buffers)  # (the state's copies; the coordinates are copied below, once they are filled)
+    q, v, dt = step.q, step.v, step.dt
     for j in range(q.size):
         scratch_qpos[j] = q[j] - dt * v[j]  # the previous configuration of the Euler step
     mj.kinematics(model, scratch)
-    _chain_points(model, scratch, scratch_sources, chains, jacp, ys_prev, Js, False)
-    n = kind.size
-    h, psi, target, Mr_inv, K_u, a_b, N_ref, mu, dual_e = all_prepare(
-        kind, params, set_table, ys, Js, ys_prev, np.empty(n), np.empty(n), lift, gamma_kind, gamma_gain, Mbar, cbar, f, v, B,
-        fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower,
-    )
-    ys, Js = ys.copy(), Js.copy()
-    rows_args = (
-        Mr_inv, K_u, a_b, N_ref, mu, dual_e, q, v, dt, Mbar, cbar, f, B, fixed_inertia, dofs, implicit, theta_ref, deviation,
-        kind, params, set_table, hinge_masks, slide_masks, ys, Js, ys1, Js1, h, target, lift, kin, theta_ref[0],
-    )
-    return h, psi, target, ys, rows_args
+    _chain_points(model, scratch, scratch_sources, chains, jacp, buffers.ys_prev, buffers.Js, False)
+    n = table.kind.size
+    h, psi, target, ref = all_prepare(table, buffers, step, theta_ref, deviation, theta_lower, np.empty(n), np.empty(n))
+    coords = Coordinates(buffers.ys.copy(), buffers.Js.copy(), buffers.ys_prev, buffers.ys1, buffers.Js1)
+    return h, psi, target, coords.ys, ChainRowsAt(step, ref, table, coords, h, target, kin)
 
 
 @jit
-def chain_rows(u, rows_args):  # type: ignore[no-untyped-def]
-    """``_FusedStepRows.arrays_at`` for a table with chains: the rows at ``u``, ``(a, phi, c, remainder, psi_next,
-    phi_u, c_u)``; the chains' points and Jacobians at the next configuration from MuJoCo's kinematics there."""
-    (Mr_inv, K_u, a_b, N_ref, mu, dual_e, q, v, dt, Mbar, cbar, f, B, fixed_inertia, dofs, implicit, theta_ref, deviation,
-     kind, params, set_table, hinge_masks, slide_masks, ys, Js, ys1, Js1, h, target, lift, kin, s_ref) = rows_args
+def chain_rows(u, at):  # type: ignore[no-untyped-def]
+    """``_FusedStepRows.arrays_at`` for a table with chains (``at``: :class:`ChainRowsAt`): the rows at ``u``, ``(a, phi,
+    c, remainder, psi_next, phi_u, c_u)``; the chains' points and Jacobians at the next configuration from MuJoCo's
+    kinematics there."""
+    step, ref, table, coords, h, target, kin = at
     model, _, _, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
-    a0, q1, X, eta_M, eps_M, delta = el_step(u, K_u, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, mu, dual_e, s_ref)
-    scratch_qpos[:] = q1
+    reach = el_step(u, step, ref)
+    scratch_qpos[:] = reach.q1
     mj.kinematics(model, scratch)
     mj.com_pos(model, scratch)
-    _chain_points(model, scratch, scratch_sources, chains, jacp, ys1, Js1, True)
-    n, nv = kind.size, v.size
-    return all_rows(
-        u, a0, q, q1, X, eta_M, eps_M, delta, kind, params, set_table, hinge_masks, slide_masks, ys, Js, ys1, Js1,
-        np.empty(n), np.empty((n, nv)), np.zeros(n), h, target, lift, B, K_u, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv,
-        dofs, implicit, dt, theta_ref, deviation, dual_e,
-    )
+    _chain_points(model, scratch, scratch_sources, chains, jacp, coords.ys1, coords.Js1, True)
+    n, nv = table.kind.size, step.v.size
+    return all_rows(u, step, ref, reach, table, coords, np.empty(n), np.empty((n, nv)), np.zeros(n), h, target)
 
 
 # --------------------------------------------- either kind of table, one name
-def prepare_rows(prepare_args, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
-    """:func:`~iclsafe.dynamics._rows_kernels.affine_prepare` or :func:`chain_prepare`, by the arguments' kind."""
-    if len(prepare_args) == AFFINE_PREPARE_ARGS:
-        return affine_prepare(*prepare_args, theta_ref, deviation, theta_lower)
-    return chain_prepare(prepare_args, theta_ref, deviation, theta_lower)
+def prepare_rows(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
+    """:func:`~iclsafe.dynamics._rows_kernels.affine_prepare` or :func:`chain_prepare`, by the inputs' kind
+    (:class:`~iclsafe.dynamics._rows_kernels.RowsPrepare` or :class:`ChainPrepare`)."""
+    if isinstance(prepare, ChainPrepare):
+        return chain_prepare(prepare, theta_ref, deviation, theta_lower)
+    return affine_prepare(prepare, theta_ref, deviation, theta_lower)
 
 
-def rows_at(u, rows_args):  # type: ignore[no-untyped-def]
-    """:func:`~iclsafe.dynamics._rows_kernels.affine_rows` or :func:`chain_rows`, by the arguments' kind."""
-    if len(rows_args) == AFFINE_ROWS_ARGS:
-        return affine_rows(u, *rows_args)
-    return chain_rows(u, rows_args)
+def rows_at(u, at):  # type: ignore[no-untyped-def]
+    """:func:`~iclsafe.dynamics._rows_kernels.affine_rows` or :func:`chain_rows`, by the inputs' kind
+    (:class:`~iclsafe.dynamics._rows_kernels.RowsAt` or :class:`ChainRowsAt`)."""
+    if isinstance(at, ChainRowsAt):
+        return chain_rows(u, at)
+    return affine_rows(u, at)
+
+
+def _is_chain(inputs, chain_class):  # type: ignore[no-untyped-def]
+    """Whether the Numba type ``inputs`` is the named tuple ``chain_class`` (told apart at compile time)."""
+    return getattr(inputs, "instance_class", None) is chain_class
 
 
 @overload(prepare_rows)
-def _prepare_rows(prepare_args, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
-    if len(prepare_args) == AFFINE_PREPARE_ARGS:
-        return lambda prepare_args, theta_ref, deviation, theta_lower: affine_prepare(*prepare_args, theta_ref, deviation, theta_lower)
-    return lambda prepare_args, theta_ref, deviation, theta_lower: chain_prepare(prepare_args, theta_ref, deviation, theta_lower)
+def _prepare_rows(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
+    if _is_chain(prepare, ChainPrepare):
+        return lambda prepare, theta_ref, deviation, theta_lower: chain_prepare(prepare, theta_ref, deviation, theta_lower)
+    return lambda prepare, theta_ref, deviation, theta_lower: affine_prepare(prepare, theta_ref, deviation, theta_lower)
 
 
 @overload(rows_at)
-def _rows_at(u, rows_args):  # type: ignore[no-untyped-def]
-    if len(rows_args) == AFFINE_ROWS_ARGS:
-        return lambda u, rows_args: affine_rows(u, *rows_args)
-    return lambda u, rows_args: chain_rows(u, rows_args)
+def _rows_at(u, at):  # type: ignore[no-untyped-def]
+    if _is_chain(at, ChainRowsAt):
+        return lambda u, at: chain_rows(u, at)
+    return lambda u, at: affine_rows(u, at)

@@ -20,6 +20,7 @@ that read them (:class:`~iclsafe.dynamics.euler_lagrange_rows.BarrierTable`).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from .._jit import jit
@@ -30,6 +31,115 @@ from ..barriers.dispatch import barrier_gradient, barrier_value, derivative_boun
 
 CALLBACK = -1
 """The kind of a barrier the kernels do not evaluate (its Python methods fill its entries)."""
+
+
+# ---------------------------------------------------------- the rows' inputs
+class StepModel(NamedTuple):
+    """The nominal model of one step, as the rows read it (Euler-Lagrange form, section 2 of
+    :mod:`~iclsafe.dynamics.euler_lagrange_rows`): ``Mbar`` ``(nv, nv)`` and ``cbar`` ``(nv,)``, the inertia and bias
+    per unit of the scale parameter ``theta[0]``; ``f`` ``(nv,)`` the known generalised forces; ``q``, ``v`` ``(nv,)``
+    the state of the last update; ``B`` ``(nv, m)`` the input map; ``fixed_inertia`` ``(nv, nv)`` the known inertia
+    (armature); ``dofs`` (int64 ``(p - 1,)``) the joints whose damping ``theta[1 + j]`` is unknown; ``implicit`` 1.0
+    when MuJoCo integrates that damping implicitly (else 0.0); ``dt`` the step [s]."""
+
+    Mbar: np.ndarray
+    cbar: np.ndarray
+    f: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    B: np.ndarray
+    fixed_inertia: np.ndarray
+    dofs: np.ndarray
+    implicit: float
+    dt: float
+
+
+class Reference(NamedTuple):
+    """The step at the reference parameters, before the input (:func:`el_prepare`): the context's ``theta_ref`` and
+    ``deviation`` ``(p,)``; ``Mr_inv`` ``(nv, nv)`` = ``M_r^{-1}``; ``K`` ``(nv, m)`` = ``M_r^{-1} B``; ``a_b`` ``(nv,)``
+    (``a_0 = K u + a_b``); ``N_ref`` ``(nv, nv)``; ``mu`` (``M_e(theta) >= mu M_r``); ``dual_e`` ``(nv,)`` =
+    ``sqrt((M_r^{-1})_jj)``."""
+
+    theta_ref: np.ndarray
+    deviation: np.ndarray
+    Mr_inv: np.ndarray
+    K: np.ndarray
+    a_b: np.ndarray
+    N_ref: np.ndarray
+    mu: float
+    dual_e: np.ndarray
+
+
+class Reach(NamedTuple):
+    """Where the step ends under an input (:func:`el_step`, section 4): the acceleration ``a0`` and next configuration
+    ``q1`` ``(nv,)`` at the reference parameters, ``X`` ``(nv, p)``, the bounds ``eta_M`` and ``eps_M`` and the
+    per-joint bound ``delta`` ``(nv,)`` on how far the true next configuration is from ``q1``."""
+
+    a0: np.ndarray
+    q1: np.ndarray
+    X: np.ndarray
+    eta_M: float
+    eps_M: float
+    delta: np.ndarray
+
+
+class Scales(NamedTuple):
+    """The scalars :func:`inertia_remainder` reads: ``implicit`` and ``dt`` (:class:`StepModel`), ``s_ref`` =
+    ``theta_ref[0]``, and ``eta_M``, ``eps_M`` (:class:`Reach`)."""
+
+    implicit: float
+    dt: float
+    s_ref: float
+    eta_M: float
+    eps_M: float
+
+
+class RowTable(NamedTuple):
+    """Every barrier set of a builder as tables (see "every set in one call" below): per row its ``kind`` (int64
+    ``(n,)``) and ``params`` ``(n, width)``, its lifting gain ``lift`` and class-K function (``gamma_kind``,
+    ``gamma_gain``) ``(n,)``; per set a row of ``set_table`` ``(sets, 7)`` and its chain's hinge and slide masks
+    (bool ``(sets, nv)``)."""
+
+    kind: np.ndarray
+    params: np.ndarray
+    set_table: np.ndarray
+    hinge_masks: np.ndarray
+    slide_masks: np.ndarray
+    lift: np.ndarray
+    gamma_kind: np.ndarray
+    gamma_gain: np.ndarray
+
+
+class Coordinates(NamedTuple):
+    """Every set's coordinates, concatenated: ``ys`` ``(k,)`` and their Jacobian ``Js`` ``(k, nv)`` at the state of the
+    last update, ``ys_prev`` one step back (the chains'), and ``ys1``, ``Js1`` at the next configuration (the chains';
+    buffers written by MuJoCo's kinematics)."""
+
+    ys: np.ndarray
+    Js: np.ndarray
+    ys_prev: np.ndarray
+    ys1: np.ndarray
+    Js1: np.ndarray
+
+
+class RowsPrepare(NamedTuple):
+    """:func:`affine_prepare`'s inputs (every coordinate affine): the table, its coordinates' buffers and the model."""
+
+    table: RowTable
+    coords: Coordinates
+    model: StepModel
+
+
+class RowsAt(NamedTuple):
+    """:func:`affine_rows`' inputs after ``u``, for one step (:func:`affine_prepare`'s output): the model with this
+    step's state, the reference step, the table, this step's coordinates, ``h`` and ``target`` ``(n,)``."""
+
+    model: StepModel
+    ref: Reference
+    table: RowTable
+    coords: Coordinates
+    h: np.ndarray
+    target: np.ndarray
 
 
 @jit
@@ -109,10 +219,13 @@ def discrete_targets(psi, h, gamma_kind, gamma_gain, dt, capped, out):  # type: 
 
 # ------------------------------------------------------------ Euler-Lagrange
 @jit
-def el_prepare(Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
-    """Section 2 of :mod:`~iclsafe.dynamics.euler_lagrange_rows` for one step and one parameter set:
-    ``(Mr_inv, K, a_b, N_ref, mu, dual_e)``: ``M_r^{-1}``, ``K = M_r^{-1} B``, ``a_b`` (so that
-    ``a_0 = K u + a_b``), ``N_ref``, ``mu`` (``M_e(theta) >= mu M_r``) and ``||e_j||_* = sqrt((M_r^{-1})_jj``)."""
+def el_prepare(model, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
+    """Section 2 of :mod:`~iclsafe.dynamics.euler_lagrange_rows` for one step (:class:`StepModel`) and one parameter
+    set (the context's ``theta_ref``, ``deviation``, ``theta_lower``): the :class:`Reference` step, with
+    ``M_r^{-1}``, ``K = M_r^{-1} B``, ``a_b`` (so that ``a_0 = K u + a_b``), ``N_ref``, ``mu`` (``M_e(theta) >= mu M_r``)
+    and ``||e_j||_* = sqrt((M_r^{-1})_jj``)."""
+    Mbar, cbar, f, v, B, fixed_inertia = model.Mbar, model.cbar, model.f, model.v, model.B, model.fixed_inertia
+    dofs, implicit, dt = model.dofs, model.implicit, model.dt
     nv = v.size
     s_ref = theta_ref[0]
     N_ref = fixed_inertia.copy()
@@ -143,16 +256,19 @@ def el_prepare(Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref
             C_inv = np.linalg.inv(C)
             S = C_inv @ M_lo @ C_inv.T
             mu = max(mu, np.linalg.eigvalsh(0.5 * (S + S.T))[0])
-    return Mr_inv, K, a_b, N_ref, mu, dual_e
+    return Reference(theta_ref, deviation, Mr_inv, K, a_b, N_ref, mu, dual_e)
 
 
 @jit
-def el_step(u, K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, mu, dual_e, s_ref):  # type: ignore[no-untyped-def]
-    """The step at the reference parameters under ``u`` and how far the truth can be from it (section 4):
-    ``(a_0, q_1, X, eta_M, eps_M, delta)``: acceleration, next configuration, ``X = M_r^{-1} Phi``
-    (``(nv, p)``: the gap is ``eta = -X (theta - theta_ref)`` to first order), the bound ``eta_M`` on
-    ``||eta||_M``, ``eps_M >= ||M_r^{-1/2} Delta_M M_r^{-1/2}||`` and the per-joint bound ``delta`` on
-    ``dt^2 |eta_j|`` (how far the true next configuration is from ``q_1``)."""
+def el_step(u, model, ref):  # type: ignore[no-untyped-def]
+    """The step at the reference parameters under ``u`` and how far the truth can be from it (section 4), for the
+    :class:`StepModel` ``model`` and the :class:`Reference` ``ref``: the :class:`Reach` ``(a_0, q_1, X, eta_M, eps_M,
+    delta)``: acceleration, next configuration, ``X = M_r^{-1} Phi`` (``(nv, p)``: the gap is ``eta = -X (theta -
+    theta_ref)`` to first order), the bound ``eta_M`` on ``||eta||_M``, ``eps_M >= ||M_r^{-1/2} Delta_M M_r^{-1/2}||``
+    and the per-joint bound ``delta`` on ``dt^2 |eta_j|`` (how far the true next configuration is from ``q_1``)."""
+    q, v, dt, Mbar, cbar, dofs, implicit = model.q, model.v, model.dt, model.Mbar, model.cbar, model.dofs, model.implicit
+    K, a_b, Mr_inv, deviation, mu, dual_e = ref.K, ref.a_b, ref.Mr_inv, ref.deviation, ref.mu, ref.dual_e
+    s_ref = ref.theta_ref[0]
     nv = v.size
     p = 1 + dofs.size
     a0 = mv(K, u) + a_b
@@ -181,7 +297,7 @@ def el_step(u, K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, 
             for k in range(p):
                 first += abs(X[i, k]) * deviation[k]
             delta[i] = dt * dt * (first + dual_e[i] * eps_M * eta_M)
-    return a0, q1, X, eta_M, eps_M, delta
+    return Reach(a0, q1, X, eta_M, eps_M, delta)
 
 
 @jit
@@ -215,10 +331,13 @@ def quadratic_max(A, radius):  # type: ignore[no-untyped-def]
 
 
 @jit
-def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, implicit, dt, s_ref, deviation, eta_M, eps_M, dual_e):  # type: ignore[no-untyped-def]
+def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, scales):  # type: ignore[no-untyped-def]
     """An upper bound on ``-w^T Delta_N eta`` over the allowed parameters (section 4 of
-    :mod:`~iclsafe.dynamics.euler_lagrange_rows`): the quadratic form, maximised over the box of
-    deviations; the cubic one, entry by entry; the rest, ``||Delta_N w||_* eps_M^2 eta_M``."""
+    :mod:`~iclsafe.dynamics.euler_lagrange_rows`), from the step's :class:`Reference` (``N_ref``, ``Mr_inv``,
+    ``deviation``, ``dual_e``), :class:`Reach` (``X``; ``Mbar_X_T`` = ``(Mbar X)^T``), the uncertain ``dofs`` and the
+    :class:`Scales`: the quadratic form, maximised over the box of deviations; the cubic one, entry by entry; the rest,
+    ``||Delta_N w||_* eps_M^2 eta_M``."""
+    implicit, dt, s_ref, eta_M, eps_M = scales
     nv = w.size
     p = X.shape[1]
     # n_j = N_j w: N_s = -N_ref / s_ref, N_d_j = I dt e_j e_j^T
@@ -252,15 +371,16 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, implicit, dt, s_ref, 
 
 
 @jit
-def el_assemble(  # type: ignore[no-untyped-def]
-    u, a0, h, target, h1, grad1, curvature, lift,
-    B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv, dofs, implicit, dt,
-    theta_ref, deviation, X, eta_M, eps_M, dual_e,
-):
-    """The rows at the input ``u`` (section 3 of :mod:`~iclsafe.dynamics.euler_lagrange_rows`):
-    ``(a, phi, c, remainder, psi_next, phi_u, c_u)``. Per row: ``h`` and ``target`` now, ``h1`` and its
-    configuration gradient ``grad1`` (``(d, nv)``) at the reference step's next configuration,
-    the kinematic curvature bound ``curvature`` (see :func:`set_curvature`), the lifting gain."""
+def el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, lift):  # type: ignore[no-untyped-def]
+    """The rows at the input ``u`` (section 3 of :mod:`~iclsafe.dynamics.euler_lagrange_rows`) for the step's
+    :class:`StepModel`, :class:`Reference` and :class:`Reach` under ``u``: ``(a, phi, c, remainder, psi_next, phi_u,
+    c_u)``. Per row: ``h`` and ``target`` now, ``h1`` and its configuration gradient ``grad1`` (``(d, nv)``) at the
+    reference step's next configuration, the kinematic curvature bound ``curvature`` (see :func:`set_curvature`), the
+    lifting gain ``lift``."""
+    Mbar, cbar, f, _, v, B, fixed_inertia, dofs, implicit, dt = model
+    theta_ref, deviation, Mr_inv, K, _, N_ref, _, dual_e = ref
+    a0, X = reach.a0, reach.X
+    scales = Scales(implicit, dt, theta_ref[0], reach.eta_M, reach.eps_M)
     n_rows = h.size
     nv = v.size
     m = u.size
@@ -309,7 +429,7 @@ def el_assemble(  # type: ignore[no-untyped-def]
                 phi_u[i, 1 + j, col] = -scale * w_t[dof] * implicit * dt * K[dof, col]
         rem = 0.0
         if not known:
-            rem = scale * inertia_remainder(w_t, N_ref, Mr_inv, Mbar_X_T, X, dofs, implicit, dt, s_ref, deviation, eta_M, eps_M, dual_e)
+            rem = scale * inertia_remainder(w_t, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, scales)
             rem += _mul(s_hi * w1 / dt, curvature[i])
         remainder[i] = rem
         c[i] = scale * dot(w_t, base) + rem
@@ -345,16 +465,16 @@ def all_values(kind, params, set_table, ys, out):  # type: ignore[no-untyped-def
 
 
 @jit
-def all_prepare(  # type: ignore[no-untyped-def]
-    kind, params, set_table, ys, Js, ys_prev, h, h_prev, lift, gamma_kind, gamma_gain,
-    Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower,
-):
-    """One step's rows before the input (sections 1-2): ``(h, psi, target, Mr_inv, K, a_b, N_ref, mu, dual_e)``.
-    ``ys_prev`` holds the chains' coordinates one step back; an affine set's are ``y - dt J v``, computed here.
-    ``h`` and ``h_prev`` (shape ``(n,)``) are written here, except the :data:`CALLBACK` rows, which hold theirs."""
+def all_prepare(table, coords, model, theta_ref, deviation, theta_lower, h, h_prev):  # type: ignore[no-untyped-def]
+    """One step's rows before the input (sections 1-2) for the :class:`RowTable`, its :class:`Coordinates` and the
+    :class:`StepModel`: ``(h, psi, target, ref)``, ``ref`` the :class:`Reference` step. ``coords.ys_prev`` holds the
+    chains' coordinates one step back; an affine set's are ``y - dt J v``, computed here. ``h`` and ``h_prev`` (shape
+    ``(n,)``) are written here, except the :data:`CALLBACK` rows, which hold theirs."""
+    kind, params, set_table, lift = table.kind, table.params, table.set_table, table.lift
+    ys, Js, v, dt = coords.ys, coords.Js, model.v, model.dt
     n = kind.size
     all_values(kind, params, set_table, ys, h)
-    back = ys_prev.copy()
+    back = coords.ys_prev.copy()
     for s in range(set_table.shape[0]):
         if set_table[s, 5] < 0.5:
             y0, k = int(set_table[s, 2]), int(set_table[s, 3])
@@ -362,25 +482,25 @@ def all_prepare(  # type: ignore[no-untyped-def]
     all_values(kind, params, set_table, back, h_prev)
     psi = (h - h_prev) / dt + lift * h
     target = np.empty(n)
-    discrete_targets(psi, h, gamma_kind, gamma_gain, dt, True, target)
-    Mr_inv, K, a_b, N_ref, mu, dual_e = el_prepare(Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower)
-    return h, psi, target, Mr_inv, K, a_b, N_ref, mu, dual_e
+    discrete_targets(psi, h, table.gamma_kind, table.gamma_gain, dt, True, target)
+    return h, psi, target, el_prepare(model, theta_ref, deviation, theta_lower)
 
 
 @jit
-def all_rows(  # type: ignore[no-untyped-def]
-    u, a0, q, q1, X, eta_M, eps_M, delta, kind, params, set_table, hinge_masks, slide_masks, ys, Js, ys1, Js1,
-    h1, grad1, curvature, h, target, lift, B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv, dofs, implicit, dt, theta_ref,
-    deviation, dual_e,
-):
-    """The rows at the input ``u`` (sections 2-4) for every set: ``(a, phi, c, remainder, psi_next, phi_u, c_u)``.
-    ``ys1``, ``Js1`` hold the chains' coordinates and Jacobians at ``q1``; an affine set's are computed here.
-    ``h1``, ``grad1`` and ``curvature`` (shapes ``(n,)``, ``(n, nv)``, ``(n,)``) are written here, except the
-    :data:`CALLBACK` rows, which hold theirs (``curvature`` is read only with unknown parameters)."""
-    known = not np.any(deviation > 0.0)
+def all_rows(u, model, ref, reach, table, coords, h1, grad1, curvature, h, target):  # type: ignore[no-untyped-def]
+    """The rows at the input ``u`` (sections 2-4) for every set: ``(a, phi, c, remainder, psi_next, phi_u, c_u)``, for
+    the step's :class:`StepModel`, :class:`Reference`, :class:`Reach` under ``u``, :class:`RowTable` and
+    :class:`Coordinates` (``coords.ys1``, ``coords.Js1`` hold the chains' coordinates and Jacobians at ``reach.q1``; an
+    affine set's are computed here). ``h1``, ``grad1`` and ``curvature`` (shapes ``(n,)``, ``(n, nv)``, ``(n,)``) are
+    written here, except the :data:`CALLBACK` rows, which hold theirs (``curvature`` is read only with unknown
+    parameters)."""
+    kind, params, set_table, hinge_masks, slide_masks = table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks
+    ys, Js, ys1, Js1 = coords.ys, coords.Js, coords.ys1, coords.Js1
+    delta = reach.delta
+    known = not np.any(ref.deviation > 0.0)
     if known:
         curvature[:] = 0.0
-    dq = q1 - q
+    dq = reach.q1 - model.q
     for s in range(set_table.shape[0]):
         r0, r1, y0, k = int(set_table[s, 0]), int(set_table[s, 1]), int(set_table[s, 2]), int(set_table[s, 3])
         chain = set_table[s, 5] > 0.5
@@ -397,45 +517,36 @@ def all_rows(  # type: ignore[no-untyped-def]
             else:
                 d1, d2 = affine_bound(J1, delta), 0.0
             set_curvature(kind[r0:r1], params[r0:r1], y1, d1, d2, curvature[r0:r1])
-    return el_assemble(
-        u, a0, h, target, h1, grad1, curvature, lift, B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv, dofs, implicit, dt,
-        theta_ref, deviation, X, eta_M, eps_M, dual_e,
-    )
+    return el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, table.lift)
 
 
 @jit
-def affine_rows(  # type: ignore[no-untyped-def]
-    u, K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, mu, dual_e, s_ref, kind, params, set_table,
-    hinge_masks, slide_masks, ys, Js, ys1, Js1, h, target, lift, B, f, fixed_inertia, N_ref, theta_ref,
-):
+def step_state(model, coords):  # type: ignore[no-untyped-def]
+    """``(model, coords)`` with this step's own copies of the state ``q``, ``v`` and the coordinates ``ys``, ``Js`` (the
+    dynamics' and the table's buffers are refilled at the next update); the other arrays are shared."""
+    own = StepModel(model.Mbar, model.cbar, model.f, model.q.copy(), model.v.copy(), model.B, model.fixed_inertia, model.dofs,
+                    model.implicit, model.dt)
+    return own, Coordinates(coords.ys.copy(), coords.Js.copy(), coords.ys_prev, coords.ys1, coords.Js1)
+
+
+@jit
+def affine_rows(u, at):  # type: ignore[no-untyped-def]
     """:func:`el_step` then :func:`all_rows` in one call, for a table with no chain and no barrier of the user's own
-    (every coordinate affine: the next configuration needs no MuJoCo kinematics between the two)."""
-    a0, q1, X, eta_M, eps_M, delta = el_step(u, K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, mu, dual_e, s_ref)
-    n, nv = kind.size, v.size
-    return all_rows(
-        u, a0, q, q1, X, eta_M, eps_M, delta, kind, params, set_table, hinge_masks, slide_masks, ys, Js, ys1, Js1,
-        np.empty(n), np.empty((n, nv)), np.zeros(n), h, target, lift, B, K, Mbar, cbar, f, v, fixed_inertia, N_ref, Mr_inv,
-        dofs, implicit, dt, theta_ref, deviation, dual_e,
-    )
+    (every coordinate affine: the next configuration needs no MuJoCo kinematics between the two); ``at`` is the
+    step's :class:`RowsAt`."""
+    model, ref, table, coords, h, target = at
+    reach = el_step(u, model, ref)
+    n, nv = table.kind.size, model.v.size
+    return all_rows(u, model, ref, reach, table, coords, np.empty(n), np.empty((n, nv)), np.zeros(n), h, target)
 
 
 @jit
-def affine_prepare(  # type: ignore[no-untyped-def]
-    kind, params, set_table, ys, Js, ys_prev, lift, gamma_kind, gamma_gain, Mbar, cbar, f, q, v, B, fixed_inertia, dofs,
-    implicit, dt, hinge_masks, slide_masks, ys1, Js1, theta_ref, deviation, theta_lower,
-):
-    """:func:`all_prepare` for a table with no chain and no barrier of the user's own, and the arguments of
-    :func:`affine_rows` after ``u`` that it leaves: ``(h, psi, target, ys, rows_args)``. ``q``, ``v``, ``ys`` and
-    ``Js`` (the state of the last update and its coordinates) are copied: ``rows_args`` holds this step's."""
-    n = kind.size
-    q, v = q.copy(), v.copy()
-    h, psi, target, Mr_inv, K, a_b, N_ref, mu, dual_e = all_prepare(
-        kind, params, set_table, ys, Js, ys_prev, np.empty(n), np.empty(n), lift, gamma_kind, gamma_gain,
-        Mbar, cbar, f, v, B, fixed_inertia, dofs, implicit, dt, theta_ref, deviation, theta_lower,
-    )
-    ys, Js = ys.copy(), Js.copy()
-    rows_args = (
-        K, a_b, q, v, dt, Mbar, cbar, Mr_inv, dofs, implicit, deviation, mu, dual_e, theta_ref[0], kind, params, set_table,
-        hinge_masks, slide_masks, ys, Js, ys1, Js1, h, target, lift, B, f, fixed_inertia, N_ref, theta_ref,
-    )
-    return h, psi, target, ys, rows_args
+def affine_prepare(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
+    """:func:`all_prepare` for a table with no chain and no barrier of the user's own (``prepare``: :class:`RowsPrepare`)
+    and what :func:`affine_rows` needs after ``u``: ``(h, psi, target, ys, at)``, ``at`` the step's :class:`RowsAt`. The
+    state ``q``, ``v`` and the coordinates ``ys``, ``Js`` of the last update are copied (:func:`step_state`)."""
+    table, buffers, shared = prepare
+    n = table.kind.size
+    model, coords = step_state(shared, buffers)
+    h, psi, target, ref = all_prepare(table, buffers, model, theta_ref, deviation, theta_lower, np.empty(n), np.empty(n))
+    return h, psi, target, coords.ys, RowsAt(model, ref, table, coords, h, target)

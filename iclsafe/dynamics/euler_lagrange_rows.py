@@ -344,12 +344,19 @@ class EulerLagrangeRowBuilder(RowBuilder):
         cached = self._step_arguments
         if cached is None or not all(map(operator.is_, state, cached[0])):
             Mbar, cbar, f_known, q, v, B, fixed_inertia, dofs, implicit, dt = state
-            self._step_arguments = cached = state, (
-                table.kind, table.params, table.set_table, table.ys, table.Js, table.ys_prev, self._lift, self._gamma_kind,
-                self._gamma_gain, Mbar, cbar, f_known, q, v, B, fixed_inertia, dofs, implicit, dt, table.hinge_masks,
-                table.slide_masks, table.ys1, table.Js1,
-            ) + ((self._kinematics_arguments(),) if self._chains else ())
+            model = K.StepModel(Mbar, cbar, f_known, q, v, B, fixed_inertia, dofs, implicit, dt)
+            buffers = table.buffers()
+            arguments = (CK.ChainPrepare(self.row_table(), buffers, model, self._kinematics_arguments()) if self._chains
+                         else K.RowsPrepare(self.row_table(), buffers, model))
+            self._step_arguments = cached = state, arguments
         return cached[1]
+
+    def row_table(self) -> K.RowTable:
+        """The fused table's barriers with this builder's lifting gains and class-K functions, as the kernels read them."""
+        table = self._fused
+        assert table is not None
+        return K.RowTable(table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks, self._lift, self._gamma_kind,
+                          self._gamma_gain)
 
     def _kinematics_arguments(self) -> tuple[Any, ...]:
         """``kin`` of :func:`~iclsafe.dynamics._chain_kernels.chain_prepare`: what its compiled MuJoCo calls need."""
@@ -413,7 +420,13 @@ class _FusedTable:
         self.ys1 = np.zeros(y)
         self.Js1 = np.zeros((y, nv))
         self.n_rows, self.nv = n, nv
+        self._buffers = K.Coordinates(self.ys, self.Js, self.ys_prev, self.ys1, self.Js1)
         self.callback_plans = [(p, sl) for p, sl in zip(plans, self.slices) if p.table.callbacks]  # barriers of the user's own
+
+
+    def buffers(self) -> K.Coordinates:
+        """The table's coordinate buffers (filled in place at each update), as the kernels read them."""
+        return self._buffers
 
 
 class EulerLagrangeStepRows(StepRows):
@@ -428,10 +441,8 @@ class EulerLagrangeStepRows(StepRows):
         self.dofs = dyn.uncertain_dofs
         self._barrier_state()
         n = builder.n_rows
-        self._prep = K.el_prepare(
-            dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.B, dyn.fixed_inertia, self.dofs, dyn.implicit, dt,
-            context.theta_ref, context.deviation, context.theta_lower,
-        )
+        self._model = K.StepModel(dyn.Mbar, dyn.cbar, dyn.f_known, self.q, self.v, dyn.B, dyn.fixed_inertia, self.dofs, dyn.implicit, dt)
+        self._ref = K.el_prepare(self._model, context.theta_ref, context.deviation, context.theta_lower)
         self._h1 = np.empty(n)
         self._grad1 = np.empty((n, dyn.model.nv))
         self._curvature = np.zeros(n)
@@ -439,12 +450,8 @@ class EulerLagrangeStepRows(StepRows):
     def with_context(self, context: BoundContext) -> "EulerLagrangeStepRows":
         """The same state's rows for another ``context`` (the barrier values now are shared, not recomputed)."""
         other = copy.copy(self)
-        dyn = self.builder.dynamics
         other.context, other.known = context, context.known
-        other._prep = K.el_prepare(
-            dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.B, dyn.fixed_inertia, self.dofs, dyn.implicit, dyn.dt,
-            context.theta_ref, context.deviation, context.theta_lower,
-        )
+        other._ref = K.el_prepare(self._model, context.theta_ref, context.deviation, context.theta_lower)
         other._h1, other._grad1, other._curvature = np.empty_like(self._h1), np.empty_like(self._grad1), np.zeros_like(self._curvature)
         return other
 
@@ -523,19 +530,12 @@ class EulerLagrangeStepRows(StepRows):
         """:meth:`at`, with where the step can end: ``(rows, q_1, delta)``, ``q_1`` the next configuration under ``u`` at
         ``theta_ref`` and ``delta`` the per-joint bound on how far the true one is from it over the context's parameters
         (shape ``(nv,)`` each; :func:`~iclsafe.dynamics._rows_kernels.el_step`)."""
-        builder, dyn, ctx = self.builder, self.builder.dynamics, self.context
-        dt = dyn.dt
-        Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
         u = np.ascontiguousarray(u, dtype=float)
-        a0, q1, X, eta_M, eps_M, delta = K.el_step(
-            u, K_u, a_b, self.q, self.v, dt, dyn.Mbar, dyn.cbar, Mr_inv, self.dofs, dyn.implicit, ctx.deviation, mu, dual_e,
-            float(ctx.theta_ref[0]),
-        )
+        reach = K.el_step(u, self._model, self._ref)
+        q1, delta = reach.q1, reach.delta
         h1, grad1, curvature = self.barriers_at(q1, delta)
         a, phi, c, remainder, psi_next, phi_u, c_u = K.el_assemble(
-            u, a0, self.h, self.target, h1, grad1, curvature, builder._lift,
-            dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.fixed_inertia, N_ref, Mr_inv, self.dofs, dyn.implicit, dt,
-            ctx.theta_ref, ctx.deviation, X, eta_M, eps_M, dual_e,
+            u, self._model, self._ref, reach, self.h, self.target, h1, grad1, curvature, self.builder._lift,
         )
         rows = ConstraintRows(
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
@@ -580,12 +580,13 @@ class _FusedStepRows(EulerLagrangeStepRows):
             y, J = table.ys[sl], table.Js[sl]
             plan.table.callback_values(y, h[plan.rows])
             plan.table.callback_values(table.ys_prev[sl] if plan.chain else y - dt * (J @ self.v), h_prev[plan.rows])
-        self.h, self.psi, self.target, *self._prep = K.all_prepare(
-            table.kind, table.params, table.set_table, table.ys, table.Js, table.ys_prev, h, h_prev, builder._lift,
-            builder._gamma_kind, builder._gamma_gain, dyn.Mbar, dyn.cbar, dyn.f_known, self.v, dyn.B, dyn.fixed_inertia,
-            self.dofs, dyn.implicit, dt, context.theta_ref, context.deviation, context.theta_lower,
+        self._model = K.StepModel(dyn.Mbar, dyn.cbar, dyn.f_known, self.q, self.v, dyn.B, dyn.fixed_inertia, self.dofs, dyn.implicit, dt)
+        self._table = builder.row_table()
+        self.h, self.psi, self.target, self._ref = K.all_prepare(
+            self._table, table.buffers(), self._model, context.theta_ref, context.deviation, context.theta_lower, h, h_prev,
         )
         self.ys, self.Js = table.ys.copy(), table.Js.copy()
+        self._coords = K.Coordinates(self.ys, self.Js, table.ys_prev, table.ys1, table.Js1)
         self.y = self.ys
         with np.errstate(invalid="ignore"):
             self.crossing = -self.h / dt
@@ -599,13 +600,9 @@ class _FusedStepRows(EulerLagrangeStepRows):
     def arrays_at(self, u: NDArray[np.float64]) -> tuple:  # type: ignore[type-arg]
         if self.compiled_rows is not None:
             return CK.rows_at(u, self.compiled_rows)
-        builder, dyn, ctx, table = self.builder, self.builder.dynamics, self.context, self.table
-        dt = dyn.dt
-        Mr_inv, K_u, a_b, N_ref, mu, dual_e = self._prep
-        a0, q1, X, eta_M, eps_M, delta = K.el_step(
-            u, K_u, a_b, self.q, self.v, dt, dyn.Mbar, dyn.cbar, Mr_inv, self.dofs, dyn.implicit, ctx.deviation, mu, dual_e,
-            float(ctx.theta_ref[0]),
-        )
+        builder, dyn, table = self.builder, self.builder.dynamics, self.table
+        reach = K.el_step(u, self._model, self._ref)
+        q1, delta = reach.q1, reach.delta
         if builder._chains:
             model, scratch = dyn.model, builder.scratch
             scratch.qpos[:] = q1
@@ -617,11 +614,7 @@ class _FusedStepRows(EulerLagrangeStepRows):
         h1, grad1, curvature = np.empty(table.n_rows), np.empty((table.n_rows, table.nv)), np.zeros(table.n_rows)
         for plan, sl in table.callback_plans:
             self._callback_rows(plan, sl, q1, delta, h1, grad1, curvature)
-        return K.all_rows(
-            u, a0, self.q, q1, X, eta_M, eps_M, delta, table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks,
-            self.ys, self.Js, table.ys1, table.Js1, h1, grad1, curvature, self.h, self.target, builder._lift, dyn.B, K_u, dyn.Mbar, dyn.cbar, dyn.f_known,
-            self.v, dyn.fixed_inertia, N_ref, Mr_inv, self.dofs, dyn.implicit, dt, ctx.theta_ref, ctx.deviation, dual_e,
-        )
+        return K.all_rows(u, self._model, self._ref, reach, self._table, self._coords, h1, grad1, curvature, self.h, self.target)
 
     def from_compiled(self, u: NDArray[np.float64], out: tuple) -> ConstraintRows:  # type: ignore[type-arg]
         return rows_from_arrays(u, out, self.h, self.psi, self.y, self.target)

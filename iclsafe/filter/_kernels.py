@@ -73,22 +73,25 @@ class BoundInputs(NamedTuple):
 
 
 @jit
-def excursion(b, phi):  # type: ignore[no-untyped-def]
-    """``max phi_i^T (theta - theta_hat)`` over the transported set of ``b`` (:class:`BoundInputs`), per row."""
-    moved = transport_rows(b.basis, b.decay_n, b.anchor, phi)
-    return excursion_rows(support(b.kind, b.p1, b.p2, moved), moved, b.theta0, phi, b.allowance)
+def excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi):  # type: ignore[no-untyped-def]
+    """``max phi_i^T (theta - theta_hat)`` over the transported set (:class:`BoundInputs`' fields), per row."""
+    moved = transport_rows(basis, decay_n, anchor, phi)
+    return excursion_rows(support(kind, p1, p2, moved), moved, theta0, phi, allowance)
 
 
 @jit
 def bound(b, phi):  # type: ignore[no-untyped-def]
     """``theta_con`` per row of ``phi`` ``(d, p)`` under ``b`` (:class:`BoundInputs`)."""
-    if b.mode == ORACLE:
+    mode = b.mode
+    if mode == ORACLE:
         return mv(phi, b.theta_true)
-    robust = support(b.kind, b.p1, b.p2, phi)
-    if b.mode == ROBUST:
+    kind, p1, p2 = b.kind, b.p1, b.p2
+    robust = support(kind, p1, p2, phi)
+    if mode == ROBUST:
         return robust
-    moved = excursion(b, phi) if b.use_transport else robust
-    return adaptive_bound(robust, phi, b.theta_hat, b.theta_ub, moved, b.use_transport)
+    use = b.use_transport
+    moved = excursion(kind, p1, p2, b.basis, b.decay_n, b.anchor, b.theta0, b.allowance, phi) if use else robust
+    return adaptive_bound(robust, phi, b.theta_hat, b.theta_ub, moved, use)
 
 
 @jit
@@ -96,19 +99,21 @@ def context(b, box_lower, box_upper, diameter):  # type: ignore[no-untyped-def]
     """``(theta_ref, deviation, deviation_norm, theta_lower)`` of :func:`~iclsafe.filter.uncertainty.parameter_context`
     under ``b`` (:class:`BoundInputs`; and the transported set's per-coordinate deviation for icl), with the
     parameter set's bounding box ``box_lower``, ``box_upper`` ``(p,)`` and its ``diameter``."""
-    p = b.theta_hat.size
-    kind, p1, p2 = b.kind, b.p1, b.p2
-    if b.mode == ORACLE:
+    mode, hat = b.mode, b.theta_hat
+    p = hat.size
+    if mode == ORACLE:
         return b.theta_true.copy(), np.zeros(p), 0.0, b.theta_true.copy()
+    kind, p1, p2 = b.kind, b.p1, b.p2
     centre = 0.5 * (p1 + p2) if kind == BOX else p1.copy()
-    if b.mode == ROBUST:
+    if mode == ROBUST:
         return robust_context(centre, box_lower, box_upper, diameter)
-    ref, deviation, norm, lower = icl_context(project(kind, p1, p2, b.theta_hat), box_lower, box_upper, b.theta_ub, centre, diameter)
+    ref, deviation, norm, lower = icl_context(project(kind, p1, p2, hat), box_lower, box_upper, b.theta_ub, centre, diameter)
     if b.use_transport:
+        basis, decay_n, anchor, theta0, allowance = b.basis, b.decay_n, b.anchor, b.theta0, b.allowance
         eye = np.eye(p)
-        up = excursion(b, eye)
-        down = excursion(b, -eye)
-        deviation, lower = narrowed_deviation(deviation, lower, np.maximum(up, down), b.theta_hat, ref, box_lower)
+        up = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, eye)
+        down = excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, -eye)
+        deviation, lower = narrowed_deviation(deviation, lower, np.maximum(up, down), hat, ref, box_lower)
     return ref, deviation, norm, lower
 
 
