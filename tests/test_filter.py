@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from iclsafe import ConfigurationError, NoSolutionFound
 from iclsafe.dynamics import BoundContext, ConstraintRows, RowBuilder, StepRows
-from iclsafe.filter import SafetyFilter, icl_bound, oracle_bound, robust_bound
+from iclsafe.filter import FilterTuning, SafetyFilter, icl_bound, oracle_bound, robust_bound
 from iclsafe.parameters import Ball, Box
 from iclsafe.scenarios import point_mass
 
@@ -115,7 +115,7 @@ def test_rows_with_no_common_solution_are_relaxed_and_reported() -> None:
 
 
 def test_infeasible_can_raise_with_the_problem() -> None:
-    filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", on_infeasible="raise")
+    filt = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", tuning=FilterTuning(on_infeasible="raise"))
     r = rows([[1.0, 0.0], [-1.0, 0.0]], c=[1.0, 1.0])
     with pytest.raises(NoSolutionFound) as err:
         filt(r, np.array([0.3, 2.0]), BOX.center, 1.0)
@@ -140,7 +140,7 @@ def test_filter_settings_are_validated() -> None:
     with pytest.raises(ConfigurationError, match=r"'no_such_solver' is neither registered nor an installed qpsolvers solver; valid: \[.*'piqp'"):
         SafetyFilter(BOX, [-1.0], [1.0], solver="no_such_solver")
     with pytest.raises(ConfigurationError, match="on_infeasible"):
-        SafetyFilter(BOX, [-1.0], [1.0], on_infeasible="ignore")
+        SafetyFilter(BOX, [-1.0], [1.0], tuning=FilterTuning(on_infeasible="ignore"))
 
 
 def test_closed_loop_bounds_are_sound_and_the_applied_input_satisfies_the_true_rows() -> None:
@@ -340,7 +340,7 @@ def test_an_infeasible_step_keeps_an_unlimited_input_near_the_nominal() -> None:
     u1 ~ -5e8 (measured below with the cap lifted); the filter keeps it within relax_radius (1 + ||u_nom||)."""
     a = [[1.0, 0.0], [-1.0, 0.0]]
     u_nom = np.array([0.5, 0.2])
-    free = SafetyFilter(BOX, [-np.inf] * 2, [np.inf] * 2, mode="robust", relax_radius=1e12)
+    free = SafetyFilter(BOX, [-np.inf] * 2, [np.inf] * 2, mode="robust", tuning=FilterTuning(relax_radius=1e12))
     wild = free(rows(a, c=[1e9, 0.0]), u_nom, BOX.center, 1.0)
     assert wild.infeasible and wild.u[0] < -1e8
     filt = SafetyFilter(BOX, [-np.inf] * 2, [np.inf] * 2, mode="robust")
@@ -350,7 +350,7 @@ def test_an_infeasible_step_keeps_an_unlimited_input_near_the_nominal() -> None:
     assert np.all(np.abs(result.u - u_nom) <= radius * (1 + 1e-12)) and result.u[0] == pytest.approx(u_nom[0] - radius)
     np.testing.assert_allclose(result.slack, [1e9 + result.u[0], -result.u[0]], rtol=1e-12)
     with pytest.raises(ConfigurationError, match="relax_radius must be positive and finite, got -1"):
-        SafetyFilter(BOX, [-1.0], [1.0], relax_radius=-1)
+        SafetyFilter(BOX, [-1.0], [1.0], tuning=FilterTuning(relax_radius=-1))
 
 
 def test_a_row_that_misses_again_asks_its_whole_miss_more() -> None:
@@ -465,7 +465,7 @@ def test_an_input_inside_the_rows_model_is_applied_where_every_linearisation_mis
     rng = np.random.default_rng(0)
     for _ in range(4):
         step, u_nom = _kinked(rng), rng.normal(size=2) * 3.0
-    plain = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", restore=False)(_Fixed(step), u_nom, BOX.center, 1.0)
+    plain = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", tuning=FilterTuning(restore=False))(_Fixed(step), u_nom, BOX.center, 1.0)
     assert plain.infeasible and plain.status == "unverified" and step.value(plain.u).max() > 0.0
     found = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust")(_Fixed(step), u_nom, BOX.center, 1.0)
     assert not found.infeasible and found.status == "restored" and found.linearisations > plain.linearisations
@@ -487,7 +487,7 @@ def test_on_random_kinked_rows_the_search_leaves_no_step_infeasible_that_has_roo
         room += 1
         u_nom = rng.normal(size=2) * 3.0
         for restore in (False, True):
-            result = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", restore=restore)(_Fixed(step), u_nom, BOX.center, 1.0)
+            result = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="robust", tuning=FilterTuning(restore=restore))(_Fixed(step), u_nom, BOX.center, 1.0)
             counts[restore] += result.infeasible
             if not result.infeasible:
                 assert step.value(result.u).max() <= 0.0

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from iclsafe.filter import Mode, SafetyFilter
+from iclsafe.filter import FilterTuning, Mode, SafetyFilter
 from iclsafe.parameters import Ball, Box, ParameterSet
 
 SETS: dict[str, ParameterSet] = {
@@ -21,7 +21,7 @@ SETS: dict[str, ParameterSet] = {
 
 
 def _filters(theta: ParameterSet, mode: Mode) -> list[SafetyFilter]:
-    return [SafetyFilter(theta, -np.ones(2), np.ones(2), mode=mode, compiled=compiled) for compiled in (True, False)]
+    return [SafetyFilter(theta, -np.ones(2), np.ones(2), mode=mode, tuning=FilterTuning(compiled=compiled)) for compiled in (True, False)]
 
 
 def _members(theta: ParameterSet, rng: np.random.Generator, n: int) -> np.ndarray:

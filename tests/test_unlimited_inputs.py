@@ -13,7 +13,7 @@ from iclsafe import mjcf
 from iclsafe.barriers import BarrierSet, HalfPlane, Linear, SitePosition
 from iclsafe.dynamics import EulerLagrangeDynamics
 from iclsafe.exceptions import UnlimitedInputWarning
-from iclsafe.filter import SafetyFilter
+from iclsafe.filter import FilterTuning, SafetyFilter
 from iclsafe.parameters import Box
 
 
@@ -48,7 +48,7 @@ def test_an_infeasible_step_with_unlimited_motors_stays_within_the_radius(relax_
                           SitePosition("center", "xy"), gamma=Linear(2.0), lift_gain=2.0)
     builder = dynamics.bind([corridor])
     box = Box([1.0, 0.0, 0.0], [3.0, 1.0, 1.0])
-    filt = SafetyFilter(box, dynamics.u_lower, dynamics.u_upper, mode="robust", relax_radius=relax_radius)
+    filt = SafetyFilter(box, dynamics.u_lower, dynamics.u_upper, mode="robust", tuning=FilterTuning(relax_radius=relax_radius))
     dynamics.update(np.array([0.1, 0.0]), np.array([0.05, 0.0]), 0.0)
     u_nom = np.array([1.0, -3.0])
     result = filt(builder, u_nom, box.center, float(box.diameter))

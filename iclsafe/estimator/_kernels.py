@@ -9,6 +9,7 @@ threshold ``||Y|| theta_UB + tol (||z|| + theta_bar ||Y||) + rounding``; ``advan
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from .._jit import jit
@@ -60,11 +61,23 @@ def advance(A, theta, c, Y, z, accepted, Y_ring, z_ring, slot):  # type: ignore[
     return out
 
 
+class CheckSettings(NamedTuple):
+    """How :func:`check` judges an increment: ``self_check`` on or off, the ``data_tolerance``, ``theta_bar`` (a bound on
+    ``||theta||``) and the round-off unit ``eps`` (:meth:`~iclsafe.estimator.ICLEstimator.update`)."""
+
+    self_check: bool
+    data_tolerance: float
+    theta_bar: float
+    eps: float
+
+
 @jit
-def check_and_advance(A, theta, c, Y, z, theta_ub, self_check, data_tolerance, theta_bar, eps, Y_ring, z_ring, slot):  # type: ignore[no-untyped-def]
-    """:func:`check`, then :func:`advance` unless the self-check failed (then the estimator restarts first and advances
-    from there): ``(accepted, residual, threshold, advanced, theta_hat)``, ``theta_hat`` the input one when not ``advanced``."""
-    accepted, residual, threshold = check(Y, z, theta, theta_ub, self_check, data_tolerance, theta_bar, eps)
+def check_and_advance(A, theta, c, Y, z, theta_ub, settings, Y_ring, z_ring, slot):  # type: ignore[no-untyped-def]
+    """:func:`check` (with the :class:`CheckSettings`), then :func:`advance` unless the self-check failed (then the
+    estimator restarts first and advances from there): ``(accepted, residual, threshold, advanced, theta_hat)``,
+    ``theta_hat`` the input one when not ``advanced``."""
+    accepted, residual, threshold = check(Y, z, theta, theta_ub, settings.self_check, settings.data_tolerance, settings.theta_bar,
+                                          settings.eps)
     if accepted and residual > threshold:
         return accepted, residual, threshold, False, theta
     return accepted, residual, threshold, True, advance(A, theta, c, Y, z, accepted, Y_ring, z_ring, slot)

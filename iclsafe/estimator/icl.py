@@ -408,7 +408,7 @@ class ICLEstimator:
         if not self.compiled:
             return self._update_reference(Y, z)
         accepted, residual, threshold, advanced, theta = _KE.check_and_advance(
-            self._A, self._theta, self._c, Y, z, float(self._theta_ub), self.self_check, self.data_tolerance, self._theta_bar, _EPS,
+            self._A, self._theta, self._c, Y, z, float(self._theta_ub), _KE.CheckSettings(self.self_check, self.data_tolerance, self._theta_bar, _EPS),
             self._Y_ring, self._z_ring, self._n_updates % self.window_steps,
         )
         event = _ACCEPTED if accepted else _REFUSED

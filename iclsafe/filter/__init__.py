@@ -3,11 +3,13 @@
 from .backends import DEFAULT_SOLVER, PersistentPiqp, ProjectionQP, QPBackend, QpsolversBackend, available_backends, make_backend, register_backend
 from .problem import FilterResult, SafetyProblem
 from .safety_filter import SafetyFilter, least_violation_input
+from .tuning import FilterTuning
 from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
 
 __all__ = [
     "DEFAULT_SOLVER",
     "FilterResult",
+    "FilterTuning",
     "Mode",
     "PersistentPiqp",
     "ProjectionQP",

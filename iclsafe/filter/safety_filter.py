@@ -102,6 +102,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -115,14 +116,13 @@ from .backends import DEFAULT_SOLVER, ProjectionQP, QPBackend, make_backend
 from .guarded_rows import GuardedStepRows
 from .least_rows import LeastStepRows
 from .problem import FilterResult, SafetyProblem
+from .tuning import FilterTuning
 from . import _kernels as _K
 from . import _step_kernel as _S
 from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robust_bound
 
 ICL_BOUNDS = ("transported", "paper")
 _FEASIBLE = _K.FEASIBLE  # scaled violation a "solved" answer may have
-RELAX_RADIUS = 10.0
-"""The filter's default ``relax_radius`` (in units of ``1 + ||u_nom||_inf``)."""
 _NO_MODEL = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))  # the "last pass's model" of a step's first pass
 _Accepted = tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]]
 """An input every row accepts: ``(largest scaled row, u, problem, excess)`` of the rows built there."""
@@ -130,6 +130,17 @@ CUTTING_PLANES = 8
 """Step 4's second search: at most this many linear programs, each for the input nearest the target inside every row
 model built so far (``e`` deep, quartered after a program without an answer)."""
 _BACKOFF = 1e-7  # every solve asks this fraction of the input range more of each scaled row (see SafetyFilter._step)
+
+
+class _Effort(NamedTuple):
+    """What a step took: its rows were built ``built`` times and its QP solved ``solves`` times, in ``seconds`` of wall
+    time, ``rows_seconds`` of them building rows (:attr:`FilterResult.linearisations`, ``solves``, ``solve_time``,
+    ``rows_time``)."""
+
+    built: int
+    solves: int
+    seconds: float
+    rows_seconds: float
 
 
 class SafetyFilter:
@@ -144,32 +155,20 @@ class SafetyFilter:
             compiled exact solver, :class:`~iclsafe.filter.ProjectionQP`), ``"piqp"`` (persistent PIQP solver updated
             in place), a name given to :func:`~iclsafe.filter.register_backend`, or any qpsolvers solver
             (:func:`~iclsafe.filter.available_backends` lists them).
-        on_infeasible: ``"relax"`` (default, see module doc) or ``"raise"``.
-        slack_penalty: The weight of the slacks in the relaxed QP (on scaled rows) relative to the largest
-            ``input_weight``, ``> 0`` (``rho`` of the module doc).
         input_weight: ``w_j``, shape ``(m,)``, finite and ``> 0``: the QP's cost is ``1/2 sum_j w_j (u_j - u_nom_j)^2``
             (module doc; :func:`~iclsafe.mjcf.inertia_weight` for an arm). ``None`` (default): all ones. Read-only
             once the filter is made.
-        active_tolerance: ``u`` counts as changed when it differs from the clipped
-            nominal by more than this times ``1 + ||u_nom||_inf`` (in any entry).
         icl_bound: How ``icl`` bounds a row's uncertain term: ``"transported"`` (default; the
             transported-set bound of :mod:`iclsafe.estimator.transported`, never looser than
             eq. 17, when the estimator provides one) or ``"paper"`` (eq. 17 exactly).
-        linearisations: How many times a step may build its rows (at the nominal input, then at
-            each answer; see the module doc), ``>= 1``.
-        relax_radius: How far an infeasible step's input may go from the nominal in an input
-            without actuator limits, in units of ``1 + ||u_nom||_inf``: every path of an infeasible step
-            (the relaxed QP, the fallback, step 4's searches, step 5) ends inside that radius.
-        restore: When no answer of the linearisations passes the exact check, search the rows' models for
-            an input inside them before calling the step infeasible (module doc, step 4; up to 3 more
-            builds of the rows). ``False``: steps 1-3 only (to measure what the search adds). With
-            ``on_infeasible="raise"`` the first QP without a solution raises, before step 4.
         guard_changes: Also keep every barrier for one step if the truth changes to anything in ``Theta``
             unannounced (a payload grasped): each row is the larger of the mode's row and a row that keeps
             ``H(q') <= 0`` for every ``theta`` of ``Theta`` (:mod:`~iclsafe.filter.guarded_rows`; rows built twice
             per input, in Python). Robust rows need no guard; ``False``: the paper's filter.
-        compiled: Use the compiled kernels for the per-step bookkeeping when ``Theta`` is a
-            ``Box`` or a ``Ball`` (``False``: always the NumPy reference).
+        tuning: How a step is solved (:class:`~iclsafe.filter.FilterTuning`: ``on_infeasible``, ``slack_penalty``
+            (``rho`` of the module doc), ``active_tolerance``, ``linearisations`` (module doc), ``relax_radius``
+            (every path of an infeasible step -- the relaxed QP, the fallback, step 4's searches, step 5 -- ends
+            inside it), ``restore`` (step 4), ``compiled``); each is also an attribute of the filter.
     """
 
     def __init__(
@@ -181,29 +180,27 @@ class SafetyFilter:
         mode: str | Mode = Mode.ICL,
         theta_true: ArrayLike | None = None,
         solver: str | QPBackend = DEFAULT_SOLVER,
-        on_infeasible: str = "relax",
-        slack_penalty: float = 1e6,
-        active_tolerance: float = 1e-6,
         icl_bound: str = "transported",
-        linearisations: int = 5,
-        relax_radius: float = RELAX_RADIUS,
-        restore: bool = True,
         guard_changes: bool = False,
-        compiled: bool = True,
         input_weight: ArrayLike | None = None,
+        tuning: FilterTuning = FilterTuning(),
     ) -> None:
         self.mode = Mode.parse(mode)
         self.parameter_set = parameter_set
         self.u_lower, self.u_upper = _input_limits(u_lower, u_upper)
         self.theta_true: NDArray[np.float64] | None = _oracle_truth(self.mode, theta_true, parameter_set.dim)
-        _check_options(icl_bound, on_infeasible, slack_penalty, linearisations, relax_radius)
+        if icl_bound not in ICL_BOUNDS:
+            raise ConfigurationError(f"icl_bound must be one of {list(ICL_BOUNDS)}, got {icl_bound!r}")
+        if not isinstance(tuning, FilterTuning):
+            raise ConfigurationError(f"tuning must be a FilterTuning, got {type(tuning).__name__}")
         self.icl_bound = icl_bound
-        self.on_infeasible = on_infeasible
-        self.slack_penalty = float(slack_penalty)
-        self.active_tolerance = float(active_tolerance)
-        self.linearisations = int(linearisations)
-        self.relax_radius = float(relax_radius)
-        self.restore = bool(restore)
+        self.tuning = tuning
+        self.on_infeasible = tuning.on_infeasible
+        self.slack_penalty = float(tuning.slack_penalty)
+        self.active_tolerance = float(tuning.active_tolerance)
+        self.linearisations = int(tuning.linearisations)
+        self.relax_radius = float(tuning.relax_radius)
+        self.restore = bool(tuning.restore)
         self.guard_changes = bool(guard_changes)
         self._robust_context = BoundContext(*parameter_context(Mode.ROBUST, parameter_set, parameter_set.center, 0.0, None))
         self._unverified = False
@@ -218,7 +215,7 @@ class SafetyFilter:
         self._bounded = np.isfinite(self.u_lower) & np.isfinite(self.u_upper)
         self._range: float | None = float(np.max(self.u_upper - self.u_lower)) if self._bounded.all() else None
         self._backend.setup(self._P)
-        self.use_compiled(compiled)
+        self.use_compiled(tuning.compiled)
         self.reset()
 
     def use_compiled(self, compiled: bool) -> None:
@@ -694,9 +691,9 @@ class SafetyFilter:
         problem, excess = self._linearised(rows, target, theta_hat, theta_ub, transported, builder.names, args)
         scaled = excess / problem.scale
         verified = bool(scaled.size == 0 or float(scaled.max()) <= 0.0)
-        return self._result(u, problem.theta_con, rows, lambda: problem, excess, target, verified, result.status, result.linearisations + 1,
-                            result.solves, result.fault or fault, builder.names, result.solve_time + time.perf_counter() - start,
-                            result.rows_time, may_raise=False)
+        effort = _Effort(result.linearisations + 1, result.solves, result.solve_time + time.perf_counter() - start, result.rows_time)
+        return self._result(u, problem.theta_con, rows, lambda: problem, excess, target, verified, result.status, result.fault or fault,
+                            builder.names, effort, may_raise=False)
 
     def _step_context(
         self, theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None,
@@ -825,8 +822,8 @@ class SafetyFilter:
             best = (np.inf, u, problem, excess)
         _, u, problem, excess = best
         status = "solved" if verified else "unverified"
-        return self._result(u, problem.theta_con, problem.rows, lambda: problem, excess, target, verified, status, built, solves, fault, names,
-                            time.perf_counter() - start, rows_ns * 1e-9, may_raise=False)
+        return self._result(u, problem.theta_con, problem.rows, lambda: problem, excess, target, verified, status, fault, names,
+                            _Effort(built, solves, time.perf_counter() - start, rows_ns * 1e-9), may_raise=False)
 
     def _mode_step(
         self,
@@ -914,8 +911,8 @@ class SafetyFilter:
                 best, verified, status, built = restored[:4], True, "restored", built + restored[4]
         _, u, problem, excess = best
         seconds = time.perf_counter() - start
-        return self._result(u, problem.theta_con, problem.rows, lambda: problem, excess, target, verified, status, built, solves, fault, names,
-                            seconds, rows_ns * 1e-9)
+        return self._result(u, problem.theta_con, problem.rows, lambda: problem, excess, target, verified, status, fault, names,
+                            _Effort(built, solves, seconds, rows_ns * 1e-9))
 
     def _restored(
         self, step: StepRows, best: tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]], models: Sequence[SafetyProblem],
@@ -1049,7 +1046,7 @@ class SafetyFilter:
 
         status = "nominal" if solves == 0 else "solved"
         seconds = time.perf_counter() - start
-        return self._result(u, theta_con, rows, problem, excess, target, verified, status, built, solves, fault, names, seconds, rows_ns * 1e-9)
+        return self._result(u, theta_con, rows, problem, excess, target, verified, status, fault, names, _Effort(built, solves, seconds, rows_ns * 1e-9))
 
     def _compiled_loop(self, step: StepRows, args: _K.BoundInputs, target: NDArray[np.float64], backoff: NDArray[np.float64], max_iter: int) -> tuple:  # type: ignore[type-arg]
         """:func:`~iclsafe.filter._step_kernel.filter_step`'s loop in Python around its compiled passes, for rows whose
@@ -1101,16 +1098,15 @@ class SafetyFilter:
         target: NDArray[np.float64],
         verified: bool,
         status: str,
-        built: int,
-        solves: int,
         fault: str | None,
         names: tuple[str, ...],
-        seconds: float,
-        rows_seconds: float = 0.0,
+        effort: _Effort,
         may_raise: bool = True,
     ) -> FilterResult:
         """The step's outcome: ``u`` with the rows built at it, ``excess`` their exact value there (see :meth:`_step`),
-        ``theta_con`` their bound; ``problem()`` makes the QP they came from (for :class:`NoSolutionFound`)."""
+        ``theta_con`` their bound; ``problem()`` makes the QP they came from (for :class:`NoSolutionFound`); ``effort``
+        what it took."""
+        built, solves, seconds, rows_seconds = effort
         lo, hi = self.u_lower, self.u_upper
         infeasible = not verified
         if infeasible and self.on_infeasible == "raise" and fault is None and may_raise:
@@ -1179,20 +1175,6 @@ def _oracle_truth(mode: Mode, theta_true: ArrayLike | None, dim: int) -> NDArray
     if truth.shape != (dim,):
         raise ConfigurationError(f"theta_true must have shape ({dim},), got {truth.shape}")
     return truth
-
-
-def _check_options(icl_bound: str, on_infeasible: str, slack_penalty: float, linearisations: int, relax_radius: float) -> None:
-    """Refuse a bad filter option with a message that names it and what is valid."""
-    if icl_bound not in ICL_BOUNDS:
-        raise ConfigurationError(f"icl_bound must be one of {list(ICL_BOUNDS)}, got {icl_bound!r}")
-    if on_infeasible not in ("relax", "raise"):
-        raise ConfigurationError(f"on_infeasible must be 'relax' or 'raise', got {on_infeasible!r}")
-    if not (np.isfinite(slack_penalty) and slack_penalty > 0):
-        raise ConfigurationError(f"slack_penalty must be positive, got {slack_penalty!r}")
-    if isinstance(linearisations, bool) or int(linearisations) != linearisations or linearisations < 1:
-        raise ConfigurationError(f"linearisations must be a whole number >= 1, got {linearisations!r}")
-    if not (isinstance(relax_radius, (int, float)) and np.isfinite(relax_radius) and relax_radius > 0):
-        raise ConfigurationError(f"relax_radius must be positive and finite, got {relax_radius!r}")
 
 
 def _grown(

@@ -15,8 +15,8 @@ from ..dynamics import Dynamics
 from ..dynamics.mujoco_state import MujocoState
 from ..estimator import ICLEstimator
 from ..exceptions import ConfigurationError
-from ..filter import Mode, SafetyFilter, available_backends
-from ..filter.safety_filter import RELAX_RADIUS
+from ..filter import FilterTuning, Mode, SafetyFilter, available_backends
+from ..filter.tuning import RELAX_RADIUS
 from ..parameters import ParameterSet
 from ..plants import Plant
 from ..simulation import ClosedLoop
@@ -115,7 +115,7 @@ def closed_loop(
     safety_filter = SafetyFilter(
         parameter_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
         theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver, icl_bound=icl_bound, guard_changes=guard_changes,
-        relax_radius=MUJOCO_RELAX_RADIUS if isinstance(dynamics, MujocoState) else RELAX_RADIUS, input_weight=input_weight,
+        input_weight=input_weight, tuning=FilterTuning(relax_radius=MUJOCO_RELAX_RADIUS if isinstance(dynamics, MujocoState) else RELAX_RADIUS),
     )
     return ClosedLoop(
         plant, dynamics, barrier_sets, controller, icl, safety_filter,

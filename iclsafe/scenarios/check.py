@@ -301,10 +301,8 @@ def _set_theta(loop: Any, box: Box) -> None:
     estimator.compiled = est.compiled
     loop.estimator = estimator
     loop.safety_filter = SafetyFilter(
-        box, own.u_lower, own.u_upper, mode=own.mode, theta_true=own.theta_true, solver=own.spawn_backend(),
-        on_infeasible=own.on_infeasible, slack_penalty=own.slack_penalty, active_tolerance=own.active_tolerance,
-        icl_bound=own.icl_bound, linearisations=own.linearisations, relax_radius=own.relax_radius, restore=own.restore,
-        guard_changes=own.guard_changes, compiled=own.compiled, input_weight=own.input_weight,
+        box, own.u_lower, own.u_upper, mode=own.mode, theta_true=own.theta_true, solver=own.spawn_backend(), icl_bound=own.icl_bound,
+        guard_changes=own.guard_changes, input_weight=own.input_weight, tuning=replace(own.tuning, compiled=own.compiled),
     )
 
 
