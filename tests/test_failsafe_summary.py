@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from iclsafe import ConfigurationError
-from iclsafe.simulation import RunAggregates, RunSummary, Trace, check_output_path, write_json
+from iclsafe.simulation import EstimatorEnd, RunAggregates, RunEnding, RunSummary, Trace, check_output_path, write_json
 
 THETA = np.array([1.5, 0.8, 0.3])
 
@@ -84,12 +84,16 @@ def test_chunks_must_be_contiguous() -> None:
 
 
 def summary_of(agg: RunAggregates, **kw) -> RunSummary:  # type: ignore[no-untyped-def]
-    args = dict(
-        scenario="s", mode="icl", theta_names=("a", "b", "c"), theta_hat_initial=THETA, theta_hat_final=THETA,
-        theta_ub_final=0.1, lambda_min_final=0.0, wall_time_s=0.0, recording=None,
-    )
-    args.update(kw)
-    return RunSummary.from_aggregates(agg, **args)
+    """``from_aggregates`` with the estimator's and the ending's fields given flat (``status=...``, ``theta_ub_final=...``)."""
+    estimator = dict(theta_names=("a", "b", "c"), theta_hat_initial=THETA, theta_hat_final=THETA, theta_ub_final=0.1, lambda_min_final=0.0)
+    ending = {}
+    for key in list(kw):
+        if key in estimator:
+            estimator[key] = kw.pop(key)
+        elif key in ("status", "stop_reason", "first_fault"):
+            ending[key] = kw.pop(key)
+    return RunSummary.from_aggregates(agg, scenario="s", mode="icl", estimator=EstimatorEnd(**estimator), ending=RunEnding(**ending),
+                                      wall_time_s=0.0, recording=None, **kw)
 
 
 def no_nan_json(data: object, tmp_path: Path) -> dict:

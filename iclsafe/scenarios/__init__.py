@@ -1,6 +1,6 @@
 """Ready-made scenarios (each builds a ClosedLoop from a model and a config)."""
 
-from .assembly import EstimatorSettings, closed_loop
+from .assembly import EstimatorSettings, FilterSettings, closed_loop
 from .check import CheckReport, Fix, RowShortfall, Trial, check_scenario
 from .mujoco_scenario import mujoco_scenario
 from .gen3 import DEFAULT_MODEL as GEN3_MODEL
@@ -21,6 +21,7 @@ __all__ = [
     "CheckReport",
     "Drawing",
     "EstimatorSettings",
+    "FilterSettings",
     "Fix",
     "GEN3_MODEL",
     "Gen3Config",

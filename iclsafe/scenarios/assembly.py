@@ -52,6 +52,23 @@ class EstimatorSettings:
     self_check: bool = True
 
 
+@dataclass(frozen=True)
+class FilterSettings:
+    """A scenario's safety-filter settings (see :class:`~iclsafe.filter.SafetyFilter`).
+
+    Attributes:
+        solver: The QP solver's name (:func:`~iclsafe.filter.available_backends`).
+        icl_bound: ``"transported"`` or ``"paper"`` (eq. 17).
+        guard_changes: Keep every barrier for one step if the truth changes unannounced to anything in ``Theta``.
+        input_weight: The QP metric's weight per actuator, shape ``(m,)``; ``None``: all ones.
+    """
+
+    solver: str = DEFAULT_SOLVER
+    icl_bound: str = "transported"
+    guard_changes: bool = False
+    input_weight: ArrayLike | None = None
+
+
 def check_solver(solver: object) -> str:
     """``solver`` if it is a non-empty string naming a QP solver (the back end checks the name itself).
 
@@ -80,22 +97,20 @@ def closed_loop(
     *,
     mode: Mode,
     estimator: EstimatorSettings,
-    solver: str = DEFAULT_SOLVER,
+    filter_settings: FilterSettings = FilterSettings(),
     nominal_knows_truth: bool = False,
-    icl_bound: str = "transported",
-    guard_changes: bool = False,
-    input_weight: ArrayLike | None = None,
 ) -> ClosedLoop:
-    """The ICL estimator, the safety filter in ``mode`` and the loop around ``plant``.
+    """The ICL estimator, the safety filter in ``mode`` (with ``filter_settings``) and the loop around ``plant``.
 
     ``theta_true`` is used only by the ``oracle`` filter and by a nominal controller
-    that is told the truth (``nominal_knows_truth``). ``guard_changes``, ``input_weight``: see
-    :class:`~iclsafe.filter.SafetyFilter`.
+    that is told the truth (``nominal_knows_truth``).
 
     Raises:
         ConfigurationError: A setting is invalid (e.g. ``solver`` not a string: the message lists the valid ones).
     """
-    check_solver(solver)
+    if not isinstance(filter_settings, FilterSettings):
+        raise ConfigurationError(f"filter_settings must be a FilterSettings, got {type(filter_settings).__name__} {filter_settings!r}")
+    solver = check_solver(filter_settings.solver)
     check_estimator_settings(estimator)
     theta_hat_0 = parameter_set.center if estimator.theta_hat_0 is None else np.asarray(estimator.theta_hat_0, dtype=float)
     icl = ICLEstimator(
@@ -114,8 +129,8 @@ def closed_loop(
     )
     safety_filter = SafetyFilter(
         parameter_set, dynamics.u_lower, dynamics.u_upper, mode=mode,
-        theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver, icl_bound=icl_bound, guard_changes=guard_changes,
-        input_weight=input_weight, tuning=FilterTuning(relax_radius=MUJOCO_RELAX_RADIUS if isinstance(dynamics, MujocoState) else RELAX_RADIUS),
+        theta_true=theta_true if mode is Mode.ORACLE else None, solver=solver, icl_bound=filter_settings.icl_bound,
+        guard_changes=filter_settings.guard_changes, input_weight=filter_settings.input_weight, tuning=FilterTuning(relax_radius=MUJOCO_RELAX_RADIUS if isinstance(dynamics, MujocoState) else RELAX_RADIUS),
     )
     return ClosedLoop(
         plant, dynamics, barrier_sets, controller, icl, safety_filter,

@@ -19,7 +19,7 @@ from ..exceptions import ConfigurationError
 from ..filter import Mode
 from ..parameters import ParameterSet
 from ..plants import MujocoPlant
-from .assembly import EstimatorSettings, check_estimator_settings, check_solver, closed_loop
+from .assembly import EstimatorSettings, FilterSettings, check_estimator_settings, check_solver, closed_loop
 from .scenario import Drawing, Scenario
 
 
@@ -133,8 +133,11 @@ def mujoco_scenario(
     plant.reset(q0, v0)
     loop = closed_loop(
         plant, dynamics, sets, controller, parameter_set, theta_true,
-        mode=mode, estimator=estimator, solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=icl_bound,
-        guard_changes=guard_changes, input_weight=_filter_weight(input_weight, dynamics, parameter_set.center, q0),
+        mode=mode, estimator=estimator, nominal_knows_truth=nominal_knows_truth,
+        filter_settings=FilterSettings(
+            solver=solver, icl_bound=icl_bound, guard_changes=guard_changes,
+            input_weight=_filter_weight(input_weight, dynamics, parameter_set.center, q0),
+        ),
     )
     return Scenario(
         name=name, mode=mode, loop=loop, theta_true=theta_true,

@@ -17,7 +17,7 @@ from ..exceptions import ConfigurationError
 from ..filter import DEFAULT_SOLVER, Mode
 from ..parameters import Ball, ParameterSet
 from ..plants import EulerPlant
-from .assembly import EstimatorSettings, closed_loop
+from .assembly import EstimatorSettings, FilterSettings, closed_loop
 from .entry import ReadyMade, config_overrides
 from .randomizer import ScenarioRandomizer, episode_overrides
 from .scenario import Drawing, RunResult, Scenario
@@ -101,7 +101,8 @@ def paper_example(
     )
     loop = closed_loop(
         plant, dynamics, [barriers], controller, theta_set, theta_true,
-        mode=mode, estimator=settings, solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound,
+        mode=mode, estimator=settings, nominal_knows_truth=nominal_knows_truth,
+        filter_settings=FilterSettings(solver=solver, icl_bound=config.icl_bound),
     )
     drawing = Drawing(
         lower=np.array([-1.4 * c, -1.4 * c]), upper=np.array([1.4 * c, 1.4 * c]),

@@ -15,7 +15,7 @@ from ..estimator import steps_in
 from ..exceptions import ConfigurationError
 from ..resources import available_memory
 from ..filter import Mode
-from ..simulation import ClosedLoop, LoopOutcome, RunAggregates, RunSummary, StopRequest, Trace, check_output_path
+from ..simulation import ClosedLoop, EstimatorEnd, LoopOutcome, RunAggregates, RunEnding, RunSummary, StopRequest, Trace, check_output_path
 from ..simulation.changes import TruthChange, schedule
 from ..simulation.loop import DEFAULT_CHUNK_STEPS
 from ..recording.drawing import Drawing
@@ -312,20 +312,16 @@ class Scenario:
             aggregates,
             scenario=self.name,
             mode=self.mode.value,
-            theta_names=tuple(loop.dynamics.theta_names),
-            theta_hat_initial=theta_hat_0,
-            theta_hat_final=est.theta_hat,
-            theta_ub_final=est.theta_ub,
-            lambda_min_final=est.lambda_min,
+            estimator=EstimatorEnd(
+                theta_names=tuple(loop.dynamics.theta_names), theta_hat_initial=theta_hat_0, theta_hat_final=est.theta_hat,
+                theta_ub_final=est.theta_ub, lambda_min_final=est.lambda_min, rejected_increments=est.rejected_increments,
+                certificate_resets=outcome.certificate_resets,
+            ),
             wall_time_s=outcome.wall_time_s,
             recording=recording,
             requested_duration=duration,
-            status=outcome.status,
-            stop_reason=outcome.stop_reason,
-            first_fault=outcome.first_fault,
-            rejected_increments=est.rejected_increments,
+            ending=RunEnding(outcome.status, outcome.stop_reason, outcome.first_fault),
             null_reasons=reasons,
-            certificate_resets=outcome.certificate_resets,
             truth_changes=outcome.truth_changes,
             theta_true_final=outcome.theta_true_final,
         )

@@ -2,13 +2,15 @@
 
 from .changes import TruthChange
 from .loop import ClosedLoop, LoopOutcome, StopRequest, TraceSink, handle_signals
-from .summary import RunAggregates, RunSummary, check_output_path, write_json
+from .summary import EstimatorEnd, RunAggregates, RunEnding, RunSummary, check_output_path, write_json
 from .trace import Trace
 
 __all__ = [
     "ClosedLoop",
+    "EstimatorEnd",
     "LoopOutcome",
     "RunAggregates",
+    "RunEnding",
     "RunSummary",
     "StopRequest",
     "Trace",

@@ -205,6 +205,31 @@ class RunAggregates:
         return out
 
 
+@dataclass(frozen=True)
+class EstimatorEnd:
+    """The estimator's part of a run's summary (:meth:`RunSummary.from_aggregates`): its parameters' names, the estimate
+    it started from (used when no row ran), where it ended (the estimate, its certificate ``theta_UB`` and
+    ``lambda_min`` of its data), how many increments it refused and the restarts of its certificate."""
+
+    theta_names: tuple[str, ...]
+    theta_hat_initial: ArrayLike
+    theta_hat_final: ArrayLike
+    theta_ub_final: float
+    lambda_min_final: float
+    rejected_increments: int = 0
+    certificate_resets: list[dict[str, Any]] | None = None
+
+
+@dataclass(frozen=True)
+class RunEnding:
+    """How a run ended, for its summary: ``status`` (one of :data:`STATUSES`), why it stopped early and its first
+    fault (``None`` when there was none)."""
+
+    status: str = "completed"
+    stop_reason: str | None = None
+    first_fault: dict[str, Any] | None = None
+
+
 @dataclass
 class RunSummary:
     """One run, reduced to the numbers that say whether it was safe and how well it learned.
@@ -301,27 +326,23 @@ class RunSummary:
         *,
         scenario: str,
         mode: str,
-        theta_names: tuple[str, ...],
-        theta_hat_initial: ArrayLike,
-        theta_hat_final: ArrayLike,
-        theta_ub_final: float,
-        lambda_min_final: float,
+        estimator: EstimatorEnd,
         wall_time_s: float,
         recording: str | None,
         requested_duration: float | None = None,
-        status: str = "completed",
-        stop_reason: str | None = None,
-        first_fault: dict[str, Any] | None = None,
-        rejected_increments: int = 0,
+        ending: RunEnding = RunEnding(),
         null_reasons: dict[str, str] | None = None,
-        certificate_resets: list[dict[str, Any]] | None = None,
         truth_changes: list[dict[str, Any]] | None = None,
         theta_true_final: ArrayLike | None = None,
     ) -> "RunSummary":
         """The summary of a run whose rows went through ``agg``.
 
-        ``theta_hat_initial`` is used when no row ran (otherwise row 0's estimate is).
+        ``estimator.theta_hat_initial`` is used when no row ran (otherwise row 0's estimate is).
         """
+        status, stop_reason, first_fault = ending.status, ending.stop_reason, ending.first_fault
+        theta_names, theta_hat_initial, theta_hat_final = estimator.theta_names, estimator.theta_hat_initial, estimator.theta_hat_final
+        theta_ub_final, lambda_min_final = estimator.theta_ub_final, estimator.lambda_min_final
+        rejected_increments, certificate_resets = estimator.rejected_increments, estimator.certificate_resets
         if status not in STATUSES:
             raise ConfigurationError(f"status must be one of {list(STATUSES)}, got {status!r}")
         n, dt = agg.steps, agg.dt
@@ -394,11 +415,8 @@ class RunSummary:
         agg = RunAggregates.of_trace(trace, dt, theta_true)
         n = trace.steps
         lam = lambda_min_final if lambda_min_final is not None else (float(trace.lambda_min[n - 1]) if n else 0.0)
-        return cls.from_aggregates(
-            agg, scenario=scenario, mode=mode, theta_names=theta_names,
-            theta_hat_initial=theta_hat_final if not n else trace.theta_hat[0], theta_hat_final=theta_hat_final,
-            theta_ub_final=theta_ub_final, lambda_min_final=lam, wall_time_s=wall_time_s, recording=recording,
-        )
+        estimator = EstimatorEnd(theta_names, theta_hat_final if not n else trace.theta_hat[0], theta_hat_final, theta_ub_final, lam)
+        return cls.from_aggregates(agg, scenario=scenario, mode=mode, estimator=estimator, wall_time_s=wall_time_s, recording=recording)
 
     def _clear_non_finite(self) -> None:
         """Replace every NaN or infinite number by ``None``, noting why in ``null_reasons``."""
