@@ -15,7 +15,7 @@ from iclsafe.barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePos
 from iclsafe.control import ComputedTorque, EllipticSpiral, Reference, ReferenceSample
 from iclsafe.mjcf import load_model
 from iclsafe.parameters import Box
-from iclsafe.scenarios import EstimatorSettings, mujoco_scenario
+from iclsafe.scenarios import EstimatorSettings, ModelSpec, mujoco_scenario
 
 XML = """
 <mujoco model="hover_mass">
@@ -67,13 +67,11 @@ def build(mode: str, xml: str = XML):  # type: ignore[no-untyped-def]
 
     return mujoco_scenario(
         "hover_mass",
-        load_model(xml, is_xml=True),
-        ["px", "py", "pz"],
+        ModelSpec(load_model(xml, is_xml=True), ["px", "py", "pz"], initial_q=[0.0, 0.0, 0.0]),
         [barriers],
         ComputedTorque(Helix(), kp=16.0, kd=8.0),
         Box([0.8, 0.0, 0.0, 0.0], [2.0, 1.5, 1.5, 1.5]),
         mode=mode,
-        initial_q=[0.0, 0.0, 0.0],
         estimator=EstimatorSettings(window=0.1, sample_period=0.01, gain=2.0),
     )
 
@@ -100,8 +98,30 @@ def test_an_unactuated_barrier_direction_is_refused() -> None:
 
     with pytest.raises(ModelError, match="barrier 'ceiling' cannot be influenced by the inputs"):
         scenario = mujoco_scenario(
-            "no_z_motor", mjcf.load_model(xml, is_xml=True), ["px", "py"],
+            "no_z_motor", ModelSpec(mjcf.load_model(xml, is_xml=True), ["px", "py"], initial_q=[0.0, 0.0, 0.0]),
             build("icl").loop.barrier_sets, build("icl").loop.controller,
-            Box([0.8, 0.0, 0.0], [2.0, 1.5, 1.5]), initial_q=[0.0, 0.0, 0.0],
+            Box([0.8, 0.0, 0.0], [2.0, 1.5, 1.5]),
         )
         scenario.run(0.1)
+
+
+def test_the_grouped_settings_refuse_a_wrong_kind_in_one_line_naming_it() -> None:
+    """The model and its unknowns come as one ModelSpec and the filter's knobs as FilterSettings / FilterTuning: the old
+    flat call (a model where the spec goes), a tuning that is not one, or a knob out of range is refused with the name."""
+    from iclsafe import ConfigurationError
+    from iclsafe.filter import FilterTuning, SafetyFilter
+    from iclsafe.scenarios import FilterSettings
+
+    model = load_model(XML, is_xml=True)
+    args = ([], ComputedTorque(Helix(), kp=16.0, kd=8.0), Box([0.8, 0.0, 0.0, 0.0], [2.0, 1.5, 1.5, 1.5]))
+    with pytest.raises(ConfigurationError, match=r"^spec must be a ModelSpec \(the model, its unknowns and its start\), got MjModel"):
+        mujoco_scenario("old_style", model, *args)  # type: ignore[arg-type]
+    with pytest.raises(ConfigurationError, match="^filter_settings must be a FilterSettings, got dict"):
+        mujoco_scenario("bad", ModelSpec(model, ["px", "py", "pz"], initial_q=[0.0] * 3), *args, filter_settings={"solver": "piqp"})  # type: ignore[arg-type]
+    with pytest.raises(ConfigurationError, match="^tuning must be a FilterTuning, got dict"):
+        SafetyFilter(Box([1.0], [2.0]), [-1.0], [1.0], tuning={"linearisations": 3})  # type: ignore[arg-type]
+    with pytest.raises(ConfigurationError, match=r"^active_tolerance must be finite and >= 0, got -1\.0"):
+        FilterTuning(active_tolerance=-1.0)
+    with pytest.raises(ConfigurationError, match=r"^linearisations must be a whole number >= 1, got 2\.5"):
+        FilterTuning(linearisations=2.5)  # type: ignore[arg-type]
+    assert FilterSettings().solver == "projection" and FilterTuning().linearisations == 5

@@ -11,7 +11,7 @@ from iclsafe.barriers import BarrierSet, HalfPlane, KeepOutCapsule, Linear, Site
 from iclsafe.control import ComputedTorque, EllipticSpiral, Reference, ReferenceSample
 from iclsafe.mjcf import load_model
 from iclsafe.parameters import Box
-from iclsafe.scenarios import EstimatorSettings, mujoco_scenario
+from iclsafe.scenarios import EstimatorSettings, ModelSpec, mujoco_scenario
 
 from models import POINT_MASS_3D
 
@@ -94,9 +94,9 @@ def test_a_point_mass_kept_out_of_a_pillar_on_every_step(mode: str) -> None:
     barriers = BarrierSet([HalfPlane([0.0, 0.0, -1.0], 0.2, name="floor"), PILLAR], SitePosition("tip", "xyz"),
                           gamma=Linear(6.0), lift_gain=6.0)
     scenario = mujoco_scenario(
-        "pillar_mass", load_model(POINT_MASS_3D, is_xml=True), ["x", "y", "z"], [barriers],
+        "pillar_mass", ModelSpec(load_model(POINT_MASS_3D, is_xml=True), ["x", "y", "z"], initial_q=[0.0, 0.0, 0.0]), [barriers],
         ComputedTorque(Circle(), kp=16.0, kd=8.0), Box([0.4, 0.0, 0.0, 0.0], [1.5, 1.5, 1.5, 1.5]),
-        mode=mode, initial_q=[0.0, 0.0, 0.0], estimator=EstimatorSettings(window=0.1, sample_period=0.01, gain=2.0),
+        mode=mode, estimator=EstimatorSettings(window=0.1, sample_period=0.01, gain=2.0),
     )
     builder = scenario.loop.row_builder
     assert builder.compiled and builder._fused is not None  # the capsule's rows go through the compiled dispatch

@@ -86,7 +86,7 @@ def _badly_scaled_walls():  # type: ignore[no-untyped-def]
     from iclsafe.barriers import BarrierSet, HalfPlane, Linear, SitePosition
     from iclsafe.control import ComputedTorque, EllipticSpiral
     from iclsafe.parameters import Box
-    from iclsafe.scenarios import POINT_MASS_MODEL, EstimatorSettings, mujoco_scenario
+    from iclsafe.scenarios import POINT_MASS_MODEL, EstimatorSettings, ModelSpec, mujoco_scenario
 
     model = mjcf.load_model(POINT_MASS_MODEL.read_text().replace('ctrlrange="-20 20"', 'ctrlrange="-2 2"'), is_xml=True)
     walls = BarrierSet(
@@ -95,8 +95,8 @@ def _badly_scaled_walls():  # type: ignore[no-untyped-def]
     )
     reference = EllipticSpiral(radii=(2.0, 0.2), omega=2.0, growth=1.0, max_scale=1.0)
     return mujoco_scenario(
-        "badly_scaled", model, ["x", "y"], [walls], ComputedTorque(reference, kp=100.0, kd=20.0),
-        Box([1.0, 0.0, 0.0], [3.0, 1.5, 1.5]), mode="robust", initial_q=[0.0, 0.0], estimator=EstimatorSettings(gain=10.0),
+        "badly_scaled", ModelSpec(model, ["x", "y"], initial_q=[0.0, 0.0]), [walls], ComputedTorque(reference, kp=100.0, kd=20.0),
+        Box([1.0, 0.0, 0.0], [3.0, 1.5, 1.5]), mode="robust", estimator=EstimatorSettings(gain=10.0),
     )
 
 

@@ -291,7 +291,7 @@ def test_a_run_with_badly_scaled_infeasible_rows_completes_and_counts_them() -> 
     from iclsafe import mjcf
     from iclsafe.barriers import BarrierSet, HalfPlane, Linear, SitePosition
     from iclsafe.control import ComputedTorque, EllipticSpiral
-    from iclsafe.scenarios import POINT_MASS_MODEL, EstimatorSettings, mujoco_scenario
+    from iclsafe.scenarios import POINT_MASS_MODEL, EstimatorSettings, ModelSpec, mujoco_scenario
 
     model = mjcf.load_model(POINT_MASS_MODEL.read_text().replace('ctrlrange="-20 20"', 'ctrlrange="-2 2"'), is_xml=True)
     scale = 1e5
@@ -302,8 +302,8 @@ def test_a_run_with_badly_scaled_infeasible_rows_completes_and_counts_them() -> 
     )
     reference = EllipticSpiral(radii=(2.0, 0.2), omega=2.0, growth=1.0, max_scale=1.0)
     scenario = mujoco_scenario(
-        "badly_scaled", model, ["x", "y"], [walls], ComputedTorque(reference, kp=100.0, kd=20.0), BOX,
-        mode="robust", initial_q=[0.0, 0.0], estimator=EstimatorSettings(gain=10.0),
+        "badly_scaled", ModelSpec(model, ["x", "y"], initial_q=[0.0, 0.0]), [walls], ComputedTorque(reference, kp=100.0, kd=20.0), BOX,
+        mode="robust", estimator=EstimatorSettings(gain=10.0),
     )
     result = scenario.run(2.2)  # the walls bind from step 2034 on: ~166 infeasible steps (3 s gave 966, at ~55 ms each)
     trace, summary = result.trace, result.summary

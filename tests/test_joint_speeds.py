@@ -12,7 +12,7 @@ from iclsafe.barriers import BarrierSet, HalfPlane, Linear, SitePosition, joint_
 from iclsafe.barriers.joint_speeds import SPEED_TILT
 from iclsafe.control import ComputedTorque, EllipticSpiral
 from iclsafe.parameters import Box
-from iclsafe.scenarios import POINT_MASS_MODEL, EstimatorSettings, mujoco_scenario
+from iclsafe.scenarios import POINT_MASS_MODEL, EstimatorSettings, ModelSpec, mujoco_scenario
 
 LIMIT = 0.6  # [m/s]
 
@@ -23,8 +23,8 @@ def _point_mass(mode: str, speed_limit: float | None):  # type: ignore[no-untype
     sets = [walls] if speed_limit is None else [walls, joint_speed_barriers(["x", "y"], speed_limit, gamma=Linear(20.0))]
     reference = EllipticSpiral(radii=(1.0, 0.8), omega=2.0, growth=1.0, max_scale=1.0)  # up to ~2 m/s
     return mujoco_scenario(
-        "speed", model, ["x", "y"], sets, ComputedTorque(reference, kp=100.0, kd=20.0), Box([1.0, 0.0, 0.0], [3.0, 1.5, 1.5]),
-        mode=mode, initial_q=[0.0, 0.0], estimator=EstimatorSettings(gain=10.0),
+        "speed", ModelSpec(model, ["x", "y"], initial_q=[0.0, 0.0]), sets, ComputedTorque(reference, kp=100.0, kd=20.0),
+        Box([1.0, 0.0, 0.0], [3.0, 1.5, 1.5]), mode=mode, estimator=EstimatorSettings(gain=10.0),
     )
 
 

@@ -130,14 +130,14 @@ def test_a_folded_joint_force_limit_keeps_the_rows_promise() -> None:
     from iclsafe.barriers import BarrierSet, HalfPlane, Linear, SitePosition
     from iclsafe.control import ComputedTorque, EllipticSpiral
     from iclsafe.parameters import Box
-    from iclsafe.scenarios import EstimatorSettings, mujoco_scenario
+    from iclsafe.scenarios import EstimatorSettings, ModelSpec, mujoco_scenario
 
     model = mjcf.load_model(BASE.replace('damping="0.8"', 'damping="0.8" actuatorfrcrange="-5 5"'), is_xml=True)
     wall = BarrierSet([HalfPlane([1.0, 0.0], 0.4, name="wall")], SitePosition("center", "xy"), gamma=Linear(8.0), lift_gain=8.0)
     reference = EllipticSpiral(radii=(0.9, 0.1), omega=1.5, growth=2.0, max_scale=1.0)
     scenario = mujoco_scenario(
-        "folded", model, ["x", "y"], [wall], ComputedTorque(reference, kp=200.0, kd=30.0), Box([1.0, 0.0, 0.0], [3.0, 1.5, 1.5]),
-        mode="oracle", initial_q=[0.0, 0.0], estimator=EstimatorSettings(gain=10.0),
+        "folded", ModelSpec(model, ["x", "y"], initial_q=[0.0, 0.0]), [wall], ComputedTorque(reference, kp=200.0, kd=30.0),
+        Box([1.0, 0.0, 0.0], [3.0, 1.5, 1.5]), mode="oracle", estimator=EstimatorSettings(gain=10.0),
     )
     assert scenario.loop.safety_filter.u_upper[0] == 5.0
     filt = scenario.loop.safety_filter

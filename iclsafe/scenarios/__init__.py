@@ -2,7 +2,7 @@
 
 from .assembly import EstimatorSettings, FilterSettings, closed_loop
 from .check import CheckReport, Fix, RowShortfall, Trial, check_scenario
-from .mujoco_scenario import mujoco_scenario
+from .mujoco_scenario import ModelSpec, mujoco_scenario
 from .gen3 import DEFAULT_MODEL as GEN3_MODEL
 from .gen3 import Gen3Config, gen3
 from .light_arm import DEFAULT_MODEL as LIGHT_ARM_MODEL
@@ -27,6 +27,7 @@ __all__ = [
     "Gen3Config",
     "LIGHT_ARM_MODEL",
     "LightArmConfig",
+    "ModelSpec",
     "PANDA_MODEL",
     "PAPER_MODEL",
     "PandaConfig",

@@ -60,13 +60,14 @@ class FilterSettings:
         solver: The QP solver's name (:func:`~iclsafe.filter.available_backends`).
         icl_bound: ``"transported"`` or ``"paper"`` (eq. 17).
         guard_changes: Keep every barrier for one step if the truth changes unannounced to anything in ``Theta``.
-        input_weight: The QP metric's weight per actuator, shape ``(m,)``; ``None``: all ones.
+        input_weight: The QP metric's weight per actuator, shape ``(m,)``; ``None``: all ones
+            (:func:`~iclsafe.scenarios.mujoco_scenario` also takes ``"inertia"``).
     """
 
     solver: str = DEFAULT_SOLVER
     icl_bound: str = "transported"
     guard_changes: bool = False
-    input_weight: ArrayLike | None = None
+    input_weight: ArrayLike | str | None = None
 
 
 def check_solver(solver: object) -> str:

@@ -16,9 +16,9 @@ from ..control import ComputedTorque, JointSinusoids
 from ..episode import EpisodeSpec
 from ..filter import DEFAULT_SOLVER, Mode
 from ..parameters import Box
-from .assembly import EstimatorSettings
+from .assembly import EstimatorSettings, FilterSettings
 from .entry import KNOWS_TRUTH_HELP, ReadyMade, nominal_knows_truth_flag, scale_free_overrides
-from .mujoco_scenario import mujoco_scenario
+from .mujoco_scenario import ModelSpec, mujoco_scenario
 from .mujoco_truth import model_with_truth
 from .randomizer import JointRangeRandomizer, scaled_gain
 from .scenario import MODELS_DIR, Drawing, Scenario, model_label
@@ -94,13 +94,13 @@ def light_arm(
     reference = JointSinusoids(config.reference_center, config.reference_amplitude, config.reference_omega, phase=config.reference_phase, ramp=config.reference_ramp)
     drawing = Drawing(lower=np.array([-0.5, -0.5]), upper=np.array([0.5, 0.5]), axis_names=("x", "z"), plane="xz", surface_depth=0.1)
     return mujoco_scenario(
-        "light_arm", model, config.uncertain_joints, barrier_sets,
+        "light_arm", ModelSpec(model, config.uncertain_joints, initial_q=config.initial_q), barrier_sets,
         ComputedTorque(reference, kp=config.kp, kd=config.kd),
-        Box(config.theta_lower, config.theta_upper), mode=mode, initial_q=config.initial_q,
+        Box(config.theta_lower, config.theta_upper), mode=mode,
         estimator=EstimatorSettings(
             window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0, self_check=config.self_check,
         ),
-        solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=drawing,
+        filter_settings=FilterSettings(solver=solver, icl_bound=config.icl_bound), nominal_knows_truth=nominal_knows_truth, drawing=drawing,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
 

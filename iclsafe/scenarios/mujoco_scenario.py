@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -10,7 +11,6 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..filter import DEFAULT_SOLVER
 from .. import mjcf
 from ..barriers import BarrierSet
 from ..control import NominalController
@@ -36,47 +36,15 @@ def _finite_vector(values: ArrayLike, name: str) -> np.ndarray:
     return out
 
 
-def mujoco_scenario(
-    name: str,
-    model: mujoco.MjModel | str | Path,
-    uncertain_joints: Sequence[str],
-    barrier_sets: Callable[[mujoco.MjModel], Sequence[BarrierSet]] | Sequence[BarrierSet],
-    controller: NominalController,
-    parameter_set: ParameterSet,
-    *,
-    mode: str | Mode = Mode.ICL,
-    initial_q: ArrayLike,
-    initial_v: ArrayLike | None = None,
-    estimator: EstimatorSettings = EstimatorSettings(),
-    solver: str = DEFAULT_SOLVER,
-    nominal_knows_truth: bool = False,
-    icl_bound: str = "transported",
-    drawing: Drawing | None = None,
-    parameters: dict[str, Any] | None = None,
-    uncertain_bodies: Mapping[str, str] | None = None,
-    inertia_floor: ArrayLike | None = None,
-    payload: PayloadSet | None = None,
-    guard_changes: bool = False,
-    input_weight: ArrayLike | str | None = None,
-) -> Scenario:
-    """A :class:`Scenario` for an MJCF model under the ICL safety filter.
+@dataclass(frozen=True)
+class ModelSpec:
+    """A MuJoCo model for :func:`mujoco_scenario`: the model, what is unknown about it, and where it starts.
 
-    Args:
-        name: Scenario name (goes into the summary).
+    Attributes:
         model: Compiled model or MJCF path; it is the truth the plant simulates.
         uncertain_joints: Joints whose damping is a parameter.
-        barrier_sets: The safe set, or a function of the compiled model that builds it
-            (e.g. to read joint ranges with :func:`~iclsafe.barriers.joint_limit_barriers`).
-        controller: Nominal controller.
-        parameter_set: ``Theta`` (must contain the model's true parameters).
-        mode: ``icl``, ``robust`` or ``oracle``.
-        initial_q, initial_v: Start state (at rest when ``initial_v`` is omitted).
-        estimator: ICL settings.
-        solver: QP solver.
-        nominal_knows_truth: The nominal controller uses the true parameters.
-        icl_bound: ``"transported"`` (default) or ``"paper"`` (eq. 17), see :class:`~iclsafe.filter.SafetyFilter`.
-        drawing: How to draw the recording's planar view (default: none).
-        parameters: Settings to report.
+        initial_q: Start configuration, shape ``(nq,)``.
+        initial_v: Start velocity, shape ``(nv,)``; ``None``: at rest.
         uncertain_bodies: Bodies whose inertial parameters are unknown, ``{body: "mass" | "mass+com" | "full"}``
             (:class:`~iclsafe.dynamics.RigidBodyDynamics`; theta is their parameters, then the dampings). ``None``:
             the total mass is unknown (:class:`~iclsafe.dynamics.EulerLagrangeDynamics`).
@@ -84,19 +52,62 @@ def mujoco_scenario(
             (:class:`~iclsafe.dynamics.RigidBodyDynamics`).
         payload: With one ``"full"`` body: its consistent payloads (:class:`~iclsafe.dynamics.PayloadSet`), for the
             box rows over them.
-        guard_changes: Keep every barrier for one step if the truth changes unannounced to anything in ``Theta``
-            (:class:`~iclsafe.filter.SafetyFilter`).
-        input_weight: The filter's QP metric (:class:`~iclsafe.filter.SafetyFilter`): ``None`` (ones, the least change
-            in the input's own units), one positive number per actuator, or ``"inertia"``: each actuator weighted by
-            the acceleration it gives its own joint (:func:`~iclsafe.mjcf.response_weight` of the dynamics form's
-            effective inertia at ``initial_q`` and the centre of ``Theta``, never the truth's; for arms whose
-            joints differ widely in inertia).
+    """
+
+    model: mujoco.MjModel | str | Path
+    uncertain_joints: Sequence[str]
+    initial_q: ArrayLike
+    initial_v: ArrayLike | None = None
+    uncertain_bodies: Mapping[str, str] | None = None
+    inertia_floor: ArrayLike | None = None
+    payload: PayloadSet | None = None
+
+
+def mujoco_scenario(
+    name: str,
+    spec: ModelSpec,
+    barrier_sets: Callable[[mujoco.MjModel], Sequence[BarrierSet]] | Sequence[BarrierSet],
+    controller: NominalController,
+    parameter_set: ParameterSet,
+    *,
+    mode: str | Mode = Mode.ICL,
+    estimator: EstimatorSettings = EstimatorSettings(),
+    filter_settings: FilterSettings = FilterSettings(),
+    nominal_knows_truth: bool = False,
+    drawing: Drawing | None = None,
+    parameters: dict[str, Any] | None = None,
+) -> Scenario:
+    """A :class:`Scenario` for an MJCF model under the ICL safety filter.
+
+    Args:
+        name: Scenario name (goes into the summary).
+        spec: The model, its unknowns and its start state (:class:`ModelSpec`).
+        barrier_sets: The safe set, or a function of the compiled model that builds it
+            (e.g. to read joint ranges with :func:`~iclsafe.barriers.joint_limit_barriers`).
+        controller: Nominal controller.
+        parameter_set: ``Theta`` (must contain the model's true parameters).
+        mode: ``icl``, ``robust`` or ``oracle``.
+        estimator: ICL settings.
+        filter_settings: The safety filter's settings (:class:`~iclsafe.scenarios.FilterSettings`: the QP solver,
+            ``icl_bound``, ``guard_changes`` and ``input_weight``). Here ``input_weight`` may also be ``"inertia"``:
+            each actuator weighted by the acceleration it gives its own joint (:func:`~iclsafe.mjcf.response_weight`
+            of the dynamics form's effective inertia at ``initial_q`` and the centre of ``Theta``, never the truth's;
+            for arms whose joints differ widely in inertia).
+        nominal_knows_truth: The nominal controller uses the true parameters.
+        drawing: How to draw the recording's planar view (default: none).
+        parameters: Settings to report.
 
     Raises:
         ModelError: The model cannot be served (see :func:`iclsafe.mjcf.check_supported`).
         ConfigurationError: A setting is invalid (the solver, a non-finite or wrongly shaped
             initial state, ...) or the true parameters lie outside ``Theta``.
     """
+    if not isinstance(spec, ModelSpec):
+        raise ConfigurationError(f"spec must be a ModelSpec (the model, its unknowns and its start), got {type(spec).__name__} {spec!r}")
+    if not isinstance(filter_settings, FilterSettings):
+        raise ConfigurationError(f"filter_settings must be a FilterSettings, got {type(filter_settings).__name__} {filter_settings!r}")
+    model, uncertain_joints, uncertain_bodies = spec.model, spec.uncertain_joints, spec.uncertain_bodies
+    initial_q, initial_v, solver = spec.initial_q, spec.initial_v, filter_settings.solver
     mode = Mode.parse(mode)
     check_solver(solver)
     check_estimator_settings(estimator)
@@ -107,7 +118,7 @@ def mujoco_scenario(
     plant = MujocoPlant(model, uncertain_joints, uncertain_bodies)
     dynamics: Dynamics
     if uncertain_bodies:
-        dynamics = RigidBodyDynamics(model, uncertain_bodies, uncertain_joints, inertia_floor=inertia_floor, payload=payload)
+        dynamics = RigidBodyDynamics(model, uncertain_bodies, uncertain_joints, inertia_floor=spec.inertia_floor, payload=spec.payload)
     else:
         dynamics = EulerLagrangeDynamics(model, uncertain_joints)
     theta_true = plant.true_theta()
@@ -134,10 +145,7 @@ def mujoco_scenario(
     loop = closed_loop(
         plant, dynamics, sets, controller, parameter_set, theta_true,
         mode=mode, estimator=estimator, nominal_knows_truth=nominal_knows_truth,
-        filter_settings=FilterSettings(
-            solver=solver, icl_bound=icl_bound, guard_changes=guard_changes,
-            input_weight=_filter_weight(input_weight, dynamics, parameter_set.center, q0),
-        ),
+        filter_settings=replace(filter_settings, input_weight=_filter_weight(filter_settings.input_weight, dynamics, parameter_set.center, q0)),
     )
     return Scenario(
         name=name, mode=mode, loop=loop, theta_true=theta_true,

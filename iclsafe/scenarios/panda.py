@@ -16,9 +16,9 @@ from ..control import ComputedTorque, JointSinusoids
 from ..episode import EpisodeSpec
 from ..filter import DEFAULT_SOLVER, Mode
 from ..parameters import Box
-from .assembly import EstimatorSettings
+from .assembly import EstimatorSettings, FilterSettings
 from .entry import KNOWS_TRUTH_HELP, ReadyMade, nominal_knows_truth_flag, scale_free_overrides
-from .mujoco_scenario import mujoco_scenario
+from .mujoco_scenario import ModelSpec, mujoco_scenario
 from .mujoco_truth import model_with_truth
 from .randomizer import JointRangeRandomizer, scaled_gain
 from .scenario import MODELS_DIR, Drawing, Scenario, model_label
@@ -99,10 +99,10 @@ def arm_scenario(
     model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
 
     return mujoco_scenario(
-        name, model, config.uncertain_joints, lambda m: barrier_sets(m, config, site, limited_joints), controller(config),
-        Box(config.theta_lower, config.theta_upper), mode=mode, initial_q=config.initial_q,
-        estimator=estimator_settings(config), solver=solver, nominal_knows_truth=nominal_knows_truth,
-        icl_bound=config.icl_bound, drawing=drawing, input_weight=config.input_weight,
+        name, ModelSpec(model, config.uncertain_joints, initial_q=config.initial_q), lambda m: barrier_sets(m, config, site, limited_joints),
+        controller(config), Box(config.theta_lower, config.theta_upper), mode=mode,
+        estimator=estimator_settings(config), nominal_knows_truth=nominal_knows_truth, drawing=drawing,
+        filter_settings=FilterSettings(solver=solver, icl_bound=config.icl_bound, input_weight=config.input_weight),
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
 

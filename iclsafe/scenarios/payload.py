@@ -22,7 +22,8 @@ from ..filter import DEFAULT_SOLVER, Mode
 from ..parameters import Box, ParameterSet
 from ..simulation import TruthChange
 from .entry import KNOWS_TRUTH_HELP, ReadyMade, nominal_knows_truth_flag, scale_free_overrides
-from .mujoco_scenario import mujoco_scenario
+from .assembly import FilterSettings
+from .mujoco_scenario import ModelSpec, mujoco_scenario
 from .panda import DEFAULT_MODEL, DRAWING, PandaConfig, PandaRandomizer, barrier_sets, controller, estimator_settings
 from .randomizer import scaled_gain
 from .scenario import Scenario, model_label
@@ -122,14 +123,18 @@ def payload(
     mujoco.mj_setConst(model, mujoco.MjData(model))  # (derived constants: subtree masses, inverse weights)
     k = len(config.uncertain_joints)
     return mujoco_scenario(
-        "payload", model, config.uncertain_joints, lambda m: barrier_sets(m, config), controller(config),
+        "payload",
+        ModelSpec(
+            model, config.uncertain_joints, initial_q=config.initial_q, uncertain_bodies={config.body: "full"},
+            inertia_floor=np.concatenate([own, np.zeros(k)]),
+            payload=PayloadSet(config.body, own, config.payload_mass_range, config.payload_com_lower, config.payload_com_upper,
+                               config.payload_max_moment),
+        ),
+        lambda m: barrier_sets(m, config), controller(config),
         Box(np.concatenate([lower, np.zeros(k)]), np.concatenate([upper, np.full(k, config.damping_upper)])),
-        mode=mode, initial_q=config.initial_q, solver=solver,
-        estimator=replace(estimator_settings(config), data_tolerance=config.data_tolerance),
-        nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=DRAWING, input_weight=config.input_weight,
-        uncertain_bodies={config.body: "full"}, inertia_floor=np.concatenate([own, np.zeros(k)]), guard_changes=config.guard_changes,
-        payload=PayloadSet(config.body, own, config.payload_mass_range, config.payload_com_lower, config.payload_com_upper,
-                           config.payload_max_moment),
+        mode=mode, estimator=replace(estimator_settings(config), data_tolerance=config.data_tolerance),
+        filter_settings=FilterSettings(solver=solver, icl_bound=config.icl_bound, guard_changes=config.guard_changes, input_weight=config.input_weight),
+        nominal_knows_truth=nominal_knows_truth, drawing=DRAWING,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
 

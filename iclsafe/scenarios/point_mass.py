@@ -21,9 +21,9 @@ from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, Parabola, Sit
 from ..control import ComputedTorque, EllipticSpiral
 from ..filter import Mode
 from ..parameters import Box, ParameterSet
-from .assembly import EstimatorSettings
+from .assembly import EstimatorSettings, FilterSettings
 from .entry import ReadyMade, config_overrides, nominal_knows_truth_flag
-from .mujoco_scenario import mujoco_scenario
+from .mujoco_scenario import ModelSpec, mujoco_scenario
 from .mujoco_truth import model_with_truth
 from .randomizer import ScenarioRandomizer, episode_overrides
 from .scenario import MODELS_DIR, Drawing, Scenario, model_label
@@ -117,19 +117,16 @@ def point_mass(
     )
     return mujoco_scenario(
         "point_mass",
-        model_path,
-        config.uncertain_joints,
+        ModelSpec(model_path, config.uncertain_joints, initial_q=config.initial_q),
         [barriers],
         ComputedTorque(reference, kp=config.kp, kd=config.kd),
         Box(config.theta_lower, config.theta_upper),
         mode=mode,
-        initial_q=config.initial_q,
         estimator=EstimatorSettings(
             window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0, self_check=config.self_check,
         ),
-        solver=solver,
+        filter_settings=FilterSettings(solver=solver, icl_bound=config.icl_bound),
         nominal_knows_truth=nominal_knows_truth,
-        icl_bound=config.icl_bound,
         drawing=drawing,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )

@@ -17,9 +17,9 @@ from ..episode import EpisodeSpec
 from ..exceptions import ConfigurationError
 from ..filter import DEFAULT_SOLVER, Mode
 from ..parameters import Box
-from .assembly import EstimatorSettings
+from .assembly import EstimatorSettings, FilterSettings
 from .entry import KNOWS_TRUTH_HELP, ReadyMade, config_overrides, nominal_knows_truth_flag
-from .mujoco_scenario import mujoco_scenario
+from .mujoco_scenario import ModelSpec, mujoco_scenario
 from .mujoco_truth import model_with_truth
 from .randomizer import JointRangeRandomizer, episode_overrides
 from .scenario import MODELS_DIR, Drawing, Scenario, model_label
@@ -132,13 +132,13 @@ def two_link_arm(
         axis_names=("x", "z"), plane="xz", surface_depth=0.2,
     )
     return mujoco_scenario(
-        "two_link_arm", model, config.uncertain_joints, barrier_sets, controller,
+        "two_link_arm", ModelSpec(model, config.uncertain_joints, initial_q=initial_q), barrier_sets, controller,
         Box(config.theta_lower, config.theta_upper),
-        mode=mode, initial_q=initial_q,
+        mode=mode,
         estimator=EstimatorSettings(
             window=config.window, sample_period=config.sample_period, gain=config.icl_gain, rate=config.icl_rate, theta_hat_0=config.theta_hat_0, self_check=config.self_check,
         ),
-        solver=solver, nominal_knows_truth=nominal_knows_truth, icl_bound=config.icl_bound, drawing=drawing,
+        filter_settings=FilterSettings(solver=solver, icl_bound=config.icl_bound), nominal_knows_truth=nominal_knows_truth, drawing=drawing,
         parameters={**asdict(config), "model": model_label(model_path), "solver": solver, "nominal_knows_truth": nominal_knows_truth},
     )
 
