@@ -111,6 +111,15 @@ def chain_rows(u, at):  # type: ignore[no-untyped-def]
 
 
 # --------------------------------------------- either kind of table, one name
+@jit
+def rows_usable(prepare, theta_lower):  # type: ignore[no-untyped-def]
+    """Whether the rows of ``prepare`` (either kind) can be built for a context whose parameters are at least
+    ``theta_lower`` ``(p,)``: the Euler-Lagrange form's layout is ``theta = (s, d_1, ...)`` with ``s`` the scale of the
+    inertia, which must keep a positive lower bound (:meth:`~iclsafe.dynamics.EulerLagrangeRowBuilder.prepare`
+    refuses the context otherwise)."""
+    return theta_lower[0] > 0.0
+
+
 def prepare_rows(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
     """:func:`~iclsafe.dynamics._rows_kernels.affine_prepare` or :func:`chain_prepare`, by the inputs' kind
     (:class:`~iclsafe.dynamics._rows_kernels.RowsPrepare` or :class:`ChainPrepare`)."""

@@ -21,7 +21,7 @@ import numpy as np
 
 from .._jit import jit
 from .._linalg import mv
-from ..dynamics._chain_kernels import prepare_rows, rows_at
+from ..dynamics._chain_kernels import prepare_rows, rows_at, rows_usable
 from . import _kernels as K
 from .backends.projection import SOLVED, solve_diagonal
 
@@ -141,9 +141,10 @@ def whole_step(bound_inputs, box_lower, box_upper, diameter, prepare_args, aim, 
     (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments` = ``prepare_args``): the context
     (:meth:`SafetyFilter.context`), the rows before the input (:func:`~iclsafe.dynamics._rows_kernels.affine_prepare`)
     and :func:`filter_step`, in one call: ``(filter_step's output, h, psi, y, target of the rows)``, or ``None`` when
-    the context leaves the mass no positive lower bound (:meth:`~iclsafe.dynamics.RowBuilder.prepare` refuses it)."""
+    the rows cannot be built for the context (:func:`~iclsafe.dynamics._chain_kernels.rows_usable`: the dynamics form
+    says which parameters must keep a positive lower bound; :meth:`~iclsafe.dynamics.RowBuilder.prepare` refuses it)."""
     theta_ref, deviation, _, theta_lower = K.context(bound_inputs, box_lower, box_upper, diameter)
-    if not theta_lower[0] > 0.0:
+    if not rows_usable(prepare_args, theta_lower):
         return None
     h, psi, rows_target, y, rows_args = prepare_rows(prepare_args, theta_ref, deviation, theta_lower)
     return filter_step(rows_args, bound_inputs, aim, backoff, linearisations), h, psi, y, rows_target
