@@ -25,31 +25,22 @@ from numba.extending import overload
 
 from .. import mujoco_calls as mj
 from .._jit import jit
-from ._rows_kernels import (  # noqa: F401 - RowsPrepare and RowsAt: the affine tables' inputs, named here too
-    Coordinates, Reference, RowsAt, RowsPrepare, RowTable, StepModel, affine_prepare, affine_rows, all_prepare, all_rows, el_step,
-    step_state,
-)
+from ._rows_kernels import Coordinates, RowsAt, RowsPrepare, affine_prepare, affine_rows, all_prepare, all_rows, el_step, step_state
 
 
 class ChainPrepare(NamedTuple):
-    """:func:`chain_prepare`'s inputs: the table, its coordinates' buffers, the model and ``kin`` (module docstring)."""
+    """:func:`chain_prepare`'s inputs: an affine table's (:class:`~iclsafe.dynamics._rows_kernels.RowsPrepare`) and
+    ``kin`` (module docstring)."""
 
-    table: RowTable
-    coords: Coordinates
-    model: StepModel
+    rows: RowsPrepare
     kin: tuple  # type: ignore[type-arg]
 
 
 class ChainRowsAt(NamedTuple):
-    """:func:`chain_rows`' inputs after ``u``, for one step: :class:`~iclsafe.dynamics._rows_kernels.RowsAt`'s and
-    ``kin``."""
+    """:func:`chain_rows`' inputs after ``u``, for one step: an affine table's
+    (:class:`~iclsafe.dynamics._rows_kernels.RowsAt`) and ``kin``."""
 
-    model: StepModel
-    ref: Reference
-    table: RowTable
-    coords: Coordinates
-    h: np.ndarray
-    target: np.ndarray
+    rows: RowsAt
     kin: tuple  # type: ignore[type-arg]
 
 
@@ -79,7 +70,7 @@ def chain_prepare(prepare, theta_ref, deviation, theta_lower):  # type: ignore[n
     at)`` (as :func:`~iclsafe.dynamics._rows_kernels.affine_prepare` gives them; ``at`` a :class:`ChainRowsAt`).
     ``ys`` holds the points at the state of the last update (every set's); the chains' Jacobians there are computed
     here, on the nominal data."""
-    table, buffers, shared, kin = prepare
+    (table, buffers, shared), kin = prepare
     model, nominal, nominal_sources, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
     _chain_points(model, nominal, nominal_sources, chains, jacp, buffers.ys, buffers.Js, True)
     step, _ = step_state(shared, buffers)  # (the state's copies; the coordinates are copied below, once they are filled)
@@ -91,7 +82,7 @@ def chain_prepare(prepare, theta_ref, deviation, theta_lower):  # type: ignore[n
     n = table.kind.size
     h, psi, target, ref = all_prepare(table, buffers, step, theta_ref, deviation, theta_lower, np.empty(n), np.empty(n))
     coords = Coordinates(buffers.ys.copy(), buffers.Js.copy(), buffers.ys_prev, buffers.ys1, buffers.Js1)
-    return h, psi, target, coords.ys, ChainRowsAt(step, ref, table, coords, h, target, kin)
+    return h, psi, target, coords.ys, ChainRowsAt(RowsAt(step, ref, table, coords, h, target), kin)
 
 
 @jit
@@ -99,7 +90,7 @@ def chain_rows(u, at):  # type: ignore[no-untyped-def]
     """``_FusedStepRows.arrays_at`` for a table with chains (``at``: :class:`ChainRowsAt`): the rows at ``u``, ``(a, phi,
     c, remainder, psi_next, phi_u, c_u)``; the chains' points and Jacobians at the next configuration from MuJoCo's
     kinematics there."""
-    step, ref, table, coords, h, target, kin = at
+    (step, ref, table, coords, h, target), kin = at
     model, _, _, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
     reach = el_step(u, step, ref)
     scratch_qpos[:] = reach.q1

@@ -346,8 +346,8 @@ class EulerLagrangeRowBuilder(RowBuilder):
             Mbar, cbar, f_known, q, v, B, fixed_inertia, dofs, implicit, dt = state
             model = K.StepModel(Mbar, cbar, f_known, q, v, B, fixed_inertia, dofs, implicit, dt)
             buffers = table.buffers()
-            arguments = (CK.ChainPrepare(self.row_table(), buffers, model, self._kinematics_arguments()) if self._chains
-                         else K.RowsPrepare(self.row_table(), buffers, model))
+            affine = K.RowsPrepare(self.row_table(), buffers, model)
+            arguments: K.RowsPrepare | CK.ChainPrepare = CK.ChainPrepare(affine, self._kinematics_arguments()) if self._chains else affine
             self._step_arguments = cached = state, arguments
         return cached[1]
 
