@@ -573,3 +573,16 @@ def test_the_guard_refuses_rows_that_do_not_say_where_their_barrier_is_crossed()
     guarded = SafetyFilter(BOX, [-10.0, -10.0], [10.0, 10.0], mode="icl", guard_changes=True)
     with pytest.raises(ConfigurationError, match="guard_changes needs rows that say where their barrier is crossed .*_KinkedStep does not"):
         guarded(_Fixed(step), np.zeros(2), BOX.center, 1.0)
+
+
+def test_tuning_is_the_filters_knobs_as_they_are_now() -> None:
+    """``SafetyFilter.tuning`` is read from the live attributes (what the start check copies a filter with), so a knob
+    changed after the filter was made is carried over, and it is checked like a new one."""
+    filt = SafetyFilter(BOX, [-1.0], [1.0], mode="robust", tuning=FilterTuning(linearisations=3, relax_radius=2.0))
+    assert (filt.linearisations, filt.relax_radius, filt.restore) == (3, 2.0, True)
+    filt.restore = False
+    tuning = filt.tuning
+    assert (tuning.linearisations, tuning.relax_radius, tuning.restore, tuning.compiled) == (3, 2.0, False, filt.compiled)
+    filt.linearisations = 0
+    with pytest.raises(ConfigurationError, match="linearisations must be a whole number >= 1, got 0"):
+        _ = filt.tuning

@@ -25,7 +25,9 @@ from numba.extending import overload
 
 from .. import mujoco_calls as mj
 from .._jit import jit
-from ._rows_kernels import Coordinates, RowsAt, RowsPrepare, affine_prepare, affine_rows, all_prepare, all_rows, el_step, step_state
+from ._rows_kernels import (
+    RowsAt, RowsPrepare, affine_prepare, affine_rows, all_prepare, all_rows, el_step, own_coordinates, own_state,
+)
 
 
 class ChainPrepare(NamedTuple):
@@ -73,7 +75,7 @@ def chain_prepare(prepare, theta_ref, deviation, theta_lower):  # type: ignore[n
     (table, buffers, shared), kin = prepare
     model, nominal, nominal_sources, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
     _chain_points(model, nominal, nominal_sources, chains, jacp, buffers.ys, buffers.Js, True)
-    step, _ = step_state(shared, buffers)  # (the state's copies; the coordinates are copied below, once they are filled)
+    step = own_state(shared)
     q, v, dt = step.q, step.v, step.dt
     for j in range(q.size):
         scratch_qpos[j] = q[j] - dt * v[j]  # the previous configuration of the Euler step
@@ -81,7 +83,7 @@ def chain_prepare(prepare, theta_ref, deviation, theta_lower):  # type: ignore[n
     _chain_points(model, scratch, scratch_sources, chains, jacp, buffers.ys_prev, buffers.Js, False)
     n = table.kind.size
     h, psi, target, ref = all_prepare(table, buffers, step, theta_ref, deviation, theta_lower, np.empty(n), np.empty(n))
-    coords = Coordinates(buffers.ys.copy(), buffers.Js.copy(), buffers.ys_prev, buffers.ys1, buffers.Js1)
+    coords = own_coordinates(buffers)  # (once the chains' points are in)
     return h, psi, target, coords.ys, ChainRowsAt(RowsAt(step, ref, table, coords, h, target), kin)
 
 

@@ -521,12 +521,17 @@ def all_rows(u, model, ref, reach, table, coords, h1, grad1, curvature, h, targe
 
 
 @jit
-def step_state(model, coords):  # type: ignore[no-untyped-def]
-    """``(model, coords)`` with this step's own copies of the state ``q``, ``v`` and the coordinates ``ys``, ``Js`` (the
-    dynamics' and the table's buffers are refilled at the next update); the other arrays are shared."""
-    own = StepModel(model.Mbar, model.cbar, model.f, model.q.copy(), model.v.copy(), model.B, model.fixed_inertia, model.dofs,
-                    model.implicit, model.dt)
-    return own, Coordinates(coords.ys.copy(), coords.Js.copy(), coords.ys_prev, coords.ys1, coords.Js1)
+def own_state(model):  # type: ignore[no-untyped-def]
+    """``model`` with this step's own copies of the state ``q``, ``v`` (the dynamics' buffers are refilled at the next
+    update); the other arrays are shared."""
+    return StepModel(model.Mbar, model.cbar, model.f, model.q.copy(), model.v.copy(), model.B, model.fixed_inertia, model.dofs,
+                     model.implicit, model.dt)
+
+
+@jit
+def own_coordinates(coords):  # type: ignore[no-untyped-def]
+    """``coords`` with this step's own copies of ``ys``, ``Js`` (the table's buffers are refilled at the next update)."""
+    return Coordinates(coords.ys.copy(), coords.Js.copy(), coords.ys_prev, coords.ys1, coords.Js1)
 
 
 @jit
@@ -544,9 +549,10 @@ def affine_rows(u, at):  # type: ignore[no-untyped-def]
 def affine_prepare(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
     """:func:`all_prepare` for a table with no chain and no barrier of the user's own (``prepare``: :class:`RowsPrepare`)
     and what :func:`affine_rows` needs after ``u``: ``(h, psi, target, ys, at)``, ``at`` the step's :class:`RowsAt`. The
-    state ``q``, ``v`` and the coordinates ``ys``, ``Js`` of the last update are copied (:func:`step_state`)."""
+    state ``q``, ``v`` and the coordinates ``ys``, ``Js`` of the last update are copied (:func:`own_state`,
+    :func:`own_coordinates`)."""
     table, buffers, shared = prepare
     n = table.kind.size
-    model, coords = step_state(shared, buffers)
+    model, coords = own_state(shared), own_coordinates(buffers)
     h, psi, target, ref = all_prepare(table, buffers, model, theta_ref, deviation, theta_lower, np.empty(n), np.empty(n))
     return h, psi, target, coords.ys, RowsAt(model, ref, table, coords, h, target)

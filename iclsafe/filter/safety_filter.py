@@ -194,7 +194,6 @@ class SafetyFilter:
         if not isinstance(tuning, FilterTuning):
             raise ConfigurationError(f"tuning must be a FilterTuning, got {type(tuning).__name__}")
         self.icl_bound = icl_bound
-        self.tuning = tuning
         self.on_infeasible = tuning.on_infeasible
         self.slack_penalty = float(tuning.slack_penalty)
         self.active_tolerance = float(tuning.active_tolerance)
@@ -237,6 +236,15 @@ class SafetyFilter:
     def spawn_backend(self) -> QPBackend:
         """A new back-end of this filter's solver (for another filter beside this one)."""
         return self._backend.spawn()
+
+    @property
+    def tuning(self) -> FilterTuning:
+        """The filter's solving knobs as they are now (its attributes, which a caller may have changed since it was
+        made), as a :class:`~iclsafe.filter.FilterTuning`: what a copy of this filter is made with."""
+        return FilterTuning(
+            on_infeasible=self.on_infeasible, slack_penalty=self.slack_penalty, active_tolerance=self.active_tolerance,
+            linearisations=self.linearisations, relax_radius=self.relax_radius, restore=self.restore, compiled=self.compiled,
+        )
 
     @property
     def compiled(self) -> bool:

@@ -302,7 +302,7 @@ def _set_theta(loop: Any, box: Box) -> None:
     loop.estimator = estimator
     loop.safety_filter = SafetyFilter(
         box, own.u_lower, own.u_upper, mode=own.mode, theta_true=own.theta_true, solver=own.spawn_backend(), icl_bound=own.icl_bound,
-        guard_changes=own.guard_changes, input_weight=own.input_weight, tuning=replace(own.tuning, compiled=own.compiled),
+        guard_changes=own.guard_changes, input_weight=own.input_weight, tuning=own.tuning,
     )
 
 
