@@ -31,8 +31,8 @@ too: that is the user's explicit choice.)
 function it calls from another file does (numba issue #1833): the caller would keep running the
 old callee's code. iclsafe's formulas live beside their classes (a barrier's in its module) and
 the row kernels call them across files, so on import this module compares a stamp of the kernel
-sources (every module of the package that uses :func:`jit`: path, size, modification time) with
-the stamp stored in the package's cache directory and, when a kernel source changed, was added or
+sources (every module of the package that uses :func:`jit` or defines a Numba overload: path, size,
+modification time) with the stamp stored in the package's cache directory and, when a kernel source changed, was added or
 removed, deletes every cached iclsafe kernel there (they compile again on first use). Nothing is
 deleted when the sources are as the cache saw them (the normal case). The guard runs for a
 read-only install too: the cache is the user's, and an administrator may upgrade the package
@@ -69,7 +69,7 @@ from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLoca
 F = TypeVar("F", bound=Callable[..., Any])
 
 _PACKAGE = Path(__file__).resolve().parent
-_MARK = re.compile(r"^from \.+_jit import jit", re.MULTILINE)  # how a kernel module imports the decorator
+_MARK = re.compile(r"^from (\.+_jit import jit|numba\.extending import overload)", re.MULTILINE)  # a kernel module's imports
 _DISABLED = os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
 
 

@@ -13,7 +13,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "iclsafe"
 FORBIDDEN = {
     "barriers": {"dynamics", "control", "filter", "estimator", "plants", "simulation", "recording", "scenarios", "cli"},
     "parameters": {"barriers", "dynamics", "control", "filter", "estimator", "plants", "simulation", "recording", "scenarios", "cli"},
-    "filter": {"plants", "simulation", "recording", "scenarios", "cli"},
+    "rows": {"barriers", "dynamics", "control", "filter", "estimator", "plants", "simulation", "recording", "scenarios", "cli"},
+    "filter": {"dynamics", "plants", "simulation", "recording", "scenarios", "cli"},
     "estimator": {"filter", "plants", "simulation", "recording", "scenarios", "cli"},
     "simulation": {"recording", "scenarios", "cli"},
     "recording": {"scenarios", "plants", "cli"},

@@ -8,7 +8,7 @@ from .regressor_form import RegressorDynamics, RegressorModel
 from .regressor_rows import RegressorRowBuilder
 from .rigid_body import PayloadSet, RigidBodyDynamics, payload_box, payload_only_box
 from .rigid_body_rows import RigidBodyRowBuilder
-from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
+from ..rows import BoundContext, ConstraintRows, RowBuilder, StepRows
 
 __all__ = [
     "BodyRegressor",

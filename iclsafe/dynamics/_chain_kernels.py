@@ -5,8 +5,9 @@ every coordinate is affine. With chains the rows at an input need the chains' po
 configuration ``q_1``, which only MuJoCo's kinematics give; :func:`chain_prepare` and :func:`chain_rows` call them
 (:mod:`iclsafe.mujoco_calls`) and are otherwise the same steps as
 :class:`~iclsafe.dynamics.euler_lagrange_rows._FusedStepRows` (its ``__init__`` and ``arrays_at``), in the same
-order, so their rows equal its to the bit. :func:`prepare_rows` and :func:`rows_at` take either kind of table's
-inputs (told apart by their named-tuple class, at compile time) for the filter's one-call step.
+order, so their rows equal its to the bit.  Both kinds are registered with the compiled row contract
+(:mod:`iclsafe.rows.compiled`), whose entry points tell them apart by their named-tuple class, at compile time, for
+the filter's one-call step.
 
 ``kin`` = ``(model, nominal data, its sources, scratch data, its qpos, its sources, chains, jacp)``: handles
 (:func:`~iclsafe.mujoco_calls.handle`) of the nominal model and of its data at the last update and of a scratch
@@ -21,10 +22,10 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba.extending import overload
 
 from .. import mujoco_calls as mj
 from .._jit import jit
+from ..rows.compiled import register_compiled_rows
 from ._rows_kernels import (
     RowsAt, RowsPrepare, affine_prepare, affine_rows, all_prepare, all_rows, el_step, own_coordinates, own_state,
 )
@@ -103,46 +104,15 @@ def chain_rows(u, at):  # type: ignore[no-untyped-def]
     return all_rows(u, step, ref, reach, table, coords, np.empty(n), np.empty((n, nv)), np.zeros(n), h, target)
 
 
-# --------------------------------------------- either kind of table, one name
+# ------------------------------------- the compiled row contract (iclsafe.rows.compiled)
 @jit
-def rows_usable(prepare, theta_lower):  # type: ignore[no-untyped-def]
-    """Whether the rows of ``prepare`` (either kind) can be built for a context whose parameters are at least
+def el_rows_usable(prepare, theta_lower):  # type: ignore[no-untyped-def]
+    """Whether the rows of ``prepare`` (either kind of table) can be built for a context whose parameters are at least
     ``theta_lower`` ``(p,)``: the Euler-Lagrange form's layout is ``theta = (s, d_1, ...)`` with ``s`` the scale of the
     inertia, which must keep a positive lower bound (:meth:`~iclsafe.dynamics.EulerLagrangeRowBuilder.prepare`
     refuses the context otherwise)."""
     return theta_lower[0] > 0.0
 
 
-def prepare_rows(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
-    """:func:`~iclsafe.dynamics._rows_kernels.affine_prepare` or :func:`chain_prepare`, by the inputs' kind
-    (:class:`~iclsafe.dynamics._rows_kernels.RowsPrepare` or :class:`ChainPrepare`)."""
-    if isinstance(prepare, ChainPrepare):
-        return chain_prepare(prepare, theta_ref, deviation, theta_lower)
-    return affine_prepare(prepare, theta_ref, deviation, theta_lower)
-
-
-def rows_at(u, at):  # type: ignore[no-untyped-def]
-    """:func:`~iclsafe.dynamics._rows_kernels.affine_rows` or :func:`chain_rows`, by the inputs' kind
-    (:class:`~iclsafe.dynamics._rows_kernels.RowsAt` or :class:`ChainRowsAt`)."""
-    if isinstance(at, ChainRowsAt):
-        return chain_rows(u, at)
-    return affine_rows(u, at)
-
-
-def _is_chain(inputs, chain_class):  # type: ignore[no-untyped-def]
-    """Whether the Numba type ``inputs`` is the named tuple ``chain_class`` (told apart at compile time)."""
-    return getattr(inputs, "instance_class", None) is chain_class
-
-
-@overload(prepare_rows)
-def _prepare_rows(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
-    if _is_chain(prepare, ChainPrepare):
-        return lambda prepare, theta_ref, deviation, theta_lower: chain_prepare(prepare, theta_ref, deviation, theta_lower)
-    return lambda prepare, theta_ref, deviation, theta_lower: affine_prepare(prepare, theta_ref, deviation, theta_lower)
-
-
-@overload(rows_at)
-def _rows_at(u, at):  # type: ignore[no-untyped-def]
-    if _is_chain(at, ChainRowsAt):
-        return lambda u, at: chain_rows(u, at)
-    return lambda u, at: affine_rows(u, at)
+register_compiled_rows(RowsPrepare, RowsAt, affine_prepare, affine_rows, el_rows_usable)
+register_compiled_rows(ChainPrepare, ChainRowsAt, chain_prepare, chain_rows, el_rows_usable)

@@ -28,6 +28,7 @@ from .._linalg import bilinear, dot, mm, mv
 from ..barriers.class_k import class_k_value
 from ..barriers.coordinates import affine_bound, chain_bounds
 from ..barriers.dispatch import barrier_gradient, barrier_value, derivative_bounds
+from ..rows.compiled import RowArrays
 
 CALLBACK = -1
 """The kind of a barrier the kernels do not evaluate (its Python methods fill its entries)."""
@@ -373,8 +374,8 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, sc
 @jit
 def el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, lift):  # type: ignore[no-untyped-def]
     """The rows at the input ``u`` (section 3 of :mod:`~iclsafe.dynamics.euler_lagrange_rows`) for the step's
-    :class:`StepModel`, :class:`Reference` and :class:`Reach` under ``u``: ``(a, phi, c, remainder, psi_next, phi_u,
-    c_u)``. Per row: ``h`` and ``target`` now, ``h1`` and its configuration gradient ``grad1`` (``(d, nv)``) at the
+    :class:`StepModel`, :class:`Reference` and :class:`Reach` under ``u``: the
+    :class:`~iclsafe.rows.compiled.RowArrays`. Per row: ``h`` and ``target`` now, ``h1`` and its configuration gradient ``grad1`` (``(d, nv)``) at the
     reference step's next configuration, the kinematic curvature bound ``curvature`` (see :func:`set_curvature`), the
     lifting gain ``lift``."""
     Mbar, cbar, f, _, v, B, fixed_inertia, dofs, implicit, dt = model
@@ -433,7 +434,7 @@ def el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, lift):  #
             rem += _mul(s_hi * w1 / dt, curvature[i])
         remainder[i] = rem
         c[i] = scale * dot(w_t, base) + rem
-    return a, phi, c, remainder, psi_next, phi_u, c_u
+    return RowArrays(a, phi, c, remainder, psi_next, phi_u, c_u)
 
 
 # ------------------------------------------------------------- paper form
@@ -488,7 +489,7 @@ def all_prepare(table, coords, model, theta_ref, deviation, theta_lower, h, h_pr
 
 @jit
 def all_rows(u, model, ref, reach, table, coords, h1, grad1, curvature, h, target):  # type: ignore[no-untyped-def]
-    """The rows at the input ``u`` (sections 2-4) for every set: ``(a, phi, c, remainder, psi_next, phi_u, c_u)``, for
+    """The rows at the input ``u`` (sections 2-4) for every set (:class:`~iclsafe.rows.compiled.RowArrays`), for
     the step's :class:`StepModel`, :class:`Reference`, :class:`Reach` under ``u``, :class:`RowTable` and
     :class:`Coordinates` (``coords.ys1``, ``coords.Js1`` hold the chains' coordinates and Jacobians at ``reach.q1``; an
     affine set's are computed here). ``h1``, ``grad1`` and ``curvature`` (shapes ``(n,)``, ``(n, nv)``, ``(n,)``) are

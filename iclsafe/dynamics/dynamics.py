@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..barriers import BarrierSet
-from .rows import RowBuilder
+from ..rows import RowBuilder
 
 
 class Dynamics(ABC):

@@ -46,7 +46,7 @@ from . import _dynamics_kernels as _DK
 from .dynamics import Dynamics
 from .mujoco_state import MujocoState
 from .euler_lagrange_rows import EulerLagrangeRowBuilder
-from .rows import RowBuilder
+from ..rows import RowBuilder
 
 
 class EulerLagrangeDynamics(MujocoState, Dynamics):

@@ -105,7 +105,8 @@ from ..exceptions import ConfigurationError, ModelError
 from . import _chain_kernels as CK
 from . import _rows_kernels as K
 from .forms import EulerLagrangeForm
-from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows, rows_from_arrays
+from ..rows.compiled import prepare_rows, rows_at
+from ..rows import BoundContext, ConstraintRows, RowArrays, RowBuilder, StepRows, rows_from_arrays
 from .vertex_rows import VertexStepRows
 
 _BARRIER_KINDS = KINDS  # the kinds the row kernels dispatch on
@@ -331,7 +332,7 @@ class EulerLagrangeRowBuilder(RowBuilder):
             table.Js[sl] = J
 
     def step_arguments(self) -> tuple[Any, ...] | None:
-        """:func:`~iclsafe.dynamics._chain_kernels.prepare_rows`' arguments before ``theta_ref`` for the state at the
+        """:func:`~iclsafe.rows.compiled.prepare_rows`' arguments before ``theta_ref`` for the state at the
         last update (:meth:`RowBuilder.step_arguments`): when the fused table has no barrier of the user's own; else
         ``None``. With chains the last one is the kinematics' (``kin``), and MuJoCo is called from compiled code."""
         table, dyn = self._fused, self.dynamics
@@ -534,14 +535,8 @@ class EulerLagrangeStepRows(StepRows):
         reach = K.el_step(u, self._model, self._ref)
         q1, delta = reach.q1, reach.delta
         h1, grad1, curvature = self.barriers_at(q1, delta)
-        a, phi, c, remainder, psi_next, phi_u, c_u = K.el_assemble(
-            u, self._model, self._ref, reach, self.h, self.target, h1, grad1, curvature, self.builder._lift,
-        )
-        rows = ConstraintRows(
-            a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder, psi_next=psi_next,
-            phi_u=phi_u, c_u=c_u, u_lin=u,
-        )
-        return rows, q1, delta
+        arrays = K.el_assemble(u, self._model, self._ref, reach, self.h, self.target, h1, grad1, curvature, self.builder._lift)
+        return rows_from_arrays(u, arrays, self.h, self.psi, self.y, self.target), q1, delta
 
 
 class _FusedStepRows(EulerLagrangeStepRows):
@@ -557,7 +552,7 @@ class _FusedStepRows(EulerLagrangeStepRows):
         self.dofs = dyn.uncertain_dofs
         self.compiled_rows = None
         if (arguments := builder.step_arguments()) is not None:  # every input's rows in one call (affine_rows, chain_rows)
-            self.h, self.psi, self.target, self.ys, self.compiled_rows = CK.prepare_rows(  # (copies q, v, ys, Js)
+            self.h, self.psi, self.target, self.ys, self.compiled_rows = prepare_rows(  # (copies q, v, ys, Js)
                 arguments, context.theta_ref, context.deviation, context.theta_lower,
             )
             self.y = self.ys
@@ -597,9 +592,9 @@ class _FusedStepRows(EulerLagrangeStepRows):
         u = np.ascontiguousarray(u, dtype=float)
         return self.from_compiled(u, self.arrays_at(u))
 
-    def arrays_at(self, u: NDArray[np.float64]) -> tuple:  # type: ignore[type-arg]
+    def arrays_at(self, u: NDArray[np.float64]) -> RowArrays:
         if self.compiled_rows is not None:
-            return CK.rows_at(u, self.compiled_rows)
+            return rows_at(u, self.compiled_rows)
         builder, dyn, table = self.builder, self.builder.dynamics, self.table
         reach = K.el_step(u, self._model, self._ref)
         q1, delta = reach.q1, reach.delta
@@ -616,7 +611,7 @@ class _FusedStepRows(EulerLagrangeStepRows):
             self._callback_rows(plan, sl, q1, delta, h1, grad1, curvature)
         return K.all_rows(u, self._model, self._ref, reach, self._table, self._coords, h1, grad1, curvature, self.h, self.target)
 
-    def from_compiled(self, u: NDArray[np.float64], out: tuple) -> ConstraintRows:  # type: ignore[type-arg]
+    def from_compiled(self, u: NDArray[np.float64], out: RowArrays) -> ConstraintRows:
         return rows_from_arrays(u, out, self.h, self.psi, self.y, self.target)
 
     def _callback_rows(

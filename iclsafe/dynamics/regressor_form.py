@@ -21,7 +21,7 @@ from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
 from .dynamics import Dynamics
 from .regressor_rows import RegressorRowBuilder
-from .rows import RowBuilder
+from ..rows import RowBuilder
 
 Regressor = Callable[[NDArray[np.float64], float], NDArray[np.float64]]
 InputMatrix = Callable[[NDArray[np.float64]], NDArray[np.float64]]

@@ -36,7 +36,7 @@ from ..exceptions import ConfigurationError
 from . import _rows_kernels as K
 from .euler_lagrange_rows import _CLASS_K, BarrierTable, discrete_target
 from .forms import RegressorForm
-from .rows import BoundContext, ConstraintRows, RowBuilder, StepRows
+from ..rows import BoundContext, ConstraintRows, RowBuilder, StepRows
 
 
 

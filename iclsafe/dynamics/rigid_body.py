@@ -47,7 +47,7 @@ from ..exceptions import ConfigurationError
 from .body_inertia import BodyRegressor, body_parameters
 from .dynamics import Dynamics
 from .mujoco_state import MujocoState
-from .rows import RowBuilder
+from ..rows import RowBuilder
 
 
 @dataclass(frozen=True)

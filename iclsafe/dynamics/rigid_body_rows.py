@@ -81,7 +81,7 @@ from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
 from .euler_lagrange_rows import EulerLagrangeRowBuilder, EulerLagrangeStepRows, _FusedTable
 from .forms import RigidBodyForm
-from .rows import BoundContext, ConstraintRows, StepRows
+from ..rows import BoundContext, ConstraintRows, StepRows
 from .vertex_rows import VertexStepRows
 
 

@@ -110,7 +110,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .forms import ChainForm, PayloadBoxes
-from .rows import BoundContext, ConstraintRows, StepRows
+from ..rows import BoundContext, ConstraintRows, StepRows
 
 
 class _BaseBuilder(Protocol):

@@ -243,12 +243,30 @@ def bound_slope(b, phi, phi_u, theta_con):  # type: ignore[no-untyped-def]
     return slope
 
 
+class Linearised(NamedTuple):
+    """One linearisation's QP and its exact check (:func:`linearised_problem`): the bound ``theta_con`` ``(d,)``, the
+    model rows ``a`` ``(d, m)`` and ``c`` ``(d,)`` (``a u + theta_con + c <= 0`` to first order around the rows' input),
+    the scaled QP rows ``G u <= b`` (``(d, m)``, ``(d,)``) with their ``scale`` and ``unreachable`` mask ``(d,)``,
+    whether the box-clipped nominal input meets them (``nominal_ok``), and ``excess`` ``(d,)``, each row's exact value
+    at the rows' input (``<= 0``: it holds there)."""
+
+    theta_con: np.ndarray
+    a: np.ndarray
+    c: np.ndarray
+    G: np.ndarray
+    b: np.ndarray
+    scale: np.ndarray
+    unreachable: np.ndarray
+    nominal_ok: bool
+    excess: np.ndarray
+
+
 @jit
 def linearised_problem(b, a, phi, c, phi_u, c_u, u_lin, u_nom, lb, ub):  # type: ignore[no-untyped-def]
     """One linearisation's QP and its check, fused, for rows ``a u + phi theta + c <= 0`` built at ``u_lin`` with their
-    slopes ``phi_u``, ``c_u`` in ``u`` and the bound inputs ``b`` (:class:`BoundInputs`): ``(theta_con, a_model,
-    c_model, G, b, scale, unreachable, nominal_ok, excess)`` with the model rows ``a + d theta_con/du + dc/du``
-    (:meth:`SafetyFilter.build`) and ``excess = a^T u_lin + theta_con + c`` (exact at ``u_lin``)."""
+    slopes ``phi_u``, ``c_u`` in ``u`` and the bound inputs ``b`` (:class:`BoundInputs`): the :class:`Linearised` QP,
+    with the model rows ``a + d theta_con/du + dc/du`` (:meth:`SafetyFilter.build`) and ``excess = a^T u_lin +
+    theta_con + c`` (exact at ``u_lin``)."""
     theta_con = bound(b, phi)
     slope = bound_slope(b, phi, phi_u, theta_con)
     d, m = a.shape
@@ -264,7 +282,7 @@ def linearised_problem(b, a, phi, c, phi_u, c_u, u_lin, u_nom, lb, ub):  # type:
         c_model[i] -= shift
         excess[i] = value + theta_con[i] + c[i]
     G, rhs, scale, unreachable, _, nominal_ok, _ = assemble(a_model, c_model, theta_con, u_nom, lb, ub)
-    return theta_con, a_model, c_model, G, rhs, scale, unreachable, nominal_ok, excess
+    return Linearised(theta_con, a_model, c_model, G, rhs, scale, unreachable, nominal_ok, excess)
 
 
 @jit

@@ -1,7 +1,7 @@
 """The filter's linearise-solve-check loop (:meth:`SafetyFilter._step`) as one compiled call.
 
 For a step whose rows at any input are one compiled call (an Euler-Lagrange builder whose coordinates
-are all affine and whose barriers are all built in: :meth:`~iclsafe.dynamics.RowBuilder.step_arguments`)
+are all affine and whose barriers are all built in: :meth:`~iclsafe.rows.RowBuilder.step_arguments`)
 and the filter's compiled solver (:class:`~iclsafe.filter.ProjectionQP`), the whole of
 :meth:`SafetyFilter._step` runs here (:func:`whole_step`): the context, the rows' preparation, then the
 loop (:func:`filter_step`): the rows at an input, their bound and scaled QP, the exact check, the
@@ -21,7 +21,7 @@ import numpy as np
 
 from .._jit import jit
 from .._linalg import mv
-from ..dynamics._chain_kernels import prepare_rows, rows_at, rows_usable
+from ..rows.compiled import RowArrays, prepare_rows, rows_at, rows_usable
 from . import _kernels as K
 from .backends.projection import SOLVED, solve_diagonal
 
@@ -81,46 +81,89 @@ move; try ``u_next``; the usual path does not cover it (the Python loop does the
 
 @jit
 def attempt(rows, u, bound_inputs, aim, backoff, missed, previous, u_last, first, last):  # type: ignore[no-untyped-def]
-    """One pass of :meth:`SafetyFilter._step`'s loop at ``u`` from the rows built there (``rows`` = ``(a, phi, c,
-    remainder, psi_next, phi_u, c_u)``) under ``bound_inputs`` (:class:`~iclsafe.filter._kernels.BoundInputs`) and
-    ``aim`` (:class:`Aim`): ``(code, problem, worst, u_next)``, ``problem`` = ``linearised_problem``'s output
-    and ``worst`` its largest scaled excess. ``previous`` = ``(a, c, theta_con, scale)`` of the last pass's model
-    (unread on the ``first``); ``backoff`` and ``missed`` are updated in place after a miss."""
-    problem = K.linearised_problem(bound_inputs, rows[0], rows[1], rows[2], rows[5], rows[6], u, aim.target, aim.lo, aim.hi)
-    theta_con, _, _, G, b, scale, unreachable, _, excess = problem
-    if not (math.isfinite(theta_con.sum()) and math.isfinite(excess.sum())):
+    """One pass of :meth:`SafetyFilter._step`'s loop at ``u`` from the rows built there (``rows``: the
+    :class:`~iclsafe.rows.compiled.RowArrays`) under ``bound_inputs`` (:class:`~iclsafe.filter._kernels.BoundInputs`)
+    and ``aim`` (:class:`Aim`): ``(code, problem, worst, u_next)``, ``problem`` the
+    :class:`~iclsafe.filter._kernels.Linearised` QP and ``worst`` its largest scaled excess. ``previous`` is the last
+    pass's :class:`PassModel` (unread on the ``first``); ``backoff`` and ``missed`` are updated in place after a
+    miss."""
+    problem = K.linearised_problem(bound_inputs, rows.a, rows.phi, rows.c, rows.phi_u, rows.c_u, u, aim.target, aim.lo, aim.hi)
+    excess, scale = problem.excess, problem.scale
+    if not (math.isfinite(problem.theta_con.sum()) and math.isfinite(excess.sum())):
         return UNUSUAL, problem, np.inf, u
     scaled = excess / scale
     worst = scaled.max() if scaled.size else -np.inf
     if worst <= 0.0:
         return VERIFIED, problem, worst, u
     if not first:
-        _grow(backoff, scaled, _predicted(previous[0], previous[1], previous[2], previous[3], u), np.linalg.norm(u - u_last), missed)
+        predicted = _predicted(previous.a, previous.c, previous.theta_con, previous.scale, u)
+        _grow(backoff, scaled, predicted, np.linalg.norm(u - u_last), missed)
     if last:
         return LAST, problem, worst, u
-    x, usual = _next_input(G, b, unreachable, backoff, aim)
+    x, usual = _next_input(problem.G, problem.b, problem.unreachable, backoff, aim)
     if not usual:
         return UNUSUAL, problem, worst, u
     u_next = np.minimum(np.maximum(x, aim.lo), aim.hi)
     return (STILL if np.all(u_next == u) else NEXT), problem, worst, u_next
 
 
+class StepOutcome(NamedTuple):
+    """What a step's loop found (:func:`filter_step`, :meth:`SafetyFilter._compiled_loop`): whether it stayed on the
+    ``usual`` path, whether the answer is ``verified`` (every row holds at it), how many rows were ``built`` and QPs
+    ``solves``-ed, the answer ``u`` ``(m,)``, its ``rows`` (:class:`~iclsafe.rows.compiled.RowArrays`) and ``problem``
+    (:class:`~iclsafe.filter._kernels.Linearised`, whose ``excess`` is each row's exact value at ``u``)."""
+
+    usual: bool
+    verified: bool
+    built: int
+    solves: int
+    u: np.ndarray
+    rows: RowArrays
+    problem: K.Linearised
+
+
+class WholeStep(NamedTuple):
+    """:func:`whole_step`'s output: the loop's :class:`StepOutcome` and the step's rows before the input, ``h``,
+    ``psi``, ``target`` ``(d,)`` and the coordinates ``y`` ``(sum k,)`` (as in :class:`~iclsafe.rows.ConstraintRows`)."""
+
+    outcome: StepOutcome
+    h: np.ndarray
+    psi: np.ndarray
+    y: np.ndarray
+    target: np.ndarray
+
+
+class PassModel(NamedTuple):
+    """What :func:`attempt` needs of the last pass's :class:`~iclsafe.filter._kernels.Linearised` QP: its model rows
+    ``a`` ``(d, m)`` and ``c`` ``(d,)``, the bound ``theta_con`` and the rows' ``scale`` ``(d,)``."""
+
+    a: np.ndarray
+    c: np.ndarray
+    theta_con: np.ndarray
+    scale: np.ndarray
+
+
 @jit
 def model_of(problem):  # type: ignore[no-untyped-def]
-    """``(a, c, theta_con, scale)`` of a ``linearised_problem`` output: what :func:`attempt` needs of the last pass."""
-    return problem[1], problem[2], problem[0], problem[5]
+    """The :class:`PassModel` of a :class:`~iclsafe.filter._kernels.Linearised` QP."""
+    return PassModel(problem.a, problem.c, problem.theta_con, problem.scale)
+
+
+@jit
+def no_model():  # type: ignore[no-untyped-def]
+    """The :class:`PassModel` of a step's first pass (there is no last pass; :func:`attempt` does not read it)."""
+    return PassModel(np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))
 
 
 @jit
 def filter_step(rows_args, bound_inputs, aim, backoff, linearisations):  # type: ignore[no-untyped-def]
-    """``(usual, verified, built, solves, u, rows, problem, excess)`` of one step (module docstring) for rows that are
-    ``affine_rows(u, *rows_args)``: the loop of :meth:`SafetyFilter._compiled_loop`, with the rows compiled too."""
+    """The :class:`StepOutcome` of one step (module docstring) for rows that are ``rows_at(u, rows_args)``
+    (:mod:`iclsafe.rows.compiled`): the loop of :meth:`SafetyFilter._compiled_loop`, with the rows compiled too."""
     missed = np.zeros(backoff.size, dtype=np.bool_)
     u = np.minimum(np.maximum(aim.target, aim.lo), aim.hi)
     rows = rows_at(u, rows_args)
-    none = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))
     first = linearisations > 0  # (True, not a literal: one compiled attempt for every call)
-    code, problem, worst, u_next = attempt(rows, u, bound_inputs, aim, backoff, missed, none, u, first, linearisations == 1)
+    code, problem, worst, u_next = attempt(rows, u, bound_inputs, aim, backoff, missed, no_model(), u, first, linearisations == 1)
     best_worst, best_u, best_rows, best_problem = worst, u, rows, problem
     built, solves = 1, int(code >= STILL)
     while code == NEXT:
@@ -132,19 +175,19 @@ def filter_step(rows_args, bound_inputs, aim, backoff, linearisations):  # type:
         solves += int(code >= STILL)
         if code != UNUSUAL and worst < best_worst:
             best_worst, best_u, best_rows, best_problem = worst, u, rows, problem
-    return code != UNUSUAL, code == VERIFIED, built, solves, best_u, best_rows, best_problem, best_problem[8]
+    return StepOutcome(code != UNUSUAL, code == VERIFIED, built, solves, best_u, best_rows, best_problem)
 
 
 @jit
 def whole_step(bound_inputs, box_lower, box_upper, diameter, prepare_args, aim, backoff, linearisations):  # type: ignore[no-untyped-def]
     """The step from the parameters the mode allows to the applied input, for rows whose whole step is compiled
-    (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments` = ``prepare_args``): the context
-    (:meth:`SafetyFilter.context`), the rows before the input (:func:`~iclsafe.dynamics._rows_kernels.affine_prepare`)
-    and :func:`filter_step`, in one call: ``(filter_step's output, h, psi, y, target of the rows)``, or ``None`` when
-    the rows cannot be built for the context (:func:`~iclsafe.dynamics._chain_kernels.rows_usable`: the dynamics form
-    says which parameters must keep a positive lower bound; :meth:`~iclsafe.dynamics.RowBuilder.prepare` refuses it)."""
+    (:meth:`~iclsafe.rows.RowBuilder.step_arguments` = ``prepare_args``): the context
+    (:meth:`SafetyFilter.context`), the rows before the input (:func:`~iclsafe.rows.compiled.prepare_rows`)
+    and :func:`filter_step`, in one call: the :class:`WholeStep`, or ``None`` when
+    the rows cannot be built for the context (:func:`~iclsafe.rows.compiled.rows_usable`: the dynamics form
+    says which parameters must keep a positive lower bound; :meth:`~iclsafe.rows.RowBuilder.prepare` refuses it)."""
     theta_ref, deviation, _, theta_lower = K.context(bound_inputs, box_lower, box_upper, diameter)
     if not rows_usable(prepare_args, theta_lower):
         return None
     h, psi, rows_target, y, rows_args = prepare_rows(prepare_args, theta_ref, deviation, theta_lower)
-    return filter_step(rows_args, bound_inputs, aim, backoff, linearisations), h, psi, y, rows_target
+    return WholeStep(filter_step(rows_args, bound_inputs, aim, backoff, linearisations), h, psi, y, rows_target)

@@ -34,7 +34,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from ..dynamics import ConstraintRows, StepRows
+from ..rows import ConstraintRows, StepRows
 from ..exceptions import ConfigurationError
 from ..parameters import Box, ParameterSet
 

@@ -20,7 +20,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from ..dynamics import ConstraintRows, StepRows
+from ..rows import ConstraintRows, StepRows
 
 
 class LeastStepRows(StepRows):

@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from ..dynamics import ConstraintRows
+from ..rows import ConstraintRows
 
 
 @dataclass

@@ -107,8 +107,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..dynamics import BoundContext, ConstraintRows, RowBuilder, StepRows
-from ..dynamics.rows import rows_from_arrays
+from ..rows import BoundContext, ConstraintRows, RowArrays, RowBuilder, StepRows, rows_from_arrays
 from ..estimator.transported import TransportedSet, narrowed_deviation, transported_bound
 from ..exceptions import ConfigurationError, NoSolutionFound
 from ..parameters import ParameterSet
@@ -123,7 +122,7 @@ from .uncertainty import Mode, icl_bound, oracle_bound, parameter_context, robus
 
 ICL_BOUNDS = ("transported", "paper")
 _FEASIBLE = _K.FEASIBLE  # scaled violation a "solved" answer may have
-_NO_MODEL = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))  # the "last pass's model" of a step's first pass
+_NO_MODEL = _S.PassModel(np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.zeros(0))  # the "last pass" of a step's first pass
 _Accepted = tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]]
 """An input every row accepts: ``(largest scaled row, u, problem, excess)`` of the rows built there."""
 CUTTING_PLANES = 8
@@ -1028,22 +1027,25 @@ class SafetyFilter:
         )
         if out is None:
             return None
-        loop, h, psi, y, rows_target = out
-        return self._loop_result(loop, lambda u, arrays: rows_from_arrays(u, arrays, h, psi, y, rows_target), target, names, fault, start, rows_ns)
+
+        def rows_at(u: NDArray[np.float64], arrays: RowArrays) -> ConstraintRows:
+            return rows_from_arrays(u, arrays, out.h, out.psi, out.y, out.target)
+
+        return self._loop_result(out.outcome, rows_at, target, names, fault, start, rows_ns)
 
     def _loop_result(
-        self, loop: tuple, rows_at: Callable[[NDArray[np.float64], tuple], ConstraintRows], target: NDArray[np.float64],  # type: ignore[type-arg]
+        self, loop: _S.StepOutcome, rows_at: Callable[[NDArray[np.float64], RowArrays], ConstraintRows], target: NDArray[np.float64],
         names: tuple[str, ...], fault: str | None, start: float, rows_ns: int,
     ) -> FilterResult | None:
-        """The step's result from a compiled loop's output (:func:`~iclsafe.filter._step_kernel.filter_step`'s),
+        """The step's result from a compiled loop's :class:`~iclsafe.filter._step_kernel.StepOutcome`,
         ``rows_at(u, arrays)`` making the applied input's rows; ``None`` when the loop left the usual path."""
-        usual, verified, built, solves, u, arrays, built_problem, excess = loop
+        usual, verified, built, solves, u, arrays, built_problem = loop
         if not usual:
             return None
         if not verified and self.restore:
             self._unverified = True
             return None
-        theta_con, a, c, G, b, scale, unreachable, nominal_ok, _ = built_problem
+        theta_con, a, c, G, b, scale, unreachable, nominal_ok, excess = built_problem
         rows = rows_at(u, arrays)
 
         def problem() -> SafetyProblem:
@@ -1056,7 +1058,9 @@ class SafetyFilter:
         seconds = time.perf_counter() - start
         return self._result(u, theta_con, rows, problem, excess, target, verified, status, fault, names, _Effort(built, solves, seconds, rows_ns * 1e-9))
 
-    def _compiled_loop(self, step: StepRows, args: _K.BoundInputs, target: NDArray[np.float64], backoff: NDArray[np.float64], max_iter: int) -> tuple:  # type: ignore[type-arg]
+    def _compiled_loop(
+        self, step: StepRows, args: _K.BoundInputs, target: NDArray[np.float64], backoff: NDArray[np.float64], max_iter: int,
+    ) -> _S.StepOutcome:
         """:func:`~iclsafe.filter._step_kernel.filter_step`'s loop in Python around its compiled passes, for rows whose
         build at an input needs MuJoCo (chains) or Python (barriers of the user's own) between them."""
         lo, hi, linearisations = self.u_lower, self.u_upper, self.linearisations
@@ -1071,12 +1075,13 @@ class SafetyFilter:
             )
             built, solves = built + 1, solves + int(code >= _S.STILL)
             if code == _S.UNUSUAL:
-                return False, False, built, solves, u, rows, problem, problem[8]
+                return _S.StepOutcome(False, False, built, solves, u, rows, problem)
             if best is None or worst < best[0]:
-                best = (worst, u, rows, problem)
-            previous, u_last, u = (problem[1], problem[2], problem[0], problem[5]), u, u_next
+                best = (worst, _S.StepOutcome(True, False, 0, 0, u, rows, problem))
+            previous = _S.PassModel(problem.a, problem.c, problem.theta_con, problem.scale)
+            u_last, u = u, u_next
         assert best is not None
-        return True, code == _S.VERIFIED, built, solves, best[1], best[2], best[3], best[3][8]
+        return best[1]._replace(verified=code == _S.VERIFIED, built=built, solves=solves)
 
     def _target(self, u_nom: NDArray[np.float64]) -> tuple[NDArray[np.float64], str | None]:
         """The input the step aims at: ``u_nom``, or when it is not finite the previous input (a fault, named)."""

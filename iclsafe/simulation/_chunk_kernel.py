@@ -20,6 +20,7 @@ usual path does not cover ends the call early with a code that says where (:data
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -42,6 +43,193 @@ failed self-check); step ``done - 1`` closed a window on the sampling grid (Pyth
 THETA_UB, FLOOR, PHI_NORM, SINCE_SAMPLE, UPDATES, STEPS_TOTAL, CONTRACTION, FLOOR_INCREMENT, LAMBDA_MIN = range(9)
 
 
+# ---------------------------------------------- what advance reads and writes (packed by compiled_chunk.py)
+# MuJoCo's model and data are handles (mujoco_calls.handle); the arrays are the objects' own (written in place).
+class PlantArgs(NamedTuple):
+    """The plant (:class:`~iclsafe.plants.MujocoPlant`): its model and data handles, the data's ``qpos``, ``qvel``,
+    ``ctrl``, ``time`` and ``nefc`` (one-element views), the input limits ``lo``, ``hi`` ``(m,)`` and the step ``dt``
+    [s]."""
+
+    model: int
+    data: int
+    qpos: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    time: np.ndarray
+    nefc: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    dt: float
+
+
+class NominalArgs(NamedTuple):
+    """The nominal model (:class:`~iclsafe.dynamics.EulerLagrangeDynamics`): its model and data handles, the data's
+    ``qpos``, ``qvel``, the dynamics' ``Mbar`` ``(nv, nv)``, ``cbar``, ``f_known`` ``(nv,)`` (written here), the data's
+    ``qfrc_bias`` and ``qfrc_passive``, the dynamics' last velocity ``v_last``, and the barrier coordinates' gathers:
+    ``sources`` (the data's ``site_xpos``, ``xpos`` flattened and ``qpos``), ``gather_source`` and ``gather_index`` per
+    coordinate, into ``ys`` (the fused table's)."""
+
+    model: int
+    data: int
+    qpos: np.ndarray
+    qvel: np.ndarray
+    Mbar: np.ndarray
+    cbar: np.ndarray
+    f_known: np.ndarray
+    bias: np.ndarray
+    passive: np.ndarray
+    v_last: np.ndarray
+    sources: tuple  # type: ignore[type-arg]
+    gather_source: np.ndarray
+    gather_index: np.ndarray
+    ys: np.ndarray
+
+
+class TaskArgs(NamedTuple):
+    """A :class:`~iclsafe.control.TaskSpaceComputedTorque`'s part (``is_task`` False and placeholders for a joint-space
+    controller): the nominal model and data handles, the data's ``site_xpos`` flattened, the site and its body, the
+    ``axes`` kept (int64), ``(3, nv)`` buffers ``jacp`` and ``jacp_dot``, the gains ``kp``, ``kd`` and ``damping``."""
+
+    is_task: bool
+    model: int
+    data: int
+    site_xpos: np.ndarray
+    site: int
+    body: int
+    axes: np.ndarray
+    jacp: np.ndarray
+    jacp_dot: np.ndarray
+    kp: float
+    kd: float
+    damping: float
+
+
+class ControlArgs(NamedTuple):
+    """The nominal controller: its reference table ``positions``, ``velocities``, ``accelerations`` (one row per step
+    of the chunk), the joint gains ``kp``, ``kd`` ``(nq,)`` and ``error_limit`` (used when ``limited``), the dynamics'
+    ``fixed_inertia``, ``implicit_dt``, ``dofs`` and ``B_pinv`` (:func:`~iclsafe.dynamics._dynamics_kernels.inverse_dynamics`),
+    the parameters it uses (``fixed_theta`` when ``use_fixed``, else the estimate) and its :class:`TaskArgs`."""
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    kp: np.ndarray
+    kd: np.ndarray
+    error_limit: float
+    limited: bool
+    fixed_inertia: np.ndarray
+    implicit_dt: float
+    dofs: np.ndarray
+    B_pinv: np.ndarray
+    fixed_theta: np.ndarray
+    use_fixed: bool
+    task: TaskArgs
+
+
+class FilterArgs(NamedTuple):
+    """The safety filter: the rows' ``prepare`` structure (:meth:`~iclsafe.rows.RowBuilder.step_arguments`), the mode's
+    code and the parameter set's ``kind``, ``p1``, ``p2``, ``use_transport``, the truth (``truth``, or ``no_truth``
+    where the filter has none), the parameter box ``box_lower``, ``box_upper`` and its ``diameter``, the QP's
+    ``weight``, the input box ``lo``, ``hi`` ``(m,)``, the start ``backoff`` ``(d,)``, ``linearisations``, the
+    solver's ``max_iter`` and the ``active_tolerance``."""
+
+    prepare: tuple  # type: ignore[type-arg]
+    mode: int
+    kind: int
+    p1: np.ndarray
+    p2: np.ndarray
+    use_transport: bool
+    no_truth: np.ndarray
+    truth: np.ndarray
+    box_lower: np.ndarray
+    box_upper: np.ndarray
+    diameter: float
+    weight: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    backoff: np.ndarray
+    linearisations: int
+    max_iter: int
+    active_tolerance: float
+
+
+class EstimatorArgs(NamedTuple):
+    """The ICL estimator (:class:`~iclsafe.estimator.ICLEstimator`): its running sums ``A``, ``c``, the window's rings
+    ``Y_ring``, ``z_ring``, the transported set's ``basis``, ``decay``, ``anchor`` and ``theta0`` (its start), the
+    estimate ``theta`` and ``scalars`` (:meth:`~iclsafe.estimator.ICLEstimator.pack`; written here), ``window`` and
+    ``sample_steps``, the self-check's settings ``self_check`` and ``data_tolerance``, ``vartheta_bar`` and
+    ``theta_bar``."""
+
+    A: np.ndarray
+    c: np.ndarray
+    Y_ring: np.ndarray
+    z_ring: np.ndarray
+    basis: np.ndarray
+    decay: np.ndarray
+    anchor: np.ndarray
+    theta0: np.ndarray
+    theta: np.ndarray
+    scalars: np.ndarray
+    window: int
+    sample_steps: int
+    self_check: bool
+    data_tolerance: float
+    vartheta_bar: float
+    theta_bar: float
+
+
+class DataArgs(NamedTuple):
+    """The ICL data of a step (:func:`~iclsafe.dynamics._dynamics_kernels.icl_increment`): the dynamics' regressor
+    buffer ``Y`` ``(n, p)``, ``hB``, whether damping is ``implicit``, the ``fixed_inertia`` and the uncertain ``dofs``."""
+
+    Y: np.ndarray
+    hB: np.ndarray
+    implicit: bool
+    fixed_inertia: np.ndarray
+    dofs: np.ndarray
+
+
+class TraceArgs(NamedTuple):
+    """The trace's columns (:class:`~iclsafe.simulation.Trace`, one row per step, written here) and this run's
+    ``truth`` ``(p,)``."""
+
+    q: np.ndarray
+    v: np.ndarray
+    points: np.ndarray
+    reference: np.ndarray
+    u_nom: np.ndarray
+    u: np.ndarray
+    h: np.ndarray
+    psi: np.ndarray
+    theta_con: np.ndarray
+    slack: np.ndarray
+    theta_hat: np.ndarray
+    theta_ub: np.ndarray
+    lambda_min: np.ndarray
+    theta_true: np.ndarray
+    active: np.ndarray
+    infeasible: np.ndarray
+    truth: np.ndarray
+
+
+class StepRow(NamedTuple):
+    """One feasible step's trace row (:func:`_write_row`)."""
+
+    q: np.ndarray
+    v: np.ndarray
+    y: np.ndarray
+    reference: np.ndarray
+    u_nom: np.ndarray
+    u: np.ndarray
+    h: np.ndarray
+    psi: np.ndarray
+    theta_con: np.ndarray
+    theta_hat: np.ndarray
+    theta_ub: float
+    lambda_min: float
+    active: bool
+
+
 @jit
 def _power(x, n):  # type: ignore[no-untyped-def]
     """``x ** n`` elementwise for an integer ``n >= 0``, as NumPy computes it (``x * x`` for 2, ``pow`` otherwise)."""
@@ -61,7 +249,8 @@ def _power(x, n):  # type: ignore[no-untyped-def]
 @jit
 def _nominal(nominal):  # type: ignore[no-untyped-def]
     """:meth:`EulerLagrangeDynamics.update` at the state already written into the nominal data, and the barrier
-    coordinates there (the affine sets' gathers from the data's arrays; their Jacobians are fixed)."""
+    coordinates there (the affine sets' gathers from the data's arrays; their Jacobians are fixed): ``nominal`` is the
+    :class:`NominalArgs`."""
     model, data, _, qvel, Mbar, cbar, f_known, bias, passive, v_last, sources, source, index, ys = nominal
     mj.fwd_position(model, data)
     mj.fwd_velocity(model, data)
@@ -76,7 +265,8 @@ def _nominal(nominal):  # type: ignore[no-untyped-def]
 @jit
 def _task_command(task, v, position, velocity, acceleration):  # type: ignore[no-untyped-def]
     """:meth:`TaskSpaceComputedTorque.compute`'s command ``qddot`` at the nominal data (the site's point, Jacobian and
-    its derivative there, as :meth:`~iclsafe.barriers.SitePosition.evaluate` gives them)."""
+    its derivative there, as :meth:`~iclsafe.barriers.SitePosition.evaluate` gives them); ``task``: the
+    :class:`TaskArgs`."""
     _, model, data, site_xpos, site, body, axes, jacp, jacp_dot, kp, kd, damping = task
     mj.jac_site(model, data, jacp, site)
     point = site_xpos[3 * site : 3 * site + 3]
@@ -93,10 +283,11 @@ def _task_command(task, v, position, velocity, acceleration):  # type: ignore[no
 @jit
 def _nominal_input(control, q, v, theta, i, Mbar, cbar, f_known, v_last):  # type: ignore[no-untyped-def]
     """The nominal controller's ``compute`` at row ``i`` of its reference table: ``(u_nom, reference position)``
-    (:class:`ComputedTorque`, or :class:`TaskSpaceComputedTorque` where ``control``'s task part says so)."""
-    positions, velocities, accelerations, kp, kd, error_limit, limited, fixed_inertia, implicit_dt, dofs, B_pinv = control[:11]
-    task = control[13]
-    if task[0]:
+    (:class:`ComputedTorque`, or :class:`TaskSpaceComputedTorque` where ``control``'s task part says so); ``control``:
+    the :class:`ControlArgs`."""
+    positions, velocities, accelerations, kp, kd = control.positions, control.velocities, control.accelerations, control.kp, control.kd
+    error_limit, limited, task = control.error_limit, control.limited, control.task
+    if task.is_task:
         command = _task_command(task, v, positions[i], velocities[i], accelerations[i])
     else:
         n = q.size
@@ -106,15 +297,18 @@ def _nominal_input(control, q, v, theta, i, Mbar, cbar, f_known, v_last):  # typ
             if limited:
                 error = min(max(error, -error_limit), error_limit)
             command[j] = accelerations[i, j] + kd[j] * (velocities[i, j] - v[j]) + kp[j] * error
-    return inverse_dynamics(theta, Mbar, fixed_inertia, implicit_dt, dofs, cbar, v_last, f_known, B_pinv, command), positions[i]
+    u_nom = inverse_dynamics(theta, Mbar, control.fixed_inertia, control.implicit_dt, control.dofs, cbar, v_last, f_known,
+                             control.B_pinv, command)
+    return u_nom, positions[i]
 
 
 @jit
 def _bound_args(filt, estimator, theta):  # type: ignore[no-untyped-def]
     """:meth:`SafetyFilter._bound_args` from the estimator's state: the step's
-    :class:`~iclsafe.filter._kernels.BoundInputs`."""
-    mode, kind, p1, p2, use_transport, no_truth, truth = filt[1], filt[2], filt[3], filt[4], filt[5], filt[6], filt[7]
-    scalars, basis, decay, anchor, theta0, vartheta_bar = estimator[9], estimator[4], estimator[5], estimator[6], estimator[7], estimator[14]
+    :class:`~iclsafe.filter._kernels.BoundInputs` (``filt``: :class:`FilterArgs`, ``estimator``: :class:`EstimatorArgs`)."""
+    mode, kind, p1, p2, use_transport, no_truth, truth = filt.mode, filt.kind, filt.p1, filt.p2, filt.use_transport, filt.no_truth, filt.truth
+    scalars, basis, decay, anchor, theta0 = estimator.scalars, estimator.basis, estimator.decay, estimator.anchor, estimator.theta0
+    vartheta_bar = estimator.vartheta_bar
     p = theta.size
     if mode != K.ICL:
         eye = np.eye(p)
@@ -131,7 +325,8 @@ def _bound_args(filt, estimator, theta):  # type: ignore[no-untyped-def]
 @jit
 def _estimate(estimator, Y, z):  # type: ignore[no-untyped-def]
     """The estimator's step (:meth:`ICLEstimator.update` and ``_advance``) when the increment is accepted and the
-    self-check passes: ``(done, sample due)``; ``done = False`` leaves everything as it was (Python's step)."""
+    self-check passes (``estimator``: :class:`EstimatorArgs`): ``(done, sample due)``; ``done = False`` leaves
+    everything as it was (Python's step)."""
     A, c, Y_ring, z_ring, _, _, _, _, theta, scalars, window, sample_steps, self_check, data_tolerance, _, theta_bar = estimator
     accepted, residual, threshold = estimator_check(Y, z, theta, scalars[THETA_UB], self_check, data_tolerance, theta_bar,
                                                     2.220446049250313e-16)
@@ -153,31 +348,31 @@ def _estimate(estimator, Y, z):  # type: ignore[no-untyped-def]
 @jit
 def _filter(filt, estimator, u_nom):  # type: ignore[no-untyped-def]
     """:meth:`SafetyFilter.__call__` for a step its one-call path verifies: ``(usual, u, h, psi, y, theta_con, active)``;
-    ``usual = False`` for anything else (an unusable estimate, an unverified or infeasible step: Python's step)."""
-    prepare_args, mode = filt[0], filt[1]
-    box_lower, box_upper, diameter, weight, lo, hi, backoff, linearisations, max_iter, active_tolerance = filt[8:18]
-    theta, scalars = estimator[8], estimator[9]
+    ``usual = False`` for anything else (an unusable estimate, an unverified or infeasible step: Python's step).
+    ``filt``: :class:`FilterArgs`, ``estimator``: :class:`EstimatorArgs`."""
+    lo, hi = filt.lo, filt.hi
+    theta, scalars = estimator.theta, estimator.scalars
     none = (False, u_nom, u_nom, u_nom, u_nom, u_nom, False)
-    if mode == K.ICL and not (math.isfinite(np.sum(theta * theta)) and math.isfinite(scalars[THETA_UB]) and scalars[THETA_UB] >= 0.0):
+    if filt.mode == K.ICL and not (math.isfinite(np.sum(theta * theta)) and math.isfinite(scalars[THETA_UB]) and scalars[THETA_UB] >= 0.0):
         return none
     args = _bound_args(filt, estimator, theta)
-    out = whole_step(args, box_lower, box_upper, diameter, prepare_args, Aim(u_nom, weight, lo, hi, max_iter), backoff.copy(), linearisations)
+    aim = Aim(u_nom, filt.weight, lo, hi, filt.max_iter)
+    out = whole_step(args, filt.box_lower, filt.box_upper, filt.diameter, filt.prepare, aim, filt.backoff.copy(), filt.linearisations)
     if out is None:
         return none
-    loop, h, psi, y, _ = out
-    usual, verified, built, solves, u, _, problem, _ = loop
+    usual, verified, built, solves, u, _, problem = out.outcome
     if not (usual and verified):
         return none
     active = False
     if solves > 0 or built > 1:
-        _, active = K.applied(u, lo, hi, u_nom, lo, hi, active_tolerance)
-    return True, u, h, psi, y, problem[0], active
+        _, active = K.applied(u, lo, hi, u_nom, lo, hi, filt.active_tolerance)
+    return True, u, out.h, out.psi, out.y, problem.theta_con, active
 
 
 @jit
 def _write_row(trace, row, values):  # type: ignore[no-untyped-def]
-    """:meth:`Trace.record` of a feasible step (slack 0, not infeasible): ``values`` = ``(q, v, y, reference, u_nom, u, h,
-    psi, theta_con, theta_hat, theta_ub, lambda_min, active)``."""
+    """:meth:`Trace.record` of a feasible step (slack 0, not infeasible) into ``trace`` (:class:`TraceArgs`): ``values``
+    is its :class:`StepRow`."""
     q, v, y, reference, u_nom, u, h, psi, theta_con, theta, theta_ub, lambda_min, active = values
     T_q, T_v, T_points, T_reference, T_u_nom, T_u, T_h, T_psi, T_theta_con, T_slack, T_theta_hat, T_theta_ub, T_lambda_min, \
         T_theta_true, T_active, T_infeasible, truth = trace
@@ -200,21 +395,22 @@ def _write_row(trace, row, values):  # type: ignore[no-untyped-def]
 
 
 @jit
-def advance(plant, nominal, control, filt, estimator, trace, row, i, n):  # type: ignore[no-untyped-def]
-    """Up to ``n`` steps from trace row ``row`` and reference row ``i``: ``(done, code, z, u_last, start)``.
+def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  # type: ignore[no-untyped-def]
+    """Up to ``n`` steps from trace row ``row`` and reference row ``i``: ``(done, code, z, u_last, start)``, for the
+    :class:`PlantArgs`, :class:`NominalArgs`, :class:`ControlArgs`, :class:`FilterArgs`, :class:`EstimatorArgs`,
+    :class:`DataArgs` and :class:`TraceArgs`.
 
     ``done`` steps were completed here (rows ``row .. row + done - 1`` written); ``code`` says why it stopped
     (:data:`DONE` ... :data:`SAMPLE`); ``z`` is the data increment of step ``done`` for :data:`ESTIMATE` (its ``Y`` is
     in the dynamics' buffer); ``u_last`` the filter's last input; ``start`` the plant's time before the step of a
     :data:`PLANT` end."""
     p_model, p_data, p_qpos, p_qvel, p_ctrl, p_time, p_nefc, p_lo, p_hi, dt = plant
-    n_qpos, n_qvel = nominal[2], nominal[3]
-    lo = filt[12]
-    fixed_theta, use_fixed = control[11], control[12]
-    Y, hB, implicit, fixed_inertia, dofs = estimator[16], estimator[17], estimator[18], estimator[19], estimator[20]
-    theta, scalars = estimator[8], estimator[9]
-    Mbar, cbar, f_known, v_last = nominal[4], nominal[5], nominal[6], nominal[9]
-    u_last = np.zeros(lo.size)
+    n_qpos, n_qvel = nominal.qpos, nominal.qvel
+    fixed_theta, use_fixed = control.fixed_theta, control.use_fixed
+    Y, hB, implicit, fixed_inertia, dofs = data
+    theta, scalars = estimator.theta, estimator.scalars
+    Mbar, cbar, f_known, v_last = nominal.Mbar, nominal.cbar, nominal.f_known, nominal.v_last
+    u_last = np.zeros(filt.lo.size)
     z = np.zeros(Y.shape[0])
     for s in range(n):
         if p_time[0] == 0.0:  # (the plant's first step also reads MuJoCo's warnings: Python's)
@@ -244,10 +440,10 @@ def advance(plant, nominal, control, filt, estimator, trace, row, i, n):  # type
         theta_before = theta.copy()
         theta_ub_before = scalars[THETA_UB]
         z = icl_increment(Y, Mbar, cbar, dt, v_last, p_qvel.copy(), implicit, dofs, hB, applied, f_known, fixed_inertia)
-        done, sample = _estimate(estimator[:16], Y, z)
+        done, sample = _estimate(estimator, Y, z)
         # 6. the row
-        _write_row(trace, row + s, (q, v, y, reference, u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
-                                    scalars[LAMBDA_MIN], active))
+        _write_row(trace, row + s, StepRow(q, v, y, reference, u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
+                                           scalars[LAMBDA_MIN], active))
         if not done:
             return s, ESTIMATE, z, u_last, 0.0
         if sample:

@@ -1,7 +1,7 @@
 """The closed loop's steps as compiled chunks, where every part of the loop has compiled code.
 
-:class:`CompiledSteps` packs a :class:`~iclsafe.simulation.ClosedLoop`'s parts once per run into the fixed-layout
-tuples of :func:`~iclsafe.simulation._chunk_kernel.advance`, which then runs many physics steps per call with MuJoCo
+:class:`CompiledSteps` packs a :class:`~iclsafe.simulation.ClosedLoop`'s parts once per run into the named
+structures of :func:`~iclsafe.simulation._chunk_kernel.advance` (``PlantArgs`` ... ``TraceArgs``), which then runs many physics steps per call with MuJoCo
 called from compiled code, and unpacks what changed (the estimator's state, the filter's last input). The loop's
 driver calls it between the events only Python handles (a truth change, a stop request, the chunk's end for the
 sinks), and does itself each step the chunk hands back (:data:`~iclsafe.simulation._chunk_kernel.REDO` ...).
@@ -62,28 +62,30 @@ class CompiledSteps:
         source, index = gathers
         builder = loop.row_builder
         table = builder._fused  # type: ignore[attr-defined]
-        self.nominal_args = (
+        self.nominal_args = C.NominalArgs(
             mujoco_calls.handle(dyn.model), mujoco_calls.handle(nd), nd.qpos, nd.qvel, dyn.Mbar, dyn.cbar, dyn.f_known,
             nd.qfrc_bias, nd.qfrc_passive, dyn._v, sources, source, index, table.ys,
         )
         m = dyn.n_inputs
-        self._control_constants = _joint_gains(ctrl, dyn.model.nq) + (dyn.fixed_inertia, dyn.implicit * dyn.dt, dyn._dofs_int, dyn._B_pinv)
-        self._task = _task_arguments(ctrl, dyn)
+        kp, kd, error_limit, limited = _joint_gains(ctrl, dyn.model.nq)
+        self._control = C.ControlArgs(
+            np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)), kp, kd, error_limit, limited, dyn.fixed_inertia,
+            dyn.implicit * dyn.dt, dyn._dofs_int, dyn._B_pinv, np.zeros(0), False, _task_arguments(ctrl, dyn),
+        )
         kind, p1, p2 = filt._kernel
         prepare_args = builder.step_arguments()
         assert prepare_args is not None
-        self._filter_constants = (prepare_args, filt._mode_code, kind, p1, p2, filt.needs_transport, filt._no_truth)
         box_lower, box_upper = filt._box
-        backoff = filt._backoff(np.zeros(m), builder.n_rows)
-        self._filter_rest = (
-            box_lower, box_upper, filt._diameter, filt.input_weight, filt.u_lower, filt.u_upper, backoff, filt.linearisations,
+        self._filter = C.FilterArgs(
+            prepare_args, filt._mode_code, kind, p1, p2, filt.needs_transport, filt._no_truth, filt._no_truth, box_lower, box_upper,
+            filt._diameter, filt.input_weight, filt.u_lower, filt.u_upper, filt._backoff(np.zeros(m), builder.n_rows), filt.linearisations,
             filt._backend.max_iter, filt.active_tolerance,  # type: ignore[attr-defined]
         )
-        self.trace_args = (
+        self.trace_args = C.TraceArgs(
             trace.q, trace.v, trace.points, trace.reference, trace.u_nom, trace.u, trace.h, trace.psi, trace.theta_con, trace.slack,
             trace.theta_hat, trace.theta_ub, trace.lambda_min, trace.theta_true, trace.active, trace.infeasible, truth,
         )
-        self._dyn_arrays = (dyn._Y, dyn._hB, bool(dyn.implicit), dyn.fixed_inertia, dyn._dofs_int)
+        self._data = C.DataArgs(dyn._Y, dyn._hB, bool(dyn.implicit), dyn.fixed_inertia, dyn._dofs_int)
 
     def _bind_plant(self) -> None:
         """The plant's arguments, for its model and data now (a truth change gives the plant a new copy of both)."""
@@ -92,7 +94,7 @@ class CompiledSteps:
         self._plant_objects = (plant.model, plant.data)
         self._fields = mujoco_calls.DataFields(plant.data)
         pd = plant.data
-        self.plant_args = (
+        self.plant_args = C.PlantArgs(
             mujoco_calls.handle(plant.model), mujoco_calls.handle(pd), pd.qpos, pd.qvel, pd.ctrl, self._fields.time,
             self._fields.nefc, plant._lo, plant._hi, float(plant.dt),
         )
@@ -124,25 +126,27 @@ class CompiledSteps:
         if plant.model is not self._plant_objects[0] or plant.data is not self._plant_objects[1]:  # type: ignore[attr-defined]
             self._bind_plant()
         positions, velocities, accelerations = ctrl._table  # type: ignore[misc, attr-defined]
-        control = (positions, velocities, accelerations, *self._control_constants,
-                   fixed if fixed is not None else est._theta, fixed is not None, self._task)
-        oracle = filt.theta_true if filt.theta_true is not None else filt._no_truth
-        filt_args = (*self._filter_constants, oracle, *self._filter_rest)
+        control = self._control._replace(
+            positions=positions, velocities=velocities, accelerations=accelerations,
+            fixed_theta=fixed if fixed is not None else est._theta, use_fixed=fixed is not None,
+        )
+        filt_args = self._filter._replace(truth=filt.theta_true if filt.theta_true is not None else filt._no_truth)
         theta, scalars = est.pack()
-        estimator = (
+        estimator = C.EstimatorArgs(
             est._A, est._c, est._Y_ring, est._z_ring, est._basis, est._decay, est._anchor, est._transport_start, theta, scalars,
             est.window_steps, est.sample_steps, est.self_check, est.data_tolerance, est.vartheta_bar, est._theta_bar,
-            *self._dyn_arrays,
         )
-        trace_args = (*self.trace_args[:-1], truth)
-        done, code, z, u_last, start = C.advance(self.plant_args, self.nominal_args, control, filt_args, estimator, trace_args, row, i, n)
+        trace_args = self.trace_args._replace(truth=truth)
+        done, code, z, u_last, start = C.advance(
+            self.plant_args, self.nominal_args, control, filt_args, estimator, self._data, trace_args, row, i, n,
+        )
         est.unpack(theta, scalars)
         if done or code != C.REDO:
             filt._u_prev = u_last.copy()
         return int(done), int(code), z, float(start)
 
 
-def _joint_gains(ctrl: Any, nq: int) -> tuple[Any, ...]:
+def _joint_gains(ctrl: Any, nq: int) -> tuple[NDArray[np.float64], NDArray[np.float64], float, bool]:
     """``(kp, kd, error_limit, limited)`` of a :class:`ComputedTorque` (per coordinate); zeros for the task-space one."""
     if isinstance(ctrl, TaskSpaceComputedTorque):
         return np.zeros(nq), np.zeros(nq), 0.0, False
@@ -152,17 +156,16 @@ def _joint_gains(ctrl: Any, nq: int) -> tuple[Any, ...]:
     )
 
 
-def _task_arguments(ctrl: Any, dyn: EulerLagrangeDynamics) -> tuple[Any, ...]:
-    """The task part of the chunk's controller arguments: ``(is task-space, nominal model, nominal data, its
-    site_xpos flattened, site, its body, axes, jacp, jacp_dot, kp, kd, damping)``."""
+def _task_arguments(ctrl: Any, dyn: EulerLagrangeDynamics) -> C.TaskArgs:
+    """The task part of the chunk's controller arguments (placeholders for a joint-space controller)."""
     nv = dyn.model.nv
     if not isinstance(ctrl, TaskSpaceComputedTorque):
-        return (False, 0, 0, np.zeros(3), 0, 0, np.zeros(0, dtype=np.int64), np.zeros((3, nv)), np.zeros((3, nv)), 0.0, 0.0, 0.0)
+        return C.TaskArgs(False, 0, 0, np.zeros(3), 0, 0, np.zeros(0, dtype=np.int64), np.zeros((3, nv)), np.zeros((3, nv)), 0.0, 0.0, 0.0)
     coords = ctrl.coordinates
     if ctrl._bound_to is not dyn.model:
         coords.bind(dyn.model)
         ctrl._bound_to = dyn.model
-    return (
+    return C.TaskArgs(
         True, mujoco_calls.handle(dyn.model), mujoco_calls.handle(dyn.data), dyn.data.site_xpos.reshape(-1), int(coords._site_id),
         int(coords._body_id), np.arange(3)[coords._rows].astype(np.int64), np.zeros((3, nv)), np.zeros((3, nv)), ctrl.kp, ctrl.kd,
         ctrl.damping,

@@ -1,4 +1,7 @@
-"""The constraint row type shared by both plant forms, what the rows may assume, and the builder ABC."""
+"""The row contract in Python: the constraint rows of one step, what the rows may assume, and the builder ABC.
+
+The dynamics forms (:mod:`iclsafe.dynamics`) implement :class:`RowBuilder` and :class:`StepRows`; the safety filter
+(:mod:`iclsafe.filter`) uses them through this module only."""
 
 from __future__ import annotations
 
@@ -8,6 +11,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
+
+from .compiled import RowArrays
 
 
 class ConstraintRows(NamedTuple):
@@ -97,14 +102,14 @@ class BoundContext:
 
 
 def rows_from_arrays(
-    u: NDArray[np.float64], arrays: tuple, h: NDArray[np.float64], psi: NDArray[np.float64],  # type: ignore[type-arg]
+    u: NDArray[np.float64], arrays: RowArrays, h: NDArray[np.float64], psi: NDArray[np.float64],
     y: NDArray[np.float64], target: NDArray[np.float64],
 ) -> ConstraintRows:
-    """The rows at ``u`` from their array form ``(a, phi, c, remainder, psi_next, phi_u, c_u)`` there
-    (:meth:`StepRows.arrays_at`) and the step's ``h``, ``psi``, ``y`` and ``target``."""
-    a, phi, c, remainder, psi_next, phi_u, c_u = arrays
+    """The rows at ``u`` from their array form there (:class:`~iclsafe.rows.compiled.RowArrays`,
+    :meth:`StepRows.arrays_at`) and the step's ``h``, ``psi``, ``y`` and ``target``."""
     return ConstraintRows(
-        a=a, phi=phi, c=c, h=h, psi=psi, y=y, target=target, remainder=remainder, psi_next=psi_next, phi_u=phi_u, c_u=c_u, u_lin=u,
+        a=arrays.a, phi=arrays.phi, c=arrays.c, h=h, psi=psi, y=y, target=target, remainder=arrays.remainder,
+        psi_next=arrays.psi_next, phi_u=arrays.phi_u, c_u=arrays.c_u, u_lin=u,
     )
 
 
@@ -116,7 +121,7 @@ class StepRows(ABC):
         has_arrays: :meth:`arrays_at` gives the rows at an input as plain arrays (the safety filter then
             drives its step through compiled calls, and :meth:`from_compiled` makes the applied input's rows).
         compiled_rows: When the rows at any input are moreover one compiled call, its arguments after ``u``
-            (:func:`iclsafe.dynamics._rows_kernels.affine_rows`, which :meth:`arrays_at` then calls); ``None`` otherwise.
+            (:func:`iclsafe.rows.compiled.rows_at`'s ``at``, which :meth:`arrays_at` then passes it); ``None`` otherwise.
         crossing: The ``psi'`` at which the step ends on each barrier, shape ``(d,)``: ``-H/dt`` for the lifted rows
             (``(1 + lambda dt) H(q') = H(q) + dt psi'``); ``None`` where the rows do not say
             (:class:`~iclsafe.filter.guarded_rows.GuardedStepRows` needs it).
@@ -133,11 +138,11 @@ class StepRows(ABC):
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
         """The rows linearised at the input ``u`` (shape ``(m,)``), exact there."""
 
-    def arrays_at(self, u: NDArray[np.float64]) -> tuple:  # type: ignore[type-arg]
-        """The rows at ``u`` as ``(a, phi, c, remainder, psi_next, phi_u, c_u)`` (only with :attr:`has_arrays`)."""
+    def arrays_at(self, u: NDArray[np.float64]) -> RowArrays:
+        """The rows at ``u`` as :class:`~iclsafe.rows.compiled.RowArrays` (only with :attr:`has_arrays`)."""
         raise NotImplementedError(f"{type(self).__name__} has no array form of its rows")
 
-    def from_compiled(self, u: NDArray[np.float64], out: tuple) -> ConstraintRows:  # type: ignore[type-arg]
+    def from_compiled(self, u: NDArray[np.float64], out: RowArrays) -> ConstraintRows:
         """The rows at ``u`` from :meth:`arrays_at`'s output there (only with :attr:`has_arrays`)."""
         raise NotImplementedError(f"{type(self).__name__} has no array form of its rows")
 
@@ -173,7 +178,7 @@ class RowBuilder(ABC):
 
     def step_arguments(self) -> tuple[Any, ...] | None:
         """When the whole step's rows are compiled (no Python between the inputs tried; MuJoCo's kinematics, where the
-        rows need them, called from compiled code): the arguments of :func:`~iclsafe.dynamics._chain_kernels.prepare_rows`
+        rows need them, called from compiled code): the arguments of :func:`~iclsafe.rows.compiled.prepare_rows`
         before ``theta_ref``, for the state at the last update, and the safety filter runs the step (context, rows,
         QPs, checks) as one compiled call
         (:func:`~iclsafe.filter._step_kernel.whole_step`); ``None`` (the default): it goes through :meth:`prepare`."""
