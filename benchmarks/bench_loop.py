@@ -130,7 +130,8 @@ def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> fl
 
 
 def loop_us(make: Callable[[], Scenario], duration: float, record_dir: Path | None, compiled: bool = True) -> tuple[float, dict[str, float]]:
-    """Microseconds per step of a real run and its stages; ``compiled=False``: every kernel off (the NumPy path)."""
+    """Microseconds per step of a real run and its stages; ``compiled=False``: the rows' and the filter's kernels off
+    (their Python path)."""
     scenario = make()
     if not compiled:
         scenario.loop.use_compiled(False)
@@ -341,7 +342,7 @@ def print_table(results: dict[str, object]) -> None:
     for name in names:
         st = results[name]["stages"]  # type: ignore[index]
         print(f"{name:15s} " + " ".join(f"{st[s]:12.1f}" for s in stage_names))
-    print("stages of full with every kernel off (the NumPy reference path):")
+    print("stages of full with the rows' and the filter's kernels off (their Python path):")
     for name in names:
         st = results[name]["stages_numpy"]  # type: ignore[index]
         print(f"{name:15s} " + " ".join(f"{st.get(s, float('nan')):12.1f}" for s in stage_names))

@@ -154,7 +154,10 @@ def test_a_loop_without_compiled_parts_says_why_it_runs_step_by_step() -> None:
     assert loop.chunk_refusal == "the filter has no compiled bound or QP"
     loop.use_compiled(False)
     loop.run(0.01)
-    assert loop.chunk_refusal.startswith("the dynamics are EulerLagrangeDynamics, kernels off")
+    assert loop.chunk_refusal == "the filter has no compiled bound or QP"
+    loop.dynamics.__class__ = type("MyDynamics", (type(loop.dynamics),), {})  # (a subclass may override the maths)
+    loop.run(0.01)
+    assert loop.chunk_refusal == "the dynamics are MyDynamics"
 
 
 # ------------------------------------------------------------- MuJoCo's calls

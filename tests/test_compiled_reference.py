@@ -6,8 +6,11 @@ computed by the compiled kernels and by the reference *on the same inputs*, and 
 relative difference over the run is asserted <= 1e-12. (Two separate closed-loop runs would not
 do: the QP solver's tolerance amplifies a 1e-16 difference in its data to ~1e-9 in its answer,
 and the trajectories part.) The rows' reference evaluates every barrier through its own Python
-methods (the path of a user's barrier) instead of the compiled formulas; the context, bounds,
-QP, inverse dynamics and estimator have NumPy references.
+methods (the path of a user's barrier) instead of the compiled formulas; the context, bounds and
+QP have their Python path (that of a parameter set of the user's own). The dynamics' and the estimator's
+steps have one source, compiled: the compiled chunk's code under ``NUMBA_DISABLE_JIT=1`` checks their
+transcription (``tests/test_compiled_chunk.py``) and MuJoCo's own step their maths
+(``tests/test_icl_identity.py``).
 
 A mixed barrier set (built-in barriers plus a Python ``FunctionBarrier``) keeps the fused compiled
 path, with the user's barrier evaluated by a per-row callback; its rows are checked against the
@@ -17,7 +20,6 @@ kernels themselves are checked against the same code run as plain Python (``NUMB
 
 from __future__ import annotations
 
-import copy
 from typing import Any
 
 import numpy as np
@@ -71,51 +73,6 @@ class Lockstep:
         filt._linearised = self.linearised
         filt._context = self.step_context
         filt._bound_args = self.bound_args
-        self.estimator = loop.estimator
-        self._update, self._twin = self.estimator.update, None
-        self.estimator.update = self.update
-        self.dynamics = loop.dynamics
-        if hasattr(self.dynamics, "inverse_dynamics_reference"):
-            self._inverse, self._increment = self.dynamics.inverse_dynamics, self.dynamics.icl_increment
-            self.dynamics.inverse_dynamics = self.inverse_dynamics
-            self.dynamics.icl_increment = self.icl_increment
-
-    def update(self, Y: Any, z: Any) -> bool:
-        """The estimator's step, and a NumPy twin (a copy taken at the run's first step) fed the same data."""
-        if self._twin is None:
-            twin = copy.copy(self.estimator)  # its state is arrays, lists and numbers: copy those
-            for key, value in vars(self.estimator).items():
-                if isinstance(value, (np.ndarray, list)):
-                    setattr(twin, key, value.copy())
-            vars(twin).pop("update")  # (the copy took this wrapper along)
-            twin.compiled = False
-            self._twin = twin
-        Y, z = Y.copy(), z.copy()  # the twin gets the same increment even if the dynamics reuses its buffer
-        event = self._update(Y, z)
-        twin = self._twin
-        twin_event = twin.update(Y, z)
-        self.note("estimator.accepted", float((event.accepted, event.reset) != (twin_event.accepted, twin_event.reset)))
-        est = self.estimator
-        self.note("estimator.theta_hat", relative_difference(est.theta_hat, twin.theta_hat))
-        self.note("estimator.theta_ub", relative_difference(est.theta_ub, twin.theta_ub))
-        self.note("estimator.resets", float(len(est.resets) != len(twin.resets)))
-        t, r = est.transported_set(), twin.transported_set()
-        self.note("estimator.transport", max(relative_difference(t.basis, r.basis), relative_difference(t.anchor, r.anchor)))
-        return event
-
-    def inverse_dynamics(self, command: Any, theta: Any) -> Any:
-        u = self._inverse(command, theta)
-        self.note("dynamics.inverse_dynamics", relative_difference(u, self.dynamics.inverse_dynamics_reference(command, theta)))
-        return u
-
-    def icl_increment(self, u: Any, q_next: Any, v_next: Any) -> Any:
-        Y, z = self._increment(u, q_next, v_next)
-        Y, z = Y.copy(), z.copy()
-        Y_ref, z_ref = self.dynamics.icl_increment_reference(u, q_next, v_next)  # (writes the same buffer)
-        self.note("dynamics.icl_Y", relative_difference(Y, Y_ref))
-        self.note("dynamics.icl_z", relative_difference(z, z_ref))
-        Y_ref[:] = Y
-        return Y_ref, z
 
     def note(self, key: str, value: float) -> None:
         self.worst[key] = max(self.worst.get(key, 0.0), value)
@@ -243,9 +200,6 @@ def test_compiled_equals_reference_on_every_step_of_a_run(name: str, mode: str) 
     assert summary.status == "completed" and summary.barrier_violation_steps == 0
     assert check.builder.compiled and check.calls["rows.a"] >= summary.steps
     assert check.calls["context.theta_ref"] >= summary.steps and check.calls["qp.excess"] >= summary.steps and check.calls["model.G"] >= summary.steps
-    assert check.calls["estimator.theta_hat"] == summary.steps
-    if name != "paper_example":
-        assert check.calls["dynamics.inverse_dynamics"] >= summary.steps and check.calls["dynamics.icl_z"] == summary.steps
     bad = {key: value for key, value in check.worst.items() if value > TOLERANCE}
     assert not bad, bad
 
@@ -283,13 +237,14 @@ def test_a_mixed_set_keeps_the_fused_path_and_gives_the_compiled_rows(name: str)
 
 
 def test_compiled_equals_reference_through_a_change_of_the_truth_and_its_self_check_reset() -> None:
-    """The restart path: the point mass picks up a load at 8 s (certificate tight by then), the self-check fails, both restart alike."""
+    """The restart path: the point mass picks up a load at 8 s (certificate tight by then), the self-check fails and
+    the estimator restarts; the rows and the filter's bookkeeping equal their Python path on every step through it."""
     from iclsafe.simulation import TruthChange
 
     scenario = point_mass(mode="icl")
     check = Lockstep(scenario)
     summary = scenario.run(9.0, changes=[TruthChange(8.0, "mass", 2.6)]).summary
-    assert len(summary.certificate_resets) >= 1 and check.calls["estimator.resets"] == summary.steps
+    assert len(summary.certificate_resets) >= 1 and check.calls["rows.a"] >= summary.steps
     bad = {key: value for key, value in check.worst.items() if value > TOLERANCE}
     assert not bad, bad
 

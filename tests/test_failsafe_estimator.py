@@ -147,12 +147,10 @@ def test_bool_and_non_numbers_refused_as_durations(duration) -> None:  # type: i
         steps_in(duration, 0.001, "duration")
 
 
-@pytest.mark.parametrize("compiled", [True, False])
-def test_update_returns_the_self_check_restart_as_an_event(compiled: bool) -> None:
+def test_update_returns_the_self_check_restart_as_an_event() -> None:
     """Data of another truth: the step that shows it returns a reset event whose residual breaks its
     threshold, the same numbers the estimator records; the other steps return plain accepted events."""
     est = make_estimator()
-    est.compiled = compiled
     events = [est.update(*data(k)) for k in range(300)]
     assert all(e.accepted and not e.reset for e in events) and est.theta_ub < est.vartheta_bar
     Y, _ = data(300)

@@ -83,3 +83,39 @@ def test_identity_matches_mujoco_discrete_inverse(name: str, xml: str, joints: l
         dynamics.update(q, v, 0.0)
         known = dynamics.fixed_inertia @ ((v1 - v) / h) - dynamics.f_known
         np.testing.assert_allclose(Y @ theta / h + known, inverse_data.qfrc_inverse, rtol=1e-8, atol=1e-8)
+
+
+@pytest.mark.parametrize(("name", "xml", "joints"), CASES, ids=[c[0] for c in CASES])
+def test_the_inverse_dynamics_input_realises_the_command_in_mujocos_step(name: str, xml: str, joints: list[str]) -> None:
+    """``u = inverse_dynamics(a, theta_true)`` applied to MuJoCo's step from the same state gives ``(v1 - v) / h = a``
+    (the controller's model checked against MuJoCo's own step, not against another transcription of it).
+
+    Commands whose input the plant's limits would clip are drawn again; at least 40 of 50 are kept."""
+    model = mjcf.load_model(xml, is_xml=True)
+    plant = MujocoPlant(model, joints)
+    dynamics = EulerLagrangeDynamics(model, joints)
+    theta = plant.true_theta()
+    rng = np.random.default_rng(2)
+    h = model.opt.timestep
+    kept, worst = 0, 0.0
+    for _ in range(50):
+        q = rng.uniform(-1.5, 1.5, model.nq)
+        v = rng.uniform(-3.0, 3.0, model.nv)
+        plant.reset(q, v)
+        dynamics.update(q, v, 0.0)
+        command = rng.uniform(-5.0, 5.0, model.nv)
+        u = dynamics.inverse_dynamics(command, theta)
+        for _ in range(20):  # (a smaller command where the input would leave the limits)
+            if np.all((u >= dynamics.u_lower) & (u <= dynamics.u_upper)):
+                break
+            command *= 0.5
+            u = dynamics.inverse_dynamics(command, theta)
+        else:
+            continue
+        applied = plant.step(u)
+        assert np.array_equal(applied, u)
+        realised = (plant.state()[1] - v) / h
+        worst = max(worst, float(np.max(np.abs(realised - command))) / (1.0 + float(np.max(np.abs(command)))))
+        kept += 1
+    assert kept >= 40, f"{name}: only {kept} commands within the input limits"
+    assert worst <= 1e-9, f"{name}: realised acceleration off by {worst:.3e} (relative)"

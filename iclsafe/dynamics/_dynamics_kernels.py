@@ -2,7 +2,9 @@
 
 ``inverse_dynamics``: ``u = B^+ (M_e(theta) qddot + s cbar + D(d) v - f)`` with
 ``M_e = s Mbar + fixed + I h diag(D(d))``; ``icl_increment``: the data ``(Y_k, z_k)`` of one
-Euler step. The NumPy forms stay as ``*_reference`` methods, the tests' oracle.
+Euler step. They are the only implementation: the tests check them against MuJoCo's own step
+(``tests/test_icl_identity.py``) and against their source run as Python (``NUMBA_DISABLE_JIT=1``,
+``tests/test_compiled_chunk.py``).
 """
 
 from __future__ import annotations

@@ -97,7 +97,6 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
         self._qpos, self._qvel = data.qpos, data.qvel
         self._bias, self._passive = data.qfrc_bias, data.qfrc_passive
         self._dofs_int = np.asarray(self._dofs, dtype=np.int64)
-        self.compiled = True  # the per-step maths through the kernels of _dynamics_kernels (False: NumPy)
         self._updates = 0
         self._kinematics: dict[object, tuple[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]] = {}
 
@@ -133,23 +132,13 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
     def inverse_dynamics(self, command: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
         """``u = B^+ (M_e(theta) qddot + s cbar + D(d) qdot - f)``: the input whose Euler step realises ``qddot``.
 
-        Compiled (:mod:`._dynamics_kernels`); :meth:`inverse_dynamics_reference` is the NumPy form.
+        Compiled (:func:`._dynamics_kernels.inverse_dynamics`; ``tests/test_icl_identity.py`` checks it against
+        MuJoCo's own step: the input realises the command).
         """
-        if self.compiled:
-            return _DK.inverse_dynamics(
-                np.asarray(theta, dtype=float), self.Mbar, self.fixed_inertia, self.implicit * self.dt, self._dofs_int,
-                self.cbar, self._v, self.f_known, self._B_pinv, np.asarray(command, dtype=float),
-            )
-        return self.inverse_dynamics_reference(command, theta)
-
-    def inverse_dynamics_reference(self, command: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        """:meth:`inverse_dynamics` in NumPy (the reference the kernel is tested against)."""
-        command = np.asarray(command, dtype=float)
-        tau = self.effective_inertia(theta) @ command
-        tau += float(theta[0]) * self.cbar
-        tau += self.damping(theta) * self._v
-        tau -= self.f_known
-        return self._B_pinv @ tau
+        return _DK.inverse_dynamics(
+            np.asarray(theta, dtype=float), self.Mbar, self.fixed_inertia, self.implicit * self.dt, self._dofs_int,
+            self.cbar, self._v, self.f_known, self._B_pinv, np.asarray(command, dtype=float),
+        )
 
     # ------------------------------------------------------------------ rows
     def bind(self, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> RowBuilder:
@@ -160,23 +149,11 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
     def icl_increment(
         self, u: NDArray[np.float64], q_next: NDArray[np.float64], v_next: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        if self.compiled:
-            z = _DK.icl_increment(
-                self._Y, self.Mbar, self.cbar, self.dt, self._v, np.asarray(v_next, dtype=float), bool(self.implicit),
-                self._dofs_int, self._hB, np.asarray(u, dtype=float), self.f_known, self.fixed_inertia,
-            )
-            return self._Y, z
-        return self.icl_increment_reference(u, q_next, v_next)
-
-    def icl_increment_reference(
-        self, u: NDArray[np.float64], q_next: NDArray[np.float64], v_next: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """:meth:`icl_increment` in NumPy (the reference the kernel is tested against)."""
-        Y = self._Y
-        dv = v_next - self._v
-        np.add(self.Mbar @ dv, self.dt * self.cbar, out=Y[:, 0])
-        v_star = v_next if self.implicit else self._v
-        Y[:, 1:] = 0.0
-        Y[self._dofs, np.arange(1, Y.shape[1])] = self.dt * v_star[self._dofs]
-        z = self._hB @ u + self.dt * self.f_known - self.fixed_inertia @ dv
-        return Y, z
+        """The data of the step just taken (:meth:`Dynamics.icl_increment`), compiled
+        (:func:`._dynamics_kernels.icl_increment`; ``tests/test_icl_identity.py`` checks ``Y theta_true = z`` under
+        MuJoCo's own step). ``Y`` is this dynamics' buffer, rewritten at the next call."""
+        z = _DK.icl_increment(
+            self._Y, self.Mbar, self.cbar, self.dt, self._v, np.asarray(v_next, dtype=float), bool(self.implicit),
+            self._dofs_int, self._hB, np.asarray(u, dtype=float), self.f_known, self.fixed_inertia,
+        )
+        return self._Y, z

@@ -263,7 +263,6 @@ class ICLEstimator:
         self._z_ring = np.zeros((W, n))
         self._Y_shape = (n, p)
         self._z_shape = (n,)
-        self.compiled = True  # update through the kernels of _kernels (False: the NumPy reference)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -405,8 +404,6 @@ class ICLEstimator:
                 f"ICL data increment must have Y of shape {self._Y_shape} and z of shape {self._z_shape}, "
                 f"got {getattr(Y, 'shape', type(Y).__name__)} and {getattr(z, 'shape', type(z).__name__)}"
             )
-        if not self.compiled:
-            return self._update_reference(Y, z)
         accepted, residual, threshold, advanced, theta = _KE.check_and_advance(
             self._A, self._theta, self._c, Y, z, float(self._theta_ub), _KE.CheckSettings(self.self_check, self.data_tolerance, self._theta_bar, _EPS),
             self._Y_ring, self._z_ring, self._n_updates % self.window_steps,
@@ -417,23 +414,6 @@ class ICLEstimator:
             slot = self._n_updates % self.window_steps
             theta = _KE.advance(self._A, self._theta, self._c, Y, z, accepted, self._Y_ring, self._z_ring, slot)
         self._theta = theta
-        self._advance(accepted)
-        return event
-
-    def _update_reference(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> UpdateEvent:
-        """:meth:`update` in NumPy (the reference the kernels are tested against)."""
-        accepted = math.isfinite(np.vdot(Y, Y) + np.vdot(z, z))
-        event = _ACCEPTED if accepted else _REFUSED
-        if accepted and self.self_check:
-            event = self._check(Y, z) or event
-        self._theta = self._A @ self._theta + self._c
-        slot = self._n_updates % self.window_steps
-        if accepted:
-            self._Y_ring[slot] = Y
-            self._z_ring[slot] = z
-        else:
-            self._Y_ring[slot] = 0.0
-            self._z_ring[slot] = 0.0
         self._advance(accepted)
         return event
 
@@ -452,15 +432,6 @@ class ICLEstimator:
         k = self._n_updates - self.window_steps
         if k >= 0 and k % self.sample_steps == 0:
             self._sample()
-
-    def _check(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> UpdateEvent | None:
-        """The self-check of the module docstring on a finite increment; on a failure, restart and record it."""
-        residual = float(np.linalg.norm(z - Y @ self._theta))
-        size_Y, size_z = math.sqrt(float(np.vdot(Y, Y))), float(np.linalg.norm(z))
-        n, p = self._Y_shape
-        rounding = 4 * (n + p) * _EPS * (size_z + size_Y * float(np.linalg.norm(self._theta)))
-        threshold = size_Y * self._theta_ub + self.data_tolerance * (size_z + self._theta_bar * size_Y) + rounding
-        return self._fail_check(residual, threshold) if residual > threshold else None
 
     def _fail_check(self, residual: float, threshold: float) -> UpdateEvent:
         """The certificate is known false: record the event, restart from the projected estimate."""

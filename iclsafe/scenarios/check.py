@@ -298,7 +298,6 @@ def _set_theta(loop: Any, box: Box) -> None:
         gain=None if est.rate is not None else est.gain, rate=est.rate, theta_hat_0=theta_hat_0, parameter_set=box,
         vartheta_bar=vartheta, data_tolerance=est.data_tolerance, theta_names=est.theta_names, self_check=est.self_check,
     )
-    estimator.compiled = est.compiled
     loop.estimator = estimator
     loop.safety_filter = SafetyFilter(
         box, own.u_lower, own.u_upper, mode=own.mode, theta_true=own.theta_true, solver=own.spawn_backend(), icl_bound=own.icl_bound,

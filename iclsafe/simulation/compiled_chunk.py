@@ -178,11 +178,10 @@ def _parts_refusal(loop: ClosedLoopParts) -> str | None:
     checks = (
         (mujoco_calls.LAYOUT_PROBLEM is None, mujoco_calls.LAYOUT_PROBLEM),
         (type(plant) is MujocoPlant, f"the plant is a {type(plant).__name__}"),
-        (type(dyn) is EulerLagrangeDynamics and getattr(dyn, "compiled", False),
-         f"the dynamics are {type(dyn).__name__}{'' if getattr(dyn, 'compiled', False) else ', kernels off'}"),
+        (type(dyn) is EulerLagrangeDynamics, f"the dynamics are {type(dyn).__name__}"),
         (type(ctrl) is ComputedTorque or (type(ctrl) is TaskSpaceComputedTorque and not ctrl.coordinates.affine),
          f"the controller is a {type(ctrl).__name__}"),
-        (type(est) is ICLEstimator and est.compiled, "the estimator is not the compiled ICL estimator"),
+        (type(est) is ICLEstimator, "the estimator is not the ICL estimator"),
         (type(filt) is SafetyFilter and filt._kernel is not None and type(filt._backend) is ProjectionQP,
          "the filter has no compiled bound or QP"),
         (not (filt.guard_changes and filt.mode is not Mode.ROBUST), "the filter guards changes of the truth"),

@@ -253,14 +253,12 @@ class ClosedLoop:
         """Why the last run's steps were not compiled chunks (``""``: they were)."""
 
     def use_compiled(self, compiled: bool) -> None:
-        """Switch every per-step kernel on (default) or off: the rows, the filter's bookkeeping, the
-        dynamics' inverse dynamics and ICL data, the estimator's update. Off is the plain NumPy
-        reference path (same maths; the tests compare the two, the benchmark times both)."""
+        """The rows and the filter's bookkeeping through their compiled kernels (default) or through their Python path
+        (``False``: the path a barrier set, coordinate or parameter set of the user's own takes; same maths: the tests
+        compare the two, the benchmark times both). The dynamics' and the estimator's steps are compiled either way
+        (their one source runs as Python under ``NUMBA_DISABLE_JIT=1``)."""
         self.row_builder = self.dynamics.bind(self.barrier_sets, compiled=compiled)
         self.safety_filter.use_compiled(compiled)
-        for part in (self.dynamics, self.estimator):
-            if hasattr(part, "compiled"):
-                part.compiled = compiled
 
     # ------------------------------------------------------------- lifecycle
     @property
