@@ -1,0 +1,128 @@
+"""Every row builder's slopes in the input and in the parameters against finite differences of its own rows.
+
+One generic check through the row contract only (``RowBuilder.prepare(context).at(u)``), as mink checks every
+task's Jacobian: for each builder, at random states, inputs and contexts,
+
+- **in u**: the exact row at the input it is built for, ``V(u) = a(u) u + phi(u) theta + c(u)`` (the rows rebuilt at
+  every ``u``; ``theta`` the context's reference), has the derivative the filter's first-order model uses,
+  ``a + phi_u^T theta + c_u``. The rigid-body rows' ``c_u`` includes the slope of their remainder (the part of ``c``
+  that bounds what is second order in ``theta``); the Euler-Lagrange and paper-form rows' does not (:data:`MODELS_REMAINDER`),
+  and for them the remainder is left out of ``V``;
+- **in theta**: with the parameters known (a context of one point ``theta``), the exact row
+  ``R(theta) = a u + phi theta + c`` built there has the derivative ``phi``.
+
+The derivatives are central differences at three step sizes; the best agreement must be within ``TOLERANCE``
+relative (a slope with a term missing is off by 1e-3 or more: the mutation test below).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from iclsafe.rows import BoundContext, ConstraintRows
+from iclsafe.scenarios import light_arm, panda, paper_example, payload, point_mass, two_link_arm
+
+TOLERANCE = 1e-6
+STEPS = (1e-4, 1e-5, 1e-6)
+MODELS_REMAINDER = {"payload"}
+"""The scenarios whose rows' ``c_u`` includes the remainder's slope in ``u`` (the rigid-body form)."""
+SCENARIOS: dict[str, Callable[..., Any]] = {
+    "point_mass": point_mass, "two_link_arm": two_link_arm, "panda": panda, "light_arm": light_arm,
+    "paper_example": paper_example, "payload": payload,
+}
+
+
+def _context(theta: np.ndarray, deviation: np.ndarray) -> BoundContext:
+    return BoundContext(theta, deviation, float(np.linalg.norm(deviation)), theta - deviation)
+
+
+def _model_slope(rows: ConstraintRows, theta: np.ndarray) -> np.ndarray:
+    """The filter's first-order model of the exact row in ``u``: ``a + phi_u^T theta + c_u``, shape ``(d, m)``."""
+    slope = rows.a.copy()
+    if rows.phi_u is not None:
+        slope += np.einsum("ipm,p->im", rows.phi_u, theta)
+    if rows.c_u is not None:
+        slope += rows.c_u
+    return slope
+
+
+def _best_difference(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray, expected: np.ndarray) -> float:
+    """The smallest relative gap, over :data:`STEPS`, between ``expected`` ``(d, n)`` and central differences of ``f``
+    at ``x`` ``(n,)``."""
+    best = np.inf
+    for size in STEPS:
+        columns = []
+        for j in range(x.size):
+            h = size * max(1.0, abs(float(x[j])))
+            e = np.zeros_like(x)
+            e[j] = h
+            columns.append((f(x + e) - f(x - e)) / (2.0 * h))
+        fd = np.stack(columns, axis=1)
+        best = min(best, float(np.abs(fd - expected).max()) / (1.0 + float(np.abs(expected).max())))
+    return best
+
+
+def _states(name: str, count: int = 4):  # type: ignore[no-untyped-def]
+    """The scenario's row builder at ``count`` random states near its start: ``(builder, theta, deviation, u)`` each,
+    ``theta`` inside the parameter box and ``deviation`` 5 % of the box's widths."""
+    loop = SCENARIOS[name](mode="icl").loop
+    dyn, builder = loop.dynamics, loop.row_builder
+    q0, v0 = loop.initial_state
+    lower, upper = loop.safety_filter._box
+    rng = np.random.default_rng(7)
+    for _ in range(count):
+        dyn.update(q0 + rng.uniform(-0.05, 0.05, q0.size), rng.uniform(-0.3, 0.3, v0.size), 0.0)
+        theta = np.clip(loop.estimator.theta_hat, lower, upper)
+        u = np.clip(rng.uniform(-2.0, 2.0, dyn.n_inputs), dyn.u_lower, dyn.u_upper)
+        yield builder, theta, 0.05 * (upper - lower), u
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_the_rows_slope_in_u_is_the_derivative_of_the_exact_row(name: str) -> None:
+    worst, checked = 0.0, 0
+    for builder, theta, deviation, u in _states(name):
+        for dev in (np.zeros_like(deviation), deviation):
+            step = builder.prepare(_context(theta, dev))
+
+            def exact(x: np.ndarray, step: Any = step, theta: np.ndarray = theta) -> np.ndarray:
+                rows = step.at(x)
+                value = rows.a @ x + rows.phi @ theta + rows.c
+                return value if name in MODELS_REMAINDER else value - rows.remainder
+
+            worst = max(worst, _best_difference(exact, u, _model_slope(step.at(u), theta)))
+            checked += 1
+    assert checked == 8 and worst <= TOLERANCE, f"{name}: {worst:.2e}"
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_the_rows_coefficients_of_theta_are_the_derivative_of_the_exact_row(name: str) -> None:
+    worst = 0.0
+    for builder, theta, _, u in _states(name, count=2):
+        def exact(t: np.ndarray, builder: Any = builder, u: np.ndarray = u) -> np.ndarray:
+            rows = builder.prepare(_context(t, np.zeros_like(t))).at(u)
+            return rows.a @ u + rows.phi @ t + rows.c
+
+        phi = builder.prepare(_context(theta, np.zeros_like(theta))).at(u).phi
+        assert np.abs(phi).max() > 0.0
+        worst = max(worst, _best_difference(exact, theta, phi))
+    assert worst <= TOLERANCE, f"{name}: {worst:.2e}"
+
+
+def test_a_slope_with_a_term_missing_fails_the_check() -> None:
+    """The check can fail: the model slope without its ``phi_u`` term (how the uncertain term moves with ``u``), on the
+    light arm (armature and known damping: the inertia's uncertain part moves with the input)."""
+    gaps = []
+    for builder, theta, deviation, u in _states("light_arm", count=2):
+        step = builder.prepare(_context(theta, deviation))
+        rows = step.at(u)
+
+        def exact(x: np.ndarray, step: Any = step, theta: np.ndarray = theta) -> np.ndarray:
+            r = step.at(x)
+            return r.a @ x + r.phi @ theta + r.c - r.remainder
+
+        gaps.append(_best_difference(exact, u, _model_slope(rows._replace(phi_u=None), theta)))
+    assert min(gaps) > 1e3 * TOLERANCE, gaps
