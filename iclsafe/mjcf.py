@@ -16,6 +16,14 @@ uncertain joint) and these **known** terms, read from the MJCF:
   fixed tendons (``coef`` times ``gear``), with a fixed gain and no bias (``<motor>``-like);
 - MuJoCo's Euler step treats all joint damping implicitly (``eulerdamp``, the default) or
   explicitly (``<flag eulerdamp="disable"/>``); both are modelled exactly.
+- ``integrator="implicitfast"`` (what most arm models ship) is accepted where its step *is* that
+  Euler step with implicit joint damping: implicitfast makes implicit the velocity derivatives of the
+  passive and actuator forces (joint and tendon damping, an actuator's ``kv``; not the Coriolis
+  terms), and with joint damping the only velocity-dependent force the two are the same step. That is
+  checked per model when it is loaded, against MuJoCo itself (:func:`implicitfast_gap`: both
+  integrators stepped from the same random states and inputs); a model where they differ (e.g. damping
+  on a tendon) is refused with the gap measured. ``implicit`` and ``RK4`` are other steps (0.3-0.5 %
+  per step on an arm) and are refused.
 
 **Force limits become input limits** (:func:`input_limits`), where that is exact: MuJoCo clips an
 actuator's force to its ``forcerange`` and the total actuator force on a joint or tendon to its
@@ -210,8 +218,51 @@ def response_weight(M: NDArray[np.float64], B: NDArray[np.float64], actuators: S
 
 
 def implicit_damping(model: mujoco.MjModel) -> bool:
-    """Whether MuJoCo's Euler step integrates joint damping implicitly (``eulerdamp``, the default)."""
+    """Whether MuJoCo's step integrates joint damping implicitly: Euler with ``eulerdamp`` (the default), or
+    ``implicitfast`` (always; it ignores ``eulerdamp``)."""
+    if int(model.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST):
+        return True
     return not (int(model.opt.disableflags) & int(_DSBL.mjDSBL_EULERDAMP))
+
+
+IMPLICITFAST_TOLERANCE = 1e-12
+"""The largest relative gap between an implicitfast step and the Euler step (implicit damping) that
+:func:`implicitfast_gap` takes as the same step (round-off)."""
+
+
+def implicitfast_gap(model: mujoco.MjModel, samples: int = 8, seed: int = 0) -> float:
+    """How far ``model``'s implicitfast step is from the Euler step with implicit joint damping: the largest
+    ``|v1_fast - v1_euler| / (1 + |v1_euler|)`` (and the same for ``q1``) over ``samples`` random states and inputs,
+    each integrator stepped by MuJoCo from the same state (constraints disabled in both: only the smooth dynamics
+    is compared; contacts and limits are refused or stop a run on their own). 0 when they are the same step.
+
+    The state is drawn around ``qpos0`` (a hinge or slide within its range where it has one), the velocities in
+    ``[-1, 1]``, each control inside its ``ctrlrange`` (``[-1, 1]`` where it has none)."""
+    fast, euler = copy.copy(model), copy.copy(model)
+    for m in (fast, euler):
+        m.opt.disableflags |= int(_DSBL.mjDSBL_CONSTRAINT)
+    fast.opt.integrator = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+    euler.opt.integrator = int(mujoco.mjtIntegrator.mjINT_EULER)
+    euler.opt.disableflags &= ~int(_DSBL.mjDSBL_EULERDAMP)
+    d_fast, d_euler = mujoco.MjData(fast), mujoco.MjData(euler)
+    rng = np.random.default_rng(seed)
+    lo = np.where(model.actuator_ctrllimited.astype(bool), model.actuator_ctrlrange[:, 0], -1.0)
+    hi = np.where(model.actuator_ctrllimited.astype(bool), model.actuator_ctrlrange[:, 1], 1.0)
+    gap = 0.0
+    for _ in range(samples):
+        qpos = model.qpos0.copy()
+        for j in range(model.njnt):
+            if int(model.jnt_type[j]) in _SCALAR_JOINTS:
+                a, b = model.jnt_range[j] if model.jnt_limited[j] else (-0.5, 0.5)
+                qpos[model.jnt_qposadr[j]] = rng.uniform(a, b) if model.jnt_limited[j] else qpos[model.jnt_qposadr[j]] + rng.uniform(a, b)
+        qvel, ctrl = rng.uniform(-1.0, 1.0, model.nv), rng.uniform(lo, hi)
+        for m, d in ((fast, d_fast), (euler, d_euler)):
+            mujoco.mj_resetData(m, d)
+            d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, ctrl
+            mujoco.mj_step(m, d)
+        for x, y in ((d_fast.qvel, d_euler.qvel), (d_fast.qpos, d_euler.qpos)):
+            gap = max(gap, float(np.max(np.abs(x - y) / (1.0 + np.abs(y)), initial=0.0)))
+    return gap
 
 
 def _possible_contacts(model: mujoco.MjModel) -> tuple[str, str] | None:
@@ -266,11 +317,22 @@ def _option_problems(model: mujoco.MjModel, dofs: NDArray[np.int_]) -> list[str]
     """Options outside the declared form: another integrator, sleeping, plugins, actuation or uncertain damping disabled."""
     problems: list[str] = []
     flags = int(model.opt.disableflags)
-    if int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_EULER):
-        kind = mujoco.mjtIntegrator(model.opt.integrator).name.removeprefix("mjINT_")
+    integrator = int(model.opt.integrator)
+    if integrator == int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST):
+        gap = implicitfast_gap(model)
+        if not gap <= IMPLICITFAST_TOLERANCE:
+            problems.append(
+                f"integrator implicitfast steps this model {gap:.2g} (relative) away from the Euler step the ICL data "
+                "equation and the rows are exact for: it also makes implicit the velocity terms of tendon damping or "
+                "of an actuator (kv, a velocity bias); move the damping to the joints, or set "
+                '<option integrator="Euler"/>'
+            )
+    elif integrator != int(mujoco.mjtIntegrator.mjINT_EULER):
+        kind = mujoco.mjtIntegrator(integrator).name.removeprefix("mjINT_")
         problems.append(
             f"integrator {kind} is not supported: the ICL data equation and the discrete-step rows are exact for "
-            'MuJoCo\'s Euler integrator; set <option integrator="Euler"/>'
+            'MuJoCo\'s Euler step (and for implicitfast where it is that step); set <option integrator="implicitfast"/> '
+            'or <option integrator="Euler"/>'
         )
     if int(model.opt.enableflags) & int(mujoco.mjtEnableBit.mjENBL_SLEEP):
         problems.append("sleeping bodies (enable flag 'sleep') freeze parts of the state; disable it")
@@ -526,7 +588,7 @@ class KnownTerms:
     Attributes:
         armature: ``A``, the constant inertia that does not scale with the mass, ``(nv, nv)``.
         damping: Known viscous damping of each dof (0 for the uncertain ones), ``(nv,)`` [N s/m or N m s/rad].
-        implicit_damping: MuJoCo's Euler step treats joint damping implicitly.
+        implicit_damping: MuJoCo's step treats joint damping implicitly (Euler with ``eulerdamp``, or implicitfast).
         uncertain_dofs: DoF of each declared uncertain joint, ``(k,)``.
     """
 
