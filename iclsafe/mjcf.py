@@ -367,8 +367,9 @@ def _dof_problems(model: mujoco.MjModel) -> list[str]:
         name = jnames[int(model.dof_jntid[v])]
         if model.dof_frictionloss[v] != 0.0:
             problems.append(
-                f"joint {name!r} has frictionloss {model.dof_frictionloss[v]:g}: "
-                "dry friction is a constraint force outside the declared form"
+                f"joint {name!r} has frictionloss {model.dof_frictionloss[v]:g}: dry friction is a constraint force "
+                "outside the declared form (the method has no term for it); remove it (frictionloss=\"0\" on the joint "
+                "or its default class)"
             )
         if _nonzero(model.dof_dampingpoly[v]):
             problems.append(f"joint {name!r} has nonlinear damping (dampingpoly): only viscous damping is modelled")
@@ -379,7 +380,12 @@ def _constraint_problems(model: mujoco.MjModel) -> list[str]:
     """Constraint forces the model can produce: equality constraints (unless disabled), contacts (the first pair found)."""
     problems: list[str] = []
     if model.neq > 0 and not (int(model.opt.disableflags) & int(_DSBL.mjDSBL_EQUALITY)):
-        problems.append(f"the model has {model.neq} equality constraint(s): constraint forces are outside the declared form")
+        listed = ", ".join(_equality_label(model, e) for e in range(model.neq))
+        problems.append(
+            f"the model has {model.neq} equality constraint(s) ({listed}): their forces are outside the declared form; "
+            "remove each <equality> and what it ties: for a joint coupled to another (a gripper's second finger) "
+            "delete that joint, so the finger moves with its body; for a weld, merge the two bodies"
+        )
     pair = _possible_contacts(model)
     if pair is not None:
         problems.append(
@@ -387,6 +393,18 @@ def _constraint_problems(model: mujoco.MjModel) -> list[str]:
             'disable contacts (<option><flag contact="disable"/></option>) or set contype="0" conaffinity="0"'
         )
     return problems
+
+
+def _equality_label(model: mujoco.MjModel, e: int) -> str:
+    """``joint 'j2' to 'j1'``, ``weld 'w'``, ...: an equality constraint and what it ties, as the MJCF names them."""
+    kind = mujoco.mjtEq(int(model.eq_type[e])).name.removeprefix("mjEQ_").lower()
+    obj = {"joint": mujoco.mjtObj.mjOBJ_JOINT, "tendon": mujoco.mjtObj.mjOBJ_TENDON}.get(kind, mujoco.mjtObj.mjOBJ_BODY)
+    if int(model.eq_objtype[e]) == int(mujoco.mjtObj.mjOBJ_SITE):
+        obj = mujoco.mjtObj.mjOBJ_SITE
+    ties = [mujoco.mj_id2name(model, obj, int(i)) or "world" for i in model.eq_obj1id[e : e + 1].tolist() + model.eq_obj2id[e : e + 1].tolist()
+            if int(i) >= 0]
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, e)
+    return f"{kind}{f' {name!r}' if name else ''} tying {' and '.join(repr(t) for t in ties)}"
 
 
 def _external_force_problems(model: mujoco.MjModel) -> list[str]:
@@ -461,7 +479,26 @@ def _actuator_force_problems(model: mujoco.MjModel, a: int, name: str) -> list[s
     lo, hi = model.actuator_ctrlrange[a]
     if model.actuator_ctrllimited[a] and not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
         problems.append(f"actuator {name!r} has ctrlrange [{lo:g}, {hi:g}]; need finite lo < hi")
+    joint = _joint_range_as_ctrlrange(model, a)
+    if joint is not None and fixed_gain and int(model.actuator_biastype[a]) == int(mujoco.mjtBias.mjBIAS_NONE):
+        problems.append(
+            f"motor {name!r} has the range of its joint {joint!r} as its ctrlrange [{lo:g}, {hi:g}]: a position servo's "
+            f"ctrlrange (in rad or m) left on a motor would be a torque limit of [{lo:g}, {hi:g}]; set the motor's "
+            "ctrlrange to the forces it can give (the servo's forcerange), or keep the position actuator"
+        )
     return problems
+
+
+def _joint_range_as_ctrlrange(model: mujoco.MjModel, a: int) -> str | None:
+    """The name of the joint actuator ``a`` drives when its control range is that joint's range (to round-off)."""
+    if not model.actuator_ctrllimited[a] or int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT):
+        return None
+    j = int(model.actuator_trnid[a, 0])
+    if not model.jnt_limited[j] or int(model.jnt_type[j]) not in _SCALAR_JOINTS:
+        return None
+    if not np.allclose(model.actuator_ctrlrange[a], model.jnt_range[j], rtol=1e-9, atol=1e-12):
+        return None
+    return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"<unnamed {j}>"
 
 
 def _unactuated_uncertain_joints(model: mujoco.MjModel, uncertain_joints: Sequence[str], dofs: NDArray[np.int_]) -> list[str]:

@@ -36,7 +36,15 @@ def dynamics_from(text: str, joints: tuple[str, ...] = ("x", "y")) -> EulerLagra
         (lambda t: t.replace('<geom name="mass"', '<geom').replace('<flag contact="disable"/>', ""), ("x", "y"),
          "geoms 'floor' and geom 1 of body 'mass' can collide"),
         (lambda t: t.replace("</worldbody>", '</worldbody><equality><joint joint1="x" joint2="y"/></equality>'), ("x", "y"),
-         "equality constraint"),
+         "the model has 1 equality constraint(s) (joint tying 'x' and 'y'): their forces are outside the declared form; "
+         "remove each <equality> and what it ties: for a joint coupled to another (a gripper's second finger) delete that joint"),
+        (lambda t: t.replace('damping="0.3"', 'damping="0.3" frictionloss="0.1"'), ("x", "y"),
+         'remove it (frictionloss="0" on the joint or its default class)'),
+        (lambda t: t.replace('damping="0.8"', 'damping="0.8" range="-0.5 0.5"').replace(
+            '<motor name="fx" joint="x" gear="1" ctrlrange="-20 20"', '<motor name="fx" joint="x" gear="1" ctrlrange="-0.5 0.5"'),
+         ("x", "y"), "motor 'fx' has the range of its joint 'x' as its ctrlrange [-0.5, 0.5]: a position servo's ctrlrange "
+                     "(in rad or m) left on a motor would be a torque limit of [-0.5, 0.5]; set the motor's ctrlrange to the "
+                     "forces it can give (the servo's forcerange)"),
         (lambda t: t.replace('<motor name="fx" joint="x" gear="1"', '<position name="fx" joint="x" kp="10"'), ("x", "y"),
          "actuator 'fx' has a non-fixed gain or a bias"),
     ],
@@ -63,9 +71,31 @@ def test_the_plant_refuses_constraint_forces_at_run_time() -> None:
     model = mjcf.load_model(BASE.replace('damping="0.8"', 'damping="0.8" range="-0.1 0.1"'), is_xml=True)
     plant = MujocoPlant(model, ["x", "y"])
     plant.reset(np.zeros(2), np.array([1.0, 0.0]))
-    with pytest.raises(ModelError, match="constraint forces became active"):
+    with pytest.raises(ModelError, match=r"constraint forces became active at t=\S+ s \(LIMIT_JOINT on joint 'x' "
+                                         r"\(range \[-0.1, 0.1\], q = 0.1\d*\)\): .*\(joint_limit_barriers for a joint\'s range"):
         for _ in range(1000):
             plant.step(np.zeros(2))
+
+
+def test_an_active_constraint_is_named_with_its_joint_or_its_geoms_and_bodies() -> None:
+    """What a constraint stop says: the joint at its limit (range and q), the two geoms in contact and their bodies
+    (an unnamed geom by its body)."""
+    import mujoco
+
+    from iclsafe.plants.mujoco_plant import active_constraints
+
+    xml = """<mujoco><option timestep="0.002"/><compiler angle="radian"/>
+    <worldbody><geom name="floor" type="plane" size="1 1 0.1"/>
+      <body name="arm" pos="0 0 0.5"><joint name="j" type="hinge" axis="0 1 0" range="-0.3 0.3" limited="true"/>
+        <geom type="capsule" fromto="0 0 0 0.3 0 -0.6" size="0.05" mass="1"/></body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    data.qpos[0] = 0.5
+    mujoco.mj_forward(model, data)
+    assert active_constraints(model, data) == [
+        "LIMIT_JOINT on joint 'j' (range [-0.3, 0.3], q = 0.5)",
+        "CONTACT between geom 'floor' (body 'world') and geom 1 of body 'arm'",
+    ]
 
 
 def test_every_unsupported_feature_is_reported_in_one_error() -> None:

@@ -25,6 +25,48 @@ _BAD_VALUE_WARNINGS = (
 )
 
 
+def active_constraints(model: mujoco.MjModel, data: mujoco.MjData) -> list[str]:
+    """What each active constraint of ``data`` is, named: ``LIMIT_JOINT on joint 'j' (range [lo, hi], q = ...)``,
+    ``CONTACT between geom 'a' (body 'A') and geom 'b' (body 'B')``, ``EQUALITY 'e'``, ... (one entry per constraint,
+    in MuJoCo's order, duplicates dropped: a contact has several rows)."""
+    found: list[str] = []
+    for kind, index in zip(data.efc_type, data.efc_id):
+        name = mujoco.mjtConstraint(int(kind)).name.removeprefix("mjCNSTR_")
+        if name == "LIMIT_JOINT":
+            j = int(index)
+            q = data.qpos[model.jnt_qposadr[j]]
+            lo, hi = model.jnt_range[j]
+            entry = f"LIMIT_JOINT on joint {_name(model, mujoco.mjtObj.mjOBJ_JOINT, j)} (range [{lo:g}, {hi:g}], q = {q:.4g})"
+        elif name.startswith("CONTACT"):
+            contact = data.contact[int(index)]
+            g1, g2 = int(contact.geom[0]), int(contact.geom[1])
+            entry = f"CONTACT between {_geom(model, g1)} and {_geom(model, g2)}"
+        elif name == "LIMIT_TENDON":
+            entry = f"LIMIT_TENDON on tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, int(index))}"
+        elif name == "EQUALITY":
+            entry = f"EQUALITY {_name(model, mujoco.mjtObj.mjOBJ_EQUALITY, int(index))}"
+        elif name == "FRICTION_DOF":
+            entry = f"FRICTION_DOF on joint {_name(model, mujoco.mjtObj.mjOBJ_JOINT, int(model.dof_jntid[int(index)]))}"
+        elif name == "FRICTION_TENDON":
+            entry = f"FRICTION_TENDON on tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, int(index))}"
+        else:
+            entry = name
+        if entry not in found:
+            found.append(entry)
+    return found
+
+
+def _name(model: mujoco.MjModel, kind: mujoco.mjtObj, index: int) -> str:
+    return repr(mujoco.mj_id2name(model, kind, index) or f"#{index}")
+
+
+def _geom(model: mujoco.MjModel, geom: int) -> str:
+    label = mjcf.geom_label(model, geom)
+    if not mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, geom):
+        return label  # ("geom 3 of body 'link2'")
+    return f"geom {label} (body {_name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.geom_bodyid[geom]))})"
+
+
 class MujocoPlant(Plant):
     """Steps the MJCF as written, true mass and damping included.
 
@@ -121,11 +163,11 @@ class MujocoPlant(Plant):
                 f"({', '.join(bad) or 'bad value'}): the measured state would be the model's reference pose"
             )
         if self.data.nefc:
-            kinds = sorted({mujoco.mjtConstraint(int(t)).name.removeprefix("mjCNSTR_") for t in self.data.efc_type})
             raise ModelError(
-                f"constraint forces became active at t={self.data.time:.4f} s ({', '.join(kinds)}): they are "
-                "outside the declared Euler-Lagrange form, so the ICL data would no longer be exact; "
-                "keep the state away from joint limits with barriers, or remove the limits"
+                f"constraint forces became active at t={self.data.time:.4f} s ({'; '.join(active_constraints(self.model, self.data))}): "
+                "they are outside the declared Euler-Lagrange form, so the ICL data would no longer be exact; "
+                "keep the state away from them with barriers (joint_limit_barriers for a joint's range, a barrier on "
+                "a geom's position or a keep-out capsule for a contact), or remove the limit"
             )
 
     def _bad_value_warnings(self) -> list[str]:
