@@ -35,7 +35,12 @@ so the filter's input box is the set of inputs the plant applies as given. A joi
 ``actuatorfrcrange`` that several actuators drive is refused (their sum is clipped, which no input
 box expresses).
 
-Everything else that would add a term outside this form (contacts, equality constraints,
+**Collidable geoms are accepted**: a contact is a constraint force, like a joint limit, and the rows
+and the data equation are exact while none is active; a step where MuJoCo's contact becomes active
+stops the run, naming the two geoms and their bodies (keep them apart with barriers on the geoms'
+positions or a keep-out capsule, as joint-limit barriers keep the joints off their limits).
+
+Everything else that would add a term outside this form (equality constraints,
 friction loss, gravity compensation, fluid forces, activation dynamics, actuator damping or
 armature, spatial tendons, nonlinear springs or dampers, sleeping, plugins, another integrator)
 is refused by :func:`check_supported` with one :class:`~iclsafe.exceptions.ModelError` that lists
@@ -265,9 +270,13 @@ def implicitfast_gap(model: mujoco.MjModel, samples: int = 8, seed: int = 0) -> 
     return gap
 
 
-def _possible_contacts(model: mujoco.MjModel) -> tuple[str, str] | None:
+def possible_contacts(model: mujoco.MjModel) -> list[tuple[str, str]]:
+    """The pairs of geoms (labels, :func:`geom_label`) that MuJoCo's collision filter lets touch: on different bodies
+    (not welded together), not a parent and its child unless one is the world, and with matching
+    ``contype``/``conaffinity``; empty when contacts or constraints are disabled."""
     if int(model.opt.disableflags) & (int(_DSBL.mjDSBL_CONTACT) | int(_DSBL.mjDSBL_CONSTRAINT)):
-        return None
+        return []
+    pairs: list[tuple[str, str]] = []
     filter_parent = not (int(model.opt.disableflags) & int(_DSBL.mjDSBL_FILTERPARENT))
     for i in range(model.ngeom):
         for j in range(i + 1, model.ngeom):
@@ -281,8 +290,8 @@ def _possible_contacts(model: mujoco.MjModel) -> tuple[str, str] | None:
             ):
                 continue
             if (model.geom_contype[i] & model.geom_conaffinity[j]) or (model.geom_contype[j] & model.geom_conaffinity[i]):
-                return geom_label(model, i), geom_label(model, j)
-    return None
+                pairs.append((geom_label(model, i), geom_label(model, j)))
+    return pairs
 
 
 def _nonzero(values: NDArray[np.float64]) -> bool:
@@ -377,7 +386,9 @@ def _dof_problems(model: mujoco.MjModel) -> list[str]:
 
 
 def _constraint_problems(model: mujoco.MjModel) -> list[str]:
-    """Constraint forces the model can produce: equality constraints (unless disabled), contacts (the first pair found)."""
+    """Constraint forces the model always has: equality constraints (unless disabled). Geoms that can collide are
+    accepted: the rows are exact while no contact is active, and a step where one becomes active stops the run naming
+    the two geoms (:func:`possible_contacts` lists the pairs that can touch)."""
     problems: list[str] = []
     if model.neq > 0 and not (int(model.opt.disableflags) & int(_DSBL.mjDSBL_EQUALITY)):
         listed = ", ".join(_equality_label(model, e) for e in range(model.neq))
@@ -385,12 +396,6 @@ def _constraint_problems(model: mujoco.MjModel) -> list[str]:
             f"the model has {model.neq} equality constraint(s) ({listed}): their forces are outside the declared form; "
             "remove each <equality> and what it ties: for a joint coupled to another (a gripper's second finger) "
             "delete that joint, so the finger moves with its body; for a weld, merge the two bodies"
-        )
-    pair = _possible_contacts(model)
-    if pair is not None:
-        problems.append(
-            f"geoms {pair[0]} and {pair[1]} can collide: contact forces are outside the declared form; "
-            'disable contacts (<option><flag contact="disable"/></option>) or set contype="0" conaffinity="0"'
         )
     return problems
 

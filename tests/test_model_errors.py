@@ -20,7 +20,6 @@ def dynamics_from(text: str, joints: tuple[str, ...] = ("x", "y")) -> EulerLagra
     ("edit", "joints", "message"),
     [
         (lambda t: t.replace('integrator="Euler"', 'integrator="RK4"'), ("x", "y"), "integrator RK4 is not supported"),
-        (lambda t: t.replace('<flag contact="disable"/>', ""), ("x", "y"), "geoms 'floor' and 'mass' can collide"),
         (lambda t: t.replace('damping="0.3"', 'damping="0.3" frictionloss="0.1"'), ("x", "y"), "joint 'y' has frictionloss 0.1"),
         (lambda t: t.replace('damping="0.3"', 'damping="0.3" stiffness="2" springyield="1"'), ("x", "y"), "yielding or plastic spring"),
         (lambda t: t.replace('<motor name="fx" joint="x" gear="1"', '<motor name="fx" site="center" gear="1 0 0 0 0 0"'), ("x", "y"),
@@ -33,8 +32,6 @@ def dynamics_from(text: str, joints: tuple[str, ...] = ("x", "y")) -> EulerLagra
         (lambda t: t.replace('damping="0.8"', 'damping="0.8" actuatorfrcrange="-5 5"').replace(
             "</actuator>", '<motor name="fx2" joint="x" gear="2" ctrlrange="-1 1"/></actuator>'), ("x", "y"),
          "joint 'x' has actuatorfrcrange [-5, 5] and is driven by 2 actuators ['fx', 'fx2']: MuJoCo clips their sum"),
-        (lambda t: t.replace('<geom name="mass"', '<geom').replace('<flag contact="disable"/>', ""), ("x", "y"),
-         "geoms 'floor' and geom 1 of body 'mass' can collide"),
         (lambda t: t.replace("</worldbody>", '</worldbody><equality><joint joint1="x" joint2="y"/></equality>'), ("x", "y"),
          "the model has 1 equality constraint(s) (joint tying 'x' and 'y'): their forces are outside the declared form; "
          "remove each <equality> and what it ties: for a joint coupled to another (a gripper's second finger) delete that joint"),
@@ -101,12 +98,12 @@ def test_an_active_constraint_is_named_with_its_joint_or_its_geoms_and_bodies() 
 def test_every_unsupported_feature_is_reported_in_one_error() -> None:
     """Three features outside the form: one ModelError lists all three, numbered, on one line."""
     text = BASE.replace('integrator="Euler"', 'integrator="RK4"').replace('damping="0.3"', 'damping="0.3" frictionloss="0.1"')
-    text = text.replace('<flag contact="disable"/>', "")
+    text = text.replace('gravity="0 0 0"', 'gravity="0 0 0" density="1.2"')
     with pytest.raises(ModelError) as err:
         dynamics_from(text)
     message = str(err.value)
     assert message.startswith("the model has 3 features outside the declared form: (1) integrator RK4")
-    assert "(2) joint 'y' has frictionloss 0.1" in message and "(3) geoms 'floor' and 'mass' can collide" in message
+    assert "(2) joint 'y' has frictionloss 0.1" in message and "(3) fluid forces" in message
     assert "\n" not in message
 
 
@@ -234,3 +231,23 @@ def test_joint_sinusoids_hold_a_joint_of_amplitude_zero_with_any_omega() -> None
     np.testing.assert_allclose(p[2], [0.1 + np.sin(6.0), -0.2, 0.3 + 0.5 * np.sin(3.0)], rtol=0, atol=1e-15)
     with pytest.raises(ConfigurationError, match=r"omega must be > 0 where the amplitude is not 0, got omega \[2.0, 0.0, -1.0\] \(coordinates \[2\]"):
         JointSinusoids([0.0, 0.0, 0.0], amplitude=[1.0, 0.0, 0.5], omega=[2.0, 0.0, -1.0])
+
+
+def test_collidable_geoms_are_accepted_and_a_contact_stops_the_run_naming_the_geoms() -> None:
+    """Contacts enabled: the point mass (its sphere 1 cm above the floor) runs the steps of the contact-free model
+    bit for bit; with the floor raised into the sphere the first step's contact stops the run, naming both geoms."""
+    import numpy as np
+
+    from iclsafe.scenarios import point_mass
+
+    touching = BASE.replace('<flag contact="disable"/>', "")
+    model = mjcf.load_model(touching, is_xml=True)
+    assert mjcf.possible_contacts(model) == [("'floor'", "'mass'")]
+    runs = [point_mass(mjcf.load_model(text, is_xml=True), mode="icl").run(1.0, keep_trace=True) for text in (BASE, touching)]
+    assert [r.summary.status for r in runs] == ["completed", "completed"]
+    for key in ("u", "h", "theta_hat", "q"):
+        assert np.array_equal(getattr(runs[0].trace, key), getattr(runs[1].trace, key)), key
+    raised = touching.replace('pos="0 0 -0.05"', 'pos="0 0 -0.03"')
+    with pytest.raises(ModelError, match=r"^constraint forces became active at t=0\.0010 s \(CONTACT between geom 'floor' "
+                                         r"\(body 'world'\) and geom 'mass' \(body 'mass'\)\): .* a keep-out capsule for a contact"):
+        point_mass(mjcf.load_model(raised, is_xml=True), mode="icl").run(1.0)
