@@ -271,18 +271,20 @@ def implicitfast_gap(model: mujoco.MjModel, samples: int = 8, seed: int = 0) -> 
 
 
 def possible_contacts(model: mujoco.MjModel) -> list[tuple[str, str]]:
-    """The pairs of geoms (labels, :func:`geom_label`) that MuJoCo's collision filter lets touch: on different bodies
-    (not welded together), not a parent and its child unless one is the world, and with matching
-    ``contype``/``conaffinity``; empty when contacts or constraints are disabled."""
+    """The pairs of geoms (labels, :func:`geom_label`) that can touch: the explicit ``<contact><pair>``s, and those
+    MuJoCo's collision filter lets through: on different bodies (not welded together), not a parent and its child
+    unless one is the world, not an ``<exclude>``d pair of bodies, with matching ``contype``/``conaffinity``. Empty
+    when contacts or constraints are disabled."""
     if int(model.opt.disableflags) & (int(_DSBL.mjDSBL_CONTACT) | int(_DSBL.mjDSBL_CONSTRAINT)):
         return []
-    pairs: list[tuple[str, str]] = []
+    pairs = [(geom_label(model, int(g1)), geom_label(model, int(g2))) for g1, g2 in zip(model.pair_geom1, model.pair_geom2)]
+    excluded = {(int(sig) >> 16, int(sig) & 0xFFFF) for sig in model.exclude_signature}
     filter_parent = not (int(model.opt.disableflags) & int(_DSBL.mjDSBL_FILTERPARENT))
     for i in range(model.ngeom):
         for j in range(i + 1, model.ngeom):
             bi, bj = int(model.geom_bodyid[i]), int(model.geom_bodyid[j])
             wi, wj = int(model.body_weldid[bi]), int(model.body_weldid[bj])
-            if wi == wj:
+            if wi == wj or (bi, bj) in excluded or (bj, bi) in excluded:
                 continue
             # MuJoCo filters parent-child pairs, except with the world body.
             if filter_parent and wi != 0 and wj != 0 and (
@@ -401,15 +403,23 @@ def _constraint_problems(model: mujoco.MjModel) -> list[str]:
 
 
 def _equality_label(model: mujoco.MjModel, e: int) -> str:
-    """``joint 'j2' to 'j1'``, ``weld 'w'``, ...: an equality constraint and what it ties, as the MJCF names them."""
+    """``joint tying 'j2' and 'j1'``, ``weld 'w' tying 'hand' and 'world'``, ``flex 'f'``: an equality constraint, its
+    name and, for the kinds that tie two joints, tendons, bodies or sites, what it ties (an unnamed one by ``#id``)."""
     kind = mujoco.mjtEq(int(model.eq_type[e])).name.removeprefix("mjEQ_").lower()
-    obj = {"joint": mujoco.mjtObj.mjOBJ_JOINT, "tendon": mujoco.mjtObj.mjOBJ_TENDON}.get(kind, mujoco.mjtObj.mjOBJ_BODY)
-    if int(model.eq_objtype[e]) == int(mujoco.mjtObj.mjOBJ_SITE):
-        obj = mujoco.mjtObj.mjOBJ_SITE
-    ties = [mujoco.mj_id2name(model, obj, int(i)) or "world" for i in model.eq_obj1id[e : e + 1].tolist() + model.eq_obj2id[e : e + 1].tolist()
-            if int(i) >= 0]
     name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, e)
-    return f"{kind}{f' {name!r}' if name else ''} tying {' and '.join(repr(t) for t in ties)}"
+    label = f"{kind}{f' {name!r}' if name else ''}"
+    objects = {"joint": mujoco.mjtObj.mjOBJ_JOINT, "tendon": mujoco.mjtObj.mjOBJ_TENDON, "weld": mujoco.mjtObj.mjOBJ_BODY,
+               "connect": mujoco.mjtObj.mjOBJ_BODY}
+    if kind not in objects:
+        return label
+    obj = mujoco.mjtObj.mjOBJ_SITE if int(model.eq_objtype[e]) == int(mujoco.mjtObj.mjOBJ_SITE) else objects[kind]
+    ties = []
+    for i in (int(model.eq_obj1id[e]), int(model.eq_obj2id[e])):
+        if i < 0:
+            continue
+        world = obj == mujoco.mjtObj.mjOBJ_BODY and i == 0
+        ties.append(repr(mujoco.mj_id2name(model, obj, i) or ("world" if world else f"#{i}")))
+    return f"{label} tying {' and '.join(ties)}"
 
 
 def _external_force_problems(model: mujoco.MjModel) -> list[str]:
@@ -495,13 +505,17 @@ def _actuator_force_problems(model: mujoco.MjModel, a: int, name: str) -> list[s
 
 
 def _joint_range_as_ctrlrange(model: mujoco.MjModel, a: int) -> str | None:
-    """The name of the joint actuator ``a`` drives when its control range is that joint's range (to round-off)."""
-    if not model.actuator_ctrllimited[a] or int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT):
+    """The name of the joint actuator ``a`` drives when its control range is that joint's range (to round-off), it has
+    gear 1, and the range is not whole numbers (``-1 1`` may well be a torque limit; ``-2.8973 2.8973`` is the range
+    of a position servo's target)."""
+    joint_transmissions = (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT))
+    if not model.actuator_ctrllimited[a] or int(model.actuator_trntype[a]) not in joint_transmissions:
         return None
     j = int(model.actuator_trnid[a, 0])
-    if not model.jnt_limited[j] or int(model.jnt_type[j]) not in _SCALAR_JOINTS:
+    if not model.jnt_limited[j] or int(model.jnt_type[j]) not in _SCALAR_JOINTS or model.actuator_gear[a, 0] != 1.0:
         return None
-    if not np.allclose(model.actuator_ctrlrange[a], model.jnt_range[j], rtol=1e-9, atol=1e-12):
+    ctrlrange = model.actuator_ctrlrange[a]
+    if not np.allclose(ctrlrange, model.jnt_range[j], rtol=1e-9, atol=1e-12) or np.all(ctrlrange == np.round(ctrlrange)):
         return None
     return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"<unnamed {j}>"
 

@@ -8,9 +8,8 @@ do: the QP solver's tolerance amplifies a 1e-16 difference in its data to ~1e-9 
 and the trajectories part.) The rows' reference evaluates every barrier through its own Python
 methods (the path of a user's barrier) instead of the compiled formulas; the context, bounds and
 QP have their Python path (that of a parameter set of the user's own). The dynamics' and the estimator's
-steps have one source, compiled: the compiled chunk's code under ``NUMBA_DISABLE_JIT=1`` checks their
-transcription (``tests/test_compiled_chunk.py``) and MuJoCo's own step their maths
-(``tests/test_icl_identity.py``).
+steps have one source, compiled: the same source under ``NUMBA_DISABLE_JIT=1`` checks their
+transcription (below) and MuJoCo's own step their maths (``tests/test_icl_identity.py``).
 
 A mixed barrier set (built-in barriers plus a Python ``FunctionBarrier``) keeps the fused compiled
 path, with the user's barrier evaluated by a per-row callback; its rows are checked against the
@@ -247,6 +246,76 @@ def test_compiled_equals_reference_through_a_change_of_the_truth_and_its_self_ch
     assert len(summary.certificate_resets) >= 1 and check.calls["rows.a"] >= summary.steps
     bad = {key: value for key, value in check.worst.items() if value > TOLERANCE}
     assert not bad, bad
+
+
+_STEP_TRANSCRIPTION = """
+import json, sys
+import numpy as np
+from iclsafe.scenarios import light_arm, point_mass, two_link_arm
+out = {}
+for name, build in (("point_mass", point_mass), ("two_link_arm", two_link_arm), ("light_arm", light_arm)):
+    loop = build(mode="icl").loop
+    dyn, est = loop.dynamics, loop.estimator
+    q0, v0 = loop.initial_state
+    rng = np.random.default_rng(5)
+    theta = est.theta_hat
+    inverse, data = [], []
+    for _ in range(5):
+        q, v = q0 + rng.uniform(-0.2, 0.2, q0.size), rng.uniform(-1.0, 1.0, v0.size)
+        dyn.update(q, v, 0.0)
+        inverse.append(dyn.inverse_dynamics(rng.uniform(-3.0, 3.0, v0.size), theta).tolist())
+        Y, z = dyn.icl_increment(rng.uniform(-1.0, 1.0, dyn.n_inputs), q, v + rng.uniform(-0.01, 0.01, v0.size))
+        data.append((Y.tolist(), z.tolist()))
+    out[name + "/dynamics"] = {"inverse": inverse, "data": data}
+# the estimator's step (update, certificate, sample, self-check and its restart) on MuJoCo's data of random steps,
+# the plant's mass changed at step 2500 to one far outside the certificate (the self-check restarts the estimator)
+loop = point_mass(mode="icl").loop
+plant, dyn, est = loop.plant, loop.dynamics, loop.estimator
+est.reset()
+history = []
+for k in range(3000):
+    if k == 2500:
+        plant.set_true_parameter(0, 20.0)
+    q, v = rng.uniform(-0.5, 0.5, 2), rng.uniform(-1.0, 1.0, 2)
+    plant.data.qpos[:], plant.data.qvel[:] = q, v  # (plant.reset would undo the change of the truth)
+    dyn.update(q, v, 0.0)
+    applied = plant.step(rng.uniform(-5.0, 5.0, 2))
+    event = est.update(*dyn.icl_increment(applied, *plant.state()))
+    history.append([est.theta_hat.tolist(), est.theta_ub, bool(event.accepted), bool(event.reset)])
+out["estimator"] = {"history": history, "resets": len(est.resets)}
+json.dump(out, sys.stdout)
+"""
+
+
+def test_the_dynamics_and_estimator_kernels_equal_the_same_code_run_as_plain_python() -> None:
+    """The transcription check of the one implementation of the dynamics' and the estimator's step: compiled against
+    the same source under NUMBA_DISABLE_JIT=1, on random states of three models (inverse dynamics, ICL data) and on
+    3000 steps of MuJoCo's data whose truth changes at step 2500 (estimate, certificate, events, the self-check's
+    restart)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    results = {}
+    for jit in ("0", "1"):
+        env = {**os.environ, "NUMBA_DISABLE_JIT": jit}
+        done = subprocess.run([sys.executable, "-c", _STEP_TRANSCRIPTION], capture_output=True, text=True, env=env, timeout=600, check=True)
+        results[jit] = json.loads(done.stdout)
+    compiled, plain = results["0"], results["1"]
+    assert compiled.keys() == plain.keys() and len(compiled) == 4
+    worst = 0.0
+    for key in ("point_mass/dynamics", "two_link_arm/dynamics", "light_arm/dynamics"):
+        for a, b in zip(compiled[key]["inverse"], plain[key]["inverse"]):
+            worst = max(worst, relative_difference(a, b))
+        for (Ya, za), (Yb, zb) in zip(compiled[key]["data"], plain[key]["data"]):
+            worst = max(worst, relative_difference(Ya, Yb), relative_difference(za, zb))
+    a, b = compiled["estimator"], plain["estimator"]
+    assert len(a["history"]) == len(b["history"]) == 3000 and a["resets"] == b["resets"] >= 1
+    for (theta_a, ub_a, *events_a), (theta_b, ub_b, *events_b) in zip(a["history"], b["history"]):
+        assert events_a == events_b
+        worst = max(worst, relative_difference(theta_a, theta_b), relative_difference(ub_a, ub_b))
+    assert worst <= TOLERANCE, worst
 
 
 _TRANSCRIPTION = """

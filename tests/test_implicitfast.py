@@ -42,13 +42,20 @@ def test_an_implicitfast_model_runs_the_same_steps_as_its_euler_twin(name: str) 
     assert mjcf.implicitfast_gap(fast) == 0.0 and mjcf.implicit_damping(fast)
     runs = []
     for model in (mjcf.load_model(MODELS / file), fast):
-        result = build(model, mode="icl").run(duration, keep_trace=True)
+        scenario = build(model, mode="icl")
+        assert scenario.loop.plant.model.opt.integrator == model.opt.integrator  # (the plant steps the model's own integrator)
+        result = scenario.run(duration, keep_trace=True)
         assert result.summary.status == "completed" and result.summary.barrier_violation_steps == 0
         trace = result.trace
         runs.append({k: getattr(trace, k)[: trace.steps].copy() for k in ("u", "h", "theta_hat", "q", "v")})
-    assert int(mujoco.mjtIntegrator.mjINT_EULER) != FAST
     for key in runs[0]:
         assert np.array_equal(runs[0][key], runs[1][key]), key
+
+
+@pytest.mark.parametrize("file", sorted(p.name for p in MODELS.glob("*.xml")))
+def test_every_shipped_model_is_the_same_step_under_implicitfast(file: str) -> None:
+    """Every model in models/ switched to implicitfast steps bit for bit as its Euler step with implicit damping."""
+    assert mjcf.implicitfast_gap(_fast(file)) == 0.0
 
 
 def test_the_icl_data_equation_holds_for_implicitfast_with_eulerdamp_disabled() -> None:

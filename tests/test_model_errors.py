@@ -37,10 +37,10 @@ def dynamics_from(text: str, joints: tuple[str, ...] = ("x", "y")) -> EulerLagra
          "remove each <equality> and what it ties: for a joint coupled to another (a gripper's second finger) delete that joint"),
         (lambda t: t.replace('damping="0.3"', 'damping="0.3" frictionloss="0.1"'), ("x", "y"),
          'remove it (frictionloss="0" on the joint or its default class)'),
-        (lambda t: t.replace('damping="0.8"', 'damping="0.8" range="-0.5 0.5"').replace(
-            '<motor name="fx" joint="x" gear="1" ctrlrange="-20 20"', '<motor name="fx" joint="x" gear="1" ctrlrange="-0.5 0.5"'),
-         ("x", "y"), "motor 'fx' has the range of its joint 'x' as its ctrlrange [-0.5, 0.5]: a position servo's ctrlrange "
-                     "(in rad or m) left on a motor would be a torque limit of [-0.5, 0.5]; set the motor's ctrlrange to the "
+        (lambda t: t.replace('damping="0.8"', 'damping="0.8" range="-0.45 0.5"').replace(
+            '<motor name="fx" joint="x" gear="1" ctrlrange="-20 20"', '<motor name="fx" joint="x" gear="1" ctrlrange="-0.45 0.5"'),
+         ("x", "y"), "motor 'fx' has the range of its joint 'x' as its ctrlrange [-0.45, 0.5]: a position servo's ctrlrange "
+                     "(in rad or m) left on a motor would be a torque limit of [-0.45, 0.5]; set the motor's ctrlrange to the "
                      "forces it can give (the servo's forcerange)"),
         (lambda t: t.replace('<motor name="fx" joint="x" gear="1"', '<position name="fx" joint="x" kp="10"'), ("x", "y"),
          "actuator 'fx' has a non-fixed gain or a bias"),
@@ -69,7 +69,7 @@ def test_the_plant_refuses_constraint_forces_at_run_time() -> None:
     plant = MujocoPlant(model, ["x", "y"])
     plant.reset(np.zeros(2), np.array([1.0, 0.0]))
     with pytest.raises(ModelError, match=r"constraint forces became active at t=\S+ s \(LIMIT_JOINT on joint 'x' "
-                                         r"\(range \[-0.1, 0.1\], q = 0.1\d*\)\): .*\(joint_limit_barriers for a joint\'s range"):
+                                         r"\(range \[-0.1, 0.1\], q = 0.1\d* after the step\)\): .*\(joint_limit_barriers for a joint\'s range"):
         for _ in range(1000):
             plant.step(np.zeros(2))
 
@@ -90,7 +90,7 @@ def test_an_active_constraint_is_named_with_its_joint_or_its_geoms_and_bodies() 
     data.qpos[0] = 0.5
     mujoco.mj_forward(model, data)
     assert active_constraints(model, data) == [
-        "LIMIT_JOINT on joint 'j' (range [-0.3, 0.3], q = 0.5)",
+        "LIMIT_JOINT on joint 'j' (range [-0.3, 0.3], q = 0.5 after the step)",
         "CONTACT between geom 'floor' (body 'world') and geom 1 of body 'arm'",
     ]
 
@@ -251,3 +251,26 @@ def test_collidable_geoms_are_accepted_and_a_contact_stops_the_run_naming_the_ge
     with pytest.raises(ModelError, match=r"^constraint forces became active at t=0\.0010 s \(CONTACT between geom 'floor' "
                                          r"\(body 'world'\) and geom 'mass' \(body 'mass'\)\): .* a keep-out capsule for a contact"):
         point_mass(mjcf.load_model(raised, is_xml=True), mode="icl").run(1.0)
+
+
+@pytest.mark.parametrize("edit", [
+    lambda t: t.replace('damping="0.8"', 'damping="0.8" range="-1 1"').replace('gear="1" ctrlrange="-20 20"/>', 'gear="1" ctrlrange="-1 1"/>', 1),
+    lambda t: t.replace('damping="0.8"', 'damping="0.8" range="-0.45 0.5"').replace(
+        'gear="1" ctrlrange="-20 20"/>', 'gear="40" ctrlrange="-0.45 0.5"/>', 1),
+], ids=["whole-number range", "geared"])
+def test_a_motor_limit_that_only_looks_like_its_joints_range_is_accepted(edit) -> None:  # type: ignore[no-untyped-def]
+    """Whole numbers (``-1 1``) may well be a torque limit, and a geared motor's ctrlrange is not in joint units: only
+    a gear-1 motor whose ctrlrange is its joint's range to round-off, in other than whole numbers, is refused."""
+    dyn = dynamics_from(edit(BASE))
+    assert dyn.u_lower[0] < 0.0 < dyn.u_upper[0]
+
+
+def test_possible_contacts_follow_the_pairs_and_excludes_of_the_mjcf() -> None:
+    touching = BASE.replace('<flag contact="disable"/>', "")
+    assert mjcf.possible_contacts(mjcf.load_model(touching, is_xml=True)) == [("'floor'", "'mass'")]
+    excluded = touching.replace("</worldbody>", '</worldbody><contact><exclude body1="world" body2="mass"/></contact>')
+    assert mjcf.possible_contacts(mjcf.load_model(excluded, is_xml=True)) == []
+    paired = BASE.replace("</worldbody>", '</worldbody><contact><pair geom1="floor" geom2="mass"/></contact>')
+    assert mjcf.possible_contacts(mjcf.load_model(paired, is_xml=True)) == []  # (contacts disabled: none can touch)
+    paired_on = paired.replace('<flag contact="disable"/>', "").replace('<geom name="mass"', '<geom name="mass" contype="0" conaffinity="0"')
+    assert mjcf.possible_contacts(mjcf.load_model(paired_on, is_xml=True)) == [("'floor'", "'mass'")]  # (the explicit pair)

@@ -72,3 +72,16 @@ def _registered_kernels():  # type: ignore[no-untyped-def]
 
     kernels = compiled._BY_PREPARE[K.RowsPrepare]
     return kernels.prepare, kernels.rows_at, kernels.usable
+
+
+def test_compiled_code_is_refused_an_unregistered_structure_when_it_compiles() -> None:
+    """Inside compiled code the contract resolves the form at compile time: a structure no form registered fails the
+    compile, with the same names."""
+    import numba
+
+    @numba.njit
+    def call(u, at):  # type: ignore[no-untyped-def]
+        return rows_at(u, at)
+
+    with pytest.raises(TypeError, match=r"no compiled rows are registered for _Unregistered \(registered: .*RowsAt"):
+        call(np.zeros(1), _Unregistered(1.0))

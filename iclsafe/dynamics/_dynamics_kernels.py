@@ -4,7 +4,7 @@
 ``M_e = s Mbar + fixed + I h diag(D(d))``; ``icl_increment``: the data ``(Y_k, z_k)`` of one
 Euler step. They are the only implementation: the tests check them against MuJoCo's own step
 (``tests/test_icl_identity.py``) and against their source run as Python (``NUMBA_DISABLE_JIT=1``,
-``tests/test_compiled_chunk.py``).
+``tests/test_compiled_reference.py``).
 """
 
 from __future__ import annotations

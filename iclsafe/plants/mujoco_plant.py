@@ -34,13 +34,14 @@ def active_constraints(model: mujoco.MjModel, data: mujoco.MjData) -> list[str]:
         name = mujoco.mjtConstraint(int(kind)).name.removeprefix("mjCNSTR_")
         if name == "LIMIT_JOINT":
             j = int(index)
-            q = data.qpos[model.jnt_qposadr[j]]
-            lo, hi = model.jnt_range[j]
-            entry = f"LIMIT_JOINT on joint {_name(model, mujoco.mjtObj.mjOBJ_JOINT, j)} (range [{lo:g}, {hi:g}], q = {q:.4g})"
+            entry = f"LIMIT_JOINT on joint {_name(model, mujoco.mjtObj.mjOBJ_JOINT, j)}"
+            if int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+                lo, hi = model.jnt_range[j]
+                entry += f" (range [{lo:g}, {hi:g}], q = {data.qpos[model.jnt_qposadr[j]]:.4g} after the step)"
         elif name.startswith("CONTACT"):
             contact = data.contact[int(index)]
-            g1, g2 = int(contact.geom[0]), int(contact.geom[1])
-            entry = f"CONTACT between {_geom(model, g1)} and {_geom(model, g2)}"
+            sides = [_geom(model, int(g)) if int(g) >= 0 else f"flex #{int(f)}" for g, f in zip(contact.geom, contact.flex)]
+            entry = f"CONTACT between {sides[0]} and {sides[1]}"
         elif name == "LIMIT_TENDON":
             entry = f"LIMIT_TENDON on tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, int(index))}"
         elif name == "EQUALITY":

@@ -68,7 +68,7 @@ def register_compiled_rows(
     for table, cls in ((_BY_PREPARE, prepare_class), (_BY_AT, at_class)):
         if table.get(cls, kernels) != kernels:
             raise ValueError(f"{cls.__qualname__} has compiled rows registered already")
-        table[cls] = kernels
+    _BY_PREPARE[prepare_class] = _BY_AT[at_class] = kernels
 
 
 def _kernels(table: dict[type, CompiledRows], cls: type) -> CompiledRows:
@@ -97,7 +97,10 @@ def rows_usable(prepare, theta_lower):  # type: ignore[no-untyped-def]
 
 def _registered(table: dict[type, CompiledRows], numba_type: Any) -> CompiledRows:
     """The kernels for a named tuple's Numba type (its ``instance_class``), at compile time."""
-    return _kernels(table, getattr(numba_type, "instance_class", type(None)))
+    cls = getattr(numba_type, "instance_class", None)
+    if cls is None:
+        raise TypeError(f"compiled rows take a registered NamedTuple, got the Numba type {numba_type}")
+    return _kernels(table, cls)
 
 
 @overload(prepare_rows)
