@@ -13,7 +13,12 @@ uncertain joint) and these **known** terms, read from the MJCF:
   fixed tendons: viscous damping (known coefficients) and linear springs (``stiffness``,
   ``springref``);
 - ``B``: constant moment arms, from actuators on hinge or slide joints (``gear``) and on
-  fixed tendons (``coef`` times ``gear``), with a fixed gain and no bias (``<motor>``-like);
+  fixed tendons (``coef`` times ``gear``), with a fixed gain (``<motor>``-like, or a servo);
+- servos (a fixed gain and an affine bias: ``<position kp kv>``, ``<velocity>``, a ``<general>``
+  servo): the input is the servo's ``ctrl``, ``B`` its gain times its moment arm, and the bias at
+  ctrl 0 a known force linear in ``q`` and ``v`` (:func:`servo_terms`); implicitfast integrates its
+  velocity part implicitly, which the fixed inertia then carries. A servo's ``forcerange`` is refused
+  (a limit on ctrl that moves with the state);
 - MuJoCo's Euler step treats all joint damping implicitly (``eulerdamp``, the default) or
   explicitly (``<flag eulerdamp="disable"/>``); both are modelled exactly.
 - ``integrator="implicitfast"`` (what most arm models ship) is accepted where its step *is* that
@@ -151,12 +156,50 @@ def actuation_matrix(model: mujoco.MjModel) -> NDArray[np.float64]:
     data = mujoco.MjData(probe)
     mujoco.mj_forward(probe, data)
     B = np.zeros((model.nv, model.nu))
+    data.ctrl[:] = 0.0
+    mujoco.mj_fwdActuation(probe, data)
+    bias = data.qfrc_actuator.copy()  # (a servo's force at ctrl 0: its bias; 0 for a motor)
     for a in range(model.nu):
         data.ctrl[:] = 0.0
         data.ctrl[a] = 1.0
         mujoco.mj_fwdActuation(probe, data)
-        B[:, a] = data.qfrc_actuator
+        B[:, a] = data.qfrc_actuator - bias
     return B
+
+
+def has_servos(model: mujoco.MjModel) -> bool:
+    """Whether an actuator has an affine bias (``<position>``, ``<velocity>``, a ``<general>`` servo)."""
+    return bool(np.any(model.actuator_biastype == int(mujoco.mjtBias.mjBIAS_AFFINE)))
+
+
+def servo_terms(model: mujoco.MjModel) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The generalized force of the actuators' affine biases at ctrl 0, ``f_b(q, v) = K q + D v + c``:
+    ``(K, D, c)``, shapes ``(nv, nv)``, ``(nv, nv)``, ``(nv,)``. For a position servo on a joint (gear ``g``) that is
+    ``-g^2 kp q - g^2 kv v``. Read from MuJoCo (``qfrc_actuator`` at ctrl 0, probed at unit ``q`` and ``v``), exact
+    for the constant moment arms :func:`check_supported` accepts; zeros without servos."""
+    nv = model.nv
+    K, D, c = np.zeros((nv, nv)), np.zeros((nv, nv)), np.zeros(nv)
+    if not has_servos(model):
+        return K, D, c
+    probe = copy.deepcopy(model)
+    probe.opt.disableflags |= int(_DSBL.mjDSBL_CLAMPCTRL)
+    data = mujoco.MjData(probe)
+
+    def force(q: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+        data.qpos[:], data.qvel[:], data.ctrl[:] = q, v, 0.0
+        mujoco.mj_fwdPosition(probe, data)
+        mujoco.mj_fwdVelocity(probe, data)
+        mujoco.mj_fwdActuation(probe, data)
+        return data.qfrc_actuator.copy()
+
+    zero = np.zeros(nv)
+    c[:] = force(np.zeros(model.nq), zero)
+    for j in range(nv):  # (hinge and slide joints only: qpos and qvel have the same layout)
+        e = np.zeros(nv)
+        e[j] = 1.0
+        K[:, j] = force(e, zero) - c
+        D[:, j] = force(np.zeros(model.nq), e) - c
+    return K, D, c
 
 
 def armature_matrix(model: mujoco.MjModel) -> NDArray[np.float64]:
@@ -230,6 +273,20 @@ def implicit_damping(model: mujoco.MjModel) -> bool:
     return not (int(model.opt.disableflags) & int(_DSBL.mjDSBL_EULERDAMP))
 
 
+def _servo_damping_to_joints(model: mujoco.MjModel) -> None:
+    """In place: each joint servo's velocity gain (``biasprm[2] = -kv``) moved to its joint's damping (``g^2 kv``),
+    which Euler with ``eulerdamp`` integrates implicitly, as implicitfast does the servo's: the Euler twin of an
+    implicitfast model (:func:`implicitfast_gap`). A servo on a tendon keeps its gain (the twin then differs)."""
+    for a in range(model.nu):
+        if int(model.actuator_biastype[a]) != int(mujoco.mjtBias.mjBIAS_AFFINE) or model.actuator_biasprm[a, 2] == 0.0:
+            continue
+        if int(model.actuator_trntype[a]) not in (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT)):
+            continue
+        gear = float(model.actuator_gear[a, 0])
+        model.dof_damping[int(model.jnt_dofadr[int(model.actuator_trnid[a, 0])])] -= gear * gear * float(model.actuator_biasprm[a, 2])
+        model.actuator_biasprm[a, 2] = 0.0
+
+
 IMPLICITFAST_TOLERANCE = 1e-12
 """The largest relative gap between an implicitfast step and the Euler step (implicit damping) that
 :func:`implicitfast_gap` takes as the same step (round-off)."""
@@ -242,13 +299,15 @@ def implicitfast_gap(model: mujoco.MjModel, samples: int = 8, seed: int = 0) -> 
     is compared; contacts and limits are refused or stop a run on their own). 0 when they are the same step.
 
     The state is drawn around ``qpos0`` (a hinge or slide within its range where it has one), the velocities in
-    ``[-1, 1]``, each control inside its ``ctrlrange`` (``[-1, 1]`` where it has none)."""
+    ``[-1, 1]``, each control inside its ``ctrlrange`` (``[-1, 1]`` where it has none). A joint servo's velocity
+    gain, which implicitfast also integrates implicitly, is moved to its joint's damping in the Euler twin."""
     fast, euler = copy.copy(model), copy.copy(model)
     for m in (fast, euler):
         m.opt.disableflags |= int(_DSBL.mjDSBL_CONSTRAINT)
     fast.opt.integrator = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
     euler.opt.integrator = int(mujoco.mjtIntegrator.mjINT_EULER)
     euler.opt.disableflags &= ~int(_DSBL.mjDSBL_EULERDAMP)
+    _servo_damping_to_joints(euler)
     d_fast, d_euler = mujoco.MjData(fast), mujoco.MjData(euler)
     rng = np.random.default_rng(seed)
     lo = np.where(model.actuator_ctrllimited.astype(bool), model.actuator_ctrlrange[:, 0], -1.0)
@@ -485,8 +544,23 @@ def _actuator_force_problems(model: mujoco.MjModel, a: int, name: str) -> list[s
     if int(model.actuator_dyntype[a]) != int(mujoco.mjtDyn.mjDYN_NONE):
         problems.append(f"actuator {name!r} has activation dynamics; the filter needs u to act directly (use <motor>)")
     fixed_gain = int(model.actuator_gaintype[a]) == int(mujoco.mjtGain.mjGAIN_FIXED)
-    if not fixed_gain or int(model.actuator_biastype[a]) != int(mujoco.mjtBias.mjBIAS_NONE):
-        problems.append(f"actuator {name!r} has a non-fixed gain or a bias; use <motor> (force = gear * ctrl)")
+    bias = int(model.actuator_biastype[a])
+    if not fixed_gain or bias not in (int(mujoco.mjtBias.mjBIAS_NONE), int(mujoco.mjtBias.mjBIAS_AFFINE)):
+        problems.append(
+            f"actuator {name!r} has a non-fixed gain or a non-affine bias; use <motor> (force = gear * ctrl) or a servo "
+            "(<position>, <velocity>, <general> with gaintype fixed and biastype affine)"
+        )
+    elif bias == int(mujoco.mjtBias.mjBIAS_AFFINE) and _servo_joint_force_limited(model, a):
+        problems.append(
+            f"servo {name!r} drives a joint with actuatorfrcrange: with a servo that is a limit on ctrl that moves with "
+            "the state, which is not supported yet; remove the joint's actuatorfrcrange"
+        )
+    elif bias == int(mujoco.mjtBias.mjBIAS_AFFINE) and model.actuator_forcelimited[a]:
+        lo_f, hi_f = model.actuator_forcerange[a]
+        problems.append(
+            f"servo {name!r} has forcerange [{lo_f:g}, {hi_f:g}]: on a servo the force limit is a limit on ctrl that moves "
+            "with the state, which is not supported yet; remove the forcerange (its ctrlrange still bounds the target)"
+        )
     if model.actuator_armature[a] != 0.0 or model.actuator_damping[a] != 0.0 or _nonzero(model.actuator_dampingpoly[a]):
         problems.append(f"actuator {name!r} has armature or damping of its own; put them on the joint instead")
     if model.actuator_delay[a] != 0.0 or _nonzero(model.actuator_history[a]):
@@ -502,6 +576,15 @@ def _actuator_force_problems(model: mujoco.MjModel, a: int, name: str) -> list[s
             "ctrlrange to the forces it can give (the servo's forcerange), or keep the position actuator"
         )
     return problems
+
+
+def _servo_joint_force_limited(model: mujoco.MjModel, a: int) -> bool:
+    """Whether actuator ``a`` drives a joint or tendon with ``actuatorfrcrange`` (through a joint or tendon transmission)."""
+    target = int(model.actuator_trnid[a, 0])
+    trn = int(model.actuator_trntype[a])
+    if trn in (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT)):
+        return bool(model.jnt_actfrclimited[target])
+    return trn == int(mujoco.mjtTrn.mjTRN_TENDON) and bool(model.tendon_actfrclimited[target])
 
 
 def _joint_range_as_ctrlrange(model: mujoco.MjModel, a: int) -> str | None:

@@ -42,8 +42,8 @@ def dynamics_from(text: str, joints: tuple[str, ...] = ("x", "y")) -> EulerLagra
          ("x", "y"), "motor 'fx' has the range of its joint 'x' as its ctrlrange [-0.45, 0.5]: a position servo's ctrlrange "
                      "(in rad or m) left on a motor would be a torque limit of [-0.45, 0.5]; set the motor's ctrlrange to the "
                      "forces it can give (the servo's forcerange)"),
-        (lambda t: t.replace('<motor name="fx" joint="x" gear="1"', '<position name="fx" joint="x" kp="10"'), ("x", "y"),
-         "actuator 'fx' has a non-fixed gain or a bias"),
+        (lambda t: t.replace('<motor name="fx" joint="x" gear="1"', '<general name="fx" joint="x" gaintype="affine" gainprm="1 0 1"'),
+         ("x", "y"), "actuator 'fx' has a non-fixed gain or a non-affine bias; use <motor> (force = gear * ctrl) or a servo"),
     ],
 )
 def test_unsupported_feature(edit, joints: tuple[str, ...], message: str) -> None:  # type: ignore[no-untyped-def]

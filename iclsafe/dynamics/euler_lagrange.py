@@ -91,8 +91,13 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
         self.Mbar = np.zeros((nv, nv))
         self.cbar = np.zeros(nv)
         self.f_known = np.zeros(nv)
-        # The part of M_e that does not scale with s and is known: A + I h D_known.
+        # The part of M_e that does not scale with s and is known: A + I h D_known (and - h D_servo under implicitfast).
         self.fixed_inertia = known.armature + self.implicit * self.dt * np.diag(known.damping)
+        # Servos (an actuator's affine bias): their force at ctrl 0 is a known force K q + D v + c (mjcf.servo_terms);
+        # implicitfast integrates their velocity part implicitly, as it does the joints' damping.
+        self._servo = mjcf.servo_terms(nominal) if mjcf.has_servos(nominal) else None
+        if self._servo is not None and int(nominal.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST):
+            self.fixed_inertia = self.fixed_inertia - self.dt * self._servo[1]
         # MjData views, fetched once (each attribute access builds a new array object).
         self._qpos, self._qvel = data.qpos, data.qvel
         self._bias, self._passive = data.qfrc_bias, data.qfrc_passive
@@ -110,6 +115,9 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
         mujoco.mj_fullM(self.model, self.data, self.Mbar)
         self.cbar[:] = self._bias
         self.f_known[:] = self._passive
+        if self._servo is not None:
+            K, D, c = self._servo
+            self.f_known += K @ self._qpos + D @ self._v + c
         self._updates += 1
 
     def mass_matrix(self) -> NDArray[np.float64]:

@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import mjcf
 from ..barriers import BarrierSet
-from ..exceptions import ConfigurationError
+from ..exceptions import ConfigurationError, ModelError
 from .body_inertia import BodyRegressor, body_parameters
 from .dynamics import Dynamics
 from .mujoco_state import MujocoState
@@ -115,6 +115,11 @@ class RigidBodyDynamics(MujocoState, Dynamics):
         if not uncertain_bodies:
             raise ConfigurationError("uncertain_bodies is empty; name at least one body, e.g. {'link7': 'full'}")
         mjcf.check_supported(model, uncertain_joints)
+        if mjcf.has_servos(model):
+            raise ModelError(
+                "the model's actuators include servos (an affine bias: <position>, <velocity>, a <general> servo): "
+                "the rigid-body form takes motors only; use EulerLagrangeDynamics, or motors"
+            )
         known = mjcf.known_terms(model, uncertain_joints)
         self.regressor = BodyRegressor(model, uncertain_bodies)
         nominal = copy.deepcopy(model)

@@ -179,6 +179,7 @@ def _parts_refusal(loop: ClosedLoopParts) -> str | None:
         (mujoco_calls.LAYOUT_PROBLEM is None, mujoco_calls.LAYOUT_PROBLEM),
         (type(plant) is MujocoPlant, f"the plant is a {type(plant).__name__}"),
         (type(dyn) is EulerLagrangeDynamics, f"the dynamics are {type(dyn).__name__}"),
+        (getattr(dyn, "_servo", None) is None, "the actuators include servos (their known force is computed step by step)"),
         (type(ctrl) is ComputedTorque or (type(ctrl) is TaskSpaceComputedTorque and not ctrl.coordinates.affine),
          f"the controller is a {type(ctrl).__name__}"),
         (type(est) is ICLEstimator, "the estimator is not the ICL estimator"),

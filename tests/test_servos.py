@@ -1,0 +1,120 @@
+"""Position servos (an actuator with a fixed gain and an affine bias) as known terms, checked against MuJoCo's step.
+
+A ``<position kp kv>`` servo on a joint of gear ``g`` applies ``g (kp ctrl - kp g q - kv g v)``: its input map
+is ``B = g kp`` and its force at ctrl 0, ``-g^2 kp q - g^2 kv v``, a known force (``mjcf.servo_terms``); under
+implicitfast the ``kv`` part is integrated implicitly, as joint damping is. The filter's input is the servo's own
+``ctrl`` (its target), inside its ``ctrlrange``.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from iclsafe import mjcf
+from iclsafe.dynamics import EulerLagrangeDynamics, RigidBodyDynamics
+from iclsafe.exceptions import ModelError
+from iclsafe.plants import MujocoPlant
+
+SERVO_ARM = """
+<mujoco>
+  <option timestep="0.002" integrator="{integrator}" gravity="0 0 -9.81"><flag contact="disable"/></option>
+  <worldbody>
+    <body name="upper"><joint name="shoulder" type="hinge" axis="0 1 0" damping="0.4" armature="0.02"/>
+      <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1.2"/>
+      <body name="fore" pos="0.3 0 0"><joint name="elbow" type="hinge" axis="0 1 0" damping="0.2" stiffness="0.5"/>
+        <geom type="capsule" fromto="0 0 0 0.25 0 0" size="0.025" mass="0.6"/></body></body>
+  </worldbody>
+  <actuator>
+    <position name="p_shoulder" joint="shoulder" kp="60" kv="{kv}" ctrlrange="-3 3"/>
+    <general name="g_elbow" joint="elbow" gear="2" gainprm="25" biastype="affine" biasprm="0.5 -25 -1.5" ctrlrange="-2 2"/>
+  </actuator>
+</mujoco>
+"""
+CASES = [("Euler", "4"), ("implicitfast", "4"), ("Euler", "0"), ("implicitfast", "0")]
+
+
+def _arm(integrator: str, kv: str) -> mujoco.MjModel:
+    return mjcf.load_model(SERVO_ARM.format(integrator=integrator, kv=kv), is_xml=True)
+
+
+@pytest.mark.parametrize(("integrator", "kv"), CASES)
+def test_the_icl_data_equation_holds_under_mujocos_step_with_servos(integrator: str, kv: str) -> None:
+    """``Y theta_true = z`` to round-off for random states and targets, with the servos' bias a known force."""
+    model = _arm(integrator, kv)
+    joints = ["shoulder", "elbow"]
+    plant, dynamics = MujocoPlant(model, joints), EulerLagrangeDynamics(model, joints)
+    np.testing.assert_allclose(dynamics.B, np.diag([60.0, 50.0]), rtol=1e-12)  # (g kp: the bias is not in B)
+    theta, rng, worst = plant.true_theta(), np.random.default_rng(0), 0.0
+    for _ in range(200):
+        q, v = rng.uniform(-1.5, 1.5, 2), rng.uniform(-3.0, 3.0, 2)
+        plant.reset(q, v)
+        dynamics.update(q, v, 0.0)
+        applied = plant.step(rng.uniform(dynamics.u_lower, dynamics.u_upper))
+        Y, z = dynamics.icl_increment(applied, *plant.state())
+        worst = max(worst, float(np.max(np.abs(Y @ theta - z))) / (1.0 + float(np.max(np.abs(z)))))
+    assert 0.0 < worst <= 1e-12, worst
+
+
+@pytest.mark.parametrize(("integrator", "kv"), CASES)
+def test_the_controllers_torque_is_mapped_to_the_servos_target(integrator: str, kv: str) -> None:
+    """``u = inverse_dynamics(a, theta_true)`` is a target that, applied to MuJoCo's step, realises the acceleration."""
+    model = _arm(integrator, kv)
+    joints = ["shoulder", "elbow"]
+    plant, dynamics = MujocoPlant(model, joints), EulerLagrangeDynamics(model, joints)
+    theta, rng, worst = plant.true_theta(), np.random.default_rng(1), 0.0
+    for _ in range(50):
+        q, v = rng.uniform(-1.0, 1.0, 2), rng.uniform(-1.0, 1.0, 2)
+        plant.reset(q, v)
+        dynamics.update(q, v, 0.0)
+        command = rng.uniform(-3.0, 3.0, 2)
+        u = dynamics.inverse_dynamics(command, theta)
+        assert np.all((u > dynamics.u_lower) & (u < dynamics.u_upper)), u
+        plant.step(u)
+        worst = max(worst, float(np.max(np.abs((plant.state()[1] - v) / model.opt.timestep - command))))
+    assert worst <= 1e-9, worst
+
+
+def test_implicitfast_with_a_servos_velocity_gain_is_its_euler_twin() -> None:
+    """implicitfast integrates a servo's kv implicitly: the model is the Euler step with kv as joint damping, to
+    round-off (the forces are summed in another order), and accepted; a servo's kv on a tendon would not be."""
+    model = _arm("implicitfast", "4")
+    assert 0.0 <= mjcf.implicitfast_gap(model) <= mjcf.IMPLICITFAST_TOLERANCE
+    mjcf.check_supported(model, ["shoulder"])
+
+
+def test_a_servo_run_stays_safe() -> None:
+    """A closed loop on the servo arm: the two-link scenario's barriers and controller, the filter's input the
+    servos' targets; icl mode, 3 s, every step safe and feasible."""
+    from conftest import MODELS
+    from iclsafe.scenarios import two_link_arm
+
+    text = (MODELS / "two_link_arm.xml").read_text().replace('integrator="Euler"', 'integrator="implicitfast"')
+    text = text.replace('<motor name="shoulder" joint="shoulder" gear="1" ctrlrange="-40 40"/>',
+                        '<position name="shoulder" joint="shoulder" kp="100" kv="5" ctrlrange="-2.2 2.2"/>')
+    text = text.replace('<motor name="elbow" joint="elbow" gear="1" ctrlrange="-25 25"/>',
+                        '<position name="elbow" joint="elbow" kp="60" kv="3" ctrlrange="-3.2 3.2"/>')
+    scenario = two_link_arm(mjcf.load_model(text, is_xml=True), mode="icl")
+    np.testing.assert_allclose(scenario.loop.dynamics.B, np.diag([100.0, 60.0]), rtol=1e-12)
+    summary = scenario.run(3.0).summary
+    assert summary.status == "completed" and summary.barrier_violation_steps == 0 and summary.infeasible_steps == 0
+    assert scenario.loop.chunk_refusal == "the actuators include servos (their known force is computed step by step)"
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (lambda t: t.replace('ctrlrange="-3 3"/>', 'ctrlrange="-3 3" forcerange="-40 40"/>'),
+     "servo 'p_shoulder' has forcerange [-40, 40]: on a servo the force limit is a limit on ctrl that moves with the "
+     "state, which is not supported yet"),
+    (lambda t: t.replace('damping="0.4"', 'damping="0.4" actuatorfrcrange="-40 40"'),
+     "servo 'p_shoulder' drives a joint with actuatorfrcrange"),
+])
+def test_servo_force_limits_are_refused_for_now(edit, message: str) -> None:  # type: ignore[no-untyped-def]
+    text = edit(SERVO_ARM.format(integrator="Euler", kv="4"))
+    with pytest.raises(ModelError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        EulerLagrangeDynamics(mjcf.load_model(text, is_xml=True), ["shoulder"])
+
+
+def test_the_rigid_body_form_refuses_servos() -> None:
+    with pytest.raises(ModelError, match="the rigid-body form takes motors only"):
+        RigidBodyDynamics(_arm("Euler", "4"), {"fore": "mass"})
