@@ -17,8 +17,8 @@ uncertain joint) and these **known** terms, read from the MJCF:
 - servos (a fixed gain and an affine bias: ``<position kp kv>``, ``<velocity>``, a ``<general>``
   servo): the input is the servo's ``ctrl``, ``B`` its gain times its moment arm, and the bias at
   ctrl 0 a known force linear in ``q`` and ``v`` (:func:`servo_terms`); implicitfast integrates its
-  velocity part implicitly, which the fixed inertia then carries. A servo's ``forcerange`` is refused
-  (a limit on ctrl that moves with the state);
+  velocity part implicitly, which the fixed inertia then carries. A servo's ``forcerange`` is a limit
+  on ctrl that moves with the state (:class:`ServoForceBox`: the filter's box, per step);
 - MuJoCo's Euler step treats all joint damping implicitly (``eulerdamp``, the default) or
   explicitly (``<flag eulerdamp="disable"/>``); both are modelled exactly.
 - ``integrator="implicitfast"`` (what most arm models ship) is accepted where its step *is* that
@@ -144,6 +144,18 @@ def _fixed_tendon(model: mujoco.MjModel, tendon: int) -> bool:
     return all(int(model.wrap_type[w]) == int(mujoco.mjtWrap.mjWRAP_JOINT) for w in range(start, start + count))
 
 
+def _unclipped(model: mujoco.MjModel) -> mujoco.MjModel:
+    """A copy of ``model`` that clips neither controls nor forces (``ctrlrange``, ``forcerange``, ``actuatorfrcrange``
+    off): for reading the actuators' affine maps by unit probes."""
+    probe = copy.deepcopy(model)
+    probe.opt.disableflags |= int(_DSBL.mjDSBL_CLAMPCTRL)
+    probe.actuator_forcelimited[:] = 0
+    probe.jnt_actfrclimited[:] = 0
+    if probe.ntendon:
+        probe.tendon_actfrclimited[:] = 0
+    return probe
+
+
 def actuation_matrix(model: mujoco.MjModel) -> NDArray[np.float64]:
     """``B`` with ``qfrc_actuator = B u``, shape ``(nv, nu)``.
 
@@ -151,8 +163,7 @@ def actuation_matrix(model: mujoco.MjModel) -> NDArray[np.float64]:
     gears, fixed-tendon coefficients and gains are all included. Constant for the
     transmissions :func:`check_supported` accepts.
     """
-    probe = copy.deepcopy(model)
-    probe.opt.disableflags |= int(_DSBL.mjDSBL_CLAMPCTRL)
+    probe = _unclipped(model)
     data = mujoco.MjData(probe)
     mujoco.mj_forward(probe, data)
     B = np.zeros((model.nv, model.nu))
@@ -165,6 +176,42 @@ def actuation_matrix(model: mujoco.MjModel) -> NDArray[np.float64]:
         mujoco.mj_fwdActuation(probe, data)
         B[:, a] = data.qfrc_actuator - bias
     return B
+
+
+class ServoForceBox:
+    """The controls of force-limited servos whose force MuJoCo does not clip, at a state: a servo's force is ``gain
+    ctrl + b0 + b1 length + b2 velocity`` (``length``, ``velocity`` of its transmission), clipped to its
+    ``forcerange`` ``[f_lo, f_hi]``; it stays unclipped for ``ctrl`` in ``[(f_lo - bias) / gain, (f_hi - bias) / gain]``
+    (``gain > 0``), which :meth:`narrow` intersects with the static box, per step.
+
+    Where the state already leaves no control inside ``forcerange`` (the bias alone is beyond it) the box is the one
+    control of the static box nearest to it: MuJoCo then clips the force whatever the input, and the step is outside
+    the declared form (the estimator's self-check sees it).
+    """
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        servo = (model.actuator_biastype == int(mujoco.mjtBias.mjBIAS_AFFINE)) & model.actuator_forcelimited.astype(bool)
+        self.actuators = np.flatnonzero(servo)
+        self.gain = model.actuator_gainprm[self.actuators, 0].astype(float)
+        self.bias = model.actuator_biasprm[self.actuators, :3].astype(float)
+        self.force_lower = model.actuator_forcerange[self.actuators, 0].astype(float)
+        self.force_upper = model.actuator_forcerange[self.actuators, 1].astype(float)
+
+    def narrow(self, data: mujoco.MjData, lower: NDArray[np.float64], upper: NDArray[np.float64],
+               out_lower: NDArray[np.float64], out_upper: NDArray[np.float64]) -> None:
+        """Into ``out_lower``, ``out_upper`` ``(nu,)``: the static box ``[lower, upper]`` with every force-limited
+        servo's interval intersected, at ``data``'s ``actuator_length`` and ``actuator_velocity`` (after
+        ``mj_fwdPosition`` and ``mj_fwdVelocity``)."""
+        out_lower[:], out_upper[:] = lower, upper
+        a = self.actuators
+        bias = self.bias[:, 0] + self.bias[:, 1] * data.actuator_length[a] + self.bias[:, 2] * data.actuator_velocity[a]
+        lo = np.maximum(lower[a], (self.force_lower - bias) / self.gain)
+        hi = np.minimum(upper[a], (self.force_upper - bias) / self.gain)
+        empty = lo > hi
+        if empty.any():
+            nearest = np.where(hi < lower[a], lower[a], upper[a])
+            lo, hi = np.where(empty, nearest, lo), np.where(empty, nearest, hi)
+        out_lower[a], out_upper[a] = lo, hi
 
 
 def has_servos(model: mujoco.MjModel) -> bool:
@@ -181,8 +228,7 @@ def servo_terms(model: mujoco.MjModel) -> tuple[NDArray[np.float64], NDArray[np.
     K, D, c = np.zeros((nv, nv)), np.zeros((nv, nv)), np.zeros(nv)
     if not has_servos(model):
         return K, D, c
-    probe = copy.deepcopy(model)
-    probe.opt.disableflags |= int(_DSBL.mjDSBL_CLAMPCTRL)
+    probe = _unclipped(model)
     data = mujoco.MjData(probe)
 
     def force(q: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -299,11 +345,13 @@ def implicitfast_gap(model: mujoco.MjModel, samples: int = 8, seed: int = 0) -> 
     is compared; contacts and limits are refused or stop a run on their own). 0 when they are the same step.
 
     The state is drawn around ``qpos0`` (a hinge or slide within its range where it has one), the velocities in
-    ``[-1, 1]``, each control inside its ``ctrlrange`` (``[-1, 1]`` where it has none). A joint servo's velocity
-    gain, which implicitfast also integrates implicitly, is moved to its joint's damping in the Euler twin."""
+    ``[-1, 1]``, each control inside its ``ctrlrange`` (``[-1, 1]`` where it has none), force limits off (the filter
+    keeps forces unclipped). A joint servo's velocity gain, which implicitfast also integrates implicitly, is moved to
+    its joint's damping in the Euler twin."""
     fast, euler = copy.copy(model), copy.copy(model)
     for m in (fast, euler):
         m.opt.disableflags |= int(_DSBL.mjDSBL_CONSTRAINT)
+        m.actuator_forcelimited[:] = 0  # (a clipped force is outside the form: the filter's box keeps forces unclipped)
     fast.opt.integrator = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
     euler.opt.integrator = int(mujoco.mjtIntegrator.mjINT_EULER)
     euler.opt.disableflags &= ~int(_DSBL.mjDSBL_EULERDAMP)
@@ -555,12 +603,8 @@ def _actuator_force_problems(model: mujoco.MjModel, a: int, name: str) -> list[s
             f"servo {name!r} drives a joint with actuatorfrcrange: with a servo that is a limit on ctrl that moves with "
             "the state, which is not supported yet; remove the joint's actuatorfrcrange"
         )
-    elif bias == int(mujoco.mjtBias.mjBIAS_AFFINE) and model.actuator_forcelimited[a]:
-        lo_f, hi_f = model.actuator_forcerange[a]
-        problems.append(
-            f"servo {name!r} has forcerange [{lo_f:g}, {hi_f:g}]: on a servo the force limit is a limit on ctrl that moves "
-            "with the state, which is not supported yet; remove the forcerange (its ctrlrange still bounds the target)"
-        )
+    elif bias == int(mujoco.mjtBias.mjBIAS_AFFINE) and model.actuator_forcelimited[a] and not model.actuator_gainprm[a, 0] > 0.0:
+        problems.append(f"servo {name!r} has forcerange and a gain {model.actuator_gainprm[a, 0]:g}: a force-limited servo needs a gain > 0")
     if model.actuator_armature[a] != 0.0 or model.actuator_damping[a] != 0.0 or _nonzero(model.actuator_dampingpoly[a]):
         problems.append(f"actuator {name!r} has armature or damping of its own; put them on the joint instead")
     if model.actuator_delay[a] != 0.0 or _nonzero(model.actuator_history[a]):
@@ -682,8 +726,9 @@ def input_limits(model: mujoco.MjModel) -> tuple[NDArray[np.float64], NDArray[np
     lo = np.where(limited, model.actuator_ctrlrange[:, 0], -np.inf).astype(float)
     hi = np.where(limited, model.actuator_ctrlrange[:, 1], np.inf).astype(float)
     fixed = model.actuator_gaintype == int(mujoco.mjtGain.mjGAIN_FIXED)
+    motor = fixed & (model.actuator_biastype == int(mujoco.mjtBias.mjBIAS_NONE))
     for a in range(model.nu):
-        if model.actuator_forcelimited[a] and fixed[a]:
+        if model.actuator_forcelimited[a] and motor[a]:  # (a servo's forcerange moves with the state: ServoForceBox)
             _intersect(lo, hi, a, tuple(model.actuator_forcerange[a]), float(model.actuator_gainprm[a, 0]))
     joints, tendons = _drivers(model)
     if any(model.jnt_actfrclimited[j] for j in joints) or any(model.tendon_actfrclimited[t] for t in tendons):

@@ -96,20 +96,92 @@ def test_a_servo_run_stays_safe() -> None:
     text = text.replace('<motor name="elbow" joint="elbow" gear="1" ctrlrange="-25 25"/>',
                         '<position name="elbow" joint="elbow" kp="60" kv="3" ctrlrange="-3.2 3.2"/>')
     scenario = two_link_arm(mjcf.load_model(text, is_xml=True), mode="icl")
-    np.testing.assert_allclose(scenario.loop.dynamics.B, np.diag([100.0, 60.0]), rtol=1e-12)
+    np.testing.assert_allclose(scenario.loop.dynamics.B, np.diag([100.0, 60.0]), rtol=1e-12)  # type: ignore[attr-defined]
     summary = scenario.run(3.0).summary
     assert summary.status == "completed" and summary.barrier_violation_steps == 0 and summary.infeasible_steps == 0
     assert scenario.loop.chunk_refusal == "the actuators include servos (their known force is computed step by step)"
 
 
+def _limited_arm(integrator: str = "implicitfast") -> mujoco.MjModel:
+    text = SERVO_ARM.format(integrator=integrator, kv="4")
+    text = text.replace('ctrlrange="-3 3"/>', 'ctrlrange="-3 3" forcerange="-30 30"/>')
+    text = text.replace('biasprm="0.5 -25 -1.5" ctrlrange="-2 2"/>', 'biasprm="0.5 -25 -1.5" ctrlrange="-2 2" forcerange="-12 15"/>')
+    return mjcf.load_model(text, is_xml=True)
+
+
+@pytest.mark.parametrize("integrator", ["Euler", "implicitfast"])
+def test_a_force_limited_servos_box_is_the_controls_mujoco_does_not_clip(integrator: str) -> None:
+    """At random states the state's input box (EulerLagrangeDynamics.input_box) is where MuJoCo's actuator force is
+    gain ctrl + bias unclipped: at each end of a servo's interval that a force limit sets, the force is that limit;
+    just outside it MuJoCo clips; and the data equation holds for controls drawn inside the box."""
+    model = _limited_arm(integrator)
+    joints = ["shoulder", "elbow"]
+    plant, dynamics = MujocoPlant(model, joints), EulerLagrangeDynamics(model, joints)
+    theta, rng = plant.true_theta(), np.random.default_rng(3)
+    force_range = model.actuator_forcerange
+    ends, worst = 0, 0.0
+    for _ in range(100):
+        q, v = rng.uniform(-1.0, 1.0, 2), rng.uniform(-2.0, 2.0, 2)
+        plant.reset(q, v)
+        dynamics.update(q, v, 0.0)
+        box = dynamics.input_box()
+        assert box is not None
+        lo, hi = box
+        assert np.all(lo >= model.actuator_ctrlrange[:, 0]) and np.all(hi <= model.actuator_ctrlrange[:, 1]) and np.all(lo <= hi)
+        for a in range(2):
+            for end, limit in ((lo[a], force_range[a, 0]), (hi[a], force_range[a, 1])):
+                if end in model.actuator_ctrlrange[a]:
+                    continue  # (this end is the ctrlrange's)
+                ctrl = np.clip(np.zeros(2), lo, hi)
+                ctrl[a] = end
+                plant.data.ctrl[:] = ctrl
+                mujoco.mj_forward(plant.model, plant.data)
+                assert plant.data.actuator_force[a] == pytest.approx(limit, rel=1e-12, abs=1e-12)
+                ends += 1
+        plant.reset(q, v)
+        applied = plant.step(rng.uniform(lo, hi))
+        Y, z = dynamics.icl_increment(applied, *plant.state())
+        worst = max(worst, float(np.max(np.abs(Y @ theta - z))) / (1.0 + float(np.max(np.abs(z)))))
+    assert ends > 50 and worst <= 1e-12, (ends, worst)
+
+
+def test_a_force_limited_servo_run_stays_safe_and_its_forces_are_never_clipped() -> None:
+    """The two-link scenario on position servos with forcerange: the filter's box is each step's unclipped box, so
+    on every step MuJoCo's actuator force is gain ctrl + bias (the ICL data stay exact: no certificate reset), and
+    no barrier is crossed."""
+    from conftest import MODELS
+    from iclsafe.scenarios import two_link_arm
+
+    text = (MODELS / "two_link_arm.xml").read_text().replace('integrator="Euler"', 'integrator="implicitfast"')
+    text = text.replace('<motor name="shoulder" joint="shoulder" gear="1" ctrlrange="-40 40"/>',
+                        '<position name="shoulder" joint="shoulder" kp="100" kv="5" ctrlrange="-2.2 2.2" forcerange="-40 40"/>')
+    text = text.replace('<motor name="elbow" joint="elbow" gear="1" ctrlrange="-25 25"/>',
+                        '<position name="elbow" joint="elbow" kp="60" kv="3" ctrlrange="-3.2 3.2" forcerange="-25 25"/>')
+    scenario = two_link_arm(mjcf.load_model(text, is_xml=True), mode="icl")
+    plant = scenario.loop.plant
+    clipped = []
+    step = plant.step
+
+    def checked(u):  # type: ignore[no-untyped-def]
+        applied = step(u)
+        force = plant.data.actuator_force  # (the step's force, at the state it started from)
+        clipped.append(bool(np.any(np.abs(force) >= np.array([40.0, 25.0]) * (1 + 1e-12))))
+        return applied
+
+    plant.step = checked  # type: ignore[method-assign]
+    summary = scenario.run(3.0).summary
+    assert summary.status == "completed" and summary.barrier_violation_steps == 0 and summary.infeasible_steps == 0
+    assert len(clipped) == 3000 and not any(clipped) and summary.certificate_resets == []
+
+
 @pytest.mark.parametrize(("edit", "message"), [
-    (lambda t: t.replace('ctrlrange="-3 3"/>', 'ctrlrange="-3 3" forcerange="-40 40"/>'),
-     "servo 'p_shoulder' has forcerange [-40, 40]: on a servo the force limit is a limit on ctrl that moves with the "
-     "state, which is not supported yet"),
     (lambda t: t.replace('damping="0.4"', 'damping="0.4" actuatorfrcrange="-40 40"'),
      "servo 'p_shoulder' drives a joint with actuatorfrcrange"),
+    (lambda t: t.replace('kp="60" kv="{kv}" ctrlrange="-3 3"/>'.format(kv=4), 'kp="60" kv="4" ctrlrange="-3 3"/>').replace(
+        'gainprm="25" biastype="affine"', 'gainprm="-25" biastype="affine" forcerange="-5 5"'),
+     "servo 'g_elbow' has forcerange and a gain -25: a force-limited servo needs a gain > 0"),
 ])
-def test_servo_force_limits_are_refused_for_now(edit, message: str) -> None:  # type: ignore[no-untyped-def]
+def test_servo_force_limits_the_method_cannot_serve_are_refused(edit, message: str) -> None:  # type: ignore[no-untyped-def]
     text = edit(SERVO_ARM.format(integrator="Euler", kv="4"))
     with pytest.raises(ModelError, match=message.replace("[", r"\[").replace("]", r"\]")):
         EulerLagrangeDynamics(mjcf.load_model(text, is_xml=True), ["shoulder"])

@@ -96,6 +96,9 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
         # Servos (an actuator's affine bias): their force at ctrl 0 is a known force K q + D v + c (mjcf.servo_terms);
         # implicitfast integrates their velocity part implicitly, as it does the joints' damping.
         self._servo = mjcf.servo_terms(nominal) if mjcf.has_servos(nominal) else None
+        force_box = mjcf.ServoForceBox(nominal)
+        self._servo_box = force_box if force_box.actuators.size else None
+        self._state_box = (self.u_lower.copy(), self.u_upper.copy())
         if self._servo is not None and int(nominal.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST):
             self.fixed_inertia = self.fixed_inertia - self.dt * self._servo[1]
         # MjData views, fetched once (each attribute access builds a new array object).
@@ -118,7 +121,15 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
         if self._servo is not None:
             K, D, c = self._servo
             self.f_known += K @ self._qpos + D @ self._v + c
+        if self._servo_box is not None:
+            self._servo_box.narrow(self.data, self.u_lower, self.u_upper, *self._state_box)
         self._updates += 1
+
+    def input_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The controls the plant applies without MuJoCo clipping a force, at the last update: ``(lower, upper)``
+        ``(nu,)``, the static box with each force-limited servo's interval (:class:`~iclsafe.mjcf.ServoForceBox`);
+        ``None`` when the box does not move with the state (no force-limited servo)."""
+        return self._state_box if self._servo_box is not None else None
 
     def mass_matrix(self) -> NDArray[np.float64]:
         """Dense ``Mbar(q)`` at the last update, shape ``(nv, nv)`` (a copy)."""

@@ -331,6 +331,11 @@ class EulerLagrangeRowBuilder(RowBuilder):
             table.ys[sl] = y
             table.Js[sl] = J
 
+    def input_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The dynamics' state-dependent box (:meth:`EulerLagrangeDynamics.input_box`), if it has one."""
+        box = getattr(self.dynamics, "input_box", None)
+        return box() if box is not None else None
+
     def step_arguments(self) -> tuple[Any, ...] | None:
         """:func:`~iclsafe.rows.compiled.prepare_rows`' arguments before ``theta_ref`` for the state at the
         last update (:meth:`RowBuilder.step_arguments`): when the fused table has no barrier of the user's own; else

@@ -653,6 +653,20 @@ class SafetyFilter:
             self._u_prev = result.u.copy()
         return result if estimate_fault is None or result.fault else replace(result, fault=estimate_fault)
 
+    def set_input_box(self, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> None:
+        """Make ``[lower, upper]`` ``(m,)`` the input box from the next step on (the arrays are copied into the filter's
+        own; a box that moves with the state is set each step, see :meth:`_step`).
+
+        Raises:
+            ConfigurationError: The shapes differ from ``m``, or a lower bound is above its upper bound (or NaN).
+        """
+        lo, hi = _input_limits(lower, upper)
+        if lo.shape != self.u_lower.shape:
+            raise ConfigurationError(f"the input box must have shape {self.u_lower.shape}, got {lo.shape}")
+        self.u_lower[:], self.u_upper[:] = lo, hi
+        self._bounded = np.isfinite(self.u_lower) & np.isfinite(self.u_upper)
+        self._range = float(np.max(self.u_upper - self.u_lower)) if self._bounded.all() else None
+
     def _step(
         self,
         builder: RowBuilder,
@@ -662,7 +676,12 @@ class SafetyFilter:
         transported: TransportedSet | None,
     ) -> FilterResult:
         """Linearise, solve and check with the mode's rows (module doc, steps 1-4), and where they find no input, again
-        with the smaller of them and the builder's box rows (step 5); the box rows' answer only where it is verified."""
+        with the smaller of them and the builder's box rows (step 5); the box rows' answer only where it is verified.
+        Where the builder's input box moves with the state (:meth:`~iclsafe.rows.RowBuilder.input_box`), it is this
+        step's box."""
+        box = builder.input_box()
+        if box is not None:
+            self.set_input_box(*box)
         try:
             result: FilterResult | None = self._mode_step(builder, u_nom, theta_hat, theta_ub, transported)
         except NoSolutionFound as error:

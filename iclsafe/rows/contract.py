@@ -179,6 +179,12 @@ class RowBuilder(ABC):
         none."""
         return None
 
+    def input_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The input box at the state of the last update, ``(lower, upper)`` ``(m,)``, where it moves with the state
+        (a force-limited servo: the controls whose force MuJoCo does not clip); ``None`` (the default): the filter's
+        own box, fixed."""
+        return None
+
     def step_arguments(self) -> tuple[Any, ...] | None:
         """When the whole step's rows are compiled (no Python between the inputs tried; MuJoCo's kinematics, where the
         rows need them, called from compiled code): the arguments of :func:`~iclsafe.rows.compiled.prepare_rows`
