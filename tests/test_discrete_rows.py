@@ -11,8 +11,9 @@ every barrier row ``i``:
    stays safe over the step, the induction of the row builders' docstrings).
 
 Both damping treatments (MuJoCo's implicit ``eulerdamp`` and explicit), steps of 1, 5 and
-20 ms; models with linear coordinates (point mass), a kinematic chain (two-link arm) and
-armature, tendons, springs and known damping (the light arm).
+20 ms; models with linear coordinates (point mass), a kinematic chain (two-link arm),
+armature, tendons, springs and known damping (the light arm), and the two-link arm as arms ship
+(implicitfast, force-limited position and general servos).
 """
 
 from __future__ import annotations
@@ -60,7 +61,19 @@ def _light_arm() -> tuple[str, list[str], Box, object]:
     return (MODELS / "light_arm.xml").read_text(), ["shoulder", "elbow"], Box([0.2, 0.0, 0.0], [0.4, 0.25, 0.2]), sets
 
 
-CASES = {"point_mass": _point_mass, "two_link": _two_link, "light_arm": _light_arm}
+def _servo_arm() -> tuple[str, list[str], Box, object]:
+    """The two-link arm as arms ship: implicitfast, a position servo and an affine general servo, both force-limited
+    (the inputs are their targets, inside each state's unclipped box)."""
+    xml = TWO_LINK.replace('integrator="Euler"', 'integrator="implicitfast"')
+    xml = xml.replace('<motor joint="shoulder" ctrlrange="-40 40"/>',
+                      '<position joint="shoulder" kp="80" kv="4" ctrlrange="-3 3" forcerange="-40 40"/>')
+    xml = xml.replace('<motor joint="elbow" ctrlrange="-25 25"/>',
+                      '<general joint="elbow" gainprm="50" biastype="affine" biasprm="0 -50 -2" ctrlrange="-3 3" forcerange="-25 25"/>')
+    _, joints, box, sets = _two_link()
+    return xml, joints, box, sets
+
+
+CASES = {"point_mass": _point_mass, "two_link": _two_link, "light_arm": _light_arm, "servo_arm": _servo_arm}
 
 
 def _model(xml: str, dt: float, implicit: bool) -> mujoco.MjModel:
@@ -120,8 +133,8 @@ def test_rows_bound_the_true_one_step_change(case: str, dt: float, implicit: boo
         q = rng.uniform(-1.0, 1.0, model.nq)
         v = rng.uniform(-2.0, 2.0, model.nv) * rng.uniform(0.0, 1.0)
         context = _context(filt, rng, theta)
-        u = rng.uniform(lo, hi)
         dynamics.update(q, v, 0.0)
+        u = rng.uniform(*(builder.input_box() or (lo, hi)))  # (a force-limited servo's box moves with the state)
         rows = builder.rows(context, u)
         plant.reset(q, v)
         plant.step(u)
