@@ -18,7 +18,7 @@ uncertain joint) and these **known** terms, read from the MJCF:
   servo): the input is the servo's ``ctrl``, ``B`` its gain times its moment arm, and the bias at
   ctrl 0 a known force linear in ``q`` and ``v`` (:func:`servo_terms`); implicitfast integrates its
   velocity part implicitly, which the fixed inertia then carries. A servo's ``forcerange`` is a limit
-  on ctrl that moves with the state (:class:`ServoForceBox`: the filter's box, per step);
+  on ctrl that moves with the state (:class:`~iclsafe.dynamics.servo_box.ServoForceBox`: the filter's box, per step);
 - MuJoCo's Euler step treats all joint damping implicitly (``eulerdamp``, the default) or
   explicitly (``<flag eulerdamp="disable"/>``); both are modelled exactly.
 - ``integrator="implicitfast"`` (what most arm models ship) is accepted where its step *is* that
@@ -176,42 +176,6 @@ def actuation_matrix(model: mujoco.MjModel) -> NDArray[np.float64]:
         mujoco.mj_fwdActuation(probe, data)
         B[:, a] = data.qfrc_actuator - bias
     return B
-
-
-class ServoForceBox:
-    """The controls of force-limited servos whose force MuJoCo does not clip, at a state: a servo's force is ``gain
-    ctrl + b0 + b1 length + b2 velocity`` (``length``, ``velocity`` of its transmission), clipped to its
-    ``forcerange`` ``[f_lo, f_hi]``; it stays unclipped for ``ctrl`` in ``[(f_lo - bias) / gain, (f_hi - bias) / gain]``
-    (``gain > 0``), which :meth:`narrow` intersects with the static box, per step.
-
-    Where the state already leaves no control inside ``forcerange`` (the bias alone is beyond it) the box is the one
-    control of the static box nearest to it: MuJoCo then clips the force whatever the input, and the step is outside
-    the declared form (the estimator's self-check sees it).
-    """
-
-    def __init__(self, model: mujoco.MjModel) -> None:
-        servo = (model.actuator_biastype == int(mujoco.mjtBias.mjBIAS_AFFINE)) & model.actuator_forcelimited.astype(bool)
-        self.actuators = np.flatnonzero(servo)
-        self.gain = model.actuator_gainprm[self.actuators, 0].astype(float)
-        self.bias = model.actuator_biasprm[self.actuators, :3].astype(float)
-        self.force_lower = model.actuator_forcerange[self.actuators, 0].astype(float)
-        self.force_upper = model.actuator_forcerange[self.actuators, 1].astype(float)
-
-    def narrow(self, data: mujoco.MjData, lower: NDArray[np.float64], upper: NDArray[np.float64],
-               out_lower: NDArray[np.float64], out_upper: NDArray[np.float64]) -> None:
-        """Into ``out_lower``, ``out_upper`` ``(nu,)``: the static box ``[lower, upper]`` with every force-limited
-        servo's interval intersected, at ``data``'s ``actuator_length`` and ``actuator_velocity`` (after
-        ``mj_fwdPosition`` and ``mj_fwdVelocity``)."""
-        out_lower[:], out_upper[:] = lower, upper
-        a = self.actuators
-        bias = self.bias[:, 0] + self.bias[:, 1] * data.actuator_length[a] + self.bias[:, 2] * data.actuator_velocity[a]
-        lo = np.maximum(lower[a], (self.force_lower - bias) / self.gain)
-        hi = np.minimum(upper[a], (self.force_upper - bias) / self.gain)
-        empty = lo > hi
-        if empty.any():
-            nearest = np.where(hi < lower[a], lower[a], upper[a])
-            lo, hi = np.where(empty, nearest, lo), np.where(empty, nearest, hi)
-        out_lower[a], out_upper[a] = lo, hi
 
 
 def has_servos(model: mujoco.MjModel) -> bool:

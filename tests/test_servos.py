@@ -99,7 +99,7 @@ def test_a_servo_run_stays_safe() -> None:
     np.testing.assert_allclose(scenario.loop.dynamics.B, np.diag([100.0, 60.0]), rtol=1e-12)  # type: ignore[attr-defined]
     summary = scenario.run(3.0).summary
     assert summary.status == "completed" and summary.barrier_violation_steps == 0 and summary.infeasible_steps == 0
-    assert scenario.loop.chunk_refusal == "the actuators include servos (their known force is computed step by step)"
+    assert scenario.loop.chunk_refusal == ""  # (servos run in the compiled chunks too)
 
 
 def _limited_arm(integrator: str = "implicitfast") -> mujoco.MjModel:
@@ -190,3 +190,33 @@ def test_servo_force_limits_the_method_cannot_serve_are_refused(edit, message: s
 def test_the_rigid_body_form_refuses_servos() -> None:
     with pytest.raises(ModelError, match="the rigid-body form takes motors only"):
         RigidBodyDynamics(_arm("Euler", "4"), {"fore": "mass"})
+
+
+def _servo_two_link_arm(forcerange: bool) -> mujoco.MjModel:
+    from conftest import MODELS
+
+    limits = (' forcerange="-40 40"', ' forcerange="-25 25"') if forcerange else ("", "")
+    text = (MODELS / "two_link_arm.xml").read_text().replace('integrator="Euler"', 'integrator="implicitfast"')
+    text = text.replace('<motor name="shoulder" joint="shoulder" gear="1" ctrlrange="-40 40"/>',
+                        f'<position name="shoulder" joint="shoulder" kp="100" kv="5" ctrlrange="-2.2 2.2"{limits[0]}/>')
+    text = text.replace('<motor name="elbow" joint="elbow" gear="1" ctrlrange="-25 25"/>',
+                        f'<position name="elbow" joint="elbow" kp="60" kv="3" ctrlrange="-3.2 3.2"{limits[1]}/>')
+    return mjcf.load_model(text, is_xml=True)
+
+
+@pytest.mark.parametrize("forcerange", [False, True])
+def test_a_servo_run_in_compiled_chunks_is_the_per_step_run_bit_for_bit(forcerange: bool) -> None:
+    """Servos in the compiled chunk (their known force and each step's box computed there, by the functions the
+    per-step path calls): the same run step by step and chunked gives the same trace to the bit."""
+    from iclsafe.scenarios import two_link_arm
+
+    traces = []
+    for chunked in (False, True):
+        loop = two_link_arm(_servo_two_link_arm(forcerange), mode="icl").loop
+        loop.chunked = chunked
+        outcome = loop.run(2.0, keep_trace=True)
+        assert outcome.status == "completed" and loop.chunk_refusal == ("" if chunked else "chunked is off")
+        assert (outcome.compiled_steps > 1900) == chunked
+        traces.append(outcome.trace)
+    for name in ("q", "v", "u", "u_nom", "h", "psi", "theta_con", "theta_hat", "theta_ub"):
+        assert np.array_equal(getattr(traces[0], name), getattr(traces[1], name)), name

@@ -61,3 +61,34 @@ def icl_increment(Y, Mbar, cbar, dt, v, v_next, implicit, dofs, hB, u, f_known, 
         i = dofs[k]
         Y[i, 1 + k] = dt * (v_next[i] if implicit else v[i])
     return z
+
+
+@jit
+def servo_force(K, D, c, q, v, out):  # type: ignore[no-untyped-def]
+    """``out += K q + D v + c`` (``(nv,)``): the servos' known force at ctrl 0 (:func:`~iclsafe.mjcf.servo_terms`),
+    added to the passive force. The one implementation both the per-step path and the compiled chunk call."""
+    n = out.size
+    for i in range(n):
+        acc = c[i]
+        for j in range(n):
+            acc += K[i, j] * q[j] + D[i, j] * v[j]
+        out[i] += acc
+
+
+@jit
+def servo_box(actuators, gain, bias, force_lower, force_upper, length, velocity, lower, upper, out_lower, out_upper):  # type: ignore[no-untyped-def]
+    """:meth:`~iclsafe.mjcf.ServoForceBox.narrow`: into ``out_lower``, ``out_upper`` ``(nu,)`` the static box
+    ``[lower, upper]`` with each force-limited servo ``a = actuators[k]`` narrowed to the controls whose force
+    ``gain ctrl + bias`` stays in ``[force_lower, force_upper]`` (``bias = b0 + b1 length_a + b2 velocity_a``); where
+    none does, the static box's control nearest to them."""
+    out_lower[:] = lower
+    out_upper[:] = upper
+    for k in range(actuators.size):
+        a = actuators[k]
+        b = bias[k, 0] + bias[k, 1] * length[a] + bias[k, 2] * velocity[a]
+        lo = max(lower[a], (force_lower[k] - b) / gain[k])
+        hi = min(upper[a], (force_upper[k] - b) / gain[k])
+        if lo > hi:
+            lo = hi = lower[a] if hi < lower[a] else upper[a]
+        out_lower[a] = lo
+        out_upper[a] = hi

@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 from .. import mjcf
 from ..barriers import BarrierSet
 from . import _dynamics_kernels as _DK
+from .servo_box import ServoForceBox
 from .dynamics import Dynamics
 from .mujoco_state import MujocoState
 from .euler_lagrange_rows import EulerLagrangeRowBuilder
@@ -96,7 +97,7 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
         # Servos (an actuator's affine bias): their force at ctrl 0 is a known force K q + D v + c (mjcf.servo_terms);
         # implicitfast integrates their velocity part implicitly, as it does the joints' damping.
         self._servo = mjcf.servo_terms(nominal) if mjcf.has_servos(nominal) else None
-        force_box = mjcf.ServoForceBox(nominal)
+        force_box = ServoForceBox(nominal)
         self._servo_box = force_box if force_box.actuators.size else None
         self._state_box = (self.u_lower.copy(), self.u_upper.copy())
         if self._servo is not None and int(nominal.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST):
@@ -119,15 +120,14 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
         self.cbar[:] = self._bias
         self.f_known[:] = self._passive
         if self._servo is not None:
-            K, D, c = self._servo
-            self.f_known += K @ self._qpos + D @ self._v + c
+            _DK.servo_force(*self._servo, self._qpos, self._v, self.f_known)
         if self._servo_box is not None:
             self._servo_box.narrow(self.data, self.u_lower, self.u_upper, *self._state_box)
         self._updates += 1
 
     def input_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """The controls the plant applies without MuJoCo clipping a force, at the last update: ``(lower, upper)``
-        ``(nu,)``, the static box with each force-limited servo's interval (:class:`~iclsafe.mjcf.ServoForceBox`);
+        ``(nu,)``, the static box with each force-limited servo's interval (:class:`~iclsafe.dynamics.servo_box.ServoForceBox`);
         ``None`` when the box does not move with the state (no force-limited servo)."""
         return self._state_box if self._servo_box is not None else None
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from .._jit import jit
 from ..control.task_space import task_space_command
-from ..dynamics._dynamics_kernels import icl_increment, inverse_dynamics
+from ..dynamics._dynamics_kernels import icl_increment, inverse_dynamics, servo_box, servo_force
 from ..estimator._kernels import advance as estimator_advance
 from ..estimator._kernels import check as estimator_check
 from ..filter import _kernels as K
@@ -62,12 +62,37 @@ class PlantArgs(NamedTuple):
     dt: float
 
 
+class ServoArgs(NamedTuple):
+    """The servos' known terms (:func:`~iclsafe.mjcf.servo_terms`, placeholders where ``active`` is False): ``K``,
+    ``D`` ``(nv, nv)`` and ``c`` ``(nv,)`` of their force at ctrl 0; and where ``boxed`` (force-limited servos,
+    :class:`~iclsafe.dynamics.servo_box.ServoForceBox`) their ``actuators`` (int64), ``gain``, ``bias`` ``(k, 3)``
+    and force range, the nominal data's ``actuator_length`` and ``actuator_velocity``, the static box ``lower``,
+    ``upper`` and this step's box ``box_lower``, ``box_upper`` ``(nu,)`` (written here)."""
+
+    active: bool
+    K: np.ndarray
+    D: np.ndarray
+    c: np.ndarray
+    boxed: bool
+    actuators: np.ndarray
+    gain: np.ndarray
+    bias: np.ndarray
+    force_lower: np.ndarray
+    force_upper: np.ndarray
+    length: np.ndarray
+    velocity: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    box_lower: np.ndarray
+    box_upper: np.ndarray
+
+
 class NominalArgs(NamedTuple):
     """The nominal model (:class:`~iclsafe.dynamics.EulerLagrangeDynamics`): its model and data handles, the data's
     ``qpos``, ``qvel``, the dynamics' ``Mbar`` ``(nv, nv)``, ``cbar``, ``f_known`` ``(nv,)`` (written here), the data's
     ``qfrc_bias`` and ``qfrc_passive``, the dynamics' last velocity ``v_last``, and the barrier coordinates' gathers:
     ``sources`` (the data's ``site_xpos``, ``xpos`` flattened and ``qpos``), ``gather_source`` and ``gather_index`` per
-    coordinate, into ``ys`` (the fused table's)."""
+    coordinate, into ``ys`` (the fused table's), and the :class:`ServoArgs`."""
 
     model: int
     data: int
@@ -83,6 +108,7 @@ class NominalArgs(NamedTuple):
     gather_source: np.ndarray
     gather_index: np.ndarray
     ys: np.ndarray
+    servo: ServoArgs
 
 
 class TaskArgs(NamedTuple):
@@ -251,12 +277,17 @@ def _nominal(nominal):  # type: ignore[no-untyped-def]
     """:meth:`EulerLagrangeDynamics.update` at the state already written into the nominal data, and the barrier
     coordinates there (the affine sets' gathers from the data's arrays; their Jacobians are fixed): ``nominal`` is the
     :class:`NominalArgs`."""
-    model, data, _, qvel, Mbar, cbar, f_known, bias, passive, v_last, sources, source, index, ys = nominal
+    model, data, qpos, qvel, Mbar, cbar, f_known, bias, passive, v_last, sources, source, index, ys, servo = nominal
     mj.fwd_position(model, data)
     mj.fwd_velocity(model, data)
     mj.full_m(model, data, Mbar)
     cbar[:] = bias
     f_known[:] = passive
+    if servo.active:
+        servo_force(servo.K, servo.D, servo.c, qpos, qvel, f_known)
+    if servo.boxed:
+        servo_box(servo.actuators, servo.gain, servo.bias, servo.force_lower, servo.force_upper, servo.length, servo.velocity,
+                  servo.lower, servo.upper, servo.box_lower, servo.box_upper)
     v_last[:] = qvel
     for r in range(ys.size):
         ys[r] = sources[source[r]][index[r]]
@@ -346,11 +377,10 @@ def _estimate(estimator, Y, z):  # type: ignore[no-untyped-def]
 
 
 @jit
-def _filter(filt, estimator, u_nom):  # type: ignore[no-untyped-def]
+def _filter(filt, estimator, u_nom, lo, hi):  # type: ignore[no-untyped-def]
     """:meth:`SafetyFilter.__call__` for a step its one-call path verifies: ``(usual, u, h, psi, y, theta_con, active)``;
     ``usual = False`` for anything else (an unusable estimate, an unverified or infeasible step: Python's step).
-    ``filt``: :class:`FilterArgs`, ``estimator``: :class:`EstimatorArgs`."""
-    lo, hi = filt.lo, filt.hi
+    ``filt``: :class:`FilterArgs`, ``estimator``: :class:`EstimatorArgs`; ``lo``, ``hi`` this step's input box."""
     theta, scalars = estimator.theta, estimator.scalars
     none = (False, u_nom, u_nom, u_nom, u_nom, u_nom, False)
     if filt.mode == K.ICL and not (math.isfinite(np.sum(theta * theta)) and math.isfinite(scalars[THETA_UB]) and scalars[THETA_UB] >= 0.0):
@@ -425,7 +455,9 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
         if not math.isfinite(np.sum(u_nom * u_nom)):
             return s, REDO, z, u_last, 0.0
         # 3. the filter
-        usual, u, h, psi, y, theta_con, active = _filter(filt, estimator, u_nom)
+        servo = nominal.servo
+        lo, hi = (servo.box_lower, servo.box_upper) if servo.boxed else (filt.lo, filt.hi)
+        usual, u, h, psi, y, theta_con, active = _filter(filt, estimator, u_nom, lo, hi)
         if not usual:
             return s, REDO, z, u_last, 0.0
         u_last = u.copy()

@@ -64,7 +64,7 @@ class CompiledSteps:
         table = builder._fused  # type: ignore[attr-defined]
         self.nominal_args = C.NominalArgs(
             mujoco_calls.handle(dyn.model), mujoco_calls.handle(nd), nd.qpos, nd.qvel, dyn.Mbar, dyn.cbar, dyn.f_known,
-            nd.qfrc_bias, nd.qfrc_passive, dyn._v, sources, source, index, table.ys,
+            nd.qfrc_bias, nd.qfrc_passive, dyn._v, sources, source, index, table.ys, _servo_arguments(dyn),
         )
         m = dyn.n_inputs
         kp, kd, error_limit, limited = _joint_gains(ctrl, dyn.model.nq)
@@ -146,6 +146,20 @@ class CompiledSteps:
         return int(done), int(code), z, float(start)
 
 
+def _servo_arguments(dyn: EulerLagrangeDynamics) -> C.ServoArgs:
+    """The servos' part of the nominal model's arguments (placeholders for a model of motors only)."""
+    nv, nu = dyn.model.nv, dyn.n_inputs
+    K, D, c = dyn._servo if dyn._servo is not None else (np.zeros((nv, nv)), np.zeros((nv, nv)), np.zeros(nv))
+    box = dyn._servo_box
+    data = dyn.data
+    if box is None:
+        empty = np.zeros(0)
+        return C.ServoArgs(dyn._servo is not None, K, D, c, False, np.zeros(0, dtype=np.int64), empty, np.zeros((0, 3)), empty, empty,
+                           data.actuator_length, data.actuator_velocity, dyn.u_lower, dyn.u_upper, np.empty(nu), np.empty(nu))
+    return C.ServoArgs(True, K, D, c, True, box.actuators, box.gain, box.bias, box.force_lower, box.force_upper, data.actuator_length,
+                       data.actuator_velocity, dyn.u_lower, dyn.u_upper, np.empty(nu), np.empty(nu))
+
+
 def _joint_gains(ctrl: Any, nq: int) -> tuple[NDArray[np.float64], NDArray[np.float64], float, bool]:
     """``(kp, kd, error_limit, limited)`` of a :class:`ComputedTorque` (per coordinate); zeros for the task-space one."""
     if isinstance(ctrl, TaskSpaceComputedTorque):
@@ -179,7 +193,6 @@ def _parts_refusal(loop: ClosedLoopParts) -> str | None:
         (mujoco_calls.LAYOUT_PROBLEM is None, mujoco_calls.LAYOUT_PROBLEM),
         (type(plant) is MujocoPlant, f"the plant is a {type(plant).__name__}"),
         (type(dyn) is EulerLagrangeDynamics, f"the dynamics are {type(dyn).__name__}"),
-        (getattr(dyn, "_servo", None) is None, "the actuators include servos (their known force is computed step by step)"),
         (type(ctrl) is ComputedTorque or (type(ctrl) is TaskSpaceComputedTorque and not ctrl.coordinates.affine),
          f"the controller is a {type(ctrl).__name__}"),
         (type(est) is ICLEstimator, "the estimator is not the ICL estimator"),
