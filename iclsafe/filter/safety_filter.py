@@ -128,7 +128,8 @@ _Accepted = tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]
 CUTTING_PLANES = 8
 """Step 4's second search: at most this many linear programs, each for the input nearest the target inside every row
 model built so far (``e`` deep, quartered after a program without an answer)."""
-_BACKOFF = 1e-7  # every solve asks this fraction of the input range more of each scaled row (see SafetyFilter._step)
+BACKOFF = 1e-7  # every solve asks this fraction of the input range more of each scaled row (see SafetyFilter._step)
+_BACKOFF = BACKOFF
 
 
 class _Effort(NamedTuple):
