@@ -60,9 +60,11 @@ def _check_case(model, joints, box, sets, rng, states, *, speed: float, thetas_i
     for k in range(states):
         q = rng.uniform(np.maximum(q_lo, -1.0), np.minimum(q_hi, 1.0))
         v = rng.uniform(-speed, speed, model.nv) * rng.uniform(0.0, 1.0)
-        u = rng.uniform(lo, hi)
+        unit = rng.uniform(0.0, 1.0, lo.size)
         context = _box_context(box, rng, whole=k % 2 == 0)
         dynamics.update(q, v, 0.0)
+        u_lo, u_hi = builder.input_box() or (lo, hi)  # (a force-limited servo's box moves with the state)
+        u = u_lo + (u_hi - u_lo) * unit
         step = VertexStepRows(EulerLagrangeStepRows(builder, context), context, refine=True) if refine else builder.box_rows(context)
         assert step is not None
         rows = step.at(u)
