@@ -84,18 +84,26 @@ def test_implicitfast_with_a_servos_velocity_gain_is_its_euler_twin() -> None:
     mjcf.check_supported(model, ["shoulder"])
 
 
+def _servo_two_link_arm(forcerange: bool) -> mujoco.MjModel:
+    """The shipped two-link arm, implicitfast, its motors replaced by position servos (kp 100 kv 5, kp 60 kv 3), with
+    the motors' torque limits as forceranges or none."""
+    from conftest import MODELS
+
+    limits = (' forcerange="-40 40"', ' forcerange="-25 25"') if forcerange else ("", "")
+    text = (MODELS / "two_link_arm.xml").read_text().replace('integrator="Euler"', 'integrator="implicitfast"')
+    text = text.replace('<motor name="shoulder" joint="shoulder" gear="1" ctrlrange="-40 40"/>',
+                        f'<position name="shoulder" joint="shoulder" kp="100" kv="5" ctrlrange="-2.2 2.2"{limits[0]}/>')
+    text = text.replace('<motor name="elbow" joint="elbow" gear="1" ctrlrange="-25 25"/>',
+                        f'<position name="elbow" joint="elbow" kp="60" kv="3" ctrlrange="-3.2 3.2"{limits[1]}/>')
+    return mjcf.load_model(text, is_xml=True)
+
+
 def test_a_servo_run_stays_safe() -> None:
     """A closed loop on the servo arm: the two-link scenario's barriers and controller, the filter's input the
     servos' targets; icl mode, 3 s, every step safe and feasible."""
-    from conftest import MODELS
     from iclsafe.scenarios import two_link_arm
 
-    text = (MODELS / "two_link_arm.xml").read_text().replace('integrator="Euler"', 'integrator="implicitfast"')
-    text = text.replace('<motor name="shoulder" joint="shoulder" gear="1" ctrlrange="-40 40"/>',
-                        '<position name="shoulder" joint="shoulder" kp="100" kv="5" ctrlrange="-2.2 2.2"/>')
-    text = text.replace('<motor name="elbow" joint="elbow" gear="1" ctrlrange="-25 25"/>',
-                        '<position name="elbow" joint="elbow" kp="60" kv="3" ctrlrange="-3.2 3.2"/>')
-    scenario = two_link_arm(mjcf.load_model(text, is_xml=True), mode="icl")
+    scenario = two_link_arm(_servo_two_link_arm(forcerange=False), mode="icl")
     np.testing.assert_allclose(scenario.loop.dynamics.B, np.diag([100.0, 60.0]), rtol=1e-12)  # type: ignore[attr-defined]
     summary = scenario.run(3.0).summary
     assert summary.status == "completed" and summary.barrier_violation_steps == 0 and summary.infeasible_steps == 0
@@ -149,15 +157,9 @@ def test_a_force_limited_servo_run_stays_safe_and_its_forces_are_never_clipped()
     """The two-link scenario on position servos with forcerange: the filter's box is each step's unclipped box, so
     on every step MuJoCo's actuator force is gain ctrl + bias (the ICL data stay exact: no certificate reset), and
     no barrier is crossed."""
-    from conftest import MODELS
     from iclsafe.scenarios import two_link_arm
 
-    text = (MODELS / "two_link_arm.xml").read_text().replace('integrator="Euler"', 'integrator="implicitfast"')
-    text = text.replace('<motor name="shoulder" joint="shoulder" gear="1" ctrlrange="-40 40"/>',
-                        '<position name="shoulder" joint="shoulder" kp="100" kv="5" ctrlrange="-2.2 2.2" forcerange="-40 40"/>')
-    text = text.replace('<motor name="elbow" joint="elbow" gear="1" ctrlrange="-25 25"/>',
-                        '<position name="elbow" joint="elbow" kp="60" kv="3" ctrlrange="-3.2 3.2" forcerange="-25 25"/>')
-    scenario = two_link_arm(mjcf.load_model(text, is_xml=True), mode="icl")
+    scenario = two_link_arm(_servo_two_link_arm(forcerange=True), mode="icl")
     plant = scenario.loop.plant
     clipped = []
     step = plant.step
@@ -190,18 +192,6 @@ def test_servo_force_limits_the_method_cannot_serve_are_refused(edit, message: s
 def test_the_rigid_body_form_refuses_servos() -> None:
     with pytest.raises(ModelError, match="the rigid-body form takes motors only"):
         RigidBodyDynamics(_arm("Euler", "4"), {"fore": "mass"})
-
-
-def _servo_two_link_arm(forcerange: bool) -> mujoco.MjModel:
-    from conftest import MODELS
-
-    limits = (' forcerange="-40 40"', ' forcerange="-25 25"') if forcerange else ("", "")
-    text = (MODELS / "two_link_arm.xml").read_text().replace('integrator="Euler"', 'integrator="implicitfast"')
-    text = text.replace('<motor name="shoulder" joint="shoulder" gear="1" ctrlrange="-40 40"/>',
-                        f'<position name="shoulder" joint="shoulder" kp="100" kv="5" ctrlrange="-2.2 2.2"{limits[0]}/>')
-    text = text.replace('<motor name="elbow" joint="elbow" gear="1" ctrlrange="-25 25"/>',
-                        f'<position name="elbow" joint="elbow" kp="60" kv="3" ctrlrange="-3.2 3.2"{limits[1]}/>')
-    return mjcf.load_model(text, is_xml=True)
 
 
 @pytest.mark.parametrize("forcerange", [False, True])
