@@ -130,6 +130,31 @@ def test_a_joint_limit_stops_the_chunked_run_as_it_stops_the_per_step_run(tmp_pa
     assert "LIMIT_JOINT" in chunked[0].stop_reason and chunked[0].steps > 500
 
 
+def test_a_second_stop_request_inside_a_chunk_ends_the_run_as_a_keyboard_interrupt(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A second signal's handler raises KeyboardInterrupt while a compiled chunk runs; Numba then reports a SystemError
+    ("returned a result with an exception set") caused by it. The run ends as the per-step path's would (the
+    interrupt, not a SystemError), with the steps before the chunk kept."""
+    from iclsafe.simulation import _chunk_kernel
+
+    loop = point_mass(mode="icl").loop
+    real = _chunk_kernel.advance
+    calls = []
+
+    def interrupted(*args):  # type: ignore[no-untyped-def]
+        calls.append(args[-3])
+        if len(calls) == 3:
+            try:
+                raise KeyboardInterrupt("second stop request (SIGTERM)")
+            except KeyboardInterrupt as cause:
+                raise SystemError("CPUDispatcher(advance) returned a result with an exception set") from cause
+        return real(*args)
+
+    monkeypatch.setattr(_chunk_kernel, "advance", interrupted)
+    outcome = loop.run(5.0)
+    assert isinstance(outcome.error, KeyboardInterrupt) and "second stop request" in str(outcome.error)
+    assert outcome.steps == calls[2] and outcome.steps > 0  # (the rows before the interrupted chunk)
+
+
 def test_a_stop_request_ends_the_chunked_run_at_a_step_boundary() -> None:
     class StopAt:
         def __init__(self, stop: StopRequest) -> None:

@@ -138,9 +138,14 @@ class CompiledSteps:
             est.window_steps, est.sample_steps, est.self_check, est.data_tolerance, est.vartheta_bar, est._theta_bar,
         )
         trace_args = self.trace_args._replace(truth=truth)
-        done, code, z, u_last, start = C.advance(
-            self.plant_args, self.nominal_args, control, filt_args, estimator, self._data, trace_args, row, i, n,
-        )
+        try:
+            done, code, z, u_last, start = C.advance(
+                self.plant_args, self.nominal_args, control, filt_args, estimator, self._data, trace_args, row, i, n,
+            )
+        except SystemError as error:  # a signal handler raised (a second stop request) while the chunk ran
+            if isinstance(error.__cause__, KeyboardInterrupt):
+                raise error.__cause__ from None  # (the chunk's steps are not counted: the run ends at its start)
+            raise
         est.unpack(theta, scalars)
         if done or code != C.REDO:
             filt._u_prev = u_last.copy()
