@@ -86,7 +86,7 @@ def run(arm: Arm, model: mujoco.MjModel, mode: str, duration: float) -> str:
     began = time.perf_counter()
     s = scenario.run(duration).summary
     return (f"[{mode}] {s.status}, {s.steps} steps, h > 0 on {s.barrier_violation_steps}, infeasible {s.infeasible_steps}, "
-            f"max h {s.max_barrier:.4g}, certificate resets {len(s.certificate_resets)}, filter active "
+            f"max h {s.max_barrier:.4g}, certificate violated on {s.bound_violation_steps}, resets {len(s.certificate_resets)}, filter active "
             f"{s.filter_active_fraction:.0%}, {time.perf_counter() - began:.1f} s wall")
 
 

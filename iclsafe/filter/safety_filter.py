@@ -129,7 +129,6 @@ CUTTING_PLANES = 8
 """Step 4's second search: at most this many linear programs, each for the input nearest the target inside every row
 model built so far (``e`` deep, quartered after a program without an answer)."""
 BACKOFF = 1e-7  # every solve asks this fraction of the input range more of each scaled row (see SafetyFilter._step)
-_BACKOFF = BACKOFF
 
 
 class _Effort(NamedTuple):
@@ -1119,7 +1118,7 @@ class SafetyFilter:
         and the solver's own tolerance leave its answer inside the rows' exact check (:func:`_grown` adds to it)."""
         lo, hi = self.u_lower, self.u_upper
         size = self._range if self._range is not None else float(np.max(np.where(self._bounded, hi - lo, 1.0 + np.abs(u_nom))))
-        return np.full(n_rows, max(_BACKOFF * size, 2.0 * _FEASIBLE))
+        return np.full(n_rows, max(BACKOFF * size, 2.0 * _FEASIBLE))
 
     def _result(
         self,

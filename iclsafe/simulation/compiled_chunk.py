@@ -157,13 +157,14 @@ def _servo_arguments(dyn: EulerLagrangeDynamics) -> C.ServoArgs:
     nv, nu = dyn.model.nv, dyn.n_inputs
     K, D, c = dyn._servo if dyn._servo is not None else (np.zeros((nv, nv)), np.zeros((nv, nv)), np.zeros(nv))
     box = dyn._servo_box
-    data = dyn.data
-    if box is None:
+    if box is None:  # (no force-limited servo: empty tables, never read)
         empty = np.zeros(0)
-        return C.ServoArgs(dyn._servo is not None, K, D, c, False, np.zeros(0, dtype=np.int64), empty, np.zeros((0, 3)), empty, empty,
-                           data.actuator_length, data.actuator_velocity, dyn.u_lower, dyn.u_upper, np.empty(nu), np.empty(nu))
-    return C.ServoArgs(True, K, D, c, True, box.actuators, box.gain, box.bias, box.force_lower, box.force_upper, data.actuator_length,
-                       data.actuator_velocity, dyn.u_lower, dyn.u_upper, np.empty(nu), np.empty(nu))
+        limited = (np.zeros(0, dtype=np.int64), empty, np.zeros((0, 3)), empty, empty)
+    else:
+        limited = (box.actuators, box.gain, box.bias, box.force_lower, box.force_upper)
+    data = dyn.data
+    return C.ServoArgs(dyn._servo is not None, K, D, c, box is not None, *limited, data.actuator_length, data.actuator_velocity,
+                       dyn.u_lower, dyn.u_upper, np.empty(nu), np.empty(nu))
 
 
 def _joint_gains(ctrl: Any, nq: int) -> tuple[NDArray[np.float64], NDArray[np.float64], float, bool]:
