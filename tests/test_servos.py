@@ -33,20 +33,31 @@ SERVO_ARM = """
 </mujoco>
 """
 CASES = [("Euler", "4"), ("implicitfast", "4"), ("Euler", "0"), ("implicitfast", "0")]
+FORMS = ["euler-lagrange", "rigid-body"]
 
 
 def _arm(integrator: str, kv: str) -> mujoco.MjModel:
     return mjcf.load_model(SERVO_ARM.format(integrator=integrator, kv=kv), is_xml=True)
 
 
+def _form(form: str, model: mujoco.MjModel, joints: list[str]) -> tuple[EulerLagrangeDynamics | RigidBodyDynamics, np.ndarray]:
+    """The dynamics form and its true theta: the mass scale and dampings, or the forearm's ten parameters and dampings."""
+    if form == "euler-lagrange":
+        return EulerLagrangeDynamics(model, joints), MujocoPlant(model, joints).true_theta()
+    dynamics = RigidBodyDynamics(model, {"fore": "full"}, joints)
+    return dynamics, dynamics.true_theta(model)
+
+
+@pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize(("integrator", "kv"), CASES)
-def test_the_icl_data_equation_holds_under_mujocos_step_with_servos(integrator: str, kv: str) -> None:
+def test_the_icl_data_equation_holds_under_mujocos_step_with_servos(integrator: str, kv: str, form: str) -> None:
     """``Y theta_true = z`` to round-off for random states and targets, with the servos' bias a known force."""
     model = _arm(integrator, kv)
     joints = ["shoulder", "elbow"]
-    plant, dynamics = MujocoPlant(model, joints), EulerLagrangeDynamics(model, joints)
+    plant = MujocoPlant(model, joints)
+    dynamics, theta = _form(form, model, joints)
     np.testing.assert_allclose(dynamics.B, np.diag([60.0, 50.0]), rtol=1e-12)  # (g kp: the bias is not in B)
-    theta, rng, worst = plant.true_theta(), np.random.default_rng(0), 0.0
+    rng, worst = np.random.default_rng(0), 0.0
     for _ in range(200):
         q, v = rng.uniform(-1.5, 1.5, 2), rng.uniform(-3.0, 3.0, 2)
         plant.reset(q, v)
@@ -57,13 +68,15 @@ def test_the_icl_data_equation_holds_under_mujocos_step_with_servos(integrator: 
     assert 0.0 < worst <= 1e-12, worst
 
 
+@pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize(("integrator", "kv"), CASES)
-def test_the_controllers_torque_is_mapped_to_the_servos_target(integrator: str, kv: str) -> None:
+def test_the_controllers_torque_is_mapped_to_the_servos_target(integrator: str, kv: str, form: str) -> None:
     """``u = inverse_dynamics(a, theta_true)`` is a target that, applied to MuJoCo's step, realises the acceleration."""
     model = _arm(integrator, kv)
     joints = ["shoulder", "elbow"]
-    plant, dynamics = MujocoPlant(model, joints), EulerLagrangeDynamics(model, joints)
-    theta, rng, worst = plant.true_theta(), np.random.default_rng(1), 0.0
+    plant = MujocoPlant(model, joints)
+    dynamics, theta = _form(form, model, joints)
+    rng, worst = np.random.default_rng(1), 0.0
     for _ in range(50):
         q, v = rng.uniform(-1.0, 1.0, 2), rng.uniform(-1.0, 1.0, 2)
         plant.reset(q, v)
@@ -120,8 +133,9 @@ def _limited_arm(integrator: str = "implicitfast") -> mujoco.MjModel:
 @pytest.mark.parametrize("integrator", ["Euler", "implicitfast"])
 def test_a_force_limited_servos_box_is_the_controls_mujoco_does_not_clip(integrator: str) -> None:
     """At random states the state's input box (EulerLagrangeDynamics.input_box) is where MuJoCo's actuator force is
-    gain ctrl + bias unclipped: at each end of a servo's interval that a force limit sets, the force is that limit;
-    just outside it MuJoCo clips; and the data equation holds for controls drawn inside the box."""
+    gain ctrl + bias unclipped: at each end of a servo's interval that a force limit sets, the force is just inside
+    that limit, and the data equation holds there (the servo's velocity gain still implicit) and for controls drawn
+    inside the box."""
     model = _limited_arm(integrator)
     joints = ["shoulder", "elbow"]
     plant, dynamics = MujocoPlant(model, joints), EulerLagrangeDynamics(model, joints)
@@ -144,7 +158,14 @@ def test_a_force_limited_servos_box_is_the_controls_mujoco_does_not_clip(integra
                 ctrl[a] = end
                 plant.data.ctrl[:] = ctrl
                 mujoco.mj_forward(plant.model, plant.data)
-                assert plant.data.actuator_force[a] == pytest.approx(limit, rel=1e-12, abs=1e-12)
+                # just inside the limit: MuJoCo drops a servo's implicit velocity gain when its force is at a limit
+                inside = (limit - plant.data.actuator_force[a]) * np.sign(limit)
+                assert 0.0 < inside <= 1e-7 * (force_range[a, 1] - force_range[a, 0] + abs(plant.data.actuator_force[a])), inside
+                plant.reset(q, v)
+                applied = plant.step(ctrl)
+                Y, z = dynamics.icl_increment(applied, *plant.state())
+                worst = max(worst, float(np.max(np.abs(Y @ theta - z))) / (1.0 + float(np.max(np.abs(z)))))
+                plant.reset(q, v)
                 ends += 1
         plant.reset(q, v)
         applied = plant.step(rng.uniform(lo, hi))
@@ -189,9 +210,23 @@ def test_servo_force_limits_the_method_cannot_serve_are_refused(edit, message: s
         EulerLagrangeDynamics(mjcf.load_model(text, is_xml=True), ["shoulder"])
 
 
-def test_the_rigid_body_form_refuses_servos() -> None:
-    with pytest.raises(ModelError, match="the rigid-body form takes motors only"):
-        RigidBodyDynamics(_arm("Euler", "4"), {"fore": "mass"})
+def test_the_rigid_body_forms_input_box_is_the_euler_lagrange_forms() -> None:
+    """Force-limited servos give both forms the same box at a state: the one MuJoCo's force limits leave."""
+    text = SERVO_ARM.format(integrator="implicitfast", kv="4").replace('ctrlrange="-3 3"', 'ctrlrange="-3 3" forcerange="-6 6"')
+    model = mjcf.load_model(text, is_xml=True)
+    rigid, lagrange = RigidBodyDynamics(model, {"fore": "full"}, ["elbow"]), EulerLagrangeDynamics(model, ["elbow"])
+    q, v = np.array([0.3, -0.4]), np.array([0.5, 1.0])
+    boxes = []
+    for dynamics in (rigid, lagrange):
+        dynamics.update(q, v, 0.0)
+        box = dynamics.input_box()
+        assert box is not None
+        boxes.append((box[0].copy(), box[1].copy()))
+    # the shoulder servo: 60 (ctrl - q) - 4 v in [-6, 6], so ctrl in q + (4 v +- 6) / 60
+    np.testing.assert_allclose(boxes[0][0], [0.3 + (2.0 - 6.0) / 60.0, -2.0], rtol=1e-8)  # (inset: SERVO_FORCE_INSET)
+    np.testing.assert_allclose(boxes[0][1], [0.3 + (2.0 + 6.0) / 60.0, 2.0], rtol=1e-8)
+    for a, b in zip(boxes[0], boxes[1]):
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("forcerange", [False, True])

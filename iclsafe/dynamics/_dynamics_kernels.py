@@ -75,19 +75,29 @@ def servo_force(K, D, c, q, v, out):  # type: ignore[no-untyped-def]
         out[i] += acc
 
 
+SERVO_FORCE_INSET = 1e-9
+"""The fraction of a force-limited servo's force range (plus ``|bias|``) its box keeps inside the range (:func:`servo_box`)."""
+
+
 @jit
 def servo_box(actuators, gain, bias, force_lower, force_upper, length, velocity, lower, upper, out_lower, out_upper):  # type: ignore[no-untyped-def]
     """:meth:`~iclsafe.mjcf.ServoForceBox.narrow`: into ``out_lower``, ``out_upper`` ``(nu,)`` the static box
     ``[lower, upper]`` with each force-limited servo ``a = actuators[k]`` narrowed to the controls whose force
-    ``gain ctrl + bias`` stays in ``[force_lower, force_upper]`` (``bias = b0 + b1 length_a + b2 velocity_a``); where
-    none does, the static box's control nearest to them."""
+    ``gain ctrl + bias`` stays strictly inside ``(force_lower, force_upper)`` (``bias = b0 + b1 length_a + b2
+    velocity_a``), by ``SERVO_FORCE_INSET`` of the force range (and of ``|bias|``, for round-off); where none does, the
+    static box's control nearest to them.
+
+    Strictly: MuJoCo drops a force-limited actuator's velocity derivative from implicitfast's inertia when its force
+    is *at* a limit (``force <= lo or force >= hi``, ``mjd_actuator_vel``), so an input on the closed interval's end
+    would step a different inertia than the form's."""
     out_lower[:] = lower
     out_upper[:] = upper
     for k in range(actuators.size):
         a = actuators[k]
         b = bias[k, 0] + bias[k, 1] * length[a] + bias[k, 2] * velocity[a]
-        lo = max(lower[a], (force_lower[k] - b) / gain[k])
-        hi = min(upper[a], (force_upper[k] - b) / gain[k])
+        inset = SERVO_FORCE_INSET * ((force_upper[k] - force_lower[k]) + abs(b))
+        lo = max(lower[a], (force_lower[k] + inset - b) / gain[k])
+        hi = min(upper[a], (force_upper[k] - inset - b) / gain[k])
         if lo > hi:
             lo = hi = lower[a] if hi < lower[a] else upper[a]
         out_lower[a] = lo

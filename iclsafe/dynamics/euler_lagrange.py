@@ -43,7 +43,6 @@ from numpy.typing import NDArray
 from .. import mjcf
 from ..barriers import BarrierSet
 from . import _dynamics_kernels as _DK
-from .servo_box import ServoForceBox
 from .dynamics import Dynamics
 from .mujoco_state import MujocoState
 from .euler_lagrange_rows import EulerLagrangeRowBuilder
@@ -96,12 +95,7 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
         self.fixed_inertia = known.armature + self.implicit * self.dt * np.diag(known.damping)
         # Servos (an actuator's affine bias): their force at ctrl 0 is a known force K q + D v + c (mjcf.servo_terms);
         # implicitfast integrates their velocity part implicitly, as it does the joints' damping.
-        self._servo = mjcf.servo_terms(nominal) if mjcf.has_servos(nominal) else None
-        force_box = ServoForceBox(nominal)
-        self._servo_box = force_box if force_box.actuators.size else None
-        self._state_box = (self.u_lower.copy(), self.u_upper.copy())
-        if self._servo is not None and int(nominal.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST):
-            self.fixed_inertia = self.fixed_inertia - self.dt * self._servo[1]
+        self.fixed_inertia = self.fixed_inertia + self._read_servos(nominal)
         # MjData views, fetched once (each attribute access builds a new array object).
         self._qpos, self._qvel = data.qpos, data.qvel
         self._bias, self._passive = data.qfrc_bias, data.qfrc_passive
@@ -119,17 +113,8 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
         mujoco.mj_fullM(self.model, self.data, self.Mbar)
         self.cbar[:] = self._bias
         self.f_known[:] = self._passive
-        if self._servo is not None:
-            _DK.servo_force(*self._servo, self._qpos, self._v, self.f_known)
-        if self._servo_box is not None:
-            self._servo_box.narrow(self.data, self.u_lower, self.u_upper, *self._state_box)
+        self._update_servos(self.f_known)
         self._updates += 1
-
-    def input_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """The controls the plant applies without MuJoCo clipping a force, at the last update: ``(lower, upper)``
-        ``(nu,)``, the static box with each force-limited servo's interval (:class:`~iclsafe.dynamics.servo_box.ServoForceBox`);
-        ``None`` when the box does not move with the state (no force-limited servo)."""
-        return self._state_box if self._servo_box is not None else None
 
     def mass_matrix(self) -> NDArray[np.float64]:
         """Dense ``Mbar(q)`` at the last update, shape ``(nv, nv)`` (a copy)."""

@@ -11,6 +11,8 @@ from numpy.typing import NDArray
 from .. import mjcf
 from ..barriers import Coordinates
 from ..exceptions import UnlimitedInputWarning
+from . import _dynamics_kernels as _DK
+from .servo_box import ServoForceBox
 
 
 class MujocoState:
@@ -28,6 +30,11 @@ class MujocoState:
     _dofs_int: NDArray[np.int64]
     _updates: int
     _kinematics: dict[object, tuple[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]]
+    u_lower: NDArray[np.float64]
+    u_upper: NDArray[np.float64]
+    _servo: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None
+    _servo_box: ServoForceBox | None
+    _state_box: tuple[NDArray[np.float64], NDArray[np.float64]]
 
     def _read_actuation(self, nominal: mujoco.MjModel) -> None:
         """``dt``, ``n_inputs``, ``n_equations``, ``input_names``, ``B`` (and its pseudo-inverse) and the input limits
@@ -46,6 +53,36 @@ class MujocoState:
                     "infeasible step's input may go relax_radius (1 + ||u_nom||_inf) from the nominal (give it ctrllimited=\"true\" "
                     "ctrlrange=\"lo hi\")", UnlimitedInputWarning, stacklevel=2,
                 )
+
+    def _read_servos(self, nominal: mujoco.MjModel) -> NDArray[np.float64]:
+        """The servos of ``nominal`` (after :meth:`_read_actuation`): ``_servo``, their known force at ctrl 0 as
+        ``(K, D, c)`` (:func:`~iclsafe.mjcf.servo_terms`; ``None`` without servos), ``_servo_box``, the
+        force-limited ones' box (``None`` without), and ``_state_box``, the input box at the last update.
+
+        Returns the part of the fixed inertia the servos add, ``(nv, nv)``: ``-dt D`` under implicitfast, which
+        integrates a servo's velocity gain implicitly as it does a joint's damping, else zeros."""
+        self._servo = mjcf.servo_terms(nominal) if mjcf.has_servos(nominal) else None
+        force_box = ServoForceBox(nominal)
+        self._servo_box = force_box if force_box.actuators.size else None
+        self._state_box = (self.u_lower.copy(), self.u_upper.copy())
+        implicit = int(nominal.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+        if self._servo is None or not implicit:
+            return np.zeros((nominal.nv, nominal.nv))
+        return -self.dt * self._servo[1]
+
+    def _update_servos(self, known_force: NDArray[np.float64]) -> None:
+        """After ``mj_fwdPosition`` and ``mj_fwdVelocity`` at the state ``(_qpos, _v)``: the servos' force at ctrl 0
+        added to ``known_force`` ``(nv,)`` in place, and the force-limited servos' box narrowed into ``_state_box``."""
+        if self._servo is not None:
+            _DK.servo_force(*self._servo, self._qpos, self._v, known_force)
+        if self._servo_box is not None:
+            self._servo_box.narrow(self.data, self.u_lower, self.u_upper, *self._state_box)
+
+    def input_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The controls the plant applies without MuJoCo clipping a force, at the last update: ``(lower, upper)``
+        ``(nu,)``, the static box with each force-limited servo's interval (:class:`~iclsafe.dynamics.servo_box.ServoForceBox`);
+        ``None`` when the box does not move with the state (no force-limited servo)."""
+        return self._state_box if self._servo_box is not None else None
 
     def kinematics(self, coordinates: Coordinates) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(y, J, Jdot)`` of ``coordinates`` at the last :meth:`update` (``Jdot`` along ``v``), shapes ``(k,)``, ``(k, nv)``, ``(k, nv)``.

@@ -13,7 +13,8 @@ affine in ``theta``:
 - ``M_j`` = the inertia of one body parameter (:meth:`~iclsafe.dynamics.BodyRegressor.inertia_terms`), or
   ``I dt e_k e_k^T`` for the damping of dof ``k``;
 - ``C`` = the bias (Coriolis, centrifugal, gravity) of one body parameter per column, or ``v_k e_k`` for a damping;
-- ``f_0`` = the known passive force (springs, known dampers) minus the bias of every other inertia.
+- ``f_0`` = the known passive force (springs, known dampers) and the servos' force at ctrl 0 (:func:`~iclsafe.mjcf.servo_terms`)
+  minus the bias of every other inertia.
 
 Unlike the total-mass form of :class:`~iclsafe.dynamics.EulerLagrangeDynamics`, ``M_e`` is not a multiple of one
 matrix plus a known part: a payload's mass and centre of mass change the inertia of every joint differently. The
@@ -43,7 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import mjcf
 from ..barriers import BarrierSet
-from ..exceptions import ConfigurationError, ModelError
+from ..exceptions import ConfigurationError
 from .body_inertia import BodyRegressor, body_parameters
 from .dynamics import Dynamics
 from .mujoco_state import MujocoState
@@ -115,11 +116,6 @@ class RigidBodyDynamics(MujocoState, Dynamics):
         if not uncertain_bodies:
             raise ConfigurationError("uncertain_bodies is empty; name at least one body, e.g. {'link7': 'full'}")
         mjcf.check_supported(model, uncertain_joints)
-        if mjcf.has_servos(model):
-            raise ModelError(
-                "the model's actuators include servos (an affine bias: <position>, <velocity>, a <general> servo): "
-                "the rigid-body form takes motors only; use EulerLagrangeDynamics, or motors"
-            )
         known = mjcf.known_terms(model, uncertain_joints)
         self.regressor = BodyRegressor(model, uncertain_bodies)
         nominal = copy.deepcopy(model)
@@ -156,7 +152,9 @@ class RigidBodyDynamics(MujocoState, Dynamics):
         self.payload = payload
         self.implicit = 1.0 if known.implicit_damping else 0.0
         nv, p = nominal.nv, len(self.theta_names)
-        self.fixed_inertia = known.armature + self.implicit * self.dt * np.diag(known.damping)
+        # servos: a known force at ctrl 0 and, under implicitfast, their velocity gain in the fixed inertia (as in
+        # EulerLagrangeDynamics)
+        self.fixed_inertia = known.armature + self.implicit * self.dt * np.diag(known.damping) + self._read_servos(nominal)
         self.M_f = np.zeros((nv, nv))
         self.f_0 = np.zeros(nv)
         self.M_theta = np.zeros((p, nv, nv))
@@ -186,6 +184,7 @@ class RigidBodyDynamics(MujocoState, Dynamics):
         self.M_f -= np.tensordot(self._reference, M_body, axes=1)
         self.M_f += self.fixed_inertia
         self.f_0[:] = data.qfrc_passive - data.qfrc_bias + C_body @ self._reference
+        self._update_servos(self.f_0)
         self._updates += 1
 
     def effective_inertia(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
