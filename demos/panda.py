@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
-"""A 7-joint arm (the Franka Emika Panda of MuJoCo Menagerie, adapted) under the ICL safety filter.
+"""A 7-joint arm (the Franka Emika Panda of MuJoCo Menagerie, as shipped) under the ICL safety filter.
 
-The hand must stay above a table and out of a keep-out sphere, and every joint inside its
-range, while a joint-space reference of ordinary speed asks for more than all three allow.
-Unknown: the total mass and the dampings of joints 1, 2 and 4. 2 ms steps with the model's
-armature and damping (README, "A 7-joint arm"). Headless; same flags as the point-mass demo.
+The hand must stay above a table and out of a keep-out sphere, the wrist clear of the base, and
+every joint inside its range, while a joint-space reference of ordinary speed asks for more than
+all of them allow. Unknown: the total mass and the dampings of joints 1, 2 and 4. The shipped
+position servos with their force limits, collidable links, 2 ms implicitfast steps (README, "A
+7-joint arm"). Headless; same flags as the point-mass demo.
 
     python demos/panda.py                          # icl, 30 s
     python demos/panda.py --compare --rrd out/panda.rrd --summary out/panda.json

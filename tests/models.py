@@ -1,4 +1,6 @@
-"""Inline MJCF models used by several tests."""
+"""Inline MJCF models used by several tests, and the 7-joint arm with torque motors."""
+
+import mujoco
 
 POINT_MASS_3D = """
 <mujoco model="point_mass_3d">
@@ -40,3 +42,23 @@ TWO_LINK = """
   </actuator>
 </mujoco>
 """
+
+
+def panda_with_motors() -> mujoco.MjModel:
+    """``models/panda.xml`` with torque motors for its servos and no contacts: each servo's forcerange becomes a motor's
+    ctrlrange (87 N m on joints 1-4, 12 N m on 5-7), contacts are disabled and the step is Euler (with implicit damping:
+    with motors it is implicitfast's step). The 7-joint arm on which the tests of a form's maths draw random states and
+    torques (at random poses the shipped arm's geoms touch, and random targets saturate its servos)."""
+    from iclsafe.scenarios import PANDA_MODEL
+
+    spec = mujoco.MjSpec.from_file(str(PANDA_MODEL))
+    for actuator in spec.actuators:
+        limit = actuator.forcerange.copy()
+        actuator.set_to_motor()
+        actuator.gear[0] = 1.0
+        actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        actuator.ctrlrange = limit
+        actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    return spec.compile()

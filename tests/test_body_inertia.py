@@ -11,6 +11,7 @@ import pytest
 from iclsafe import ConfigurationError, ModelError
 from iclsafe.dynamics.body_inertia import OPTIONS, BodyRegressor, body_parameters, inertia_matrix, set_body_parameters
 from iclsafe.scenarios import PANDA_MODEL
+from models import panda_with_motors
 
 BODIES = ("link7", "link4")
 
@@ -138,8 +139,9 @@ def test_the_regressor_makes_mujocos_euler_step_exact_icl_data() -> None:
     """The ICL data equation with the body regressor against MuJoCo's own integrator: after one Euler step (implicit
     damping, armature) from random states under random inputs, every body's Y_b(q, v, a) pi_b summed, with
     a = (v' - v) / dt, equals the step's forces less armature and implicit damping:
-    sum_b Y_b pi_b = qfrc_actuator + qfrc_passive + qfrc_constraint - (A + dt D) a, to round-off."""
-    model = mujoco.MjModel.from_xml_path(str(PANDA_MODEL))
+    sum_b Y_b pi_b = qfrc_actuator + qfrc_passive + qfrc_constraint - (A + dt D) a, to round-off (the arm with
+    torque motors and Euler: the servos' implicit velocity gains are the form's, tests/test_servos.py)."""
+    model = panda_with_motors()
     data = mujoco.MjData(model)
     rng = np.random.default_rng(3)
     bodies = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)]

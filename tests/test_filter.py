@@ -520,11 +520,13 @@ def test_cutting_planes_find_an_input_where_the_trust_region_does_not(monkeypatc
     from iclsafe.scenarios.payload import PayloadRandomizer
     from iclsafe.dynamics import set_body_parameters
     from iclsafe.feasibility import FeasibilityOracle
-    from iclsafe.scenarios import PANDA_MODEL, PayloadConfig, payload
+    from iclsafe.scenarios import PayloadConfig, payload
     from iclsafe.scenarios.panda import barrier_sets
 
-    config = PayloadConfig(error_limit=0.2)
-    scenario = payload(mode="robust", config=config)
+    from models import panda_with_motors
+
+    config = PayloadConfig(error_limit=0.2, guarded_bodies=(), column_radius=None)  # (the arm and barriers the state was recorded with)
+    scenario = payload(panda_with_motors(), mode="robust", config=config)
     loop = scenario.loop
     q, v, u_nom = (np.array(PAYLOAD_STATE[k]) for k in ("q", "v", "u_nom"))
 
@@ -550,7 +552,7 @@ def test_cutting_planes_find_an_input_where_the_trust_region_does_not(monkeypatc
     assert not boxed.infeasible
     assert not found.infeasible and found.status == "restored" and np.all(found.slack == 0.0)
     models = [loop.plant.model]
-    arm = mjcf.load_model(PANDA_MODEL)
+    arm = panda_with_motors()
     for theta in PayloadRandomizer(config).corners():  # every corner of mass x centre of mass x dampings
         corner = copy.deepcopy(arm)
         set_body_parameters(corner, config.body, theta[:10])

@@ -16,6 +16,7 @@ from iclsafe.dynamics import EulerLagrangeDynamics
 from iclsafe.exceptions import ModelError
 from iclsafe.plants import MujocoPlant
 from iclsafe.scenarios import light_arm, panda, point_mass, two_link_arm
+from models import panda_with_motors
 
 FAST = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
 SCENARIOS: dict[str, tuple[Callable[..., Any], str, float]] = {
@@ -26,8 +27,14 @@ SCENARIOS: dict[str, tuple[Callable[..., Any], str, float]] = {
 }
 
 
+def _euler(file: str) -> mujoco.MjModel:
+    """The shipped model, stepped by Euler: the 7-joint arm, which ships implicitfast and position servos, as its
+    torque-motor Euler variant (tests/models.py; its servos' implicitfast step is tests/test_servos.py's)."""
+    return panda_with_motors() if file == "panda.xml" else mjcf.load_model(MODELS / file)
+
+
 def _fast(file: str) -> mujoco.MjModel:
-    model = mjcf.load_model(MODELS / file)
+    model = _euler(file)
     model.opt.integrator = FAST
     return model
 
@@ -41,7 +48,7 @@ def test_an_implicitfast_model_runs_the_same_steps_as_its_euler_twin(name: str) 
     fast = _fast(file)
     assert mjcf.implicitfast_gap(fast) == 0.0 and mjcf.implicit_damping(fast)
     runs = []
-    for model in (mjcf.load_model(MODELS / file), fast):
+    for model in (_euler(file), fast):
         scenario = build(model, mode="icl")
         assert scenario.loop.plant.model.opt.integrator == model.opt.integrator  # (the plant steps the model's own integrator)
         result = scenario.run(duration, keep_trace=True)
@@ -54,8 +61,13 @@ def test_an_implicitfast_model_runs_the_same_steps_as_its_euler_twin(name: str) 
 
 @pytest.mark.parametrize("file", sorted(p.name for p in MODELS.glob("*.xml")))
 def test_every_shipped_model_is_the_same_step_under_implicitfast(file: str) -> None:
-    """Every model in models/ switched to implicitfast steps bit for bit as its Euler step with implicit damping."""
+    """Every model in models/ under implicitfast steps as its Euler twin: bit for bit with motors (its step is the
+    Euler step with implicit joint damping); the 7-joint arm as shipped, with position servos, to round-off (the twin
+    carries each servo's kv as joint damping, summed in another order: measured 1.2e-15 of the step)."""
     assert mjcf.implicitfast_gap(_fast(file)) == 0.0
+    shipped = mjcf.load_model(MODELS / file)
+    if int(shipped.opt.integrator) == FAST:
+        assert mjcf.has_servos(shipped) and mjcf.implicitfast_gap(shipped) <= 1e-14
 
 
 def test_the_icl_data_equation_holds_for_implicitfast_with_eulerdamp_disabled() -> None:

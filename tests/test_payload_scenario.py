@@ -147,7 +147,7 @@ def _least_crossing_margins(loop, corners: list, barrier_sets: list, barrier: st
     return float(oracle.margins(q, v, result.u, -h / oracle.dt, h).min())
 
 
-@pytest.mark.parametrize("barrier", ["joint4_max", "joint2_min"])
+@pytest.mark.parametrize("barrier", ["joint4_max", "joint6_min"])
 def test_the_guard_keeps_the_barrier_whatever_payload_the_step_runs_with(barrier: str) -> None:
     """guard_changes at rest on a barrier (h = -1e-7): the oracle filter (0.5 kg, known) holds the arm there, and one
     step with a payload it has not seen, MuJoCo's own step for the 128 corner payloads of the box, crosses the barrier

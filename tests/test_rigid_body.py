@@ -1,5 +1,7 @@
 """The rigid-body form (iclsafe/dynamics/rigid_body.py, rigid_body_rows.py): unknown inertial parameters of a declared
-body and unknown joint dampings on the 7-joint arm, checked against MuJoCo itself.
+body and unknown joint dampings on the 7-joint arm, checked against MuJoCo itself, twice: on the arm with torque
+motors and Euler (``models.panda_with_motors``), and on the arm as shipped (position servos with force limits,
+implicitfast), its contacts disabled (at random poses its geoms touch) and its targets drawn in each state's input box.
 
 - its affine decomposition M_e(theta) = M_f + sum_j theta_j M_j, C theta is MuJoCo's mass matrix and bias;
 - its ICL data are exact for MuJoCo's Euler step (implicit damping, armature) with a payload in the hand;
@@ -16,7 +18,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from iclsafe import ConfigurationError
+from iclsafe import ConfigurationError, mjcf
 from iclsafe.barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers
 from iclsafe.dynamics import BodyRegressor, BoundContext, PayloadSet, RigidBodyDynamics, body_parameters, payload_box, set_body_parameters
 from iclsafe.dynamics.body_inertia import OPTIONS
@@ -24,6 +26,7 @@ from iclsafe.dynamics.rigid_body_rows import RigidBodyStepRows
 from iclsafe.dynamics.vertex_rows import VertexStepRows
 from iclsafe.plants import MujocoPlant
 from iclsafe.scenarios import PANDA_MODEL
+from models import panda_with_motors
 
 UNCERTAIN_JOINTS = ("joint1", "joint2", "joint4")
 COM_LOWER, COM_UPPER = (-0.05, -0.05, 0.08), (0.05, 0.05, 0.18)
@@ -37,13 +40,33 @@ def payload(rng: np.random.Generator) -> np.ndarray:
     return np.array([m, *(m * c), *(about_origin[i, j] for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)))])
 
 
-@pytest.fixture(scope="module")
-def arm() -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_path(str(PANDA_MODEL))
+@pytest.fixture(scope="module", params=["motors", "servos"])
+def arm(request: pytest.FixtureRequest) -> mujoco.MjModel:
+    if request.param == "motors":
+        return panda_with_motors()
+    model = mujoco.MjModel.from_xml_path(str(PANDA_MODEL))
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    return model
 
 
 def random_state(model: mujoco.MjModel, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    return rng.uniform(model.jnt_range[:, 0] + 0.1, model.jnt_range[:, 1] - 0.1), rng.normal(scale=1.0, size=model.nv)
+    """A pose 0.1 rad inside the joint ranges and a velocity ~N(0, 1); with servos the velocity is clipped so that each
+    servo can still apply a force inside its forcerange (its target ``q + kv v / kp`` inside the ctrlrange)."""
+    lo, hi = model.jnt_range[:, 0], model.jnt_range[:, 1]
+    q, v = rng.uniform(lo + 0.1, hi - 0.1), rng.normal(scale=1.0, size=model.nv)
+    if mjcf.has_servos(model):
+        lead = -model.actuator_biasprm[:, 2] / model.actuator_gainprm[:, 0]  # kv / kp [s], one servo per joint here
+        v = np.clip(v, (lo + 0.05 - q) / lead, (hi - 0.05 - q) / lead)
+    return q, v
+
+
+def random_input(dynamics: RigidBodyDynamics, rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
+    """An input drawn in the box at the dynamics' last update (the state's, with force-limited servos), shrunk about
+    its centre by ``scale``."""
+    box = dynamics.input_box()
+    lo, hi = box if box is not None else (dynamics.u_lower, dynamics.u_upper)
+    mid, half = (lo + hi) / 2, scale * (hi - lo) / 2
+    return rng.uniform(mid - half, mid + half)
 
 
 @pytest.mark.parametrize("option", list(OPTIONS))
@@ -85,7 +108,7 @@ def test_icl_data_are_exact_for_mujocos_step_with_a_payload(arm: mujoco.MjModel)
         plant.reset(q, v)
         plant.set_true_parameters(list(enumerate(theta)))  # (reset restores the model as given)
         dynamics.update(q, v, 0.0)
-        u = plant.step(rng.uniform(dynamics.u_lower, dynamics.u_upper))
+        u = plant.step(random_input(dynamics, rng))
         q1, v1 = plant.state()
         Y, z = dynamics.icl_increment(u, q1, v1)
         worst = max(worst, float(np.abs(Y @ theta - z).max()) / float(np.abs(z).max()))
@@ -154,8 +177,8 @@ def _rows_and_truth(arm: mujoco.MjModel, spread: float, seed: int, trials: int) 
         ref = np.clip(theta + spread * rng.uniform(-0.5, 0.5, theta.size) * (hi - lo), lo, hi)
         deviation = np.maximum(np.abs(theta - ref), spread * (hi - lo) / 2)
         q, v = random_state(arm, rng)
-        u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
         dynamics.update(q, v, 0.0)
+        u = random_input(dynamics, rng)
         rows = builder.prepare(BoundContext(ref, deviation, float(np.linalg.norm(deviation)), ref - deviation)).at(u)
         data.qpos[:], data.qvel[:], data.ctrl[:] = q, v, u
         data.time = 0.0
@@ -202,8 +225,8 @@ def test_with_known_parameters_the_row_is_mujocos_step(arm: mujoco.MjModel) -> N
     known = BoundContext(theta, np.zeros(theta.size), 0.0, theta)
     for _ in range(50):
         q, v = random_state(arm, rng)
-        u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
         dynamics.update(q, v, 0.0)
+        u = random_input(dynamics, rng)
         rows = builder.prepare(known).at(u)
         assert (rows.remainder == 0.0).all()
         data.qpos[:], data.qvel[:], data.ctrl[:] = q, v, u
@@ -267,10 +290,12 @@ def test_the_rows_model_of_their_remainder_in_u_is_its_slope(arm: mujoco.MjModel
         q, v = random_state(arm, rng)
         dynamics.update(q, v, 0.0)
         step = builder.prepare(context)
-        u = rng.uniform(dynamics.u_lower, dynamics.u_upper) * 0.5
+        u = random_input(dynamics, rng, 0.5)
         rows = step.at(u)
         model = rows.c_u + np.einsum("ijm,j->im", rows.phi_u, ref)  # c_u less the linear part's -phi_u theta_ref
-        eps = 1e-4 * (dynamics.u_upper - dynamics.u_lower)
+        box = dynamics.input_box()
+        lo_u, hi_u = box if box is not None else (dynamics.u_lower, dynamics.u_upper)
+        eps = 1e-4 * (hi_u - lo_u)
         fd = np.stack([(step.at(u + e * k).remainder - step.at(u - e * k).remainder) / (2 * e) for k, e in zip(np.eye(u.size), eps)], axis=1)
         assert np.abs(fd).max() > 0.0
         errors.append(float(np.linalg.norm(model - fd) / np.linalg.norm(fd)))
@@ -278,10 +303,12 @@ def test_the_rows_model_of_their_remainder_in_u_is_its_slope(arm: mujoco.MjModel
     assert max(errors) < 1e-5
 
 
-def test_a_reference_where_the_inertia_is_not_positive_definite_is_moved_and_the_rows_stay_sound(arm: mujoco.MjModel) -> None:
+def test_a_reference_where_the_inertia_is_not_positive_definite_is_moved_and_the_rows_stay_sound() -> None:
     """A corner of the payload box can hold parameters whose effective inertia is indefinite (icl's reference is the
     estimate projected onto the box): the rows move the reference toward the floor, widen the deviations by the move,
-    and still hold for MuJoCo's true step."""
+    and still hold for MuJoCo's true step. On the arm with motors: on the shipped one the servos' velocity gains,
+    implicit under implicitfast, add dt kv (0.4-0.9 kg m^2) to every joint's inertia, and no corner is indefinite."""
+    arm = panda_with_motors()
     rng = np.random.default_rng(8)
     lo_b, hi_b = payload_box(arm, "link7", (0.0, 3.0), COM_LOWER, COM_UPPER, max_moment=0.005)
     own = body_parameters(arm, "link7")
@@ -301,7 +328,7 @@ def test_a_reference_where_the_inertia_is_not_positive_definite_is_moved_and_the
         deviation = np.abs(theta - corner) + 1e-9
         rows_of = builder.prepare(BoundContext(corner, deviation, float(np.linalg.norm(deviation)), corner - deviation))
         assert not np.allclose(rows_of.context.theta_ref, corner) and (rows_of.context.deviation >= deviation).all()
-        u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
+        u = random_input(dynamics, rng)
         rows = rows_of.at(u)
         set_body_parameters(truth, "link7", theta[:10])
         truth.dof_damping[[0, 1, 3]] = theta[10:]
@@ -384,8 +411,8 @@ def test_box_rows_hold_for_every_consistent_payload_and_are_tighter_than_the_who
         context = BoundContext(0.5 * (low + high), 0.5 * (high - low), float(np.linalg.norm(0.5 * (high - low))), low.copy())
         q, v = random_state(arm, rng)
         v *= 0.5
-        u = 0.3 * rng.uniform(dynamics.u_lower, dynamics.u_upper)
         dynamics.update(q, v, 0.0)
+        u = random_input(dynamics, rng, 0.3)
         box = builder.box_rows(context)
         assert box is not None
         rows = box.at(u)

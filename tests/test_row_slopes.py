@@ -6,12 +6,13 @@ task's Jacobian: for each builder, at random states, inputs and contexts,
 - **in u**: the exact row at the input it is built for, ``V(u) = a(u) u + phi(u) theta + c(u)`` (the rows rebuilt at
   every ``u``; ``theta`` the context's reference), has the derivative the filter's first-order model uses,
   ``a + phi_u^T theta + c_u``. The rigid-body rows' ``c_u`` includes the slope of their remainder (the part of ``c``
-  that bounds what is second order in ``theta``); the Euler-Lagrange and paper-form rows' does not (:data:`MODELS_REMAINDER`),
-  and for them the remainder is left out of ``V``;
+  that bounds what is second order in ``theta``) but for its curvature term, which ``V`` then holds at its value at
+  ``u``; the Euler-Lagrange and paper-form rows' does not (:data:`MODELS_REMAINDER`), and for them the remainder is
+  left out of ``V``;
 - **in theta**: with the parameters known (a context of one point ``theta``), the exact row
   ``R(theta) = a u + phi theta + c`` built there has the derivative ``phi``.
 
-The derivatives are central differences at three step sizes; the best agreement must be within ``TOLERANCE``
+The derivatives are central differences at five step sizes; the best agreement must be within ``TOLERANCE``
 relative (a slope with a term missing is off by 1e-3 or more: the mutation test below).
 """
 
@@ -27,7 +28,7 @@ from iclsafe.rows import BoundContext, ConstraintRows
 from iclsafe.scenarios import light_arm, panda, paper_example, payload, point_mass, two_link_arm
 
 TOLERANCE = 1e-6
-STEPS = (1e-4, 1e-5, 1e-6)
+STEPS = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)  # (the smallest for servos: one unit of their ctrl is kp N m)
 MODELS_REMAINDER = {"payload"}
 """The scenarios whose rows' ``c_u`` includes the remainder's slope in ``u`` (the rigid-body form)."""
 SCENARIOS: dict[str, Callable[..., Any]] = {
@@ -68,7 +69,7 @@ def _best_difference(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray, expec
 
 def _states(name: str, count: int = 4):  # type: ignore[no-untyped-def]
     """The scenario's row builder at ``count`` random states near its start: ``(builder, theta, deviation, u)`` each,
-    ``theta`` inside the parameter box and ``deviation`` 5 % of the box's widths."""
+    ``theta`` inside the parameter box, ``deviation`` 5 % of the box's widths and ``u`` in the state's input box."""
     loop = SCENARIOS[name](mode="icl").loop
     dyn, builder = loop.dynamics, loop.row_builder
     q0, v0 = loop.initial_state
@@ -77,8 +78,27 @@ def _states(name: str, count: int = 4):  # type: ignore[no-untyped-def]
     for _ in range(count):
         dyn.update(q0 + rng.uniform(-0.05, 0.05, q0.size), rng.uniform(-0.3, 0.3, v0.size), 0.0)
         theta = np.clip(loop.estimator.theta_hat, lower, upper)
-        u = np.clip(rng.uniform(-2.0, 2.0, dyn.n_inputs), dyn.u_lower, dyn.u_upper)
+        box = builder.input_box()  # (force-limited servos: the controls whose force MuJoCo does not clip here)
+        u = np.clip(rng.uniform(-2.0, 2.0, dyn.n_inputs), dyn.u_lower, dyn.u_upper) if box is None else rng.uniform(*box)
         yield builder, theta, 0.05 * (upper - lower), u
+
+
+def _hold_curvature(step: Any, u: np.ndarray) -> None:
+    """Hold the rigid-body rows' curvature term (the barriers' second-order bound over the step's reach, which their
+    ``c_u`` leaves out) at its value at ``u``: ``step.barriers_at`` then returns that curvature at every input."""
+    original = step.barriers_at
+    held = original(*_reach(step, u))[2].copy()
+
+    def barriers_at(q1: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        h1, grad1, _ = original(q1, reach)
+        return h1, grad1, held
+
+    step.barriers_at = barriers_at
+
+
+def _reach(step: Any, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    _, q1, reach = step.at_with_reach(u)
+    return q1, reach
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
@@ -87,6 +107,8 @@ def test_the_rows_slope_in_u_is_the_derivative_of_the_exact_row(name: str) -> No
     for builder, theta, deviation, u in _states(name):
         for dev in (np.zeros_like(deviation), deviation):
             step = builder.prepare(_context(theta, dev))
+            if name in MODELS_REMAINDER:
+                _hold_curvature(step, u)
 
             def exact(x: np.ndarray, step: Any = step, theta: np.ndarray = theta) -> np.ndarray:
                 rows = step.at(x)

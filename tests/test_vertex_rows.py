@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 from test_discrete_rows import CASES, _model, _with_truth
 
-from iclsafe import mjcf
 from iclsafe.dynamics import BoundContext, EulerLagrangeDynamics
 from iclsafe.dynamics.euler_lagrange_rows import EulerLagrangeStepRows
 from iclsafe.dynamics.vertex_rows import VertexStepRows, damping_vertices
@@ -144,9 +143,10 @@ def test_box_rows_refine_only_the_pieces_of_missed_barriers() -> None:
 
 
 def _bare_panda() -> tuple[mujoco.MjModel, tuple[str, ...], Box, list]:  # type: ignore[type-arg]
-    from iclsafe.scenarios.panda import DEFAULT_MODEL, PandaConfig, barrier_sets
+    from iclsafe.scenarios.panda import PandaConfig, barrier_sets
+    from models import panda_with_motors
 
-    model = mjcf.load_model(DEFAULT_MODEL)
+    model = panda_with_motors()  # (torque motors: a servo's implicit velocity gain would add dt kv of inertia)
     model.dof_armature[:] = 0.0  # the arms that ship none
     joints = ("joint5", "joint6", "joint7")  # the wrist: inertia comparable to dt * damping
     config = PandaConfig(uncertain_joints=joints)

@@ -52,7 +52,8 @@ class ConstraintRows(NamedTuple):
             uncertain term's coefficients move with the input (the filter's first-order model of the
             bound ``theta_con_i(phi_i(u))`` uses it); ``None``: they do not move.
         c_u: ``d c_i / d u`` at the same input, shape ``(d, m)``; ``None``: ``c`` does not move. The rigid-body
-            rows' includes the slope of :attr:`remainder`; the Euler-Lagrange and paper-form rows leave the
+            rows' includes the slope of :attr:`remainder` but for its curvature term (the barriers' second-order
+            bound over the step's reach, a few 1e-6 of the row's slope on the payload arm); the Euler-Lagrange and paper-form rows leave the
             remainder's slope out (the filter's model of the row in ``u`` is then first order in all but the
             remainder; the exact check at the input found covers it). ``tests/test_row_slopes.py`` checks each.
         u_lin: The input the rows were built for, shape ``(m,)`` (``None`` for rows made by hand).

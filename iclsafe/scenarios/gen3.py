@@ -58,6 +58,8 @@ class Gen3Config(PandaConfig):
 
     uncertain_joints: tuple[str, ...] = ("joint_1", "joint_2", "joint_4")
     table_z: float = 0.15
+    guarded_bodies: tuple[str, ...] = ()
+    column_radius: float | None = None
     sphere_center: tuple[float, float, float] = (0.0, 0.4, 0.45)
     sphere_radius: float = 0.1
     theta_lower: tuple[float, ...] = (0.8 * TOTAL_MASS, 0.0, 0.0, 0.0)

@@ -1,4 +1,4 @@
-"""A 7-joint arm (the Franka Emika Panda of MuJoCo Menagerie, adapted): a table, a keep-out sphere and every joint limit."""
+"""A 7-joint arm (the Franka Emika Panda of MuJoCo Menagerie, as shipped): a table, a keep-out sphere, its own links and every joint limit."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 
 from .. import mjcf
-from ..barriers import BarrierSet, HalfPlane, KeepOutDisk, Linear, SitePosition, joint_limit_barriers, joint_speed_barriers
+from ..barriers import BarrierSet, BodyPosition, HalfPlane, KeepOutCapsule, KeepOutDisk, Linear, SitePosition, joint_limit_barriers, joint_speed_barriers
 from ..control import ComputedTorque, JointSinusoids
 from ..episode import EpisodeSpec
 from ..filter import DEFAULT_SOLVER, Mode
@@ -32,17 +32,25 @@ HOME = (0.0, 0.0, 0.0, -1.57079, 0.0, 1.57079, -0.7853)
 class PandaConfig:
     """Gains and settings of the 7-joint arm scenario (units: m, rad, s, kg, N m).
 
-    ``models/panda.xml``: 16.7 kg in all, joint armature 0.1 kg m^2 and damping 1 N m s/rad on every
-    joint, torque motors of +-87 N m (joints 1-4) and +-12 N m (5-7), 2 ms Euler steps with implicit
-    damping, gravity. Unknown: the total mass and the dampings of ``uncertain_joints``. The hand (site
-    ``hand``) must stay above a table (``z >= table_z``) and out of a keep-out sphere, and every joint
-    ``joint_margin`` inside its range. The reference: one sinusoid per joint about the home pose, with
+    ``models/panda.xml``, as its maker ships it (meshes replaced by collidable primitives, implicitfast): 16.7 kg
+    in all, joint armature 0.1 kg m^2 and damping 1 N m s/rad on every joint, position servos (the input is each
+    one's target, rad) with force limits of +-87 N m (joints 1-4) and +-12 N m (5-7), 2 ms steps, gravity.
+    Unknown: the total mass and the dampings of ``uncertain_joints``. The hand (site ``hand``) must stay above a
+    table (``z >= table_z``) and out of a keep-out sphere, the origins of ``guarded_bodies`` above the table, the
+    hand and those origins ``column_radius`` from the base's column (a contact stops a run: the wrist must not
+    fold onto the base or link1), and every joint ``joint_margin`` inside its range. The reference: one sinusoid per joint about the home pose, with
     amplitudes that reach past every joint's limits within about 2 s (the ramp), at joint speeds of up
     to about 2.5 rad/s.
     """
 
     uncertain_joints: tuple[str, ...] = ("joint1", "joint2", "joint4")
     table_z: float = 0.2
+    # the arm's own links: the origins of guarded_bodies keep the table too, and they and the hand stay column_radius
+    # from the base's column (the z axis up to column_top), so that the wrist's and hand's capsules never touch the
+    # base or link1 (README, "A 7-joint arm"); () and None: neither
+    guarded_bodies: tuple[str, ...] = ("link6", "link7")
+    column_radius: float | None = 0.145  # [m]
+    column_top: float = 0.333  # [m]
     sphere_center: tuple[float, float, float] = (0.45, 0.35, 0.45)
     sphere_radius: float = 0.12
     joint_margin: float = 0.05
@@ -111,21 +119,32 @@ DRAWING = Drawing(lower=np.array([-0.9, -0.1]), upper=np.array([0.9, 1.3]), axis
 
 
 def barrier_sets(m: mujoco.MjModel, config: PandaConfig, site: str = "hand", limited_joints: Sequence[str] = JOINTS) -> list[BarrierSet]:
-    """The table and the sphere on ``site``, the limits of ``limited_joints`` and, with ``config.speed_limit``, every
-    actuated joint's speed limit, with ``config``'s margins and gains."""
+    """The table, the sphere and the base's column on ``site``, the table and the column on each of
+    ``config.guarded_bodies``' origins, the limits of ``limited_joints`` and, with ``config.speed_limit``, every actuated
+    joint's speed limit, with ``config``'s margins and gains."""
     task = BarrierSet(
-        [
-            HalfPlane([0.0, 0.0, -1.0], -config.table_z, name="table"),
-            KeepOutDisk(config.sphere_center, config.sphere_radius, name="sphere"),
-        ],
+        [HalfPlane([0.0, 0.0, -1.0], -config.table_z, name="table"), KeepOutDisk(config.sphere_center, config.sphere_radius, name="sphere"),
+         *_column(config, "column")],
         SitePosition(site, "xyz"), gamma=Linear(config.task_gamma), lift_gain=config.task_lift,
     )
+    above = [
+        BarrierSet([HalfPlane([0.0, 0.0, -1.0], -config.table_z, name=f"table {body}"), *_column(config, f"column {body}")],
+                   BodyPosition(body, "xyz"), gamma=Linear(config.task_gamma), lift_gain=config.task_lift)
+        for body in config.guarded_bodies
+    ]
     joints = joint_limit_barriers(m, limited_joints, margin=config.joint_margin, gamma=Linear(config.joint_gamma), lift_gain=config.joint_lift)
     if config.speed_limit is None:
-        return [task, joints]
+        return [task, *above, joints]
     actuated = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[i, 0])) for i in range(m.nu)]
     speed_gamma = 1.0 / float(m.opt.timestep) if config.speed_gamma is None else config.speed_gamma
-    return [task, joints, joint_speed_barriers(actuated, config.speed_limit, gamma=Linear(speed_gamma))]
+    return [task, *above, joints, joint_speed_barriers(actuated, config.speed_limit, gamma=Linear(speed_gamma))]
+
+
+def _column(config: PandaConfig, name: str) -> list[KeepOutCapsule]:
+    """The keep-out capsule about the base's column (the z axis from 0 to ``column_top``), or none."""
+    if config.column_radius is None:
+        return []
+    return [KeepOutCapsule((0.0, 0.0, 0.0), (0.0, 0.0, config.column_top), config.column_radius, name=name)]
 
 
 def controller(config: PandaConfig) -> ComputedTorque:
@@ -185,8 +204,8 @@ def _build(args: argparse.Namespace, mode: str) -> Scenario:
 
 ENTRY = ReadyMade(
     "panda",
-    "A 7-joint arm (Franka Emika Panda, 2 ms, armature and damping as shipped) with unknown mass and three dampings: "
-    "a table, a keep-out sphere and every joint limit, under the ICL safety filter.",
+    "A 7-joint arm (Franka Emika Panda as shipped: position servos with force limits, collidable links) with unknown "
+    "mass and three dampings: a table, a keep-out sphere, its own base and every joint limit, under the ICL safety filter.",
     _build, PandaRandomizer, 30.0, str(DEFAULT_MODEL), nominal_knows_truth_flag(KNOWS_TRUTH_HELP),
 )
 """``iclsafe run panda`` (and ``check``, ``campaign``), ``demos/panda.py``."""

@@ -41,8 +41,8 @@ class PayloadConfig(PandaConfig):
 
     Gains and reference differ from :class:`PandaConfig`'s. Until the data pin the payload down (the certificate
     takes a few seconds of motion) the rows must hold for every payload of the box, and a 3 kg load is as heavy as
-    the wrist it hangs from, on motors of +-12 N m. Measured: with the arm's gains (5) and 2 s ramp, icl found no input
-    on 279 of its first 1.5 s's steps; with gains 10 and a 4 s ramp none in 30 s at the default payload, but in a
+    the wrist it hangs from, on +-12 N m. Measured (on the arm adapted to torque motors, before it carried its
+    servos): with the arm's gains (5) and 2 s ramp, icl found no input on 279 of its first 1.5 s's steps; with gains 10 and a 4 s ramp none in 30 s at the default payload, but in a
     campaign the oracle itself met states no torque could rescue with 3 kg at the far corners of the box (episodes 1,
     3, 5 of seed 0). At half the arm's reference speeds and an 8 s ramp, gains 15 (and 12) still left episode 17 (3
     kg at a far corner) without an input for the oracle at 20.16 s; gains 10 brake early enough for it, and with the
