@@ -35,6 +35,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 from unittest import mock
@@ -70,12 +71,12 @@ def recorded_problems(scenario: Scenario, duration: float, every: int) -> list[S
     def spy(problem: SafetyProblem, backoff: np.ndarray):  # type: ignore[no-untyped-def]
         x, status, infeasible = solve(problem, backoff)
         if not infeasible:
-            seen.append(problem.tightened(backoff))
+            seen.append(_kept(problem.tightened(backoff)))
         return x, status, infeasible
 
     def spy_built(*args, **kwargs):  # type: ignore[no-untyped-def]
         problem, excess = linearised(*args, **kwargs)
-        built.append(problem)
+        built.append(_kept(problem))
         return problem, excess
 
     filt._solve_tightened = spy  # type: ignore[method-assign]
@@ -86,6 +87,11 @@ def recorded_problems(scenario: Scenario, duration: float, every: int) -> list[S
     finally:
         del filt._solve_tightened, filt._linearised, filt._fused_step, filt._whole_step
     return (seen or built)[::every]  # (a short run may never need the solver: then the QPs it built)
+
+
+def _kept(problem: SafetyProblem) -> SafetyProblem:
+    """``problem`` with its own copy of the input box (a moving box is rewritten in place at the next step)."""
+    return replace(problem, lb=problem.lb.copy(), ub=problem.ub.copy())
 
 
 def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> float:

@@ -24,7 +24,8 @@ class SafetyProblem:
     the model's units, and ``G u - b`` is the distance of ``u`` beyond each row (in the input's own
     units, whatever ``w``). A row with no input coefficient (``||a_i|| = 0``) is kept
     as ``0 u <= max(b_i, 0)``; if its ``b_i < 0`` it is violated whatever ``u`` (:attr:`unreachable`).
-    ``lb, ub``: the actuator limits.
+    ``lb, ub``: the actuator limits (the filter's own arrays, which a moving input box rewrites in place at the
+    next step: copy them to keep a problem past its step).
 
     Attributes:
         P: Shape ``(m, m)``.
