@@ -6,8 +6,10 @@
     collide as the shipped collision meshes do (contype and conaffinity 1; MuJoCo skips a body and
     its parent). The capsules stop short of the joints they would straddle: at the home pose no two
     geoms touch, and at 3000 random poses 0.05 rad inside the joint ranges neither do links 2 and 4,
-    4 and 6 or 5 and 7 (the wrist's neighbours). Folded down, the wrist can reach the base, as the
-    real arm can: the scenario keeps it above its table. The inertials (mass, centre of mass, full
+    4 and 6 or 5 and 7 (the wrist's neighbours). Folded down, the wrist and the hand can reach the
+    base and link1, as the real arm can: the panda scenario keeps link6's and link7's origins and the
+    hand above its table and out of a keep-out capsule about the base's column
+    (PandaConfig.guarded_bodies, column_radius). The inertials (mass, centre of mass, full
     inertia) are the shipped ones, unchanged;
   - integrator="implicitfast" where the maker ships "implicit": implicit's step also differentiates
     the Coriolis forces, which the method's declared form does not have (0.5% of a step's velocity

@@ -1,10 +1,11 @@
 """The 7-joint arm scenario on ``models/panda.xml`` as its maker ships it: position servos with force limits, collidable
 geoms, implicitfast (the file's header lists the two changes: primitives for meshes, implicitfast for implicit).
 
-Every mode runs 30 s (15000 steps) in compiled chunks: no step with h > 0, none infeasible, no contact or joint limit
-(a run that met one would have stopped), no certificate violated or restarted, and on every step MuJoCo applied the
-servos' force unclipped (recomputed from the trace: ``kp (ctrl - q) - kv v`` strictly inside each forcerange), so the
-rows and the ICL data held for the step MuJoCo took. And icl is as close to its barriers as the oracle.
+Every mode runs 30 s (15000 steps), chunked (the loop accepts compiled chunks for it): no step with h > 0, none
+infeasible, no contact or joint limit (a run that met one would have stopped), no certificate violated or restarted,
+and on every step MuJoCo applied the servos' force unclipped (recomputed from the trace, ``gain ctrl + b0 + b1 q +
+b2 v``, strictly inside each forcerange), so the rows and the ICL data held for the step MuJoCo took. And icl comes
+as close to its barriers as the oracle (the issue's line: L_icl / L_oracle <= 1.25; measured 0.99999).
 """
 
 from __future__ import annotations
@@ -55,8 +56,9 @@ def test_mujoco_never_clipped_a_servos_force(runs: dict[str, RunResult], mode: s
     trace = runs[mode].trace
     n = trace.steps
     q, v, u = trace.q[:n], trace.v[:n], trace.u[:n]
-    kp, kv = model.actuator_gainprm[:, 0], -model.actuator_biasprm[:, 2]
-    force = kp * (u - q) - kv * v
+    assert (model.actuator_trnid[:, 0] == np.arange(7)).all() and (model.actuator_gear[:, 0] == 1.0).all()  # (joint i, gear 1)
+    gain, bias = model.actuator_gainprm[:, 0], model.actuator_biasprm[:, :3]
+    force = gain * u + bias[:, 0] + bias[:, 1] * q + bias[:, 2] * v
     lower, upper = model.actuator_forcerange[:, 0], model.actuator_forcerange[:, 1]
     room = np.minimum(force - lower, upper - force)
     print(f"{mode}: least room to a force limit {room.min():.3e} N m, on {int((room < 1.0).any(axis=1).sum())} steps below 1 N m")

@@ -120,6 +120,22 @@ def test_the_rows_slope_in_u_is_the_derivative_of_the_exact_row(name: str) -> No
     assert checked == 8 and worst <= TOLERANCE, f"{name}: {worst:.2e}"
 
 
+def test_the_curvature_slope_the_rigid_body_rows_leave_out_is_small() -> None:
+    """What ``ConstraintRows.c_u`` says of the rigid-body rows: their slope without the curvature term's is within a
+    few 1e-6 of the whole row's (measured 1.7e-6 to 3.7e-6 on the payload arm's states), not exact (so holding it in
+    the check above is what makes that one exact)."""
+    worst = 0.0
+    for builder, theta, deviation, u in _states("payload"):
+        step = builder.prepare(_context(theta, deviation))
+
+        def exact(x: np.ndarray, step: Any = step, theta: np.ndarray = theta) -> np.ndarray:
+            rows = step.at(x)
+            return rows.a @ x + rows.phi @ theta + rows.c
+
+        worst = max(worst, _best_difference(exact, u, _model_slope(step.at(u), theta)))
+    assert TOLERANCE < worst <= 1e-5, f"{worst:.2e}"
+
+
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_the_rows_coefficients_of_theta_are_the_derivative_of_the_exact_row(name: str) -> None:
     worst = 0.0

@@ -223,8 +223,10 @@ def test_the_rigid_body_forms_input_box_is_the_euler_lagrange_forms() -> None:
         assert box is not None
         boxes.append((box[0].copy(), box[1].copy()))
     # the shoulder servo: 60 (ctrl - q) - 4 v in [-6, 6], so ctrl in q + (4 v +- 6) / 60
-    np.testing.assert_allclose(boxes[0][0], [0.3 + (2.0 - 6.0) / 60.0, -2.0], rtol=1e-8)  # (inset: SERVO_FORCE_INSET)
-    np.testing.assert_allclose(boxes[0][1], [0.3 + (2.0 + 6.0) / 60.0, 2.0], rtol=1e-8)
+    # (strictly inside, by SERVO_FORCE_INSET: at a limit MuJoCo drops the servo's implicit kv)
+    lo, hi = 0.3 + (2.0 - 6.0) / 60.0, 0.3 + (2.0 + 6.0) / 60.0
+    assert lo < boxes[0][0][0] < lo + 1e-8 and hi - 1e-8 < boxes[0][1][0] < hi, (boxes[0][0][0] - lo, hi - boxes[0][1][0])
+    np.testing.assert_array_equal([boxes[0][0][1], boxes[0][1][1]], [-2.0, 2.0])
     for a, b in zip(boxes[0], boxes[1]):
         np.testing.assert_array_equal(a, b)
 

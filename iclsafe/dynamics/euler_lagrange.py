@@ -91,11 +91,10 @@ class EulerLagrangeDynamics(MujocoState, Dynamics):
         self.Mbar = np.zeros((nv, nv))
         self.cbar = np.zeros(nv)
         self.f_known = np.zeros(nv)
-        # The part of M_e that does not scale with s and is known: A + I h D_known (and - h D_servo under implicitfast).
-        self.fixed_inertia = known.armature + self.implicit * self.dt * np.diag(known.damping)
-        # Servos (an actuator's affine bias): their force at ctrl 0 is a known force K q + D v + c (mjcf.servo_terms);
-        # implicitfast integrates their velocity part implicitly, as it does the joints' damping.
-        self.fixed_inertia = self.fixed_inertia + self._read_servos(nominal)
+        # The part of M_e that does not scale with s and is known: A + I h D_known, and - h D_servo under implicitfast
+        # (servos, an actuator's affine bias: their force at ctrl 0 is a known force K q + D v + c, mjcf.servo_terms;
+        # implicitfast integrates their velocity part implicitly, as it does the joints' damping).
+        self.fixed_inertia = known.armature + self.implicit * self.dt * np.diag(known.damping) + self._read_servos(nominal)
         # MjData views, fetched once (each attribute access builds a new array object).
         self._qpos, self._qvel = data.qpos, data.qvel
         self._bias, self._passive = data.qfrc_bias, data.qfrc_passive

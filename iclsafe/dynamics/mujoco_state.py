@@ -1,4 +1,5 @@
-"""What every MuJoCo-model form reads from its scratch data after an update: the state and shared kinematics."""
+"""What every MuJoCo-model form reads from its scratch data after an update: the state, the servos' terms and box,
+and the kinematics its stages share."""
 
 from __future__ import annotations
 
@@ -16,11 +17,13 @@ from .servo_box import ServoForceBox
 
 
 class MujocoState:
-    """The state of the last update of a MuJoCo form and the kinematics its stages share (a mixin).
+    """The state of the last update of a MuJoCo form, its servos and the kinematics its stages share (a mixin).
 
     The form sets ``model`` and ``data`` (its nominal copy and scratch data), ``_qpos`` (``data.qpos``), ``_v``
     (the velocity of the last update), ``_dofs_int`` (the uncertain joints' dofs), ``_updates`` (incremented by each
-    update) and ``_kinematics`` (an empty dict).
+    update) and ``_kinematics`` (an empty dict); :meth:`_read_actuation` sets the actuation and the static input box
+    (``u_lower``, ``u_upper``), :meth:`_read_servos` the servos' terms and box, and the form's update calls
+    :meth:`_update_servos` after MuJoCo's position and velocity stages.
     """
 
     model: mujoco.MjModel

@@ -12,8 +12,10 @@ from ._dynamics_kernels import servo_box
 class ServoForceBox:
     """The controls of force-limited servos whose force MuJoCo does not clip, at a state: a servo's force is ``gain
     ctrl + b0 + b1 length + b2 velocity`` (``length``, ``velocity`` of its transmission), clipped to its
-    ``forcerange`` ``[f_lo, f_hi]``; it stays unclipped for ``ctrl`` in ``[(f_lo - bias) / gain, (f_hi - bias) / gain]``
-    (``gain > 0``), which :meth:`narrow` intersects with the static box, per step.
+    ``forcerange`` ``[f_lo, f_hi]``; it stays unclipped for ``ctrl`` in ``((f_lo - bias) / gain, (f_hi - bias) / gain)``
+    (``gain > 0``), which :meth:`narrow` intersects with the static box, per step, kept ``SERVO_FORCE_INSET`` of
+    ``f_hi - f_lo + |bias|`` inside each limit (at a limit MuJoCo drops the servo's velocity derivative from
+    implicitfast's inertia: :func:`~iclsafe.dynamics._dynamics_kernels.servo_box`).
 
     Where the state already leaves no control inside ``forcerange`` (the bias alone is beyond it) the box is the one
     control of the static box nearest to it: MuJoCo then clips the force whatever the input, and the step is outside

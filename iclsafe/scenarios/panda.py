@@ -58,8 +58,9 @@ class PandaConfig:
     theta_upper: tuple[float, ...] = (22.0, 2.0, 2.0, 2.0)
     # class-K and lift gains [1/s]: at 10 the reference drove 2 of 50 campaign episodes (seed 0) into
     # states at ~15 s where no torque in the motors' box met the table's and joints 2 and 4's targets
-    # together (the feasibility oracle found none, in oracle mode too); at 5 the arm nears its
-    # barriers slowly enough to brake at every one of them at once
+    # together (the feasibility oracle found none, in oracle mode too; measured on the arm adapted to
+    # torque motors, before the model carried its servos); at 5 the arm nears its barriers slowly
+    # enough to brake at every one of them at once (on the shipped arm too: 50 episodes, none infeasible)
     task_gamma: float = 5.0
     task_lift: float = 5.0
     joint_gamma: float = 5.0
@@ -101,8 +102,9 @@ def arm_scenario(
     name: str, model_path: str | Path | mujoco.MjModel, mode: str | Mode, config: PandaConfig, site: str, limited_joints: Sequence[str],
     drawing: Drawing, *, solver: str, nominal_knows_truth: bool,
 ) -> Scenario:
-    """A 7-joint arm's scenario from ``config`` (:class:`PandaConfig` or a subclass with other defaults): the table and
-    the sphere on ``site``, the limits of ``limited_joints``, computed torque on one sinusoid per joint."""
+    """A 7-joint arm's scenario from ``config`` (:class:`PandaConfig` or a subclass with other defaults): the barriers
+    of :func:`barrier_sets` (the table, the sphere and the base's column on ``site``, the link barriers of
+    ``config.guarded_bodies``, the limits of ``limited_joints``), computed torque on one sinusoid per joint."""
 
     model = model_path if isinstance(model_path, mujoco.MjModel) else mjcf.load_model(model_path)
 
