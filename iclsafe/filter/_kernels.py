@@ -28,6 +28,25 @@ ROBUST, ICL, ORACLE = 0, 1, 2
 REACH = 1e-12
 FEASIBLE = 1e-7
 """The scaled violation a solver's answer may have and still count as solved (both the Python and the compiled loop)."""
+BACKOFF = 1e-7
+"""The fraction of the input range every solve asks more of each scaled row at first (:func:`start_backoff`)."""
+
+
+@jit
+def start_backoff(lo, hi, u_nom, out):  # type: ignore[no-untyped-def]
+    """How much more than the rows say each solve asks of each scaled row, at first, into ``out`` ``(d,)``:
+    ``BACKOFF`` of the input box's widest range (of ``1 + |u_nom_j|`` for an input unlimited on a side), at least
+    ``2 FEASIBLE``, so that the barriers' curvature in ``u`` over the solver's move and the solver's own tolerance
+    leave its answer inside the rows' exact check. ``lo``, ``hi``, ``u_nom`` ``(m,)``: this step's box (it moves
+    with the state for force-limited servos). The one implementation both the filter's step and the compiled chunk
+    call."""
+    size = 0.0
+    for j in range(lo.size):
+        if math.isfinite(lo[j]) and math.isfinite(hi[j]):
+            size = max(size, hi[j] - lo[j])
+        else:
+            size = max(size, 1.0 + abs(u_nom[j]))
+    out[:] = max(BACKOFF * size, 2.0 * FEASIBLE)
 
 
 @jit

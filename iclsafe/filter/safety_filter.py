@@ -128,7 +128,6 @@ _Accepted = tuple[float, NDArray[np.float64], SafetyProblem, NDArray[np.float64]
 CUTTING_PLANES = 8
 """Step 4's second search: at most this many linear programs, each for the input nearest the target inside every row
 model built so far (``e`` deep, quartered after a program without an answer)."""
-BACKOFF = 1e-7  # every solve asks this fraction of the input range more of each scaled row (see SafetyFilter._step)
 
 
 class _Effort(NamedTuple):
@@ -1113,12 +1112,11 @@ class SafetyFilter:
         return self._hold(middle, lo, hi), fault
 
     def _backoff(self, u_nom: NDArray[np.float64], n_rows: int) -> NDArray[np.float64]:
-        """How much more than the rows say each solve asks of each scaled row, at first: 1e-7 of the input's range
-        (of ``1 + |u_nom|`` where unlimited), so that the curvature of the barriers in ``u`` over the solver's move
-        and the solver's own tolerance leave its answer inside the rows' exact check (:func:`_grown` adds to it)."""
-        lo, hi = self.u_lower, self.u_upper
-        size = self._range if self._range is not None else float(np.max(np.where(self._bounded, hi - lo, 1.0 + np.abs(u_nom))))
-        return np.full(n_rows, max(BACKOFF * size, 2.0 * _FEASIBLE))
+        """How much more than the rows say each solve asks of each scaled row, at first, shape ``(n_rows,)``:
+        :func:`._kernels.start_backoff` of this step's input box (:func:`_grown` adds to it)."""
+        out = np.empty(n_rows)
+        _K.start_backoff(self.u_lower, self.u_upper, u_nom, out)
+        return out
 
     def _result(
         self,

@@ -156,10 +156,10 @@ class FilterArgs(NamedTuple):
     """The safety filter: the rows' ``prepare`` structure (:meth:`~iclsafe.rows.RowBuilder.step_arguments`), the mode's
     code and the parameter set's ``kind``, ``p1``, ``p2``, ``use_transport``, the truth (``truth``, or ``no_truth``
     where the filter has none), the parameter box ``box_lower``, ``box_upper`` and its ``diameter``, the QP's
-    ``weight``, the input box ``lo``, ``hi`` ``(m,)``, the start ``backoff`` ``(d,)``, ``linearisations``, the
-    solver's ``max_iter`` and the ``active_tolerance``; where the box moves with the state (``box_moves``: force-limited
-    servos) each step's start backoff is ``backoff_fraction`` of its box's widest range, as the filter's own
-    (:meth:`SafetyFilter._backoff`)."""
+    ``weight``, the input box ``lo``, ``hi`` ``(m,)``, the number of rows ``n_rows``, ``linearisations``, the
+    solver's ``max_iter`` and the ``active_tolerance``. Each step's start backoff is the filter's own
+    (:func:`~iclsafe.filter._kernels.start_backoff` of the step's box, which moves with the state for force-limited
+    servos)."""
 
     prepare: tuple  # type: ignore[type-arg]
     mode: int
@@ -175,12 +175,10 @@ class FilterArgs(NamedTuple):
     weight: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
-    backoff: np.ndarray
+    n_rows: int
     linearisations: int
     max_iter: int
     active_tolerance: float
-    box_moves: bool
-    backoff_fraction: float
 
 
 class EstimatorArgs(NamedTuple):
@@ -391,12 +389,8 @@ def _filter(filt, estimator, u_nom, lo, hi):  # type: ignore[no-untyped-def]
         return none
     args = _bound_args(filt, estimator, theta)
     aim = Aim(u_nom, filt.weight, lo, hi, filt.max_iter)
-    backoff = filt.backoff.copy()
-    if filt.box_moves:  # (SafetyFilter._backoff of this step's box)
-        size = 0.0
-        for j in range(lo.size):
-            size = max(size, hi[j] - lo[j])
-        backoff[:] = max(filt.backoff_fraction * size, 2.0 * K.FEASIBLE)
+    backoff = np.empty(filt.n_rows)
+    K.start_backoff(lo, hi, u_nom, backoff)  # (SafetyFilter._backoff of this step's box)
     out = whole_step(args, filt.box_lower, filt.box_upper, filt.diameter, filt.prepare, aim, backoff, filt.linearisations)
     if out is None:
         return none

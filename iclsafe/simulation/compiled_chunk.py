@@ -28,7 +28,6 @@ from ..control import ComputedTorque, TaskSpaceComputedTorque
 from ..dynamics import EulerLagrangeDynamics
 from ..estimator import ICLEstimator
 from ..filter import Mode, ProjectionQP, SafetyFilter
-from ..filter.safety_filter import BACKOFF
 from ..plants import MujocoPlant
 from . import _chunk_kernel as C
 from .trace import Trace
@@ -67,7 +66,6 @@ class CompiledSteps:
             mujoco_calls.handle(dyn.model), mujoco_calls.handle(nd), nd.qpos, nd.qvel, dyn.Mbar, dyn.cbar, dyn.f_known,
             nd.qfrc_bias, nd.qfrc_passive, dyn._v, sources, source, index, table.ys, _servo_arguments(dyn),
         )
-        m = dyn.n_inputs
         kp, kd, error_limit, limited = _joint_gains(ctrl, dyn.model.nq)
         self._control = C.ControlArgs(
             np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)), kp, kd, error_limit, limited, dyn.fixed_inertia,
@@ -79,8 +77,8 @@ class CompiledSteps:
         box_lower, box_upper = filt._box
         self._filter = C.FilterArgs(
             prepare_args, filt._mode_code, kind, p1, p2, filt.needs_transport, filt._no_truth, filt._no_truth, box_lower, box_upper,
-            filt._diameter, filt.input_weight, filt.u_lower, filt.u_upper, filt._backoff(np.zeros(m), builder.n_rows), filt.linearisations,
-            filt._backend.max_iter, filt.active_tolerance, dyn._servo_box is not None, BACKOFF,  # type: ignore[attr-defined]
+            filt._diameter, filt.input_weight, filt.u_lower, filt.u_upper, builder.n_rows, filt.linearisations,
+            filt._backend.max_iter, filt.active_tolerance,  # type: ignore[attr-defined]
         )
         self.trace_args = C.TraceArgs(
             trace.q, trace.v, trace.points, trace.reference, trace.u_nom, trace.u, trace.h, trace.psi, trace.theta_con, trace.slack,
