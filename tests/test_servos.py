@@ -40,22 +40,22 @@ def _arm(integrator: str, kv: str) -> mujoco.MjModel:
     return mjcf.load_model(SERVO_ARM.format(integrator=integrator, kv=kv), is_xml=True)
 
 
-def _form(form: str, model: mujoco.MjModel, joints: list[str]) -> tuple[EulerLagrangeDynamics | RigidBodyDynamics, np.ndarray]:
-    """The dynamics form and its true theta: the mass scale and dampings, or the forearm's ten parameters and dampings."""
+def _form(form: str, integrator: str, kv: str) -> tuple[MujocoPlant, EulerLagrangeDynamics | RigidBodyDynamics, np.ndarray]:
+    """The servo arm's plant, the dynamics form and its true theta: the mass scale and dampings, or the forearm's ten
+    parameters and dampings (both joints' dampings uncertain)."""
+    model, joints = _arm(integrator, kv), ["shoulder", "elbow"]
+    plant = MujocoPlant(model, joints)
     if form == "euler-lagrange":
-        return EulerLagrangeDynamics(model, joints), MujocoPlant(model, joints).true_theta()
+        return plant, EulerLagrangeDynamics(model, joints), plant.true_theta()
     dynamics = RigidBodyDynamics(model, {"fore": "full"}, joints)
-    return dynamics, dynamics.true_theta(model)
+    return plant, dynamics, dynamics.true_theta(model)
 
 
 @pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize(("integrator", "kv"), CASES)
 def test_the_icl_data_equation_holds_under_mujocos_step_with_servos(integrator: str, kv: str, form: str) -> None:
     """``Y theta_true = z`` to round-off for random states and targets, with the servos' bias a known force."""
-    model = _arm(integrator, kv)
-    joints = ["shoulder", "elbow"]
-    plant = MujocoPlant(model, joints)
-    dynamics, theta = _form(form, model, joints)
+    plant, dynamics, theta = _form(form, integrator, kv)
     np.testing.assert_allclose(dynamics.B, np.diag([60.0, 50.0]), rtol=1e-12)  # (g kp: the bias is not in B)
     rng, worst = np.random.default_rng(0), 0.0
     for _ in range(200):
@@ -72,10 +72,8 @@ def test_the_icl_data_equation_holds_under_mujocos_step_with_servos(integrator: 
 @pytest.mark.parametrize(("integrator", "kv"), CASES)
 def test_the_controllers_torque_is_mapped_to_the_servos_target(integrator: str, kv: str, form: str) -> None:
     """``u = inverse_dynamics(a, theta_true)`` is a target that, applied to MuJoCo's step, realises the acceleration."""
-    model = _arm(integrator, kv)
-    joints = ["shoulder", "elbow"]
-    plant = MujocoPlant(model, joints)
-    dynamics, theta = _form(form, model, joints)
+    plant, dynamics, theta = _form(form, integrator, kv)
+    model = plant.model
     rng, worst = np.random.default_rng(1), 0.0
     for _ in range(50):
         q, v = rng.uniform(-1.0, 1.0, 2), rng.uniform(-1.0, 1.0, 2)
