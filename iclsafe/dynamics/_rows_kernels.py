@@ -306,8 +306,22 @@ def quadratic_max(A, radius):  # type: ignore[no-untyped-def]
     """An upper bound on ``x^T A x`` over the box ``|x_j| <= radius_j`` (``A`` square).
 
     With the diagonal clipped at 0 (``A_jj x_j^2 <= max(A_jj, 0) x_j^2``) the form is convex along every
-    coordinate, so its maximum over the box is at a vertex: all ``2^p`` vertices up to ``p = 8``,
-    else the entry-wise bound ``sum_jk |A_jk| r_j r_k``.
+    coordinate, so its maximum over the box is at a vertex: all ``2^p`` vertices up to ``p = 8``
+    (:func:`vertex_max`), else the entry-wise bound ``sum_jk |A_jk| r_j r_k``.
+    """
+    p = radius.size
+    return vertex_max(A, radius, np.empty((p, p)), np.empty(p))
+
+
+@jit
+def vertex_max(A, radius, terms, signs):  # type: ignore[no-untyped-def]
+    """:func:`quadratic_max` with its scratch: ``terms`` ``(p, p)`` and ``signs`` ``(p,)``, overwritten.
+
+    Each vertex's value is the sum, in index order, of ``max(A_jj, 0) x_j x_j`` and ``A_jk x_j x_k`` (``k != j``).
+    With ``x_j = s_j r_j`` (``s_j = +-1``) a term is ``s_j s_k (A_jk r_j) r_k``: a sign flip is exact in floating point,
+    so the products ``(A_jk r_j) r_k`` are formed once (``terms``) and each vertex only adds them with its signs, the
+    same numbers in the same order as multiplying them out at every vertex. ``x`` and ``-x`` give the same value
+    (every term has two signs), so only the vertices with ``x_{p-1} = +r_{p-1}`` are visited.
     """
     p = radius.size
     if p > 8:
@@ -316,42 +330,128 @@ def quadratic_max(A, radius):  # type: ignore[no-untyped-def]
             for k in range(p):
                 out += abs(A[j, k]) * radius[j] * radius[k]
         return out
+    _vertex_terms(A, radius, terms)
     best = 0.0
-    x = np.empty(p)
-    for mask in range(1 << p):
+    if p == 0:
+        return best
+    for mask in range(1 << (p - 1), 1 << p):
         for j in range(p):
-            x[j] = radius[j] if (mask >> j) & 1 else -radius[j]
+            signs[j] = 1.0 if (mask >> j) & 1 else -1.0
         value = 0.0
         for j in range(p):
-            value += max(A[j, j], 0.0) * x[j] * x[j]
+            value += terms[j, j]
             for k in range(p):
                 if k != j:
-                    value += A[j, k] * x[j] * x[k]
+                    value += terms[j, k] if signs[j] == signs[k] else -terms[j, k]
         best = max(best, value)
     return best
 
 
 @jit
-def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, scales):  # type: ignore[no-untyped-def]
+def _vertex_terms(A, radius, terms):  # type: ignore[no-untyped-def]
+    """``terms[j, k] = (A_jk r_j) r_k`` off the diagonal and ``(max(A_jj, 0) r_j) r_j`` on it (:func:`vertex_max`)."""
+    p = radius.size
+    for j in range(p):
+        for k in range(p):
+            terms[j, k] = A[j, k] * radius[j] * radius[k] if k != j else max(A[j, j], 0.0) * radius[j] * radius[j]
+
+
+class RemainderWork(NamedTuple):
+    """Scratch of :func:`inertia_remainder`, made once per call of :func:`el_assemble` and overwritten per row:
+    ``Nw``, ``n0`` ``(nv,)``, ``A``, ``terms`` ``(p, p)``, ``V`` ``(p, nv)``, ``signs`` ``(p,)``."""
+
+    Nw: np.ndarray
+    n0: np.ndarray
+    A: np.ndarray
+    terms: np.ndarray
+    V: np.ndarray
+    signs: np.ndarray
+
+
+@jit
+def remainder_work(nv, p):  # type: ignore[no-untyped-def]
+    """A :class:`RemainderWork` for ``nv`` joints and ``p`` parameters."""
+    return RemainderWork(np.empty(nv), np.empty(nv), np.empty((p, p)), np.empty((p, p)), np.empty((p, nv)), np.empty(p))
+
+
+@jit
+def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, scales, work):  # type: ignore[no-untyped-def]
     """An upper bound on ``-w^T Delta_N eta`` over the allowed parameters (section 4 of
     :mod:`~iclsafe.dynamics.euler_lagrange_rows`), from the step's :class:`Reference` (``N_ref``, ``Mr_inv``,
     ``deviation``, ``dual_e``), :class:`Reach` (``X``; ``Mbar_X_T`` = ``(Mbar X)^T``), the uncertain ``dofs`` and the
     :class:`Scales`: the quadratic form, maximised over the box of deviations; the cubic one, entry by entry; the rest,
-    ``||Delta_N w||_* eps_M^2 eta_M``."""
+    ``||Delta_N w||_* eps_M^2 eta_M``. ``work``: a :class:`RemainderWork` (overwritten).
+
+    ``n_j = N_j w`` (``N_s = -N_ref / s_ref``, ``N_d_j = I dt e_j e_j^T``) has one entry for a damping, so the products
+    ``n X`` and ``n M_r^{-1}`` are formed row by row without the zeros (the same sums, in the same order, as the
+    dense product that skips zero entries)."""
     implicit, dt, s_ref, eta_M, eps_M = scales
+    _damping_products(w, N_ref, Mr_inv, X, dofs, implicit * dt, s_ref, work)
+    quad = vertex_max(work.A, deviation, work.terms, work.signs)
+    cubic = _cubic(work.V, Mbar_X_T, X, dofs, deviation, implicit * dt)
+    Nw = work.Nw
+    # the rest: ||Delta_N w||_* eps_M^2 ||eta||_M
+    dual = (deviation[0] / s_ref) * math.sqrt(max(bilinear(Nw, Mr_inv, Nw), 0.0))
+    for j in range(dofs.size):
+        dof = dofs[j]
+        dual += implicit * dt * deviation[1 + j] * abs(w[dof]) * dual_e[dof]
+    return quad + cubic + _mul(dual * eps_M * eps_M, eta_M)
+
+
+@jit
+def _damping_products(w, N_ref, Mr_inv, X, dofs, implicit_dt, s_ref, work):  # type: ignore[no-untyped-def]
+    """:func:`inertia_remainder`'s products into ``work``: ``Nw = N_ref w``, ``n_0 = -Nw / s_ref``, the symmetrised
+    ``A = (n X + (n X)^T) / 2`` and ``V = n M_r^{-1}`` (row ``1 + j`` of ``n`` is ``implicit dt w_dof e_dof``)."""
+    Nw, n0, A, V = work.Nw, work.n0, work.A, work.V
     nv = w.size
     p = X.shape[1]
-    # n_j = N_j w: N_s = -N_ref / s_ref, N_d_j = I dt e_j e_j^T
-    Nw = mv(N_ref, w)
-    n = np.zeros((p, nv))
-    n[0] = -Nw / s_ref
+    for i in range(nv):
+        acc = 0.0
+        for j in range(nv):
+            acc += N_ref[i, j] * w[j]
+        Nw[i] = acc
+        n0[i] = -acc / s_ref
+    _sparse_row(n0, X, A[0])
+    _sparse_row(n0, Mr_inv, V[0])
     for j in range(dofs.size):
-        n[1 + j, dofs[j]] = implicit * dt * w[dofs[j]]
-    A = mm(n, X)  # -w^T Delta_N eta_1 = sum_jk A_jk x_j x_k (x = theta - theta_ref, eta_1 = -X x)
-    A = 0.5 * (A + A.T)
-    quad = quadratic_max(A, deviation)
-    # cubic: -w^T Delta_N z_1, z_1 = M_r^{-1} Delta_M X x: -sum_jlk x_j x_l x_k (M_r^{-1} n_j)^T M_l X_k
-    V = mm(n, Mr_inv)
+        dof = dofs[j]
+        n_j = implicit_dt * w[dof]
+        _single_row(n_j, X[dof], A[1 + j])
+        _single_row(n_j, Mr_inv[dof], V[1 + j])
+    for j in range(p):
+        for k in range(j, p):
+            half = 0.5 * (A[j, k] + A[k, j])
+            A[j, k] = half
+            A[k, j] = half
+
+
+@jit
+def _sparse_row(x, M, out):  # type: ignore[no-untyped-def]
+    """``out = x^T M``, summed in index order over the nonzero entries of ``x`` (as :func:`~iclsafe._linalg.mm`)."""
+    for c in range(out.size):
+        acc = 0.0
+        for i in range(x.size):
+            if x[i] != 0.0:
+                acc += x[i] * M[i, c]
+        out[c] = acc
+
+
+@jit
+def _single_row(x, row, out):  # type: ignore[no-untyped-def]
+    """``out = x row``, the product of a row of ``n`` whose one entry is ``x`` (zeros where ``x`` is 0, as
+    :func:`~iclsafe._linalg.mm`)."""
+    for c in range(out.size):
+        acc = 0.0
+        if x != 0.0:
+            acc += x * row[c]
+        out[c] = acc
+
+
+@jit
+def _cubic(V, Mbar_X_T, X, dofs, deviation, implicit_dt):  # type: ignore[no-untyped-def]
+    """The cubic term of :func:`inertia_remainder`: ``-w^T Delta_N z_1``, ``z_1 = M_r^{-1} Delta_M X x``, bounded
+    entry by entry: ``sum_jlk |(M_r^{-1} n_j)^T M_l X_k| delta_j delta_l delta_k`` (``V = n M_r^{-1}``)."""
+    p, nv = V.shape
     cubic = 0.0
     for j in range(p):
         if deviation[j] == 0.0:
@@ -359,16 +459,24 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, sc
         for k in range(p):
             if deviation[k] == 0.0:
                 continue
-            cubic += abs(dot(V[j], Mbar_X_T[k])) * deviation[j] * deviation[0] * deviation[k]
+            acc = 0.0
+            for i in range(nv):
+                acc += V[j, i] * Mbar_X_T[k, i]
+            cubic += abs(acc) * deviation[j] * deviation[0] * deviation[k]
             for l in range(dofs.size):
                 dof = dofs[l]
-                cubic += implicit * dt * abs(V[j, dof] * X[dof, k]) * deviation[j] * deviation[1 + l] * deviation[k]
-    # the rest: ||Delta_N w||_* eps_M^2 ||eta||_M
-    dual = (deviation[0] / s_ref) * math.sqrt(max(bilinear(Nw, Mr_inv, Nw), 0.0))
-    for j in range(dofs.size):
-        dof = dofs[j]
-        dual += implicit * dt * deviation[1 + j] * abs(w[dof]) * dual_e[dof]
-    return quad + cubic + _mul(dual * eps_M * eps_M, eta_M)
+                cubic += implicit_dt * abs(V[j, dof] * X[dof, k]) * deviation[j] * deviation[1 + l] * deviation[k]
+    return cubic
+
+
+@jit
+def _scaled_product(s, M, x, out):  # type: ignore[no-untyped-def]
+    """``out = s (M x)`` (``M x`` summed in index order, then scaled: the numbers of ``s * mv(M, x)``)."""
+    for j in range(out.size):
+        acc = 0.0
+        for k in range(x.size):
+            acc += M[j, k] * x[k]
+        out[j] = s * acc
 
 
 @jit
@@ -392,8 +500,7 @@ def el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, lift):  #
     a = np.empty((n_rows, m))
     phi = np.empty((n_rows, p))
     c = np.empty(n_rows)
-    remainder = np.zeros(n_rows)
-    psi_next = np.empty(n_rows)
+    remainder, psi_next = np.zeros(n_rows), np.empty(n_rows)
     phi_u = np.zeros((n_rows, p, m))
     c_u = np.zeros((n_rows, m))
     base = f - mv(fixed_inertia, a0)
@@ -401,11 +508,12 @@ def el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, lift):  #
     NK = mm(N_ref, K)
     NfK = mm(fixed_inertia, K)
     Mbar_X_T = np.ascontiguousarray(mm(Mbar, X).T)
+    w_t, work = np.empty(nv), remainder_work(nv, p)  # (scratch, overwritten per row)
     for i in range(n_rows):
         lam = lift[i]
         w1 = 1.0 + lam * dt
         g = grad1[i]
-        w_t = s_ref * mv(Mr_inv, g)  # M_t^{-1} grad, M_t = M_r / s_ref
+        _scaled_product(s_ref, Mr_inv, g, w_t)  # w_t = M_t^{-1} grad, M_t = M_r / s_ref
         F0 = (w1 * h1[i] - h[i]) / dt
         psi_next[i] = F0
         scale = w1 * dt
@@ -430,7 +538,7 @@ def el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, lift):  #
                 phi_u[i, 1 + j, col] = -scale * w_t[dof] * implicit * dt * K[dof, col]
         rem = 0.0
         if not known:
-            rem = scale * inertia_remainder(w_t, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, scales)
+            rem = scale * inertia_remainder(w_t, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, scales, work)
             rem += _mul(s_hi * w1 / dt, curvature[i])
         remainder[i] = rem
         c[i] = scale * dot(w_t, base) + rem
