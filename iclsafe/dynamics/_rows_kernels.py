@@ -244,7 +244,7 @@ def el_prepare(model, theta_ref, deviation, theta_lower):  # type: ignore[no-unt
     for j in range(nv):
         dual_e[j] = math.sqrt(max(Mr_inv[j, j], 0.0))
     mu = 1.0
-    if np.any(deviation > 0.0):
+    if any_positive(deviation):
         s_lo = theta_lower[0]
         mu = s_lo / s_ref
         for j in range(dofs.size):
@@ -272,7 +272,8 @@ def el_step(u, model, ref):  # type: ignore[no-untyped-def]
     s_ref = ref.theta_ref[0]
     nv = v.size
     p = 1 + dofs.size
-    a0 = mv(K, u) + a_b
+    a0 = np.empty(nv)
+    _product_plus(K, u, a_b, a0)  # a0 = K u + a_b
     q1 = np.empty(nv)
     for j in range(nv):
         q1[j] = q[j] + dt * (v[j] + dt * a0[j])
@@ -280,9 +281,14 @@ def el_step(u, model, ref):  # type: ignore[no-untyped-def]
     eta_M = 0.0
     eps_M = 0.0
     delta = np.zeros(nv)
-    if np.any(deviation > 0.0):
-        phi_s = cbar + mv(Mbar, a0)
-        X[:, 0] = mv(Mr_inv, phi_s)
+    if any_positive(deviation):
+        phi_s = np.empty(nv)
+        _product_plus(Mbar, a0, cbar, phi_s)  # phi_s = cbar + Mbar a0
+        for i in range(nv):  # X[:, 0] = M_r^{-1} phi_s
+            acc = 0.0
+            for k in range(nv):
+                acc += Mr_inv[i, k] * phi_s[k]
+            X[i, 0] = acc
         y_dual = deviation[0] * math.sqrt(max(bilinear(phi_s, Mr_inv, phi_s), 0.0))
         eps_M = deviation[0] / s_ref
         for j in range(dofs.size):
@@ -371,7 +377,12 @@ class RemainderWork(NamedTuple):
 @jit
 def remainder_work(nv, p):  # type: ignore[no-untyped-def]
     """A :class:`RemainderWork` for ``nv`` joints and ``p`` parameters."""
-    return RemainderWork(np.empty(nv), np.empty(nv), np.empty((p, p)), np.empty((p, p)), np.empty((p, nv)), np.empty(p))
+    buffer = np.empty(2 * nv + 2 * p * p + p * nv + p)  # (one allocation; the fields are views of it)
+    Nw, n0 = buffer[:nv], buffer[nv : 2 * nv]
+    A = buffer[2 * nv : 2 * nv + p * p].reshape((p, p))
+    terms = buffer[2 * nv + p * p : 2 * nv + 2 * p * p].reshape((p, p))
+    V = buffer[2 * nv + 2 * p * p : 2 * nv + 2 * p * p + p * nv].reshape((p, nv))
+    return RemainderWork(Nw, n0, A, terms, V, buffer[2 * nv + 2 * p * p + p * nv :])
 
 
 @jit
@@ -470,6 +481,40 @@ def _cubic(V, Mbar_X_T, X, dofs, deviation, implicit_dt):  # type: ignore[no-unt
 
 
 @jit
+def any_positive(x):  # type: ignore[no-untyped-def]
+    """Whether some entry of ``x`` is ``> 0`` (``np.any(x > 0.0)`` without the temporary mask)."""
+    for j in range(x.size):
+        if x[j] > 0.0:
+            return True
+    return False
+
+
+@jit
+def _product_plus(M, x, y, out, sign=1.0):  # type: ignore[no-untyped-def]
+    """``out = y + M x`` (``sign`` 1) or ``y - M x`` (``sign`` -1), ``M x`` summed in index order: the numbers of
+    ``y + mv(M, x)`` and ``y - mv(M, x)`` without the temporary."""
+    for j in range(out.size):
+        acc = 0.0
+        for k in range(x.size):
+            acc += M[j, k] * x[k]
+        out[j] = y[j] + acc if sign > 0.0 else y[j] - acc
+
+
+@jit
+def _product_transposed(A, B, out):  # type: ignore[no-untyped-def]
+    """``out = (A B)^T``, each entry summed in index order over the nonzero entries of ``A`` (as
+    :func:`~iclsafe._linalg.mm`)."""
+    r, n = A.shape
+    for i in range(r):
+        for c in range(B.shape[1]):
+            acc = 0.0
+            for k in range(n):
+                if A[i, k] != 0.0:
+                    acc += A[i, k] * B[k, c]
+            out[c, i] = acc
+
+
+@jit
 def _scaled_product(s, M, x, out):  # type: ignore[no-untyped-def]
     """``out = s (M x)`` (``M x`` summed in index order, then scaled: the numbers of ``s * mv(M, x)``)."""
     for j in range(out.size):
@@ -490,24 +535,19 @@ def el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, lift):  #
     theta_ref, deviation, Mr_inv, K, _, N_ref, _, dual_e = ref
     a0, X = reach.a0, reach.X
     scales = Scales(implicit, dt, theta_ref[0], reach.eta_M, reach.eps_M)
-    n_rows = h.size
-    nv = v.size
-    m = u.size
-    p = 1 + dofs.size
+    n_rows, nv, m, p = h.size, v.size, u.size, 1 + dofs.size
     s_ref = theta_ref[0]
     s_hi = s_ref + deviation[0]
-    known = not np.any(deviation > 0.0)
-    a = np.empty((n_rows, m))
-    phi = np.empty((n_rows, p))
-    c = np.empty(n_rows)
+    known = not any_positive(deviation)
+    a, phi, c = np.empty((n_rows, m)), np.empty((n_rows, p)), np.empty(n_rows)
     remainder, psi_next = np.zeros(n_rows), np.empty(n_rows)
-    phi_u = np.zeros((n_rows, p, m))
-    c_u = np.zeros((n_rows, m))
-    base = f - mv(fixed_inertia, a0)
+    phi_u, c_u = np.zeros((n_rows, p, m)), np.zeros((n_rows, m))
+    base, Mbar_X_T = np.empty(nv), np.empty((p, nv))
+    _product_plus(fixed_inertia, a0, f, base, -1.0)  # base = f - fixed_inertia a0
     Na0 = mv(N_ref, a0)
     NK = mm(N_ref, K)
     NfK = mm(fixed_inertia, K)
-    Mbar_X_T = np.ascontiguousarray(mm(Mbar, X).T)
+    _product_transposed(Mbar, X, Mbar_X_T)  # (Mbar X)^T
     w_t, work = np.empty(nv), remainder_work(nv, p)  # (scratch, overwritten per row)
     for i in range(n_rows):
         lam = lift[i]
@@ -606,7 +646,7 @@ def all_rows(u, model, ref, reach, table, coords, h1, grad1, curvature, h, targe
     kind, params, set_table, hinge_masks, slide_masks = table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks
     ys, Js, ys1, Js1 = coords.ys, coords.Js, coords.ys1, coords.Js1
     delta = reach.delta
-    known = not np.any(ref.deviation > 0.0)
+    known = not any_positive(ref.deviation)
     if known:
         curvature[:] = 0.0
     dq = reach.q1 - model.q

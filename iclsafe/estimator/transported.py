@@ -37,22 +37,44 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._jit import jit
-from .._linalg import mm, mv
 from ..parameters import ParameterSet
 
 
 @jit
 def transport_rows(basis, decay_n, anchor, phi):  # type: ignore[no-untyped-def]
-    """``Phi_k^T phi_i = W^T (e^n * (V^T phi_i))`` per row of ``phi`` ``(d, p)`` (``decay_n = e^n``, ``anchor = W``)."""
-    return mm(mm(phi, basis) * decay_n, anchor)
+    """``Phi_k^T phi_i = W^T (e^n * (V^T phi_i))`` per row of ``phi`` ``(d, p)`` (``decay_n = e^n``, ``anchor = W``).
+
+    Row by row, with each product summed in index order over the nonzero entries (the numbers of
+    ``mm(mm(phi, basis) * decay_n, anchor)``, without its two temporaries)."""
+    d, p = phi.shape
+    out = np.empty((d, anchor.shape[1]))
+    t = np.empty(p)
+    for i in range(d):
+        for j in range(p):
+            acc = 0.0
+            for k in range(p):
+                if phi[i, k] != 0.0:
+                    acc += phi[i, k] * basis[k, j]
+            t[j] = acc * decay_n[j]
+        for c in range(anchor.shape[1]):
+            acc = 0.0
+            for j in range(p):
+                if t[j] != 0.0:
+                    acc += t[j] * anchor[j, c]
+            out[i, c] = acc
+    return out
 
 
 @jit
 def excursion_rows(support_moved, moved, theta_hat_0, phi, allowance):  # type: ignore[no-untyped-def]
     """``sigma_Theta(Phi^T phi_i) - (Phi^T phi_i)^T theta_hat_0 + ||phi_i|| epsilon`` per row, from the support values
     ``support_moved`` of the transported rows ``moved = Phi^T phi``: ``max phi_i^T (theta - theta_hat_k)`` over the set."""
-    out = support_moved - mv(moved, theta_hat_0)
+    out = np.empty(phi.shape[0])
     for i in range(phi.shape[0]):
+        acc = 0.0
+        for j in range(moved.shape[1]):
+            acc += moved[i, j] * theta_hat_0[j]
+        out[i] = support_moved[i] - acc
         norm = 0.0
         for j in range(phi.shape[1]):
             norm += phi[i, j] * phi[i, j]
@@ -67,15 +89,17 @@ def adaptive_bound(robust, phi, theta_hat, theta_ub, excursion, use_excursion): 
     replaced by the robust bound."""
     d = phi.shape[0]
     out = np.empty(d)
-    base = mv(phi, theta_hat)
     for i in range(d):
+        base = 0.0
         norm = 0.0
         for j in range(phi.shape[1]):
+            base += phi[i, j] * theta_hat[j]
+        for j in range(phi.shape[1]):
             norm += phi[i, j] * phi[i, j]
-        paper = base[i] + math.sqrt(norm) * theta_ub
+        paper = base + math.sqrt(norm) * theta_ub
         value = min(robust[i], paper)
         if use_excursion:
-            value = min(value, base[i] + excursion[i])
+            value = min(value, base + excursion[i])
         out[i] = value if math.isfinite(value) else robust[i]  # a non-finite bound: the robust one
     return out
 
