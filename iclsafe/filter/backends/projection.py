@@ -66,11 +66,11 @@ def _reflect(R, y, j, count):  # type: ignore[no-untyped-def]
 
 
 @jit
-def least_squares(A, columns, count, rhs):  # type: ignore[no-untyped-def]
-    """``argmin_s ||A[:, columns[:count]] s - rhs||`` by Householder QR (``A`` ``(r, k)``); shape ``(count,)``.
-    A column dependent on the earlier ones (its pivot below ``1e-13`` of the largest column) gets ``s = 0``."""
+def least_squares(A, columns, count, rhs, R, y, s):  # type: ignore[no-untyped-def]
+    """``argmin_s ||A[:, columns[:count]] s - rhs||`` by Householder QR (``A`` ``(r, k)``), into ``s[:count]``.
+    A column dependent on the earlier ones (its pivot below ``1e-13`` of the largest column) gets ``s = 0``.
+    ``R`` ``(r, >= count)`` and ``y`` ``(r,)``: scratch (the QR works on the first ``count`` columns of ``R``)."""
     r = A.shape[0]
-    R = np.empty((r, count))
     largest = 0.0
     for j in range(count):
         norm = 0.0
@@ -78,18 +78,17 @@ def least_squares(A, columns, count, rhs):  # type: ignore[no-untyped-def]
             R[i, j] = A[i, columns[j]]
             norm += R[i, j] * R[i, j]
         largest = max(largest, math.sqrt(norm))
-    y = rhs.copy()
+    y[:] = rhs
     steps = min(r, count)
     for j in range(steps):
         _reflect(R, y, j, count)
-    s = np.zeros(count)
+    s[:count] = 0.0
     for j in range(steps - 1, -1, -1):
         if abs(R[j, j]) > 1e-13 * max(largest, 1e-300):
             acc = y[j]
             for col in range(j + 1, steps):
                 acc -= R[j, col] * s[col]
             s[j] = acc / R[j, j]
-    return s
 
 
 @jit
@@ -124,9 +123,10 @@ def _step_back(x, s, columns, count, passive):  # type: ignore[no-untyped-def]
 
 
 @jit
-def _passive_solve(A, rhs, x, passive, columns, t, budget):  # type: ignore[no-untyped-def]
+def _passive_solve(A, rhs, x, passive, columns, t, budget, R, y, s):  # type: ignore[no-untyped-def]
     """Lawson and Hanson's inner loop after column ``t`` entered: ``(accepted, iterations)``; ``accepted`` is
-    False when ``t``'s own value came out non-positive at once (round-off: it leaves again)."""
+    False when ``t``'s own value came out non-positive at once (round-off: it leaves again). ``R`` ``(r, k)``, ``y``
+    ``(r,)``, ``s`` ``(k,)``: the least-squares solves' scratch."""
     k = x.size
     for iteration in range(budget):
         count = 0
@@ -134,7 +134,7 @@ def _passive_solve(A, rhs, x, passive, columns, t, budget):  # type: ignore[no-u
             if passive[j]:
                 columns[count] = j
                 count += 1
-        s = least_squares(A, columns, count, rhs)
+        least_squares(A, columns, count, rhs, R, y, s)
         lowest, entering = np.inf, 1.0
         for c in range(count):
             lowest = min(lowest, s[c])
@@ -161,13 +161,14 @@ def nnls(A, rhs, max_iter):  # type: ignore[no-untyped-def]
     blocked = np.zeros(k, dtype=np.bool_)  # entered with a non-positive value: not again until x moves
     columns = np.empty(k, dtype=np.int64)
     residual = rhs.copy()
+    R, y, s = np.empty((r, k)), np.empty(r), np.empty(k)  # (scratch of every least-squares solve)
     used = 0
     while True:
         t = _entering(A, residual, passive, blocked, 1e-13 * max(k, 1))
         if t < 0:
             return x, residual, True
         passive[t] = True
-        accepted, iterations = _passive_solve(A, rhs, x, passive, columns, t, max_iter - used)
+        accepted, iterations = _passive_solve(A, rhs, x, passive, columns, t, max_iter - used, R, y, s)
         used += iterations
         if used > max_iter:
             return x, residual, False
