@@ -397,10 +397,10 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, sc
     ``n X`` and ``n M_r^{-1}`` are formed row by row without the zeros (the same sums, in the same order, as the
     dense product that skips zero entries)."""
     implicit, dt, s_ref, eta_M, eps_M = scales
-    _damping_products(w, N_ref, Mr_inv, X, dofs, implicit * dt, s_ref, work)
-    quad = vertex_max(work.A, deviation, work.terms, work.signs)
-    cubic = _cubic(work.V, Mbar_X_T, X, dofs, deviation, implicit * dt)
-    Nw = work.Nw
+    Nw, n0, A, terms, V, signs = work
+    _damping_products(w, N_ref, Mr_inv, X, dofs, implicit * dt, s_ref, Nw, n0, A, V)
+    quad = vertex_max(A, deviation, terms, signs)
+    cubic = _cubic(V, Mbar_X_T, X, dofs, deviation, implicit * dt)
     # the rest: ||Delta_N w||_* eps_M^2 ||eta||_M
     dual = (deviation[0] / s_ref) * math.sqrt(max(bilinear(Nw, Mr_inv, Nw), 0.0))
     for j in range(dofs.size):
@@ -410,10 +410,10 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, sc
 
 
 @jit
-def _damping_products(w, N_ref, Mr_inv, X, dofs, implicit_dt, s_ref, work):  # type: ignore[no-untyped-def]
-    """:func:`inertia_remainder`'s products into ``work``: ``Nw = N_ref w``, ``n_0 = -Nw / s_ref``, the symmetrised
-    ``A = (n X + (n X)^T) / 2`` and ``V = n M_r^{-1}`` (row ``1 + j`` of ``n`` is ``implicit dt w_dof e_dof``)."""
-    Nw, n0, A, V = work.Nw, work.n0, work.A, work.V
+def _damping_products(w, N_ref, Mr_inv, X, dofs, implicit_dt, s_ref, Nw, n0, A, V):  # type: ignore[no-untyped-def]
+    """:func:`inertia_remainder`'s products into its scratch (:class:`RemainderWork`): ``Nw = N_ref w``,
+    ``n_0 = -Nw / s_ref``, the symmetrised ``A = (n X + (n X)^T) / 2`` and ``V = n M_r^{-1}`` (row ``1 + j`` of ``n`` is
+    ``implicit dt w_dof e_dof``). Rows are passed by index, not as views (a view is a reference count each way)."""
     nv = w.size
     p = X.shape[1]
     for i in range(nv):
@@ -422,13 +422,13 @@ def _damping_products(w, N_ref, Mr_inv, X, dofs, implicit_dt, s_ref, work):  # t
             acc += N_ref[i, j] * w[j]
         Nw[i] = acc
         n0[i] = -acc / s_ref
-    _sparse_row(n0, X, A[0])
-    _sparse_row(n0, Mr_inv, V[0])
+    _sparse_row(n0, X, A)
+    _sparse_row(n0, Mr_inv, V)
     for j in range(dofs.size):
         dof = dofs[j]
         n_j = implicit_dt * w[dof]
-        _single_row(n_j, X[dof], A[1 + j])
-        _single_row(n_j, Mr_inv[dof], V[1 + j])
+        _single_row(n_j, X, dof, A, 1 + j)
+        _single_row(n_j, Mr_inv, dof, V, 1 + j)
     for j in range(p):
         for k in range(j, p):
             half = 0.5 * (A[j, k] + A[k, j])
@@ -438,24 +438,24 @@ def _damping_products(w, N_ref, Mr_inv, X, dofs, implicit_dt, s_ref, work):  # t
 
 @jit
 def _sparse_row(x, M, out):  # type: ignore[no-untyped-def]
-    """``out = x^T M``, summed in index order over the nonzero entries of ``x`` (as :func:`~iclsafe._linalg.mm`)."""
-    for c in range(out.size):
+    """``out[0] = x^T M``, summed in index order over the nonzero entries of ``x`` (as :func:`~iclsafe._linalg.mm`)."""
+    for c in range(out.shape[1]):
         acc = 0.0
         for i in range(x.size):
             if x[i] != 0.0:
                 acc += x[i] * M[i, c]
-        out[c] = acc
+        out[0, c] = acc
 
 
 @jit
-def _single_row(x, row, out):  # type: ignore[no-untyped-def]
-    """``out = x row``, the product of a row of ``n`` whose one entry is ``x`` (zeros where ``x`` is 0, as
-    :func:`~iclsafe._linalg.mm`)."""
-    for c in range(out.size):
+def _single_row(x, M, source, out, target):  # type: ignore[no-untyped-def]
+    """``out[target] = x M[source]``, the product of a row of ``n`` whose one entry ``x`` is in column ``source``
+    (zeros where ``x`` is 0, as :func:`~iclsafe._linalg.mm`)."""
+    for c in range(out.shape[1]):
         acc = 0.0
         if x != 0.0:
-            acc += x * row[c]
-        out[c] = acc
+            acc += x * M[source, c]
+        out[target, c] = acc
 
 
 @jit
