@@ -26,29 +26,42 @@ def dot(x, y):  # type: ignore[no-untyped-def]
 @jit
 def mv(A, x):  # type: ignore[no-untyped-def]
     """``A x``: ``A`` ``(r, n)``, ``x`` ``(n,)``; shape ``(r,)``."""
+    out = np.empty(A.shape[0])
+    mv_into(A, x, out)
+    return out
+
+
+@jit
+def mv_into(A, x, out):  # type: ignore[no-untyped-def]
+    """``out = A x`` (the numbers of :func:`mv`, into ``out`` ``(r,)``, which may be a strided view)."""
     r, n = A.shape
-    out = np.empty(r)
     for i in range(r):
         acc = 0.0
         for j in range(n):
             acc += A[i, j] * x[j]
         out[i] = acc
-    return out
 
 
 @jit
 def mm(A, B):  # type: ignore[no-untyped-def]
-    """``A B``: ``A`` ``(r, n)``, ``B`` ``(n, c)``; shape ``(r, c)``."""
-    r, n = A.shape
-    c = B.shape[1]
-    out = np.zeros((r, c))
-    for i in range(r):
-        for k in range(n):
-            aik = A[i, k]
-            if aik != 0.0:
-                for j in range(c):
-                    out[i, j] += aik * B[k, j]
+    """``A B``: ``A`` ``(r, n)``, ``B`` ``(n, c)``; shape ``(r, c)``. Each entry sums, in index order, the products of
+    the nonzero entries of ``A``'s row (a zero entry adds nothing, not even ``0 * inf``)."""
+    out = np.empty((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        vm_into(A[i], B, out[i])
     return out
+
+
+@jit
+def vm_into(x, B, out):  # type: ignore[no-untyped-def]
+    """``out = x^T B`` as a row of :func:`mm` (``x`` ``(n,)``, ``B`` ``(n, c)``, ``out`` ``(c,)``, a view allowed)."""
+    for j in range(out.size):
+        out[j] = 0.0
+    for k in range(x.size):
+        xk = x[k]
+        if xk != 0.0:
+            for j in range(out.size):
+                out[j] += xk * B[k, j]
 
 
 @jit

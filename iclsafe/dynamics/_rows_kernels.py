@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 from .._jit import jit
-from .._linalg import bilinear, dot, mm, mv
+from .._linalg import bilinear, dot, mm, mv, mv_into, vm_into
 from ..barriers.class_k import class_k_value
 from ..barriers.coordinates import affine_bound, chain_bounds
 from ..barriers.dispatch import barrier_gradient, barrier_value, derivative_bounds
@@ -273,7 +273,8 @@ def el_step(u, model, ref):  # type: ignore[no-untyped-def]
     nv = v.size
     p = 1 + dofs.size
     a0 = np.empty(nv)
-    _product_plus(K, u, a_b, a0)  # a0 = K u + a_b
+    mv_into(K, u, a0)
+    a0 += a_b  # a0 = K u + a_b
     q1 = np.empty(nv)
     for j in range(nv):
         q1[j] = q[j] + dt * (v[j] + dt * a0[j])
@@ -283,12 +284,9 @@ def el_step(u, model, ref):  # type: ignore[no-untyped-def]
     delta = np.zeros(nv)
     if any_positive(deviation):
         phi_s = np.empty(nv)
-        _product_plus(Mbar, a0, cbar, phi_s)  # phi_s = cbar + Mbar a0
-        for i in range(nv):  # X[:, 0] = M_r^{-1} phi_s
-            acc = 0.0
-            for k in range(nv):
-                acc += Mr_inv[i, k] * phi_s[k]
-            X[i, 0] = acc
+        mv_into(Mbar, a0, phi_s)
+        phi_s += cbar  # phi_s = cbar + Mbar a0
+        mv_into(Mr_inv, phi_s, X[:, 0])
         y_dual = deviation[0] * math.sqrt(max(bilinear(phi_s, Mr_inv, phi_s), 0.0))
         eps_M = deviation[0] / s_ref
         for j in range(dofs.size):
@@ -413,7 +411,7 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, sc
 def _damping_products(w, N_ref, Mr_inv, X, dofs, implicit_dt, s_ref, Nw, n0, A, V):  # type: ignore[no-untyped-def]
     """:func:`inertia_remainder`'s products into its scratch (:class:`RemainderWork`): ``Nw = N_ref w``,
     ``n_0 = -Nw / s_ref``, the symmetrised ``A = (n X + (n X)^T) / 2`` and ``V = n M_r^{-1}`` (row ``1 + j`` of ``n`` is
-    ``implicit dt w_dof e_dof``). Rows are passed by index, not as views (a view is a reference count each way)."""
+    ``implicit dt w_dof e_dof``). """
     nv = w.size
     p = X.shape[1]
     for i in range(nv):
@@ -422,8 +420,8 @@ def _damping_products(w, N_ref, Mr_inv, X, dofs, implicit_dt, s_ref, Nw, n0, A, 
             acc += N_ref[i, j] * w[j]
         Nw[i] = acc
         n0[i] = -acc / s_ref
-    _sparse_row(n0, X, A)
-    _sparse_row(n0, Mr_inv, V)
+    vm_into(n0, X, A[0])
+    vm_into(n0, Mr_inv, V[0])
     for j in range(dofs.size):
         dof = dofs[j]
         n_j = implicit_dt * w[dof]
@@ -434,17 +432,6 @@ def _damping_products(w, N_ref, Mr_inv, X, dofs, implicit_dt, s_ref, Nw, n0, A, 
             half = 0.5 * (A[j, k] + A[k, j])
             A[j, k] = half
             A[k, j] = half
-
-
-@jit
-def _sparse_row(x, M, out):  # type: ignore[no-untyped-def]
-    """``out[0] = x^T M``, summed in index order over the nonzero entries of ``x`` (as :func:`~iclsafe._linalg.mm`)."""
-    for c in range(out.shape[1]):
-        acc = 0.0
-        for i in range(x.size):
-            if x[i] != 0.0:
-                acc += x[i] * M[i, c]
-        out[0, c] = acc
 
 
 @jit
@@ -462,7 +449,7 @@ def _single_row(x, M, source, out, target):  # type: ignore[no-untyped-def]
 def _cubic(V, Mbar_X_T, X, dofs, deviation, implicit_dt):  # type: ignore[no-untyped-def]
     """The cubic term of :func:`inertia_remainder`: ``-w^T Delta_N z_1``, ``z_1 = M_r^{-1} Delta_M X x``, bounded
     entry by entry: ``sum_jlk |(M_r^{-1} n_j)^T M_l X_k| delta_j delta_l delta_k`` (``V = n M_r^{-1}``)."""
-    p, nv = V.shape
+    p = V.shape[0]
     cubic = 0.0
     for j in range(p):
         if deviation[j] == 0.0:
@@ -470,10 +457,7 @@ def _cubic(V, Mbar_X_T, X, dofs, deviation, implicit_dt):  # type: ignore[no-unt
         for k in range(p):
             if deviation[k] == 0.0:
                 continue
-            acc = 0.0
-            for i in range(nv):
-                acc += V[j, i] * Mbar_X_T[k, i]
-            cubic += abs(acc) * deviation[j] * deviation[0] * deviation[k]
+            cubic += abs(dot(V[j], Mbar_X_T[k])) * deviation[j] * deviation[0] * deviation[k]
             for l in range(dofs.size):
                 dof = dofs[l]
                 cubic += implicit_dt * abs(V[j, dof] * X[dof, k]) * deviation[j] * deviation[1 + l] * deviation[k]
@@ -490,38 +474,17 @@ def any_positive(x):  # type: ignore[no-untyped-def]
 
 
 @jit
-def _product_plus(M, x, y, out, sign=1.0):  # type: ignore[no-untyped-def]
-    """``out = y + M x`` (``sign`` 1) or ``y - M x`` (``sign`` -1), ``M x`` summed in index order: the numbers of
-    ``y + mv(M, x)`` and ``y - mv(M, x)`` without the temporary."""
-    for j in range(out.size):
-        acc = 0.0
-        for k in range(x.size):
-            acc += M[j, k] * x[k]
-        out[j] = y[j] + acc if sign > 0.0 else y[j] - acc
-
-
-@jit
-def _product_transposed(A, B, out):  # type: ignore[no-untyped-def]
-    """``out = (A B)^T``, each entry summed in index order over the nonzero entries of ``A`` (as
-    :func:`~iclsafe._linalg.mm`)."""
-    r, n = A.shape
-    for i in range(r):
-        for c in range(B.shape[1]):
-            acc = 0.0
-            for k in range(n):
-                if A[i, k] != 0.0:
-                    acc += A[i, k] * B[k, c]
-            out[c, i] = acc
-
-
-@jit
-def _scaled_product(s, M, x, out):  # type: ignore[no-untyped-def]
-    """``out = s (M x)`` (``M x`` summed in index order, then scaled: the numbers of ``s * mv(M, x)``)."""
-    for j in range(out.size):
-        acc = 0.0
-        for k in range(x.size):
-            acc += M[j, k] * x[k]
-        out[j] = s * acc
+def _assembly_terms(f, fixed_inertia, Mbar, a0, X):  # type: ignore[no-untyped-def]
+    """``(f - fixed_inertia a0, (Mbar X)^T)`` for :func:`el_assemble` (the numbers of ``f - mv(fixed_inertia, a0)`` and
+    ``mm(Mbar, X).T``)."""
+    nv, p = X.shape
+    base, Mbar_X_T = np.empty(nv), np.empty((p, nv))
+    mv_into(fixed_inertia, a0, base)
+    for j in range(nv):
+        base[j] = f[j] - base[j]
+    for i in range(nv):  # a row of Mbar X per column
+        vm_into(Mbar[i], X, Mbar_X_T[:, i])
+    return base, Mbar_X_T
 
 
 @jit
@@ -542,18 +505,17 @@ def el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, lift):  #
     a, phi, c = np.empty((n_rows, m)), np.empty((n_rows, p)), np.empty(n_rows)
     remainder, psi_next = np.zeros(n_rows), np.empty(n_rows)
     phi_u, c_u = np.zeros((n_rows, p, m)), np.zeros((n_rows, m))
-    base, Mbar_X_T = np.empty(nv), np.empty((p, nv))
-    _product_plus(fixed_inertia, a0, f, base, -1.0)  # base = f - fixed_inertia a0
+    base, Mbar_X_T = _assembly_terms(f, fixed_inertia, Mbar, a0, X)
     Na0 = mv(N_ref, a0)
     NK = mm(N_ref, K)
     NfK = mm(fixed_inertia, K)
-    _product_transposed(Mbar, X, Mbar_X_T)  # (Mbar X)^T
     w_t, work = np.empty(nv), remainder_work(nv, p)  # (scratch, overwritten per row)
     for i in range(n_rows):
         lam = lift[i]
         w1 = 1.0 + lam * dt
         g = grad1[i]
-        _scaled_product(s_ref, Mr_inv, g, w_t)  # w_t = M_t^{-1} grad, M_t = M_r / s_ref
+        mv_into(Mr_inv, g, w_t)
+        w_t *= s_ref  # w_t = M_t^{-1} grad = s_ref M_r^{-1} grad (M_t = M_r / s_ref)
         F0 = (w1 * h1[i] - h[i]) / dt
         psi_next[i] = F0
         scale = w1 * dt

@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._jit import jit
+from .._linalg import dot, vm_into
 from ..parameters import ParameterSet
 
 
@@ -44,24 +45,15 @@ from ..parameters import ParameterSet
 def transport_rows(basis, decay_n, anchor, phi):  # type: ignore[no-untyped-def]
     """``Phi_k^T phi_i = W^T (e^n * (V^T phi_i))`` per row of ``phi`` ``(d, p)`` (``decay_n = e^n``, ``anchor = W``).
 
-    Row by row, with each product summed in index order over the nonzero entries (the numbers of
-    ``mm(mm(phi, basis) * decay_n, anchor)``, without its two temporaries)."""
+    Row by row through :func:`~iclsafe._linalg.vm_into` (the numbers of ``mm(mm(phi, basis) * decay_n, anchor)``,
+    without its two temporaries)."""
     d, p = phi.shape
     out = np.empty((d, anchor.shape[1]))
     t = np.empty(p)
     for i in range(d):
-        for j in range(p):
-            acc = 0.0
-            for k in range(p):
-                if phi[i, k] != 0.0:
-                    acc += phi[i, k] * basis[k, j]
-            t[j] = acc * decay_n[j]
-        for c in range(anchor.shape[1]):
-            acc = 0.0
-            for j in range(p):
-                if t[j] != 0.0:
-                    acc += t[j] * anchor[j, c]
-            out[i, c] = acc
+        vm_into(phi[i], basis, t)
+        t *= decay_n
+        vm_into(t, anchor, out[i])
     return out
 
 
@@ -71,10 +63,7 @@ def excursion_rows(support_moved, moved, theta_hat_0, phi, allowance):  # type: 
     ``support_moved`` of the transported rows ``moved = Phi^T phi``: ``max phi_i^T (theta - theta_hat_k)`` over the set."""
     out = np.empty(phi.shape[0])
     for i in range(phi.shape[0]):
-        acc = 0.0
-        for j in range(moved.shape[1]):
-            acc += moved[i, j] * theta_hat_0[j]
-        out[i] = support_moved[i] - acc
+        out[i] = support_moved[i] - dot(moved[i], theta_hat_0)
         norm = 0.0
         for j in range(phi.shape[1]):
             norm += phi[i, j] * phi[i, j]
@@ -90,10 +79,8 @@ def adaptive_bound(robust, phi, theta_hat, theta_ub, excursion, use_excursion): 
     d = phi.shape[0]
     out = np.empty(d)
     for i in range(d):
-        base = 0.0
+        base = dot(phi[i], theta_hat)
         norm = 0.0
-        for j in range(phi.shape[1]):
-            base += phi[i, j] * theta_hat[j]
         for j in range(phi.shape[1]):
             norm += phi[i, j] * phi[i, j]
         paper = base + math.sqrt(norm) * theta_ub
