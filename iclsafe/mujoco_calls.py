@@ -17,8 +17,8 @@ Array arguments are NumPy arrays (C-contiguous float64); the arrays of an ``MjDa
 ``qvel``, ``ctrl``, ``site_xpos``, ...) are views of its memory, so compiled code reads and writes
 them directly between the calls.
 
-**Header fields.** Two scalars of ``mjData`` that the run needs after a step have no array view:
-``time`` and ``nefc``. :class:`DataFields` finds them from the views that border them in the
+**Header fields.** Fields of ``mjData`` that the run needs after a step have no array view:
+``time``, ``nefc`` and the warnings' counters. :class:`DataFields` finds them from the views that border them in the
 struct (``mjData.energy`` follows ``time``; ``warning`` follows ``solver_fwdinv`` and the
 constraint counts follow ``timer``), and checks each offset against the binding on a model of
 its own when it is made; where a check fails (another MuJoCo layout) it says so and the caller
@@ -233,8 +233,18 @@ def _jac_site(model, data, jacp, site):  # type: ignore[no-untyped-def]
 
 
 # ------------------------------------------------------------ header fields
+BAD_VALUE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
+"""MuJoCo's warnings after which it has silently reset the simulation or zeroed the input."""
+
+
 class DataFields:
-    """``time`` and ``nefc`` of one ``MjData`` as arrays over its memory (``time[0]``, ``nefc[0]``), for compiled code.
+    """``time``, ``nefc`` and the warnings' counters of one ``MjData`` as arrays over its memory (``time[0]``,
+    ``nefc[0]``; ``warning_number[w]`` is ``data.warning[w].number``), for compiled code.
 
     Raises:
         ModelError: The offsets found do not read what the binding reads (a MuJoCo of another layout).
@@ -246,6 +256,10 @@ class DataFields:
         self.time = np.ctypeslib.as_array((ctypes.c_double * 1).from_address(time_address))
         counts = data.solver_fwdinv.ctypes.data + 16 + 8 * mujoco.mjtWarning.mjNWARNING + 16 * mujoco.mjtTimer.mjNTIMER
         self.nefc = np.ctypeslib.as_array((ctypes.c_int32 * 1).from_address(counts + 16))  # ncon, ne, nf, nl, nefc
+        n_warnings = int(mujoco.mjtWarning.mjNWARNING)
+        stats = data.solver_fwdinv.ctypes.data + 16  # mjtNum solver_fwdinv[2]; mjWarningStat warning[mjNWARNING];
+        pairs = np.ctypeslib.as_array((ctypes.c_int32 * (2 * n_warnings)).from_address(stats))  # {int lastinfo; int number;}
+        self.warning_number = pairs[1::2]
         self._check()
 
     def _check(self) -> None:
@@ -259,6 +273,16 @@ class DataFields:
             self.data.time = saved
         if int(self.nefc[0]) != int(self.data.nefc):
             raise ModelError(f"mjData.nefc is not where this MuJoCo ({mujoco.__version__}) was expected to keep it")
+        for w in BAD_VALUE_WARNINGS:
+            stat = self.data.warning[w]
+            saved_number = stat.number
+            try:
+                for value in (3, 0):
+                    stat.number = value
+                    if int(self.warning_number[w]) != value:
+                        raise ModelError(f"mjData.warning is not where this MuJoCo ({mujoco.__version__}) was expected to keep it")
+            finally:
+                stat.number = saved_number
 
 
 def check_layout() -> str | None:

@@ -24,8 +24,9 @@ def test_benchmark_quick_run_writes_json(tmp_path: Path) -> None:
         for key in ("bare_us", "full_us", "full_rec_us", "ratio_full_bare", "ratio_rec_full", "full_numpy_us", "ratio_numpy_full"):
             assert isinstance(r[key], float) and math.isfinite(r[key]) and r[key] > 0, (scenario, key)
         assert set(r["stages"]) == {"nominal", "barrier_rows", "qp", "plant", "icl", "trace", "compiled", "recording"}
-        assert r["stages"]["barrier_rows"] > 0 and r["stages_numpy"]["barrier_rows"] > 0  # the rows, timed inside the filter
-        # the point mass and the two-link arm run in compiled chunks (their first step is the per-step path's); the
+        assert r["stages_numpy"]["barrier_rows"] > 0  # the rows, timed inside the filter (the chunks' are in "compiled")
+        assert r["stages"]["barrier_rows"] > 0 or scenario != "paper_example"
+        # the point mass and the two-link arm run in compiled chunks; the
         # paper's regressor form and the NumPy path step by step
         assert (r["stages"]["compiled"] > 0) == (scenario != "paper_example") and r["stages_numpy"]["compiled"] == 0
         routes = r["qp_routes"]

@@ -23,6 +23,8 @@ from iclsafe import mujoco_calls
 from iclsafe._jit import jit
 from iclsafe.scenarios import gen3, light_arm, panda, point_mass, two_link_arm
 from iclsafe.simulation import StopRequest, TruthChange
+from iclsafe.simulation import _chunk_kernel as chunk_kernel
+from iclsafe.simulation.compiled_chunk import CompiledSteps
 from iclsafe.simulation.loop import ClosedLoop
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
@@ -63,7 +65,7 @@ def _chunked_share(outcome) -> float:  # type: ignore[no-untyped-def]
 def test_chunks_give_the_steps_bit_for_bit(mode: str) -> None:
     stepped, chunked = _pair(3.0, lambda: point_mass(mode=mode))
     _assert_same(stepped, chunked)
-    assert _chunked_share(chunked[0]) > 0.9  # (the first step, and the steps a chunk hands back, are the per-step path's)
+    assert _chunked_share(chunked[0]) > 0.9  # (the steps a chunk hands back are the per-step path's)
     assert chunked[1].estimator.n_samples > 50  # (icl's samples every 50 ms end chunks: 58 in 3 s)
 
 
@@ -170,7 +172,7 @@ def test_a_stop_request_ends_the_chunked_run_at_a_step_boundary() -> None:
     loop = point_mass(mode="icl").loop
     outcome = loop.run(3.0, sinks=[StopAt(stop)], chunk_steps=700, stop=stop)
     assert (outcome.status, outcome.stop_reason, outcome.steps) == ("interrupted", "enough", 700)
-    assert loop.chunk_refusal == "" and 0 < outcome.compiled_steps < 700
+    assert loop.chunk_refusal == "" and outcome.compiled_steps == 700  # (every step of the first chunk compiled)
 
 
 def test_a_loop_without_compiled_parts_says_why_it_runs_step_by_step() -> None:
@@ -228,6 +230,42 @@ def test_the_header_fields_read_what_the_binding_reads() -> None:
     data.qpos[:] = model.jnt_range[:, 1] + 0.1 if model.njnt else data.qpos  # past every upper limit: nefc > 0
     mujoco.mj_forward(model, data)
     assert int(data.nefc) > 0 and int(fields.nefc[0]) == int(data.nefc)
+    data.qvel[0] = 1e12  # past mjMAXVAL: MuJoCo warns and resets the state in its step
+    mujoco.mj_step(model, data)
+    warned = int(mujoco.mjtWarning.mjWARN_BADQVEL)
+    assert data.warning[warned].number == 1 and fields.warning_number[warned] == 1
+    assert [int(n) for n in fields.warning_number] == [w.number for w in data.warning]
+
+
+def test_a_reset_in_the_first_step_stops_the_chunked_run_as_it_stops_the_per_step_run(tmp_path: Path,
+                                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """A reset in the step from t = 0 does not show in the time (it advances by dt from the reference pose): both paths
+    read MuJoCo's warnings there. The plant's true mass is made so small that the first input's acceleration is past
+    MuJoCo's limit (BADQACC)."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT on a warning
+
+    def tiny_mass():  # type: ignore[no-untyped-def]
+        scenario = point_mass(mode="oracle")
+        plant = scenario.loop.plant
+        plant.model.body_mass[1:] *= 1e-12  # (the plant's copy only: the filter's and the nominal model are unchanged)
+        mujoco.mj_setConst(plant.model, plant.data)
+        return scenario
+
+    ends: list[tuple[int, int]] = []
+    advance = CompiledSteps.advance
+
+    def noted(self, *args):  # type: ignore[no-untyped-def]
+        out = advance(self, *args)
+        ends.append(out[:2])
+        return out
+
+    monkeypatch.setattr(CompiledSteps, "advance", noted)
+    (a, _), (b, loop) = _pair(0.5, tiny_mass)
+    assert loop.chunk_refusal == "" and ends == [(0, chunk_kernel.PLANT)]  # (the chunk took the step and found the reset)
+    for outcome in (a, b):
+        assert outcome.status == "stopped" and outcome.steps == 0
+        assert "MuJoCo reset the simulation at t=0.0000 s" in outcome.stop_reason and "BADQACC" in outcome.stop_reason
+    assert a.stop_reason == b.stop_reason
 
 
 def test_the_chunk_runs_as_plain_python_with_the_same_numbers() -> None:

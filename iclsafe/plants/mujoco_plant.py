@@ -11,18 +11,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import mjcf
+from ..mujoco_calls import BAD_VALUE_WARNINGS
 from ..exceptions import ConfigurationError, FaultError, ModelError
 from ..dynamics.body_inertia import OPTIONS, body_parameters, set_body_parameters
 from ..dynamics.rigid_body import true_parameters
 from .plant import Plant
 
-# MuJoCo warnings after which it has silently reset the simulation or zeroed the input.
-_BAD_VALUE_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_BADQACC,
-    mujoco.mjtWarning.mjWARN_BADCTRL,
-)
 
 
 def active_constraints(model: mujoco.MjModel, data: mujoco.MjData) -> list[str]:
@@ -172,7 +166,7 @@ class MujocoPlant(Plant):
             )
 
     def _bad_value_warnings(self) -> list[str]:
-        return [w.name.removeprefix("mjWARN_") for w in _BAD_VALUE_WARNINGS if self.data.warning[w].number]
+        return [w.name.removeprefix("mjWARN_") for w in BAD_VALUE_WARNINGS if self.data.warning[w].number]
 
     def set_true_parameter(self, index: int, value: float) -> None:
         """Index 0: the total mass (every body scaled, ``mj_setTotalmass``); ``j >= 1``: the damping of

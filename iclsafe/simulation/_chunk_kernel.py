@@ -47,7 +47,8 @@ THETA_UB, FLOOR, PHI_NORM, SINCE_SAMPLE, UPDATES, STEPS_TOTAL, CONTRACTION, FLOO
 # MuJoCo's model and data are handles (mujoco_calls.handle); the arrays are the objects' own (written in place).
 class PlantArgs(NamedTuple):
     """The plant (:class:`~iclsafe.plants.MujocoPlant`): its model and data handles, the data's ``qpos``, ``qvel``,
-    ``ctrl``, ``time`` and ``nefc`` (one-element views), the input limits ``lo``, ``hi`` ``(m,)`` and the step ``dt``
+    ``ctrl``, ``time`` and ``nefc`` (one-element views), its warnings' counters ``warning_number`` and which of them
+    say MuJoCo reset the state (``bad_warnings``, int64), the input limits ``lo``, ``hi`` ``(m,)`` and the step ``dt``
     [s]."""
 
     model: int
@@ -57,6 +58,8 @@ class PlantArgs(NamedTuple):
     ctrl: np.ndarray
     time: np.ndarray
     nefc: np.ndarray
+    warning_number: np.ndarray
+    bad_warnings: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
     dt: float
@@ -404,6 +407,16 @@ def _filter(filt, estimator, u_nom, lo, hi):  # type: ignore[no-untyped-def]
 
 
 @jit
+def _warned(warning_number, bad_warnings):  # type: ignore[no-untyped-def]
+    """Whether one of the warnings ``bad_warnings`` was counted (:meth:`~iclsafe.plants.MujocoPlant.check_step` reads
+    them after a step from time 0, where a reset would not show in the time)."""
+    for w in bad_warnings:
+        if warning_number[w] != 0:
+            return True
+    return False
+
+
+@jit
 def _write_row(trace, row, values):  # type: ignore[no-untyped-def]
     """:meth:`Trace.record` of a feasible step (slack 0, not infeasible) into ``trace`` (:class:`TraceArgs`): ``values``
     is its :class:`StepRow`."""
@@ -438,7 +451,7 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
     (:data:`DONE` ... :data:`SAMPLE`); ``z`` is the data increment of step ``done`` for :data:`ESTIMATE` (its ``Y`` is
     in the dynamics' buffer); ``u_last`` the filter's last input; ``start`` the plant's time before the step of a
     :data:`PLANT` end."""
-    p_model, p_data, p_qpos, p_qvel, p_ctrl, p_time, p_nefc, p_lo, p_hi, dt = plant
+    p_model, p_data, p_qpos, p_qvel, p_ctrl, p_time, p_nefc, warning_number, bad_warnings, p_lo, p_hi, dt = plant
     n_qpos, n_qvel = nominal.qpos, nominal.qvel
     fixed_theta, use_fixed = control.fixed_theta, control.use_fixed
     Y, hB, implicit, fixed_inertia, dofs = data
@@ -447,8 +460,6 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
     u_last = np.zeros(filt.lo.size)
     z = np.zeros(Y.shape[0])
     for s in range(n):
-        if p_time[0] == 0.0:  # (the plant's first step also reads MuJoCo's warnings: Python's)
-            return s, REDO, z, u_last, 0.0
         q = p_qpos.copy()
         v = p_qvel.copy()
         # 1-2. the nominal model and input
@@ -470,7 +481,7 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
         p_ctrl[:] = applied
         start = p_time[0]
         mj.step(p_model, p_data)
-        if abs(p_time[0] - (start + dt)) > 0.5 * dt or p_nefc[0] != 0:
+        if abs(p_time[0] - (start + dt)) > 0.5 * dt or p_nefc[0] != 0 or (start == 0.0 and _warned(warning_number, bad_warnings)):
             return s, PLANT, z, u_last, start
         # 5. the estimator's data and step
         theta_before = theta.copy()

@@ -95,7 +95,8 @@ class CompiledSteps:
         pd = plant.data
         self.plant_args = C.PlantArgs(
             mujoco_calls.handle(plant.model), mujoco_calls.handle(pd), pd.qpos, pd.qvel, pd.ctrl, self._fields.time,
-            self._fields.nefc, plant._lo, plant._hi, float(plant.dt),
+            self._fields.nefc, self._fields.warning_number, np.array(mujoco_calls.BAD_VALUE_WARNINGS, dtype=np.int64), plant._lo,
+            plant._hi, float(plant.dt),
         )
 
     @staticmethod
