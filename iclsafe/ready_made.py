@@ -14,6 +14,7 @@ without loading the simulation stack.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 from functools import lru_cache
@@ -29,20 +30,37 @@ NAMES = ("point_mass", "two_link_arm", "paper_example", "light_arm", "panda", "p
 @lru_cache(maxsize=1)
 def ready_made() -> dict[str, "ReadyMade"]:
     """``{name: ReadyMade}`` of every scenario in :data:`NAMES` (imports their modules on the first call)."""
-    entries: dict[str, ReadyMade] = {}
-    for name in NAMES:
-        entry = importlib.import_module(f".scenarios.{name}", __package__).ENTRY
-        if entry.name != name:
-            raise RuntimeError(f"iclsafe.scenarios.{name}.ENTRY is named {entry.name!r}, not {name!r}")
-        entries[name] = entry
-    return entries
+    return {name: entry(name) for name in NAMES}
+
+
+def entry(name: str) -> "ReadyMade":
+    """The :class:`~iclsafe.scenarios.entry.ReadyMade` of scenario ``name`` of :data:`NAMES`.
+
+    Raises:
+        KeyError: ``name`` is not in :data:`NAMES` (the message lists them).
+    """
+    if name not in NAMES:
+        raise KeyError(f"no ready-made scenario {name!r} (ready-made: {', '.join(NAMES)})")
+    found: ReadyMade = importlib.import_module(f".scenarios.{name}", __package__).ENTRY
+    if found.name != name:
+        raise RuntimeError(f"iclsafe.scenarios.{name}.ENTRY is named {found.name!r}, not {name!r}")
+    return found
+
+
+def no_rendering() -> None:
+    """Tell MuJoCo, before it is imported, that this process does not render (``MUJOCO_GL=disable`` unless the
+    environment says otherwise): its import then skips loading GLFW, some 50 ms of every command's start. The
+    commands call it; nothing in iclsafe renders with MuJoCo."""
+    if "mujoco" not in sys.modules:
+        os.environ.setdefault("MUJOCO_GL", "disable")
 
 
 def run_ready_made(name: str, argv: Sequence[str] | None, *, prog: str | None = None) -> int:
     """Run ready-made scenario ``name`` with command-line flags ``argv``; returns the exit status (see :func:`iclsafe.cli.run_demo`)."""
+    no_rendering()
     from .cli import run_demo
 
-    spec = ready_made()[name]
+    spec = entry(name)
     return run_demo(
         argv,
         prog=prog or f"iclsafe run {name}",
@@ -59,11 +77,12 @@ def run_ready_made(name: str, argv: Sequence[str] | None, *, prog: str | None = 
 def check_ready_made(name: str, argv: Sequence[str] | None, *, prog: str | None = None) -> int:
     """``iclsafe check NAME [flags]``: the robust start check of ready-made scenario ``name`` (the demo's flags;
     ``--duration`` is the check's, default 1 s). Exit 0 when feasible, 1 when not, 2 on bad input."""
+    no_rendering()
     from .cli import build_parser
     from .exceptions import IclSafeError
     from .scenarios.check import CHECK_DURATION
 
-    spec = ready_made()[name]
+    spec = entry(name)
     prog = prog or f"iclsafe check {name}"
     parser = build_parser(prog, f"Robust start check: {spec.description}", CHECK_DURATION, spec.default_model)
     if spec.add_arguments is not None:

@@ -108,6 +108,27 @@ def test_the_command_knows_the_built_in_scenarios_and_the_check_timeout() -> Non
     assert command.CHECK_TIMEOUT == CHECK_TIMEOUT
 
 
+def test_a_command_does_not_import_mujocos_rendering() -> None:
+    """``iclsafe run NAME``'s set-up: MuJoCo told not to load GLFW (unless the environment says otherwise), the
+    scenario's entry found by its name, and an unknown name refused with the valid ones."""
+    probe = (
+        "import os, sys\n"
+        "from iclsafe.ready_made import entry, no_rendering\n"
+        "no_rendering(); import mujoco\n"
+        "spec = entry('two_link_arm')\n"
+        "print(os.environ.get('MUJOCO_GL'), 'glfw' in sys.modules, spec.name)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.split() == ["disable", "False", "two_link_arm"]
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env={**env, "MUJOCO_GL": "egl"}, check=True)
+    assert out.stdout.split()[0] == "egl"  # (the user's choice is kept)
+    from iclsafe.ready_made import entry
+
+    with pytest.raises(KeyError, match="no ready-made scenario 'nope' \\(ready-made: point_mass, two_link_arm"):
+        entry("nope")
+
+
 # ------------------------------------------------------------------------------------------ the same size rules
 @pytest.mark.parametrize("which", ["run", "check", "campaign", "replay"])
 def test_a_duration_that_cannot_fit_is_refused_up_front_by_every_command(
