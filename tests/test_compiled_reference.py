@@ -27,6 +27,7 @@ import pytest
 from conftest import acceptance_duration
 from iclsafe.barriers import BarrierSet, FunctionBarrier, KeepOutDisk
 from iclsafe.dynamics import ConstraintRows
+from iclsafe.dynamics._rows_kernels import CALLBACK
 from iclsafe.filter import SafetyFilter
 from iclsafe.scenarios import light_arm, paper_example, point_mass, two_link_arm
 
@@ -227,7 +228,9 @@ def test_a_mixed_set_keeps_the_fused_path_and_gives_the_compiled_rows(name: str)
     assert sum(isinstance(b, FunctionBarrier) for s in sets for b in s.barriers) == 1
     mixed_builder = loop.dynamics.bind(sets)
     assert loop.row_builder.compiled and not mixed_builder.compiled
-    assert mixed_builder._fused is not None and len(mixed_builder._fused.callback_plans) == 1  # the fused path, one set with a callback
+    table = mixed_builder._fused
+    assert table is not None and int((table.kind == CALLBACK).sum()) == 1  # the fused path, one row called back into Python
+    assert mixed_builder.step_arguments() is not None  # (the whole step compiled, the disk's methods called from it)
     check = Lockstep(scenario, extra_builders=(mixed_builder,))
     summary = scenario.run(acceptance_duration(60.0, 2.0)).summary
     assert summary.status == "completed" and check.calls["mixed.a"] >= summary.steps

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -11,6 +12,7 @@ from ..exceptions import ConfigurationError
 from .barrier import Barrier
 
 ArrayFn = Callable[[NDArray[np.float64]], NDArray[np.float64]]
+_FLOAT = np.dtype(np.float64)
 
 
 class FunctionBarrier(Barrier):
@@ -55,6 +57,7 @@ class FunctionBarrier(Barrier):
             raise ConfigurationError("FunctionBarrier derivative_bounds must be a callable (y, radius) -> (G1, G2, G3)")
         self._bounds = derivative_bounds
         self.linear = bool(linear)
+        self._gradient_norm: float | None = None  # (of a linear h, whose gradient is constant)
         self.certified = derivative_bounds is not None or self.linear
         self._value = value
         self._gradient = gradient
@@ -64,8 +67,11 @@ class FunctionBarrier(Barrier):
         self.fd_step = float(fd_step)
 
     def derivative_bounds(self, y: NDArray[np.float64], radius: float) -> tuple[float, float, float]:
-        if self._bounds is None and self.linear:  # a constant gradient: exact
-            return float(np.linalg.norm(self.gradient(y))), 0.0, 0.0
+        if self._bounds is None and self.linear:  # a constant gradient: exact (its norm, np.linalg.norm's sum, taken once)
+            if self._gradient_norm is None:
+                g = self.gradient(y)
+                self._gradient_norm = math.sqrt(float(g.dot(g)))
+            return self._gradient_norm, 0.0, 0.0
         if self._bounds is None:
             return super().derivative_bounds(y, radius)
         g1, g2, g3 = (float(b) for b in self._bounds(np.asarray(y, dtype=float), float(radius)))
@@ -74,14 +80,19 @@ class FunctionBarrier(Barrier):
         return g1, g2, g3
 
     def value(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        y = np.asarray(y, dtype=float)
+        if type(y) is not np.ndarray or y.dtype is not _FLOAT:
+            y = np.asarray(y, dtype=float)
         if y.ndim == 1:
             return np.asarray(self._value(y), dtype=float)
         flat = y.reshape(-1, self.dim)
         return np.array([float(self._value(p)) for p in flat]).reshape(y.shape[:-1])
 
     def gradient(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        g = np.asarray(self._gradient(np.asarray(y, dtype=float)), dtype=float)
+        if type(y) is not np.ndarray or y.dtype is not _FLOAT:
+            y = np.asarray(y, dtype=float)
+        g = self._gradient(y)
+        if type(g) is not np.ndarray or g.dtype is not _FLOAT:
+            g = np.asarray(g, dtype=float)
         if g.shape != (self.dim,):
             raise ConfigurationError(f"FunctionBarrier {self.name!r}: gradient returned shape {g.shape}, expected ({self.dim},)")
         return g

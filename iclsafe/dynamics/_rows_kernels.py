@@ -6,15 +6,16 @@ call these kernels for every barrier set. The built-in barriers' formulas live b
 classes (:class:`~iclsafe.barriers.CompiledBarrier`: ``half_plane.py``, ``parabola.py``,
 ``disk.py``, ...), and the kernels below call them by the barrier's ``kind`` through the dispatch
 over the registered barriers (:mod:`iclsafe.barriers.dispatch`); any other
-:class:`~iclsafe.barriers.Barrier` is evaluated through its own Python methods.
+:class:`~iclsafe.barriers.Barrier` is evaluated through its own Python methods, called from here
+(:mod:`iclsafe.barriers.python_calls`).
 Compiled with :func:`iclsafe._jit.jit` on first use and cached on disk; with
 ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (a test compares the two).
 
 Barrier table: per row ``kind`` and ``params``, the barrier's parameters as one row of
 ``k + 1`` floats (:attr:`CompiledBarrier.params`). A row of kind :data:`CALLBACK` (a barrier of
-the user's own in a set of built-in ones) is skipped by every kernel here: its value, gradient and
-curvature are written into the same arrays by the barrier's Python methods, before the kernels
-that read them (:class:`~iclsafe.dynamics.euler_lagrange_rows.BarrierTable`).
+the user's own, in a set of built-in ones or alone) holds the barrier's handle as its first parameter,
+and the kernels here call its Python methods through :mod:`iclsafe.barriers.python_calls` (the caller
+then raises what they raised: :func:`~iclsafe.barriers.python_calls.raise_pending`).
 """
 
 from __future__ import annotations
@@ -28,10 +29,11 @@ from .._linalg import bilinear, dot, mm, mv, mv_into, vm_into
 from ..barriers.class_k import class_k_value
 from ..barriers.coordinates import affine_bound, chain_bounds
 from ..barriers.dispatch import barrier_gradient, barrier_value, derivative_bounds
+from ..barriers.python_calls import PYTHON, python_bounds, python_linearisation, python_rows, python_value, python_values
 from ..rows.compiled import RowArrays
 
-CALLBACK = -1
-"""The kind of a barrier the kernels do not evaluate (its Python methods fill its entries)."""
+CALLBACK = PYTHON
+"""The kind of a barrier evaluated by its Python methods (its first parameter is its handle)."""
 
 
 # ---------------------------------------------------------- the rows' inputs
@@ -157,7 +159,9 @@ def set_values(kind, params, y, margin, out):  # type: ignore[no-untyped-def]
     """``h_i(y) + margin`` for every barrier of one set, into ``out`` (shape ``(d,)``)."""
     k = y.size
     for i in range(kind.size):
-        if kind[i] != CALLBACK:
+        if kind[i] == CALLBACK:
+            out[i] = python_value(params[i], y, k) + margin
+        else:
             out[i] = barrier_value(kind[i], params[i], y, k) + margin
 
 
@@ -165,18 +169,36 @@ def set_values(kind, params, y, margin, out):  # type: ignore[no-untyped-def]
 def set_linearisation(kind, params, y, J, margin, value, grad_q):  # type: ignore[no-untyped-def]
     """Value ``h_i(y) + margin`` (into ``value``) and configuration gradient ``J^T dh_i/dy``
     (into ``grad_q``, shape ``(d, nv)``) of every barrier of one set at the point ``y`` with Jacobian ``J``."""
+    set_rows(kind, params, y, J, margin, 0.0, 0.0, False, value, grad_q, value)
+
+
+@jit
+def set_rows(kind, params, y, J, margin, d1, d2, bounded, value, grad_q, curvature):  # type: ignore[no-untyped-def]
+    """:func:`set_linearisation`, and with ``bounded`` :func:`set_curvature` for the path bounds ``d1``, ``d2`` into
+    ``curvature``, in one pass over the set's barriers: a barrier of the user's own is called once per row (its value,
+    gradient and, with ``bounded``, its derivative bounds in one call into Python)."""
     k = y.size
     g = np.zeros(k)
+    g1, g2 = 0.0, 0.0
     for i in range(kind.size):
         if kind[i] == CALLBACK:
-            continue
-        value[i] = barrier_value(kind[i], params[i], y, k) + margin
-        barrier_gradient(kind[i], params[i], y, k, g)
+            if bounded:
+                h, g1, g2 = python_rows(params[i], y, k, d1, g)
+            else:
+                h = python_linearisation(params[i], y, k, g)
+        else:
+            h = barrier_value(kind[i], params[i], y, k)
+            barrier_gradient(kind[i], params[i], y, k, g)
+            if bounded:
+                g1, g2, _ = derivative_bounds(kind[i], params[i], y, k, d1)
+        value[i] = h + margin
         for j in range(J.shape[1]):
             acc = 0.0
             for a in range(k):
                 acc += g[a] * J[a, j]
             grad_q[i, j] = acc
+        if bounded:
+            curvature[i] = curvature_bound(g1, g2, d1, d2)
 
 
 @jit
@@ -195,8 +217,9 @@ def set_curvature(kind, params, y, d1, d2, out):  # type: ignore[no-untyped-def]
     k = y.size
     for i in range(kind.size):
         if kind[i] == CALLBACK:
-            continue
-        g1, g2, _ = derivative_bounds(kind[i], params[i], y, k, d1)
+            g1, g2, _ = python_bounds(params[i], y, k, d1)
+        else:
+            g1, g2, _ = derivative_bounds(kind[i], params[i], y, k, d1)
         out[i] = curvature_bound(g1, g2, d1, d2)
 
 
@@ -568,11 +591,18 @@ def regressor_assemble(u, h, target, h1, grad1, curvature, Y, g, theta_ref, dt):
 # set). Set table per set: first row, last row + 1, first coordinate, dimension k, margin, chain
 # (1.0/0.0), reach bound (chains).
 @jit
-def all_values(kind, params, set_table, ys, out):  # type: ignore[no-untyped-def]
-    """``h_i + margin`` of every row at the coordinates ``ys`` (every set's, concatenated), into ``out``."""
+def all_values(kind, params, set_table, ys, back, h, h_prev):  # type: ignore[no-untyped-def]
+    """``h_i + margin`` of every row at the coordinates ``ys`` and at ``back`` (every set's, concatenated), into ``h``
+    and ``h_prev``: per set the two points at once (a barrier of the user's own is called once for both)."""
     for s in range(set_table.shape[0]):
         r0, r1, y0, k = int(set_table[s, 0]), int(set_table[s, 1]), int(set_table[s, 2]), int(set_table[s, 3])
-        set_values(kind[r0:r1], params[r0:r1], ys[y0 : y0 + k], set_table[s, 4], out[r0:r1])
+        margin, y, y_back = set_table[s, 4], ys[y0 : y0 + k], back[y0 : y0 + k]
+        for i in range(r0, r1):
+            if kind[i] == CALLBACK:
+                value, value_back = python_values(params[i], y, y_back, k)
+            else:
+                value, value_back = barrier_value(kind[i], params[i], y, k), barrier_value(kind[i], params[i], y_back, k)
+            h[i], h_prev[i] = value + margin, value_back + margin
 
 
 @jit
@@ -580,17 +610,16 @@ def all_prepare(table, coords, model, theta_ref, deviation, theta_lower, h, h_pr
     """One step's rows before the input (sections 1-2) for the :class:`RowTable`, its :class:`Coordinates` and the
     :class:`StepModel`: ``(h, psi, target, ref)``, ``ref`` the :class:`Reference` step. ``coords.ys_prev`` holds the
     chains' coordinates one step back; an affine set's are ``y - dt J v``, computed here. ``h`` and ``h_prev`` (shape
-    ``(n,)``) are written here, except the :data:`CALLBACK` rows, which hold theirs."""
+    ``(n,)``) are written here."""
     kind, params, set_table, lift = table.kind, table.params, table.set_table, table.lift
     ys, Js, v, dt = coords.ys, coords.Js, model.v, model.dt
     n = kind.size
-    all_values(kind, params, set_table, ys, h)
     back = coords.ys_prev.copy()
     for s in range(set_table.shape[0]):
         if set_table[s, 5] < 0.5:
             y0, k = int(set_table[s, 2]), int(set_table[s, 3])
             back[y0 : y0 + k] = ys[y0 : y0 + k] - dt * mv(Js[y0 : y0 + k], v)
-    all_values(kind, params, set_table, back, h_prev)
+    all_values(kind, params, set_table, ys, back, h, h_prev)
     psi = (h - h_prev) / dt + lift * h
     target = np.empty(n)
     discrete_targets(psi, h, table.gamma_kind, table.gamma_gain, dt, True, target)
@@ -603,8 +632,7 @@ def all_rows(u, model, ref, reach, table, coords, h1, grad1, curvature, h, targe
     the step's :class:`StepModel`, :class:`Reference`, :class:`Reach` under ``u``, :class:`RowTable` and
     :class:`Coordinates` (``coords.ys1``, ``coords.Js1`` hold the chains' coordinates and Jacobians at ``reach.q1``; an
     affine set's are computed here). ``h1``, ``grad1`` and ``curvature`` (shapes ``(n,)``, ``(n, nv)``, ``(n,)``) are
-    written here, except the :data:`CALLBACK` rows, which hold theirs (``curvature`` is read only with unknown
-    parameters)."""
+    written here (``curvature`` is read only with unknown parameters)."""
     kind, params, set_table, hinge_masks, slide_masks = table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks
     ys, Js, ys1, Js1 = coords.ys, coords.Js, coords.ys1, coords.Js1
     delta = reach.delta
@@ -621,13 +649,13 @@ def all_rows(u, model, ref, reach, table, coords, h1, grad1, curvature, h, targe
         else:
             J1 = np.ascontiguousarray(Js[y0 : y0 + k])
             y1 = ys[y0 : y0 + k] + mv(J1, dq)
-        set_linearisation(kind[r0:r1], params[r0:r1], y1, J1, set_table[s, 4], h1[r0:r1], grad1[r0:r1])
+        d1, d2 = 0.0, 0.0
         if not known:
             if chain:
                 d1, d2, _ = chain_bounds(set_table[s, 6], hinge_masks[s], slide_masks[s], delta, True)
             else:
                 d1, d2 = affine_bound(J1, delta), 0.0
-            set_curvature(kind[r0:r1], params[r0:r1], y1, d1, d2, curvature[r0:r1])
+        set_rows(kind[r0:r1], params[r0:r1], y1, J1, set_table[s, 4], d1, d2, not known, h1[r0:r1], grad1[r0:r1], curvature[r0:r1])
     return el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, table.lift)
 
 
@@ -647,7 +675,7 @@ def own_coordinates(coords):  # type: ignore[no-untyped-def]
 
 @jit
 def affine_rows(u, at):  # type: ignore[no-untyped-def]
-    """:func:`el_step` then :func:`all_rows` in one call, for a table with no chain and no barrier of the user's own
+    """:func:`el_step` then :func:`all_rows` in one call, for a table with no chain
     (every coordinate affine: the next configuration needs no MuJoCo kinematics between the two); ``at`` is the
     step's :class:`RowsAt`."""
     model, ref, table, coords, h, target = at
@@ -658,7 +686,7 @@ def affine_rows(u, at):  # type: ignore[no-untyped-def]
 
 @jit
 def affine_prepare(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
-    """:func:`all_prepare` for a table with no chain and no barrier of the user's own (``prepare``: :class:`RowsPrepare`)
+    """:func:`all_prepare` for a table with no chain (``prepare``: :class:`RowsPrepare`)
     and what :func:`affine_rows` needs after ``u``: ``(h, psi, target, ys, at)``, ``at`` the step's :class:`RowsAt`. The
     state ``q``, ``v`` and the coordinates ``ys``, ``Js`` of the last update are copied (:func:`own_state`,
     :func:`own_coordinates`)."""

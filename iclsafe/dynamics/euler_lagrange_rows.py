@@ -99,6 +99,7 @@ from numpy.typing import NDArray
 
 from ..barriers import Barrier, BarrierSet, BodyPosition, CompiledBarrier, Coordinates, Cubic, JointPositions, Linear, SitePosition
 from ..barriers.coordinates import PointOnChain, local_chain_bounds
+from ..barriers import python_calls
 from ..barriers.dispatch import KINDS
 from .. import mujoco_calls
 from ..exceptions import ConfigurationError, ModelError
@@ -137,16 +138,17 @@ def discrete_target(psi: NDArray[np.float64], gamma_psi: NDArray[np.float64], dt
 
 
 class BarrierTable:
-    """One barrier set's barriers: the built-in ones evaluated by their compiled formulas, any other
-    through its own Python methods (a per-row callback), in the set's order.
+    """One barrier set's barriers as the compiled table the row kernels read, in the set's order: a built-in one
+    by its ``kind`` and compiled formulas, any other by its Python methods, which the kernels call
+    (kind :data:`~iclsafe.dynamics._rows_kernels.CALLBACK`, its handle in :mod:`iclsafe.barriers.python_calls` as
+    its first parameter).
 
     Attributes:
         barriers: The set's barriers.
         margin: The set's margin (added to every value).
         kind, params: The compiled table (``None`` with ``compiled=False``: every barrier's own
-            methods are called); a row of kind :data:`~iclsafe.dynamics._rows_kernels.CALLBACK` is a
-            barrier of the user's own, which the kernels skip.
-        callbacks: ``(row, barrier)`` of the barriers evaluated in Python.
+            methods are called from here, the check of the compiled formulas).
+        callbacks: ``(row, barrier)`` of the barriers evaluated by their Python methods.
     """
 
     def __init__(self, barrier_set: BarrierSet, *, compiled: bool = True) -> None:
@@ -164,6 +166,8 @@ class BarrierTable:
             for i, (b, c) in enumerate(zip(self.barriers, built_in)):
                 if c:
                     self.params[i, : b.params.size] = b.params  # type: ignore[attr-defined]
+                else:
+                    self.params[i, 0] = python_calls.register(b, self)
             self.callbacks = tuple((i, b) for i, (b, c) in enumerate(zip(self.barriers, built_in)) if not c)
 
     @property
@@ -173,40 +177,32 @@ class BarrierTable:
 
     def values(self, y: NDArray[np.float64], out: NDArray[np.float64]) -> None:
         """``h_i(y) + margin`` into ``out``."""
-        if self.kind is not None:
-            K.set_values(self.kind, self.params, np.ascontiguousarray(y), self.margin, out)
-        self.callback_values(y, out)
-
-    def callback_values(self, y: NDArray[np.float64], out: NDArray[np.float64]) -> None:
-        """``h_i(y) + margin`` of the barriers evaluated in Python, into their entries of ``out``."""
-        for i, b in self.callbacks:
-            out[i] = float(b.value(y)) + self.margin
+        if self.kind is None:
+            for i, b in self.callbacks:
+                out[i] = float(b.value(y)) + self.margin
+            return
+        K.set_values(self.kind, self.params, np.ascontiguousarray(y), self.margin, out)
+        python_calls.raise_pending()
 
     def linearisation(self, y: NDArray[np.float64], J: NDArray[np.float64], value: NDArray[np.float64], grad_q: NDArray[np.float64]) -> None:
         """``h_i(y) + margin`` into ``value`` and ``J^T dh_i/dy`` into the rows of ``grad_q``."""
-        if self.kind is not None:
-            K.set_linearisation(self.kind, self.params, np.ascontiguousarray(y), np.ascontiguousarray(J), self.margin, value, grad_q)
-        self.callback_linearisation(y, J, value, grad_q)
-
-    def callback_linearisation(
-        self, y: NDArray[np.float64], J: NDArray[np.float64], value: NDArray[np.float64], grad_q: NDArray[np.float64],
-    ) -> None:
-        """:meth:`linearisation` of the barriers evaluated in Python, into their entries."""
-        for i, b in self.callbacks:
-            value[i] = float(b.value(y)) + self.margin
-            grad_q[i] = np.asarray(b.gradient(y), dtype=float) @ J
+        if self.kind is None:
+            for i, b in self.callbacks:
+                value[i] = float(b.value(y)) + self.margin
+                grad_q[i] = np.asarray(b.gradient(y), dtype=float) @ J
+            return
+        K.set_linearisation(self.kind, self.params, np.ascontiguousarray(y), np.ascontiguousarray(J), self.margin, value, grad_q)
+        python_calls.raise_pending()
 
     def curvature(self, y: NDArray[np.float64], d1: float, d2: float, out: NDArray[np.float64]) -> None:
         """``min((G2 d1^2 + G1 d2)/2, 2 G1 d1)`` per barrier into ``out`` (see :func:`~iclsafe.dynamics._rows_kernels.set_curvature`)."""
-        if self.kind is not None:
-            K.set_curvature(self.kind, self.params, np.ascontiguousarray(y), float(d1), float(d2), out)
-        self.callback_curvature(y, d1, d2, out)
-
-    def callback_curvature(self, y: NDArray[np.float64], d1: float, d2: float, out: NDArray[np.float64]) -> None:
-        """:meth:`curvature` of the barriers evaluated in Python, into their entries."""
-        for i, b in self.callbacks:
-            g1, g2, _ = b.derivative_bounds(y, d1)
-            out[i] = K.curvature_bound(float(g1), float(g2), float(d1), float(d2))
+        if self.kind is None:
+            for i, b in self.callbacks:
+                g1, g2, _ = b.derivative_bounds(y, d1)
+                out[i] = K.curvature_bound(float(g1), float(g2), float(d1), float(d2))
+            return
+        K.set_curvature(self.kind, self.params, np.ascontiguousarray(y), float(d1), float(d2), out)
+        python_calls.raise_pending()
 
 
 class _SetPlan:
@@ -282,7 +278,7 @@ class EulerLagrangeRowBuilder(RowBuilder):
     def _fused_table(self) -> "_FusedTable | None":
         """The tables of :func:`~iclsafe.dynamics._rows_kernels.all_rows` when every class-K function and coordinate
         is built in and every chain has a reach bound (else ``None``: one set at a time). Barriers of the user's
-        own are evaluated by their Python methods beside the kernels (:class:`BarrierTable`)."""
+        own are evaluated by their Python methods, which the kernels call (:class:`BarrierTable`)."""
         plans = self._plans
         if self._gamma_python or any(p.table.kind is None for p in plans) or not all(type(p.coordinates) in _COORDINATES for p in plans):
             return None
@@ -338,10 +334,11 @@ class EulerLagrangeRowBuilder(RowBuilder):
 
     def step_arguments(self) -> tuple[Any, ...] | None:
         """:func:`~iclsafe.rows.compiled.prepare_rows`' arguments before ``theta_ref`` for the state at the
-        last update (:meth:`RowBuilder.step_arguments`): when the fused table has no barrier of the user's own; else
-        ``None``. With chains the last one is the kinematics' (``kin``), and MuJoCo is called from compiled code."""
+        last update (:meth:`RowBuilder.step_arguments`): when the sets are fused (barriers of the user's own
+        included: the kernels call their Python methods); else ``None``. With chains the last one is the kinematics'
+        (``kin``), and MuJoCo is called from compiled code."""
         table, dyn = self._fused, self.dynamics
-        if table is None or table.callback_plans:
+        if table is None:
             return None
         self.fill_coordinates()
         # every array here is the dynamics' or the table's own, filled in place at each update: the tuple is made
@@ -427,8 +424,6 @@ class _FusedTable:
         self.Js1 = np.zeros((y, nv))
         self.n_rows, self.nv = n, nv
         self._buffers = K.Coordinates(self.ys, self.Js, self.ys_prev, self.ys1, self.Js1)
-        self.callback_plans = [(p, sl) for p, sl in zip(plans, self.slices) if p.table.callbacks]  # barriers of the user's own
-
 
     def buffers(self) -> K.Coordinates:
         """The table's coordinate buffers (filled in place at each update), as the kernels read them."""
@@ -545,51 +540,25 @@ class EulerLagrangeStepRows(StepRows):
 
 
 class _FusedStepRows(EulerLagrangeStepRows):
-    """:class:`EulerLagrangeStepRows` with every set at once (:func:`~iclsafe.dynamics._rows_kernels.all_rows`):
-    the same helpers in one compiled call per step and per input, for builders of built-in parts only."""
+    """:class:`EulerLagrangeStepRows` with every set at once: the step before the input and the rows at each input
+    are one compiled call each (:func:`~iclsafe.rows.compiled.prepare_rows`, :func:`~iclsafe.rows.compiled.rows_at`
+    over :meth:`EulerLagrangeRowBuilder.step_arguments`), for builders whose sets are fused."""
 
     def __init__(self, builder: EulerLagrangeRowBuilder, context: BoundContext) -> None:
         dyn = builder.dynamics
         table = builder._fused
-        assert table is not None
+        arguments = builder.step_arguments()
+        assert table is not None and arguments is not None
         self.builder, self.context, self.table = builder, context, table
         self.known = context.known
         self.dofs = dyn.uncertain_dofs
-        self.compiled_rows = None
-        if (arguments := builder.step_arguments()) is not None:  # every input's rows in one call (affine_rows, chain_rows)
-            self.h, self.psi, self.target, self.ys, self.compiled_rows = prepare_rows(  # (copies q, v, ys, Js)
-                arguments, context.theta_ref, context.deviation, context.theta_lower,
-            )
-            self.y = self.ys
-            with np.errstate(invalid="ignore"):
-                self.crossing = -self.h / dyn.dt
-            return
-        self.q = dyn.configuration.copy()
-        self.v = dyn.velocity.copy()
-        dt = dyn.dt
-        model, scratch = dyn.model, builder.scratch
-        builder.fill_coordinates()
-        if builder._chains:
-            scratch.qpos[:] = self.q - dt * self.v  # the previous configuration of the Euler step
-            mujoco.mj_kinematics(model, scratch)
-            for plan, sl in zip(builder._plans, table.slices):
-                if plan.chain:
-                    table.ys_prev[sl] = plan.coordinates.position(model, scratch)
-        h, h_prev = np.empty(table.n_rows), np.empty(table.n_rows)
-        for plan, sl in table.callback_plans:
-            y, J = table.ys[sl], table.Js[sl]
-            plan.table.callback_values(y, h[plan.rows])
-            plan.table.callback_values(table.ys_prev[sl] if plan.chain else y - dt * (J @ self.v), h_prev[plan.rows])
-        self._model = K.StepModel(dyn.Mbar, dyn.cbar, dyn.f_known, self.q, self.v, dyn.B, dyn.fixed_inertia, self.dofs, dyn.implicit, dt)
-        self._table = builder.row_table()
-        self.h, self.psi, self.target, self._ref = K.all_prepare(
-            self._table, table.buffers(), self._model, context.theta_ref, context.deviation, context.theta_lower, h, h_prev,
+        self.h, self.psi, self.target, self.ys, self.compiled_rows = prepare_rows(  # (copies q, v, ys, Js)
+            arguments, context.theta_ref, context.deviation, context.theta_lower,
         )
-        self.ys, self.Js = table.ys.copy(), table.Js.copy()
-        self._coords = K.Coordinates(self.ys, self.Js, table.ys_prev, table.ys1, table.Js1)
+        python_calls.raise_pending()
         self.y = self.ys
         with np.errstate(invalid="ignore"):
-            self.crossing = -self.h / dt
+            self.crossing = -self.h / dyn.dt
 
     has_arrays = True
 
@@ -598,44 +567,9 @@ class _FusedStepRows(EulerLagrangeStepRows):
         return self.from_compiled(u, self.arrays_at(u))
 
     def arrays_at(self, u: NDArray[np.float64]) -> RowArrays:
-        if self.compiled_rows is not None:
-            return rows_at(u, self.compiled_rows)
-        builder, dyn, table = self.builder, self.builder.dynamics, self.table
-        reach = K.el_step(u, self._model, self._ref)
-        q1, delta = reach.q1, reach.delta
-        if builder._chains:
-            model, scratch = dyn.model, builder.scratch
-            scratch.qpos[:] = q1
-            mujoco.mj_kinematics(model, scratch)
-            mujoco.mj_comPos(model, scratch)
-            for plan, sl in zip(builder._plans, table.slices):
-                if plan.chain:
-                    table.ys1[sl], table.Js1[sl] = plan.coordinates.position_jacobian(model, scratch)
-        h1, grad1, curvature = np.empty(table.n_rows), np.empty((table.n_rows, table.nv)), np.zeros(table.n_rows)
-        for plan, sl in table.callback_plans:
-            self._callback_rows(plan, sl, q1, delta, h1, grad1, curvature)
-        return K.all_rows(u, self._model, self._ref, reach, self._table, self._coords, h1, grad1, curvature, self.h, self.target)
+        arrays = rows_at(u, self.compiled_rows)
+        python_calls.raise_pending()
+        return arrays
 
     def from_compiled(self, u: NDArray[np.float64], out: RowArrays) -> ConstraintRows:
         return rows_from_arrays(u, out, self.h, self.psi, self.y, self.target)
-
-    def _callback_rows(
-        self, plan: _SetPlan, sl: slice, q1: NDArray[np.float64], delta: NDArray[np.float64],
-        h1: NDArray[np.float64], grad1: NDArray[np.float64], curvature: NDArray[np.float64],
-    ) -> None:
-        """The entries of the barriers of the user's own in ``plan``'s set at ``q1``: value, gradient and, with
-        unknown parameters, curvature (what :func:`~iclsafe.dynamics._rows_kernels.all_rows` does for the others)."""
-        table, rows = self.table, plan.rows
-        if plan.chain:
-            y1, J1 = table.ys1[sl], np.ascontiguousarray(table.Js1[sl])
-        else:  # affine: exact
-            J1 = self.Js[sl]  # (rows of a C-ordered array: contiguous)
-            y1 = self.ys[sl] + J1 @ (q1 - self.q)
-        plan.table.callback_linearisation(y1, J1, h1[rows], grad1[rows])
-        if not self.known:
-            if plan.chain:
-                assert plan.reach is not None  # the fused path has a reach bound for every chain
-                d1, d2, _ = K.chain_bounds(float(plan.reach), plan.hinge_mask, plan.slide_mask, delta, True)
-            else:
-                d1, d2 = K.affine_bound(J1, delta), 0.0
-            plan.table.callback_curvature(y1, d1, d2, curvature[rows])

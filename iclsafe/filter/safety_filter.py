@@ -107,6 +107,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..barriers import python_calls
 from ..rows import BoundContext, ConstraintRows, RowArrays, RowBuilder, StepRows, rows_from_arrays
 from ..estimator.transported import TransportedSet, narrowed_deviation, transported_bound
 from ..exceptions import ConfigurationError, NoSolutionFound
@@ -1043,6 +1044,7 @@ class SafetyFilter:
             args, box_lower, box_upper, self._diameter, prepare_args, _S.Aim(target, self.input_weight, self.u_lower, self.u_upper, backend.max_iter),
             self._backoff(u_nom, builder.n_rows), self.linearisations,
         )
+        python_calls.raise_pending()  # (what a barrier of the user's own raised inside the call)
         if out is None:
             return None
 
@@ -1080,7 +1082,8 @@ class SafetyFilter:
         self, step: StepRows, args: _K.BoundInputs, target: NDArray[np.float64], backoff: NDArray[np.float64], max_iter: int,
     ) -> _S.StepOutcome:
         """:func:`~iclsafe.filter._step_kernel.filter_step`'s loop in Python around its compiled passes, for rows whose
-        build at an input needs MuJoCo (chains) or Python (barriers of the user's own) between them."""
+        build at an input is not one compiled call (rows built set by set: a class-K function or coordinate of the
+        user's own)."""
         lo, hi, linearisations = self.u_lower, self.u_upper, self.linearisations
         aim = _S.Aim(target, self.input_weight, lo, hi, max_iter)
         missed = np.zeros(backoff.size, dtype=np.bool_)

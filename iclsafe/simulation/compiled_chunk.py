@@ -7,8 +7,9 @@ driver calls it between the events only Python handles (a truth change, a stop r
 sinks), and does itself each step the chunk hands back (:data:`~iclsafe.simulation._chunk_kernel.REDO` ...).
 
 Which loops it takes (:meth:`CompiledSteps.build` says why not, otherwise): a :class:`~iclsafe.plants.MujocoPlant`;
-the Euler-Lagrange form with its kernels on; every barrier set built in on built-in coordinates (a site, a body,
-joint positions), so that the filter's whole step is one compiled call
+the Euler-Lagrange form with its kernels on; every barrier set on built-in coordinates (a site, a body,
+joint positions) with built-in class-K functions, so that the filter's whole step is one compiled call (a barrier
+of the user's own among them is called from it: :mod:`iclsafe.barriers.python_calls`)
 (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments`; MuJoCo's kinematics called from it for chains); the filter's compiled bound and its projection QP on bounded
 inputs, without ``guard_changes``; :class:`~iclsafe.control.ComputedTorque` or
 :class:`~iclsafe.control.TaskSpaceComputedTorque` (at a site moved by hinges); the ICL estimator with its kernels on.
@@ -108,7 +109,7 @@ class CompiledSteps:
         if why is not None:
             return None, why
         if loop.row_builder.step_arguments() is None:
-            return None, "the barrier rows need Python at each input (a barrier of the user's own, a set not fused)"
+            return None, "the barrier rows are built set by set (a class-K function or coordinate of the user's own)"
         gathers = _gathers(loop)
         if gathers is None:
             return None, "a barrier set's coordinates have no compiled gather"

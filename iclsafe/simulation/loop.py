@@ -31,7 +31,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..barriers import BarrierSet
+from ..barriers import BarrierSet, python_calls
 from ..control import NominalController
 from ..dynamics import ConstraintRows, Dynamics
 from ..estimator import ICLEstimator, UpdateEvent, steps_in
@@ -589,6 +589,7 @@ class ClosedLoop:
             T.steps = base + i + done
             run.steps = c0 + i + done
             run.q, run.v = self.plant.state()
+        python_calls.raise_pending()  # (a barrier of the user's own raised in step c0 + i + done: the run stops there)
         k, row = c0 + i + done, base + i + done
         if code == _chunk.PLANT:  # the plant's check failed after step k: its error, as the per-step path gives it
             try:
