@@ -185,13 +185,25 @@ def test_a_failed_call_gives_nan_and_its_exception_once() -> None:
 def test_the_registry_lets_go_of_a_barrier_with_its_table() -> None:
     owner = type("Owner", (), {})()
     handle = python_calls.register(far_function(), owner)
-    assert handle in python_calls._BARRIERS
+    assert python_calls._BARRIERS[handle] is not None
     del owner
     gc.collect()
-    assert handle not in python_calls._BARRIERS
+    assert python_calls._BARRIERS[handle] is None and handle in python_calls._FREE
 
 
 def test_a_barrier_too_wide_for_the_exchange_is_refused() -> None:
     wide = FunctionBarrier(lambda y: 0.0, lambda y: np.zeros_like(y), dim=python_calls.MAX_DIM + 1, name="wide", linear=True)
     with pytest.raises(ConfigurationError, match=rf"barrier 'wide' has dimension {python_calls.MAX_DIM + 1}; the rows take 1 to"):
         python_calls.register(wide, type("Owner", (), {})())
+
+
+def test_the_regions_are_reused_and_their_end_is_one_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    owner = type("Owner", (), {})()
+    first = python_calls.register(far_function(), owner)
+    del owner
+    gc.collect()
+    again = type("Owner", (), {})()
+    assert python_calls.register(far_function(), again) == first  # (its region is free again)
+    monkeypatch.setattr(python_calls, "_FREE", [])
+    with pytest.raises(ConfigurationError, match=rf"{python_calls.REGIONS} barriers of your own are in use by live row builders"):
+        python_calls.register(far_function(), again)

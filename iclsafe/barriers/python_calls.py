@@ -13,12 +13,13 @@ entry is its handle here (:func:`register`). For those rows the kernels call
   input needs with unknown parameters).
 
 Each is a plain Python function (what runs under ``NUMBA_DISABLE_JIT=1``) with a Numba overload that writes ``y``
-into :data:`IO` and calls one C function, ``iclsafe_python_barrier(handle, what, k, radius)``, by its symbol name: a
-``ctypes`` callback into this module, registered with LLVM under that name when this module is imported (before any
-cached kernel is loaded), as :data:`IO` is under its own. Both are found by name, not by an address in the machine
-code, so the kernels stay cacheable on disk, as MuJoCo's functions do (:mod:`iclsafe.mujoco_calls`). The callback
-looks the barrier up, calls its methods on a copy of ``y`` and writes the numbers back into :data:`IO`: the calls
-the rows' Python path made, at about 0.3 us per call beside the methods' own time. So a set with a barrier of the
+into the barrier's region of :data:`IO` and calls one C function, ``iclsafe_python_barrier(handle, what, k,
+radius)``, by its symbol name: a ``ctypes`` callback into this module, registered with LLVM under that name when
+this module is imported (before any cached kernel is loaded), as :data:`IO` is under its own. Both are found by
+name, not by an address in the machine code, so the kernels stay cacheable on disk, as MuJoCo's functions do
+(:mod:`iclsafe.mujoco_calls`). The callback looks the barrier up, calls its methods on a copy of ``y`` and writes
+the numbers into the region after ``y``: the calls the rows' Python path made, at about 0.3 us per call beside the
+methods' own time. So a set with a barrier of the
 user's own keeps the whole step compiled (and a run keeps its compiled chunks), with Python entered only for that
 barrier.
 
@@ -34,7 +35,6 @@ collected.
 from __future__ import annotations
 
 import ctypes
-import itertools
 import math
 import weakref
 from typing import TYPE_CHECKING, Any
@@ -63,41 +63,52 @@ SYMBOL = "iclsafe_python_barrier"
 """The C name compiled code calls: ``int32 iclsafe_python_barrier(int64 handle, int64 what, int64 k, double radius)``."""
 
 IO_SYMBOL = "iclsafe_python_barrier_io"
-"""The C name of :data:`IO`, the numbers the callback exchanges: compiled code writes ``y`` into ``IO[:k]`` before the
-call and reads the result from ``IO[k:]`` after it (``h``; ``h, dh/dy``; ``G1, G2, G3``)."""
+"""The C name of :data:`IO`, where the numbers cross: a barrier's region of it (its handle's) holds ``y`` in its first
+``k`` entries, written by compiled code before the call, and the result after them, written by the callback
+(``h``; ``h, dh/dy``; ``G1, G2, G3``; ``h, dh/dy, G1, G2, G3``; for two points the second point, then both values)."""
 
-MAX_DIM = 1024
-"""The largest barrier dimension ``k`` the exchange holds."""
+MAX_DIM = 64
+"""The largest barrier dimension ``k`` a region holds."""
 
-IO_SIZE = 2 * MAX_DIM + 4
+REGION = 2 * MAX_DIM + 4
+"""Numbers per region."""
+
+REGIONS = 4096
+"""Regions, one per registered barrier alive: a loop runs on one thread, and two loops on two threads hold
+different barrier tables, so a call on one thread never reads what a call on another wrote (the GIL can pass
+between threads while a barrier's method runs)."""
+
+IO_SIZE = REGION * REGIONS
 IO = np.zeros(IO_SIZE)
-"""The exchange (one per process: a call is made and read back by the thread that holds the GIL, and a barrier's
-method that itself runs compiled code finds it the same way, as its own ``y`` is a copy and its result is written after
-it returns)."""
+"""Every region (its pages are committed as they are used)."""
 
-_BARRIERS: dict[int, Any] = {}
-_HANDLES = itertools.count(1)
+_BARRIERS: list[Any] = [None] * REGIONS  # by handle (its region)
+_FREE = list(range(REGIONS - 1, -1, -1))
+_VIEWS = [IO[r * REGION : (r + 1) * REGION] for r in range(REGIONS)]
 _PENDING: list[BaseException] = []
-_YS = [IO[:k] for k in range(MAX_DIM + 1)]  # (the views y is copied from, made once)
-_BACKS = [IO[k : 2 * k] for k in range(MAX_DIM + 1)]  # (VALUES' second point)
-_GRADIENTS = [IO[k + 1 : 2 * k + 1] for k in range(MAX_DIM + 1)]  # (where LINEARISE and ROWS write dh/dy)
-_OUT: Any = IO.data  # (a memoryview of IO)
 _FLOAT = np.dtype(np.float64)
 
 
 def register(barrier: "Barrier", owner: object) -> int:
-    """A handle for ``barrier`` (an integer below ``2**53``, exact as a float in a parameter row), valid until ``owner``
-    is collected.
+    """A handle for ``barrier`` (its region of :data:`IO`, an integer exact as a float in a parameter row), kept until
+    ``owner`` is collected.
 
     Raises:
-        ConfigurationError: The barrier's dimension is above :data:`MAX_DIM`.
+        ConfigurationError: The barrier's dimension is above :data:`MAX_DIM`, or :data:`REGIONS` are in use.
     """
     if not 1 <= int(barrier.dim) <= MAX_DIM:
         raise ConfigurationError(f"barrier {barrier.name!r} has dimension {barrier.dim}; the rows take 1 to {MAX_DIM}")
-    handle = next(_HANDLES)
+    if not _FREE:
+        raise ConfigurationError(f"{REGIONS} barriers of your own are in use by live row builders; drop some first")
+    handle = _FREE.pop()
     _BARRIERS[handle] = barrier
-    weakref.finalize(owner, _BARRIERS.pop, handle, None)
+    weakref.finalize(owner, _release, handle)
     return handle
+
+
+def _release(handle: int) -> None:
+    _BARRIERS[handle] = None
+    _FREE.append(handle)
 
 
 def raise_pending() -> None:
@@ -110,34 +121,39 @@ def raise_pending() -> None:
 
 
 def _python_side(handle: int, what: int, k: int, radius: float) -> int:
-    """The C callback: the barrier's method for ``what`` at ``y = IO[:k]`` (a copy), its numbers written to
-    ``IO[k:]``; 0, or 1 after keeping the method's exception (the outputs NaN)."""
-    out = _OUT  # (a memoryview of IO: a number written through it costs less than through the array)
+    """The C callback: the barrier's methods for ``what`` at ``y`` (a copy of its region's first ``k`` numbers), the
+    results written after them once every method has returned; 0, or 1 after keeping the method's exception (the
+    outputs NaN)."""
+    region = _VIEWS[handle]
     try:
         barrier = _BARRIERS[handle]
-        y = _YS[k].copy()
+        y = region[:k].copy()
         if what == VALUES:
-            out[2 * k] = float(barrier.value(y))
-            out[2 * k + 1] = float(barrier.value(_BACKS[k].copy()))
+            y_back = region[k : 2 * k].copy()
+            h, h_back = float(barrier.value(y)), float(barrier.value(y_back))
+            region[2 * k : 2 * k + 2] = h, h_back
             return 0
         if what == BOUNDS:
             g1, g2, g3 = barrier.derivative_bounds(y, radius)
-            out[k], out[k + 1], out[k + 2] = float(g1), float(g2), float(g3)
+            region[k : k + 3] = float(g1), float(g2), float(g3)
             return 0
-        out[k] = float(barrier.value(y))
-        if what != VALUE:
-            g = barrier.gradient(y)
-            if type(g) is not np.ndarray or g.dtype is not _FLOAT:
-                g = np.asarray(g, dtype=float)
-            if g.shape != y.shape:
-                raise ConfigurationError(f"barrier {getattr(barrier, 'name', '?')!r}: gradient returned shape {g.shape}, expected ({k},)")
-            _GRADIENTS[k][:] = g
+        h = float(barrier.value(y))
+        if what == VALUE:
+            region[k] = h
+            return 0
+        g = barrier.gradient(y)
+        if type(g) is not np.ndarray or g.dtype is not _FLOAT:
+            g = np.asarray(g, dtype=float)
+        if g.shape != y.shape:
+            raise ConfigurationError(f"barrier {getattr(barrier, 'name', '?')!r}: gradient returned shape {g.shape}, expected ({k},)")
         if what == ROWS:
             g1, g2, g3 = barrier.derivative_bounds(y, radius)
-            out[2 * k + 1], out[2 * k + 2], out[2 * k + 3] = float(g1), float(g2), float(g3)
+            region[2 * k + 1 : 2 * k + 4] = float(g1), float(g2), float(g3)
+        region[k + 1 : 2 * k + 1] = g
+        region[k] = h
         return 0
     except BaseException as error:  # (a KeyboardInterrupt too: raise_pending raises it again)
-        IO[2 * k if what == VALUES else k : 2 * k + 4] = math.nan  # (every output; VALUES' come after its second point)
+        region[2 * k if what == VALUES else k : 2 * k + 4] = math.nan  # (every output; VALUES' come after its second point)
         if not _PENDING:
             _PENDING.append(error)
         return 1
@@ -179,10 +195,11 @@ def _c_io(typingctx):  # type: ignore[no-untyped-def]
 
 # ------------------------------------------------------------- the functions
 def _call(params: np.ndarray, y: np.ndarray, k: int, what: int, radius: float) -> np.ndarray:
-    """The Python path's call: ``y`` into :data:`IO`, the callback, and ``IO[k:]``."""
-    IO[:k] = y[:k]
+    """The Python path's call: ``y`` into the barrier's region, the callback, and the region's numbers after ``y``."""
+    region = _VIEWS[int(params[0])]
+    region[:k] = y[:k]
     _python_side(int(params[0]), what, k, radius)
-    return IO[k:]
+    return region[k:]
 
 
 def python_value(params: np.ndarray, y: np.ndarray, k: int) -> float:
@@ -192,7 +209,7 @@ def python_value(params: np.ndarray, y: np.ndarray, k: int) -> float:
 
 def python_values(params: np.ndarray, y: np.ndarray, y_back: np.ndarray, k: int) -> tuple[float, float]:
     """``(h(y), h(y_back))`` of the barrier whose handle is ``params[0]``, in one call."""
-    IO[k : 2 * k] = y_back[:k]
+    _VIEWS[int(params[0])][k : 2 * k] = y_back[:k]
     out = _call(params, y, k, VALUES, 0.0)
     return float(out[k]), float(out[k + 1])
 
@@ -220,13 +237,21 @@ def python_rows(params: np.ndarray, y: np.ndarray, k: int, radius: float, g: np.
 
 
 @jit
+def _region(params):  # type: ignore[no-untyped-def]
+    """The region of :data:`IO` of the barrier whose handle is ``params[0]``, as an array (no allocation, no
+    reference count)."""
+    handle = int(params[0])
+    return carray(_c_io(), (IO_SIZE,))[handle * REGION : (handle + 1) * REGION]
+
+
+@jit
 def _exchange(params, y, k, what, radius):  # type: ignore[no-untyped-def]
-    """Compiled :func:`_call`: ``IO`` as an array (no allocation, no reference count)."""
-    io = carray(_c_io(), (IO_SIZE,))
+    """Compiled :func:`_call`: ``y`` into the region, the callback, and the region (its numbers after ``y``)."""
+    region = _region(params)
     for j in range(k):
-        io[j] = y[j]
+        region[j] = y[j]
     _c_python_barrier(int(params[0]), what, k, radius)
-    return io
+    return region
 
 
 @overload(python_value)
@@ -268,10 +293,10 @@ def _python_rows(params, y, k, radius, g):  # type: ignore[no-untyped-def]
 @overload(python_values)
 def _python_values(params, y, y_back, k):  # type: ignore[no-untyped-def]
     def implementation(params, y, y_back, k):  # type: ignore[no-untyped-def]
-        io = carray(_c_io(), (IO_SIZE,))
+        region = _region(params)
         for j in range(k):
-            io[k + j] = y_back[j]
-        io = _exchange(params, y, k, VALUES, 0.0)
-        return io[2 * k], io[2 * k + 1]
+            region[k + j] = y_back[j]
+        region = _exchange(params, y, k, VALUES, 0.0)
+        return region[2 * k], region[2 * k + 1]
 
     return implementation

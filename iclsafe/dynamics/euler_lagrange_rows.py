@@ -337,9 +337,12 @@ class EulerLagrangeRowBuilder(RowBuilder):
         last update (:meth:`RowBuilder.step_arguments`): when the sets are fused (barriers of the user's own
         included: the kernels call their Python methods); else ``None``. With chains the last one is the kinematics'
         (``kin``), and MuJoCo is called from compiled code."""
+        return self._fused_arguments() if self._fused is not None else None
+
+    def _fused_arguments(self) -> tuple[Any, ...]:
+        """:meth:`step_arguments` of a builder whose sets are fused (what :class:`_FusedStepRows` builds from)."""
         table, dyn = self._fused, self.dynamics
-        if table is None:
-            return None
+        assert table is not None
         self.fill_coordinates()
         # every array here is the dynamics' or the table's own, filled in place at each update: the tuple is made
         # again only when one of the dynamics' arrays was replaced
@@ -547,8 +550,8 @@ class _FusedStepRows(EulerLagrangeStepRows):
     def __init__(self, builder: EulerLagrangeRowBuilder, context: BoundContext) -> None:
         dyn = builder.dynamics
         table = builder._fused
-        arguments = builder.step_arguments()
-        assert table is not None and arguments is not None
+        assert table is not None
+        arguments = builder._fused_arguments()
         self.builder, self.context, self.table = builder, context, table
         self.known = context.known
         self.dofs = dyn.uncertain_dofs
