@@ -83,6 +83,7 @@ IO = np.zeros(IO_SIZE)
 """Every region (its pages are committed as they are used)."""
 
 _BARRIERS: list[Any] = [None] * REGIONS  # by handle (its region)
+_PARTS: list[Any] = [None] * REGIONS  # by handle: its region's y, second point and gradient views and a memoryview
 _FREE = list(range(REGIONS - 1, -1, -1))
 _VIEWS = [IO[r * REGION : (r + 1) * REGION] for r in range(REGIONS)]
 _PENDING: list[BaseException] = []
@@ -101,13 +102,15 @@ def register(barrier: "Barrier", owner: object) -> int:
     if not _FREE:
         raise ConfigurationError(f"{REGIONS} barriers of your own are in use by live row builders; drop some first")
     handle = _FREE.pop()
+    k, region = int(barrier.dim), _VIEWS[handle]
     _BARRIERS[handle] = barrier
+    _PARTS[handle] = (region[:k], region[k : 2 * k], region[k + 1 : 2 * k + 1], region.data)  # (made once: a view costs)
     weakref.finalize(owner, _release, handle)
     return handle
 
 
 def _release(handle: int) -> None:
-    _BARRIERS[handle] = None
+    _BARRIERS[handle] = _PARTS[handle] = None
     _FREE.append(handle)
 
 
@@ -127,19 +130,22 @@ def _python_side(handle: int, what: int, k: int, radius: float) -> int:
     region = _VIEWS[handle]
     try:
         barrier = _BARRIERS[handle]
-        y = region[:k].copy()
+        y_view, back_view, gradient_view, out = _PARTS[handle]  # (out: a memoryview, where a number costs least)
+        if y_view.size != k:
+            raise ConfigurationError(f"barrier {getattr(barrier, 'name', '?')!r} is called with {k} coordinates; it has dimension {y_view.size}")
+        y = y_view.copy()
         if what == VALUES:
-            y_back = region[k : 2 * k].copy()
+            y_back = back_view.copy()
             h, h_back = float(barrier.value(y)), float(barrier.value(y_back))
-            region[2 * k : 2 * k + 2] = h, h_back
+            out[2 * k], out[2 * k + 1] = h, h_back
             return 0
         if what == BOUNDS:
             g1, g2, g3 = barrier.derivative_bounds(y, radius)
-            region[k : k + 3] = float(g1), float(g2), float(g3)
+            out[k], out[k + 1], out[k + 2] = float(g1), float(g2), float(g3)
             return 0
         h = float(barrier.value(y))
         if what == VALUE:
-            region[k] = h
+            out[k] = h
             return 0
         g = barrier.gradient(y)
         if type(g) is not np.ndarray or g.dtype is not _FLOAT:
@@ -148,9 +154,9 @@ def _python_side(handle: int, what: int, k: int, radius: float) -> int:
             raise ConfigurationError(f"barrier {getattr(barrier, 'name', '?')!r}: gradient returned shape {g.shape}, expected ({k},)")
         if what == ROWS:
             g1, g2, g3 = barrier.derivative_bounds(y, radius)
-            region[2 * k + 1 : 2 * k + 4] = float(g1), float(g2), float(g3)
-        region[k + 1 : 2 * k + 1] = g
-        region[k] = h
+            out[2 * k + 1], out[2 * k + 2], out[2 * k + 3] = float(g1), float(g2), float(g3)
+        gradient_view[:] = g
+        out[k] = h
         return 0
     except BaseException as error:  # (a KeyboardInterrupt too: raise_pending raises it again)
         region[2 * k if what == VALUES else k : 2 * k + 4] = math.nan  # (every output; VALUES' come after its second point)
