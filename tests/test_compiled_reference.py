@@ -27,7 +27,7 @@ import pytest
 from conftest import acceptance_duration
 from iclsafe.barriers import BarrierSet, FunctionBarrier, KeepOutDisk
 from iclsafe.dynamics import ConstraintRows
-from iclsafe.dynamics._rows_kernels import CALLBACK
+from iclsafe.barriers.python_calls import PYTHON
 from iclsafe.filter import SafetyFilter
 from iclsafe.scenarios import light_arm, paper_example, point_mass, two_link_arm
 
@@ -229,7 +229,7 @@ def test_a_mixed_set_keeps_the_fused_path_and_gives_the_compiled_rows(name: str)
     mixed_builder = loop.dynamics.bind(sets)
     assert loop.row_builder.compiled and not mixed_builder.compiled
     table = mixed_builder._fused
-    assert table is not None and int((table.kind == CALLBACK).sum()) == 1  # the fused path, one row called back into Python
+    assert table is not None and int((table.kind == PYTHON).sum()) == 1  # the fused path, one row called back into Python
     assert mixed_builder.step_arguments() is not None  # (the whole step compiled, the disk's methods called from it)
     check = Lockstep(scenario, extra_builders=(mixed_builder,))
     summary = scenario.run(acceptance_duration(60.0, 2.0)).summary

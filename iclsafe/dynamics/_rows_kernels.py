@@ -12,7 +12,7 @@ Compiled with :func:`iclsafe._jit.jit` on first use and cached on disk; with
 ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (a test compares the two).
 
 Barrier table: per row ``kind`` and ``params``, the barrier's parameters as one row of
-``k + 1`` floats (:attr:`CompiledBarrier.params`). A row of kind :data:`CALLBACK` (a barrier of
+``k + 1`` floats (:attr:`CompiledBarrier.params`). A row of kind :data:`~iclsafe.barriers.python_calls.PYTHON` (a barrier of
 the user's own, in a set of built-in ones or alone) holds the barrier's handle as its first parameter,
 and the kernels here call its Python methods through :mod:`iclsafe.barriers.python_calls` (the caller
 then raises what they raised: :func:`~iclsafe.barriers.python_calls.raise_pending`).
@@ -32,8 +32,6 @@ from ..barriers.dispatch import barrier_gradient, barrier_value, derivative_boun
 from ..barriers.python_calls import PYTHON, python_bounds, python_linearisation, python_rows, python_value, python_values
 from ..rows.compiled import RowArrays
 
-CALLBACK = PYTHON
-"""The kind of a barrier evaluated by its Python methods (its first parameter is its handle)."""
 
 
 # ---------------------------------------------------------- the rows' inputs
@@ -159,7 +157,7 @@ def set_values(kind, params, y, margin, out):  # type: ignore[no-untyped-def]
     """``h_i(y) + margin`` for every barrier of one set, into ``out`` (shape ``(d,)``)."""
     k = y.size
     for i in range(kind.size):
-        if kind[i] == CALLBACK:
+        if kind[i] == PYTHON:
             out[i] = python_value(params[i], y, k) + margin
         else:
             out[i] = barrier_value(kind[i], params[i], y, k) + margin
@@ -169,7 +167,7 @@ def set_values(kind, params, y, margin, out):  # type: ignore[no-untyped-def]
 def set_linearisation(kind, params, y, J, margin, value, grad_q):  # type: ignore[no-untyped-def]
     """Value ``h_i(y) + margin`` (into ``value``) and configuration gradient ``J^T dh_i/dy``
     (into ``grad_q``, shape ``(d, nv)``) of every barrier of one set at the point ``y`` with Jacobian ``J``."""
-    set_rows(kind, params, y, J, margin, 0.0, 0.0, False, value, grad_q, value)
+    set_rows(kind, params, y, J, margin, 0.0, 0.0, False, value, grad_q, value)  # (curvature unwritten when not bounded)
 
 
 @jit
@@ -181,7 +179,7 @@ def set_rows(kind, params, y, J, margin, d1, d2, bounded, value, grad_q, curvatu
     g = np.zeros(k)
     g1, g2 = 0.0, 0.0
     for i in range(kind.size):
-        if kind[i] == CALLBACK:
+        if kind[i] == PYTHON:
             if bounded:
                 h, g1, g2 = python_rows(params[i], y, k, d1, g)
             else:
@@ -216,7 +214,7 @@ def set_curvature(kind, params, y, d1, d2, out):  # type: ignore[no-untyped-def]
     has no bound over the ball of radius ``d1``)."""
     k = y.size
     for i in range(kind.size):
-        if kind[i] == CALLBACK:
+        if kind[i] == PYTHON:
             g1, g2, _ = python_bounds(params[i], y, k, d1)
         else:
             g1, g2, _ = derivative_bounds(kind[i], params[i], y, k, d1)
@@ -598,7 +596,7 @@ def all_values(kind, params, set_table, ys, back, h, h_prev):  # type: ignore[no
         r0, r1, y0, k = int(set_table[s, 0]), int(set_table[s, 1]), int(set_table[s, 2]), int(set_table[s, 3])
         margin, y, y_back = set_table[s, 4], ys[y0 : y0 + k], back[y0 : y0 + k]
         for i in range(r0, r1):
-            if kind[i] == CALLBACK:
+            if kind[i] == PYTHON:
                 value, value_back = python_values(params[i], y, y_back, k)
             else:
                 value, value_back = barrier_value(kind[i], params[i], y, k), barrier_value(kind[i], params[i], y_back, k)

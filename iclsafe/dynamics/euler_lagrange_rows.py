@@ -140,7 +140,7 @@ def discrete_target(psi: NDArray[np.float64], gamma_psi: NDArray[np.float64], dt
 class BarrierTable:
     """One barrier set's barriers as the compiled table the row kernels read, in the set's order: a built-in one
     by its ``kind`` and compiled formulas, any other by its Python methods, which the kernels call
-    (kind :data:`~iclsafe.dynamics._rows_kernels.CALLBACK`, its handle in :mod:`iclsafe.barriers.python_calls` as
+    (kind :data:`~iclsafe.barriers.python_calls.PYTHON`, its handle in :mod:`iclsafe.barriers.python_calls` as
     its first parameter).
 
     Attributes:
@@ -160,7 +160,7 @@ class BarrierTable:
         self.callbacks: tuple[tuple[int, Barrier], ...] = tuple(enumerate(self.barriers))
         if compiled:
             built_in = [_compiled_formulas(b) for b in self.barriers]
-            self.kind = np.array([b.kind if c else K.CALLBACK for b, c in zip(self.barriers, built_in)], dtype=np.int64)  # type: ignore[attr-defined]
+            self.kind = np.array([b.kind if c else python_calls.PYTHON for b, c in zip(self.barriers, built_in)], dtype=np.int64)  # type: ignore[attr-defined]
             width = max([k + 1] + [b.params.size for b, c in zip(self.barriers, built_in) if c])  # type: ignore[attr-defined]
             self.params = np.zeros((len(self.barriers), width))  # (each barrier's row, zero-padded)
             for i, (b, c) in enumerate(zip(self.barriers, built_in)):
