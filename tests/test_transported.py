@@ -78,3 +78,21 @@ def test_the_transported_bound_is_much_tighter_along_learned_directions() -> Non
     assert float(bound[0] - phi[0] @ theta) < 1e-5
     assert float(icl_bound(phi, box, theta_hat, theta_ub)[0] - phi[0] @ theta) > 0.5
     np.testing.assert_allclose(ts.deviation(box), [1e-6, 1.0], rtol=1e-9)
+
+
+def test_the_decay_after_n_steps_is_the_c_librarys_power_on_both_paths() -> None:
+    """``e^n`` (``decayed``) is what the compiled step and Python's both use: the C library's ``pow`` from three steps
+    on, ``x * x`` for two (NumPy's own ``**`` may take a vectorised ``pow`` whose last bit differs, and then a chunked
+    run parted from the same run step by step). Checked against ``math.pow`` entry by entry, compiled and as Python."""
+    import math
+
+    from iclsafe.estimator.transported import decayed
+
+    rng = np.random.default_rng(3)
+    decay = np.exp(-rng.uniform(0.0, 0.3, 64))
+    for steps in (0, 1, 2, 3, 7, 50, 997):
+        expected = np.array([1.0 if steps == 0 else d if steps == 1 else d * d if steps == 2 else math.pow(d, float(steps)) for d in decay])
+        for kernel in (decayed, decayed.py_func):
+            assert np.array_equal(kernel(decay, steps), expected), steps
+    ts = TransportedSet(np.eye(64), decay, 9, np.eye(64), np.zeros(64), 0.0)
+    assert np.array_equal(np.diag(ts.matrix()), [math.pow(d, 9.0) for d in decay])

@@ -65,7 +65,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..exceptions import ConfigurationError, require
 from ..parameters import ParameterSet
 from . import _kernels as _KE
-from .transported import TransportedSet
+from .transported import TransportedSet, decayed
 
 _EPS = float(np.finfo(float).eps)
 
@@ -457,7 +457,7 @@ class ICLEstimator:
         self._n_samples += 1
         self._lambda_min, self._A, self._c, self._contraction, self._floor_increment, self.gain, V, decay = transition
         # Transport: Phi at this sample, then on the new eigenbasis (A = V diag(decay) V^T from now on).
-        phi_s = (self._basis * self._decay**self._steps_since_sample) @ self._anchor
+        phi_s = (self._basis * decayed(self._decay, self._steps_since_sample)) @ self._anchor
         self._basis, self._decay, self._anchor = V, decay, V.T @ phi_s
         self._steps_since_sample = 0
 

@@ -42,6 +42,27 @@ from ..parameters import ParameterSet
 
 
 @jit
+def decayed(decay, steps):  # type: ignore[no-untyped-def]
+    """``e^n``: ``decay ** steps`` per entry, shape ``(p,)``, for an integer ``steps >= 0`` (``x * x`` for 2, the C
+    library's ``pow`` for 3 and more).
+
+    The one implementation both paths use, the compiled step and Python's: NumPy's own ``**`` takes a vectorised
+    ``pow`` on CPUs that have one (AVX-512), whose last bit can differ from the C library's, so the two paths would
+    part after the first step with ``steps >= 3``."""
+    out = np.empty(decay.size)
+    for j in range(decay.size):
+        if steps == 0:
+            out[j] = 1.0
+        elif steps == 1:
+            out[j] = decay[j]
+        elif steps == 2:
+            out[j] = decay[j] * decay[j]
+        else:
+            out[j] = math.pow(decay[j], float(steps))
+    return out
+
+
+@jit
 def transport_rows(basis, decay_n, anchor, phi):  # type: ignore[no-untyped-def]
     """``Phi_k^T phi_i = W^T (e^n * (V^T phi_i))`` per row of ``phi`` ``(d, p)`` (``decay_n = e^n``, ``anchor = W``).
 
@@ -136,11 +157,11 @@ class TransportedSet:
 
     def matrix(self) -> NDArray[np.float64]:
         """``Phi_k``, shape ``(p, p)`` (O(p^3); the bounds use :meth:`transport`)."""
-        return (self.basis * self.decay**self.steps) @ self.anchor
+        return (self.basis * decayed(self.decay, self.steps)) @ self.anchor
 
     def transport(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
         """``Phi_k^T phi_i`` for each row, shape ``(d, p)`` for ``phi`` of shape ``(d, p)``."""
-        return transport_rows(self.basis, self.decay**self.steps, self.anchor, np.ascontiguousarray(phi, dtype=float))
+        return transport_rows(self.basis, decayed(self.decay, self.steps), self.anchor, np.ascontiguousarray(phi, dtype=float))
 
     def excursion(self, phi: NDArray[np.float64], parameter_set: ParameterSet) -> NDArray[np.float64]:
         """``max phi_i^T (theta - theta_hat_k)`` over the set, per row: ``sigma(Phi^T phi) - phi^T Phi theta_hat_0 + ||phi|| eps``."""

@@ -109,7 +109,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..barriers import python_calls
 from ..rows import BoundContext, ConstraintRows, RowArrays, RowBuilder, StepRows, rows_from_arrays
-from ..estimator.transported import TransportedSet, narrowed_deviation, transported_bound
+from ..estimator.transported import TransportedSet, decayed, narrowed_deviation, transported_bound
 from ..exceptions import ConfigurationError, NoSolutionFound
 from ..parameters import ParameterSet
 from .backends import DEFAULT_SOLVER, ProjectionQP, QPBackend, make_backend
@@ -259,7 +259,7 @@ class SafetyFilter:
             return _K.ROBUST, False, self._no_transport
         if mode == _K.ICL and transported is not None and self.icl_bound == "transported":
             t = transported
-            return mode, True, (t.basis, t.decay**t.steps, t.anchor, t.theta_hat_0, float(t.allowance))
+            return mode, True, (t.basis, decayed(t.decay, t.steps), t.anchor, t.theta_hat_0, float(t.allowance))
         return mode, False, self._no_transport
 
     def _bound_args(self, theta_hat: NDArray[np.float64], theta_ub: float, transported: TransportedSet | None) -> _K.BoundInputs:

@@ -29,6 +29,7 @@ from ..control.task_space import task_space_command
 from ..dynamics._dynamics_kernels import icl_increment, inverse_dynamics, servo_box, servo_force
 from ..estimator._kernels import advance as estimator_advance
 from ..estimator._kernels import check as estimator_check
+from ..estimator.transported import decayed
 from ..filter import _kernels as K
 from ..filter._step_kernel import Aim, whole_step
 from .. import mujoco_calls as mj
@@ -262,22 +263,6 @@ class StepRow(NamedTuple):
 
 
 @jit
-def _power(x, n):  # type: ignore[no-untyped-def]
-    """``x ** n`` elementwise for an integer ``n >= 0``, as NumPy computes it (``x * x`` for 2, ``pow`` otherwise)."""
-    out = np.empty(x.size)
-    for j in range(x.size):
-        if n == 0:
-            out[j] = 1.0
-        elif n == 1:
-            out[j] = x[j]
-        elif n == 2:
-            out[j] = x[j] * x[j]
-        else:
-            out[j] = math.pow(x[j], float(n))
-    return out
-
-
-@jit
 def _nominal(nominal):  # type: ignore[no-untyped-def]
     """:meth:`EulerLagrangeDynamics.update` at the state already written into the nominal data, and the barrier
     coordinates there (the affine sets' gathers from the data's arrays; their Jacobians are fixed): ``nominal`` is the
@@ -354,7 +339,7 @@ def _bound_args(filt, estimator, theta):  # type: ignore[no-untyped-def]
         eye = np.eye(p)
         return K.BoundInputs(mode, kind, p1, p2, theta, theta_ub, False, eye, np.ones(p), eye, np.zeros(p), 0.0, truth)
     allowance = scalars[FLOOR] + 8 * p * 2.220446049250313e-16 * (int(scalars[STEPS_TOTAL]) + 1) * scalars[PHI_NORM] * vartheta_bar
-    decay_n = _power(decay, int(scalars[SINCE_SAMPLE]))
+    decay_n = decayed(decay, int(scalars[SINCE_SAMPLE]))
     return K.BoundInputs(mode, kind, p1, p2, theta, theta_ub, True, basis, decay_n, anchor, theta0, allowance, truth)
 
 
