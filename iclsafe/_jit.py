@@ -69,7 +69,7 @@ from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLoca
 F = TypeVar("F", bound=Callable[..., Any])
 
 _PACKAGE = Path(__file__).resolve().parent
-_MARK = re.compile(r"^from (\.+_jit import jit|numba\.extending import overload)", re.MULTILINE)  # a kernel module's imports
+_MARK = re.compile(r"^from (\.+_jit import jit|numba\.extending import)", re.MULTILINE)  # a kernel module's imports
 _DISABLED = os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
 
 

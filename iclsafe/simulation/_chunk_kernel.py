@@ -24,6 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._borrow import borrow
 from .._jit import jit
 from ..control.task_space import task_space_command
 from ..dynamics._dynamics_kernels import icl_increment, inverse_dynamics, servo_box, servo_force
@@ -435,7 +436,10 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
     ``done`` steps were completed here (rows ``row .. row + done - 1`` written); ``code`` says why it stopped
     (:data:`DONE` ... :data:`SAMPLE`); ``z`` is the data increment of step ``done`` for :data:`ESTIMATE` (its ``Y`` is
     in the dynamics' buffer); ``u_last`` the filter's last input; ``start`` the plant's time before the step of a
-    :data:`PLANT` end."""
+    :data:`PLANT` end. The arguments' arrays are used as :func:`~iclsafe._borrow.borrow`-ed views (the caller holds
+    them); ``z`` and ``u_last`` are arrays of their own."""
+    # (every array of the arguments is the caller's: borrowed, so the steps count no references on them)
+    plant, nominal, control, filt, estimator, data, trace = borrow((plant, nominal, control, filt, estimator, data, trace))
     p_model, p_data, p_qpos, p_qvel, p_ctrl, p_time, p_nefc, warning_number, bad_warnings, p_lo, p_hi, dt = plant
     n_qpos, n_qvel = nominal.qpos, nominal.qvel
     fixed_theta, use_fixed = control.fixed_theta, control.use_fixed
