@@ -24,6 +24,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from .._borrow import borrow
 from .._jit import jit
 from .._linalg import bilinear, dot, mm, mv, mv_into, vm_into
 from ..barriers.class_k import class_k_value
@@ -415,8 +416,9 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, sc
     ``n_j = N_j w`` (``N_s = -N_ref / s_ref``, ``N_d_j = I dt e_j e_j^T``) has one entry for a damping, so the products
     ``n X`` and ``n M_r^{-1}`` are formed row by row without the zeros (the same sums, in the same order, as the
     dense product that skips zero entries)."""
+    w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e = borrow((w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e))
     implicit, dt, s_ref, eta_M, eps_M = scales
-    Nw, n0, A, terms, V, signs = work
+    Nw, n0, A, terms, V, signs = borrow(work)
     _damping_products(w, N_ref, Mr_inv, X, dofs, implicit * dt, s_ref, Nw, n0, A, V)
     quad = vertex_max(A, deviation, terms, signs)
     cubic = _cubic(V, Mbar_X_T, X, dofs, deviation, implicit * dt)
@@ -515,6 +517,7 @@ def el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, lift):  #
     :class:`~iclsafe.rows.compiled.RowArrays`. Per row: ``h`` and ``target`` now, ``h1`` and its configuration gradient ``grad1`` (``(d, nv)``) at the
     reference step's next configuration, the kinematic curvature bound ``curvature`` (see :func:`set_curvature`), the
     lifting gain ``lift``."""
+    model, ref, reach, h, target, h1, grad1, curvature, lift = borrow((model, ref, reach, h, target, h1, grad1, curvature, lift))
     Mbar, cbar, f, _, v, B, fixed_inertia, dofs, implicit, dt = model
     theta_ref, deviation, Mr_inv, K, _, N_ref, _, dual_e = ref
     a0, X = reach.a0, reach.X
@@ -631,6 +634,8 @@ def all_rows(u, model, ref, reach, table, coords, h1, grad1, curvature, h, targe
     :class:`Coordinates` (``coords.ys1``, ``coords.Js1`` hold the chains' coordinates and Jacobians at ``reach.q1``; an
     affine set's are computed here). ``h1``, ``grad1`` and ``curvature`` (shapes ``(n,)``, ``(n, nv)``, ``(n,)``) are
     written here (``curvature`` is read only with unknown parameters)."""
+    model, ref, reach, table, coords, h1, grad1, curvature, h, target = borrow((model, ref, reach, table, coords, h1, grad1, curvature, h,
+                                                                                target))
     kind, params, set_table, hinge_masks, slide_masks = table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks
     ys, Js, ys1, Js1 = coords.ys, coords.Js, coords.ys1, coords.Js1
     delta = reach.delta

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .._borrow import borrow
 from .._jit import jit
 from .._linalg import dot, vm_into
 from ..parameters import ParameterSet
@@ -68,6 +69,7 @@ def transport_rows(basis, decay_n, anchor, phi):  # type: ignore[no-untyped-def]
 
     Row by row through :func:`~iclsafe._linalg.vm_into` (the numbers of ``mm(mm(phi, basis) * decay_n, anchor)``,
     without its two temporaries)."""
+    basis, decay_n, anchor, phi = borrow((basis, decay_n, anchor, phi))
     d, p = phi.shape
     out = np.empty((d, anchor.shape[1]))
     t = np.empty(p)

@@ -15,6 +15,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from .._borrow import borrow
 from .._jit import jit
 from .._linalg import mv
 from ..parameters.ball import KIND as BALL  # noqa: F401 - the kinds the dispatch knows
@@ -286,6 +287,7 @@ def linearised_problem(b, a, phi, c, phi_u, c_u, u_lin, u_nom, lb, ub):  # type:
     slopes ``phi_u``, ``c_u`` in ``u`` and the bound inputs ``b`` (:class:`BoundInputs`): the :class:`Linearised` QP,
     with the model rows ``a + d theta_con/du + dc/du`` (:meth:`SafetyFilter.build`) and ``excess = a^T u_lin +
     theta_con + c`` (exact at ``u_lin``)."""
+    b, a, phi, c, phi_u, c_u, u_lin, u_nom, lb, ub = borrow((b, a, phi, c, phi_u, c_u, u_lin, u_nom, lb, ub))  # (returns arrays of its own)
     theta_con = bound(b, phi)
     slope = bound_slope(b, phi, phi_u, theta_con)
     d, m = a.shape

@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._borrow import borrow
 from .._jit import jit
 from .._linalg import mv
 from ..rows.compiled import RowArrays, prepare_rows, rows_at, rows_usable
@@ -87,6 +88,7 @@ def attempt(rows, u, bound_inputs, aim, backoff, missed, previous, u_last, first
     :class:`~iclsafe.filter._kernels.Linearised` QP and ``worst`` its largest scaled excess. ``previous`` is the last
     pass's :class:`PassModel` (unread on the ``first``); ``backoff`` and ``missed`` are updated in place after a
     miss."""
+    rows, bound_inputs, aim, backoff, missed, previous = borrow((rows, bound_inputs, aim, backoff, missed, previous))  # (not u: returned)
     problem = K.linearised_problem(bound_inputs, rows.a, rows.phi, rows.c, rows.phi_u, rows.c_u, u, aim.target, aim.lo, aim.hi)
     excess, scale = problem.excess, problem.scale
     if not (math.isfinite(problem.theta_con.sum()) and math.isfinite(excess.sum())):
@@ -159,6 +161,7 @@ def no_model():  # type: ignore[no-untyped-def]
 def filter_step(rows_args, bound_inputs, aim, backoff, linearisations):  # type: ignore[no-untyped-def]
     """The :class:`StepOutcome` of one step (module docstring) for rows that are ``rows_at(u, rows_args)``
     (:mod:`iclsafe.rows.compiled`): the loop of :meth:`SafetyFilter._compiled_loop`, with the rows compiled too."""
+    rows_args, bound_inputs, aim, backoff = borrow((rows_args, bound_inputs, aim, backoff))
     missed = np.zeros(backoff.size, dtype=np.bool_)
     u = np.minimum(np.maximum(aim.target, aim.lo), aim.hi)
     rows = rows_at(u, rows_args)
@@ -186,6 +189,7 @@ def whole_step(bound_inputs, box_lower, box_upper, diameter, prepare_args, aim, 
     and :func:`filter_step`, in one call: the :class:`WholeStep`, or ``None`` when
     the rows cannot be built for the context (:func:`~iclsafe.rows.compiled.rows_usable`: the dynamics form
     says which parameters must keep a positive lower bound; :meth:`~iclsafe.rows.RowBuilder.prepare` refuses it)."""
+    bound_inputs, box_lower, box_upper, prepare_args, aim, backoff = borrow((bound_inputs, box_lower, box_upper, prepare_args, aim, backoff))
     theta_ref, deviation, _, theta_lower = K.context(bound_inputs, box_lower, box_upper, diameter)
     if not rows_usable(prepare_args, theta_lower):
         return None
