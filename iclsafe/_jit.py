@@ -60,7 +60,7 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 from numba import njit
 from numba.core import config as _numba_config
@@ -295,7 +295,18 @@ def _compiled_with_settings(compile_signature: Callable[..., Any]) -> Callable[.
 
 def jit(function: F) -> F:
     """Compile ``function`` with Numba in nopython mode, cached on disk in :data:`CACHE` (see the module docstring)."""
-    dispatcher: Any = njit(cache=False)(function)
+    return _jit(function, "never")
+
+
+def inline_jit(function: F) -> F:
+    """:func:`jit` for a small helper that compiled callers take into their own code (Numba's ``inline="always"``):
+    a compiled function that calls another counts references on its arrays around the call (``iclsafe._borrow``), one
+    that calls nothing has them pruned. Called from Python it is an ordinary compiled function."""
+    return _jit(function, "always")
+
+
+def _jit(function: F, inline: Literal["never", "always"]) -> F:
+    dispatcher: Any = njit(cache=False, inline=inline)(function)
     if _DISABLED or not hasattr(dispatcher, "py_func"):
         return dispatcher
     dispatcher.compile = _compiled_with_settings(dispatcher.compile)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import jit
+from ._jit import inline_jit, jit
 
 
 @jit
@@ -52,7 +52,7 @@ def mm(A, B):  # type: ignore[no-untyped-def]
     return out
 
 
-@jit
+@inline_jit
 def vm_into(x, B, out):  # type: ignore[no-untyped-def]
     """``out = x^T B`` as a row of :func:`mm` (``x`` ``(n,)``, ``B`` ``(n, c)``, ``out`` ``(c,)``, a view allowed)."""
     for j in range(out.size):
