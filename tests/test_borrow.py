@@ -65,3 +65,48 @@ def test_borrowed_views_share_the_callers_memory_and_carry_no_meminfo() -> None:
 def test_borrow_as_python_is_the_object_itself() -> None:
     outer = Outer(Inner(np.zeros(2), 1.0), (np.zeros(1), np.ones(1)), False, np.zeros(3))
     assert borrow(outer) is outer and borrow(3.0) == 3.0
+
+
+def _unowned(value, path="out"):  # type: ignore[no-untyped-def]
+    """The paths of the arrays in ``value`` (nested tuples) that own nothing: a borrowed view returned to Python has
+    no base and does not own its data (NumPy would read memory nobody keeps alive)."""
+    if isinstance(value, np.ndarray):
+        return [] if value.flags.owndata or value.base is not None else [path]
+    if isinstance(value, tuple):
+        return [p for i, item in enumerate(value) for p in _unowned(item, f"{path}[{i}]")]
+    return []
+
+
+@njit
+def _returns_a_borrowed_view(x):  # type: ignore[no-untyped-def]
+    return borrow(x)[1:]
+
+
+def test_no_borrowed_array_leaves_the_steps_kernels() -> None:
+    """The kernels that borrow their arguments return arrays of their own: every array ``whole_step`` hands to Python
+    over a run step by step (point mass in three modes, the 7-joint arm's chains in icl) is owned. The check finds a
+    borrowed view when one is returned."""
+    import iclsafe.filter.safety_filter as safety_filter
+    from iclsafe.scenarios import panda, point_mass
+
+    assert _unowned(_returns_a_borrowed_view(np.arange(3.0))) == ["out"]
+    real = safety_filter._S.whole_step
+    seen: list[str] = []
+    calls = [0]
+
+    def checked(*args):  # type: ignore[no-untyped-def]
+        out = real(*args)
+        calls[0] += 1
+        seen.extend(_unowned(out))
+        return out
+
+    for make in (lambda: point_mass(mode="robust"), lambda: point_mass(mode="icl"), lambda: point_mass(mode="oracle"),
+                 lambda: panda(mode="icl")):
+        loop = make().loop
+        loop.chunked = False
+        safety_filter._S.whole_step = checked
+        try:
+            loop.run(0.2)
+        finally:
+            safety_filter._S.whole_step = real
+    assert calls[0] > 600 and seen == []
