@@ -10,11 +10,14 @@ A view made by :func:`borrow` has the same data, shape and strides but no meminf
 functions skip at once): whatever compiled code does with it costs no atomic operation, and a view or slice of it has
 none either. It owns nothing, so the memory must stay alive as long as the view is used:
 
-- borrow only what the *caller from Python* holds, at the entry of a compiled call (the arguments of that call: the
-  interpreter keeps them alive until it returns), never an array made inside compiled code (Numba frees a temporary
-  after its last use, and a borrowed view of it would dangle);
-- return nothing that is, or is a view of, a borrowed array (return a copy): NumPy would get an array over memory it
-  does not own.
+- borrow a function's own arguments, at its entry: whoever called it holds them until the call returns (the
+  interpreter for a call from Python; for a call from compiled code, Numba releases the caller's variable or
+  temporary only after the statement that uses it last). Never borrow an array the function makes itself and then
+  keeps using only through the view: Numba frees an array after the last use of its own name, and the view would
+  dangle;
+- return nothing that is, or is a view of, a borrowed array, and store none in anything returned (return a copy):
+  the caller may drop the original, and a view that reaches Python owns nothing (NumPy would read freed memory;
+  ``tests/test_borrow.py`` checks what the step's kernels hand to Python).
 
 ``borrow`` takes an array, or a tuple or ``NamedTuple`` of them (nested), and leaves every other value as it is. Run as
 Python (``NUMBA_DISABLE_JIT=1``) it returns its argument. Numbers are unchanged: the same memory is read and written.
