@@ -78,6 +78,20 @@ def test_a_changed_plain_module_or_a_new_kernel_module(tmp_path: Path) -> None:
 
 
 
+def test_a_module_of_numba_extensions_is_a_kernel_source_whatever_it_imports_first(tmp_path: Path) -> None:
+    """A module that defines Numba overloads or intrinsics (``iclsafe/_borrow.py``, ``mujoco_calls.py``) is compiled
+    into the kernels that call it: changing it clears the cache, whichever name its ``numba.extending`` import
+    names first."""
+    package = _package(tmp_path)
+    extension = package / "extension.py"
+    extension.write_text("from numba.extending import intrinsic, overload\n")
+    _guard(package)
+    _cached(package)
+    extension.write_text(extension.read_text() + "\n# changed\n")
+    assert _guard(package) is True
+    assert _left(package) == 0
+
+
 def test_a_read_only_package_is_guarded_too(tmp_path: Path) -> None:
     """The cache is the user's, not the package's: a read-only install upgraded under it must not keep stale callers."""
     package = _package(tmp_path)
