@@ -38,7 +38,7 @@ T = TypeVar("T")
 
 def borrow(x: T) -> T:
     """``x`` with every array in it (nested tuples and ``NamedTuple``s included) replaced by a view without a meminfo
-    (module docstring: only for arrays the Python caller of the compiled call holds). As Python: ``x`` itself."""
+    (module docstring: only a function's own arguments, at its entry). As Python: ``x`` itself."""
     return x
 
 
