@@ -52,7 +52,11 @@ def _assert_same(stepped, chunked) -> None:  # type: ignore[no-untyped-def]
         assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), name
     ea, eb = la.estimator, lb.estimator
     assert np.array_equal(ea.theta_hat, eb.theta_hat) and ea.theta_ub == eb.theta_ub and ea.lambda_min == eb.lambda_min
-    assert (ea.n_samples, ea.rejected_increments) == (eb.n_samples, eb.rejected_increments)
+    assert (ea.n_samples, ea.rejected_increments, ea.rejected_samples) == (eb.n_samples, eb.rejected_increments, eb.rejected_samples)
+    assert np.array_equal(ea.gram, eb.gram) and np.array_equal(ea.moment, eb.moment) and ea.gain == eb.gain
+    ta, tb = ea.transported_set(), eb.transported_set()
+    for name in ("basis", "decay", "steps", "anchor", "theta_hat_0", "allowance"):
+        assert np.array_equal(getattr(ta, name), getattr(tb, name)), name
     assert np.array_equal(la.plant.state()[0], lb.plant.state()[0]) and np.array_equal(la.plant.state()[1], lb.plant.state()[1])
 
 
@@ -66,7 +70,27 @@ def test_chunks_give_the_steps_bit_for_bit(mode: str) -> None:
     stepped, chunked = _pair(3.0, lambda: point_mass(mode=mode))
     _assert_same(stepped, chunked)
     assert _chunked_share(chunked[0]) > 0.9  # (the steps a chunk hands back are the per-step path's)
-    assert chunked[1].estimator.n_samples > 50  # (icl's samples every 50 ms end chunks: 58 in 3 s)
+    assert chunked[1].estimator.n_samples > 50  # (59 samples in 3 s, every one taken inside a chunk: below)
+
+
+def test_the_estimators_samples_are_taken_inside_the_chunk(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A window closing on the sampling grid does not end a compiled call: 3 s of the point mass in icl
+    (59 samples) take 3 calls of at most 1000 steps, with the per-step run's numbers."""
+    from iclsafe.simulation import compiled_chunk
+
+    calls: list[int] = []
+    advance = compiled_chunk.C.advance
+
+    def counted(*args):  # type: ignore[no-untyped-def]
+        out = advance(*args)
+        calls.append(int(out[0]))
+        return out
+
+    monkeypatch.setattr(compiled_chunk.C, "advance", counted)
+    stepped, chunked = _pair(3.0, lambda: point_mass(mode="icl"))
+    _assert_same(stepped, chunked)
+    assert chunked[1].estimator.n_samples == 59  # (the first window closes at step 100, then one every 50)
+    assert calls == [1000, 1000, 1000], calls
 
 
 @pytest.mark.parametrize("make", [lambda: panda(mode="icl"), lambda: light_arm(mode="robust"), lambda: gen3(mode="oracle"),

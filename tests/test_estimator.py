@@ -89,7 +89,11 @@ def test_update_is_the_exact_solution_of_eq7() -> None:
 
 
 def test_stiff_gain_is_stable() -> None:
-    """k_CL lambda_max dt far above 2 (explicit Euler would diverge) still converges monotonically."""
+    """k_CL lambda_max dt far above 2 (explicit Euler would diverge) still converges monotonically, up to the rounding
+    the gain amplifies: along a direction the stack has not excited yet the update's weight is ``k_CL dt`` itself, on
+    ``V^T r`` that is zero up to ``~p eps ||r||`` (``MAX_GAIN_STEP``'s docstring), so a step may add
+    ``8 p eps k_CL dt ||r||`` (here 6.6e-10) to the error; measured 7e-12 per step on the first
+    window's rank-2 stack."""
     rng = np.random.default_rng(6)
     theta = np.array([2.5, 1.5, 0.2])
     est = make_estimator(gain=1e9)
@@ -98,7 +102,8 @@ def test_stiff_gain_is_stable() -> None:
     for k in range(len(Y)):
         est.update(Y[k], z[k])
         err = np.linalg.norm(theta - est.theta_hat)
-        assert err <= previous * (1 + 1e-12) + 1e-13
+        rounding = 8 * 3 * np.finfo(float).eps * est.gain * est.dt * np.linalg.norm(est.moment)
+        assert err <= previous * (1 + 1e-12) + 1e-13 + rounding
         previous = err
     assert previous < 1e-9
 
@@ -201,3 +206,46 @@ def test_gain_and_rate_are_exclusive() -> None:
         make_estimator(gain=1.0, rate=2.0)
     with pytest.raises(ConfigurationError, match="rate must be positive"):
         make_estimator(gain=None, rate=-1.0)
+
+
+def test_a_sample_sets_the_matrix_exponential_of_the_stack() -> None:
+    """After a sample the step's update is ``A = expm(-k_CL dt S)`` and ``c = (I - A) S^-1 r`` (scipy's ``expm`` and a
+    solve: a second implementation of the sample's eigendecomposition), and ``S``, ``r`` are the window sums' stack."""
+    from scipy.linalg import expm
+
+    rng = np.random.default_rng(11)
+    theta = np.array([1.4, 0.2, 1.1])
+    est = make_estimator(gain=30.0)
+    Y, z = synthetic_increments(rng, 200, theta)
+    S, r = np.zeros((3, 3)), np.zeros(3)
+    W, T = est.window_steps, est.sample_steps
+    for k in range(len(Y)):
+        est.update(Y[k], z[k])
+        if k + 1 >= W and (k + 1 - W) % T == 0:  # (a window closed on the grid: the sample just taken)
+            Ycal, zcal = Y[k + 1 - W : k + 1].sum(axis=0), z[k + 1 - W : k + 1].sum(axis=0)
+            S, r = S + Ycal.T @ Ycal, r + Ycal.T @ zcal
+    assert est.n_samples == (len(Y) - W) // T + 1 == 37
+    np.testing.assert_allclose(est.gram, S, rtol=1e-13)
+    np.testing.assert_allclose(est.moment, r, rtol=1e-13)
+    A = expm(-est.gain * est.dt * S)
+    np.testing.assert_allclose(est._A, A, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(est._c, np.linalg.solve(S, (np.eye(3) - A) @ r), rtol=1e-9, atol=1e-14)
+    assert est.lambda_min <= np.linalg.eigvalsh(S)[0] and est.lambda_min >= 0.99 * np.linalg.eigvalsh(S)[0] > 0
+
+
+def test_a_transported_set_kept_by_the_user_does_not_move_when_the_estimator_samples() -> None:
+    """The estimator's sample writes its arrays in place; the sets it gave out are copies."""
+    rng = np.random.default_rng(12)
+    est = make_estimator()
+    Y, z = synthetic_increments(rng, 60, np.array([1.0, 1.0, 1.0]))
+    for k in range(25):
+        est.update(Y[k], z[k])
+    kept = est.transported_set()
+    before = (kept.basis.copy(), kept.decay.copy(), kept.anchor.copy())
+    samples = est.n_samples
+    for k in range(25, 60):
+        est.update(Y[k], z[k])
+    assert est.n_samples > samples
+    assert not np.array_equal(est.transported_set().basis, before[0])
+    for x, y in zip((kept.basis, kept.decay, kept.anchor), before):
+        assert np.array_equal(x, y)

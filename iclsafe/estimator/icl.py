@@ -65,7 +65,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..exceptions import ConfigurationError, require
 from ..parameters import ParameterSet
 from . import _kernels as _KE
-from .transported import TransportedSet, decayed
+from .transported import TransportedSet
 
 _EPS = float(np.finfo(float).eps)
 
@@ -141,14 +141,11 @@ def steps_in(duration: float, dt: float, name: str) -> int:
     return n
 
 
-def phi1(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``(1 - exp(-x)) / x`` for ``x >= 0``, equal to 1 at ``x = 0``; stable for small ``x``."""
-    return np.divide(-np.expm1(-x), x, out=np.ones_like(x), where=x > 1e-300)
-
-
-def _phi1(x: float) -> float:
-    """Scalar :func:`phi1`."""
-    return -math.expm1(-x) / x if x > 1e-300 else 1.0
+def phi1(x: ArrayLike) -> NDArray[np.float64]:
+    """``(1 - exp(-x)) / x`` per entry for ``x >= 0``, equal to 1 at ``x = 0``; stable for small ``x`` (the estimator's
+    own :func:`~iclsafe.estimator._kernels.phi1`, entry by entry)."""
+    values = np.asarray(x, dtype=float)
+    return np.array([_KE.phi1(float(v)) for v in values.ravel()]).reshape(values.shape)
 
 
 class ICLEstimator:
@@ -309,7 +306,8 @@ class ICLEstimator:
         """
         p = self.parameter_set.dim
         allowance = self._floor + 8 * p * _EPS * (self._steps_total + 1) * self._phi_norm * self.vartheta_bar
-        return TransportedSet(self._basis, self._decay, self._steps_since_sample, self._anchor, self._transport_start, allowance)
+        return TransportedSet(self._basis.copy(), self._decay.copy(), self._steps_since_sample, self._anchor.copy(),
+                              self._transport_start.copy(), allowance)
 
     @property
     def theta_hat(self) -> NDArray[np.float64]:
@@ -358,20 +356,29 @@ class ICLEstimator:
 
     # ------------------------------------------------- compiled chunks' state
     def pack(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(theta_hat, scalars)``: copies of the state a compiled chunk of steps advances
-        (:mod:`iclsafe.simulation._chunk_kernel`: ``scalars`` in the order of its ``THETA_UB ... LAMBDA_MIN``).
-        :meth:`unpack` takes them back; the arrays of the window and the update are shared, not copied."""
-        scalars = np.array([
-            self._theta_ub, self._floor, self._phi_norm, self._steps_since_sample, self._n_updates, self._steps_total,
-            self._contraction, self._floor_increment, self._lambda_min,
-        ], dtype=float)
+        """``(theta_hat, scalars)``: copies of the estimator's estimate and scalar state, ``scalars`` in the order of
+        :data:`~iclsafe.estimator._kernels.THETA_UB` ... ``REJECTED_SAMPLES``. The compiled chunk of steps and a sample
+        advance them; :meth:`unpack` takes them back. The arrays of the window, the stack, the update and the
+        transported set are shared, not copied (those two write them in place)."""
+        scalars = np.empty(_KE.N_SCALARS)
+        scalars[_KE.THETA_UB], scalars[_KE.FLOOR], scalars[_KE.PHI_NORM] = self._theta_ub, self._floor, self._phi_norm
+        scalars[_KE.SINCE_SAMPLE], scalars[_KE.UPDATES] = self._steps_since_sample, self._n_updates
+        scalars[_KE.STEPS_TOTAL], scalars[_KE.CONTRACTION] = self._steps_total, self._contraction
+        scalars[_KE.FLOOR_INCREMENT], scalars[_KE.LAMBDA_MIN], scalars[_KE.GAIN] = self._floor_increment, self._lambda_min, self.gain
+        scalars[_KE.RESIDUAL_WEIGHT], scalars[_KE.N_SAMPLES] = self._residual_weight, self._n_samples
+        scalars[_KE.REJECTED_SAMPLES] = self._rejected_samples
         return self._theta.copy(), scalars
 
     def unpack(self, theta: NDArray[np.float64], scalars: NDArray[np.float64]) -> None:
-        """The state :meth:`pack` gave, as a compiled chunk left it (only its per-step part changes there)."""
+        """The state :meth:`pack` gave, as a compiled chunk or a sample left it."""
         self._theta = theta
-        self._theta_ub, self._floor, self._phi_norm = float(scalars[0]), float(scalars[1]), float(scalars[2])
-        self._steps_since_sample, self._n_updates, self._steps_total = int(scalars[3]), int(scalars[4]), int(scalars[5])
+        self._theta_ub, self._floor = float(scalars[_KE.THETA_UB]), float(scalars[_KE.FLOOR])
+        self._phi_norm, self._contraction = float(scalars[_KE.PHI_NORM]), float(scalars[_KE.CONTRACTION])
+        self._floor_increment, self._lambda_min = float(scalars[_KE.FLOOR_INCREMENT]), float(scalars[_KE.LAMBDA_MIN])
+        self.gain, self._residual_weight = float(scalars[_KE.GAIN]), float(scalars[_KE.RESIDUAL_WEIGHT])
+        self._steps_since_sample, self._n_updates = int(scalars[_KE.SINCE_SAMPLE]), int(scalars[_KE.UPDATES])
+        self._steps_total, self._n_samples = int(scalars[_KE.STEPS_TOTAL]), int(scalars[_KE.N_SAMPLES])
+        self._rejected_samples = int(scalars[_KE.REJECTED_SAMPLES])
 
     # ----------------------------------------------------------------- update
     def update(self, Y: NDArray[np.float64], z: NDArray[np.float64]) -> UpdateEvent:
@@ -440,58 +447,14 @@ class ICLEstimator:
         return UpdateEvent(accepted=True, reset_residual=residual, reset_threshold=threshold)
 
     def _sample(self) -> None:
-        Ycal = self._Y_ring.sum(axis=0)
-        zcal = self._z_ring.sum(axis=0)
-        S = self._S + Ycal.T @ Ycal
-        r = self._r + Ycal.T @ zcal
-        size_z = float(np.sqrt(np.einsum("ij,ij->i", self._z_ring, self._z_ring)).sum())
-        size_Y = float(np.sqrt(np.einsum("ijk,ijk->i", self._Y_ring, self._Y_ring)).sum())
-        weight = self._residual_weight + math.sqrt(float(np.vdot(Ycal, Ycal))) * (size_z + self._theta_bar * size_Y)
-        transition = self._transition(S, r, weight, self._n_samples + 1) if math.isfinite(weight) else None
-        if transition is None:
-            # Finite increments whose sums overflow: keep the stack as it was (the
-            # certificate stays valid for the data it was built on) and count the loss.
-            self._rejected_samples += 1
-            return
-        self._S, self._r, self._residual_weight = S, r, weight
-        self._n_samples += 1
-        self._lambda_min, self._A, self._c, self._contraction, self._floor_increment, self.gain, V, decay = transition
-        # Transport: Phi at this sample, then on the new eigenbasis (A = V diag(decay) V^T from now on).
-        phi_s = (self._basis * decayed(self._decay, self._steps_since_sample)) @ self._anchor
-        self._basis, self._decay, self._anchor = V, decay, V.T @ phi_s
-        self._steps_since_sample = 0
+        """A sample of the window's integrals and the update it sets (:func:`~iclsafe.estimator._kernels.sample`, the
+        compiled chunk of steps's own code; sums that overflow drop the sample and count it)."""
+        theta, scalars = self.pack()
+        _KE.sample(self._Y_ring, self._z_ring, self._S, self._r, self._A, self._c, self._basis, self._decay, self._anchor,
+                   scalars, self._sample_settings())
+        self.unpack(theta, scalars)
 
-    def _transition(
-        self, S: NDArray[np.float64], r: NDArray[np.float64], residual_weight: float, n_samples: int
-    ) -> tuple[float, NDArray[np.float64], NDArray[np.float64], float, float, float, NDArray[np.float64], NDArray[np.float64]] | None:
-        """``(lambda_min, A, c, contraction, floor_increment, gain, V, decay)`` for the stack ``S, r``, or ``None`` if not finite.
-
-        ``A = V diag(decay) V^T``.
-        """
-        if not (np.isfinite(S).all() and np.isfinite(r).all()):
-            return None
-        p = self.parameter_set.dim
-        l, V = np.linalg.eigh(S)
-        l_max = max(float(l[-1]), 0.0)
-        # Rounding-safe lower bound on lambda_min(S); S only accumulates, so the true
-        # lambda_min never decreases and the previous bound stays valid.
-        lam = max(float(l[0]) - 8 * p * _EPS * l_max, self._lambda_min, 0.0)
-        gain = self.gain
-        if self.rate is not None:
-            gain = min(self.rate * n_samples / l_max, MAX_GAIN_STEP / self.dt) if l_max > 0.0 else 0.0
-        kh = gain * self.dt
-        lp = np.maximum(l, 0.0)
-        weights = kh * phi1(kh * lp)
-        decay = np.exp(-kh * lp)
-        A = (V * decay) @ V.T
-        c = (V * weights) @ (V.T @ r)
-        contraction = math.exp(-kh * lam)
-        # Floating-point terms of the certificate (see module docstring).
-        rel = self.data_tolerance + 4 * (self.window_steps + p + n_samples) * _EPS
-        residual = rel * residual_weight + 8 * p * _EPS * l_max * self._theta_bar
-        w_max = kh * _phi1(kh * lam)
-        arithmetic = 8 * p * _EPS * (self._theta_bar + self.vartheta_bar + math.sqrt(float(c @ c)))
-        floor_increment = w_max * residual + arithmetic
-        if not (math.isfinite(floor_increment) and np.isfinite(A).all() and np.isfinite(c).all()):
-            return None
-        return lam, A, c, contraction, floor_increment, gain, V, decay
+    def _sample_settings(self) -> _KE.SampleSettings:
+        """The settings a sample needs (:class:`~iclsafe.estimator._kernels.SampleSettings`)."""
+        return _KE.SampleSettings(0.0 if self.rate is None else self.rate, self.dt, MAX_GAIN_STEP, self.data_tolerance,
+                                  self._theta_bar, self.vartheta_bar)

@@ -8,13 +8,14 @@ runs up to ``n`` steps of the closed loop with no Python between them, in the or
 2. the nominal input (computed torque, in joints or at a site, on the controller's reference table);
 3. the filter's whole step (:func:`~iclsafe.filter._step_kernel.whole_step`: context, rows, bound, QP, check);
 4. the plant's step (``mj_step``) and its checks;
-5. the ICL data increment and the estimator's step (self-check, update, certificate, counters);
+5. the ICL data increment and the estimator's step (self-check, update, certificate, counters, and the sample when
+   a window closes on the sampling grid);
 6. the trace row.
 
 Each function it calls is the one the per-step path calls, with the same arguments, so a step done here gives
 bitwise the numbers of the same step done there (``tests/test_compiled_chunk.py`` compares whole runs). What the
 usual path does not cover ends the call early with a code that says where (:data:`REDO`, :data:`PLANT`,
-:data:`ESTIMATE`, :data:`SAMPLE`), and Python does the rest of that step with the per-step code.
+:data:`ESTIMATE`), and Python does the rest of that step with the per-step code.
 """
 
 from __future__ import annotations
@@ -28,21 +29,22 @@ from .._borrow import borrow
 from .._jit import jit
 from ..control.task_space import task_space_command
 from ..dynamics._dynamics_kernels import icl_increment, inverse_dynamics, servo_box, servo_force
+from ..estimator._kernels import (
+    CONTRACTION, FLOOR, FLOOR_INCREMENT, LAMBDA_MIN, PHI_NORM, SINCE_SAMPLE, STEPS_TOTAL, THETA_UB, UPDATES, SampleSettings,
+)
 from ..estimator._kernels import advance as estimator_advance
 from ..estimator._kernels import check as estimator_check
+from ..estimator._kernels import sample as estimator_sample
 from ..estimator.transported import decayed
 from ..filter import _kernels as K
 from ..filter._step_kernel import Aim, whole_step
 from .. import mujoco_calls as mj
 
-DONE, REDO, PLANT, ESTIMATE, SAMPLE = 0, 1, 2, 3, 4
+DONE, REDO, PLANT, ESTIMATE = 0, 1, 2, 3
 """How :func:`advance` ended: every step asked for done; step ``done`` is Python's from its start (nothing of it was
 kept); the plant's check failed after step ``done`` (its row is not written: Python raises the plant's error); step
 ``done``'s row is written and the plant stepped, but the estimator's update is Python's (a refused increment or a
-failed self-check); step ``done - 1`` closed a window on the sampling grid (Python takes the sample)."""
-
-# the estimator's scalars in ``scalars`` (ICLEstimator.pack)
-THETA_UB, FLOOR, PHI_NORM, SINCE_SAMPLE, UPDATES, STEPS_TOTAL, CONTRACTION, FLOOR_INCREMENT, LAMBDA_MIN = range(9)
+failed self-check)."""
 
 
 # ---------------------------------------------- what advance reads and writes (packed by compiled_chunk.py)
@@ -187,11 +189,12 @@ class FilterArgs(NamedTuple):
 
 
 class EstimatorArgs(NamedTuple):
-    """The ICL estimator (:class:`~iclsafe.estimator.ICLEstimator`): its running sums ``A``, ``c``, the window's rings
+    """The ICL estimator (:class:`~iclsafe.estimator.ICLEstimator`): its update ``A``, ``c``, the window's rings
     ``Y_ring``, ``z_ring``, the transported set's ``basis``, ``decay``, ``anchor`` and ``theta0`` (its start), the
     estimate ``theta`` and ``scalars`` (:meth:`~iclsafe.estimator.ICLEstimator.pack`; written here), ``window`` and
-    ``sample_steps``, the self-check's settings ``self_check`` and ``data_tolerance``, ``vartheta_bar`` and
-    ``theta_bar``."""
+    ``sample_steps``, the self-check's settings ``self_check`` and ``data_tolerance``, ``vartheta_bar``,
+    ``theta_bar``, the stack ``S``, ``r`` and the :class:`~iclsafe.estimator._kernels.SampleSettings` (a sample is
+    taken here, :func:`~iclsafe.estimator._kernels.sample`, writing the arrays in place)."""
 
     A: np.ndarray
     c: np.ndarray
@@ -209,6 +212,9 @@ class EstimatorArgs(NamedTuple):
     data_tolerance: float
     vartheta_bar: float
     theta_bar: float
+    S: np.ndarray
+    r: np.ndarray
+    sample: SampleSettings
 
 
 class DataArgs(NamedTuple):
@@ -349,7 +355,9 @@ def _estimate(estimator, Y, z):  # type: ignore[no-untyped-def]
     """The estimator's step (:meth:`ICLEstimator.update` and ``_advance``) when the increment is accepted and the
     self-check passes (``estimator``: :class:`EstimatorArgs`): ``(done, sample due)``; ``done = False`` leaves
     everything as it was (Python's step)."""
-    A, c, Y_ring, z_ring, _, _, _, _, theta, scalars, window, sample_steps, self_check, data_tolerance, _, theta_bar = estimator
+    A, c, Y_ring, z_ring, theta, scalars = estimator.A, estimator.c, estimator.Y_ring, estimator.z_ring, estimator.theta, estimator.scalars
+    window, sample_steps, self_check = estimator.window, estimator.sample_steps, estimator.self_check
+    data_tolerance, theta_bar = estimator.data_tolerance, estimator.theta_bar
     accepted, residual, threshold = estimator_check(Y, z, theta, scalars[THETA_UB], self_check, data_tolerance, theta_bar,
                                                     2.220446049250313e-16)
     if not accepted or residual > threshold:
@@ -434,7 +442,7 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
     :class:`DataArgs` and :class:`TraceArgs`.
 
     ``done`` steps were completed here (rows ``row .. row + done - 1`` written); ``code`` says why it stopped
-    (:data:`DONE` ... :data:`SAMPLE`); ``z`` is the data increment of step ``done`` for :data:`ESTIMATE` (its ``Y`` is
+    (:data:`DONE` ... :data:`ESTIMATE`); ``z`` is the data increment of step ``done`` for :data:`ESTIMATE` (its ``Y`` is
     in the dynamics' buffer); ``u_last`` the filter's last input; ``start`` the plant's time before the step of a
     :data:`PLANT` end. The arguments' arrays are used as :func:`~iclsafe._borrow.borrow`-ed views (the caller holds
     them); ``z`` and ``u_last`` are arrays of their own."""
@@ -483,5 +491,6 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
         if not done:
             return s, ESTIMATE, z, u_last, 0.0
         if sample:
-            return s + 1, SAMPLE, z, u_last, 0.0
+            E = estimator
+            estimator_sample(E.Y_ring, E.z_ring, E.S, E.r, E.A, E.c, E.basis, E.decay, E.anchor, scalars, E.sample)
     return n, DONE, z, u_last, 0.0

@@ -136,6 +136,7 @@ class CompiledSteps:
         estimator = C.EstimatorArgs(
             est._A, est._c, est._Y_ring, est._z_ring, est._basis, est._decay, est._anchor, est._transport_start, theta, scalars,
             est.window_steps, est.sample_steps, est.self_check, est.data_tolerance, est.vartheta_bar, est._theta_bar,
+            est._S, est._r, est._sample_settings(),
         )
         trace_args = self.trace_args._replace(truth=truth)
         try:

@@ -606,8 +606,6 @@ class ClosedLoop:
             T.steps = row + 1
             run.steps = k + 1
             return done + 1
-        if code == _chunk.SAMPLE:
-            self.estimator._sample()  # type: ignore[attr-defined]
         return done
 
     def _change_truth(self, run: _Run, k: int, t: float) -> None:
