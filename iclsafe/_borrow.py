@@ -25,10 +25,10 @@ Python (``NUMBA_DISABLE_JIT=1``) it returns its argument. Numbers are unchanged:
 
 from __future__ import annotations
 
-from typing import Any, TypeVar
+from typing import TypeVar
 
 from numba.core import cgutils, types
-from numba.extending import intrinsic, overload
+from numba.extending import lower_builtin, type_callable
 from numba.np.arrayobj import make_array
 
 from ._jit import jit  # noqa: F401  (marks this module a kernel source: the cache guard of _jit watches it)
@@ -42,39 +42,48 @@ def borrow(x: T) -> T:
     return x
 
 
-@intrinsic
-def _without_meminfo(typingctx, array):  # type: ignore[no-untyped-def]
-    """A view of ``array`` (a Numba array) with the same data, shape and strides and a null meminfo and parent."""
-    if not isinstance(array, types.Array):
-        return None
-
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        source = make_array(array)(context, builder, value=args[0])
-        view = make_array(array)(context, builder)
-        view.meminfo = cgutils.get_null_value(view.meminfo.type)
-        view.parent = cgutils.get_null_value(view.parent.type)
-        view.nitems = source.nitems
-        view.itemsize = source.itemsize
-        view.data = source.data
-        view.shape = source.shape
-        view.strides = source.strides
-        return view._getvalue()  # (a new reference: with no meminfo, counting it does nothing)
-
-    return array(array), codegen
+def _view(context, builder, array, value):  # type: ignore[no-untyped-def]
+    """LLVM: a view of the Numba array ``value`` (of type ``array``) with its data, shape and strides and a null
+    meminfo and parent."""
+    source = make_array(array)(context, builder, value=value)
+    view = make_array(array)(context, builder)
+    view.meminfo = cgutils.get_null_value(view.meminfo.type)
+    view.parent = cgutils.get_null_value(view.parent.type)
+    view.nitems = source.nitems
+    view.itemsize = source.itemsize
+    view.data = source.data
+    view.shape = source.shape
+    view.strides = source.strides
+    return view._getvalue()
 
 
-@overload(borrow)
-def _borrow(x):  # type: ignore[no-untyped-def]
-    if isinstance(x, types.Array):
-        return lambda x: _without_meminfo(x)
-    if isinstance(x, types.BaseTuple):
-        items = ", ".join(f"borrow(x[{i}])" for i in range(len(x)))
-        scope: dict[str, Any] = {"borrow": borrow}
-        if isinstance(x, types.BaseNamedTuple):
-            scope["cls"] = x.instance_class
-            body = f"cls({items})"
-        else:
-            body = f"({items}{',' if len(x) == 1 else ''})"
-        exec(f"def rebuilt(x):\n    return {body}\n", scope)  # noqa: S102 - the source is the tuple's own arity
-        return scope["rebuilt"]
-    return lambda x: x
+def _borrowed_value(context, builder, typ, value):  # type: ignore[no-untyped-def]
+    """LLVM: ``value`` (of Numba type ``typ``) with every array in it, nested tuples included, made a :func:`_view`;
+    any other member as it is, with a new reference (what a call's result is to its caller)."""
+    if isinstance(typ, types.Array):
+        return _view(context, builder, typ, value)
+    if isinstance(typ, types.BaseTuple):
+        out = value
+        for i, member in enumerate(typ):
+            item = _borrowed_value(context, builder, member, builder.extract_value(value, i))
+            out = builder.insert_value(out, item, i)
+        return out
+    context.nrt.incref(builder, typ, value)
+    return value
+
+
+@type_callable(borrow)
+def _type_borrow(context):  # type: ignore[no-untyped-def]
+    """In compiled code ``borrow(x)`` has the type of ``x``."""
+
+    def typer(x):  # type: ignore[no-untyped-def]
+        return x
+
+    return typer
+
+
+@lower_builtin(borrow, types.Any)
+def _lower_borrow(context, builder, signature, args):  # type: ignore[no-untyped-def]
+    """``borrow(x)`` generated into the calling function itself, whatever the nesting (a compiled helper per structure
+    type would be typed and compiled on its own: 10-31 of them took 10-12 s of a first run)."""
+    return _borrowed_value(context, builder, signature.args[0], args[0])
