@@ -588,3 +588,37 @@ def test_tuning_is_the_filters_knobs_as_they_are_now() -> None:
     filt.linearisations = 0
     with pytest.raises(ConfigurationError, match="linearisations must be a whole number >= 1, got 0"):
         _ = filt.tuning
+
+
+def test_the_cutting_plane_search_ends_when_no_input_is_inside_the_models_at_all(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Models with no input inside (``u_0 <= -1`` and ``u_0 >= 1``): after the first program at depth ``e`` finds
+    nothing, one at depth 0 finds nothing either, and the search ends there (2 programs, not :data:`CUTTING_PLANES`).
+    Models with inputs only near their boundary (``0 <= u_0 <= 1e-3``): the programs at depths ``e, e/4, ...`` until
+    one is thin enough (``4^-6 e``, the 7th), plus the one at depth 0, and the input the 7th found."""
+    import iclsafe.filter.safety_filter as module
+
+    filt = point_mass(mode="robust").loop.safety_filter
+    depths: list[float] = []
+    nearest = module.nearest_inside
+
+    def counted(G, b, lb, ub, start, scale=None):  # type: ignore[no-untyped-def]
+        depths.append(float(b[0] - bounds[0]))
+        return nearest(G, b, lb, ub, start, scale)
+
+    monkeypatch.setattr(module, "nearest_inside", counted)
+    checked: list[np.ndarray] = []
+
+    def check(u):  # type: ignore[no-untyped-def]
+        checked.append(u)
+        return (0.0, u, None, None), None
+
+    G = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    start = np.zeros(2)
+    bounds = np.array([-1.0, -1.0])
+    assert filt._cutting_planes(check, G, bounds, start, 1.0) is None
+    assert depths == [-1.0, 0.0] and checked == []
+    depths.clear()
+    bounds = np.array([1e-3, 0.0])
+    found = filt._cutting_planes(check, G, bounds, start, 1.0)
+    assert depths == [-1.0, 0.0] + [-(0.25 ** k) for k in range(1, 7)]
+    assert found is not None and len(checked) == 1 and 4.0 ** -6 - 1e-12 <= checked[0][0] <= 1e-3 - 4.0 ** -6 + 1e-12
