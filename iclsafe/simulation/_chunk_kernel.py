@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._borrow import borrow
-from .._jit import jit
+from .._jit import inline_jit, jit
 from ..control.task_space import task_space_command
 from ..dynamics._dynamics_kernels import icl_increment, inverse_dynamics, servo_box, servo_force
 from ..estimator._kernels import (
@@ -269,7 +269,7 @@ class StepRow(NamedTuple):
     active: bool
 
 
-@jit
+@inline_jit
 def _nominal(nominal):  # type: ignore[no-untyped-def]
     """:meth:`EulerLagrangeDynamics.update` at the state already written into the nominal data, and the barrier
     coordinates there (the affine sets' gathers from the data's arrays; their Jacobians are fixed): ``nominal`` is the
@@ -290,7 +290,7 @@ def _nominal(nominal):  # type: ignore[no-untyped-def]
         ys[r] = sources[source[r]][index[r]]
 
 
-@jit
+@inline_jit
 def _task_command(task, v, position, velocity, acceleration):  # type: ignore[no-untyped-def]
     """:meth:`TaskSpaceComputedTorque.compute`'s command ``qddot`` at the nominal data (the site's point, Jacobian and
     its derivative there, as :meth:`~iclsafe.barriers.SitePosition.evaluate` gives them); ``task``: the
@@ -308,7 +308,7 @@ def _task_command(task, v, position, velocity, acceleration):  # type: ignore[no
     return task_space_command(J, Jdot, v, p, position, velocity, acceleration, kp, kd, damping)
 
 
-@jit
+@inline_jit
 def _nominal_input(control, q, v, theta, i, Mbar, cbar, f_known, v_last):  # type: ignore[no-untyped-def]
     """The nominal controller's ``compute`` at row ``i`` of its reference table: ``(u_nom, reference position)``
     (:class:`ComputedTorque`, or :class:`TaskSpaceComputedTorque` where ``control``'s task part says so); ``control``:
@@ -330,7 +330,7 @@ def _nominal_input(control, q, v, theta, i, Mbar, cbar, f_known, v_last):  # typ
     return u_nom, positions[i]
 
 
-@jit
+@inline_jit
 def _bound_args(filt, estimator, theta):  # type: ignore[no-untyped-def]
     """:meth:`SafetyFilter._bound_args` from the estimator's state: the step's
     :class:`~iclsafe.filter._kernels.BoundInputs` (``filt``: :class:`FilterArgs`, ``estimator``: :class:`EstimatorArgs`)."""
@@ -350,7 +350,7 @@ def _bound_args(filt, estimator, theta):  # type: ignore[no-untyped-def]
     return K.BoundInputs(mode, kind, p1, p2, theta, theta_ub, True, basis, decay_n, anchor, theta0, allowance, truth)
 
 
-@jit
+@inline_jit
 def _estimate(estimator, Y, z):  # type: ignore[no-untyped-def]
     """The estimator's step (:meth:`ICLEstimator.update` and ``_advance``) when the increment is accepted and the
     self-check passes (``estimator``: :class:`EstimatorArgs`): ``(done, sample due)``; ``done = False`` leaves
@@ -375,7 +375,7 @@ def _estimate(estimator, Y, z):  # type: ignore[no-untyped-def]
     return True, k >= 0 and k % sample_steps == 0
 
 
-@jit
+@inline_jit
 def _filter(filt, estimator, u_nom, lo, hi):  # type: ignore[no-untyped-def]
     """:meth:`SafetyFilter.__call__` for a step its one-call path verifies: ``(usual, u, h, psi, y, theta_con, active)``;
     ``usual = False`` for anything else (an unusable estimate, an unverified or infeasible step: Python's step).
@@ -400,7 +400,7 @@ def _filter(filt, estimator, u_nom, lo, hi):  # type: ignore[no-untyped-def]
     return True, u, out.h, out.psi, out.y, problem.theta_con, active
 
 
-@jit
+@inline_jit
 def _warned(warning_number, bad_warnings):  # type: ignore[no-untyped-def]
     """Whether one of the warnings ``bad_warnings`` was counted (:meth:`~iclsafe.plants.MujocoPlant.check_step` reads
     them after a step from time 0, where a reset would not show in the time)."""
@@ -410,7 +410,7 @@ def _warned(warning_number, bad_warnings):  # type: ignore[no-untyped-def]
     return False
 
 
-@jit
+@inline_jit
 def _write_row(trace, row, values):  # type: ignore[no-untyped-def]
     """:meth:`Trace.record` of a feasible step (slack 0, not infeasible) into ``trace`` (:class:`TraceArgs`): ``values``
     is its :class:`StepRow`."""
