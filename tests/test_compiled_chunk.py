@@ -244,7 +244,8 @@ def test_mujocos_functions_called_from_compiled_code_equal_the_bindings() -> Non
     assert np.array_equal(M1, M2) and np.array_equal(J1, J2) and np.abs(M1).max() > 0.0 and np.abs(J1).max() > 0.0
 
 
-def test_the_header_fields_read_what_the_binding_reads() -> None:
+def test_the_header_fields_read_what_the_binding_reads(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT on the warning below
     assert mujoco_calls.LAYOUT_PROBLEM is None
     model = mujoco.MjModel.from_xml_path(str(MODELS / "panda.xml"))
     data = mujoco.MjData(model)
