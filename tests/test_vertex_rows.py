@@ -121,9 +121,9 @@ def test_box_rows_refine_only_the_pieces_of_missed_barriers() -> None:
     cut_somewhere = False
     for _ in range(6):
         dynamics.update(rng.uniform(-1.0, 1.0, 2), rng.uniform(-3.0, 3.0, 2), 0.0)
-        coarse = builder.box_rows(context, 0)
+        coarse = VertexStepRows(EulerLagrangeStepRows(builder, context), context)  # (the builder's level 0, built as `fine`)
         fine = VertexStepRows(EulerLagrangeStepRows(builder, context), context, refine=True)
-        assert coarse is not None and builder.box_rows(context, 1) is None
+        assert builder.box_rows(context, 0) is not None and builder.box_rows(context, 1) is None
         u = rng.uniform(dynamics.u_lower, dynamics.u_upper)
         W0 = coarse.at(u).a @ u + coarse.at(u).c
         rows = fine.at(u)
@@ -236,3 +236,33 @@ def test_local_chain_bounds_hold_along_the_step(seed: int) -> None:
     n1, n2 = (np.linalg.norm(v[3:-3], axis=1).max() for v in (y1, y2))
     assert n1 <= d1 * (1 + 1e-3) + 1e-14 / dtau, (n1, d1)
     assert n2 <= d2 * (1 + 1e-3) + 1e-13 / dtau**2, (n2, d2)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_compiled_vertex_rows_equal_the_rows_built_one_vertex_at_a_time(case: str) -> None:
+    """The builder's box rows (a fused table: every vertex's rows and the curvature between them in one compiled call,
+    iclsafe.dynamics._vertex_kernels) against the same rows built from one step object per vertex in Python (the
+    derivation as the module docstring writes it): the largest row per barrier and every plane, at random states,
+    boxes and inputs, equal to rounding."""
+    xml, joints, box, make_sets = CASES[case]()
+    model = _model(xml, 0.005, True)
+    dynamics = EulerLagrangeDynamics(model, joints)
+    builder = dynamics.bind(make_sets(model))  # type: ignore[operator]
+    rng = np.random.default_rng(13)
+    compared = 0
+    for k in range(4):
+        dynamics.update(rng.uniform(-0.5, 0.5, model.nq), rng.uniform(-2.0, 2.0, model.nv), 0.0)
+        context = _box_context(box, rng, whole=k % 2 == 0)
+        compiled = builder.box_rows(context)
+        one_by_one = VertexStepRows(EulerLagrangeStepRows(builder, context), context)
+        assert compiled is not None and compiled._compiled is not None and one_by_one._compiled is None  # type: ignore[attr-defined]
+        for _ in range(3):
+            u = 0.5 * rng.uniform(dynamics.u_lower, dynamics.u_upper)
+            fast, slow = compiled.at(u), one_by_one.at(u)
+            for field in ("a", "c", "remainder", "psi_next", "c_u", "h", "psi", "target"):
+                x, y = getattr(fast, field), getattr(slow, field)
+                np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12 * float(np.max(np.abs(y), initial=1.0)), err_msg=field)
+            for x, y in zip(compiled.planes(u), one_by_one.planes(u)):  # type: ignore[attr-defined]
+                np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12 * float(np.max(np.abs(y), initial=1.0)))
+            compared += 1
+    assert compared == 12

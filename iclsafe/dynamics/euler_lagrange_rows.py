@@ -311,7 +311,7 @@ class EulerLagrangeRowBuilder(RowBuilder):
         145: the filter's other answers led the armature-free arm elsewhere.)"""
         if context.known or not bool((np.asarray(context.deviation)[1:] > 0.0).any()) or level != 0:
             return None
-        return VertexStepRows(EulerLagrangeStepRows(self, context), context)
+        return VertexStepRows(self.prepare(context), context)  # a fused step's rows: the vertex sums compiled
 
     def row_scale(self, theta: NDArray[np.float64]) -> float:
         """What a row is ``psi' - target`` times at ``theta`` (at most): the total mass ``s = theta[0]`` (these rows bound

@@ -96,7 +96,11 @@ limit at 5.9 s after 248 infeasible steps. Where level 0 finds no input the box 
 and the other answers the finer rows find lead the armature-free arm elsewhere.
 
 Cost: ``2^k`` builds of the rows per input (one per damping vertex) and one curvature pass; the safety filter uses
-them only on steps its mode's rows find infeasible (:class:`~iclsafe.filter.least_rows.LeastStepRows`).
+them only on steps its mode's rows find infeasible (:class:`~iclsafe.filter.least_rows.LeastStepRows`). Where the
+builder's sets are fused (its :meth:`~iclsafe.rows.RowBuilder.prepare` gives a compiled step), every piece's vertices
+and curvature are one compiled call per input (:mod:`~iclsafe.dynamics._vertex_kernels`; on the point mass's robust
+campaign episodes with infeasible steps, 2.5x faster in all); otherwise one step object per vertex, in Python. The
+two are equal to rounding (``tests/test_vertex_rows.py``).
 """
 
 from __future__ import annotations
@@ -109,7 +113,9 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _vertex_kernels as VK
 from .forms import ChainForm, PayloadBoxes
+from ..barriers.python_calls import raise_pending
 from ..rows import BoundContext, ConstraintRows, StepRows
 
 
@@ -208,15 +214,16 @@ def split_damping(context: BoundContext, dynamics: Any, pieces: int, first: int 
 @dataclass
 class _Piece:
     """One piece of the cover: the damping box ``box`` with its first parameters (the mass, or a payload's ten)
-    restricted to the piece ``[lo, hi]`` of the mass (the total mass ``s``, or the payload's mass), its vertex steps,
-    the hull's rows, and how often it was cut (:meth:`VertexStepRows.refine`)."""
+    restricted to the piece ``[lo, hi]`` of the mass (the total mass ``s``, or the payload's mass), its vertex models'
+    boxes and their steps, the hull's rows, and how often it was cut (:meth:`VertexStepRows.refine`)."""
 
     box: BoundContext
     lo: float
     hi: float
     kind: str  # "ratio": Fact 3's (1/s, d/s) vertices; "mass": the mass in the rows' own form; "payload": a payload piece
-    steps: list[VertexBase]
-    hull: VertexBase
+    contexts: list[BoundContext]  # the vertex models' boxes, one per step
+    steps: list[VertexBase]  # their rows (empty where the rows are compiled: VertexStepRows._compiled)
+    hull: VertexBase | None  # the base's rows for the piece's whole box (None where compiled)
     depth: int = 0
     com: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None  # a payload piece's centre-of-mass box [m]
 
@@ -244,6 +251,8 @@ class VertexStepRows(StepRows):
         dyn = builder.dynamics
         self._base, self._dyn, self._refine = base, dyn, refine
         self._payload: PayloadBoxes | None = getattr(dyn, "payload", None)
+        # the compiled sums (iclsafe.dynamics._vertex_kernels) where the base is a fused step's: its prepare_rows output
+        self._compiled = None if self._payload is not None or refine else getattr(base, "compiled_rows", None)
         self._first = len(context.theta_ref) - len(dyn.uncertain_dofs)  # theta[first:] are the dampings
         self.vertices = damping_vertices(context, self._first)
         self.pieces: list[_Piece] = []
@@ -264,6 +273,13 @@ class VertexStepRows(StepRows):
         self._last: tuple | None = None  # type: ignore[type-arg]
         self._scale = (1.0 + builder._lift * dyn.dt) / dyn.dt  # psi per unit of H at the next configuration
         self.h, self.psi, self.target, self.crossing, self.y = base.h, base.psi, base.target, base.crossing, base.y
+        if self._compiled is not None and self.pieces:
+            contexts = [c for piece in self.pieces for c in piece.contexts]
+            self._ends = np.cumsum([0] + [len(piece.contexts) for piece in self.pieces]).astype(np.int64)
+            self._scales = np.array([builder.row_scale(c.theta_ref + c.deviation) for c in contexts])
+            self._references = VK.vertex_references(
+                self._compiled, *(np.array([getattr(c, name) for c in contexts], dtype=float) for name in ("theta_ref", "deviation", "theta_lower")),
+            )
 
     def _piece(
         self, kind: str, box: BoundContext, lo: float, hi: float, depth: int, centre: tuple[float, float] | None = None,
@@ -275,7 +291,7 @@ class VertexStepRows(StepRows):
         ``None`` if there are none)."""
         base, first = self._base, self._first
         ref, deviation = np.asarray(box.theta_ref, dtype=float), np.asarray(box.deviation, dtype=float)
-        steps = []
+        contexts: list[BoundContext] = []
         if kind == "ratio":
             d_lo, d_hi = ref[1:] - deviation[1:], ref[1:] + deviation[1:]
             for s in (lo, hi):
@@ -283,8 +299,8 @@ class VertexStepRows(StepRows):
                         for a, b, r, w in zip(d_lo, d_hi, ref[1:], deviation[1:])]
                 for d in itertools.product(*axes):
                     theta = np.array([s, *d])
-                    steps.append(base.with_context(BoundContext(theta, np.zeros_like(theta), 0.0, theta)))
-            return _Piece(box, lo, hi, kind, steps, base, depth)
+                    contexts.append(BoundContext(theta, np.zeros_like(theta), 0.0, theta))
+            return _Piece(box, lo, hi, kind, contexts, self._steps(contexts), None if self._compiled is not None else base, depth)
         if kind == "payload":
             assert self._payload is not None
             if com is None:
@@ -301,14 +317,19 @@ class VertexStepRows(StepRows):
             floor = np.array([max(float(box.theta_lower[0]), s_mid - half)])
         inner_only = np.r_[half_width, np.zeros(deviation.size - first)]
         for v in damping_vertices(box, first):
-            steps.append(base.with_context(BoundContext(np.r_[mid, v[first:]], inner_only, float(np.linalg.norm(half_width)),
-                                                        np.r_[floor, v[first:]])))
+            contexts.append(BoundContext(np.r_[mid, v[first:]], inner_only, float(np.linalg.norm(half_width)), np.r_[floor, v[first:]]))
         if kind == "payload":
-            return _Piece(box, lo, hi, kind, steps, base, depth, com)
+            return _Piece(box, lo, hi, kind, contexts, self._steps(contexts), base, depth, com)
+        if self._compiled is not None:
+            return _Piece(box, lo, hi, kind, contexts, [], None, depth)
         hull = base.with_context(BoundContext(np.r_[mid, ref[1:]], np.r_[half_width, deviation[1:]],
                                               float(np.hypot(half_width[0], np.linalg.norm(deviation[1:]))),
                                               np.r_[floor, np.asarray(box.theta_lower, dtype=float)[1:]]))
-        return _Piece(box, lo, hi, kind, steps, hull, depth)
+        return _Piece(box, lo, hi, kind, contexts, self._steps(contexts), hull, depth)
+
+    def _steps(self, contexts: list[BoundContext]) -> list[VertexBase]:
+        """The base's rows for each vertex model's box (none where the rows are compiled: the kernels take the boxes)."""
+        return [] if self._compiled is not None else [self._base.with_context(c) for c in contexts]
 
     def refine(self, piece: _Piece) -> list[_Piece]:
         """``piece`` cut in up to four: its mass interval halved (in ratio for Fact 3's vertices: their damping widening
@@ -333,6 +354,10 @@ class VertexStepRows(StepRows):
         ``(A, value, row)``, the plane ``j`` of barrier ``row[j]`` is ``value_j + A_j^T (u' - u)``, shapes ``(P, m)``,
         ``(P,)``, ``(P,)`` with ``P = pieces x vertices x rows``. Their largest per barrier is :meth:`at`'s row; a QP on all
         of them at once sees every vertex (the largest alone shows only one tangent per build)."""
+        if self._compiled is not None:
+            value, a, c_u, _, _ = self._compiled_groups(u)
+            G, n, m = a.shape
+            return (a + c_u).reshape(G * n, m), value.reshape(G * n), np.tile(np.arange(n), G)
         groups = [g for found in self._groups(u) for g in found]
         A = np.concatenate([g[1] + g[2] for g in groups])
         value = np.concatenate([g[0] for g in groups])
@@ -341,6 +366,15 @@ class VertexStepRows(StepRows):
 
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
         u = np.ascontiguousarray(u, dtype=float)
+        if self._compiled is not None:
+            values, a_all, c_u_all, remainders, psi_nexts = self._compiled_groups(u)
+            largest, rows = np.argmax(values, axis=0), np.arange(values.shape[1])  # the first largest, as below
+            value, a, c_u = values[largest, rows], a_all[largest, rows], c_u_all[largest, rows]
+            return ConstraintRows(
+                a=a, phi=np.zeros((a.shape[0], self.vertices[0].size)), c=value - a @ u, h=self.h, psi=self.psi, y=self.y,
+                target=self.target, remainder=remainders[largest, rows], psi_next=psi_nexts[largest, rows], phi_u=None, c_u=c_u,
+                u_lin=u,
+            )
         groups = [g for found in self._groups(u) for g in found]
         value, a, c_u, remainder, psi_next = (None if x is None else np.array(x, dtype=float) for x in groups[0])
         assert value is not None and a is not None and c_u is not None and remainder is not None
@@ -353,6 +387,18 @@ class VertexStepRows(StepRows):
             a=a, phi=np.zeros((a.shape[0], self.vertices[0].size)), c=value - a @ u, h=self.h, psi=self.psi,
             y=self.y, target=self.target, remainder=remainder, psi_next=psi_next, phi_u=None, c_u=c_u, u_lin=u,
         )
+
+    def _compiled_groups(self, u: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """:meth:`_groups` by the compiled sums (:func:`~iclsafe.dynamics._vertex_kernels.vertex_groups`), every piece's
+        vertices stacked in order: ``(value, a, c_u, remainder + s rho, psi_next)``, shapes ``(G, n)``, ``(G, n, m)``,
+        ``(G, n, m)``, ``(G, n)``, ``(G, n)``; cached for the last ``u``."""
+        u = np.ascontiguousarray(u, dtype=float)
+        if self._last is not None and np.array_equal(self._last[0], u):
+            return self._last[1]  # type: ignore[no-any-return]
+        found = VK.vertex_groups(u, self._compiled, self._references, self._ends, self._scales, self._scale)
+        raise_pending()
+        self._last = (u.copy(), found)
+        return found  # type: ignore[no-any-return]
 
     def _groups(self, u: NDArray[np.float64]) -> list[list[tuple]]:  # type: ignore[type-arg]
         """Per piece, ``(W_pv, a_v, c_u, remainder + s_hi rho, psi_next)`` per row for each of its vertices ``v`` at ``u``
@@ -395,6 +441,7 @@ class VertexStepRows(StepRows):
             lo = q1 - delta if lo is None else np.minimum(lo, q1 - delta)
             hi = q1 + delta if hi is None else np.maximum(hi, q1 + delta)
         assert lo is not None and hi is not None
+        assert piece.hull is not None
         _, _, curvature = piece.hull.barriers_at(0.5 * (lo + hi), 0.5 * (hi - lo), local=True)
         rho = 2.0 * self._scale * curvature  # the barrier's curvature about the hull's centre, in psi
         return [(value + scale * rho, a, c_u, remainder + scale * rho, psi_next) for value, a, c_u, remainder, psi_next, scale in found]
