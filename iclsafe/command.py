@@ -323,16 +323,20 @@ def _campaign(args: argparse.Namespace) -> int:
     settings, paths, store, stale = _campaign_store(args)
     engine = _campaign_engine(args)
     should_stop = lambda: startup.pending() is not None  # noqa: E731
-    if check_scenario(settings, engine.workers if args.address is None else 1, should_stop, timeout=args.check_timeout) is None:
-        return _interrupted_at_start("campaign", startup.take() or int(signal.SIGINT))
-    if args.plots:
-        _check_directory(args.plots, "plots")
-    for note in getattr(engine, "notes", []):
-        print(f"{PROG} campaign: note: {note}", file=sys.stderr)
-    signum = startup.take()
-    if signum is not None:
-        return _interrupted_at_start("campaign", signum)
-    ran = _campaign_run(args, settings, store, engine, stale)
+    engine.prepare(settings)  # the local workers load the stack while the check runs
+    try:
+        if check_scenario(settings, engine.workers if args.address is None else 1, should_stop, timeout=args.check_timeout) is None:
+            return _interrupted_at_start("campaign", startup.take() or int(signal.SIGINT))
+        if args.plots:
+            _check_directory(args.plots, "plots")
+        for note in getattr(engine, "notes", []):
+            print(f"{PROG} campaign: note: {note}", file=sys.stderr)
+        signum = startup.take()
+        if signum is not None:
+            return _interrupted_at_start("campaign", signum)
+        ran = _campaign_run(args, settings, store, engine, stale)
+    finally:
+        engine.close()  # (a refused check or a signal: the workers started early end here)
     if isinstance(ran, int):
         return ran
     return _campaign_report(args, settings, paths, engine, *ran)

@@ -733,3 +733,30 @@ def test_the_campaign_knows_every_filter_mode() -> None:
     from iclsafe.filter import Mode
 
     assert sorted(MODES) == sorted(COMMAND_MODES) == sorted(m.value for m in Mode)
+
+
+def test_workers_started_early_run_the_units_and_end_at_once_when_not_taken() -> None:
+    """LocalEngine.prepare starts the workers while the caller checks the scenario: the next run takes them (no other
+    worker is started), and close() ends those no run took."""
+    from iclsafe.campaign import LocalEngine
+
+    def gone(pid: int) -> bool:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        return False
+
+    settings = CampaignSettings("point_mass", 1, seed=0, modes=("icl",), duration=0.05)
+    engine = LocalEngine(workers=1)
+    engine.prepare(settings)
+    early = engine._early[0]
+    rows = [row for row in engine.run(settings, [(0, "icl")], lambda: False) if row is not None]
+    assert [(r.episode, r.mode, r.status, r.steps) for r in rows] == [(0, "icl", "completed", 50)]
+    assert engine._early == [] and early.ran == 1  # the run took it (and ended it with the run)
+
+    engine.prepare(settings)
+    pid = engine._early[0].process.pid
+    assert pid is not None and not gone(pid)
+    engine.close()
+    assert engine._early == [] and gone(pid)

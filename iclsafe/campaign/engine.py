@@ -40,6 +40,10 @@ class Engine(ABC):
         on a fresh worker; a unit is an error row only when it fails by itself there.
         """
 
+    def prepare(self, settings: CampaignSettings) -> None:
+        """Get ready to run units of ``settings`` while the caller does other work (the local engine starts its
+        workers, which load the simulation stack meanwhile); nothing by default. :meth:`close` undoes it."""
+
     def start(self) -> None:
         """Set the engine up (nothing by default)."""
 

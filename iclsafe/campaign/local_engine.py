@@ -28,7 +28,7 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from ..exceptions import ConfigurationError
 from .engine import Engine
@@ -115,17 +115,22 @@ def end_group(process: Any) -> None:
         pass
 
 
-def _serve(conn: Connection, parent: int, settings: CampaignSettings) -> None:
-    """A worker: run the units the driver sends, one at a time, until ``None`` or the pipe closes."""
+def _serve(conn: Connection, parent: int, settings: CampaignSettings, early: bool = False) -> None:
+    """A worker: run the units the driver sends, one at a time, until ``None`` or the pipe closes.
+
+    ``early``: started while the driver still checks the scenario (:meth:`LocalEngine.prepare`), so it loads the
+    simulation stack at once instead of on its first unit."""
     die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C reaches the whole process group; the driver ends us
+    if early:
+        from . import worker  # noqa: F401 - loaded now, while the driver's check runs
     while True:
         try:
             message = conn.recv()
         except (EOFError, OSError):
-            return
+            _leave()
         if message is None:
-            return
+            _leave()
         from .worker import run_unit_checked  # here: the driver never loads the simulation stack
 
         episode, mode, rrd = message
@@ -133,16 +138,32 @@ def _serve(conn: Connection, parent: int, settings: CampaignSettings) -> None:
         try:
             conn.send(result)
         except (BrokenPipeError, OSError):
-            return
+            _leave()
+
+
+def _leave() -> NoReturn:
+    """End this worker now: its ``atexit`` handlers and the standard streams' buffers, then ``os._exit``. A spawned
+    process otherwise tears its interpreter down module by module, ~0.5 s with MuJoCo, Numba and LLVM loaded, and the
+    driver waits for each (nothing of a unit is left to write: its row went through the pipe, its recording was
+    closed with the run)."""
+    import atexit
+
+    try:
+        atexit._run_exitfuncs()
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(0)
 
 
 # ------------------------------------------------------------------------------------- the driver side
 class _Slot:
     """One worker process and what it holds."""
 
-    def __init__(self, ctx: Any, settings: CampaignSettings) -> None:
+    def __init__(self, ctx: Any, settings: CampaignSettings, early: bool = False) -> None:
         mine, theirs = ctx.Pipe(duplex=True)
-        self.process = ctx.Process(target=_serve, args=(theirs, os.getpid(), settings), daemon=True, name="iclsafe-worker")
+        self.settings = settings
+        self.process = ctx.Process(target=_serve, args=(theirs, os.getpid(), settings, early), daemon=True, name="iclsafe-worker")
         self.process.start()
         theirs.close()
         self.conn: Connection = mine
@@ -212,10 +233,35 @@ class LocalEngine(Engine):
         self._workers, note = capped_workers(workers)
         self.notes: list[str] = [note] if note else []
         self.max_retries = max_retries
+        self._early: list[_Slot] = []  # workers started by prepare(), not yet handed to a run
 
     @property
     def workers(self) -> int:
         return self._workers
+
+    def prepare(self, settings: CampaignSettings) -> None:
+        """Start the workers now, so that they load the simulation stack (~1-2 s each) while the caller still checks
+        the scenario; the next :meth:`run` with these ``settings`` takes them. :meth:`close` ends those not taken."""
+        if self._early:
+            return
+        with single_threaded_workers():
+            ctx = multiprocessing.get_context("spawn")
+            self._early = [_Slot(ctx, settings, early=True) for _ in range(self._workers)]
+
+    def _take_early(self, settings: CampaignSettings) -> list[_Slot]:
+        """The workers :meth:`prepare` started, for a run of ``settings`` (others, and any that died, are ended)."""
+        early, self._early = self._early, []
+        taken = [slot for slot in early if slot.settings == settings and slot.process.is_alive()]
+        for slot in early:
+            if slot not in taken:
+                slot.end(now=True)
+        return taken
+
+    def close(self) -> None:
+        """End the workers :meth:`prepare` started that no run took."""
+        early, self._early = self._early, []
+        for slot in early:
+            slot.end(now=False)
 
     def run(self, settings: CampaignSettings, units: Iterable[Unit], should_stop: Callable[[], bool]) -> Iterator[EpisodeRow | None]:
         with single_threaded_workers():
@@ -239,6 +285,7 @@ class LocalEngine(Engine):
         """The rows as workers finish them (``None`` when none finished within :data:`POLL_SECONDS`), until the
         units are done or ``should_stop()``; every worker is ended on the way out (at once if stopped or busy)."""
         pool = _Pool(multiprocessing.get_context("spawn"), settings, units, self._workers, self.max_retries, rrd)
+        pool.slots = self._take_early(settings)
         stopped = False
         try:
             while True:
