@@ -622,3 +622,41 @@ def test_the_cutting_plane_search_ends_when_no_input_is_inside_the_models_at_all
     found = filt._cutting_planes(check, G, bounds, start, 1.0)
     assert depths == [-1.0, 0.0] + [-(0.25 ** k) for k in range(1, 7)]
     assert found is not None and len(checked) == 1 and 4.0 ** -6 - 1e-12 <= checked[0][0] <= 1e-3 - 4.0 ** -6 + 1e-12
+
+
+@pytest.mark.parametrize("mode", ["robust", "icl"])
+def test_an_input_its_rows_accept_is_verified_before_any_qp_is_built(mode: str) -> None:
+    """The compiled pass checks the rows at their input first (filter._kernels.exact_check) and builds the QP
+    (model_rows: the bound's slope in u, the scaled rows) only when some row misses there. Split or fused, the
+    numbers are the same to the bit, and the early test is the loop's ``max(excess / scale) <= 0``, also on rows
+    with no reach and rows of huge norm."""
+    from iclsafe.filter import _kernels as K
+    from iclsafe.filter import _step_kernel as S
+
+    filt = SafetyFilter(BOX, [-5.0] * 2, [5.0] * 2, mode=mode)
+    args = filt._bound_args(np.array([2.1, 0.9, 1.1]), 0.3, None)
+    rng = np.random.default_rng(17)
+    lb, ub = np.full(2, -5.0), np.full(2, 5.0)
+    accepted = missed = 0
+    for k in range(200):
+        d = 4
+        a = rng.normal(size=(d, 2)) * np.where(rng.uniform(size=(d, 1)) < 0.2, 0.0, 10.0 ** rng.uniform(-3, 300, (d, 1)))
+        phi, phi_u, c_u = rng.normal(size=(d, 3)), 0.1 * rng.normal(size=(d, 3, 2)), 0.1 * rng.normal(size=(d, 2))
+        u = rng.uniform(-1.0, 1.0, 2)
+        c = -(a @ u) - rng.uniform(-0.5, 4.0, d)  # some rows hold at u, some miss
+        fused = K.linearised_problem(args, a, phi, c, phi_u, c_u, u, u, lb, ub)
+        theta_con, excess = K.exact_check(args, a, phi, c, u)
+        split = K.model_rows(args, (a, phi, c, phi_u, c_u), u, u, lb, ub, theta_con, excess)
+        for x, y in zip(fused, split):
+            np.testing.assert_array_equal(x, y)
+        holds = bool(S._holds(theta_con, excess))
+        assert holds == bool(np.max(fused.excess / fused.scale) <= 0.0), (k, fused.excess, fused.scale)
+        accepted, missed = accepted + holds, missed + (not holds)
+        if holds:
+            rows = S.RowArrays(a, phi, c, np.zeros(d), np.zeros(d), phi_u, c_u)
+            aim = S.Aim(u, np.ones(2), lb, ub, 50)
+            code, problem, worst, u_next = S.attempt(rows, u, args, aim, np.zeros(d), np.zeros(d, dtype=np.bool_), S.no_model(), u, True, False)
+            assert code == S.VERIFIED and worst <= 0.0 and u_next is u and problem.G.shape == (d, 0)
+            np.testing.assert_array_equal(problem.theta_con, fused.theta_con)
+            np.testing.assert_array_equal(problem.excess, fused.excess)
+    assert accepted >= 20 and missed >= 20, (accepted, missed)

@@ -286,24 +286,56 @@ def linearised_problem(b, a, phi, c, phi_u, c_u, u_lin, u_nom, lb, ub):  # type:
     """One linearisation's QP and its check, fused, for rows ``a u + phi theta + c <= 0`` built at ``u_lin`` with their
     slopes ``phi_u``, ``c_u`` in ``u`` and the bound inputs ``b`` (:class:`BoundInputs`): the :class:`Linearised` QP,
     with the model rows ``a + d theta_con/du + dc/du`` (:meth:`SafetyFilter.build`) and ``excess = a^T u_lin +
-    theta_con + c`` (exact at ``u_lin``)."""
-    b, a, phi, c, phi_u, c_u, u_lin, u_nom, lb, ub = borrow((b, a, phi, c, phi_u, c_u, u_lin, u_nom, lb, ub))  # (returns arrays of its own)
+    theta_con + c`` (exact at ``u_lin``): :func:`exact_check`, then :func:`model_rows`."""
+    theta_con, excess = exact_check(b, a, phi, c, u_lin)
+    return model_rows(b, (a, phi, c, phi_u, c_u), u_lin, u_nom, lb, ub, theta_con, excess)
+
+
+@jit
+def exact_check(b, a, phi, c, u_lin):  # type: ignore[no-untyped-def]
+    """``(theta_con, excess)`` of rows ``a u + phi theta + c <= 0`` built at ``u_lin`` under the bound inputs ``b``:
+    the bound ``theta_con = bound(b, phi)`` and each row's exact value there, ``excess = a^T u_lin + theta_con + c``
+    (shapes ``(d,)``; what decides whether ``u_lin`` is accepted, before any QP is built)."""
+    b, a, phi, c, u_lin = borrow((b, a, phi, c, u_lin))
     theta_con = bound(b, phi)
+    d, m = a.shape
+    excess = np.empty(d)
+    for i in range(d):
+        value = 0.0
+        for j in range(m):
+            value += a[i, j] * u_lin[j]
+        excess[i] = value + theta_con[i] + c[i]
+    return theta_con, excess
+
+
+@jit
+def model_rows(b, rows, u_lin, u_nom, lb, ub, theta_con, excess):  # type: ignore[no-untyped-def]
+    """:func:`linearised_problem` after :func:`exact_check`: the first-order model of the rows ``rows`` = ``(a, phi,
+    c, phi_u, c_u)`` around ``u_lin``, with the bound's slope in ``u`` (:func:`bound_slope`), scaled
+    (:func:`assemble`): the :class:`Linearised` QP."""
+    b, rows, u_lin, u_nom, lb, ub = borrow((b, rows, u_lin, u_nom, lb, ub))  # (theta_con and excess are returned)
+    a, phi, c, phi_u, c_u = rows
     slope = bound_slope(b, phi, phi_u, theta_con)
     d, m = a.shape
     a_model = a + slope + c_u
     c_model = c.copy()
-    excess = np.empty(d)
     for i in range(d):
         shift = 0.0
-        value = 0.0
         for j in range(m):
             shift += (slope[i, j] + c_u[i, j]) * u_lin[j]
-            value += a[i, j] * u_lin[j]
         c_model[i] -= shift
-        excess[i] = value + theta_con[i] + c[i]
     G, rhs, scale, unreachable, _, nominal_ok, _ = assemble(a_model, c_model, theta_con, u_nom, lb, ub)
     return Linearised(theta_con, a_model, c_model, G, rhs, scale, unreachable, nominal_ok, excess)
+
+
+@jit
+def accepted(theta_con, excess):  # type: ignore[no-untyped-def]
+    """The :class:`Linearised` of rows their input passes (every ``excess <= 0``): ``theta_con`` and ``excess``, and no
+    model (``a`` and ``G`` with no columns, ``c`` and ``b`` zero, ``scale`` ones, ``nominal_ok``): a step that stops
+    there solves no QP and reads nothing else of it."""
+    d = excess.size
+    return Linearised(theta_con, np.zeros((d, 0)), np.zeros(d), np.zeros((d, 0)), np.zeros(d), np.ones(d), np.zeros(d, dtype=np.bool_),
+                      True, excess)
 
 
 @jit

@@ -85,12 +85,17 @@ def attempt(rows, u, bound_inputs, aim, backoff, missed, previous, u_last, first
     """One pass of :meth:`SafetyFilter._step`'s loop at ``u`` from the rows built there (``rows``: the
     :class:`~iclsafe.rows.compiled.RowArrays`) under ``bound_inputs`` (:class:`~iclsafe.filter._kernels.BoundInputs`)
     and ``aim`` (:class:`Aim`): ``(code, problem, worst, u_next)``, ``problem`` the
-    :class:`~iclsafe.filter._kernels.Linearised` QP and ``worst`` its largest scaled excess. ``previous`` is the last
+    :class:`~iclsafe.filter._kernels.Linearised` QP and ``worst`` its largest scaled excess (where the rows hold at
+    ``u``, the largest excess, ``<= 0`` either way, and no QP: :func:`~iclsafe.filter._kernels.accepted`). ``previous``
+    is the last
     pass's :class:`PassModel` (unread on the ``first``); ``backoff`` and ``missed`` are updated in place after a
     miss."""
     rows, bound_inputs, aim, backoff, missed, previous = borrow((rows, bound_inputs, aim, backoff, missed, previous))  # (not u: returned)
-    problem = K.linearised_problem(bound_inputs, rows.a, rows.phi, rows.c, rows.phi_u, rows.c_u, u, aim.target, aim.lo, aim.hi)
-    excess, scale = problem.excess, problem.scale
+    theta_con, excess = K.exact_check(bound_inputs, rows.a, rows.phi, rows.c, u)
+    if _holds(theta_con, excess):  # accepted as built: no model is needed (most steps: the nominal input)
+        return VERIFIED, K.accepted(theta_con, excess), excess.max() if excess.size else -np.inf, u
+    problem = K.model_rows(bound_inputs, (rows.a, rows.phi, rows.c, rows.phi_u, rows.c_u), u, aim.target, aim.lo, aim.hi, theta_con, excess)
+    scale = problem.scale
     if not (math.isfinite(problem.theta_con.sum()) and math.isfinite(excess.sum())):
         return UNUSUAL, problem, np.inf, u
     scaled = excess / scale
@@ -107,6 +112,19 @@ def attempt(rows, u, bound_inputs, aim, backoff, missed, previous, u_last, first
         return UNUSUAL, problem, worst, u
     u_next = np.minimum(np.maximum(x, aim.lo), aim.hi)
     return (STILL if np.all(u_next == u) else NEXT), problem, worst, u_next
+
+
+@jit
+def _holds(theta_con, excess):  # type: ignore[no-untyped-def]
+    """Every row is finite and holds at the input its rows were built at (``excess <= 0``). The same test as
+    ``max(excess / scale) <= 0`` below: :func:`~iclsafe.filter._kernels.scaled_rows`' ``scale`` is a finite row norm
+    above its floor or 1, never 0, infinite or NaN."""
+    if not (math.isfinite(theta_con.sum()) and math.isfinite(excess.sum())):
+        return False
+    for i in range(excess.size):
+        if not excess[i] <= 0.0:
+            return False
+    return True
 
 
 class StepOutcome(NamedTuple):
