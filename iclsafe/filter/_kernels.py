@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 from .._borrow import borrow
-from .._jit import jit
+from .._jit import inline_jit, jit
 from .._linalg import mv
 from ..parameters.ball import KIND as BALL  # noqa: F401 - the kinds the dispatch knows
 from ..parameters.ball import ball_project, ball_support
@@ -328,7 +328,7 @@ def model_rows(b, rows, u_lin, u_nom, lb, ub, theta_con, excess):  # type: ignor
     return Linearised(theta_con, a_model, c_model, G, rhs, scale, unreachable, nominal_ok, excess)
 
 
-@jit
+@inline_jit
 def accepted(theta_con, excess):  # type: ignore[no-untyped-def]
     """The :class:`Linearised` of rows their input passes (every ``excess <= 0``): ``theta_con`` and ``excess``, and no
     model (``a`` and ``G`` with no columns, ``c`` and ``b`` zero, ``scale`` ones, ``nominal_ok``): a step that stops

@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._borrow import borrow
-from .._jit import jit
+from .._jit import inline_jit, jit
 from .._linalg import mv
 from ..rows.compiled import RowArrays, prepare_rows, rows_at, rows_usable
 from . import _kernels as K
@@ -114,7 +114,7 @@ def attempt(rows, u, bound_inputs, aim, backoff, missed, previous, u_last, first
     return (STILL if np.all(u_next == u) else NEXT), problem, worst, u_next
 
 
-@jit
+@inline_jit
 def _holds(theta_con, excess):  # type: ignore[no-untyped-def]
     """Every row is finite and holds at the input its rows were built at (``excess <= 0``). The same test as
     ``max(excess / scale) <= 0`` below: :func:`~iclsafe.filter._kernels.scaled_rows`' ``scale`` is a finite row norm
