@@ -54,6 +54,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import pickle
 import re
 import stat
 import sys
@@ -64,7 +65,7 @@ from typing import Any, Literal, TypeVar
 
 from numba import njit
 from numba.core import config as _numba_config
-from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLocator, _SourceFileBackedLocatorMixin
+from numba.core.caching import CompileResultCacheImpl, FunctionCache, IndexDataCacheFile, _CacheLocator, _SourceFileBackedLocatorMixin
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -229,8 +230,31 @@ class _CacheImpl(CompileResultCacheImpl):
     _locator_classes = [_Locator]
 
 
+class _IndexFile(IndexDataCacheFile):
+    """Numba's index of a kernel's cached compilations, read without failing where it cannot be read whole.
+
+    The index is one pickle of every compiled signature, and a signature names the classes of its arguments: a kernel
+    specialised on a class of the user's own (a compiled regressor or rows form registered in their script) writes an
+    entry that another process, which cannot import that class, cannot unpickle, and Numba would raise there
+    (``ModuleNotFoundError`` from deep inside the first call). Such an index is taken as empty: that process compiles
+    the kernel for its own signatures and writes the index again (without the entries it could not read, which the
+    other process then compiles again).
+    """
+
+    def _load_index(self) -> dict[Any, Any]:
+        try:
+            return super()._load_index()  # type: ignore[no-any-return]
+        except (ImportError, AttributeError, EOFError, pickle.UnpicklingError, TypeError, ValueError):
+            return {}
+
+
 class _FunctionCache(FunctionCache):
     _impl_class = _CacheImpl
+
+    def __init__(self, py_func: Any) -> None:
+        super().__init__(py_func)
+        index = self._cache_file
+        self._cache_file = _IndexFile(index._cache_path, index._index_name[: -len(".nbi")], index._source_stamp)
 
 
 CACHE: Path | None

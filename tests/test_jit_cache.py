@@ -276,3 +276,31 @@ def test_numba_settings_in_the_environment_are_the_users_and_the_settings_are_in
     finally:
         _jit._SETTINGS.clear()
         _jit._SETTINGS.update(saved)
+
+
+def test_an_index_naming_a_class_this_process_cannot_import_reads_as_empty(tmp_path: Path) -> None:
+    """A kernel specialised on a class of another process's own (a compiled regressor registered in a script) leaves
+    an index entry this process cannot unpickle: Numba's reader raises, iclsafe's takes the index as empty."""
+    import pickle
+    import types
+
+    import numba
+    from numba.core.caching import IndexDataCacheFile
+
+    from iclsafe._jit import _IndexFile
+
+    module = types.ModuleType("someone_elses_script")
+    exec("class Form(tuple):\n    pass\n", module.__dict__)
+    sys.modules["someone_elses_script"] = module
+    try:
+        key = (("signature", module.Form), "target")
+        stamp = (1.0, 2)
+        with open(tmp_path / "k.f-1.py311.nbi", "wb") as f:
+            pickle.dump(numba.__version__, f, protocol=-1)
+            f.write(pickle.dumps((stamp, {key: "k.f-1.py311.1.nbc"}), protocol=-1))
+        assert IndexDataCacheFile(str(tmp_path), "k.f-1.py311", stamp)._load_index() == {key: "k.f-1.py311.1.nbc"}
+    finally:
+        del sys.modules["someone_elses_script"]
+    with pytest.raises(ModuleNotFoundError, match="someone_elses_script"):
+        IndexDataCacheFile(str(tmp_path), "k.f-1.py311", stamp)._load_index()
+    assert _IndexFile(str(tmp_path), "k.f-1.py311", stamp)._load_index() == {}
