@@ -21,7 +21,10 @@ import pytest
 
 from iclsafe import mujoco_calls
 from iclsafe._jit import jit
-from iclsafe.scenarios import gen3, light_arm, panda, point_mass, two_link_arm
+from iclsafe.dynamics import RegressorModel
+from iclsafe.exceptions import ConfigurationError
+from iclsafe.scenarios import gen3, light_arm, panda, paper_example, point_mass, two_link_arm
+from iclsafe.scenarios.paper_example import PAPER_MODEL, PaperRegressor
 from iclsafe.simulation import StopRequest, TruthChange
 from iclsafe.simulation import _chunk_kernel as chunk_kernel
 from iclsafe.simulation.compiled_chunk import CompiledSteps
@@ -71,6 +74,83 @@ def test_chunks_give_the_steps_bit_for_bit(mode: str) -> None:
     _assert_same(stepped, chunked)
     assert _chunked_share(chunked[0]) > 0.9  # (the steps a chunk hands back are the per-step path's)
     assert chunked[1].estimator.n_samples > 50  # (59 samples in 3 s, every one taken inside a chunk: below)
+
+
+@pytest.mark.parametrize("mode", ["robust", "icl", "oracle"])
+def test_the_paper_form_runs_in_chunks_bit_for_bit(mode: str) -> None:
+    """The paper example (Euler plant, the paper's regressor compiled, first-order tracking, a ball Theta, inputs
+    without limits), with a truth change halfway (the chunk stops before it): every column equal to the per-step run's."""
+    change = [TruthChange(1.5, "theta_2", 3.0)]
+    stepped, chunked = _pair(3.0, lambda: paper_example(mode), changes=change)
+    _assert_same(stepped, chunked)
+    assert _chunked_share(chunked[0]) > 0.99
+    assert chunked[0].truth_changes[0]["step"] == 1500
+    assert chunked[0].trace.theta_true[1499, 1] == 10.0 and chunked[0].trace.theta_true[1500, 1] == 3.0
+    if mode == "icl":
+        assert chunked[1].estimator.n_samples > 50
+
+
+def test_a_paper_form_certificate_restart_is_the_per_step_paths() -> None:
+    """A truth change the estimator's self-check contradicts: the chunk hands the step's update back (ESTIMATE) and
+    the per-step code restarts the certificate, as in the per-step run."""
+    change = [TruthChange(10.0, "theta_3", -25.0)]  # (by 10 s the certificate, 3.5, is small enough to be contradicted)
+    stepped, chunked = _pair(10.3, lambda: paper_example("icl"), changes=change)
+    _assert_same(stepped, chunked)
+    assert [r["step"] for r in chunked[0].certificate_resets] == [10000]
+    assert chunked[0].trace.reset.nonzero()[0].tolist() == [10000]
+
+
+def _growing_scenario():  # type: ignore[no-untyped-def]
+    """The paper's model with ``theta = (10, 0, 0, 0)`` (``x1' = x1 + dt 10 x1^2``) from ``x = (10, 0)`` at ``dt = 0.01``,
+    its inputs limited to ``|u| <= 1`` and one barrier far away (``x1 <= 1e9``): the state grows past the finite
+    numbers within a few dozen steps."""
+    from iclsafe.barriers import BarrierSet, HalfPlane, Linear
+    from iclsafe.control import EllipticSpiral, FirstOrderTracking
+    from iclsafe.dynamics import RegressorDynamics
+    from iclsafe.filter import Mode
+    from iclsafe.parameters import Box
+    from iclsafe.plants import EulerPlant
+    from iclsafe.scenarios.assembly import EstimatorSettings, closed_loop
+
+    limits = {"u_lower": [-1.0, -1.0], "u_upper": [1.0, 1.0]}
+    truth = np.array([10.0, 0.0, 0.0, 0.0])
+    plant = EulerPlant(PAPER_MODEL, truth, 0.01, **limits)
+    plant.reset(np.array([10.0, 0.0]))
+    dynamics = RegressorDynamics(PAPER_MODEL, 0.01, **limits)
+    barriers = BarrierSet([HalfPlane.from_coefficients([1.0, 0.0], -1e9, name="far", normalize=False)], gamma=Linear(1.0))
+    controller = FirstOrderTracking(EllipticSpiral(radii=(0.1, 0.1), omega=1.0, growth=0.1, max_scale=1.0), 1.0)
+    return closed_loop(plant, dynamics, [barriers], controller, Box(truth - 1.0, truth + 1.0), truth, mode=Mode.ORACLE,
+                       estimator=EstimatorSettings())
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered")
+def test_a_paper_form_state_that_leaves_the_finite_numbers_is_the_plants_fault_either_way() -> None:
+    """The chunk hands a step whose next state is not finite (``x^T x`` overflows) back to Python, whose step raises
+    the plant's fault: the run stops there with the per-step run's rows and reason."""
+    outcomes = []
+    for chunked in (False, True):
+        loop = _growing_scenario()
+        loop.chunked = chunked
+        outcomes.append((loop.run(1.0, keep_trace=True), loop))
+    (a, _), (b, lb) = outcomes
+    assert lb.chunk_refusal == "" and b.compiled_steps > 0
+    assert a.status == b.status == "stopped" and a.steps == b.steps and 0 < a.steps < 100
+    assert a.stop_reason == b.stop_reason and a.stop_reason.startswith("non-finite state x=")
+    assert a.first_fault == b.first_fault and a.first_fault["step"] == a.steps
+    for name in ("q", "u", "h"):
+        assert np.array_equal(getattr(a.trace, name)[: a.steps], getattr(b.trace, name)[: b.steps]), name
+
+
+def test_a_paper_model_without_a_compiled_regressor_runs_step_by_step() -> None:
+    scenario = paper_example("icl")
+    structure = scenario.loop.dynamics.structure
+    plain = RegressorModel(structure.regressor, np.eye(2), n_states=2, n_inputs=2, n_theta=4)
+    scenario.loop.dynamics.structure = scenario.loop.plant.structure = plain
+    scenario.loop.run(0.01)
+    assert scenario.loop.chunk_refusal == "the regressor has no compiled form (RegressorModel.compiled)"
+    with pytest.raises(ConfigurationError, match=r"compiled=\(1, 2\): no compiled regressor is registered for tuple"):
+        RegressorModel(structure.regressor, np.eye(2), n_states=2, n_inputs=2, n_theta=4, compiled=(1, 2))
+    assert type(PAPER_MODEL.compiled) is PaperRegressor
 
 
 def test_the_estimators_samples_are_taken_inside_the_chunk(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -297,20 +377,21 @@ def test_the_chunk_runs_as_plain_python_with_the_same_numbers() -> None:
     """The same chunk code under NUMBA_DISABLE_JIT=1 (MuJoCo through the binding) gives the per-step run's numbers."""
     script = (
         "import numpy as np\n"
-        "from iclsafe.scenarios import point_mass\n"
-        "out = []\n"
-        "for chunked in (False, True):\n"
-        "    loop = point_mass(mode='icl').loop\n"
-        "    loop.chunked = chunked\n"
-        "    o = loop.run(0.12, keep_trace=True)\n"
-        "    out.append((o.trace, loop.chunk_refusal, o.compiled_steps))\n"
-        "(a, _, _), (b, why, chunked) = out\n"
-        "assert why == '' and chunked > 100, (why, chunked)\n"
-        "for name in ('q', 'v', 'u', 'u_nom', 'h', 'psi', 'theta_con', 'theta_hat', 'theta_ub'):\n"
-        "    assert np.array_equal(getattr(a, name), getattr(b, name)), name\n"
-        "print('same', a.steps)\n"
+        "from iclsafe.scenarios import paper_example, point_mass\n"
+        "for make in (lambda: point_mass(mode='icl'), lambda: paper_example('icl')):\n"
+        "    out = []\n"
+        "    for chunked in (False, True):\n"
+        "        loop = make().loop\n"
+        "        loop.chunked = chunked\n"
+        "        o = loop.run(0.12, keep_trace=True)\n"
+        "        out.append((o.trace, loop.chunk_refusal, o.compiled_steps))\n"
+        "    (a, _, _), (b, why, chunked) = out\n"
+        "    assert why == '' and chunked > 100, (why, chunked)\n"
+        "    for name in ('q', 'v', 'u', 'u_nom', 'h', 'psi', 'theta_con', 'theta_hat', 'theta_ub'):\n"
+        "        assert np.array_equal(getattr(a, name), getattr(b, name)), name\n"
+        "    print('same', a.steps)\n"
     )
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.split() == ["same", "120"]
+    assert done.stdout.split() == ["same", "120", "same", "120"]

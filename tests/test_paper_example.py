@@ -10,7 +10,7 @@ import pytest
 
 from conftest import run_demo
 from iclsafe import ConfigurationError
-from iclsafe.barriers import BarrierSet, Cubic, HalfPlane, Parabola
+from iclsafe.barriers import BarrierSet, Cubic, HalfPlane, Linear, Parabola
 from iclsafe.parameters import Ball
 from iclsafe.dynamics import RegressorDynamics
 from iclsafe.plants import EulerPlant
@@ -143,3 +143,35 @@ def test_demo_bad_input(tmp_path: Path) -> None:
     assert out.returncode == 2 and "more than vartheta_bar=22.0" in out.stderr and "Traceback" not in out.stderr
     out = run_demo("paper_example.py", "--initial-q", "0", "6", "--duration", "1")
     assert out.returncode == 2 and "barrier 'B1' has h=1 > 0" in out.stderr
+
+
+def test_the_compiled_paper_rows_equal_the_rows_built_set_by_set() -> None:
+    """The builder's one-table rows (compiled, the filter's one-call step builds them) against the same sets' rows
+    built set by set in Python (:class:`RegressorStepRows`), for known and uncertain parameters (a per-coordinate
+    deviation, a norm bound, both): the same numbers to the bit."""
+    from iclsafe.dynamics.regressor_rows import RegressorStepRows
+    from iclsafe.rows import BoundContext
+
+    sets = [
+        BarrierSet([HalfPlane.from_coefficients([1.0, 1.0], -5.0, normalize=False), Parabola(5.0)], gamma=Cubic(2.0)),
+        BarrierSet([HalfPlane.from_coefficients([-1.0, 1.0], -4.0, name="B2", normalize=False)], gamma=Linear(3.0), margin=0.2),
+    ]
+    dynamics = RegressorDynamics(PAPER_MODEL, 1e-3)
+    builder = dynamics.bind(sets)
+    rng = np.random.default_rng(3)
+    checked = 0
+    for k in range(60):
+        dynamics.update(rng.uniform(-4, 4, 2), np.zeros(0), float(rng.uniform(0, 30)))
+        ref = rng.uniform(-20, 20, 4)
+        deviation = [np.zeros(4), rng.uniform(0, 10, 4), np.full(4, np.inf), rng.uniform(0, 10, 4)][k % 4]
+        norm = [0.0, np.inf, float(rng.uniform(0, 20)), float(rng.uniform(0, 20))][k % 4]
+        context = BoundContext(ref, deviation, norm, ref - deviation)
+        compiled, python = builder.prepare(context), RegressorStepRows(builder, context)
+        assert type(compiled).__name__ == "_CompiledRegressorStepRows"
+        for u in rng.uniform(-50, 50, (3, 2)):
+            a, b = compiled.at(u), python.at(u)
+            for name in ("a", "phi", "c", "h", "psi", "target", "remainder", "psi_next", "y"):
+                assert np.array_equal(getattr(a, name), getattr(b, name)), (k, name)
+            assert (k % 4 == 0) == (not a.remainder.any())
+            checked += 1
+    assert checked == 180

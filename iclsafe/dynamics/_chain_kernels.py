@@ -68,7 +68,7 @@ def _chain_points(model, data, sources, chains, jacp, ys, Js, with_jacobian):  #
 
 
 @jit
-def chain_prepare(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
+def chain_prepare(prepare, theta_ref, deviation, deviation_norm, theta_lower):  # type: ignore[no-untyped-def]
     """``_FusedStepRows.__init__`` for a table with chains (``prepare``: :class:`ChainPrepare`): ``(h, psi, target, ys,
     at)`` (as :func:`~iclsafe.dynamics._rows_kernels.affine_prepare` gives them; ``at`` a :class:`ChainRowsAt`).
     ``ys`` holds the points at the state of the last update (every set's); the chains' Jacobians there are computed

@@ -1,10 +1,14 @@
-"""Compiled per-step kernels of :class:`~iclsafe.dynamics.EulerLagrangeDynamics` (same maths as its docstrings).
+"""Compiled per-step kernels of the dynamics forms (same maths as their docstrings).
 
-``inverse_dynamics``: ``u = B^+ (M_e(theta) qddot + s cbar + D(d) v - f)`` with
-``M_e = s Mbar + fixed + I h diag(D(d))``; ``icl_increment``: the data ``(Y_k, z_k)`` of one
-Euler step. They are the only implementation: the tests check them against MuJoCo's own step
-(``tests/test_icl_identity.py``) and against their source run as Python (``NUMBA_DISABLE_JIT=1``,
-``tests/test_compiled_reference.py``).
+:class:`~iclsafe.dynamics.EulerLagrangeDynamics`: ``inverse_dynamics``, ``u = B^+ (M_e(theta) qddot + s cbar + D(d) v
+- f)`` with ``M_e = s Mbar + fixed + I h diag(D(d))``; ``icl_increment``: the data ``(Y_k, z_k)`` of one Euler step.
+They are the only implementation: the tests check them against MuJoCo's own step (``tests/test_icl_identity.py``)
+and against their source run as Python (``NUMBA_DISABLE_JIT=1``, ``tests/test_compiled_reference.py``).
+
+The paper form (:class:`~iclsafe.dynamics.RegressorDynamics`, :class:`~iclsafe.plants.EulerPlant`): ``euler_step``,
+``x + dt (Y theta + g u)`` (the plant's step, and the rows' at ``theta_ref``); ``regressor_inverse``, ``g^+ (command
+- Y theta)``; ``regressor_increment``, the data ``(dt Y, x' - x - dt g u)``. The per-step path and the compiled chunks
+both call them.
 """
 
 from __future__ import annotations
@@ -102,3 +106,44 @@ def servo_box(actuators, gain, bias, force_lower, force_upper, length, velocity,
             lo = hi = lower[a] if hi < lower[a] else upper[a]
         out_lower[a] = lo
         out_upper[a] = hi
+
+
+# ---------------------------------------------------------------- the paper form
+@jit
+def euler_step(x, Y, g, theta, u, dt):  # type: ignore[no-untyped-def]
+    """The explicit Euler step ``x + dt (Y theta + g u)`` ``(n,)`` for ``x`` ``(n,)``, ``Y`` ``(n, p)``, ``g`` ``(n, m)``."""
+    drift, push = mv(Y, theta), mv(g, u)
+    out = np.empty(x.size)
+    for i in range(x.size):
+        out[i] = x[i] + dt * (drift[i] + push[i])
+    return out
+
+
+@jit
+def regressor_inverse(g_pinv, Y, theta, command):  # type: ignore[no-untyped-def]
+    """``g^+ (command - Y theta)`` ``(m,)``: the input whose Euler step at ``theta`` moves ``x`` at ``command``."""
+    return mv(g_pinv, command - mv(Y, theta))
+
+
+@jit
+def regressor_increment(x, x_next, Y, g, u, dt, Y_k):  # type: ignore[no-untyped-def]
+    """The ICL data of one Euler step: ``z = x_next - x - dt g u`` ``(n,)`` returned, ``Y_k = dt Y`` written into
+    ``Y_k`` ``(n, p)`` (``z = Y_k theta`` to round-off)."""
+    n, p = Y.shape
+    for i in range(n):
+        for j in range(p):
+            Y_k[i, j] = dt * Y[i, j]
+    push = mv(g, u)
+    z = np.empty(n)
+    for i in range(n):
+        z[i] = x_next[i] - x[i] - dt * push[i]
+    return z
+
+
+@jit
+def squared_norm(x):  # type: ignore[no-untyped-def]
+    """``x^T x`` (in index order): the paper plant's check of its state (not finite: a fault)."""
+    out = 0.0
+    for i in range(x.size):
+        out += x[i] * x[i]
+    return out

@@ -688,11 +688,12 @@ def affine_rows(u, at):  # type: ignore[no-untyped-def]
 
 
 @jit
-def affine_prepare(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
+def affine_prepare(prepare, theta_ref, deviation, deviation_norm, theta_lower):  # type: ignore[no-untyped-def]
     """:func:`all_prepare` for a table with no chain (``prepare``: :class:`RowsPrepare`)
     and what :func:`affine_rows` needs after ``u``: ``(h, psi, target, ys, at)``, ``at`` the step's :class:`RowsAt`. The
     state ``q``, ``v`` and the coordinates ``ys``, ``Js`` of the last update are copied (:func:`own_state`,
-    :func:`own_coordinates`)."""
+    :func:`own_coordinates`). (``deviation_norm`` is not read: the form bounds the parameters coordinate by
+    coordinate.)"""
     table, buffers, shared = prepare
     n = table.kind.size
     model, coords = own_state(shared), own_coordinates(buffers)

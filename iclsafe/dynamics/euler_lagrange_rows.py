@@ -556,7 +556,7 @@ class _FusedStepRows(EulerLagrangeStepRows):
         self.known = context.known
         self.dofs = dyn.uncertain_dofs
         self.h, self.psi, self.target, self.ys, self.compiled_rows = prepare_rows(  # (copies q, v, ys, Js)
-            arguments, context.theta_ref, context.deviation, context.theta_lower,
+            arguments, context.theta_ref, context.deviation, context.deviation_norm, context.theta_lower,
         )
         python_calls.raise_pending()
         self.y = self.ys

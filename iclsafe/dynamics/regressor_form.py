@@ -13,12 +13,15 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
+from ._dynamics_kernels import regressor_increment, regressor_inverse
+from .compiled_regressor import registered
 from .dynamics import Dynamics
 from .regressor_rows import RegressorRowBuilder
 from ..rows import RowBuilder
@@ -38,6 +41,9 @@ class RegressorModel:
         n_states, n_inputs, n_theta: ``n``, ``m``, ``p``.
         theta_names: Names of the parameters (default ``theta_1..theta_p``).
         state_names: Names of the states (default ``x_1..x_n``).
+        compiled: A compiled form of ``regressor`` (:mod:`iclsafe.dynamics.compiled_regressor`: an instance of a
+            ``NamedTuple`` class with a registered kernel), or ``None``. With one, and a constant ``g``, a run's
+            steps can be compiled chunks; ``regressor`` should then call the same kernel (same numbers).
     """
 
     regressor: Regressor
@@ -47,6 +53,7 @@ class RegressorModel:
     n_theta: int
     theta_names: tuple[str, ...] = ()
     state_names: tuple[str, ...] = ()
+    compiled: Any = None
 
     def __post_init__(self) -> None:
         if not self.theta_names:
@@ -60,6 +67,11 @@ class RegressorModel:
             if g.shape != (self.n_states, self.n_inputs):
                 raise ConfigurationError(f"input matrix has shape {g.shape}, expected ({self.n_states}, {self.n_inputs})")
             object.__setattr__(self, "input_matrix", g)
+        if self.compiled is not None and not registered(self.compiled):
+            raise ConfigurationError(
+                f"compiled={self.compiled!r}: no compiled regressor is registered for {type(self.compiled).__qualname__} "
+                "(iclsafe.dynamics.compiled_regressor.register_regressor)"
+            )
 
     @property
     def constant_input(self) -> bool:
@@ -110,13 +122,17 @@ class RegressorDynamics(Dynamics):
         self._g_pinv: NDArray[np.float64] | None = (
             np.linalg.pinv(np.asarray(model.input_matrix, dtype=float)) if model.constant_input else None
         )
+        self._Y_k = np.zeros((model.n_states, model.n_theta))  # the ICL data's regressor dt Y
 
     def update(self, q: NDArray[np.float64], v: NDArray[np.float64], t: float) -> None:
-        self._x = np.asarray(q, dtype=float)
-        self._Y, g = self.structure.evaluate(self._x, t)
+        """``x``, ``Y(x, t)`` and ``g(x)`` at the state ``q`` (``v`` is not read), into this object's own buffers
+        (:attr:`state`, :attr:`regressor`, :attr:`input_matrix`: written in place, the rows' compiled step reads them)."""
+        self._x[:] = np.asarray(q, dtype=float)
+        Y, g = self.structure.evaluate(self._x, t)
+        self._Y[:] = Y
         if not self.structure.constant_input:
             self._g_pinv = np.asarray(np.linalg.pinv(g), dtype=float)
-        self._g = g
+        self._g[:] = g
 
     def configuration_names(self) -> tuple[str, ...]:
         return self.structure.state_names
@@ -124,7 +140,7 @@ class RegressorDynamics(Dynamics):
     def inverse_dynamics(self, command: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
         """``u = g^+ (xdot_cmd - Y theta)``."""
         assert self._g_pinv is not None  # set by __init__ (constant g) or update
-        return self._g_pinv @ (command - self._Y @ theta)
+        return regressor_inverse(self._g_pinv, self._Y, np.ascontiguousarray(theta, dtype=float), np.ascontiguousarray(command, dtype=float))
 
     def bind(self, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> RowBuilder:
         """Check the barrier sets against this model and return their row builder (once, before a run)."""
@@ -148,5 +164,7 @@ class RegressorDynamics(Dynamics):
     def icl_increment(
         self, u: NDArray[np.float64], q_next: NDArray[np.float64], v_next: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        h = self.dt
-        return h * self._Y, q_next - self._x - h * (self._g @ u)
+        """``(dt Y, x' - x - dt g u)`` (module docstring); the first is this object's buffer, refilled at the next call."""
+        z = regressor_increment(self._x, np.ascontiguousarray(q_next, dtype=float), self._Y, self._g, np.ascontiguousarray(u, dtype=float),
+                                self.dt, self._Y_k)
+        return self._Y_k, z

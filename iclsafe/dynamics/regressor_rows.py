@@ -21,22 +21,33 @@ and ``G_2`` the barrier's Hessian bound over the ball of radius ``dt E`` around 
 ``c = (B(x_0') - T + G_2 dt^2 E^2 / 2)/dt - a^T u_0 - phi^T theta_ref``: exact at ``u_0`` for known
 parameters, the first-order model in ``u`` elsewhere (the filter checks its answer by building the
 rows there). The assembly is :func:`iclsafe.dynamics._rows_kernels.regressor_assemble`.
+
+**Compiled.** Where every class-K function is built in (``Linear``, ``Cubic``) the builder's sets are one table and a
+step's rows are the compiled kernels of :mod:`iclsafe.dynamics._regressor_kernels` (barriers of the user's own
+among them are called back from there), registered with the compiled row contract
+(:meth:`RegressorRowBuilder.step_arguments`): the filter's one-call step builds them without Python. Otherwise the
+sets' barrier tables are called one by one from :class:`RegressorStepRows`, through the same kernels for the
+reference step and the parameters' spread.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
+from ..barriers import python_calls
+from . import _regressor_kernels as RK
+from ._dynamics_kernels import euler_step
 from . import _rows_kernels as K
 from .euler_lagrange_rows import _CLASS_K, BarrierTable, discrete_target
 from .forms import RegressorForm
-from ..rows import BoundContext, ConstraintRows, RowBuilder, StepRows
+from ..rows import BoundContext, ConstraintRows, RowArrays, RowBuilder, StepRows, rows_from_arrays
+from ..rows.compiled import prepare_rows, rows_at
 
 
 
@@ -75,13 +86,50 @@ class RegressorRowBuilder(RowBuilder):
             if type(s.gamma) in _CLASS_K:
                 self._gamma_kind[rows] = _CLASS_K[type(s.gamma)]
                 self._gamma_gain[rows] = s.gamma.gain  # type: ignore[attr-defined]
+        self._table = self._row_table() if compiled and not self._gamma_python else None
+        self._step_arguments: tuple[tuple[Any, ...], RK.RegressorPrepare] | None = None  # (the dynamics' arrays, step_arguments())
+
+    def _row_table(self) -> K.RowTable:
+        """Every set's barriers and class-K functions as one table (module docstring, "Compiled")."""
+        n, k = self.n_rows, self.dynamics.structure.n_states
+        width = max(t.params.shape[1] for t in self._tables if t.params is not None)
+        kind = np.zeros(n, dtype=np.int64)
+        params = np.zeros((n, width))
+        set_table = np.zeros((len(self._tables), 7))
+        for s, (table, rows) in enumerate(zip(self._tables, self._slices)):
+            assert table.kind is not None and table.params is not None
+            kind[rows] = table.kind
+            params[rows, : table.params.shape[1]] = table.params
+            set_table[s] = (rows.start, rows.stop, 0, k, table.margin, 0.0, 0.0)
+        no_chain = np.zeros((len(self._tables), k), dtype=np.bool_)
+        return K.RowTable(kind, params, set_table, no_chain, no_chain.copy(), np.zeros(n), self._gamma_kind, self._gamma_gain)
+
+    def step_arguments(self) -> RK.RegressorPrepare | None:
+        """:func:`~iclsafe.rows.compiled.prepare_rows`' arguments before ``theta_ref`` for the state at the last update
+        (:meth:`RowBuilder.step_arguments`), when the sets are one table; else ``None``. The state's arrays are the
+        dynamics' own, filled in place at each update: the tuple is made again only when one of them was replaced."""
+        if self._table is None:
+            return None
+        dyn = self.dynamics
+        state = (dyn.state, dyn.regressor, dyn.input_matrix)
+        cached = self._step_arguments
+        if cached is None or not all(a is b for a, b in zip(state, cached[0])):
+            x, Y, g = (np.ascontiguousarray(a, dtype=float) for a in state)
+            arguments = RK.RegressorPrepare(self._table, RK.RegressorState(x, Y, g, float(dyn.dt)))
+            if not (x is state[0] and Y is state[1] and g is state[2]):
+                return arguments  # (the dynamics' arrays are not C-contiguous doubles: copies, made each step)
+            self._step_arguments = cached = state, arguments
+        return cached[1]
 
     @property
     def compiled(self) -> bool:
         """Every barrier is evaluated by the compiled formulas (the row assembly always is)."""
         return all(t.compiled for t in self._tables)
 
-    def prepare(self, context: BoundContext) -> "RegressorStepRows":
+    def prepare(self, context: BoundContext) -> StepRows:
+        arguments = self.step_arguments()
+        if arguments is not None:
+            return _CompiledRegressorStepRows(self, context, arguments)
         return RegressorStepRows(self, context)
 
     def targets(self, psi: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -97,15 +145,16 @@ class RegressorRowBuilder(RowBuilder):
 
 
 class RegressorStepRows(StepRows):
-    """The rows of one step of a :class:`RegressorRowBuilder`, as functions of the input."""
+    """The rows of one step of a :class:`RegressorRowBuilder`, as functions of the input, set by set (a class-K
+    function of the user's own among the sets)."""
 
     def __init__(self, builder: RegressorRowBuilder, context: BoundContext) -> None:
         dyn = builder.dynamics
         self.builder = builder
         self.context = context
-        self.x = dyn.state.copy()
-        self.Y = np.ascontiguousarray(dyn.regressor, dtype=float)
-        self.g = np.ascontiguousarray(dyn.input_matrix, dtype=float)
+        self.x = np.array(dyn.state, dtype=float)
+        self.Y = np.array(dyn.regressor, dtype=float)
+        self.g = np.array(dyn.input_matrix, dtype=float)
         n = builder.n_rows
         h = np.empty(n)
         for table, rows in zip(builder._tables, builder._slices):
@@ -114,12 +163,7 @@ class RegressorStepRows(StepRows):
         self.psi = h
         self.target = builder.targets(h)
         # E >= ||Y (theta - theta_ref)|| for every allowed theta
-        self.spread = 0.0
-        if not context.known:
-            columns = (self.Y * self.Y).sum(axis=0)
-            by_coordinate = float(np.sqrt(columns) @ context.deviation)
-            norm = context.deviation_norm
-            self.spread = min(by_coordinate, math.sqrt(float(columns.sum())) * norm) if math.isfinite(norm) else by_coordinate
+        self.spread = 0.0 if context.known else float(RK.regressor_spread(self.Y, context.deviation, float(context.deviation_norm)))
         self._h1 = np.empty(n)
         self._grad1 = np.empty((n, self.x.size))
         self._curvature = np.zeros(n)
@@ -129,7 +173,7 @@ class RegressorStepRows(StepRows):
         dt = self.builder.dynamics.dt
         ctx = self.context
         u = np.ascontiguousarray(u, dtype=float)
-        x1 = self.x + dt * (self.Y @ ctx.theta_ref + self.g @ u)
+        x1 = euler_step(self.x, self.Y, self.g, ctx.theta_ref, u, dt)
         h1, grad1, curvature = self._h1, self._grad1, self._curvature
         for table, rows in zip(self.builder._tables, self.builder._slices):
             table.linearisation(x1, self._eye, h1[rows], grad1[rows])
@@ -140,3 +184,32 @@ class RegressorStepRows(StepRows):
         return ConstraintRows(
             a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.x, target=self.target, remainder=remainder, psi_next=psi_next, u_lin=u,
         )
+
+
+class _CompiledRegressorStepRows(StepRows):
+    """The rows of one step of a :class:`RegressorRowBuilder` whose sets are one table: the step before the input and
+    the rows at each input are one compiled call each (:func:`~iclsafe.rows.compiled.prepare_rows`,
+    :func:`~iclsafe.rows.compiled.rows_at` over :meth:`RegressorRowBuilder.step_arguments`), the numbers of the filter's
+    one-call step."""
+
+    has_arrays = True
+
+    def __init__(self, builder: RegressorRowBuilder, context: BoundContext, arguments: RK.RegressorPrepare) -> None:
+        self.builder, self.context = builder, context
+        self.h, self.psi, self.target, self.y, self._at = prepare_rows(
+            arguments, context.theta_ref, context.deviation, float(context.deviation_norm), context.theta_lower,
+        )
+        python_calls.raise_pending()
+        self.x = self.y
+
+    def at(self, u: NDArray[np.float64]) -> ConstraintRows:
+        u = np.ascontiguousarray(u, dtype=float)
+        return self.from_compiled(u, self.arrays_at(u))
+
+    def arrays_at(self, u: NDArray[np.float64]) -> RowArrays:
+        arrays = rows_at(u, self._at)
+        python_calls.raise_pending()
+        return arrays
+
+    def from_compiled(self, u: NDArray[np.float64], out: RowArrays) -> ConstraintRows:
+        return rows_from_arrays(u, out, self.h, self.psi, self.y, self.target)

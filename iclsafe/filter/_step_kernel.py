@@ -208,8 +208,8 @@ def whole_step(bound_inputs, box_lower, box_upper, diameter, prepare_args, aim, 
     the rows cannot be built for the context (:func:`~iclsafe.rows.compiled.rows_usable`: the dynamics form
     says which parameters must keep a positive lower bound; :meth:`~iclsafe.rows.RowBuilder.prepare` refuses it)."""
     bound_inputs, box_lower, box_upper, prepare_args, aim, backoff = borrow((bound_inputs, box_lower, box_upper, prepare_args, aim, backoff))
-    theta_ref, deviation, _, theta_lower = K.context(bound_inputs, box_lower, box_upper, diameter)
+    theta_ref, deviation, deviation_norm, theta_lower = K.context(bound_inputs, box_lower, box_upper, diameter)
     if not rows_usable(prepare_args, theta_lower):
         return None
-    h, psi, rows_target, y, rows_args = prepare_rows(prepare_args, theta_ref, deviation, theta_lower)
+    h, psi, rows_target, y, rows_args = prepare_rows(prepare_args, theta_ref, deviation, deviation_norm, theta_lower)
     return WholeStep(filter_step(rows_args, bound_inputs, aim, backoff, linearisations), h, psi, y, rows_target)

@@ -7,6 +7,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..dynamics._dynamics_kernels import euler_step, squared_norm
 from ..dynamics.regressor_form import RegressorModel
 from ..exceptions import ConfigurationError, FaultError
 from .plant import Plant
@@ -67,8 +68,8 @@ class EulerPlant(Plant):
     def step(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         applied = np.minimum(np.maximum(u, self._lo), self._hi)
         Y, g = self.structure.evaluate(self._x, self.time)
-        x = self._x + self.dt * (Y @ self._theta + g @ applied)
-        if not math.isfinite(x @ x):
+        x = euler_step(self._x, np.ascontiguousarray(Y), np.ascontiguousarray(g, dtype=float), self._theta, applied, self.dt)
+        if not math.isfinite(squared_norm(x)):
             raise FaultError(
                 f"non-finite state x={x.tolist()} after the step at t={self.time:.4f} s "
                 f"(from x={self._x.tolist()} with u={np.asarray(u).tolist()})"

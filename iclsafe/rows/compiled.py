@@ -5,9 +5,11 @@ The safety filter's one-call step (:func:`~iclsafe.filter._step_kernel.whole_ste
 step's rows before the input and then at every input it tries. It calls them through this module only, so it depends
 on the contract and not on any dynamics form:
 
-- :func:`prepare_rows` ``(prepare, theta_ref, deviation, theta_lower) -> (h, psi, target, y, at)``: the step before
-  the input (shapes ``(d,)``, ``(d,)``, ``(d,)``, ``(sum k,)``), for the context's reference parameters, per-parameter
-  deviation and lower bounds (each ``(p,)``); ``at`` is what :func:`rows_at` needs after it;
+- :func:`prepare_rows` ``(prepare, theta_ref, deviation, deviation_norm, theta_lower) -> (h, psi, target, y, at)``: the
+  step before the input (shapes ``(d,)``, ``(d,)``, ``(d,)``, ``(sum k,)``), for the context's reference parameters,
+  per-parameter deviation, bound on the deviation's norm and lower bounds (the fields of
+  :class:`~iclsafe.rows.BoundContext`: ``(p,)``, ``(p,)``, a float, ``(p,)``); ``at`` is what :func:`rows_at` needs
+  after it;
 - :func:`rows_at` ``(u, at) -> RowArrays``: the rows at the input ``u`` ``(m,)`` (:class:`RowArrays`);
 - :func:`rows_usable` ``(prepare, theta_lower) -> bool``: whether the form's parameter layout allows rows for a
   context whose parameters are at least ``theta_lower`` (e.g. the Euler-Lagrange form needs its inertia scale to keep
@@ -79,9 +81,9 @@ def _kernels(table: dict[type, CompiledRows], cls: type) -> CompiledRows:
         raise TypeError(f"no compiled rows are registered for {cls.__qualname__} (registered: {known})") from None
 
 
-def prepare_rows(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
+def prepare_rows(prepare, theta_ref, deviation, deviation_norm, theta_lower):  # type: ignore[no-untyped-def]
     """The step's rows before the input, by the registered form of ``prepare`` (module docstring)."""
-    return _kernels(_BY_PREPARE, type(prepare)).prepare(prepare, theta_ref, deviation, theta_lower)
+    return _kernels(_BY_PREPARE, type(prepare)).prepare(prepare, theta_ref, deviation, deviation_norm, theta_lower)
 
 
 def rows_at(u, at):  # type: ignore[no-untyped-def]
@@ -104,9 +106,10 @@ def _registered(table: dict[type, CompiledRows], numba_type: Any) -> CompiledRow
 
 
 @overload(prepare_rows)
-def _prepare_rows(prepare, theta_ref, deviation, theta_lower):  # type: ignore[no-untyped-def]
+def _prepare_rows(prepare, theta_ref, deviation, deviation_norm, theta_lower):  # type: ignore[no-untyped-def]
     kernel = _registered(_BY_PREPARE, prepare).prepare
-    return lambda prepare, theta_ref, deviation, theta_lower: kernel(prepare, theta_ref, deviation, theta_lower)
+    return lambda prepare, theta_ref, deviation, deviation_norm, theta_lower: kernel(prepare, theta_ref, deviation, deviation_norm,
+                                                                                     theta_lower)
 
 
 @overload(rows_at)

@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from dataclasses import asdict, dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..barriers import BarrierSet, Cubic, HalfPlane, Parabola
 from ..control import EllipticSpiral, FirstOrderTracking
+from .._jit import jit
 from ..dynamics import RegressorDynamics, RegressorModel
+from ..dynamics.compiled_regressor import register_regressor
 from ..episode import EpisodeSpec
 from ..exceptions import ConfigurationError
 from ..filter import DEFAULT_SOLVER, Mode
@@ -23,13 +27,29 @@ from .randomizer import ScenarioRandomizer, episode_overrides
 from .scenario import Drawing, RunResult, Scenario
 
 
+class PaperRegressor(NamedTuple):
+    """The compiled form of :func:`paper_regressor` (:mod:`iclsafe.dynamics.compiled_regressor`; no constants)."""
+
+
+@jit
+def paper_regressor_into(form, x, t, Y):  # type: ignore[no-untyped-def]
+    """``Y(x, t)`` of eq. 24 into ``Y`` ``(2, 4)``: ``[[x1^2, sin x2, 0, 0], [0, x2 sin t, x1, x1 x2]]``."""
+    x1, x2 = x[0], x[1]
+    Y[0, 0], Y[0, 1], Y[0, 2], Y[0, 3] = x1 * x1, math.sin(x2), 0.0, 0.0
+    Y[1, 0], Y[1, 1], Y[1, 2], Y[1, 3] = 0.0, x2 * math.sin(t), x1, x1 * x2
+
+
+register_regressor(PaperRegressor, paper_regressor_into)
+
+
 def paper_regressor(x: NDArray[np.float64], t: float) -> NDArray[np.float64]:
-    """``Y(x, t)`` of eq. 24, shape ``(2, 4)``."""
-    x1, x2 = float(x[0]), float(x[1])
-    return np.array([[x1 * x1, np.sin(x2), 0.0, 0.0], [0.0, x2 * np.sin(t), x1, x1 * x2]])
+    """``Y(x, t)`` of eq. 24, shape ``(2, 4)`` (:func:`paper_regressor_into`)."""
+    Y = np.empty((2, 4))
+    paper_regressor_into(PaperRegressor(), np.ascontiguousarray(x, dtype=float), float(t), Y)
+    return Y
 
 
-PAPER_MODEL = RegressorModel(paper_regressor, np.eye(2), n_states=2, n_inputs=2, n_theta=4)  # g = I (eq. 24)
+PAPER_MODEL = RegressorModel(paper_regressor, np.eye(2), n_states=2, n_inputs=2, n_theta=4, compiled=PaperRegressor())  # g = I (eq. 24)
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,10 @@ import numpy as np
 from .._borrow import borrow
 from .._jit import inline_jit, jit
 from ..control.task_space import task_space_command
-from ..dynamics._dynamics_kernels import icl_increment, inverse_dynamics, servo_box, servo_force
+from ..dynamics._dynamics_kernels import (
+    euler_step, icl_increment, inverse_dynamics, regressor_increment, regressor_inverse, servo_box, servo_force, squared_norm,
+)
+from ..dynamics.compiled_regressor import regressor_into
 from ..estimator._kernels import (
     CONTRACTION, FLOOR, FLOOR_INCREMENT, LAMBDA_MIN, PHI_NORM, SINCE_SAMPLE, STEPS_TOTAL, THETA_UB, UPDATES, SampleSettings,
 )
@@ -487,6 +490,103 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
         done, sample = _estimate(estimator, Y, z)
         # 6. the row
         _write_row(trace, row + s, StepRow(q, v, y, reference, u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
+                                           scalars[LAMBDA_MIN], active))
+        if not done:
+            return s, ESTIMATE, z, u_last, 0.0
+        if sample:
+            E = estimator
+            estimator_sample(E.Y_ring, E.z_ring, E.S, E.r, E.A, E.c, E.basis, E.decay, E.anchor, scalars, E.sample)
+    return n, DONE, z, u_last, 0.0
+
+
+# ------------------------------------------------------------------------- the paper form
+class RegressorPlantArgs(NamedTuple):
+    """The paper-form plant (:class:`~iclsafe.plants.EulerPlant`): its state ``x`` ``(n,)`` (a copy, stepped here in
+    place), the true parameters ``truth`` ``(p,)``, the input limits ``lo``, ``hi`` ``(m,)``, the step ``dt`` [s] and
+    the global number ``k0`` of the chunk's first step (its time is ``k0 dt``)."""
+
+    x: np.ndarray
+    truth: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    dt: float
+    k0: int
+
+
+class RegressorNominalArgs(NamedTuple):
+    """The controller's model (:class:`~iclsafe.dynamics.RegressorDynamics`): the model's compiled regressor ``form``
+    (:mod:`~iclsafe.dynamics.compiled_regressor`), the dynamics' buffers ``x`` ``(n,)``, ``Y`` ``(n, p)`` and ``g``
+    ``(n, m)`` (written here, as its update does), ``g_pinv`` ``(m, n)`` and the ICL data's ``Y_k`` ``(n, p)``."""
+
+    form: tuple  # type: ignore[type-arg]
+    x: np.ndarray
+    Y: np.ndarray
+    g: np.ndarray
+    g_pinv: np.ndarray
+    Y_k: np.ndarray
+
+
+class TrackingArgs(NamedTuple):
+    """A :class:`~iclsafe.control.FirstOrderTracking`: its reference table ``positions``, ``velocities`` (one row per
+    step of the chunk), its gain per state ``gain`` ``(n,)`` [1/s] and the parameters it uses (``fixed_theta`` when
+    ``use_fixed``, else the estimate)."""
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    gain: np.ndarray
+    fixed_theta: np.ndarray
+    use_fixed: bool
+
+
+@jit
+def advance_regressor(plant, nominal, control, filt, estimator, trace, row, i, n):  # type: ignore[no-untyped-def]
+    """:func:`advance` for the paper form: up to ``n`` steps from trace row ``row`` and reference row ``i``, for the
+    :class:`RegressorPlantArgs`, :class:`RegressorNominalArgs`, :class:`TrackingArgs`, :class:`FilterArgs`,
+    :class:`EstimatorArgs` and :class:`TraceArgs`: ``(done, code, z, u_last, 0.0)`` as :func:`advance` returns them
+    (never :data:`PLANT`: a step whose next state is not finite is handed back as :data:`REDO`, and Python's step
+    raises the plant's fault). The step is ``ClosedLoop._step``'s: ``Y(x, t)``, ``u_nom = g^+ (xdot_d - K (x - x_d) -
+    Y theta)``, the filter's whole step, the plant's Euler step at the truth (the same ``Y``: the same state and time),
+    the ICL data and the estimator's step, the row. ``z`` is the data increment of step ``done`` for :data:`ESTIMATE`
+    (its ``Y_k`` is in the dynamics' buffer); the plant's ``x`` has then moved ``done + 1`` steps."""
+    plant, nominal, control, filt, estimator, trace = borrow((plant, nominal, control, filt, estimator, trace))
+    x, truth, p_lo, p_hi, dt, k0 = plant
+    form, xs, Y, g, g_pinv, Y_k = nominal
+    positions, velocities, gain, fixed_theta, use_fixed = control
+    theta, scalars = estimator.theta, estimator.scalars
+    u_last = np.zeros(filt.lo.size)
+    z = np.zeros(x.size)
+    v = np.zeros(0)
+    for s in range(n):
+        q = x.copy()
+        t = float(k0 + s) * dt
+        # 1-2. the model at the state, and the nominal input
+        xs[:] = q
+        regressor_into(form, xs, t, Y)
+        r = i + s
+        command = np.empty(q.size)
+        for j in range(q.size):
+            command[j] = velocities[r, j] - gain[j] * (q[j] - positions[r, j])
+        u_nom = regressor_inverse(g_pinv, Y, fixed_theta if use_fixed else theta, command)
+        if not math.isfinite(np.sum(u_nom * u_nom)):
+            return s, REDO, z, u_last, 0.0
+        # 3. the filter
+        usual, u, h, psi, y, theta_con, active = _filter(filt, estimator, u_nom, filt.lo, filt.hi)
+        if not usual:
+            return s, REDO, z, u_last, 0.0
+        # 4. the plant
+        applied = np.minimum(np.maximum(u, p_lo), p_hi)
+        x_next = euler_step(q, Y, g, truth, applied, dt)
+        if not math.isfinite(squared_norm(x_next)):
+            return s, REDO, z, u_last, 0.0
+        x[:] = x_next
+        u_last = u.copy()
+        # 5. the estimator's data and step
+        theta_before = theta.copy()
+        theta_ub_before = scalars[THETA_UB]
+        z = regressor_increment(q, x_next, Y, g, applied, dt, Y_k)
+        done, sample = _estimate(estimator, Y_k, z)
+        # 6. the row
+        _write_row(trace, row + s, StepRow(q, v, y, positions[r], u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
                                            scalars[LAMBDA_MIN], active))
         if not done:
             return s, ESTIMATE, z, u_last, 0.0

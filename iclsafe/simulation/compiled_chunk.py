@@ -13,6 +13,10 @@ of the user's own among them is called from it: :mod:`iclsafe.barriers.python_ca
 (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments`; MuJoCo's kinematics called from it for chains); the filter's compiled bound and its projection QP on bounded
 inputs, without ``guard_changes``; :class:`~iclsafe.control.ComputedTorque` or
 :class:`~iclsafe.control.TaskSpaceComputedTorque` (at a site moved by hinges); the ICL estimator with its kernels on.
+The paper form (:class:`CompiledRegressorSteps`, :func:`~iclsafe.simulation._chunk_kernel.advance_regressor`): an
+:class:`~iclsafe.plants.EulerPlant` and :class:`~iclsafe.dynamics.RegressorDynamics` of a model with a compiled
+regressor and a constant ``g``, rows of built-in class-K functions, :class:`~iclsafe.control.FirstOrderTracking`,
+the same filter (inputs with or without limits) and estimator.
 Anything else runs step by step as before, with the same numbers.
 """
 
@@ -25,11 +29,11 @@ from numpy.typing import NDArray
 
 from .. import mujoco_calls
 from ..barriers import BodyPosition, JointPositions, SitePosition
-from ..control import ComputedTorque, TaskSpaceComputedTorque
-from ..dynamics import EulerLagrangeDynamics
+from ..control import ComputedTorque, FirstOrderTracking, TaskSpaceComputedTorque
+from ..dynamics import EulerLagrangeDynamics, RegressorDynamics
 from ..estimator import ICLEstimator
 from ..filter import Mode, ProjectionQP, SafetyFilter
-from ..plants import MujocoPlant
+from ..plants import EulerPlant, MujocoPlant
 from . import _chunk_kernel as C
 from .trace import Trace
 
@@ -72,19 +76,8 @@ class CompiledSteps:
             np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)), kp, kd, error_limit, limited, dyn.fixed_inertia,
             dyn.implicit * dyn.dt, dyn._dofs_int, dyn._B_pinv, np.zeros(0), False, _task_arguments(ctrl, dyn),
         )
-        kind, p1, p2 = filt._kernel
-        prepare_args = builder.step_arguments()
-        assert prepare_args is not None
-        box_lower, box_upper = filt._box
-        self._filter = C.FilterArgs(
-            prepare_args, filt._mode_code, kind, p1, p2, filt.needs_transport, filt._no_truth, filt._no_truth, box_lower, box_upper,
-            filt._diameter, filt.input_weight, filt.u_lower, filt.u_upper, builder.n_rows, filt.linearisations,
-            filt._backend.max_iter, filt.active_tolerance,  # type: ignore[attr-defined]
-        )
-        self.trace_args = C.TraceArgs(
-            trace.q, trace.v, trace.points, trace.reference, trace.u_nom, trace.u, trace.h, trace.psi, trace.theta_con, trace.slack,
-            trace.theta_hat, trace.theta_ub, trace.lambda_min, trace.theta_true, trace.active, trace.infeasible, truth,
-        )
+        self._filter = _filter_arguments(loop)
+        self.trace_args = _trace_arguments(trace, truth)
         self._data = C.DataArgs(dyn._Y, dyn._hB, bool(dyn.implicit), dyn.fixed_inertia, dyn._dofs_int)
 
     def _bind_plant(self) -> None:
@@ -101,10 +94,12 @@ class CompiledSteps:
         )
 
     @staticmethod
-    def build(loop: ClosedLoopParts, trace: Trace, truth: NDArray[np.float64]) -> tuple[CompiledSteps | None, str]:
+    def build(loop: ClosedLoopParts, trace: Trace, truth: NDArray[np.float64]) -> tuple[CompiledSteps | CompiledRegressorSteps | None, str]:
         """``(steps, "")`` for a loop whose every part has compiled code (module docstring), else ``(None, why not)``.
 
         The loop must have just been reset and checked (the nominal model at the initial state)."""
+        if type(loop.plant) is EulerPlant:
+            return CompiledRegressorSteps.build(loop, trace, truth)
         why = _parts_refusal(loop)
         if why is not None:
             return None, why
@@ -133,11 +128,7 @@ class CompiledSteps:
         )
         filt_args = self._filter._replace(truth=filt.theta_true if filt.theta_true is not None else filt._no_truth)
         theta, scalars = est.pack()
-        estimator = C.EstimatorArgs(
-            est._A, est._c, est._Y_ring, est._z_ring, est._basis, est._decay, est._anchor, est._transport_start, theta, scalars,
-            est.window_steps, est.sample_steps, est.self_check, est.data_tolerance, est.vartheta_bar, est._theta_bar,
-            est._S, est._r, est._sample_settings(),
-        )
+        estimator = _estimator_arguments(est, theta, scalars)
         trace_args = self.trace_args._replace(truth=truth)
         try:
             done, code, z, u_last, start = C.advance(
@@ -151,6 +142,110 @@ class CompiledSteps:
         if done or code != C.REDO:
             filt._u_prev = u_last.copy()
         return int(done), int(code), z, float(start)
+
+    def increment_regressor(self) -> NDArray[np.float64]:
+        """The ``Y_k`` of the data increment an :data:`~iclsafe.simulation._chunk_kernel.ESTIMATE` end hands back."""
+        return self.loop.dynamics._Y  # type: ignore[no-any-return]
+
+
+class CompiledRegressorSteps:
+    """One run's packed arguments of :func:`~iclsafe.simulation._chunk_kernel.advance_regressor` (the paper form; made
+    by :meth:`build`)."""
+
+    def __init__(self, loop: ClosedLoopParts, trace: Trace, truth: NDArray[np.float64]) -> None:
+        plant, dyn, filt, ctrl, est = loop.plant, loop.dynamics, loop.safety_filter, loop.controller, loop.estimator
+        assert isinstance(plant, EulerPlant) and isinstance(dyn, RegressorDynamics) and isinstance(ctrl, FirstOrderTracking)
+        assert isinstance(est, ICLEstimator) and isinstance(filt, SafetyFilter) and filt._kernel is not None and dyn._g_pinv is not None
+        self.loop = loop
+        self._nominal = C.RegressorNominalArgs(dyn.structure.compiled, dyn._x, dyn._Y, dyn._g, dyn._g_pinv, dyn._Y_k)
+        self._gain = np.broadcast_to(ctrl.gain, (dyn.structure.n_states,)).astype(float).copy()
+        self._filter = _filter_arguments(loop)
+        self.trace_args = _trace_arguments(trace, truth)
+
+    @staticmethod
+    def build(loop: ClosedLoopParts, trace: Trace, truth: NDArray[np.float64]) -> tuple[CompiledRegressorSteps | None, str]:
+        """``(steps, "")`` for a paper-form loop whose every part has compiled code (module docstring), else
+        ``(None, why not)``."""
+        plant, dyn, ctrl = loop.plant, loop.dynamics, loop.controller
+        if type(dyn) is not RegressorDynamics:
+            return None, f"the dynamics are {type(dyn).__name__}"
+        checks = (
+            (dyn.structure.compiled is not None, "the regressor has no compiled form (RegressorModel.compiled)"),
+            (dyn.structure.constant_input, "the input matrix g(x) depends on the state"),
+            (type(ctrl) is FirstOrderTracking, f"the controller is a {type(ctrl).__name__}"),
+            (plant.structure is dyn.structure, "the plant and the controller's model have different structures"),
+        )
+        why = next((why for holds, why in checks if not holds), None) or _common_refusal(loop)
+        if why is not None:
+            return None, why
+        if loop.row_builder.step_arguments() is None:
+            return None, "the barrier rows are built set by set (a class-K function of the user's own)"
+        return CompiledRegressorSteps(loop, trace, truth), ""
+
+    def advance(
+        self, row: int, i: int, n: int, truth: NDArray[np.float64], fixed: NDArray[np.float64] | None,
+    ) -> tuple[int, int, NDArray[np.float64], float]:
+        """:meth:`CompiledSteps.advance` for the paper form (:func:`~iclsafe.simulation._chunk_kernel.advance_regressor`):
+        the plant's state and step count move by the steps taken."""
+        loop = self.loop
+        est, filt, ctrl, plant = loop.estimator, loop.safety_filter, loop.controller, loop.plant
+        positions, velocities, _ = ctrl._table  # type: ignore[misc, attr-defined]
+        control = C.TrackingArgs(positions, velocities, self._gain, fixed if fixed is not None else est._theta, fixed is not None)
+        filt_args = self._filter._replace(truth=filt.theta_true if filt.theta_true is not None else filt._no_truth)
+        theta, scalars = est.pack()
+        estimator = _estimator_arguments(est, theta, scalars)
+        x = plant._x.copy()  # type: ignore[attr-defined]
+        plant_args = C.RegressorPlantArgs(x, plant._theta, plant._lo, plant._hi, float(plant.dt), int(plant._k))  # type: ignore[attr-defined]
+        try:
+            done, code, z, u_last, _ = C.advance_regressor(
+                plant_args, self._nominal, control, filt_args, estimator, self.trace_args._replace(truth=truth), row, i, n,
+            )
+        except SystemError as error:  # a signal handler raised (a second stop request) while the chunk ran
+            if isinstance(error.__cause__, KeyboardInterrupt):
+                raise error.__cause__ from None
+            raise
+        est.unpack(theta, scalars)
+        stepped = int(done) + int(code == C.ESTIMATE)
+        plant._x = x  # type: ignore[attr-defined]
+        plant._k += stepped  # type: ignore[attr-defined]
+        if done or code != C.REDO:
+            filt._u_prev = u_last.copy()
+        return int(done), int(code), z, 0.0
+
+    def increment_regressor(self) -> NDArray[np.float64]:
+        """The ``Y_k`` of the data increment an :data:`~iclsafe.simulation._chunk_kernel.ESTIMATE` end hands back."""
+        return self.loop.dynamics._Y_k  # type: ignore[no-any-return]
+
+
+def _filter_arguments(loop: ClosedLoopParts) -> C.FilterArgs:
+    """The filter's part of a chunk's arguments (the truth is set at each call)."""
+    filt, builder = loop.safety_filter, loop.row_builder
+    kind, p1, p2 = filt._kernel
+    prepare_args = builder.step_arguments()
+    assert prepare_args is not None
+    box_lower, box_upper = filt._box
+    return C.FilterArgs(
+        prepare_args, filt._mode_code, kind, p1, p2, filt.needs_transport, filt._no_truth, filt._no_truth, box_lower, box_upper,
+        filt._diameter, filt.input_weight, filt.u_lower, filt.u_upper, builder.n_rows, filt.linearisations,
+        filt._backend.max_iter, filt.active_tolerance,
+    )
+
+
+def _estimator_arguments(est: ICLEstimator, theta: NDArray[np.float64], scalars: NDArray[np.float64]) -> C.EstimatorArgs:
+    """The estimator's part of a chunk's arguments, around its packed ``theta`` and ``scalars`` (:meth:`ICLEstimator.pack`)."""
+    return C.EstimatorArgs(
+        est._A, est._c, est._Y_ring, est._z_ring, est._basis, est._decay, est._anchor, est._transport_start, theta, scalars,
+        est.window_steps, est.sample_steps, est.self_check, est.data_tolerance, est.vartheta_bar, est._theta_bar,
+        est._S, est._r, est._sample_settings(),
+    )
+
+
+def _trace_arguments(trace: Trace, truth: NDArray[np.float64]) -> C.TraceArgs:
+    """The trace's columns as a chunk writes them."""
+    return C.TraceArgs(
+        trace.q, trace.v, trace.points, trace.reference, trace.u_nom, trace.u, trace.h, trace.psi, trace.theta_con, trace.slack,
+        trace.theta_hat, trace.theta_ub, trace.lambda_min, trace.theta_true, trace.active, trace.infeasible, truth,
+    )
 
 
 def _servo_arguments(dyn: EulerLagrangeDynamics) -> C.ServoArgs:
@@ -196,18 +291,30 @@ def _task_arguments(ctrl: Any, dyn: EulerLagrangeDynamics) -> C.TaskArgs:
 
 def _parts_refusal(loop: ClosedLoopParts) -> str | None:
     """Why a part of ``loop`` has no compiled step here (module docstring), or ``None``."""
-    plant, dyn, filt, ctrl, est = loop.plant, loop.dynamics, loop.safety_filter, loop.controller, loop.estimator
+    plant, dyn, filt, ctrl = loop.plant, loop.dynamics, loop.safety_filter, loop.controller
     checks = (
         (mujoco_calls.LAYOUT_PROBLEM is None, mujoco_calls.LAYOUT_PROBLEM),
         (type(plant) is MujocoPlant, f"the plant is a {type(plant).__name__}"),
         (type(dyn) is EulerLagrangeDynamics, f"the dynamics are {type(dyn).__name__}"),
         (type(ctrl) is ComputedTorque or (type(ctrl) is TaskSpaceComputedTorque and not ctrl.coordinates.affine),
          f"the controller is a {type(ctrl).__name__}"),
+        (filt._range is not None, "an input has no limits"),
+    )
+    for holds, why in checks:
+        if not holds:
+            return why
+    return _common_refusal(loop)
+
+
+def _common_refusal(loop: ClosedLoopParts) -> str | None:
+    """Why the estimator or the filter of ``loop`` has no compiled step, or a part has a method replaced; ``None`` if
+    neither (both forms' chunks)."""
+    plant, dyn, filt, ctrl, est = loop.plant, loop.dynamics, loop.safety_filter, loop.controller, loop.estimator
+    checks = (
         (type(est) is ICLEstimator, "the estimator is not the ICL estimator"),
         (type(filt) is SafetyFilter and filt._kernel is not None and type(filt._backend) is ProjectionQP,
          "the filter has no compiled bound or QP"),
         (not (filt.guard_changes and filt.mode is not Mode.ROBUST), "the filter guards changes of the truth"),
-        (filt._range is not None, "an input has no limits"),
     )
     for holds, why in checks:
         if not holds:

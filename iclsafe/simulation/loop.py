@@ -41,7 +41,7 @@ from ..filter import SafetyFilter
 from ..plants import Plant
 from . import _chunk_kernel as _chunk
 from .changes import TruthChange, schedule
-from .compiled_chunk import MAX_CHUNK, CompiledSteps
+from .compiled_chunk import MAX_CHUNK, CompiledRegressorSteps, CompiledSteps
 from .summary import SERIES_DT
 from .trace import Trace
 
@@ -599,7 +599,7 @@ class ClosedLoop:
             raise RuntimeError(f"a compiled step's plant check failed at step {k} and the plant's own did not")
         if code == _chunk.ESTIMATE:  # step k ran but for the estimator's update (a refused increment, a failed self-check)
             q_next, v_next = self.plant.state()
-            event = self.estimator.update(self.dynamics._Y, z)  # type: ignore[attr-defined]
+            event = self.estimator.update(run.compiled.increment_regressor(), z)
             if event.reset or not event.accepted:
                 self._note_event(run, k, clock[i + done], row, event, None, q_next, v_next)
             run.q, run.v = q_next, v_next
@@ -712,7 +712,7 @@ class _Run:
     applied: list[dict[str, Any]] = field(default_factory=list)
     resets: list[dict[str, Any]] = field(default_factory=list)
     stages: list[int] = field(default_factory=lambda: [0] * len(_STAGES))  # [ns], in the order of _STAGES
-    compiled: CompiledSteps | None = None  # the steps as compiled chunks, where the loop has them
+    compiled: CompiledSteps | CompiledRegressorSteps | None = None  # the steps as compiled chunks, where the loop has them
     compiled_steps: int = 0  # steps completed inside compiled chunks
 
 
