@@ -25,10 +25,10 @@ def test_benchmark_quick_run_writes_json(tmp_path: Path) -> None:
             assert isinstance(r[key], float) and math.isfinite(r[key]) and r[key] > 0, (scenario, key)
         assert set(r["stages"]) == {"nominal", "barrier_rows", "qp", "plant", "icl", "trace", "compiled", "recording"}
         assert r["stages_numpy"]["barrier_rows"] > 0  # the rows, timed inside the filter (the chunks' are in "compiled")
-        assert r["stages"]["barrier_rows"] > 0 or scenario != "paper_example"
-        # the point mass and the two-link arm run in compiled chunks; the
-        # paper's regressor form and the NumPy path step by step
-        assert (r["stages"]["compiled"] > 0) == (scenario != "paper_example") and r["stages_numpy"]["compiled"] == 0
+        # all three run in compiled chunks (the paper's form with its compiled regressor): every step is in
+        # "compiled", none on the per-step path's stages; the NumPy path has no chunks
+        assert r["stages"]["compiled"] > 0 and r["stages"]["barrier_rows"] == 0.0 and r["stages"]["qp"] == 0.0
+        assert r["stages_numpy"]["compiled"] == 0
         routes = r["qp_routes"]
         assert "piqp_persistent" in routes and "qpsolvers:piqp" in routes
         assert routes["piqp_persistent"]["worst_violation"] <= 1e-7  # the fast path solves the recorded QPs

@@ -19,15 +19,16 @@ def _prepared(mode: str = "robust"):  # type: ignore[no-untyped-def]
     loop.dynamics.update(*loop.plant.state(), 0.0)
     prepare = loop.row_builder.step_arguments()
     lower, upper = loop.safety_filter._box
-    return loop, prepare, 0.5 * (lower + upper), 0.5 * (upper - lower), lower
+    deviation = 0.5 * (upper - lower)
+    return loop, prepare, 0.5 * (lower + upper), deviation, float(np.linalg.norm(deviation)), lower
 
 
 def test_the_contract_calls_the_registered_form_and_gives_named_rows() -> None:
     """From Python the contract dispatches on the structure's class to the form's own kernels: the rows equal the
     form's ``affine_rows`` called directly, bit for bit, as a RowArrays with the contract's shapes."""
-    loop, prepare, theta_ref, deviation, theta_lower = _prepared()
+    loop, prepare, theta_ref, deviation, deviation_norm, theta_lower = _prepared()
     assert type(prepare) is K.RowsPrepare and rows_usable(prepare, theta_lower)
-    h, psi, target, y, at = prepare_rows(prepare, theta_ref, deviation, theta_lower)
+    h, psi, target, y, at = prepare_rows(prepare, theta_ref, deviation, deviation_norm, theta_lower)
     u = np.array([0.3, -0.2])
     rows = rows_at(u, at)
     direct = K.affine_rows(u, at)
@@ -44,7 +45,7 @@ def test_the_contract_calls_the_registered_form_and_gives_named_rows() -> None:
 def test_the_layout_check_is_the_forms() -> None:
     """The Euler-Lagrange form needs its inertia scale (theta[0]) to keep a positive lower bound: the contract says so
     for the form, the filter does not test theta itself."""
-    _, prepare, _, _, theta_lower = _prepared()
+    _, prepare, _, _, _, theta_lower = _prepared()
     assert rows_usable(prepare, theta_lower)
     assert not rows_usable(prepare, np.r_[0.0, theta_lower[1:]])
     assert rows_usable(prepare, np.r_[theta_lower[0], -1.0 * np.ones(theta_lower.size - 1)])
@@ -56,7 +57,7 @@ class _Unregistered(NamedTuple):
 
 def test_an_unregistered_structure_is_refused_with_the_registered_ones_named() -> None:
     with pytest.raises(TypeError, match=r"no compiled rows are registered for _Unregistered \(registered: .*RowsPrepare"):
-        prepare_rows(_Unregistered(1.0), np.ones(1), np.zeros(1), np.ones(1))
+        prepare_rows(_Unregistered(1.0), np.ones(1), np.zeros(1), 0.0, np.ones(1))
     with pytest.raises(TypeError, match=r"no compiled rows are registered for _Unregistered \(registered: .*RowsAt"):
         rows_at(np.zeros(1), _Unregistered(1.0))
 
