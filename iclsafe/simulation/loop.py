@@ -439,41 +439,54 @@ class ClosedLoop:
                 (bad duration, bad start, a controller that does not fit); no sink is touched.
         """
         n = steps_in(duration, self.dynamics.dt, "duration")
-        if not (isinstance(chunk_steps, (int, np.integer)) and not isinstance(chunk_steps, bool) and chunk_steps >= 1):
-            raise ConfigurationError(f"chunk_steps must be an integer >= 1, got {chunk_steps!r}")
+        chunk_steps = checked_chunk_steps(chunk_steps)
         if reset or self._sizes is None:
             self.reset()
             self.check_initial_state()
-        run = self._start(n, int(chunk_steps), keep_trace, changes)
+        run = self._start(n, chunk_steps, keep_trace, changes)
         sinks_out = _Sinks([*sinks, *([sink] if sink is not None else [])], run.trace)
         stop_request = stop if stop is not None else StopRequest()
-        status = "completed"
-        reason: str | None = None
-        error: BaseException | None = None
+        ending: tuple[str, str | None, BaseException | None] = ("completed", None, None)
         start = time.perf_counter()
         try:
             self._drive(run, sinks_out, stop_request)
-        except _StopRequested:
-            status, reason = "interrupted", stop_request.reason
-        except KeyboardInterrupt as err:
-            status, reason, error = "interrupted", f"KeyboardInterrupt{f' ({err})' if str(err) else ''}", err
-        except IclSafeError as err:
-            status, reason, error = "stopped", " ".join(str(err).split()), err
-            if isinstance(err, FaultError) and run.first_fault is None:
-                run.first_fault = {"time": run.steps * run.dt, "step": run.steps, "cause": reason}
-        except Exception as err:  # a bug or an unexpected numerical error: keep what ran, then re-raise
-            status, reason, error = "stopped", _one_line(err), err
+        except (_StopRequested, KeyboardInterrupt, Exception) as err:
+            ending = self._ended_by(run, err, stop_request.reason)
         finally:
             stop_request.finalising = True
             try:
-                started = time.perf_counter_ns()
-                failure = sinks_out.deliver(run.steps, finish=True)
-                if failure is not None and error is None:
-                    status, reason, error = "stopped", _one_line(failure), failure
-                run.stages[-1] += time.perf_counter_ns() - started
+                ending = self._finish(run, sinks_out, ending)
             finally:
                 stop_request.finalising = False
-        return self._outcome(run, sinks_out, time.perf_counter() - start, status, reason, error, keep_trace)
+        return self._outcome(run, sinks_out, time.perf_counter() - start, *ending, keep_trace)
+
+    def _ended_by(
+        self, run: _Run, err: BaseException, stop_reason: str | None,
+    ) -> tuple[str, str | None, BaseException | None]:
+        """``(status, reason, error)`` of a run that ``err`` ended: a stop request or ``KeyboardInterrupt``
+        ("interrupted"), an :class:`~iclsafe.exceptions.IclSafeError` or anything else ("stopped": a bug or an
+        unexpected numerical error keeps what ran, then is the caller's to re-raise)."""
+        if isinstance(err, _StopRequested):
+            return "interrupted", stop_reason, None
+        if isinstance(err, KeyboardInterrupt):
+            return "interrupted", f"KeyboardInterrupt{f' ({err})' if str(err) else ''}", err
+        if isinstance(err, IclSafeError):
+            reason = " ".join(str(err).split())
+            if isinstance(err, FaultError) and run.first_fault is None:
+                run.first_fault = {"time": run.steps * run.dt, "step": run.steps, "cause": reason}
+            return "stopped", reason, err
+        return "stopped", _one_line(err), err
+
+    def _finish(
+        self, run: _Run, sinks: _Sinks, ending: tuple[str, str | None, BaseException | None],
+    ) -> tuple[str, str | None, BaseException | None]:
+        """Hand the sinks their last rows and close them; the ending, or a sink's failure if the run had none."""
+        started = time.perf_counter_ns()
+        failure = sinks.deliver(run.steps, finish=True)
+        run.stages[-1] += time.perf_counter_ns() - started
+        if failure is not None and ending[2] is None:
+            return "stopped", _one_line(failure), failure
+        return ending
 
     def _start(self, n: int, chunk_steps: int, keep_trace: bool, changes: Sequence[TruthChange]) -> _Run:
         """The bookkeeping of a run of ``n`` steps that starts now (the plant at the initial state)."""
@@ -502,37 +515,51 @@ class ClosedLoop:
 
     def _drive(self, run: _Run, sinks: _Sinks, stop: StopRequest) -> None:
         """The steps of a run, chunk by chunk; each full chunk goes to the sinks."""
-        T, dt = run.trace, run.dt
         for c0 in range(0, run.n, run.chunk_steps):
             c1 = min(run.n, c0 + run.chunk_steps)
-            base = c0 if run.keep_trace else 0
-            if not run.keep_trace:
-                T.first_step, T.steps = c0, 0
-            times: NDArray[np.float64] = np.arange(c0, c1, dtype=np.float64) * dt
-            T.time[base : base + c1 - c0] = times
-            T.fault[base : base + c1 - c0] = False
-            T.reset[base : base + c1 - c0] = False
-            self.controller.prepare(times)
-            clock = times.tolist()
+            base, clock = self._begin_chunk(run, c0, c1)
             i = 0
             while i < c1 - c0:
                 if stop.reason is not None:
                     raise _StopRequested
-                if run.pending and run.pending[0][0] == c0 + i:
-                    self._change_truth(run, c0 + i, clock[i])
-                done = self._compiled_steps(run, c0, i, base, c1 - c0, clock) if run.compiled is not None else 0
-                if done:
-                    i += done
-                    continue
-                self._step(run, c0 + i, clock[i], i, base + i)
-                T.steps = base + i + 1
-                run.steps = c0 + i + 1
-                i += 1
-            started = time.perf_counter_ns()
-            failure = sinks.deliver(run.steps)
-            run.stages[-1] += time.perf_counter_ns() - started
-            if failure is not None:
-                raise failure
+                i += self._next_steps(run, c0, i, base, c1 - c0, clock)
+            self._end_chunk(run, sinks)
+
+    def _begin_chunk(self, run: _Run, c0: int, c1: int) -> tuple[int, list[float]]:
+        """Set up the trace rows and the controller's reference for global steps ``[c0, c1)``: ``(base, clock)``, the
+        trace row of step ``c0`` and the steps' times [s]."""
+        T = run.trace
+        base = c0 if run.keep_trace else 0
+        if not run.keep_trace:
+            T.first_step, T.steps = c0, 0
+        times: NDArray[np.float64] = np.arange(c0, c1, dtype=np.float64) * run.dt
+        T.time[base : base + c1 - c0] = times
+        T.fault[base : base + c1 - c0] = False
+        T.reset[base : base + c1 - c0] = False
+        self.controller.prepare(times)
+        return base, times.tolist()
+
+    def _next_steps(self, run: _Run, c0: int, i: int, base: int, length: int, clock: list[float]) -> int:
+        """Step ``i`` of the chunk that starts at global step ``c0`` (trace row ``base`` + ``i``), and as many after it
+        as one compiled call takes before step ``length`` of the chunk: the truth change scheduled for it first, then
+        compiled chunks where the loop has them, else the per-step path. Returns how many steps were done (>= 1)."""
+        if run.pending and run.pending[0][0] == c0 + i:
+            self._change_truth(run, c0 + i, clock[i])
+        done = self._compiled_steps(run, c0, i, base, length, clock) if run.compiled is not None else 0
+        if done:
+            return done
+        self._step(run, c0 + i, clock[i], i, base + i)
+        run.trace.steps = base + i + 1
+        run.steps = c0 + i + 1
+        return 1
+
+    def _end_chunk(self, run: _Run, sinks: _Sinks) -> None:
+        """Hand the sinks the rows so far (a chunk is complete); raise what a sink raised."""
+        started = time.perf_counter_ns()
+        failure = sinks.deliver(run.steps)
+        run.stages[-1] += time.perf_counter_ns() - started
+        if failure is not None:
+            raise failure
 
     def _step(self, run: _Run, k: int, t: float, i: int, row: int) -> None:
         """Physics step ``k`` at time ``t`` (step ``i`` of its chunk), written to trace row ``row``."""
@@ -683,6 +710,13 @@ class ClosedLoop:
             stage_seconds=stage_seconds,
             compiled_steps=run.compiled_steps,
         )
+
+
+def checked_chunk_steps(chunk_steps: object) -> int:
+    """``chunk_steps`` as an ``int``, or :class:`~iclsafe.exceptions.ConfigurationError` if it is not an integer >= 1."""
+    if not (isinstance(chunk_steps, (int, np.integer)) and not isinstance(chunk_steps, bool) and chunk_steps >= 1):
+        raise ConfigurationError(f"chunk_steps must be an integer >= 1, got {chunk_steps!r}")
+    return int(chunk_steps)
 
 
 def _one_line(err: BaseException) -> str:
