@@ -2,6 +2,7 @@
 
 from .changes import TruthChange
 from .loop import ClosedLoop, LoopOutcome, StopRequest, TraceSink, handle_signals
+from .session import LoopSession, Tick
 from .summary import EstimatorEnd, RunAggregates, RunEnding, RunSummary, check_output_path, write_json
 from .trace import Trace
 
@@ -9,10 +10,12 @@ __all__ = [
     "ClosedLoop",
     "EstimatorEnd",
     "LoopOutcome",
+    "LoopSession",
     "RunAggregates",
     "RunEnding",
     "RunSummary",
     "StopRequest",
+    "Tick",
     "Trace",
     "TraceSink",
     "TruthChange",
