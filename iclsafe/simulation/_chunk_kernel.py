@@ -404,6 +404,19 @@ def _filter(filt, estimator, u_nom, lo, hi):  # type: ignore[no-untyped-def]
 
 
 @inline_jit
+def _learn(estimator, trace, row, values, Y, z):  # type: ignore[no-untyped-def]
+    """The end of a step in both chunks: the estimator's step on the data ``(Y, z)`` (:func:`_estimate`), the step's
+    trace row ``values`` (a :class:`StepRow`) at ``row``, and the sample when one is due; ``False``: the update is
+    Python's (the row is written, nothing of the estimator changed)."""
+    done, sample = _estimate(estimator, Y, z)
+    _write_row(trace, row, values)
+    if done and sample:
+        E = estimator
+        estimator_sample(E.Y_ring, E.z_ring, E.S, E.r, E.A, E.c, E.basis, E.decay, E.anchor, E.scalars, E.sample)
+    return done
+
+
+@inline_jit
 def _warned(warning_number, bad_warnings):  # type: ignore[no-untyped-def]
     """Whether one of the warnings ``bad_warnings`` was counted (:meth:`~iclsafe.plants.MujocoPlant.check_step` reads
     them after a step from time 0, where a reset would not show in the time)."""
@@ -487,15 +500,11 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
         theta_before = theta.copy()
         theta_ub_before = scalars[THETA_UB]
         z = icl_increment(Y, Mbar, cbar, dt, v_last, p_qvel.copy(), implicit, dofs, hB, applied, f_known, fixed_inertia)
-        done, sample = _estimate(estimator, Y, z)
-        # 6. the row
-        _write_row(trace, row + s, StepRow(q, v, y, reference, u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
-                                           scalars[LAMBDA_MIN], active))
-        if not done:
+        # 5-6. the estimator's step (the sample when due) and the row
+        row_values = StepRow(q, v, y, reference, u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
+                             scalars[LAMBDA_MIN], active)
+        if not _learn(estimator, trace, row + s, row_values, Y, z):
             return s, ESTIMATE, z, u_last, 0.0
-        if sample:
-            E = estimator
-            estimator_sample(E.Y_ring, E.z_ring, E.S, E.r, E.A, E.c, E.basis, E.decay, E.anchor, scalars, E.sample)
     return n, DONE, z, u_last, 0.0
 
 
@@ -584,13 +593,9 @@ def advance_regressor(plant, nominal, control, filt, estimator, trace, row, i, n
         theta_before = theta.copy()
         theta_ub_before = scalars[THETA_UB]
         z = regressor_increment(q, x_next, Y, g, applied, dt, Y_k)
-        done, sample = _estimate(estimator, Y_k, z)
-        # 6. the row
-        _write_row(trace, row + s, StepRow(q, v, y, positions[r], u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
-                                           scalars[LAMBDA_MIN], active))
-        if not done:
+        # 5-6. the estimator's step (the sample when due) and the row
+        row_values = StepRow(q, v, y, positions[r], u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
+                             scalars[LAMBDA_MIN], active)
+        if not _learn(estimator, trace, row + s, row_values, Y_k, z):
             return s, ESTIMATE, z, u_last, 0.0
-        if sample:
-            E = estimator
-            estimator_sample(E.Y_ring, E.z_ring, E.S, E.r, E.A, E.c, E.basis, E.decay, E.anchor, scalars, E.sample)
     return n, DONE, z, u_last, 0.0
