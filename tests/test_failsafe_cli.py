@@ -53,7 +53,9 @@ def one_line_error(out: subprocess.CompletedProcess[str] | tuple[str, str], prog
 @pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_at_two_seconds_leaves_summary_and_verifiable_recording(tmp_path: Path, signum: int, status: int) -> None:
     rrd, js = tmp_path / "pm.rrd", tmp_path / "pm.json"
-    process = start_demo("--rrd", str(rrd), "--summary", str(js))
+    # 200 s: about 5 s of wall time in compiled chunks, so the signal lands inside the run (the demo's default 60 s
+    # took under 2 s with the kernels cached, and a signal that came after the run found the process exiting)
+    process = start_demo("--duration", "200", "--rrd", str(rrd), "--summary", str(js))
     wait_for(tmp_path / ".pm.rrd.partial", process)
     time.sleep(2.0)
     process.send_signal(signum)
@@ -65,8 +67,8 @@ def test_signal_at_two_seconds_leaves_summary_and_verifiable_recording(tmp_path:
     summary = json.loads(js.read_text())
     assert summary["status"] == "interrupted" and summary["stop_reason"] == name
     steps = summary["steps"]
-    assert 0 < steps < 60_000 and summary["stopped_at"] == {"time": steps * 0.001, "step": steps}
-    assert summary["duration"] == steps * 0.001 and summary["requested_duration"] == 60.0
+    assert 0 < steps < 200_000 and summary["stopped_at"] == {"time": steps * 0.001, "step": steps}
+    assert summary["duration"] == steps * 0.001 and summary["requested_duration"] == 200.0
     assert summary["recording"] == str(rrd) and not (tmp_path / ".pm.rrd.partial").exists()
     verify(rrd)
     assert recorded_steps(rrd) == list(range(steps))
