@@ -159,3 +159,49 @@ def test_bad_arguments_are_refused_before_the_start() -> None:
         LoopSession(loop, 1.0, chunk_steps=0)
     with pytest.raises(ConfigurationError, match="duration"):
         LoopSession(loop, -1.0)
+
+
+# ------------------------------------------------------------------------------------------ a scenario's session
+def _same_summary(a, b) -> None:  # type: ignore[no-untyped-def]
+    da, db = a.to_dict(), b.to_dict()
+    for timing in ("wall_time_s", "us_per_step", "recording"):  # (the recording: its own path, checked apart)
+        da.pop(timing), db.pop(timing)
+    assert da == db
+
+
+def test_a_scenarios_session_gives_the_runs_summary_and_recording(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Scenario.session: 2 s ticked to the end give the summary Scenario.run gives (every field but the wall time), and
+    a recording that holds every step."""
+    from iclsafe.recording import read_columns
+
+    ran = point_mass(mode="icl").run(2.0, rrd=tmp_path / "run.rrd")
+    with point_mass(mode="icl").session(2.0, rrd=tmp_path / "ticks.rrd") as session:
+        while not session.done:
+            session.tick()
+    assert session.result is not None and session.result.summary.status == "completed"
+    _same_summary(ran.summary, session.result.summary)
+    assert session.result.summary.recording == str(tmp_path / "ticks.rrd")
+    assert read_columns(tmp_path / "ticks.rrd", ["/barriers/max_h"])["index"].tolist() == list(range(2000))
+    assert np.array_equal(read_columns(tmp_path / "ticks.rrd", ["/control/u"])["/control/u"],
+                          read_columns(tmp_path / "run.rrd", ["/control/u"])["/control/u"])
+
+
+def test_a_scenarios_session_closed_early_has_the_summary_of_its_ticks(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    session = point_mass(mode="icl").session(5.0, keep_trace=True)
+    for _ in range(1234):
+        session.tick()
+    session.close()
+    result = session.result
+    assert result is not None and result.summary.status == "interrupted" and result.summary.steps == 1234
+    assert result.summary.stop_reason == "closed after 1234 of 5000 steps" and result.trace.steps == 1234
+
+
+@pytest.mark.parametrize("bad", [0, 1.5, True])
+def test_a_bad_chunk_size_is_refused_before_the_recording_is_opened(tmp_path, bad) -> None:  # type: ignore[no-untyped-def]
+    """Scenario.run opened its recording before the loop refused chunk_steps, and left its .partial file behind."""
+    scenario = point_mass(mode="icl")
+    with pytest.raises(ConfigurationError, match=f"chunk_steps must be an integer >= 1, got {bad!r}"):
+        scenario.run(1.0, rrd=tmp_path / "r.rrd", chunk_steps=bad)
+    with pytest.raises(ConfigurationError, match=f"chunk_steps must be an integer >= 1, got {bad!r}"):
+        scenario.session(1.0, rrd=tmp_path / "s.rrd", chunk_steps=bad)
+    assert list(tmp_path.iterdir()) == []

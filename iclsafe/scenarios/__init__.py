@@ -13,7 +13,7 @@ from .payload import PayloadConfig, moments_for, payload, payload_change, payloa
 from .paper_example import PAPER_MODEL, PaperExampleConfig, paper_example, paper_regressor
 from .point_mass import DEFAULT_MODEL as POINT_MASS_MODEL
 from .point_mass import PointMassConfig, point_mass
-from .scenario import Drawing, RunResult, Scenario
+from .scenario import Drawing, RunResult, Scenario, ScenarioSession
 from .two_link_arm import DEFAULT_MODEL as TWO_LINK_ARM_MODEL
 from .two_link_arm import TwoLinkArmConfig, two_link_arm
 
@@ -38,6 +38,7 @@ __all__ = [
     "RowShortfall",
     "RunResult",
     "Scenario",
+    "ScenarioSession",
     "TWO_LINK_ARM_MODEL",
     "Trial",
     "TwoLinkArmConfig",

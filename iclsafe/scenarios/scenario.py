@@ -17,7 +17,8 @@ from ..resources import available_memory
 from ..filter import Mode
 from ..simulation import ClosedLoop, EstimatorEnd, LoopOutcome, RunAggregates, RunEnding, RunSummary, StopRequest, Trace, check_output_path
 from ..simulation.changes import TruthChange, schedule
-from ..simulation.loop import DEFAULT_CHUNK_STEPS
+from ..simulation.loop import DEFAULT_CHUNK_STEPS, checked_chunk_steps
+from ..simulation.session import LoopSession
 from ..recording.drawing import Drawing
 from .check import CHECK_DURATION, CheckReport, check_scenario
 
@@ -99,6 +100,43 @@ def _size(n: float) -> str:
     return f"{n:.3g} PB"  # pragma: no cover
 
 
+@dataclass(frozen=True)
+class RunPlan:
+    """What a run of a scenario opened before its first step (:meth:`Scenario.run`, :meth:`Scenario.session`)."""
+
+    keep_trace: bool
+    chunk_steps: int
+    target: Path | None  # the recording's path
+    aggregates: RunAggregates
+    sinks: list[Any]  # the aggregates, then the recorder if any
+    theta_hat_0: NDArray[np.float64]
+
+
+class ScenarioSession(LoopSession):
+    """A :class:`~iclsafe.simulation.LoopSession` of a scenario (:meth:`Scenario.session`).
+
+    Attributes:
+        result: Once the session has ended (its duration used up, :meth:`close`, or a tick that raised), the
+            :class:`RunResult` of the ticks that ran, with the run's summary; ``None`` before.
+    """
+
+    def __init__(self, scenario: Scenario, duration: float, plan: RunPlan, changes: Sequence[TruthChange]) -> None:
+        self._scenario, self._duration, self._plan = scenario, duration, plan
+        self.result: RunResult | None = None
+        super().__init__(
+            scenario.loop, duration, sinks=plan.sinks, keep_trace=plan.keep_trace, chunk_steps=plan.chunk_steps,
+            changes=changes, reset=False,
+        )
+
+    def _close(self, ending: tuple[str, str | None, BaseException | None]) -> None:
+        super()._close(ending)
+        assert self.outcome is not None
+        plan = self._plan
+        self.result = self._scenario._result(self.outcome, plan.aggregates, self._duration, plan.theta_hat_0, plan.target)
+        if self.outcome.error is not None:
+            self.outcome.error.result = self.result  # type: ignore[attr-defined]
+
+
 @dataclass
 class Scenario:
     """Everything to run one scenario in one mode.
@@ -166,30 +204,59 @@ class Scenario:
             KeyboardInterrupt: Ctrl-C without :func:`~iclsafe.simulation.handle_signals`; the
                 recording is finalised first and ``error.result`` holds the result (status "interrupted").
         """
+        plan = self._plan(duration, rrd, keep_trace, chunk_steps, changes)
+        outcome = self.loop.run(
+            duration, sinks=plan.sinks, keep_trace=plan.keep_trace, chunk_steps=plan.chunk_steps, stop=stop, reset=False,
+            changes=changes,
+        )
+        result = self._result(outcome, plan.aggregates, float(duration), plan.theta_hat_0, plan.target)
+        if outcome.error is not None:
+            outcome.error.result = result  # type: ignore[attr-defined]
+            raise outcome.error
+        return result
+
+    def session(
+        self,
+        duration: float,
+        *,
+        rrd: str | Path | None = None,
+        keep_trace: bool | None = None,
+        chunk_steps: int = DEFAULT_CHUNK_STEPS,
+        changes: Sequence[TruthChange] = (),
+    ) -> ScenarioSession:
+        """:meth:`run` one tick at a time, from a loop of your own (:class:`~iclsafe.simulation.LoopSession`: each
+        ``tick()`` one physics step, the plant's ``MjData`` yours between ticks). The same checks before the start and
+        the same sinks (the summary's aggregates, the recording to ``rrd``); once the session has ended,
+        ``session.result`` is the :class:`RunResult` :meth:`run` would return for the ticks that ran.
+
+        Raises:
+            ConfigurationError, UnsafeInitialStateError, ModelError: As :meth:`run`, before anything is opened.
+        """
+        plan = self._plan(duration, rrd, keep_trace, chunk_steps, changes)
+        return ScenarioSession(self, float(duration), plan, changes)
+
+    def _plan(
+        self, duration: float, rrd: str | Path | None, keep_trace: bool | None, chunk_steps: int, changes: Sequence[TruthChange],
+    ) -> RunPlan:
+        """What :meth:`run` and :meth:`session` check and open before the first step (the loop reset and checked)."""
         loop = self.loop
         dt = loop.dynamics.dt
         n = steps_in(duration, dt, "duration")
+        chunk = checked_chunk_steps(chunk_steps)  # (before the recording is opened: a bad value leaves no file)
         loop.reset()
         loop.check_initial_state()
-        keep = self._resolve_keep_trace(n, keep_trace, chunk_steps)
+        keep = self._resolve_keep_trace(n, keep_trace, chunk)
         schedule(
             changes, theta_names=loop.dynamics.theta_names, theta_true=loop.plant.true_theta(),
             parameter_set=loop.estimator.parameter_set, dt=dt, steps=n,
         )
         target = None if rrd is None else check_output_path(rrd, "recording")
-        self._check_resources(n, keep, chunk_steps, target, 1, "duration", stream_hint=keep)
-        sinks: list[Any] = []
+        self._check_resources(n, keep, chunk, target, 1, "duration", stream_hint=keep)
         aggregates = RunAggregates(dt, self.theta_true)
-        sinks.append(aggregates)
+        sinks: list[Any] = [aggregates]
         if target is not None:
             sinks.append(self.recorder(target))
-        theta_hat_0 = loop.estimator.theta_hat
-        outcome = loop.run(duration, sinks=sinks, keep_trace=keep, chunk_steps=chunk_steps, stop=stop, reset=False, changes=changes)
-        result = self._result(outcome, aggregates, float(duration), theta_hat_0, target)
-        if outcome.error is not None:
-            outcome.error.result = result  # type: ignore[attr-defined]
-            raise outcome.error
-        return result
+        return RunPlan(keep, chunk, target, aggregates, sinks, loop.estimator.theta_hat)
 
     def check_size(
         self, duration: float, *, keep_trace: bool = False, chunk_steps: int = DEFAULT_CHUNK_STEPS, rrd: str | Path | None = None,

@@ -78,6 +78,8 @@ class LoopSession:
         keep_trace: Keep every row (:attr:`outcome`'s ``trace``).
         chunk_steps: Rows per chunk handed to the sinks.
         changes: Changes of the true parameters, applied to the plant before the tick of their step.
+        reset: Reset the loop and check its start first (the default); ``False`` is for a caller that has just done
+            both itself (as :meth:`~iclsafe.scenarios.Scenario.session` does).
 
     Raises:
         ConfigurationError, UnsafeInitialStateError, ModelError: As :meth:`ClosedLoop.run` before its first step.
@@ -85,12 +87,13 @@ class LoopSession:
 
     def __init__(
         self, loop: ClosedLoop, duration: float, *, sinks: Sequence[TraceSink] = (), keep_trace: bool = False,
-        chunk_steps: int = DEFAULT_CHUNK_STEPS, changes: Sequence[TruthChange] = (),
+        chunk_steps: int = DEFAULT_CHUNK_STEPS, changes: Sequence[TruthChange] = (), reset: bool = True,
     ) -> None:
         n = steps_in(duration, loop.dynamics.dt, "duration")
         chunk = checked_chunk_steps(chunk_steps)
-        loop.reset()
-        loop.check_initial_state()
+        if reset:
+            loop.reset()
+            loop.check_initial_state()
         self.loop = loop
         self._keep_trace = bool(keep_trace)
         self._run = loop._start(n, chunk, self._keep_trace, changes)
