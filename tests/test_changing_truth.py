@@ -40,8 +40,10 @@ def test_the_change_is_detected_on_its_own_step_and_the_run_stays_safe(pickup) -
     # truth exists before it; the self-check ran on that step's data.
     error = np.linalg.norm(trace.theta_hat[: trace.steps] - trace.theta_true[: trace.steps], axis=1)
     assert np.flatnonzero(error > trace.theta_ub[: trace.steps]).tolist() == [20000] == [event["step"]]
-    # from the next step the filter is robust: the certificate restarted at vartheta_bar
-    assert trace.theta_ub[20001] == pytest.approx(point_mass().loop.estimator.vartheta_bar)
+    # from the next step the filter is robust: the certificate restarted at the distance from the restarted estimate
+    # (the last one projected into Theta) to Theta's farthest member, which covers any truth in Theta
+    theta_set = point_mass().loop.estimator.parameter_set
+    assert trace.theta_ub[20001] == theta_set.farthest_distance(theta_set.project(trace.theta_hat[20000]))
     assert trace.reset[: trace.steps].nonzero()[0].tolist() == [20000]
 
 
@@ -120,3 +122,25 @@ def test_change_flags_and_the_comparison_line(tmp_path: Path) -> None:
     assert summary["truth_changes"] == [{"time": 0.5, "step": 500, "name": "theta_1", "value": 6.0}]
     assert summary["theta_true_final"] == [6.0, 10.0, 15.0, 20.0]
     assert "truth     t=0.5 s: theta_1 -> 6" in out.stdout
+
+
+@pytest.mark.parametrize("mode", ["icl", "robust"])
+def test_a_truth_farther_than_vartheta_bar_from_the_estimate_keeps_the_certificate_and_the_safe_set(mode: str) -> None:
+    """The paper example's theta_1 moved from 5 to -30 at 6 s: still in Theta (the ball of radius 43), but 36 from the
+    estimate there and 41.5 from theta_hat_0, more than vartheta_bar = 22. The certificate used to restart at
+    vartheta_bar, was false on every step after (10299 restarts in 20 s) and the icl filter left the safe set on 3597
+    steps (max h 1.67). Restarted at Theta's farthest distance it is false on the change's step only, the self-check
+    restarts once, and h <= 0 on every step."""
+    from iclsafe.scenarios import paper_example
+
+    scenario = paper_example(mode)
+    result = scenario.run(20.0, keep_trace=True, changes=[TruthChange(6.0, "theta_1", -30.0)])
+    trace, n = result.trace, result.trace.steps
+    assert n == 20000 and result.summary.status == "completed"
+    assert trace.reset[:n].nonzero()[0].tolist() == [6000]
+    error = np.linalg.norm(trace.theta_hat[:n] - trace.theta_true[:n], axis=1)
+    assert np.flatnonzero(error > trace.theta_ub[:n]).tolist() == [6000]  # (the change's own step: no data of it yet)
+    assert trace.h[:n].max() < 0.0 and result.summary.barrier_violation_steps == 0
+    theta_set = scenario.loop.estimator.parameter_set
+    assert trace.theta_ub[6001] == theta_set.farthest_distance(theta_set.project(trace.theta_hat[6000]))
+    assert trace.theta_ub[6001] > 43.0  # (the ball's radius plus how far the estimate is from its centre)

@@ -154,9 +154,12 @@ def test_update_returns_the_self_check_restart_as_an_event() -> None:
     events = [est.update(*data(k)) for k in range(300)]
     assert all(e.accepted and not e.reset for e in events) and est.theta_ub < est.vartheta_bar
     Y, _ = data(300)
+    before = est.theta_hat
     event = est.update(Y, Y @ (THETA + np.array([1.0, 0.0, 0.0])) + 1.0)
     assert event.accepted and event.reset
     assert event.reset_residual is not None and event.reset_threshold is not None
     assert event.reset_residual > event.reset_threshold > 0.0
     assert est.resets[-1]["residual"] == event.reset_residual and est.resets[-1]["threshold"] == event.reset_threshold
-    assert est.theta_ub == pytest.approx(est.vartheta_bar, rel=1e-9)  # restarted
+    # restarted: the certificate Theta gives around the projected estimate (not vartheta_bar, which is about theta_hat_0)
+    theta_set = est.parameter_set
+    assert est.theta_ub == pytest.approx(theta_set.farthest_distance(theta_set.project(before)), rel=1e-9)

@@ -76,3 +76,21 @@ def test_icl_with_a_small_certificate_inside_theta_is_centred_on_the_estimate() 
         np.testing.assert_allclose(ctx.theta_ref, theta_hat, rtol=0, atol=1e-15)
         np.testing.assert_allclose(ctx.deviation, 0.01, rtol=0, atol=1e-15)
         assert ctx.deviation_norm == pytest.approx(0.01, abs=1e-15)
+
+
+def test_the_farthest_distance_is_the_farthest_member() -> None:
+    """``farthest_distance(theta)`` against the members themselves, for points inside and outside the set: a box's
+    2^p vertices (the farthest member of a box is a vertex), a ball's member opposite ``theta`` through its centre (which
+    attains it) and 4000 sampled members of its sphere (none farther)."""
+    rng = np.random.default_rng(3)
+    box, ball = SETS["box"], SETS["ball"]
+    corners = np.array([[box.upper[j] if (mask >> j) & 1 else box.lower[j] for j in range(3)] for mask in range(8)])
+    directions = rng.normal(size=(4000, 3))
+    sphere = ball.center + ball.radius * directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    for theta in [*rng.uniform(-1.0, 4.0, size=(50, 3)), box.center, ball.center]:
+        assert box.farthest_distance(theta) == pytest.approx(np.linalg.norm(corners - theta, axis=1).max(), rel=1e-14)
+        far = ball.farthest_distance(theta)
+        offset = theta - ball.center
+        opposite = ball.center - ball.radius * (offset / np.linalg.norm(offset) if np.linalg.norm(offset) > 0 else np.eye(3)[0])
+        assert ball.contains(opposite) and np.linalg.norm(opposite - theta) == pytest.approx(far, rel=1e-14)
+        assert np.linalg.norm(sphere - theta, axis=1).max() <= far * (1 + 1e-14)

@@ -49,8 +49,14 @@ round-off, so ``||z_k - Y_k theta_hat_k|| <= ||Y_k||_F theta_UB,k + tol_k`` with
 ``tol_k = data_tolerance (||z_k|| + theta_bar ||Y_k||_F)`` plus the rounding of the residual
 itself. A failure proves the certificate false (the truth changed, or the model is wrong):
 the estimator then forgets its data and restarts from its current estimate projected into
-``Theta`` with ``theta_UB = vartheta_bar`` (so the filter's bounds are the robust ones from the
-next step), and records the event in :attr:`ICLEstimator.resets`.
+``Theta``, and records the event in :attr:`ICLEstimator.resets`. The restarted certificate is
+``theta_UB = max over t in Theta of ||t - theta_hat||`` (:meth:`ParameterSet.farthest_distance`), not
+``vartheta_bar``: ``vartheta_bar`` bounds the error of ``theta_hat_0`` against the truth *at the start*
+(Assumption 1), and a truth that changed may be anywhere in ``Theta``, farther from the estimate than
+that (the paper example's ``theta_1`` moved from 5 to -30 is 36 from the estimate there, against
+``vartheta_bar = 22``: with ``vartheta_bar`` the restarted certificate was false on every step and the icl
+filter left the safe set). With the farthest distance the icl context is ``Theta``'s box, so the
+filter's bounds are the robust ones from the next step.
 """
 
 from __future__ import annotations
@@ -168,8 +174,10 @@ class ICLEstimator:
             fixed gain.
         theta_hat_0: Initial estimate, shape ``(p,)``; must lie in ``parameter_set``.
         parameter_set: ``Theta`` of Assumption 1.
-        vartheta_bar: Bound on ``||theta_1 - theta_2||`` over ``Theta``; the certificate
-            starts here. Defaults to the diameter of ``parameter_set``.
+        vartheta_bar: Bound on ``||theta_hat_0 - theta||`` for the truth at the start (Assumption 1); the
+            certificate starts here. Defaults to the diameter of ``parameter_set`` (which bounds it for any
+            member). A restart by the self-check does not reuse it: the truth may have moved anywhere in
+            ``Theta`` (:meth:`ParameterSet.farthest_distance`, module docstring).
         data_tolerance: Relative accuracy ``eps`` of each data increment:
             ``||z_k - Y_k theta|| <= eps (||z_k|| + theta_bar ||Y_k||_F)``. Round-off of the
             simulator is ~1e-16; 0 leaves only the rounding terms, so ``theta_UB``
@@ -270,10 +278,10 @@ class ICLEstimator:
         self._rejected_increments = 0
         self._first_rejected_step: int | None = None
         self._rejected_samples = 0
-        self._restart(self.theta_hat_0)
+        self._restart(self.theta_hat_0, self.vartheta_bar)
 
-    def _restart(self, theta_start: NDArray[np.float64]) -> None:
-        """Forget the data (not the events): estimate ``theta_start``, ``theta_UB = vartheta_bar``, no transport."""
+    def _restart(self, theta_start: NDArray[np.float64], theta_ub: float) -> None:
+        """Forget the data (not the events): estimate ``theta_start``, certificate ``theta_ub``, no transport."""
         p = self.parameter_set.dim
         self._theta = np.asarray(theta_start, dtype=float).copy()
         self._transport_start = self._theta.copy()
@@ -283,7 +291,7 @@ class ICLEstimator:
         self._steps_since_sample = 0
         self._floor = 0.0  # the floating-point part of theta_UB (its recursion from 0)
         self._phi_norm = 1.0  # prod of contractions >= ||Phi||
-        self._theta_ub = self.vartheta_bar
+        self._theta_ub = float(theta_ub)
         self._lambda_min = 0.0
         self._S = np.zeros((p, p))
         self._r = np.zeros(p)
@@ -441,9 +449,11 @@ class ICLEstimator:
             self._sample()
 
     def _fail_check(self, residual: float, threshold: float) -> UpdateEvent:
-        """The certificate is known false: record the event, restart from the projected estimate."""
+        """The certificate is known false: record the event, restart from the projected estimate with the certificate
+        ``Theta`` alone gives there (module docstring)."""
         self.resets.append({"step": self._steps_total, "residual": residual, "threshold": threshold})
-        self._restart(self.parameter_set.project(self._theta))
+        start = self.parameter_set.project(self._theta)
+        self._restart(start, self.parameter_set.farthest_distance(start))
         return UpdateEvent(accepted=True, reset_residual=residual, reset_threshold=threshold)
 
     def _sample(self) -> None:

@@ -99,6 +99,10 @@ class Ball(ParameterSet):
     def bounding_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return self._center - self.radius, self._center + self.radius
 
+    def farthest_distance(self, theta: NDArray[np.float64]) -> float:
+        """``||theta - center|| + radius`` (the member opposite ``theta`` through the centre)."""
+        return float(np.linalg.norm(np.asarray(theta, dtype=float) - self._center) + self.radius)
+
     def project(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
         return ball_project(self._center, self._radius, np.ascontiguousarray(theta, dtype=float))
 

@@ -94,6 +94,11 @@ class Box(ParameterSet):
     def bounding_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return self.lower.copy(), self.upper.copy()
 
+    def farthest_distance(self, theta: NDArray[np.float64]) -> float:
+        """The distance to the farthest vertex: ``|| max(|theta - lower|, |upper - theta|) ||`` entry by entry."""
+        theta = np.asarray(theta, dtype=float)
+        return float(np.linalg.norm(np.maximum(np.abs(theta - self.lower), np.abs(self.upper - theta))))
+
     def project(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
         return box_project(self.lower, self.upper, np.ascontiguousarray(theta, dtype=float))
 

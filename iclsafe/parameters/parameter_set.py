@@ -62,6 +62,12 @@ class ParameterSet(ABC):
         """The member nearest ``theta`` (Euclidean), shape ``(p,)``. Non-expansive: for any member
         ``t``, ``||t - project(x)|| <= ||t - x||``, so a certificate around ``x`` holds around its projection."""
 
+    def farthest_distance(self, theta: NDArray[np.float64]) -> float:
+        """``max over t in Theta of ||t - theta||``: how far the true parameters can be from ``theta`` when all one
+        knows is that they lie in the set (what an estimator restarted at ``theta`` can certify). This default is
+        :attr:`diameter`, valid for a member ``theta``; the sets below give the exact value for any ``theta``."""
+        return self.diameter
+
     @abstractmethod
     def contains(self, theta: ArrayLike, tol: float = 1e-12) -> bool:
         """Whether ``theta`` (shape ``(p,)``) lies in the set, up to ``tol``."""
