@@ -8,6 +8,11 @@ from __future__ import annotations
 import os
 
 
+MEMORY_FRACTION = 0.75
+"""A run is refused up front when its estimated memory (a campaign's: of its runs at once) exceeds this fraction of
+the memory available now (``MemAvailable``)."""
+
+
 def available_memory() -> int | None:
     """Memory available to a new allocation now [bytes] (``MemAvailable`` on Linux), or ``None`` if unknown."""
     try:

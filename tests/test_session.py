@@ -205,3 +205,16 @@ def test_a_bad_chunk_size_is_refused_before_the_recording_is_opened(tmp_path, ba
     with pytest.raises(ConfigurationError, match=f"chunk_steps must be an integer >= 1, got {bad!r}"):
         scenario.session(1.0, rrd=tmp_path / "s.rrd", chunk_steps=bad)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_trace_that_cannot_fit_is_refused_in_one_line_by_the_loop_too() -> None:
+    """ClosedLoop.run and LoopSession keeping 1e9 s of trace: a ConfigurationError naming the estimate (it was NumPy's
+    MemoryError, "Unable to allocate 7.28 TiB"); streamed, the same duration needs one chunk and is accepted."""
+    loop = point_mass(mode="icl").loop
+    for start in (lambda: loop.run(1e9, keep_trace=True), lambda: LoopSession(loop, 1e9, keep_trace=True)):
+        with pytest.raises(ConfigurationError, match=r"duration 1e\+09 s \(1000000000000 steps\) needs about .* TB of memory, "
+                                                     r"more than 75% of the .* available \(keep_trace=False streams"):
+            start()
+    session = LoopSession(loop, 1e9)
+    assert not session.done and session.tick().step == 0
+    assert session.close().status == "interrupted"

@@ -14,7 +14,7 @@ from typing import Any
 
 from ..exceptions import ConfigurationError
 from ..resources import available_memory, size_text
-from ..scenarios.scenario import MEMORY_FRACTION
+from ..resources import MEMORY_FRACTION
 from .row import EpisodeRow, rows_to_table
 from .settings import CampaignSettings
 from .units import UnitStates

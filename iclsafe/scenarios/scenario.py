@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from ..estimator import steps_in
 from ..exceptions import ConfigurationError
-from ..resources import available_memory
+from ..resources import MEMORY_FRACTION, available_memory
 from ..filter import Mode
 from ..simulation import ClosedLoop, EstimatorEnd, LoopOutcome, RunAggregates, RunEnding, RunSummary, StopRequest, Trace, check_output_path
 from ..simulation.changes import TruthChange, schedule
@@ -50,9 +50,6 @@ about 7 minutes of the point mass at 1 kHz, 5 of the two-link arm); longer runs 
 MAX_STEPS = 2**63 - 1
 """The most steps a run may have: its counts are 64-bit (the summary's, a campaign row's)."""
 
-MEMORY_FRACTION = 0.75
-"""A run is refused up front when its estimated memory exceeds this fraction of the
-memory available now (``MemAvailable``), or its recording the free disk space."""
 
 
 class RunResult:

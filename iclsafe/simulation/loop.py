@@ -39,6 +39,7 @@ from ..signals import stop_on_signals
 from ..exceptions import ConfigurationError, FaultError, IclSafeError, ModelError, UnsafeInitialStateError
 from ..filter import SafetyFilter
 from ..plants import Plant
+from ..resources import MEMORY_FRACTION, available_memory, size_text
 from . import _chunk_kernel as _chunk
 from .changes import TruthChange, schedule
 from .compiled_chunk import MAX_CHUNK, CompiledRegressorSteps, CompiledSteps
@@ -381,9 +382,12 @@ class ClosedLoop:
         return int(ref.size)
 
     # ------------------------------------------------------------ estimates
-    def memory_estimate(self, steps: int, *, keep_trace: bool, chunk_steps: int = DEFAULT_CHUNK_STEPS) -> int:
+    def memory_estimate(
+        self, steps: int, *, keep_trace: bool, chunk_steps: int = DEFAULT_CHUNK_STEPS, summary: bool = True,
+    ) -> int:
         """Bytes the run's per-step data will need: the trace (whole, or one chunk), the
-        reference table of a chunk, and the 0.1 s series (array, list and JSON text).
+        reference table of a chunk, and with ``summary`` the 0.1 s series of the summary's aggregates
+        (array, list and JSON text; a scenario's run has them, the loop alone does not).
 
         Needs :meth:`check_initial_state` first (it measures the row sizes).
         """
@@ -391,7 +395,7 @@ class ClosedLoop:
         held = steps if keep_trace else min(steps, chunk_steps)
         table = min(steps, chunk_steps) * 8 * (1 + 3 * max(sizes["n_reference"], sizes["nq"]))
         per_bin = max(int(round(SERIES_DT / self.dynamics.dt)), 1)
-        bins = -(-steps // per_bin)
+        bins = -(-steps // per_bin) if summary else 0
         return held * Trace.row_bytes(**sizes) + table + bins * 64
 
     def require_sizes(self) -> dict[str, int]:
@@ -499,6 +503,14 @@ class ClosedLoop:
             "inputs": tuple(dyn.input_names),
             "q": tuple(dyn.configuration_names()),
         }
+        # (what the loop itself allocates: a scenario's run checked its sinks' memory before)
+        need, have = self.memory_estimate(n, keep_trace=keep_trace, chunk_steps=chunk_steps, summary=False), available_memory()
+        if have is not None and need > MEMORY_FRACTION * have:
+            hint = " (keep_trace=False streams the trace instead)" if keep_trace else ""
+            raise ConfigurationError(
+                f"duration {n * dyn.dt:g} s ({n} steps) needs about {size_text(need)} of memory, more than "
+                f"{MEMORY_FRACTION:.0%} of the {size_text(have)} available{hint}; choose a shorter duration"
+            )
         trace = Trace.allocate(n if keep_trace else min(n, chunk_steps), **self.require_sizes(), names=names)
         oracle_truth = getattr(filt, "theta_true", None)
         q, v = self.plant.state()
