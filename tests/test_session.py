@@ -218,3 +218,49 @@ def test_a_trace_that_cannot_fit_is_refused_in_one_line_by_the_loop_too() -> Non
     session = LoopSession(loop, 1e9)
     assert not session.done and session.tick().step == 0
     assert session.close().status == "interrupted"
+
+
+def test_a_truth_change_keeps_the_plants_mjdata_and_what_the_caller_set_in_it() -> None:
+    """The plant's MjData is the caller's between ticks: a truth change (the plant's model becomes its own copy) keeps
+    the same object and what was set in it (a force on the body), and the change takes effect (the mass)."""
+    loop = point_mass(mode="icl").loop
+    with LoopSession(loop, 0.3, changes=[TruthChange(0.1, "mass", 2.6)]) as session:
+        data = session.data
+        body = loop.plant.model.nbody - 1
+        data.xfrc_applied[body, 2] = 0.25  # (vertical: the slides do not feel it)
+        while not session.done:
+            session.tick()
+            assert session.data is data and data.xfrc_applied[body, 2] == 0.25
+    assert loop.plant.true_theta()[0] == pytest.approx(2.6) and session.outcome.truth_changes[0]["step"] == 100
+
+
+class _CloseInterrupted(_Collect):
+    def close(self) -> None:
+        super().close()
+        if self.closed == 1:
+            raise KeyboardInterrupt
+
+
+def test_a_session_whose_close_is_interrupted_closes_its_sinks_once() -> None:
+    loop = point_mass(mode="icl").loop
+    sink = _CloseInterrupted()
+    session = LoopSession(loop, 1.0, sinks=[sink])
+    for _ in range(10):
+        session.tick()
+    with pytest.raises(KeyboardInterrupt):
+        session.close()
+    assert session.outcome is not None and session.outcome.steps == 10
+    assert session.close() is session.outcome and sink.closed == 1 and sink.windows == [(0, 10)]
+
+
+def test_a_run_the_loop_refuses_after_the_recording_opened_leaves_no_file(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """The loop checks its own memory after the scenario opened the recording: refused there (memory taken meanwhile),
+    the recorder is aborted, for run and for session alike, and no .partial file is left."""
+    import iclsafe.simulation.loop as loop_module
+
+    monkeypatch.setattr(loop_module, "available_memory", lambda: 1000)  # (the scenario's own check still passes)
+    scenario = point_mass(mode="icl")
+    for start in (lambda: scenario.run(1.0, rrd=tmp_path / "r.rrd"), lambda: scenario.session(1.0, rrd=tmp_path / "s.rrd")):
+        with pytest.raises(ConfigurationError, match="needs about .* of memory, more than 75% of the 1 kB available"):
+            start()
+    assert list(tmp_path.iterdir()) == []

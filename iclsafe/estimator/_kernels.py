@@ -105,7 +105,8 @@ def check_and_advance(A, theta, c, Y, z, theta_ub, settings, Y_ring, z_ring, slo
 class SampleSettings(NamedTuple):
     """What :func:`sample` needs of the estimator's settings: ``rate`` [1/s] (0: the gain in ``scalars`` is fixed), the
     step ``dt`` [s], the largest ``k_CL dt`` (``max_gain_step``), ``data_tolerance``, ``theta_bar`` (a bound on
-    ``||theta||``) and ``vartheta_bar`` (the certificate's start)."""
+    ``||theta||``) and ``vartheta_bar`` (the certificate's value at its start or last restart: ``vartheta_bar``, or the
+    farthest distance a self-check restarted it at)."""
 
     rate: float
     dt: float

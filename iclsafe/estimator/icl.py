@@ -292,6 +292,7 @@ class ICLEstimator:
         self._floor = 0.0  # the floating-point part of theta_UB (its recursion from 0)
         self._phi_norm = 1.0  # prod of contractions >= ||Phi||
         self._theta_ub = float(theta_ub)
+        self._start_bound = float(theta_ub)  # the certificate's value at its (re)start: the rounding terms scale with it
         self._lambda_min = 0.0
         self._S = np.zeros((p, p))
         self._r = np.zeros(p)
@@ -310,10 +311,10 @@ class ICLEstimator:
 
         The allowance is the floating-point part of ``theta_UB`` (same recursion) plus the rounding
         of ``Phi`` itself, ``8 p eps`` per step relative to ``||Phi|| <= prod of contractions``,
-        times ``vartheta_bar``.
+        times the certificate's start value (``vartheta_bar``, or after a restart the farthest distance it restarted at).
         """
         p = self.parameter_set.dim
-        allowance = self._floor + 8 * p * _EPS * (self._steps_total + 1) * self._phi_norm * self.vartheta_bar
+        allowance = self._floor + 8 * p * _EPS * (self._steps_total + 1) * self._phi_norm * self._start_bound
         return TransportedSet(self._basis.copy(), self._decay.copy(), self._steps_since_sample, self._anchor.copy(),
                               self._transport_start.copy(), allowance)
 
@@ -467,4 +468,4 @@ class ICLEstimator:
     def _sample_settings(self) -> _KE.SampleSettings:
         """The settings a sample needs (:class:`~iclsafe.estimator._kernels.SampleSettings`)."""
         return _KE.SampleSettings(0.0 if self.rate is None else self.rate, self.dt, MAX_GAIN_STEP, self.data_tolerance,
-                                  self._theta_bar, self.vartheta_bar)
+                                  self._theta_bar, self._start_bound)

@@ -183,11 +183,13 @@ class MujocoPlant(Plant):
         Raises:
             ConfigurationError: A body's new parameters are not physically consistent (named with their values).
         """
-        qpos, qvel, t = self.data.qpos.copy(), self.data.qvel.copy(), self.data.time
+        # The data stays the same object (a caller stepping, drawing or pushing it between steps keeps it, with what it
+        # set: applied forces, mocap, activations); the model becomes this plant's own copy at the first change (same
+        # sizes, so the data serves it). mj_setConst uses the data as scratch: everything is copied back after it.
+        saved = copy.copy(self.data)
         if self._pristine is None:
             self._pristine = self.model
             self.model = copy.deepcopy(self.model)
-            self.data = mujoco.MjData(self.model)
         if self.uncertain_bodies:
             self._write_theta(changes)
         else:
@@ -197,9 +199,8 @@ class MujocoPlant(Plant):
                 else:
                     dof = mjcf.uncertain_dofs(self.model, self.uncertain_joints)[int(index) - 1]
                     self.model.dof_damping[dof] = float(value)
-        mujoco.mj_setConst(self.model, self.data)  # (it leaves the data at qpos0: put the state back)
-        self.data.qpos[:], self.data.qvel[:] = qpos, qvel
-        self.data.time = t
+        mujoco.mj_setConst(self.model, self.data)  # (it leaves the data at qpos0: put everything back)
+        mujoco.mj_copyData(self.data, self.model, saved)
         mujoco.mj_forward(self.model, self.data)
 
     def _write_theta(self, changes: Sequence[tuple[int, float]]) -> None:

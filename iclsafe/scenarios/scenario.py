@@ -108,6 +108,14 @@ class RunPlan:
     sinks: list[Any]  # the aggregates, then the recorder if any
     theta_hat_0: NDArray[np.float64]
 
+    def abort(self) -> None:
+        """The run did not start after all (the loop refused it): close the sinks that can be aborted without a row
+        (the recorder removes its unfinished file; an existing recording stays untouched)."""
+        for sink in self.sinks:
+            abort = getattr(sink, "abort", None)
+            if callable(abort):
+                abort()
+
 
 class ScenarioSession(LoopSession):
     """A :class:`~iclsafe.simulation.LoopSession` of a scenario (:meth:`Scenario.session`).
@@ -120,13 +128,16 @@ class ScenarioSession(LoopSession):
     def __init__(self, scenario: Scenario, duration: float, plan: RunPlan, changes: Sequence[TruthChange]) -> None:
         self._scenario, self._duration, self._plan = scenario, duration, plan
         self.result: RunResult | None = None
-        super().__init__(
-            scenario.loop, duration, sinks=plan.sinks, keep_trace=plan.keep_trace, chunk_steps=plan.chunk_steps,
-            changes=changes, reset=False,
-        )
+        try:
+            super().__init__(
+                scenario.loop, duration, sinks=plan.sinks, keep_trace=plan.keep_trace, chunk_steps=plan.chunk_steps,
+                changes=changes, reset=False,
+            )
+        except BaseException:
+            plan.abort()
+            raise
 
-    def _close(self, ending: tuple[str, str | None, BaseException | None]) -> None:
-        super()._close(ending)
+    def _ended(self) -> None:
         assert self.outcome is not None
         plan = self._plan
         self.result = self._scenario._result(self.outcome, plan.aggregates, self._duration, plan.theta_hat_0, plan.target)
@@ -202,10 +213,14 @@ class Scenario:
                 recording is finalised first and ``error.result`` holds the result (status "interrupted").
         """
         plan = self._plan(duration, rrd, keep_trace, chunk_steps, changes)
-        outcome = self.loop.run(
-            duration, sinks=plan.sinks, keep_trace=plan.keep_trace, chunk_steps=plan.chunk_steps, stop=stop, reset=False,
-            changes=changes,
-        )
+        try:
+            outcome = self.loop.run(
+                duration, sinks=plan.sinks, keep_trace=plan.keep_trace, chunk_steps=plan.chunk_steps, stop=stop,
+                reset=False, changes=changes,
+            )
+        except BaseException:  # (refused before the first step: once it starts, run hands every error back in outcome)
+            plan.abort()
+            raise
         result = self._result(outcome, plan.aggregates, float(duration), plan.theta_hat_0, plan.target)
         if outcome.error is not None:
             outcome.error.result = result  # type: ignore[attr-defined]

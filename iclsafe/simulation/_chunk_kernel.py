@@ -195,7 +195,8 @@ class EstimatorArgs(NamedTuple):
     """The ICL estimator (:class:`~iclsafe.estimator.ICLEstimator`): its update ``A``, ``c``, the window's rings
     ``Y_ring``, ``z_ring``, the transported set's ``basis``, ``decay``, ``anchor`` and ``theta0`` (its start), the
     estimate ``theta`` and ``scalars`` (:meth:`~iclsafe.estimator.ICLEstimator.pack`; written here), ``window`` and
-    ``sample_steps``, the self-check's settings ``self_check`` and ``data_tolerance``, ``vartheta_bar``,
+    ``sample_steps``, the self-check's settings ``self_check`` and ``data_tolerance``, ``vartheta_bar`` (the certificate's
+    value at its start or last restart),
     ``theta_bar``, the stack ``S``, ``r`` and the :class:`~iclsafe.estimator._kernels.SampleSettings` (a sample is
     taken here, :func:`~iclsafe.estimator._kernels.sample`, writing the arrays in place)."""
 

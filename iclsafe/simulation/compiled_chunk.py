@@ -235,7 +235,7 @@ def _estimator_arguments(est: ICLEstimator, theta: NDArray[np.float64], scalars:
     """The estimator's part of a chunk's arguments, around its packed ``theta`` and ``scalars`` (:meth:`ICLEstimator.pack`)."""
     return C.EstimatorArgs(
         est._A, est._c, est._Y_ring, est._z_ring, est._basis, est._decay, est._anchor, est._transport_start, theta, scalars,
-        est.window_steps, est.sample_steps, est.self_check, est.data_tolerance, est.vartheta_bar, est._theta_bar,
+        est.window_steps, est.sample_steps, est.self_check, est.data_tolerance, est._start_bound, est._theta_bar,
         est._S, est._r, est._sample_settings(),
     )
 

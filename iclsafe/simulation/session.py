@@ -100,6 +100,7 @@ class LoopSession:
         self._sinks = _Sinks(sinks, self._run.trace)
         self._chunk: tuple[int, int, int, list[float]] | None = None  # (c0, c1, base, clock) of the chunk now
         self._started = time.perf_counter()
+        self._closing = False
         self.outcome: LoopOutcome | None = None
         """How the session ended, once it has (:meth:`close`, or a tick that raised)."""
 
@@ -151,7 +152,7 @@ class LoopSession:
             if run.steps == c1:
                 self._chunk = None
                 loop._end_chunk(run, self._sinks)
-        except (KeyboardInterrupt, Exception) as err:
+        except BaseException as err:  # (as run's finally: whatever ends it, the sinks get their rows and are closed)
             self._close(loop._ended_by(run, err, None))
             raise
         T = run.trace
@@ -175,9 +176,19 @@ class LoopSession:
         return self.outcome
 
     def _close(self, ending: tuple[str, str | None, BaseException | None]) -> None:
+        """Finish the sinks once (an interrupt during it does not finish them again) and set :attr:`outcome`."""
+        if self._closing:
+            return
+        self._closing = True
         run, loop = self._run, self.loop
-        ending = loop._finish(run, self._sinks, ending)
-        self.outcome = loop._outcome(run, self._sinks, time.perf_counter() - self._started, *ending, self._keep_trace)
+        try:
+            ending = loop._finish(run, self._sinks, ending)
+        finally:
+            self.outcome = loop._outcome(run, self._sinks, time.perf_counter() - self._started, *ending, self._keep_trace)
+            self._ended()
+
+    def _ended(self) -> None:
+        """Called once :attr:`outcome` is set (for a subclass that derives more from it)."""
 
     def __enter__(self) -> LoopSession:
         return self
