@@ -18,6 +18,7 @@ measures the state from the plant's ``MjData`` as it is when the tick starts, so
 (``qpos``, ``qvel``) is where the next step starts from, for the filter and for the estimator's data alike. A force the
 caller adds (``xfrc_applied``, ``qfrc_applied``) is outside the controller's model: the filter's rows do not know it,
 and the estimator's data then carry it as a model error, which its self-check may answer with a certificate restart.
+A truth change (``changes``) keeps the same ``MjData`` object and what the caller set in it.
 
 The sinks (running aggregates, a recording) get the rows every ``chunk_steps`` ticks and at :meth:`close`, which
 closes them; an exception in a tick ends the session (the sinks closed, :attr:`outcome` says how) and is raised.
