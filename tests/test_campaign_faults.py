@@ -432,7 +432,8 @@ def test_a_signal_with_ray_reports_like_local(
 
 @needs_ray
 def test_a_wrong_ray_address_is_one_line(tmp_path: Path) -> None:
-    """Nothing listening (refused), and a port that accepts but never answers (Ray would wait for minutes)."""
+    """Nothing listening (refused), and a port that accepts but never answers (Ray would wait for minutes). The refused
+    address is found before the scenario check, whose first compile of the kernels takes minutes with an empty cache."""
     silent = socket.socket()
     silent.bind(("127.0.0.1", 0))
     silent.listen(8)

@@ -240,6 +240,12 @@ class RayEngine(Engine):
         return self._cpus
 
     # ------------------------------------------------------------------ set-up
+    def prepare(self, settings: CampaignSettings) -> None:
+        """Probe ``address`` now, before the caller's scenario check (whose first compile of the kernels can take
+        minutes): an address nothing answers at is refused at once, in one line."""
+        if self.address is not None:
+            _probe(self.address, self.connect_timeout)
+
     def start(self) -> None:
         """Start a local Ray, or connect to ``address``; one line and no traceback if that fails."""
         import ray
