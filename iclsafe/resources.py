@@ -30,7 +30,7 @@ def available_memory() -> int | None:
 
 def size_text(n: float) -> str:
     """``n`` bytes for a person (``"1.5 GB"``)."""
-    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+    for unit, scale in (("PB", 1e15), ("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
         if n >= scale:
             return f"{n / scale:.3g} {unit}"
     return f"{n:.0f} B"

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from ..estimator import steps_in
 from ..exceptions import ConfigurationError
-from ..resources import MEMORY_FRACTION, available_memory
+from ..resources import MEMORY_FRACTION, available_memory, size_text
 from ..filter import Mode
 from ..simulation import ClosedLoop, EstimatorEnd, LoopOutcome, RunAggregates, RunEnding, RunSummary, StopRequest, Trace, check_output_path
 from ..simulation.changes import TruthChange, schedule
@@ -87,14 +87,6 @@ class RunResult:
 
     def __repr__(self) -> str:
         return f"RunResult(status={self.summary.status!r}, steps={self.summary.steps}, trace={'kept' if self.has_trace else 'not kept'})"
-
-
-def _size(n: float) -> str:
-    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
-        if abs(n) < 1000 or unit == "PB":
-            return f"{n:.3g} {unit}"
-        n /= 1000
-    return f"{n:.3g} PB"  # pragma: no cover
 
 
 @dataclass(frozen=True)
@@ -343,10 +335,10 @@ class Scenario:
         have = available_memory()
         if have is not None and need * runs_at_once > MEMORY_FRACTION * have:
             hint = " (keep_trace=False streams the trace instead)" if stream_hint else ""
-            at_once = f" per run, {_size(need * runs_at_once)} for {runs_at_once} at once" if runs_at_once > 1 else ""
+            at_once = f" per run, {size_text(need * runs_at_once)} for {runs_at_once} at once" if runs_at_once > 1 else ""
             raise ConfigurationError(
-                f"{name} {duration:g} s ({steps} steps) needs about {_size(need)} of memory{at_once}, more than "
-                f"{MEMORY_FRACTION:.0%} of the {_size(have)} available{hint}; choose a shorter {name}"
+                f"{name} {duration:g} s ({steps} steps) needs about {size_text(need)} of memory{at_once}, more than "
+                f"{MEMORY_FRACTION:.0%} of the {size_text(have)} available{hint}; choose a shorter {name}"
             )
         if rrd is not None:
             from ..recording import RerunRecorder
@@ -357,9 +349,9 @@ class Scenario:
             need = RerunRecorder.FIXED_BYTES + steps * per_step
             if need > free:
                 raise ConfigurationError(
-                    f"the recording of {duration:g} s ({steps} steps) needs about {_size(need)} "
-                    f"(~{per_step} B per step and {_size(RerunRecorder.FIXED_BYTES)} of header), more than the "
-                    f"{_size(free)} free in {str(where)!r}; record a shorter run or write elsewhere"
+                    f"the recording of {duration:g} s ({steps} steps) needs about {size_text(need)} "
+                    f"(~{per_step} B per step and {size_text(RerunRecorder.FIXED_BYTES)} of header), more than the "
+                    f"{size_text(free)} free in {str(where)!r}; record a shorter run or write elsewhere"
                 )
 
     def _recording_bytes_per_step(self) -> int:
