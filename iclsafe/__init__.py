@@ -8,7 +8,11 @@ constraint rows for two plant forms (:mod:`iclsafe.dynamics`), a QP safety filte
 (:mod:`iclsafe.simulation`) and Rerun recording (:mod:`iclsafe.recording`).
 """
 
-from .exceptions import (
+from . import _numba_blas
+
+_numba_blas.preload()  # before any compiled kernel is loaded (its module docstring says why)
+
+from .exceptions import (  # noqa: E402
     ConfigurationError,
     FaultError,
     IclSafeError,
