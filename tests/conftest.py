@@ -92,5 +92,8 @@ def pytest_sessionstart(session: pytest.Session) -> None:
             process.kill()
             process.wait()
     codes = [process.returncode for process in processes]
-    sys.stderr.write(f"conftest: the kernel cache was empty; compiled the common kernels in {time.perf_counter() - started:.0f} s "
-                     f"(exit codes {codes})\n")
+    line = (f"conftest: the kernel cache was empty; the common kernels compiled in {time.perf_counter() - started:.0f} s "
+            f"before the workers started (exit codes {codes})")
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.write_line(line)
