@@ -104,3 +104,39 @@ def test_rerun_is_loaded_only_by_a_run_that_records_and_qpsolvers_only_by_its_so
                               capture_output=True, text=True, timeout=600)
     assert recorded.returncode == 0, recorded.stderr
     assert recorded.stdout.strip() == "10 ['rerun']" and (tmp_path / "r.rrd").stat().st_size > 1000
+
+
+# A recording whose file writer is stuck: its unfinished file is a pipe nobody reads, so rerun's writer blocks once
+# the pipe is full, as it can on a full disk. The recorder gives up after its flush stalls (FLUSH_STALL_SECONDS,
+# shortened here), and the process must still exit: rerun's at-exit flush of that stream would wait forever.
+_STUCK_WRITER = """
+import os, sys, time
+import numpy as np
+from pathlib import Path
+from iclsafe.recording import recorder
+from iclsafe.files import partial_path
+recorder.FLUSH_STALL_SECONDS = 2.0
+path = Path(sys.argv[1])
+fifo = partial_path(path)
+os.mkfifo(fifo)
+reader = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)  # never read: the writer blocks once the pipe is full
+rec = recorder.RerunRecorder(path, names={"barriers": ("a",), "theta": ("m",), "inputs": ("x",)}, theta_true=np.ones(1))
+stream = rec._stream
+for k in range(200):
+    stream.log("/filler", recorder.rr.Points3D(np.random.rand(2000, 3)))
+started = time.monotonic()
+try:
+    rec.abort()
+except OSError as error:
+    print("abort:", error.errno, round(time.monotonic() - started, 1), flush=True)
+print("exists:", os.path.exists(fifo), flush=True)
+"""
+
+
+def test_a_recording_whose_writer_is_stuck_is_given_up_and_the_process_still_exits(tmp_path: Path) -> None:
+    path = tmp_path / "stuck.rrd"
+    done = subprocess.run([sys.executable, "-c", _STUCK_WRITER, str(path)], capture_output=True, text=True, timeout=120, check=False)
+    lines = done.stdout.splitlines()
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert lines[0].startswith("abort: 5 ") and 2.0 <= float(lines[0].split()[-1]) < 30, lines  # EIO after the stall
+    assert lines[1] == "exists: False" and not path.exists()

@@ -118,6 +118,26 @@ def flush_stream(stream: Any, partial: Path) -> None:
             raise OSError(errno.EIO, f"the recording's writer made no progress for {FLUSH_STALL_SECONDS:g} s", str(partial))
 
 
+_ABANDONED: list[Any] = []
+"""Streams whose last flush failed (:func:`abandon`), kept alive until the process ends and never flushed again."""
+
+
+def abandon(stream: Any) -> None:
+    """Give up on ``stream`` after a flush that could not finish (:func:`flush_stream` raised): never touch it again.
+
+    When rerun's file writer stops on a full disk at the wrong moment, the stream's own thread waits for it forever,
+    and so does every later call that waits for that thread: ``disconnect``, and the flush of every stream that rerun
+    runs at exit (``rerun_shutdown``, which an interpreter then never finishes; seen as a command that printed its
+    one-line error and did not exit). So the stream is kept here, not disconnected, and rerun's at-exit flush is
+    switched off for this process (``rr.unregister_shutdown``): another rerun stream of the process is then not
+    flushed at exit unless its owner does it (``flush`` or ``disconnect``)."""
+    if not _ABANDONED:
+        rr.unregister_shutdown()
+    _ABANDONED.append(stream)
+    # A stream freed at the interpreter's teardown waits for its thread as well: one reference is never released.
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(stream))
+
+
 _BOUNDARY_COLOR = (255, 140, 0)
 _PATH_COLOR = (60, 170, 60)
 _POSITION_COLOR = (40, 90, 220)
@@ -218,6 +238,7 @@ class RerunRecorder:
         self._stream.save(str(self._partial), default_blueprint=default_blueprint(title, self.drawing))
         self._stream.send_recording_name(title)
         self._closed = False
+        self._abandoned = False
         self._static(planar_set)
 
     FIXED_BYTES = 256 * 1024
@@ -367,20 +388,31 @@ class RerunRecorder:
                 columns=rr.Transform3D.columns(translation=pos[:, j], quaternion=xyzw[:, j]),
             )
 
+    def _flush(self) -> None:
+        """:func:`flush_stream`; a flush that fails gives the stream up (:func:`abandon`) before the error goes on."""
+        try:
+            flush_stream(self._stream, self._partial)
+        except BaseException:
+            self._abandoned = True
+            abandon(self._stream)
+            raise
+
     def close(self) -> None:
         """Flush and close the file, then move it to its path (idempotent)."""
         if not self._closed:
-            flush_stream(self._stream, self._partial)
+            self._flush()
             self._stream.disconnect()
             self._closed = True
             os.replace(self._partial, self.path)
 
     def abort(self) -> None:
-        """Close and delete the partial file without touching the target path (idempotent)."""
+        """Close and delete the partial file without touching the target path (idempotent). A stream whose flush
+        failed already is not flushed again (:func:`abandon`)."""
         if not self._closed:
             try:
-                flush_stream(self._stream, self._partial)
-                self._stream.disconnect()
+                if not self._abandoned:
+                    self._flush()
+                    self._stream.disconnect()
             finally:
                 self._closed = True
                 Path(self._partial).unlink(missing_ok=True)
