@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 from .._borrow import borrow
-from .._jit import jit
+from .._jit import inline_jit, jit
 from .._linalg import bilinear, dot, mm, mv, mv_into, vm_into
 from ..barriers.class_k import class_k_value
 from ..barriers.coordinates import affine_bound, chain_bounds
@@ -373,7 +373,7 @@ def vertex_max(A, radius, terms, signs):  # type: ignore[no-untyped-def]
     return best
 
 
-@jit
+@inline_jit
 def _vertex_terms(A, radius, terms):  # type: ignore[no-untyped-def]
     """``terms[j, k] = (A_jk r_j) r_k`` off the diagonal and ``(max(A_jj, 0) r_j) r_j`` on it (:func:`vertex_max`)."""
     p = radius.size
@@ -457,7 +457,7 @@ def _damping_products(w, N_ref, Mr_inv, X, dofs, implicit_dt, s_ref, Nw, n0, A, 
             A[k, j] = half
 
 
-@jit
+@inline_jit
 def _single_row(x, M, source, out, target):  # type: ignore[no-untyped-def]
     """``out[target] = x M[source]``, the product of a row of ``n`` whose one entry ``x`` is in column ``source``
     (zeros where ``x`` is 0, as :func:`~iclsafe._linalg.mm`)."""
@@ -676,7 +676,7 @@ def own_coordinates(coords):  # type: ignore[no-untyped-def]
     return Coordinates(coords.ys.copy(), coords.Js.copy(), coords.ys_prev, coords.ys1, coords.Js1)
 
 
-@jit
+@inline_jit
 def affine_rows(u, at):  # type: ignore[no-untyped-def]
     """:func:`el_step` then :func:`all_rows` in one call, for a table with no chain
     (every coordinate affine: the next configuration needs no MuJoCo kinematics between the two); ``at`` is the

@@ -50,7 +50,7 @@ def start_backoff(lo, hi, u_nom, out):  # type: ignore[no-untyped-def]
     out[:] = max(BACKOFF * size, 2.0 * FEASIBLE)
 
 
-@jit
+@inline_jit
 def support(kind, p1, p2, phi):  # type: ignore[no-untyped-def]
     """``sigma_Theta(phi_i)`` per row of ``phi`` ``(d, p)`` (the set's own kernel)."""
     if kind == BOX:

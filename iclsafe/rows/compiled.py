@@ -105,20 +105,20 @@ def _registered(table: dict[type, CompiledRows], numba_type: Any) -> CompiledRow
     return _kernels(table, cls)
 
 
-@overload(prepare_rows)
+@overload(prepare_rows, inline="always")
 def _prepare_rows(prepare, theta_ref, deviation, deviation_norm, theta_lower):  # type: ignore[no-untyped-def]
     kernel = _registered(_BY_PREPARE, prepare).prepare
     return lambda prepare, theta_ref, deviation, deviation_norm, theta_lower: kernel(prepare, theta_ref, deviation, deviation_norm,
                                                                                      theta_lower)
 
 
-@overload(rows_at)
+@overload(rows_at, inline="always")
 def _rows_at(u, at):  # type: ignore[no-untyped-def]
     kernel = _registered(_BY_AT, at).rows_at
     return lambda u, at: kernel(u, at)
 
 
-@overload(rows_usable)
+@overload(rows_usable, inline="always")
 def _rows_usable(prepare, theta_lower):  # type: ignore[no-untyped-def]
     kernel = _registered(_BY_PREPARE, prepare).usable
     return lambda prepare, theta_lower: kernel(prepare, theta_lower)
