@@ -70,7 +70,9 @@ from numba.core.caching import CompileResultCacheImpl, FunctionCache, IndexDataC
 F = TypeVar("F", bound=Callable[..., Any])
 
 _PACKAGE = Path(__file__).resolve().parent
-_MARK = re.compile(r"^from (\.+_jit import jit|numba\.extending import)", re.MULTILINE)  # a kernel module's imports
+_MARK = re.compile(r"^from (\.+_jit import|numba\.extending import)", re.MULTILINE)  # a kernel module's imports
+"""What makes a module a kernel source for the guard: an import from this module (``jit``, ``inline_jit``, in any
+order) or from ``numba.extending`` at the start of a line."""
 _DISABLED = os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
 
 

@@ -92,6 +92,36 @@ def test_a_module_of_numba_extensions_is_a_kernel_source_whatever_it_imports_fir
     assert _left(package) == 0
 
 
+@pytest.mark.parametrize("imports", ["from ._jit import inline_jit, jit", "from .._jit import inline_jit", "from ._jit import jit"])
+def test_a_module_importing_any_decorator_of_jit_is_a_kernel_source(tmp_path: Path, imports: str) -> None:
+    """``from .._jit import inline_jit, jit`` marks a kernel source as ``from .._jit import jit`` does (it did not,
+    and edits of the five modules written so, ``_linalg.py`` and the filter's kernels among them, left their callers'
+    cached code stale)."""
+    package = _package(tmp_path)
+    module = package / "sub" / "more.py"
+    module.write_text(imports + "\n")
+    _guard(package)
+    _cached(package)
+    module.write_text(module.read_text() + "\n# changed\n")
+    assert _guard(package) is True
+    assert _left(package) == 0
+
+
+def test_every_module_of_the_package_with_a_kernel_is_a_kernel_source() -> None:
+    """Every module of iclsafe that compiles a kernel (calls ``jit``/``inline_jit`` as a decorator) or defines a Numba
+    extension is one the guard watches."""
+    import re
+
+    from iclsafe import _jit
+
+    package = Path(_jit.__file__).parent
+    decorated = re.compile(r"^@(inline_jit|jit|overload|intrinsic|lower_builtin|type_callable|overload_method)\b", re.MULTILINE)
+    kernels = [p for p in package.rglob("*.py") if decorated.search(p.read_text(encoding="utf-8"))]
+    assert len(kernels) >= 20
+    unseen = [p.relative_to(package).as_posix() for p in kernels if not _jit._uses_jit(p)]
+    assert unseen == []
+
+
 def test_a_read_only_package_is_guarded_too(tmp_path: Path) -> None:
     """The cache is the user's, not the package's: a read-only install upgraded under it must not keep stale callers."""
     package = _package(tmp_path)
