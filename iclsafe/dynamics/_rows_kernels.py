@@ -339,7 +339,7 @@ def quadratic_max(A, radius):  # type: ignore[no-untyped-def]
     return vertex_max(A, radius, np.empty((p, p)), np.empty(p))
 
 
-@jit
+@inline_jit
 def vertex_max(A, radius, terms, signs):  # type: ignore[no-untyped-def]
     """:func:`quadratic_max` with its scratch: ``terms`` ``(p, p)`` and ``signs`` ``(p,)``, overwritten.
 
@@ -430,7 +430,7 @@ def inertia_remainder(w, N_ref, Mr_inv, Mbar_X_T, X, dofs, deviation, dual_e, sc
     return quad + cubic + _mul(dual * eps_M * eps_M, eta_M)
 
 
-@jit
+@inline_jit
 def _damping_products(w, N_ref, Mr_inv, X, dofs, implicit_dt, s_ref, Nw, n0, A, V):  # type: ignore[no-untyped-def]
     """:func:`inertia_remainder`'s products into its scratch (:class:`RemainderWork`): ``Nw = N_ref w``,
     ``n_0 = -Nw / s_ref``, the symmetrised ``A = (n X + (n X)^T) / 2`` and ``V = n M_r^{-1}`` (row ``1 + j`` of ``n`` is

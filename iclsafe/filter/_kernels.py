@@ -92,14 +92,14 @@ class BoundInputs(NamedTuple):
     theta_true: np.ndarray
 
 
-@jit
+@inline_jit
 def excursion(kind, p1, p2, basis, decay_n, anchor, theta0, allowance, phi):  # type: ignore[no-untyped-def]
     """``max phi_i^T (theta - theta_hat)`` over the transported set (:class:`BoundInputs`' fields), per row."""
     moved = transport_rows(basis, decay_n, anchor, phi)
     return excursion_rows(support(kind, p1, p2, moved), moved, theta0, phi, allowance)
 
 
-@jit
+@inline_jit
 def bound(b, phi):  # type: ignore[no-untyped-def]
     """``theta_con`` per row of ``phi`` ``(d, p)`` under ``b`` (:class:`BoundInputs`)."""
     mode = b.mode
