@@ -171,7 +171,7 @@ def set_linearisation(kind, params, y, J, margin, value, grad_q):  # type: ignor
     set_rows(kind, params, y, J, margin, 0.0, 0.0, False, value, grad_q, value)  # (curvature unwritten when not bounded)
 
 
-@jit
+@inline_jit
 def set_rows(kind, params, y, J, margin, d1, d2, bounded, value, grad_q, curvature):  # type: ignore[no-untyped-def]
     """:func:`set_linearisation`, and with ``bounded`` :func:`set_curvature` for the path bounds ``d1``, ``d2`` into
     ``curvature``, in one pass over the set's barriers: a barrier of the user's own is called once per row (its value,

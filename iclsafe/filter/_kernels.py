@@ -114,7 +114,7 @@ def bound(b, phi):  # type: ignore[no-untyped-def]
     return adaptive_bound(robust, phi, b.theta_hat, b.theta_ub, moved, use)
 
 
-@jit
+@inline_jit
 def context(b, box_lower, box_upper, diameter):  # type: ignore[no-untyped-def]
     """``(theta_ref, deviation, deviation_norm, theta_lower)`` of :func:`~iclsafe.filter.uncertainty.parameter_context`
     under ``b`` (:class:`BoundInputs`; and the transported set's per-coordinate deviation for icl), with the
@@ -246,7 +246,7 @@ def slope_probes(phi, phi_u):  # type: ignore[no-untyped-def]
     return probes, steps
 
 
-@jit
+@inline_jit
 def bound_slope(b, phi, phi_u, theta_con):  # type: ignore[no-untyped-def]
     """``d theta_con_i(phi_i(u)) / du`` per row, shape ``(d, m)``, by one-sided differences of :func:`bound`
     along each ``phi_u[i, :, j]`` (see :meth:`SafetyFilter.bound_slope`)."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._jit import jit
+from .._jit import inline_jit, jit
 from ..exceptions import ConfigurationError
 from .parameter_set import ParameterSet
 
@@ -13,7 +13,7 @@ KIND = 0
 """The code of a box in the compiled kernels (its parameter rows: ``lower``, ``upper``)."""
 
 
-@jit
+@inline_jit
 def box_support(lower, upper, phi):  # type: ignore[no-untyped-def]
     """``sigma(phi_i) = sum_j (phi_ij m_j + |phi_ij| r_j)`` per row of ``phi`` ``(d, p)``, centre ``m``, half-widths ``r``."""
     d, p = phi.shape
