@@ -392,7 +392,7 @@ class RerunRecorder:
         """:func:`flush_stream`; a flush that fails gives the stream up (:func:`abandon`) before the error goes on."""
         try:
             flush_stream(self._stream, self._partial)
-        except BaseException:
+        except Exception:  # (an interrupt is not a stuck writer: abort may still flush)
             self._abandoned = True
             abandon(self._stream)
             raise
