@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 # The child: a warm run of the scenario (its kernels loaded), the perf map, then a long run for gdb to sample.
 _CHILD = """
@@ -48,7 +49,7 @@ print("mapped", flush=True)
 
 # Run inside gdb (its own Python): breakpoints that count and continue.
 _GDB = r"""
-import bisect, collections, gdb
+import bisect, collections, gdb, sys
 SYMBOLS = []
 for line in open(MAP):
     address, size, name = line.split(" ", 2)
@@ -57,20 +58,13 @@ SYMBOLS.sort()
 STARTS = [s[0] for s in SYMBOLS]
 ADDRESS = {name: address for address, _, name in SYMBOLS}
 
-def demangled(name):
-    rest, parts = name[3:] if name.startswith("_ZN") else "", []
-    while rest and rest[0].isdigit():
-        k = 0
-        while rest[k].isdigit():
-            k += 1
-        parts.append(rest[k:k + int(rest[:k])])
-        rest = rest[k + int(rest[:k]):]
-    return ".".join(p for p in parts if not p.startswith("_3c")) or name[:60]
+sys.path.insert(0, BENCHMARKS)
+from profile_steps import _short  # Numba's mangled names as module::function
 
 def caller(address):
     i = bisect.bisect_right(STARTS, address) - 1
     if i >= 0 and address < SYMBOLS[i][0] + SYMBOLS[i][1]:
-        return demangled(SYMBOLS[i][2])
+        return _short(SYMBOLS[i][2])
     return hex(address)
 
 COUNTS = {"NRT_incref": collections.Counter(), "NRT_decref": collections.Counter()}
@@ -124,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         time.sleep(args.wait)
         with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as script:
-            script.write(f"MAP = {f'/tmp/perf-{child.pid}.map'!r}\nCALLS = {args.calls}\nTOP = {args.top}\n{_GDB}")
+            script.write(f"MAP = {f'/tmp/perf-{child.pid}.map'!r}\nCALLS = {args.calls}\nTOP = {args.top}\n"
+                         f"BENCHMARKS = {str(Path(__file__).resolve().parent)!r}\n{_GDB}")
         done = subprocess.run(
             ["gdb", "-p", str(child.pid), "-batch", "-ex", f"source {script.name}", "-ex", "continue", "-ex", "python report()"],
             capture_output=True, text=True, timeout=3600, check=False,
