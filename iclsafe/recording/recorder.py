@@ -118,23 +118,17 @@ def flush_stream(stream: Any, partial: Path) -> None:
             raise OSError(errno.EIO, f"the recording's writer made no progress for {FLUSH_STALL_SECONDS:g} s", str(partial))
 
 
-_ABANDONED: list[Any] = []
-"""Streams whose last flush failed (:func:`abandon`), kept alive until the process ends and never flushed again."""
-
-
 def abandon(stream: Any) -> None:
     """Give up on ``stream`` after a flush that could not finish (:func:`flush_stream` raised): never touch it again.
 
     When rerun's file writer stops on a full disk at the wrong moment, the stream's own thread waits for it forever,
     and so does every later call that waits for that thread: ``disconnect``, and the flush of every stream that rerun
     runs at exit (``rerun_shutdown``, which an interpreter then never finishes; seen as a command that printed its
-    one-line error and did not exit). So the stream is kept here, not disconnected, and rerun's at-exit flush is
-    switched off for this process (``rr.unregister_shutdown``): another rerun stream of the process is then not
-    flushed at exit unless its owner does it (``flush`` or ``disconnect``)."""
-    if not _ABANDONED:
-        rr.unregister_shutdown()
-    _ABANDONED.append(stream)
-    # A stream freed at the interpreter's teardown waits for its thread as well: one reference is never released.
+    one-line error and did not exit). So the stream is not disconnected, and rerun's at-exit flush is switched off
+    for this process (``rr.unregister_shutdown``, a no-op the second time): another rerun stream of the process is
+    then not flushed at exit unless its owner does it (``flush`` or ``disconnect``). A stream freed at the
+    interpreter's teardown waits for its thread as well, so one reference to it is never released."""
+    rr.unregister_shutdown()
     ctypes.pythonapi.Py_IncRef(ctypes.py_object(stream))
 
 
