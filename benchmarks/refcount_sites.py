@@ -7,10 +7,11 @@ array has a meminfo and a call that returns at once when it has none (a borrowed
 scenario in a child process, writes a perf map of every compiled symbol there (``/tmp/perf-<pid>.map``, which
 ``perf report`` also reads), attaches gdb after ``--wait`` seconds, counts ``--calls`` calls of the two functions by
 the compiled function they return to (``(null)``: no meminfo) and the ``mj_step`` calls meanwhile, and prints the
-counts per step. gdb stops the child at every call, so the child runs some hundred times slower while counted.
+counts per step; ``--allocations`` counts each array's allocation (``NRT_MemInfo_alloc_aligned``) the same way. gdb stops the child at every call, so the child runs some hundred times slower while counted.
 Needs gdb and ptrace (root, or ``kernel.yama.ptrace_scope`` 0); Linux x86-64.
 
     python benchmarks/refcount_sites.py --scenario point_mass --wait 6 --calls 60000
+    python benchmarks/refcount_sites.py --allocations --top 60
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ import os, sys
 from iclsafe.scenarios import {scenario}
 {scenario}(mode="icl").run(0.05)
 from numba.core.registry import cpu_target
+from iclsafe import _numba_lazy
+_numba_lazy.parse_all()  # every loaded kernel's names (a warm start notes only the entry points)
 engine = cpu_target.target_context.codegen()._engine
 found = []
 for name in sorted(engine._defined_symbols):
@@ -46,6 +49,8 @@ with open(f"/tmp/perf-{{os.getpid()}}.map", "w") as out:
 print("mapped", flush=True)
 {scenario}(mode="icl").run(1e4)
 """
+
+_REFCOUNTS = ("NRT_incref", "NRT_decref")
 
 # Run inside gdb (its own Python): breakpoints that count and continue.
 _GDB = r"""
@@ -67,16 +72,17 @@ def caller(address):
         return _short(SYMBOLS[i][2])
     return hex(address)
 
-COUNTS = {"NRT_incref": collections.Counter(), "NRT_decref": collections.Counter()}
+COUNTS = {name: collections.Counter() for name in FUNCTIONS}
 TOTAL, STEPS = [0], [0]
 
 class Count(gdb.Breakpoint):
     def __init__(self, name):
-        super().__init__(f"*{ADDRESS[name]:#x}", internal=True)
+        address = ADDRESS.get(name) or int(gdb.parse_and_eval(f"(unsigned long)&{name}"))  # a compiled one, or NRT's C
+        super().__init__(f"*{address:#x}", internal=True)
         self.kind = name
     def stop(self):
         ret = int(gdb.parse_and_eval("*(unsigned long*)$sp"))
-        null = int(gdb.parse_and_eval("$rdi")) == 0
+        null = self.kind in COUNTED_ARRAYS and int(gdb.parse_and_eval("$rdi")) == 0
         COUNTS[self.kind][caller(ret) + (" (null)" if null else "")] += 1
         TOTAL[0] += 1
         return TOTAL[0] >= CALLS
@@ -106,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--wait", type=float, default=6.0, help="seconds of the long run before gdb attaches (default 6)")
     parser.add_argument("--calls", type=int, default=60000, help="calls to count (default 60000)")
     parser.add_argument("--top", type=int, default=30, help="callers shown per function (default 30)")
+    parser.add_argument("--allocations", action="store_true", help="count NRT_MemInfo_alloc_aligned too (an array's allocation)")
     args = parser.parse_args(argv)
     if shutil.which("gdb") is None:
         print("refcount_sites.py: gdb is not installed", file=sys.stderr)
@@ -118,7 +125,9 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         time.sleep(args.wait)
         with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as script:
+            functions = [*_REFCOUNTS, *(["NRT_MemInfo_alloc_aligned"] if args.allocations else [])]
             script.write(f"MAP = {f'/tmp/perf-{child.pid}.map'!r}\nCALLS = {args.calls}\nTOP = {args.top}\n"
+                         f"FUNCTIONS = {functions!r}\nCOUNTED_ARRAYS = {list(_REFCOUNTS)!r}\n"
                          f"BENCHMARKS = {str(Path(__file__).resolve().parent)!r}\n{_GDB}")
         done = subprocess.run(
             ["gdb", "-p", str(child.pid), "-batch", "-ex", f"source {script.name}", "-ex", "continue", "-ex", "python report()"],

@@ -39,6 +39,9 @@ read-only install too: the cache is the user's, and an administrator may upgrade
 under it. The stamp also holds this module's own file and the LLVM settings below, so a change
 of either compiles the kernels again.
 
+**Loading.** A kernel rebuilt from the cache leaves its linking bitcode unparsed until something links against it
+(:mod:`iclsafe._numba_lazy`): a fifth of a warm start.
+
 **LLVM settings.** By default Numba optimises at ``-O3`` with loop and SLP vectorisation, and
 most of a first run's compile time is LLVM's passes over the kernels (and again over every
 kernel that calls them). iclsafe's kernels work on vectors of 2-10 numbers, where vectorised
@@ -64,6 +67,8 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 from numba import njit
+
+from . import _numba_lazy
 from numba.core import config as _numba_config
 from numba.core.caching import CompileResultCacheImpl, FunctionCache, IndexDataCacheFile, _CacheLocator, _SourceFileBackedLocatorMixin
 
@@ -231,6 +236,11 @@ class _Locator(_SourceFileBackedLocatorMixin, _CacheLocator):
 class _CacheImpl(CompileResultCacheImpl):
     _locator_classes = [_Locator]
 
+    def rebuild(self, target_context: Any, payload: Any) -> Any:
+        """Numba's rebuild of a cached compilation, its linking bitcode left unparsed (:mod:`iclsafe._numba_lazy`)."""
+        with _numba_lazy.loading(payload[1]):  # (payload: CompileResult._reduce(), its fndesc second)
+            return super().rebuild(target_context, payload)
+
 
 class _IndexFile(IndexDataCacheFile):
     """Numba's index of a kernel's cached compilations, read without failing where it cannot be read whole.
@@ -264,6 +274,8 @@ CACHE: Path | None
 NOTICE: str | None
 """The one line printed to stderr when the kernels cannot be cached, else ``None``."""
 CACHE, NOTICE = (None, None) if _DISABLED else cache_directory()
+if CACHE is not None:
+    _numba_lazy.install()  # (a warm start loads the kernels without their linking bitcode)
 _noticed = False
 
 
