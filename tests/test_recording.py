@@ -140,3 +140,30 @@ def test_a_recording_whose_writer_is_stuck_is_given_up_and_the_process_still_exi
     assert done.returncode == 0, done.stderr[-2000:]
     assert lines[0].startswith("abort: 5 ") and 2.0 <= float(lines[0].split()[-1]) < 30, lines  # EIO after the stall
     assert lines[1] == "exists: False" and not path.exists()
+
+
+def test_the_drawn_safe_set_is_each_zero_level_where_the_other_barriers_hold() -> None:
+    """The outline the world view draws: per barrier, runs of its own zero level (its boundary's points) where every
+    other barrier of the set is <= 0; the others are evaluated in one compiled call each, equal to their own
+    ``value`` to the bit, and the parts dropped are where one of them is > 0."""
+    from iclsafe.recording.recorder import _values, safe_set_outline
+
+    scenario = point_mass(mode="icl")
+    bset = scenario.loop.barrier_sets[0]
+    lower, upper = scenario.drawing.lower, scenario.drawing.upper
+    outline = safe_set_outline(bset, lower, upper)
+    assert set(outline) == {b.name for b in bset.barriers}
+    kept = dropped = 0
+    for barrier in bset.barriers:
+        others = [b for b in bset.barriers if b is not barrier]
+        for line in barrier.boundary(lower, upper):
+            for b in others:
+                assert np.array_equal(_values(b, line), b.value(line))
+            inside = np.all([b.value(line) <= 1e-9 for b in others], axis=0)
+            dropped += int(np.sum(~inside))
+        runs = outline[barrier.name]
+        for run in runs:
+            assert len(run) >= 2 and np.max(np.abs(barrier.value(run))) < 1e-6
+            assert max(float(np.max(b.value(run))) for b in others) <= 1e-9
+            kept += len(run)
+    assert kept > 0 and dropped > 0  # (the square's corners cut each side's line)

@@ -3,7 +3,7 @@
 Generic for any model: every geom of a supported type is logged once, in its body's
 frame, under ``/world/model/<body>/<geom>``; each moving body gets a ``Transform3D``
 per physics step, computed from the recorded ``q`` by forward kinematics (outside the
-control loop, when a chunk is written).
+control loop, when a chunk is written; one compiled call per chunk, :func:`_poses`).
 
 Supported geom types: sphere, capsule, ellipsoid, cylinder, box, plane (others, e.g.
 meshes and height fields, are skipped and listed in :attr:`MujocoGeometry.skipped`).
@@ -20,9 +20,25 @@ import numpy as np
 import rerun as rr
 from numpy.typing import NDArray
 
+from .. import mujoco_calls
+from .._jit import jit
+
 _G = mujoco.mjtGeom
 _SOLID = rr.components.FillMode.Solid
 _PLANE_DEFAULT = 2.0  # [m] half-size drawn for an infinite plane
+
+
+@jit
+def _poses(model, data, qpos, xpos, xquat, q, bodies, pos, quat):  # type: ignore[no-untyped-def]
+    """For each row ``k`` of ``q`` ``(n, nq)``: ``qpos = q[k]``, ``mj_kinematics``, then the ``bodies``' rows of
+    ``xpos`` and ``xquat`` into ``pos[k]`` ``(b, 3)`` and ``quat[k]`` ``(b, 4)`` (``model``, ``data``: handles,
+    :func:`~iclsafe.mujoco_calls.handle`; ``qpos``, ``xpos``, ``xquat``: that data's arrays)."""
+    for k in range(q.shape[0]):
+        qpos[:] = q[k]
+        mujoco_calls.kinematics(model, data)
+        for j in range(bodies.size):
+            pos[k, j] = xpos[bodies[j]]
+            quat[k, j] = xquat[bodies[j]]
 
 
 def _xyzw(quat_wxyz: NDArray[np.float64]) -> rr.Quaternion:
@@ -139,32 +155,9 @@ class MujocoGeometry:
     def body_poses(self, q: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """World positions ``(n, b, 3)`` and ``wxyz`` quaternions ``(n, b, 4)`` of the moving bodies at each row of ``q``."""
         m, d = self.model, self.data
-        n = len(q)
-        bodies = np.array(self.moving_bodies, dtype=int)
-        pos = np.empty((n, bodies.size, 3))
-        quat = np.empty((n, bodies.size, 4))
-        for k in range(n):
-            d.qpos[:] = q[k]
-            mujoco.mj_kinematics(m, d)
-            pos[k] = d.xpos[bodies]
-            quat[k] = d.xquat[bodies]
+        q = np.ascontiguousarray(q, dtype=float).reshape(-1, m.nq)
+        bodies = np.array(self.moving_bodies, dtype=np.intp)
+        pos = np.empty((q.shape[0], bodies.size, 3))
+        quat = np.empty((q.shape[0], bodies.size, 4))
+        _poses(mujoco_calls.handle(m), mujoco_calls.handle(d), d.qpos, d.xpos, d.xquat, q, bodies, pos, quat)
         return pos, quat
-
-    def send_poses(
-        self, stream: rr.RecordingStream, q: NDArray[np.float64], start: int, stop: int, time: NDArray[np.float64]
-    ) -> None:
-        """Each moving body's pose at the steps of ``[start, stop)`` on the stride grid (``q``: all rows, ``(N, nq)``)."""
-        if not self.moving_bodies:
-            return
-        first = -(-start // self.stride) * self.stride
-        steps = np.arange(first, stop, self.stride)
-        if steps.size == 0:
-            return
-        indexes = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=time[steps])]
-        pos, quat = self.body_poses(q[steps])
-        xyzw = quat[:, :, [1, 2, 3, 0]]
-        for j, body in enumerate(self.moving_bodies):
-            stream.send_columns(
-                self.body_paths[body], indexes=indexes,
-                columns=rr.Transform3D.columns(translation=pos[:, j], quaternion=xyzw[:, j]),
-            )
