@@ -40,7 +40,7 @@ under it. The stamp also holds this module's own file and the LLVM settings belo
 of either compiles the kernels again.
 
 **Loading.** A kernel rebuilt from the cache leaves its linking bitcode unparsed until something links against it
-(:mod:`iclsafe._numba_lazy`): a fifth of a warm start.
+(:mod:`iclsafe._numba_lazy`): 0.2-0.4 s of a warm start.
 
 **LLVM settings.** By default Numba optimises at ``-O3`` with loop and SLP vectorisation, and
 most of a first run's compile time is LLVM's passes over the kernels (and again over every
@@ -67,10 +67,10 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 from numba import njit
-
-from . import _numba_lazy
 from numba.core import config as _numba_config
 from numba.core.caching import CompileResultCacheImpl, FunctionCache, IndexDataCacheFile, _CacheLocator, _SourceFileBackedLocatorMixin
+
+from . import _numba_lazy
 
 F = TypeVar("F", bound=Callable[..., Any])
 
