@@ -362,7 +362,12 @@ def print_table(results: dict[str, object]) -> None:
               f"+ a HalfPlane {p['built-in_us']:.1f}, + a FunctionBarrier {p['function_us']:.1f}; "
               f"FunctionBarrier / shipped {p['ratio_function_none']:.3f}, / HalfPlane {p['ratio_function_builtin']:.3f}")
     if "point_mass_demo_60s_rec_wall_s" in results:
-        print(f"\npoint-mass demo, 60 s at 1 kHz with recording: {results['point_mass_demo_60s_rec_wall_s']:.2f} s wall")
+        wall = results["point_mass_demo_60s_rec_wall_s"]
+        beside = ""
+        if "point_mass" in results:  # the demo's 60000 steps at the point mass's bare cost
+            bare_s = 60000 * results["point_mass"]["bare_us"] * 1e-6  # type: ignore[index]
+            beside = f" (60000 x bare: {bare_s:.2f} s)"
+        print(f"\npoint-mass demo, 60 s at 1 kHz with recording: {wall:.2f} s wall{beside}")
     if "start_up_s" in results:
         su = results["start_up_s"]
         print(f"start-up to the first steps of all three scenarios: {su['cold']:.1f} s cold (kernels compiled), {su['warm']:.1f} s warm (cached)")  # type: ignore[index]
