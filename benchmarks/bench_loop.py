@@ -48,7 +48,7 @@ import qpsolvers
 from iclsafe.barriers import Barrier, BarrierSet, FunctionBarrier, HalfPlane
 from iclsafe.dynamics import EulerLagrangeDynamics, RigidBodyDynamics
 from iclsafe.filter import ProjectionQP, SafetyProblem
-from iclsafe.plants import MujocoPlant
+from iclsafe.plants import EulerPlant, MujocoPlant
 from iclsafe.scenarios import Scenario, panda, paper_example, payload, point_mass, two_link_arm
 
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
@@ -81,7 +81,7 @@ def recorded_problems(scenario: Scenario, duration: float, every: int) -> list[S
 
     filt._solve_tightened = spy  # type: ignore[method-assign]
     filt._linearised = spy_built  # type: ignore[method-assign]
-    filt._fused_step = filt._whole_step = lambda *args: None  # type: ignore[method-assign]
+    filt._fused_step = filt._whole_step = lambda *args: None  # type: ignore[method-assign, assignment]
     try:
         scenario.run(duration)
     finally:
@@ -116,6 +116,7 @@ def bare_us(scenario: Scenario, problems: list[SafetyProblem], steps: int) -> fl
 
         reset = lambda: plant.reset(q0, v0)  # noqa: E731
     else:
+        assert isinstance(plant, EulerPlant)  # (its state is x alone)
         structure = dyn.structure  # type: ignore[attr-defined]
         x0 = plant.state()[0]
 
@@ -333,31 +334,31 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def print_table(results: dict[str, object]) -> None:
+def print_table(results: dict[str, Any]) -> None:
     names = [k for k, v in results.items() if isinstance(v, dict) and "bare_us" in v]
     print(f"{'scenario':15s} {'bare us':>9s} {'full us':>9s} {'rec us':>9s} {'full/bare':>10s} {'rec/full':>9s} {'numpy us':>9s} {'numpy/full':>10s}")
     for name in names:
-        r = results[name]  # type: ignore[index]
+        r = results[name]
         print(
             f"{name:15s} {r['bare_us']:9.1f} {r['full_us']:9.1f} {r['full_rec_us']:9.1f} {r['ratio_full_bare']:10.2f} {r['ratio_rec_full']:9.3f}"
             f" {r['full_numpy_us']:9.1f} {r['ratio_numpy_full']:10.2f}"
         )
     print("\nstages of full (us per step):")
-    stage_names = list(results[names[0]]["stages"]) if names else []  # type: ignore[index]
+    stage_names = list(results[names[0]]["stages"]) if names else []
     print(f"{'scenario':15s} " + " ".join(f"{s:>12s}" for s in stage_names))
     for name in names:
-        st = results[name]["stages"]  # type: ignore[index]
+        st = results[name]["stages"]
         print(f"{name:15s} " + " ".join(f"{st[s]:12.1f}" for s in stage_names))
     print("stages of full with the rows' and the filter's kernels off (their Python path):")
     for name in names:
-        st = results[name]["stages_numpy"]  # type: ignore[index]
+        st = results[name]["stages_numpy"]
         print(f"{name:15s} " + " ".join(f"{st.get(s, float('nan')):12.1f}" for s in stage_names))
     print("\nQP routes on recorded QPs (us per solve | worst violation | max |x - x_piqp|):")
     for name in names:
-        for route, r in results[name]["qp_routes"].items():  # type: ignore[index]
+        for route, r in results[name]["qp_routes"].items():
             print(f"  {name:15s} {route:22s} {r['us_per_solve']:9.1f}  {r['worst_violation']:9.2e}  {r['max_diff_vs_piqp']:9.2e}")
     if "point_mass_plus_one_barrier" in results:
-        p: dict[str, float] = results["point_mass_plus_one_barrier"]  # type: ignore[assignment]
+        p: dict[str, float] = results["point_mass_plus_one_barrier"]
         print(f"\npoint mass with one more barrier (x <= 10 m), us per step: shipped set {p['none_us']:.1f}, "
               f"+ a HalfPlane {p['built-in_us']:.1f}, + a FunctionBarrier {p['function_us']:.1f}; "
               f"FunctionBarrier / shipped {p['ratio_function_none']:.3f}, / HalfPlane {p['ratio_function_builtin']:.3f}")
@@ -365,12 +366,12 @@ def print_table(results: dict[str, object]) -> None:
         wall = results["point_mass_demo_60s_rec_wall_s"]
         beside = ""
         if "point_mass" in results:  # the demo's 60000 steps at the point mass's bare cost
-            bare_s = 60000 * results["point_mass"]["bare_us"] * 1e-6  # type: ignore[index]
+            bare_s = 60000 * results["point_mass"]["bare_us"] * 1e-6
             beside = f" (60000 x bare: {bare_s:.2f} s)"
         print(f"\npoint-mass demo, 60 s at 1 kHz with recording: {wall:.2f} s wall{beside}")
     if "start_up_s" in results:
         su = results["start_up_s"]
-        print(f"start-up to the first steps of all three scenarios: {su['cold']:.1f} s cold (kernels compiled), {su['warm']:.1f} s warm (cached)")  # type: ignore[index]
+        print(f"start-up to the first steps of all three scenarios: {su['cold']:.1f} s cold (kernels compiled), {su['warm']:.1f} s warm (cached)")
     print(f"benchmark wall time: {results['benchmark_wall_s']:.1f} s")
 
 

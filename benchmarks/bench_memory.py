@@ -26,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Any
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -107,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
                     + (f"  rrd {row['rrd_bytes'] / 1e6:.0f} MB ({row['rrd_bytes_per_step']:.0f} B/step)" if row["rrd_bytes"] else ""),
                     flush=True,
                 )
-    result = {"runs": rows, "verdict": verdict(rows), "limits": {"peak_rss_mb": LIMIT_MB, "growth": GROWTH_LIMIT}}
+    result: dict[str, Any] = {"runs": rows, "verdict": verdict(rows), "limits": {"peak_rss_mb": LIMIT_MB, "growth": GROWTH_LIMIT}}
     for name, v in result["verdict"].items():
         print(
             f"{name}: growth {100 * v['growth']:+.1f} % (limit 10 %), max peak {v['max_peak_rss_mb']:.0f} MB (limit 500), "

@@ -37,7 +37,7 @@ from iclsafe.scenarios import (
 )
 
 
-def measure(scenario: Scenario, duration: float) -> dict[str, float]:
+def measure(scenario: Scenario, duration: float) -> dict[str, float | None]:
     """Run ``scenario`` (icl, transported bound) and compare its bounds with eq. 17 on every built QP."""
     filt = scenario.loop.safety_filter
     build = filt.build

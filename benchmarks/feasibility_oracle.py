@@ -18,7 +18,7 @@ def _oracle_class() -> Any:
     from iclsafe.barriers import Coordinates
 
     if not hasattr(Coordinates, "position"):  # older coordinates: y is the first of (y, J, Jdot)
-        Coordinates.position = lambda self, model, data: self.evaluate(model, data)[0]  # type: ignore[attr-defined]
+        Coordinates.position = lambda self, model, data: self.evaluate(model, data)[0]  # type: ignore[attr-defined, method-assign]
     try:
         from iclsafe.feasibility import FeasibilityOracle
 

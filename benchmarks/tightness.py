@@ -170,7 +170,7 @@ def measure(name: str, mode: str, duration: float, check_infeasible: int, sample
             if V[i] - R[i] > size[i]:  # the row's claim at the true parameters is below the true step
                 unsound[kind] += 1
                 worst_unsound[kind] = max(worst_unsound[kind], float((V[i] - R[i]) / (1.0 + abs(V[i]))))
-            conservatism[kind].append(float((used[i] - V[i]) * scale if np.isscalar(scale) else (used[i] - V[i]) * scale[i]) / s)
+            conservatism[kind].append(float((used[i] - V[i]) * np.broadcast_to(scale, V.shape)[i]) / s)
             if true[i] <= size[i] and rows.remainder[i] <= size[i]:
                 exact[kind] += 1
             elif true[i] > size[i]:
