@@ -83,3 +83,26 @@ def test_every_iclsafe_module_is_loaded_from_the_package_directory() -> None:
     outside = {name: path for name, path in loaded.items()
                if path == "None" or package not in Path(path).resolve().parents or "__pycache__" in Path(path).parts}
     assert outside == {}
+
+
+def test_values_at_is_each_barriers_own_value_at_every_point() -> None:
+    """``values_at`` (one compiled call through the dispatch) gives each package barrier's own ``value`` (its kernel
+    called per point) at every point, to the bit, in the points' shape; a barrier outside the dispatch goes through
+    its own method."""
+    import numpy as np
+
+    from iclsafe.barriers import FunctionBarrier, HalfPlane, KeepOutCapsule, Parabola
+    from iclsafe.barriers.dispatch import KINDS, values_at
+
+    barriers = [HalfPlane([1.0, -2.0], 0.3), Parabola(0.7), KeepOutDisk([0.2, -0.1], 0.4),
+                KeepOutCapsule([0.0, 0.0], [1.0, 0.5], 0.2)]
+    assert sorted(type(b).kind for b in barriers) == sorted(KINDS)  # every kind of the dispatch
+    points = np.random.default_rng(3).uniform(-2.0, 2.0, size=(4, 50, 2))
+    for barrier in barriers:
+        got = values_at(barrier, points)
+        assert got.shape == (4, 50)
+        expected = barrier.value(points)
+        assert np.array_equal(got, expected), type(barrier).__name__
+        assert np.ptp(got) > 0.1  # (the points straddle each barrier's level sets: not a constant)
+    ellipse = FunctionBarrier(lambda y: float(y[0] ** 2 + 2.0 * y[1] ** 2 - 1.0), lambda y: np.array([2.0 * y[0], 4.0 * y[1]]), dim=2)
+    assert np.array_equal(values_at(ellipse, points[0]), [p[0] ** 2 + 2.0 * p[1] ** 2 - 1.0 for p in points[0]])

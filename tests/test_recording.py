@@ -146,7 +146,8 @@ def test_the_drawn_safe_set_is_each_zero_level_where_the_other_barriers_hold() -
     """The outline the world view draws: per barrier, runs of its own zero level (its boundary's points) where every
     other barrier of the set is <= 0; the others are evaluated in one compiled call each, equal to their own
     ``value`` to the bit, and the parts dropped are where one of them is > 0."""
-    from iclsafe.recording.recorder import _values, safe_set_outline
+    from iclsafe.barriers.dispatch import values_at
+    from iclsafe.recording.recorder import safe_set_outline
 
     scenario = point_mass(mode="icl")
     bset = scenario.loop.barrier_sets[0]
@@ -158,7 +159,7 @@ def test_the_drawn_safe_set_is_each_zero_level_where_the_other_barriers_hold() -
         others = [b for b in bset.barriers if b is not barrier]
         for line in barrier.boundary(lower, upper):
             for b in others:
-                assert np.array_equal(_values(b, line), b.value(line))
+                assert np.array_equal(values_at(b, line), b.value(line))
             inside = np.all([b.value(line) <= 1e-9 for b in others], axis=0)
             dropped += int(np.sum(~inside))
         runs = outline[barrier.name]

@@ -25,11 +25,16 @@ which call its own compiled kernels (:data:`KINDS` says which kinds are in).
 
 from __future__ import annotations
 
+import numpy as np
+from numpy.typing import NDArray
+
+from .._jit import jit
 from ..exceptions import ConfigurationError
 from . import _kind_dispatch
 from ._dispatch_source import GENERATED, dispatch_source, package_barriers
+from .barrier import Barrier, CompiledBarrier
 
-__all__ = ["KINDS", "barrier_gradient", "barrier_value", "derivative_bounds", "dispatch_source"]
+__all__ = ["KINDS", "barrier_gradient", "barrier_value", "derivative_bounds", "dispatch_source", "values_at"]
 
 _ROLES = (("value", "value_kernel"), ("gradient", "gradient_kernel"), ("bounds", "bounds_kernel"))
 
@@ -58,3 +63,24 @@ derivative_bounds = _kind_dispatch.derivative_bounds
 
 KINDS: tuple[int, ...] = tuple(_kind_dispatch.KINDS)
 """The kinds compiled into the dispatch: the package's compiled barriers."""
+
+
+@jit
+def _values_along(kind, params, points, k):  # type: ignore[no-untyped-def]
+    """``h`` of the compiled barrier ``kind`` with ``params`` at each row of ``points`` ``(n, k)``: ``(n,)``."""
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        out[i] = barrier_value(kind, params, points[i], k)
+    return out
+
+
+def values_at(barrier: Barrier, points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``barrier.value(points)`` for many points ``(..., k)`` (shape ``points.shape[:-1]``): one compiled call for a
+    barrier of the package's dispatch (:data:`KINDS`), where :meth:`CompiledBarrier.value` calls its kernel once per
+    point from Python; any other barrier's own method."""
+    if isinstance(barrier, CompiledBarrier) and type(barrier).kind in KINDS:
+        points = np.asarray(points, dtype=float)
+        flat = np.ascontiguousarray(points.reshape(-1, barrier.dim))
+        params = np.ascontiguousarray(barrier.params, dtype=float)
+        return _values_along(type(barrier).kind, params, flat, barrier.dim).reshape(points.shape[:-1])  # type: ignore[no-any-return]
+    return barrier.value(points)

@@ -51,10 +51,8 @@ import numpy as np
 import rerun as rr
 from numpy.typing import NDArray
 
-from .._jit import jit
 from ..barriers import BarrierSet
-from ..barriers.barrier import Barrier, CompiledBarrier
-from ..barriers.dispatch import KINDS, barrier_value
+from ..barriers.dispatch import values_at
 from ..barriers.surface import Circle, Segment
 from ..simulation.summary import check_output_path
 from ..simulation.trace import Trace
@@ -141,31 +139,13 @@ _POSITION_COLOR = (40, 90, 220)
 _SURFACE_COLOR = (255, 140, 0, 70)
 
 
-@jit
-def _values_along(kind, params, points, k):  # type: ignore[no-untyped-def]
-    """``h`` of the compiled barrier ``kind`` with ``params`` at each row of ``points`` ``(n, k)``: ``(n,)``."""
-    out = np.empty(points.shape[0])
-    for i in range(points.shape[0]):
-        out[i] = barrier_value(kind, params, points[i], k)
-    return out
-
-
-def _values(barrier: Barrier, points: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``barrier.value`` at each row of ``points`` ``(n, k)``: one compiled call for a barrier of the package's
-    dispatch (:data:`~iclsafe.barriers.dispatch.KINDS`), else its own method."""
-    if isinstance(barrier, CompiledBarrier) and type(barrier).kind in KINDS:
-        flat = np.ascontiguousarray(points, dtype=float).reshape(-1, barrier.dim)
-        return _values_along(type(barrier).kind, np.ascontiguousarray(barrier.params, dtype=float), flat, barrier.dim)  # type: ignore[no-any-return]
-    return barrier.value(points)
-
-
 def safe_set_outline(bset: BarrierSet, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> dict[str, list[NDArray[np.float64]]]:
     """Per barrier, the parts of its zero level that bound the set (where the others are <= 0)."""
     out: dict[str, list[NDArray[np.float64]]] = {}
     for barrier in bset.barriers:
         runs: list[NDArray[np.float64]] = []
         for line in barrier.boundary(lower, upper):
-            others = [_values(b, line) for b in bset.barriers if b is not barrier]
+            others = [values_at(b, line) for b in bset.barriers if b is not barrier]
             keep = np.all(np.array(others) <= 1e-9, axis=0) if others else np.ones(len(line), bool)
             edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(int), [0]])))
             runs.extend(line[a:b] for a, b in zip(edges[::2], edges[1::2]) if b - a >= 2)
