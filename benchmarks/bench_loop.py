@@ -56,7 +56,7 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "paper_example": lambda: paper_example("icl"),
     "two_link_arm": lambda: two_link_arm(mode="icl"),
     "panda": lambda: panda(mode="icl"),
-    "payload": lambda: payload(mode="icl"),  # (rows in NumPy, not compiled)
+    "payload": lambda: payload(mode="icl"),  # (rows compiled; its nominal model and the chunk are Python per step)
 }
 
 

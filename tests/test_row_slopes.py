@@ -7,7 +7,8 @@ task's Jacobian: for each builder, at random states, inputs and contexts,
   every ``u``; ``theta`` the context's reference), has the derivative the filter's first-order model uses,
   ``a + phi_u^T theta + c_u``. The rigid-body rows' ``c_u`` includes the slope of their remainder (the part of ``c``
   that bounds what is second order in ``theta``) but for its curvature term, which ``V`` then holds at its value at
-  ``u``; the Euler-Lagrange and paper-form rows' does not (:data:`MODELS_REMAINDER`), and for them the remainder is
+  ``u`` (on the rows that evaluate their barriers set by set, ``RigidBodyStepRows``, whose barrier step can be
+  replaced; the fused rows the filter uses are checked equal to them below); the Euler-Lagrange and paper-form rows' does not (:data:`MODELS_REMAINDER`), and for them the remainder is
   left out of ``V``;
 - **in theta**: with the parameters known (a context of one point ``theta``), the exact row
   ``R(theta) = a u + phi theta + c`` built there has the derivative ``phi``.
@@ -24,6 +25,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from iclsafe.dynamics.rigid_body_rows import RigidBodyStepRows
 from iclsafe.rows import BoundContext, ConstraintRows
 from iclsafe.scenarios import light_arm, panda, paper_example, payload, point_mass, two_link_arm
 
@@ -108,6 +110,7 @@ def test_the_rows_slope_in_u_is_the_derivative_of_the_exact_row(name: str) -> No
         for dev in (np.zeros_like(deviation), deviation):
             step = builder.prepare(_context(theta, dev))
             if name in MODELS_REMAINDER:
+                step = RigidBodyStepRows(builder, _context(theta, dev))
                 _hold_curvature(step, u)
 
             def exact(x: np.ndarray, step: Any = step, theta: np.ndarray = theta) -> np.ndarray:
@@ -118,6 +121,26 @@ def test_the_rows_slope_in_u_is_the_derivative_of_the_exact_row(name: str) -> No
             worst = max(worst, _best_difference(exact, u, _model_slope(step.at(u), theta)))
             checked += 1
     assert checked == 8 and worst <= TOLERANCE, f"{name}: {worst:.2e}"
+
+
+def test_the_fused_rigid_body_rows_are_the_set_by_set_rows() -> None:
+    """The rows the filter uses on the payload arm (every barrier set in one compiled call, MuJoCo's kinematics called
+    from compiled code) against the same kernels with the barriers evaluated set by set in Python: equal to round-off,
+    at every state, context and input of the checks above and with the whole box allowed."""
+    worst, checked = 0.0, 0
+    for builder, theta, deviation, u in _states("payload"):
+        assert builder.step_arguments() is not None  # (the fused rows)
+        for dev in (np.zeros_like(deviation), deviation, 5.0 * deviation):
+            fused, by_set = builder.prepare(_context(theta, dev)), RigidBodyStepRows(builder, _context(theta, dev))
+            for x in (u, 0.5 * u):
+                a, b = fused.at(x), by_set.at(x)
+                for name in ("a", "phi", "c", "remainder", "psi_next", "phi_u", "c_u", "h", "psi", "target", "y"):
+                    f, g = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+                    assert np.array_equal(np.isfinite(f), np.isfinite(g)), name
+                    scale = max(float(np.abs(g[np.isfinite(g)]).max(initial=0.0)), 1e-300)
+                    worst = max(worst, float(np.abs(f - g)[np.isfinite(g)].max(initial=0.0)) / scale)
+                checked += 1
+    assert checked == 24 and worst <= 1e-12, f"{worst:.2e}"
 
 
 def test_the_curvature_slope_the_rigid_body_rows_leave_out_is_small() -> None:

@@ -48,7 +48,7 @@ class ChainRowsAt(NamedTuple):
 
 
 @jit
-def _chain_points(model, data, sources, chains, jacp, ys, Js, with_jacobian):  # type: ignore[no-untyped-def]
+def chain_points(model, data, sources, chains, jacp, ys, Js, with_jacobian):  # type: ignore[no-untyped-def]
     """Every chain set's point (into ``ys``) and, ``with_jacobian``, its Jacobian rows (into ``Js``) at ``data``'s
     kinematics (``mj_kinematics``; ``mj_comPos`` too for the Jacobians); ``sources`` = ``data``'s ``site_xpos`` and
     ``xpos``, flattened."""
@@ -75,13 +75,13 @@ def chain_prepare(prepare, theta_ref, deviation, deviation_norm, theta_lower):  
     here, on the nominal data."""
     (table, buffers, shared), kin = prepare
     model, nominal, nominal_sources, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
-    _chain_points(model, nominal, nominal_sources, chains, jacp, buffers.ys, buffers.Js, True)
+    chain_points(model, nominal, nominal_sources, chains, jacp, buffers.ys, buffers.Js, True)
     step = own_state(shared)
     q, v, dt = step.q, step.v, step.dt
     for j in range(q.size):
         scratch_qpos[j] = q[j] - dt * v[j]  # the previous configuration of the Euler step
     mj.kinematics(model, scratch)
-    _chain_points(model, scratch, scratch_sources, chains, jacp, buffers.ys_prev, buffers.Js, False)
+    chain_points(model, scratch, scratch_sources, chains, jacp, buffers.ys_prev, buffers.Js, False)
     n = table.kind.size
     h, psi, target, ref = all_prepare(table, buffers, step, theta_ref, deviation, theta_lower, np.empty(n), np.empty(n))
     coords = own_coordinates(buffers)  # (once the chains' points are in)
@@ -99,7 +99,7 @@ def chain_rows(u, at):  # type: ignore[no-untyped-def]
     scratch_qpos[:] = reach.q1
     mj.kinematics(model, scratch)
     mj.com_pos(model, scratch)
-    _chain_points(model, scratch, scratch_sources, chains, jacp, coords.ys1, coords.Js1, True)
+    chain_points(model, scratch, scratch_sources, chains, jacp, coords.ys1, coords.Js1, True)
     n, nv = table.kind.size, step.v.size
     return all_rows(u, step, ref, reach, table, coords, np.empty(n), np.empty((n, nv)), np.zeros(n), h, target)
 

@@ -606,14 +606,14 @@ def all_values(kind, params, set_table, ys, back, h, h_prev):  # type: ignore[no
             h[i], h_prev[i] = value + margin, value_back + margin
 
 
-@jit
-def all_prepare(table, coords, model, theta_ref, deviation, theta_lower, h, h_prev):  # type: ignore[no-untyped-def]
-    """One step's rows before the input (sections 1-2) for the :class:`RowTable`, its :class:`Coordinates` and the
-    :class:`StepModel`: ``(h, psi, target, ref)``, ``ref`` the :class:`Reference` step. ``coords.ys_prev`` holds the
-    chains' coordinates one step back; an affine set's are ``y - dt J v``, computed here. ``h`` and ``h_prev`` (shape
-    ``(n,)``) are written here."""
+@inline_jit
+def barrier_state(table, coords, v, dt, h, h_prev):  # type: ignore[no-untyped-def]
+    """Section 1 for every set of the :class:`RowTable` at the state of the last update: ``(h, psi, target)``, from
+    its :class:`Coordinates` (``coords.ys_prev`` holds the chains' coordinates one step back; an affine set's are
+    ``y - dt J v``, computed here) and the velocity ``v`` ``(nv,)``. ``h`` and ``h_prev`` (shape ``(n,)``) are written
+    here."""
     kind, params, set_table, lift = table.kind, table.params, table.set_table, table.lift
-    ys, Js, v, dt = coords.ys, coords.Js, model.v, model.dt
+    ys, Js = coords.ys, coords.Js
     n = kind.size
     back = coords.ys_prev.copy()
     for s in range(set_table.shape[0]):
@@ -624,25 +624,29 @@ def all_prepare(table, coords, model, theta_ref, deviation, theta_lower, h, h_pr
     psi = (h - h_prev) / dt + lift * h
     target = np.empty(n)
     discrete_targets(psi, h, table.gamma_kind, table.gamma_gain, dt, True, target)
-    return h, psi, target, el_prepare(model, theta_ref, deviation, theta_lower)
+    return h, psi, target
 
 
 @jit
-def all_rows(u, model, ref, reach, table, coords, h1, grad1, curvature, h, target):  # type: ignore[no-untyped-def]
-    """The rows at the input ``u`` (sections 2-4) for every set (:class:`~iclsafe.rows.compiled.RowArrays`), for
-    the step's :class:`StepModel`, :class:`Reference`, :class:`Reach` under ``u``, :class:`RowTable` and
-    :class:`Coordinates` (``coords.ys1``, ``coords.Js1`` hold the chains' coordinates and Jacobians at ``reach.q1``; an
-    affine set's are computed here). ``h1``, ``grad1`` and ``curvature`` (shapes ``(n,)``, ``(n, nv)``, ``(n,)``) are
-    written here (``curvature`` is read only with unknown parameters)."""
-    model, ref, reach, table, coords, h1, grad1, curvature, h, target = borrow((model, ref, reach, table, coords, h1, grad1, curvature, h,
-                                                                                target))
+def all_prepare(table, coords, model, theta_ref, deviation, theta_lower, h, h_prev):  # type: ignore[no-untyped-def]
+    """One step's rows before the input (sections 1-2) for the :class:`RowTable`, its :class:`Coordinates` and the
+    :class:`StepModel`: ``(h, psi, target, ref)``, ``ref`` the :class:`Reference` step (:func:`barrier_state`, then
+    :func:`el_prepare`). ``h`` and ``h_prev`` (shape ``(n,)``) are written here."""
+    h, psi, target = barrier_state(table, coords, model.v, model.dt, h, h_prev)
+    return h, psi, target, el_prepare(model, theta_ref, deviation, theta_lower)
+
+
+@inline_jit
+def next_barriers(q, q1, delta, known, table, coords, h1, grad1, curvature):  # type: ignore[no-untyped-def]
+    """Every set's barriers at the next configuration ``q1`` ``(nv,)`` (from ``q``, the state of the last update): into
+    ``h1``, ``grad1`` and, unless ``known``, ``curvature`` (shapes ``(n,)``, ``(n, nv)``, ``(n,)``; zeros when
+    ``known``) for joint displacements of at most ``delta`` ``(nv,)`` about ``q1``. ``coords.ys1``, ``coords.Js1`` hold
+    the chains' coordinates and Jacobians at ``q1``; an affine set's are computed here."""
     kind, params, set_table, hinge_masks, slide_masks = table.kind, table.params, table.set_table, table.hinge_masks, table.slide_masks
     ys, Js, ys1, Js1 = coords.ys, coords.Js, coords.ys1, coords.Js1
-    delta = reach.delta
-    known = not any_positive(ref.deviation)
     if known:
         curvature[:] = 0.0
-    dq = reach.q1 - model.q
+    dq = q1 - q
     for s in range(set_table.shape[0]):
         r0, r1, y0, k = int(set_table[s, 0]), int(set_table[s, 1]), int(set_table[s, 2]), int(set_table[s, 3])
         chain = set_table[s, 5] > 0.5
@@ -659,6 +663,18 @@ def all_rows(u, model, ref, reach, table, coords, h1, grad1, curvature, h, targe
             else:
                 d1, d2 = affine_bound(J1, delta), 0.0
         set_rows(kind[r0:r1], params[r0:r1], y1, J1, set_table[s, 4], d1, d2, not known, h1[r0:r1], grad1[r0:r1], curvature[r0:r1])
+
+
+@jit
+def all_rows(u, model, ref, reach, table, coords, h1, grad1, curvature, h, target):  # type: ignore[no-untyped-def]
+    """The rows at the input ``u`` (sections 2-4) for every set (:class:`~iclsafe.rows.compiled.RowArrays`), for
+    the step's :class:`StepModel`, :class:`Reference`, :class:`Reach` under ``u``, :class:`RowTable` and
+    :class:`Coordinates` (:func:`next_barriers` at ``reach.q1``, then :func:`el_assemble`). ``h1``, ``grad1`` and
+    ``curvature`` (shapes ``(n,)``, ``(n, nv)``, ``(n,)``) are written here (``curvature`` is read only with unknown
+    parameters)."""
+    model, ref, reach, table, coords, h1, grad1, curvature, h, target = borrow((model, ref, reach, table, coords, h1, grad1, curvature, h,
+                                                                                target))
+    next_barriers(model.q, reach.q1, reach.delta, not any_positive(ref.deviation), table, coords, h1, grad1, curvature)
     return el_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, table.lift)
 
 

@@ -104,6 +104,8 @@ class RigidBodyForm(ChainForm, Protocol):
     ``M(q, theta) = M_0 + sum_j theta_j M_j``, the bias affine in ``theta`` too."""
 
     @property
+    def M_f(self) -> NDArray[np.float64]: ...  # (nv, nv): the known inertia (every other body's, armature, known damping)
+    @property
     def M_theta(self) -> NDArray[np.float64]: ...  # (p, nv, nv)
     @property
     def C_theta(self) -> NDArray[np.float64]: ...  # (nv, p)

@@ -55,7 +55,7 @@ input and the fail-safe acts). ``phi`` and ``c`` move with ``u`` through ``a_0``
 ``d phi_j/du = -(1+lambda dt) dt K^T M_j w`` (``K = M_r^{-1} B``; ``N g`` in place of ``w`` for a midpoint row, 0 for a
 whole-gap row) and ``dc/du = -(d phi/du)^T theta_ref`` plus the remainder's slope through ``G`` and ``max ||Phi Delta||_A``
 (``Phi Delta`` moves with ``u`` as ``(sum_j Delta_j M_j) K``, taken at each bound's maximising vertex:
-:meth:`RigidBodyStepRows._gap_slopes`); the rest of it (the curvature term, ``g``'s motion) is left out of that model
+:func:`~iclsafe.dynamics._rigid_body_kernels._gap_slope`); the rest of it (the curvature term, ``g``'s motion) is left out of that model
 (the filter checks every input it applies with the rows built there).
 
 **How tight, measured** (the 7-joint arm at rest at its home pose, a 0-3 kg payload in a 10 cm box, dampings in
@@ -69,34 +69,48 @@ how little of it reaches the wrist.
 from __future__ import annotations
 
 import copy
-import math
+import operator
 from collections.abc import Sequence
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .._jit import jit
 from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
-from .euler_lagrange_rows import EulerLagrangeRowBuilder, EulerLagrangeStepRows, _FusedTable
+from . import _rigid_body_kernels as RK
+from ._rigid_body_kernels import box_norm_vertices
+from .euler_lagrange_rows import EulerLagrangeRowBuilder, EulerLagrangeStepRows, _FusedStepRows
 from .forms import RigidBodyForm
-from ..rows import BoundContext, ConstraintRows, StepRows
+from ..rows import BoundContext, RowArrays, StepRows, rows_from_arrays
+from ..rows.contract import ConstraintRows
 from .vertex_rows import VertexStepRows
+
+__all__ = ["RigidBodyRowBuilder", "RigidBodyStepRows", "box_norm_max", "box_norm_vertices"]
 
 
 class RigidBodyRowBuilder(EulerLagrangeRowBuilder):
     """Discrete-step rows of barrier sets on a :class:`~iclsafe.dynamics.RigidBodyDynamics` (module docstring).
 
-    The barrier sets, their coordinates and targets are handled as by :class:`EulerLagrangeRowBuilder`; the step's
-    dependence on ``theta`` is the general affine one of this module (NumPy, one step at a time).
+    The barrier sets, their coordinates and targets are handled as by :class:`EulerLagrangeRowBuilder` (every set in
+    one compiled call where the sets are fused, else set by set); the step's dependence on ``theta`` is the general
+    affine one of this module, in the kernels of :mod:`iclsafe.dynamics._rigid_body_kernels`.
     """
 
     def __init__(self, dynamics: RigidBodyForm, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> None:
         super().__init__(dynamics, barrier_sets, compiled=compiled)  # type: ignore[arg-type]  # (its overrides read the rest)
 
-    def _fused_table(self) -> "_FusedTable | None":
-        return None  # the fused kernels are the total-mass form's
+    def prepare(self, context: BoundContext) -> EulerLagrangeStepRows:
+        """The rows of the state at the last ``update`` for ``context``: one compiled call per input where the sets are
+        fused (:meth:`step_arguments`), else :class:`RigidBodyStepRows`.
+
+        Raises:
+            ConfigurationError: The effective inertia factors neither at ``context.theta_ref`` nor on the way to the
+                inertia floor.
+        """
+        if self._fused is not None:
+            return _FusedRigidStepRows(self, context)
+        return RigidBodyStepRows(self, context)
 
     def box_rows(self, context: BoundContext, level: int = 0) -> StepRows | None:
         """Where the dynamics know their payloads' consistent set (:attr:`~iclsafe.dynamics.RigidBodyDynamics.payload`):
@@ -115,8 +129,32 @@ class RigidBodyRowBuilder(EulerLagrangeRowBuilder):
         """These rows are ``psi' - target`` itself (module docstring)."""
         return 1.0
 
-    def prepare(self, context: BoundContext) -> "RigidBodyStepRows":
-        return RigidBodyStepRows(self, context)
+    def rigid_model(self, q: NDArray[np.float64] | None = None, v: NDArray[np.float64] | None = None) -> RK.RigidModel:
+        """The dynamics at their last update as the kernels read them (:class:`~iclsafe.dynamics._rigid_body_kernels.RigidModel`:
+        the dynamics' own arrays, refilled in place at each update), with the state ``q``, ``v`` if given."""
+        dyn = cast(RigidBodyForm, self.dynamics)
+        floor = dyn.inertia_floor
+        return RK.RigidModel(
+            dyn.M_f, dyn.M_theta, dyn.C_theta, dyn.f_0, dyn.configuration if q is None else q, dyn.velocity if v is None else v, dyn.B,
+            np.zeros(dyn.M_theta.shape[0]) if floor is None else np.ascontiguousarray(floor, dtype=float), floor is not None, dyn.dt,
+        )
+
+    def step_arguments(self) -> tuple[Any, ...] | None:
+        """:func:`~iclsafe.rows.compiled.prepare_rows`' arguments before ``theta_ref`` for the state at the last update
+        (a :class:`~iclsafe.dynamics._rigid_body_kernels.RigidPrepare`) where the sets are fused, else ``None``."""
+        return self._fused_arguments() if self._fused is not None else None
+
+    def _fused_arguments(self) -> tuple[Any, ...]:
+        table, dyn = self._fused, cast(RigidBodyForm, self.dynamics)
+        assert table is not None
+        self.fill_coordinates()
+        # the dynamics' arrays are filled in place at each update: the structure is made again only when one was replaced
+        state = (dyn.M_f, dyn.M_theta, dyn.C_theta, dyn.f_0, dyn.configuration, dyn.velocity, dyn.B)
+        cached = self._step_arguments
+        if cached is None or not all(map(operator.is_, state, cached[0])):
+            arguments = RK.RigidPrepare(self.row_table(), table.buffers(), self.rigid_model(), self._kinematics_arguments(), self._chains)
+            self._step_arguments = cached = state, arguments
+        return cached[1]
 
 
 def box_norm_max(Z: NDArray[np.float64], deviation: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -125,89 +163,39 @@ def box_norm_max(Z: NDArray[np.float64], deviation: NDArray[np.float64]) -> NDAr
 
     A norm of a linear map is convex, so its maximum over a box is at a vertex: every vertex of each group of at
     most 10 consecutive coordinates (``2^9`` up to sign, visited in Gray-code order so that each costs ``O(n)``),
-    the groups' maxima added (the triangle inequality; exact for one group). Compiled (:func:`_box_norm_max`).
+    the groups' maxima added (the triangle inequality; exact for one group). Compiled
+    (:func:`~iclsafe.dynamics._rigid_body_kernels.box_norm_stack`).
     """
     Z = np.asarray(Z, dtype=float)
     stack = np.ascontiguousarray(Z.reshape((-1,) + Z.shape[-2:]))
-    return _box_norm_max(stack, np.ascontiguousarray(deviation, dtype=float)).reshape(Z.shape[:-2])
+    return np.asarray(RK.box_norm_stack(stack, np.ascontiguousarray(deviation, dtype=float))).reshape(Z.shape[:-2])
 
 
-@jit
-def _box_norm_max(Z, deviation):  # type: ignore[no-untyped-def]
-    """:func:`box_norm_max` of ``Z`` of shape ``(b, n, p)``."""
-    b, n, p = Z.shape
-    out = np.zeros(b)
-    value = np.empty(n)
-    signs = np.ones(min(p, 10))
-    best_signs = np.ones(min(p, 10))
-    for s in range(b):
-        total = 0.0
-        for start in range(0, p, 10):
-            total += math.sqrt(_group_walk(Z[s], deviation, start, min(start + 10, p), value, signs, best_signs))
-        out[s] = total
-    return out
+def _not_factored(theta: NDArray[np.float64]) -> str:
+    return (
+        f"the effective inertia at the parameters {np.asarray(theta).tolist()} is not positive definite, nor on the way from them to "
+        "the inertia floor (or the dynamics have no floor); Theta and the inertia floor must hold physically meaningful parameters "
+        "(positive masses and inertias)"
+    )
 
 
-@jit
-def box_norm_vertices(Z, deviation):  # type: ignore[no-untyped-def]
-    """The vertex of each group of :func:`box_norm_max` where ``||Z x||`` is largest, for ``Z`` of shape ``(n, p)``:
-    ``x`` of shape ``(p,)`` with ``x_j = +-deviation_j`` (the groups' vertices side by side). The slope of the bound in
-    anything ``Z`` moves with is the sum over the groups of ``(dZ x_g)^T Z x_g / ||Z x_g||`` there."""
-    n, p = Z.shape
-    x = deviation.copy()
-    value = np.empty(n)
-    signs = np.ones(min(p, 10))
-    best_signs = np.ones(min(p, 10))
-    for start in range(0, p, 10):
-        stop = min(start + 10, p)
-        _group_walk(Z, deviation, start, stop, value, signs, best_signs)
-        for j in range(start, stop):
-            x[j] = best_signs[j - start] * deviation[j]
-    return x
-
-
-@jit
-def _group_walk(Z, deviation, start, stop, value, signs, best_signs):  # type: ignore[no-untyped-def]
-    """The largest ``||Z x||^2`` over the vertices ``x_j = +-deviation_j``, ``start <= j < stop`` (``Z`` of shape
-    ``(n, p)``, the other coordinates 0), with the signs of one vertex reaching it in ``best_signs[:stop - start]``:
-    ``2^(k-1)`` vertices up to sign, in Gray-code order (one column per vertex). ``value``, ``signs``: scratch."""
-    n = Z.shape[0]
-    k = stop - start
-    for i in range(n):  # the vertex x = +deviation
-        acc = 0.0
-        for j in range(start, stop):
-            acc += Z[i, j] * deviation[j]
-        value[i] = acc
-    best = 0.0
-    for i in range(n):
-        best += value[i] * value[i]
-    for m in range(k):
-        signs[m] = 1.0
-        best_signs[m] = 1.0
-    for step in range(1, 1 << (k - 1)):  # Gray code over the group's other coordinates
-        flip = 1
-        while not (step & (1 << (flip - 1))):
-            flip += 1
-        j = start + flip
-        signs[flip] = -signs[flip]
-        change = 2.0 * signs[flip] * deviation[j]
-        norm2 = 0.0
-        for i in range(n):
-            value[i] += change * Z[i, j]
-            norm2 += value[i] * value[i]
-        if norm2 > best:
-            best = norm2
-            for m in range(k):
-                best_signs[m] = signs[m]
-    return best
+def _context_of(ref: RK.RigidReference) -> BoundContext:
+    """The context the rows use (the caller's, or moved toward the floor and widened: :func:`~iclsafe.dynamics._rigid_body_kernels.rigid_reference`)."""
+    return BoundContext(ref.theta_ref, ref.deviation, float(ref.deviation_norm), ref.theta_lower)
 
 
 class RigidBodyStepRows(EulerLagrangeStepRows):
-    """The rows of one step of a :class:`RigidBodyRowBuilder`, as functions of the input."""
+    """The rows of one step of a :class:`RigidBodyRowBuilder`, as functions of the input, with the barriers evaluated set by
+    set (the box rows' base, and the rows of a builder whose sets are not fused); :attr:`context` is the one the rows
+    use (moved toward the inertia floor where ``M_e`` does not factor at the given reference)."""
 
     def __init__(self, builder: RigidBodyRowBuilder, context: BoundContext) -> None:
         self.builder = builder
         self._barrier_state()
+        dyn = cast(RigidBodyForm, builder.dynamics)
+        shared = builder.rigid_model(self.q, self.v)
+        # this step's own copies of what the next update refills and the rows at an input read
+        self._rigid_model = shared._replace(M_theta=dyn.M_theta.copy(), C_theta=dyn.C_theta.copy())
         self._prepare(context)
 
     def with_context(self, context: BoundContext) -> "RigidBodyStepRows":
@@ -217,60 +205,25 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         return other
 
     def _prepare(self, context: BoundContext) -> None:
-        """Everything that depends on the context: the reference's factor, the inertia bounds, the buffers."""
-        builder = self.builder
-        dyn = cast(RigidBodyForm, builder.dynamics)  # (a RigidBodyRowBuilder's)
-        nv = dyn.model.nv
-        theta_ref, context, L = _reference_factor(dyn, context)
-        self.context, self.known = context, context.known
-        L_inv = np.linalg.inv(L)
-        self._Mr_inv = L_inv.T @ L_inv
-        self._K = self._Mr_inv @ dyn.B
-        self._a_b = self._Mr_inv @ (dyn.f_0 - dyn.C_theta @ theta_ref)
-        self._M_theta, self._C_theta = dyn.M_theta.copy(), dyn.C_theta.copy()
-        self.eps_M, self.mu = 0.0, 1.0
-        self._F_inv = L_inv  # F = the lower bound on the truth's effective inertia: ||x||_{F^-1} = ||F_inv x||
-        if not self.known:
-            self._inertia_bounds(dyn, theta_ref, np.asarray(context.deviation, dtype=float), np.asarray(L_inv, dtype=float))
-        n = builder.n_rows
-        self._h1 = np.empty(n)
-        self._grad1 = np.empty((n, nv))
-        self._curvature = np.zeros(n)
+        """Everything that depends on the context (:func:`~iclsafe.dynamics._rigid_body_kernels.rigid_reference`)."""
+        def contiguous(x: Any) -> NDArray[np.float64]:
+            return np.ascontiguousarray(x, dtype=float)
 
-    def _inertia_bounds(self, dyn: RigidBodyForm, theta_ref: NDArray[np.float64], deviation: NDArray[np.float64], L_inv: NDArray[np.float64]) -> None:
-        """``F <= M_e(theta) <= U`` for the allowed parameters (module docstring): ``eps_M``, ``mu`` and ``F``'s factor,
-        and the midpoint ``N`` and ``A^{1/2}`` of ``[U^{-1}, F^{-1}]``. ``F`` is whichever of ``(1 - eps_M) M_r``,
-        ``M_r - sum_j delta_j |M_j|`` and ``M_e(floor)`` has the largest ``mu``; ``U = M_r + sum_j delta_j |M_j|``
-        (``|M_j|``: ``M_j`` with its eigenvalues made positive, so ``Delta_j M_j <= delta_j |M_j|``)."""
-        M_theta = 0.5 * (self._M_theta + self._M_theta.transpose(0, 2, 1))
-        scaled = L_inv @ M_theta @ L_inv.T  # (p, nv, nv): M_r^{-1/2} M_j M_r^{-1/2} up to a rotation
-        self.eps_M = float(deviation @ np.abs(np.linalg.eigvalsh(scaled)).max(axis=1))
-        values, vectors = np.linalg.eigh(M_theta)
-        S = np.tensordot(deviation, np.einsum("jak,jk,jbk->jab", vectors, np.abs(values), vectors), axes=1)  # sum_j delta_j |M_j|
-        M_r = dyn.effective_inertia(theta_ref)
-        candidates: list[tuple[float, NDArray[np.float64] | None]] = [(1.0 - self.eps_M, None)]  # (mu, F), None: (1 - eps_M) M_r
-        candidates.append((_lowest(L_inv, M_r - S), M_r - S))
-        if dyn.inertia_floor is not None:  # M_e(theta_true) >= M_e(floor)
-            floor = dyn.effective_inertia(dyn.inertia_floor)
-            candidates.append((_lowest(L_inv, floor), floor))
-        self.mu = 0.0
-        for mu, F in sorted(candidates, key=lambda item: -item[0]):  # the largest mu that factors
-            if mu <= 0.0:
-                return
-            try:
-                self._F_inv = L_inv / np.sqrt(mu) if F is None else np.linalg.inv(_factor(F))
-            except np.linalg.LinAlgError:  # positive definite only to round-off
-                continue
-            self.mu = mu
-            break
-        if self.mu <= 0.0:
-            return
-        F_inverse = self._F_inv.T @ self._F_inv
-        U_inverse = np.linalg.inv(_factor(M_r + S))
-        U_inverse = U_inverse.T @ U_inverse
-        self._N = 0.5 * (F_inverse + U_inverse)
-        values, vectors = np.linalg.eigh(0.5 * (F_inverse - U_inverse))
-        self._A_half = (vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T  # ||A_half x||^2 = x^T A x
+        ref = RK.rigid_reference(self._rigid_model, contiguous(context.theta_ref), contiguous(context.deviation), float(context.deviation_norm),
+                                 contiguous(context.theta_lower))
+        if not ref.factored:
+            raise ConfigurationError(_not_factored(context.theta_ref))
+        self._rigid_ref = ref
+        self.context = _context_of(ref)
+        self.known = self.context.known
+        n, nv = self.builder.n_rows, self.q.size
+        self._h1, self._grad1, self._curvature = np.empty(n), np.empty((n, nv)), np.zeros(n)
+
+    @property
+    def mu(self) -> float:
+        """``mu = lambda_min(M_r^{-1/2} F M_r^{-1/2})`` of the bound ``M_e(theta) >= F`` the rows use (``<= 0``: none is
+        usable and every remainder is ``inf``)."""
+        return float(self._rigid_ref.mu)
 
     def at(self, u: NDArray[np.float64]) -> ConstraintRows:
         """The rows linearised at ``u`` (module docstring)."""
@@ -279,158 +232,24 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
     def at_with_reach(self, u: NDArray[np.float64]) -> tuple[ConstraintRows, NDArray[np.float64], NDArray[np.float64]]:
         """:meth:`at`, with where the step can end: ``(rows, q_1, reach)``, ``q_1`` the next configuration under ``u`` at
         ``theta_ref`` and ``reach = dt^2 |eta|``'s bound per joint over the context's parameters (shape ``(nv,)`` each)."""
-        builder, dyn, ctx = self.builder, self.builder.dynamics, self.context
-        dt = dyn.dt
         u = np.ascontiguousarray(u, dtype=float)
-        deviation = np.asarray(ctx.deviation, dtype=float)
-        theta_ref = np.asarray(ctx.theta_ref, dtype=float)
-        a0 = self._K @ u + self._a_b
-        q1 = self.q + dt * (self.v + dt * a0)
-        Phi = self._C_theta + (self._M_theta @ a0).T  # (nv, p)
-        gain = (1.0 + builder._lift * dt) * dt  # (1 + lambda dt) dt, per row
-        usable = self.known or self.mu > 0.0
-        gap, gap_A, delta = self._displacements(Phi, deviation, usable)
-        h1, grad1, curvature = self.barriers_at(q1, dt * dt * delta)
-        W = grad1 @ self._Mr_inv  # (d, nv): w per row
-        a = gain[:, None] * (W @ dyn.B)
-        phi = -gain[:, None] * (W @ Phi)
-        psi_next = ((1.0 + builder._lift * dt) * h1 - self.h) / dt
-        phi_u = -gain[:, None, None] * (np.einsum("jab,ib->ija", self._M_theta, W) @ self._K)  # d phi_ij / du = -gain_i K^T M_j w_i
-        remainder = np.zeros(self.h.size)
-        if not self.known:
-            remainder = np.full(self.h.size, np.inf)
-            if usable:
-                curved = (1.0 + builder._lift * dt) * curvature / dt
-                remainder, on_gap, on_gap_A = self._remainders(grad1, W, Phi, phi, phi_u, gain, gap, gap_A, deviation)
-                remainder = remainder + curved
-        c = psi_next - self.target - a @ u - phi @ theta_ref + remainder
-        c_u = -np.einsum("ijm,j->im", phi_u, theta_ref)
-        if not self.known and usable and np.all(np.isfinite(remainder)):
-            slope_gap, slope_gap_A = self._gap_slopes(Phi, deviation)
-            c_u = c_u + np.outer(on_gap, slope_gap) + np.outer(on_gap_A, slope_gap_A)
-        rows = ConstraintRows(
-            a=a, phi=phi, c=c, h=self.h, psi=self.psi, y=self.y, target=self.target, remainder=remainder,
-            psi_next=psi_next, phi_u=phi_u, c_u=c_u, u_lin=u,
-        )
-        return rows, q1, dt * dt * delta
-
-    def _displacements(self, Phi: NDArray[np.float64], deviation: NDArray[np.float64], usable: bool) -> tuple[float, float, NDArray[np.float64]]:
-        """``(gap, gap_A, |eta| bound)``: ``gap >= ||Phi Delta||_{F^-1}`` and ``gap_A >= ||Phi Delta||_A`` over the
-        allowed parameters, and per joint a bound on ``|eta_k| = |e_k^T M_e^-1 Phi Delta|`` (shape ``(nv,)``; zeros
-        for known parameters, ``inf`` where no bound is usable): the least of ``||e_k||_{F^-1} gap``, first order
-        plus ``||Delta_M M_r^-1 e_k||_{F^-1} gap`` and ``|e_k^T N Phi Delta| + ||e_k||_A gap_A``."""
-        nv = Phi.shape[0]
-        if self.known:
-            return 0.0, 0.0, np.zeros(nv)
-        if not usable:
-            return 0.0, 0.0, np.full(nv, np.inf)
-        F_inv = self._F_inv
-        gap = float(box_norm_max(F_inv @ Phi, deviation))
-        gap_A = float(box_norm_max(self._A_half @ Phi, deviation))
-        whole = np.linalg.norm(F_inv, axis=0) * gap
-        columns = np.einsum("jab,bk->kja", self._M_theta, self._Mr_inv)  # (nv, p, nv): M_j M_r^-1 e_k
-        first = np.abs(self._Mr_inv @ Phi) @ deviation + box_norm_max(np.einsum("ab,kjb->kaj", F_inv, columns), deviation) * gap
-        middle = np.abs(self._N @ Phi) @ deviation + np.linalg.norm(self._A_half, axis=0) * gap_A
-        return gap, gap_A, np.minimum(np.minimum(whole, first), middle)
-
-    def _gap_slopes(self, Phi: NDArray[np.float64], deviation: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``d gap / du`` and ``d gap_A / du`` (shape ``(m,)`` each) of :meth:`_displacements`'s bounds, at their
-        maximising vertices: ``Phi Delta`` moves with ``u`` as ``(sum_j Delta_j M_j) K``. The remainders are
-        multiples of these gaps, so this is most of their slope in ``u``: the filter's model of the row (``c_u``) has
-        it, and its answers land nearer where the rows built there accept them (soundness is the exact check's)."""
-        slopes = []
-        for metric in (self._F_inv, self._A_half):
-            Z = np.ascontiguousarray(metric @ Phi)
-            x = box_norm_vertices(Z, np.ascontiguousarray(deviation, dtype=float))
-            slope = np.zeros(self._K.shape[1])
-            for start in range(0, x.size, 10):
-                group = slice(start, min(start + 10, x.size))
-                value = Z[:, group] @ x[group]
-                norm = float(np.linalg.norm(value))
-                if norm > 0.0:
-                    moves = metric @ np.tensordot(x[group], self._M_theta[group], axes=1) @ self._K  # d(Z x_g)/du
-                    slope += moves.T @ value / norm
-            slopes.append(slope)
-        return slopes[0], slopes[1]
-
-    def _remainders(
-        self, grad1: NDArray[np.float64], W: NDArray[np.float64], Phi: NDArray[np.float64], phi: NDArray[np.float64],
-        phi_u: NDArray[np.float64], gain: NDArray[np.float64], gap: float, gap_A: float, deviation: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Each row's remainder (without the curvature term) for the least of the three bounds of the module
-        docstring, writing the chosen bound's ``phi`` and ``d phi / du`` into ``phi`` and ``phi_u`` (the first-order
-        row's as given; zero for the whole gap; ``-gain N g`` terms for the midpoint); and what multiplies ``gap`` and
-        ``gap_A`` in each chosen remainder (shape ``(d,)`` each, for :meth:`_gap_slopes`)."""
-        F_inv = self._F_inv
-        # first order at M_r: |(Delta_M w)^T eta| <= ||Delta_M w||_{F^-1} ||Phi Delta||_{F^-1}
-        Mw = np.einsum("jab,ib->ija", self._M_theta, W)  # (d, p, nv): M_j w_i
-        second = gain * box_norm_max(np.einsum("ab,ijb->iaj", F_inv, Mw), deviation) * gap
-        # the whole gap: |g^T eta| <= ||g||_{F^-1} ||Phi Delta||_{F^-1}
-        whole = gain * np.linalg.norm(grad1 @ F_inv.T, axis=1) * gap
-        # the midpoint: |g^T eta| <= |g^T N Phi Delta| + ||g||_A ||Phi Delta||_A, the first term kept in phi
-        NG = grad1 @ self._N  # (d, nv): N g per row
-        phi_mid = -gain[:, None] * (NG @ Phi)
-        mid = gain * np.linalg.norm(grad1 @ self._A_half, axis=1) * gap_A
-        choice = np.argmin(np.stack([whole, np.abs(phi) @ deviation + second, np.abs(phi_mid) @ deviation + mid]), axis=0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            per_gap = np.where(gap > 0.0, np.choose(choice, [whole, second, 0.0 * whole]) / gap, 0.0)
-            per_gap_A = np.where(gap_A > 0.0, np.where(choice == 2, mid, 0.0) / gap_A, 0.0)
-        phi[choice == 0] = 0.0
-        phi_u[choice == 0] = 0.0
-        middle = choice == 2
-        if middle.any():
-            phi[middle] = phi_mid[middle]
-            phi_u[middle] = -gain[middle, None, None] * (np.einsum("jab,ib->ija", self._M_theta, NG[middle]) @ self._K)
-        return np.asarray(np.choose(choice, [whole, second, mid]), dtype=float), per_gap, per_gap_A
+        reach = RK.rigid_step(u, self._rigid_model, self._rigid_ref)
+        h1, grad1, curvature = self.barriers_at(reach.q1, reach.reach)
+        arrays: RowArrays = RK.rigid_assemble(u, self._rigid_model, self._rigid_ref, reach, self.h, self.target, h1, grad1, curvature, self.builder._lift)
+        return rows_from_arrays(u, arrays, self.h, self.psi, self.y, self.target), reach.q1, reach.reach
 
 
-def _reference_factor(dyn: RigidBodyForm, context: BoundContext) -> tuple[NDArray[np.float64], BoundContext, NDArray[np.float64]]:
-    """``theta_ref``, the context and the Cholesky factor of ``M_r = M_e(theta_ref)``. Where ``M_r`` is not positive
-    definite (a reference on a face of a box that holds inconsistent parameters) and there is a floor: the first
-    point of ``theta_ref + t (floor - theta_ref)``, ``t = 1/4, 1/2, 3/4, 1``, where it is, with every deviation widened
-    by the move (``|theta - theta'| <= |theta - theta_ref| + |theta_ref - theta'|``: the rows stay sound).
+class _FusedRigidStepRows(_FusedStepRows):
+    """The rows of one step of a :class:`RigidBodyRowBuilder` whose sets are fused: the step before the input and the
+    rows at each input one compiled call each (:func:`~iclsafe.dynamics._rigid_body_kernels.rigid_prepare`,
+    :func:`~iclsafe.dynamics._rigid_body_kernels.rigid_rows`); :attr:`context` as :class:`RigidBodyStepRows`'."""
 
-    Raises:
-        ConfigurationError: No such point (no floor, or none of them positive definite), naming ``theta_ref``.
-    """
-    theta_ref = np.asarray(context.theta_ref, dtype=float)
-    try:
-        return theta_ref, context, _factor(dyn.effective_inertia(theta_ref))
-    except np.linalg.LinAlgError:
-        pass
-    if dyn.inertia_floor is not None:
-        for t in (0.25, 0.5, 0.75, 1.0):
-            moved = theta_ref + t * (dyn.inertia_floor - theta_ref)
-            try:
-                L = _factor(dyn.effective_inertia(moved))
-            except np.linalg.LinAlgError:
-                continue
-            shift = np.abs(moved - theta_ref)
-            deviation = np.asarray(context.deviation, dtype=float) + shift
-            widened = BoundContext(
-                moved, deviation, float(context.deviation_norm + np.linalg.norm(shift)), np.minimum(context.theta_lower, moved - deviation),
-            )
-            return moved, widened, L
-    return theta_ref, context, _cholesky(dyn.effective_inertia(theta_ref), theta_ref)
-
-
-def _lowest(L_inv: NDArray[np.float64], F: NDArray[np.float64]) -> float:
-    """``mu = lambda_min(M_r^{-1/2} F M_r^{-1/2})`` (``L_inv``: the inverse Cholesky factor of ``M_r``)."""
-    low = L_inv @ F @ L_inv.T
-    return float(np.linalg.eigvalsh(0.5 * (low + low.T))[0])
-
-
-def _factor(M: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The lower Cholesky factor of ``M`` (symmetrised); ``LinAlgError`` when it is not positive definite."""
-    return np.asarray(np.linalg.cholesky(0.5 * (M + M.T)), dtype=float)
-
-
-def _cholesky(M: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The lower Cholesky factor of the effective inertia at ``theta``, or a one-line error naming ``theta``."""
-    try:
-        return _factor(M)
-    except np.linalg.LinAlgError:
-        raise ConfigurationError(
-            f"the effective inertia at the parameters {np.asarray(theta).tolist()} is not positive definite; "
-            "Theta and the inertia floor must hold physically meaningful parameters (positive masses and inertias)"
-        ) from None
+    def __init__(self, builder: RigidBodyRowBuilder, context: BoundContext) -> None:
+        try:
+            super().__init__(builder, context)  # type: ignore[arg-type]
+        except ConfigurationError as error:
+            if str(error) != RK.NOT_FACTORED:
+                raise
+            raise ConfigurationError(_not_factored(context.theta_ref)) from None
+        self.context = _context_of(cast(RK.RigidRowsAt, self.compiled_rows).ref)
+        self.known = self.context.known
