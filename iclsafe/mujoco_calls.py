@@ -27,7 +27,7 @@ keeps to the Python path.
 The signatures are MuJoCo 4.2's (``include/mujoco/mujoco.h`` in the wheel): ``mj_step(m, d)``,
 ``mj_fwdPosition(m, d)``, ``mj_fwdVelocity(m, d)``, ``mj_kinematics(m, d)``, ``mj_comPos(m, d)``,
 ``mj_fullM(m, d, dst)``, ``mj_jacSite(m, d, jacp, jacr, site)``, ``mj_jacBody(m, d, jacp, jacr, body)``,
-``mj_jacDot(m, d, jacp, jacr, point, body)``.
+``mj_jacDot(m, d, jacp, jacr, point, body)`` (``jacr`` ``NULL`` where only the translational part is asked).
 """
 
 from __future__ import annotations
@@ -193,6 +193,20 @@ def jac_body(model: int, data: int, jacp: NDArray[np.float64], body: int) -> Non
     mujoco.mj_jacBody(_object(model), _object(data), jacp, None, int(body))
 
 
+def jac_body_full(model: int, data: int, jacp: NDArray[np.float64], jacr: NDArray[np.float64], body: int) -> None:
+    """``mj_jacBody``: the translational and rotational Jacobians ``(3, nv)`` each of body ``body``'s origin into
+    ``jacp`` and ``jacr``."""
+    mujoco.mj_jacBody(_object(model), _object(data), jacp, jacr, int(body))
+
+
+def jac_dot_full(
+    model: int, data: int, jacp_dot: NDArray[np.float64], jacr_dot: NDArray[np.float64], point: NDArray[np.float64], body: int,
+) -> None:
+    """``mj_jacDot``: the time derivatives ``(3, nv)`` each of the translational and rotational Jacobians of the world
+    point ``point`` ``(3,)`` moving with body ``body`` into ``jacp_dot`` and ``jacr_dot``."""
+    mujoco.mj_jacDot(_object(model), _object(data), jacp_dot, jacr_dot, point, int(body))
+
+
 def jac_dot(model: int, data: int, jacp_dot: NDArray[np.float64], point: NDArray[np.float64], body: int) -> None:
     """``mj_jacDot``: the time derivative ``(3, nv)`` of the translational Jacobian of the world point ``point`` ``(3,)``
     moving with body ``body`` into ``jacp_dot``."""
@@ -220,6 +234,17 @@ def _jac_body(model, data, jacp, body):  # type: ignore[no-untyped-def]
 @overload(jac_dot)
 def _jac_dot(model, data, jacp_dot, point, body):  # type: ignore[no-untyped-def]
     return lambda model, data, jacp_dot, point, body: _c_jac_dot(model, data, jacp_dot.ctypes.data, 0, point.ctypes.data, body)
+
+
+@overload(jac_body_full)
+def _jac_body_full(model, data, jacp, jacr, body):  # type: ignore[no-untyped-def]
+    return lambda model, data, jacp, jacr, body: _c_jac_body(model, data, jacp.ctypes.data, jacr.ctypes.data, body)
+
+
+@overload(jac_dot_full)
+def _jac_dot_full(model, data, jacp_dot, jacr_dot, point, body):  # type: ignore[no-untyped-def]
+    return lambda model, data, jacp_dot, jacr_dot, point, body: _c_jac_dot(model, data, jacp_dot.ctypes.data, jacr_dot.ctypes.data,
+                                                                            point.ctypes.data, body)
 
 
 @overload(full_m)

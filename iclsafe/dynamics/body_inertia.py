@@ -48,7 +48,9 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import mujoco_calls
 from ..exceptions import ConfigurationError, ModelError
+from . import _body_kernels as BK
 
 INERTIAL_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")
 """The ten standard inertial parameters, in order (``I`` about the body frame's origin)."""
@@ -67,9 +69,9 @@ def _body_id(model: mujoco.MjModel, body: str) -> int:
     return int(index)
 
 
-def _skew(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``S(x)`` with ``S(x) y = x cross y``, shape ``(3, 3)``."""
-    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+def body_sources(model: mujoco.MjModel, data: mujoco.MjData) -> BK.BodySources:
+    """The views of ``data`` and ``model`` the body kernels read (:class:`~iclsafe.dynamics._body_kernels.BodySources`)."""
+    return BK.BodySources(data.xpos, data.xmat, data.qvel, model.opt.gravity)
 
 
 def inertia_matrix(pi: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -154,52 +156,22 @@ class BodyRegressor:
             names += [f"{body}.m"] if option == "mass" else [f"{body}.{n}" for n in INERTIAL_NAMES[: OPTIONS[option]]]
         self.names = tuple(names)
         self.dim = len(names)
-        nv = model.nv
-        self._jacp, self._jacr = np.zeros((3, nv)), np.zeros((3, nv))
-        self._jacp_dot, self._jacr_dot = np.zeros((3, nv)), np.zeros((3, nv))
-        self._full = np.zeros((nv, 10))
+        self._work = BK.jacobian_work(model.nv)
+        codes = {"mass": BK.MASS, "mass+com": BK.MASS_COM, "full": BK.FULL}
+        columns = np.cumsum([0] + [OPTIONS[option] for _, _, option in self._bodies])[:-1]
+        self.table = np.array([[body, codes[option], col] for (_, body, option), col in zip(self._bodies, columns)], dtype=np.int64)
+        """Per declared body its id, option code and first column (:func:`~iclsafe.dynamics._body_kernels.inertia_terms`)."""
+        self.known_table = np.array([self.known[name] for name, _, _ in self._bodies], dtype=float).reshape(-1, 10)
+        """The model's ``pi`` of each declared body, in order, ``(b, 10)``."""
 
     def body_regressor(self, model: mujoco.MjModel, data: mujoco.MjData, body: int, qacc: NDArray[np.float64]) -> NDArray[np.float64]:
         """``Y_b`` of one body (all ten parameters), shape ``(nv, 10)``; ``data`` has positions and velocities
-        computed (``mj_fwdPosition``, ``mj_fwdVelocity``) at the state of interest."""
-        point = np.array(data.xpos[body])
-        mujoco.mj_jac(model, data, self._jacp, self._jacr, point, body)
-        mujoco.mj_jacDot(model, data, self._jacp_dot, self._jacr_dot, point, body)
-        R = np.array(data.xmat[body]).reshape(3, 3)
-        v = np.asarray(data.qvel, dtype=float)
-        omega = R.T @ (self._jacr @ v)
-        alpha = R.T @ (self._jacr @ qacc + self._jacr_dot @ v)
-        accel = R.T @ (self._jacp @ qacc + self._jacp_dot @ v - model.opt.gravity)
-        force = np.zeros((3, 10))  # f = A_f pi, n = A_n pi (body frame)
-        torque = np.zeros((3, 10))
-        force[:, 0] = accel
-        W = _skew(omega)
-        force[:, 1:4] = _skew(alpha) + W @ W  # alpha x e_i + omega x (omega x e_i), column i
-        torque[:, 1:4] = -_skew(accel)  # e_i x accel
-        for col, (i, j) in enumerate(_INERTIA_INDEX):
-            basis = np.zeros((3, 3))
-            basis[i, j] = basis[j, i] = 1.0
-            torque[:, 4 + col] = basis @ alpha + W @ (basis @ omega)
-        out = self._full
-        out[:] = self._jacp.T @ (R @ force) + self._jacr.T @ (R @ torque)
-        return out
-
-    def _body_terms(self, model: mujoco.MjModel, data: mujoco.MjData, body: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(M, c)`` of one body, one entry per parameter of ``pi``: shapes ``(10, nv, nv)`` and ``(nv, 10)``."""
-        c = self.body_regressor(model, data, body, np.zeros(model.nv)).copy()  # (leaves the Jacobians of the body)
-        R = np.array(data.xmat[body]).reshape(3, 3)
-        P, G = R.T @ self._jacp, R.T @ self._jacr
-        M = np.empty((10, model.nv, model.nv))
-        M[0] = P.T @ P
-        for i in range(3):
-            cross = np.zeros((3, 3))  # S(e_i)
-            cross[(i + 1) % 3, (i + 2) % 3], cross[(i + 2) % 3, (i + 1) % 3] = -1.0, 1.0
-            half = G.T @ cross @ P
-            M[1 + i] = half + half.T
-        for col, (i, j) in enumerate(_INERTIA_INDEX):
-            outer = np.outer(G[i], G[j])
-            M[4 + col] = outer + outer.T if i != j else outer
-        return M, c
+        computed (``mj_fwdPosition``, ``mj_fwdVelocity``) at the state of interest (compiled:
+        :func:`~iclsafe.dynamics._body_kernels.body_regressor`)."""
+        return np.asarray(BK.body_regressor(
+            mujoco_calls.handle(model), mujoco_calls.handle(data), int(body), body_sources(model, data),
+            np.ascontiguousarray(qacc, dtype=float), self._work,
+        ))
 
     def inertia_terms(
         self, model: mujoco.MjModel, data: mujoco.MjData
@@ -211,20 +183,8 @@ class BodyRegressor:
         nv = model.nv
         M_theta, C_theta = np.zeros((self.dim, nv, nv)), np.zeros((nv, self.dim))
         M_known, c_known = np.zeros((nv, nv)), np.zeros(nv)
-        col = 0
-        for name, body, option in self._bodies:
-            M, c = self._body_terms(model, data, body)
-            pi0 = self.known[name]
-            if option == "full":
-                M_theta[col : col + 10], C_theta[:, col : col + 10] = M, c
-            elif option == "mass+com":
-                M_theta[col : col + 4], C_theta[:, col : col + 4] = M[:4], c[:, :4]
-                M_known += np.tensordot(pi0[4:], M[4:], axes=1)
-                c_known += c[:, 4:] @ pi0[4:]
-            else:
-                direction = pi0 / pi0[0]
-                M_theta[col], C_theta[:, col] = np.tensordot(direction, M, axes=1), c @ direction
-            col += OPTIONS[option]
+        BK.inertia_terms(mujoco_calls.handle(model), mujoco_calls.handle(data), body_sources(model, data), self._work, self.table,
+                         self.known_table, M_theta, C_theta, M_known, c_known)
         return M_theta, C_theta, M_known, c_known
 
     def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData, qacc: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

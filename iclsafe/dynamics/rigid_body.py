@@ -45,7 +45,9 @@ from numpy.typing import ArrayLike, NDArray
 from .. import mjcf
 from ..barriers import BarrierSet
 from ..exceptions import ConfigurationError
-from .body_inertia import BodyRegressor, body_parameters
+from .. import mujoco_calls
+from . import _body_kernels as BK
+from .body_inertia import BodyRegressor, body_parameters, body_sources
 from .dynamics import Dynamics
 from .mujoco_state import MujocoState
 from ..rows import RowBuilder
@@ -163,29 +165,35 @@ class RigidBodyDynamics(MujocoState, Dynamics):
             self.M_theta[col, dof, dof] = self.implicit * self.dt
         self._qpos = data.qpos
         self._v = np.zeros(nv)
+        self._update_args: BK.RigidUpdate | None = None
         self._Y = np.zeros((nv, p))
         self._updates = 0
         self._kinematics: dict[object, tuple[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]] = {}
 
     # ----------------------------------------------------------------- state
     def update(self, q: NDArray[np.float64], v: NDArray[np.float64], t: float) -> None:
-        model, data = self.model, self.data
+        data = self.data
         data.qpos[:] = q
         data.qvel[:] = v
         self._v[:] = v
-        mujoco.mj_fwdPosition(model, data)
-        mujoco.mj_fwdVelocity(model, data)
-        mujoco.mj_fullM(model, data, self.M_f)
-        M_body, C_body, _, _ = self.regressor.inertia_terms(model, data)
-        nb = self.n_body_parameters
-        self.M_theta[:nb] = M_body
-        self.C_theta[:, :nb] = C_body
-        self.C_theta[self._dofs, np.arange(nb, nb + self._dofs.size)] = self._v[self._dofs]
-        self.M_f -= np.tensordot(self._reference, M_body, axes=1)
-        self.M_f += self.fixed_inertia
-        self.f_0[:] = data.qfrc_passive - data.qfrc_bias + C_body @ self._reference
+        BK.rigid_update(self._update_arguments())  # (MuJoCo's stages, M_f, M_theta, C_theta and f_0 but the servos')
         self._update_servos(self.f_0)
         self._updates += 1
+
+    def _update_arguments(self) -> BK.RigidUpdate:
+        """What :func:`~iclsafe.dynamics._body_kernels.rigid_update` reads and writes: this object's arrays and its nominal
+        data's handle and views, made again when the data is not the one they were made for (a copy, an unpickled
+        object)."""
+        args, data = self._update_args, self.data
+        if args is None or args.data != mujoco_calls.handle(data):
+            nominal = self.model
+            args = self._update_args = BK.RigidUpdate(
+                mujoco_calls.handle(nominal), mujoco_calls.handle(data), body_sources(nominal, data), BK.jacobian_work(nominal.nv),
+                self.regressor.table, self.regressor.known_table, np.ascontiguousarray(self._reference, dtype=float), self._dofs_int,
+                self._v, self.M_f, self.M_theta, self.C_theta, self.f_0, np.ascontiguousarray(self.fixed_inertia, dtype=float),
+                data.qfrc_passive, data.qfrc_bias,
+            )
+        return args
 
     def effective_inertia(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
         """``M_e(theta) = M_f + sum_j theta_j M_j`` at the last update, shape ``(nv, nv)``."""
