@@ -23,7 +23,7 @@ from iclsafe import mujoco_calls
 from iclsafe._jit import jit
 from iclsafe.dynamics import RegressorModel
 from iclsafe.exceptions import ConfigurationError
-from iclsafe.scenarios import gen3, light_arm, panda, paper_example, point_mass, two_link_arm
+from iclsafe.scenarios import gen3, light_arm, panda, paper_example, payload, point_mass, two_link_arm
 from iclsafe.scenarios.paper_example import PAPER_MODEL, PaperRegressor
 from iclsafe.simulation import StopRequest, TruthChange
 from iclsafe.simulation import _chunk_kernel as chunk_kernel
@@ -184,6 +184,16 @@ def test_chains_run_in_chunks_with_mujocos_kinematics_called_from_compiled_code(
     _assert_same(stepped, chunked)
     assert _chunked_share(chunked[0]) > 0.8
     assert chunked[1].row_builder._chains  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("mode", ["robust", "icl", "oracle"])
+def test_the_rigid_body_form_runs_in_chunks_bit_for_bit(mode: str) -> None:
+    """The payload arm (the rigid-body form: its update, body regressor, inverse dynamics and ICL data compiled, the
+    arm's position servos with force limits, chains): chunked and step by step give the same bits."""
+    stepped, chunked = _pair(1.0, lambda: payload(mode=mode))
+    _assert_same(stepped, chunked)
+    assert _chunked_share(chunked[0]) > 0.8
+    assert type(chunked[1].dynamics).__name__ == "RigidBodyDynamics" and chunked[1].row_builder._chains  # type: ignore[attr-defined]
 
 
 def _badly_scaled_walls():  # type: ignore[no-untyped-def]

@@ -214,3 +214,41 @@ def rigid_update(args):  # type: ignore[no-untyped-def]
         for j in range(nb):
             acc += C_theta[i, j] * reference[j]
         f_0[i] = acc
+
+
+@jit
+def rigid_inverse_dynamics(M_f, M_theta, C_theta, f_0, B_pinv, theta, command):  # type: ignore[no-untyped-def]
+    """``u = B^+ (M_e(theta) qddot + C theta - f_0)`` ``(m,)``: the input whose Euler step realises ``qddot = command``
+    ``(nv,)`` at the parameters ``theta`` ``(p,)`` (``M_e(theta) = M_f + sum_j theta_j M_j``)."""
+    nv = f_0.size
+    force = mv(M_f, command)
+    for j in range(theta.size):
+        t = theta[j]
+        for a in range(nv):
+            s = 0.0
+            for b in range(nv):
+                s += M_theta[j, a, b] * command[b]
+            force[a] += t * s + C_theta[a, j] * t
+    for a in range(nv):
+        force[a] -= f_0[a]
+    return mv(B_pinv, force)
+
+
+@jit
+def rigid_increment(M_f, M_theta, C_theta, f_0, B, dt, v, v_next, u, Y):  # type: ignore[no-untyped-def]
+    """One step's ICL data, exact for MuJoCo's Euler step: ``Y_k = [M_j dv + dt C_j]_j`` into ``Y`` ``(nv, p)`` and
+    ``z_k = dt (B u + f_0) - M_f dv`` ``(nv,)`` returned, ``dv = v_next - v``."""
+    nv, p = f_0.size, Y.shape[1]
+    dv = v_next - v
+    for j in range(p):
+        for a in range(nv):
+            s = 0.0
+            for b in range(nv):
+                s += M_theta[j, a, b] * dv[b]
+            Y[a, j] = s + dt * C_theta[a, j]
+    Bu = mv(B, u)
+    Mdv = mv(M_f, dv)
+    z = np.empty(nv)
+    for a in range(nv):
+        z[a] = dt * (Bu[a] + f_0[a]) - Mdv[a]
+    return z

@@ -360,8 +360,10 @@ def _inertia_bounds(model, theta_ref, deviation, L_inv):  # type: ignore[no-unty
     if not mu > 0.0:
         return F_inv, 0.0, np.zeros((nv, nv)), np.zeros((nv, nv))
     F_inverse = _gram(F_inv)
-    U_L, _ = cholesky_lower(M_r + S)
-    U_inverse = _gram(_lower_inverse(U_L))  # (M_r + S >= M_r: it factors)
+    U_L, ok = cholesky_lower(M_r + S)
+    if not ok:  # (M_r + S >= M_r factors unless something is not finite)
+        return F_inv, 0.0, np.zeros((nv, nv)), np.zeros((nv, nv))
+    U_inverse = _gram(_lower_inverse(U_L))
     N = 0.5 * (F_inverse + U_inverse)
     half = 0.5 * (F_inverse - U_inverse)
     values, vectors = np.linalg.eigh(0.5 * (half + half.T))
@@ -458,7 +460,7 @@ def rigid_step(u, model, ref):  # type: ignore[no-untyped-def]
     middle = _abs_dot(mm(ref.N, Phi), deviation) + _column_norms(A_half) * gap_A
     reach = np.empty(nv)
     for k in range(nv):
-        reach[k] = dt * dt * min(min(whole[k], first[k]), middle[k])
+        reach[k] = dt * dt * _least(_least(whole[k], first[k]), middle[k])
     return RigidReach(a0, q1, Phi, gap, gap_A, reach)
 
 
@@ -565,6 +567,14 @@ def _remainders(grad1, products, M_theta, Phi, phi, phi_u, gain, gap, gap_A, ref
 
 
 @jit
+def _least(x, y):  # type: ignore[no-untyped-def]
+    """``np.minimum(x, y)`` of two numbers: NaN if either is."""
+    if math.isnan(x) or math.isnan(y):
+        return math.nan
+    return min(x, y)
+
+
+@jit
 def _least_of_three(x0, x1, x2):  # type: ignore[no-untyped-def]
     """The index of the least of three numbers, the first on ties and the first NaN if any (``np.argmin``'s)."""
     values = (x0, x1, x2)
@@ -640,10 +650,10 @@ class RigidRowsAt(NamedTuple):
 
 @jit
 def own_rigid_state(model):  # type: ignore[no-untyped-def]
-    """``model`` with this step's own copies of what the next update refills and the rows at an input read: the state
-    ``q``, ``v``, ``M_theta`` and ``C_theta``; the other arrays are shared."""
-    return RigidModel(model.M_f, model.M_theta.copy(), model.C_theta.copy(), model.f_0, model.q.copy(), model.v.copy(), model.B,
-                      model.floor, model.has_floor, model.dt)
+    """``model`` with this step's own copies of what the next update refills: the state ``q``, ``v``, ``M_f``,
+    ``M_theta``, ``C_theta`` and ``f_0``; the other arrays (``B``, the floor) are shared."""
+    return RigidModel(model.M_f.copy(), model.M_theta.copy(), model.C_theta.copy(), model.f_0.copy(), model.q.copy(), model.v.copy(),
+                      model.B, model.floor, model.has_floor, model.dt)
 
 
 @jit

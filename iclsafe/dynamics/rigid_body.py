@@ -180,10 +180,16 @@ class RigidBodyDynamics(MujocoState, Dynamics):
         self._update_servos(self.f_0)
         self._updates += 1
 
+    def __getstate__(self) -> dict[str, object]:
+        """The state without the update's packed arguments (handles and views of this object's data, meaningless in a
+        copy or another process: they are made again at the first update)."""
+        state = dict(self.__dict__)
+        state["_update_args"] = None
+        return state
+
     def _update_arguments(self) -> BK.RigidUpdate:
         """What :func:`~iclsafe.dynamics._body_kernels.rigid_update` reads and writes: this object's arrays and its nominal
-        data's handle and views, made again when the data is not the one they were made for (a copy, an unpickled
-        object)."""
+        data's handle and views (made at the first update of this object, and again if its data was replaced)."""
         args, data = self._update_args, self.data
         if args is None or args.data != mujoco_calls.handle(data):
             nominal = self.model
@@ -201,9 +207,10 @@ class RigidBodyDynamics(MujocoState, Dynamics):
 
     # ------------------------------------------------------------- controller
     def inverse_dynamics(self, command: NDArray[np.float64], theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``u = B^+ (M_e(theta) qddot + C theta - f_0)``: the input whose Euler step realises ``qddot``."""
-        theta = np.asarray(theta, dtype=float)
-        return self._B_pinv @ (self.effective_inertia(theta) @ np.asarray(command, dtype=float) + self.C_theta @ theta - self.f_0)
+        """``u = B^+ (M_e(theta) qddot + C theta - f_0)``: the input whose Euler step realises ``qddot``
+        (:func:`~iclsafe.dynamics._body_kernels.rigid_inverse_dynamics`, also the compiled chunk's)."""
+        return np.asarray(BK.rigid_inverse_dynamics(self.M_f, self.M_theta, self.C_theta, self.f_0, self._B_pinv,
+                                                    np.ascontiguousarray(theta, dtype=float), np.ascontiguousarray(command, dtype=float)))
 
     # ------------------------------------------------------------------ rows
     def bind(self, barrier_sets: Sequence[BarrierSet], *, compiled: bool = True) -> RowBuilder:
@@ -215,12 +222,9 @@ class RigidBodyDynamics(MujocoState, Dynamics):
     def icl_increment(
         self, u: NDArray[np.float64], q_next: NDArray[np.float64], v_next: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        dv = np.asarray(v_next, dtype=float) - self._v
-        Y = self._Y
-        np.matmul(self.M_theta, dv, out=Y.T)
-        Y += self.dt * self.C_theta
-        z = self.dt * (self.B @ np.asarray(u, dtype=float) + self.f_0) - self.M_f @ dv
-        return Y, z
+        z = BK.rigid_increment(self.M_f, self.M_theta, self.C_theta, self.f_0, self.B, self.dt, self._v,
+                               np.ascontiguousarray(v_next, dtype=float), np.ascontiguousarray(u, dtype=float), self._Y)
+        return self._Y, z
 
     # ------------------------------------------------------------------ truth
     def true_theta(self, model: mujoco.MjModel) -> NDArray[np.float64]:

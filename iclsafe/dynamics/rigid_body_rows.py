@@ -149,7 +149,7 @@ class RigidBodyRowBuilder(EulerLagrangeRowBuilder):
         assert table is not None
         self.fill_coordinates()
         # the dynamics' arrays are filled in place at each update: the structure is made again only when one was replaced
-        state = (dyn.M_f, dyn.M_theta, dyn.C_theta, dyn.f_0, dyn.configuration, dyn.velocity, dyn.B)
+        state = (dyn.M_f, dyn.M_theta, dyn.C_theta, dyn.f_0, dyn.configuration, dyn.velocity, dyn.B, dyn.inertia_floor)
         cached = self._step_arguments
         if cached is None or not all(map(operator.is_, state, cached[0])):
             arguments = RK.RigidPrepare(self.row_table(), table.buffers(), self.rigid_model(), self._kinematics_arguments(), self._chains)
@@ -194,8 +194,8 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         self._barrier_state()
         dyn = cast(RigidBodyForm, builder.dynamics)
         shared = builder.rigid_model(self.q, self.v)
-        # this step's own copies of what the next update refills and the rows at an input read
-        self._rigid_model = shared._replace(M_theta=dyn.M_theta.copy(), C_theta=dyn.C_theta.copy())
+        # this step's own copies of what the next update refills (with_context and the rows at an input read them)
+        self._rigid_model = shared._replace(M_f=dyn.M_f.copy(), M_theta=dyn.M_theta.copy(), C_theta=dyn.C_theta.copy(), f_0=dyn.f_0.copy())
         self._prepare(context)
 
     def with_context(self, context: BoundContext) -> "RigidBodyStepRows":
@@ -216,7 +216,7 @@ class RigidBodyStepRows(EulerLagrangeStepRows):
         self._rigid_ref = ref
         self.context = _context_of(ref)
         self.known = self.context.known
-        n, nv = self.builder.n_rows, self.q.size
+        n, nv = self.builder.n_rows, self.builder.dynamics.model.nv
         self._h1, self._grad1, self._curvature = np.empty(n), np.empty((n, nv)), np.zeros(n)
 
     @property

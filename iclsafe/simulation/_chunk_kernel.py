@@ -31,6 +31,7 @@ from ..control.task_space import task_space_command
 from ..dynamics._dynamics_kernels import (
     euler_step, icl_increment, inverse_dynamics, regressor_increment, regressor_inverse, servo_box, servo_force, squared_norm,
 )
+from ..dynamics._body_kernels import RigidUpdate, rigid_increment, rigid_inverse_dynamics, rigid_update
 from ..dynamics.compiled_regressor import regressor_into
 from ..estimator._kernels import (
     CONTRACTION, FLOOR, FLOOR_INCREMENT, LAMBDA_MIN, PHI_NORM, SINCE_SAMPLE, STEPS_TOTAL, THETA_UB, UPDATES, SampleSettings,
@@ -313,25 +314,32 @@ def _task_command(task, v, position, velocity, acceleration):  # type: ignore[no
 
 
 @inline_jit
-def _nominal_input(control, q, v, theta, i, Mbar, cbar, f_known, v_last):  # type: ignore[no-untyped-def]
-    """The nominal controller's ``compute`` at row ``i`` of its reference table: ``(u_nom, reference position)``
-    (:class:`ComputedTorque`, or :class:`TaskSpaceComputedTorque` where ``control``'s task part says so); ``control``:
-    the :class:`ControlArgs`."""
+def _command(control, q, v, i):  # type: ignore[no-untyped-def]
+    """The nominal controller's commanded acceleration ``qddot`` ``(nv,)`` at row ``i`` of its reference table
+    (:class:`ComputedTorque`'s, or :class:`TaskSpaceComputedTorque`'s where ``control``'s task part says so);
+    ``control``: the :class:`ControlArgs`."""
     positions, velocities, accelerations, kp, kd = control.positions, control.velocities, control.accelerations, control.kp, control.kd
     error_limit, limited, task = control.error_limit, control.limited, control.task
     if task.is_task:
-        command = _task_command(task, v, positions[i], velocities[i], accelerations[i])
-    else:
-        n = q.size
-        command = np.empty(n)
-        for j in range(n):
-            error = positions[i, j] - q[j]
-            if limited:
-                error = min(max(error, -error_limit), error_limit)
-            command[j] = accelerations[i, j] + kd[j] * (velocities[i, j] - v[j]) + kp[j] * error
+        return _task_command(task, v, positions[i], velocities[i], accelerations[i])
+    n = q.size
+    command = np.empty(n)
+    for j in range(n):
+        error = positions[i, j] - q[j]
+        if limited:
+            error = min(max(error, -error_limit), error_limit)
+        command[j] = accelerations[i, j] + kd[j] * (velocities[i, j] - v[j]) + kp[j] * error
+    return command
+
+
+@inline_jit
+def _nominal_input(control, q, v, theta, i, Mbar, cbar, f_known, v_last):  # type: ignore[no-untyped-def]
+    """The nominal controller's ``compute`` at row ``i`` of its reference table: ``(u_nom, reference position)``
+    (:func:`_command`, then the Euler-Lagrange form's inverse dynamics); ``control``: the :class:`ControlArgs`."""
+    command = _command(control, q, v, i)
     u_nom = inverse_dynamics(theta, Mbar, control.fixed_inertia, control.implicit_dt, control.dofs, cbar, v_last, f_known,
                              control.B_pinv, command)
-    return u_nom, positions[i]
+    return u_nom, control.positions[i]
 
 
 @inline_jit
@@ -501,6 +509,101 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
         theta_before = theta.copy()
         theta_ub_before = scalars[THETA_UB]
         z = icl_increment(Y, Mbar, cbar, dt, v_last, p_qvel.copy(), implicit, dofs, hB, applied, f_known, fixed_inertia)
+        # 5-6. the estimator's step (the sample when due) and the row
+        row_values = StepRow(q, v, y, reference, u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
+                             scalars[LAMBDA_MIN], active)
+        if not _learn(estimator, trace, row + s, row_values, Y, z):
+            return s, ESTIMATE, z, u_last, 0.0
+    return n, DONE, z, u_last, 0.0
+
+
+# ------------------------------------------------------------------------- the rigid-body form
+class RigidNominalArgs(NamedTuple):
+    """The nominal model of the rigid-body form (:class:`~iclsafe.dynamics.RigidBodyDynamics`): its update's
+    :class:`~iclsafe.dynamics._body_kernels.RigidUpdate` (the dynamics' arrays and the nominal data's handle), the
+    data's ``qpos``, ``qvel``, the barrier coordinates' gathers as in :class:`NominalArgs` (``sources``,
+    ``gather_source``, ``gather_index``, into ``ys``) and the :class:`ServoArgs`."""
+
+    update: RigidUpdate
+    qpos: np.ndarray
+    qvel: np.ndarray
+    sources: tuple  # type: ignore[type-arg]
+    gather_source: np.ndarray
+    gather_index: np.ndarray
+    ys: np.ndarray
+    servo: ServoArgs
+
+
+class RigidDataArgs(NamedTuple):
+    """The rigid-body form's ICL data (:func:`~iclsafe.dynamics._body_kernels.rigid_increment`): the dynamics'
+    regressor buffer ``Y`` ``(nv, p)``, its input map ``B`` ``(nv, m)`` and step ``dt`` [s]."""
+
+    Y: np.ndarray
+    B: np.ndarray
+    dt: float
+
+
+@inline_jit
+def _rigid_nominal(nominal):  # type: ignore[no-untyped-def]
+    """:meth:`RigidBodyDynamics.update` at the state already written into the nominal data, and the barrier coordinates
+    there; ``nominal`` is the :class:`RigidNominalArgs`."""
+    update, qpos, qvel, sources, source, index, ys, servo = nominal
+    update.v[:] = qvel
+    rigid_update(update)
+    if servo.active:
+        servo_force(servo.K, servo.D, servo.c, qpos, update.v, update.f_0)
+    if servo.boxed:
+        servo_box(servo.actuators, servo.gain, servo.bias, servo.force_lower, servo.force_upper, servo.length, servo.velocity,
+                  servo.lower, servo.upper, servo.box_lower, servo.box_upper)
+    for r in range(ys.size):
+        ys[r] = sources[source[r]][index[r]]
+
+
+@jit
+def advance_rigid(plant, nominal, control, filt, estimator, data, trace, row, i, n):  # type: ignore[no-untyped-def]
+    """:func:`advance` for the rigid-body form: the same steps for the :class:`PlantArgs`, :class:`RigidNominalArgs`,
+    :class:`ControlArgs` (its ``B_pinv``; the Euler-Lagrange fields unread), :class:`FilterArgs`,
+    :class:`EstimatorArgs`, :class:`RigidDataArgs` and :class:`TraceArgs`, with this form's update, inverse dynamics
+    and ICL data (:mod:`iclsafe.dynamics._body_kernels`). Returns as :func:`advance` does."""
+    plant, nominal, control, filt, estimator, data, trace = borrow((plant, nominal, control, filt, estimator, data, trace))
+    p_model, p_data, p_qpos, p_qvel, p_ctrl, p_time, p_nefc, warning_number, bad_warnings, p_lo, p_hi, dt = plant
+    n_qpos, n_qvel, up = nominal.qpos, nominal.qvel, nominal.update
+    fixed_theta, use_fixed = control.fixed_theta, control.use_fixed
+    Y, B, form_dt = data
+    theta, scalars = estimator.theta, estimator.scalars
+    u_last = np.zeros(filt.lo.size)
+    z = np.zeros(Y.shape[0])
+    for s in range(n):
+        q = p_qpos.copy()
+        v = p_qvel.copy()
+        # 1-2. the nominal model and input
+        n_qpos[:] = q
+        n_qvel[:] = v
+        _rigid_nominal(nominal)
+        command = _command(control, q, v, i + s)
+        u_nom = rigid_inverse_dynamics(up.M_f, up.M_theta, up.C_theta, up.f_0, control.B_pinv, fixed_theta if use_fixed else theta,
+                                       command)
+        reference = control.positions[i + s]
+        if not math.isfinite(np.sum(u_nom * u_nom)):
+            return s, REDO, z, u_last, 0.0
+        # 3. the filter
+        servo = nominal.servo
+        lo, hi = (servo.box_lower, servo.box_upper) if servo.boxed else (filt.lo, filt.hi)
+        usual, u, h, psi, y, theta_con, active = _filter(filt, estimator, u_nom, lo, hi)
+        if not usual:
+            return s, REDO, z, u_last, 0.0
+        u_last = u.copy()
+        # 4. the plant
+        applied = np.minimum(np.maximum(u, p_lo), p_hi)
+        p_ctrl[:] = applied
+        start = p_time[0]
+        mj.step(p_model, p_data)
+        if abs(p_time[0] - (start + dt)) > 0.5 * dt or p_nefc[0] != 0 or (start == 0.0 and _warned(warning_number, bad_warnings)):
+            return s, PLANT, z, u_last, start
+        # 5. the estimator's data and step
+        theta_before = theta.copy()
+        theta_ub_before = scalars[THETA_UB]
+        z = rigid_increment(up.M_f, up.M_theta, up.C_theta, up.f_0, B, form_dt, up.v, p_qvel.copy(), applied, Y)
         # 5-6. the estimator's step (the sample when due) and the row
         row_values = StepRow(q, v, y, reference, u_nom, applied, h, psi, theta_con, theta_before, theta_ub_before,
                              scalars[LAMBDA_MIN], active)

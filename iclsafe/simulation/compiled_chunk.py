@@ -7,7 +7,8 @@ driver calls it between the events only Python handles (a truth change, a stop r
 sinks), and does itself each step the chunk hands back (:data:`~iclsafe.simulation._chunk_kernel.REDO` ...).
 
 Which loops it takes (:meth:`CompiledSteps.build` says why not, otherwise): a :class:`~iclsafe.plants.MujocoPlant`;
-the Euler-Lagrange form with its kernels on; every barrier set on built-in coordinates (a site, a body,
+the Euler-Lagrange form or the rigid-body form (:func:`~iclsafe.simulation._chunk_kernel.advance_rigid`) with its
+kernels on; every barrier set on built-in coordinates (a site, a body,
 joint positions) with built-in class-K functions, so that the filter's whole step is one compiled call (a barrier
 of the user's own among them is called from it: :mod:`iclsafe.barriers.python_calls`)
 (:meth:`~iclsafe.dynamics.RowBuilder.step_arguments`; MuJoCo's kinematics called from it for chains); the filter's compiled bound and its projection QP on bounded
@@ -30,7 +31,7 @@ from numpy.typing import NDArray
 from .. import mujoco_calls
 from ..barriers import BodyPosition, JointPositions, SitePosition
 from ..control import ComputedTorque, FirstOrderTracking, TaskSpaceComputedTorque
-from ..dynamics import EulerLagrangeDynamics, RegressorDynamics
+from ..dynamics import EulerLagrangeDynamics, RegressorDynamics, RigidBodyDynamics
 from ..estimator import ICLEstimator
 from ..filter import Mode, ProjectionQP, SafetyFilter
 from ..plants import EulerPlant, MujocoPlant
@@ -58,7 +59,8 @@ class CompiledSteps:
 
     def __init__(self, loop: ClosedLoopParts, trace: Trace, truth: NDArray[np.float64], gathers: tuple[NDArray[np.int64], NDArray[np.int64]]) -> None:
         plant, dyn, filt, ctrl, est = loop.plant, loop.dynamics, loop.safety_filter, loop.controller, loop.estimator
-        assert isinstance(plant, MujocoPlant) and isinstance(dyn, EulerLagrangeDynamics) and isinstance(ctrl, (ComputedTorque, TaskSpaceComputedTorque))
+        assert isinstance(plant, MujocoPlant) and isinstance(dyn, (EulerLagrangeDynamics, RigidBodyDynamics))
+        assert isinstance(ctrl, (ComputedTorque, TaskSpaceComputedTorque))
         assert isinstance(est, ICLEstimator) and isinstance(filt, SafetyFilter) and filt._kernel is not None
         self.loop = loop
         self._bind_plant()
@@ -67,18 +69,30 @@ class CompiledSteps:
         source, index = gathers
         builder = loop.row_builder
         table = builder._fused  # type: ignore[attr-defined]
-        self.nominal_args = C.NominalArgs(
-            mujoco_calls.handle(dyn.model), mujoco_calls.handle(nd), nd.qpos, nd.qvel, dyn.Mbar, dyn.cbar, dyn.f_known,
-            nd.qfrc_bias, nd.qfrc_passive, dyn._v, sources, source, index, table.ys, _servo_arguments(dyn),
-        )
         kp, kd, error_limit, limited = _joint_gains(ctrl, dyn.model.nq)
+        self.nominal_args: C.NominalArgs | C.RigidNominalArgs
+        self._data: C.DataArgs | C.RigidDataArgs
+        if isinstance(dyn, RigidBodyDynamics):  # (its update, inverse dynamics and data: iclsafe.dynamics._body_kernels)
+            self._kernel = C.advance_rigid
+            self.nominal_args = C.RigidNominalArgs(
+                dyn._update_arguments(), nd.qpos, nd.qvel, sources, source, index, table.ys, _servo_arguments(dyn),
+            )
+            fixed_inertia, implicit_dt = np.zeros((dyn.model.nv, dyn.model.nv)), 0.0  # (the Euler-Lagrange controller's; unread)
+            self._data = C.RigidDataArgs(dyn._Y, np.ascontiguousarray(dyn.B, dtype=float), float(dyn.dt))
+        else:
+            self._kernel = C.advance
+            self.nominal_args = C.NominalArgs(
+                mujoco_calls.handle(dyn.model), mujoco_calls.handle(nd), nd.qpos, nd.qvel, dyn.Mbar, dyn.cbar, dyn.f_known,
+                nd.qfrc_bias, nd.qfrc_passive, dyn._v, sources, source, index, table.ys, _servo_arguments(dyn),
+            )
+            fixed_inertia, implicit_dt = dyn.fixed_inertia, dyn.implicit * dyn.dt
+            self._data = C.DataArgs(dyn._Y, dyn._hB, bool(dyn.implicit), dyn.fixed_inertia, dyn._dofs_int)
         self._control = C.ControlArgs(
-            np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)), kp, kd, error_limit, limited, dyn.fixed_inertia,
-            dyn.implicit * dyn.dt, dyn._dofs_int, dyn._B_pinv, np.zeros(0), False, _task_arguments(ctrl, dyn),
+            np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)), kp, kd, error_limit, limited, fixed_inertia, implicit_dt, dyn._dofs_int,
+            dyn._B_pinv, np.zeros(0), False, _task_arguments(ctrl, dyn),
         )
         self._filter = _filter_arguments(loop)
         self.trace_args = _trace_arguments(trace, truth)
-        self._data = C.DataArgs(dyn._Y, dyn._hB, bool(dyn.implicit), dyn.fixed_inertia, dyn._dofs_int)
 
     def _bind_plant(self) -> None:
         """The plant's arguments, for its model and data now (a truth change gives the plant a new copy of both)."""
@@ -131,7 +145,7 @@ class CompiledSteps:
         estimator = _estimator_arguments(est, theta, scalars)
         trace_args = self.trace_args._replace(truth=truth)
         try:
-            done, code, z, u_last, start = C.advance(
+            done, code, z, u_last, start = self._kernel(
                 self.plant_args, self.nominal_args, control, filt_args, estimator, self._data, trace_args, row, i, n,
             )
         except SystemError as error:  # a signal handler raised (a second stop request) while the chunk ran
@@ -248,7 +262,7 @@ def _trace_arguments(trace: Trace, truth: NDArray[np.float64]) -> C.TraceArgs:
     )
 
 
-def _servo_arguments(dyn: EulerLagrangeDynamics) -> C.ServoArgs:
+def _servo_arguments(dyn: EulerLagrangeDynamics | RigidBodyDynamics) -> C.ServoArgs:
     """The servos' part of the nominal model's arguments (placeholders for a model of motors only)."""
     nv, nu = dyn.model.nv, dyn.n_inputs
     K, D, c = dyn._servo if dyn._servo is not None else (np.zeros((nv, nv)), np.zeros((nv, nv)), np.zeros(nv))
@@ -273,7 +287,7 @@ def _joint_gains(ctrl: Any, nq: int) -> tuple[NDArray[np.float64], NDArray[np.fl
     )
 
 
-def _task_arguments(ctrl: Any, dyn: EulerLagrangeDynamics) -> C.TaskArgs:
+def _task_arguments(ctrl: Any, dyn: EulerLagrangeDynamics | RigidBodyDynamics) -> C.TaskArgs:
     """The task part of the chunk's controller arguments (placeholders for a joint-space controller)."""
     nv = dyn.model.nv
     if not isinstance(ctrl, TaskSpaceComputedTorque):
@@ -295,7 +309,7 @@ def _parts_refusal(loop: ClosedLoopParts) -> str | None:
     checks = (
         (mujoco_calls.LAYOUT_PROBLEM is None, mujoco_calls.LAYOUT_PROBLEM),
         (type(plant) is MujocoPlant, f"the plant is a {type(plant).__name__}"),
-        (type(dyn) is EulerLagrangeDynamics, f"the dynamics are {type(dyn).__name__}"),
+        (type(dyn) in (EulerLagrangeDynamics, RigidBodyDynamics), f"the dynamics are {type(dyn).__name__}"),
         (type(ctrl) is ComputedTorque or (type(ctrl) is TaskSpaceComputedTorque and not ctrl.coordinates.affine),
          f"the controller is a {type(ctrl).__name__}"),
         (filt._range is not None, "an input has no limits"),
