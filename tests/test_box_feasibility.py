@@ -114,6 +114,7 @@ def test_a_sub_box_narrows_the_models_and_a_box_outside_theta_is_refused() -> No
         oracle.check(np.zeros(3), v)
 
 
+@pytest.mark.xdist_group("payload")  # (one worker compiles the payload arm's kernels: README, the test command)
 def test_the_payload_points_are_consistent_payloads_written_as_given() -> None:
     """The payload form: point masses at the 8 corners of the 10 cm centre box at 3 kg, the bare body at 0 kg, each
     times the 8 damping vertices, random consistent payloads, the truth; every one inside Theta, and the model a slot

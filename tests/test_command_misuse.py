@@ -172,6 +172,7 @@ def test_a_flag_given_twice_is_refused_in_one_line(
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.xdist_group("payload")  # (one worker compiles the payload arm's kernels: README, the test command)
 def test_every_payload_change_applies(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Before: two --payload-change flags ran only the second."""
     summary = tmp_path / "s.json"
@@ -187,6 +188,7 @@ def test_every_payload_change_applies(tmp_path: Path, capsys: pytest.CaptureFixt
     assert first - second == pytest.approx(2.0)  # 2.5 kg then 0.5 kg on the same link
 
 
+@pytest.mark.xdist_group("payload")  # (one worker compiles the payload arm's kernels: README, the test command)
 def test_two_payload_changes_at_one_time_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     summary = tmp_path / "s.json"
     status = main([

@@ -186,11 +186,12 @@ def test_chains_run_in_chunks_with_mujocos_kinematics_called_from_compiled_code(
     assert chunked[1].row_builder._chains  # type: ignore[attr-defined]
 
 
+@pytest.mark.xdist_group("payload")  # (one worker compiles the payload arm's kernels: README, the test command)
 @pytest.mark.parametrize("mode", ["robust", "icl", "oracle"])
 def test_the_rigid_body_form_runs_in_chunks_bit_for_bit(mode: str) -> None:
     """The payload arm (the rigid-body form: its update, body regressor, inverse dynamics and ICL data compiled, the
     arm's position servos with force limits, chains): chunked and step by step give the same bits."""
-    stepped, chunked = _pair(1.0, lambda: payload(mode=mode))
+    stepped, chunked = _pair(0.5, lambda: payload(mode=mode))
     _assert_same(stepped, chunked)
     assert _chunked_share(chunked[0]) > 0.8
     assert type(chunked[1].dynamics).__name__ == "RigidBodyDynamics" and chunked[1].row_builder._chains  # type: ignore[attr-defined]

@@ -254,9 +254,9 @@ def test_compiled_equals_reference_through_a_change_of_the_truth_and_its_self_ch
 _STEP_TRANSCRIPTION = """
 import json, sys
 import numpy as np
-from iclsafe.scenarios import light_arm, point_mass, two_link_arm
+from iclsafe.scenarios import light_arm, payload, point_mass, two_link_arm
 out = {}
-for name, build in (("point_mass", point_mass), ("two_link_arm", two_link_arm), ("light_arm", light_arm)):
+for name, build in (("point_mass", point_mass), ("two_link_arm", two_link_arm), ("light_arm", light_arm), ("payload", payload)):
     loop = build(mode="icl").loop
     dyn, est = loop.dynamics, loop.estimator
     q0, v0 = loop.initial_state
@@ -292,7 +292,8 @@ json.dump(out, sys.stdout)
 
 def test_the_dynamics_and_estimator_kernels_equal_the_same_code_run_as_plain_python() -> None:
     """The transcription check of the one implementation of the dynamics' and the estimator's step: compiled against
-    the same source under NUMBA_DISABLE_JIT=1, on random states of three models (inverse dynamics, ICL data) and on
+    the same source under NUMBA_DISABLE_JIT=1, on random states of four models (inverse dynamics, ICL data; the payload
+    arm's rigid-body form with its body regressor and update) and on
     3000 steps of MuJoCo's data whose truth changes at step 2500 (estimate, certificate, events, the self-check's
     restart)."""
     import json
@@ -306,9 +307,9 @@ def test_the_dynamics_and_estimator_kernels_equal_the_same_code_run_as_plain_pyt
         done = subprocess.run([sys.executable, "-c", _STEP_TRANSCRIPTION], capture_output=True, text=True, env=env, timeout=600, check=True)
         results[jit] = json.loads(done.stdout)
     compiled, plain = results["0"], results["1"]
-    assert compiled.keys() == plain.keys() and len(compiled) == 4
+    assert compiled.keys() == plain.keys() and len(compiled) == 5
     worst = 0.0
-    for key in ("point_mass/dynamics", "two_link_arm/dynamics", "light_arm/dynamics"):
+    for key in ("point_mass/dynamics", "two_link_arm/dynamics", "light_arm/dynamics", "payload/dynamics"):
         for a, b in zip(compiled[key]["inverse"], plain[key]["inverse"]):
             worst = max(worst, relative_difference(a, b))
         for (Ya, za), (Yb, zb) in zip(compiled[key]["data"], plain[key]["data"]):
@@ -324,9 +325,10 @@ def test_the_dynamics_and_estimator_kernels_equal_the_same_code_run_as_plain_pyt
 _TRANSCRIPTION = """
 import json, sys
 import numpy as np
-from iclsafe.scenarios import light_arm, paper_example, point_mass, two_link_arm
+from iclsafe.scenarios import light_arm, paper_example, payload, point_mass, two_link_arm
 out = {}
-for name, build in (("point_mass", point_mass), ("two_link_arm", two_link_arm), ("paper_example", paper_example), ("light_arm", light_arm)):
+for name, build in (("point_mass", point_mass), ("two_link_arm", two_link_arm), ("paper_example", paper_example), ("light_arm", light_arm),
+                    ("payload", payload)):
     for mode in ("robust", "icl", "oracle"):
         loop = build(mode=mode).loop
         dyn, filt, builder = loop.dynamics, loop.safety_filter, loop.row_builder
@@ -349,7 +351,8 @@ json.dump(out, sys.stdout)
 
 def test_the_row_kernels_equal_the_same_code_run_as_plain_python() -> None:
     """The transcription check: the compiled row kernels against the same source with NUMBA_DISABLE_JIT=1,
-    on random states, inputs and certificates of every scenario and mode (<= 1e-12 relative)."""
+    on random states, inputs and certificates of every scenario and mode, the payload arm's rigid-body rows included
+    (<= 1e-12 relative)."""
     import json
     import os
     import subprocess
@@ -360,7 +363,7 @@ def test_the_row_kernels_equal_the_same_code_run_as_plain_python() -> None:
         env = {**os.environ, "NUMBA_DISABLE_JIT": jit}
         done = subprocess.run([sys.executable, "-c", _TRANSCRIPTION], capture_output=True, text=True, env=env, timeout=600, check=True)
         results[jit] = json.loads(done.stdout)
-    assert results["0"].keys() == results["1"].keys() and len(results["0"]) == 12
+    assert results["0"].keys() == results["1"].keys() and len(results["0"]) == 15
     worst: dict[str, float] = {}
 
     def note(key: str, value: float) -> None:

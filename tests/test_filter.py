@@ -505,6 +505,7 @@ PAYLOAD_STATE = dict(
 )
 
 
+@pytest.mark.xdist_group("payload")  # (one worker compiles the payload arm's kernels: README, the test command)
 def test_cutting_planes_find_an_input_where_the_trust_region_does_not(monkeypatch: pytest.MonkeyPatch) -> None:
     """Step 4's second search at a recorded state of the 7-joint arm with an unknown payload (robust, the whole box):
     without it (and without step 5) the step is infeasible; with it the filter applies an input the rows built there

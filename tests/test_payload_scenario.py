@@ -14,6 +14,8 @@ from iclsafe import ConfigurationError
 from iclsafe.scenarios import PayloadConfig, payload, payload_parameters
 from iclsafe.simulation import TruthChange
 
+pytestmark = pytest.mark.xdist_group("payload")  # (one worker compiles the payload arm's kernels: README, the test command)
+
 
 def test_oracle_keeps_every_barrier_with_a_payload_that_changes() -> None:
     config = PayloadConfig()

@@ -28,6 +28,8 @@ from iclsafe.plants import MujocoPlant
 from iclsafe.scenarios import PANDA_MODEL
 from models import panda_with_motors
 
+pytestmark = pytest.mark.xdist_group("payload")  # (one worker compiles the payload arm's kernels: README, the test command)
+
 UNCERTAIN_JOINTS = ("joint1", "joint2", "joint4")
 COM_LOWER, COM_UPPER = (-0.05, -0.05, 0.08), (0.05, 0.05, 0.18)
 

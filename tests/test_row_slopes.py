@@ -37,6 +37,8 @@ SCENARIOS: dict[str, Callable[..., Any]] = {
     "point_mass": point_mass, "two_link_arm": two_link_arm, "panda": panda, "light_arm": light_arm,
     "paper_example": paper_example, "payload": payload,
 }
+NAMES = [pytest.param(name, marks=pytest.mark.xdist_group("payload")) if name == "payload" else name for name in sorted(SCENARIOS)]
+"""The scenarios as test parameters (the payload arm's in the worker that compiles its kernels: README, the test command)."""
 
 
 def _context(theta: np.ndarray, deviation: np.ndarray) -> BoundContext:
@@ -103,7 +105,7 @@ def _reach(step: Any, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q1, reach
 
 
-@pytest.mark.parametrize("name", sorted(SCENARIOS))
+@pytest.mark.parametrize("name", NAMES)
 def test_the_rows_slope_in_u_is_the_derivative_of_the_exact_row(name: str) -> None:
     worst, checked = 0.0, 0
     for builder, theta, deviation, u in _states(name):
@@ -123,6 +125,7 @@ def test_the_rows_slope_in_u_is_the_derivative_of_the_exact_row(name: str) -> No
     assert checked == 8 and worst <= TOLERANCE, f"{name}: {worst:.2e}"
 
 
+@pytest.mark.xdist_group("payload")  # (one worker compiles the payload arm's kernels: README, the test command)
 def test_the_fused_rigid_body_rows_are_the_set_by_set_rows() -> None:
     """The rows the filter uses on the payload arm (every barrier set in one compiled call, MuJoCo's kinematics called
     from compiled code) against the same kernels with the barriers evaluated set by set in Python: equal to round-off,
@@ -143,6 +146,7 @@ def test_the_fused_rigid_body_rows_are_the_set_by_set_rows() -> None:
     assert checked == 24 and worst <= 1e-12, f"{worst:.2e}"
 
 
+@pytest.mark.xdist_group("payload")  # (one worker compiles the payload arm's kernels: README, the test command)
 def test_the_curvature_slope_the_rigid_body_rows_leave_out_is_small() -> None:
     """What ``ConstraintRows.c_u`` says of the rigid-body rows: their slope without the curvature term's is within a
     few 1e-6 of the whole row's (measured 1.7e-6 to 3.7e-6 on the payload arm's states), not exact (so holding it in
@@ -159,7 +163,7 @@ def test_the_curvature_slope_the_rigid_body_rows_leave_out_is_small() -> None:
     assert TOLERANCE < worst <= 1e-5, f"{worst:.2e}"
 
 
-@pytest.mark.parametrize("name", sorted(SCENARIOS))
+@pytest.mark.parametrize("name", NAMES)
 def test_the_rows_coefficients_of_theta_are_the_derivative_of_the_exact_row(name: str) -> None:
     worst = 0.0
     for builder, theta, _, u in _states(name, count=2):
