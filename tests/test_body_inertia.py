@@ -13,6 +13,8 @@ from iclsafe.dynamics.body_inertia import OPTIONS, BodyRegressor, body_parameter
 from iclsafe.scenarios import PANDA_MODEL
 from models import panda_with_motors
 
+pytestmark = pytest.mark.xdist_group("payload")  # (one worker compiles the body kernels the payload arm's use: README, the test command)
+
 BODIES = ("link7", "link4")
 
 
@@ -164,3 +166,41 @@ def test_the_regressor_makes_mujocos_euler_step_exact_icl_data() -> None:
         worst = max(worst, float(np.abs(Y @ pi - forces).max()) / float(np.abs(forces).max()))
     print(f"Euler step: worst relative difference {worst:.2e}")
     assert worst <= 1e-10, worst
+
+
+def test_the_mass_option_on_a_body_of_zero_mass_is_refused_in_one_line() -> None:
+    """``"mass"`` scales the model's own parameters by ``m / m_0``: a body the model gives no mass (a welded frame)
+    has nothing to scale, and the regressor is refused when it is made, naming the body and what to do."""
+    xml = """<mujoco><worldbody><body name="arm"><joint name="j" axis="0 1 0"/><geom size="0.1" mass="1"/>
+             <body name="frame" pos="0 0 0.2"/></body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    with pytest.raises(ConfigurationError, match=r"uncertain body 'frame': option 'mass' scales .* its mass is 0\.0; .*'full'") as error:
+        BodyRegressor(model, {"frame": "mass"})
+    assert "\n" not in str(error.value)
+    assert BodyRegressor(model, {"frame": "full"}).dim == 10  # (the other options need no scale)
+
+
+def test_a_pickled_rigid_body_model_updates_its_own_data() -> None:
+    """The rigid-body form's update runs on handles of its nominal data packed once: a copy and an unpickled model
+    pack their own (the packed handles are not part of the state), and give the original's terms at the same state."""
+    import copy
+    import pickle
+
+    from iclsafe.dynamics import RigidBodyDynamics
+
+    model = panda_with_motors()
+    dynamics = RigidBodyDynamics(model, {"link7": "full"}, ("joint1", "joint4"))
+    rng = np.random.default_rng(4)
+    q, v = rng.uniform(-0.5, 0.5, model.nq), rng.uniform(-1.0, 1.0, model.nv)
+    dynamics.update(q, v, 0.0)
+    for other in (pickle.loads(pickle.dumps(dynamics)), copy.deepcopy(dynamics)):
+        assert other._update_args is None or other._update_args.data != dynamics._update_args.data
+        other.update(q + 0.1, v, 0.0)  # (moves only the copy)
+        dynamics.update(q, v, 0.0)
+        M_f, M_theta, f_0 = dynamics.M_f.copy(), dynamics.M_theta.copy(), dynamics.f_0.copy()
+        other.update(q, v, 0.0)
+        assert other.data is not dynamics.data and other._update_args.data != dynamics._update_args.data
+        np.testing.assert_array_equal(other.M_f, M_f)
+        np.testing.assert_array_equal(other.M_theta, M_theta)
+        np.testing.assert_array_equal(other.f_0, f_0)
+        np.testing.assert_array_equal(dynamics.M_f, M_f)  # (the original's own data was not written by the copy)

@@ -155,7 +155,7 @@ class BodyRegressor:
             self.known[body] = body_parameters(model, body)
             if option == "mass" and not self.known[body][0] > 0.0:
                 raise ConfigurationError(
-                    f"uncertain body {body!r}: option 'mass' scales the model's own parameters, but its mass is {self.known[body][0]!r}; "
+                    f"uncertain body {body!r}: option 'mass' scales the model's own parameters, but its mass is {float(self.known[body][0])!r}; "
                     "give the body a positive mass in the MJCF or use 'mass+com' or 'full'"
                 )
             names += [f"{body}.m"] if option == "mass" else [f"{body}.{n}" for n in INERTIAL_NAMES[: OPTIONS[option]]]
