@@ -198,6 +198,7 @@ def test_a_barrier_too_wide_for_the_exchange_is_refused() -> None:
 
 
 def test_the_regions_are_reused_and_their_end_is_one_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    gc.collect()  # (earlier tests' garbage owners freed first: a region they free below would be the one handed out next)
     owner = type("Owner", (), {})()
     first = python_calls.register(far_function(), owner)
     del owner
