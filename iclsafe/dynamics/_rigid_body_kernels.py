@@ -89,14 +89,17 @@ class RigidReference(NamedTuple):
 class RigidReach(NamedTuple):
     """The step under one input (:func:`rigid_step`): ``a0`` and ``q1`` ``(nv,)`` at the reference parameters,
     ``Phi`` ``(nv, p)`` (``Phi_j = C_j + M_j a_0``), ``gap >= max ||Phi Delta||_{F^-1}``, ``gap_A >= max ||Phi
-    Delta||_A`` and ``reach`` ``(nv,)``, the per-joint bound on ``dt^2 |eta|`` (how far the true next configuration is
-    from ``q1``; zeros for known parameters, ``inf`` where no bound is usable)."""
+    Delta||_A``, the vertices ``x_gap``, ``x_gap_A`` ``(p,)`` where each group of the two reaches its maximum (for the
+    gaps' slopes; zeros where there are no gaps) and ``reach`` ``(nv,)``, the per-joint bound on ``dt^2 |eta|`` (how far
+    the true next configuration is from ``q1``; zeros for known parameters, ``inf`` where no bound is usable)."""
 
     a0: np.ndarray
     q1: np.ndarray
     Phi: np.ndarray
     gap: float
     gap_A: float
+    x_gap: np.ndarray
+    x_gap_A: np.ndarray
     reach: np.ndarray
 
 
@@ -134,6 +137,24 @@ def box_norm_vertices(Z, deviation):  # type: ignore[no-untyped-def]
         for j in range(start, stop):
             x[j] = best_signs[j - start] * deviation[j]
     return x
+
+
+@jit
+def box_norm_with_vertex(Z, deviation):  # type: ignore[no-untyped-def]
+    """:func:`box_norm_stack` of one matrix ``Z`` ``(n, p)`` and :func:`box_norm_vertices`' vertex ``(p,)``, from one
+    walk of each group: ``(bound, x)``."""
+    n, p = Z.shape
+    x = deviation.copy()
+    value = np.empty(n)
+    signs = np.ones(min(p, 10))
+    best_signs = np.ones(min(p, 10))
+    total = 0.0
+    for start in range(0, p, 10):
+        stop = min(start + 10, p)
+        total += math.sqrt(_group_walk(Z, deviation, start, stop, value, signs, best_signs))
+        for j in range(start, stop):
+            x[j] = best_signs[j - start] * deviation[j]
+    return total, x
 
 
 @jit
@@ -394,6 +415,17 @@ def _spread(model, deviation, L_inv):  # type: ignore[no-untyped-def]
     eps_M = 0.0
     for j in range(p):
         M_j = 0.5 * (model.M_theta[j] + model.M_theta[j].T)
+        k = _single_diagonal(M_j)
+        if k == -2:  # (zero: adds nothing)
+            continue
+        if k >= 0:  # c e_k e_k^T (a damping): |M_j| = |c| e_k e_k^T, ||L_inv M_j L_inv^T|| = |c| ||L_inv e_k||^2
+            size = abs(M_j[k, k])
+            column = 0.0
+            for a in range(nv):
+                column += L_inv[a, k] * L_inv[a, k]
+            eps_M += deviation[j] * (size * column)
+            S[k, k] += deviation[j] * size
+            continue
         scaled = mm(mm(L_inv, M_j), L_inv_T)
         largest = 0.0
         for value in np.linalg.eigvalsh(0.5 * (scaled + scaled.T)):
@@ -403,6 +435,20 @@ def _spread(model, deviation, L_inv):  # type: ignore[no-untyped-def]
             values, vectors = np.linalg.eigh(M_j)
             S += deviation[j] * _matrix_function(vectors, np.abs(values))
     return S, eps_M
+
+
+@jit
+def _single_diagonal(M):  # type: ignore[no-untyped-def]
+    """``k`` where ``M`` is zero but for its entry ``(k, k)``; -2 where it is all zero, -1 otherwise."""
+    n = M.shape[0]
+    found = -2
+    for a in range(n):
+        for b in range(n):
+            if M[a, b] != 0.0:
+                if a != b or found != -2:
+                    return -1
+                found = a
+    return found
 
 
 @jit
@@ -446,14 +492,12 @@ def rigid_step(u, model, ref):  # type: ignore[no-untyped-def]
                 s += M_theta[j, a, b] * a0[b]
             Phi[a, j] += s
     if ref.known:
-        return RigidReach(a0, q1, Phi, 0.0, 0.0, np.zeros(nv))
+        return RigidReach(a0, q1, Phi, 0.0, 0.0, np.zeros(p), np.zeros(p), np.zeros(nv))
     if not ref.mu > 0.0:
-        return RigidReach(a0, q1, Phi, 0.0, 0.0, np.full(nv, np.inf))
+        return RigidReach(a0, q1, Phi, 0.0, 0.0, np.zeros(p), np.zeros(p), np.full(nv, np.inf))
     deviation, F_inv, A_half = ref.deviation, ref.F_inv, ref.A_half
-    pair = np.empty((2, nv, p))
-    pair[0], pair[1] = mm(F_inv, Phi), mm(A_half, Phi)
-    gaps = box_norm_stack(pair, deviation)
-    gap, gap_A = gaps[0], gaps[1]
+    gap, x_gap = box_norm_with_vertex(mm(F_inv, Phi), deviation)
+    gap_A, x_gap_A = box_norm_with_vertex(mm(A_half, Phi), deviation)
     whole = _column_norms(F_inv) * gap
     columns = _products(M_theta, ref.Mr_inv)  # (nv, p, nv): M_j M_r^-1 e_k (M_r^-1 symmetric: its rows are its columns)
     first = _abs_dot(mm(ref.Mr_inv, Phi), deviation) + box_norm_stack(_metric_stack(F_inv, columns), deviation) * gap
@@ -461,7 +505,7 @@ def rigid_step(u, model, ref):  # type: ignore[no-untyped-def]
     reach = np.empty(nv)
     for k in range(nv):
         reach[k] = dt * dt * _least(_least(whole[k], first[k]), middle[k])
-    return RigidReach(a0, q1, Phi, gap, gap_A, reach)
+    return RigidReach(a0, q1, Phi, gap, gap_A, x_gap, x_gap_A, reach)
 
 
 # --------------------------------------------------------------------------- the rows at an input
@@ -496,15 +540,15 @@ def rigid_assemble(u, model, ref, reach, h, target, h1, grad1, curvature, lift):
             remainder = _remainders(grad1, products, M_theta, Phi, phi, phi_u, gain, reach.gap, reach.gap_A, ref, on_gap, on_gap_A)
             remainder += (1.0 + lift * dt) * curvature / dt
     c = psi_next - target - mv(a, u) - mv(phi, theta_ref) + remainder
-    c_u = _c_slope(phi_u, theta_ref, remainder, usable and not ref.known, Phi, ref, M_theta, on_gap, on_gap_A)
+    c_u = _c_slope(phi_u, theta_ref, remainder, usable and not ref.known, reach, ref, M_theta, on_gap, on_gap_A)
     return RowArrays(a, phi, c, remainder, psi_next, phi_u, c_u)
 
 
 @jit
-def _c_slope(phi_u, theta_ref, remainder, bounded, Phi, ref, M_theta, on_gap, on_gap_A):  # type: ignore[no-untyped-def]
+def _c_slope(phi_u, theta_ref, remainder, bounded, reach, ref, M_theta, on_gap, on_gap_A):  # type: ignore[no-untyped-def]
     """``d c / du`` ``(d, m)``: ``-(d phi / du)^T theta_ref``, plus, where the rows have finite remainders that
-    bound (``bounded``), the remainders' slope through ``gap`` and ``gap_A`` (:func:`_gap_slope`, times ``on_gap``,
-    ``on_gap_A`` per row)."""
+    bound (``bounded``), the remainders' slope through ``gap`` and ``gap_A`` (:func:`_gap_slope` at the
+    :class:`RigidReach`'s vertices, times ``on_gap``, ``on_gap_A`` per row)."""
     d, p, m = phi_u.shape
     c_u = np.zeros((d, m))
     for i in range(d):
@@ -515,8 +559,8 @@ def _c_slope(phi_u, theta_ref, remainder, bounded, Phi, ref, M_theta, on_gap, on
     for i in range(d):
         finite = finite and math.isfinite(remainder[i])
     if bounded and finite:
-        slope_gap = _gap_slope(ref.F_inv, Phi, ref.deviation, M_theta, ref.K)
-        slope_gap_A = _gap_slope(ref.A_half, Phi, ref.deviation, M_theta, ref.K)
+        slope_gap = _gap_slope(ref.F_inv, reach.Phi, reach.x_gap, M_theta, ref.K)
+        slope_gap_A = _gap_slope(ref.A_half, reach.Phi, reach.x_gap_A, M_theta, ref.K)
         for i in range(d):
             for col in range(m):
                 c_u[i, col] += on_gap[i] * slope_gap[col] + on_gap_A[i] * slope_gap_A[col]
@@ -590,11 +634,10 @@ def _least_of_three(x0, x1, x2):  # type: ignore[no-untyped-def]
 
 
 @jit
-def _gap_slope(metric, Phi, deviation, M_theta, K):  # type: ignore[no-untyped-def]
-    """``d gap / du`` ``(m,)`` of the bound ``max ||metric Phi Delta||`` at its maximising vertices: ``Phi Delta`` moves
-    with ``u`` as ``(sum_j Delta_j M_j) K``."""
+def _gap_slope(metric, Phi, x, M_theta, K):  # type: ignore[no-untyped-def]
+    """``d gap / du`` ``(m,)`` of the bound ``max ||metric Phi Delta||`` at its maximising vertices ``x`` ``(p,)`` (the
+    groups' side by side, :func:`box_norm_with_vertex`): ``Phi Delta`` moves with ``u`` as ``(sum_j Delta_j M_j) K``."""
     Z = mm(metric, Phi)
-    x = box_norm_vertices(Z, deviation)
     nv, p = Z.shape
     m = K.shape[1]
     slope = np.zeros(m)
