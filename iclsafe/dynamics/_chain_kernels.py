@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import mujoco_calls as mj
-from .._jit import jit
+from .._jit import inline_jit, jit
 from ..rows.compiled import register_compiled_rows
 from ._rows_kernels import (
     RowsAt, RowsPrepare, affine_prepare, affine_rows, all_prepare, all_rows, el_step, own_coordinates, own_state,
@@ -67,6 +67,31 @@ def chain_points(model, data, sources, chains, jacp, ys, Js, with_jacobian):  # 
                 Js[y0 + r, :] = jacp[axis, :]
 
 
+@inline_jit
+def chains_now(kin, buffers, q, v, dt):  # type: ignore[no-untyped-def]
+    """Every chain's point and Jacobian at the nominal data's state (``buffers.ys``, ``buffers.Js``) and its point one
+    Euler step back, at ``q - dt v`` (``buffers.ys_prev``; the scratch data's kinematics): ``kin`` as in the module
+    docstring, ``buffers`` the table's :class:`~iclsafe.dynamics._rows_kernels.Coordinates`."""
+    model, nominal, nominal_sources, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
+    chain_points(model, nominal, nominal_sources, chains, jacp, buffers.ys, buffers.Js, True)
+    for j in range(q.size):
+        scratch_qpos[j] = q[j] - dt * v[j]  # the previous configuration of the Euler step
+    mj.kinematics(model, scratch)
+    chain_points(model, scratch, scratch_sources, chains, jacp, buffers.ys_prev, buffers.Js, False)
+
+
+@inline_jit
+def chains_at(kin, coords, q, with_jacobian):  # type: ignore[no-untyped-def]
+    """Every chain's point (``coords.ys1``) and, ``with_jacobian``, its Jacobian (``coords.Js1``) at the configuration
+    ``q`` (the scratch data's kinematics)."""
+    model, _, _, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
+    scratch_qpos[:] = q
+    mj.kinematics(model, scratch)
+    if with_jacobian:
+        mj.com_pos(model, scratch)
+    chain_points(model, scratch, scratch_sources, chains, jacp, coords.ys1, coords.Js1, with_jacobian)
+
+
 @jit
 def chain_prepare(prepare, theta_ref, deviation, deviation_norm, theta_lower):  # type: ignore[no-untyped-def]
     """``_FusedStepRows.__init__`` for a table with chains (``prepare``: :class:`ChainPrepare`): ``(h, psi, target, ys,
@@ -74,14 +99,8 @@ def chain_prepare(prepare, theta_ref, deviation, deviation_norm, theta_lower):  
     ``ys`` holds the points at the state of the last update (every set's); the chains' Jacobians there are computed
     here, on the nominal data."""
     (table, buffers, shared), kin = prepare
-    model, nominal, nominal_sources, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
-    chain_points(model, nominal, nominal_sources, chains, jacp, buffers.ys, buffers.Js, True)
     step = own_state(shared)
-    q, v, dt = step.q, step.v, step.dt
-    for j in range(q.size):
-        scratch_qpos[j] = q[j] - dt * v[j]  # the previous configuration of the Euler step
-    mj.kinematics(model, scratch)
-    chain_points(model, scratch, scratch_sources, chains, jacp, buffers.ys_prev, buffers.Js, False)
+    chains_now(kin, buffers, step.q, step.v, step.dt)
     n = table.kind.size
     h, psi, target, ref = all_prepare(table, buffers, step, theta_ref, deviation, theta_lower, np.empty(n), np.empty(n))
     coords = own_coordinates(buffers)  # (once the chains' points are in)
@@ -94,12 +113,8 @@ def chain_rows(u, at):  # type: ignore[no-untyped-def]
     c, remainder, psi_next, phi_u, c_u)``; the chains' points and Jacobians at the next configuration from MuJoCo's
     kinematics there."""
     (step, ref, table, coords, h, target), kin = at
-    model, _, _, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
     reach = el_step(u, step, ref)
-    scratch_qpos[:] = reach.q1
-    mj.kinematics(model, scratch)
-    mj.com_pos(model, scratch)
-    chain_points(model, scratch, scratch_sources, chains, jacp, coords.ys1, coords.Js1, True)
+    chains_at(kin, coords, reach.q1, True)
     n, nv = table.kind.size, step.v.size
     return all_rows(u, step, ref, reach, table, coords, np.empty(n), np.empty((n, nv)), np.zeros(n), h, target)
 

@@ -27,12 +27,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .. import mujoco_calls as mj
 from .._jit import jit
 from .._linalg import mm, mv
 from ..exceptions import ConfigurationError
 from ..rows.compiled import RowArrays, register_compiled_rows
-from ._chain_kernels import chain_points
+from ._chain_kernels import chains_at, chains_now
 from ._rows_kernels import Coordinates, RowTable, any_positive, barrier_state, next_barriers, own_coordinates
 
 NOT_FACTORED = (
@@ -711,13 +710,7 @@ def rigid_prepare(prepare, theta_ref, deviation, deviation_norm, theta_lower):  
     table, buffers, shared, kin, chained = prepare
     step = own_rigid_state(shared)
     if chained:
-        model, nominal, nominal_sources, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
-        chain_points(model, nominal, nominal_sources, chains, jacp, buffers.ys, buffers.Js, True)
-        q, v, dt = step.q, step.v, step.dt
-        for j in range(q.size):
-            scratch_qpos[j] = q[j] - dt * v[j]  # the previous configuration of the Euler step
-        mj.kinematics(model, scratch)
-        chain_points(model, scratch, scratch_sources, chains, jacp, buffers.ys_prev, buffers.Js, False)
+        chains_now(kin, buffers, step.q, step.v, step.dt)
     n = table.kind.size
     h, psi, target = barrier_state(table, buffers, step.v, step.dt, np.empty(n), np.empty(n))
     ref = rigid_reference(step, theta_ref, deviation, deviation_norm, theta_lower)
@@ -734,11 +727,7 @@ def rigid_rows(u, at):  # type: ignore[no-untyped-def]
     step, ref, table, coords, h, target, kin, chained = at
     reach = rigid_step(u, step, ref)
     if chained:
-        model, _, _, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
-        scratch_qpos[:] = reach.q1
-        mj.kinematics(model, scratch)
-        mj.com_pos(model, scratch)
-        chain_points(model, scratch, scratch_sources, chains, jacp, coords.ys1, coords.Js1, True)
+        chains_at(kin, coords, reach.q1, True)
     n, nv = h.size, step.v.size
     h1, grad1, curvature = np.empty(n), np.empty((n, nv)), np.zeros(n)
     next_barriers(step.q, reach.q1, reach.reach, ref.known, table, coords, h1, grad1, curvature)

@@ -33,7 +33,7 @@ from .. import mujoco_calls as mj
 from .._jit import inline_jit, jit
 from .._linalg import mv
 from ..barriers.coordinates import affine_bound, local_chain_bounds
-from ._chain_kernels import ChainRowsAt, chain_points
+from ._chain_kernels import ChainRowsAt, chains_at
 from ._rows_kernels import Reference, all_rows, el_prepare, el_step, set_curvature
 
 
@@ -82,12 +82,7 @@ def _points_at_compiled(at, q, with_jacobian):  # type: ignore[no-untyped-def]
 @jit
 def _chain_points_at(at, q, with_jacobian):  # type: ignore[no-untyped-def]
     rows, kin = at
-    model, _, _, scratch, scratch_qpos, scratch_sources, chains, jacp = kin
-    scratch_qpos[:] = q
-    mj.kinematics(model, scratch)
-    if with_jacobian:
-        mj.com_pos(model, scratch)
-    chain_points(model, scratch, scratch_sources, chains, jacp, rows.coords.ys1, rows.coords.Js1, with_jacobian)
+    chains_at(kin, rows.coords, q, with_jacobian)
 
 
 def _local_bounds(at, s, w):  # type: ignore[no-untyped-def]

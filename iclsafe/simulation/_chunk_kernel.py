@@ -413,6 +413,27 @@ def _filter(filt, estimator, u_nom, lo, hi):  # type: ignore[no-untyped-def]
 
 
 @inline_jit
+def _filter_and_step(plant, servo, filt, estimator, u_nom):  # type: ignore[no-untyped-def]
+    """Steps 3-4 of :func:`advance` (and :func:`advance_rigid`): the filter on this step's input box (the servos' where
+    they are force-limited), then the plant's ``mj_step`` on the clipped input and its checks: ``(code, u, applied, h,
+    psi, y, theta_con, active, start)``, ``code`` :data:`DONE` (the step went through), :data:`REDO` (the filter's
+    step is Python's; the plant did not move) or :data:`PLANT` (the plant's check failed), ``start`` the plant's time
+    before its step."""
+    p_model, p_data, _, _, p_ctrl, p_time, p_nefc, warning_number, bad_warnings, p_lo, p_hi, dt = plant
+    lo, hi = (servo.box_lower, servo.box_upper) if servo.boxed else (filt.lo, filt.hi)
+    usual, u, h, psi, y, theta_con, active = _filter(filt, estimator, u_nom, lo, hi)
+    if not usual:
+        return REDO, u, u, h, psi, y, theta_con, active, 0.0
+    applied = np.minimum(np.maximum(u, p_lo), p_hi)
+    p_ctrl[:] = applied
+    start = p_time[0]
+    mj.step(p_model, p_data)
+    if abs(p_time[0] - (start + dt)) > 0.5 * dt or p_nefc[0] != 0 or (start == 0.0 and _warned(warning_number, bad_warnings)):
+        return PLANT, u, applied, h, psi, y, theta_con, active, start
+    return DONE, u, applied, h, psi, y, theta_con, active, start
+
+
+@inline_jit
 def _learn(estimator, trace, row, values, Y, z):  # type: ignore[no-untyped-def]
     """The end of a step in both chunks: the estimator's step on the data ``(Y, z)`` (:func:`_estimate`), the step's
     trace row ``values`` (a :class:`StepRow`) at ``row``, and the sample when one is due; ``False``: the update is
@@ -473,7 +494,7 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
     them); ``z`` and ``u_last`` are arrays of their own."""
     # (every array of the arguments is the caller's: borrowed, so the steps count no references on them)
     plant, nominal, control, filt, estimator, data, trace = borrow((plant, nominal, control, filt, estimator, data, trace))
-    p_model, p_data, p_qpos, p_qvel, p_ctrl, p_time, p_nefc, warning_number, bad_warnings, p_lo, p_hi, dt = plant
+    p_qpos, p_qvel, dt = plant.qpos, plant.qvel, plant.dt
     n_qpos, n_qvel = nominal.qpos, nominal.qvel
     fixed_theta, use_fixed = control.fixed_theta, control.use_fixed
     Y, hB, implicit, fixed_inertia, dofs = data
@@ -491,19 +512,12 @@ def advance(plant, nominal, control, filt, estimator, data, trace, row, i, n):  
         u_nom, reference = _nominal_input(control, q, v, fixed_theta if use_fixed else theta, i + s, Mbar, cbar, f_known, v_last)
         if not math.isfinite(np.sum(u_nom * u_nom)):
             return s, REDO, z, u_last, 0.0
-        # 3. the filter
-        servo = nominal.servo
-        lo, hi = (servo.box_lower, servo.box_upper) if servo.boxed else (filt.lo, filt.hi)
-        usual, u, h, psi, y, theta_con, active = _filter(filt, estimator, u_nom, lo, hi)
-        if not usual:
+        # 3-4. the filter and the plant
+        code, u, applied, h, psi, y, theta_con, active, start = _filter_and_step(plant, nominal.servo, filt, estimator, u_nom)
+        if code == REDO:
             return s, REDO, z, u_last, 0.0
         u_last = u.copy()
-        # 4. the plant
-        applied = np.minimum(np.maximum(u, p_lo), p_hi)
-        p_ctrl[:] = applied
-        start = p_time[0]
-        mj.step(p_model, p_data)
-        if abs(p_time[0] - (start + dt)) > 0.5 * dt or p_nefc[0] != 0 or (start == 0.0 and _warned(warning_number, bad_warnings)):
+        if code == PLANT:
             return s, PLANT, z, u_last, start
         # 5. the estimator's data and step
         theta_before = theta.copy()
@@ -566,7 +580,7 @@ def advance_rigid(plant, nominal, control, filt, estimator, data, trace, row, i,
     :class:`EstimatorArgs`, :class:`RigidDataArgs` and :class:`TraceArgs`, with this form's update, inverse dynamics
     and ICL data (:mod:`iclsafe.dynamics._body_kernels`). Returns as :func:`advance` does."""
     plant, nominal, control, filt, estimator, data, trace = borrow((plant, nominal, control, filt, estimator, data, trace))
-    p_model, p_data, p_qpos, p_qvel, p_ctrl, p_time, p_nefc, warning_number, bad_warnings, p_lo, p_hi, dt = plant
+    p_qpos, p_qvel = plant.qpos, plant.qvel
     n_qpos, n_qvel, up = nominal.qpos, nominal.qvel, nominal.update
     fixed_theta, use_fixed = control.fixed_theta, control.use_fixed
     Y, B, form_dt = data
@@ -586,19 +600,12 @@ def advance_rigid(plant, nominal, control, filt, estimator, data, trace, row, i,
         reference = control.positions[i + s]
         if not math.isfinite(np.sum(u_nom * u_nom)):
             return s, REDO, z, u_last, 0.0
-        # 3. the filter
-        servo = nominal.servo
-        lo, hi = (servo.box_lower, servo.box_upper) if servo.boxed else (filt.lo, filt.hi)
-        usual, u, h, psi, y, theta_con, active = _filter(filt, estimator, u_nom, lo, hi)
-        if not usual:
+        # 3-4. the filter and the plant
+        code, u, applied, h, psi, y, theta_con, active, start = _filter_and_step(plant, nominal.servo, filt, estimator, u_nom)
+        if code == REDO:
             return s, REDO, z, u_last, 0.0
         u_last = u.copy()
-        # 4. the plant
-        applied = np.minimum(np.maximum(u, p_lo), p_hi)
-        p_ctrl[:] = applied
-        start = p_time[0]
-        mj.step(p_model, p_data)
-        if abs(p_time[0] - (start + dt)) > 0.5 * dt or p_nefc[0] != 0 or (start == 0.0 and _warned(warning_number, bad_warnings)):
+        if code == PLANT:
             return s, PLANT, z, u_last, start
         # 5. the estimator's data and step
         theta_before = theta.copy()
